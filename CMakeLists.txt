@@ -1,0 +1,62 @@
+cmake_minimum_required(VERSION 3.18)
+project(ofsfuse VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo)
+endif()
+
+option(OFSFUSE_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(OFSFUSE_BUILD_BENCH "Build the Google Benchmark programs" ON)
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(Ceres REQUIRED)
+find_package(yaml-cpp REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(fmt REQUIRED)
+
+# Warnings are per target, not global flags.
+add_library(ofsfuse_warnings INTERFACE)
+target_compile_options(ofsfuse_warnings INTERFACE -Wall -Wextra -Wpedantic)
+
+# One library per folder of DESIGN.md's layout. Sources are the folder's *.cc files;
+# a folder without sources yet is a header-only (INTERFACE) library.
+function(ofsfuse_library folder)
+  cmake_parse_arguments(ARG "" "" "DEPS" ${ARGN})
+  file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*.cc)
+  set(target ofsfuse_${folder})
+  if(srcs)
+    add_library(${target} STATIC ${srcs})
+    target_include_directories(${target} PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+    target_link_libraries(${target} PUBLIC ${ARG_DEPS} PRIVATE ofsfuse_warnings)
+  else()
+    add_library(${target} INTERFACE)
+    target_include_directories(${target} INTERFACE ${CMAKE_CURRENT_SOURCE_DIR})
+    target_link_libraries(${target} INTERFACE ${ARG_DEPS})
+  endif()
+endfunction()
+
+ofsfuse_library(core     DEPS Eigen3::Eigen)
+ofsfuse_library(io       DEPS ofsfuse_core yaml-cpp nlohmann_json::nlohmann_json)
+ofsfuse_library(factors  DEPS ofsfuse_core Ceres::ceres)
+ofsfuse_library(graph    DEPS ofsfuse_core ofsfuse_factors Ceres::ceres)
+ofsfuse_library(baseline DEPS ofsfuse_core)
+ofsfuse_library(sim      DEPS ofsfuse_core)
+ofsfuse_library(eval     DEPS ofsfuse_core)
+
+add_library(ofsfuse_all INTERFACE)
+target_link_libraries(ofsfuse_all INTERFACE ofsfuse_core ofsfuse_io ofsfuse_factors ofsfuse_graph
+                      ofsfuse_baseline ofsfuse_sim ofsfuse_eval)
+
+add_subdirectory(apps)
+if(OFSFUSE_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(OFSFUSE_BUILD_BENCH AND EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/bench/CMakeLists.txt)
+  add_subdirectory(bench)
+endif()
