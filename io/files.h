@@ -26,6 +26,12 @@ void WriteRigYaml(const std::string& path, const Rig& rig);
 OfsLog ParseOfsCsv(std::string_view text, const std::string& name, int expected_sensors = -1);
 OfsLog ReadOfsCsv(const std::string& path, int expected_sensors = -1);
 void WriteOfsCsv(const std::string& path, const OfsLog& log);
+// The header WriteOfsCsv writes ("t,dx0,dy0[,squal0],dx1,..."; no newline), e.g. the rig's
+// default columns for a live stream without a header line.
+std::string OfsCsvHeader(int num_sensors, bool has_squal);
+// One data row as WriteOfsCsv writes it (no newline): integer counts, empty fields for an
+// invalid reading or a squal of -1. Throws std::invalid_argument for a non-integer count.
+std::string FormatOfsRow(const OfsEpoch& epoch, bool has_squal);
 
 // Row-at-a-time parser of ofs.csv, shared by ParseOfsCsv and the live (streaming) mode.
 class OfsCsvParser {
@@ -33,10 +39,12 @@ class OfsCsvParser {
   OfsCsvParser(std::string name, int expected_sensors);
   // Parses the header line (line_no counts from 1).
   void ParseHeader(std::string_view line, int line_no);
-  // Parses one data row; checks t against the previous row's t.
+  // Parses one data row; checks t against the previous row's t. A trailing '\r' is ignored.
+  // After an InputError the parser is unchanged, so a live stream may report and go on.
   OfsEpoch ParseRow(std::string_view line, int line_no);
   int num_sensors() const { return num_sensors_; }
   bool has_squal() const { return has_squal_; }
+  bool has_header() const { return num_columns_ > 0; }
 
  private:
   std::string name_;
@@ -46,6 +54,32 @@ class OfsCsvParser {
   int num_columns_ = 0;
   // column index of (dx, dy, squal) for each sensor; -1 when absent
   std::vector<int> dx_col_, dy_col_, squal_col_;
+  std::vector<int> br_col_;                // brightness columns: checked to be numbers, ignored
+  std::vector<std::string> column_names_;  // for messages, by column index
+  bool have_last_t_ = false;
+  double last_t_ = 0.0;
+};
+
+// Row-at-a-time parser of camera.csv (allow_velocity = false; the live mode gets one row per
+// UDP datagram) and trajectory CSV (allow_velocity = true) rows. Columns after t may come in any
+// order; the covariance columns are all six or none, velocity all three or none.
+class PoseCsvParser {
+ public:
+  PoseCsvParser(std::string name, bool allow_velocity);
+  void ParseHeader(std::string_view line, int line_no);
+  // cov (checked positive definite) and vel_B are zero when the file has no such columns.
+  TrajectoryPoint ParseRow(std::string_view line, int line_no);
+  bool has_cov() const { return has_cov_; }
+  bool has_vel() const { return has_vel_; }
+  bool has_header() const { return num_columns_ > 0; }
+
+ private:
+  std::string name_;
+  bool allow_velocity_;
+  bool has_cov_ = false, has_vel_ = false;
+  int num_columns_ = 0;
+  // column of t, x, y, yaw, the six covariance entries and vx, vy, wz; -1 when absent
+  int col_[13] = {-1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1};
   bool have_last_t_ = false;
   double last_t_ = 0.0;
 };
@@ -55,11 +89,19 @@ std::vector<CameraFix> ParseCameraCsv(std::string_view text, const std::string& 
 std::vector<CameraFix> ReadCameraCsv(const std::string& path);
 // Writes the covariance columns when every fix has_cov.
 void WriteCameraCsv(const std::string& path, const std::vector<CameraFix>& fixes);
+// Header and one row (no newline) as WriteCameraCsv writes them, e.g. for UDP datagrams.
+std::string CameraCsvHeader(bool has_cov);
+std::string FormatCameraRow(const CameraFix& fix, bool with_cov);
+CameraFix ToCameraFix(const TrajectoryPoint& p, bool has_cov);
 
 // Trajectory CSV: t,x,y,yaw[,cov columns][,vx,vy,wz].
 Trajectory ParseTrajectoryCsv(std::string_view text, const std::string& name);
 Trajectory ReadTrajectoryCsv(const std::string& path);
 void WriteTrajectoryCsv(const std::string& path, const Trajectory& traj);
+// Header and one row (no newline) as WriteTrajectoryCsv writes them: the live mode's --out -
+// and --udp lines.
+std::string TrajectoryCsvHeader(bool has_cov, bool has_vel);
+std::string FormatTrajectoryRow(const TrajectoryPoint& p, bool has_cov, bool has_vel);
 // TUM: "t x y z qx qy qz qw" with z = 0, space separated, no header line.
 void WriteTum(const std::string& path, const Trajectory& traj);
 

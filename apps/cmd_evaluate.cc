@@ -1,0 +1,119 @@
+// ofsfuse evaluate --truth T --est E [--est E2 ...] [--name N ...] [--json]
+// Metrics of eval/metrics.h, one row per estimate; --json prints a JSON array instead.
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <fmt/core.h>
+#include <nlohmann/json.hpp>
+
+#include "apps/commands.h"
+#include "core/error.h"
+#include "eval/metrics.h"
+#include "io/files.h"
+
+namespace ofsfuse {
+namespace {
+
+struct EvaluateArgs {
+  std::string truth;
+  std::vector<std::string> est;
+  std::vector<std::string> names;
+  bool json = false;
+  eval::EvalOptions options;
+};
+
+nlohmann::json Num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
+
+nlohmann::json ToJson(const std::string& name, const std::string& path, const eval::Metrics& m) {
+  return {{"name", name},
+          {"file", path},
+          {"num_truth", m.num_truth},
+          {"num_evaluated", m.num_evaluated},
+          {"coverage", m.coverage},
+          {"rmse_x_m", Num(m.rmse_x_m)},
+          {"rmse_y_m", Num(m.rmse_y_m)},
+          {"rmse_pos_m", Num(m.rmse_pos_m)},
+          {"rmse_yaw_deg", Num(m.rmse_yaw_deg)},
+          {"max_pos_m", Num(m.max_pos_m)},
+          {"max_yaw_deg", Num(m.max_yaw_deg)},
+          {"mean_nees", Num(m.mean_nees)},
+          {"num_nees", m.num_nees},
+          {"rpe_trans_per_m", Num(m.rpe_trans_per_m)},
+          {"rpe_rot_per_m", Num(m.rpe_rot_per_m)},
+          {"rpe_rot_per_rad", Num(m.rpe_rot_per_rad)},
+          {"num_rpe_trans_segments", m.num_rpe_trans_segments},
+          {"num_rpe_rot_segments", m.num_rpe_rot_segments}};
+}
+
+std::string Cell(double v, double scale, int width, int precision) {
+  if (!std::isfinite(v)) return fmt::format("{:>{}}", "-", width);
+  return fmt::format("{:>{}.{}f}", v * scale, width, precision);
+}
+
+void RunEvaluate(const EvaluateArgs& args) {
+  if (!args.names.empty() && args.names.size() != args.est.size())
+    throw InputError(fmt::format("evaluate: {} --name for {} --est (give one per estimate or none)",
+                                 args.names.size(), args.est.size()));
+  const Trajectory truth = io::ReadTrajectoryCsv(args.truth);
+  nlohmann::json out = nlohmann::json::array();
+  std::vector<std::string> rows;
+  for (size_t i = 0; i < args.est.size(); ++i) {
+    const std::string name =
+        args.names.empty() ? std::filesystem::path(args.est[i]).stem().string() : args.names[i];
+    const Trajectory est = io::ReadTrajectoryCsv(args.est[i]);
+    const eval::Metrics m = eval::Evaluate(truth, est, args.options);
+    out.push_back(ToJson(name, args.est[i], m));
+    rows.push_back(fmt::format("{:<16} {:>6.1f} {} {} {} {} {} {} {} {} {} {}", name,
+                               100.0 * m.coverage, Cell(m.rmse_x_m, 1e3, 8, 3),
+                               Cell(m.rmse_y_m, 1e3, 8, 3), Cell(m.rmse_pos_m, 1e3, 8, 3),
+                               Cell(m.rmse_yaw_deg, 1, 8, 3), Cell(m.max_pos_m, 1e3, 8, 3),
+                               Cell(m.max_yaw_deg, 1, 8, 3), Cell(m.mean_nees, 1, 8, 2),
+                               Cell(m.rpe_trans_per_m, 1e2, 8, 3),
+                               Cell(m.rpe_rot_per_m, 180.0 / kPi, 8, 3),
+                               Cell(m.rpe_rot_per_rad, 1e2, 8, 3)));
+  }
+  if (args.json) {
+    std::printf("%s\n", out.dump(2).c_str());
+    return;
+  }
+  std::printf("%s\n",
+              fmt::format("{:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+                          "name", "cov%", "rmse_x", "rmse_y", "rmse_p", "rmse_yw", "max_p",
+                          "max_yw", "nees", "rpe_t", "rpe_rm", "rpe_rr")
+                  .c_str());
+  std::printf("%s\n",
+              fmt::format("{:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+                          "", "%", "mm", "mm", "mm", "deg", "mm", "deg", "", "%", "deg/m", "%")
+                  .c_str());
+  for (const std::string& r : rows) std::printf("%s\n", r.c_str());
+}
+
+void SetupEvaluate(CLI::App& app) {
+  auto args = std::make_shared<EvaluateArgs>();
+  CLI::App* cmd = app.add_subcommand(
+      "evaluate",
+      "Accuracy of estimated trajectories against truth: RMSE, max error, NEES, RPE, coverage");
+  cmd->add_option("--truth", args->truth, "truth trajectory CSV")->required();
+  cmd->add_option("--est", args->est, "estimated trajectory CSV (repeatable)")->required();
+  cmd->add_option("--name", args->names, "row name per --est (default: file stem)");
+  cmd->add_flag("--json", args->json, "print a JSON array instead of the table");
+  cmd->add_option("--rpe-segment-m", args->options.rpe_segment_m,
+                  "truth path length of a translation RPE segment, m")
+      ->capture_default_str();
+  cmd->add_option("--rpe-segment-rad", args->options.rpe_segment_rad,
+                  "truth turned angle of a rotation RPE segment, rad")
+      ->capture_default_str();
+  cmd->footer(
+      "Columns: rmse_p = sqrt(mean |e_xy|^2); rpe_t = relative translation error per metre "
+      "travelled (%); rpe_rm = relative yaw error per metre (deg/m); rpe_rr = relative yaw error "
+      "per radian turned (%). See eval/metrics.h for the exact definitions.");
+  cmd->callback([args]() { RunEvaluate(*args); });
+}
+
+const bool registered = RegisterCommand(&SetupEvaluate);
+
+}  // namespace
+}  // namespace ofsfuse
