@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "core/rig.h"
+#include "core/se2.h"
 #include "core/types.h"
 
 namespace ofsfuse::sim {
@@ -26,6 +27,44 @@ struct Dropout {
   double t_start = 0.0, t_end = 0.0;  // s; readings in [t_start, t_end) are empty
 };
 
+// Lost-count model (Drift::kLostCount). Every reading of sensor i loses a fraction f of the true
+// increment of each axis before it enters the sub-count accumulator (lost motion is lost):
+//   f_axis = min(f_max, f_mean * m_i(t) * u_axis)        (never negative: counts are never gained)
+//   f_mean = base + per_speed * v_i + per_yaw_rate * |wz| + per_speed_yaw_rate * v_i * |wz|
+// v_i the sensor's speed over the table (m/s), wz the body yaw rate (rad/s); m_i(t) = exp(z_i),
+// z_i an Ornstein-Uhlenbeck process (a sensor's slowly changing susceptibility: surface, height,
+// LED); u_axis = (u_common + u_own)/2 with u ~ Gamma(2, 1/2) (mean 1), per reading. On top,
+// "bursts": a sensor enters a bad-tracking state with hazard burst_rate_per_m per metre it
+// travels (plus burst_rate_per_rad per radian of body rotation) and loses burst_loss of each
+// reading for an exponential time of mean burst_duration_s. The defaults are tuned so that dead
+// reckoning of a phase2 run drifts like the thesis reports (a few cm and 5-20 deg in 120 s,
+// sec. 5.5.3) and a phase1 slide step by a few mm (tab. 5.2).
+struct LostCountParams {
+  double base = 0.002;                 // loss fraction at rest (no effect: nothing to lose)
+  double per_speed = 0.15;             // per m/s of sensor speed
+  double per_yaw_rate = 0.05;          // per rad/s of body yaw rate
+  double per_speed_yaw_rate = 1.0;     // per (m/s * rad/s): combined roto-translation loses more
+  double f_max = 0.9;                  // cap of one reading's loss fraction
+  double susceptibility_sd = 0.5;      // sd of z_i (log of m_i)
+  double susceptibility_tau_s = 20.0;  // correlation time of z_i
+  double burst_rate_per_m = 1.0;       // bursts per metre travelled by the sensor
+  double burst_rate_per_rad = 0.3;     // bursts per radian of body rotation
+  double burst_loss = 0.5;             // loss fraction during a burst
+  double burst_duration_s = 0.15;      // mean burst length
+};
+
+// kScale: counts of each axis scaled by (1 + s), s per sensor per axis, s(0) ~ N(0, initial_sd),
+// random walk of random_walk_per_sqrt_s. kAdditive: b (counts/s) added to the accumulator,
+// b(0) ~ N(0, initial_sd), random walk of random_walk_per_sqrt_s; present when still.
+struct ScaleDriftParams {
+  double initial_sd = 0.01;
+  double random_walk_per_sqrt_s = 0.0005;
+};
+struct AdditiveDriftParams {
+  double initial_sd = 0.5;               // counts/s (0.25 mm/s at 0.5 mm/count)
+  double random_walk_per_sqrt_s = 0.05;  // counts/s per sqrt(s)
+};
+
 struct SimConfig {
   Scenario scenario = Scenario::kPhase2;
   std::uint64_t seed = 1;
@@ -35,6 +74,20 @@ struct SimConfig {
   Drift drift = Drift::kLostCount;
   double camera_outlier_fraction = 0.0;  // fraction of fixes replaced by gross outliers
   std::vector<Dropout> dropouts;
+  // Added fields (defaults keep the agreed behaviour).
+  int left_handed_sensor = -1;  // index of a sensor mounted mirrored (handedness -1); -1: none
+  LostCountParams lost;
+  ScaleDriftParams scale;
+  AdditiveDriftParams additive;
+  // OFS integration sub-steps per epoch (Simpson's rule on the exact sensor velocity).
+  int substeps = 20;
+};
+
+// One rigid step of phase1 (the rows of calibrate-ofs' motions.csv): delta = T_start^-1 T_end in
+// B at the start; rotation steps turn about B's origin.
+struct SlideMotion {
+  double t_start = 0.0, t_end = 0.0;
+  SE2d delta;
 };
 
 struct SimRun {
@@ -42,8 +95,23 @@ struct SimRun {
   OfsLog ofs;
   std::vector<CameraFix> camera;    // with covariance (diagonal, the configured sigmas)
   Trajectory truth;                 // at every OFS epoch, with body velocity
+  // Added fields: diagnostics and ground truth that the files do not carry.
+  std::vector<SE2d> camera_truth;   // true T_GB at each fix time (continuous trajectory)
+  std::vector<bool> camera_outlier;  // whether fix j is a gross outlier
+  std::vector<SlideMotion> motions;  // phase1 steps (empty in phase2)
 };
 
 SimRun Simulate(const SimConfig& config);
+
+// Dead reckoning from counts (diagnostics): starting at T0 at the first epoch, each epoch's
+// least-squares twist xi = A^+ z over the valid sensors (ThesisAPseudoInverse of the rig reduced
+// to them) is composed exactly, T_k = T_k-1 Exp(xi). The first epoch's counts are ignored.
+Trajectory DeadReckon(const Rig& rig, const OfsLog& ofs, const SE2d& T0);
+
+// Position (m) and |yaw| (rad) error of est against truth at the epoch of truth nearest to t.
+struct PoseError {
+  double position_m = 0.0, yaw_rad = 0.0;
+};
+PoseError ErrorAt(const Trajectory& truth, const Trajectory& est, double t);
 
 }  // namespace ofsfuse::sim

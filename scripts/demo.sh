@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Fresh machine -> dependencies, Release build, a simulated phase-2 run, every estimator
+# (thesis KF baseline, EKF, Ceres batch smoother), the error table, and plots.
+#   scripts/demo.sh [OUT_DIR]     (default: demo-out)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+scripts/setup.sh
+OUT=${1:-demo-out}
+BUILD=${BUILD_DIR:-build-release}
+SEED=${SEED:-1}
+echo "== build (Release, $BUILD)" >&2
+cmake -S . -B "$BUILD" -DCMAKE_BUILD_TYPE=Release -DOFSFUSE_BUILD_TESTS=OFF >/dev/null
+cmake --build "$BUILD" -j"$(nproc)" --target ofsfuse >/dev/null
+BIN="$BUILD/ofsfuse"
+RUN="$OUT/run"
+mkdir -p "$RUN"
+
+echo "== simulate phase2, seed $SEED -> $RUN" >&2
+"$BIN" simulate --scenario phase2 --seed "$SEED" --out "$RUN"
+
+ests=()
+echo "== thesis KF (baseline)" >&2
+"$BIN" kf --rig "$RUN/rig.yaml" --ofs "$RUN/ofs.csv" --camera "$RUN/camera.csv" --out "$OUT/kf.csv"
+ests+=("$OUT/kf.csv")
+if "$BIN" ekf --help >/dev/null 2>&1; then
+  echo "== EKF with bias states (+RTS)" >&2
+  "$BIN" ekf --rig "$RUN/rig.yaml" --ofs "$RUN/ofs.csv" --camera "$RUN/camera.csv" --out "$OUT/ekf.csv"
+  ests+=("$OUT/ekf.csv")
+fi
+if "$BIN" smooth --help >/dev/null 2>&1; then
+  echo "== batch smoother (Ceres)" >&2
+  "$BIN" smooth --rig "$RUN/rig.yaml" --ofs "$RUN/ofs.csv" --camera "$RUN/camera.csv" \
+    --out "$OUT/smooth.csv" --bias-out "$OUT/smooth_bias.csv" --tum "$OUT/smooth.tum"
+  ests+=("$OUT/smooth.csv")
+fi
+
+echo "== error table vs truth" >&2
+est_flags=()
+for e in "${ests[@]}"; do est_flags+=(--est "$e"); done
+"$BIN" evaluate --truth "$RUN/truth.csv" "${est_flags[@]}" | tee "$OUT/errors.txt"
+
+echo "== plots" >&2
+plot_flags=()
+for e in "${ests[@]}"; do plot_flags+=(--est "$(basename "${e%.csv}")=$e"); done
+[ -f "$OUT/smooth_bias.csv" ] && plot_flags+=(--bias "smoother=$OUT/smooth_bias.csv")
+/usr/bin/python3 scripts/plot.py --out "$OUT/plots" --truth "$RUN/truth.csv" \
+  --camera "$RUN/camera.csv" --title "phase2 seed $SEED" "${plot_flags[@]}" >/dev/null
+echo "demo: error table in $OUT/errors.txt, plots in $OUT/plots/ (xy.png, pose.png, errors.png)"
