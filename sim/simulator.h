@@ -101,6 +101,12 @@ struct SimRun {
   std::vector<SlideMotion> motions;  // phase1 steps (empty in phase2)
 };
 
+// The true rig of every scenario: three sensors at r = 259, 261, 257 mm (seed tab. 5.1) about
+// 120 deg apart, mount angles 0, pi/2, -2.5 rad, scales 0.500, 0.515, 0.490 mm/count, all
+// right-handed unless left_handed_sensor names one; count_sigma 0.5; camera sigmas of tab. 5.4
+// (x 2.5 mm, y 1.0 mm, yaw 0.35 deg).
+Rig TrueRig(int left_handed_sensor = -1);
+
 SimRun Simulate(const SimConfig& config);
 
 // Dead reckoning from counts (diagnostics): starting at T0 at the first epoch, each epoch's
