@@ -18,6 +18,8 @@ find_package(yaml-cpp REQUIRED)
 find_package(CLI11 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(fmt REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc calib3d imgcodecs videoio)
+find_package(apriltag REQUIRED PATHS /usr/share/apriltag/cmake)
 
 # Warnings are per target, not global flags.
 add_library(ofsfuse_warnings INTERFACE)
@@ -47,10 +49,14 @@ ofsfuse_library(graph    DEPS ofsfuse_core ofsfuse_factors Ceres::ceres)
 ofsfuse_library(baseline DEPS ofsfuse_core)
 ofsfuse_library(sim      DEPS ofsfuse_core)
 ofsfuse_library(eval     DEPS ofsfuse_core)
+ofsfuse_library(calib    DEPS ofsfuse_core ofsfuse_factors ofsfuse_graph Ceres::ceres)
+ofsfuse_library(frontend DEPS ofsfuse_core ${OpenCV_LIBS} apriltag::apriltag)
+target_compile_definitions(ofsfuse_io PRIVATE OFSFUSE_VERSION="${PROJECT_VERSION}")
 
 add_library(ofsfuse_all INTERFACE)
 target_link_libraries(ofsfuse_all INTERFACE ofsfuse_core ofsfuse_io ofsfuse_factors ofsfuse_graph
-                      ofsfuse_baseline ofsfuse_sim ofsfuse_eval)
+                      ofsfuse_baseline ofsfuse_sim ofsfuse_eval ofsfuse_frontend
+                      ofsfuse_calib)
 
 add_subdirectory(apps)
 if(OFSFUSE_BUILD_TESTS)

@@ -145,7 +145,7 @@ class CvKalman {
   Cov3 pose_cov() const { return P_.topLeftCorner<3, 3>(); }
   Eigen::Vector3d vel_B() const {
     const Eigen::Vector2d v_B = Rotation2(-x_(2)) * x_.segment<2>(3);
-    return Eigen::Vector3d(v_B.x(), v_B.y(), x_(5));
+    return Eigen::Vector3d(v_B.x() + 0.0, v_B.y() + 0.0, x_(5) + 0.0);  // no -0 in files
   }
 
  private:

@@ -44,7 +44,9 @@ namespace ofsfuse::eval {
 
 struct EvalOptions {
   double rpe_segment_m = 1.0;      // L: truth path length of a translation RPE segment, m
-  double rpe_segment_rad = 0.5;    // L_rot: truth turned angle of a rotation RPE segment, rad
+  // L_rot: truth turned angle of a rotation RPE segment, rad. 0.1 rad (5.7 deg) so that runs with
+  // small rotations (the phase1 slide steps turn 4 deg each) still give segments.
+  double rpe_segment_rad = 0.1;
 };
 
 // The estimate at the truth epochs it spans, with the errors defined above.

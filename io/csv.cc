@@ -59,8 +59,8 @@ void SplitFields(std::string_view line, std::vector<Field>* fields) {
 
 void Fail(const std::string& name, int line, int column, const std::string& what,
           std::string_view got) {
-  std::string msg = name + ":" + std::to_string(line) + ":" + std::to_string(column) + ": " +
-                    what + ", got '";
+  std::string msg =
+      name + ":" + std::to_string(line) + ":" + std::to_string(column) + ": " + what + ", got '";
   msg.append(got.data(), got.size());
   msg += "'";
   throw InputError(msg);
@@ -82,8 +82,7 @@ bool ToInt(std::string_view s, int64_t* v) {
   return r.ec == std::errc() && r.ptr == end && *v <= kMaxExactInt && *v >= -kMaxExactInt;
 }
 
-double ParseDouble(const std::string& name, int line, const Field& f,
-                   std::string_view field_name) {
+double ParseDouble(const std::string& name, int line, const Field& f, std::string_view field_name) {
   double v = 0.0;
   if (ToDouble(f.text, &v)) return v;
   const std::string prefix = "field '" + std::string(field_name) + "': ";
@@ -102,8 +101,8 @@ int64_t ParseInt(const std::string& name, int line, const Field& f, std::string_
                  const char* what_int) {
   int64_t v = 0;
   if (ToInt(f.text, &v)) return v;
-  Fail(name, line, f.column,
-       "field '" + std::string(field_name) + "': expected " + what_int, f.text);
+  Fail(name, line, f.column, "field '" + std::string(field_name) + "': expected " + what_int,
+       f.text);
 }
 
 void AppendDouble(std::string* out, double v) {

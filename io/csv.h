@@ -30,8 +30,7 @@ void SplitFields(std::string_view line, std::vector<Field>* fields);
 
 // Finite double (a leading '+' is accepted; "nan", "inf", hex and trailing text are not).
 // field_name is used in the message ("field 'x': expected a number, got 'abc'").
-double ParseDouble(const std::string& name, int line, const Field& f,
-                   std::string_view field_name);
+double ParseDouble(const std::string& name, int line, const Field& f, std::string_view field_name);
 // Integer within +-2^53 (exact as a double); what_int names it in the message ("an integer count").
 int64_t ParseInt(const std::string& name, int line, const Field& f, std::string_view field_name,
                  const char* what_int = "an integer");

@@ -2,13 +2,17 @@
 // throws InputError("FILE:LINE:COLUMN: what was expected, what was found") on bad input; every
 // writer writes FILE.tmp and renames it over FILE, so a failed run never leaves half a file.
 // Parse* take the whole text (for tests and fuzzers); Read* open the file and call Parse*.
+// Writers throw std::invalid_argument for values their format cannot hold or that its reader
+// would reject (non-finite numbers, non-integer counts, non-increasing t, a covariance that is
+// not positive definite), and std::runtime_error when the file cannot be written.
+// A header without data rows is an error for ofs.csv and trajectories, valid for camera.csv
+// (the camera never saw the robot) and bias.csv.
 #pragma once
 
+#include <nlohmann/json.hpp>
 #include <string>
 #include <string_view>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "core/rig.h"
 #include "core/types.h"
@@ -110,7 +114,8 @@ std::vector<BiasSample> ParseBiasCsv(std::string_view text, const std::string& n
 std::vector<BiasSample> ReadBiasCsv(const std::string& path);
 void WriteBiasCsv(const std::string& path, const std::vector<BiasSample>& samples);
 
-// Sidecar OUTPUT.json: {"program": "ofsfuse", "version": ..., "config": config, "summary": summary}.
+// Sidecar OUTPUT.json: {"program": "ofsfuse", "version": ..., "config": config, "summary":
+// summary}.
 void WriteSidecarJson(const std::string& output_path, const nlohmann::json& config,
                       const nlohmann::json& summary);
 

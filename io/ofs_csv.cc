@@ -1,4 +1,5 @@
 // ofs.csv (DESIGN.md "Files"): t,dx0,dy0[,squal0][,br0],dx1,... row by row.
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 
@@ -87,10 +88,18 @@ void OfsCsvParser::ParseHeader(std::string_view line, int line_no) {
                 f.text);
     }
     switch (kinds[c]) {
-      case OfsColumn::kDx: dx[index[c]] = c; break;
-      case OfsColumn::kDy: dy[index[c]] = c; break;
-      case OfsColumn::kSqual: squal[index[c]] = c; break;
-      case OfsColumn::kBr: br.push_back(c); break;
+      case OfsColumn::kDx:
+        dx[index[c]] = c;
+        break;
+      case OfsColumn::kDy:
+        dy[index[c]] = c;
+        break;
+      case OfsColumn::kSqual:
+        squal[index[c]] = c;
+        break;
+      case OfsColumn::kBr:
+        br.push_back(c);
+        break;
     }
   }
   for (int i = 0; i < n; ++i) {
@@ -129,18 +138,18 @@ OfsEpoch OfsCsvParser::ParseRow(std::string_view line, int line_no) {
   if (num_columns_ == 0) throw std::logic_error("OfsCsvParser::ParseRow before ParseHeader");
   line = csv::StripCr(line);
   if (csv::IsBlank(line)) {
-    csv::Fail(name_, line_no, 1,
-              "expected a data row of " + std::to_string(num_columns_) +
-                  " fields, found an empty line",
-              line);
+    csv::Fail(
+        name_, line_no, 1,
+        "expected a data row of " + std::to_string(num_columns_) + " fields, found an empty line",
+        line);
   }
   std::vector<csv::Field> f;
   f.reserve(num_columns_);
   csv::SplitFields(line, &f);
   const int n_fields = static_cast<int>(f.size());
   if (n_fields != num_columns_) {
-    const int column = n_fields < num_columns_ ? static_cast<int>(line.size()) + 1
-                                               : f[num_columns_].column;
+    const int column =
+        n_fields < num_columns_ ? static_cast<int>(line.size()) + 1 : f[num_columns_].column;
     csv::Fail(name_, line_no, column,
               "expected " + std::to_string(num_columns_) + " fields as in the header, found " +
                   std::to_string(n_fields),
@@ -171,15 +180,15 @@ OfsEpoch OfsCsvParser::ParseRow(std::string_view line, int line_no) {
     }
     if (!fx.text.empty()) {
       r.valid = true;
-      r.dx = static_cast<double>(csv::ParseInt(name_, line_no, fx, column_names_[dx_col_[i]],
-                                               "an integer count"));
-      r.dy = static_cast<double>(csv::ParseInt(name_, line_no, fy, column_names_[dy_col_[i]],
-                                               "an integer count"));
+      r.dx = static_cast<double>(
+          csv::ParseInt(name_, line_no, fx, column_names_[dx_col_[i]], "an integer count"));
+      r.dy = static_cast<double>(
+          csv::ParseInt(name_, line_no, fy, column_names_[dy_col_[i]], "an integer count"));
     }
     if (squal_col_[i] >= 0 && !f[squal_col_[i]].text.empty()) {
       const csv::Field& fq = f[squal_col_[i]];
-      const int64_t q = csv::ParseInt(name_, line_no, fq, column_names_[squal_col_[i]],
-                                      "an integer 0..255");
+      const int64_t q =
+          csv::ParseInt(name_, line_no, fq, column_names_[squal_col_[i]], "an integer 0..255");
       if (q < 0 || q > 255) {
         csv::Fail(name_, line_no, fq.column,
                   "field '" + column_names_[squal_col_[i]] + "': expected an integer 0..255",
@@ -208,6 +217,7 @@ OfsLog ParseOfsCsv(std::string_view text, const std::string& name, int expected_
   OfsLog log;
   log.num_sensors = parser.num_sensors();
   log.has_squal = parser.has_squal();
+  log.epochs.reserve(std::count(text.begin(), text.end(), '\n'));
   while (lines.Next(&line, &line_no)) log.epochs.push_back(parser.ParseRow(line, line_no));
   if (log.epochs.empty()) {
     csv::Fail(name, line_no + 1, 1, "expected at least one data row after the header", "");

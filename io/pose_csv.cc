@@ -1,11 +1,11 @@
 // camera.csv and trajectory CSV (DESIGN.md "Files"): t,x,y,yaw[,6 covariance][,vx,vy,wz],
 // and the TUM export. Both share PoseCsvParser; numbers are written shortest-round-trip so a
 // write -> read trip is bitwise exact.
+#include <Eigen/Cholesky>
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <utility>
-
-#include <Eigen/Cholesky>
 
 #include "core/error.h"
 #include "io/csv.h"
@@ -16,9 +16,9 @@ namespace {
 
 // Column slots of PoseCsvParser::col_.
 constexpr int kT = 0, kX = 1, kY = 2, kYaw = 3, kCov0 = 4, kVel0 = 10, kNumSlots = 13;
-const char* const kSlotNames[kNumSlots] = {"t",     "x",      "y",        "yaw",     "var_x",
+const char* const kSlotNames[kNumSlots] = {"t",      "x",        "y",     "yaw",      "var_x",
                                            "cov_xy", "cov_xyaw", "var_y", "cov_yyaw", "var_yaw",
-                                           "vx",    "vy",     "wz"};
+                                           "vx",     "vy",       "wz"};
 // (row, col) of the six unique entries, in the column order of the files.
 const int kCovIndex[6][2] = {{0, 0}, {0, 1}, {0, 2}, {1, 1}, {1, 2}, {2, 2}};
 
@@ -86,8 +86,7 @@ std::string PoseHeader(bool has_cov, bool has_vel) {
   return h;
 }
 
-void CheckCovForWriting(const std::string& who, const std::string& path, size_t k,
-                        const Cov3& c) {
+void CheckCovForWriting(const std::string& who, const std::string& path, size_t k, const Cov3& c) {
   if (!IsPositiveDefinite(c)) {
     throw std::invalid_argument(who + ": " + path + ": covariance of row " + std::to_string(k) +
                                 " is not positive definite");
@@ -136,8 +135,7 @@ void PoseCsvParser::ParseHeader(std::string_view line, int line_no) {
   for (int k = kX; k <= kYaw; ++k) {
     if (col[k] < 0) {
       csv::Fail(name_, line_no, static_cast<int>(line.size()) + 1,
-                std::string("header: missing column '") + kSlotNames[k] +
-                    "' (expected t,x,y,yaw)",
+                std::string("header: missing column '") + kSlotNames[k] + "' (expected t,x,y,yaw)",
                 line);
     }
   }
@@ -154,18 +152,18 @@ TrajectoryPoint PoseCsvParser::ParseRow(std::string_view line, int line_no) {
   if (num_columns_ == 0) throw std::logic_error("PoseCsvParser::ParseRow before ParseHeader");
   line = csv::StripCr(line);
   if (csv::IsBlank(line)) {
-    csv::Fail(name_, line_no, 1,
-              "expected a data row of " + std::to_string(num_columns_) +
-                  " fields, found an empty line",
-              line);
+    csv::Fail(
+        name_, line_no, 1,
+        "expected a data row of " + std::to_string(num_columns_) + " fields, found an empty line",
+        line);
   }
   std::vector<csv::Field> f;
   f.reserve(num_columns_);
   csv::SplitFields(line, &f);
   const int n_fields = static_cast<int>(f.size());
   if (n_fields != num_columns_) {
-    const int column = n_fields < num_columns_ ? static_cast<int>(line.size()) + 1
-                                               : f[num_columns_].column;
+    const int column =
+        n_fields < num_columns_ ? static_cast<int>(line.size()) + 1 : f[num_columns_].column;
     csv::Fail(name_, line_no, column,
               "expected " + std::to_string(num_columns_) + " fields as in the header, found " +
                   std::to_string(n_fields),
@@ -276,6 +274,7 @@ Trajectory ParseTrajectoryCsv(std::string_view text, const std::string& name) {
   Trajectory traj;
   traj.has_cov = parser.has_cov();
   traj.has_vel = parser.has_vel();
+  traj.points.reserve(std::count(text.begin(), text.end(), '\n'));
   while (lines.Next(&line, &line_no)) traj.points.push_back(parser.ParseRow(line, line_no));
   if (traj.points.empty()) {
     csv::Fail(name, line_no + 1, 1, "expected at least one data row after the header", "");
@@ -297,8 +296,8 @@ std::string FormatTrajectoryRow(const TrajectoryPoint& p, bool has_cov, bool has
 
 void WriteTrajectoryCsv(const std::string& path, const Trajectory& traj) {
   std::string out = TrajectoryCsvHeader(traj.has_cov, traj.has_vel) + "\n";
-  out.reserve(out.size() + traj.points.size() * (90 + (traj.has_cov ? 130 : 0) +
-                                                 (traj.has_vel ? 70 : 0)));
+  out.reserve(out.size() +
+              traj.points.size() * (90 + (traj.has_cov ? 130 : 0) + (traj.has_vel ? 70 : 0)));
   for (size_t k = 0; k < traj.points.size(); ++k) {
     const TrajectoryPoint& p = traj.points[k];
     CheckTimeForWriting("WriteTrajectoryCsv", path, k, p.t, k ? traj.points[k - 1].t : 0.0);

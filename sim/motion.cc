@@ -91,7 +91,7 @@ ManualMotion::ManualMotion(double duration_s, std::mt19937_64& rng) : duration_(
   // table in slow sweeps, with faster corrections on top.
   x_ = make({0.30, 0.15, 0.08}, {0.021, 0.047, 0.11}, 0.0);
   y_ = make({0.17, 0.09, 0.05}, {0.029, 0.061, 0.13}, 0.0);
-  yaw_ = make({1.0, 0.45, 0.15}, {0.018, 0.047, 0.10}, phase(rng));
+  yaw_ = make({0.5, 0.3, 0.12}, {0.03, 0.06, 0.13}, phase(rng));
 }
 
 MotionState ManualMotion::At(double t) const {

@@ -67,7 +67,7 @@ class SlideMotionPlan : public BodyMotion {
 // sinusoids of low, random frequencies and phases; a time warp w(t) with w'(0) = 0 starts the
 // motion from rest: q(t) = S(w(t)). Bounded by construction (|x| <= 0.53 m, |y| <= 0.31 m around
 // the origin: inside the 1.56 x 0.88 m camera view of phase 2), speeds up to ~0.14 m/s, yaw
-// rates up to ~25 deg/s.
+// rates up to ~20 deg/s, yaw within ~50 deg of its mean.
 class ManualMotion : public BodyMotion {
  public:
   ManualMotion(double duration_s, std::mt19937_64& rng);

@@ -29,25 +29,30 @@ struct Dropout {
 
 // Lost-count model (Drift::kLostCount). Every reading of sensor i loses a fraction f of the true
 // increment of each axis before it enters the sub-count accumulator (lost motion is lost):
-//   f_axis = min(f_max, f_mean * m_i(t) * u_axis)        (never negative: counts are never gained)
+//   f_axis = min(f_max, f_mean * m_i(t) * u_axis * (1 + a_axis sign(increment)))   (>= 0: counts
+//   are never gained)
 //   f_mean = base + per_speed * v_i + per_yaw_rate * |wz| + per_speed_yaw_rate * v_i * |wz|
 // v_i the sensor's speed over the table (m/s), wz the body yaw rate (rad/s); m_i(t) = exp(z_i),
 // z_i an Ornstein-Uhlenbeck process (a sensor's slowly changing susceptibility: surface, height,
-// LED); u_axis = (u_common + u_own)/2 with u ~ Gamma(2, 1/2) (mean 1), per reading. On top,
+// LED); u_axis = (u_common + u_own)/2 with u ~ Gamma(2, 1/2) (mean 1), per reading; a_axis a
+// fixed per-sensor per-axis direction asymmetry (the LED lights the surface from one side, so
+// features moving one way are tracked worse): it is what makes back-and-forth motion drift
+// instead of cancelling, so that yaw error grows with the yaw travelled. On top,
 // "bursts": a sensor enters a bad-tracking state with hazard burst_rate_per_m per metre it
 // travels (plus burst_rate_per_rad per radian of body rotation) and loses burst_loss of each
 // reading for an exponential time of mean burst_duration_s. The defaults are tuned so that dead
 // reckoning of a phase2 run drifts like the thesis reports (a few cm and 5-20 deg in 120 s,
 // sec. 5.5.3) and a phase1 slide step by a few mm (tab. 5.2).
 struct LostCountParams {
-  double base = 0.002;                 // loss fraction at rest (no effect: nothing to lose)
-  double per_speed = 0.15;             // per m/s of sensor speed
-  double per_yaw_rate = 0.05;          // per rad/s of body yaw rate
+  double base = 0.01;                  // loss fraction of any motion, however slow
+  double per_speed = 0.03;             // per m/s of sensor speed
+  double per_yaw_rate = 0.1;           // per rad/s of body yaw rate
   double per_speed_yaw_rate = 1.0;     // per (m/s * rad/s): combined roto-translation loses more
   double f_max = 0.9;                  // cap of one reading's loss fraction
   double susceptibility_sd = 0.5;      // sd of z_i (log of m_i)
   double susceptibility_tau_s = 20.0;  // correlation time of z_i
-  double burst_rate_per_m = 1.0;       // bursts per metre travelled by the sensor
+  double direction_asymmetry_sd = 0.4;  // sd of a_axis (clamped to [-0.9, 0.9])
+  double burst_rate_per_m = 0.5;       // bursts per metre travelled by the sensor
   double burst_rate_per_rad = 0.3;     // bursts per radian of body rotation
   double burst_loss = 0.5;             // loss fraction during a burst
   double burst_duration_s = 0.15;      // mean burst length

@@ -1,0 +1,67 @@
+// ofsfuse calibrate-camera --images DIR|LIST --board 9x6 --square 0.025 --out camera.yaml
+//                          [--fix-aspect-ratio] [--zero-tangent] [--fix-k3] [--corner-detector sb|classic]
+// Zhang calibration (frontend/camera_calibration.h); progress and skipped images on stderr.
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <string>
+
+#include <fmt/core.h>
+
+#include "apps/commands.h"
+#include "core/error.h"
+#include "frontend/camera_calibration.h"
+
+namespace ofsfuse {
+namespace {
+
+struct CalibrateArgs {
+  std::string images, board, out, detector = "sb";
+  double square_m = 0.0;
+  frontend::CalibrationOptions options;
+};
+
+void RunCalibrate(CalibrateArgs& args) {
+  args.options.board = frontend::ParseBoardSize(args.board);
+  args.options.square_m = args.square_m;
+  args.options.detector = frontend::ParseCornerDetector(args.detector);
+  const std::vector<std::string> images = frontend::ListCalibrationImages(args.images);
+  const frontend::CalibrationResult r = frontend::CalibrateCamera(images, args.options, &std::cerr);
+  frontend::WriteCameraYaml(args.out, r, args.options);
+  const cv::Matx33d& K = r.intrinsics.K;
+  std::fprintf(stderr, "%s\n",
+               fmt::format("calibrate-camera: {} of {} images used ({} skipped), RMS {:.4f} px, "
+                           "fx {:.3f} fy {:.3f} cx {:.3f} cy {:.3f}; wrote {}",
+                           r.used_images.size(), images.size(), r.skipped_images.size(), r.rms_px,
+                           K(0, 0), K(1, 1), K(0, 2), K(1, 2), args.out)
+                   .c_str());
+}
+
+void SetupCalibrate(CLI::App& app) {
+  auto args = std::make_shared<CalibrateArgs>();
+  CLI::App* cmd = app.add_subcommand(
+      "calibrate-camera",
+      "Zhang chessboard calibration (OpenCV), 5-parameter distortion, OpenCV FileStorage YAML out");
+  cmd->add_option("--images", args->images,
+                  "directory of images, OpenCV image list (.xml/.yaml) or text list (one per line)")
+      ->required();
+  cmd->add_option("--board", args->board, "inner corners per row x per column, e.g. 9x6")
+      ->required();
+  cmd->add_option("--square", args->square_m, "square edge, m")->required();
+  cmd->add_option("--out", args->out, "camera.yaml to write")->required();
+  cmd->add_flag("--fix-aspect-ratio", args->options.fix_aspect_ratio,
+                "CALIB_FIX_ASPECT_RATIO: fx = fy (square pixels)");
+  cmd->add_flag("--zero-tangent", args->options.zero_tangent,
+                "CALIB_ZERO_TANGENT_DIST: p1 = p2 = 0");
+  cmd->add_flag("--fix-k3", args->options.fix_k3, "CALIB_FIX_K3: k3 = 0");
+  cmd->add_option("--corner-detector", args->detector,
+                  "sb: findChessboardCornersSB (fallback classic); classic: findChessboardCorners "
+                  "+ cornerSubPix, as OpenCV's sample")
+      ->capture_default_str();
+  cmd->callback([args]() { RunCalibrate(*args); });
+}
+
+const bool registered = RegisterCommand(&SetupCalibrate);
+
+}  // namespace
+}  // namespace ofsfuse

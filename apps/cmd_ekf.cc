@@ -1,0 +1,154 @@
+// ofsfuse ekf --rig R --ofs O --camera C --out T [--tum F] [--bias-out B]
+//             [--bias-model none|additive|scale|additive+scale] [--rts] [tuning flags]
+// The EKF baseline with bias states and the camera as a measurement (baseline/ekf.h).
+#include <chrono>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <fmt/core.h>
+#include <nlohmann/json.hpp>
+
+#include "apps/commands.h"
+#include "baseline/ekf.h"
+#include "core/error.h"
+#include "io/files.h"
+
+namespace ofsfuse {
+namespace {
+
+struct EkfArgs {
+  std::string rig, ofs, camera, out, tum, bias_out;
+  std::string bias_model = "scale";
+  baseline::EkfOptions options;
+};
+
+nlohmann::json OptionsJson(const baseline::EkfOptions& o) {
+  return {{"bias_model", baseline::ToString(o.bias_model)},
+          {"twist_rate_sigma_xy", o.twist_rate_sigma_xy},
+          {"twist_rate_sigma_yaw", o.twist_rate_sigma_yaw},
+          {"initial_twist_sigma_xy", o.initial_twist_sigma_xy},
+          {"initial_twist_sigma_yaw", o.initial_twist_sigma_yaw},
+          {"bias_additive_sigma0", o.bias_additive_sigma0},
+          {"bias_additive_rw", o.bias_additive_rw},
+          {"bias_scale_sigma0", o.bias_scale_sigma0},
+          {"bias_scale_rw", o.bias_scale_rw},
+          {"pose_sigma_xy", o.pose_sigma_xy},
+          {"pose_sigma_yaw", o.pose_sigma_yaw},
+          {"count_sigma", o.count_sigma},
+          {"min_squal", o.min_squal},
+          {"drop_saturated", o.drop_saturated},
+          {"count_iterations", o.count_iterations},
+          {"gate_chi2", o.gate_chi2},
+          {"reinit_after_gated", o.reinit_after_gated},
+          {"rts", o.rts},
+          {"bias_output_dt", o.bias_output_dt}};
+}
+
+void RunEkfCommand(EkfArgs& args) {
+  const auto t_start = std::chrono::steady_clock::now();
+  args.options.bias_model = baseline::ParseEkfBiasModel(args.bias_model);
+  const Rig rig = io::ReadRigYaml(args.rig);
+  const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
+  const std::vector<CameraFix> fixes = io::ReadCameraCsv(args.camera);
+  const auto t_read = std::chrono::steady_clock::now();
+  const baseline::EkfResult result = baseline::RunEkf(rig, ofs, fixes, args.options);
+  const auto t_run = std::chrono::steady_clock::now();
+
+  const Trajectory& traj = result.best();
+  io::WriteTrajectoryCsv(args.out, traj);
+  if (!args.tum.empty()) io::WriteTum(args.tum, traj);
+  const std::vector<BiasSample>& bias =
+      args.options.rts ? result.bias_smoothed : result.bias_filtered;
+  if (!args.bias_out.empty()) io::WriteBiasCsv(args.bias_out, bias);
+
+  const baseline::EkfSummary& s = result.summary;
+  const double run_s = std::chrono::duration<double>(t_run - t_read).count();
+  const double total_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  const nlohmann::json config = {{"command", "ekf"},
+                                 {"estimator", args.options.rts ? "ekf+rts" : "ekf"},
+                                 {"rig", args.rig},
+                                 {"ofs", args.ofs},
+                                 {"camera", args.camera},
+                                 {"options", OptionsJson(args.options)}};
+  const nlohmann::json summary = {{"epochs_in", s.epochs_in},
+                                  {"epochs_out", s.epochs_out},
+                                  {"epochs_skipped_before_first_fix", s.epochs_skipped},
+                                  {"epochs_no_reading", s.epochs_no_reading},
+                                  {"readings_used", s.readings_used},
+                                  {"readings_dropped", s.readings_dropped},
+                                  {"fixes_in", s.fixes_in},
+                                  {"fixes_used", s.fixes_used},
+                                  {"fixes_gated", s.fixes_gated},
+                                  {"fixes_outside", s.fixes_outside},
+                                  {"reinitialisations", s.reinitialisations},
+                                  {"mean_fix_nis", s.mean_fix_nis},
+                                  {"t_first", traj.points.front().t},
+                                  {"t_last", traj.points.back().t},
+                                  {"filter_time_s", run_s},
+                                  {"total_time_s", total_s}};
+  io::WriteSidecarJson(args.out, config, summary);
+
+  fmt::print(stderr,
+             "ekf{}: {} epochs in, {} out ({} before the first fix skipped, {} without a "
+             "reading); fixes: {} in, {} used, {} gated, {} outside the log, {} "
+             "re-initialisations; mean fix NIS {:.2f}; filter {:.3f} s, total {:.3f} s\n",
+             args.options.rts ? "+rts" : "", s.epochs_in, s.epochs_out, s.epochs_skipped,
+             s.epochs_no_reading, s.fixes_in, s.fixes_used, s.fixes_gated, s.fixes_outside,
+             s.reinitialisations, s.mean_fix_nis, run_s, total_s);
+}
+
+void SetupEkf(CLI::App& app) {
+  auto args = std::make_shared<EkfArgs>();
+  baseline::EkfOptions& o = args->options;
+  CLI::App* cmd = app.add_subcommand(
+      "ekf", "EKF baseline: OFS counts with bias states, camera fixes as measurements, "
+             "optional RTS smoother");
+  cmd->add_option("--rig", args->rig, "rig.yaml")->required();
+  cmd->add_option("--ofs", args->ofs, "ofs.csv")->required();
+  cmd->add_option("--camera", args->camera, "camera.csv")->required();
+  cmd->add_option("--out", args->out, "output trajectory CSV (+ sidecar .json)")->required();
+  cmd->add_option("--tum", args->tum, "also write the TUM format here");
+  cmd->add_option("--bias-out", args->bias_out, "bias.csv of the bias states");
+  cmd->add_option("--bias-model", args->bias_model, "none | additive | scale | additive+scale")
+      ->capture_default_str();
+  cmd->add_flag("--rts", o.rts, "add the Rauch-Tung-Striebel backward pass (smoothed output)");
+  cmd->add_option("--gate-chi2", o.gate_chi2,
+                  "camera gate on the squared Mahalanobis innovation (<= 0: off)")
+      ->capture_default_str();
+  cmd->add_option("--reinit-after-gated", o.reinit_after_gated,
+                  "re-initialise after this many consecutive gated fixes (0: never)")
+      ->capture_default_str();
+  cmd->add_option("--count-sigma", o.count_sigma,
+                  "count noise per axis per reading, counts (<= 0: the rig's)")
+      ->capture_default_str();
+  cmd->add_option("--min-squal", o.min_squal, "drop readings with squal below this")
+      ->capture_default_str();
+  cmd->add_flag("--drop-saturated", o.drop_saturated,
+                "drop readings at -128 or +127 (one register read per row)");
+  cmd->add_option("--twist-rate-sigma-xy", o.twist_rate_sigma_xy,
+                  "random walk of (vx, vy), m/s^2/sqrt(Hz)")
+      ->capture_default_str();
+  cmd->add_option("--twist-rate-sigma-yaw", o.twist_rate_sigma_yaw,
+                  "random walk of wz, rad/s^2/sqrt(Hz)")
+      ->capture_default_str();
+  cmd->add_option("--bias-additive-sigma0", o.bias_additive_sigma0,
+                  "initial sd of the additive bias, counts/s")
+      ->capture_default_str();
+  cmd->add_option("--bias-additive-rw", o.bias_additive_rw,
+                  "random walk of the additive bias, counts/s/sqrt(s)")
+      ->capture_default_str();
+  cmd->add_option("--bias-scale-sigma0", o.bias_scale_sigma0, "initial sd of the scale error")
+      ->capture_default_str();
+  cmd->add_option("--bias-scale-rw", o.bias_scale_rw, "random walk of the scale error, 1/sqrt(s)")
+      ->capture_default_str();
+  cmd->add_option("--bias-output-dt", o.bias_output_dt, "spacing of the bias.csv rows, s")
+      ->capture_default_str();
+  cmd->callback([args]() { RunEkfCommand(*args); });
+}
+
+const bool registered = RegisterCommand(&SetupEkf);
+
+}  // namespace
+}  // namespace ofsfuse

@@ -1,0 +1,98 @@
+// ofsfuse kf --rig R --ofs O --camera C --out T [--tum F] [--integration incremental|cumulative]
+// The seed thesis' KF + bias reset baseline (baseline/thesis_kf.h).
+#include <algorithm>
+#include <cmath>
+#include <memory>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "apps/commands.h"
+#include "baseline/thesis_kf.h"
+#include "core/error.h"
+#include "io/files.h"
+
+namespace ofsfuse {
+namespace {
+
+struct KfArgs {
+  std::string rig, ofs, camera, out, tum;
+  std::string integration = "incremental";
+  baseline::ThesisKfTuning tuning;
+};
+
+nlohmann::json TuningJson(const baseline::ThesisKfTuning& t) {
+  return {{"q_pos_m2_per_s3", t.q_pos_m2_per_s3},
+          {"q_yaw_rad2_per_s3", t.q_yaw_rad2_per_s3},
+          {"r_scale", t.r_scale},
+          {"r_floor_xy_m", t.r_floor_xy_m},
+          {"r_floor_yaw_rad", t.r_floor_yaw_rad},
+          {"init_vel_sigma_mps", t.init_vel_sigma_mps},
+          {"init_yaw_rate_sigma_radps", t.init_yaw_rate_sigma_radps}};
+}
+
+void RunKf(const KfArgs& args) {
+  baseline::ThesisKfOptions options;
+  options.tuning = args.tuning;
+  options.integration = baseline::ParseOfsIntegration(args.integration);
+  const Rig rig = io::ReadRigYaml(args.rig);
+  const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
+  const std::vector<CameraFix> fixes = io::ReadCameraCsv(args.camera);
+  const baseline::ThesisKfResult result = baseline::RunThesisKfDetailed(rig, ofs, fixes, options);
+  io::WriteTrajectoryCsv(args.out, result.trajectory);
+  if (!args.tum.empty()) io::WriteTum(args.tum, result.trajectory);
+
+  double max_bias_xy = 0.0, max_bias_yaw = 0.0;
+  for (const baseline::BiasReset& r : result.resets) {
+    max_bias_xy = std::max(max_bias_xy, r.bias.head<2>().norm());
+    max_bias_yaw = std::max(max_bias_yaw, std::abs(r.bias.z()));
+  }
+  const nlohmann::json config = {{"command", "kf"},
+                                 {"estimator", "thesis_kf"},
+                                 {"rig", args.rig},
+                                 {"ofs", args.ofs},
+                                 {"camera", args.camera},
+                                 {"integration", baseline::ToString(options.integration)},
+                                 {"tuning", TuningJson(options.tuning)}};
+  const nlohmann::json summary = {
+      {"epochs_out", result.trajectory.points.size()},
+      {"epochs_in", ofs.epochs.size()},
+      {"fixes", fixes.size()},
+      {"resets", result.resets.size()},
+      {"fixes_ignored", result.fixes_ignored},
+      {"t_first", result.trajectory.points.front().t},
+      {"max_reset_bias_xy_m", max_bias_xy},
+      {"max_reset_bias_yaw_rad", max_bias_yaw}};
+  io::WriteSidecarJson(args.out, config, summary);
+}
+
+void SetupKf(CLI::App& app) {
+  auto args = std::make_shared<KfArgs>();
+  CLI::App* cmd = app.add_subcommand(
+      "kf", "Thesis baseline: OFS poses + constant-velocity KF + bias reset at each camera fix");
+  cmd->add_option("--rig", args->rig, "rig.yaml")->required();
+  cmd->add_option("--ofs", args->ofs, "ofs.csv")->required();
+  cmd->add_option("--camera", args->camera, "camera.csv")->required();
+  cmd->add_option("--out", args->out, "output trajectory CSV (+ sidecar .json)")->required();
+  cmd->add_option("--tum", args->tum, "also write the TUM format here");
+  cmd->add_option("--integration", args->integration,
+                  "OFS pose integration: incremental (p += R(yaw) rho) or cumulative (literal "
+                  "eq. 5.16)")
+      ->check(CLI::IsMember({"incremental", "cumulative"}))
+      ->capture_default_str();
+  cmd->add_option("--q-pos", args->tuning.q_pos_m2_per_s3,
+                  "position white-acceleration spectral density, m^2/s^3")
+      ->capture_default_str();
+  cmd->add_option("--q-yaw", args->tuning.q_yaw_rad2_per_s3,
+                  "yaw white-acceleration spectral density, rad^2/s^3")
+      ->capture_default_str();
+  cmd->add_option("--r-scale", args->tuning.r_scale,
+                  "multiplier on the rig-derived OFS pose measurement sigma")
+      ->capture_default_str();
+  cmd->callback([args]() { RunKf(*args); });
+}
+
+const bool registered = RegisterCommand(&SetupKf);
+
+}  // namespace
+}  // namespace ofsfuse

@@ -1,0 +1,166 @@
+// ofsfuse simulate --scenario phase1|phase2 --seed N --out DIR [--duration S] [--ofs-rate HZ]
+//                  [--camera-rate HZ] [--drift lostcount|additive|scale|none]
+//                  [--camera-outliers FRACTION] [--dropout SENSOR:T0:T1 ...] [--left-handed I]
+// Writes DIR/rig.yaml, ofs.csv, camera.csv, truth.csv (+ truth.csv.json with the configuration
+// and summary) and, for phase1, motions.csv (the slide steps, as calibrate-ofs reads them).
+#include <charconv>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <system_error>
+#include <vector>
+
+#include <fmt/core.h>
+#include <nlohmann/json.hpp>
+
+#include "apps/commands.h"
+#include "core/error.h"
+#include "io/files.h"
+#include "sim/simulator.h"
+
+namespace ofsfuse {
+namespace {
+
+struct SimulateArgs {
+  std::string scenario, drift = "lostcount", out;
+  std::uint64_t seed = 1;
+  double duration = 0.0, ofs_rate = 0.0, camera_rate = 0.0, outliers = 0.0;
+  std::vector<std::string> dropouts;
+  int left_handed = -1;
+};
+
+double ParseNumber(const std::string& field, const std::string& whole) {
+  double v = 0.0;
+  const char* end = field.data() + field.size();
+  auto [ptr, ec] = std::from_chars(field.data(), end, v);
+  if (ec != std::errc() || ptr != end || !std::isfinite(v)) {
+    throw InputError(fmt::format("--dropout '{}': '{}' is not a number", whole, field));
+  }
+  return v;
+}
+
+// SENSOR:T0:T1
+sim::Dropout ParseDropout(const std::string& s) {
+  std::vector<std::string> parts;
+  std::size_t start = 0;
+  for (std::size_t i = 0; i <= s.size(); ++i) {
+    if (i == s.size() || s[i] == ':') {
+      parts.push_back(s.substr(start, i - start));
+      start = i + 1;
+    }
+  }
+  if (parts.size() != 3) {
+    throw InputError(fmt::format("--dropout '{}': expected SENSOR:T0:T1", s));
+  }
+  const double sensor = ParseNumber(parts[0], s);
+  if (sensor != std::floor(sensor) || sensor < 0) {
+    throw InputError(fmt::format("--dropout '{}': sensor must be a non-negative integer", s));
+  }
+  sim::Dropout d;
+  d.sensor = static_cast<int>(sensor);
+  d.t_start = ParseNumber(parts[1], s);
+  d.t_end = ParseNumber(parts[2], s);
+  return d;
+}
+
+std::string MotionsCsv(const std::vector<sim::SlideMotion>& motions) {
+  std::string text = "t_start,t_end,dx,dy,dyaw\n";
+  for (const sim::SlideMotion& m : motions) {
+    text += fmt::format("{:.9g},{:.9g},{:.12g},{:.12g},{:.12g}\n", m.t_start, m.t_end,
+                        m.delta.x(), m.delta.y(), m.delta.yaw());
+  }
+  return text;
+}
+
+void RunSimulate(const SimulateArgs& args) {
+  sim::SimConfig config;
+  config.scenario = sim::ParseScenario(args.scenario);
+  config.drift = sim::ParseDrift(args.drift);
+  config.seed = args.seed;
+  config.duration_s = args.duration;
+  config.ofs_rate_hz = args.ofs_rate;
+  config.camera_rate_hz = args.camera_rate;
+  config.camera_outlier_fraction = args.outliers;
+  config.left_handed_sensor = args.left_handed;
+  for (const std::string& d : args.dropouts) config.dropouts.push_back(ParseDropout(d));
+
+  const sim::SimRun run = sim::Simulate(config);
+  const SE2d T0 = run.truth.points.front().T_GB;
+  const Trajectory dr = sim::DeadReckon(run.rig, run.ofs, T0);
+  const double t_end = run.truth.points.back().t;
+  const sim::PoseError drift = sim::ErrorAt(run.truth, dr, t_end);
+  int n_outliers = 0;
+  for (bool o : run.camera_outlier) n_outliers += o ? 1 : 0;
+
+  std::error_code ec;
+  std::filesystem::create_directories(args.out, ec);
+  if (ec) throw std::runtime_error(fmt::format("{}: cannot create: {}", args.out, ec.message()));
+  const std::filesystem::path dir(args.out);
+  io::WriteRigYaml((dir / "rig.yaml").string(), run.rig);
+  io::WriteOfsCsv((dir / "ofs.csv").string(), run.ofs);
+  io::WriteCameraCsv((dir / "camera.csv").string(), run.camera);
+  const std::string truth_path = (dir / "truth.csv").string();
+  io::WriteTrajectoryCsv(truth_path, run.truth);
+  if (!run.motions.empty()) {
+    io::WriteFileAtomic((dir / "motions.csv").string(), MotionsCsv(run.motions));
+  }
+
+  nlohmann::json dropouts = nlohmann::json::array();
+  for (const sim::Dropout& d : config.dropouts) {
+    dropouts.push_back({{"sensor", d.sensor}, {"t_start", d.t_start}, {"t_end", d.t_end}});
+  }
+  std::vector<int> outlier_indices;
+  for (std::size_t j = 0; j < run.camera_outlier.size(); ++j) {
+    if (run.camera_outlier[j]) outlier_indices.push_back(static_cast<int>(j));
+  }
+  const nlohmann::json cfg = {{"command", "simulate"},
+                              {"scenario", args.scenario},
+                              {"seed", args.seed},
+                              {"duration_s", args.duration},
+                              {"ofs_rate_hz", args.ofs_rate},
+                              {"camera_rate_hz", args.camera_rate},
+                              {"drift", args.drift},
+                              {"camera_outlier_fraction", args.outliers},
+                              {"dropouts", dropouts},
+                              {"left_handed_sensor", args.left_handed}};
+  const nlohmann::json summary = {{"epochs", run.ofs.epochs.size()},
+                                  {"fixes", run.camera.size()},
+                                  {"outlier_fix_indices", outlier_indices},
+                                  {"duration_s", t_end},
+                                  {"dead_reckoning_error_end_m", drift.position_m},
+                                  {"dead_reckoning_error_end_yaw_rad", drift.yaw_rad}};
+  io::WriteSidecarJson(truth_path, cfg, summary);
+
+  std::fprintf(stderr,
+               "simulate %s seed %llu: %zu epochs over %.1f s, %zu fixes (%d outliers), "
+               "dead-reckoning drift at the end %.1f mm / %.2f deg\n",
+               args.scenario.c_str(), static_cast<unsigned long long>(args.seed),
+               run.ofs.epochs.size(), t_end, run.camera.size(), n_outliers,
+               drift.position_m * 1e3, drift.yaw_rad * 180.0 / kPi);
+}
+
+void SetupSimulate(CLI::App& app) {
+  auto args = std::make_shared<SimulateArgs>();
+  CLI::App* cmd = app.add_subcommand("simulate", "Simulate a testbed run (sim/simulator.h)");
+  cmd->add_option("--scenario", args->scenario, "phase1 (slide tests) | phase2 (air bearing)")
+      ->required();
+  cmd->add_option("--seed", args->seed, "random seed (deterministic output)");
+  cmd->add_option("--out", args->out, "output folder (created if missing)")->required();
+  cmd->add_option("--duration", args->duration,
+                  "s; phase2 default 120; phase1 runs its steps (a smaller value truncates)");
+  cmd->add_option("--ofs-rate", args->ofs_rate, "Hz; default phase1 10, phase2 100");
+  cmd->add_option("--camera-rate", args->camera_rate,
+                  "Hz; default phase2 0.2, phase1 a fix at the start and after each step");
+  cmd->add_option("--drift", args->drift, "lostcount (default) | additive | scale | none");
+  cmd->add_option("--camera-outliers", args->outliers, "fraction of fixes that are outliers");
+  cmd->add_option("--dropout", args->dropouts, "SENSOR:T0:T1, readings in [T0, T1) empty");
+  cmd->add_option("--left-handed", args->left_handed, "index of a sensor with mirrored y axis");
+  cmd->callback([args]() { RunSimulate(*args); });
+}
+
+const bool registered = RegisterCommand(&SetupSimulate);
+
+}  // namespace
+}  // namespace ofsfuse

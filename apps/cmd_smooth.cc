@@ -1,0 +1,186 @@
+// ofsfuse smooth --rig R --ofs O --camera C --out T [--bias-out B] [--tum F] [--config Y]
+//                [--bias-model M] [--loss L] [--covariance] [--initial-pose x,y,yaw]
+// The Ceres batch smoother (graph/batch_smoother.h). Flags override --config (smoother.yaml).
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <stdexcept>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "apps/commands.h"
+#include "core/error.h"
+#include "graph/batch_smoother.h"
+#include "graph/smoother_config.h"
+#include "io/files.h"
+
+namespace ofsfuse {
+namespace {
+
+struct SmoothArgs {
+  std::string rig, ofs, camera, out, bias_out, tum, config;
+  std::string bias_model, loss, initial_pose;
+  bool covariance = false;
+  bool quiet = false;
+};
+
+nlohmann::json OptionsJson(const graph::BatchSmootherOptions& o) {
+  nlohmann::json j = {
+      {"bias_model", factors::ToString(o.bias_model)},
+      {"bias_dt_s", o.bias_dt_s},
+      {"bias_rw_sigma_additive", o.bias_rw_sigma_additive},
+      {"bias_rw_sigma_scale", o.bias_rw_sigma_scale},
+      {"bias_prior_sigma_additive", o.bias_prior_sigma_additive},
+      {"bias_prior_sigma_scale", o.bias_prior_sigma_scale},
+      {"count_sigma", o.count_sigma},
+      {"squal_min", o.squal_min},
+      {"squal_action", graph::ToString(o.squal_action)},
+      {"squal_sigma_factor", o.squal_sigma_factor},
+      {"drop_saturated", o.drop_saturated},
+      {"ofs_loss", graph::ToString(o.ofs_loss)},
+      {"ofs_loss_scale", o.ofs_loss_scale},
+      {"camera_loss", graph::ToString(o.camera_loss)},
+      {"camera_loss_scale", o.camera_loss_scale},
+      {"motion_sigma_xy", o.motion_sigma_xy},
+      {"motion_sigma_yaw", o.motion_sigma_yaw},
+      {"prior_sigma_xy", o.prior_sigma_xy},
+      {"prior_sigma_yaw", o.prior_sigma_yaw},
+      {"initial_pose_sigma_xy", o.initial_pose_sigma_xy},
+      {"initial_pose_sigma_yaw", o.initial_pose_sigma_yaw},
+      {"max_iterations", o.max_iterations},
+      {"function_tolerance", o.function_tolerance},
+      {"num_threads", o.num_threads},
+      {"covariance", o.covariance}};
+  if (o.initial_pose_GB) {
+    j["initial_pose"] = {(*o.initial_pose_GB)(0), (*o.initial_pose_GB)(1),
+                         (*o.initial_pose_GB)(2)};
+  }
+  return j;
+}
+
+nlohmann::json SummaryJson(const graph::BatchSmootherResult& r) {
+  nlohmann::json factors = nlohmann::json::array();
+  for (const graph::FactorStats& f : r.factors) {
+    factors.push_back({{"type", f.type},
+                       {"count", f.count},
+                       {"dof", f.dof},
+                       {"chi2", f.chi2},
+                       {"chi2_per_dof", f.chi2_per_dof},
+                       {"outliers", f.outliers}});
+  }
+  return {{"epochs", r.epochs},
+          {"readings_used", r.readings_used},
+          {"readings_empty", r.readings_empty},
+          {"readings_low_squal", r.readings_squal},
+          {"readings_saturated", r.readings_saturated},
+          {"fixes_used", r.fixes_used},
+          {"fixes_rejected", r.fixes_rejected},
+          {"camera_outliers", r.camera_outliers},
+          {"ofs_outliers", r.ofs_outliers},
+          {"factors", factors},
+          {"iterations", r.solver.iterations},
+          {"solve_time_s", r.solver.solve_time_s},
+          {"covariance_time_s", r.solver.covariance_time_s},
+          {"covariance", r.covariance_ok},
+          {"initial_cost", r.solver.initial_cost},
+          {"final_cost", r.solver.final_cost},
+          {"termination", r.solver.termination},
+          {"t_first", r.trajectory.points.empty() ? 0.0 : r.trajectory.points.front().t},
+          {"t_last", r.trajectory.points.empty() ? 0.0 : r.trajectory.points.back().t}};
+}
+
+Eigen::Vector3d ParseInitialPose(const std::string& s) {
+  Eigen::Vector3d p;
+  size_t pos = 0;
+  for (int i = 0; i < 3; ++i) {
+    const size_t comma = s.find(',', pos);
+    if ((i < 2) != (comma != std::string::npos)) {
+      throw InputError("--initial-pose: expected x,y,yaw (three numbers), got '" + s + "'");
+    }
+    const std::string field = s.substr(pos, i < 2 ? comma - pos : std::string::npos);
+    try {
+      size_t used = 0;
+      p(i) = std::stod(field, &used);
+      if (used != field.size() || !std::isfinite(p(i))) throw std::invalid_argument(field);
+    } catch (const std::exception&) {
+      throw InputError("--initial-pose: field " + std::to_string(i + 1) + " '" + field +
+                       "' is not a finite number");
+    }
+    pos = comma + 1;
+  }
+  return p;
+}
+
+void RunSmooth(const SmoothArgs& args) {
+  graph::BatchSmootherOptions options;
+  nlohmann::json config_source = nullptr;
+  if (!args.config.empty()) {
+    graph::ApplySmootherYaml(io::ReadFile(args.config), args.config, &options);
+    config_source = args.config;
+  }
+  if (!args.bias_model.empty()) options.bias_model = factors::ParseBiasModel(args.bias_model);
+  if (!args.loss.empty()) options.ofs_loss = options.camera_loss = graph::ParseLossType(args.loss);
+  if (args.covariance) options.covariance = true;
+  if (!args.initial_pose.empty()) options.initial_pose_GB = ParseInitialPose(args.initial_pose);
+  if (!args.quiet) options.progress = &std::cerr;
+  const graph::BatchSmoother smoother(options);  // validates the options before any I/O
+
+  // Read everything before writing anything.
+  const Rig rig = io::ReadRigYaml(args.rig);
+  const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
+  const std::vector<CameraFix> fixes = io::ReadCameraCsv(args.camera);
+
+  const graph::BatchSmootherResult result = smoother.Solve(rig, ofs, fixes);
+  for (const std::string& w : result.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
+  if (!result.solver.usable) {
+    throw std::runtime_error("smoother: Ceres returned no usable solution: " +
+                             result.solver.termination);
+  }
+
+  io::WriteTrajectoryCsv(args.out, result.trajectory);
+  if (!args.tum.empty()) io::WriteTum(args.tum, result.trajectory);
+  if (!args.bias_out.empty()) io::WriteBiasCsv(args.bias_out, result.bias);
+  nlohmann::json options_json = OptionsJson(options);
+  const nlohmann::json config = {{"command", "smooth"},
+                                 {"estimator", "batch_smoother"},
+                                 {"rig", args.rig},
+                                 {"ofs", args.ofs},
+                                 {"camera", args.camera},
+                                 {"config_file", config_source},
+                                 {"options", options_json}};
+  const nlohmann::json summary = SummaryJson(result);
+  io::WriteSidecarJson(args.out, config, summary);
+  if (!args.bias_out.empty()) io::WriteSidecarJson(args.bias_out, config, summary);
+  std::fputs(graph::FormatSummary(result).c_str(), stderr);
+}
+
+void SetupSmooth(CLI::App& app) {
+  auto args = std::make_shared<SmoothArgs>();
+  CLI::App* cmd = app.add_subcommand(
+      "smooth", "Batch smoother: OFS count factors + camera fixes in one Ceres solve");
+  cmd->add_option("--rig", args->rig, "rig.yaml")->required();
+  cmd->add_option("--ofs", args->ofs, "ofs.csv")->required();
+  cmd->add_option("--camera", args->camera, "camera.csv")->required();
+  cmd->add_option("--out", args->out, "output trajectory CSV (+ sidecar .json)")->required();
+  cmd->add_option("--bias-out", args->bias_out, "write the bias nodes here (bias.csv)");
+  cmd->add_option("--tum", args->tum, "also write the trajectory in TUM format here");
+  cmd->add_option("--config", args->config,
+                  "smoother.yaml: BatchSmootherOptions field names as keys (flags override)");
+  cmd->add_option("--bias-model", args->bias_model, "OFS bias model (default scale)")
+      ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale"}));
+  cmd->add_option("--loss", args->loss, "robust loss of camera and OFS factors (default huber)")
+      ->check(CLI::IsMember({"huber", "cauchy", "none"}));
+  cmd->add_flag("--covariance", args->covariance,
+                "marginal pose covariance (and bias sd) in the outputs");
+  cmd->add_option("--initial-pose", args->initial_pose,
+                  "x,y,yaw (m, m, rad) of the first epoch, for a run whose first fix is late");
+  cmd->add_flag("--quiet", args->quiet, "no per-iteration progress on stderr");
+  cmd->callback([args]() { RunSmooth(*args); });
+}
+
+const bool registered = RegisterCommand(&SetupSmooth);
+
+}  // namespace
+}  // namespace ofsfuse

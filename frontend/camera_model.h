@@ -1,0 +1,30 @@
+// Camera intrinsics (DESIGN.md "Camera model"): pinhole + OpenCV distortion, stored in OpenCV
+// FileStorage YAML (camera_matrix, distortion_coefficients, image_width, image_height) so that
+// OpenCV's own tools read and write the same file.
+#pragma once
+
+#include <string>
+
+#include <opencv2/core.hpp>
+
+namespace ofsfuse::frontend {
+
+struct CameraIntrinsics {
+  cv::Matx33d K = cv::Matx33d::eye();  // [fx 0 cx; 0 fy cy; 0 0 1], pixels
+  // OpenCV order (k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tx, ty]]]]); 1xN CV_64F, N in
+  // {4, 5, 8, 12, 14}. calibrate-camera writes N = 5.
+  cv::Mat dist = cv::Mat::zeros(1, 5, CV_64F);
+  int width = 0, height = 0;  // pixels
+};
+
+// Reads camera.yaml (or any OpenCV FileStorage file with these four keys; .xml and .json as
+// OpenCV reads them). Throws InputError("PATH[:LINE]: ...") for a file that does not parse, a
+// missing key, a camera matrix that is not 3x3 with fx, fy > 0 and last row (0 0 1), a distortion
+// vector of another length, non-finite values or a non-positive image size. FileStorage keeps no
+// line numbers: LINE is that of the key's first occurrence in the text when it can be found.
+CameraIntrinsics ReadCameraYaml(const std::string& path);
+// Parses the text of such a file; name is used in messages. YAML text must start with
+// "%YAML:1.0" or "%YAML 1.0" as OpenCV writes it (a missing header is accepted too).
+CameraIntrinsics ParseCameraYaml(const std::string& text, const std::string& name);
+
+}  // namespace ofsfuse::frontend

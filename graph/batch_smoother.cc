@@ -1,0 +1,606 @@
+#include "graph/batch_smoother.h"
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <memory>
+#include <sstream>
+#include <stdexcept>
+
+#include <ceres/ceres.h>
+#include <Eigen/Dense>
+
+#include "core/error.h"
+#include "factors/bias_prior_factor.h"
+#include "factors/bias_random_walk_factor.h"
+#include "factors/camera_pose_factor.h"
+#include "factors/interpolated_camera_pose_factor.h"
+#include "factors/motion_smoothness_factor.h"
+#include "factors/ofs_count_factor.h"
+#include "factors/pose_prior_factor.h"
+#include "factors/se2_manifold.h"
+#include "factors/sqrt_information.h"
+
+namespace ofsfuse::graph {
+
+using factors::BiasModel;
+
+LossType ParseLossType(const std::string& s) {
+  if (s == "none") return LossType::kNone;
+  if (s == "huber") return LossType::kHuber;
+  if (s == "cauchy") return LossType::kCauchy;
+  throw InputError("unknown loss '" + s + "' (expected huber|cauchy|none)");
+}
+
+std::string ToString(LossType t) {
+  switch (t) {
+    case LossType::kNone: return "none";
+    case LossType::kHuber: return "huber";
+    case LossType::kCauchy: return "cauchy";
+  }
+  return "none";
+}
+
+SqualAction ParseSqualAction(const std::string& s) {
+  if (s == "drop") return SqualAction::kDrop;
+  if (s == "downweight") return SqualAction::kDownweight;
+  throw InputError("unknown squal action '" + s + "' (expected drop|downweight)");
+}
+
+std::string ToString(SqualAction a) { return a == SqualAction::kDrop ? "drop" : "downweight"; }
+
+namespace {
+
+// Huber/Cauchy act on s = |r|^2 with the knee at s = scale^2 (Ceres' parameter is scale).
+std::unique_ptr<ceres::LossFunction> MakeLoss(LossType type, double scale) {
+  switch (type) {
+    case LossType::kNone: return nullptr;
+    case LossType::kHuber: return std::make_unique<ceres::HuberLoss>(scale);
+    case LossType::kCauchy: return std::make_unique<ceres::CauchyLoss>(scale);
+  }
+  return nullptr;
+}
+
+void CheckPositive(double v, const char* name) {
+  if (!(v > 0.0) || !std::isfinite(v)) {
+    throw InputError(std::string("smoother option ") + name + " must be positive, got " +
+                     std::to_string(v));
+  }
+}
+
+void ValidateOptions(const BatchSmootherOptions& o) {
+  CheckPositive(o.bias_rw_sigma_additive, "bias_rw_sigma_additive");
+  CheckPositive(o.bias_rw_sigma_scale, "bias_rw_sigma_scale");
+  CheckPositive(o.bias_prior_sigma_additive, "bias_prior_sigma_additive");
+  CheckPositive(o.bias_prior_sigma_scale, "bias_prior_sigma_scale");
+  CheckPositive(o.squal_sigma_factor, "squal_sigma_factor");
+  CheckPositive(o.ofs_loss_scale, "ofs_loss_scale");
+  CheckPositive(o.camera_loss_scale, "camera_loss_scale");
+  CheckPositive(o.prior_sigma_xy, "prior_sigma_xy");
+  CheckPositive(o.prior_sigma_yaw, "prior_sigma_yaw");
+  CheckPositive(o.initial_pose_sigma_xy, "initial_pose_sigma_xy");
+  CheckPositive(o.initial_pose_sigma_yaw, "initial_pose_sigma_yaw");
+  if (o.max_iterations < 0) throw InputError("smoother option max_iterations must be >= 0");
+  if (o.num_threads < 1) throw InputError("smoother option num_threads must be >= 1");
+  if ((o.motion_sigma_xy > 0.0) != (o.motion_sigma_yaw > 0.0)) {
+    throw InputError("smoother options motion_sigma_xy and motion_sigma_yaw: both > 0 or both <= 0");
+  }
+}
+
+void ValidateInputs(const Rig& rig, const OfsLog& log) {
+  if (rig.sensors.empty()) throw InputError("rig has no sensors");
+  if (log.epochs.empty()) throw InputError("OFS log has no epochs");
+  const size_t n = rig.sensors.size();
+  for (size_t k = 0; k < log.epochs.size(); ++k) {
+    if (log.epochs[k].readings.size() != n) {
+      throw InputError("OFS epoch " + std::to_string(k) + " has " +
+                       std::to_string(log.epochs[k].readings.size()) + " sensors, the rig " +
+                       std::to_string(n));
+    }
+    if (k > 0 && !(log.epochs[k].t > log.epochs[k - 1].t)) {
+      throw InputError("OFS epoch " + std::to_string(k) + ": t not strictly increasing");
+    }
+  }
+}
+
+Eigen::Matrix3d FixCovariance(const Rig& rig, const CameraFix& f) {
+  if (f.has_cov) return f.cov;
+  return Eigen::Vector3d(rig.camera_sigma_x * rig.camera_sigma_x,
+                         rig.camera_sigma_y * rig.camera_sigma_y,
+                         rig.camera_sigma_yaw * rig.camera_sigma_yaw)
+      .asDiagonal();
+}
+
+// Index of the epoch interval [t_k, t_k+1] containing t (t_first <= t <= t_last).
+int IntervalIndex(const std::vector<double>& t, double tc) {
+  const auto it = std::upper_bound(t.begin(), t.end(), tc);
+  int k = static_cast<int>(it - t.begin()) - 1;
+  return std::clamp(k, 0, static_cast<int>(t.size()) - 2);
+}
+
+// Snap tolerance: a fix this close to an epoch is on it (clock resolution of the logs).
+constexpr double kSnapTolS = 1e-9;
+
+class ProgressCallback final : public ceres::IterationCallback {
+ public:
+  explicit ProgressCallback(std::ostream* os) : os_(os) {}
+  ceres::CallbackReturnType operator()(const ceres::IterationSummary& s) override {
+    (*os_) << "smooth: iter " << s.iteration << " cost " << s.cost << " |step| " << s.step_norm
+           << " " << (s.step_is_successful ? "ok" : "rejected") << "\n";
+    os_->flush();
+    return ceres::SOLVER_CONTINUE;
+  }
+
+ private:
+  std::ostream* os_;
+};
+
+struct TypeBlocks {
+  std::string type;
+  int dof = 0;
+  double outlier_scale = -1.0;  // |r| above this is an outlier; < 0: never
+  std::vector<ceres::ResidualBlockId> ids;
+};
+
+}  // namespace
+
+std::vector<SE2d> DeadReckoningGuess(const Rig& rig, const OfsLog& log,
+                                     const std::vector<CameraFix>& fixes,
+                                     const std::optional<Eigen::Vector3d>& initial_pose_GB) {
+  const int n_epochs = static_cast<int>(log.epochs.size());
+  const int n_sensors = static_cast<int>(rig.sensors.size());
+  std::vector<SE2d> dr(n_epochs);
+  if (n_epochs == 0) return dr;
+  const Eigen::MatrixXd A = ThesisA(rig);
+  std::map<unsigned long long, Eigen::MatrixXd> pinv_by_mask;
+  Eigen::Vector3d vel = Eigen::Vector3d::Zero();
+  for (int k = 1; k < n_epochs; ++k) {
+    const OfsEpoch& e = log.epochs[k];
+    const double dt = e.t - log.epochs[k - 1].t;
+    unsigned long long mask = 0;
+    int n_valid = 0;
+    for (int i = 0; i < n_sensors; ++i) {
+      if (e.readings[i].valid) {
+        mask |= 1ull << i;
+        ++n_valid;
+      }
+    }
+    Eigen::Vector3d xi = vel * dt;
+    if (n_valid >= 2) {
+      auto it = pinv_by_mask.find(mask);
+      if (it == pinv_by_mask.end()) {
+        Eigen::MatrixXd A_v(2 * n_valid, 3);
+        for (int i = 0, r = 0; i < n_sensors; ++i) {
+          if (mask & (1ull << i)) A_v.middleRows<2>(2 * r++) = A.middleRows<2>(2 * i);
+        }
+        it = pinv_by_mask.emplace(mask, A_v.completeOrthogonalDecomposition().pseudoInverse())
+                 .first;
+      }
+      Eigen::VectorXd z(2 * n_valid);
+      for (int i = 0, r = 0; i < n_sensors; ++i) {
+        if (mask & (1ull << i)) z.segment<2>(2 * r++) << e.readings[i].dx, e.readings[i].dy;
+      }
+      xi = it->second * z;
+      vel = xi / dt;
+    }
+    dr[k] = dr[k - 1] * SE2d::Exp(xi);
+  }
+
+  // Anchors: (time, pose). The dead-reckoned pose at an anchor time is interpolated along the
+  // constant twist of its interval.
+  std::vector<std::pair<double, SE2d>> anchors;
+  const double t0 = log.epochs.front().t, t1 = log.epochs.back().t;
+  if (initial_pose_GB) {
+    anchors.emplace_back(t0, SE2d((*initial_pose_GB)(0), (*initial_pose_GB)(1),
+                                  (*initial_pose_GB)(2)));
+  }
+  for (const CameraFix& f : fixes) {
+    if (f.t >= t0 && f.t <= t1) anchors.emplace_back(f.t, f.T_GB);
+  }
+  std::stable_sort(anchors.begin(), anchors.end(),
+                   [](const auto& a, const auto& b) { return a.first < b.first; });
+  if (anchors.empty()) return dr;
+
+  std::vector<double> t(n_epochs);
+  for (int k = 0; k < n_epochs; ++k) t[k] = log.epochs[k].t;
+  // Global corrections C_a with C_a * T_dr(t_a) = T_anchor.
+  std::vector<SE2d> corr;
+  corr.reserve(anchors.size());
+  for (const auto& [ta, T_a] : anchors) {
+    SE2d T_dr_a = dr[0];
+    if (n_epochs > 1) {
+      const int k = IntervalIndex(t, ta);
+      const double s = (ta - t[k]) / (t[k + 1] - t[k]);
+      T_dr_a = Interpolate(dr[k], dr[k + 1], s);
+    }
+    corr.push_back(T_a * T_dr_a.Inverse());
+  }
+  std::vector<SE2d> out(n_epochs);
+  size_t a = 0;
+  for (int k = 0; k < n_epochs; ++k) {
+    while (a + 1 < anchors.size() && anchors[a + 1].first <= t[k]) ++a;
+    SE2d C = corr[a];
+    if (t[k] > anchors[a].first && a + 1 < anchors.size()) {
+      const double alpha = (t[k] - anchors[a].first) / (anchors[a + 1].first - anchors[a].first);
+      C = Interpolate(corr[a], corr[a + 1], alpha);
+    }
+    out[k] = C * dr[k];
+  }
+  return out;
+}
+
+BatchSmoother::BatchSmoother(BatchSmootherOptions options) : options_(std::move(options)) {
+  ValidateOptions(options_);
+}
+
+BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
+                                         const std::vector<CameraFix>& fixes) const {
+  const BatchSmootherOptions& o = options_;
+  ValidateInputs(rig, log);
+  BatchSmootherResult result;
+  const int n_epochs = static_cast<int>(log.epochs.size());
+  const int n_sensors = static_cast<int>(rig.sensors.size());
+  result.epochs = n_epochs;
+  std::vector<double> t(n_epochs);
+  for (int k = 0; k < n_epochs; ++k) t[k] = log.epochs[k].t;
+  const double t_first = t.front(), t_last = t.back();
+
+  const double count_sigma = o.count_sigma > 0.0 ? o.count_sigma : rig.count_sigma;
+  CheckPositive(count_sigma, "count_sigma (rig noise.count_sigma)");
+
+  // --- parameter blocks ---
+  const std::vector<SE2d> guess = DeadReckoningGuess(rig, log, fixes, o.initial_pose_GB);
+  std::vector<std::array<double, 3>> poses(n_epochs);
+  for (int k = 0; k < n_epochs; ++k) guess[k].ToArray(poses[k].data());
+
+  const bool use_b = factors::HasAdditive(o.bias_model);
+  const bool use_s = factors::HasScale(o.bias_model);
+  const int n_nodes =
+      o.bias_dt_s > 0.0 ? static_cast<int>(std::floor((t_last - t_first) / o.bias_dt_s)) + 1 : 1;
+  // Node j of sensor i at index j * n_sensors + i; zero initial bias.
+  std::vector<std::array<double, 2>> b_nodes(use_b ? n_nodes * n_sensors : 0, {0.0, 0.0});
+  std::vector<std::array<double, 2>> s_nodes(use_s ? n_nodes * n_sensors : 0, {0.0, 0.0});
+  auto node_of = [&](double tk) {
+    if (o.bias_dt_s <= 0.0) return 0;
+    // Zero-order hold: the node at or before tk (the epoch that ends the reading's interval);
+    // the small epsilon keeps an epoch that lands on a node time on that node.
+    const int j = static_cast<int>(std::floor((tk - t_first) / o.bias_dt_s + 1e-9));
+    return std::clamp(j, 0, n_nodes - 1);
+  };
+
+  ceres::Problem::Options problem_options;
+  problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  problem_options.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
+  problem_options.enable_fast_removal = false;
+  ceres::Problem problem(problem_options);
+  factors::Se2Manifold se2_manifold;
+  for (auto& p : poses) problem.AddParameterBlock(p.data(), 3, &se2_manifold);
+
+  const std::unique_ptr<ceres::LossFunction> ofs_loss = MakeLoss(o.ofs_loss, o.ofs_loss_scale);
+  const std::unique_ptr<ceres::LossFunction> camera_loss =
+      MakeLoss(o.camera_loss, o.camera_loss_scale);
+
+  std::vector<TypeBlocks> ofs_blocks(n_sensors);
+  for (int i = 0; i < n_sensors; ++i) {
+    ofs_blocks[i].type = "ofs/" + (rig.sensors[i].name.empty() ? std::to_string(i)
+                                                                 : rig.sensors[i].name);
+    ofs_blocks[i].dof = 2;
+    ofs_blocks[i].outlier_scale = o.ofs_loss_scale;
+  }
+  TypeBlocks camera_blocks{"camera", 3, o.camera_loss_scale, {}};
+  TypeBlocks motion_blocks{"motion", 3, -1.0, {}};
+  TypeBlocks prior_blocks{"pose_prior", 3, -1.0, {}};
+  TypeBlocks bias_rw_blocks{"bias_rw", 2, -1.0, {}};
+  TypeBlocks bias_prior_blocks{"bias_prior", 2, -1.0, {}};
+
+  // --- OFS count factors: epoch k's reading covers (t_k-1, t_k]; epoch 0's is ignored ---
+  const Eigen::Matrix2d sqrt_info_nominal = Eigen::Matrix2d::Identity() / count_sigma;
+  for (int k = 1; k < n_epochs; ++k) {
+    const double dt = t[k] - t[k - 1];
+    const int j = node_of(t[k]);
+    for (int i = 0; i < n_sensors; ++i) {
+      const OfsReading& r = log.epochs[k].readings[i];
+      if (!r.valid) {
+        ++result.readings_empty;
+        continue;
+      }
+      if (o.drop_saturated && (r.dx <= -128.0 || r.dx >= 127.0 || r.dy <= -128.0 || r.dy >= 127.0)) {
+        ++result.readings_saturated;
+        continue;
+      }
+      Eigen::Matrix2d sqrt_info = sqrt_info_nominal;
+      if (o.squal_min > 0 && r.squal >= 0 && r.squal < o.squal_min) {
+        ++result.readings_squal;
+        if (o.squal_action == SqualAction::kDrop) continue;
+        sqrt_info /= o.squal_sigma_factor;
+      }
+      ++result.readings_used;
+      ceres::CostFunction* cost = factors::OfsCountFactor::Create(
+          o.bias_model, rig.sensors[i], Eigen::Vector2d(r.dx, r.dy), dt, sqrt_info);
+      std::vector<double*> blocks{poses[k - 1].data(), poses[k].data()};
+      if (use_b) blocks.push_back(b_nodes[j * n_sensors + i].data());
+      if (use_s) blocks.push_back(s_nodes[j * n_sensors + i].data());
+      ofs_blocks[i].ids.push_back(problem.AddResidualBlock(cost, ofs_loss.get(), blocks));
+    }
+  }
+
+  // --- camera factors ---
+  int warned = 0;
+  constexpr int kMaxWarnings = 10;
+  for (size_t f = 0; f < fixes.size(); ++f) {
+    const CameraFix& fix = fixes[f];
+    if (!(fix.t >= t_first && fix.t <= t_last)) {
+      ++result.fixes_rejected;
+      if (warned++ < kMaxWarnings) {
+        std::ostringstream w;
+        w.precision(17);
+        w << "camera fix " << f << " at t=" << fix.t << " is outside the OFS log [" << t_first
+          << ", " << t_last << "]: rejected";
+        result.warnings.push_back(w.str());
+      }
+      continue;
+    }
+    Eigen::Matrix3d sqrt_info;
+    try {
+      sqrt_info = factors::SqrtInformation<3>(FixCovariance(rig, fix));
+    } catch (const std::invalid_argument&) {
+      throw InputError("camera fix " + std::to_string(f) + ": covariance not positive definite");
+    }
+    const Eigen::Vector3d z(fix.T_GB.x(), fix.T_GB.y(), fix.T_GB.yaw());
+    ceres::ResidualBlockId id;
+    const int k = n_epochs > 1 ? IntervalIndex(t, fix.t) : 0;
+    if (n_epochs == 1 || std::abs(fix.t - t[k]) <= kSnapTolS) {
+      id = problem.AddResidualBlock(factors::CameraPoseFactor::Create(z, sqrt_info),
+                                    camera_loss.get(), poses[k].data());
+    } else if (std::abs(fix.t - t[k + 1]) <= kSnapTolS) {
+      id = problem.AddResidualBlock(factors::CameraPoseFactor::Create(z, sqrt_info),
+                                    camera_loss.get(), poses[k + 1].data());
+    } else {
+      const double s = (fix.t - t[k]) / (t[k + 1] - t[k]);
+      id = problem.AddResidualBlock(
+          factors::InterpolatedCameraPoseFactor::Create(z, s, sqrt_info), camera_loss.get(),
+          poses[k].data(), poses[k + 1].data());
+    }
+    camera_blocks.ids.push_back(id);
+    ++result.fixes_used;
+  }
+  if (result.fixes_rejected > kMaxWarnings) {
+    result.warnings.push_back(std::to_string(result.fixes_rejected - kMaxWarnings) +
+                              " more camera fixes outside the OFS log rejected");
+  }
+
+  // --- motion smoothness ---
+  if (o.motion_sigma_xy > 0.0) {
+    for (int k = 0; k + 2 < n_epochs; ++k) {
+      motion_blocks.ids.push_back(problem.AddResidualBlock(
+          factors::MotionSmoothnessFactor::Create(t[k + 1] - t[k], t[k + 2] - t[k + 1],
+                                                  o.motion_sigma_xy, o.motion_sigma_yaw),
+          nullptr, poses[k].data(), poses[k + 1].data(), poses[k + 2].data()));
+    }
+  }
+
+  // --- first pose prior ---
+  {
+    Eigen::Vector3d mean(poses[0][0], poses[0][1], poses[0][2]);
+    Eigen::Vector3d sigma(o.prior_sigma_xy, o.prior_sigma_xy, o.prior_sigma_yaw);
+    if (o.initial_pose_GB) {
+      mean = *o.initial_pose_GB;
+      sigma << o.initial_pose_sigma_xy, o.initial_pose_sigma_xy, o.initial_pose_sigma_yaw;
+    }
+    prior_blocks.ids.push_back(problem.AddResidualBlock(
+        factors::PosePriorFactor::Create(mean, factors::SqrtInformationFromSigmas<3>(sigma)),
+        nullptr, poses[0].data()));
+  }
+
+  // --- bias priors and random walks ---
+  const double bias_rw_dt = o.bias_dt_s > 0.0 ? o.bias_dt_s : 1.0;
+  auto add_bias_chain = [&](std::vector<std::array<double, 2>>& nodes, double prior_sigma,
+                            double rw_sigma) {
+    for (int i = 0; i < n_sensors; ++i) {
+      bias_prior_blocks.ids.push_back(problem.AddResidualBlock(
+          factors::BiasPriorFactor::Create(prior_sigma), nullptr, nodes[i].data()));
+      for (int j = 0; j + 1 < n_nodes; ++j) {
+        bias_rw_blocks.ids.push_back(problem.AddResidualBlock(
+            factors::BiasRandomWalkFactor::Create(rw_sigma, bias_rw_dt), nullptr,
+            nodes[j * n_sensors + i].data(), nodes[(j + 1) * n_sensors + i].data()));
+      }
+    }
+  };
+  if (use_b) add_bias_chain(b_nodes, o.bias_prior_sigma_additive, o.bias_rw_sigma_additive);
+  if (use_s) add_bias_chain(s_nodes, o.bias_prior_sigma_scale, o.bias_rw_sigma_scale);
+
+  // --- solve ---
+  ceres::Solver::Options solver_options;
+  solver_options.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
+  solver_options.sparse_linear_algebra_library_type =
+      ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::SUITE_SPARSE) ? ceres::SUITE_SPARSE
+                                                                            : ceres::EIGEN_SPARSE;
+  solver_options.max_num_iterations = o.max_iterations;
+  solver_options.function_tolerance = o.function_tolerance;
+  solver_options.num_threads = o.num_threads;
+  solver_options.logging_type = ceres::SILENT;
+  solver_options.minimizer_progress_to_stdout = false;
+  std::unique_ptr<ProgressCallback> progress;
+  if (o.progress != nullptr) {
+    progress = std::make_unique<ProgressCallback>(o.progress);
+    solver_options.callbacks.push_back(progress.get());
+  }
+  ceres::Solver::Summary summary;
+  ceres::Solve(solver_options, &problem, &summary);
+  result.solver.iterations = static_cast<int>(summary.iterations.size()) - 1;
+  result.solver.solve_time_s = summary.total_time_in_seconds;
+  result.solver.initial_cost = summary.initial_cost;
+  result.solver.final_cost = summary.final_cost;
+  result.solver.usable = summary.IsSolutionUsable();
+  result.solver.termination = summary.message;
+
+  // --- residual statistics (without the robust loss) ---
+  auto stats_of = [&](const TypeBlocks& tb) {
+    FactorStats st;
+    st.type = tb.type;
+    st.dof = tb.dof;
+    st.count = static_cast<int>(tb.ids.size());
+    std::array<double, 3> r{};
+    for (ceres::ResidualBlockId id : tb.ids) {
+      double cost = 0.0;
+      problem.EvaluateResidualBlock(id, false, &cost, r.data(), nullptr);
+      const double chi2 = 2.0 * cost;
+      st.chi2 += chi2;
+      if (tb.outlier_scale > 0.0 && chi2 > tb.outlier_scale * tb.outlier_scale) ++st.outliers;
+    }
+    st.chi2_per_dof = st.count > 0 ? st.chi2 / (st.count * st.dof) : 0.0;
+    return st;
+  };
+  FactorStats ofs_all;
+  ofs_all.type = "ofs";
+  ofs_all.dof = 2;
+  std::vector<FactorStats> per_sensor;
+  for (const TypeBlocks& tb : ofs_blocks) {
+    per_sensor.push_back(stats_of(tb));
+    ofs_all.count += per_sensor.back().count;
+    ofs_all.chi2 += per_sensor.back().chi2;
+    ofs_all.outliers += per_sensor.back().outliers;
+  }
+  ofs_all.chi2_per_dof = ofs_all.count > 0 ? ofs_all.chi2 / (2.0 * ofs_all.count) : 0.0;
+  result.factors.push_back(ofs_all);
+  for (const FactorStats& st : per_sensor) result.factors.push_back(st);
+  for (const TypeBlocks* tb :
+       {&camera_blocks, &motion_blocks, &prior_blocks, &bias_rw_blocks, &bias_prior_blocks}) {
+    if (!tb->ids.empty()) result.factors.push_back(stats_of(*tb));
+  }
+  for (const FactorStats& st : result.factors) {
+    if (st.type == "camera") result.camera_outliers = st.outliers;
+    if (st.type == "ofs") result.ofs_outliers = st.outliers;
+  }
+
+  // --- marginal covariances ---
+  // ceres::Covariance with SPARSE_QR on SuiteSparseQR: one QR of the whole Jacobian, then the
+  // requested 3x3 (pose) and 2x2 (bias) diagonal blocks of (J^T J)^-1, each from a sparse
+  // back-substitution in R. Cost grows faster than linearly with the log (each requested
+  // column is a solve with the whole R), so it is off by default and timed apart; see the
+  // report of bench/ for the 1-hour log.
+  std::vector<Eigen::Matrix3d> pose_cov;
+  std::vector<Eigen::Matrix2d> b_cov, s_cov;
+  if (o.covariance) {
+    const auto t_start = std::chrono::steady_clock::now();
+    ceres::Covariance::Options cov_options;
+    cov_options.algorithm_type = ceres::SPARSE_QR;
+    cov_options.sparse_linear_algebra_library_type =
+        ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::SUITE_SPARSE)
+            ? ceres::SUITE_SPARSE
+            : ceres::EIGEN_SPARSE;
+    cov_options.num_threads = o.num_threads;
+    cov_options.apply_loss_function = true;
+    ceres::Covariance covariance(cov_options);
+    std::vector<std::pair<const double*, const double*>> blocks;
+    blocks.reserve(poses.size() + b_nodes.size() + s_nodes.size());
+    for (const auto& p : poses) blocks.emplace_back(p.data(), p.data());
+    for (const auto& b : b_nodes) blocks.emplace_back(b.data(), b.data());
+    for (const auto& s : s_nodes) blocks.emplace_back(s.data(), s.data());
+    if (covariance.Compute(blocks, &problem)) {
+      result.covariance_ok = true;
+      pose_cov.resize(poses.size());
+      for (size_t k = 0; k < poses.size(); ++k) {
+        Eigen::Matrix<double, 3, 3, Eigen::RowMajor> c;
+        covariance.GetCovarianceBlockInTangentSpace(poses[k].data(), poses[k].data(), c.data());
+        pose_cov[k] = c;
+      }
+      auto get2 = [&](const std::vector<std::array<double, 2>>& nodes,
+                      std::vector<Eigen::Matrix2d>& out) {
+        out.resize(nodes.size());
+        for (size_t j = 0; j < nodes.size(); ++j) {
+          Eigen::Matrix<double, 2, 2, Eigen::RowMajor> c;
+          covariance.GetCovarianceBlock(nodes[j].data(), nodes[j].data(), c.data());
+          out[j] = c;
+        }
+      };
+      get2(b_nodes, b_cov);
+      get2(s_nodes, s_cov);
+    } else {
+      result.warnings.push_back(
+          "covariance: the Jacobian is rank deficient or the computation failed; no covariance");
+    }
+    result.solver.covariance_time_s =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  }
+
+  // --- outputs ---
+  Trajectory& traj = result.trajectory;
+  traj.has_vel = true;
+  traj.has_cov = result.covariance_ok;
+  traj.points.resize(n_epochs);
+  std::vector<Eigen::Vector3d> interval_vel(std::max(0, n_epochs - 1));
+  for (int k = 0; k + 1 < n_epochs; ++k) {
+    const SE2d a = SE2d::FromArray(poses[k].data()), b = SE2d::FromArray(poses[k + 1].data());
+    interval_vel[k] = a.Between(b).Log() / (t[k + 1] - t[k]);
+  }
+  for (int k = 0; k < n_epochs; ++k) {
+    TrajectoryPoint& p = traj.points[k];
+    p.t = t[k];
+    p.T_GB = SE2d::FromArray(poses[k].data());
+    if (result.covariance_ok) p.cov = pose_cov[k];
+    // Constant body twist per interval: the body velocity at an epoch is the mean of the two
+    // intervals it joins (one at the ends).
+    if (n_epochs > 1) {
+      if (k == 0) {
+        p.vel_B = interval_vel.front();
+      } else if (k == n_epochs - 1) {
+        p.vel_B = interval_vel.back();
+      } else {
+        p.vel_B = 0.5 * (interval_vel[k - 1] + interval_vel[k]);
+      }
+    }
+  }
+  if (use_b || use_s) {
+    for (int j = 0; j < n_nodes; ++j) {
+      for (int i = 0; i < n_sensors; ++i) {
+        BiasSample bs;
+        bs.t = t_first + (o.bias_dt_s > 0.0 ? j * o.bias_dt_s : 0.0);
+        bs.sensor = i;
+        const int idx = j * n_sensors + i;
+        if (use_b) {
+          bs.has_additive = true;
+          bs.b << b_nodes[idx][0], b_nodes[idx][1];
+        }
+        if (use_s) {
+          bs.has_scale = true;
+          bs.s << s_nodes[idx][0], s_nodes[idx][1];
+        }
+        if (result.covariance_ok) {
+          bs.has_sd = true;
+          if (use_b) bs.sd.head<2>() = b_cov[idx].diagonal().cwiseMax(0.0).cwiseSqrt();
+          if (use_s) bs.sd.tail<2>() = s_cov[idx].diagonal().cwiseMax(0.0).cwiseSqrt();
+        }
+        result.bias.push_back(bs);
+      }
+    }
+  }
+  return result;
+}
+
+std::string FormatSummary(const BatchSmootherResult& r) {
+  std::ostringstream s;
+  s.precision(4);
+  s << "smooth: " << r.epochs << " epochs; " << r.readings_used << " OFS readings used ("
+    << r.readings_empty << " empty, " << r.readings_squal << " low SQUAL, "
+    << r.readings_saturated << " saturated); " << r.fixes_used << " camera fixes used, "
+    << r.fixes_rejected << " rejected (outside the log).\n";
+  s << "  factors:";
+  for (const FactorStats& f : r.factors) {
+    if (f.type.rfind("ofs/", 0) == 0) continue;
+    s << " " << f.type << " " << f.count << " (chi2/dof " << f.chi2_per_dof;
+    if (f.type == "ofs" || f.type == "camera") s << ", " << f.outliers << " outliers";
+    s << ")";
+  }
+  s << "\n  solver: " << r.solver.iterations << " iterations, " << r.solver.solve_time_s
+    << " s, cost " << r.solver.initial_cost << " -> " << r.solver.final_cost << " ("
+    << r.solver.termination << ")";
+  if (r.covariance_ok) s << "; covariance " << r.solver.covariance_time_s << " s";
+  s << "\n  outliers down-weighted by the robust loss: " << r.camera_outliers << " camera, "
+    << r.ofs_outliers << " OFS.\n";
+  return s.str();
+}
+
+}  // namespace ofsfuse::graph

@@ -1,0 +1,178 @@
+// Batch smoother (DESIGN.md "Estimators / Batch smoother"): the whole log in one Ceres solve.
+// One pose node per OFS epoch, per-sensor bias nodes every bias_dt_s (zero-order hold), one OFS
+// count factor per sensor per reading, camera factors (interpolated between epochs), a weak
+// constant-twist motion factor, priors on the first pose and the first bias nodes.
+// Takes values, never files (apps/cmd_smooth.cc does the I/O).
+#pragma once
+
+#include <array>
+#include <optional>
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include "core/rig.h"
+#include "core/types.h"
+#include "factors/bias_model.h"
+
+namespace ofsfuse::graph {
+
+enum class LossType { kNone, kHuber, kCauchy };
+LossType ParseLossType(const std::string& s);  // "none" | "huber" | "cauchy"; InputError else
+std::string ToString(LossType t);
+
+enum class SqualAction { kDrop, kDownweight };
+SqualAction ParseSqualAction(const std::string& s);  // "drop" | "downweight"
+std::string ToString(SqualAction a);
+
+struct BatchSmootherOptions {
+  // --- bias model (DESIGN.md "Bias models") ---
+  // Which bias states each sensor gets. Cost: 2 (additive or scale) or 4 parameters per sensor
+  // per bias node. Default scale: lost counts grow with the motion and vanish at rest, which a
+  // scale error models and an additive one does not; on the simulator's phase2 lost-count runs
+  // (tests/graph/batch_smoother_sim_test.cc) scale gives 2.7-3.4 mm RMSE against 3.6-3.9
+  // (additive), 3.7-4.3 (additive+scale) and 4.0-4.7 (none).
+  factors::BiasModel bias_model = factors::BiasModel::kScale;
+  // Time between bias nodes, s. A reading uses the node at or before its epoch (zero-order
+  // hold). Smaller follows faster drift but is less constrained per node; <= 0 means one
+  // constant node per sensor for the whole log. Cost: nodes = duration / bias_dt_s per sensor.
+  double bias_dt_s = 1.0;
+  // Random-walk density of the additive bias, counts/s/sqrt(s). Larger lets b change faster
+  // between nodes (less smoothing of the bias, more of the drift absorbed). Default 2.
+  double bias_rw_sigma_additive = 2.0;
+  // Random-walk density of the scale error, 1/sqrt(s). Default 0.01 (1 % per sqrt(s)).
+  double bias_rw_sigma_scale = 0.01;
+  // Zero-mean prior sigma on each sensor's first additive bias node, counts/s. Default 100
+  // (weak: 100 counts/s is 5 cm/s at 0.5 mm/count).
+  double bias_prior_sigma_additive = 100.0;
+  // Zero-mean prior sigma on the first scale node, dimensionless. Default 0.2.
+  double bias_prior_sigma_scale = 0.2;
+
+  // --- OFS factors ---
+  // Count noise sigma per axis per reading, counts; <= 0 takes the rig's noise.count_sigma.
+  double count_sigma = 0.0;
+  // Readings with 0 <= squal < squal_min are handled by squal_action. 0 disables the check.
+  // Default 0: the simulator and the seed's logs carry no trustworthy SQUAL scale yet.
+  int squal_min = 0;
+  // kDrop: no factor for a low-SQUAL reading (the motion is then lost for that sensor);
+  // kDownweight: its count sigma is multiplied by squal_sigma_factor. Default downweight.
+  SqualAction squal_action = SqualAction::kDownweight;
+  double squal_sigma_factor = 10.0;
+  // Readings equal to the 8-bit register limits (-128 or +127 on either axis) are saturated
+  // (DESIGN.md "Files"): true drops them. Default true; at 100 Hz a real reading that large is
+  // 6 cm in 10 ms, beyond the testbed's speed, so nothing valid is lost.
+  bool drop_saturated = true;
+  // Robust loss of each OFS factor, applied to the whitened squared norm s = |r|^2: Huber is
+  // quadratic for s <= scale^2, Cauchy is scale^2 log(1 + s/scale^2). scale is in sigmas.
+  // Costs nothing measurable. Default huber, 3 sigma (chi2(2) 99 % quantile is 3.03^2).
+  LossType ofs_loss = LossType::kHuber;
+  double ofs_loss_scale = 3.0;
+
+  // --- camera factors ---
+  // Robust loss of each camera factor (as above; chi2(3) 99 % quantile is 3.37^2). A fix whose
+  // whitened |r| exceeds the scale after the solve is reported as an outlier.
+  LossType camera_loss = LossType::kHuber;
+  double camera_loss_scale = 3.0;
+
+  // --- motion smoothness (constant-twist) factor ---
+  // Random-walk density of the body velocity, m/s/sqrt(s) (translation) and rad/s/sqrt(s)
+  // (yaw). Smaller smooths more (and biases fast manoeuvres); larger leaves directions the OFS
+  // do not see less constrained. Defaults 1.0 and 2.0: at 100 Hz that allows 0.1 m/s and
+  // 0.2 rad/s per epoch, much weaker than three sensors' count noise (~0.03 m/s per epoch).
+  // <= 0 disables the factor (then fewer than two reporting sensors is rank deficient).
+  double motion_sigma_xy = 1.0;
+  double motion_sigma_yaw = 2.0;
+
+  // --- first pose ---
+  // Prior on the first epoch's pose. Without initial_pose_GB its mean is the initial guess
+  // (dead reckoning aligned to the first fix) and its sigmas are weak (defaults 1 m, pi rad),
+  // so the fixes decide. With initial_pose_GB (--initial-pose, for a run whose first fix comes
+  // late) the mean is that pose with sigmas initial_pose_sigma_xy / _yaw (defaults 5 mm,
+  // 0.01 rad: a pose put down by hand on the table).
+  std::optional<Eigen::Vector3d> initial_pose_GB;
+  double prior_sigma_xy = 1.0;
+  double prior_sigma_yaw = kPi;
+  double initial_pose_sigma_xy = 0.005;
+  double initial_pose_sigma_yaw = 0.01;
+
+  // --- solver ---
+  // Levenberg-Marquardt iterations cap. Each costs one sparse Cholesky (SuiteSparse) of the
+  // 3 * epochs + bias-states normal equations. Default 50; the dead-reckoning start usually
+  // converges in < 10.
+  int max_iterations = 50;
+  // Ceres function tolerance (relative cost decrease to stop). Default 1e-8.
+  double function_tolerance = 1e-8;
+  // Threads for Jacobian evaluation and covariance. Default 2 (the lab PC and this machine).
+  int num_threads = 2;
+  // Marginal covariance of every pose (and bias node sd). Cost: see batch_smoother.cc
+  // ComputeCovariances; off by default. The solve is timed without it.
+  bool covariance = false;
+  // Progress line per iteration ("iter N cost C") written here when non-null (the CLI: stderr).
+  std::ostream* progress = nullptr;
+};
+
+// Residual statistics of one factor type after the solve (robust loss not applied).
+struct FactorStats {
+  std::string type;       // "ofs", "ofs/<sensor name>", "camera", "motion", "bias_rw", ...
+  int count = 0;          // residual blocks
+  int dof = 0;            // residual dimension per block
+  double chi2 = 0.0;      // sum of |r|^2 over the blocks (whitened)
+  double chi2_per_dof = 0.0;
+  int outliers = 0;       // blocks with |r| above the type's robust-loss scale
+};
+
+struct SolverStats {
+  int iterations = 0;
+  double solve_time_s = 0.0;       // Ceres Solve() wall time
+  double covariance_time_s = 0.0;  // 0 when covariance is off
+  double initial_cost = 0.0, final_cost = 0.0;  // Ceres cost 0.5 sum rho(|r|^2)
+  bool usable = false;             // Ceres reported a usable solution
+  std::string termination;         // Ceres summary message
+};
+
+struct BatchSmootherResult {
+  Trajectory trajectory;          // every epoch; velocity always, cov when options.covariance
+  std::vector<BiasSample> bias;   // per bias node per sensor (empty for BiasModel::kNone)
+  std::vector<FactorStats> factors;
+  SolverStats solver;
+  int epochs = 0;
+  int fixes_used = 0;
+  int fixes_rejected = 0;          // outside [t_first, t_last]
+  int camera_outliers = 0;         // camera factors flagged by the robust-loss threshold
+  int ofs_outliers = 0;
+  int readings_used = 0;
+  int readings_empty = 0;          // no reading (empty field): no factor
+  int readings_squal = 0;          // low SQUAL: dropped or down-weighted per squal_action
+  int readings_saturated = 0;      // dropped as saturated
+  bool covariance_ok = false;      // covariance requested and computed
+  std::vector<std::string> warnings;  // for the CLI to print (rejected fixes, covariance failure)
+};
+
+class BatchSmoother {
+ public:
+  explicit BatchSmoother(BatchSmootherOptions options);
+
+  // Builds the problem, solves it, and extracts the result. Throws InputError for inputs that
+  // cannot be smoothed (no epochs, sensor count differing from the rig, non-increasing t).
+  BatchSmootherResult Solve(const Rig& rig, const OfsLog& log,
+                            const std::vector<CameraFix>& fixes) const;
+
+  const BatchSmootherOptions& options() const { return options_; }
+
+ private:
+  BatchSmootherOptions options_;
+};
+
+// The dead-reckoning initial guess the smoother starts from: per epoch the least-squares twist
+// of the reporting sensors (A^+ z, core ThesisAPseudoInverse on the reporting rows; the previous
+// velocity when fewer than two report), integrated, then bent onto the anchors (the first pose
+// or initial pose and every fix in range) by a global correction Exp(a Log(C)) growing linearly
+// between consecutive anchors. Exposed for tests and the CLI's diagnostics.
+std::vector<SE2d> DeadReckoningGuess(const Rig& rig, const OfsLog& log,
+                                     const std::vector<CameraFix>& fixes,
+                                     const std::optional<Eigen::Vector3d>& initial_pose_GB);
+
+// The CLI's closing paragraph: epochs, factors per type, iterations, time, outliers, fixes.
+std::string FormatSummary(const BatchSmootherResult& result);
+
+}  // namespace ofsfuse::graph

@@ -1,0 +1,144 @@
+#include "factors/ofs_count_factor.h"
+
+#include <memory>
+#include <random>
+
+#include <ceres/ceres.h>
+#include <ceres/gradient_checker.h>
+#include <gtest/gtest.h>
+
+#include "factors/se2_manifold.h"
+
+namespace ofsfuse::factors {
+namespace {
+
+OfsSensor Sensor(double px, double py, double beta, int h) {
+  OfsSensor s;
+  s.p_B = Eigen::Vector2d(px, py);
+  s.mount_angle_rad = beta;
+  s.scale_m_per_count = 5e-4;
+  s.handedness = h;
+  return s;
+}
+
+// Pure rotation theta = 0.01 about B's origin, sensor at (0, 0.259), beta = 0, right-handed:
+// counts = theta J p / k = 0.01 (-0.259, 0) / 5e-4 = (-5.18, 0).
+TEST(OfsCountFactor, ResidualOfHandComputedCases) {
+  const OfsSensor s = Sensor(0.0, 0.259, 0.0, +1);
+  const Eigen::Matrix2d S = Eigen::Matrix2d::Identity() / 0.5;
+  const double p0[3] = {0.0, 0.0, 0.0}, p1[3] = {0.0, 0.0, 0.01};
+  const Eigen::Vector2d z(-5.0, 0.3);
+  double r[2];
+  OfsCountFactor(BiasModel::kNone, s, z, 0.01, S)(p0, p1, r);
+  EXPECT_NEAR(r[0], 2.0 * (-5.0 + 5.18), 1e-12);
+  EXPECT_NEAR(r[1], 2.0 * 0.3, 1e-12);
+  const double b[2] = {1.0, 2.0};  // counts/s, dt 0.01 s -> (0.01, 0.02) counts
+  OfsCountFactor(BiasModel::kAdditive, s, z, 0.01, S)(p0, p1, b, r);
+  EXPECT_NEAR(r[0], 2.0 * (-5.0 + 5.18 - 0.01), 1e-12);
+  EXPECT_NEAR(r[1], 2.0 * (0.3 - 0.02), 1e-12);
+  const double sc[2] = {0.1, 0.0};
+  OfsCountFactor(BiasModel::kScale, s, z, 0.01, S)(p0, p1, sc, r);
+  EXPECT_NEAR(r[0], 2.0 * (-5.0 + 1.1 * 5.18), 1e-12);
+  OfsCountFactor(BiasModel::kAdditiveScale, s, z, 0.01, S)(p0, p1, b, sc, r);
+  EXPECT_NEAR(r[0], 2.0 * (-5.0 + 1.1 * 5.18 - 0.01), 1e-12);
+  EXPECT_NEAR(r[1], 2.0 * (0.3 - 0.02), 1e-12);
+
+  // Mount angle pi/2, left-handed: body motion +1 mm along x_B is -2 counts along y_S, mirrored
+  // to +2. The prediction is relative to T_k: the same motion started at yaw 1 rad.
+  const OfsSensor s2 = Sensor(0.1, 0.0, kPi / 2, -1);
+  const double q0[3] = {0.5, 0.5, 1.0};
+  const double q1[3] = {0.5 + 1e-3 * std::cos(1.0), 0.5 + 1e-3 * std::sin(1.0), 1.0};
+  OfsCountFactor(BiasModel::kNone, s2, Eigen::Vector2d(0.0, 0.0), 0.01, S)(q0, q1, r);
+  EXPECT_NEAR(r[0], 0.0, 1e-9);
+  EXPECT_NEAR(r[1], 2.0 * (0.0 - 2.0), 1e-9);
+}
+
+TEST(OfsCountFactor, MatchesCorePredictCountsForAGeneralMotion) {
+  const OfsSensor s = Sensor(0.2, -0.15, 0.7, -1);
+  const SE2d T0(0.3, -0.4, 2.9), T1(0.31, -0.395, -3.1);  // crosses yaw = pi
+  const Eigen::Vector3d xi = T0.Between(T1).Log();
+  const Eigen::Vector2d c = PredictCounts<double>(s, xi);
+  double p0[3], p1[3], r[2];
+  T0.ToArray(p0);
+  T1.ToArray(p1);
+  OfsCountFactor(BiasModel::kNone, s, c, 0.01, Eigen::Matrix2d::Identity())(p0, p1, r);
+  EXPECT_NEAR(r[0], 0.0, 1e-9);
+  EXPECT_NEAR(r[1], 0.0, 1e-9);
+}
+
+// Autodiff Jacobians against central differences on the pose manifold, for every bias model, at
+// theta = 0, inside and across the small-angle branch (1e-3), and with yaw across +-pi.
+TEST(OfsCountFactor, JacobiansMatchNumericDifferentiation) {
+  const OfsSensor s = Sensor(-0.22, 0.13, -2.0, +1);
+  Se2Manifold se2;
+  const double thetas[] = {0.0, 1e-7, 9.9e-4, 1.01e-3, 0.05, -0.3};
+  const double yaws0[] = {0.2, kPi - 1e-4, -kPi + 1e-5};
+  const double b[2] = {3.0, -1.5}, sc[2] = {-0.05, 0.02};
+  for (BiasModel m : {BiasModel::kNone, BiasModel::kAdditive, BiasModel::kScale,
+                      BiasModel::kAdditiveScale}) {
+    for (double yaw0 : yaws0) {
+      for (double theta : thetas) {
+        const double p0[3] = {0.1, 0.2, yaw0};
+        const double p1[3] = {0.1 + 0.004, 0.2 - 0.003, WrapAngle(yaw0 + theta)};
+        std::unique_ptr<ceres::CostFunction> cost(OfsCountFactor::Create(
+            m, s, Eigen::Vector2d(3.0, -4.0), 0.01, Eigen::Matrix2d::Identity() / 0.5));
+        std::vector<const ceres::Manifold*> manifolds{&se2, &se2};
+        std::vector<const double*> params{p0, p1};
+        if (HasAdditive(m)) {
+          params.push_back(b);
+          manifolds.push_back(nullptr);
+        }
+        if (HasScale(m)) {
+          params.push_back(sc);
+          manifolds.push_back(nullptr);
+        }
+        ceres::NumericDiffOptions nd;
+        ceres::GradientChecker checker(cost.get(), &manifolds, nd);
+        ceres::GradientChecker::ProbeResults res;
+        EXPECT_TRUE(checker.Probe(params.data(), 1e-6, &res))
+            << ToString(m) << " yaw0 " << yaw0 << " theta " << theta << "\n" << res.error_log;
+      }
+    }
+  }
+}
+
+// Three sensors, one interval, T_0 held: the solve returns the truth within 4 sd of the
+// least-squares twist, sd from sigma^2 (A^T A)^-1 (A the thesis matrix).
+TEST(OfsCountFactor, TinySolveRecoversTheRelativePose) {
+  Rig rig;
+  rig.sensors = {Sensor(0.0, 0.26, 0.0, +1), Sensor(-0.225, -0.13, 2.1, +1),
+                 Sensor(0.225, -0.13, -2.1, -1)};
+  const double sigma = 0.5;
+  std::mt19937 rng(7);
+  std::normal_distribution<double> noise(0.0, sigma);
+  const SE2d T0(1.0, 2.0, 0.4);
+  const Eigen::Vector3d xi_true(0.004, -0.002, 0.02);
+  double p0[3], p1[3] = {1.0, 2.0, 0.4};
+  T0.ToArray(p0);
+  ceres::Problem problem;
+  problem.AddParameterBlock(p0, 3, new Se2Manifold);
+  problem.AddParameterBlock(p1, 3, new Se2Manifold);
+  problem.SetParameterBlockConstant(p0);
+  for (const OfsSensor& s : rig.sensors) {
+    const Eigen::Vector2d c =
+        PredictCounts<double>(s, xi_true) + Eigen::Vector2d(noise(rng), noise(rng));
+    problem.AddResidualBlock(OfsCountFactor::Create(BiasModel::kNone, s, c, 0.01,
+                                                    Eigen::Matrix2d::Identity() / sigma),
+                             nullptr, p0, p1);
+  }
+  ceres::Solver::Options opt;
+  ceres::Solver::Summary sum;
+  ceres::Solve(opt, &problem, &sum);
+  const Eigen::MatrixXd A = ThesisA(rig);
+  const Eigen::Matrix3d cov_xi = sigma * sigma * (A.transpose() * A).inverse();
+  const Eigen::Vector3d xi_est = T0.Between(SE2d::FromArray(p1)).Log();
+  for (int j = 0; j < 3; ++j) {
+    EXPECT_NEAR(xi_est(j), xi_true(j), 4.0 * std::sqrt(cov_xi(j, j))) << j;
+  }
+  // And the noise did move it: the estimate is not the truth to 1e-9 (the test would pass
+  // vacuously if the counts were ignored and the start happened to be the truth).
+  EXPECT_GT((xi_est - xi_true).norm(), 1e-9);
+}
+
+}  // namespace
+}  // namespace ofsfuse::factors

@@ -1,0 +1,97 @@
+#include "frontend/markers.h"
+
+#include <cmath>
+
+#include <gtest/gtest.h>
+
+#include "core/error.h"
+
+namespace ofsfuse::frontend {
+namespace {
+
+const char* const kGood =
+    "family: tag36h11\n"
+    "tags:\n"
+    "  - id: 0\n"
+    "    size: 0.08\n"
+    "    frame: body\n"
+    "    pose: [0.0, 0.1, 0.05, 0.0]\n"
+    "  - id: 5\n"
+    "    size: 0.1\n"
+    "    frame: ground\n"
+    "    pose: [-0.5, 0.3, 0, 1.5707963267948966]\n";
+
+TEST(MarkersYaml, ParsesAndRoundTrips) {
+  const MarkerMap m = ParseMarkersYaml(kGood, "m.yaml");
+  EXPECT_EQ(m.family, "tag36h11");
+  ASSERT_EQ(m.tags.size(), 2u);
+  EXPECT_EQ(m.tags[1].id, 5);
+  EXPECT_EQ(m.tags[1].frame, MarkerFrame::kGround);
+  EXPECT_DOUBLE_EQ(m.tags[1].size_m, 0.1);
+  EXPECT_DOUBLE_EQ(m.tags[1].position.x(), -0.5);
+  EXPECT_EQ(m.Find(0), &m.tags[0]);
+  EXPECT_EQ(m.Find(1), nullptr);
+  const MarkerMap back = ParseMarkersYaml(FormatMarkersYaml(m), "back.yaml");
+  ASSERT_EQ(back.tags.size(), 2u);
+  EXPECT_EQ(back.tags[1].yaw_rad, m.tags[1].yaw_rad);
+  EXPECT_EQ(back.tags[0].position, m.tags[0].position);
+}
+
+// Corner k of a yaw = pi/2 ground tag: tag frame (-s/2, -s/2) -> rotated by +90 deg.
+TEST(MarkersYaml, CornersFollowLibapriltagOrder) {
+  const MarkerMap m = ParseMarkersYaml(kGood, "m.yaml");
+  const auto c = MarkerCorners(m.tags[1]);  // centre (-0.5, 0.3), s = 0.1, yaw 90 deg
+  EXPECT_NEAR(c[0].x(), -0.5 + 0.05, 1e-12);  // (-h, -h) -> (h, -h)
+  EXPECT_NEAR(c[0].y(), 0.3 - 0.05, 1e-12);
+  EXPECT_NEAR(c[2].x(), -0.5 - 0.05, 1e-12);  // (h, h) -> (-h, h)
+  EXPECT_NEAR(c[2].y(), 0.3 + 0.05, 1e-12);
+  const auto b = MarkerCorners(m.tags[0]);
+  EXPECT_NEAR(b[1].x(), 0.04, 1e-12);  // (h, -h)
+  EXPECT_NEAR(b[1].y(), 0.06, 1e-12);
+  EXPECT_NEAR(b[1].z(), 0.05, 1e-12);
+}
+
+void ExpectError(const std::string& text, const std::string& fragment) {
+  try {
+    ParseMarkersYaml(text, "m.yaml");
+    ADD_FAILURE() << "no error for:\n" << text;
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find(fragment), std::string::npos)
+        << "message '" << e.what() << "' lacks '" << fragment << "'";
+  }
+}
+
+std::string Replace(std::string s, const std::string& from, const std::string& to) {
+  s.replace(s.find(from), from.size(), to);
+  return s;
+}
+
+TEST(MarkersYaml, RejectsBadInputWithLineAndColumn) {
+  const std::string good = kGood;
+  ExpectError(Replace(good, "    frame: ground", "    frame: ground\n    colour: red"),
+              "m.yaml:10:5: unknown key 'colour'");
+  ExpectError(Replace(good, "family: tag36h11", "family: tag36h11\nscale: 2"),
+              "m.yaml:2:1: unknown key 'scale'");
+  ExpectError(Replace(good, "id: 5", "id: 0"), "m.yaml:7:9: duplicate tag id 0 (first at line 3)");
+  ExpectError(Replace(good, "frame: ground", "frame: table"),
+              "m.yaml:9:12: 'frame': expected body or ground, got 'table'");
+  ExpectError(Replace(good, "size: 0.1", "size: 0"), "m.yaml:8:11: 'size': expected > 0 m");
+  ExpectError(Replace(good, "size: 0.1", "size: -0.1"), "m.yaml:8:11: 'size': expected > 0 m");
+  ExpectError(Replace(good, "size: 0.08", "size: abc"), "m.yaml:4:11: 'size': expected a finite");
+  ExpectError(Replace(good, "[0.0, 0.1, 0.05, 0.0]", "[0.0, 0.1, 0.05]"),
+              "m.yaml:6:11: 'pose': expected [x, y, z, yaw]");
+  ExpectError(Replace(good, "[0.0, 0.1, 0.05, 0.0]", "[0.0, .nan, 0.05, 0.0]"), "m.yaml:6:");
+  ExpectError(Replace(good, "id: 5", "id: 1.5"), "m.yaml:7:9: 'id': expected a non-negative");
+  ExpectError(Replace(good, "id: 5", "id: -1"), "m.yaml:7:9: 'id'");
+  ExpectError(Replace(good, "    size: 0.1\n", ""), "m.yaml:7:5: tag is missing 'size'");
+  ExpectError(Replace(good, "tag36h11", "tag37h11"), "m.yaml:1:9: unknown tag family 'tag37h11'");
+  ExpectError(Replace(good, "    size: 0.1\n", "    size: 0.1\n    size: 0.2\n"),
+              "m.yaml:9:5: duplicate key 'size'");
+  ExpectError("family: tag36h11\ntags: []\n", "m.yaml:2:7: 'tags': expected a non-empty list");
+  ExpectError("family: tag36h11\ntags:\n  - id: [1\n", "m.yaml:");
+  ExpectError("family: tag36h11\n", "missing 'tags'");
+  EXPECT_THROW(ReadMarkersYaml("/nonexistent/markers.yaml"), InputError);
+}
+
+}  // namespace
+}  // namespace ofsfuse::frontend

@@ -1,0 +1,96 @@
+// The batch smoother on the simulator's phase2 run (sim/ integrates the true motion and loses
+// counts by its own model, so the smoother's count model can disagree with it).
+#include <cmath>
+#include <cstdio>
+
+#include <gtest/gtest.h>
+
+#include "graph/batch_smoother.h"
+#include "sim/simulator.h"
+
+namespace ofsfuse::graph {
+namespace {
+
+struct Rmse {
+  double xy = 0.0, yaw = 0.0;
+  int n = 0;
+  void Add(const SE2d& est, const SE2d& truth) {
+    xy += (est.translation() - truth.translation()).squaredNorm();
+    yaw += std::pow(WrapAngle(est.yaw() - truth.yaw()), 2);
+    ++n;
+  }
+  Rmse Done() const { return {std::sqrt(xy / n), std::sqrt(yaw / n), n}; }
+};
+
+// "Camera alone": the fixes joined by constant-twist interpolation, at every epoch between the
+// first and the last fix (what a system without OFS would know).
+Rmse CameraAlone(const sim::SimRun& run, double t_lo, double t_hi) {
+  Rmse r;
+  size_t j = 0;
+  for (const TrajectoryPoint& p : run.truth.points) {
+    if (p.t < t_lo || p.t > t_hi) continue;
+    while (j + 2 < run.camera.size() && run.camera[j + 1].t < p.t) ++j;
+    const CameraFix &a = run.camera[j], &b = run.camera[j + 1];
+    r.Add(Interpolate(a.T_GB, b.T_GB, (p.t - a.t) / (b.t - a.t)), p.T_GB);
+  }
+  return r.Done();
+}
+
+Rmse Smoother(const sim::SimRun& run, const Trajectory& est, double t_lo, double t_hi) {
+  Rmse r;
+  for (size_t k = 0; k < est.points.size(); ++k) {
+    if (est.points[k].t < t_lo || est.points[k].t > t_hi) continue;
+    r.Add(est.points[k].T_GB, run.truth.points[k].T_GB);
+  }
+  return r.Done();
+}
+
+// Phase2: 100 Hz OFS with lost counts (tens of % in combined roto-translation), camera at 0.2 Hz
+// (sigma 2.5 / 1.0 mm, 0.35 deg). Thesis-free bounds: the camera alone (fixes joined by
+// interpolation) is off by the motion between fixes (~5 cm); the OFS give the shape between
+// fixes and the bias states take up the drift, so what remains is the fixes' noise, averaged
+// along the run, plus unmodelled loss bursts: the default model must stay within 2.5 camera
+// x-sigmas (6.25 mm) and 2 yaw sigmas, and below 0.2x the camera alone. The scale model must
+// beat the bias-free one (lost counts are a scale error), or modelling them is pointless.
+TEST(BatchSmootherSim, Phase2LostCountsBeatsTheCameraAlone) {
+  sim::SimConfig config;
+  config.scenario = sim::Scenario::kPhase2;
+  config.duration_s = 60.0;
+  double worst_ratio = 0.0;
+  for (std::uint64_t seed : {1, 2}) {
+    config.seed = seed;
+    const sim::SimRun run = sim::Simulate(config);
+    ASSERT_GE(run.camera.size(), 3u);
+    const double t_lo = run.camera.front().t, t_hi = run.camera.back().t;
+    const Rmse cam = CameraAlone(run, t_lo, t_hi);
+    double none_xy = 0.0;
+    for (factors::BiasModel m : {factors::BiasModel::kNone, factors::BiasModel::kAdditive,
+                                 factors::BiasModel::kScale,
+                                 factors::BiasModel::kAdditiveScale}) {
+      BatchSmootherOptions o;
+      o.bias_model = m;
+      const BatchSmootherResult r = BatchSmoother(o).Solve(run.rig, run.ofs, run.camera);
+      ASSERT_TRUE(r.solver.usable);
+      const Rmse est = Smoother(run, r.trajectory, t_lo, t_hi);
+      std::printf(
+          "seed %d %-15s smoother %6.2f mm %6.3f deg | camera alone %6.2f mm %6.3f deg | "
+          "%d it %.2f s, ofs chi2/dof %.2f\n",
+          static_cast<int>(seed), factors::ToString(m).c_str(), est.xy * 1e3,
+          est.yaw * 180 / kPi, cam.xy * 1e3, cam.yaw * 180 / kPi, r.solver.iterations,
+          r.solver.solve_time_s, r.factors.front().chi2_per_dof);
+      if (m == factors::BiasModel::kNone) none_xy = est.xy;
+      if (m == factors::BiasModel::kScale) EXPECT_LT(est.xy, none_xy);
+      if (m == BatchSmootherOptions{}.bias_model) {
+        EXPECT_LT(est.xy, 0.2 * cam.xy);
+        EXPECT_LT(est.xy, 2.5 * run.rig.camera_sigma_x);
+        EXPECT_LT(est.yaw, 2.0 * run.rig.camera_sigma_yaw);
+        worst_ratio = std::max(worst_ratio, est.xy / cam.xy);
+      }
+    }
+  }
+  std::printf("worst smoother / camera-alone position RMSE ratio (default model) %.3f\n",
+              worst_ratio);
+}
+
+}  // namespace
+}  // namespace ofsfuse::graph

@@ -1,0 +1,195 @@
+// Trajectory CSV (t,x,y,yaw[,cov][,vx,vy,wz]) and TUM export.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <random>
+#include <sstream>
+#include <string>
+
+#include "core/error.h"
+#include "io/files.h"
+
+namespace ofsfuse::io {
+namespace {
+
+using ::testing::HasSubstr;
+namespace fs = std::filesystem;
+
+std::string ErrorOf(const std::string& text) {
+  try {
+    ParseTrajectoryCsv(text, "traj.csv");
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "<no InputError>";
+}
+
+fs::path TempDir() {
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  fs::path d = fs::temp_directory_path() / ("ofsfuse_io_" + std::string(info->test_suite_name()) +
+                                            "_" + info->name() + "_" + std::to_string(::getpid()));
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+std::string CheckRunScript() {
+  return std::string(OFSFUSE_SOURCE_DIR) + "/../shared/tools/check_run.py";
+}
+// The checker needs Debian's python3 with python3-yaml; without them the test is skipped.
+bool CheckRunAvailable() {
+  return fs::exists("/usr/bin/python3") && fs::exists(CheckRunScript()) &&
+         std::system("/usr/bin/python3 -c 'import yaml' > /dev/null 2>&1") == 0;
+}
+int CheckRun(const std::string& kind, const fs::path& file) {
+  const std::string cmd = "/usr/bin/python3 " + CheckRunScript() + " --kind " + kind + " " +
+                          file.string() + " > " + file.string() + ".check 2>&1";
+  return std::system(cmd.c_str());
+}
+
+Trajectory RandomTrajectory(std::mt19937* rng, int n, bool cov, bool vel) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  Trajectory traj;
+  traj.has_cov = cov;
+  traj.has_vel = vel;
+  double t = 1e9 * (1 + u(*rng));  // large epoch-like times keep all their digits too
+  for (int k = 0; k < n; ++k) {
+    TrajectoryPoint p;
+    p.t = t;
+    t += 0.01 * (1.0 + u(*rng));
+    // Values of every magnitude, including tiny and huge ones and exact -0.
+    const double scale = std::pow(10.0, std::floor(12 * u(*rng)));
+    p.T_GB = SE2d(scale * u(*rng), k % 97 == 0 ? -0.0 : u(*rng), 4 * u(*rng));
+    if (cov) {
+      Eigen::Matrix3d L = Eigen::Matrix3d::Zero();
+      for (int i = 0; i < 3; ++i) {
+        for (int j = 0; j < i; ++j) L(i, j) = 1e-4 * u(*rng);
+        L(i, i) = 1e-3 * (1.5 + u(*rng));
+      }
+      p.cov = L * L.transpose();
+    }
+    if (vel) p.vel_B = Eigen::Vector3d(u(*rng), u(*rng), 1e-7 * u(*rng));
+    traj.points.push_back(p);
+  }
+  return traj;
+}
+
+TEST(TrajectoryCsv, WriteReadRoundTripIsBitwiseExact) {
+  const fs::path dir = TempDir();
+  const std::string path = (dir / "traj.csv").string();
+  int seed = 0;
+  for (bool cov : {false, true}) {
+    for (bool vel : {false, true}) {
+      std::mt19937 rng(++seed);
+      const Trajectory traj = RandomTrajectory(&rng, 2000, cov, vel);
+      WriteTrajectoryCsv(path, traj);
+      const Trajectory back = ReadTrajectoryCsv(path);
+      ASSERT_EQ(back.has_cov, cov);
+      ASSERT_EQ(back.has_vel, vel);
+      ASSERT_EQ(back.points.size(), traj.points.size());
+      for (size_t k = 0; k < traj.points.size(); ++k) {
+        const TrajectoryPoint &a = traj.points[k], &b = back.points[k];
+        ASSERT_EQ(b.t, a.t);
+        ASSERT_EQ(b.T_GB.x(), a.T_GB.x());
+        ASSERT_EQ(std::signbit(b.T_GB.y()), std::signbit(a.T_GB.y())) << k;  // -0 survives
+        ASSERT_EQ(b.T_GB.y(), a.T_GB.y());
+        ASSERT_EQ(b.T_GB.yaw(), a.T_GB.yaw());
+        if (cov) {
+          ASSERT_EQ(b.cov, a.cov);
+        }
+        if (vel) {
+          ASSERT_EQ(b.vel_B, a.vel_B);
+        }
+      }
+    }
+  }
+  EXPECT_FALSE(fs::exists(path + ".tmp"));
+  fs::remove_all(dir);
+}
+
+TEST(TrajectoryCsv, HeaderAndRowFormatterMatchTheWriter) {
+  EXPECT_EQ(TrajectoryCsvHeader(false, true), "t,x,y,yaw,vx,vy,wz");
+  EXPECT_EQ(TrajectoryCsvHeader(true, false),
+            "t,x,y,yaw,var_x,cov_xy,cov_xyaw,var_y,cov_yyaw,var_yaw");
+  TrajectoryPoint p;
+  p.t = 2.5;
+  p.T_GB = SE2d(0.1, -3, 0.5);
+  p.vel_B = Eigen::Vector3d(1, 0, -0.25);
+  EXPECT_EQ(FormatTrajectoryRow(p, false, true), "2.5,0.1,-3,0.5,1,0,-0.25");
+}
+
+TEST(TrajectoryCsv, RejectsBadInput) {
+  EXPECT_THAT(ErrorOf(""), HasSubstr("traj.csv:1:1: expected a header line"));
+  EXPECT_THAT(ErrorOf("t,x,y,yaw\n"), HasSubstr("traj.csv:2:1: expected at least one data row"));
+  EXPECT_THAT(ErrorOf("t,x,y,yaw,vx,vy\n0,0,0,0,0,0\n"),
+              HasSubstr("traj.csv:1:11: header: expected all three velocity (vx,vy,wz) columns or "
+                        "none, missing 'wz'"));
+  EXPECT_THAT(ErrorOf("t,x,y,yaw,z\n0,0,0,0,0\n"),
+              HasSubstr("traj.csv:1:11: header: unknown column"));
+  EXPECT_THAT(ErrorOf("t,x,y,yaw,vx,vy,wz\n0,0,0,0,0,0,-inf\n"),
+              HasSubstr("traj.csv:2:13: field 'wz': expected a finite number, got '-inf'"));
+  EXPECT_THAT(ErrorOf("t,x,y,yaw\n0,0,0,0\n1,0,0,0\n1,0,0,0\n"),
+              HasSubstr("traj.csv:4:1: field 't': expected a time after the previous row's 1"));
+  EXPECT_THAT(ErrorOf("t,x,y,yaw\n0,0,0,0,0\n"),
+              HasSubstr("traj.csv:2:9: expected 4 fields as in the header, found 5"));
+  EXPECT_THAT(ErrorOf("t,x,y,yaw,var_x,cov_xy,cov_xyaw,var_y,cov_yyaw,var_yaw\n"
+                      "0,0,0,0,1,0,0,1,0,1\n1,0,0,0,1,0,2,1,0,1\n"),
+              HasSubstr("traj.csv:3:9: fields 'var_x'..'var_yaw': expected a positive definite"));
+}
+
+TEST(TrajectoryCsv, WriterRejectsNonIncreasingTimeAndLeavesNoFile) {
+  const fs::path dir = TempDir();
+  Trajectory traj;
+  traj.points.resize(2);
+  traj.points[0].t = traj.points[1].t = 1.0;
+  const std::string path = (dir / "traj.csv").string();
+  EXPECT_THROW(WriteTrajectoryCsv(path, traj), std::invalid_argument);
+  EXPECT_FALSE(fs::exists(path));
+  EXPECT_FALSE(fs::exists(path + ".tmp"));
+  fs::remove_all(dir);
+}
+
+TEST(Tum, WritesPositionAndYawQuaternion) {
+  const fs::path dir = TempDir();
+  Trajectory traj;
+  traj.points.resize(2);
+  traj.points[0].t = 0.5;
+  traj.points[0].T_GB = SE2d(1.25, -2, kPi / 2);
+  traj.points[1].t = 1.5;
+  traj.points[1].T_GB = SE2d(0, 0, kPi);
+  const std::string path = (dir / "traj.tum").string();
+  WriteTum(path, traj);
+  std::istringstream in(ReadFile(path));
+  double t, x, y, z, qx, qy, qz, qw;
+  ASSERT_TRUE(in >> t >> x >> y >> z >> qx >> qy >> qz >> qw);
+  EXPECT_EQ(t, 0.5);
+  EXPECT_EQ(x, 1.25);
+  EXPECT_EQ(y, -2.0);
+  EXPECT_EQ(z, 0.0);
+  EXPECT_EQ(qx, 0.0);
+  EXPECT_EQ(qy, 0.0);
+  EXPECT_NEAR(qz, std::sqrt(0.5), 1e-15);  // 90 deg about +z
+  EXPECT_NEAR(qw, std::sqrt(0.5), 1e-15);
+  ASSERT_TRUE(in >> t >> x >> y >> z >> qx >> qy >> qz >> qw);
+  EXPECT_NEAR(qz, 1.0, 1e-15);  // yaw pi
+  EXPECT_NEAR(qw, 0.0, 1e-15);
+  EXPECT_FALSE(in >> t);  // two lines, no header
+  fs::remove_all(dir);
+}
+
+TEST(TrajectoryCsv, CheckRunAcceptsWhatTheWriterWrites) {
+  if (!CheckRunAvailable()) GTEST_SKIP() << "no /usr/bin/python3 or " << CheckRunScript();
+  const fs::path dir = TempDir();
+  std::mt19937 rng(9);
+  const fs::path path = dir / "traj.csv";
+  WriteTrajectoryCsv(path.string(), RandomTrajectory(&rng, 300, true, true));
+  EXPECT_EQ(CheckRun("traj", path), 0) << "see " << path << ".check";
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace ofsfuse::io
