@@ -50,7 +50,7 @@ ofsfuse_library(baseline DEPS ofsfuse_core)
 ofsfuse_library(sim      DEPS ofsfuse_core)
 ofsfuse_library(eval     DEPS ofsfuse_core)
 ofsfuse_library(calib    DEPS ofsfuse_core ofsfuse_factors ofsfuse_graph Ceres::ceres)
-ofsfuse_library(frontend DEPS ofsfuse_core ${OpenCV_LIBS} apriltag::apriltag)
+ofsfuse_library(frontend DEPS ofsfuse_core ${OpenCV_LIBS} apriltag::apriltag yaml-cpp)
 target_compile_definitions(ofsfuse_io PRIVATE OFSFUSE_VERSION="${PROJECT_VERSION}")
 
 add_library(ofsfuse_all INTERFACE)

@@ -51,7 +51,7 @@ struct LostCountParams {
   double f_max = 0.9;                  // cap of one reading's loss fraction
   double susceptibility_sd = 0.5;      // sd of z_i (log of m_i)
   double susceptibility_tau_s = 20.0;  // correlation time of z_i
-  double direction_asymmetry_sd = 0.4;  // sd of a_axis (clamped to [-0.9, 0.9])
+  double direction_asymmetry_sd = 0.3;  // sd of a_axis (clamped to [-0.9, 0.9])
   double burst_rate_per_m = 0.5;       // bursts per metre travelled by the sensor
   double burst_rate_per_rad = 0.3;     // bursts per radian of body rotation
   double burst_loss = 0.5;             // loss fraction during a burst
