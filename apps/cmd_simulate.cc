@@ -3,17 +3,17 @@
 //                  [--camera-outliers FRACTION] [--dropout SENSOR:T0:T1 ...] [--left-handed I]
 // Writes DIR/rig.yaml, ofs.csv, camera.csv, truth.csv (+ truth.csv.json with the configuration
 // and summary) and, for phase1, motions.csv (the slide steps, as calibrate-ofs reads them).
+#include <fmt/core.h>
+
 #include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <system_error>
 #include <vector>
-
-#include <fmt/core.h>
-#include <nlohmann/json.hpp>
 
 #include "apps/commands.h"
 #include "core/error.h"
@@ -68,8 +68,8 @@ sim::Dropout ParseDropout(const std::string& s) {
 std::string MotionsCsv(const std::vector<sim::SlideMotion>& motions) {
   std::string text = "t_start,t_end,dx,dy,dyaw\n";
   for (const sim::SlideMotion& m : motions) {
-    text += fmt::format("{:.9g},{:.9g},{:.12g},{:.12g},{:.12g}\n", m.t_start, m.t_end,
-                        m.delta.x(), m.delta.y(), m.delta.yaw());
+    text += fmt::format("{:.9g},{:.9g},{:.12g},{:.12g},{:.12g}\n", m.t_start, m.t_end, m.delta.x(),
+                        m.delta.y(), m.delta.yaw());
   }
   return text;
 }
@@ -137,8 +137,8 @@ void RunSimulate(const SimulateArgs& args) {
                "simulate %s seed %llu: %zu epochs over %.1f s, %zu fixes (%d outliers), "
                "dead-reckoning drift at the end %.1f mm / %.2f deg\n",
                args.scenario.c_str(), static_cast<unsigned long long>(args.seed),
-               run.ofs.epochs.size(), t_end, run.camera.size(), n_outliers,
-               drift.position_m * 1e3, drift.yaw_rad * 180.0 / kPi);
+               run.ofs.epochs.size(), t_end, run.camera.size(), n_outliers, drift.position_m * 1e3,
+               drift.yaw_rad * 180.0 / kPi);
 }
 
 void SetupSimulate(CLI::App& app) {

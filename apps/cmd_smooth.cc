@@ -3,6 +3,7 @@
 // The Ceres batch smoother (graph/batch_smoother.h). Flags override --config (smoother.yaml).
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <memory>
 #include <stdexcept>
@@ -52,7 +53,8 @@ nlohmann::json OptionsJson(const graph::BatchSmootherOptions& o) {
       {"max_iterations", o.max_iterations},
       {"function_tolerance", o.function_tolerance},
       {"num_threads", o.num_threads},
-      {"covariance", o.covariance}};
+      {"covariance", o.covariance},
+      {"covariance_use_ceres", o.covariance_use_ceres}};
   if (o.initial_pose_GB) {
     j["initial_pose"] = {(*o.initial_pose_GB)(0), (*o.initial_pose_GB)(1),
                          (*o.initial_pose_GB)(2)};
@@ -139,6 +141,10 @@ void RunSmooth(const SmoothArgs& args) {
                              result.solver.termination);
   }
 
+  for (const std::string* path : {&args.out, &args.tum, &args.bias_out}) {
+    const std::filesystem::path parent = std::filesystem::path(*path).parent_path();
+    if (!path->empty() && !parent.empty()) std::filesystem::create_directories(parent);
+  }
   io::WriteTrajectoryCsv(args.out, result.trajectory);
   if (!args.tum.empty()) io::WriteTum(args.tum, result.trajectory);
   if (!args.bias_out.empty()) io::WriteBiasCsv(args.bias_out, result.bias);

@@ -28,7 +28,8 @@
 //   (t_c - t_{k-1}) / dt of the interval's twist, updated there (z = (x, y, yaw), H = [I3 0],
 //   yaw innovation wrapped, Joseph form), and the remainder of the interval is propagated from
 //   the updated state. A fix exactly on an epoch is the same code with fraction 1. Gating: the
-//   squared Mahalanobis distance of the innovation against chi2(3) (EkfOptions::gate_chi2);
+//   squared Mahalanobis distance of the innovation against a chi2(3) quantile
+//   (EkfOptions::gate_chi2);
 //   gated fixes are counted and skipped; after EkfOptions::reinit_after_gated consecutive gated
 //   fixes the filter is re-initialised at the newest one (a wrong first fix must not lock the
 //   filter out forever).
@@ -120,9 +121,14 @@ struct EkfOptions {
   // twist). The additive and none models are linear in the state: one pass is exact.
   int count_iterations = 3;
 
-  // Camera gate: a fix whose squared Mahalanobis innovation distance exceeds this is rejected.
-  // 16.27 = chi2(3) 99.9% quantile (a consistent filter rejects 0.1% of good fixes). <= 0: off.
-  double gate_chi2 = 16.27;
+  // Camera gate: a fix whose squared Mahalanobis innovation distance (chi2, 3 dof) exceeds this
+  // is rejected. 30 is the chi2(3) 1 - 1e-6 quantile. The Gaussian 99.9% value (16.27) assumes
+  // Gaussian drift; real lost counts come in bursts (heavy tails), and on the simulator's
+  // lost-count phase-2 run (seed 4, 600 s) 16.27 gated 8 of 120 good fixes at 0.2 Hz, 30 none,
+  // while 30 still gated all 11 of 11 simulated gross outliers (5-20 cm, 5-20 deg; seed 5).
+  // Smaller: rejects more good fixes after a hard drift; larger: lets moderate outliers in.
+  // <= 0: no gating.
+  double gate_chi2 = 30.0;
   // After this many consecutive gated fixes the filter is re-initialised at the newest fix as at
   // the first one (pose = fix, biases 0 with their initial sigmas, the twist-rate mean kept).
   // The whole state, not only the pose: a filter that accepted a wrong fix has explained it as

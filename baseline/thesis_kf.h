@@ -30,7 +30,10 @@
 //    output starts at the first OFS epoch at or after the first fix.
 //
 // Output: one point per OFS epoch from the first fix on, pose = the KF state, covariance = the
-// KF's pose block of P, vel_B = (R(-yaw) (vx, vy), vyaw).
+// KF's pose block of P, vel_B = (R(-yaw) (vx, vy), vyaw). That covariance is, faithfully,
+// overconfident: the KF treats the OFS pose (a random walk of drift) as a white measurement, so P
+// collapses to the per-epoch count-noise level between fixes (simulated phase1 mean NEES ~300,
+// phase2 ~5000). Compare estimators on errors, not on this P.
 #pragma once
 
 #include <string>
@@ -54,16 +57,20 @@ std::string ToString(OfsIntegration integration);
 //
 // Process noise (white-acceleration model, continuous spectral densities q): per axis the
 // discrete Q over dt is q [dt^3/3 dt^2/2; dt^2/2 dt] for (position, velocity). The thesis tuned Q
-// to minimise the error against the slide ground truth; these defaults were chosen the same way
-// on the simulator (phase1, seeds 1..5, a sweep of decades, then kept where the RMSE is flat):
-// larger q follows the OFS track more closely (less lag in the slide steps' accelerations, more
-// of its noise passed through), smaller q smooths more and lags.
+// to minimise the error against the slide ground truth; these defaults were checked the same way
+// on the simulator (phase1 and phase2, seeds 1..5, q_pos and q_yaw each swept over 1e-4..10):
+// the RMSE moved by under 0.3% (phase1 2.790-2.792 mm, 0.374 deg; phase2 8.90-8.92 mm,
+// 1.211-1.217 deg), because with R at the count-noise level the KF follows the OFS track and the
+// error is the camera noise inherited at each reset plus the lost-count drift since, which no
+// filter of the OFS pose can see. So the defaults are physical: larger q follows the OFS track
+// more tightly (less lag in accelerations, more noise passed), smaller q smooths and lags.
 //
 // Measurement noise R of the OFS pose: the thesis took it from the sensor error covariance. The
 // default derives it from the rig: the count noise of one epoch mapped through A^+,
 // R_B = count_sigma^2 A^+ A^+T (the part of the OFS pose error that differs from one epoch to
 // the next, i.e. what a filter can average out; the accumulated drift it cannot, the reset
-// removes that), rotated into G with the current yaw, times r_scale^2, plus a floor.
+// removes that), rotated into G with the current yaw, times r_scale^2, plus a floor. The full
+// rig's A^+ is used also in epochs where a sensor is missing.
 struct ThesisKfTuning {
   // Position white-acceleration spectral density, m^2/s^3 (x and y alike). Default 1e-2:
   // an acceleration of ~0.1 m/s^2 rms over 1 s, the slides' and a hand push's level.

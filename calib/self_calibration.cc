@@ -62,7 +62,7 @@ class Problem {
 
   // Solves from *state (updated). held[i][j]: parameter j of sensor i kept constant.
   SolveOutput Solve(State* state, const std::vector<std::vector<int>>& held, bool information,
-                    std::vector<std::string>* warnings) const {
+                    std::vector<std::string>* warnings, int max_iterations = -1) const {
     const int n_epochs = static_cast<int>(log_.epochs.size());
     const int n_sensors = static_cast<int>(guess_.sensors.size());
     ceres::Problem::Options problem_options;
@@ -144,7 +144,7 @@ class Problem {
 
     ceres::Solver::Options options;
     options.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
-    options.max_num_iterations = o_.max_iterations;
+    options.max_num_iterations = max_iterations > 0 ? max_iterations : o_.max_iterations;
     options.num_threads = o_.num_threads;
     options.function_tolerance = 1e-10;
     ceres::Solver::Summary summary;
@@ -271,7 +271,8 @@ SelfCalibrationResult SelfCalibrate(const Rig& guess, const OfsLog& log,
       trial.handedness[i] = -best.handedness[i];
       trial.rig[i] = ToRigBlock(guess.sensors[i]);
       trial.poses = start.poses;
-      const SolveOutput out = problem.Solve(&trial, none, false, nullptr);
+      // A few iterations tell a mirrored sensor apart (its cost stays orders of magnitude up).
+      const SolveOutput out = problem.Solve(&trial, none, false, nullptr, 10);
       result.cost_mirrored[i] = out.cost;
       if (out.usable && out.cost * options.handedness_cost_ratio < best_out.cost) {
         result.warnings.push_back(Format(

@@ -22,6 +22,7 @@
 #include "factors/pose_prior_factor.h"
 #include "factors/se2_manifold.h"
 #include "factors/sqrt_information.h"
+#include "graph/marginal_covariance.h"
 
 namespace ofsfuse::graph {
 
@@ -475,52 +476,61 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
     if (st.type == "ofs") result.ofs_outliers = st.outliers;
   }
 
-  // --- marginal covariances ---
-  // ceres::Covariance with SPARSE_QR on SuiteSparseQR: one QR of the whole Jacobian, then the
-  // requested 3x3 (pose) and 2x2 (bias) diagonal blocks of (J^T J)^-1, each from a sparse
-  // back-substitution in R. Cost grows faster than linearly with the log (each requested
-  // column is a solve with the whole R), so it is off by default and timed apart; see the
-  // report of bench/ for the 1-hour log.
+  // --- marginal covariances (see BatchSmootherOptions::covariance) ---
   std::vector<Eigen::Matrix3d> pose_cov;
   std::vector<Eigen::Matrix2d> b_cov, s_cov;
   if (o.covariance) {
     const auto t_start = std::chrono::steady_clock::now();
-    ceres::Covariance::Options cov_options;
-    cov_options.algorithm_type = ceres::SPARSE_QR;
-    cov_options.sparse_linear_algebra_library_type =
-        ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::SUITE_SPARSE)
-            ? ceres::SUITE_SPARSE
-            : ceres::EIGEN_SPARSE;
-    cov_options.num_threads = o.num_threads;
-    cov_options.apply_loss_function = true;
-    ceres::Covariance covariance(cov_options);
-    std::vector<std::pair<const double*, const double*>> blocks;
+    std::vector<double*> blocks;
+    std::vector<int> sizes;
     blocks.reserve(poses.size() + b_nodes.size() + s_nodes.size());
-    for (const auto& p : poses) blocks.emplace_back(p.data(), p.data());
-    for (const auto& b : b_nodes) blocks.emplace_back(b.data(), b.data());
-    for (const auto& s : s_nodes) blocks.emplace_back(s.data(), s.data());
-    if (covariance.Compute(blocks, &problem)) {
-      result.covariance_ok = true;
-      pose_cov.resize(poses.size());
-      for (size_t k = 0; k < poses.size(); ++k) {
-        Eigen::Matrix<double, 3, 3, Eigen::RowMajor> c;
-        covariance.GetCovarianceBlockInTangentSpace(poses[k].data(), poses[k].data(), c.data());
-        pose_cov[k] = c;
+    for (auto& p : poses) {
+      blocks.push_back(p.data());
+      sizes.push_back(3);
+    }
+    for (auto* nodes : {&b_nodes, &s_nodes}) {
+      for (auto& u : *nodes) {
+        blocks.push_back(u.data());
+        sizes.push_back(2);
       }
-      auto get2 = [&](const std::vector<std::array<double, 2>>& nodes,
-                      std::vector<Eigen::Matrix2d>& out) {
-        out.resize(nodes.size());
-        for (size_t j = 0; j < nodes.size(); ++j) {
-          Eigen::Matrix<double, 2, 2, Eigen::RowMajor> c;
-          covariance.GetCovarianceBlock(nodes[j].data(), nodes[j].data(), c.data());
-          out[j] = c;
+    }
+    std::vector<Eigen::MatrixXd> cov;
+    if (o.covariance_use_ceres) {
+      ceres::Covariance::Options cov_options;
+      cov_options.algorithm_type = ceres::SPARSE_QR;
+      cov_options.sparse_linear_algebra_library_type =
+          ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::SUITE_SPARSE)
+              ? ceres::SUITE_SPARSE
+              : ceres::EIGEN_SPARSE;
+      cov_options.num_threads = o.num_threads;
+      cov_options.apply_loss_function = true;
+      ceres::Covariance covariance(cov_options);
+      std::vector<std::pair<const double*, const double*>> pairs;
+      for (double* p : blocks) pairs.emplace_back(p, p);
+      if (covariance.Compute(pairs, &problem)) {
+        result.covariance_ok = true;
+        cov.resize(blocks.size());
+        for (size_t i = 0; i < blocks.size(); ++i) {
+          Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> c(sizes[i],
+                                                                                   sizes[i]);
+          covariance.GetCovarianceBlockInTangentSpace(blocks[i], blocks[i], c.data());
+          cov[i] = c;
         }
-      };
-      get2(b_nodes, b_cov);
-      get2(s_nodes, s_cov);
+      }
+    } else {
+      result.covariance_ok = MarginalCovariances(problem, blocks, sizes, o.num_threads, &cov);
+    }
+    if (result.covariance_ok) {
+      size_t i = 0;
+      pose_cov.resize(poses.size());
+      for (auto& c : pose_cov) c = cov[i++];
+      b_cov.resize(b_nodes.size());
+      for (auto& c : b_cov) c = cov[i++];
+      s_cov.resize(s_nodes.size());
+      for (auto& c : s_cov) c = cov[i++];
     } else {
       result.warnings.push_back(
-          "covariance: the Jacobian is rank deficient or the computation failed; no covariance");
+          "covariance: the Hessian is singular or the computation failed; no covariance");
     }
     result.solver.covariance_time_s =
         std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();

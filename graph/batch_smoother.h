@@ -104,9 +104,13 @@ struct BatchSmootherOptions {
   double function_tolerance = 1e-8;
   // Threads for Jacobian evaluation and covariance. Default 2 (the lab PC and this machine).
   int num_threads = 2;
-  // Marginal covariance of every pose (and bias node sd). Cost: see batch_smoother.cc
-  // ComputeCovariances; off by default. The solve is timed without it.
+  // Marginal covariance of every pose (and bias node sd), with the robust loss as in the solve.
+  // Off by default; timed apart from the solve. Method: the sparse inverse subset of J^T J
+  // (graph/marginal_covariance.h), linear in the log length; covariance_use_ceres = true uses
+  // ceres::Covariance (SPARSE_QR, SuiteSparseQR) instead, quadratic in the log length, for
+  // cross-checking on short logs.
   bool covariance = false;
+  bool covariance_use_ceres = false;
   // Progress line per iteration ("iter N cost C") written here when non-null (the CLI: stderr).
   std::ostream* progress = nullptr;
 };

@@ -100,6 +100,7 @@ void ApplySmootherYaml(const std::string& text, const std::string& name,
       {"function_tolerance", dbl(&o->function_tolerance)},
       {"num_threads", integer(&o->num_threads)},
       {"covariance", boolean(&o->covariance)},
+      {"covariance_use_ceres", boolean(&o->covariance_use_ceres)},
   };
   for (auto it = root.begin(); it != root.end(); ++it) {
     const std::string key = it->first.Scalar();

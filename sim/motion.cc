@@ -17,15 +17,14 @@ double MinJerkRate(double u) {
 }
 
 SlideMotionPlan::SlideMotionPlan(const SE2d& T_start, const std::vector<Step>& steps,
-                                 double pause_s, double speed_m_per_s,
-                                 double yaw_rate_rad_per_s) {
+                                 double pause_s, double speed_m_per_s, double yaw_rate_rad_per_s) {
   constexpr double kMinStepS = 2.0;
   double t = pause_s;  // an initial pause: the robot rests while the first fix is taken
   SE2d T = T_start;
   for (const Step& s : steps) {
     const double len = s.d_B.norm();
-    const double dur = std::max(kMinStepS, len > 0.0 ? len / speed_m_per_s
-                                                      : std::abs(s.dyaw_rad) / yaw_rate_rad_per_s);
+    const double dur = std::max(
+        kMinStepS, len > 0.0 ? len / speed_m_per_s : std::abs(s.dyaw_rad) / yaw_rate_rad_per_s);
     const SE2d delta(s.d_B, s.dyaw_rad);
     segments_.push_back({t, t + dur, T, s});
     motions_.push_back({t, t + dur, delta});
@@ -77,7 +76,7 @@ double ManualMotion::Sines::Rate(double w) const {
 
 ManualMotion::ManualMotion(double duration_s, std::mt19937_64& rng) : duration_(duration_s) {
   std::uniform_real_distribution<double> jitter(0.8, 1.2), phase(-kPi, kPi);
-  auto make = [&](const double (&a)[3], const double (&f_hz)[3], double offset) {
+  auto make = [&](const double(&a)[3], const double(&f_hz)[3], double offset) {
     Sines s;
     s.offset = offset;
     for (int i = 0; i < 3; ++i) {

@@ -3,11 +3,10 @@
 // fixes taken at any time (not only at OFS epochs).
 #pragma once
 
+#include <Eigen/Core>
 #include <memory>
 #include <random>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/se2.h"
 #include "sim/simulator.h"
@@ -38,7 +37,7 @@ class SlideMotionPlan : public BodyMotion {
  public:
   struct Step {
     Eigen::Vector2d d_B = Eigen::Vector2d::Zero();  // translation in B at the step start, m
-    double dyaw_rad = 0.0;                           // rotation about B's origin (d_B zero)
+    double dyaw_rad = 0.0;                          // rotation about B's origin (d_B zero)
   };
   // Average slide speeds set each step's duration (min 2 s); pause_s between steps.
   SlideMotionPlan(const SE2d& T_start, const std::vector<Step>& steps, double pause_s,

@@ -121,8 +121,8 @@ Rig TrueRig(int left_handed_sensor) {
   for (int i = 0; i < 3; ++i) {
     OfsSensor s;
     s.name = "ofs" + std::to_string(i);
-    s.p_B = r_m[i] * Eigen::Vector2d(std::cos(bearing_deg[i] * kDeg),
-                                     std::sin(bearing_deg[i] * kDeg));
+    s.p_B =
+        r_m[i] * Eigen::Vector2d(std::cos(bearing_deg[i] * kDeg), std::sin(bearing_deg[i] * kDeg));
     s.mount_angle_rad = mount_rad[i];
     s.scale_m_per_count = scale[i];
     s.handedness = (i == left_handed_sensor) ? -1 : +1;
@@ -158,8 +158,8 @@ SimRun Simulate(const SimConfig& config) {
     const SE2d T_start((uniform(motion_rng) - 0.5) * 0.1, (uniform(motion_rng) - 0.5) * 0.1,
                        (2.0 * uniform(motion_rng) - 1.0) * kPi);
     // Slides at 2.5 cm/s and 1.5 deg/s on average, 3 s pauses (a fix mid-pause).
-    auto plan = std::make_unique<SlideMotionPlan>(T_start, ThesisSlideSteps(), 3.0, 0.025,
-                                                  1.5 * kDeg);
+    auto plan =
+        std::make_unique<SlideMotionPlan>(T_start, ThesisSlideSteps(), 3.0, 0.025, 1.5 * kDeg);
     run.motions = plan->motions();
     step_fix_times = plan->pause_midpoints();
     duration_s = plan->Duration();
@@ -220,9 +220,8 @@ SimRun Simulate(const SimConfig& config) {
     e.readings.resize(n_sensors);
     for (int i = 0; i < n_sensors; ++i) {
       e.readings[i].valid = !InDropout(config.dropouts, i, e.t);
-      e.readings[i].squal = e.readings[i].valid
-                                ? static_cast<int>(std::lround(state[i].squal_base))
-                                : 0;
+      e.readings[i].squal =
+          e.readings[i].valid ? static_cast<int>(std::lround(state[i].squal_base)) : 0;
     }
   }
   const int m_sub = config.substeps;
@@ -231,8 +230,8 @@ SimRun Simulate(const SimConfig& config) {
     const double t0 = epoch_time(k - 1), t1 = epoch_time(k);
     const double h = (t1 - t0) / m_sub;
     for (int j = 0; j <= 2 * m_sub; ++j) vel[j] = motion->At(t0 + 0.5 * h * j).vel_B;
-    const double dyaw = std::abs(
-        WrapAngle(run.truth.points[k].T_GB.yaw() - run.truth.points[k - 1].T_GB.yaw()));
+    const double dyaw =
+        std::abs(WrapAngle(run.truth.points[k].T_GB.yaw() - run.truth.points[k - 1].T_GB.yaw()));
     const double yaw_rate = dyaw / dt;
     for (int i = 0; i < n_sensors; ++i) {
       const OfsSensor& sensor = run.rig.sensors[i];
@@ -240,8 +239,9 @@ SimRun Simulate(const SimConfig& config) {
       // Simpson's rule per sub-step on the exact count rate (error ~h^4, far below a count).
       Eigen::Vector2d inc = Eigen::Vector2d::Zero();
       for (int j = 0; j < m_sub; ++j) {
-        inc += (h / 6.0) * (CountRate(sensor, vel[2 * j]) + 4.0 * CountRate(sensor, vel[2 * j + 1]) +
-                            CountRate(sensor, vel[2 * j + 2]));
+        inc +=
+            (h / 6.0) * (CountRate(sensor, vel[2 * j]) + 4.0 * CountRate(sensor, vel[2 * j + 1]) +
+                         CountRate(sensor, vel[2 * j + 2]));
       }
       const double dist_m = inc.norm() * sensor.scale_m_per_count;  // norm is frame-invariant
       const double speed = dist_m / dt;
@@ -306,8 +306,10 @@ SimRun Simulate(const SimConfig& config) {
         const double q = std::round(st.acc[a]);
         const double reading = std::clamp(q, -128.0, 127.0);
         st.acc[a] -= q;
-        if (a == 0) r.dx = reading;
-        else r.dy = reading;
+        if (a == 0)
+          r.dx = reading;
+        else
+          r.dy = reading;
       }
     }
   }

@@ -44,18 +44,18 @@ struct Dropout {
 // reckoning of a phase2 run drifts like the thesis reports (a few cm and 5-20 deg in 120 s,
 // sec. 5.5.3) and a phase1 slide step by a few mm (tab. 5.2).
 struct LostCountParams {
-  double base = 0.01;                  // loss fraction of any motion, however slow
-  double per_speed = 0.03;             // per m/s of sensor speed
-  double per_yaw_rate = 0.1;           // per rad/s of body yaw rate
-  double per_speed_yaw_rate = 1.0;     // per (m/s * rad/s): combined roto-translation loses more
-  double f_max = 0.9;                  // cap of one reading's loss fraction
-  double susceptibility_sd = 0.5;      // sd of z_i (log of m_i)
-  double susceptibility_tau_s = 20.0;  // correlation time of z_i
+  double base = 0.01;                   // loss fraction of any motion, however slow
+  double per_speed = 0.03;              // per m/s of sensor speed
+  double per_yaw_rate = 0.1;            // per rad/s of body yaw rate
+  double per_speed_yaw_rate = 1.0;      // per (m/s * rad/s): combined roto-translation loses more
+  double f_max = 0.9;                   // cap of one reading's loss fraction
+  double susceptibility_sd = 0.5;       // sd of z_i (log of m_i)
+  double susceptibility_tau_s = 20.0;   // correlation time of z_i
   double direction_asymmetry_sd = 0.3;  // sd of a_axis (clamped to [-0.9, 0.9])
-  double burst_rate_per_m = 0.5;       // bursts per metre travelled by the sensor
-  double burst_rate_per_rad = 0.3;     // bursts per radian of body rotation
-  double burst_loss = 0.5;             // loss fraction during a burst
-  double burst_duration_s = 0.15;      // mean burst length
+  double burst_rate_per_m = 0.5;        // bursts per metre travelled by the sensor
+  double burst_rate_per_rad = 0.3;      // bursts per radian of body rotation
+  double burst_loss = 0.5;              // loss fraction during a burst
+  double burst_duration_s = 0.15;       // mean burst length
 };
 
 // kScale: counts of each axis scaled by (1 + s), s per sensor per axis, s(0) ~ N(0, initial_sd),
@@ -96,12 +96,12 @@ struct SlideMotion {
 };
 
 struct SimRun {
-  Rig rig;                          // the true rig (written as rig.yaml)
+  Rig rig;  // the true rig (written as rig.yaml)
   OfsLog ofs;
-  std::vector<CameraFix> camera;    // with covariance (diagonal, the configured sigmas)
-  Trajectory truth;                 // at every OFS epoch, with body velocity
+  std::vector<CameraFix> camera;  // with covariance (diagonal, the configured sigmas)
+  Trajectory truth;               // at every OFS epoch, with body velocity
   // Added fields: diagnostics and ground truth that the files do not carry.
-  std::vector<SE2d> camera_truth;   // true T_GB at each fix time (continuous trajectory)
+  std::vector<SE2d> camera_truth;    // true T_GB at each fix time (continuous trajectory)
   std::vector<bool> camera_outlier;  // whether fix j is a gross outlier
   std::vector<SlideMotion> motions;  // phase1 steps (empty in phase2)
 };

@@ -302,6 +302,35 @@ TEST(BatchSmoother, NeesIsConsistentOverSeeds) {
   EXPECT_LT(nees, 4.5);
 }
 
+// The sparse inverse subset (default) against ceres::Covariance (SPARSE_QR) on one run, with
+// scale bias nodes so the blocks are not all poses.
+TEST(BatchSmoother, SparseInverseCovarianceMatchesCeresCovariance) {
+  SynthConfig c;
+  c.duration_s = 8.0;
+  const Synthetic s = MakeRun(c);
+  BatchSmootherOptions o;
+  o.bias_model = factors::BiasModel::kAdditiveScale;
+  o.covariance = true;
+  const BatchSmootherResult fast = BatchSmoother(o).Solve(s.rig, s.log, s.fixes);
+  o.covariance_use_ceres = true;
+  const BatchSmootherResult ref = BatchSmoother(o).Solve(s.rig, s.log, s.fixes);
+  ASSERT_TRUE(fast.covariance_ok && ref.covariance_ok);
+  std::printf("covariance: sparse inverse %.3f s, ceres %.3f s\n", fast.solver.covariance_time_s,
+              ref.solver.covariance_time_s);
+  double worst = 0.0;
+  for (size_t k = 0; k < fast.trajectory.points.size(); ++k) {
+    const Eigen::Matrix3d& a = fast.trajectory.points[k].cov;
+    const Eigen::Matrix3d& b = ref.trajectory.points[k].cov;
+    worst = std::max(worst, (a - b).norm() / b.norm());
+  }
+  EXPECT_LT(worst, 1e-6);
+  for (size_t j = 0; j < fast.bias.size(); ++j) {
+    for (int a = 0; a < 4; ++a) {
+      EXPECT_NEAR(fast.bias[j].sd(a), ref.bias[j].sd(a), 1e-6 * ref.bias[j].sd(a) + 1e-12);
+    }
+  }
+}
+
 TEST(BatchSmoother, RobustLossDownWeightsGrossCameraOutliers) {
   const SynthConfig c;
   Synthetic s = MakeRun(c);

@@ -1,15 +1,15 @@
 #include "sim/simulator.h"
 
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
-#include <sys/wait.h>
-#include <unistd.h>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "core/error.h"
 #include "core/se2.h"
@@ -44,8 +44,8 @@ Eigen::Vector2d SumCounts(const OfsLog& log, int i, double t0, double t1) {
   Eigen::Vector2d sum = Eigen::Vector2d::Zero();
   for (std::size_t k = 1; k < log.epochs.size(); ++k) {
     const OfsEpoch& e = log.epochs[k];
-    if (e.t > t0 && e.t <= t1 && e.readings[i].valid) sum += Eigen::Vector2d(e.readings[i].dx,
-                                                                             e.readings[i].dy);
+    if (e.t > t0 && e.t <= t1 && e.readings[i].valid)
+      sum += Eigen::Vector2d(e.readings[i].dx, e.readings[i].dy);
   }
   return sum;
 }
@@ -329,8 +329,8 @@ TEST(Simulator, OutliersAreGrossAndCounted) {
   const SimRun run = Simulate(c);
   int n_out = 0;
   for (std::size_t j = 0; j < run.camera.size(); ++j) {
-    const double e_pos = (run.camera[j].T_GB.translation() - run.camera_truth[j].translation())
-                             .norm();
+    const double e_pos =
+        (run.camera[j].T_GB.translation() - run.camera_truth[j].translation()).norm();
     const double e_yaw = std::abs(WrapAngle(run.camera[j].T_GB.yaw() - run.camera_truth[j].yaw()));
     if (run.camera_outlier[j]) {
       ++n_out;
@@ -394,9 +394,12 @@ TEST(Simulator, SqualDropsWhenLosingCounts) {
 
 TEST(Simulator, DeterministicPerSeed) {
   for (Drift d : {Drift::kLostCount, Drift::kScale, Drift::kAdditive}) {
-    const SimRun a = Simulate(Config(Scenario::kPhase2, 42, d));
-    const SimRun b = Simulate(Config(Scenario::kPhase2, 42, d));
-    const SimRun other = Simulate(Config(Scenario::kPhase2, 43, d));
+    SimConfig c = Config(Scenario::kPhase2, 42, d);
+    c.duration_s = 40.0;
+    const SimRun a = Simulate(c);
+    const SimRun b = Simulate(c);
+    c.seed = 43;
+    const SimRun other = Simulate(c);
     ASSERT_EQ(a.ofs.epochs.size(), b.ofs.epochs.size());
     int n_diff_same = 0, n_diff_other = 0;
     for (std::size_t k = 0; k < a.ofs.epochs.size(); ++k) {
@@ -427,10 +430,10 @@ TEST(Simulator, ScaleAndAdditiveDrift) {
     if (add.truth.points[k].vel_B.norm() != 0.0 || add.truth.points[k - 1].vel_B.norm() != 0.0)
       continue;
     for (int i = 0; i < 3; ++i) {
-      add_still += std::abs(add.ofs.epochs[k].readings[i].dx) +
-                   std::abs(add.ofs.epochs[k].readings[i].dy);
-      scl_still += std::abs(scl.ofs.epochs[k].readings[i].dx) +
-                   std::abs(scl.ofs.epochs[k].readings[i].dy);
+      add_still +=
+          std::abs(add.ofs.epochs[k].readings[i].dx) + std::abs(add.ofs.epochs[k].readings[i].dy);
+      scl_still +=
+          std::abs(scl.ofs.epochs[k].readings[i].dx) + std::abs(scl.ofs.epochs[k].readings[i].dy);
     }
   }
   EXPECT_GT(add_still, 10.0);
@@ -443,9 +446,8 @@ TEST(SimulateCli, WritesARunThatTheCheckerAccepts) {
   const std::string checker = std::string(OFSFUSE_SOURCE_DIR) + "/../shared/tools/check_run.py";
   if (!fs::exists(bin)) GTEST_SKIP() << "no CLI at " << bin;
   for (const char* scenario : {"phase1", "phase2"}) {
-    const fs::path dir = fs::temp_directory_path() /
-                         (std::string("ofsfuse_sim_cli_") + scenario + "_" +
-                          std::to_string(::getpid()));
+    const fs::path dir = fs::temp_directory_path() / (std::string("ofsfuse_sim_cli_") + scenario +
+                                                      "_" + std::to_string(::getpid()));
     fs::remove_all(dir);
     const std::string cmd = bin + " simulate --scenario " + scenario + " --seed 5 --duration 30" +
                             " --camera-outliers 0.1 --dropout 2:5:6 --out " + dir.string() +

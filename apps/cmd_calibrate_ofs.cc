@@ -1,0 +1,90 @@
+// ofsfuse calibrate-ofs --method slides|self --rig-guess R --ofs O [--motions M | --camera C]
+//                       --out rig.yaml
+// OFS rig calibration (calib/): slides = seed sec. 5.4.2 closed form + refinement from known
+// slide motions; self = smoothing of a run with camera fixes with the rig estimated. Prints the
+// table of the seed's tab. 5.1 layout (plus mount angle and position, with sd) on stdout and
+// warnings (handedness corrected, unidentifiable parameters) on stderr.
+#include <cmath>
+#include <cstdio>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "apps/commands.h"
+#include "calib/motions_csv.h"
+#include "calib/self_calibration.h"
+#include "calib/slide_calibration.h"
+#include "core/error.h"
+#include "io/files.h"
+
+namespace ofsfuse {
+namespace {
+
+struct CalibrateOfsArgs {
+  std::string method, rig_guess, ofs, motions, camera, out;
+};
+
+void RunCalibrateOfs(const CalibrateOfsArgs& a) {
+  if (a.method == "slides" && (a.motions.empty() || !a.camera.empty())) {
+    throw InputError("calibrate-ofs --method slides needs --motions (and no --camera)");
+  }
+  if (a.method == "self" && (a.camera.empty() || !a.motions.empty())) {
+    throw InputError("calibrate-ofs --method self needs --camera (and no --motions)");
+  }
+  const Rig guess = io::ReadRigYaml(a.rig_guess);
+  const OfsLog ofs = io::ReadOfsCsv(a.ofs, static_cast<int>(guess.sensors.size()));
+  Rig rig;
+  std::vector<std::string> warnings;
+  std::string table;
+  if (a.method == "slides") {
+    const std::vector<calib::SlideStep> steps = calib::ReadMotionsCsv(a.motions);
+    const calib::SlideCalibrationResult r = calib::CalibrateSlides(guess, ofs, steps);
+    rig = r.refined;
+    warnings = r.warnings;
+    table = calib::FormatRigTable(r.closed_form, {}, "closed form (seed eqs. 5.6-5.8)") + "\n" +
+            calib::FormatRigTable(r.refined, r.fits, "refined (seed eqs. 5.9-5.11), +- 1 sd");
+  } else {
+    const std::vector<CameraFix> fixes = io::ReadCameraCsv(a.camera);
+    const calib::SelfCalibrationResult r = calib::SelfCalibrate(guess, ofs, fixes);
+    rig = r.rig;
+    warnings = r.warnings;
+    std::vector<calib::SensorFit> fits(rig.sensors.size());
+    for (size_t i = 0; i < fits.size(); ++i) {
+      fits[i].sd = r.sd[i];
+      const Eigen::Vector2d p = rig.sensors[i].p_B;
+      fits[i].sd_r_m = p.norm() > 0.0 && std::isfinite(r.sd[i](0))
+                           ? std::sqrt(p.normalized().dot(r.cov[i].topLeftCorner<2, 2>() *
+                                                          p.normalized()))
+                           : std::nan("");
+    }
+    table = calib::FormatRigTable(rig, fits, "self-calibrated, +- 1 sd (posterior)");
+    char line[128];
+    std::snprintf(line, sizeof(line), "chi2/dof %.3f, condition of the rig information %.3g\n",
+                  r.chi2_per_dof, r.identifiability.condition);
+    table += line;
+  }
+  for (const std::string& w : warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
+  io::WriteRigYaml(a.out, rig);
+  std::fputs(table.c_str(), stdout);
+}
+
+void SetupCalibrateOfs(CLI::App& app) {
+  auto args = std::make_shared<CalibrateOfsArgs>();
+  CLI::App* cmd = app.add_subcommand(
+      "calibrate-ofs", "OFS rig calibration: slides (known motions) or self (camera fixes)");
+  cmd->add_option("--method", args->method, "slides | self")
+      ->required()
+      ->check(CLI::IsMember({"slides", "self"}));
+  cmd->add_option("--rig-guess", args->rig_guess, "rough rig.yaml (names, noise, start)")
+      ->required();
+  cmd->add_option("--ofs", args->ofs, "ofs.csv")->required();
+  cmd->add_option("--motions", args->motions, "motions.csv (slides)");
+  cmd->add_option("--camera", args->camera, "camera.csv (self)");
+  cmd->add_option("--out", args->out, "calibrated rig.yaml")->required();
+  cmd->callback([args]() { RunCalibrateOfs(*args); });
+}
+
+const bool registered = RegisterCommand(&SetupCalibrateOfs);
+
+}  // namespace
+}  // namespace ofsfuse
