@@ -1,13 +1,13 @@
 // ofsfuse ekf --rig R --ofs O --camera C --out T [--tum F] [--bias-out B]
 //             [--bias-model none|additive|scale|additive+scale] [--rts] [tuning flags]
 // The EKF baseline with bias states and the camera as a measurement (baseline/ekf.h).
+#include <fmt/core.h>
+
 #include <chrono>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
-
-#include <fmt/core.h>
-#include <nlohmann/json.hpp>
 
 #include "apps/commands.h"
 #include "baseline/ekf.h"
@@ -66,12 +66,10 @@ void RunEkfCommand(EkfArgs& args) {
   const double run_s = std::chrono::duration<double>(t_run - t_read).count();
   const double total_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
-  const nlohmann::json config = {{"command", "ekf"},
-                                 {"estimator", args.options.rts ? "ekf+rts" : "ekf"},
-                                 {"rig", args.rig},
-                                 {"ofs", args.ofs},
-                                 {"camera", args.camera},
-                                 {"options", OptionsJson(args.options)}};
+  const nlohmann::json config = {
+      {"command", "ekf"},      {"estimator", args.options.rts ? "ekf+rts" : "ekf"},
+      {"rig", args.rig},       {"ofs", args.ofs},
+      {"camera", args.camera}, {"options", OptionsJson(args.options)}};
   const nlohmann::json summary = {{"epochs_in", s.epochs_in},
                                   {"epochs_out", s.epochs_out},
                                   {"epochs_skipped_before_first_fix", s.epochs_skipped},
@@ -102,9 +100,10 @@ void RunEkfCommand(EkfArgs& args) {
 void SetupEkf(CLI::App& app) {
   auto args = std::make_shared<EkfArgs>();
   baseline::EkfOptions& o = args->options;
-  CLI::App* cmd = app.add_subcommand(
-      "ekf", "EKF baseline: OFS counts with bias states, camera fixes as measurements, "
-             "optional RTS smoother");
+  CLI::App* cmd =
+      app.add_subcommand("ekf",
+                         "EKF baseline: OFS counts with bias states, camera fixes as measurements, "
+                         "optional RTS smoother");
   cmd->add_option("--rig", args->rig, "rig.yaml")->required();
   cmd->add_option("--ofs", args->ofs, "ofs.csv")->required();
   cmd->add_option("--camera", args->camera, "camera.csv")->required();

@@ -1,14 +1,14 @@
 // ofsfuse evaluate --truth T --est E [--est E2 ...] [--name N ...] [--json]
 // Metrics of eval/metrics.h, one row per estimate; --json prints a JSON array instead.
+#include <fmt/core.h>
+
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
-
-#include <fmt/core.h>
-#include <nlohmann/json.hpp>
 
 #include "apps/commands.h"
 #include "core/error.h"
@@ -67,28 +67,28 @@ void RunEvaluate(const EvaluateArgs& args) {
     const Trajectory est = io::ReadTrajectoryCsv(args.est[i]);
     const eval::Metrics m = eval::Evaluate(truth, est, args.options);
     out.push_back(ToJson(name, args.est[i], m));
-    rows.push_back(fmt::format("{:<16} {:>6.1f} {} {} {} {} {} {} {} {} {} {}", name,
-                               100.0 * m.coverage, Cell(m.rmse_x_m, 1e3, 8, 3),
-                               Cell(m.rmse_y_m, 1e3, 8, 3), Cell(m.rmse_pos_m, 1e3, 8, 3),
-                               Cell(m.rmse_yaw_deg, 1, 8, 3), Cell(m.max_pos_m, 1e3, 8, 3),
-                               Cell(m.max_yaw_deg, 1, 8, 3), Cell(m.mean_nees, 1, 8, 2),
-                               Cell(m.rpe_trans_per_m, 1e2, 8, 3),
-                               Cell(m.rpe_rot_per_m, 180.0 / kPi, 8, 3),
-                               Cell(m.rpe_rot_per_rad, 1e2, 8, 3)));
+    rows.push_back(fmt::format(
+        "{:<16} {:>6.1f} {} {} {} {} {} {} {} {} {} {}", name, 100.0 * m.coverage,
+        Cell(m.rmse_x_m, 1e3, 8, 3), Cell(m.rmse_y_m, 1e3, 8, 3), Cell(m.rmse_pos_m, 1e3, 8, 3),
+        Cell(m.rmse_yaw_deg, 1, 8, 3), Cell(m.max_pos_m, 1e3, 8, 3), Cell(m.max_yaw_deg, 1, 8, 3),
+        Cell(m.mean_nees, 1, 8, 2), Cell(m.rpe_trans_per_m, 1e2, 8, 3),
+        Cell(m.rpe_rot_per_m, 180.0 / kPi, 8, 3), Cell(m.rpe_rot_per_rad, 1e2, 8, 3)));
   }
   if (args.json) {
     std::printf("%s\n", out.dump(2).c_str());
     return;
   }
-  std::printf("%s\n",
-              fmt::format("{:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
-                          "name", "cov%", "rmse_x", "rmse_y", "rmse_p", "rmse_yw", "max_p",
-                          "max_yw", "nees", "rpe_t", "rpe_rm", "rpe_rr")
-                  .c_str());
-  std::printf("%s\n",
-              fmt::format("{:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
-                          "", "%", "mm", "mm", "mm", "deg", "mm", "deg", "", "%", "deg/m", "%")
-                  .c_str());
+  std::printf(
+      "%s\n",
+      fmt::format("{:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
+                  "name", "cov%", "rmse_x", "rmse_y", "rmse_p", "rmse_yw", "max_p", "max_yw",
+                  "nees", "rpe_t", "rpe_rm", "rpe_rr")
+          .c_str());
+  std::printf(
+      "%s\n",
+      fmt::format("{:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}", "",
+                  "%", "mm", "mm", "mm", "deg", "mm", "deg", "", "%", "deg/m", "%")
+          .c_str());
   for (const std::string& r : rows) std::printf("%s\n", r.c_str());
 }
 

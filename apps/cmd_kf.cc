@@ -3,9 +3,8 @@
 #include <algorithm>
 #include <cmath>
 #include <memory>
-#include <string>
-
 #include <nlohmann/json.hpp>
+#include <string>
 
 #include "apps/commands.h"
 #include "baseline/thesis_kf.h"
@@ -54,15 +53,14 @@ void RunKf(const KfArgs& args) {
                                  {"camera", args.camera},
                                  {"integration", baseline::ToString(options.integration)},
                                  {"tuning", TuningJson(options.tuning)}};
-  const nlohmann::json summary = {
-      {"epochs_out", result.trajectory.points.size()},
-      {"epochs_in", ofs.epochs.size()},
-      {"fixes", fixes.size()},
-      {"resets", result.resets.size()},
-      {"fixes_ignored", result.fixes_ignored},
-      {"t_first", result.trajectory.points.front().t},
-      {"max_reset_bias_xy_m", max_bias_xy},
-      {"max_reset_bias_yaw_rad", max_bias_yaw}};
+  const nlohmann::json summary = {{"epochs_out", result.trajectory.points.size()},
+                                  {"epochs_in", ofs.epochs.size()},
+                                  {"fixes", fixes.size()},
+                                  {"resets", result.resets.size()},
+                                  {"fixes_ignored", result.fixes_ignored},
+                                  {"t_first", result.trajectory.points.front().t},
+                                  {"max_reset_bias_xy_m", max_bias_xy},
+                                  {"max_reset_bias_yaw_rad", max_bias_yaw}};
   io::WriteSidecarJson(args.out, config, summary);
 }
 

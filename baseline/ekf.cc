@@ -1,11 +1,10 @@
 #include "baseline/ekf.h"
 
+#include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
 #include <string>
 #include <utility>
-
-#include <Eigen/Dense>
 
 #include "core/error.h"
 #include "core/se2.h"
@@ -110,8 +109,8 @@ class Filter {
       for (int j = 0; j < 3; ++j) C.col(j) = PredictCounts<double>(s, Eigen::Vector3d::Unit(j));
       C_.push_back(C);
     }
-    count_var_ = o.count_sigma > 0.0 ? o.count_sigma * o.count_sigma
-                                     : rig.count_sigma * rig.count_sigma;
+    count_var_ =
+        o.count_sigma > 0.0 ? o.count_sigma * o.count_sigma : rig.count_sigma * rig.count_sigma;
   }
 
   const Layout& layout() const { return L_; }
@@ -165,7 +164,8 @@ class Filter {
     P(5, 5) += o_.twist_rate_sigma_yaw * o_.twist_rate_sigma_yaw * dt;
     for (int i = 0; i < L_.num_sensors; ++i) {
       for (int a = 0; a < 2; ++a) {
-        if (L_.additive) P(L_.b(i) + a, L_.b(i) + a) += o_.bias_additive_rw * o_.bias_additive_rw * dt;
+        if (L_.additive)
+          P(L_.b(i) + a, L_.b(i) + a) += o_.bias_additive_rw * o_.bias_additive_rw * dt;
         if (L_.scale) P(L_.s(i) + a, L_.s(i) + a) += o_.bias_scale_rw * o_.bias_scale_rw * dt;
       }
     }
@@ -362,14 +362,14 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
   std::stable_sort(fixes.begin(), fixes.end(),
                    [](const CameraFix& a, const CameraFix& b) { return a.t < b.t; });
   if (fixes.empty()) {
-    throw InputError("ekf: no camera fix within the OFS log's time span; the EKF starts at the "
-                     "first fix");
+    throw InputError(
+        "ekf: no camera fix within the OFS log's time span; the EKF starts at the "
+        "first fix");
   }
-  const Eigen::Matrix3d default_R =
-      Eigen::Vector3d(rig.camera_sigma_x * rig.camera_sigma_x,
-                      rig.camera_sigma_y * rig.camera_sigma_y,
-                      rig.camera_sigma_yaw * rig.camera_sigma_yaw)
-          .asDiagonal();
+  const Eigen::Matrix3d default_R = Eigen::Vector3d(rig.camera_sigma_x * rig.camera_sigma_x,
+                                                    rig.camera_sigma_y * rig.camera_sigma_y,
+                                                    rig.camera_sigma_yaw * rig.camera_sigma_yaw)
+                                        .asDiagonal();
   auto fix_cov = [&](const CameraFix& f) -> Eigen::Matrix3d {
     return f.has_cov ? Eigen::Matrix3d(0.5 * (f.cov + f.cov.transpose())) : default_R;
   };

@@ -47,10 +47,9 @@
 // (additive x, y, yaw in G) and the body velocity v of the interval ending at that epoch.
 #pragma once
 
+#include <Eigen/Core>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/rig.h"
 #include "core/types.h"
@@ -143,23 +142,23 @@ struct EkfOptions {
 };
 
 struct EkfSummary {
-  int epochs_in = 0;            // OFS epochs in the log
-  int epochs_out = 0;           // epochs in the output (from the first fix on)
-  int epochs_skipped = 0;       // epochs before the first fix
-  int epochs_no_reading = 0;    // output intervals without any usable reading
-  int readings_used = 0;        // sensor readings in count updates
-  int readings_dropped = 0;     // left out by min_squal / drop_saturated
-  int fixes_in = 0;             // fixes given
-  int fixes_used = 0;           // initialisation + updates
-  int fixes_gated = 0;          // rejected by the chi2 gate
-  int fixes_outside = 0;        // before the first or after the last epoch
-  int reinitialisations = 0;    // after reinit_after_gated consecutive gated fixes
-  double mean_fix_nis = 0.0;    // mean squared Mahalanobis innovation of the used updates (~3)
+  int epochs_in = 0;          // OFS epochs in the log
+  int epochs_out = 0;         // epochs in the output (from the first fix on)
+  int epochs_skipped = 0;     // epochs before the first fix
+  int epochs_no_reading = 0;  // output intervals without any usable reading
+  int readings_used = 0;      // sensor readings in count updates
+  int readings_dropped = 0;   // left out by min_squal / drop_saturated
+  int fixes_in = 0;           // fixes given
+  int fixes_used = 0;         // initialisation + updates
+  int fixes_gated = 0;        // rejected by the chi2 gate
+  int fixes_outside = 0;      // before the first or after the last epoch
+  int reinitialisations = 0;  // after reinit_after_gated consecutive gated fixes
+  double mean_fix_nis = 0.0;  // mean squared Mahalanobis innovation of the used updates (~3)
 };
 
 struct EkfResult {
-  Trajectory filtered;   // forward pass: one point per epoch from the first fix on (cov, vel)
-  Trajectory smoothed;   // RTS pass, same epochs; empty unless options.rts
+  Trajectory filtered;  // forward pass: one point per epoch from the first fix on (cov, vel)
+  Trajectory smoothed;  // RTS pass, same epochs; empty unless options.rts
   // Bias state per sensor every bias_output_dt (and at the last epoch), with sd (only the
   // fields of the bias model; none: empty).
   std::vector<BiasSample> bias_filtered;

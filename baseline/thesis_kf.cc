@@ -1,9 +1,8 @@
 #include "baseline/thesis_kf.h"
 
+#include <Eigen/Dense>
 #include <map>
 #include <string>
-
-#include <Eigen/Dense>
 
 #include "core/error.h"
 
@@ -159,8 +158,8 @@ class CvKalman {
 Cov3 FixCovariance(const Rig& rig, const CameraFix& fix) {
   if (fix.has_cov) return fix.cov;
   Cov3 c = Cov3::Zero();
-  c.diagonal() << rig.camera_sigma_x * rig.camera_sigma_x,
-      rig.camera_sigma_y * rig.camera_sigma_y, rig.camera_sigma_yaw * rig.camera_sigma_yaw;
+  c.diagonal() << rig.camera_sigma_x * rig.camera_sigma_x, rig.camera_sigma_y * rig.camera_sigma_y,
+      rig.camera_sigma_yaw * rig.camera_sigma_yaw;
   return c;
 }
 
@@ -287,8 +286,9 @@ ThesisKfResult RunThesisKfDetailed(const Rig& rig, const OfsLog& ofs,
   }
   result.fixes_ignored += static_cast<int>(fixes.size() - f);
   if (result.trajectory.points.empty())
-    throw InputError("thesis KF: no camera fix within the OFS log's time span (the thesis needs "
-                     "a fix to anchor the OFS track in G)");
+    throw InputError(
+        "thesis KF: no camera fix within the OFS log's time span (the thesis needs "
+        "a fix to anchor the OFS track in G)");
   return result;
 }
 

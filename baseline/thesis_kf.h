@@ -36,10 +36,9 @@
 // phase2 ~5000). Compare estimators on errors, not on this P.
 #pragma once
 
+#include <Eigen/Core>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/rig.h"
 #include "core/types.h"
@@ -98,8 +97,8 @@ struct ThesisKfOptions {
 // One bias reset (eqs. 5.20-5.21).
 struct BiasReset {
   double t = 0.0;
-  SE2d T_GB_ofs;     // OFS pose at t_c before the reset
-  SE2d T_GB_cam;     // the fix
+  SE2d T_GB_ofs;                                   // OFS pose at t_c before the reset
+  SE2d T_GB_cam;                                   // the fix
   Eigen::Vector3d bias = Eigen::Vector3d::Zero();  // (x, y, WrapAngle(yaw)) of S_OFS - S_CAM, G
 };
 

@@ -33,17 +33,16 @@
 // keeps the ratio unbiased at coarse sampling. A metric without any segment is NaN.
 #pragma once
 
+#include <Eigen/Core>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/types.h"
 
 namespace ofsfuse::eval {
 
 struct EvalOptions {
-  double rpe_segment_m = 1.0;      // L: truth path length of a translation RPE segment, m
+  double rpe_segment_m = 1.0;  // L: truth path length of a translation RPE segment, m
   // L_rot: truth turned angle of a rotation RPE segment, rad. 0.1 rad (5.7 deg) so that runs with
   // small rotations (the phase1 slide steps turn 4 deg each) still give segments.
   double rpe_segment_rad = 0.1;
@@ -51,11 +50,11 @@ struct EvalOptions {
 
 // The estimate at the truth epochs it spans, with the errors defined above.
 struct AlignedErrors {
-  std::vector<double> t;                 // evaluated truth epochs
-  std::vector<int> truth_index;          // index of each evaluated epoch in truth.points
-  std::vector<SE2d> T_true, T_est;       // truth and interpolated estimate
-  std::vector<Eigen::Vector3d> error;    // e = (dx, dy, dyaw) in G
-  std::vector<double> nees;              // e^T Sigma^-1 e; NaN when no (or no PD) covariance
+  std::vector<double> t;               // evaluated truth epochs
+  std::vector<int> truth_index;        // index of each evaluated epoch in truth.points
+  std::vector<SE2d> T_true, T_est;     // truth and interpolated estimate
+  std::vector<Eigen::Vector3d> error;  // e = (dx, dy, dyaw) in G
+  std::vector<double> nees;            // e^T Sigma^-1 e; NaN when no (or no PD) covariance
   int num_truth = 0;
 };
 
@@ -100,9 +99,9 @@ struct NeesConsistency {
   int num_seeds = 0, num_epochs = 0, dof = 3;
   double band_lo = 0.0, band_hi = 0.0;  // on the seed-averaged NEES
   double fraction_inside = 0.0;
-  double fraction_above = 0.0;          // overconfident epochs
-  double fraction_below = 0.0;          // underconfident epochs
-  double mean_nees = 0.0;               // overall average over seeds and epochs (expect 3)
+  double fraction_above = 0.0;  // overconfident epochs
+  double fraction_below = 0.0;  // underconfident epochs
+  double mean_nees = 0.0;       // overall average over seeds and epochs (expect 3)
 };
 NeesConsistency EvaluateNeesConsistency(const std::vector<std::vector<double>>& nees,
                                         double confidence = 0.95, int dof = 3);

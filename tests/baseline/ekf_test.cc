@@ -1,8 +1,10 @@
 #include "baseline/ekf.h"
 
+#include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <Eigen/Dense>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -11,9 +13,6 @@
 #include <random>
 #include <string>
 #include <vector>
-
-#include <Eigen/Dense>
-#include <gtest/gtest.h>
 
 #include "core/error.h"
 #include "core/rig.h"
@@ -51,8 +50,8 @@ struct SynthConfig {
   std::uint64_t seed = 1;
   double rate_hz = 100.0;
   double duration_s = 30.0;
-  int fix_stride = 100;       // epochs between fixes
-  int first_fix_epoch = 50;   // epochs before it are skipped by the EKF
+  int fix_stride = 100;        // epochs between fixes
+  int first_fix_epoch = 50;    // epochs before it are skipped by the EKF
   double between_frac = 0.37;  // odd fixes at this fraction of the following interval; 0: on epochs
   std::vector<Eigen::Vector2d> bias = {{15.0, -10.0}, {-8.0, 12.0}, {5.0, 7.0}};  // counts/s
   double camera_sigma_xy = 0.0025, camera_sigma_yaw = 0.0062;
@@ -88,9 +87,9 @@ SynthRun MakeRun(const SynthConfig& c) {
       } else {
         const double dt = e.t - run.ofs.epochs.back().t;
         const Eigen::Vector3d xi = run.truth[k - 1].Between(run.truth[k]).Log();
-        const Eigen::Vector2d counts = PredictCounts<double>(run.rig.sensors[i], xi) +
-                                       c.bias[i] * dt +
-                                       run.rig.count_sigma * Eigen::Vector2d(gauss(rng), gauss(rng));
+        const Eigen::Vector2d counts =
+            PredictCounts<double>(run.rig.sensors[i], xi) + c.bias[i] * dt +
+            run.rig.count_sigma * Eigen::Vector2d(gauss(rng), gauss(rng));
         r.dx = counts.x();
         r.dy = counts.y();
       }
@@ -165,8 +164,9 @@ EkfOptions MatchedOptions() {
 
 TEST(EkfPropagatePose, JacobiansMatchNumericDifferentiation) {
   const Eigen::Vector3d pose(0.3, -0.2, 2.9);
-  for (const Eigen::Vector3d& v : {Eigen::Vector3d(0.1, -0.05, 1e-5), Eigen::Vector3d(0.2, 0.1, 0.5),
-                                   Eigen::Vector3d(-0.3, 0.2, -8.0)}) {
+  for (const Eigen::Vector3d& v :
+       {Eigen::Vector3d(0.1, -0.05, 1e-5), Eigen::Vector3d(0.2, 0.1, 0.5),
+        Eigen::Vector3d(-0.3, 0.2, -8.0)}) {
     const double tau = 0.1;
     const PosePropagation p = PropagatePose(pose, v, tau);
     // Exp: T' = T Exp(v tau) from core SE2.
@@ -206,10 +206,11 @@ TEST(Ekf, AccuracyAndBiasConvergence) {
   EXPECT_EQ(s.fixes_gated, 0);
 
   const Rmse r = ComputeRmse(res.filtered, run.truth, c.first_fix_epoch);
-  std::printf("filtered RMSE pos %.3f mm (reported sd %.3f mm), yaw %.4f deg (sd %.4f deg), "
-              "mean fix NIS %.2f\n",
-              1e3 * r.pos_m, 1e3 * std::sqrt(r.mean_var_pos), r.yaw_rad * 180 / kPi,
-              std::sqrt(r.mean_var_yaw) * 180 / kPi, s.mean_fix_nis);
+  std::printf(
+      "filtered RMSE pos %.3f mm (reported sd %.3f mm), yaw %.4f deg (sd %.4f deg), "
+      "mean fix NIS %.2f\n",
+      1e3 * r.pos_m, 1e3 * std::sqrt(r.mean_var_pos), r.yaw_rad * 180 / kPi,
+      std::sqrt(r.mean_var_yaw) * 180 / kPi, s.mean_fix_nis);
   // Noise-derived bounds: "camera fix, then dead reckoning for a whole fix period" with a known
   // bias: sigma_cam^2 + N sigma^2 (A^T A)^-1 after N epochs (at the end of the period, the worst
   // point). The EKF fuses all fixes and must stay below that; its RMSE must also agree with its
@@ -220,8 +221,7 @@ TEST(Ekf, AccuracyAndBiasConvergence) {
   const double N = c.fix_stride;
   const double bound_pos = std::sqrt(2.0 * c.camera_sigma_xy * c.camera_sigma_xy +
                                      N * (step_cov(0, 0) + step_cov(1, 1)));
-  const double bound_yaw =
-      std::sqrt(c.camera_sigma_yaw * c.camera_sigma_yaw + N * step_cov(2, 2));
+  const double bound_yaw = std::sqrt(c.camera_sigma_yaw * c.camera_sigma_yaw + N * step_cov(2, 2));
   std::printf("bounds: pos %.3f mm, yaw %.4f deg\n", 1e3 * bound_pos, bound_yaw * 180 / kPi);
   EXPECT_LT(r.pos_m, bound_pos);
   EXPECT_LT(r.yaw_rad, bound_yaw);
@@ -319,13 +319,14 @@ TEST(Ekf, NeesConsistentOverSeedsAndRtsBeatsFilter) {
   const double in_s = fraction_inside(nees_s, &mean_s);
   const double rmse_f = std::sqrt(sse_f / count), rmse_s = std::sqrt(sse_s / count);
   const double yaw_f = std::sqrt(sse_yaw_f / count), yaw_s = std::sqrt(sse_yaw_s / count);
-  std::printf("NEES band [%.3f, %.3f]: filtered inside %.1f%% mean %.3f; smoothed inside %.1f%% "
-              "mean %.3f\n",
-              lo, hi, 100 * in_f, mean_f, 100 * in_s, mean_s);
-  std::printf("RMSE pos filtered %.3f mm smoothed %.3f mm; yaw filtered %.4f deg smoothed "
-              "%.4f deg; bias within 2 sd: %d/%d\n",
-              1e3 * rmse_f, 1e3 * rmse_s, yaw_f * 180 / kPi, yaw_s * 180 / kPi, bias_inside,
-              bias_total);
+  std::printf(
+      "NEES band [%.3f, %.3f]: filtered inside %.1f%% mean %.3f; smoothed inside %.1f%% "
+      "mean %.3f\n",
+      lo, hi, 100 * in_f, mean_f, 100 * in_s, mean_s);
+  std::printf(
+      "RMSE pos filtered %.3f mm smoothed %.3f mm; yaw filtered %.4f deg smoothed "
+      "%.4f deg; bias within 2 sd: %d/%d\n",
+      1e3 * rmse_f, 1e3 * rmse_s, yaw_f * 180 / kPi, yaw_s * 180 / kPi, bias_inside, bias_total);
   EXPECT_GT(in_f, 0.8);
   EXPECT_GT(in_s, 0.8);
   EXPECT_NEAR(mean_f, 3.0, 0.45);
@@ -355,8 +356,8 @@ TEST(Ekf, GrossOutlierFixIsGated) {
   ASSERT_EQ(clean.filtered.points.size(), res.filtered.points.size());
   double max_diff = 0.0;
   for (size_t i = 0; i < res.filtered.points.size(); ++i) {
-    max_diff = std::max(max_diff, PoseError(res.filtered.points[i].T_GB,
-                                            clean.filtered.points[i].T_GB).norm());
+    max_diff = std::max(
+        max_diff, PoseError(res.filtered.points[i].T_GB, clean.filtered.points[i].T_GB).norm());
   }
   EXPECT_LT(max_diff, 1e-9);
 
@@ -367,9 +368,10 @@ TEST(Ekf, GrossOutlierFixIsGated) {
   EXPECT_EQ(ungated.summary.fixes_gated, 0);
   double max_err_ungated = 0.0;
   for (size_t i = 0; i < ungated.filtered.points.size(); ++i) {
-    max_err_ungated = std::max(
-        max_err_ungated,
-        PoseError(ungated.filtered.points[i].T_GB, run.truth[c.first_fix_epoch + i]).head<2>().norm());
+    max_err_ungated = std::max(max_err_ungated, PoseError(ungated.filtered.points[i].T_GB,
+                                                          run.truth[c.first_fix_epoch + i])
+                                                    .head<2>()
+                                                    .norm());
   }
   EXPECT_GT(max_err_ungated, 0.02);
 }
@@ -378,16 +380,20 @@ TEST(Ekf, ConsecutiveGatedFixesReinitialise) {
   SynthConfig c;
   c.duration_s = 15.0;
   SynthRun run = MakeRun(c);
-  // The first fix is wrong by 20 cm: the next (correct) fixes are gated until the third one
-  // re-initialises the filter; after that it tracks the truth again and gates nothing.
-  run.fixes[0].T_GB = SE2d(run.fixes[0].T_GB.x() + 0.2, run.fixes[0].T_GB.y(), run.fixes[0].T_GB.yaw());
+  // The first fix is wrong by 50 cm: the next (correct) fixes are gated until the third one
+  // re-initialises the filter; after that it tracks the truth again and gates nothing. (Right
+  // after a start the bias is unknown, sd 50 counts/s ~ 2.5 cm/s of drift: an error of a few
+  // times that could pass the gate and be learnt as bias, hence an offset this large.)
+  run.fixes[0].T_GB =
+      SE2d(run.fixes[0].T_GB.x() + 0.5, run.fixes[0].T_GB.y(), run.fixes[0].T_GB.yaw());
   const EkfResult res = RunEkf(run.rig, run.ofs, run.fixes, MatchedOptions());
   EXPECT_EQ(res.summary.fixes_gated, 3);
   EXPECT_EQ(res.summary.reinitialisations, 1);
   // From the re-initialisation (the 4th fix, 3.5 s) on, the error is at the noise level.
   for (size_t i = 0; i < res.filtered.points.size(); ++i) {
     if (res.filtered.points[i].t < run.fixes[3].t) continue;
-    const Eigen::Vector3d e = PoseError(res.filtered.points[i].T_GB, run.truth[c.first_fix_epoch + i]);
+    const Eigen::Vector3d e =
+        PoseError(res.filtered.points[i].T_GB, run.truth[c.first_fix_epoch + i]);
     ASSERT_LT(e.head<2>().norm(), 0.015) << res.filtered.points[i].t;
   }
 }
@@ -514,8 +520,8 @@ TEST(Ekf, ScaleModelRecoversScaleErrors) {
   EXPECT_TRUE(res_none.bias_filtered.empty());
   const Rmse r_scale = ComputeRmse(res.filtered, run.truth, c.first_fix_epoch);
   const Rmse r_none = ComputeRmse(res_none.filtered, run.truth, c.first_fix_epoch);
-  std::printf("scale-error run: RMSE scale model %.3f mm, none model %.3f mm\n", 1e3 * r_scale.pos_m,
-              1e3 * r_none.pos_m);
+  std::printf("scale-error run: RMSE scale model %.3f mm, none model %.3f mm\n",
+              1e3 * r_scale.pos_m, 1e3 * r_none.pos_m);
   EXPECT_LT(r_scale.pos_m, r_none.pos_m);
 }
 
@@ -585,11 +591,11 @@ TEST(EkfOnSimulator, Phase2Sanity) {
     const sim::SimRun run = sim::Simulate(config);
     o.bias_model = drift == sim::Drift::kAdditive ? EkfBiasModel::kAdditive : EkfBiasModel::kScale;
     const SimScore s = ScoreOnSim(run, o);
-    std::printf("phase2 %s drift, %s model: filtered %.2f mm %.3f deg (mean NEES %.2f), "
-                "smoothed %.2f mm %.3f deg\n",
-                drift == sim::Drift::kAdditive ? "additive" : "lost-count",
-                ToString(o.bias_model).c_str(), 1e3 * s.pos_f, s.yaw_f * 180 / kPi, s.nees_f,
-                1e3 * s.pos_s, s.yaw_s * 180 / kPi);
+    std::printf(
+        "phase2 %s drift, %s model: filtered %.2f mm %.3f deg (mean NEES %.2f), "
+        "smoothed %.2f mm %.3f deg\n",
+        drift == sim::Drift::kAdditive ? "additive" : "lost-count", ToString(o.bias_model).c_str(),
+        1e3 * s.pos_f, s.yaw_f * 180 / kPi, s.nees_f, 1e3 * s.pos_s, s.yaw_s * 180 / kPi);
     // DESIGN.md phase 2: the thesis KF + reset errs by up to 2.5 cm / 4 deg; the EKF must be
     // well inside that, and the smoother better than the filter.
     EXPECT_LT(s.pos_f, 0.025);
@@ -656,10 +662,10 @@ TEST(EkfCli, WritesTrajectorySidecarAndTum) {
   EXPECT_FALSE(io::ReadBiasCsv((dir / "bias.csv").string()).empty());
   // Bad input: exit code 2.
   EXPECT_EQ(RunCli(common + " --out " + (dir / "x.csv").string() + " --bias-model lost"), 2);
-  EXPECT_EQ(RunCli("ekf --rig " + (dir / "rig.yaml").string() + " --ofs " +
-                   (dir / "ofs.csv").string() + " --camera " + (dir / "nope.csv").string() +
-                   " --out " + (dir / "x.csv").string()),
-            2);
+  EXPECT_EQ(
+      RunCli("ekf --rig " + (dir / "rig.yaml").string() + " --ofs " + (dir / "ofs.csv").string() +
+             " --camera " + (dir / "nope.csv").string() + " --out " + (dir / "x.csv").string()),
+      2);
   std::filesystem::remove_all(dir);
 }
 

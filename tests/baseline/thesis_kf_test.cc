@@ -1,9 +1,9 @@
 #include "baseline/thesis_kf.h"
 
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <cstdio>
-
-#include <gtest/gtest.h>
 
 #include "core/error.h"
 #include "eval/metrics.h"
@@ -96,8 +96,9 @@ TEST(ThesisKf, BodyIncrementIsExactWithTwoOrMoreSensors) {
   // One sensor: 2 equations; the minimum-norm solution reproduces that sensor's counts.
   e.readings[2].valid = false;
   const Eigen::Vector3d one = ThesisBodyIncrement(rig, e);
-  EXPECT_LT((PredictCounts<double>(rig.sensors[0], one) -
-             PredictCounts<double>(rig.sensors[0], xi)).norm(), 1e-9);
+  EXPECT_LT((PredictCounts<double>(rig.sensors[0], one) - PredictCounts<double>(rig.sensors[0], xi))
+                .norm(),
+            1e-9);
   e.readings[0].valid = false;
   EXPECT_EQ(ThesisBodyIncrement(rig, e), Eigen::Vector3d::Zero());
 }
@@ -163,8 +164,8 @@ TEST(ThesisKf, BiasResetPutsOfsPoseOnCameraPose) {
   // Pure translation (OFS track exact), camera fixes deliberately offset by a known d: the reset
   // must measure bias = S_OFS - S_CAM = -d and put the track exactly on the camera pose.
   const Rig rig = TestRig();
-  Synthetic s = MakeConstantTwist(rig, Eigen::Vector3d(0.05, 0.01, 0.0), 6.0, 10.0,
-                                  {0.0, 2.0, 4.05});
+  Synthetic s =
+      MakeConstantTwist(rig, Eigen::Vector3d(0.05, 0.01, 0.0), 6.0, 10.0, {0.0, 2.0, 4.05});
   const Eigen::Vector3d d(0.003, -0.002, 0.01);
   for (size_t j = 1; j < s.fixes.size(); ++j) {
     const SE2d& T = s.fixes[j].T_GB;
@@ -187,23 +188,21 @@ TEST(ThesisKf, BiasResetPutsOfsPoseOnCameraPose) {
   // cam1 + R(yaw + d_yaw) v_B 2.05 while the fix is truth(4.05) + d = cam1 + R(yaw) v_B 2.05.
   const Eigen::Vector2d v_B(0.05, 0.01);
   const double yaw = s.truth.points[0].T_GB.yaw();
-  const Eigen::Vector2d expected_bias =
-      (Rotation2(yaw + d.z()) - Rotation2(yaw)) * v_B * 2.05;
+  const Eigen::Vector2d expected_bias = (Rotation2(yaw + d.z()) - Rotation2(yaw)) * v_B * 2.05;
   EXPECT_LT((r.resets[1].bias.head<2>() - expected_bias).norm(), 1e-12);
   EXPECT_LT(std::abs(r.resets[1].bias.z()), 1e-15);
   // The track is re-anchored there and continues with the remaining half of epoch 41's step.
   EXPECT_DOUBLE_EQ(r.resets[1].t, 4.05);
   const SE2d& cam2 = s.fixes[2].T_GB;
-  const Eigen::Vector2d half_step =
-      cam2.rotation() * v_B * 0.05;  // v_B dt / 2 in G
+  const Eigen::Vector2d half_step = cam2.rotation() * v_B * 0.05;  // v_B dt / 2 in G
   EXPECT_LT((r.ofs_track.points[41].T_GB.translation() - (cam2.translation() + half_step)).norm(),
             1e-12);
 }
 
 TEST(ThesisKf, CumulativeIntegrationIsWorseUnderRotation) {
   const Rig rig = TestRig();
-  const Synthetic s = MakeConstantTwist(rig, Eigen::Vector3d(0.08, 0.0, 0.3), 20.0, 50.0,
-                                        {0.0, 5.0, 10.0, 15.0});
+  const Synthetic s =
+      MakeConstantTwist(rig, Eigen::Vector3d(0.08, 0.0, 0.3), 20.0, 50.0, {0.0, 5.0, 10.0, 15.0});
   ThesisKfOptions inc, cum;
   cum.integration = OfsIntegration::kCumulative;
   const eval::Metrics mi = eval::Evaluate(s.truth, RunThesisKf(rig, s.ofs, s.fixes, inc));
@@ -218,8 +217,8 @@ TEST(ThesisKf, CumulativeIntegrationIsWorseUnderRotation) {
 
 TEST(ThesisKf, OutputStartsAtFirstFixAndRejectsBadInput) {
   const Rig rig = TestRig();
-  const Synthetic s = MakeConstantTwist(rig, Eigen::Vector3d(0.05, 0.0, 0.1), 3.0, 10.0,
-                                        {-1.0, 1.25, 2.0, 9.0});
+  const Synthetic s =
+      MakeConstantTwist(rig, Eigen::Vector3d(0.05, 0.0, 0.1), 3.0, 10.0, {-1.0, 1.25, 2.0, 9.0});
   const ThesisKfResult r = RunThesisKfDetailed(rig, s.ofs, s.fixes);
   ASSERT_FALSE(r.trajectory.points.empty());
   EXPECT_DOUBLE_EQ(r.trajectory.points.front().t, 1.3);  // first epoch after the 1.25 s fix
@@ -269,10 +268,11 @@ TEST(ThesisKf, SimPhase2ResetsBeatDeadReckoning) {
     cumulative.integration = OfsIntegration::kCumulative;
     const eval::Metrics cu =
         eval::Evaluate(run.truth, RunThesisKf(run.rig, run.ofs, run.camera, cumulative));
-    std::printf("phase2 seed %d: KF rmse x %.2f y %.2f mm yaw %.3f deg (max %.2f mm %.3f deg); "
-                "dead reckoning %.2f mm %.3f deg; cumulative %.2f mm\n",
-                seed, 1e3 * kf.rmse_x_m, 1e3 * kf.rmse_y_m, kf.rmse_yaw_deg, 1e3 * kf.max_pos_m,
-                kf.max_yaw_deg, 1e3 * dr.rmse_pos_m, dr.rmse_yaw_deg, 1e3 * cu.rmse_pos_m);
+    std::printf(
+        "phase2 seed %d: KF rmse x %.2f y %.2f mm yaw %.3f deg (max %.2f mm %.3f deg); "
+        "dead reckoning %.2f mm %.3f deg; cumulative %.2f mm\n",
+        seed, 1e3 * kf.rmse_x_m, 1e3 * kf.rmse_y_m, kf.rmse_yaw_deg, 1e3 * kf.max_pos_m,
+        kf.max_yaw_deg, 1e3 * dr.rmse_pos_m, dr.rmse_yaw_deg, 1e3 * cu.rmse_pos_m);
     EXPECT_LT(kf.rmse_pos_m, dr.rmse_pos_m / 3) << seed;
     EXPECT_LT(kf.rmse_yaw_deg, dr.rmse_yaw_deg) << seed;
     EXPECT_GT(cu.rmse_pos_m, 2 * kf.rmse_pos_m) << seed;

@@ -36,7 +36,7 @@ TEST(MotionsCsv, ParsesAnyColumnOrderAndRoundTrips) {
 
 TEST(MotionsCsv, ErrorsNameFileLineColumn) {
   EXPECT_THAT(ErrorOf("t_start,t_end,dx,dy\n1,2,0,0\n"), HasSubstr("m.csv:1:1: missing column 'dyaw'"));
-  EXPECT_THAT(ErrorOf("t_start,t_end,dx,dy,dyaw,foo\n"), HasSubstr("m.csv:1:20: unknown column 'foo'"));
+  EXPECT_THAT(ErrorOf("t_start,t_end,dx,dy,dyaw,foo\n"), HasSubstr("m.csv:1:26: unknown column 'foo'"));
   EXPECT_THAT(ErrorOf("t_start,t_end,dx,dy,dyaw\n1,2,abc,0,0\n"),
               HasSubstr("m.csv:2:5: field 'dx': expected a finite number, got 'abc'"));
   EXPECT_THAT(ErrorOf("t_start,t_end,dx,dy,dyaw\n1,2,0,nan,0\n"), HasSubstr("m.csv:2:7:"));

@@ -149,14 +149,16 @@ TEST(SlideCalibration, TranslationOnlyWarnsPositionsUnobservable) {
   const SlideCalibrationResult r = CalibrateSlides(guess, run.ofs, steps);
   for (size_t i = 0; i < 3; ++i) {
     const std::string& name = guess.sensors[i].name;
-    bool warned = false;
+    bool warned_px = false, warned_py = false, warned_other = false;
     for (const std::string& w : r.warnings) {
-      warned |= w.find("not identifiable") != std::string::npos &&
-                w.find(name + ".px") != std::string::npos &&
-                w.find(name + ".py") != std::string::npos &&
-                w.find(name + ".scale") == std::string::npos;
+      if (w.find("not identifiable") == std::string::npos) continue;
+      warned_px |= w.find(name + ".px") != std::string::npos;
+      warned_py |= w.find(name + ".py") != std::string::npos;
+      warned_other |= w.find(name + ".scale") != std::string::npos ||
+                      w.find(name + ".mount_angle") != std::string::npos;
     }
-    EXPECT_TRUE(warned) << name;
+    EXPECT_TRUE(warned_px && warned_py) << name << ": " << ::testing::PrintToString(r.warnings);
+    EXPECT_FALSE(warned_other);
     EXPECT_EQ(r.refined.sensors[i].p_B, guess.sensors[i].p_B);
     EXPECT_TRUE(std::isnan(r.fits[i].sd(0)));
     const Errors e = ErrorsOf(r.refined.sensors[i], run.rig.sensors[i]);

@@ -1,16 +1,15 @@
 // CLI round trip: ofsfuse simulate -> kf -> evaluate --json, as a user runs it.
+#include <gtest/gtest.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <sstream>
 #include <string>
-
-#include <sys/wait.h>
-#include <unistd.h>
-
-#include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
 
 namespace {
 
@@ -40,14 +39,14 @@ TEST(EvaluateCli, SimulateKfEvaluateRoundTrip) {
   const std::string d = dir.string();
   ASSERT_EQ(RunCli("simulate --scenario phase1 --seed 2 --out " + d), 0);
   ASSERT_EQ(RunCli("kf --rig " + d + "/rig.yaml --ofs " + d + "/ofs.csv --camera " + d +
-                "/camera.csv --out " + d + "/kf.csv --tum " + d + "/kf.tum"),
+                   "/camera.csv --out " + d + "/kf.csv --tum " + d + "/kf.tum"),
             0);
   EXPECT_TRUE(fs::exists(dir / "kf.csv.json"));
   EXPECT_TRUE(fs::exists(dir / "kf.tum"));
   std::string out;
   ASSERT_EQ(RunCli("evaluate --truth " + d + "/truth.csv --est " + d + "/kf.csv --est " + d +
-                    "/truth.csv --name thesis --name truth --json",
-                &out),
+                       "/truth.csv --name thesis --name truth --json",
+                   &out),
             0);
   const nlohmann::json j = nlohmann::json::parse(out);
   ASSERT_EQ(j.size(), 2u);
@@ -68,7 +67,7 @@ TEST(EvaluateCli, SimulateKfEvaluateRoundTrip) {
   EXPECT_EQ(RunCli("evaluate --truth " + d + "/truth.csv --est " + d + "/kf.csv --name a --name b"),
             2);
   EXPECT_EQ(RunCli("kf --rig " + d + "/rig.yaml --ofs " + d + "/ofs.csv --camera " + d +
-                "/camera.csv --out " + d + "/x.csv --integration literal"),
+                   "/camera.csv --out " + d + "/x.csv --integration literal"),
             2);
   fs::remove_all(dir);
 }

@@ -1,10 +1,10 @@
 #include "eval/metrics.h"
 
-#include <cmath>
-#include <random>
+#include <gtest/gtest.h>
 
 #include <Eigen/Cholesky>
-#include <gtest/gtest.h>
+#include <cmath>
+#include <random>
 
 #include "core/error.h"
 
@@ -33,11 +33,10 @@ SE2d Arc(double t) {
 TEST(Metrics, HandComputedRmseAndMax) {
   // Truth at rest; errors (1, 0, 0), (0, 2, 0), (0, 0, 0.1), (-2, 2, -0.2) in mm / rad.
   const std::vector<double> t = {0, 1, 2, 3};
-  const Trajectory truth = FromPoses(t, {SE2d(1, 1, 0), SE2d(1, 1, 0), SE2d(1, 1, 0),
-                                         SE2d(1, 1, 0)});
-  const Trajectory est =
-      FromPoses(t, {SE2d(1.001, 1, 0), SE2d(1, 1.002, 0), SE2d(1, 1, 0.1),
-                    SE2d(0.998, 1.002, -0.2)});
+  const Trajectory truth =
+      FromPoses(t, {SE2d(1, 1, 0), SE2d(1, 1, 0), SE2d(1, 1, 0), SE2d(1, 1, 0)});
+  const Trajectory est = FromPoses(
+      t, {SE2d(1.001, 1, 0), SE2d(1, 1.002, 0), SE2d(1, 1, 0.1), SE2d(0.998, 1.002, -0.2)});
   const Metrics m = Evaluate(truth, est);
   EXPECT_EQ(m.num_evaluated, 4);
   EXPECT_DOUBLE_EQ(m.coverage, 1.0);

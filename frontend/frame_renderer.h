@@ -1,0 +1,133 @@
+// Synthetic overhead-camera frames for tests and benchmarks (DESIGN.md "Camera model"): the
+// fiducials of a MarkerMap seen by a pinhole + OpenCV-distortion camera at a fixed pose T_GC,
+// with the body tags moved by a planar T_GB per frame.
+//
+// Rendering is an inverse warp with area sampling: every output pixel is split into
+// supersample x supersample sub-pixels; the centre of each is undistorted (the normalised ray of
+// a sub-pixel is bilinearly interpolated from the exact cv::undistortPoints rays of the pixel
+// corners, an error below 1e-5 px for any mild lens), the ray is intersected with the planes of
+// the layers, top first (body tags at their height, the robot's top plate, ground tags, the
+// table), and the bit cell of the tag hit is read from libapriltag's canonical image
+// (RenderTag); the pixel is the mean of its sub-pixels. Then a Gaussian blur (defocus), a
+// lighting gradient (multiplicative gain linear in the pixel position, times a cos^4-like
+// vignetting), additive Gaussian noise, and quantisation to 8 bits.
+//
+// Pixel convention: OpenCV's (pixel centres at integers), i.e. a tag corner that projects to
+// (u, v) with cv::projectPoints is returned by libapriltag at (u + 0.5, v + 0.5)
+// (frontend/tag_pose.h, AprilTagToOpenCvPixel).
+#pragma once
+
+#include <cstdint>
+#include <ostream>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Geometry>
+#include <opencv2/core.hpp>
+
+#include "core/se2.h"
+#include "frontend/camera_model.h"
+#include "frontend/markers.h"
+
+namespace ofsfuse::frontend {
+
+struct RenderOptions {
+  int supersample = 4;          // sub-pixels per axis (area sampling); >= 1
+  double blur_sigma_px = 0.6;   // Gaussian defocus, px; 0 = none
+  double noise_sigma = 2.0;     // additive white noise, grey levels (0..255); 0 = none
+  // Lighting: gain(u, v) = (1 + gradient_x (u - cx)/width + gradient_y (v - cy)/height)
+  //                        * (1 - vignetting r^2), r = distance from the centre / half diagonal.
+  double gradient_x = -0.25;
+  double gradient_y = 0.10;
+  double vignetting = 0.15;
+  // Reflectances (grey levels at gain 1).
+  double paper_white = 235.0;  // white cells of a tag (and its one-cell white margin)
+  double ink_black = 25.0;     // black cells
+  double table = 140.0;        // the table top around everything
+  double plate = 90.0;         // the robot's top plate under the body tags
+  // Radius of the robot's top plate (a disc about B's origin at the body tags' height, drawn
+  // under them; it occludes ground tags as the robot would). 0 = no plate.
+  double plate_radius_m = 0.13;
+  std::uint64_t seed = 1;  // noise of frame k uses seed and k
+};
+
+// The seed's camera (DESIGN.md): 1280x720, 68 deg horizontal FOV (fx = fy = 640 / tan(34 deg)
+// = 948.9 px), principal point at the image centre, mild barrel distortion
+// (k1, k2, p1, p2, k3) = (-0.08, 0.02, 0.0005, -0.0003, 0).
+CameraIntrinsics SeedCamera();
+// Camera looking straight down (x_C = x_G, y_C = -y_G, z_C = -z_G) from height_m above the table
+// at (x, y) = (0, 0), then tilted by small rotations about its own axes (rad): T_GC.
+Eigen::Isometry3d DownwardCameraPose(double height_m, double tilt_x_rad = 0.0,
+                                     double tilt_y_rad = 0.0, double yaw_rad = 0.0);
+// T_CG as OpenCV's (rvec, tvec): x_C = R(rvec) x_G + tvec.
+void ToRvecTvec(const Eigen::Isometry3d& T_CG, cv::Vec3d* rvec, cv::Vec3d* tvec);
+Eigen::Isometry3d FromRvecTvec(const cv::Vec3d& rvec, const cv::Vec3d& tvec);
+
+// The simulated testbed's fiducials (tag36h11): 3 body tags of 0.07 m at 0.09 m from B's origin,
+// 120 deg apart, at body_height_m above the table; 4 ground tags of 0.08 m at (+-0.72, +-0.38) m,
+// yaws 0, 0.3, -1.0, 2.0 rad. With the camera 1.16 m above the body tags (DownwardCameraPose
+// of 1.16 + body_height_m) the view at the ground is ~1.63 x 0.92 m: the ground tags are always
+// in view, the body tags while |x| <= 0.62 m and |y| <= 0.34 m (the phase2 motion keeps
+// |x| <= 0.53, |y| <= 0.31).
+MarkerMap TestbedMarkers(double body_height_m = 0.05);
+
+class FrameRenderer {
+ public:
+  // InputError for a camera without a size, a marker family libapriltag lacks, a tag id outside
+  // the family, or supersample < 1.
+  FrameRenderer(const CameraIntrinsics& camera, const Eigen::Isometry3d& T_GC,
+                const MarkerMap& markers, const RenderOptions& options = RenderOptions());
+
+  // The 8-bit grey frame with the body at T_GB; frame_index selects the noise realisation.
+  cv::Mat Render(const SE2d& T_GB, std::uint64_t frame_index = 0) const;
+  // Noise-free, unquantised, unblurred (CV_32F, grey levels): the area-sampled scene radiance
+  // times the lighting gain.
+  cv::Mat RenderIdeal(const SE2d& T_GB) const;
+
+  // Ids of the tags whose four corners (plus a 2 px margin) project inside the image and that no
+  // higher layer (body tag or plate) covers at any corner: the tags a detector can see.
+  std::vector<int> VisibleTags(const SE2d& T_GB) const;
+  // Corners of tag `marker` in OpenCV pixels (libapriltag's corner order) for body pose T_GB.
+  std::vector<cv::Point2d> ProjectCorners(const Marker& marker, const SE2d& T_GB) const;
+
+  const CameraIntrinsics& camera() const { return camera_; }
+  const Eigen::Isometry3d& T_GC() const { return T_GC_; }
+  const MarkerMap& markers() const { return markers_; }
+
+ private:
+  struct TagTexture {
+    const Marker* marker;
+    cv::Mat bits;       // RenderTag image, CV_8U, total x total cells
+    double cell_m;      // cell edge, m
+    double half_total;  // half of the tag image's edge, m
+  };
+  // Scene radiance along the normalised camera ray (xn, yn, 1), body at T_GB.
+  double Radiance(double xn, double yn, const SE2d& T_GB) const;
+
+  CameraIntrinsics camera_;
+  Eigen::Isometry3d T_GC_;
+  MarkerMap markers_;
+  RenderOptions options_;
+  std::vector<TagTexture> textures_;
+  cv::Mat corner_rays_;  // (height+1) x (width+1) CV_64FC2: normalised ray of each pixel corner
+  cv::Mat gain_;         // height x width CV_32F lighting gain
+};
+
+struct RenderedFrame {
+  double t = 0.0;
+  std::string file;  // relative to the run folder: frames/NNNNNN.png
+  SE2d T_GB;         // the true pose
+  int body_tags_visible = 0, ground_tags_visible = 0;
+};
+
+// Renders one frame per (t, T_GB) and writes DIR/frames/NNNNNN.png (NNNNNN = 0-based index),
+// DIR/frames.csv (t,file), DIR/frames_truth.csv (t,x,y,yaw: the true pose of each frame),
+// DIR/camera.yaml (intrinsics) and DIR/markers.yaml. Progress ("[k/N] t=..") and a warning per
+// frame in which no body tag or no ground tag is visible go to *log (nullptr: silent).
+// std::runtime_error when a file cannot be written.
+std::vector<RenderedFrame> WriteRenderedRun(const std::string& dir, const FrameRenderer& renderer,
+                                            const std::vector<std::pair<double, SE2d>>& poses,
+                                            std::ostream* log);
+
+}  // namespace ofsfuse::frontend
