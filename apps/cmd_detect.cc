@@ -1,7 +1,10 @@
 // ofsfuse detect --intrinsics camera.yaml --markers markers.yaml --frames frames.csv --out camera.csv
 // For each frame (frames.csv: t,file; file relative to frames.csv's folder): AprilTag detection,
 // ground-tag PnP -> T_CG, body-tag PnP -> T_CB, T_GB = T_CG^-1 T_CB projected onto the plane, with
-// the covariance propagated from --corner-sigma (frontend/tag_pose.h). Frames without a fix are
+// the covariance propagated from --corner-sigma (frontend/tag_pose.h). --pose planar (default)
+// replaces the body-tag PnP by the planar 3-DoF fit of frontend/planar_pnp.h (x, y, yaw with T_CG
+// fixed and the tag heights known), the more accurate one (planar_pnp_test, frame_renderer_test;
+// bench/README.md). Frames without a fix are
 // reported on stderr and skipped. Writes camera.csv with covariance and a sidecar camera.csv.json.
 #include <cmath>
 #include <cstdio>
@@ -20,6 +23,7 @@
 #include "frontend/apriltag_detector.h"
 #include "frontend/camera_model.h"
 #include "frontend/markers.h"
+#include "frontend/planar_pnp.h"
 #include "frontend/tag_pose.h"
 #include "io/csv.h"
 #include "io/files.h"
@@ -33,6 +37,7 @@ struct DetectArgs {
   frontend::PnpOptions pnp;
   bool fixed_ground = false;
   double max_tilt_deg = 5.0;
+  std::string pose = "planar";  // planar | 6dof
 };
 
 struct Frame {
@@ -79,6 +84,12 @@ void RunDetect(const DetectArgs& args) {
   frontend::AprilTagOptions tag_options = args.tag;
   tag_options.family = markers.family;
   frontend::AprilTagDetector detector(tag_options);
+  if (args.pose != "planar" && args.pose != "6dof")
+    throw InputError("--pose: expected planar or 6dof, got '" + args.pose + "'");
+  const bool planar = args.pose == "planar";
+  frontend::PlanarPnpOptions planar_options;
+  planar_options.corner_sigma_px = args.pnp.corner_sigma_px;
+  planar_options.outlier_threshold_px = args.pnp.ransac_threshold_px;
 
   std::vector<CameraFix> fixes;
   std::optional<frontend::ObjectPose> ground;  // the latest T_CG
@@ -106,32 +117,57 @@ void RunDetect(const DetectArgs& args) {
       std::fprintf(stderr, "warning: %s (t=%g): no ground tag seen yet, no fix\n", f.file.c_str(), f.t);
       continue;
     }
-    const auto body = frontend::SolveTagPnp(dets, markers, frontend::MarkerFrame::kBody, camera, args.pnp);
-    if (!body) {
-      ++no_body;
-      std::fprintf(stderr, "warning: %s (t=%g): no body tag, no fix\n", f.file.c_str(), f.t);
-      continue;
-    }
-    // A T_CG reused from an earlier frame (or fixed) is treated as exact here: its error is
-    // common to the fixes that share it, which independent per-fix covariances cannot express.
-    const frontend::PlanarFix fix =
-        frontend::ComposePlanarFix(*ground, *body, ground_from_this_frame);
-    if (fix.tilt_rad > args.max_tilt_deg * kPi / 180.0) {
-      ++tilted;
-      std::fprintf(stderr, "warning: %s (t=%g): body tilt %.2f deg > %.2f deg, fix dropped\n",
-                   f.file.c_str(), f.t, fix.tilt_rad * 180.0 / kPi, args.max_tilt_deg);
-      continue;
-    }
     CameraFix c;
     c.t = f.t;
-    c.T_GB = fix.T_GB;
     c.has_cov = true;
-    c.cov = fix.cov;
+    int body_used = 0, body_seen = 0;
+    double body_rms = 0.0, tilt_deg = 0.0;
+    if (planar) {
+      // T_CG reused from an earlier frame (or fixed) is treated as exact, as below.
+      const auto body = frontend::SolvePlanarPnp(dets, markers, camera, *ground, planar_options,
+                                                 ground_from_this_frame);
+      if (!body) {
+        ++no_body;
+        std::fprintf(stderr, "warning: %s (t=%g): no body tag, no fix\n", f.file.c_str(), f.t);
+        continue;
+      }
+      for (const frontend::TagDetection& d : dets) {
+        const frontend::Marker* m = markers.Find(d.id);
+        body_seen += (m && m->frame == frontend::MarkerFrame::kBody) ? 4 : 0;
+      }
+      c.T_GB = body->T_GB;
+      c.cov = body->cov;
+      body_used = body->num_corners;
+      body_rms = body->rms_px;
+    } else {
+      const auto body =
+          frontend::SolveTagPnp(dets, markers, frontend::MarkerFrame::kBody, camera, args.pnp);
+      if (!body) {
+        ++no_body;
+        std::fprintf(stderr, "warning: %s (t=%g): no body tag, no fix\n", f.file.c_str(), f.t);
+        continue;
+      }
+      // A T_CG reused from an earlier frame (or fixed) is treated as exact here: its error is
+      // common to the fixes that share it, which independent per-fix covariances cannot express.
+      const frontend::PlanarFix fix =
+          frontend::ComposePlanarFix(*ground, *body, ground_from_this_frame);
+      if (fix.tilt_rad > args.max_tilt_deg * kPi / 180.0) {
+        ++tilted;
+        std::fprintf(stderr, "warning: %s (t=%g): body tilt %.2f deg > %.2f deg, fix dropped\n",
+                     f.file.c_str(), f.t, fix.tilt_rad * 180.0 / kPi, args.max_tilt_deg);
+        continue;
+      }
+      c.T_GB = fix.T_GB;
+      c.cov = fix.cov;
+      body_used = body->num_inliers;
+      body_seen = body->num_corners;
+      body_rms = body->rms_px;
+      tilt_deg = fix.tilt_rad * 180.0 / kPi;
+    }
     fixes.push_back(c);
-    sum_rms += body->rms_px;
+    sum_rms += body_rms;
     std::fprintf(stderr, "[%zu/%zu] t=%g: %zu tags, body %d/%d corners, rms %.3f px, tilt %.2f deg\n",
-                 i + 1, frames.size(), f.t, dets.size(), body->num_inliers, body->num_corners,
-                 body->rms_px, fix.tilt_rad * 180.0 / kPi);
+                 i + 1, frames.size(), f.t, dets.size(), body_used, body_seen, body_rms, tilt_deg);
   }
   io::WriteCameraCsv(args.out, fixes);
   nlohmann::json config = {{"intrinsics", args.intrinsics},
@@ -146,7 +182,8 @@ void RunDetect(const DetectArgs& args) {
                            {"corner_sigma_px", args.pnp.corner_sigma_px},
                            {"ransac_threshold_px", args.pnp.ransac_threshold_px},
                            {"fixed_ground", args.fixed_ground},
-                           {"max_tilt_deg", args.max_tilt_deg}};
+                           {"max_tilt_deg", args.max_tilt_deg},
+                           {"pose", args.pose}};
   nlohmann::json summary = {{"frames", frames.size()},
                             {"fixes", fixes.size()},
                             {"no_ground", no_ground},
@@ -188,6 +225,10 @@ void SetupDetect(CLI::App& app) {
                 "estimate T_GC once, from the first frame with ground tags, and keep it");
   cmd->add_option("--max-tilt-deg", args->max_tilt_deg,
                   "drop a fix whose body z axis is tilted more than this from the table normal")
+      ->capture_default_str();
+  cmd->add_option("--pose", args->pose,
+                  "body pose: planar (3-DoF fit with T_CG fixed and known tag heights) | 6dof "
+                  "(PnP, then projected onto the plane)")
       ->capture_default_str();
   cmd->callback([args]() { RunDetect(*args); });
 }

@@ -1,10 +1,20 @@
 // ofsfuse simulate --scenario phase1|phase2 --seed N --out DIR [--duration S] [--ofs-rate HZ]
 //                  [--camera-rate HZ] [--drift lostcount|additive|scale|none]
 //                  [--camera-outliers FRACTION] [--dropout SENSOR:T0:T1 ...] [--left-handed I]
+//                  [--images [--intrinsics camera.yaml] [--markers markers.yaml]
+//                   [--camera-height M] [--supersample N] [--blur PX] [--noise GREY]]
 // Writes DIR/rig.yaml, ofs.csv, camera.csv, truth.csv (+ truth.csv.json with the configuration
 // and summary) and, for phase1, motions.csv (the slide steps, as calibrate-ofs reads them).
+// --images also renders the camera's frame at every fix time from the TRUE pose there
+// (frontend/frame_renderer.h): DIR/frames/NNNNNN.png, frames.csv (t,file), frames_truth.csv
+// (t,x,y,yaw), camera.yaml, markers.yaml. Default camera: the seed's (frontend::SeedCamera),
+// 1.16 m above the body tags, looking down with a small tilt; default markers:
+// frontend::TestbedMarkers (3 body tags 0.05 m above the table, 4 ground tags).
 #include <fmt/core.h>
 
+#include <iostream>
+
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <cstdio>
@@ -17,6 +27,9 @@
 
 #include "apps/commands.h"
 #include "core/error.h"
+#include "frontend/camera_model.h"
+#include "frontend/frame_renderer.h"
+#include "frontend/markers.h"
 #include "io/files.h"
 #include "sim/simulator.h"
 
@@ -29,7 +42,50 @@ struct SimulateArgs {
   double duration = 0.0, ofs_rate = 0.0, camera_rate = 0.0, outliers = 0.0;
   std::vector<std::string> dropouts;
   int left_handed = -1;
+  bool images = false;
+  std::string intrinsics, markers;
+  double camera_height = 1.16;  // above the body tags, m
+  int supersample = 4;
+  double blur = 0.6, noise = 2.0;
 };
+
+// Renders the fixes' frames (the true poses, not the noisy fixes).
+void RenderImages(const SimulateArgs& args, const sim::SimRun& run, nlohmann::json* summary) {
+  const frontend::CameraIntrinsics camera = args.intrinsics.empty()
+                                                ? frontend::SeedCamera()
+                                                : frontend::ReadCameraYaml(args.intrinsics);
+  const frontend::MarkerMap markers = args.markers.empty()
+                                          ? frontend::TestbedMarkers(0.05)
+                                          : frontend::ReadMarkersYaml(args.markers);
+  double body_z = 0.0;
+  for (const frontend::Marker& m : markers.tags)
+    if (m.frame == frontend::MarkerFrame::kBody) body_z = std::max(body_z, m.position.z());
+  if (!(args.camera_height > 0.0))
+    throw InputError(fmt::format("--camera-height must be > 0, got {}", args.camera_height));
+  // A small, fixed mounting error of the camera (tilts and yaw, rad).
+  const Eigen::Isometry3d T_GC =
+      frontend::DownwardCameraPose(args.camera_height + body_z, 0.012, -0.008, 0.02);
+  frontend::RenderOptions options;
+  options.supersample = args.supersample;
+  options.blur_sigma_px = args.blur;
+  options.noise_sigma = args.noise;
+  options.seed = args.seed;
+  const frontend::FrameRenderer renderer(camera, T_GC, markers, options);
+  std::vector<std::pair<double, SE2d>> poses;
+  for (std::size_t j = 0; j < run.camera.size(); ++j)
+    poses.emplace_back(run.camera[j].t, run.camera_truth[j]);
+  const auto frames = frontend::WriteRenderedRun(args.out, renderer, poses, &std::cerr);
+  int no_body = 0, no_ground = 0;
+  for (const auto& f : frames) {
+    no_body += f.body_tags_visible == 0;
+    no_ground += f.ground_tags_visible == 0;
+  }
+  (*summary)["frames"] = frames.size();
+  (*summary)["frames_without_body_tags"] = no_body;
+  (*summary)["frames_without_ground_tags"] = no_ground;
+  std::fprintf(stderr, "rendered %zu frames (%d without a body tag, %d without a ground tag)\n",
+               frames.size(), no_body, no_ground);
+}
 
 double ParseNumber(const std::string& field, const std::string& whole) {
   double v = 0.0;
@@ -124,13 +180,15 @@ void RunSimulate(const SimulateArgs& args) {
                               {"drift", args.drift},
                               {"camera_outlier_fraction", args.outliers},
                               {"dropouts", dropouts},
-                              {"left_handed_sensor", args.left_handed}};
-  const nlohmann::json summary = {{"epochs", run.ofs.epochs.size()},
+                              {"left_handed_sensor", args.left_handed},
+                              {"images", args.images}};
+  nlohmann::json summary = {{"epochs", run.ofs.epochs.size()},
                                   {"fixes", run.camera.size()},
                                   {"outlier_fix_indices", outlier_indices},
                                   {"duration_s", t_end},
                                   {"dead_reckoning_error_end_m", drift.position_m},
                                   {"dead_reckoning_error_end_yaw_rad", drift.yaw_rad}};
+  if (args.images) RenderImages(args, run, &summary);
   io::WriteSidecarJson(truth_path, cfg, summary);
 
   std::fprintf(stderr,
@@ -157,6 +215,20 @@ void SetupSimulate(CLI::App& app) {
   cmd->add_option("--camera-outliers", args->outliers, "fraction of fixes that are outliers");
   cmd->add_option("--dropout", args->dropouts, "SENSOR:T0:T1, readings in [T0, T1) empty");
   cmd->add_option("--left-handed", args->left_handed, "index of a sensor with mirrored y axis");
+  cmd->add_flag("--images", args->images,
+                "also render the camera frames at the fix times (frames/, frames.csv, "
+                "frames_truth.csv, camera.yaml, markers.yaml)");
+  cmd->add_option("--intrinsics", args->intrinsics,
+                  "camera.yaml for --images (default: the seed's 1280x720, 68 deg camera)");
+  cmd->add_option("--markers", args->markers, "markers.yaml for --images (default: 3 body + 4 ground tags)");
+  cmd->add_option("--camera-height", args->camera_height, "m above the body tags, for --images")
+      ->capture_default_str();
+  cmd->add_option("--supersample", args->supersample, "sub-pixels per axis, for --images")
+      ->capture_default_str();
+  cmd->add_option("--blur", args->blur, "Gaussian blur sigma, px, for --images")
+      ->capture_default_str();
+  cmd->add_option("--noise", args->noise, "image noise sigma, grey levels, for --images")
+      ->capture_default_str();
   cmd->callback([args]() { RunSimulate(*args); });
 }
 

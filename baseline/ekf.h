@@ -121,8 +121,8 @@ struct EkfOptions {
   int count_iterations = 3;
 
   // Camera gate: a fix whose squared Mahalanobis innovation distance (chi2, 3 dof) exceeds this
-  // is rejected. 30 is the chi2(3) 1 - 1e-6 quantile. The Gaussian 99.9% value (16.27) assumes
-  // Gaussian drift; real lost counts come in bursts (heavy tails), and on the simulator's
+  // is rejected. 30: P(chi2_3 > 30) = 1.3e-6 for a consistent filter. The 99.9% value (16.27)
+  // assumes Gaussian drift; real lost counts come in bursts (heavy tails), and on the simulator's
   // lost-count phase-2 run (seed 4, 600 s) 16.27 gated 8 of 120 good fixes at 0.2 Hz, 30 none,
   // while 30 still gated all 11 of 11 simulated gross outliers (5-20 cm, 5-20 deg; seed 5).
   // Smaller: rejects more good fixes after a hard drift; larger: lets moderate outliers in.

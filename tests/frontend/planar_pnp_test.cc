@@ -160,13 +160,17 @@ TEST(PlanarPnp, MoreAccurateThanSixDofWithConsistentCovariance) {
     EXPECT_GT(st->MeanNees(), 2.59);
     EXPECT_LT(st->MeanNees(), 3.44);
   }
-  // Position RMSE: the planar fit removes the tilt/translation trade-off of a small body-tag
-  // pattern; the margin (a factor 1.5) is far beyond the ~5% sampling error of an RMSE of 400.
-  for (int k = 0; k < 2; ++k) {
-    EXPECT_LT(1.5 * planar_fixed.Rmse()(k), six_fixed.Rmse()(k)) << "axis " << k;
-    EXPECT_LT(1.5 * planar_est.Rmse()(k), six_est.Rmse()(k)) << "axis " << k;
-  }
+  // T_CG exact (the camera's pose known, e.g. averaged over many frames): the planar fit removes
+  // the tilt/translation trade-off of the small body-tag pattern, ~6x in position here; a factor
+  // 3 is far beyond the ~5% sampling error of an RMSE over 400 trials.
+  for (int k = 0; k < 2; ++k) EXPECT_LT(3.0 * planar_fixed.Rmse()(k), six_fixed.Rmse()(k)) << k;
   EXPECT_LT(planar_fixed.Rmse()(2), six_fixed.Rmse()(2));
+  // T_CG from each frame's 4 ground tags: its error (~1 mm at the body) dominates both, and the
+  // two are comparable (within 25%); the planar yaw stays the better one.
+  for (int k = 0; k < 2; ++k) {
+    EXPECT_LT(planar_est.Rmse()(k), 1.25 * six_est.Rmse()(k)) << k;
+    EXPECT_GT(planar_est.Rmse()(k), 0.75 * six_est.Rmse()(k)) << k;
+  }
   EXPECT_LT(planar_est.Rmse()(2), six_est.Rmse()(2));
 }
 
