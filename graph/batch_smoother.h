@@ -30,8 +30,8 @@ struct BatchSmootherOptions {
   // Which bias states each sensor gets. Cost: 2 (additive or scale) or 4 parameters per sensor
   // per bias node. Default scale: lost counts grow with the motion and vanish at rest, which a
   // scale error models and an additive one does not; on the simulator's phase2 lost-count runs
-  // (tests/graph/batch_smoother_sim_test.cc) scale gives 2.7-3.4 mm RMSE against 3.6-3.9
-  // (additive), 3.7-4.3 (additive+scale) and 4.0-4.7 (none).
+  // (tests/graph/batch_smoother_sim_test.cc, 60 s, seeds 1-2, when written) scale gives
+  // 2.8-3.5 mm RMSE against 4.0-4.4 (additive), 3.8-4.4 (additive+scale), 4.7-5.6 (none).
   factors::BiasModel bias_model = factors::BiasModel::kScale;
   // Time between bias nodes, s. A reading uses the node at or before its epoch (zero-order
   // hold). Smaller follows faster drift but is less constrained per node; <= 0 means one

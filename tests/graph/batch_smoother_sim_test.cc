@@ -79,7 +79,9 @@ TEST(BatchSmootherSim, Phase2LostCountsBeatsTheCameraAlone) {
           est.yaw * 180 / kPi, cam.xy * 1e3, cam.yaw * 180 / kPi, r.solver.iterations,
           r.solver.solve_time_s, r.factors.front().chi2_per_dof);
       if (m == factors::BiasModel::kNone) none_xy = est.xy;
-      if (m == factors::BiasModel::kScale) EXPECT_LT(est.xy, none_xy);
+      if (m == factors::BiasModel::kScale) {
+        EXPECT_LT(est.xy, none_xy);
+      }
       if (m == BatchSmootherOptions{}.bias_model) {
         EXPECT_LT(est.xy, 0.2 * cam.xy);
         EXPECT_LT(est.xy, 2.5 * run.rig.camera_sigma_x);

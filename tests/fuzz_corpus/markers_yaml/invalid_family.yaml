@@ -1,0 +1,2 @@
+family: tag99
+tags: []

@@ -1,0 +1,3 @@
+sensors: &a
+  - position: *a
+    scale: -1

@@ -1,0 +1,3 @@
+sensors:
+  - position: [0, 0]
+    scal: 1
