@@ -47,7 +47,7 @@ nlohmann::json OptionsJson(const baseline::EkfOptions& o) {
 
 void RunEkfCommand(EkfArgs& args) {
   const auto t_start = std::chrono::steady_clock::now();
-  args.options.bias_model = baseline::ParseEkfBiasModel(args.bias_model);
+  args.options.bias_model = baseline::ParseBiasModel(args.bias_model);
   const Rig rig = io::ReadRigYaml(args.rig);
   const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
   const std::vector<CameraFix> fixes = io::ReadCameraCsv(args.camera);

@@ -122,7 +122,7 @@ void RunSmooth(const SmoothArgs& args) {
     graph::ApplySmootherYaml(io::ReadFile(args.config), args.config, &options);
     config_source = args.config;
   }
-  if (!args.bias_model.empty()) options.bias_model = factors::ParseBiasModel(args.bias_model);
+  if (!args.bias_model.empty()) options.bias_model = ParseBiasModel(args.bias_model);
   if (!args.loss.empty()) options.ofs_loss = options.camera_loss = graph::ParseLossType(args.loss);
   if (args.covariance) options.covariance = true;
   if (!args.initial_pose.empty()) options.initial_pose_GB = ParseInitialPose(args.initial_pose);

@@ -11,28 +11,6 @@
 
 namespace ofsfuse::baseline {
 
-EkfBiasModel ParseEkfBiasModel(const std::string& s) {
-  if (s == "none") return EkfBiasModel::kNone;
-  if (s == "additive") return EkfBiasModel::kAdditive;
-  if (s == "scale") return EkfBiasModel::kScale;
-  if (s == "additive+scale") return EkfBiasModel::kAdditiveScale;
-  throw InputError("unknown bias model '" + s + "' (expected none|additive|scale|additive+scale)");
-}
-
-std::string ToString(EkfBiasModel m) {
-  switch (m) {
-    case EkfBiasModel::kNone:
-      return "none";
-    case EkfBiasModel::kAdditive:
-      return "additive";
-    case EkfBiasModel::kScale:
-      return "scale";
-    case EkfBiasModel::kAdditiveScale:
-      return "additive+scale";
-  }
-  return "none";
-}
-
 PosePropagation PropagatePose(const Eigen::Vector3d& pose, const Eigen::Vector3d& v_B,
                               double tau_s) {
   // T' = T Exp(xi), xi = v tau: p' = p + R(yaw) V(theta) rho, yaw' = yaw + theta.
@@ -80,10 +58,10 @@ struct Layout {
   bool additive = false, scale = false;
   int per_sensor = 0;
   int n = 6;
-  Layout(int sensors, EkfBiasModel m)
+  Layout(int sensors, BiasModel m)
       : num_sensors(sensors),
-        additive(m == EkfBiasModel::kAdditive || m == EkfBiasModel::kAdditiveScale),
-        scale(m == EkfBiasModel::kScale || m == EkfBiasModel::kAdditiveScale),
+        additive(m == BiasModel::kAdditive || m == BiasModel::kAdditiveScale),
+        scale(m == BiasModel::kScale || m == BiasModel::kAdditiveScale),
         per_sensor((additive ? 2 : 0) + (scale ? 2 : 0)),
         n(6 + sensors * per_sensor) {}
   int b(int i) const { return 6 + i * per_sensor; }

@@ -52,21 +52,10 @@
 #include <vector>
 
 #include "core/rig.h"
+#include "core/bias_model.h"
 #include "core/types.h"
 
 namespace ofsfuse::baseline {
-
-// The OFS bias models of DESIGN.md "Bias models" as the EKF carries them (state fields per
-// sensor). baseline/ depends only on core, so this mirrors factors::BiasModel.
-enum class EkfBiasModel {
-  kNone,           // z = PredictCounts(v dt) + n
-  kAdditive,       // + b dt, b in counts/s
-  kScale,          // (1 + s) . PredictCounts(v dt)
-  kAdditiveScale,  // (1 + s) . PredictCounts(v dt) + b dt
-};
-// "none" | "additive" | "scale" | "additive+scale"; InputError otherwise.
-EkfBiasModel ParseEkfBiasModel(const std::string& s);
-std::string ToString(EkfBiasModel m);
 
 // Every tuning number of the EKF, in one place. Densities q are continuous-time: the discrete
 // variance over an interval dt is sigma^2 dt.
@@ -75,7 +64,7 @@ struct EkfOptions {
   // (phase2, seeds 1-3, 120 s) it gave the lowest RMSE (~7 mm / 1 deg filtered) with no good fix
   // gated and a mean NEES of 2-2.6; additive needs bias_additive_rw ~5 there to not gate good
   // fixes and errs ~12 mm. On purely additive drift the additive model is best (~3 mm).
-  EkfBiasModel bias_model = EkfBiasModel::kScale;
+  BiasModel bias_model = BiasModel::kScale;
 
   // Random-walk density of the body twist rate, m/s^2/sqrt(Hz) for (vx, vy) and rad/s^2/sqrt(Hz)
   // for wz. Large: the twist is whatever the counts of the epoch say (the input-driven EKF, no

@@ -2,11 +2,13 @@
 #pragma once
 
 #include <ceres/autodiff_cost_function.h>
+#include <ceres/sized_cost_function.h>
 #include <Eigen/Core>
 
 #include "core/rig.h"
 #include "core/se2.h"
-#include "factors/bias_model.h"
+#include "core/bias_model.h"
+#include "factors/relative_twist.h"
 
 namespace ofsfuse::factors {
 
@@ -24,11 +26,8 @@ class OfsCountFactor {
  public:
   OfsCountFactor(BiasModel model, const OfsSensor& sensor, const Eigen::Vector2d& counts,
                  double dt_s, const Eigen::Matrix2d& sqrt_info)
-      : model_(model), counts_(counts), dt_s_(dt_s), sqrt_info_(sqrt_info) {
-    for (int j = 0; j < 3; ++j) {
-      C_.col(j) = PredictCounts<double>(sensor, Eigen::Vector3d::Unit(j));
-    }
-  }
+      : model_(model), C_(CountsPerTwist(sensor)), counts_(counts), dt_s_(dt_s),
+        sqrt_info_(sqrt_info) {}
 
   // BiasModel::kNone.
   template <typename T>
@@ -47,9 +46,15 @@ class OfsCountFactor {
     return Evaluate<T>(pose_k, pose_k1, b, s, residual);
   }
 
+  // The analytic cost function (OfsCountCostFunction below), what the smoothers use.
   static ceres::CostFunction* Create(BiasModel model, const OfsSensor& sensor,
                                      const Eigen::Vector2d& counts, double dt_s,
-                                     const Eigen::Matrix2d& sqrt_info) {
+                                     const Eigen::Matrix2d& sqrt_info);
+
+  // The autodiff reference the analytic Jacobians are tested against (about 3x slower).
+  static ceres::CostFunction* CreateAutoDiff(BiasModel model, const OfsSensor& sensor,
+                                             const Eigen::Vector2d& counts, double dt_s,
+                                             const Eigen::Matrix2d& sqrt_info) {
     auto* f = new OfsCountFactor(model, sensor, counts, dt_s, sqrt_info);
     switch (model) {
       case BiasModel::kNone:
@@ -62,6 +67,13 @@ class OfsCountFactor {
     }
     delete f;
     return nullptr;
+  }
+
+  // Counts per unit twist, C = [c(e1) c(e2) c(e3)].
+  static Eigen::Matrix<double, 2, 3> CountsPerTwist(const OfsSensor& sensor) {
+    Eigen::Matrix<double, 2, 3> C;
+    for (int j = 0; j < 3; ++j) C.col(j) = PredictCounts<double>(sensor, Eigen::Vector3d::Unit(j));
+    return C;
   }
 
  private:
@@ -90,5 +102,98 @@ class OfsCountFactor {
   double dt_s_;
   Eigen::Matrix2d sqrt_info_;
 };
+
+// The same residual as OfsCountFactor with hand-written Jacobians (factors/relative_twist.h):
+//   dr/dpose = -S diag(1 + s) C dxi/dpose,  dr/ds = -S diag(C xi),  dr/db = -S dt.
+// Parameter blocks as OfsCountFactor: NumBias = 0 (kNone), 1 (kAdditive or kScale, the model
+// says which), 2 (kAdditiveScale: b then s). Evaluating it costs about a third of the autodiff
+// version (no Jets of 8-10 dual parts).
+template <int NumBias>
+class OfsCountCostFunction;
+
+namespace internal {
+template <int NumBias>
+struct OfsCountSizedBase;
+template <>
+struct OfsCountSizedBase<0> {
+  using type = ceres::SizedCostFunction<2, 3, 3>;
+};
+template <>
+struct OfsCountSizedBase<1> {
+  using type = ceres::SizedCostFunction<2, 3, 3, 2>;
+};
+template <>
+struct OfsCountSizedBase<2> {
+  using type = ceres::SizedCostFunction<2, 3, 3, 2, 2>;
+};
+}  // namespace internal
+
+template <int NumBias>
+class OfsCountCostFunction final : public internal::OfsCountSizedBase<NumBias>::type {
+ public:
+  OfsCountCostFunction(BiasModel model, const Eigen::Matrix<double, 2, 3>& C,
+                       const Eigen::Vector2d& counts, double dt_s, const Eigen::Matrix2d& sqrt_info)
+      : has_b_(HasAdditive(model)), has_s_(HasScale(model)), C_(C), counts_(counts),
+        dt_s_(dt_s), sqrt_info_(sqrt_info) {}
+
+  bool Evaluate(double const* const* parameters, double* residuals,
+                double** jacobians) const override {
+    using RowMat23 = Eigen::Matrix<double, 2, 3, Eigen::RowMajor>;
+    using RowMat22 = Eigen::Matrix<double, 2, 2, Eigen::RowMajor>;
+    const bool want_j = jacobians != nullptr && (jacobians[0] != nullptr || jacobians[1] != nullptr);
+    Eigen::Vector3d xi;
+    Eigen::Matrix3d J_a, J_b;
+    RelativeTwist(parameters[0], parameters[1], &xi, want_j ? &J_a : nullptr,
+                  want_j ? &J_b : nullptr);
+    const double* b = has_b_ ? parameters[2] : nullptr;
+    const double* s = has_s_ ? parameters[NumBias + 1] : nullptr;
+    const Eigen::Vector2d c = C_ * xi;
+    Eigen::Vector2d pred = c;
+    Eigen::Vector2d gain(1.0, 1.0);
+    if (s != nullptr) {
+      gain << 1.0 + s[0], 1.0 + s[1];
+      pred = pred.cwiseProduct(gain);
+    }
+    if (b != nullptr) pred += dt_s_ * Eigen::Vector2d(b[0], b[1]);
+    Eigen::Map<Eigen::Vector2d> r(residuals);
+    r = sqrt_info_ * (counts_ - pred);
+    if (jacobians == nullptr) return true;
+    if (want_j) {
+      const RowMat23 SDC = -(sqrt_info_ * gain.asDiagonal() * C_);
+      if (jacobians[0] != nullptr) Eigen::Map<RowMat23>{jacobians[0]} = SDC * J_a;
+      if (jacobians[1] != nullptr) Eigen::Map<RowMat23>{jacobians[1]} = SDC * J_b;
+    }
+    if (b != nullptr && jacobians[2] != nullptr) {
+      Eigen::Map<RowMat22>{jacobians[2]} = -dt_s_ * sqrt_info_;
+    }
+    if (s != nullptr && jacobians[NumBias + 1] != nullptr) {
+      Eigen::Map<RowMat22>{jacobians[NumBias + 1]} = -(sqrt_info_ * c.asDiagonal());
+    }
+    return true;
+  }
+
+ private:
+  bool has_b_, has_s_;
+  Eigen::Matrix<double, 2, 3> C_;
+  Eigen::Vector2d counts_;
+  double dt_s_;
+  Eigen::Matrix2d sqrt_info_;
+};
+
+inline ceres::CostFunction* OfsCountFactor::Create(BiasModel model, const OfsSensor& sensor,
+                                                   const Eigen::Vector2d& counts, double dt_s,
+                                                   const Eigen::Matrix2d& sqrt_info) {
+  const Eigen::Matrix<double, 2, 3> C = CountsPerTwist(sensor);
+  switch (model) {
+    case BiasModel::kNone:
+      return new OfsCountCostFunction<0>(model, C, counts, dt_s, sqrt_info);
+    case BiasModel::kAdditive:
+    case BiasModel::kScale:
+      return new OfsCountCostFunction<1>(model, C, counts, dt_s, sqrt_info);
+    case BiasModel::kAdditiveScale:
+      return new OfsCountCostFunction<2>(model, C, counts, dt_s, sqrt_info);
+  }
+  return nullptr;
+}
 
 }  // namespace ofsfuse::factors

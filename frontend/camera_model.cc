@@ -25,6 +25,15 @@ cv::Mat ReadMatrix(const cv::FileStorage& fs, const std::string& text, const std
   cv::Mat m;
   try {
     if (node.isMap()) {
+      // OpenCV allocates rows x cols before it reads the data: a bad size in a small file would
+      // allocate (and the checks below touch) gigabytes. Our matrices have at most 14 entries.
+      const cv::FileNode rows = node["rows"], cols = node["cols"], data = node["data"];
+      if (!rows.isInt() || !cols.isInt() || static_cast<int>(rows) < 1 ||
+          static_cast<int>(cols) < 1 || static_cast<int>(rows) > 16 ||
+          static_cast<int>(cols) > 16 || !data.isSeq() ||
+          data.size() != static_cast<size_t>(static_cast<int>(rows) * static_cast<int>(cols)))
+        throw InputError(Where(text, name, key) + "'" + key + "': expected " + expected +
+                         " (rows and cols 1..16, data with rows x cols numbers)");
       node >> m;  // an opencv-matrix
     } else if (node.isSeq()) {
       std::vector<double> v;

@@ -32,12 +32,13 @@ cv::Matx33d ToCv(const Eigen::Matrix3d& R) {
   return m;
 }
 
-// Normalised rays (x/z, y/z) of OpenCV pixel positions, undistorted to 1e-14 (the default 5
-// iterations of cv::undistortPoints leave ~0.01 px at the image corners).
+// Normalised rays (x/z, y/z) of OpenCV pixel positions, undistorted to ~1e-12 (the default 5
+// iterations of cv::undistortPoints leave ~0.01 px at the image corners; the fixed-point
+// iteration contracts by ~3 |k1| r^2 per step).
 std::vector<cv::Point2d> Undistort(const std::vector<cv::Point2d>& px, const CameraIntrinsics& c) {
   std::vector<cv::Point2d> out;
   cv::undistortPoints(px, out, cv::Mat(c.K), c.dist, cv::noArray(), cv::noArray(),
-                      cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 100, 1e-14));
+                      cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 30, 1e-13));
   return out;
 }
 
@@ -127,18 +128,32 @@ FrameRenderer::FrameRenderer(const CameraIntrinsics& camera, const Eigen::Isomet
   std::stable_partition(textures_.begin(), textures_.end(),
                         [](const TagTexture& t) { return t.marker->frame == MarkerFrame::kBody; });
 
+  // Exact rays on a grid of every kStep-th pixel corner, bilinearly interpolated in between: the
+  // interpolation error is ~ kStep^2 / 8 times the second derivative of the ray map, below
+  // 1e-3 px for a mild lens (k1 = -0.08: ~7e-4 px at the image corners), at 1/16 of the cost.
+  constexpr int kStep = 4;
   const int W = camera_.width, H = camera_.height;
-  std::vector<cv::Point2d> corners;
-  corners.reserve(static_cast<size_t>(W + 1) * (H + 1));
-  for (int j = 0; j <= H; ++j)
-    for (int i = 0; i <= W; ++i) corners.emplace_back(i - 0.5, j - 0.5);
-  const std::vector<cv::Point2d> rays = Undistort(corners, camera_);
+  const int GW = (W + kStep - 1) / kStep + 1, GH = (H + kStep - 1) / kStep + 1;
+  std::vector<cv::Point2d> grid;
+  grid.reserve(static_cast<size_t>(GW) * GH);
+  for (int j = 0; j < GH; ++j)
+    for (int i = 0; i < GW; ++i) grid.emplace_back(i * kStep - 0.5, j * kStep - 0.5);
+  const std::vector<cv::Point2d> rays = Undistort(grid, camera_);
   corner_rays_.create(H + 1, W + 1, CV_64FC2);
-  for (int j = 0; j <= H; ++j)
+  for (int j = 0; j <= H; ++j) {
+    const int gj = std::min(j / kStep, GH - 2);
+    const double fy = double(j - gj * kStep) / kStep;
     for (int i = 0; i <= W; ++i) {
-      const cv::Point2d& r = rays[static_cast<size_t>(j) * (W + 1) + i];
+      const int gi = std::min(i / kStep, GW - 2);
+      const double fx = double(i - gi * kStep) / kStep;
+      const cv::Point2d& a = rays[static_cast<size_t>(gj) * GW + gi];
+      const cv::Point2d& b = rays[static_cast<size_t>(gj) * GW + gi + 1];
+      const cv::Point2d& c = rays[static_cast<size_t>(gj + 1) * GW + gi];
+      const cv::Point2d& d = rays[static_cast<size_t>(gj + 1) * GW + gi + 1];
+      const cv::Point2d r = (1 - fy) * ((1 - fx) * a + fx * b) + fy * ((1 - fx) * c + fx * d);
       corner_rays_.at<cv::Vec2d>(j, i) = cv::Vec2d(r.x, r.y);
     }
+  }
 
   gain_.create(H, W, CV_32F);
   const double cx = camera_.K(0, 2), cy = camera_.K(1, 2);

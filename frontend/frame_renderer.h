@@ -4,8 +4,8 @@
 //
 // Rendering is an inverse warp with area sampling: every output pixel is split into
 // supersample x supersample sub-pixels; the centre of each is undistorted (the normalised ray of
-// a sub-pixel is bilinearly interpolated from the exact cv::undistortPoints rays of the pixel
-// corners, an error below 1e-5 px for any mild lens), the ray is intersected with the planes of
+// a sub-pixel is bilinearly interpolated from exact cv::undistortPoints rays on a 4 px grid of
+// pixel corners, an error below 1e-3 px for a mild lens), the ray is intersected with the planes of
 // the layers, top first (body tags at their height, the robot's top plate, ground tags, the
 // table), and the bit cell of the tag hit is read from libapriltag's canonical image
 // (RenderTag); the pixel is the mean of its sub-pixels. Then a Gaussian blur (defocus), a

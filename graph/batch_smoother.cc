@@ -26,7 +26,6 @@
 
 namespace ofsfuse::graph {
 
-using factors::BiasModel;
 
 LossType ParseLossType(const std::string& s) {
   if (s == "none") return LossType::kNone;
@@ -239,6 +238,7 @@ BatchSmoother::BatchSmoother(BatchSmootherOptions options) : options_(std::move(
 BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
                                          const std::vector<CameraFix>& fixes) const {
   const BatchSmootherOptions& o = options_;
+  const auto t_build_start = std::chrono::steady_clock::now();
   ValidateInputs(rig, log);
   BatchSmootherResult result;
   const int n_epochs = static_cast<int>(log.epochs.size());
@@ -256,8 +256,8 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
   std::vector<std::array<double, 3>> poses(n_epochs);
   for (int k = 0; k < n_epochs; ++k) guess[k].ToArray(poses[k].data());
 
-  const bool use_b = factors::HasAdditive(o.bias_model);
-  const bool use_s = factors::HasScale(o.bias_model);
+  const bool use_b = HasAdditive(o.bias_model);
+  const bool use_s = HasScale(o.bias_model);
   const int n_nodes =
       o.bias_dt_s > 0.0 ? static_cast<int>(std::floor((t_last - t_first) / o.bias_dt_s)) + 1 : 1;
   // Node j of sensor i at index j * n_sensors + i; zero initial bias.
@@ -271,7 +271,20 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
     return std::clamp(j, 0, n_nodes - 1);
   };
 
+  // The problem owns nothing: with TAKE_OWNERSHIP Ceres keeps a hash map entry per cost
+  // function (1.4 M on the 1-hour log) to delete each once; the cost functions live in
+  // cost_functions (declared before the problem, so they outlive it).
+  std::vector<std::unique_ptr<ceres::CostFunction>> cost_functions;
+  {
+    const size_t n_ofs = static_cast<size_t>(n_epochs) * n_sensors;
+    cost_functions.reserve(n_ofs + n_epochs + fixes.size() + 2 * n_nodes * n_sensors + 8);
+  }
+  auto own = [&cost_functions](ceres::CostFunction* c) {
+    cost_functions.emplace_back(c);
+    return c;
+  };
   ceres::Problem::Options problem_options;
+  problem_options.cost_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   problem_options.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   problem_options.enable_fast_removal = false;
@@ -297,6 +310,8 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
   TypeBlocks bias_prior_blocks{"bias_prior", 2, -1.0, {}};
 
   // --- OFS count factors: epoch k's reading covers (t_k-1, t_k]; epoch 0's is ignored ---
+  for (TypeBlocks& tb : ofs_blocks) tb.ids.reserve(n_epochs);
+  motion_blocks.ids.reserve(n_epochs);
   const Eigen::Matrix2d sqrt_info_nominal = Eigen::Matrix2d::Identity() / count_sigma;
   for (int k = 1; k < n_epochs; ++k) {
     const double dt = t[k] - t[k - 1];
@@ -318,12 +333,14 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
         sqrt_info /= o.squal_sigma_factor;
       }
       ++result.readings_used;
-      ceres::CostFunction* cost = factors::OfsCountFactor::Create(
-          o.bias_model, rig.sensors[i], Eigen::Vector2d(r.dx, r.dy), dt, sqrt_info);
-      std::vector<double*> blocks{poses[k - 1].data(), poses[k].data()};
-      if (use_b) blocks.push_back(b_nodes[j * n_sensors + i].data());
-      if (use_s) blocks.push_back(s_nodes[j * n_sensors + i].data());
-      ofs_blocks[i].ids.push_back(problem.AddResidualBlock(cost, ofs_loss.get(), blocks));
+      ceres::CostFunction* cost = own(factors::OfsCountFactor::Create(
+          o.bias_model, rig.sensors[i], Eigen::Vector2d(r.dx, r.dy), dt, sqrt_info));
+      std::array<double*, 4> blocks{poses[k - 1].data(), poses[k].data(), nullptr, nullptr};
+      int n_blocks = 2;
+      if (use_b) blocks[n_blocks++] = b_nodes[j * n_sensors + i].data();
+      if (use_s) blocks[n_blocks++] = s_nodes[j * n_sensors + i].data();
+      ofs_blocks[i].ids.push_back(
+          problem.AddResidualBlock(cost, ofs_loss.get(), blocks.data(), n_blocks));
     }
   }
 
@@ -353,16 +370,16 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
     ceres::ResidualBlockId id;
     const int k = n_epochs > 1 ? IntervalIndex(t, fix.t) : 0;
     if (n_epochs == 1 || std::abs(fix.t - t[k]) <= kSnapTolS) {
-      id = problem.AddResidualBlock(factors::CameraPoseFactor::Create(z, sqrt_info),
+      id = problem.AddResidualBlock(own(factors::CameraPoseFactor::Create(z, sqrt_info)),
                                     camera_loss.get(), poses[k].data());
     } else if (std::abs(fix.t - t[k + 1]) <= kSnapTolS) {
-      id = problem.AddResidualBlock(factors::CameraPoseFactor::Create(z, sqrt_info),
+      id = problem.AddResidualBlock(own(factors::CameraPoseFactor::Create(z, sqrt_info)),
                                     camera_loss.get(), poses[k + 1].data());
     } else {
       const double s = (fix.t - t[k]) / (t[k + 1] - t[k]);
       id = problem.AddResidualBlock(
-          factors::InterpolatedCameraPoseFactor::Create(z, s, sqrt_info), camera_loss.get(),
-          poses[k].data(), poses[k + 1].data());
+          own(factors::InterpolatedCameraPoseFactor::Create(z, s, sqrt_info)),
+          camera_loss.get(), poses[k].data(), poses[k + 1].data());
     }
     camera_blocks.ids.push_back(id);
     ++result.fixes_used;
@@ -376,8 +393,8 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
   if (o.motion_sigma_xy > 0.0) {
     for (int k = 0; k + 2 < n_epochs; ++k) {
       motion_blocks.ids.push_back(problem.AddResidualBlock(
-          factors::MotionSmoothnessFactor::Create(t[k + 1] - t[k], t[k + 2] - t[k + 1],
-                                                  o.motion_sigma_xy, o.motion_sigma_yaw),
+          own(factors::MotionSmoothnessFactor::Create(t[k + 1] - t[k], t[k + 2] - t[k + 1],
+                                                      o.motion_sigma_xy, o.motion_sigma_yaw)),
           nullptr, poses[k].data(), poses[k + 1].data(), poses[k + 2].data()));
     }
   }
@@ -391,7 +408,8 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
       sigma << o.initial_pose_sigma_xy, o.initial_pose_sigma_xy, o.initial_pose_sigma_yaw;
     }
     prior_blocks.ids.push_back(problem.AddResidualBlock(
-        factors::PosePriorFactor::Create(mean, factors::SqrtInformationFromSigmas<3>(sigma)),
+        own(factors::PosePriorFactor::Create(mean,
+                                             factors::SqrtInformationFromSigmas<3>(sigma))),
         nullptr, poses[0].data()));
   }
 
@@ -401,10 +419,10 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
                             double rw_sigma) {
     for (int i = 0; i < n_sensors; ++i) {
       bias_prior_blocks.ids.push_back(problem.AddResidualBlock(
-          factors::BiasPriorFactor::Create(prior_sigma), nullptr, nodes[i].data()));
+          own(factors::BiasPriorFactor::Create(prior_sigma)), nullptr, nodes[i].data()));
       for (int j = 0; j + 1 < n_nodes; ++j) {
         bias_rw_blocks.ids.push_back(problem.AddResidualBlock(
-            factors::BiasRandomWalkFactor::Create(rw_sigma, bias_rw_dt), nullptr,
+            own(factors::BiasRandomWalkFactor::Create(rw_sigma, bias_rw_dt)), nullptr,
             nodes[j * n_sensors + i].data(), nodes[(j + 1) * n_sensors + i].data()));
       }
     }
@@ -429,6 +447,8 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
     solver_options.callbacks.push_back(progress.get());
   }
   ceres::Solver::Summary summary;
+  result.solver.build_time_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t_build_start).count();
   ceres::Solve(solver_options, &problem, &summary);
   result.solver.iterations = static_cast<int>(summary.iterations.size()) - 1;
   result.solver.solve_time_s = summary.total_time_in_seconds;

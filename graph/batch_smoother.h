@@ -13,7 +13,7 @@
 
 #include "core/rig.h"
 #include "core/types.h"
-#include "factors/bias_model.h"
+#include "core/bias_model.h"
 
 namespace ofsfuse::graph {
 
@@ -32,7 +32,7 @@ struct BatchSmootherOptions {
   // scale error models and an additive one does not; on the simulator's phase2 lost-count runs
   // (tests/graph/batch_smoother_sim_test.cc, 60 s, seeds 1-2, when written) scale gives
   // 2.8-3.5 mm RMSE against 4.0-4.4 (additive), 3.8-4.4 (additive+scale), 4.7-5.6 (none).
-  factors::BiasModel bias_model = factors::BiasModel::kScale;
+  BiasModel bias_model = BiasModel::kScale;
   // Time between bias nodes, s. A reading uses the node at or before its epoch (zero-order
   // hold). Smaller follows faster drift but is less constrained per node; <= 0 means one
   // constant node per sensor for the whole log. Cost: nodes = duration / bias_dt_s per sensor.
@@ -128,6 +128,7 @@ struct FactorStats {
 struct SolverStats {
   int iterations = 0;
   double solve_time_s = 0.0;       // Ceres Solve() wall time
+  double build_time_s = 0.0;       // initial guess + problem construction, before Solve()
   double covariance_time_s = 0.0;  // 0 when covariance is off
   double initial_cost = 0.0, final_cost = 0.0;  // Ceres cost 0.5 sum rho(|r|^2)
   bool usable = false;             // Ceres reported a usable solution

@@ -66,7 +66,7 @@ void ApplySmootherYaml(const std::string& text, const std::string& name,
     });
   };
   const std::map<std::string, Setter> setters = {
-      {"bias_model", enum_of([o](const std::string& v) { o->bias_model = factors::ParseBiasModel(v); })},
+      {"bias_model", enum_of([o](const std::string& v) { o->bias_model = ParseBiasModel(v); })},
       {"bias_dt_s", dbl(&o->bias_dt_s)},
       {"bias_rw_sigma_additive", dbl(&o->bias_rw_sigma_additive)},
       {"bias_rw_sigma_scale", dbl(&o->bias_rw_sigma_scale)},

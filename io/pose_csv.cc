@@ -181,7 +181,10 @@ TrajectoryPoint PoseCsvParser::ParseRow(std::string_view line, int line_no) {
               f[col_[kT]].text);
   }
   const double x = get(kX), y = get(kY), yaw = get(kYaw);
-  p.T_GB = SE2d(x, y, yaw);  // wraps yaw to (-pi, pi]
+  // SE2d wraps yaw to (-pi, pi] with yaw - 2 pi floor((yaw + pi) / 2 pi), which loses the angle
+  // once 2 pi n is rounded to ulp(yaw) (|yaw| > ~1e16: the result is far outside (-pi, pi] and
+  // wraps to another value when written and read again). std::remainder is exact: reduce first.
+  p.T_GB = SE2d(x, y, std::remainder(yaw, 2.0 * kPi));
   if (has_cov_) {
     double v[6];
     for (int k = 0; k < 6; ++k) v[k] = get(kCov0 + k);

@@ -12,6 +12,7 @@ set(test_libs_sim      ofsfuse_sim ofsfuse_io)
 set(test_libs_eval     ofsfuse_eval ofsfuse_io ofsfuse_sim)
 set(test_libs_baseline ofsfuse_baseline ofsfuse_sim ofsfuse_io ofsfuse_eval)
 set(test_libs_calib    ofsfuse_calib ofsfuse_sim ofsfuse_io ofsfuse_eval ofsfuse_graph)
+set(test_libs_pipeline ofsfuse_all)
 set(test_libs_frontend ofsfuse_frontend ofsfuse_io)
 set(test_libs_graph    ofsfuse_graph ofsfuse_sim ofsfuse_io ofsfuse_eval ofsfuse_baseline)
 

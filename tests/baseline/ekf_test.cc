@@ -157,7 +157,7 @@ EkfOptions MatchedOptions() {
   EkfOptions o;
   // The injected bias is additive and constant: the additive model with a small random walk
   // is the matching model.
-  o.bias_model = EkfBiasModel::kAdditive;
+  o.bias_model = BiasModel::kAdditive;
   o.bias_additive_rw = 0.05;
   return o;
 }
@@ -497,7 +497,7 @@ TEST(Ekf, ScaleModelRecoversScaleErrors) {
     }
   }
   EkfOptions o = MatchedOptions();
-  o.bias_model = EkfBiasModel::kScale;
+  o.bias_model = BiasModel::kScale;
   o.bias_scale_rw = 1e-4;
   const EkfResult res = RunEkf(run.rig, run.ofs, run.fixes, o);
   int inside = 0;
@@ -515,7 +515,7 @@ TEST(Ekf, ScaleModelRecoversScaleErrors) {
   EXPECT_GE(inside, 5);
   // Against the none model on the same data, the scale model is more accurate.
   EkfOptions none = MatchedOptions();
-  none.bias_model = EkfBiasModel::kNone;
+  none.bias_model = BiasModel::kNone;
   const EkfResult res_none = RunEkf(run.rig, run.ofs, run.fixes, none);
   EXPECT_TRUE(res_none.bias_filtered.empty());
   const Rmse r_scale = ComputeRmse(res.filtered, run.truth, c.first_fix_epoch);
@@ -539,9 +539,9 @@ TEST(Ekf, RejectsBadInput) {
   EkfOptions bad;
   bad.count_iterations = 0;
   EXPECT_THROW(RunEkf(run.rig, run.ofs, run.fixes, bad), InputError);
-  EXPECT_THROW(ParseEkfBiasModel("multiplicative"), InputError);
-  EXPECT_EQ(ParseEkfBiasModel("additive+scale"), EkfBiasModel::kAdditiveScale);
-  EXPECT_EQ(ToString(EkfBiasModel::kScale), "scale");
+  EXPECT_THROW(ParseBiasModel("multiplicative"), InputError);
+  EXPECT_EQ(ParseBiasModel("additive+scale"), BiasModel::kAdditiveScale);
+  EXPECT_EQ(ToString(BiasModel::kScale), "scale");
 }
 
 }  // namespace
@@ -589,7 +589,7 @@ TEST(EkfOnSimulator, Phase2Sanity) {
     config.drift = drift;
     config.seed = 3;
     const sim::SimRun run = sim::Simulate(config);
-    o.bias_model = drift == sim::Drift::kAdditive ? EkfBiasModel::kAdditive : EkfBiasModel::kScale;
+    o.bias_model = drift == sim::Drift::kAdditive ? BiasModel::kAdditive : BiasModel::kScale;
     const SimScore s = ScoreOnSim(run, o);
     std::printf(
         "phase2 %s drift, %s model: filtered %.2f mm %.3f deg (mean NEES %.2f), "
@@ -650,7 +650,7 @@ TEST(EkfCli, WritesTrajectorySidecarAndTum) {
   ASSERT_EQ(traj.points.size(), run.ofs.epochs.size() - c.first_fix_epoch);
   // The same numbers as the library (RTS output), to the file's precision.
   EkfOptions o;
-  o.bias_model = EkfBiasModel::kAdditive;
+  o.bias_model = BiasModel::kAdditive;
   o.rts = true;
   const EkfResult res = RunEkf(run.rig, io::ReadOfsCsv((dir / "ofs.csv").string(), 3),
                                io::ReadCameraCsv((dir / "camera.csv").string()), o);

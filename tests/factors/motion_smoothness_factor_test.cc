@@ -54,6 +54,38 @@ TEST(MotionSmoothnessFactor, JacobiansMatchNumericNearThetaZeroAndTheWrap) {
   }
 }
 
+// The analytic cost function (Create) against the autodiff reference (CreateAutoDiff).
+TEST(MotionSmoothnessFactor, AnalyticJacobiansMatchAutoDiff) {
+  std::unique_ptr<ceres::CostFunction> analytic(
+      MotionSmoothnessFactor::Create(0.01, 0.013, 0.7, 1.9));
+  std::unique_ptr<ceres::CostFunction> autodiff(
+      MotionSmoothnessFactor::CreateAutoDiff(0.01, 0.013, 0.7, 1.9));
+  int compared = 0;
+  for (double yaw0 : {-0.4, kPi - 1e-4, -kPi + 1e-6}) {
+    for (double theta : {0.0, 2e-7, 9.995e-4, -1.0005e-3, 0.03, -0.5}) {
+      const double p0[3] = {0.3, 0.1, yaw0};
+      const double p1[3] = {0.302, 0.101, WrapAngle(yaw0 + theta)};
+      const double p2[3] = {0.3041, 0.1018, WrapAngle(yaw0 + 1.7 * theta + 1e-4)};
+      const double* params[] = {p0, p1, p2};
+      double ja[3][9] = {}, jd[3][9];
+      double* pa[] = {ja[0], ja[1], ja[2]};
+      double* pd[] = {jd[0], jd[1], jd[2]};
+      double ra[3], rd[3];
+      ASSERT_TRUE(analytic->Evaluate(params, ra, pa));
+      ASSERT_TRUE(autodiff->Evaluate(params, rd, pd));
+      for (int r = 0; r < 3; ++r) EXPECT_NEAR(ra[r], rd[r], 1e-9 * (1.0 + std::abs(rd[r])));
+      for (int b = 0; b < 3; ++b) {
+        for (int e = 0; e < 9; ++e) {
+          EXPECT_NEAR(ja[b][e], jd[b][e], 1e-9 * (1.0 + std::abs(jd[b][e])))
+              << "yaw0 " << yaw0 << " theta " << theta << " block " << b << " entry " << e;
+          ++compared;
+        }
+      }
+    }
+  }
+  EXPECT_EQ(compared, 18 * 27);
+}
+
 // T_0, T_1 held: the factor alone extrapolates the constant twist, T_2 = T_1 Exp(v dt_b).
 TEST(MotionSmoothnessFactor, TinySolveExtrapolatesTheTwist) {
   const Eigen::Vector3d v(0.3, 0.1, -1.2);

@@ -102,6 +102,60 @@ TEST(OfsCountFactor, JacobiansMatchNumericDifferentiation) {
   }
 }
 
+// The analytic cost function (Create) against the autodiff reference (CreateAutoDiff): residuals
+// and every Jacobian agree to rounding, for every bias model, across the small-angle branch and
+// the yaw wrap, with a non-diagonal sqrt information.
+TEST(OfsCountFactor, AnalyticJacobiansMatchAutoDiff) {
+  const OfsSensor s = Sensor(0.18, -0.21, 2.4, -1);
+  Eigen::Matrix2d S;
+  S << 2.0, 0.3, 0.0, 1.7;
+  const double b[2] = {-2.0, 0.7}, sc[2] = {0.04, -0.08};
+  int compared = 0;
+  for (BiasModel m : {BiasModel::kNone, BiasModel::kAdditive, BiasModel::kScale,
+                      BiasModel::kAdditiveScale}) {
+    std::unique_ptr<ceres::CostFunction> analytic(
+        OfsCountFactor::Create(m, s, Eigen::Vector2d(-3.0, 5.0), 0.012, S));
+    std::unique_ptr<ceres::CostFunction> autodiff(
+        OfsCountFactor::CreateAutoDiff(m, s, Eigen::Vector2d(-3.0, 5.0), 0.012, S));
+    ASSERT_EQ(analytic->parameter_block_sizes(), autodiff->parameter_block_sizes());
+    for (double yaw0 : {0.3, kPi - 2e-4, -kPi + 1e-6}) {
+      for (double theta : {0.0, 3e-8, -9.99e-4, 1.001e-3, 0.04, -0.7}) {
+        const double p0[3] = {0.5, -0.2, yaw0};
+        const double p1[3] = {0.5 - 0.006, -0.2 + 0.002, WrapAngle(yaw0 + theta)};
+        std::vector<const double*> params{p0, p1};
+        if (HasAdditive(m)) params.push_back(b);
+        if (HasScale(m)) params.push_back(sc);
+        const int n = static_cast<int>(params.size());
+        std::vector<std::vector<double>> ja(n), jd(n);
+        std::vector<double*> pa(n), pd(n);
+        for (int i = 0; i < n; ++i) {
+          ja[i].assign(2 * analytic->parameter_block_sizes()[i], 0.0);
+          jd[i].assign(2 * analytic->parameter_block_sizes()[i], 1.0);
+          pa[i] = ja[i].data();
+          pd[i] = jd[i].data();
+        }
+        double ra[2], rd[2];
+        ASSERT_TRUE(analytic->Evaluate(params.data(), ra, pa.data()));
+        ASSERT_TRUE(autodiff->Evaluate(params.data(), rd, pd.data()));
+        for (int r = 0; r < 2; ++r) EXPECT_NEAR(ra[r], rd[r], 1e-12 * (1.0 + std::abs(rd[r])));
+        for (int i = 0; i < n; ++i) {
+          for (size_t e = 0; e < ja[i].size(); ++e) {
+            EXPECT_NEAR(ja[i][e], jd[i][e], 1e-10 * (1.0 + std::abs(jd[i][e])))
+                << ToString(m) << " yaw0 " << yaw0 << " theta " << theta << " block " << i;
+            ++compared;
+          }
+        }
+        // Residual only (null Jacobians) gives the same residual.
+        double r0[2];
+        ASSERT_TRUE(analytic->Evaluate(params.data(), r0, nullptr));
+        EXPECT_EQ(r0[0], ra[0]);
+        EXPECT_EQ(r0[1], ra[1]);
+      }
+    }
+  }
+  EXPECT_EQ(compared, 18 * (12 + 16 + 16 + 20));
+}
+
 // Three sensors, one interval, T_0 held: the solve returns the truth within 4 sd of the
 // least-squares twist, sd from sigma^2 (A^T A)^-1 (A the thesis matrix).
 TEST(OfsCountFactor, TinySolveRecoversTheRelativePose) {

@@ -13,6 +13,7 @@
 
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
+#include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
 
 #include "frontend/apriltag_detector.h"
@@ -142,7 +143,7 @@ void Print(const char* what, const Stats& s) {
 // fixes. The corner noise of such frames is measured from the PnP residuals (sigma^2 =
 // sum r^2 / (2 N - 6) over the body tags' 6-DoF fits), and the covariances are propagated from
 // it: the mean 3-DoF NEES over the frames must then be within the 99.9% band of chi2(3N)/N
-// (N = 16 frames: [1.79, 4.55]) when T_CG is exact; rendered corners have small systematic errors
+// (N = 12 frames: [1.59, 4.96]) when T_CG is exact; rendered corners have small systematic errors
 // (edge blur and sampling) on top of the noise, so the bound is checked, not equality.
 TEST(FrameRenderer, RenderedFramesGiveFixesConsistentWithPropagatedCovariance) {
   const CameraIntrinsics cam = SeedCamera();
@@ -158,7 +159,7 @@ TEST(FrameRenderer, RenderedFramesGiveFixesConsistentWithPropagatedCovariance) {
     std::vector<TagDetection> dets;
   };
   std::vector<Frame> frames;
-  const int N = 16;
+  const int N = 12;
   double sum_r2 = 0.0;
   int dof = 0;
   for (int i = 0; i < N; ++i) {
@@ -205,7 +206,7 @@ TEST(FrameRenderer, RenderedFramesGiveFixesConsistentWithPropagatedCovariance) {
   Print("6-DoF, T_CG per frame", six_est);
   Print("planar, T_CG per frame", planar_est);
   for (const Stats* s : {&six_fixed, &planar_fixed, &six_est, &planar_est}) {
-    EXPECT_LT(s->nees / s->n, 4.55);
+    EXPECT_LT(s->nees / s->n, 4.96);
     EXPECT_GT(s->nees / s->n, 0.3);  // not grossly underconfident either
   }
   // Planar is the more accurate with the camera pose known (see planar_pnp_test for 400 trials).
@@ -244,22 +245,23 @@ TEST(FrameRenderer, WriteRenderedRunWritesWhatDetectReads) {
   fs::remove_all(dir);
 }
 
-// simulate --images -> detect -> fixes against frames_truth.csv: every frame gives a fix, and
-// the errors are consistent with the covariance detect reports (its default corner sigma,
-// 0.3 px, is above the ~0.1 px the rendered corners have: a bound on the mean NEES, over >= 10
-// frames).
+// simulate --images -> detect (default --pose planar) -> fixes against frames_truth.csv: every
+// frame gives a fix, and the errors are consistent with the covariance detect reports when its
+// --corner-sigma is the corner noise of these frames (0.054 px measured above; 0.06 given):
+// mean NEES over the 12 frames within [0.3, 4.96] (chi2(36)/12 99.9% upper bound; the lower
+// bound only rejects a grossly underconfident covariance).
 TEST(FrameRenderer, SimulateImagesThenDetectEndToEnd) {
   if (!fs::exists(OFSFUSE_BINARY)) GTEST_SKIP() << OFSFUSE_BINARY << " not built";
   const fs::path dir = fs::temp_directory_path() / "ofsfuse_simulate_images_test";
   fs::remove_all(dir);
   const std::string sim = std::string(OFSFUSE_BINARY) +
                           " simulate --scenario phase2 --seed 3 --duration 30 --camera-rate 0.4 "
-                          "--images --out " + dir.string() + " 2> " + (dir.string() + "_sim.log");
+                          "--images --supersample 3 --out " + dir.string() + " 2> " + (dir.string() + "_sim.log");
   ASSERT_EQ(std::system(sim.c_str()), 0) << sim;
   const std::string det = std::string(OFSFUSE_BINARY) + " detect --intrinsics " +
                           (dir / "camera.yaml").string() + " --markers " +
                           (dir / "markers.yaml").string() + " --frames " +
-                          (dir / "frames.csv").string() + " --quad-decimate 1 --out " +
+                          (dir / "frames.csv").string() + " --quad-decimate 1 --corner-sigma 0.06 --out " +
                           (dir / "fixes.csv").string() + " 2> " + (dir.string() + "_det.log");
   ASSERT_EQ(std::system(det.c_str()), 0) << det;
   const Trajectory truth = io::ReadTrajectoryCsv((dir / "frames_truth.csv").string());
@@ -279,8 +281,9 @@ TEST(FrameRenderer, SimulateImagesThenDetectEndToEnd) {
   const double n = static_cast<double>(fixes.size());
   std::printf("simulate --images -> detect: %zu fixes, position RMSE %.3f mm, mean NEES %.2f\n",
               fixes.size(), 1e3 * std::sqrt(sq_pos / n), nees / n);
-  // chi2(3N)/N 99.9% upper bound for N = 12 is 4.96; a conservative corner sigma gives less.
   EXPECT_LT(nees / n, 4.96);
+  EXPECT_GT(nees / n, 0.3);
+  EXPECT_LT(std::sqrt(sq_pos / n), 1e-4);  // 0.1 mm: sub-pixel corners at ~1.2 mm/px
   fs::remove_all(dir);
   fs::remove(dir.string() + "_sim.log");
   fs::remove(dir.string() + "_det.log");

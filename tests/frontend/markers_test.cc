@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include "core/error.h"
+#include "frontend/camera_model.h"
 
 namespace ofsfuse::frontend {
 namespace {
@@ -91,6 +92,31 @@ TEST(MarkersYaml, RejectsBadInputWithLineAndColumn) {
   ExpectError("family: tag36h11\ntags:\n  - id: [1\n", "m.yaml:");
   ExpectError("family: tag36h11\n", "missing 'tags'");
   EXPECT_THROW(ReadMarkersYaml("/nonexistent/markers.yaml"), InputError);
+}
+
+// Regression (fuzz/camera_yaml_fuzz.cc, tests/regression/camera_yaml/; here because the brief
+// keeps fuzz regressions of frontend/ in this file): OpenCV allocates an opencv-matrix's
+// rows x cols before it reads its data, so a mangled size in a 100-byte camera.yaml allocated
+// 48 GB (ASan: out of memory). The size is now checked against the data first.
+std::string CameraYamlError(const std::string& text) {
+  try {
+    ParseCameraYaml(text, "c.yaml");
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "<no InputError>";
+}
+
+TEST(CameraYaml, MatrixSizeIsCheckedBeforeOpenCvAllocatesIt) {
+  const std::string head = "%YAML:1.0\ncamera_matrix: !!opencv-matrix\n   rows: 3\n";
+  const std::string tail = "   dt: d\n   data: [ 1, 2 ]\n";
+  // The fuzzer's input: a byte 0xa2 after "cols:".
+  EXPECT_NE(CameraYamlError(head + "   cols:\xa2 3\n" + tail).find("c.yaml"), std::string::npos);
+  // Without the check this read a 3 x 100000 matrix and complained that it is not 3x3.
+  EXPECT_NE(CameraYamlError(head + "   cols: 100000\n" + tail).find("rows and cols 1..16"),
+            std::string::npos);
+  EXPECT_NE(CameraYamlError(head + "   cols: 3\n" + tail).find("c.yaml:2: 'camera_matrix'"),
+            std::string::npos);  // 9 entries announced, 2 given
 }
 
 }  // namespace

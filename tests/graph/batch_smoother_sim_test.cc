@@ -64,9 +64,9 @@ TEST(BatchSmootherSim, Phase2LostCountsBeatsTheCameraAlone) {
     const double t_lo = run.camera.front().t, t_hi = run.camera.back().t;
     const Rmse cam = CameraAlone(run, t_lo, t_hi);
     double none_xy = 0.0;
-    for (factors::BiasModel m : {factors::BiasModel::kNone, factors::BiasModel::kAdditive,
-                                 factors::BiasModel::kScale,
-                                 factors::BiasModel::kAdditiveScale}) {
+    for (BiasModel m : {BiasModel::kNone, BiasModel::kAdditive,
+                                 BiasModel::kScale,
+                                 BiasModel::kAdditiveScale}) {
       BatchSmootherOptions o;
       o.bias_model = m;
       const BatchSmootherResult r = BatchSmoother(o).Solve(run.rig, run.ofs, run.camera);
@@ -75,11 +75,11 @@ TEST(BatchSmootherSim, Phase2LostCountsBeatsTheCameraAlone) {
       std::printf(
           "seed %d %-15s smoother %6.2f mm %6.3f deg | camera alone %6.2f mm %6.3f deg | "
           "%d it %.2f s, ofs chi2/dof %.2f\n",
-          static_cast<int>(seed), factors::ToString(m).c_str(), est.xy * 1e3,
+          static_cast<int>(seed), ToString(m).c_str(), est.xy * 1e3,
           est.yaw * 180 / kPi, cam.xy * 1e3, cam.yaw * 180 / kPi, r.solver.iterations,
           r.solver.solve_time_s, r.factors.front().chi2_per_dof);
-      if (m == factors::BiasModel::kNone) none_xy = est.xy;
-      if (m == factors::BiasModel::kScale) {
+      if (m == BiasModel::kNone) none_xy = est.xy;
+      if (m == BiasModel::kScale) {
         EXPECT_LT(est.xy, none_xy);
       }
       if (m == BatchSmootherOptions{}.bias_model) {

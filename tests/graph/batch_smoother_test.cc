@@ -136,7 +136,7 @@ const FactorStats& Stats(const BatchSmootherResult& r, const std::string& type) 
 
 BatchSmootherOptions NoBias() {
   BatchSmootherOptions o;
-  o.bias_model = factors::BiasModel::kNone;
+  o.bias_model = BiasModel::kNone;
   return o;
 }
 
@@ -198,7 +198,7 @@ TEST(BatchSmoother, RecoversAConstantAdditiveBias) {
   c.bias = {Eigen::Vector2d(30.0, -20.0), Eigen::Vector2d(-15.0, 10.0), Eigen::Vector2d(5.0, 25.0)};
   const Synthetic s = MakeRun(c);
   BatchSmootherOptions o;
-  o.bias_model = factors::BiasModel::kAdditive;
+  o.bias_model = BiasModel::kAdditive;
   o.covariance = true;
   const BatchSmootherResult r = BatchSmoother(o).Solve(s.rig, s.log, s.fixes);
   ASSERT_TRUE(r.solver.usable);
@@ -309,7 +309,7 @@ TEST(BatchSmoother, SparseInverseCovarianceMatchesCeresCovariance) {
   c.duration_s = 8.0;
   const Synthetic s = MakeRun(c);
   BatchSmootherOptions o;
-  o.bias_model = factors::BiasModel::kAdditiveScale;
+  o.bias_model = BiasModel::kAdditiveScale;
   o.covariance = true;
   const BatchSmootherResult fast = BatchSmoother(o).Solve(s.rig, s.log, s.fixes);
   o.covariance_use_ceres = true;

@@ -19,7 +19,7 @@ TEST(SmootherConfig, MapsKeysToOptions) {
       "covariance: true\n"
       "initial_pose: [0.1, -0.2, 3.0]\n",
       "smoother.yaml", &o);
-  EXPECT_EQ(o.bias_model, factors::BiasModel::kAdditiveScale);
+  EXPECT_EQ(o.bias_model, BiasModel::kAdditiveScale);
   EXPECT_DOUBLE_EQ(o.bias_dt_s, 2.5);
   EXPECT_EQ(o.camera_loss, LossType::kCauchy);
   EXPECT_DOUBLE_EQ(o.camera_loss_scale, 2.0);

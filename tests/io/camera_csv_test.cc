@@ -209,5 +209,20 @@ TEST(CameraCsv, CheckRunAcceptsWhatTheWriterWrites) {
   fs::remove_all(dir);
 }
 
+
+// Regression (see TrajectoryCsv.HugeYawIsWrappedExactlyAndRoundTrips): the same parser reads
+// camera rows, so a huge yaw must come out in (-pi, pi] here too.
+TEST(CameraCsv, HugeYawIsWrappedIntoRange) {
+  const auto fixes = ParseCameraCsv("t,x,y,yaw\n0,1,2,1e300\n1,1,2,-4.4870391548227901e213\n",
+                                    "c.csv");
+  ASSERT_EQ(fixes.size(), 2u);
+  EXPECT_EQ(fixes[0].T_GB.yaw(), std::remainder(1e300, 2 * kPi));
+  EXPECT_EQ(fixes[1].T_GB.yaw(), std::remainder(-4.4870391548227901e213, 2 * kPi));
+  for (const CameraFix& f : fixes) {
+    EXPECT_GT(f.T_GB.yaw(), -kPi);
+    EXPECT_LE(f.T_GB.yaw(), kPi);
+  }
+}
+
 }  // namespace
 }  // namespace ofsfuse::io

@@ -191,5 +191,33 @@ TEST(TrajectoryCsv, CheckRunAcceptsWhatTheWriterWrites) {
   fs::remove_all(dir);
 }
 
+
+// Regression (fuzz/trajectory_csv_fuzz.cc, tests/regression/trajectory_csv/): a huge finite yaw
+// came out of the reader far outside (-pi, pi] (yaw 1.1e98 -> ~1e82), and read back as another
+// value after FormatTrajectoryRow. The reader must reduce it exactly: remainder(yaw, 2 pi).
+TEST(TrajectoryCsv, HugeYawIsWrappedExactlyAndRoundTrips) {
+  // The fuzzer's yaw was "0111...1" (99 ones).
+  const std::string yaw_texts[] = {"0" + std::string(99, '1'), "-1.5954844401126165e258",
+                                   "5.7631583201632915e215", "1e300", "-1e17"};
+  double yaws[5];
+  std::string text = "t,x,y,yaw\n";
+  for (int k = 0; k < 5; ++k) {
+    yaws[k] = std::strtod(yaw_texts[k].c_str(), nullptr);
+    text += std::to_string(k) + ",0,0," + yaw_texts[k] + "\n";
+  }
+  const Trajectory traj = ParseTrajectoryCsv(text, "traj.csv");
+  ASSERT_EQ(traj.points.size(), 5u);
+  std::string again = TrajectoryCsvHeader(false, false) + "\n";
+  for (int k = 0; k < 5; ++k) {
+    const double yaw = traj.points[k].T_GB.yaw();
+    EXPECT_GT(yaw, -kPi) << yaws[k];
+    EXPECT_LE(yaw, kPi) << yaws[k];
+    EXPECT_EQ(yaw, std::remainder(yaws[k], 2 * kPi)) << yaws[k];  // none is an odd multiple of pi
+    again += FormatTrajectoryRow(traj.points[k], false, false) + "\n";
+  }
+  const Trajectory back = ParseTrajectoryCsv(again, "again.csv");
+  for (int k = 0; k < 5; ++k) EXPECT_EQ(back.points[k].T_GB.yaw(), traj.points[k].T_GB.yaw());
+}
+
 }  // namespace
 }  // namespace ofsfuse::io

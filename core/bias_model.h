@@ -1,11 +1,11 @@
-// The OFS bias models of DESIGN.md "Bias models", shared by the count factor and the graphs.
+// The OFS bias models of DESIGN.md "Bias models", shared by the factors, the smoothers and the EKF.
 #pragma once
 
 #include <string>
 
 #include "core/error.h"
 
-namespace ofsfuse::factors {
+namespace ofsfuse {
 
 enum class BiasModel {
   kNone,           // counts = PredictCounts(xi) + n
@@ -38,4 +38,4 @@ inline std::string ToString(BiasModel m) {
   return "none";
 }
 
-}  // namespace ofsfuse::factors
+}  // namespace ofsfuse

@@ -1,0 +1,276 @@
+// ofsfuse drift --rig R --ofs O --camera C --out DIR [--folds K] [--target-error M]
+//               [--scheme interleaved|contiguous] [--models a,b,..] [--config Y]
+//               [--intervals s1,s2,..] [--noise-multipliers m1,m2,..] [--quiet]
+// Drift-model research (issue 7): which bias model fits (k-fold held-out fixes), how the drift
+// depends on the maneuver, and the camera rate the run needs. Writes DIR/models.csv,
+// drift_by_class.csv, planner.csv, bias.csv (best model), segments.csv, drift.json; figures by
+// /usr/bin/python3 scripts/plot_drift.py DIR.
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <fmt/core.h>
+#include <nlohmann/json.hpp>
+
+#include "apps/commands.h"
+#include "core/error.h"
+#include "eval/drift_maneuver.h"
+#include "eval/drift_models.h"
+#include "eval/drift_planner.h"
+#include "graph/cross_validation.h"
+#include "graph/smoother_config.h"
+#include "io/files.h"
+
+namespace ofsfuse {
+namespace {
+
+struct DriftArgs {
+  std::string rig, ofs, camera, out, config, scheme = "interleaved";
+  std::vector<std::string> models;
+  std::vector<double> intervals;
+  std::vector<double> noise_multipliers = {0.03, 0.1, 0.3, 1.0};
+  int folds = 5;
+  double target_error = 0.0;
+  bool quiet = false;
+};
+
+// "%.6g", empty for NaN (CSV readers take an empty field as missing).
+std::string Num(double v) { return std::isfinite(v) ? fmt::format("{:.6g}", v) : ""; }
+
+std::string ModelsCsv(const std::vector<graph::ModelEvaluation>& ev) {
+  std::ostringstream s;
+  s << "model,rank,n_heldout,rmse_pos_m,rmse_yaw_deg,mean_nll,mean_nees,rw_sigma_additive,"
+       "rw_sigma_scale,empirical_sd_additive,empirical_sd_scale,full_ofs_chi2_per_dof,time_s\n";
+  for (const auto& e : ev) {
+    double chi2 = NAN;
+    for (const auto& f : e.full.factors) {
+      if (f.type == "ofs") chi2 = f.chi2_per_dof;
+    }
+    s << ToString(e.model) << ',' << e.rank << ',' << e.score.n << ',' << Num(e.score.rmse_pos_m)
+      << ',' << Num(e.score.rmse_yaw_deg) << ',' << Num(e.score.mean_nll) << ','
+      << Num(e.score.mean_nees) << ',' << Num(e.rw_sigma_additive) << ','
+      << Num(e.rw_sigma_scale) << ',' << Num(e.empirical.additive_sd_per_sqrt_s) << ','
+      << Num(e.empirical.scale_sd_per_sqrt_s) << ',' << Num(chi2) << ',' << Num(e.time_s) << '\n';
+  }
+  return s.str();
+}
+
+std::string Ci(const eval::RatioCi& r) {
+  return Num(r.value) + ',' + Num(r.lo) + ',' + Num(r.hi);
+}
+
+std::string DriftCsv(const Rig& rig, const std::vector<eval::ClassDrift>& d) {
+  std::ostringstream s;
+  s << "sensor,name,class,readings,duration_s,travel_m,turn_rad,"
+       "loss_per_m,loss_per_m_lo,loss_per_m_hi,loss_fraction,loss_fraction_lo,loss_fraction_hi,"
+       "loss_per_rad,loss_per_rad_lo,loss_per_rad_hi,rate_x,rate_x_lo,rate_x_hi,"
+       "rate_y,rate_y_lo,rate_y_hi,bias_rate_unit,bias_rate_x,bias_rate_x_lo,bias_rate_x_hi,"
+       "bias_rate_y,bias_rate_y_lo,bias_rate_y_hi\n";
+  for (const auto& c : d) {
+    s << c.sensor << ',' << rig.sensors[c.sensor].name << ',' << eval::ToString(c.label) << ','
+      << c.readings << ',' << Num(c.duration_s) << ',' << Num(c.travel_m) << ','
+      << Num(c.turn_rad) << ',' << Ci(c.loss_per_m) << ',' << Ci(c.loss_fraction) << ','
+      << Ci(c.loss_per_rad) << ',' << Ci(c.rate_x) << ',' << Ci(c.rate_y) << ','
+      << c.bias_rate_unit << ',' << Ci(c.bias_rate_x) << ',' << Ci(c.bias_rate_y) << '\n';
+  }
+  return s.str();
+}
+
+void RunDrift(const DriftArgs& args) {
+  graph::CrossValidationOptions cv;
+  if (!args.config.empty()) {
+    graph::ApplySmootherYaml(io::ReadFile(args.config), args.config, &cv.smoother);
+  }
+  cv.folds = args.folds;
+  cv.scheme = eval::ParseFoldScheme(args.scheme);
+  if (!args.models.empty()) {
+    cv.models.clear();
+    for (const std::string& m : args.models) cv.models.push_back(ParseBiasModel(m));
+  }
+  if (!args.quiet) cv.progress = &std::cerr;
+  if (args.target_error < 0.0) throw InputError("--target-error: must be >= 0");
+  const graph::BatchSmoother check(cv.smoother);  // validates the options before any I/O
+  (void)check;
+
+  const Rig rig = io::ReadRigYaml(args.rig);
+  const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
+  const std::vector<CameraFix> fixes = graph::FixesInSpan(ofs, io::ReadCameraCsv(args.camera));
+  if (static_cast<int>(fixes.size()) < std::max(3, args.folds)) {
+    throw InputError(args.camera + ": " + std::to_string(fixes.size()) +
+                     " fixes inside the OFS log; drift needs at least max(3, --folds)");
+  }
+  std::filesystem::create_directories(args.out);
+  const std::string dir = args.out + "/";
+
+  // 1. Models by held-out fixes.
+  const std::vector<graph::ModelEvaluation> ev = graph::CrossValidateModels(rig, ofs, fixes, cv);
+  io::WriteFileAtomic(dir + "models.csv", ModelsCsv(ev));
+  const graph::ModelEvaluation* best = &ev.front();
+  for (const auto& e : ev) {
+    if (e.rank == 1) best = &e;
+  }
+  io::WriteBiasCsv(dir + "bias.csv", best->full.bias);
+  io::WriteTrajectoryCsv(dir + "trajectory.csv", best->full.trajectory);
+
+  // 2. Drift by maneuver, on the best model's fit.
+  const eval::SegmentationOptions seg_options;
+  const std::vector<eval::MotionClass> labels =
+      eval::ClassifyMotion(best->full.trajectory, seg_options);
+  const std::vector<eval::MotionSegment> segments = eval::Segments(best->full.trajectory, labels);
+  {
+    std::ostringstream s;
+    s << "t_start,t_end,class\n";
+    for (const auto& g : segments) {
+      s << Num(g.t_start) << ',' << Num(g.t_end) << ',' << eval::ToString(g.label) << '\n';
+    }
+    io::WriteFileAtomic(dir + "segments.csv", s.str());
+  }
+  const std::vector<eval::ClassDrift> drift =
+      eval::DriftByClass(rig, ofs, best->full.trajectory, labels, best->full.bias);
+  io::WriteFileAtomic(dir + "drift_by_class.csv", DriftCsv(rig, drift));
+
+  // 3. Planner: the best model with its process noise fitted by held-out likelihood.
+  std::vector<double> nll_by_mult;
+  graph::PlannerOptions po;
+  po.smoother = best->model == BiasModel::kNone
+                    ? cv.smoother
+                    : graph::FitProcessNoise(rig, ofs, fixes, cv, best->model,
+                                             args.noise_multipliers, &nll_by_mult);
+  po.smoother.bias_model = best->model;
+  po.intervals_s = args.intervals;
+  po.progress = cv.progress;
+  const std::vector<graph::PlannerRun> runs = graph::PlanCameraRate(rig, ofs, fixes, po);
+  std::vector<Eigen::Matrix3d> fix_covs;
+  for (const CameraFix& f : fixes) fix_covs.push_back(graph::CameraFixCovariance(rig, f));
+  const double target = args.target_error > 0.0 ? args.target_error
+                                                : eval::CameraRmsPosition(fix_covs);
+  std::vector<eval::PlannerPoint> points;
+  {
+    std::ostringstream s;
+    s << "interval_s,rate_hz,fixes_kept,fixes_dropped,predicted_rms_pos_m,"
+         "predicted_rms_yaw_deg,predicted_at_dropped_rms_pos_m,measured_rms_pos_m\n";
+    for (const auto& r : runs) {
+      const eval::PlannerPoint& p = r.point;
+      points.push_back(p);
+      s << Num(p.interval_s) << ',' << Num(1.0 / p.interval_s) << ',' << p.fixes_kept << ','
+        << p.fixes_dropped << ',' << Num(p.predicted_rms_pos_m) << ','
+        << Num(p.predicted_rms_yaw_deg) << ',' << Num(p.predicted_at_dropped_rms_pos_m) << ','
+        << Num(p.measured_rms_pos_m) << '\n';
+    }
+    io::WriteFileAtomic(dir + "planner.csv", s.str());
+  }
+  const eval::PlannerAnswer answer = eval::LowestRate(points, target);
+
+  // Table on stdout.
+  std::printf("%-15s %4s %8s %9s %9s %8s %8s %12s %12s\n", "model", "rank", "fixes", "RMSE mm",
+              "yaw deg", "NLL", "NEES", "rw (cfg)", "rw (emp)");
+  for (const auto& e : ev) {
+    const bool scale = HasScale(e.model);
+    const double cfg = scale ? e.rw_sigma_scale : e.rw_sigma_additive;
+    const double emp =
+        scale ? e.empirical.scale_sd_per_sqrt_s : e.empirical.additive_sd_per_sqrt_s;
+    std::printf("%-15s %4d %8d %9.3f %9.4f %8.3f %8.2f %12.4g %12.4g\n", ToString(e.model).c_str(),
+                e.rank, e.score.n, e.score.rmse_pos_m * 1e3, e.score.rmse_yaw_deg,
+                e.score.mean_nll, e.score.mean_nees, cfg, emp);
+  }
+  std::printf("\ndrift by maneuver (model %s): sensor class: loss counts/m [95%% CI], "
+              "counts/rad [95%% CI]\n",
+              ToString(best->model).c_str());
+  for (const auto& c : drift) {
+    if (c.readings == 0) continue;
+    std::printf("  %d %-16s %6.1f s  %8.3g [%8.3g, %8.3g]  %8.3g [%8.3g, %8.3g]\n", c.sensor,
+                eval::ToString(c.label).c_str(), c.duration_s, c.loss_per_m.value,
+                c.loss_per_m.lo, c.loss_per_m.hi, c.loss_per_rad.value, c.loss_per_rad.lo,
+                c.loss_per_rad.hi);
+  }
+  std::printf("\ncamera-rate planner (target %.2f mm RMS position):\n", target * 1e3);
+  std::printf("  %10s %10s %14s %14s\n", "interval s", "rate Hz", "predicted mm", "measured mm");
+  for (const auto& p : points) {
+    std::printf("  %10.3g %10.3g %14.3f %14.3f\n", p.interval_s, 1.0 / p.interval_s,
+                p.predicted_rms_pos_m * 1e3, p.measured_rms_pos_m * 1e3);
+  }
+  if (std::isnan(answer.min_rate_hz)) {
+    std::printf("  even the shortest interval exceeds the target\n");
+  } else {
+    std::printf("  lowest camera rate: %.3g Hz (one fix every %.3g s)%s\n", answer.min_rate_hz,
+                answer.max_interval_s, answer.bounded ? "" : " or lower (never crosses the target)");
+  }
+
+  nlohmann::json models = nlohmann::json::array();
+  for (const auto& e : ev) {
+    models.push_back({{"model", ToString(e.model)},
+                      {"rank", e.rank},
+                      {"mean_nll", e.score.mean_nll},
+                      {"mean_nees", e.score.mean_nees},
+                      {"rmse_pos_m", e.score.rmse_pos_m}});
+  }
+  const nlohmann::json config = {{"command", "drift"},
+                                 {"rig", args.rig},
+                                 {"ofs", args.ofs},
+                                 {"camera", args.camera},
+                                 {"folds", cv.folds},
+                                 {"scheme", eval::ToString(cv.scheme)},
+                                 {"config_file", args.config},
+                                 {"noise_multipliers", args.noise_multipliers},
+                                 {"segmentation",
+                                  {{"still_speed_m_s", seg_options.still_speed_m_s},
+                                   {"still_yaw_rate_rad_s", seg_options.still_yaw_rate_rad_s},
+                                   {"smoothing_window_s", seg_options.smoothing_window_s},
+                                   {"min_run_s", seg_options.min_run_s}}}};
+  const nlohmann::json summary = {
+      {"best_model", ToString(best->model)},
+      {"models", models},
+      {"planner",
+       {{"target_rms_pos_m", target},
+        {"max_interval_s", std::isfinite(answer.max_interval_s) ? answer.max_interval_s : -1.0},
+        {"min_rate_hz", std::isfinite(answer.min_rate_hz) ? answer.min_rate_hz : -1.0},
+        {"bounded", answer.bounded},
+        {"count_sigma", po.smoother.count_sigma},
+        {"rw_sigma_additive", po.smoother.bias_rw_sigma_additive},
+        {"rw_sigma_scale", po.smoother.bias_rw_sigma_scale},
+        {"nll_by_noise_multiplier", nll_by_mult}}}};
+  io::WriteSidecarJson(dir + "drift", config, summary);
+  if (!args.quiet) {
+    std::fprintf(stderr, "drift: wrote %s{models,drift_by_class,planner,bias,segments}.csv; "
+                 "figures: /usr/bin/python3 scripts/plot_drift.py %s\n",
+                 dir.c_str(), args.out.c_str());
+  }
+}
+
+void SetupDrift(CLI::App& app) {
+  auto args = std::make_shared<DriftArgs>();
+  CLI::App* cmd = app.add_subcommand(
+      "drift", "Drift research: bias models by held-out fixes, drift by maneuver, camera rate");
+  cmd->add_option("--rig", args->rig, "rig.yaml")->required();
+  cmd->add_option("--ofs", args->ofs, "ofs.csv")->required();
+  cmd->add_option("--camera", args->camera, "camera.csv")->required();
+  cmd->add_option("--out", args->out, "output directory")->required();
+  cmd->add_option("--folds", args->folds, "k of the k-fold over fixes (default 5)")
+      ->check(CLI::Range(2, 1000000));
+  cmd->add_option("--target-error", args->target_error,
+                  "planner target RMS position error, m (default: the camera's own RMSE)");
+  cmd->add_option("--scheme", args->scheme, "fold scheme (default interleaved)")
+      ->check(CLI::IsMember({"interleaved", "contiguous"}));
+  cmd->add_option("--models", args->models, "bias models to compare (default all four)")
+      ->delimiter(',')
+      ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale"}));
+  cmd->add_option("--config", args->config, "smoother.yaml (BatchSmootherOptions fields)");
+  cmd->add_option("--intervals", args->intervals,
+                  "planner fix intervals, s (default: 1,2,3,5,8,12,20 x the median spacing)")
+      ->delimiter(',');
+  cmd->add_option("--noise-multipliers", args->noise_multipliers,
+                  "random-walk multipliers tried when fitting the process noise")
+      ->delimiter(',');
+  cmd->add_flag("--quiet", args->quiet, "no progress on stderr");
+  cmd->callback([args]() { RunDrift(*args); });
+}
+
+const bool registered = RegisterCommand(&SetupDrift);
+
+}  // namespace
+}  // namespace ofsfuse

@@ -1,0 +1,95 @@
+// ofsfuse run DIR [--out DIR/out] [--force] [--config smoother.yaml] [--bias-model M]
+//                 [--folds K] [--no-covariance] [--no-report] [--python P] [--report-script S]
+// The whole pipeline on a lab run folder (pipeline/run.h; the folder: docs/run_folder.md).
+// Progress per stage on stderr, the comparison table on stdout.
+#include <algorithm>
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <string>
+
+#include "apps/commands.h"
+#include "core/error.h"
+#include "pipeline/run.h"
+
+namespace ofsfuse {
+namespace {
+
+struct RunArgs {
+  std::string dir, pose = "planar";
+  pipeline::RunOptions options;
+  bool no_report = false, no_covariance = false, quiet = false;
+};
+
+void RunRun(RunArgs& a) {
+  a.options.report = !a.no_report;
+  a.options.covariance = !a.no_covariance;
+  a.options.log = a.quiet ? nullptr : &std::cerr;
+  if (a.pose != "planar" && a.pose != "6dof") {
+    throw InputError("--pose: expected planar or 6dof, got '" + a.pose + "'");
+  }
+  a.options.detect.planar = a.pose == "planar";
+  const pipeline::RunResult r = pipeline::RunPipeline(a.dir, a.options);
+  std::fputs(r.metrics_table.c_str(), stdout);
+  if (!r.warnings.empty()) {
+    std::fprintf(stderr, "%zu warnings:\n", r.warnings.size());
+    const size_t shown = std::min<size_t>(r.warnings.size(), 20);
+    for (size_t i = 0; i < shown; ++i) std::fprintf(stderr, "  %s\n", r.warnings[i].c_str());
+    if (shown < r.warnings.size()) {
+      std::fprintf(stderr, "  ... and %zu more (see the report)\n", r.warnings.size() - shown);
+    }
+  }
+  int ran = 0;
+  for (const pipeline::StageStatus& s : r.stages) ran += s.ran ? 1 : 0;
+  std::fprintf(stderr, "run: %d of %zu stages ran; outputs in %s%s%s\n", ran, r.stages.size(),
+               r.out_dir.c_str(), r.report_html.empty() ? "" : ", report ",
+               r.report_html.c_str());
+}
+
+void SetupRun(CLI::App& app) {
+  auto args = std::make_shared<RunArgs>();
+  pipeline::RunOptions& o = args->options;
+  CLI::App* cmd = app.add_subcommand(
+      "run", "Whole pipeline on a run folder: detect, smooth, thesis KF, EKF, evaluate, drift, "
+             "report.html");
+  cmd->add_option("dir", args->dir, "run folder (docs/run_folder.md)")->required();
+  cmd->add_option("--out", o.out_dir, "output folder (default DIR/out)");
+  cmd->add_flag("--force", o.force, "rerun every stage, even when its inputs did not change");
+  cmd->add_option("--config", o.smoother_config,
+                  "smoother.yaml (default DIR/smoother.yaml when present)");
+  cmd->add_option("--bias-model", o.bias_model,
+                  "OFS bias model of the smoother and the EKF (default scale)")
+      ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale"}));
+  cmd->add_option("--folds", o.cv_folds,
+                  "without truth.csv: K-fold cross-validation on the camera fixes (0: "
+                  "leave-one-out up to --loo-max-fixes fixes, 10-fold above)")
+      ->capture_default_str();
+  cmd->add_option("--loo-max-fixes", o.loo_max_fixes,
+                  "largest number of fixes evaluated leave-one-out by default")
+      ->capture_default_str();
+  cmd->add_option("--dropout-min", o.dropout_min_s,
+                  "shortest gap of a sensor's readings reported as a dropout, s")
+      ->capture_default_str();
+  cmd->add_flag("--no-covariance", args->no_covariance,
+                "skip the smoother's marginal covariance (no 3-sigma bands for it)");
+  cmd->add_option("--pose", args->pose, "detect: planar (default) | 6dof")->capture_default_str();
+  cmd->add_option("--corner-sigma", o.detect.pnp.corner_sigma_px,
+                  "detect: corner noise, px per axis (sets the fix covariance)")
+      ->capture_default_str();
+  cmd->add_option("--quad-decimate", o.detect.tag.quad_decimate, "detect: quad decimation")
+      ->capture_default_str();
+  cmd->add_flag("--fixed-ground", o.detect.fixed_ground,
+                "detect: T_GC once, from the first frame with ground tags");
+  cmd->add_flag("--no-report", args->no_report, "do not run scripts/report.py");
+  cmd->add_option("--python", o.python, "Python with matplotlib for the report")
+      ->capture_default_str();
+  cmd->add_option("--report-script", o.report_script,
+                  "scripts/report.py (default: found next to the build or $OFSFUSE_REPORT_SCRIPT)");
+  cmd->add_flag("--quiet", args->quiet, "no progress on stderr");
+  cmd->callback([args]() { RunRun(*args); });
+}
+
+const bool registered = RegisterCommand(&SetupRun);
+
+}  // namespace
+}  // namespace ofsfuse

@@ -1,0 +1,170 @@
+// Online smoother benchmark (issue 4 targets; figures in bench/README.md "Online latency").
+//
+//   online_latency [--duration S] [--seeds N] [--window S] [--solve-rate HZ]
+//
+// Latency mode (seed 1, phase2 100 Hz, --duration, default 600 s): every OFS row is formatted as
+// the microcontroller sends it, then per epoch the publish latency is timed from "line parsed
+// start" to "pose row written and flushed" (io::OfsCsvParser -> SlidingWindowSmoother::AddEpoch
+// -> io::FormatTrajectoryRow -> fwrite + fflush to /dev/null), exactly the CLI's path. Solves
+// run after the epoch is written (the CLI does the same) and are timed apart: marginalization +
+// Ceres + covariance, split by trigger (camera fix or the periodic rate). Replay speed = data
+// time / wall time at --rate max; RSS is sampled along the run (memory must stay flat).
+// Accuracy mode (seeds 1..N, 120 s each): ATE RMSE of the final (lagged) and the published
+// (real-time) estimates against the batch smoother and the thesis KF on the same run.
+#include <sys/resource.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstring>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include "baseline/thesis_kf.h"
+#include "graph/batch_smoother.h"
+#include "graph/sliding_window_smoother.h"
+#include "io/files.h"
+#include "sim/simulator.h"
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+using namespace ofsfuse;
+
+double Pct(std::vector<double> v, double q) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  const size_t k = std::min(v.size() - 1, static_cast<size_t>(std::ceil(q * v.size())) - 1);
+  return v[k];
+}
+
+long RssKb() {
+  std::ifstream f("/proc/self/status");
+  std::string line;
+  while (std::getline(f, line)) {
+    if (line.rfind("VmRSS:", 0) == 0) return std::atol(line.c_str() + 6);
+  }
+  return -1;
+}
+
+double Rmse(const Trajectory& est, const Trajectory& truth) {
+  if (est.points.size() != truth.points.size()) return std::nan("");
+  double s = 0.0;
+  for (size_t k = 0; k < truth.points.size(); ++k) {
+    s += (est.points[k].T_GB.translation() - truth.points[k].T_GB.translation()).squaredNorm();
+  }
+  return std::sqrt(s / truth.points.size());
+}
+
+struct OnlineRun {
+  Trajectory published, final;
+  std::vector<double> latency_s, fix_solve_s, rate_solve_s;
+  std::vector<long> rss_kb;
+  double wall_s = 0.0;
+};
+
+OnlineRun Replay(const sim::SimRun& run, const graph::SlidingWindowOptions& options) {
+  OnlineRun out;
+  std::vector<std::string> rows;
+  for (const OfsEpoch& e : run.ofs.epochs) rows.push_back(io::FormatOfsRow(e, run.ofs.has_squal));
+  io::OfsCsvParser parser("bench", static_cast<int>(run.rig.sensors.size()));
+  parser.ParseHeader(io::OfsCsvHeader(run.ofs.num_sensors, run.ofs.has_squal), 1);
+  graph::SlidingWindowSmoother s(run.rig, options);
+  FILE* sink = std::fopen("/dev/null", "w");
+  size_t next_fix = 0;
+  out.latency_s.reserve(rows.size());
+  const Clock::time_point wall0 = Clock::now();
+  for (size_t k = 0; k < rows.size(); ++k) {
+    const Clock::time_point t0 = Clock::now();
+    const OfsEpoch e = parser.ParseRow(rows[k], static_cast<int>(k) + 2);
+    bool fix = false;
+    while (next_fix < run.camera.size() && run.camera[next_fix].t <= e.t) {
+      fix |= s.AddFix(run.camera[next_fix++]) == graph::FixStatus::kAccepted;
+    }
+    const TrajectoryPoint p = s.AddEpoch(e);
+    const std::string line = io::FormatTrajectoryRow(p, true, true);
+    std::fwrite(line.data(), 1, line.size(), sink);
+    std::fputc('\n', sink);
+    std::fflush(sink);
+    out.latency_s.push_back(std::chrono::duration<double>(Clock::now() - t0).count());
+    out.published.points.push_back(p);
+    if (s.SolveDue()) {
+      const graph::SolveReport r = s.Solve();
+      (fix ? out.fix_solve_s : out.rate_solve_s)
+          .push_back(r.marginalize_time_s + r.solve_time_s + r.covariance_time_s);
+    }
+    for (const TrajectoryPoint& q : s.TakeFinal()) out.final.points.push_back(q);
+    if (k % (rows.size() / 10 + 1) == 0) out.rss_kb.push_back(RssKb());
+  }
+  s.Finish();
+  for (const TrajectoryPoint& q : s.TakeFinal()) out.final.points.push_back(q);
+  out.wall_s = std::chrono::duration<double>(Clock::now() - wall0).count();
+  out.rss_kb.push_back(RssKb());
+  std::fclose(sink);
+  return out;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  double duration = 600.0, window = 10.0, solve_rate = 1.0;
+  int seeds = 5;
+  for (int i = 1; i + 1 < argc; i += 2) {
+    if (!std::strcmp(argv[i], "--duration")) duration = std::atof(argv[i + 1]);
+    if (!std::strcmp(argv[i], "--seeds")) seeds = std::atoi(argv[i + 1]);
+    if (!std::strcmp(argv[i], "--window")) window = std::atof(argv[i + 1]);
+    if (!std::strcmp(argv[i], "--solve-rate")) solve_rate = std::atof(argv[i + 1]);
+  }
+  graph::SlidingWindowOptions options;
+  options.window_s = window;
+  options.solve_rate_hz = solve_rate;
+
+  {
+    sim::SimConfig config;
+    config.scenario = sim::Scenario::kPhase2;
+    config.duration_s = duration;
+    config.seed = 1;
+    const sim::SimRun run = sim::Simulate(config);
+    const OnlineRun r = Replay(run, options);
+    const double data_s = run.ofs.epochs.back().t - run.ofs.epochs.front().t;
+    std::printf("latency: phase2 seed 1, %.0f s at 100 Hz (%zu epochs), window %.1f s, solve "
+                "rate %.2f Hz\n",
+                data_s, run.ofs.epochs.size(), window, solve_rate);
+    std::printf("  publish latency (parsed -> written) ms: p50 %.4f  p99 %.4f  max %.4f\n",
+                1e3 * Pct(r.latency_s, 0.5), 1e3 * Pct(r.latency_s, 0.99),
+                1e3 * Pct(r.latency_s, 1.0));
+    std::printf("  solve on a fix ms (%zu): p50 %.2f  p99 %.2f  max %.2f\n", r.fix_solve_s.size(),
+                1e3 * Pct(r.fix_solve_s, 0.5), 1e3 * Pct(r.fix_solve_s, 0.99),
+                1e3 * Pct(r.fix_solve_s, 1.0));
+    std::printf("  periodic solve ms (%zu): p50 %.2f  p99 %.2f  max %.2f\n",
+                r.rate_solve_s.size(), 1e3 * Pct(r.rate_solve_s, 0.5),
+                1e3 * Pct(r.rate_solve_s, 0.99), 1e3 * Pct(r.rate_solve_s, 1.0));
+    std::printf("  replay: %.2f s wall for %.0f s of data = %.1fx real time; epochs out %zu/%zu\n",
+                r.wall_s, data_s, data_s / r.wall_s, r.published.points.size(),
+                run.ofs.epochs.size());
+    std::printf("  RSS kB along the run:");
+    for (long kb : r.rss_kb) std::printf(" %ld", kb);
+    std::printf("\n");
+  }
+
+  std::printf("accuracy: phase2 120 s, ATE RMSE mm (final = lagged, published = real time)\n");
+  std::printf("  seed  final  published  batch  thesis_kf  final/batch\n");
+  for (int seed = 1; seed <= seeds; ++seed) {
+    sim::SimConfig config;
+    config.scenario = sim::Scenario::kPhase2;
+    config.duration_s = 120.0;
+    config.seed = static_cast<std::uint64_t>(seed);
+    const sim::SimRun run = sim::Simulate(config);
+    const OnlineRun r = Replay(run, options);
+    const graph::BatchSmootherResult batch =
+        graph::BatchSmoother(options.batch).Solve(run.rig, run.ofs, run.camera);
+    const Trajectory kf = baseline::RunThesisKf(run.rig, run.ofs, run.camera);
+    const double a = Rmse(r.final, run.truth), b = Rmse(r.published, run.truth);
+    const double c = Rmse(batch.trajectory, run.truth), d = Rmse(kf, run.truth);
+    std::printf("  %4d  %5.2f  %9.2f  %5.2f  %9.2f  %11.2f\n", seed, 1e3 * a, 1e3 * b, 1e3 * c,
+                1e3 * d, a / c);
+  }
+  return 0;
+}

@@ -1,0 +1,55 @@
+// Analytic derivative of the relative twist xi = Log(T_a^-1 T_b) of two pose blocks [x, y, yaw],
+// shared by the analytic (SizedCostFunction) OFS count and motion smoothness factors. The
+// autodiff functors of those factors are the reference it is tested against.
+#pragma once
+
+#include <cmath>
+
+#include <Eigen/Core>
+
+#include "core/se2.h"
+
+namespace ofsfuse::factors {
+
+// With u = R(-yaw_a) (t_b - t_a) (the translation of T_a^-1 T_b) and theta = Wrap(yaw_b - yaw_a):
+//   xi = (Vinv(theta) u, theta),  Vinv = [c  theta/2; -theta/2  c],  c = (theta/2) cot(theta/2)
+//   du/dt_a = -R_a^T,  du/dt_b = R_a^T,  du/dyaw_a = -J u = (u_y, -u_x)
+//   drho/dtheta = dVinv/dtheta u = (c' u_x + u_y / 2, -u_x / 2 + c' u_y)
+//   c' = 1 / (2 tan(theta/2)) - (theta/2) / (2 sin^2(theta/2)); series -theta/6 - theta^3/180
+//   below core's kSmallAngle (the derivative of core's series, so it matches the Jet path).
+// J_a, J_b: d xi / d block (3x3, ambient = tangent of Se2Manifold), may be null.
+inline void RelativeTwist(const double* pose_a, const double* pose_b, Eigen::Vector3d* xi,
+                          Eigen::Matrix3d* J_a, Eigen::Matrix3d* J_b) {
+  const double ca = std::cos(pose_a[2]), sa = std::sin(pose_a[2]);
+  const double dx = pose_b[0] - pose_a[0], dy = pose_b[1] - pose_a[1];
+  const double ux = ca * dx + sa * dy, uy = -sa * dx + ca * dy;
+  const double theta = WrapAngle(pose_b[2] - pose_a[2]);
+  const double half = 0.5 * theta;
+  double c, dc;
+  if (std::abs(theta) < kSmallAngle) {
+    const double t2 = theta * theta;
+    c = 1.0 - t2 / 12.0 - t2 * t2 / 720.0;
+    dc = -theta / 6.0 - theta * t2 / 180.0;
+  } else {
+    const double th = std::tan(half), sh = std::sin(half);
+    c = half / th;
+    dc = 0.5 / th - 0.5 * half / (sh * sh);
+  }
+  (*xi) << c * ux + half * uy, -half * ux + c * uy, theta;
+  if (J_a == nullptr && J_b == nullptr) return;
+  // Vinv R_a^T, the derivative of rho by t_b (and minus that by t_a).
+  const double m00 = c * ca - half * sa, m01 = c * sa + half * ca;
+  const double m10 = -half * ca - c * sa, m11 = -half * sa + c * ca;
+  const double drho_dth_x = dc * ux + 0.5 * uy, drho_dth_y = -0.5 * ux + dc * uy;
+  if (J_b != nullptr) {
+    *J_b << m00, m01, drho_dth_x, m10, m11, drho_dth_y, 0.0, 0.0, 1.0;
+  }
+  if (J_a != nullptr) {
+    // drho/dyaw_a = Vinv (u_y, -u_x) - drho/dtheta.
+    const double gx = c * uy - half * ux - drho_dth_x;
+    const double gy = -half * uy - c * ux - drho_dth_y;
+    *J_a << -m00, -m01, gx, -m10, -m11, gy, 0.0, 0.0, -1.0;
+  }
+}
+
+}  // namespace ofsfuse::factors

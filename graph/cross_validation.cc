@@ -1,0 +1,234 @@
+#include "graph/cross_validation.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+#include "core/error.h"
+
+namespace ofsfuse::graph {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+double Now() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+
+BatchSmootherResult SolveWith(const BatchSmootherOptions& base, const Rig& rig, const OfsLog& log,
+                              const std::vector<CameraFix>& fixes) {
+  BatchSmootherOptions o = base;
+  o.covariance = true;
+  o.progress = nullptr;
+  BatchSmootherResult r = BatchSmoother(o).Solve(rig, log, fixes);
+  if (!r.solver.usable) {
+    throw std::runtime_error("drift: smoother (" + ToString(o.bias_model) +
+                             ") returned no usable solution: " + r.solver.termination);
+  }
+  if (!r.covariance_ok) {
+    throw std::runtime_error("drift: smoother (" + ToString(o.bias_model) +
+                             ") could not compute the marginal covariance");
+  }
+  return r;
+}
+
+// k-fold held-out residuals of one option set (covariance on), in time order.
+std::vector<eval::HeldOutResidual> HeldOut(const BatchSmootherOptions& o, const Rig& rig,
+                                           const OfsLog& log, const std::vector<CameraFix>& fixes,
+                                           const std::vector<int>& fold, int k,
+                                           std::ostream* progress, const std::string& label) {
+  std::vector<eval::HeldOutResidual> res(fixes.size());
+  for (int f = 0; f < k; ++f) {
+    const double t0 = Now();
+    std::vector<CameraFix> train;
+    for (size_t j = 0; j < fixes.size(); ++j) {
+      if (fold[j] != f) train.push_back(fixes[j]);
+    }
+    const BatchSmootherResult r = SolveWith(o, rig, log, train);
+    std::vector<eval::HeldOutResidual> held;
+    for (size_t j = 0; j < fixes.size(); ++j) {
+      if (fold[j] != f) continue;
+      res[j] = eval::PredictFix(r.trajectory, fixes[j], CameraFixCovariance(rig, fixes[j]));
+      held.push_back(res[j]);
+    }
+    if (progress != nullptr) {
+      const eval::HeldOutScore s = eval::ScoreHeldOut(held);
+      *progress << "drift: " << label << " fold " << f + 1 << "/" << k << ": " << s.n
+                << " held out, RMSE " << s.rmse_pos_m * 1e3 << " mm, NLL " << s.mean_nll
+                << ", NEES " << s.mean_nees << " (" << Now() - t0 << " s)\n";
+    }
+  }
+  return res;
+}
+
+}  // namespace
+
+Eigen::Matrix3d CameraFixCovariance(const Rig& rig, const CameraFix& f) {
+  if (f.has_cov) return f.cov;
+  return Eigen::Vector3d(rig.camera_sigma_x * rig.camera_sigma_x,
+                         rig.camera_sigma_y * rig.camera_sigma_y,
+                         rig.camera_sigma_yaw * rig.camera_sigma_yaw)
+      .asDiagonal();
+}
+
+std::vector<CameraFix> FixesInSpan(const OfsLog& log, const std::vector<CameraFix>& fixes) {
+  std::vector<CameraFix> in;
+  if (log.epochs.empty()) return in;
+  const double t0 = log.epochs.front().t, t1 = log.epochs.back().t;
+  for (const CameraFix& f : fixes) {
+    if (f.t >= t0 && f.t <= t1) in.push_back(f);
+  }
+  return in;
+}
+
+std::vector<ModelEvaluation> CrossValidateModels(const Rig& rig, const OfsLog& log,
+                                                 const std::vector<CameraFix>& all_fixes,
+                                                 const CrossValidationOptions& options) {
+  const std::vector<CameraFix> fixes = FixesInSpan(log, all_fixes);
+  const std::vector<int> fold =
+      eval::AssignFolds(static_cast<int>(fixes.size()), options.folds, options.scheme);
+  std::vector<ModelEvaluation> out;
+  for (BiasModel m : options.models) {
+    const double t0 = Now();
+    ModelEvaluation ev;
+    ev.model = m;
+    BatchSmootherOptions o = options.smoother;
+    o.bias_model = m;
+    ev.residuals =
+        HeldOut(o, rig, log, fixes, fold, options.folds, options.progress, ToString(m));
+    ev.score = eval::ScoreHeldOut(ev.residuals);
+    ev.full = SolveWith(o, rig, log, fixes);
+    ev.rw_sigma_additive = HasAdditive(m) ? o.bias_rw_sigma_additive : kNaN;
+    ev.rw_sigma_scale = HasScale(m) ? o.bias_rw_sigma_scale : kNaN;
+    ev.empirical = eval::EmpiricalBiasIncrements(ev.full.bias);
+    ev.time_s = Now() - t0;
+    if (options.progress != nullptr) {
+      *options.progress << "drift: " << ToString(m) << ": held-out RMSE "
+                        << ev.score.rmse_pos_m * 1e3 << " mm, NLL " << ev.score.mean_nll
+                        << ", NEES " << ev.score.mean_nees << " (" << ev.time_s << " s)\n";
+    }
+    out.push_back(std::move(ev));
+  }
+  std::vector<double> nll;
+  for (const ModelEvaluation& ev : out) nll.push_back(ev.score.mean_nll);
+  const std::vector<int> rank = eval::RankByNll(nll);
+  for (size_t i = 0; i < out.size(); ++i) out[i].rank = rank[i];
+  return out;
+}
+
+BatchSmootherOptions FitProcessNoise(const Rig& rig, const OfsLog& log,
+                                     const std::vector<CameraFix>& all_fixes,
+                                     const CrossValidationOptions& cv, BiasModel model,
+                                     const std::vector<double>& multipliers,
+                                     std::vector<double>* nll_out) {
+  const std::vector<CameraFix> fixes = FixesInSpan(log, all_fixes);
+  const std::vector<int> fold =
+      eval::AssignFolds(static_cast<int>(fixes.size()), cv.folds, cv.scheme);
+  BatchSmootherOptions base = cv.smoother;
+  base.bias_model = model;
+  // Variance factor of the count noise from the full fit (robust loss aside, chi2/dof of a
+  // right sigma is 1).
+  {
+    const BatchSmootherResult full = SolveWith(base, rig, log, fixes);
+    const double sigma0 = base.count_sigma > 0.0 ? base.count_sigma : rig.count_sigma;
+    for (const FactorStats& f : full.factors) {
+      if (f.type == "ofs" && f.count > 0 && f.chi2_per_dof > 0.0) {
+        base.count_sigma = sigma0 * std::sqrt(f.chi2_per_dof);
+      }
+    }
+    if (cv.progress != nullptr) {
+      *cv.progress << "drift: count sigma from the OFS chi2: " << sigma0 << " -> "
+                   << base.count_sigma << " counts\n";
+    }
+  }
+  BatchSmootherOptions best = base;
+  double best_nll = std::numeric_limits<double>::infinity();
+  if (nll_out != nullptr) nll_out->clear();
+  for (double mult : multipliers) {
+    BatchSmootherOptions o = base;
+    o.bias_rw_sigma_additive *= mult;
+    o.bias_rw_sigma_scale *= mult;
+    const std::string label = ToString(model) + " rw x" + std::to_string(mult);
+    const eval::HeldOutScore s =
+        eval::ScoreHeldOut(HeldOut(o, rig, log, fixes, fold, cv.folds, nullptr, label));
+    if (cv.progress != nullptr) {
+      *cv.progress << "drift: process noise " << label << ": NLL " << s.mean_nll << ", NEES "
+                   << s.mean_nees << "\n";
+    }
+    if (nll_out != nullptr) nll_out->push_back(s.mean_nll);
+    if (s.mean_nll < best_nll) {
+      best_nll = s.mean_nll;
+      best = o;
+    }
+  }
+  return best;
+}
+
+std::vector<PlannerRun> PlanCameraRate(const Rig& rig, const OfsLog& log,
+                                       const std::vector<CameraFix>& all_fixes,
+                                       const PlannerOptions& options) {
+  const std::vector<CameraFix> fixes = FixesInSpan(log, all_fixes);
+  std::vector<double> intervals = options.intervals_s;
+  if (intervals.empty() && fixes.size() >= 2) {
+    std::vector<double> dts;
+    for (size_t j = 1; j < fixes.size(); ++j) dts.push_back(fixes[j].t - fixes[j - 1].t);
+    std::nth_element(dts.begin(), dts.begin() + dts.size() / 2, dts.end());
+    const double median = dts[dts.size() / 2];
+    for (double m : {1.0, 2.0, 3.0, 5.0, 8.0, 12.0, 20.0}) {
+      if (eval::DecimateFixes(fixes, m * median).size() >= 3) intervals.push_back(m * median);
+    }
+  }
+  std::vector<PlannerRun> out;
+  for (double interval : intervals) {
+    const double t0 = Now();
+    PlannerRun run;
+    run.kept = eval::DecimateFixes(fixes, interval);
+    std::vector<CameraFix> kept;
+    std::vector<bool> is_kept(fixes.size(), false);
+    for (int j : run.kept) {
+      kept.push_back(fixes[j]);
+      is_kept[j] = true;
+    }
+    const BatchSmootherResult r = SolveWith(options.smoother, rig, log, kept);
+    eval::PlannerPoint& p = run.point;
+    p.interval_s = interval;
+    p.fixes_kept = static_cast<int>(kept.size());
+    // Predicted: marginal sd over the epochs between the first and last kept fix (outside, the
+    // error is an extrapolation the interval does not describe).
+    const double ta = kept.front().t, tb = kept.back().t;
+    double tr_xy = 0, var_yaw = 0;
+    int n = 0;
+    for (const TrajectoryPoint& q : r.trajectory.points) {
+      if (q.t < ta || q.t > tb) continue;
+      tr_xy += q.cov(0, 0) + q.cov(1, 1);
+      var_yaw += q.cov(2, 2);
+      ++n;
+    }
+    p.predicted_rms_pos_m = n > 0 ? std::sqrt(tr_xy / n) : kNaN;
+    p.predicted_rms_yaw_deg = n > 0 ? std::sqrt(var_yaw / n) * 180.0 / kPi : kNaN;
+    std::vector<eval::HeldOutResidual> dropped;
+    for (size_t j = 0; j < fixes.size(); ++j) {
+      if (is_kept[j] || fixes[j].t < ta || fixes[j].t > tb) continue;
+      dropped.push_back(
+          eval::PredictFix(r.trajectory, fixes[j], CameraFixCovariance(rig, fixes[j])));
+    }
+    p.fixes_dropped = static_cast<int>(dropped.size());
+    const eval::HeldOutScore s = eval::ScoreHeldOut(dropped);
+    p.measured_rms_pos_m = s.excess_rms_pos_m;
+    p.predicted_at_dropped_rms_pos_m = s.predicted_rms_pos_m;
+    if (options.keep_trajectories) run.trajectory = r.trajectory;
+    if (options.progress != nullptr) {
+      *options.progress << "drift: planner interval " << interval << " s: " << p.fixes_kept
+                        << " fixes, predicted " << p.predicted_rms_pos_m * 1e3
+                        << " mm, measured at " << p.fixes_dropped << " dropped fixes "
+                        << p.measured_rms_pos_m * 1e3 << " mm (" << Now() - t0 << " s)\n";
+    }
+    out.push_back(std::move(run));
+  }
+  return out;
+}
+
+}  // namespace ofsfuse::graph

@@ -1,0 +1,175 @@
+// Online fixed-lag smoother (DESIGN.md "Online smoother"): the batch smoother's graph restricted
+// to the last `window_s` seconds. Same factors, same options (BatchSmootherOptions), one pose
+// node per OFS epoch; states that leave the window are marginalized (graph/marginalization.h)
+// into a linear prior with first-estimate Jacobians; bias nodes are carried across the boundary
+// by that prior. Between solves each new epoch is published by propagating the newest solved
+// pose with the current bias estimate. With a window longer than the log nothing is
+// marginalized and Finish() solves exactly the batch smoother's problem.
+//
+// Use (one thread; the caller owns I/O and timing):
+//   SlidingWindowSmoother s(rig, options);
+//   for each OFS epoch:  publish(s.AddEpoch(e));  if (s.SolveDue()) s.Solve();
+//   for each camera fix: s.AddFix(f);             // any order, late up to the window
+//   for (p : s.TakeFinal()) write_final(p);       // states as they leave the window
+//   s.Finish(); TakeFinal() returns the rest.
+// Takes values, never files.
+#pragma once
+
+#include <array>
+#include <deque>
+#include <map>
+#include <memory>
+#include <unordered_map>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/rig.h"
+#include "core/types.h"
+#include "graph/batch_smoother.h"
+#include "graph/marginalization.h"
+
+namespace ceres {
+class CostFunction;
+class LossFunction;
+}  // namespace ceres
+
+namespace ofsfuse::graph {
+
+struct SlidingWindowOptions {
+  // Every field that means the same as in the batch smoother (bias model, count sigma, SQUAL,
+  // saturation, losses, motion factor, first-pose prior, num_threads, function_tolerance) is
+  // taken from here. max_iterations is the cap of Finish()'s last solve; `covariance` is ignored
+  // (see below). progress is ignored.
+  BatchSmootherOptions batch;
+  // Length of the window, s (data time). Longer: closer to the batch result, slower solves
+  // (linear in the window). Default 10 s (1000 poses at 100 Hz, ~10 ms per solve here).
+  double window_s = 10.0;
+  // Periodic re-solve, Hz of data time, on top of the solve on every accepted camera fix.
+  // Default 1 Hz: the bias estimates follow the drift between 0.2 Hz fixes. <= 0: fixes only.
+  double solve_rate_hz = 1.0;
+  bool solve_on_fix = true;
+  // Levenberg-Marquardt iterations per window solve (bounded cost per solve; the window starts
+  // from the previous solution, so 1-3 iterations usually converge). Default 5.
+  int max_iterations_per_solve = 5;
+  // Marginal covariance of every window pose after each solve (graph/marginal_covariance.h,
+  // linear in the window, ~2 ms for 10 s at 100 Hz): the published covariance is propagated
+  // from it, and final estimates carry it. false: published covariance is propagated from the
+  // first pose prior only (grows without bound) and final estimates have none.
+  bool covariance = true;
+  MarginalizationOptions marginalization;
+};
+
+// Why AddFix did or did not accept a fix.
+enum class FixStatus {
+  kAccepted,      // a factor in the window (a solve is due when solve_on_fix)
+  kPending,       // later than the newest epoch: kept until the OFS stream reaches it
+  kRejectedOld,   // before the oldest epoch still in the window (too late)
+};
+
+struct SolveReport {
+  double marginalize_time_s = 0.0;
+  double solve_time_s = 0.0;       // building the problem and Ceres Solve()
+  double covariance_time_s = 0.0;
+  int iterations = 0;
+  int window_epochs = 0;           // poses in the solve
+  int marginalized_epochs = 0;     // poses that left the window before this solve
+  bool usable = true;
+};
+
+struct OnlineStats {
+  int epochs = 0;
+  int solves = 0;
+  int fixes_used = 0;
+  int fixes_pending = 0;          // currently waiting for OFS epochs
+  int fixes_rejected_old = 0;     // older than the window when they arrived
+  int fixes_rejected_outside = 0; // before the first epoch of the stream, or after the last
+  int readings_used = 0, readings_empty = 0, readings_squal = 0, readings_saturated = 0;
+  int marginalized_epochs = 0;
+  int prior_rows = 0;              // rank of the current marginalization prior
+  int prior_dropped_eigenvalues = 0;  // of the current prior (directions without information)
+};
+
+class SlidingWindowSmoother {
+ public:
+  // Throws InputError for invalid options or a rig without sensors.
+  SlidingWindowSmoother(const Rig& rig, SlidingWindowOptions options);
+  ~SlidingWindowSmoother();
+  SlidingWindowSmoother(const SlidingWindowSmoother&) = delete;
+  SlidingWindowSmoother& operator=(const SlidingWindowSmoother&) = delete;
+
+  // Adds epoch e (t strictly after the previous epoch, one reading per rig sensor, else
+  // InputError; the smoother is then unchanged) and returns the published pose: t, T_GB, the
+  // propagated covariance and the body velocity (vx, vy, wz) of the interval just ended.
+  TrajectoryPoint AddEpoch(const OfsEpoch& e);
+  // Inserts a fix at its true time (interpolated between its epochs). Any order.
+  FixStatus AddFix(const CameraFix& fix);
+
+  // A fix was accepted since the last solve (solve_on_fix), or 1/solve_rate_hz of data time
+  // passed since it.
+  bool SolveDue() const;
+  // Marginalizes the epochs older than newest - window_s (keeping at least 3), then solves the
+  // window with max_iterations_per_solve iterations.
+  SolveReport Solve();
+  // End of the stream: rejects pending fixes, solves the window with batch.max_iterations, and
+  // makes every remaining epoch final.
+  SolveReport Finish();
+
+  // Final (smoothed, lagged) estimates of the epochs that left the window since the last call,
+  // in time order: the last solve's pose, its marginal covariance (when options.covariance),
+  // the velocity as the batch smoother defines it.
+  std::vector<TrajectoryPoint> TakeFinal();
+
+  // The newest published estimate (AddEpoch's return value, or the solved one after a solve).
+  TrajectoryPoint Newest() const;
+  // Current window estimates (oldest first), for tests and diagnostics.
+  Trajectory Window() const;
+  // Bias estimates of the nodes in the window (empty for BiasModel::kNone).
+  std::vector<BiasSample> WindowBias() const;
+  const OnlineStats& stats() const { return stats_; }
+  const SlidingWindowOptions& options() const { return options_; }
+
+ private:
+  struct Epoch;
+  struct BiasNode;
+  struct Factor;
+
+  Eigen::Vector3d PropagationTwist(const OfsEpoch& e, double dt, Eigen::Matrix3d* Q) const;
+  BiasNode& NodeFor(double t);
+  int NodeIndex(double t) const;
+  void AddFactor(std::unique_ptr<ceres::CostFunction> cost, const ceres::LossFunction* loss,
+                 std::vector<double*> blocks, int type);
+  void KillFactor(Factor* f);
+  bool InsertFix(const CameraFix& fix);  // false: before the window
+  void AlignToFirstFix(const CameraFix& fix);
+  void MarginalizeFront();
+  SolveReport SolveWindow(int max_iterations);
+  void EmitFinal(const Epoch& e, const Epoch* next);
+  std::vector<BlockInfo> AllBlocks() const;
+
+  Rig rig_;
+  SlidingWindowOptions options_;
+  double count_sigma_ = 0.5;
+  std::vector<Eigen::Matrix<double, 2, 3>> C_;  // counts per unit twist, per sensor
+  std::unique_ptr<ceres::LossFunction> ofs_loss_, camera_loss_;
+
+  std::deque<Epoch> epochs_;
+  std::map<int, BiasNode> nodes_;
+  std::vector<std::unique_ptr<Factor>> factors_;
+  std::unordered_map<const double*, std::vector<Factor*>> adjacency_;
+  Factor* prior_factor_ = nullptr;       // the marginalization prior, or null
+  Factor* pose_prior_factor_ = nullptr;  // the first-pose prior while the first pose is in
+  std::vector<CameraFix> pending_fixes_;
+  std::vector<TrajectoryPoint> final_;
+  Eigen::Vector3d last_final_interval_vel_ = Eigen::Vector3d::Zero();
+  bool have_final_vel_ = false;
+  Eigen::Vector3d last_vel_ = Eigen::Vector3d::Zero();  // body velocity of the newest interval
+  double t_first_ = 0.0;
+  double last_solve_t_ = 0.0;
+  bool fix_since_solve_ = false;
+  bool aligned_ = false;  // the first fix has aligned the dead-reckoned start
+  bool finished_ = false;
+  OnlineStats stats_;
+};
+
+}  // namespace ofsfuse::graph

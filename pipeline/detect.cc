@@ -1,0 +1,246 @@
+#include "pipeline/detect.h"
+
+#include <filesystem>
+#include <optional>
+
+#include <fmt/core.h>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+
+#include "core/error.h"
+#include "frontend/camera_model.h"
+#include "frontend/markers.h"
+#include "frontend/planar_pnp.h"
+#include "io/csv.h"
+#include "io/files.h"
+
+namespace ofsfuse::pipeline {
+
+std::vector<FrameRef> ReadFramesCsv(const std::string& path) {
+  const std::string text = io::ReadFile(path);
+  const std::filesystem::path base = std::filesystem::path(path).parent_path();
+  io::csv::LineReader lines(text);
+  std::string_view line;
+  int line_no = 0;
+  if (!lines.Next(&line, &line_no)) {
+    throw InputError(path + ":1:1: empty file, expected the header t,file");
+  }
+  const io::csv::Header header = io::csv::ParseHeader(line, path, line_no);
+  const int col_t = header.Find("t"), col_file = header.Find("file");
+  if (col_t < 0 || col_file < 0 || header.fields.size() != 2) {
+    throw InputError(path + ":1:1: expected the header t,file");
+  }
+  std::vector<FrameRef> frames;
+  std::vector<io::csv::Field> fields;
+  while (lines.Next(&line, &line_no)) {
+    io::csv::SplitFields(line, &fields);
+    if (fields.size() != 2) io::csv::Fail(path, line_no, 1, "expected 2 fields (t,file)", line);
+    FrameRef f;
+    f.t = io::csv::ParseDouble(path, line_no, fields[col_t], "t");
+    if (!frames.empty() && !(f.t > frames.back().t)) {
+      io::csv::Fail(path, line_no, fields[col_t].column, "t must be strictly increasing",
+                    fields[col_t].text);
+    }
+    if (fields[col_file].text.empty()) {
+      io::csv::Fail(path, line_no, fields[col_file].column, "empty file name", "");
+    }
+    const std::filesystem::path p(std::string(fields[col_file].text));
+    f.file = p.is_absolute() ? p.string() : (base / p).string();
+    frames.push_back(f);
+  }
+  if (frames.empty()) throw InputError(path + ":2:1: no frames (expected rows t,file)");
+  return frames;
+}
+
+std::vector<double> ReadVideoTimes(const std::string& path) {
+  const std::string text = io::ReadFile(path);
+  io::csv::LineReader lines(text);
+  std::string_view line;
+  int line_no = 0;
+  if (!lines.Next(&line, &line_no)) throw InputError(path + ":1:1: empty file, expected header t");
+  const io::csv::Header header = io::csv::ParseHeader(line, path, line_no);
+  if (header.fields.size() != 1 || header.Find("t") != 0) {
+    throw InputError(path + ":1:1: expected the header t");
+  }
+  std::vector<double> t;
+  std::vector<io::csv::Field> fields;
+  while (lines.Next(&line, &line_no)) {
+    io::csv::SplitFields(line, &fields);
+    if (fields.size() != 1) io::csv::Fail(path, line_no, 1, "expected 1 field (t)", line);
+    const double v = io::csv::ParseDouble(path, line_no, fields[0], "t");
+    if (!t.empty() && !(v > t.back())) {
+      io::csv::Fail(path, line_no, fields[0].column, "t must be strictly increasing", fields[0].text);
+    }
+    t.push_back(v);
+  }
+  if (t.empty()) throw InputError(path + ":2:1: no rows");
+  return t;
+}
+
+namespace {
+
+// Per-frame state of the detection loop (the same steps as apps/cmd_detect.cc).
+class FrameDetector {
+ public:
+  FrameDetector(const std::string& camera_yaml, const std::string& markers_yaml,
+                const DetectOptions& options)
+      : camera_yaml_(camera_yaml),
+        camera_(frontend::ReadCameraYaml(camera_yaml)),
+        markers_(frontend::ReadMarkersYaml(markers_yaml)),
+        options_(options),
+        detector_(TagOptions(options, markers_)) {
+    planar_options_.corner_sigma_px = options.pnp.corner_sigma_px;
+    planar_options_.outlier_threshold_px = options.pnp.ransac_threshold_px;
+  }
+
+  void Process(const cv::Mat& grey, double t, const std::string& name, DetectResult* r) {
+    ++r->frames;
+    if (grey.cols != camera_.width || grey.rows != camera_.height) {
+      throw InputError(fmt::format("{}: image is {}x{}, {} says {}x{}", name, grey.cols, grey.rows,
+                                   camera_yaml_, camera_.width, camera_.height));
+    }
+    const std::vector<frontend::TagDetection> dets = detector_.Detect(grey);
+    bool ground_from_this_frame = false;
+    if (!(options_.fixed_ground && ground_)) {
+      auto g = frontend::SolveTagPnp(dets, markers_, frontend::MarkerFrame::kGround, camera_,
+                                     options_.pnp);
+      if (g) {
+        ground_ = g;
+        ground_from_this_frame = true;
+      }
+    }
+    if (!ground_) {
+      r->rejected.push_back({t, name, "no ground tag seen yet"});
+      return;
+    }
+    CameraFix c;
+    c.t = t;
+    c.has_cov = true;
+    double rms = 0.0;
+    if (options_.planar) {
+      // A T_CG reused from an earlier frame is treated as exact (its error is common to the
+      // fixes sharing it), as in ofsfuse detect.
+      const auto body = frontend::SolvePlanarPnp(dets, markers_, camera_, *ground_,
+                                                 planar_options_, ground_from_this_frame);
+      if (!body) {
+        r->rejected.push_back({t, name, "no body tag"});
+        return;
+      }
+      c.T_GB = body->T_GB;
+      c.cov = body->cov;
+      rms = body->rms_px;
+    } else {
+      const auto body = frontend::SolveTagPnp(dets, markers_, frontend::MarkerFrame::kBody,
+                                              camera_, options_.pnp);
+      if (!body) {
+        r->rejected.push_back({t, name, "no body tag"});
+        return;
+      }
+      const frontend::PlanarFix fix =
+          frontend::ComposePlanarFix(*ground_, *body, ground_from_this_frame);
+      if (fix.tilt_rad > options_.max_tilt_deg * kPi / 180.0) {
+        r->rejected.push_back({t, name,
+                               fmt::format("body tilt {:.2f} deg > {:.2f} deg",
+                                           fix.tilt_rad * 180.0 / kPi, options_.max_tilt_deg)});
+        return;
+      }
+      c.T_GB = fix.T_GB;
+      c.cov = fix.cov;
+      rms = body->rms_px;
+    }
+    sum_rms_ += rms;
+    r->fixes.push_back(c);
+  }
+
+  void Finish(DetectResult* r) const {
+    r->mean_body_rms_px = r->fixes.empty() ? 0.0 : sum_rms_ / r->fixes.size();
+  }
+
+ private:
+  static frontend::AprilTagOptions TagOptions(const DetectOptions& o,
+                                              const frontend::MarkerMap& m) {
+    frontend::AprilTagOptions t = o.tag;
+    t.family = m.family;
+    return t;
+  }
+
+  std::string camera_yaml_;
+  frontend::CameraIntrinsics camera_;
+  frontend::MarkerMap markers_;
+  DetectOptions options_;
+  frontend::AprilTagDetector detector_;
+  frontend::PlanarPnpOptions planar_options_;
+  std::optional<frontend::ObjectPose> ground_;
+  double sum_rms_ = 0.0;
+};
+
+void Progress(std::ostream* log, size_t i, size_t n, const DetectResult& r) {
+  if (!log || n == 0) return;
+  const size_t step = std::max<size_t>(1, n / 10);
+  if ((i + 1) % step == 0 || i + 1 == n) {
+    *log << fmt::format("  detect: frame {}/{}, {} fixes, {} rejected\n", i + 1, n,
+                        r.fixes.size(), r.rejected.size());
+  }
+}
+
+}  // namespace
+
+DetectResult DetectFrames(const std::vector<FrameRef>& frames, const std::string& camera_yaml,
+                          const std::string& markers_yaml, const DetectOptions& options,
+                          std::ostream* log) {
+  FrameDetector d(camera_yaml, markers_yaml, options);
+  DetectResult r;
+  for (size_t i = 0; i < frames.size(); ++i) {
+    const cv::Mat grey = cv::imread(frames[i].file, cv::IMREAD_GRAYSCALE);
+    if (grey.empty()) {
+      throw InputError(frames[i].file + ": cannot read image (frame " + std::to_string(i + 1) +
+                       " of frames.csv)");
+    }
+    d.Process(grey, frames[i].t, frames[i].file, &r);
+    Progress(log, i, frames.size(), r);
+  }
+  d.Finish(&r);
+  return r;
+}
+
+DetectResult DetectVideo(const std::string& video, const std::vector<double>& video_times,
+                         const std::string& camera_yaml, const std::string& markers_yaml,
+                         const DetectOptions& options, std::ostream* log) {
+  cv::VideoCapture cap(video);
+  if (!cap.isOpened()) throw InputError(video + ": cannot open video");
+  const double fps = cap.get(cv::CAP_PROP_FPS);
+  if (video_times.empty() && !(fps > 0.0)) {
+    throw InputError(video + ": the video has no frame rate; give video_times.csv (column t)");
+  }
+  const double n_guess = cap.get(cv::CAP_PROP_FRAME_COUNT);
+  FrameDetector d(camera_yaml, markers_yaml, options);
+  DetectResult r;
+  cv::Mat frame, grey;
+  size_t k = 0;
+  const size_t n = video_times.empty() ? static_cast<size_t>(std::max(0.0, n_guess))
+                                       : video_times.size();
+  while (cap.read(frame)) {
+    if (!video_times.empty() && k >= video_times.size()) {
+      throw InputError(fmt::format("{}: more frames than the {} rows of video_times.csv", video,
+                                   video_times.size()));
+    }
+    if (frame.channels() == 1) {
+      grey = frame;
+    } else {
+      cv::cvtColor(frame, grey, cv::COLOR_BGR2GRAY);
+    }
+    const double t = video_times.empty() ? k / fps : video_times[k];
+    d.Process(grey, t, fmt::format("{}#{}", video, k), &r);
+    Progress(log, k, n, r);
+    ++k;
+  }
+  if (!video_times.empty() && k != video_times.size()) {
+    throw InputError(fmt::format("{}: {} frames decoded, video_times.csv has {} rows", video, k,
+                                 video_times.size()));
+  }
+  d.Finish(&r);
+  return r;
+}
+
+}  // namespace ofsfuse::pipeline

@@ -1,0 +1,60 @@
+// Camera fixes from the frames of a run folder: the loop of `ofsfuse detect` (AprilTags, ground
+// PnP -> T_CG, planar 3-DoF body fit or 6-DoF PnP + projection, frontend/), as a library call
+// that reports every frame without a fix instead of printing it, and that also reads a video.
+#pragma once
+
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include "core/types.h"
+#include "frontend/apriltag_detector.h"
+#include "frontend/tag_pose.h"
+
+namespace ofsfuse::pipeline {
+
+struct FrameRef {
+  double t = 0.0;
+  std::string file;  // absolute, or relative to the working directory
+};
+
+// frames.csv: header t,file; t strictly increasing; file relative to the csv's folder. Throws
+// InputError("PATH:LINE:COLUMN: ...").
+std::vector<FrameRef> ReadFramesCsv(const std::string& path);
+// video_times.csv: header t, one row per frame of the video, strictly increasing.
+std::vector<double> ReadVideoTimes(const std::string& path);
+
+struct DetectOptions {
+  frontend::AprilTagOptions tag;  // family is taken from markers.yaml
+  frontend::PnpOptions pnp;
+  bool planar = true;          // planar 3-DoF body fit (default) or 6-DoF PnP + projection
+  bool fixed_ground = false;   // T_CG once, from the first frame with ground tags
+  double max_tilt_deg = 5.0;   // 6-DoF only: drop fixes whose body z axis tilts more than this
+};
+
+// A frame that gave no fix, and why.
+struct RejectedFrame {
+  double t = 0.0;
+  std::string file;  // image file, or "video.mp4#k"
+  std::string reason;  // "no ground tag seen yet" | "no body tag" | "body tilt X deg > Y deg"
+};
+
+struct DetectResult {
+  std::vector<CameraFix> fixes;  // with covariance
+  std::vector<RejectedFrame> rejected;
+  int frames = 0;
+  double mean_body_rms_px = 0.0;  // over the fixes
+};
+
+// Runs detection on frames (images read with cv::imread) or on a video (cv::VideoCapture; times
+// from video_times, or frame index / fps when empty). Progress every 10% to *log (nullptr: none).
+// InputError for an image that cannot be read or whose size differs from the intrinsics, and for
+// a video whose frame count differs from video_times.
+DetectResult DetectFrames(const std::vector<FrameRef>& frames, const std::string& camera_yaml,
+                          const std::string& markers_yaml, const DetectOptions& options,
+                          std::ostream* log);
+DetectResult DetectVideo(const std::string& video, const std::vector<double>& video_times,
+                         const std::string& camera_yaml, const std::string& markers_yaml,
+                         const DetectOptions& options, std::ostream* log);
+
+}  // namespace ofsfuse::pipeline

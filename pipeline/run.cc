@@ -1,0 +1,788 @@
+#include "pipeline/run.h"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <functional>
+#include <limits>
+#include <optional>
+#include <stdexcept>
+
+#include <fmt/core.h>
+#include <nlohmann/json.hpp>
+
+#include "baseline/ekf.h"
+#include "baseline/thesis_kf.h"
+#include "core/error.h"
+#include "eval/metrics.h"
+#include "frontend/camera_model.h"
+#include "frontend/markers.h"
+#include "graph/batch_smoother.h"
+#include "graph/smoother_config.h"
+#include "io/csv.h"
+#include "io/files.h"
+#include "pipeline/cross_validation.h"
+#include "pipeline/drift_summary.h"
+#include "pipeline/run_folder.h"
+#include "pipeline/stage_cache.h"
+
+namespace ofsfuse::pipeline {
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+// Bumped when a stage's outputs change meaning, so that old stages.json keys never match.
+constexpr int kStageSchema = 1;
+
+json Num(double v) { return std::isfinite(v) ? json(v) : json(); }
+
+json SmootherOptionsJson(const graph::BatchSmootherOptions& o) {
+  json j = {{"bias_model", ToString(o.bias_model)},
+            {"bias_dt_s", o.bias_dt_s},
+            {"bias_rw_sigma_additive", o.bias_rw_sigma_additive},
+            {"bias_rw_sigma_scale", o.bias_rw_sigma_scale},
+            {"bias_prior_sigma_additive", o.bias_prior_sigma_additive},
+            {"bias_prior_sigma_scale", o.bias_prior_sigma_scale},
+            {"count_sigma", o.count_sigma},
+            {"squal_min", o.squal_min},
+            {"squal_action", graph::ToString(o.squal_action)},
+            {"squal_sigma_factor", o.squal_sigma_factor},
+            {"drop_saturated", o.drop_saturated},
+            {"ofs_loss", graph::ToString(o.ofs_loss)},
+            {"ofs_loss_scale", o.ofs_loss_scale},
+            {"camera_loss", graph::ToString(o.camera_loss)},
+            {"camera_loss_scale", o.camera_loss_scale},
+            {"motion_sigma_xy", o.motion_sigma_xy},
+            {"motion_sigma_yaw", o.motion_sigma_yaw},
+            {"prior_sigma_xy", o.prior_sigma_xy},
+            {"prior_sigma_yaw", o.prior_sigma_yaw},
+            {"initial_pose_sigma_xy", o.initial_pose_sigma_xy},
+            {"initial_pose_sigma_yaw", o.initial_pose_sigma_yaw},
+            {"max_iterations", o.max_iterations},
+            {"function_tolerance", o.function_tolerance},
+            {"num_threads", o.num_threads},
+            {"covariance", o.covariance},
+            {"covariance_use_ceres", o.covariance_use_ceres}};
+  if (o.initial_pose_GB) {
+    j["initial_pose"] = {(*o.initial_pose_GB)(0), (*o.initial_pose_GB)(1), (*o.initial_pose_GB)(2)};
+  }
+  return j;
+}
+
+json EkfOptionsJson(const baseline::EkfOptions& o) {
+  return {{"bias_model", ToString(o.bias_model)},
+          {"twist_rate_sigma_xy", o.twist_rate_sigma_xy},
+          {"twist_rate_sigma_yaw", o.twist_rate_sigma_yaw},
+          {"initial_twist_sigma_xy", o.initial_twist_sigma_xy},
+          {"initial_twist_sigma_yaw", o.initial_twist_sigma_yaw},
+          {"bias_additive_sigma0", o.bias_additive_sigma0},
+          {"bias_additive_rw", o.bias_additive_rw},
+          {"bias_scale_sigma0", o.bias_scale_sigma0},
+          {"bias_scale_rw", o.bias_scale_rw},
+          {"pose_sigma_xy", o.pose_sigma_xy},
+          {"pose_sigma_yaw", o.pose_sigma_yaw},
+          {"count_sigma", o.count_sigma},
+          {"min_squal", o.min_squal},
+          {"drop_saturated", o.drop_saturated},
+          {"count_iterations", o.count_iterations},
+          {"gate_chi2", o.gate_chi2},
+          {"reinit_after_gated", o.reinit_after_gated},
+          {"rts", o.rts},
+          {"bias_output_dt", o.bias_output_dt}};
+}
+
+json KfOptionsJson(const baseline::ThesisKfOptions& o) {
+  const baseline::ThesisKfTuning& t = o.tuning;
+  return {{"integration", baseline::ToString(o.integration)},
+          {"q_pos_m2_per_s3", t.q_pos_m2_per_s3},
+          {"q_yaw_rad2_per_s3", t.q_yaw_rad2_per_s3},
+          {"r_scale", t.r_scale},
+          {"r_floor_xy_m", t.r_floor_xy_m},
+          {"r_floor_yaw_rad", t.r_floor_yaw_rad},
+          {"init_vel_sigma_mps", t.init_vel_sigma_mps},
+          {"init_yaw_rate_sigma_radps", t.init_yaw_rate_sigma_radps}};
+}
+
+json DetectOptionsJson(const DetectOptions& o) {
+  return {{"quad_decimate", o.tag.quad_decimate},
+          {"quad_sigma", o.tag.quad_sigma},
+          {"refine_edges", o.tag.refine_edges},
+          {"decode_sharpening", o.tag.decode_sharpening},
+          {"max_hamming", o.tag.max_hamming},
+          {"corner_sigma_px", o.pnp.corner_sigma_px},
+          {"ransac_min_corners", o.pnp.ransac_min_corners},
+          {"ransac_threshold_px", o.pnp.ransac_threshold_px},
+          {"pose", o.planar ? "planar" : "6dof"},
+          {"fixed_ground", o.fixed_ground},
+          {"max_tilt_deg", o.max_tilt_deg}};
+}
+
+// The keys and precision of `ofsfuse evaluate --json`.
+json MetricsJson(const eval::Metrics& m) {
+  return {{"num_truth", m.num_truth},
+          {"num_evaluated", m.num_evaluated},
+          {"coverage", m.coverage},
+          {"rmse_x_m", Num(m.rmse_x_m)},
+          {"rmse_y_m", Num(m.rmse_y_m)},
+          {"rmse_pos_m", Num(m.rmse_pos_m)},
+          {"rmse_yaw_deg", Num(m.rmse_yaw_deg)},
+          {"max_pos_m", Num(m.max_pos_m)},
+          {"max_yaw_deg", Num(m.max_yaw_deg)},
+          {"mean_nees", Num(m.mean_nees)},
+          {"num_nees", m.num_nees},
+          {"rpe_trans_per_m", Num(m.rpe_trans_per_m)},
+          {"rpe_rot_per_m", Num(m.rpe_rot_per_m)},
+          {"rpe_rot_per_rad", Num(m.rpe_rot_per_rad)},
+          {"num_rpe_trans_segments", m.num_rpe_trans_segments},
+          {"num_rpe_rot_segments", m.num_rpe_rot_segments}};
+}
+
+std::string CsvSafe(std::string s) {
+  for (char& c : s) {
+    if (c == ',' || c == '\n' || c == '\r') c = ';';
+  }
+  return s;
+}
+
+std::string Fmt(double v) { return std::isfinite(v) ? io::csv::FormatDouble(v) : ""; }
+
+void WriteMetricsCsv(const std::string& path, const json& estimators, const std::string& ref) {
+  static const char* kCols[] = {"coverage",     "rmse_x_m",        "rmse_y_m",
+                                "rmse_pos_m",   "rmse_yaw_deg",    "max_pos_m",
+                                "max_yaw_deg",  "mean_nees",       "rpe_trans_per_m",
+                                "rpe_rot_per_m", "rpe_rot_per_rad"};
+  std::string text = "name,file,reference";
+  for (const char* c : kCols) text += std::string(",") + c;
+  text += "\n";
+  for (const json& e : estimators) {
+    text += e["name"].get<std::string>() + "," + e["file"].get<std::string>() + "," + ref;
+    for (const char* c : kCols) {
+      const json& v = e["metrics"][c];
+      text += "," + (v.is_number() ? Fmt(v.get<double>()) : std::string());
+    }
+    text += "\n";
+  }
+  io::WriteFileAtomic(path, text);
+}
+
+// The comparison table as text, in the columns and units of `ofsfuse evaluate`.
+std::string MetricsTable(const json& metrics) {
+  auto cell = [](const json& v, double scale, int prec) {
+    return v.is_number() ? fmt::format("{:>8.{}f}", v.get<double>() * scale, prec)
+                         : fmt::format("{:>8}", "-");
+  };
+  std::string s = fmt::format("reference: {}\n", metrics["reference"].get<std::string>());
+  s += fmt::format("{:<12} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}\n", "estimator",
+                   "cov%", "rmse_x", "rmse_y", "rmse_p", "rmse_yw", "max_p", "max_yw",
+                   metrics["reference"] == "truth" ? "nees" : "nis");
+  s += fmt::format("{:<12} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}\n", "", "%", "mm",
+                   "mm", "mm", "deg", "mm", "deg", "");
+  for (const json& e : metrics["estimators"]) {
+    const json& m = e["metrics"];
+    s += fmt::format("{:<12} {:>6.1f} {} {} {} {} {} {} {}\n", e["name"].get<std::string>(),
+                     100.0 * m["coverage"].get<double>(), cell(m["rmse_x_m"], 1e3, 3),
+                     cell(m["rmse_y_m"], 1e3, 3), cell(m["rmse_pos_m"], 1e3, 3),
+                     cell(m["rmse_yaw_deg"], 1, 3), cell(m["max_pos_m"], 1e3, 3),
+                     cell(m["max_yaw_deg"], 1, 3), cell(m["mean_nees"], 1, 2));
+  }
+  return s;
+}
+
+json ReadJsonFile(const std::string& path) {
+  try {
+    return json::parse(io::ReadFile(path));
+  } catch (const json::exception& e) {
+    throw InputError(path + ": not valid JSON: " + e.what());
+  }
+}
+
+std::vector<std::string> SidecarWarnings(const std::string& output) {
+  std::vector<std::string> w;
+  const std::string p = output + ".json";
+  std::error_code ec;
+  if (!fs::is_regular_file(p, ec)) return w;
+  const json j = ReadJsonFile(p);
+  if (j.contains("summary") && j["summary"].contains("warnings")) {
+    for (const json& s : j["summary"]["warnings"]) w.push_back(s.get<std::string>());
+  }
+  return w;
+}
+
+class Pipeline {
+ public:
+  Pipeline(const std::string& dir, const RunOptions& options)
+      : options_(options),
+        folder_(ScanRunFolder(dir)),
+        out_(options.out_dir.empty() ? (fs::path(dir) / "out") : fs::path(options.out_dir)),
+        log_(options.log) {}
+
+  RunResult Run() {
+    // Read and check every input before writing anything.
+    Log(fmt::format("run folder {}: camera from {}{}{}\n", folder_.dir,
+                    ToString(folder_.camera_source), folder_.truth.empty() ? "" : ", truth.csv",
+                    folder_.smoother_yaml.empty() ? "" : ", smoother.yaml"));
+    for (const std::string& n : folder_.notes) Log("note: " + n + "\n");
+    rig_ = io::ReadRigYaml(folder_.rig);
+    ofs_ = io::ReadOfsCsv(folder_.ofs, static_cast<int>(rig_.sensors.size()));
+    if (!folder_.truth.empty()) truth_ = io::ReadTrajectoryCsv(folder_.truth);
+    smoother_config_ = options_.smoother_config.empty() ? folder_.smoother_yaml
+                                                        : options_.smoother_config;
+    if (!smoother_config_.empty()) {
+      graph::ApplySmootherYaml(io::ReadFile(smoother_config_), smoother_config_,
+                               &smoother_options_);
+    }
+    if (!options_.bias_model.empty()) {
+      smoother_options_.bias_model = ParseBiasModel(options_.bias_model);
+      ekf_options_.bias_model = smoother_options_.bias_model;
+    }
+    smoother_options_.covariance = options_.covariance;
+    ekf_options_.rts = true;
+    graph::BatchSmoother check(smoother_options_);  // validates the options
+    (void)check;
+    std::vector<FrameRef> frames;
+    std::vector<double> video_times;
+    if (folder_.camera_source == CameraSource::kFrames) {
+      frames = ReadFramesCsv(folder_.frames_csv);
+      for (const FrameRef& f : frames) {
+        std::error_code ec;
+        if (!fs::is_regular_file(f.file, ec)) {
+          throw InputError(f.file + ": missing (listed in " + folder_.frames_csv + ")");
+        }
+      }
+    } else if (folder_.camera_source == CameraSource::kVideo && !folder_.video_times.empty()) {
+      video_times = ReadVideoTimes(folder_.video_times);
+    }
+    if (folder_.camera_source != CameraSource::kCameraCsv) {
+      frontend::ReadCameraYaml(folder_.camera_yaml);  // both are read again by detect
+      frontend::ReadMarkersYaml(folder_.markers_yaml);
+    }
+    if (options_.report) {
+      report_script_ = options_.report_script.empty() ? FindReportScript() : options_.report_script;
+      if (report_script_.empty()) {
+        throw std::runtime_error(
+            "scripts/report.py not found (set OFSFUSE_REPORT_SCRIPT or --report-script, or "
+            "--no-report)");
+      }
+    }
+
+    std::error_code ec;
+    fs::create_directories(out_, ec);
+    if (ec) throw std::runtime_error(out_.string() + ": cannot create: " + ec.message());
+    cache_.emplace(out_.string());
+    result_.out_dir = out_.string();
+    num_stages_ = (folder_.camera_source == CameraSource::kCameraCsv ? 0 : 1) + 5 +
+                  (options_.report ? 1 : 0);
+
+    camera_csv_ = folder_.camera_source == CameraSource::kCameraCsv ? folder_.camera_csv
+                                                                    : Out("camera.csv");
+    if (folder_.camera_source != CameraSource::kCameraCsv) StageDetect(frames, video_times);
+    fixes_ = io::ReadCameraCsv(camera_csv_);
+    StageSmooth();
+    StageKf();
+    StageEkf();
+    StageEvaluate();
+    StageDrift();
+    CollectWarnings();
+    if (options_.report) StageReport();
+    result_.metrics_table = MetricsTable(ReadJsonFile(Out("metrics.json")));
+    return result_;
+  }
+
+ private:
+  std::string Out(const std::string& name) const { return (out_ / name).string(); }
+  void Log(const std::string& s) const {
+    if (log_) *log_ << s << std::flush;
+  }
+
+  // Runs `body` unless the stage is up to date.
+  void Stage(const std::string& name, json options, const std::vector<std::string>& inputs,
+             const std::vector<std::string>& outputs, const std::function<void()>& body) {
+    ++stage_index_;
+    options["_schema"] = kStageSchema;
+    options["_stage"] = name;
+    const std::string key = StageCache::Key(options, inputs);
+    StageStatus st;
+    st.name = name;
+    const std::string tag = fmt::format("[{}/{}] {}", stage_index_, num_stages_, name);
+    if (!options_.force && cache_->UpToDate(name, key)) {
+      Log(tag + ": inputs unchanged, skipped\n");
+      result_.stages.push_back(st);
+      return;
+    }
+    cache_->Invalidate(name);
+    Log(tag + " ...\n");
+    const auto t0 = std::chrono::steady_clock::now();
+    body();
+    st.ran = true;
+    st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    cache_->Record(name, key, outputs);
+    Log(fmt::format("{}: done in {:.2f} s\n", tag, st.seconds));
+    result_.stages.push_back(st);
+  }
+
+  void StageDetect(const std::vector<FrameRef>& frames, const std::vector<double>& video_times) {
+    std::vector<std::string> inputs = {folder_.camera_yaml, folder_.markers_yaml};
+    if (folder_.camera_source == CameraSource::kFrames) {
+      inputs.push_back(folder_.frames_csv);
+      for (const FrameRef& f : frames) inputs.push_back(f.file);
+    } else {
+      inputs.push_back(folder_.video);
+      if (!folder_.video_times.empty()) inputs.push_back(folder_.video_times);
+    }
+    const std::string rejected_csv = Out("detect_rejected.csv");
+    Stage("detect", DetectOptionsJson(options_.detect), inputs, {camera_csv_, rejected_csv}, [&] {
+      const DetectResult r =
+          folder_.camera_source == CameraSource::kFrames
+              ? DetectFrames(frames, folder_.camera_yaml, folder_.markers_yaml, options_.detect,
+                             log_)
+              : DetectVideo(folder_.video, video_times, folder_.camera_yaml, folder_.markers_yaml,
+                            options_.detect, log_);
+      io::WriteCameraCsv(camera_csv_, r.fixes);
+      std::string text = "t,file,reason\n";
+      json warnings = json::array();
+      for (const RejectedFrame& f : r.rejected) {
+        text += Fmt(f.t) + "," + CsvSafe(fs::path(f.file).filename().string()) + "," +
+                CsvSafe(f.reason) + "\n";
+        warnings.push_back(fmt::format("detect: frame {} (t={:.3f} s) rejected: {}",
+                                       fs::path(f.file).filename().string(), f.t, f.reason));
+      }
+      io::WriteFileAtomic(rejected_csv, text);
+      io::WriteSidecarJson(camera_csv_,
+                           {{"command", "run"}, {"stage", "detect"},
+                            {"options", DetectOptionsJson(options_.detect)}},
+                           {{"frames", r.frames},
+                            {"fixes", r.fixes.size()},
+                            {"rejected", r.rejected.size()},
+                            {"mean_body_rms_px", r.mean_body_rms_px},
+                            {"warnings", warnings}});
+      Log(fmt::format("  detect: {} fixes from {} frames, {} rejected, mean body rms {:.3f} px\n",
+                      r.fixes.size(), r.frames, r.rejected.size(), r.mean_body_rms_px));
+    });
+  }
+
+  std::vector<std::string> EstimatorInputs() const {
+    std::vector<std::string> in = {folder_.rig, folder_.ofs, camera_csv_};
+    if (!smoother_config_.empty()) in.push_back(smoother_config_);
+    return in;
+  }
+
+  void StageSmooth() {
+    const std::string traj = Out("smooth.csv"), tum = Out("smooth.tum"),
+                      bias = Out("smooth_bias.csv"), per_fix = Out("smooth_fixes.csv");
+    Stage("smooth", SmootherOptionsJson(smoother_options_), EstimatorInputs(),
+          {traj, tum, bias, per_fix}, [&] {
+            graph::BatchSmootherOptions o = smoother_options_;
+            const graph::BatchSmoother smoother(o);
+            const graph::BatchSmootherResult r = smoother.Solve(rig_, ofs_, fixes_);
+            if (!r.solver.usable) {
+              throw std::runtime_error("smoother: Ceres returned no usable solution: " +
+                                       r.solver.termination);
+            }
+            json warnings = json::array();
+            for (const std::string& w : r.warnings) warnings.push_back("smooth: " + w);
+            // Whitened residual of each fix against the smoothed pose at its time: the robust
+            // loss' view of which fixes are outliers (|r| above camera_loss_scale sigmas).
+            const double thr = o.camera_loss == graph::LossType::kNone ? 3.0 : o.camera_loss_scale;
+            const Trajectory ref = FixesAsTrajectory(fixes_, rig_);
+            const eval::AlignedErrors a = eval::Align(ref, r.trajectory);
+            std::string text = "t,ex,ey,eyaw,r_sigma,outlier\n";
+            for (size_t i = 0; i < a.t.size(); ++i) {
+              const Cov3& c = ref.points[a.truth_index[i]].cov;
+              const double d = std::sqrt(a.error[i].dot(c.llt().solve(a.error[i])));
+              const bool out = d > thr;
+              text += Fmt(a.t[i]) + "," + Fmt(a.error[i].x()) + "," + Fmt(a.error[i].y()) + "," +
+                      Fmt(a.error[i].z()) + "," + Fmt(d) + "," + (out ? "1" : "0") + "\n";
+              if (out) {
+                warnings.push_back(fmt::format(
+                    "smooth: camera fix at t={:.3f} s is an outlier: {:.1f} sigma from the "
+                    "smoothed pose ({:.1f} mm, {:.2f} deg)",
+                    a.t[i], d, 1e3 * a.error[i].head<2>().norm(), a.error[i].z() * 180.0 / kPi));
+              }
+            }
+            io::WriteFileAtomic(per_fix, text);
+            io::WriteTrajectoryCsv(traj, r.trajectory);
+            io::WriteTum(tum, r.trajectory);
+            io::WriteBiasCsv(bias, r.bias);
+            const json config = {{"command", "run"},
+                                 {"stage", "smooth"},
+                                 {"estimator", "batch_smoother"},
+                                 {"camera", camera_csv_},
+                                 {"config_file", smoother_config_},
+                                 {"options", SmootherOptionsJson(o)}};
+            const json summary = {{"epochs", r.epochs},
+                                  {"readings_used", r.readings_used},
+                                  {"readings_empty", r.readings_empty},
+                                  {"readings_low_squal", r.readings_squal},
+                                  {"readings_saturated", r.readings_saturated},
+                                  {"fixes_used", r.fixes_used},
+                                  {"fixes_rejected", r.fixes_rejected},
+                                  {"camera_outliers", r.camera_outliers},
+                                  {"ofs_outliers", r.ofs_outliers},
+                                  {"iterations", r.solver.iterations},
+                                  {"solve_time_s", r.solver.solve_time_s},
+                                  {"covariance_time_s", r.solver.covariance_time_s},
+                                  {"covariance", r.covariance_ok},
+                                  {"final_cost", r.solver.final_cost},
+                                  {"termination", r.solver.termination},
+                                  {"warnings", warnings}};
+            io::WriteSidecarJson(traj, config, summary);
+            io::WriteSidecarJson(bias, config, summary);
+            Log(fmt::format("  smooth: {} epochs, {} fixes used ({} rejected, {} outliers), {} "
+                            "iterations, solve {:.2f} s, covariance {:.2f} s\n",
+                            r.epochs, r.fixes_used, r.fixes_rejected, r.camera_outliers,
+                            r.solver.iterations, r.solver.solve_time_s,
+                            r.solver.covariance_time_s));
+          });
+  }
+
+  void StageKf() {
+    const std::string traj = Out("kf.csv"), tum = Out("kf.tum"), track = Out("kf_ofs.csv"),
+                      resets = Out("kf_resets.csv");
+    Stage("kf", KfOptionsJson(kf_options_), {folder_.rig, folder_.ofs, camera_csv_},
+          {traj, tum, track, resets}, [&] {
+            const baseline::ThesisKfResult r =
+                baseline::RunThesisKfDetailed(rig_, ofs_, fixes_, kf_options_);
+            io::WriteTrajectoryCsv(traj, r.trajectory);
+            io::WriteTum(tum, r.trajectory);
+            io::WriteTrajectoryCsv(track, r.ofs_track);
+            std::string text = "t,bias_x,bias_y,bias_yaw\n";
+            for (const baseline::BiasReset& b : r.resets) {
+              text += Fmt(b.t) + "," + Fmt(b.bias.x()) + "," + Fmt(b.bias.y()) + "," +
+                      Fmt(b.bias.z()) + "\n";
+            }
+            io::WriteFileAtomic(resets, text);
+            const ResetStats s = SummarizeResets(r.resets);
+            json warnings = json::array();
+            if (r.fixes_ignored > 0) {
+              warnings.push_back(fmt::format(
+                  "kf: {} camera fixes outside the OFS log ignored", r.fixes_ignored));
+            }
+            io::WriteSidecarJson(
+                traj,
+                {{"command", "run"}, {"stage", "kf"}, {"estimator", "thesis_kf"},
+                 {"options", KfOptionsJson(kf_options_)}},
+                {{"epochs_out", r.trajectory.points.size()},
+                 {"fixes_ignored", r.fixes_ignored},
+                 {"resets",
+                  {{"count", s.resets},
+                   {"mean_xy_m", s.mean_xy_m},
+                   {"max_xy_m", s.max_xy_m},
+                   {"mean_yaw_rad", s.mean_yaw_rad},
+                   {"max_yaw_rad", s.max_yaw_rad},
+                   {"mean_rate_xy_m_per_s", Num(s.mean_rate_xy_m_per_s)},
+                   {"mean_rate_yaw_rad_per_s", Num(s.mean_rate_yaw_rad_per_s)}}},
+                 {"warnings", warnings}});
+            Log(fmt::format("  kf: {} resets, mean reset {:.1f} mm / {:.2f} deg, max {:.1f} mm / "
+                            "{:.2f} deg\n",
+                            s.resets, 1e3 * s.mean_xy_m, s.mean_yaw_rad * 180.0 / kPi,
+                            1e3 * s.max_xy_m, s.max_yaw_rad * 180.0 / kPi));
+          });
+  }
+
+  void StageEkf() {
+    const std::string traj = Out("ekf.csv"), tum = Out("ekf.tum"), bias = Out("ekf_bias.csv");
+    Stage("ekf", EkfOptionsJson(ekf_options_), {folder_.rig, folder_.ofs, camera_csv_},
+          {traj, tum, bias}, [&] {
+            const baseline::EkfResult r = baseline::RunEkf(rig_, ofs_, fixes_, ekf_options_);
+            const baseline::EkfSummary& s = r.summary;
+            io::WriteTrajectoryCsv(traj, r.best());
+            io::WriteTum(tum, r.best());
+            io::WriteBiasCsv(bias, r.bias_smoothed.empty() ? r.bias_filtered : r.bias_smoothed);
+            json warnings = json::array();
+            if (s.fixes_gated > 0) {
+              warnings.push_back(fmt::format("ekf: {} camera fixes gated (chi2 > {})",
+                                             s.fixes_gated, ekf_options_.gate_chi2));
+            }
+            if (s.reinitialisations > 0) {
+              warnings.push_back(fmt::format("ekf: re-initialised {} times after gated fixes",
+                                             s.reinitialisations));
+            }
+            io::WriteSidecarJson(traj,
+                                 {{"command", "run"}, {"stage", "ekf"}, {"estimator", "ekf+rts"},
+                                  {"options", EkfOptionsJson(ekf_options_)}},
+                                 {{"epochs_out", s.epochs_out},
+                                  {"fixes_used", s.fixes_used},
+                                  {"fixes_gated", s.fixes_gated},
+                                  {"reinitialisations", s.reinitialisations},
+                                  {"mean_fix_nis", s.mean_fix_nis},
+                                  {"warnings", warnings}});
+            Log(fmt::format("  ekf: {} fixes used, {} gated, mean fix NIS {:.2f}\n", s.fixes_used,
+                            s.fixes_gated, s.mean_fix_nis));
+          });
+  }
+
+  struct EstimatorDef {
+    std::string name, label, file;
+    FixEstimator run;
+  };
+
+  std::vector<EstimatorDef> Estimators() const {
+    std::vector<EstimatorDef> e;
+    e.push_back({"smoother", "batch smoother (Ceres)", "smooth.csv",
+                 [this](const std::vector<CameraFix>& f) {
+                   return graph::BatchSmoother(smoother_options_).Solve(rig_, ofs_, f).trajectory;
+                 }});
+    e.push_back({"thesis_kf", "thesis KF + reset", "kf.csv", [this](const std::vector<CameraFix>& f) {
+                   return baseline::RunThesisKf(rig_, ofs_, f, kf_options_);
+                 }});
+    e.push_back({"ekf_rts", "EKF + RTS", "ekf.csv", [this](const std::vector<CameraFix>& f) {
+                   return baseline::RunEkf(rig_, ofs_, f, ekf_options_).best();
+                 }});
+    return e;
+  }
+
+  void StageEvaluate() {
+    const std::string metrics = Out("metrics.json"), metrics_csv = Out("metrics.csv"),
+                      cv_csv = Out("cv_errors.csv");
+    const bool with_truth = !folder_.truth.empty();
+    const int n = static_cast<int>(fixes_.size());
+    int folds = options_.cv_folds;
+    if (folds <= 0) folds = n <= options_.loo_max_fixes ? n : 10;
+    if (folds >= n) folds = n;
+    json opts = {{"truth", with_truth}};
+    std::vector<std::string> inputs = {Out("smooth.csv"), Out("kf.csv"), Out("ekf.csv")};
+    std::vector<std::string> outputs = {metrics, metrics_csv};
+    if (with_truth) {
+      inputs.push_back(folder_.truth);
+    } else {
+      opts["folds"] = folds;
+      opts["smoother"] = SmootherOptionsJson(smoother_options_);
+      opts["ekf"] = EkfOptionsJson(ekf_options_);
+      opts["kf"] = KfOptionsJson(kf_options_);
+      for (const std::string& s : EstimatorInputs()) inputs.push_back(s);
+      outputs.push_back(cv_csv);
+    }
+    Stage("evaluate", opts, inputs, outputs, [&] {
+      json estimators = json::array();
+      std::string reference;
+      if (with_truth) {
+        reference = "truth";
+        for (const EstimatorDef& e : Estimators()) {
+          const eval::Metrics m = eval::Evaluate(truth_, io::ReadTrajectoryCsv(Out(e.file)));
+          estimators.push_back(
+              {{"name", e.name}, {"label", e.label}, {"file", e.file}, {"metrics", MetricsJson(m)}});
+        }
+      } else {
+        reference = folds == n ? "camera fixes, leave-one-out"
+                               : fmt::format("camera fixes, {}-fold", folds);
+        std::string text = "estimator,t,ex,ey,eyaw,nis\n";
+        for (const EstimatorDef& e : Estimators()) {
+          Log(fmt::format("  evaluate: {} over {} folds\n", e.name, folds));
+          const CrossValidationResult cv = CrossValidate(rig_, fixes_, folds, e.run);
+          for (size_t i = 0; i < cv.aligned.t.size(); ++i) {
+            const Eigen::Vector3d& d = cv.aligned.error[i];
+            text += e.name + "," + Fmt(cv.aligned.t[i]) + "," + Fmt(d.x()) + "," + Fmt(d.y()) +
+                    "," + Fmt(d.z()) + "," + Fmt(cv.aligned.nees[i]) + "\n";
+          }
+          json m = MetricsJson(cv.metrics);
+          m["failed_folds"] = cv.failed_folds;
+          estimators.push_back(
+              {{"name", e.name}, {"label", e.label}, {"file", e.file}, {"metrics", m}});
+        }
+        io::WriteFileAtomic(cv_csv, text);
+      }
+      const json j = {{"reference", reference},
+                      {"truth", with_truth ? json(folder_.truth) : json()},
+                      {"folds", with_truth ? json() : json(folds)},
+                      {"estimators", estimators}};
+      io::WriteFileAtomic(metrics, j.dump(2) + "\n");
+      WriteMetricsCsv(metrics_csv, estimators, reference);
+    });
+  }
+
+  void StageDrift() {
+    const std::string drift_csv = Out("drift.csv"), drift_json = Out("drift.json");
+    Stage("drift", {{"dropout_min_s", options_.dropout_min_s}},
+          {folder_.rig, folder_.ofs, Out("smooth_bias.csv"), Out("kf.csv"), Out("kf.csv.json"),
+           Out("ekf_bias.csv")},
+          {drift_csv, drift_json}, [&] {
+            const std::vector<BiasFieldStats> stats =
+                BiasStats(io::ReadBiasCsv(Out("smooth_bias.csv")), rig_);
+            const std::vector<BiasFieldStats> ekf_stats =
+                BiasStats(io::ReadBiasCsv(Out("ekf_bias.csv")), rig_);
+            std::string text = "estimator,sensor,name,field,nodes,mean,sd,min,max,first,last,"
+                               "mean_posterior_sd\n";
+            json bias = json::array();
+            for (const auto& [est, list] : {std::pair{"smoother", &stats},
+                                            std::pair{"ekf_rts", &ekf_stats}}) {
+              for (const BiasFieldStats& s : *list) {
+                text += fmt::format("{},{},{},{},{},{},{},{},{},{},{},{}\n", est, s.sensor,
+                                    CsvSafe(s.sensor_name), s.field, s.nodes, Fmt(s.mean),
+                                    Fmt(s.sd), Fmt(s.min), Fmt(s.max), Fmt(s.first), Fmt(s.last),
+                                    Fmt(s.mean_posterior_sd));
+                bias.push_back({{"estimator", est},
+                                {"sensor", s.sensor},
+                                {"name", s.sensor_name},
+                                {"field", s.field},
+                                {"nodes", s.nodes},
+                                {"mean", s.mean},
+                                {"sd", s.sd},
+                                {"min", s.min},
+                                {"max", s.max},
+                                {"first", s.first},
+                                {"last", s.last},
+                                {"mean_posterior_sd", Num(s.mean_posterior_sd)}});
+              }
+            }
+            io::WriteFileAtomic(drift_csv, text);
+            const OfsHealth h = CheckOfsLog(ofs_, options_.dropout_min_s);
+            json warnings = json::array();
+            for (const Dropout& d : h.dropouts) {
+              warnings.push_back(fmt::format(
+                  "ofs: sensor {} ({}) gave no reading from t={:.3f} to {:.3f} s ({} epochs)",
+                  d.sensor, rig_.sensors[d.sensor].name, d.t_start, d.t_end, d.epochs));
+            }
+            json sensors = json::array();
+            for (int i = 0; i < static_cast<int>(rig_.sensors.size()); ++i) {
+              if (h.saturated[i] > 0) {
+                warnings.push_back(fmt::format(
+                    "ofs: sensor {} ({}) has {} saturated readings (-128 or +127)", i,
+                    rig_.sensors[i].name, h.saturated[i]));
+              }
+              sensors.push_back({{"sensor", i},
+                                 {"name", rig_.sensors[i].name},
+                                 {"missing", h.missing[i]},
+                                 {"saturated", h.saturated[i]}});
+            }
+            const json kf = ReadJsonFile(Out("kf.csv.json"));
+            const json j = {{"bias", bias},
+                            {"kf_resets", kf["summary"].value("resets", json())},
+                            {"ofs", {{"epochs", h.epochs}, {"sensors", sensors}}},
+                            {"warnings", warnings}};
+            io::WriteFileAtomic(drift_json, j.dump(2) + "\n");
+            for (const BiasFieldStats& s : stats) {
+              Log(fmt::format("  drift: {} {}: mean {:.4g}, sd {:.3g}, range [{:.4g}, {:.4g}]\n",
+                              s.sensor_name, s.field, s.mean, s.sd, s.min, s.max));
+            }
+          });
+  }
+
+  void CollectWarnings() {
+    for (const std::string& n : folder_.notes) result_.warnings.push_back("run folder: " + n);
+    std::vector<std::string> sources = {Out("smooth.csv"), Out("kf.csv"), Out("ekf.csv")};
+    if (folder_.camera_source != CameraSource::kCameraCsv) sources.insert(sources.begin(), camera_csv_);
+    for (const std::string& s : sources) {
+      for (const std::string& w : SidecarWarnings(s)) result_.warnings.push_back(w);
+    }
+    const json drift = ReadJsonFile(Out("drift.json"));
+    for (const json& w : drift["warnings"]) result_.warnings.push_back(w.get<std::string>());
+  }
+
+  void StageReport() {
+    const std::string html = Out("report.html"), data = Out("report_data.json");
+    const fs::path figures = out_ / "figures";
+    const bool with_truth = !folder_.truth.empty();
+    std::vector<std::string> inputs = {report_script_, camera_csv_,       Out("smooth.csv"),
+                                       Out("smooth_bias.csv"), Out("smooth_fixes.csv"),
+                                       Out("kf.csv"),     Out("kf_ofs.csv"), Out("kf_resets.csv"),
+                                       Out("ekf.csv"),    Out("ekf_bias.csv"), Out("metrics.json"),
+                                       Out("drift.json")};
+    if (with_truth) inputs.push_back(folder_.truth);
+    else inputs.push_back(Out("cv_errors.csv"));
+    json warnings = result_.warnings;
+    const std::vector<std::string> figs = {"xy.png", "pose.png", "errors.png", "bias.png",
+                                           "ofs_drift.png"};
+    std::vector<std::string> outputs = {html, data};
+    for (const std::string& f : figs) outputs.push_back((figures / f).string());
+    Stage("report", {{"python", options_.python}, {"warnings", warnings}}, inputs, outputs, [&] {
+      auto abs = [](const std::string& p) { return fs::absolute(p).string(); };
+      json stages = json::array();
+      for (const StageStatus& s : result_.stages) {
+        stages.push_back({{"name", s.name}, {"ran", s.ran}, {"seconds", s.seconds}});
+      }
+      json d = {
+          {"title", fs::path(fs::absolute(folder_.dir)).lexically_normal().filename().string()},
+          {"run_dir", abs(folder_.dir)},
+          {"camera_source", ToString(folder_.camera_source)},
+          {"camera", abs(camera_csv_)},
+          {"truth", with_truth ? json(abs(folder_.truth)) : json()},
+          {"cv_errors", with_truth ? json() : json(abs(Out("cv_errors.csv")))},
+          {"estimators",
+           {{{"name", "smoother"}, {"label", "batch smoother (Ceres)"},
+             {"traj", abs(Out("smooth.csv"))}, {"bias", abs(Out("smooth_bias.csv"))}},
+            {{"name", "thesis_kf"}, {"label", "thesis KF + reset"}, {"traj", abs(Out("kf.csv"))}},
+            {{"name", "ekf_rts"}, {"label", "EKF + RTS"}, {"traj", abs(Out("ekf.csv"))},
+             {"bias", abs(Out("ekf_bias.csv"))}}}},
+          {"kf_ofs_track", abs(Out("kf_ofs.csv"))},
+          {"kf_resets", abs(Out("kf_resets.csv"))},
+          {"smooth_fixes", abs(Out("smooth_fixes.csv"))},
+          {"metrics", ReadJsonFile(Out("metrics.json"))},
+          {"drift", ReadJsonFile(Out("drift.json"))},
+          {"sensors", json::array()},
+          {"warnings", warnings},
+          {"stages", stages},
+          {"figures_dir", abs(figures.string())}};
+      for (const OfsSensor& s : rig_.sensors) d["sensors"].push_back(s.name);
+      io::WriteFileAtomic(data, d.dump(2) + "\n");
+      std::error_code ec;
+      fs::create_directories(figures, ec);
+      const std::string cmd = Quote(options_.python) + " " + Quote(report_script_) + " --data " +
+                              Quote(data) + " --out " + Quote(html) + " >&2";
+      const int rc = std::system(cmd.c_str());
+      if (rc != 0) {
+        throw std::runtime_error(fmt::format(
+            "report: '{}' failed (status {}); the CSV outputs in {} are complete", cmd, rc,
+            out_.string()));
+      }
+    });
+    result_.report_html = html;
+  }
+
+  static std::string Quote(const std::string& s) {
+    std::string q = "'";
+    for (char c : s) {
+      if (c == '\'') q += "'\\''";
+      else q += c;
+    }
+    return q + "'";
+  }
+
+  RunOptions options_;
+  RunFolder folder_;
+  fs::path out_;
+  std::ostream* log_;
+  std::optional<StageCache> cache_;
+  RunResult result_;
+  int stage_index_ = 0, num_stages_ = 0;
+  Rig rig_;
+  OfsLog ofs_;
+  Trajectory truth_;
+  std::vector<CameraFix> fixes_;
+  std::string camera_csv_, smoother_config_, report_script_;
+  graph::BatchSmootherOptions smoother_options_;
+  baseline::ThesisKfOptions kf_options_;
+  baseline::EkfOptions ekf_options_;
+};
+
+}  // namespace
+
+RunResult RunPipeline(const std::string& dir, const RunOptions& options) {
+  Pipeline p(dir, options);
+  return p.Run();
+}
+
+std::string FindReportScript() {
+  std::vector<fs::path> candidates;
+  if (const char* env = std::getenv("OFSFUSE_REPORT_SCRIPT")) candidates.emplace_back(env);
+#ifdef OFSFUSE_SOURCE_DIR
+  candidates.push_back(fs::path(OFSFUSE_SOURCE_DIR) / "scripts" / "report.py");
+#endif
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    candidates.push_back(exe.parent_path().parent_path() / "scripts" / "report.py");
+    candidates.push_back(exe.parent_path().parent_path().parent_path() / "scripts" / "report.py");
+  }
+  candidates.push_back(fs::path("scripts") / "report.py");
+  for (const fs::path& c : candidates) {
+    if (fs::is_regular_file(c, ec)) return fs::absolute(c).lexically_normal().string();
+  }
+  return "";
+}
+
+}  // namespace ofsfuse::pipeline

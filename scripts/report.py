@@ -1,0 +1,510 @@
+#!/usr/bin/python3
+"""The report of `ofsfuse run`: one self-contained HTML page with the figures embedded as PNG.
+
+    report.py --data OUT/report_data.json --out OUT/report.html
+    report.py --check OUT/report.html        # parse a report, print its tables, images, links
+
+--data is written by the run's report stage (pipeline/run.cc): paths of the trajectories, bias
+files, the KF's OFS track and resets, the metrics, the drift summary and the warnings. Figures
+(also saved as PNG next to the report, in the data's figures_dir), in the seed thesis' style:
+  xy.png         XY path: truth, the estimators, camera fixes (outliers circled)
+  pose.png       x, y, yaw vs time
+  errors.png     x, y, yaw error vs time with +-3 sigma bands (against truth), or the errors at
+                 the held-out camera fixes (cross-validation) with the smoother's +-3 sigma band
+                 widened by the fix's own sigma
+  bias.png       OFS bias per sensor and field (smoother +-3 sigma, EKF dashed)
+  ofs_drift.png  the OFS pose error of the thesis KF's OFS track (sawtooth: re-anchored at each
+                 fix; with truth) and the bias found at each reset (seed eqs. 5.20-5.21)
+--check prints JSON {"tables": [[[cell, ...], ...], ...], "images": [src...], "links": [href...],
+"errors": [...]} where errors lists unbalanced tags. Needs Debian's python3-matplotlib and
+python3-numpy: run with /usr/bin/python3.
+"""
+import argparse
+import base64
+import csv
+import html
+import html.parser
+import io
+import json
+import math
+import os
+import sys
+
+
+def read_csv(path):
+    import numpy as np
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        raise SystemExit(f"{path}: empty file")
+    header = [h.strip() for h in rows[0]]
+    cols = {h: [] for h in header}
+    for r in rows[1:]:
+        if not r:
+            continue
+        for h, v in zip(header, r):
+            v = v.strip()
+            try:
+                cols[h].append(float(v) if v else math.nan)
+            except ValueError:
+                cols[h].append(v)
+    out = {}
+    for h, v in cols.items():
+        try:
+            out[h] = np.array(v, dtype=float)
+        except (TypeError, ValueError):
+            out[h] = np.array(v, dtype=object)
+    return out
+
+
+def wrap(a):
+    import numpy as np
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def resample(t_ref, est, cols=("x", "y", "yaw", "var_x", "var_y", "var_yaw")):
+    """est at t_ref inside its span (yaw unwrapped for interpolation); the mask of t_ref used."""
+    import numpy as np
+    t = est["t"]
+    inside = (t_ref >= t[0]) & (t_ref <= t[-1])
+    tt = t_ref[inside]
+    out = {"t": tt}
+    for c in cols:
+        if c not in est:
+            continue
+        if c == "yaw":
+            out[c] = wrap(np.interp(tt, t, np.unwrap(est[c])))
+        else:
+            out[c] = np.interp(tt, t, est[c])
+    return inside, out
+
+
+COLORS = {"smoother": "C0", "thesis_kf": "C1", "ekf_rts": "C2"}
+
+
+def png(fig, path):
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    data = buf.getvalue()
+    with open(path, "wb") as f:
+        f.write(data)
+    return data
+
+
+def figures(d):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    os.makedirs(d["figures_dir"], exist_ok=True)
+    truth = read_csv(d["truth"]) if d.get("truth") else None
+    cam = read_csv(d["camera"])
+    has_cam = cam["t"].size > 0
+    ests = [(e, read_csv(e["traj"])) for e in d["estimators"]]
+    out = []
+    deg = 180.0 / np.pi
+
+    # Outlier fixes according to the smoother's per-fix residual.
+    outl = None
+    if d.get("smooth_fixes") and os.path.exists(d["smooth_fixes"]):
+        sf = read_csv(d["smooth_fixes"])
+        if sf["t"].size:
+            outl = sf["t"][sf["outlier"] > 0.5]
+
+    # 1. XY path.
+    fig, ax = plt.subplots(figsize=(9, 6.5))
+    if truth is not None:
+        ax.plot(truth["x"], truth["y"], "k-", lw=2.2, label="truth")
+    for e, tr in ests:
+        ax.plot(tr["x"], tr["y"], lw=1.1, color=COLORS.get(e["name"]), label=e["label"])
+    if has_cam:
+        ax.plot(cam["x"], cam["y"], "r+", ms=9, mew=1.5, label="camera fixes")
+        ax.plot(cam["x"][:1], cam["y"][:1], "ro", ms=6, mfc="none", label="first fix")
+        if outl is not None and outl.size:
+            m = np.isin(cam["t"], outl)
+            ax.plot(cam["x"][m], cam["y"][m], "o", ms=14, mfc="none", mec="m", mew=1.5,
+                    label="outlier fixes")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title("XY path")
+    fig.tight_layout()
+    out.append(("xy.png", "XY path of the robot: truth (when known), the three estimators and "
+                "the camera fixes.", png(fig, os.path.join(d["figures_dir"], "xy.png"))))
+    plt.close(fig)
+
+    # 2. x, y, yaw vs time.
+    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    for ax, (c, lab, k) in zip(axes, [("x", "x [m]", 1), ("y", "y [m]", 1),
+                                      ("yaw", "yaw [deg]", deg)]):
+        if truth is not None:
+            ax.plot(truth["t"], truth[c] * k, "k-", lw=2.0, label="truth")
+        for e, tr in ests:
+            ax.plot(tr["t"], tr[c] * k, lw=1.0, color=COLORS.get(e["name"]), label=e["label"])
+        if has_cam:
+            ax.plot(cam["t"], cam[c] * k, "r+", ms=8, label="camera")
+        ax.set_ylabel(lab)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8, loc="best", ncol=2)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle("pose vs time")
+    fig.tight_layout()
+    out.append(("pose.png", "x, y and yaw against time.",
+                png(fig, os.path.join(d["figures_dir"], "pose.png"))))
+    plt.close(fig)
+
+    # 3. Errors with +-3 sigma bands.
+    units = [("x", "x error [mm]", 1e3, "var_x"), ("y", "y error [mm]", 1e3, "var_y"),
+             ("yaw", "yaw error [deg]", deg, "var_yaw")]
+    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    if truth is not None:
+        for e, tr in ests:
+            inside, r = resample(truth["t"], tr)
+            col = COLORS.get(e["name"])
+            for ax, (c, lab, k, var) in zip(axes, units):
+                err = r[c] - truth[c][inside]
+                if c == "yaw":
+                    err = wrap(err)
+                ax.plot(r["t"], err * k, color=col, lw=1.0, label=e["label"])
+                if var in r:
+                    s = 3 * np.sqrt(np.maximum(r[var], 0)) * k
+                    ax.fill_between(r["t"], -s, s, color=col, alpha=0.13, lw=0)
+        title = "error vs truth (bands: +-3 sigma of each estimator's covariance)"
+        caption = ("Error of each estimator against truth; shaded: its own +-3 sigma band. The "
+                   "thesis KF's covariance is, as published, overconfident.")
+    else:
+        cv = read_csv(d["cv_errors"])
+        smooth = dict(ests[0][1])
+        for i, (e, _) in enumerate(ests):
+            m = cv["estimator"] == e["name"]
+            col = COLORS.get(e["name"])
+            for ax, (c, lab, k, var) in zip(axes, units):
+                ax.plot(cv["t"][m].astype(float), cv["e" + c][m].astype(float) * k, "o",
+                        ms=4, color=col, label=e["label"])
+        # The smoother's band at the fixes, widened by each fix's own variance.
+        inside, r = resample(cam["t"], smooth)
+        for ax, (c, lab, k, var) in zip(axes, units):
+            v = r.get(var, np.zeros_like(r["t"]))
+            if var in cam:
+                v = v + cam[var][inside]
+            s = 3 * np.sqrt(np.maximum(v, 0)) * k
+            ax.fill_between(r["t"], -s, s, color=COLORS["smoother"], alpha=0.13, lw=0,
+                            step="mid")
+        title = "error at the held-out camera fixes (band: smoother +-3 sigma incl. the fix's)"
+        caption = ("No truth: each estimator was run without the fix (its fold) and compared "
+                   "there; the error includes the fix's own noise. Shaded: the smoother's "
+                   "+-3 sigma combined with the fix's.")
+    for ax, (c, lab, k, var) in zip(axes, units):
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_ylabel(lab)
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8, loc="best")
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(title)
+    fig.tight_layout()
+    out.append(("errors.png", caption, png(fig, os.path.join(d["figures_dir"], "errors.png"))))
+    plt.close(fig)
+
+    # 4. Bias per sensor.
+    biases = [(e, read_csv(e["bias"])) for e in d["estimators"] if e.get("bias")]
+    fields = []
+    for f in ("bx", "by", "sx", "sy"):
+        if any(f in b and b[f].size and not np.all(np.isnan(b[f])) for _, b in biases):
+            fields.append(f)
+    sensors = d.get("sensors", [])
+    n_s = max(1, len(sensors))
+    nrows = max(1, len(fields))
+    fig, axes = plt.subplots(nrows, n_s, figsize=(4 * n_s, 2.6 * nrows + 0.8), sharex=True,
+                             squeeze=False)
+    for j in range(n_s):
+        for i, f in enumerate(fields):
+            ax = axes[i][j]
+            scale = 100.0 if f.startswith("s") else 1.0
+            for e, b in biases:
+                if f not in b:
+                    continue
+                m = b["sensor"] == j
+                col = COLORS.get(e["name"])
+                style = "-" if e["name"] == "smoother" else "--"
+                ax.plot(b["t"][m], b[f][m] * scale, style, color=col, lw=1.1, label=e["label"])
+                sd = "sd_" + f
+                if e["name"] == "smoother" and sd in b and not np.all(np.isnan(b[sd][m])):
+                    ax.fill_between(b["t"][m], (b[f][m] - 3 * b[sd][m]) * scale,
+                                    (b[f][m] + 3 * b[sd][m]) * scale, color=col, alpha=0.15,
+                                    lw=0, step="post")
+            ax.axhline(0, color="k", lw=0.5)
+            ax.grid(True, alpha=0.3)
+            name = sensors[j] if j < len(sensors) else f"s{j}"
+            unit = "[%]" if f.startswith("s") else "[counts/s]"
+            ax.set_title(f"{name}: {f} {unit}", fontsize=9)
+    if fields:
+        axes[0][0].legend(fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    fig.suptitle("OFS bias per sensor (smoother +-3 sigma; EKF dashed)")
+    fig.tight_layout()
+    out.append(("bias.png", "Bias states per sensor: scale error in % (lost counts) and/or "
+                "additive bias in counts/s.", png(fig, os.path.join(d["figures_dir"], "bias.png"))))
+    plt.close(fig)
+
+    # 5. OFS error and drift (seed style): the OFS track's error and the bias at each reset.
+    resets = read_csv(d["kf_resets"])
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
+    if truth is not None:
+        track = read_csv(d["kf_ofs_track"])
+        inside, r = resample(truth["t"], track)
+        ep = np.hypot(r["x"] - truth["x"][inside], r["y"] - truth["y"][inside])
+        ey = wrap(r["yaw"] - truth["yaw"][inside])
+        axes[0].plot(r["t"], ep * 1e3, color="C3", lw=1.0, label="OFS track error vs truth")
+        axes[1].plot(r["t"], ey * deg, color="C3", lw=1.0, label="OFS track error vs truth")
+    if resets["t"].size:
+        bxy = np.hypot(resets["bias_x"], resets["bias_y"])
+        axes[0].stem(resets["t"], bxy * 1e3, linefmt="C4-", markerfmt="C4o", basefmt=" ",
+                     label="bias at reset |S_OFS - S_CAM|")
+        axes[1].stem(resets["t"], resets["bias_yaw"] * deg, linefmt="C4-", markerfmt="C4o",
+                     basefmt=" ", label="bias at reset (yaw)")
+    axes[0].set_ylabel("position [mm]")
+    axes[1].set_ylabel("yaw [deg]")
+    for ax in axes:
+        ax.axhline(0, color="k", lw=0.5)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="upper left")
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle("OFS drift: dead-reckoned OFS pose re-anchored at each camera fix")
+    fig.tight_layout()
+    out.append(("ofs_drift.png", "The thesis KF's OFS pose (its measurement) drifts between "
+                "fixes; the stems are the bias removed at each reset (seed eqs. 5.20-5.21).",
+                png(fig, os.path.join(d["figures_dir"], "ofs_drift.png"))))
+    plt.close(fig)
+    return out
+
+
+def cell(v, scale, prec):
+    """The number formats of `ofsfuse evaluate`'s table."""
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v * scale:.{prec}f}"
+
+
+METRIC_COLS = [  # key, header, unit, scale, precision
+    ("coverage", "coverage", "%", 100.0, 1),
+    ("rmse_x_m", "RMSE x", "mm", 1e3, 3),
+    ("rmse_y_m", "RMSE y", "mm", 1e3, 3),
+    ("rmse_pos_m", "RMSE pos", "mm", 1e3, 3),
+    ("rmse_yaw_deg", "RMSE yaw", "deg", 1.0, 3),
+    ("max_pos_m", "max pos", "mm", 1e3, 3),
+    ("max_yaw_deg", "max yaw", "deg", 1.0, 3),
+    ("mean_nees", "NEES", "", 1.0, 2),
+    ("rpe_trans_per_m", "RPE trans", "%", 1e2, 3),
+    ("rpe_rot_per_m", "RPE rot", "deg/m", 180.0 / math.pi, 3),
+    ("rpe_rot_per_rad", "RPE rot", "%/rad", 1e2, 3),
+]
+
+
+def metrics_table(metrics):
+    truth = metrics["reference"] == "truth"
+    cols = METRIC_COLS if truth else METRIC_COLS[:8]
+    h = ['<table class="metrics" id="comparison">', "<thead><tr><th>estimator</th><th>file</th>"]
+    for key, name, unit, _, _ in cols:
+        if key == "mean_nees" and not truth:
+            name = "NIS"
+        h.append(f"<th>{html.escape(name)}<br><small>{html.escape(unit)}</small></th>")
+    h.append("</tr></thead><tbody>")
+    for e in metrics["estimators"]:
+        m = e["metrics"]
+        h.append(f'<tr><td>{html.escape(e["label"])}</td><td>{html.escape(e["file"])}</td>')
+        for key, _, _, scale, prec in cols:
+            h.append(f"<td>{cell(m.get(key), scale, prec)}</td>")
+        h.append("</tr>")
+    h.append("</tbody></table>")
+    return "".join(h)
+
+
+def drift_tables(drift):
+    h = []
+    rows = [b for b in drift.get("bias", [])]
+    if rows:
+        h.append('<table class="drift" id="bias"><thead><tr><th>estimator</th><th>sensor</th>'
+                 "<th>field</th><th>nodes</th><th>mean</th><th>sd over nodes</th><th>min</th>"
+                 "<th>max</th><th>last</th><th>mean posterior sd</th></tr></thead><tbody>")
+        for b in rows:
+            k = 100.0 if b["field"].startswith("s") else 1.0
+            unit = " %" if k == 100.0 else " c/s"
+            vals = [cell(b[x], k, 3) + unit for x in ("mean", "sd", "min", "max", "last")]
+            vals.append(cell(b.get("mean_posterior_sd"), k, 3) + unit
+                        if b.get("mean_posterior_sd") is not None else "-")
+            h.append(f"<tr><td>{html.escape(b['estimator'])}</td><td>{html.escape(b['name'])}"
+                     f"</td><td>{b['field']}</td><td>{b['nodes']}</td>" +
+                     "".join(f"<td>{v}</td>" for v in vals) + "</tr>")
+        h.append("</tbody></table>")
+    r = drift.get("kf_resets")
+    if r:
+        h.append('<table class="drift" id="resets"><thead><tr><th>thesis KF resets</th>'
+                 "<th>mean</th><th>max</th><th>mean rate</th></tr></thead><tbody>")
+        h.append(f"<tr><td>position ({r['count']} resets)</td>"
+                 f"<td>{cell(r['mean_xy_m'], 1e3, 2)} mm</td>"
+                 f"<td>{cell(r['max_xy_m'], 1e3, 2)} mm</td>"
+                 f"<td>{cell(r.get('mean_rate_xy_m_per_s'), 1e3, 2)} mm/s</td></tr>")
+        dg = 180.0 / math.pi
+        h.append(f"<tr><td>yaw</td><td>{cell(r['mean_yaw_rad'], dg, 3)} deg</td>"
+                 f"<td>{cell(r['max_yaw_rad'], dg, 3)} deg</td>"
+                 f"<td>{cell(r.get('mean_rate_yaw_rad_per_s'), dg, 3)} deg/s</td></tr>")
+        h.append("</tbody></table>")
+    o = drift.get("ofs")
+    if o:
+        h.append('<table class="drift" id="ofs"><thead><tr><th>sensor</th><th>epochs</th>'
+                 "<th>missing readings</th><th>saturated</th></tr></thead><tbody>")
+        for s in o["sensors"]:
+            h.append(f"<tr><td>{html.escape(s['name'])}</td><td>{o['epochs']}</td>"
+                     f"<td>{s['missing']}</td><td>{s['saturated']}</td></tr>")
+        h.append("</tbody></table>")
+    return "".join(h)
+
+
+CSS = """
+body{font-family:sans-serif;margin:1.5em auto;max-width:1100px;color:#222}
+table{border-collapse:collapse;margin:0.6em 0 1.2em 0;font-size:0.9em}
+th,td{border:1px solid #bbb;padding:3px 7px;text-align:right}
+th{background:#eee} td:first-child,th:first-child{text-align:left}
+figure{margin:1em 0} img{max-width:100%;border:1px solid #ddd}
+figcaption{font-size:0.85em;color:#555} .warn li{font-family:monospace;font-size:0.85em}
+"""
+
+
+def write_report(d, out_path):
+    figs = figures(d)
+    out_dir = os.path.dirname(os.path.abspath(out_path))
+    metrics = d["metrics"]
+    warnings = d.get("warnings", [])
+    p = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+         f"<title>ofsfuse run report: {html.escape(d['title'])}</title>",
+         f"<style>{CSS}</style></head><body>",
+         f"<h1>Run report: {html.escape(d['title'])}</h1>",
+         f"<p>Run folder <code>{html.escape(d['run_dir'])}</code>; camera fixes from "
+         f"<code>{html.escape(d['camera_source'])}</code>; evaluated against "
+         f"<b>{html.escape(metrics['reference'])}</b>.</p>",
+         "<h2>Comparison</h2>", metrics_table(metrics)]
+    if metrics["reference"] != "truth":
+        p.append("<p>Without truth the errors are taken at camera fixes that the estimator did "
+                 "not use; they include the camera's own noise, and NIS uses the estimate's "
+                 "covariance plus the fix's (expected value 3).</p>")
+    p.append(f'<h2>Warnings ({len(warnings)})</h2>')
+    if warnings:
+        p.append('<ul class="warn">')
+        for w in warnings[:40]:
+            p.append(f"<li>{html.escape(w)}</li>")
+        p.append("</ul>")
+        if len(warnings) > 40:
+            p.append(f'<details><summary>{len(warnings) - 40} more</summary><ul class="warn">')
+            for w in warnings[40:]:
+                p.append(f"<li>{html.escape(w)}</li>")
+            p.append("</ul></details>")
+    else:
+        p.append("<p>None.</p>")
+    p.append("<h2>Figures</h2>")
+    for name, caption, data in figs:
+        rel = os.path.relpath(os.path.join(d["figures_dir"], name), out_dir)
+        b64 = base64.b64encode(data).decode("ascii")
+        p.append(f'<figure id="{name[:-4]}"><img alt="{html.escape(name)}" '
+                 f'src="data:image/png;base64,{b64}"><figcaption>{html.escape(caption)} '
+                 f'(<a href="{html.escape(rel)}">{html.escape(rel)}</a>)</figcaption></figure>')
+    p.append("<h2>Drift summary</h2>")
+    p.append(drift_tables(d.get("drift", {})))
+    p.append("<h2>Stages</h2><table><thead><tr><th>stage</th><th>status</th><th>time</th></tr>"
+             "</thead><tbody>")
+    for s in d.get("stages", []):
+        status = "ran" if s["ran"] else "skipped (inputs unchanged)"
+        p.append(f"<tr><td>{html.escape(s['name'])}</td><td>{status}</td>"
+                 f"<td>{s['seconds']:.2f} s</td></tr>")
+    p.append("<tr><td>report</td><td>ran</td><td>-</td></tr></tbody></table>")
+    p.append("<p>Output files: ")
+    files = sorted(f for f in os.listdir(out_dir)
+                   if os.path.isfile(os.path.join(out_dir, f)) and not f.endswith(".tmp"))
+    p.append(", ".join(f'<a href="{html.escape(f)}">{html.escape(f)}</a>' for f in files))
+    p.append("</p></body></html>")
+    tmp = out_path + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write("\n".join(p) + "\n")
+    os.replace(tmp, out_path)
+
+
+VOID = {"area", "base", "br", "col", "embed", "hr", "img", "input", "link", "meta", "source",
+        "track", "wbr"}
+
+
+class Checker(html.parser.HTMLParser):
+    def __init__(self):
+        super().__init__(convert_charrefs=True)
+        self.stack, self.errors = [], []
+        self.tables, self.images, self.links = [], [], []
+        self.cell = None
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag not in VOID:
+            self.stack.append(tag)
+        if tag == "table":
+            self.tables.append([])
+        elif tag == "tr" and self.tables:
+            self.tables[-1].append([])
+        elif tag in ("td", "th"):
+            self.cell = ""
+        elif tag == "img":
+            self.images.append(a.get("src", ""))
+        elif tag == "a" and "href" in a:
+            self.links.append(a["href"])
+
+    def handle_endtag(self, tag):
+        if tag in VOID:
+            return
+        if not self.stack or self.stack[-1] != tag:
+            self.errors.append(f"line {self.getpos()[0]}: </{tag}> closes "
+                               f"<{self.stack[-1] if self.stack else 'nothing'}>")
+            if tag in self.stack:
+                while self.stack and self.stack.pop() != tag:
+                    pass
+            return
+        self.stack.pop()
+        if tag in ("td", "th") and self.cell is not None and self.tables and self.tables[-1]:
+            self.tables[-1][-1].append(self.cell.strip())
+            self.cell = None
+
+    def handle_data(self, data):
+        if self.cell is not None:
+            self.cell += data
+
+
+def check(path):
+    c = Checker()
+    with open(path, encoding="utf-8") as f:
+        c.feed(f.read())
+    c.close()
+    if c.stack:
+        c.errors.append("unclosed: " + " ".join(c.stack))
+    print(json.dumps({"tables": c.tables, "images": c.images, "links": c.links,
+                      "errors": c.errors}))
+    return 1 if c.errors else 0
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--data")
+    ap.add_argument("--out")
+    ap.add_argument("--check")
+    a = ap.parse_args()
+    if a.check:
+        sys.exit(check(a.check))
+    if not a.data or not a.out:
+        ap.error("--data and --out are required (or --check)")
+    with open(a.data, encoding="utf-8") as f:
+        d = json.load(f)
+    write_report(d, a.out)
+    print(f"report: wrote {a.out}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,103 @@
+#include "eval/drift_maneuver.h"
+
+#include <cmath>
+#include <cstdio>
+
+#include <gtest/gtest.h>
+
+#include "sim/simulator.h"
+
+namespace ofsfuse::eval {
+namespace {
+
+TEST(DriftManeuver, StudentTQuantileMatchesTables) {
+  EXPECT_NEAR(StudentTQuantile(0.975, 1), 12.7062, 1e-3);
+  EXPECT_NEAR(StudentTQuantile(0.975, 2), 4.3027, 1e-3);
+  EXPECT_NEAR(StudentTQuantile(0.975, 3), 3.1824, 3e-3);
+  EXPECT_NEAR(StudentTQuantile(0.975, 5), 2.5706, 1e-3);
+  EXPECT_NEAR(StudentTQuantile(0.975, 10), 2.2281, 1e-4);
+  EXPECT_NEAR(StudentTQuantile(0.975, 100), 1.9840, 1e-4);
+}
+
+// The fraction of epochs labelled `want` among those of [t0, t1].
+double Fraction(const Trajectory& tr, const std::vector<MotionClass>& labels, double t0,
+                double t1, MotionClass want) {
+  int n = 0, ok = 0;
+  for (size_t k = 0; k < tr.points.size(); ++k) {
+    if (tr.points[k].t < t0 || tr.points[k].t > t1) continue;
+    ++n;
+    ok += labels[k] == want;
+  }
+  return n > 0 ? double(ok) / n : 1.0;
+}
+
+// Truth of a phase1 run (the slide steps of thesis tabs. 5.2/5.3): the middle 60 % of every step
+// is its class (translation along a body axis, or rotation about B's origin), the pauses still.
+// The min-jerk ends of a step are slower than the thresholds, hence the margins.
+TEST(DriftManeuver, SegmentsPhase1TruthSteps) {
+  sim::SimConfig c;
+  c.scenario = sim::Scenario::kPhase1;
+  const sim::SimRun run = sim::Simulate(c);
+  ASSERT_GE(run.motions.size(), 4u);
+  const std::vector<MotionClass> labels = ClassifyMotion(run.truth);
+  int translations = 0, rotations = 0;
+  for (size_t s = 0; s < run.motions.size(); ++s) {
+    const sim::SlideMotion& m = run.motions[s];
+    const bool rot = std::abs(m.delta.yaw()) > 1e-9;
+    rotations += rot;
+    translations += !rot;
+    const double len = m.t_end - m.t_start;
+    EXPECT_GE(Fraction(run.truth, labels, m.t_start + 0.2 * len, m.t_end - 0.2 * len,
+                       rot ? MotionClass::kRotation : MotionClass::kTranslation),
+              0.95)
+        << "step " << s;
+    const double next = s + 1 < run.motions.size() ? run.motions[s + 1].t_start
+                                                   : run.truth.points.back().t;
+    EXPECT_GE(Fraction(run.truth, labels, m.t_end + 0.5, next - 0.5, MotionClass::kStill), 0.95)
+        << "pause after step " << s;
+  }
+  EXPECT_GT(translations, 0);
+  EXPECT_GT(rotations, 0);
+}
+
+// A constant lost fraction f (lost-count model reduced to its base term: no speed or yaw
+// dependence, no susceptibility, asymmetry or bursts) against the true trajectory: the measured
+// loss fraction of every sensor in every moving class is f within its 95 % CI, and the CI is
+// narrower than f / 2. The per-reading loss u ~ Gamma(2, 1/2) makes the loss noisy; its mean is f.
+TEST(DriftManeuver, RecoversAConstantLossFraction) {
+  sim::SimConfig c;
+  c.scenario = sim::Scenario::kPhase2;
+  c.duration_s = 60.0;
+  c.ofs_rate_hz = 50.0;
+  c.drift = sim::Drift::kLostCount;
+  const double f = 0.05;
+  c.lost = sim::LostCountParams{};
+  c.lost.base = f;
+  c.lost.per_speed = c.lost.per_yaw_rate = c.lost.per_speed_yaw_rate = 0.0;
+  c.lost.susceptibility_sd = 0.0;
+  c.lost.direction_asymmetry_sd = 0.0;
+  c.lost.burst_rate_per_m = c.lost.burst_rate_per_rad = 0.0;
+  const sim::SimRun run = sim::Simulate(c);
+  const std::vector<MotionClass> labels = ClassifyMotion(run.truth);
+  const std::vector<ClassDrift> d = DriftByClass(run.rig, run.ofs, run.truth, labels, {});
+  ASSERT_EQ(d.size(), run.rig.sensors.size() * kNumMotionClasses);
+  int checked = 0;
+  for (const ClassDrift& cd : d) {
+    if (cd.label == MotionClass::kStill || std::isnan(cd.loss_fraction.value)) continue;
+    if (cd.travel_m < 0.1) continue;
+    std::printf("sensor %d %-16s travel %.2f m: loss %.4f [%.4f, %.4f] (%d clusters)\n",
+                cd.sensor, ToString(cd.label).c_str(), cd.travel_m, cd.loss_fraction.value,
+                cd.loss_fraction.lo, cd.loss_fraction.hi, cd.loss_fraction.clusters);
+    EXPECT_LE(cd.loss_fraction.lo, f);
+    EXPECT_GE(cd.loss_fraction.hi, f);
+    EXPECT_LT(cd.loss_fraction.hi - cd.loss_fraction.lo, f / 2);
+    // counts per metre = fraction / scale.
+    EXPECT_NEAR(cd.loss_per_m.value * run.rig.sensors[cd.sensor].scale_m_per_count,
+                cd.loss_fraction.value, 1e-12);
+    ++checked;
+  }
+  EXPECT_GE(checked, 3);
+}
+
+}  // namespace
+}  // namespace ofsfuse::eval

@@ -1,0 +1,319 @@
+#include "graph/sliding_window_smoother.h"
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "core/error.h"
+#include "graph/batch_smoother.h"
+
+namespace ofsfuse::graph {
+namespace {
+
+// A synthetic run from a known smooth trajectory: counts = PredictCounts(Log(T_k^-1 T_k+1)) +
+// N(0, count_sigma^2), fixes = truth + N(0, diag(sigma^2)). Against its own model the noise
+// alone sets the bounds (the simulator's lost counts are the batch smoother's sim tests' job).
+struct Run {
+  Rig rig;
+  OfsLog log;
+  std::vector<CameraFix> fixes;
+  std::vector<SE2d> truth;
+};
+
+struct RunConfig {
+  double rate_hz = 50.0;
+  double duration_s = 20.0;
+  double camera_rate_hz = 1.0;
+  double camera_phase_s = 0.5137;  // between epochs
+  bool stationary = false;
+  int dropout_sensor = -1;          // no readings in [dropout_t0, dropout_t1)
+  double dropout_t0 = 0.0, dropout_t1 = 0.0;
+  double outage_t0 = 1e9, outage_t1 = 1e9;  // no fixes in [outage_t0, outage_t1)
+  std::uint32_t seed = 1;
+};
+
+constexpr double kT0 = 10.0;  // the clock does not start at 0
+
+SE2d TruthAt(double t, bool stationary) {
+  if (stationary) return SE2d(0.1, -0.2, 0.7);
+  return SE2d(0.3 * std::sin(0.21 * t) + 0.05 * std::sin(0.9 * t), 0.2 * std::sin(0.33 * t + 1.0),
+              2.6 + 0.9 * std::sin(0.27 * t));
+}
+
+Rig TestRig() {
+  Rig rig;
+  const double angles[3] = {kPi / 2, kPi / 2 + 2 * kPi / 3, kPi / 2 + 4 * kPi / 3};
+  const double mounts[3] = {0.0, 2.0, -2.0};
+  const int hands[3] = {+1, +1, -1};
+  for (int i = 0; i < 3; ++i) {
+    OfsSensor s;
+    s.name = "ofs" + std::to_string(i);
+    s.p_B = 0.26 * Eigen::Vector2d(std::cos(angles[i]), std::sin(angles[i]));
+    s.mount_angle_rad = mounts[i];
+    s.handedness = hands[i];
+    rig.sensors.push_back(s);
+  }
+  return rig;
+}
+
+Run MakeRun(const RunConfig& c) {
+  Run run;
+  run.rig = TestRig();
+  std::mt19937 rng(c.seed);
+  std::normal_distribution<double> n01;
+  const int n = static_cast<int>(c.duration_s * c.rate_hz) + 1;
+  run.log.num_sensors = 3;
+  for (int k = 0; k < n; ++k) {
+    OfsEpoch e;
+    e.t = kT0 + k / c.rate_hz;
+    run.truth.push_back(TruthAt(e.t, c.stationary));
+    e.readings.resize(3);
+    for (int i = 0; i < 3; ++i) {
+      OfsReading& r = e.readings[i];
+      r.valid = !(i == c.dropout_sensor && e.t >= c.dropout_t0 && e.t < c.dropout_t1);
+      if (k == 0 || !r.valid) continue;
+      const Eigen::Vector3d xi = run.truth[k - 1].Between(run.truth[k]).Log();
+      const Eigen::Vector2d z = PredictCounts<double>(run.rig.sensors[i], xi) +
+                                run.rig.count_sigma * Eigen::Vector2d(n01(rng), n01(rng));
+      r.dx = z.x();
+      r.dy = z.y();
+    }
+    run.log.epochs.push_back(e);
+  }
+  const double t1 = run.log.epochs.back().t;
+  for (double tc = kT0 + c.camera_phase_s; tc <= t1; tc += 1.0 / c.camera_rate_hz) {
+    if (tc >= c.outage_t0 && tc < c.outage_t1) continue;
+    const SE2d T = TruthAt(tc, c.stationary);
+    CameraFix f;
+    f.t = tc;
+    f.T_GB = SE2d(T.x() + run.rig.camera_sigma_x * n01(rng),
+                  T.y() + run.rig.camera_sigma_y * n01(rng),
+                  T.yaw() + run.rig.camera_sigma_yaw * n01(rng));
+    run.fixes.push_back(f);
+  }
+  return run;
+}
+
+struct Output {
+  Trajectory published;  // one point per epoch, as the CLI writes them
+  Trajectory final;      // the lagged estimates, in time order
+  OnlineStats stats;
+  std::vector<SolveReport> solves;
+};
+
+// Feeds the run as the live mode does: each fix is delivered once the OFS stream has passed
+// t_fix + delay_s (in the order of the delivery times; equal delays keep the file order).
+Output RunOnline(const Run& run, SlidingWindowOptions options, double delay_s = 0.0,
+                 bool swap_pairs = false) {
+  SlidingWindowSmoother s(run.rig, options);
+  Output out;
+  out.published.has_cov = out.published.has_vel = true;
+  std::vector<CameraFix> queue = run.fixes;
+  if (swap_pairs) {
+    for (size_t j = 0; j + 1 < queue.size(); j += 2) std::swap(queue[j], queue[j + 1]);
+  }
+  size_t next_fix = 0;
+  for (const OfsEpoch& e : run.log.epochs) {
+    out.published.points.push_back(s.AddEpoch(e));
+    while (next_fix < queue.size() && queue[next_fix].t + delay_s <= e.t) {
+      s.AddFix(queue[next_fix++]);
+    }
+    if (s.SolveDue()) out.solves.push_back(s.Solve());
+    for (const TrajectoryPoint& p : s.TakeFinal()) out.final.points.push_back(p);
+  }
+  while (next_fix < queue.size()) s.AddFix(queue[next_fix++]);
+  out.solves.push_back(s.Finish());
+  for (const TrajectoryPoint& p : s.TakeFinal()) out.final.points.push_back(p);
+  out.stats = s.stats();
+  return out;
+}
+
+double RmseXy(const Trajectory& est, const std::vector<SE2d>& truth, size_t from = 0) {
+  double s = 0.0;
+  for (size_t k = from; k < truth.size(); ++k) {
+    s += (est.points[k].T_GB.translation() - truth[k].translation()).squaredNorm();
+  }
+  return std::sqrt(s / (truth.size() - from));
+}
+
+double RmseYaw(const Trajectory& est, const std::vector<SE2d>& truth, size_t from = 0) {
+  double s = 0.0;
+  for (size_t k = from; k < truth.size(); ++k) {
+    s += std::pow(WrapAngle(est.points[k].T_GB.yaw() - truth[k].yaw()), 2);
+  }
+  return std::sqrt(s / (truth.size() - from));
+}
+
+SlidingWindowOptions Options(double window_s) {
+  SlidingWindowOptions o;
+  o.window_s = window_s;
+  o.batch.bias_model = BiasModel::kAdditive;
+  return o;
+}
+
+TEST(SlidingWindowSmoother, WindowCoveringTheLogEqualsTheBatchSmoother) {
+  RunConfig c;
+  c.duration_s = 12.0;
+  const Run run = MakeRun(c);
+  for (BiasModel model : {BiasModel::kAdditive, BiasModel::kScale}) {
+    SlidingWindowOptions o = Options(1000.0);
+    o.batch.bias_model = model;
+    o.batch.function_tolerance = 1e-14;
+    o.batch.max_iterations = 100;
+    const Output online = RunOnline(run, o);
+    const BatchSmootherResult batch = BatchSmoother(o.batch).Solve(run.rig, run.log, run.fixes);
+    ASSERT_EQ(online.final.points.size(), batch.trajectory.points.size());
+    EXPECT_EQ(online.stats.marginalized_epochs, 0);
+    EXPECT_EQ(online.stats.fixes_used, batch.fixes_used);
+    double max_xy = 0.0, max_yaw = 0.0, max_vel = 0.0;
+    for (size_t k = 0; k < batch.trajectory.points.size(); ++k) {
+      const TrajectoryPoint& a = online.final.points[k];
+      const TrajectoryPoint& b = batch.trajectory.points[k];
+      ASSERT_EQ(a.t, b.t);
+      max_xy = std::max(max_xy, (a.T_GB.translation() - b.T_GB.translation()).norm());
+      max_yaw = std::max(max_yaw, std::abs(WrapAngle(a.T_GB.yaw() - b.T_GB.yaw())));
+      max_vel = std::max(max_vel, (a.vel_B - b.vel_B).norm());
+    }
+    // The bound: 1e-6 m / 1e-6 rad (the noise is 2.5 mm, 6 mrad).
+    EXPECT_LT(max_xy, 1e-6) << ToString(model);
+    EXPECT_LT(max_yaw, 1e-6) << ToString(model);
+    EXPECT_LT(max_vel, 1e-4) << ToString(model);
+  }
+}
+
+TEST(SlidingWindowSmoother, MarginalizedWindowStaysCloseToBatch) {
+  // A 4 s window over a 20 s log: marginalization happens ~800 times. The final estimates must
+  // stay within a fraction of the camera noise of the batch solution, and as accurate.
+  const Run run = MakeRun({});
+  const SlidingWindowOptions o = Options(4.0);
+  const Output online = RunOnline(run, o);
+  const BatchSmootherResult batch = BatchSmoother(o.batch).Solve(run.rig, run.log, run.fixes);
+  ASSERT_EQ(online.final.points.size(), run.truth.size());
+  EXPECT_GT(online.stats.marginalized_epochs, 700);
+  double max_xy = 0.0;
+  for (size_t k = 0; k < run.truth.size(); ++k) {
+    max_xy = std::max(max_xy, (online.final.points[k].T_GB.translation() -
+                               batch.trajectory.points[k].T_GB.translation())
+                                  .norm());
+  }
+  const double batch_rmse = RmseXy(batch.trajectory, run.truth);
+  const double online_rmse = RmseXy(online.final, run.truth);
+  EXPECT_LT(max_xy, 0.5 * run.rig.camera_sigma_x);
+  EXPECT_LT(online_rmse, 1.5 * batch_rmse);  // the accuracy target for the lagged output
+}
+
+TEST(SlidingWindowSmoother, ShortOneSecondLagStaysAccurate) {
+  // With a 1 s window only ~1 fix is in the window at a time. Bound: a fix alone has a position
+  // error of sqrt(2.5^2 + 1^2) mm... here sigma_x = sigma_y = 2.5 mm, 3.5 mm RMS; the lagged
+  // estimate fuses each fix with the OFS and must beat a fix, and the published (real-time)
+  // estimate must stay within twice that.
+  const Run run = MakeRun({});
+  const Output online = RunOnline(run, Options(1.0));
+  const double fix_rms = std::hypot(run.rig.camera_sigma_x, run.rig.camera_sigma_y);
+  const size_t settle = 50;  // the first second, before the first fixes
+  EXPECT_LT(RmseXy(online.final, run.truth, settle), fix_rms);
+  EXPECT_LT(RmseYaw(online.final, run.truth, settle), run.rig.camera_sigma_yaw);
+  EXPECT_LT(RmseXy(online.published, run.truth, settle), 2.0 * fix_rms);
+  EXPECT_LT(RmseYaw(online.published, run.truth, settle), 2.0 * run.rig.camera_sigma_yaw);
+  EXPECT_GT(online.stats.marginalized_epochs, 900);
+}
+
+TEST(SlidingWindowSmoother, StationaryRobotLongerThanTheWindow) {
+  // Standing still for 5 windows: the scale bias has no information from the counts (zero
+  // motion), only from its random walk; marginalization must neither crash nor invent
+  // information, and the estimate stays at the truth within the camera noise averaged over the
+  // window's fixes.
+  RunConfig c;
+  c.stationary = true;
+  c.duration_s = 10.0;
+  const Run run = MakeRun(c);
+  SlidingWindowOptions o = Options(2.0);
+  o.batch.bias_model = BiasModel::kScale;
+  const Output online = RunOnline(run, o);
+  EXPECT_LT(RmseXy(online.final, run.truth, 50), run.rig.camera_sigma_x);
+  EXPECT_LT(RmseYaw(online.final, run.truth, 50), run.rig.camera_sigma_yaw);
+  for (const TrajectoryPoint& p : online.published.points) {
+    ASSERT_TRUE(p.cov.allFinite());
+    ASSERT_GT(p.cov.determinant(), 0.0);
+    ASSERT_LT(p.vel_B.head<2>().norm(), 0.05);  // 0.5 count noise at 50 Hz ~ 1.3 cm/s
+  }
+  for (const SolveReport& r : online.solves) EXPECT_TRUE(r.usable);
+}
+
+TEST(SlidingWindowSmoother, SensorDropoutAcrossTheBoundary) {
+  // Sensor 1 silent for 4 s while the 2 s window boundary moves through the dropout: two
+  // sensors still determine the twist; accuracy must stay at the no-dropout level (x1.5).
+  RunConfig c;
+  c.dropout_sensor = 1;
+  c.dropout_t0 = kT0 + 6.0;
+  c.dropout_t1 = kT0 + 10.0;
+  const Run with = MakeRun(c);
+  const Run without = MakeRun({});
+  const Output a = RunOnline(with, Options(2.0));
+  const Output b = RunOnline(without, Options(2.0));
+  EXPECT_GT(a.stats.readings_empty, 190);
+  EXPECT_LT(RmseXy(a.final, with.truth, 50), 1.5 * RmseXy(b.final, without.truth, 50) + 2e-4);
+  EXPECT_LT(RmseXy(a.published, with.truth, 50), std::hypot(2.5e-3, 2.5e-3) * 2.0);
+}
+
+TEST(SlidingWindowSmoother, CameraOutageCovarianceGrowsAndRecovers) {
+  RunConfig c;
+  c.outage_t0 = kT0 + 6.0;
+  c.outage_t1 = kT0 + 12.0;  // fixes at 5.51, then 12.51
+  const Run run = MakeRun(c);
+  const Output online = RunOnline(run, Options(4.0));
+  auto trace_at = [&](double t) {
+    for (const TrajectoryPoint& p : online.published.points) {
+      if (p.t >= t - 1e-9) return p.cov.topLeftCorner<2, 2>().trace();
+    }
+    return -1.0;
+  };
+  const double before = trace_at(kT0 + 5.6);
+  const double mid = trace_at(kT0 + 9.0);
+  const double end = trace_at(kT0 + 12.5);
+  const double after = trace_at(kT0 + 12.6);
+  EXPECT_GT(mid, 1.5 * before);
+  EXPECT_GT(end, 1.2 * mid);
+  EXPECT_LT(after, 0.5 * end);  // the next fix brings it back
+  // Still publishing through the outage and still accurate afterwards.
+  EXPECT_EQ(online.published.points.size(), run.truth.size());
+  EXPECT_LT(RmseXy(online.final, run.truth, 50), 5e-3);
+}
+
+TEST(SlidingWindowSmoother, LateAndOutOfOrderFixesAreInsertedAtTheirTime) {
+  const Run run = MakeRun({});
+  const Output on_time = RunOnline(run, Options(4.0));
+  // 1.5 s late and pairwise swapped (fix j+1 delivered before j): every fix is still used, and
+  // the lagged result matches the on-time run to a small fraction of the noise.
+  const Output late = RunOnline(run, Options(4.0), 1.5, true);
+  EXPECT_EQ(late.stats.fixes_used, static_cast<int>(run.fixes.size()));
+  EXPECT_EQ(late.stats.fixes_rejected_old, 0);
+  double max_xy = 0.0;
+  for (size_t k = 0; k < run.truth.size(); ++k) {
+    max_xy = std::max(max_xy, (late.final.points[k].T_GB.translation() -
+                               on_time.final.points[k].T_GB.translation())
+                                  .norm());
+  }
+  EXPECT_LT(max_xy, 0.2 * run.rig.camera_sigma_x);
+  // 6 s late with a 4 s window (re-solved at 1 Hz, so the window reaches back at most 5 s): too
+  // old, rejected and counted; only the fixes of the last 6 s, delivered at the end, are used.
+  const Output too_late = RunOnline(run, Options(4.0), 6.0);
+  EXPECT_GE(too_late.stats.fixes_rejected_old, static_cast<int>(run.fixes.size()) - 7);
+  EXPECT_EQ(too_late.stats.fixes_rejected_old + too_late.stats.fixes_used,
+            static_cast<int>(run.fixes.size()));
+}
+
+TEST(SlidingWindowSmoother, RejectsTimeGoingBackwards) {
+  const Run run = MakeRun({});
+  SlidingWindowSmoother s(run.rig, Options(4.0));
+  s.AddEpoch(run.log.epochs[0]);
+  s.AddEpoch(run.log.epochs[1]);
+  EXPECT_THROW(s.AddEpoch(run.log.epochs[0]), InputError);
+  EXPECT_NO_THROW(s.AddEpoch(run.log.epochs[2]));  // unchanged after the rejection
+  EXPECT_EQ(s.stats().epochs, 3);
+}
+
+}  // namespace
+}  // namespace ofsfuse::graph
