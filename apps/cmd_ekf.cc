@@ -24,7 +24,7 @@ struct EkfArgs {
 };
 
 nlohmann::json OptionsJson(const baseline::EkfOptions& o) {
-  return {{"bias_model", baseline::ToString(o.bias_model)},
+  return {{"bias_model", ToString(o.bias_model)},
           {"twist_rate_sigma_xy", o.twist_rate_sigma_xy},
           {"twist_rate_sigma_yaw", o.twist_rate_sigma_yaw},
           {"initial_twist_sigma_xy", o.initial_twist_sigma_xy},
@@ -47,7 +47,7 @@ nlohmann::json OptionsJson(const baseline::EkfOptions& o) {
 
 void RunEkfCommand(EkfArgs& args) {
   const auto t_start = std::chrono::steady_clock::now();
-  args.options.bias_model = baseline::ParseBiasModel(args.bias_model);
+  args.options.bias_model = ParseBiasModel(args.bias_model);
   const Rig rig = io::ReadRigYaml(args.rig);
   const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
   const std::vector<CameraFix> fixes = io::ReadCameraCsv(args.camera);

@@ -29,7 +29,7 @@ struct SmoothArgs {
 
 nlohmann::json OptionsJson(const graph::BatchSmootherOptions& o) {
   nlohmann::json j = {
-      {"bias_model", factors::ToString(o.bias_model)},
+      {"bias_model", ToString(o.bias_model)},
       {"bias_dt_s", o.bias_dt_s},
       {"bias_rw_sigma_additive", o.bias_rw_sigma_additive},
       {"bias_rw_sigma_scale", o.bias_rw_sigma_scale},

@@ -52,6 +52,7 @@ double Seconds(Clock::time_point a) {
 
 struct Figures {
   double build_s = 0.0, solve_s = 0.0, cov_s = 0.0;
+  double cpu_s = 0.0;  // the child's user + system CPU time (all threads), from wait4
   double rmse_xy_m = 0.0, rmse_yaw_rad = 0.0;
   double final_cost = 0.0;
   int iterations = 0;
@@ -203,15 +204,17 @@ bool InChild(const std::function<Figures()>& f, Figures* out, long* peak_rss_kb)
   rusage u{};
   wait4(pid, &status, 0, &u);
   *peak_rss_kb = u.ru_maxrss;
+  out->cpu_s = u.ru_utime.tv_sec + 1e-6 * u.ru_utime.tv_usec + u.ru_stime.tv_sec +
+               1e-6 * u.ru_stime.tv_usec;
   return r == static_cast<ssize_t>(sizeof *out) && WIFEXITED(status) &&
          WEXITSTATUS(status) == 0;
 }
 
 void Print(const char* name, const Figures& f, long rss_kb, long base_kb) {
   std::printf(
-      "%-9s build %6.2f s  solve %7.2f s  cov %6.2f s  iter %3d  rss %6.0f MB  rss-log %6.0f MB  "
-      "rmse %5.2f mm %5.3f deg  cost %.6g%s\n",
-      name, f.build_s, f.solve_s, f.cov_s, f.iterations, rss_kb / 1024.0,
+      "%-9s build %6.2f s  solve %7.2f s  cov %6.2f s  cpu %7.2f s  iter %3d  rss %6.0f MB  "
+      "rss-log %6.0f MB  rmse %5.2f mm %5.3f deg  cost %.6g%s\n",
+      name, f.build_s, f.solve_s, f.cov_s, f.cpu_s, f.iterations, rss_kb / 1024.0,
       (rss_kb - base_kb) / 1024.0, f.rmse_xy_m * 1e3, f.rmse_yaw_rad * 180.0 / kPi, f.final_cost,
       f.usable ? "" : "  NOT USABLE");
   std::fflush(stdout);
@@ -266,9 +269,10 @@ int main(int argc, char** argv) {
   }
   if (naive) {
     std::printf(
-        "RATIO smoother/naive: build+solve %.3f (solve %.3f), rss-log %.3f; log in memory %.0f MB\n",
+        "RATIO smoother/naive: build+solve %.3f (solve %.3f, cpu %.3f), rss-log %.3f; log in "
+        "memory %.0f MB\n",
         (f_smoother.build_s + f_smoother.solve_s) / (f_naive.build_s + f_naive.solve_s),
-        f_smoother.solve_s / f_naive.solve_s,
+        f_smoother.solve_s / f_naive.solve_s, f_smoother.cpu_s / f_naive.cpu_s,
         static_cast<double>(rss_smoother - base_kb) / (rss_naive - base_kb), base_kb / 1024.0);
   }
   return ok ? 0 : 1;
