@@ -34,6 +34,7 @@ struct DriftArgs {
   std::vector<std::string> models;
   std::vector<double> intervals;
   std::vector<double> noise_multipliers = {0.03, 0.1, 0.3, 1.0};
+  std::vector<double> count_multipliers = {0.1, 0.2, 0.3, 0.5, 1.0};
   int folds = 5;
   double target_error = 0.0;
   bool quiet = false;
@@ -118,7 +119,12 @@ void RunDrift(const DriftArgs& args) {
   io::WriteTrajectoryCsv(dir + "trajectory.csv", best->full.trajectory);
 
   // 2. Drift by maneuver, on the best model's fit.
-  const eval::SegmentationOptions seg_options;
+  eval::SegmentationOptions seg_options;
+  {
+    double r = 0;
+    for (const OfsSensor& sensor : rig.sensors) r += sensor.p_B.norm() / rig.sensors.size();
+    if (r > 0.0) seg_options.rotation_radius_m = r;
+  }
   const std::vector<eval::MotionClass> labels =
       eval::ClassifyMotion(best->full.trajectory, seg_options);
   const std::vector<eval::MotionSegment> segments = eval::Segments(best->full.trajectory, labels);
@@ -135,13 +141,10 @@ void RunDrift(const DriftArgs& args) {
   io::WriteFileAtomic(dir + "drift_by_class.csv", DriftCsv(rig, drift));
 
   // 3. Planner: the best model with its process noise fitted by held-out likelihood.
-  std::vector<double> nll_by_mult;
   graph::PlannerOptions po;
-  po.smoother = best->model == BiasModel::kNone
-                    ? cv.smoother
-                    : graph::FitProcessNoise(rig, ofs, fixes, cv, best->model,
-                                             args.noise_multipliers, &nll_by_mult);
-  po.smoother.bias_model = best->model;
+  const graph::ProcessNoiseFit noise = graph::FitProcessNoise(
+      rig, ofs, fixes, cv, best->model, args.count_multipliers, args.noise_multipliers);
+  po.smoother = noise.options;
   po.intervals_s = args.intervals;
   po.progress = cv.progress;
   const std::vector<graph::PlannerRun> runs = graph::PlanCameraRate(rig, ofs, fixes, po);
@@ -217,11 +220,14 @@ void RunDrift(const DriftArgs& args) {
                                  {"scheme", eval::ToString(cv.scheme)},
                                  {"config_file", args.config},
                                  {"noise_multipliers", args.noise_multipliers},
+                                 {"count_multipliers", args.count_multipliers},
                                  {"segmentation",
                                   {{"still_speed_m_s", seg_options.still_speed_m_s},
                                    {"still_yaw_rate_rad_s", seg_options.still_yaw_rate_rad_s},
                                    {"smoothing_window_s", seg_options.smoothing_window_s},
-                                   {"min_run_s", seg_options.min_run_s}}}};
+                                   {"min_run_s", seg_options.min_run_s},
+                                   {"rotation_radius_m", seg_options.rotation_radius_m},
+                                   {"purity", seg_options.purity}}}};
   const nlohmann::json summary = {
       {"best_model", ToString(best->model)},
       {"models", models},
@@ -233,7 +239,9 @@ void RunDrift(const DriftArgs& args) {
         {"count_sigma", po.smoother.count_sigma},
         {"rw_sigma_additive", po.smoother.bias_rw_sigma_additive},
         {"rw_sigma_scale", po.smoother.bias_rw_sigma_scale},
-        {"nll_by_noise_multiplier", nll_by_mult}}}};
+        {"count_sigma_chi2", noise.count_sigma_chi2},
+        {"nll_by_count_multiplier", noise.count_nll},
+        {"nll_by_noise_multiplier", noise.rw_nll}}}};
   io::WriteSidecarJson(dir + "drift", config, summary);
   if (!args.quiet) {
     std::fprintf(stderr, "drift: wrote %s{models,drift_by_class,planner,bias,segments}.csv; "
@@ -265,6 +273,9 @@ void SetupDrift(CLI::App& app) {
       ->delimiter(',');
   cmd->add_option("--noise-multipliers", args->noise_multipliers,
                   "random-walk multipliers tried when fitting the process noise")
+      ->delimiter(',');
+  cmd->add_option("--count-multipliers", args->count_multipliers,
+                  "count-sigma multipliers tried when fitting the count noise")
       ->delimiter(',');
   cmd->add_flag("--quiet", args->quiet, "no progress on stderr");
   cmd->callback([args]() { RunDrift(*args); });

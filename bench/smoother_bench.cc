@@ -1,7 +1,8 @@
 // Batch smoother benchmark (issue 3, DESIGN.md "Estimators": a 1-hour 100 Hz log in < 4 s and
 // < 1 GB without covariance, covariance timed separately).
 //
-//   smoother_bench [--duration S] [--seed N] [--no-naive] [--no-cov]
+//   smoother_bench [--duration S] [--seed N] [--no-naive] [--no-cov] [--time-ordering]
+//                  [--function-tolerance F]
 //
 // Simulates one phase2 run (100 Hz OFS, 3 sensors, camera at 0.2 Hz, lost counts) and times, each
 // in its own forked child so that every peak RSS (getrusage of the child) is its own:
@@ -157,13 +158,19 @@ Figures RunNaive(const sim::SimRun& run) {
   fig.iterations = static_cast<int>(sum.iterations.size()) - 1;
   fig.final_cost = sum.final_cost;
   fig.usable = sum.IsSolutionUsable();
+  if (std::getenv("SMOOTHER_BENCH_REPORT") != nullptr) std::fprintf(stderr, "%s\n", sum.FullReport().c_str());
   Accuracy(run, [&](size_t k) { return SE2d::FromArray(poses[k].data()); }, &fig);
   return fig;
 }
 
+bool g_time_ordering = false;
+double g_function_tolerance = 0.0;
+
 Figures RunSmoother(const sim::SimRun& run, bool covariance) {
   graph::BatchSmootherOptions o;
   o.covariance = covariance;
+  o.time_ordering = g_time_ordering;
+  if (g_function_tolerance > 0.0) o.function_tolerance = g_function_tolerance;
   const auto t0 = Clock::now();
   const graph::BatchSmootherResult r = graph::BatchSmoother(o).Solve(run.rig, run.ofs, run.camera);
   const double total = Seconds(t0);
@@ -187,8 +194,14 @@ long RssKb() {
 
 // Runs f in a forked child; returns its figures and its peak RSS (KiB).
 bool InChild(const std::function<Figures()>& f, Figures* out, long* peak_rss_kb) {
+  if (std::getenv("SMOOTHER_BENCH_NOFORK") != nullptr) {  // for heaptrack / perf
+    *out = f();
+    *peak_rss_kb = RssKb();
+    return true;
+  }
   int fd[2];
   if (pipe(fd) != 0) return false;
+  std::fflush(stdout);  // else the child repeats the parent's buffered lines
   const pid_t pid = fork();
   if (pid < 0) return false;
   if (pid == 0) {
@@ -236,10 +249,15 @@ int main(int argc, char** argv) {
       seed = std::strtoull(argv[++a], nullptr, 10);
     } else if (s == "--no-naive") {
       naive = false;
+    } else if (s == "--time-ordering") {
+      g_time_ordering = true;
+    } else if (s == "--function-tolerance" && a + 1 < argc) {
+      g_function_tolerance = std::atof(argv[++a]);
     } else if (s == "--no-cov") {
       cov = false;
     } else {
-      std::fprintf(stderr, "usage: %s [--duration S] [--seed N] [--no-naive] [--no-cov]\n",
+      std::fprintf(stderr, "usage: %s [--duration S] [--seed N] [--no-naive] [--no-cov] [--time-ordering] "
+                   "[--function-tolerance F]\n",
                    argv[0]);
       return 2;
     }

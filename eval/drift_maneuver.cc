@@ -97,10 +97,17 @@ std::vector<MotionClass> ClassifyMotion(const Trajectory& traj,
     if (hi < k + 1) hi = k + 1;
     while (hi < n && p[hi].t <= p[k].t + half) ++hi;
     const Eigen::Vector3d v = (cum[hi] - cum[lo]) / double(hi - lo);
-    const bool moving = v.head<2>().norm() >= o.still_speed_m_s;
+    const double speed = v.head<2>().norm(), u = std::abs(v(2)) * o.rotation_radius_m;
+    const bool moving = speed >= o.still_speed_m_s;
     const bool turning = std::abs(v(2)) >= o.still_yaw_rate_rad_s;
-    labels[k] = moving ? (turning ? MotionClass::kRotoTranslation : MotionClass::kTranslation)
-                       : (turning ? MotionClass::kRotation : MotionClass::kStill);
+    if (moving && turning) {
+      labels[k] = u < o.purity * speed   ? MotionClass::kTranslation
+                  : speed < o.purity * u ? MotionClass::kRotation
+                                         : MotionClass::kRotoTranslation;
+    } else {
+      labels[k] = moving ? MotionClass::kTranslation
+                         : (turning ? MotionClass::kRotation : MotionClass::kStill);
+    }
   }
   // Merge short runs into the preceding run (the first run into the following one).
   if (o.min_run_s > 0.0) {

@@ -5,12 +5,15 @@
 //   1. the twist is averaged over a centred window of smoothing_window_s (the per-epoch twist of
 //      a smoother carries the count noise: at 100 Hz, 0.5 counts of 0.5 mm over three sensors is
 //      ~14 mm/s per epoch; 0.5 s of averaging brings it to ~2 mm/s);
-//   2. v = |(vx, vy)| (speed of B's origin), w = |wz|;
+//   2. v = |(vx, vy)| (speed of B's origin), w = |wz|, u = w * rotation_radius_m (the speed the
+//      rotation gives a sensor at the rig's radius, comparable with v);
 //        still             v <  still_speed_m_s  and  w <  still_yaw_rate_rad_s
-//        translation       v >= still_speed_m_s  and  w <  still_yaw_rate_rad_s
-//        rotation          v <  still_speed_m_s  and  w >= still_yaw_rate_rad_s
-//        roto-translation  v >= still_speed_m_s  and  w >= still_yaw_rate_rad_s
-//      A rotation about a point other than B's origin moves the origin, so it is roto-translation.
+//        translation       v >= still_speed_m_s  and  (w < still_yaw_rate_rad_s or u < purity v)
+//        rotation          w >= still_yaw_rate_rad_s and (v < still_speed_m_s or v < purity u)
+//        roto-translation  otherwise (both above their thresholds, neither dominating)
+//      The purity test keeps a slide whose smoothed yaw rate wobbles above the threshold (drift,
+//      camera corrections) a translation. A rotation about a point other than B's origin moves
+//      the origin, so it is roto-translation unless the point is within purity * radius.
 //   3. runs shorter than min_run_s are merged into the preceding run (the ramps of a smooth slide
 //      pass through the thresholds for an epoch or two).
 //
@@ -58,6 +61,12 @@ struct SegmentationOptions {
   double smoothing_window_s = 0.5;
   // Runs shorter than this are merged into the preceding run, s. Default 0.3 s.
   double min_run_s = 0.3;
+  // Lever arm converting yaw rate into sensor speed, m. Default 0.26 (the sensors' distance from
+  // B's origin on the thesis rig, tab. 5.1); the CLI takes the rig's mean |p_i|.
+  double rotation_radius_m = 0.26;
+  // A motion is pure when the other component's speed is below this fraction of the dominant
+  // one. Default 0.25 (the other component moves a sensor less than a quarter as much).
+  double purity = 0.25;
 };
 
 struct MotionSegment {
@@ -104,7 +113,7 @@ std::vector<ClassDrift> DriftByClass(const Rig& rig, const OfsLog& log, const Tr
                                      const DriftRateOptions& options = {});
 
 // Student-t quantile (dof >= 1): exact for 1 and 2 dof, Cornish-Fisher (Abramowitz & Stegun
-// 26.7.5, four terms) above; < 1e-3 relative at dof >= 3 for p = 0.975.
+// 26.7.5, four terms) above; < 1.5e-3 relative at dof >= 3 for p = 0.975 (3.1786 for 3.1824 at dof 3).
 double StudentTQuantile(double p, int dof);
 
 }  // namespace ofsfuse::eval

@@ -1,9 +1,12 @@
 #include "frontend/camera_model.h"
 
+#include <algorithm>
 #include <cmath>
+#include <exception>
 #include <string>
 
 #include <opencv2/core/persistence.hpp>
+#include <yaml-cpp/yaml.h>
 
 #include "core/error.h"
 #include "frontend/internal.h"
@@ -17,9 +20,20 @@ std::string Where(const std::string& text, const std::string& name, const std::s
   return line > 0 ? name + ":" + std::to_string(line) + ": " : name + ": ";
 }
 
+// fs[key] asserts (cv::Exception) that every top-level node is a map: a file whose root is a
+// sequence or a scalar is bad input, not an internal error.
+cv::FileNode Top(const cv::FileStorage& fs, const std::string& name, const std::string& key) {
+  try {
+    return fs[key];
+  } catch (const cv::Exception& e) {
+    throw InputError(name + ": expected a map of camera_matrix, distortion_coefficients, " +
+                     "image_width, image_height (" + e.err + ")");
+  }
+}
+
 cv::Mat ReadMatrix(const cv::FileStorage& fs, const std::string& text, const std::string& name,
                    const std::string& key, const char* expected) {
-  const cv::FileNode node = fs[key];
+  const cv::FileNode node = Top(fs, name, key);
   if (node.empty())
     throw InputError(name + ": missing key '" + key + "' (expected " + expected + ")");
   cv::Mat m;
@@ -40,9 +54,14 @@ cv::Mat ReadMatrix(const cv::FileStorage& fs, const std::string& text, const std
       node >> v;
       m = cv::Mat(v, true).reshape(1, 1);
     }
+  } catch (const InputError&) {
+    throw;
   } catch (const cv::Exception& e) {
     throw InputError(Where(text, name, key) + "'" + key + "': expected " + expected + " (" +
                      e.err + ")");
+  } catch (const std::exception& e) {
+    throw InputError(Where(text, name, key) + "'" + key + "': expected " + expected + " (" +
+                     e.what() + ")");
   }
   if (m.empty() || m.channels() != 1)
     throw InputError(Where(text, name, key) + "'" + key + "': expected " + expected);
@@ -56,7 +75,7 @@ cv::Mat ReadMatrix(const cv::FileStorage& fs, const std::string& text, const std
 
 int ReadPositiveInt(const cv::FileStorage& fs, const std::string& text, const std::string& name,
                     const std::string& key) {
-  const cv::FileNode node = fs[key];
+  const cv::FileNode node = Top(fs, name, key);
   if (node.empty())
     throw InputError(name + ": missing key '" + key + "' (expected a positive integer, pixels)");
   if (!node.isInt() || static_cast<int>(node) <= 0)
@@ -74,12 +93,40 @@ CameraIntrinsics ParseCameraYaml(const std::string& text, const std::string& nam
     // OpenCV's YAML reader wants its "%YAML:1.0" header; accept a plain YAML file as well.
     const size_t first = body.find_first_not_of(" \t\r\n");
     if (first == std::string::npos) throw InputError(name + ": empty file");
-    if (body[first] != '<' && body[first] != '{' && body.compare(first, 5, "%YAML") != 0)
-      body = "%YAML:1.0\n" + body;
+    // OpenCV's parsers read C strings: a NUL byte inside the text crashed its XML parser (null
+    // pointer read in FileStorage::open). A camera file is text, so refuse it first.
+    const size_t nul = body.find('\0');
+    if (nul != std::string::npos) {
+      const size_t line = 1 + std::count(body.begin(), body.begin() + nul, '\n');
+      throw InputError(name + ":" + std::to_string(line) + ": expected text, found a NUL byte");
+    }
+    if (body[first] != '<' && body[first] != '{') {
+      // OpenCV 4.6's YAML parser loops forever on some malformed text (a 66-byte example is in
+      // tests/regression/camera_yaml/). Only text that yaml-cpp accepts as YAML is handed to it;
+      // its "%YAML:1.0" directive line is not standard YAML and is blanked for yaml-cpp.
+      std::string yaml = body;
+      if (yaml.compare(first, 6, "%YAML:") == 0) {
+        const size_t eol = yaml.find('\n', first);
+        yaml.replace(first, (eol == std::string::npos ? yaml.size() : eol) - first, "");
+      }
+      try {
+        YAML::Load(yaml);
+      } catch (const YAML::Exception& e) {
+        const std::string at = e.mark.line < 0 ? "" :
+            ":" + std::to_string(e.mark.line + 1) + ":" + std::to_string(e.mark.column + 1);
+        throw InputError(name + at + ": expected valid YAML (" + e.msg + ")");
+      }
+      if (body.compare(first, 5, "%YAML") != 0) body = "%YAML:1.0\n" + body;
+    }
     if (!fs.open(body, cv::FileStorage::READ | cv::FileStorage::MEMORY))
       throw InputError(name + ": not an OpenCV FileStorage file (YAML, XML or JSON)");
+  } catch (const InputError&) {
+    throw;
   } catch (const cv::Exception& e) {
     throw InputError(name + ": cannot parse: " + e.err);
+  } catch (const std::exception& e) {
+    // OpenCV's parser lets std::length_error out on some malformed strings.
+    throw InputError(name + ": cannot parse: " + e.what());
   }
   CameraIntrinsics intr;
   const cv::Mat K = ReadMatrix(fs, text, name, "camera_matrix", "a 3x3 opencv-matrix");

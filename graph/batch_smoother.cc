@@ -439,6 +439,25 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
   solver_options.max_num_iterations = o.max_iterations;
   solver_options.function_tolerance = o.function_tolerance;
   solver_options.num_threads = o.num_threads;
+  solver_options.use_inner_iterations = false;
+  std::shared_ptr<ceres::ParameterBlockOrdering> ordering;
+  if (o.time_ordering) {
+    ordering = std::make_shared<ceres::ParameterBlockOrdering>();
+    int group = 0;
+    int next_node = 0;  // first bias node not yet placed
+    for (int k = 0; k < n_epochs; ++k) {
+      ordering->AddElementToGroup(poses[k].data(), group++);
+      const int last_node_used = k + 1 < n_epochs ? node_of(t[k + 1]) - 1 : n_nodes - 1;
+      for (; next_node <= last_node_used; ++next_node) {
+        for (int i = 0; i < n_sensors; ++i) {
+          if (use_b) ordering->AddElementToGroup(b_nodes[next_node * n_sensors + i].data(), group);
+          if (use_s) ordering->AddElementToGroup(s_nodes[next_node * n_sensors + i].data(), group);
+        }
+        ++group;
+      }
+    }
+    solver_options.linear_solver_ordering = ordering;
+  }
   solver_options.logging_type = ceres::SILENT;
   solver_options.minimizer_progress_to_stdout = false;
   std::unique_ptr<ProgressCallback> progress;

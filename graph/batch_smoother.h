@@ -100,8 +100,13 @@ struct BatchSmootherOptions {
   // 3 * epochs + bias-states normal equations. Default 50; the dead-reckoning start usually
   // converges in < 10.
   int max_iterations = 50;
-  // Ceres function tolerance (relative cost decrease to stop). Default 1e-8.
-  double function_tolerance = 1e-8;
+  // Ceres function tolerance (relative cost decrease to stop). Default 1e-6 (Ceres' own): on
+  // the phase2 runs 1e-8 costs 1-2 more iterations (~25 % of the solve) for a cost change in
+  // the 7th digit and the same RMSE to 0.01 mm (bench/README.md "Batch smoother").
+  double function_tolerance = 1e-6;
+  // Elimination order of the sparse Cholesky. false: Ceres' block AMD (default). true: time
+  // order, each bias node right after the last epoch that uses it (a banded factor).
+  bool time_ordering = false;
   // Threads for Jacobian evaluation and covariance. Default 2 (the lab PC and this machine).
   int num_threads = 2;
   // Marginal covariance of every pose (and bias node sd), with the robust loss as in the solve.

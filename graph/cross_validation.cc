@@ -100,7 +100,7 @@ std::vector<ModelEvaluation> CrossValidateModels(const Rig& rig, const OfsLog& l
     ev.residuals =
         HeldOut(o, rig, log, fixes, fold, options.folds, options.progress, ToString(m));
     ev.score = eval::ScoreHeldOut(ev.residuals);
-    ev.full = SolveWith(o, rig, log, fixes);
+    if (options.full_fit) ev.full = SolveWith(o, rig, log, fixes);
     ev.rw_sigma_additive = HasAdditive(m) ? o.bias_rw_sigma_additive : kNaN;
     ev.rw_sigma_scale = HasScale(m) ? o.bias_rw_sigma_scale : kNaN;
     ev.empirical = eval::EmpiricalBiasIncrements(ev.full.bias);
@@ -119,52 +119,67 @@ std::vector<ModelEvaluation> CrossValidateModels(const Rig& rig, const OfsLog& l
   return out;
 }
 
-BatchSmootherOptions FitProcessNoise(const Rig& rig, const OfsLog& log,
-                                     const std::vector<CameraFix>& all_fixes,
-                                     const CrossValidationOptions& cv, BiasModel model,
-                                     const std::vector<double>& multipliers,
-                                     std::vector<double>* nll_out) {
+ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
+                                const std::vector<CameraFix>& all_fixes,
+                                const CrossValidationOptions& cv, BiasModel model,
+                                const std::vector<double>& count_multipliers,
+                                const std::vector<double>& rw_multipliers) {
   const std::vector<CameraFix> fixes = FixesInSpan(log, all_fixes);
   const std::vector<int> fold =
       eval::AssignFolds(static_cast<int>(fixes.size()), cv.folds, cv.scheme);
+  ProcessNoiseFit fit;
   BatchSmootherOptions base = cv.smoother;
   base.bias_model = model;
-  // Variance factor of the count noise from the full fit (robust loss aside, chi2/dof of a
-  // right sigma is 1).
   {
     const BatchSmootherResult full = SolveWith(base, rig, log, fixes);
     const double sigma0 = base.count_sigma > 0.0 ? base.count_sigma : rig.count_sigma;
+    base.count_sigma = sigma0;
     for (const FactorStats& f : full.factors) {
       if (f.type == "ofs" && f.count > 0 && f.chi2_per_dof > 0.0) {
         base.count_sigma = sigma0 * std::sqrt(f.chi2_per_dof);
       }
     }
+    fit.count_sigma_chi2 = base.count_sigma;
     if (cv.progress != nullptr) {
       *cv.progress << "drift: count sigma from the OFS chi2: " << sigma0 << " -> "
                    << base.count_sigma << " counts\n";
     }
   }
-  BatchSmootherOptions best = base;
-  double best_nll = std::numeric_limits<double>::infinity();
-  if (nll_out != nullptr) nll_out->clear();
-  for (double mult : multipliers) {
-    BatchSmootherOptions o = base;
-    o.bias_rw_sigma_additive *= mult;
-    o.bias_rw_sigma_scale *= mult;
-    const std::string label = ToString(model) + " rw x" + std::to_string(mult);
-    const eval::HeldOutScore s =
-        eval::ScoreHeldOut(HeldOut(o, rig, log, fixes, fold, cv.folds, nullptr, label));
-    if (cv.progress != nullptr) {
-      *cv.progress << "drift: process noise " << label << ": NLL " << s.mean_nll << ", NEES "
-                   << s.mean_nees << "\n";
+  // One grid: apply(o, m) scales the knob; the best multiplier's options become the base.
+  auto grid = [&](const std::vector<double>& mults, const char* what, auto apply,
+                  std::vector<double>* nll) {
+    if (mults.empty()) return;
+    BatchSmootherOptions best = base;
+    double best_nll = std::numeric_limits<double>::infinity();
+    for (double m : mults) {
+      BatchSmootherOptions o = base;
+      apply(o, m);
+      const eval::HeldOutScore s =
+          eval::ScoreHeldOut(HeldOut(o, rig, log, fixes, fold, cv.folds, nullptr, what));
+      if (cv.progress != nullptr) {
+        *cv.progress << "drift: " << ToString(model) << " " << what << " x" << m << ": NLL "
+                     << s.mean_nll << ", NEES " << s.mean_nees << "\n";
+      }
+      nll->push_back(s.mean_nll);
+      if (s.mean_nll < best_nll) {
+        best_nll = s.mean_nll;
+        best = o;
+      }
     }
-    if (nll_out != nullptr) nll_out->push_back(s.mean_nll);
-    if (s.mean_nll < best_nll) {
-      best_nll = s.mean_nll;
-      best = o;
-    }
+    base = best;
+  };
+  grid(count_multipliers, "count sigma",
+       [](BatchSmootherOptions& o, double m) { o.count_sigma *= m; }, &fit.count_nll);
+  if (model != BiasModel::kNone) {
+    grid(rw_multipliers, "random walk",
+         [](BatchSmootherOptions& o, double m) {
+           o.bias_rw_sigma_additive *= m;
+           o.bias_rw_sigma_scale *= m;
+         },
+         &fit.rw_nll);
   }
-  return best;
+  fit.options = base;
+  return fit;
 }
 
 std::vector<PlannerRun> PlanCameraRate(const Rig& rig, const OfsLog& log,

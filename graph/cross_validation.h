@@ -24,6 +24,9 @@ struct CrossValidationOptions {
   eval::FoldScheme scheme = eval::FoldScheme::kInterleaved;
   std::vector<BiasModel> models = {BiasModel::kNone, BiasModel::kAdditive, BiasModel::kScale,
                                    BiasModel::kAdditiveScale};
+  // Also fit each model with all fixes (ModelEvaluation::full, empirical). Cost: one solve per
+  // model. Default true; tests that only rank models turn it off.
+  bool full_fit = true;
   // One line per fold per model ("cv additive fold 2/5: ...") when non-null.
   std::ostream* progress = nullptr;
 };
@@ -37,7 +40,7 @@ struct ModelEvaluation {
   // the empirical increments of the full fit's bias nodes (eval::EmpiricalBiasIncrements).
   double rw_sigma_additive = 0.0, rw_sigma_scale = 0.0;
   eval::BiasIncrementStats empirical;
-  BatchSmootherResult full;  // the fit with all fixes, with covariance
+  BatchSmootherResult full;  // the fit with all fixes, with covariance (when full_fit)
   double time_s = 0.0;       // wall time of this model's k + 1 solves
 };
 
@@ -70,17 +73,23 @@ std::vector<PlannerRun> PlanCameraRate(const Rig& rig, const OfsLog& log,
                                        const std::vector<CameraFix>& fixes,
                                        const PlannerOptions& options);
 
-// The process noise fitted by held-out likelihood: for each multiplier m, the model's
-// random-walk densities (both, where the model has them) times m, scored by k-fold NLL; returns
-// the options with the best multiplier applied (and, in *nll_out, the NLL per multiplier). The
-// count sigma is first set from the full fit's OFS chi2 per dof (the variance-factor estimate
-// sigma^2 chi2/dof), since the planner's covariance must not carry a wrong count noise.
-// Cost: 1 + k * multipliers solves.
-BatchSmootherOptions FitProcessNoise(const Rig& rig, const OfsLog& log,
-                                     const std::vector<CameraFix>& fixes,
-                                     const CrossValidationOptions& cv, BiasModel model,
-                                     const std::vector<double>& multipliers,
-                                     std::vector<double>* nll_out = nullptr);
+// The noise of the fitted drift model, by held-out likelihood (the planner's covariance is only
+// as good as these): first the count sigma from the full fit's OFS chi2 per dof (variance factor
+// sigma^2 chi2/dof); then that sigma times each of count_multipliers, scored by k-fold held-out
+// NLL (the simulator's and the chip's quantisation error is bounded over a span, not white, so a
+// white model fitted per reading overstates the error it accumulates between fixes); then the
+// model's random-walk densities times each of rw_multipliers, likewise. The best of each grid is
+// kept. Cost: 1 + k * (count_multipliers + rw_multipliers) solves with covariance.
+struct ProcessNoiseFit {
+  BatchSmootherOptions options;  // cv.smoother with model, count_sigma and densities fitted
+  double count_sigma_chi2 = 0.0;
+  std::vector<double> count_nll, rw_nll;  // held-out NLL per multiplier
+};
+ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
+                                const std::vector<CameraFix>& fixes,
+                                const CrossValidationOptions& cv, BiasModel model,
+                                const std::vector<double>& count_multipliers,
+                                const std::vector<double>& rw_multipliers);
 
 // Fix covariance as the smoother uses it: the fix's own, else the rig's camera sigmas.
 Eigen::Matrix3d CameraFixCovariance(const Rig& rig, const CameraFix& fix);

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <limits>
 #include <numeric>
+#include <stdexcept>
 
 #include <Eigen/Cholesky>
 
@@ -56,8 +57,12 @@ Trajectory FixesAsTrajectory(const std::vector<CameraFix>& fixes, const Rig& rig
 
 CrossValidationResult CrossValidate(const Rig& rig, const std::vector<CameraFix>& fixes, int folds,
                                     const FixEstimator& estimator,
-                                    const eval::EvalOptions& options) {
+                                    const eval::EvalOptions& options,
+                                    const std::vector<bool>* evaluate) {
   const int n = static_cast<int>(fixes.size());
+  if (evaluate && static_cast<int>(evaluate->size()) != n) {
+    throw std::invalid_argument("CrossValidate: evaluate mask size differs from the fixes");
+  }
   if (n < 2) {
     throw InputError("cross-validation against the camera needs at least 2 fixes, got " +
                      std::to_string(n));
@@ -103,9 +108,12 @@ CrossValidationResult CrossValidate(const Rig& rig, const std::vector<CameraFix>
     }
   }
   std::sort(rows.begin(), rows.end(), [](const Row& a, const Row& b) { return a.t < b.t; });
-  eval::AlignedErrors& al = r.aligned;
-  al.num_truth = n;
+  int num_evaluated = n;
+  if (evaluate) num_evaluated = static_cast<int>(std::count(evaluate->begin(), evaluate->end(), true));
+  r.aligned.num_truth = num_evaluated;
+  r.excluded.num_truth = n - num_evaluated;
   for (const Row& row : rows) {
+    eval::AlignedErrors& al = (!evaluate || (*evaluate)[row.index]) ? r.aligned : r.excluded;
     al.t.push_back(row.t);
     al.truth_index.push_back(row.index);
     al.T_true.push_back(row.T_true);
@@ -113,7 +121,7 @@ CrossValidationResult CrossValidate(const Rig& rig, const std::vector<CameraFix>
     al.error.push_back(row.e);
     al.nees.push_back(row.nis);
   }
-  r.metrics = eval::ComputeMetrics(al, options);
+  r.metrics = eval::ComputeMetrics(r.aligned, options);
   return r;
 }
 

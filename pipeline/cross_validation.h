@@ -33,13 +33,20 @@ struct CrossValidationResult {
   // Errors at the held-out fixes, sorted by t; nees holds the held-out NIS defined above;
   // truth_index is the index of the fix.
   eval::AlignedErrors aligned;
-  // eval::ComputeMetrics over `aligned` (num_truth = number of fixes; mean_nees = mean NIS).
+  // The same at the fixes excluded from the metrics (evaluate mask false), e.g. outliers.
+  eval::AlignedErrors excluded;
+  // eval::ComputeMetrics over `aligned` (num_truth = number of evaluated fixes; mean_nees =
+  // mean NIS).
   eval::Metrics metrics;
 };
 
-// folds <= 0 or >= fixes.size(): leave-one-out. InputError with fewer than 2 fixes.
+// folds <= 0 or >= fixes.size(): leave-one-out. InputError with fewer than 2 fixes. evaluate
+// (nullptr: all) selects the fixes that enter the metrics: the others are still held out in
+// their fold (and used to train the other folds) but their errors go to `excluded`: a gross
+// outlier fix says how wrong the camera was, not the estimator.
 CrossValidationResult CrossValidate(const Rig& rig, const std::vector<CameraFix>& fixes, int folds,
                                     const FixEstimator& estimator,
-                                    const eval::EvalOptions& options = {});
+                                    const eval::EvalOptions& options = {},
+                                    const std::vector<bool>* evaluate = nullptr);
 
 }  // namespace ofsfuse::pipeline

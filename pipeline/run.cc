@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -12,6 +13,7 @@
 #include <optional>
 #include <stdexcept>
 
+#include <Eigen/Cholesky>
 #include <fmt/core.h>
 #include <nlohmann/json.hpp>
 
@@ -365,6 +367,33 @@ class Pipeline {
     });
   }
 
+  // Whitened residual of each fix against a smoothed trajectory at its time: the robust loss'
+  // view of which fixes are outliers (|r| above camera_loss_scale sigmas; 3 without a loss).
+  struct FixResidual {
+    int index = 0;
+    double t = 0.0;
+    Eigen::Vector3d e = Eigen::Vector3d::Zero();
+    double r_sigma = 0.0;
+    bool outlier = false;
+  };
+  std::vector<FixResidual> FixResiduals(const Trajectory& smoothed,
+                                        const graph::BatchSmootherOptions& o) const {
+    const double thr = o.camera_loss == graph::LossType::kNone ? 3.0 : o.camera_loss_scale;
+    const Trajectory ref = FixesAsTrajectory(fixes_, rig_);
+    const eval::AlignedErrors a = eval::Align(ref, smoothed);
+    std::vector<FixResidual> out;
+    for (size_t i = 0; i < a.t.size(); ++i) {
+      FixResidual f;
+      f.index = a.truth_index[i];
+      f.t = a.t[i];
+      f.e = a.error[i];
+      f.r_sigma = std::sqrt(f.e.dot(ref.points[f.index].cov.llt().solve(f.e)));
+      f.outlier = f.r_sigma > thr;
+      out.push_back(f);
+    }
+    return out;
+  }
+
   std::vector<std::string> EstimatorInputs() const {
     std::vector<std::string> in = {folder_.rig, folder_.ofs, camera_csv_};
     if (!smoother_config_.empty()) in.push_back(smoother_config_);
@@ -385,23 +414,16 @@ class Pipeline {
             }
             json warnings = json::array();
             for (const std::string& w : r.warnings) warnings.push_back("smooth: " + w);
-            // Whitened residual of each fix against the smoothed pose at its time: the robust
-            // loss' view of which fixes are outliers (|r| above camera_loss_scale sigmas).
-            const double thr = o.camera_loss == graph::LossType::kNone ? 3.0 : o.camera_loss_scale;
-            const Trajectory ref = FixesAsTrajectory(fixes_, rig_);
-            const eval::AlignedErrors a = eval::Align(ref, r.trajectory);
+            const std::vector<FixResidual> res = FixResiduals(r.trajectory, o);
             std::string text = "t,ex,ey,eyaw,r_sigma,outlier\n";
-            for (size_t i = 0; i < a.t.size(); ++i) {
-              const Cov3& c = ref.points[a.truth_index[i]].cov;
-              const double d = std::sqrt(a.error[i].dot(c.llt().solve(a.error[i])));
-              const bool out = d > thr;
-              text += Fmt(a.t[i]) + "," + Fmt(a.error[i].x()) + "," + Fmt(a.error[i].y()) + "," +
-                      Fmt(a.error[i].z()) + "," + Fmt(d) + "," + (out ? "1" : "0") + "\n";
-              if (out) {
+            for (const FixResidual& f : res) {
+              text += Fmt(f.t) + "," + Fmt(f.e.x()) + "," + Fmt(f.e.y()) + "," + Fmt(f.e.z()) +
+                      "," + Fmt(f.r_sigma) + "," + (f.outlier ? "1" : "0") + "\n";
+              if (f.outlier) {
                 warnings.push_back(fmt::format(
                     "smooth: camera fix at t={:.3f} s is an outlier: {:.1f} sigma from the "
                     "smoothed pose ({:.1f} mm, {:.2f} deg)",
-                    a.t[i], d, 1e3 * a.error[i].head<2>().norm(), a.error[i].z() * 180.0 / kPi));
+                    f.t, f.r_sigma, 1e3 * f.e.head<2>().norm(), f.e.z() * 180.0 / kPi));
               }
             }
             io::WriteFileAtomic(per_fix, text);
@@ -560,6 +582,7 @@ class Pipeline {
     Stage("evaluate", opts, inputs, outputs, [&] {
       json estimators = json::array();
       std::string reference;
+      int excluded = 0;
       if (with_truth) {
         reference = "truth";
         for (const EstimatorDef& e : Estimators()) {
@@ -570,15 +593,31 @@ class Pipeline {
       } else {
         reference = folds == n ? "camera fixes, leave-one-out"
                                : fmt::format("camera fixes, {}-fold", folds);
-        std::string text = "estimator,t,ex,ey,eyaw,nis\n";
+        // Fixes the smoother (with all fixes) flags as outliers are held out like the others
+        // but kept out of the metrics.
+        std::vector<bool> evaluate(fixes_.size(), true);
+        for (const FixResidual& f :
+             FixResiduals(io::ReadTrajectoryCsv(Out("smooth.csv")), smoother_options_)) {
+          if (f.outlier) evaluate[f.index] = false;
+        }
+        excluded = static_cast<int>(std::count(evaluate.begin(), evaluate.end(), false));
+        std::string text = "estimator,t,ex,ey,eyaw,nis,used\n";
         for (const EstimatorDef& e : Estimators()) {
           Log(fmt::format("  evaluate: {} over {} folds\n", e.name, folds));
-          const CrossValidationResult cv = CrossValidate(rig_, fixes_, folds, e.run);
-          for (size_t i = 0; i < cv.aligned.t.size(); ++i) {
-            const Eigen::Vector3d& d = cv.aligned.error[i];
-            text += e.name + "," + Fmt(cv.aligned.t[i]) + "," + Fmt(d.x()) + "," + Fmt(d.y()) +
-                    "," + Fmt(d.z()) + "," + Fmt(cv.aligned.nees[i]) + "\n";
+          const CrossValidationResult cv =
+              CrossValidate(rig_, fixes_, folds, e.run, eval::EvalOptions(), &evaluate);
+          std::vector<std::pair<double, std::string>> lines;
+          for (const auto* al : {&cv.aligned, &cv.excluded}) {
+            for (size_t i = 0; i < al->t.size(); ++i) {
+              const Eigen::Vector3d& d = al->error[i];
+              lines.emplace_back(al->t[i], e.name + "," + Fmt(al->t[i]) + "," + Fmt(d.x()) + "," +
+                                               Fmt(d.y()) + "," + Fmt(d.z()) + "," +
+                                               Fmt(al->nees[i]) + "," +
+                                               (al == &cv.aligned ? "1" : "0") + "\n");
+            }
           }
+          std::sort(lines.begin(), lines.end());
+          for (const auto& l : lines) text += l.second;
           json m = MetricsJson(cv.metrics);
           m["failed_folds"] = cv.failed_folds;
           estimators.push_back(
@@ -589,6 +628,7 @@ class Pipeline {
       const json j = {{"reference", reference},
                       {"truth", with_truth ? json(folder_.truth) : json()},
                       {"folds", with_truth ? json() : json(folds)},
+                      {"excluded_outlier_fixes", excluded},
                       {"estimators", estimators}};
       io::WriteFileAtomic(metrics, j.dump(2) + "\n");
       WriteMetricsCsv(metrics_csv, estimators, reference);

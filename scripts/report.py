@@ -79,6 +79,14 @@ def resample(t_ref, est, cols=("x", "y", "yaw", "var_x", "var_y", "var_yaw")):
     return inside, out
 
 
+def align_yaw(t, yaw, ref_t, ref_yaw):
+    """yaw shifted by multiples of 2 pi, point by point, to lie within pi of the (unwrapped)
+    reference at the same time: continuous curves for plotting instead of jumps at +-pi."""
+    import numpy as np
+    r = np.interp(t, ref_t, ref_yaw)
+    return yaw + 2 * np.pi * np.round((r - yaw) / (2 * np.pi))
+
+
 COLORS = {"smoother": "C0", "thesis_kf": "C1", "ekf_rts": "C2"}
 
 
@@ -136,16 +144,25 @@ def figures(d):
                 "the camera fixes.", png(fig, os.path.join(d["figures_dir"], "xy.png"))))
     plt.close(fig)
 
-    # 2. x, y, yaw vs time.
+    # 2. x, y, yaw vs time; yaw unwrapped along the reference (truth, else the smoother).
+    ref = truth if truth is not None else ests[0][1]
+    ref_t, ref_yaw = ref["t"], np.unwrap(ref["yaw"])
+
+    def series(tr, c):
+        if c != "yaw":
+            return tr[c]
+        return align_yaw(tr["t"], tr["yaw"], ref_t, ref_yaw)
+
     fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
     for ax, (c, lab, k) in zip(axes, [("x", "x [m]", 1), ("y", "y [m]", 1),
                                       ("yaw", "yaw [deg]", deg)]):
         if truth is not None:
-            ax.plot(truth["t"], truth[c] * k, "k-", lw=2.0, label="truth")
+            ax.plot(truth["t"], series(truth, c) * k, "k-", lw=2.0, label="truth")
         for e, tr in ests:
-            ax.plot(tr["t"], tr[c] * k, lw=1.0, color=COLORS.get(e["name"]), label=e["label"])
+            ax.plot(tr["t"], series(tr, c) * k, lw=1.0, color=COLORS.get(e["name"]),
+                    label=e["label"])
         if has_cam:
-            ax.plot(cam["t"], cam[c] * k, "r+", ms=8, label="camera")
+            ax.plot(cam["t"], series(cam, c) * k, "r+", ms=8, label="camera")
         ax.set_ylabel(lab)
         ax.grid(True, alpha=0.3)
     axes[0].legend(fontsize=8, loc="best", ncol=2)
@@ -178,12 +195,22 @@ def figures(d):
     else:
         cv = read_csv(d["cv_errors"])
         smooth = dict(ests[0][1])
+        used = cv["used"] > 0.5 if "used" in cv else np.ones(cv["t"].size, bool)
         for i, (e, _) in enumerate(ests):
             m = cv["estimator"] == e["name"]
             col = COLORS.get(e["name"])
             for ax, (c, lab, k, var) in zip(axes, units):
-                ax.plot(cv["t"][m].astype(float), cv["e" + c][m].astype(float) * k, "o",
-                        ms=4, color=col, label=e["label"])
+                t = cv["t"][m].astype(float)
+                v = cv["e" + c][m].astype(float) * k
+                u = used[m]
+                ax.plot(t[u], v[u], "o", ms=4, color=col, label=e["label"])
+                if np.any(~u):
+                    # Outlier fixes (not in the metrics): hollow, clipped to the axis range of
+                    # the used ones so that those stay readable.
+                    lim = 1.3 * max(np.max(np.abs(cv["e" + c][used].astype(float))) * k, 1e-9)
+                    ax.plot(t[~u], np.clip(v[~u], -lim, lim), "o", ms=7, mfc="none", mec=col,
+                            label=f"{e['label']} at outlier fixes (clipped)" if c == "x" else None)
+                    ax.set_ylim(-1.15 * lim, 1.15 * lim)
         # The smoother's band at the fixes, widened by each fix's own variance.
         inside, r = resample(cam["t"], smooth)
         for ax, (c, lab, k, var) in zip(axes, units):
@@ -388,9 +415,13 @@ def write_report(d, out_path):
          f"<b>{html.escape(metrics['reference'])}</b>.</p>",
          "<h2>Comparison</h2>", metrics_table(metrics)]
     if metrics["reference"] != "truth":
+        ex = metrics.get("excluded_outlier_fixes") or 0
         p.append("<p>Without truth the errors are taken at camera fixes that the estimator did "
                  "not use; they include the camera's own noise, and NIS uses the estimate's "
-                 "covariance plus the fix's (expected value 3).</p>")
+                 "covariance plus the fix's (expected value 3)."
+                 + (f" {ex} fixes that the smoother flags as outliers are held out too but "
+                    "left out of the table (hollow markers in the error figure)." if ex else "")
+                 + "</p>")
     p.append(f'<h2>Warnings ({len(warnings)})</h2>')
     if warnings:
         p.append('<ul class="warn">')

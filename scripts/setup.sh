@@ -10,6 +10,7 @@ PACKAGES=(
   libapriltag-dev
   libyaml-cpp-dev libcli11-dev libfmt-dev libasio-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  clang-14 libclang-rt-14-dev
   python3 python3-numpy python3-matplotlib python3-yaml
 )
 

@@ -119,5 +119,39 @@ TEST(CameraYaml, MatrixSizeIsCheckedBeforeOpenCvAllocatesIt) {
             std::string::npos);  // 9 entries announced, 2 given
 }
 
+// Regression (tests/regression/camera_yaml/): a file whose top level is a sequence made
+// FileStorage::operator[] throw cv::Exception (an assertion) out of ParseCameraYaml.
+TEST(CameraYaml, TopLevelThatIsNotAMapIsAnInputError) {
+  EXPECT_NE(CameraYamlError("%YAML:1.0\n- 1\n- 2\n").find("c.yaml: expected a map"),
+            std::string::npos);
+  EXPECT_NE(CameraYamlError("%YAML:1.0\n---\nimage_width: 1\n---\n- 1\n").find("c.yaml:"),
+            std::string::npos);
+}
+
+// Regression (tests/regression/camera_yaml/crash-c010...): OpenCV's YAML parser threw
+// std::length_error (not cv::Exception) out of ParseCameraYaml on a tag of 0xff bytes.
+TEST(CameraYaml, ParserLengthErrorIsAnInputError) {
+  const std::string text = "%YAML:1.0\ncamera_matrix: !!o" + std::string(117, '\xff') +
+                           "pcv-matrix\n   rows: 3\n   : 3\n   cols: 3\n   dt: d\n"
+                           "   data: \xa3 1, 2 ]\n";
+  EXPECT_NE(CameraYamlError(text).find("c.yaml:"), std::string::npos);
+}
+
+// Regression (tests/regression/camera_yaml/crash-3593...): NUL bytes inside an XML file made
+// OpenCV's parser read a null pointer (SEGV). Text with a NUL byte is refused before OpenCV.
+TEST(CameraYaml, NulByteIsRefusedBeforeOpenCvParsesTheText) {
+  const std::string text("<?xml version=\"1.0\"?>\n<opencv_storage>\n<a>\0</a>\n", 48);
+  EXPECT_NE(CameraYamlError(text).find("c.yaml:3: expected text, found a NUL byte"),
+            std::string::npos);
+}
+
+// Regression (tests/regression/camera_yaml/timeout-2023...): OpenCV's YAML parser never
+// returned on this 66-byte text. YAML that yaml-cpp rejects no longer reaches OpenCV.
+TEST(CameraYaml, MalformedYamlIsRejectedBeforeOpenCvParsesIt) {
+  const std::string text =
+      "%YAML:1.0\n---camera_matrecvv-a: [ 1, 2 ]\n 1, -a: [ 1, 2 ]\n 1, 2 ]\n";
+  EXPECT_NE(CameraYamlError(text).find("expected valid YAML"), std::string::npos);
+}
+
 }  // namespace
 }  // namespace ofsfuse::frontend

@@ -222,6 +222,34 @@ TEST(BatchSmoother, RecoversAConstantAdditiveBias) {
   EXPECT_GT(TrajectoryErrors(r_none.trajectory, s.truth).rmse_xy, 1.5 * est.rmse_xy);
 }
 
+// The elimination order changes only the arithmetic: the time ordering (bias nodes interleaved)
+// reaches the same minimum as Ceres' AMD. Tolerance: both stop at function_tolerance, so the
+// poses may differ by a fraction of the step that remains (far below the count noise's 1e-4 m
+// per epoch); 2e-6 m / 2e-6 rad would fail for a wrongly built ordering that left a block out.
+TEST(BatchSmoother, TimeOrderingReachesTheSameSolution) {
+  SynthConfig c;
+  c.bias = {Eigen::Vector2d(30.0, -20.0), Eigen::Vector2d(-15.0, 10.0), Eigen::Vector2d(5.0, 25.0)};
+  const Synthetic s = MakeRun(c);
+  BatchSmootherOptions o;
+  o.bias_model = BiasModel::kAdditiveScale;
+  o.function_tolerance = 1e-12;
+  const BatchSmootherResult a = BatchSmoother(o).Solve(s.rig, s.log, s.fixes);
+  o.time_ordering = true;
+  const BatchSmootherResult b = BatchSmoother(o).Solve(s.rig, s.log, s.fixes);
+  ASSERT_TRUE(a.solver.usable && b.solver.usable);
+  ASSERT_EQ(a.trajectory.points.size(), b.trajectory.points.size());
+  double max_xy = 0.0, max_yaw = 0.0;
+  for (size_t k = 0; k < a.trajectory.points.size(); ++k) {
+    const SE2d& pa = a.trajectory.points[k].T_GB;
+    const SE2d& pb = b.trajectory.points[k].T_GB;
+    max_xy = std::max(max_xy, (pa.translation() - pb.translation()).norm());
+    max_yaw = std::max(max_yaw, std::abs(WrapAngle(pa.yaw() - pb.yaw())));
+  }
+  EXPECT_LT(max_xy, 2e-6);
+  EXPECT_LT(max_yaw, 2e-6);
+  EXPECT_NEAR(a.solver.final_cost, b.solver.final_cost, 1e-6 * a.solver.final_cost);
+}
+
 // Fixes halfway between 10 Hz epochs on a fast run (up to ~0.4 m/s): snapping a fix to the
 // nearest epoch misplaces it by up to v * 0.05 s = 2 cm, interpolation not at all.
 TEST(BatchSmoother, InterpolatesFixesBetweenEpochsBetterThanSnapping) {

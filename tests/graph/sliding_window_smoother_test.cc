@@ -4,6 +4,7 @@
 #include <cmath>
 #include <random>
 
+#include <Eigen/Dense>
 #include <gtest/gtest.h>
 
 #include "core/error.h"
@@ -15,7 +16,7 @@ namespace {
 // A synthetic run from a known smooth trajectory: counts = PredictCounts(Log(T_k^-1 T_k+1)) +
 // N(0, count_sigma^2), fixes = truth + N(0, diag(sigma^2)). Against its own model the noise
 // alone sets the bounds (the simulator's lost counts are the batch smoother's sim tests' job).
-struct Run {
+struct SynthRun {
   Rig rig;
   OfsLog log;
   std::vector<CameraFix> fixes;
@@ -58,8 +59,8 @@ Rig TestRig() {
   return rig;
 }
 
-Run MakeRun(const RunConfig& c) {
-  Run run;
+SynthRun MakeRun(const RunConfig& c) {
+  SynthRun run;
   run.rig = TestRig();
   std::mt19937 rng(c.seed);
   std::normal_distribution<double> n01;
@@ -105,7 +106,7 @@ struct Output {
 
 // Feeds the run as the live mode does: each fix is delivered once the OFS stream has passed
 // t_fix + delay_s (in the order of the delivery times; equal delays keep the file order).
-Output RunOnline(const Run& run, SlidingWindowOptions options, double delay_s = 0.0,
+Output RunOnline(const SynthRun& run, SlidingWindowOptions options, double delay_s = 0.0,
                  bool swap_pairs = false) {
   SlidingWindowSmoother s(run.rig, options);
   Output out;
@@ -156,7 +157,7 @@ SlidingWindowOptions Options(double window_s) {
 TEST(SlidingWindowSmoother, WindowCoveringTheLogEqualsTheBatchSmoother) {
   RunConfig c;
   c.duration_s = 12.0;
-  const Run run = MakeRun(c);
+  const SynthRun run = MakeRun(c);
   for (BiasModel model : {BiasModel::kAdditive, BiasModel::kScale}) {
     SlidingWindowOptions o = Options(1000.0);
     o.batch.bias_model = model;
@@ -186,7 +187,7 @@ TEST(SlidingWindowSmoother, WindowCoveringTheLogEqualsTheBatchSmoother) {
 TEST(SlidingWindowSmoother, MarginalizedWindowStaysCloseToBatch) {
   // A 4 s window over a 20 s log: marginalization happens ~800 times. The final estimates must
   // stay within a fraction of the camera noise of the batch solution, and as accurate.
-  const Run run = MakeRun({});
+  const SynthRun run = MakeRun({});
   const SlidingWindowOptions o = Options(4.0);
   const Output online = RunOnline(run, o);
   const BatchSmootherResult batch = BatchSmoother(o.batch).Solve(run.rig, run.log, run.fixes);
@@ -200,7 +201,10 @@ TEST(SlidingWindowSmoother, MarginalizedWindowStaysCloseToBatch) {
   }
   const double batch_rmse = RmseXy(batch.trajectory, run.truth);
   const double online_rmse = RmseXy(online.final, run.truth);
-  EXPECT_LT(max_xy, 0.5 * run.rig.camera_sigma_x);
+  // Fixed lag is not full smoothing (a pose leaves with 4 s of future data, batch uses 10 more):
+  // the two differ by about the lagged estimate's own sd (~1 mm with 4 fixes in the window),
+  // never by more than the noise of one fix.
+  EXPECT_LT(max_xy, run.rig.camera_sigma_x);
   EXPECT_LT(online_rmse, 1.5 * batch_rmse);  // the accuracy target for the lagged output
 }
 
@@ -209,7 +213,7 @@ TEST(SlidingWindowSmoother, ShortOneSecondLagStaysAccurate) {
   // error of sqrt(2.5^2 + 1^2) mm... here sigma_x = sigma_y = 2.5 mm, 3.5 mm RMS; the lagged
   // estimate fuses each fix with the OFS and must beat a fix, and the published (real-time)
   // estimate must stay within twice that.
-  const Run run = MakeRun({});
+  const SynthRun run = MakeRun({});
   const Output online = RunOnline(run, Options(1.0));
   const double fix_rms = std::hypot(run.rig.camera_sigma_x, run.rig.camera_sigma_y);
   const size_t settle = 50;  // the first second, before the first fixes
@@ -228,7 +232,7 @@ TEST(SlidingWindowSmoother, StationaryRobotLongerThanTheWindow) {
   RunConfig c;
   c.stationary = true;
   c.duration_s = 10.0;
-  const Run run = MakeRun(c);
+  const SynthRun run = MakeRun(c);
   SlidingWindowOptions o = Options(2.0);
   o.batch.bias_model = BiasModel::kScale;
   const Output online = RunOnline(run, o);
@@ -249,8 +253,8 @@ TEST(SlidingWindowSmoother, SensorDropoutAcrossTheBoundary) {
   c.dropout_sensor = 1;
   c.dropout_t0 = kT0 + 6.0;
   c.dropout_t1 = kT0 + 10.0;
-  const Run with = MakeRun(c);
-  const Run without = MakeRun({});
+  const SynthRun with = MakeRun(c);
+  const SynthRun without = MakeRun({});
   const Output a = RunOnline(with, Options(2.0));
   const Output b = RunOnline(without, Options(2.0));
   EXPECT_GT(a.stats.readings_empty, 190);
@@ -262,7 +266,7 @@ TEST(SlidingWindowSmoother, CameraOutageCovarianceGrowsAndRecovers) {
   RunConfig c;
   c.outage_t0 = kT0 + 6.0;
   c.outage_t1 = kT0 + 12.0;  // fixes at 5.51, then 12.51
-  const Run run = MakeRun(c);
+  const SynthRun run = MakeRun(c);
   const Output online = RunOnline(run, Options(4.0));
   auto trace_at = [&](double t) {
     for (const TrajectoryPoint& p : online.published.points) {
@@ -283,20 +287,28 @@ TEST(SlidingWindowSmoother, CameraOutageCovarianceGrowsAndRecovers) {
 }
 
 TEST(SlidingWindowSmoother, LateAndOutOfOrderFixesAreInsertedAtTheirTime) {
-  const Run run = MakeRun({});
+  const SynthRun run = MakeRun({});
+  // Window over the whole log: fixes 1.5-2.5 s late and pairwise swapped (fix j+1 delivered
+  // before j) must give exactly the on-time result, since each is inserted at its true time.
+  SlidingWindowOptions full = Options(1000.0);
+  full.batch.function_tolerance = 1e-14;  // converge Finish() far below the 1e-6 m bound
+  full.batch.max_iterations = 100;
+  const Output on_time_full = RunOnline(run, full);
+  const Output late_full = RunOnline(run, full, 1.5, true);
+  double max_full = 0.0;
+  for (size_t k = 0; k < run.truth.size(); ++k) {
+    max_full = std::max(max_full, (late_full.final.points[k].T_GB.translation() -
+                                   on_time_full.final.points[k].T_GB.translation())
+                                      .norm());
+  }
+  EXPECT_LT(max_full, 1e-6);
+  // 4 s window: an epoch leaves 4-5 s after its time, so the late run has 1.5-2.5 s fewer fixes
+  // in its lag; every fix is still used and the lagged accuracy stays at the on-time level.
   const Output on_time = RunOnline(run, Options(4.0));
-  // 1.5 s late and pairwise swapped (fix j+1 delivered before j): every fix is still used, and
-  // the lagged result matches the on-time run to a small fraction of the noise.
   const Output late = RunOnline(run, Options(4.0), 1.5, true);
   EXPECT_EQ(late.stats.fixes_used, static_cast<int>(run.fixes.size()));
   EXPECT_EQ(late.stats.fixes_rejected_old, 0);
-  double max_xy = 0.0;
-  for (size_t k = 0; k < run.truth.size(); ++k) {
-    max_xy = std::max(max_xy, (late.final.points[k].T_GB.translation() -
-                               on_time.final.points[k].T_GB.translation())
-                                  .norm());
-  }
-  EXPECT_LT(max_xy, 0.2 * run.rig.camera_sigma_x);
+  EXPECT_LT(RmseXy(late.final, run.truth, 50), 1.3 * RmseXy(on_time.final, run.truth, 50));
   // 6 s late with a 4 s window (re-solved at 1 Hz, so the window reaches back at most 5 s): too
   // old, rejected and counted; only the fixes of the last 6 s, delivered at the end, are used.
   const Output too_late = RunOnline(run, Options(4.0), 6.0);
@@ -306,7 +318,7 @@ TEST(SlidingWindowSmoother, LateAndOutOfOrderFixesAreInsertedAtTheirTime) {
 }
 
 TEST(SlidingWindowSmoother, RejectsTimeGoingBackwards) {
-  const Run run = MakeRun({});
+  const SynthRun run = MakeRun({});
   SlidingWindowSmoother s(run.rig, Options(4.0));
   s.AddEpoch(run.log.epochs[0]);
   s.AddEpoch(run.log.epochs[1]);
