@@ -52,9 +52,10 @@ ofsfuse_library(eval     DEPS ofsfuse_core)
 ofsfuse_library(calib    DEPS ofsfuse_core ofsfuse_factors ofsfuse_graph Ceres::ceres fmt::fmt)
 ofsfuse_library(frontend DEPS ofsfuse_core ${OpenCV_LIBS} apriltag::apriltag yaml-cpp)
 ofsfuse_library(pipeline DEPS ofsfuse_core ofsfuse_io ofsfuse_graph ofsfuse_baseline ofsfuse_eval
-                         ofsfuse_frontend ofsfuse_sim)
+                         ofsfuse_frontend ofsfuse_sim fmt::fmt)
 
 target_compile_definitions(ofsfuse_io PRIVATE OFSFUSE_VERSION="${PROJECT_VERSION}")
+target_compile_definitions(ofsfuse_pipeline PRIVATE OFSFUSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 add_library(ofsfuse_all INTERFACE)
 target_link_libraries(ofsfuse_all INTERFACE ofsfuse_core ofsfuse_io ofsfuse_factors ofsfuse_graph

@@ -168,6 +168,15 @@ void RunDrift(const DriftArgs& args) {
     io::WriteFileAtomic(dir + "planner.csv", s.str());
   }
   const eval::PlannerAnswer answer = eval::LowestRate(points, target);
+  // The same read off the errors measured at the dropped fixes (where there are any): the check
+  // of the model's answer on this run.
+  std::vector<eval::PlannerPoint> measured_points;
+  for (eval::PlannerPoint p : points) {
+    if (!std::isfinite(p.measured_rms_pos_m)) continue;
+    p.predicted_rms_pos_m = p.measured_rms_pos_m;
+    measured_points.push_back(p);
+  }
+  const eval::PlannerAnswer measured_answer = eval::LowestRate(measured_points, target);
 
   // Table on stdout.
   std::printf("%-15s %4s %8s %9s %9s %8s %8s %12s %12s\n", "model", "rank", "fixes", "RMSE mm",
@@ -203,6 +212,22 @@ void RunDrift(const DriftArgs& args) {
     std::printf("  lowest camera rate: %.3g Hz (one fix every %.3g s)%s\n", answer.min_rate_hz,
                 answer.max_interval_s, answer.bounded ? "" : " or lower (never crosses the target)");
   }
+  if (!measured_points.empty()) {
+    std::printf("  from the measured errors at dropped fixes: %s\n",
+                std::isnan(measured_answer.min_rate_hz)
+                    ? "even the shortest decimation exceeds the target"
+                    : fmt::format("{:.3g} Hz{}", measured_answer.min_rate_hz,
+                                  measured_answer.bounded ? "" : " or lower")
+                          .c_str());
+  }
+  for (const auto& p : points) {
+    // Measured well above the model's claim: the drift is not the fitted Gaussian random walk.
+    if (p.fixes_dropped >= 5 && p.measured_rms_pos_m > 1.5 * p.predicted_at_dropped_rms_pos_m) {
+      std::printf("  warning: at %.3g s the measured error is %.1fx the predicted one: the "
+                  "model's rate is optimistic for this run\n",
+                  p.interval_s, p.measured_rms_pos_m / p.predicted_at_dropped_rms_pos_m);
+    }
+  }
 
   nlohmann::json models = nlohmann::json::array();
   for (const auto& e : ev) {
@@ -236,6 +261,8 @@ void RunDrift(const DriftArgs& args) {
         {"max_interval_s", std::isfinite(answer.max_interval_s) ? answer.max_interval_s : -1.0},
         {"min_rate_hz", std::isfinite(answer.min_rate_hz) ? answer.min_rate_hz : -1.0},
         {"bounded", answer.bounded},
+        {"measured_min_rate_hz",
+         std::isfinite(measured_answer.min_rate_hz) ? measured_answer.min_rate_hz : -1.0},
         {"count_sigma", po.smoother.count_sigma},
         {"rw_sigma_additive", po.smoother.bias_rw_sigma_additive},
         {"rw_sigma_scale", po.smoother.bias_rw_sigma_scale},

@@ -17,6 +17,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <fstream>
 #include <string>
@@ -79,11 +80,12 @@ OnlineRun Replay(const sim::SimRun& run, const graph::SlidingWindowOptions& opti
   for (size_t k = 0; k < rows.size(); ++k) {
     const Clock::time_point t0 = Clock::now();
     const OfsEpoch e = parser.ParseRow(rows[k], static_cast<int>(k) + 2);
-    bool fix = false;
+    const int fixes_before = s.stats().fixes_used;
     while (next_fix < run.camera.size() && run.camera[next_fix].t <= e.t) {
-      fix |= s.AddFix(run.camera[next_fix++]) == graph::FixStatus::kAccepted;
+      s.AddFix(run.camera[next_fix++]);
     }
     const TrajectoryPoint p = s.AddEpoch(e);
+    const bool fix = s.stats().fixes_used > fixes_before;
     const std::string line = io::FormatTrajectoryRow(p, true, true);
     std::fwrite(line.data(), 1, line.size(), sink);
     std::fputc('\n', sink);
@@ -92,6 +94,12 @@ OnlineRun Replay(const sim::SimRun& run, const graph::SlidingWindowOptions& opti
     out.published.points.push_back(p);
     if (s.SolveDue()) {
       const graph::SolveReport r = s.Solve();
+      if (std::getenv("OFSFUSE_BENCH_DEBUG") && e.t < 20.0) {
+        const std::vector<BiasSample> b = s.WindowBias();
+        std::printf("solve t=%.2f fix=%d it=%d newest s:", e.t, fix, r.iterations);
+        for (size_t q = b.size() - 3; q < b.size(); ++q) std::printf(" (%.4f %.4f)", b[q].s.x(), b[q].s.y());
+        std::printf("\n");
+      }
       (fix ? out.fix_solve_s : out.rate_solve_s)
           .push_back(r.marginalize_time_s + r.solve_time_s + r.covariance_time_s);
     }
@@ -118,6 +126,13 @@ int main(int argc, char** argv) {
     if (!std::strcmp(argv[i], "--solve-rate")) solve_rate = std::atof(argv[i + 1]);
   }
   graph::SlidingWindowOptions options;
+  for (int i = 1; i + 1 < argc; i += 2) {
+    if (!std::strcmp(argv[i], "--motion-xy")) options.batch.motion_sigma_xy = std::atof(argv[i + 1]);
+    if (!std::strcmp(argv[i], "--motion-yaw")) options.batch.motion_sigma_yaw = std::atof(argv[i + 1]);
+    if (!std::strcmp(argv[i], "--scale-prior")) options.batch.bias_prior_sigma_scale = std::atof(argv[i + 1]);
+    if (!std::strcmp(argv[i], "--iterations")) options.max_iterations_per_solve = std::atoi(argv[i + 1]);
+    if (!std::strcmp(argv[i], "--no-covariance")) options.covariance = std::atoi(argv[i + 1]) == 0;
+  }
   options.window_s = window;
   options.solve_rate_hz = solve_rate;
 

@@ -8,8 +8,9 @@
 //             kf_resets.csv (t,bias_x,bias_y,bias_yaw)
 //   ekf       EKF with bias states + RTS -> ekf.csv, ekf.tum, ekf_bias.csv
 //   evaluate  against DIR/truth.csv (eval::Evaluate, as `ofsfuse evaluate`) or, without truth,
-//             against the camera fixes held out (pipeline/cross_validation.h) -> metrics.json,
-//             metrics.csv, cv_errors.csv (no truth only)
+//             against the camera fixes held out (pipeline/cross_validation.h; fixes the
+//             smoother flags as outliers are held out but kept out of the metrics) ->
+//             metrics.json, metrics.csv, cv_errors.csv (no truth only)
 //   drift     bias statistics per sensor, KF reset statistics, OFS log health -> drift.csv,
 //             drift.json (with the run's warnings: dropouts, saturated readings)
 //   report    scripts/report.py -> report.html (self-contained), figures/*.png

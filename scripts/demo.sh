@@ -45,4 +45,12 @@ for e in "${ests[@]}"; do plot_flags+=(--est "$(basename "${e%.csv}")=$e"); done
 [ -f "$OUT/smooth_bias.csv" ] && plot_flags+=(--bias "smoother=$OUT/smooth_bias.csv")
 /usr/bin/python3 scripts/plot.py --out "$OUT/plots" --truth "$RUN/truth.csv" \
   --camera "$RUN/camera.csv" --title "phase2 seed $SEED" "${plot_flags[@]}" >/dev/null
-echo "demo: error table in $OUT/errors.txt, plots in $OUT/plots/ (xy.png, pose.png, errors.png)"
+echo "== one command per run: rendered frames -> fixes -> smoother -> report" >&2
+LAB="$OUT/lab_run"
+rm -rf "$LAB"
+"$BIN" simulate --scenario phase2 --seed "$SEED" --duration 60 --camera-rate 0.5 --images --out "$LAB"
+rm "$LAB/camera.csv"   # make `run` detect the fixes from the rendered frames
+"$BIN" run "$LAB" | tee "$OUT/run_table.txt"
+
+echo "demo: error table in $OUT/errors.txt, plots in $OUT/plots/ (xy.png, pose.png, errors.png),"
+echo "      report of the rendered run in $LAB/out/report.html (open it in a browser)"

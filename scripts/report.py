@@ -204,13 +204,10 @@ def figures(d):
                 v = cv["e" + c][m].astype(float) * k
                 u = used[m]
                 ax.plot(t[u], v[u], "o", ms=4, color=col, label=e["label"])
-                if np.any(~u):
-                    # Outlier fixes (not in the metrics): hollow, clipped to the axis range of
-                    # the used ones so that those stay readable.
-                    lim = 1.3 * max(np.max(np.abs(cv["e" + c][used].astype(float))) * k, 1e-9)
-                    ax.plot(t[~u], np.clip(v[~u], -lim, lim), "o", ms=7, mfc="none", mec=col,
-                            label=f"{e['label']} at outlier fixes (clipped)" if c == "x" else None)
-                    ax.set_ylim(-1.15 * lim, 1.15 * lim)
+                ax.plot(t[~u], v[~u], "o", ms=7, mfc="none", mec=col)
+        if np.any(~used):
+            axes[0].plot([], [], "o", ms=7, mfc="none", mec="grey",
+                         label="at outlier fixes (not in the table)")
         # The smoother's band at the fixes, widened by each fix's own variance.
         inside, r = resample(cam["t"], smooth)
         for ax, (c, lab, k, var) in zip(axes, units):
@@ -220,7 +217,14 @@ def figures(d):
             s = 3 * np.sqrt(np.maximum(v, 0)) * k
             ax.fill_between(r["t"], -s, s, color=COLORS["smoother"], alpha=0.13, lw=0,
                             step="mid")
-        title = "error at the held-out camera fixes (band: smoother +-3 sigma incl. the fix's)"
+            # Errors span orders of magnitude (outlier fixes, the KF's drift): linear inside the
+            # smoother's typical band, logarithmic outside.
+            # The threshold: the power of ten at or above the median 1 sigma (clean ticks).
+            if s.size and np.median(s) > 0:
+                lt = 10.0 ** np.ceil(np.log10(np.median(s) / 3.0))
+                ax.set_yscale("symlog", linthresh=float(lt))
+        title = ("error at the held-out camera fixes (band: smoother +-3 sigma incl. the fix's; "
+                 "log scale outside it)")
         caption = ("No truth: each estimator was run without the fix (its fold) and compared "
                    "there; the error includes the fix's own noise. Shaded: the smoother's "
                    "+-3 sigma combined with the fix's.")

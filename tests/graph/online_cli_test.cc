@@ -199,6 +199,8 @@ TEST_F(OnlineCli, SigintMidStreamKeepsEveryReceivedEpoch) {
 TEST_F(OnlineCli, SerialPortThroughAPseudoTerminal) {
   const int master = posix_openpt(O_RDWR | O_NOCTTY);
   ASSERT_GE(master, 0);
+  // Not inherited by the child: the hang-up on close() needs the last master fd gone.
+  ASSERT_EQ(fcntl(master, F_SETFD, FD_CLOEXEC), 0);
   ASSERT_EQ(grantpt(master), 0);
   ASSERT_EQ(unlockpt(master), 0);
   const std::string slave = ptsname(master);

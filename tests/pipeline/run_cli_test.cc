@@ -26,6 +26,8 @@ int Sh(const std::string& cmd, std::string* out = nullptr, std::string* err = nu
   const int status = std::system((cmd + " >" + base + ".out 2>" + base + ".err").c_str());
   if (out) *out = io::ReadFile(base + ".out");
   if (err) *err = io::ReadFile(base + ".err");
+  fs::remove(base + ".out");
+  fs::remove(base + ".err");
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
 

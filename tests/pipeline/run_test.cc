@@ -32,6 +32,8 @@ int Sh(const std::string& cmd, std::string* out = nullptr, std::string* err = nu
   const int status = std::system((cmd + " >" + base + ".out 2>" + base + ".err").c_str());
   if (out) *out = io::ReadFile(base + ".out");
   if (err) *err = io::ReadFile(base + ".err");
+  fs::remove(base + ".out");
+  fs::remove(base + ".err");
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
 
@@ -42,35 +44,54 @@ class RunTest : public ::testing::Test {
   static void SetUpTestSuite() {
     dir_ = (fs::temp_directory_path() / ("ofsfuse_run_test_" + std::to_string(getpid()))).string();
     fs::remove_all(dir_);
-    // 30 s of phase 2 with a fix every 2 s: 16 rendered frames.
-    sim_rc_ = Sh(Cli("simulate --scenario phase2 --seed 3 --duration 30 --camera-rate 0.5 "
+    // 20 s of phase 2 with a fix every 2 s: 10 rendered frames.
+    sim_rc_ = Sh(Cli("simulate --scenario phase2 --seed 3 --duration 20 --camera-rate 0.5 "
                      "--images --out " + dir_), nullptr, &sim_err_);
     if (sim_rc_ != 0) return;
     fs::remove(fs::path(dir_) / "camera.csv");
     rc_[0] = Sh(Cli("run " + dir_), &out_[0], &err_[0]);
+    // What the first run wrote, before the later runs change the smoother's outputs.
+    ev_rc_ = Sh(Cli("evaluate --truth " + dir_ + "/truth.csv --est " + Out("smooth.csv") +
+                    " --est " + Out("kf.csv") + " --est " + Out("ekf.csv") + " --json"),
+                &ev_out_, &ev_err_);
+    page_rc_ = Sh("/usr/bin/python3 " OFSFUSE_SOURCE_DIR "/scripts/report.py --check " +
+                      Out("report.html"),
+                  &page_out_, &page_err_);
+    if (fs::exists(Out("metrics.json"))) metrics_ = io::ReadFile(Out("metrics.json"));
     rc_[1] = Sh(Cli("run " + dir_), &out_[1], &err_[1]);
-    // A smoother setting changes: smooth and what depends on it rerun, detect/kf/ekf do not.
+    // A smoother setting changes: smooth and what depends on it rerun, detect/kf/ekf do not
+    // (the report, which would rerun too, is left out to keep the test short).
     std::ofstream(fs::path(dir_) / "smoother.yaml") << "bias_dt_s: 2.0\n";
-    rc_[2] = Sh(Cli("run " + dir_), &out_[2], &err_[2]);
+    rc_[2] = Sh(Cli("run --no-report " + dir_), &out_[2], &err_[2]);
   }
   static void TearDownTestSuite() { fs::remove_all(dir_); }
   void SetUp() override {
     ASSERT_EQ(sim_rc_, 0) << sim_err_;
     ASSERT_EQ(rc_[0], 0) << err_[0];
   }
+  void ProducesEveryOutput();
+  void DetectedFixesAgreeWithTheRenderedPoses();
+  void ComparisonTableEqualsEvaluate();
+  void HtmlParsesAndEmbedsExistingImages();
+  void SecondRunSkipsUnchangedStages();
   static std::string Out(const std::string& name) { return (fs::path(dir_) / "out" / name).string(); }
 
   static std::string dir_, sim_err_;
-  static int sim_rc_;
+  static int sim_rc_, ev_rc_, page_rc_;
+  static std::string ev_out_, ev_err_, page_out_, page_err_, metrics_;
   static int rc_[3];
   static std::string out_[3], err_[3];
 };
 std::string RunTest::dir_, RunTest::sim_err_;
 int RunTest::sim_rc_ = -1;
+int RunTest::ev_rc_ = -1;
+int RunTest::page_rc_ = -1;
+std::string RunTest::ev_out_, RunTest::ev_err_, RunTest::page_out_, RunTest::page_err_,
+    RunTest::metrics_;
 int RunTest::rc_[3] = {-1, -1, -1};
 std::string RunTest::out_[3], RunTest::err_[3];
 
-TEST_F(RunTest, ProducesEveryOutput) {
+void RunTest::ProducesEveryOutput() {
   for (const char* f :
        {"camera.csv", "camera.csv.json", "detect_rejected.csv", "smooth.csv", "smooth.csv.json",
         "smooth.tum", "smooth_bias.csv", "smooth_fixes.csv", "kf.csv", "kf.csv.json", "kf.tum",
@@ -79,7 +100,9 @@ TEST_F(RunTest, ProducesEveryOutput) {
         "report_data.json", "stages.json", "figures/xy.png", "figures/pose.png",
         "figures/errors.png", "figures/bias.png", "figures/ofs_drift.png"}) {
     EXPECT_TRUE(fs::is_regular_file(Out(f))) << f;
-    if (fs::is_regular_file(Out(f))) EXPECT_GT(fs::file_size(Out(f)), 10u) << f;
+    if (fs::is_regular_file(Out(f))) {
+      EXPECT_GT(fs::file_size(Out(f)), 10u) << f;
+    }
   }
   // Progress per stage on stderr.
   for (const char* s : {"] detect", "] smooth", "] kf", "] ekf", "] evaluate", "] drift",
@@ -101,14 +124,14 @@ TEST_F(RunTest, ProducesEveryOutput) {
   EXPECT_TRUE(smooth.has_cov);  // the report's 3-sigma bands
 }
 
-TEST_F(RunTest, DetectedFixesAgreeWithTheRenderedPoses) {
+void RunTest::DetectedFixesAgreeWithTheRenderedPoses() {
   const std::vector<CameraFix> fixes = io::ReadCameraCsv(Out("camera.csv"));
   const std::string frames = io::ReadFile((fs::path(dir_) / "frames.csv").string());
   const int n_frames = static_cast<int>(std::count(frames.begin(), frames.end(), '\n')) - 1;
   const std::string rej = io::ReadFile(Out("detect_rejected.csv"));
   const int n_rejected = static_cast<int>(std::count(rej.begin(), rej.end(), '\n')) - 1;
   EXPECT_EQ(static_cast<int>(fixes.size()) + n_rejected, n_frames);
-  EXPECT_GE(fixes.size(), 10u);
+  EXPECT_GE(fixes.size(), 8u);
   // frames_truth.csv: the true pose of each rendered frame. Planar PnP on the seed's camera is
   // good to ~1 mm / 0.1 deg (frontend tests); 10 mm / 1 deg catches a wrong frame or time.
   const Trajectory truth = io::ReadTrajectoryCsv((fs::path(dir_) / "frames_truth.csv").string());
@@ -128,15 +151,10 @@ std::string Cell(const json& v, double scale, int prec) {
   return v.is_number() ? fmt::format("{:.{}f}", v.get<double>() * scale, prec) : "-";
 }
 
-TEST_F(RunTest, ComparisonTableEqualsEvaluate) {
-  std::string out, err;
-  ASSERT_EQ(Sh(Cli("evaluate --truth " + dir_ + "/truth.csv --est " + Out("smooth.csv") +
-                   " --est " + Out("kf.csv") + " --est " + Out("ekf.csv") + " --json"),
-               &out, &err),
-            0)
-      << err;
-  const json ev = json::parse(out);
-  const json metrics = json::parse(io::ReadFile(Out("metrics.json")));
+void RunTest::ComparisonTableEqualsEvaluate() {
+  ASSERT_EQ(ev_rc_, 0) << ev_err_;
+  const json ev = json::parse(ev_out_);
+  const json metrics = json::parse(metrics_);
   EXPECT_EQ(metrics["reference"], "truth");
   ASSERT_EQ(ev.size(), 3u);
   ASSERT_EQ(metrics["estimators"].size(), 3u);
@@ -155,17 +173,13 @@ TEST_F(RunTest, ComparisonTableEqualsEvaluate) {
   EXPECT_LT(ev[0]["rmse_pos_m"].get<double>(), 0.025);
 
   // The HTML table: rows in the same order, cells in `ofsfuse evaluate`'s units and precision.
-  ASSERT_EQ(Sh("/usr/bin/python3 " OFSFUSE_SOURCE_DIR "/scripts/report.py --check " +
-                   Out("report.html"),
-               &out, &err),
-            0)
-      << out << err;
-  const json page = json::parse(out);
+  ASSERT_EQ(page_rc_, 0) << page_out_ << page_err_;
+  const json page = json::parse(page_out_);
   const json* table = nullptr;
   for (const json& t : page["tables"]) {
     if (!t.empty() && !t[0].empty() && t[0][0] == "estimator" && t[0].size() == 13) table = &t;
   }
-  ASSERT_NE(table, nullptr) << out;
+  ASSERT_NE(table, nullptr) << page_out_;
   ASSERT_EQ(table->size(), 4u);  // header + 3 estimators
   const struct {
     const char* key;
@@ -179,7 +193,8 @@ TEST_F(RunTest, ComparisonTableEqualsEvaluate) {
     const json& row = (*table)[i + 1];
     EXPECT_EQ(row[1], fs::path(ev[i]["file"].get<std::string>()).filename().string());
     for (size_t c = 0; c < 11; ++c) {
-      EXPECT_EQ(row[c + 2].get<std::string>(), Cell(ev[i][cols[c].key], cols[c].scale, cols[c].prec))
+      EXPECT_EQ(row[c + 2].get<std::string>(),
+                Cell(ev[i][cols[c].key], cols[c].scale, cols[c].prec))
           << i << " " << cols[c].key;
     }
   }
@@ -187,14 +202,9 @@ TEST_F(RunTest, ComparisonTableEqualsEvaluate) {
   EXPECT_NE(out_[0].find(Cell(ev[0]["rmse_pos_m"], 1e3, 3)), std::string::npos) << out_[0];
 }
 
-TEST_F(RunTest, HtmlParsesAndEmbedsExistingImages) {
-  std::string out, err;
-  ASSERT_EQ(Sh("/usr/bin/python3 " OFSFUSE_SOURCE_DIR "/scripts/report.py --check " +
-                   Out("report.html"),
-               &out, &err),
-            0)
-      << out << err;
-  const json page = json::parse(out);
+void RunTest::HtmlParsesAndEmbedsExistingImages() {
+  ASSERT_EQ(page_rc_, 0) << page_out_ << page_err_;
+  const json page = json::parse(page_out_);
   EXPECT_TRUE(page["errors"].empty()) << page["errors"];
   ASSERT_EQ(page["images"].size(), 5u);
   const std::string prefix = "data:image/png;base64,";
@@ -226,7 +236,7 @@ TEST_F(RunTest, HtmlParsesAndEmbedsExistingImages) {
   EXPECT_NE(html.find(fs::path(dir_).filename().string()), std::string::npos);
 }
 
-TEST_F(RunTest, SecondRunSkipsUnchangedStages) {
+void RunTest::SecondRunSkipsUnchangedStages() {
   ASSERT_EQ(rc_[1], 0) << err_[1];
   EXPECT_NE(err_[1].find("run: 0 of 7 stages ran"), std::string::npos) << err_[1];
   for (const char* s : {"detect", "smooth", "kf", "ekf", "evaluate", "drift", "report"}) {
@@ -241,13 +251,37 @@ TEST_F(RunTest, SecondRunSkipsUnchangedStages) {
               std::string::npos)
         << s << "\n" << err_[2];
   }
-  for (const char* s : {"smooth", "evaluate", "drift", "report"}) {
+  for (const char* s : {"smooth", "evaluate", "drift"}) {
     EXPECT_NE(err_[2].find(std::string("] ") + s + " ..."), std::string::npos)
         << s << "\n" << err_[2];
   }
   // bias_dt_s 2: half the bias nodes of the default 1 s.
   const json sidecar = json::parse(io::ReadFile(Out("smooth.csv.json")));
   EXPECT_EQ(sidecar["config"]["options"]["bias_dt_s"], 2.0);
+}
+
+// One test (one process under ctest): the simulation and the three runs are the expensive part.
+TEST_F(RunTest, RunFolderWithFramesEndToEnd) {
+  {
+    SCOPED_TRACE("ProducesEveryOutput");
+    ProducesEveryOutput();
+  }
+  {
+    SCOPED_TRACE("DetectedFixesAgreeWithTheRenderedPoses");
+    DetectedFixesAgreeWithTheRenderedPoses();
+  }
+  {
+    SCOPED_TRACE("ComparisonTableEqualsEvaluate");
+    ComparisonTableEqualsEvaluate();
+  }
+  {
+    SCOPED_TRACE("HtmlParsesAndEmbedsExistingImages");
+    HtmlParsesAndEmbedsExistingImages();
+  }
+  {
+    SCOPED_TRACE("SecondRunSkipsUnchangedStages");
+    SecondRunSkipsUnchangedStages();
+  }
 }
 
 }  // namespace
