@@ -50,13 +50,17 @@ long RssKb() {
   return -1;
 }
 
+// Over the estimate's epochs (the thesis KF starts at the first fix), matched to truth by t.
 double Rmse(const Trajectory& est, const Trajectory& truth) {
-  if (est.points.size() != truth.points.size()) return std::nan("");
   double s = 0.0;
-  for (size_t k = 0; k < truth.points.size(); ++k) {
-    s += (est.points[k].T_GB.translation() - truth.points[k].T_GB.translation()).squaredNorm();
+  size_t n = 0, j = 0;
+  for (const TrajectoryPoint& p : est.points) {
+    while (j < truth.points.size() && truth.points[j].t < p.t - 1e-9) ++j;
+    if (j == truth.points.size() || std::abs(truth.points[j].t - p.t) > 1e-9) continue;
+    s += (p.T_GB.translation() - truth.points[j].T_GB.translation()).squaredNorm();
+    ++n;
   }
-  return std::sqrt(s / truth.points.size());
+  return n > 0 ? std::sqrt(s / n) : std::nan("");
 }
 
 struct OnlineRun {
