@@ -68,9 +68,12 @@ struct OnlineRun {
   std::vector<double> latency_s, fix_solve_s, rate_solve_s;
   std::vector<long> rss_kb;
   double wall_s = 0.0;
+  double marg_s = 0.0, ceres_s = 0.0, cov_s = 0.0;
+  int n_solves = 0;
 };
 
-OnlineRun Replay(const sim::SimRun& run, const graph::SlidingWindowOptions& options) {
+OnlineRun Replay(const sim::SimRun& run, const graph::SlidingWindowOptions& options,
+                 bool keep_trajectories) {
   OnlineRun out;
   std::vector<std::string> rows;
   for (const OfsEpoch& e : run.ofs.epochs) rows.push_back(io::FormatOfsRow(e, run.ofs.has_squal));
@@ -95,7 +98,7 @@ OnlineRun Replay(const sim::SimRun& run, const graph::SlidingWindowOptions& opti
     std::fputc('\n', sink);
     std::fflush(sink);
     out.latency_s.push_back(std::chrono::duration<double>(Clock::now() - t0).count());
-    out.published.points.push_back(p);
+    if (keep_trajectories) out.published.points.push_back(p);
     if (s.SolveDue()) {
       const graph::SolveReport r = s.Solve();
       if (std::getenv("OFSFUSE_BENCH_DEBUG") && e.t < 20.0) {
@@ -104,10 +107,16 @@ OnlineRun Replay(const sim::SimRun& run, const graph::SlidingWindowOptions& opti
         for (size_t q = b.size() - 3; q < b.size(); ++q) std::printf(" (%.4f %.4f)", b[q].s.x(), b[q].s.y());
         std::printf("\n");
       }
+      out.marg_s += r.marginalize_time_s;
+      out.ceres_s += r.solve_time_s;
+      out.cov_s += r.covariance_time_s;
+      ++out.n_solves;
       (fix ? out.fix_solve_s : out.rate_solve_s)
           .push_back(r.marginalize_time_s + r.solve_time_s + r.covariance_time_s);
     }
-    for (const TrajectoryPoint& q : s.TakeFinal()) out.final.points.push_back(q);
+    for (const TrajectoryPoint& q : s.TakeFinal()) {
+      if (keep_trajectories) out.final.points.push_back(q);
+    }
     if (k % (rows.size() / 10 + 1) == 0) out.rss_kb.push_back(RssKb());
   }
   s.Finish();
@@ -146,7 +155,7 @@ int main(int argc, char** argv) {
     config.duration_s = duration;
     config.seed = 1;
     const sim::SimRun run = sim::Simulate(config);
-    const OnlineRun r = Replay(run, options);
+    const OnlineRun r = Replay(run, options, false);
     const double data_s = run.ofs.epochs.back().t - run.ofs.epochs.front().t;
     std::printf("latency: phase2 seed 1, %.0f s at 100 Hz (%zu epochs), window %.1f s, solve "
                 "rate %.2f Hz\n",
@@ -161,8 +170,10 @@ int main(int argc, char** argv) {
                 r.rate_solve_s.size(), 1e3 * Pct(r.rate_solve_s, 0.5),
                 1e3 * Pct(r.rate_solve_s, 0.99), 1e3 * Pct(r.rate_solve_s, 1.0));
     std::printf("  replay: %.2f s wall for %.0f s of data = %.1fx real time; epochs out %zu/%zu\n",
-                r.wall_s, data_s, data_s / r.wall_s, r.published.points.size(),
-                run.ofs.epochs.size());
+                r.wall_s, data_s, data_s / r.wall_s, r.latency_s.size(), run.ofs.epochs.size());
+    std::printf("  solve parts ms (mean): marginalize %.2f  ceres %.2f  covariance %.2f\n",
+                1e3 * r.marg_s / r.n_solves, 1e3 * r.ceres_s / r.n_solves,
+                1e3 * r.cov_s / r.n_solves);
     std::printf("  RSS kB along the run:");
     for (long kb : r.rss_kb) std::printf(" %ld", kb);
     std::printf("\n");
@@ -176,7 +187,7 @@ int main(int argc, char** argv) {
     config.duration_s = 120.0;
     config.seed = static_cast<std::uint64_t>(seed);
     const sim::SimRun run = sim::Simulate(config);
-    const OnlineRun r = Replay(run, options);
+    const OnlineRun r = Replay(run, options, true);
     const graph::BatchSmootherResult batch =
         graph::BatchSmoother(options.batch).Solve(run.rig, run.ofs, run.camera);
     const Trajectory kf = baseline::RunThesisKf(run.rig, run.ofs, run.camera);

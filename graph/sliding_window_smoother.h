@@ -36,12 +36,27 @@ class LossFunction;
 
 namespace ofsfuse::graph {
 
+// The batch defaults except the motion smoothness factor, 10x weaker (motion_sigma_xy 10 m/s/
+// sqrt(s), motion_sigma_yaw 20 rad/s/sqrt(s)). Why: after the last fix the scale biases and the
+// twist share a direction the counts cannot see (all scales +e, all twists / (1 + e) predict the
+// same counts); the constant-twist prior, which prefers small velocity changes, pulls the newest
+// scale nodes along it (30-50 % scale errors seen on phase2), and the published pose, propagated
+// with them, drifted 2x faster than with the factor off (phase2 seeds 1-2: published ATE 14.7 /
+// 11.2 mm vs 8.1 / 7.0 mm; the final estimates are unaffected). 10x weaker keeps the factor's
+// job (rank when fewer than two sensors report) at the same accuracy as off.
+inline BatchSmootherOptions OnlineBatchDefaults() {
+  BatchSmootherOptions o;
+  o.motion_sigma_xy = 10.0;
+  o.motion_sigma_yaw = 20.0;
+  return o;
+}
+
 struct SlidingWindowOptions {
   // Every field that means the same as in the batch smoother (bias model, count sigma, SQUAL,
   // saturation, losses, motion factor, first-pose prior, num_threads, function_tolerance) is
   // taken from here. max_iterations is the cap of Finish()'s last solve; `covariance` is ignored
   // (see below). progress is ignored.
-  BatchSmootherOptions batch;
+  BatchSmootherOptions batch = OnlineBatchDefaults();
   // Length of the window, s (data time). Longer: closer to the batch result, slower solves
   // (linear in the window). Default 10 s (1000 poses at 100 Hz, ~10 ms per solve here).
   double window_s = 10.0;
