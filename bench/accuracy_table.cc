@@ -36,6 +36,8 @@
 namespace ofsfuse {
 namespace {
 
+constexpr double kDeg = kPi / 180.0;
+
 double CpuSeconds() {
   timespec ts{};
   clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);

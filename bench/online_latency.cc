@@ -1,6 +1,8 @@
 // Online smoother benchmark (issue 4 targets; figures in bench/README.md "Online latency").
 //
-//   online_latency [--duration S] [--seeds N] [--window S] [--solve-rate HZ]
+//   bench_online_latency [--duration S] [--seeds N] [--window S] [--solve-rate HZ]
+//                        [--iterations N] [--motion-xy Q --motion-yaw Q] [--scale-prior S]
+//                        [--no-covariance 1]
 //
 // Latency mode (seed 1, phase2 100 Hz, --duration, default 600 s): every OFS row is formatted as
 // the microcontroller sends it, then per epoch the publish latency is timed from "line parsed
@@ -101,12 +103,6 @@ OnlineRun Replay(const sim::SimRun& run, const graph::SlidingWindowOptions& opti
     if (keep_trajectories) out.published.points.push_back(p);
     if (s.SolveDue()) {
       const graph::SolveReport r = s.Solve();
-      if (std::getenv("OFSFUSE_BENCH_DEBUG") && e.t < 20.0) {
-        const std::vector<BiasSample> b = s.WindowBias();
-        std::printf("solve t=%.2f fix=%d it=%d newest s:", e.t, fix, r.iterations);
-        for (size_t q = b.size() - 3; q < b.size(); ++q) std::printf(" (%.4f %.4f)", b[q].s.x(), b[q].s.y());
-        std::printf("\n");
-      }
       out.marg_s += r.marginalize_time_s;
       out.ceres_s += r.solve_time_s;
       out.cov_s += r.covariance_time_s;

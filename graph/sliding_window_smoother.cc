@@ -557,7 +557,7 @@ void SlidingWindowSmoother::MarginalizeFront() {
   }
 }
 
-SolveReport SlidingWindowSmoother::SolveWindow(int max_iterations) {
+SolveReport SlidingWindowSmoother::SolveWindow(int max_iterations, bool covariance) {
   const BatchSmootherOptions& o = options_.batch;
   SolveReport report;
   const auto t_start = std::chrono::steady_clock::now();
@@ -595,7 +595,7 @@ SolveReport SlidingWindowSmoother::SolveWindow(int max_iterations) {
   report.window_epochs = static_cast<int>(epochs_.size());
   report.solve_time_s = Seconds(t_start);
 
-  if (options_.covariance) {
+  if (covariance) {
     const auto t_cov = std::chrono::steady_clock::now();
     std::vector<double*> ptrs;
     std::vector<int> sizes;
@@ -627,7 +627,9 @@ SolveReport SlidingWindowSmoother::Solve() {
   const int before = stats_.marginalized_epochs;
   MarginalizeFront();
   const double t_marg = Seconds(t_start);
-  SolveReport r = SolveWindow(options_.max_iterations_per_solve);
+  SolveReport r = SolveWindow(options_.max_iterations_per_solve,
+                              options_.covariance &&
+                                  (fix_since_solve_ || !options_.covariance_on_fixes_only));
   r.marginalize_time_s = t_marg;
   r.marginalized_epochs = stats_.marginalized_epochs - before;
   fix_since_solve_ = false;
@@ -643,7 +645,7 @@ SolveReport SlidingWindowSmoother::Finish() {
   stats_.fixes_pending = 0;
   finished_ = true;
   if (epochs_.empty()) return r;
-  r = SolveWindow(options_.batch.max_iterations);
+  r = SolveWindow(options_.batch.max_iterations, options_.covariance);
   for (size_t i = 0; i < epochs_.size(); ++i) {
     EmitFinal(epochs_[i], i + 1 < epochs_.size() ? &epochs_[i + 1] : nullptr);
   }

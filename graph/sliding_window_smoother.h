@@ -72,6 +72,11 @@ struct SlidingWindowOptions {
   // from it, and final estimates carry it. false: published covariance is propagated from the
   // first pose prior only (grows without bound) and final estimates have none.
   bool covariance = true;
+  // Compute that covariance only on solves triggered by a camera fix (and in Finish); periodic
+  // solves keep the propagated one. Halves the mean solve cost (the covariance costs about as
+  // much as the solve itself); final estimates then carry the covariance of the latest fix
+  // solve, which is when it changes most. Default true.
+  bool covariance_on_fixes_only = true;
   MarginalizationOptions marginalization;
 };
 
@@ -158,7 +163,7 @@ class SlidingWindowSmoother {
   bool InsertFix(const CameraFix& fix);  // false: before the window
   void AlignToFirstFix(const CameraFix& fix);
   void MarginalizeFront();
-  SolveReport SolveWindow(int max_iterations);
+  SolveReport SolveWindow(int max_iterations, bool covariance);
   void EmitFinal(const Epoch& e, const Epoch* next);
   std::vector<BlockInfo> AllBlocks() const;
 
