@@ -24,13 +24,13 @@ echo "== thesis KF (baseline)" >&2
 ests+=("$OUT/kf.csv")
 if "$BIN" ekf --help >/dev/null 2>&1; then
   echo "== EKF with bias states (+RTS)" >&2
-  "$BIN" ekf --rig "$RUN/rig.yaml" --ofs "$RUN/ofs.csv" --camera "$RUN/camera.csv" --out "$OUT/ekf.csv"
+  "$BIN" ekf --rig "$RUN/rig.yaml" --ofs "$RUN/ofs.csv" --camera "$RUN/camera.csv" --out "$OUT/ekf.csv" --rts
   ests+=("$OUT/ekf.csv")
 fi
 if "$BIN" smooth --help >/dev/null 2>&1; then
   echo "== batch smoother (Ceres)" >&2
   "$BIN" smooth --rig "$RUN/rig.yaml" --ofs "$RUN/ofs.csv" --camera "$RUN/camera.csv" \
-    --out "$OUT/smooth.csv" --bias-out "$OUT/smooth_bias.csv" --tum "$OUT/smooth.tum"
+    --out "$OUT/smooth.csv" --bias-out "$OUT/smooth_bias.csv" --tum "$OUT/smooth.tum" --covariance
   ests+=("$OUT/smooth.csv")
 fi
 
