@@ -12,6 +12,7 @@
 
 #include "core/error.h"
 #include "io/files.h"
+#include "tests/io/io_test_util.h"
 
 namespace ofsfuse::io {
 namespace {
@@ -26,29 +27,6 @@ std::string ErrorOf(const std::string& text) {
     return e.what();
   }
   return "<no InputError>";
-}
-
-fs::path TempDir() {
-  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  fs::path d = fs::temp_directory_path() / ("ofsfuse_io_" + std::string(info->test_suite_name()) +
-                                            "_" + info->name() + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
-
-std::string CheckRunScript() {
-  return std::string(OFSFUSE_SOURCE_DIR) + "/../shared/tools/check_run.py";
-}
-// The checker needs Debian's python3 with python3-yaml; without them the test is skipped.
-bool CheckRunAvailable() {
-  return fs::exists("/usr/bin/python3") && fs::exists(CheckRunScript()) &&
-         std::system("/usr/bin/python3 -c 'import yaml' > /dev/null 2>&1") == 0;
-}
-int CheckRun(const std::string& kind, const fs::path& file) {
-  const std::string cmd = "/usr/bin/python3 " + CheckRunScript() + " --kind " + kind + " " +
-                          file.string() + " > " + file.string() + ".check 2>&1";
-  return std::system(cmd.c_str());
 }
 
 Trajectory RandomTrajectory(std::mt19937* rng, int n, bool cov, bool vel) {
