@@ -10,7 +10,7 @@
 #include <Eigen/Sparse>
 #include <Eigen/SparseCholesky>
 
-#include "calib/format.h"
+#include <fmt/printf.h>
 #include "calib/rig_factors.h"
 #include "core/error.h"
 #include "factors/interpolated_camera_pose_factor.h"
@@ -275,7 +275,7 @@ SelfCalibrationResult SelfCalibrate(const Rig& guess, const OfsLog& log,
       const SolveOutput out = problem.Solve(&trial, none, false, nullptr, 10);
       result.cost_mirrored[i] = out.cost;
       if (out.usable && out.cost * options.handedness_cost_ratio < best_out.cost) {
-        result.warnings.push_back(Format(
+        result.warnings.push_back(fmt::sprintf(
             "%s: handedness corrected to %s (cost %.6g against %.6g)",
             guess.sensors[i].name.c_str(), trial.handedness[i] > 0 ? "right" : "left", out.cost,
             best_out.cost));

@@ -11,7 +11,7 @@
 #include "calib/identifiability.h"
 #include "calib/rig_factors.h"
 #include "core/error.h"
-#include "calib/format.h"
+#include <fmt/printf.h>
 
 namespace ofsfuse::calib {
 namespace {
@@ -230,7 +230,7 @@ SlideCalibrationResult CalibrateSlides(const Rig& guess, const OfsLog& log,
     if (counts[j].readings > 0) {
       ++covered;
     } else {
-      result.warnings.push_back(Format(
+      result.warnings.push_back(fmt::sprintf(
           "step %zu (%g..%g s) is not covered by the OFS log: not used", j + 1, steps[j].t_start,
           steps[j].t_end));
     }
@@ -244,7 +244,7 @@ SlideCalibrationResult CalibrateSlides(const Rig& guess, const OfsLog& log,
     for (const StepCounts& s : counts) fit.steps_used += (s.readings > 0 && s.valid[i]) ? 1 : 0;
     const int skipped = covered - fit.steps_used;
     if (skipped > 0) {
-      result.warnings.push_back(Format(
+      result.warnings.push_back(fmt::sprintf(
           "%s: %d step(s) with an empty reading are not used for this sensor", g.name.c_str(),
           skipped));
     }
@@ -271,13 +271,13 @@ SlideCalibrationResult CalibrateSlides(const Rig& guess, const OfsLog& log,
     int h = ref_r.cost <= ref_l.cost ? +1 : -1;
     const double lo = std::min(ref_r.cost, ref_l.cost), hi = std::max(ref_r.cost, ref_l.cost);
     if (!(hi >= options.handedness_cost_ratio * lo)) {
-      result.warnings.push_back(Format(
+      result.warnings.push_back(fmt::sprintf(
           "%s: handedness not decided by the fit (costs right %.4g, left %.4g): the guess's "
           "%s is kept",
           g.name.c_str(), ref_r.cost, ref_l.cost, g.handedness > 0 ? "right" : "left"));
       h = g.handedness;
     } else if (h != g.handedness) {
-      result.warnings.push_back(Format(
+      result.warnings.push_back(fmt::sprintf(
           "%s: handedness corrected to %s (refined cost %.4g against %.4g as in the guess)",
           g.name.c_str(), h > 0 ? "right" : "left", lo, hi));
     }
@@ -310,11 +310,11 @@ SlideCalibrationResult CalibrateSlides(const Rig& guess, const OfsLog& log,
 std::string FormatRigTable(const Rig& rig, const std::vector<SensorFit>& fits,
                            const std::string& title) {
   auto pm = [](double v, double sd, int prec) {
-    if (std::isnan(sd)) return Format("%.*f", prec, v);
-    return Format("%.*f +- %.*f", prec, v, prec, sd);
+    if (std::isnan(sd)) return fmt::sprintf("%.*f", prec, v);
+    return fmt::sprintf("%.*f +- %.*f", prec, v, prec, sd);
   };
   std::string out = title + "\n";
-  out += Format("%-8s %-22s %-20s %-20s %-20s %-20s %s\n", "sensor", "k [mm/ct.]",
+  out += fmt::sprintf("%-8s %-22s %-20s %-20s %-20s %-20s %s\n", "sensor", "k [mm/ct.]",
                      "r [mm]", "mount [deg]", "px [mm]", "py [mm]", "hand");
   for (size_t i = 0; i < rig.sensors.size(); ++i) {
     const OfsSensor& s = rig.sensors[i];
@@ -323,7 +323,7 @@ std::string FormatRigTable(const Rig& rig, const std::vector<SensorFit>& fits,
     const double sd_k = have ? fits[i].sd(3) : nan, sd_b = have ? fits[i].sd(2) : nan;
     const double sd_x = have ? fits[i].sd(0) : nan, sd_y = have ? fits[i].sd(1) : nan;
     const double sd_r = have ? fits[i].sd_r_m : nan;
-    out += Format("%-8s %-22s %-20s %-20s %-20s %-20s %s\n", s.name.c_str(),
+    out += fmt::sprintf("%-8s %-22s %-20s %-20s %-20s %-20s %s\n", s.name.c_str(),
                   pm(s.scale_m_per_count * 1e3, sd_k * 1e3, 5).c_str(),
                   pm(s.p_B.norm() * 1e3, sd_r * 1e3, 2).c_str(),
                   pm(s.mount_angle_rad * 180.0 / kPi, sd_b * 180.0 / kPi, 3).c_str(),
