@@ -13,6 +13,7 @@
 #include "baseline/ekf.h"
 #include "core/error.h"
 #include "io/files.h"
+#include "pipeline/options_json.h"
 
 namespace ofsfuse {
 namespace {
@@ -22,28 +23,6 @@ struct EkfArgs {
   std::string bias_model = "scale";
   baseline::EkfOptions options;
 };
-
-nlohmann::json OptionsJson(const baseline::EkfOptions& o) {
-  return {{"bias_model", ToString(o.bias_model)},
-          {"twist_rate_sigma_xy", o.twist_rate_sigma_xy},
-          {"twist_rate_sigma_yaw", o.twist_rate_sigma_yaw},
-          {"initial_twist_sigma_xy", o.initial_twist_sigma_xy},
-          {"initial_twist_sigma_yaw", o.initial_twist_sigma_yaw},
-          {"bias_additive_sigma0", o.bias_additive_sigma0},
-          {"bias_additive_rw", o.bias_additive_rw},
-          {"bias_scale_sigma0", o.bias_scale_sigma0},
-          {"bias_scale_rw", o.bias_scale_rw},
-          {"pose_sigma_xy", o.pose_sigma_xy},
-          {"pose_sigma_yaw", o.pose_sigma_yaw},
-          {"count_sigma", o.count_sigma},
-          {"min_squal", o.min_squal},
-          {"drop_saturated", o.drop_saturated},
-          {"count_iterations", o.count_iterations},
-          {"gate_chi2", o.gate_chi2},
-          {"reinit_after_gated", o.reinit_after_gated},
-          {"rts", o.rts},
-          {"bias_output_dt", o.bias_output_dt}};
-}
 
 void RunEkfCommand(EkfArgs& args) {
   const auto t_start = std::chrono::steady_clock::now();
@@ -69,7 +48,7 @@ void RunEkfCommand(EkfArgs& args) {
   const nlohmann::json config = {
       {"command", "ekf"},      {"estimator", args.options.rts ? "ekf+rts" : "ekf"},
       {"rig", args.rig},       {"ofs", args.ofs},
-      {"camera", args.camera}, {"options", OptionsJson(args.options)}};
+      {"camera", args.camera}, {"options", pipeline::EkfOptionsJson(args.options)}};
   const nlohmann::json summary = {{"epochs_in", s.epochs_in},
                                   {"epochs_out", s.epochs_out},
                                   {"epochs_skipped_before_first_fix", s.epochs_skipped},

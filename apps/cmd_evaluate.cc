@@ -14,6 +14,7 @@
 #include "core/error.h"
 #include "eval/metrics.h"
 #include "io/files.h"
+#include "pipeline/options_json.h"
 
 namespace ofsfuse {
 namespace {
@@ -25,29 +26,6 @@ struct EvaluateArgs {
   bool json = false;
   eval::EvalOptions options;
 };
-
-nlohmann::json Num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
-
-nlohmann::json ToJson(const std::string& name, const std::string& path, const eval::Metrics& m) {
-  return {{"name", name},
-          {"file", path},
-          {"num_truth", m.num_truth},
-          {"num_evaluated", m.num_evaluated},
-          {"coverage", m.coverage},
-          {"rmse_x_m", Num(m.rmse_x_m)},
-          {"rmse_y_m", Num(m.rmse_y_m)},
-          {"rmse_pos_m", Num(m.rmse_pos_m)},
-          {"rmse_yaw_deg", Num(m.rmse_yaw_deg)},
-          {"max_pos_m", Num(m.max_pos_m)},
-          {"max_yaw_deg", Num(m.max_yaw_deg)},
-          {"mean_nees", Num(m.mean_nees)},
-          {"num_nees", m.num_nees},
-          {"rpe_trans_per_m", Num(m.rpe_trans_per_m)},
-          {"rpe_rot_per_m", Num(m.rpe_rot_per_m)},
-          {"rpe_rot_per_rad", Num(m.rpe_rot_per_rad)},
-          {"num_rpe_trans_segments", m.num_rpe_trans_segments},
-          {"num_rpe_rot_segments", m.num_rpe_rot_segments}};
-}
 
 std::string Cell(double v, double scale, int width, int precision) {
   if (!std::isfinite(v)) return fmt::format("{:>{}}", "-", width);
@@ -66,7 +44,9 @@ void RunEvaluate(const EvaluateArgs& args) {
         args.names.empty() ? std::filesystem::path(args.est[i]).stem().string() : args.names[i];
     const Trajectory est = io::ReadTrajectoryCsv(args.est[i]);
     const eval::Metrics m = eval::Evaluate(truth, est, args.options);
-    out.push_back(ToJson(name, args.est[i], m));
+    nlohmann::json row = {{"name", name}, {"file", args.est[i]}};
+    row.update(pipeline::MetricsJson(m));
+    out.push_back(row);
     rows.push_back(fmt::format(
         "{:<16} {:>6.1f} {} {} {} {} {} {} {} {} {} {}", name, 100.0 * m.coverage,
         Cell(m.rmse_x_m, 1e3, 8, 3), Cell(m.rmse_y_m, 1e3, 8, 3), Cell(m.rmse_pos_m, 1e3, 8, 3),

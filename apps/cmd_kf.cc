@@ -10,6 +10,7 @@
 #include "baseline/thesis_kf.h"
 #include "core/error.h"
 #include "io/files.h"
+#include "pipeline/options_json.h"
 
 namespace ofsfuse {
 namespace {
@@ -19,16 +20,6 @@ struct KfArgs {
   std::string integration = "incremental";
   baseline::ThesisKfTuning tuning;
 };
-
-nlohmann::json TuningJson(const baseline::ThesisKfTuning& t) {
-  return {{"q_pos_m2_per_s3", t.q_pos_m2_per_s3},
-          {"q_yaw_rad2_per_s3", t.q_yaw_rad2_per_s3},
-          {"r_scale", t.r_scale},
-          {"r_floor_xy_m", t.r_floor_xy_m},
-          {"r_floor_yaw_rad", t.r_floor_yaw_rad},
-          {"init_vel_sigma_mps", t.init_vel_sigma_mps},
-          {"init_yaw_rate_sigma_radps", t.init_yaw_rate_sigma_radps}};
-}
 
 void RunKf(const KfArgs& args) {
   baseline::ThesisKfOptions options;
@@ -51,8 +42,7 @@ void RunKf(const KfArgs& args) {
                                  {"rig", args.rig},
                                  {"ofs", args.ofs},
                                  {"camera", args.camera},
-                                 {"integration", baseline::ToString(options.integration)},
-                                 {"tuning", TuningJson(options.tuning)}};
+                                 {"options", pipeline::KfOptionsJson(options)}};
   const nlohmann::json summary = {{"epochs_out", result.trajectory.points.size()},
                                   {"epochs_in", ofs.epochs.size()},
                                   {"fixes", fixes.size()},

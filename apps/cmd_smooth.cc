@@ -16,6 +16,7 @@
 #include "graph/batch_smoother.h"
 #include "graph/smoother_config.h"
 #include "io/files.h"
+#include "pipeline/options_json.h"
 
 namespace ofsfuse {
 namespace {
@@ -26,41 +27,6 @@ struct SmoothArgs {
   bool covariance = false;
   bool quiet = false;
 };
-
-nlohmann::json OptionsJson(const graph::BatchSmootherOptions& o) {
-  nlohmann::json j = {
-      {"bias_model", ToString(o.bias_model)},
-      {"bias_dt_s", o.bias_dt_s},
-      {"bias_rw_sigma_additive", o.bias_rw_sigma_additive},
-      {"bias_rw_sigma_scale", o.bias_rw_sigma_scale},
-      {"bias_prior_sigma_additive", o.bias_prior_sigma_additive},
-      {"bias_prior_sigma_scale", o.bias_prior_sigma_scale},
-      {"count_sigma", o.count_sigma},
-      {"squal_min", o.squal_min},
-      {"squal_action", graph::ToString(o.squal_action)},
-      {"squal_sigma_factor", o.squal_sigma_factor},
-      {"drop_saturated", o.drop_saturated},
-      {"ofs_loss", graph::ToString(o.ofs_loss)},
-      {"ofs_loss_scale", o.ofs_loss_scale},
-      {"camera_loss", graph::ToString(o.camera_loss)},
-      {"camera_loss_scale", o.camera_loss_scale},
-      {"motion_sigma_xy", o.motion_sigma_xy},
-      {"motion_sigma_yaw", o.motion_sigma_yaw},
-      {"prior_sigma_xy", o.prior_sigma_xy},
-      {"prior_sigma_yaw", o.prior_sigma_yaw},
-      {"initial_pose_sigma_xy", o.initial_pose_sigma_xy},
-      {"initial_pose_sigma_yaw", o.initial_pose_sigma_yaw},
-      {"max_iterations", o.max_iterations},
-      {"function_tolerance", o.function_tolerance},
-      {"num_threads", o.num_threads},
-      {"covariance", o.covariance},
-      {"covariance_use_ceres", o.covariance_use_ceres}};
-  if (o.initial_pose_GB) {
-    j["initial_pose"] = {(*o.initial_pose_GB)(0), (*o.initial_pose_GB)(1),
-                         (*o.initial_pose_GB)(2)};
-  }
-  return j;
-}
 
 nlohmann::json SummaryJson(const graph::BatchSmootherResult& r) {
   nlohmann::json factors = nlohmann::json::array();
@@ -148,7 +114,7 @@ void RunSmooth(const SmoothArgs& args) {
   io::WriteTrajectoryCsv(args.out, result.trajectory);
   if (!args.tum.empty()) io::WriteTum(args.tum, result.trajectory);
   if (!args.bias_out.empty()) io::WriteBiasCsv(args.bias_out, result.bias);
-  nlohmann::json options_json = OptionsJson(options);
+  nlohmann::json options_json = pipeline::SmootherOptionsJson(options);
   const nlohmann::json config = {{"command", "smooth"},
                                  {"estimator", "batch_smoother"},
                                  {"rig", args.rig},

@@ -29,6 +29,7 @@
 #include "io/files.h"
 #include "pipeline/cross_validation.h"
 #include "pipeline/drift_summary.h"
+#include "pipeline/options_json.h"
 #include "pipeline/run_folder.h"
 #include "pipeline/stage_cache.h"
 
@@ -40,75 +41,6 @@ namespace {
 
 // Bumped when a stage's outputs change meaning, so that old stages.json keys never match.
 constexpr int kStageSchema = 1;
-
-json Num(double v) { return std::isfinite(v) ? json(v) : json(); }
-
-json SmootherOptionsJson(const graph::BatchSmootherOptions& o) {
-  json j = {{"bias_model", ToString(o.bias_model)},
-            {"bias_dt_s", o.bias_dt_s},
-            {"bias_rw_sigma_additive", o.bias_rw_sigma_additive},
-            {"bias_rw_sigma_scale", o.bias_rw_sigma_scale},
-            {"bias_prior_sigma_additive", o.bias_prior_sigma_additive},
-            {"bias_prior_sigma_scale", o.bias_prior_sigma_scale},
-            {"count_sigma", o.count_sigma},
-            {"squal_min", o.squal_min},
-            {"squal_action", graph::ToString(o.squal_action)},
-            {"squal_sigma_factor", o.squal_sigma_factor},
-            {"drop_saturated", o.drop_saturated},
-            {"ofs_loss", graph::ToString(o.ofs_loss)},
-            {"ofs_loss_scale", o.ofs_loss_scale},
-            {"camera_loss", graph::ToString(o.camera_loss)},
-            {"camera_loss_scale", o.camera_loss_scale},
-            {"motion_sigma_xy", o.motion_sigma_xy},
-            {"motion_sigma_yaw", o.motion_sigma_yaw},
-            {"prior_sigma_xy", o.prior_sigma_xy},
-            {"prior_sigma_yaw", o.prior_sigma_yaw},
-            {"initial_pose_sigma_xy", o.initial_pose_sigma_xy},
-            {"initial_pose_sigma_yaw", o.initial_pose_sigma_yaw},
-            {"max_iterations", o.max_iterations},
-            {"function_tolerance", o.function_tolerance},
-            {"num_threads", o.num_threads},
-            {"covariance", o.covariance},
-            {"covariance_use_ceres", o.covariance_use_ceres}};
-  if (o.initial_pose_GB) {
-    j["initial_pose"] = {(*o.initial_pose_GB)(0), (*o.initial_pose_GB)(1), (*o.initial_pose_GB)(2)};
-  }
-  return j;
-}
-
-json EkfOptionsJson(const baseline::EkfOptions& o) {
-  return {{"bias_model", ToString(o.bias_model)},
-          {"twist_rate_sigma_xy", o.twist_rate_sigma_xy},
-          {"twist_rate_sigma_yaw", o.twist_rate_sigma_yaw},
-          {"initial_twist_sigma_xy", o.initial_twist_sigma_xy},
-          {"initial_twist_sigma_yaw", o.initial_twist_sigma_yaw},
-          {"bias_additive_sigma0", o.bias_additive_sigma0},
-          {"bias_additive_rw", o.bias_additive_rw},
-          {"bias_scale_sigma0", o.bias_scale_sigma0},
-          {"bias_scale_rw", o.bias_scale_rw},
-          {"pose_sigma_xy", o.pose_sigma_xy},
-          {"pose_sigma_yaw", o.pose_sigma_yaw},
-          {"count_sigma", o.count_sigma},
-          {"min_squal", o.min_squal},
-          {"drop_saturated", o.drop_saturated},
-          {"count_iterations", o.count_iterations},
-          {"gate_chi2", o.gate_chi2},
-          {"reinit_after_gated", o.reinit_after_gated},
-          {"rts", o.rts},
-          {"bias_output_dt", o.bias_output_dt}};
-}
-
-json KfOptionsJson(const baseline::ThesisKfOptions& o) {
-  const baseline::ThesisKfTuning& t = o.tuning;
-  return {{"integration", baseline::ToString(o.integration)},
-          {"q_pos_m2_per_s3", t.q_pos_m2_per_s3},
-          {"q_yaw_rad2_per_s3", t.q_yaw_rad2_per_s3},
-          {"r_scale", t.r_scale},
-          {"r_floor_xy_m", t.r_floor_xy_m},
-          {"r_floor_yaw_rad", t.r_floor_yaw_rad},
-          {"init_vel_sigma_mps", t.init_vel_sigma_mps},
-          {"init_yaw_rate_sigma_radps", t.init_yaw_rate_sigma_radps}};
-}
 
 json DetectOptionsJson(const DetectOptions& o) {
   return {{"quad_decimate", o.tag.quad_decimate},
@@ -122,26 +54,6 @@ json DetectOptionsJson(const DetectOptions& o) {
           {"pose", o.planar ? "planar" : "6dof"},
           {"fixed_ground", o.fixed_ground},
           {"max_tilt_deg", o.max_tilt_deg}};
-}
-
-// The keys and precision of `ofsfuse evaluate --json`.
-json MetricsJson(const eval::Metrics& m) {
-  return {{"num_truth", m.num_truth},
-          {"num_evaluated", m.num_evaluated},
-          {"coverage", m.coverage},
-          {"rmse_x_m", Num(m.rmse_x_m)},
-          {"rmse_y_m", Num(m.rmse_y_m)},
-          {"rmse_pos_m", Num(m.rmse_pos_m)},
-          {"rmse_yaw_deg", Num(m.rmse_yaw_deg)},
-          {"max_pos_m", Num(m.max_pos_m)},
-          {"max_yaw_deg", Num(m.max_yaw_deg)},
-          {"mean_nees", Num(m.mean_nees)},
-          {"num_nees", m.num_nees},
-          {"rpe_trans_per_m", Num(m.rpe_trans_per_m)},
-          {"rpe_rot_per_m", Num(m.rpe_rot_per_m)},
-          {"rpe_rot_per_rad", Num(m.rpe_rot_per_rad)},
-          {"num_rpe_trans_segments", m.num_rpe_trans_segments},
-          {"num_rpe_rot_segments", m.num_rpe_rot_segments}};
 }
 
 std::string CsvSafe(std::string s) {
@@ -496,8 +408,8 @@ class Pipeline {
                    {"max_xy_m", s.max_xy_m},
                    {"mean_yaw_rad", s.mean_yaw_rad},
                    {"max_yaw_rad", s.max_yaw_rad},
-                   {"mean_rate_xy_m_per_s", Num(s.mean_rate_xy_m_per_s)},
-                   {"mean_rate_yaw_rad_per_s", Num(s.mean_rate_yaw_rad_per_s)}}},
+                   {"mean_rate_xy_m_per_s", JsonNumber(s.mean_rate_xy_m_per_s)},
+                   {"mean_rate_yaw_rad_per_s", JsonNumber(s.mean_rate_yaw_rad_per_s)}}},
                  {"warnings", warnings}});
             Log(fmt::format("  kf: {} resets, mean reset {:.1f} mm / {:.2f} deg, max {:.1f} mm / "
                             "{:.2f} deg\n",
@@ -666,7 +578,7 @@ class Pipeline {
                                 {"max", s.max},
                                 {"first", s.first},
                                 {"last", s.last},
-                                {"mean_posterior_sd", Num(s.mean_posterior_sd)}});
+                                {"mean_posterior_sd", JsonNumber(s.mean_posterior_sd)}});
               }
             }
             io::WriteFileAtomic(drift_csv, text);

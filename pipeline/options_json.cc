@@ -1,0 +1,97 @@
+#include "pipeline/options_json.h"
+
+#include <cmath>
+
+namespace ofsfuse::pipeline {
+
+using nlohmann::json;
+
+json JsonNumber(double v) { return std::isfinite(v) ? json(v) : json(); }
+
+json SmootherOptionsJson(const graph::BatchSmootherOptions& o) {
+  json j = {{"bias_model", ToString(o.bias_model)},
+            {"bias_dt_s", o.bias_dt_s},
+            {"bias_rw_sigma_additive", o.bias_rw_sigma_additive},
+            {"bias_rw_sigma_scale", o.bias_rw_sigma_scale},
+            {"bias_prior_sigma_additive", o.bias_prior_sigma_additive},
+            {"bias_prior_sigma_scale", o.bias_prior_sigma_scale},
+            {"count_sigma", o.count_sigma},
+            {"squal_min", o.squal_min},
+            {"squal_action", graph::ToString(o.squal_action)},
+            {"squal_sigma_factor", o.squal_sigma_factor},
+            {"drop_saturated", o.drop_saturated},
+            {"ofs_loss", graph::ToString(o.ofs_loss)},
+            {"ofs_loss_scale", o.ofs_loss_scale},
+            {"camera_loss", graph::ToString(o.camera_loss)},
+            {"camera_loss_scale", o.camera_loss_scale},
+            {"motion_sigma_xy", o.motion_sigma_xy},
+            {"motion_sigma_yaw", o.motion_sigma_yaw},
+            {"prior_sigma_xy", o.prior_sigma_xy},
+            {"prior_sigma_yaw", o.prior_sigma_yaw},
+            {"initial_pose_sigma_xy", o.initial_pose_sigma_xy},
+            {"initial_pose_sigma_yaw", o.initial_pose_sigma_yaw},
+            {"max_iterations", o.max_iterations},
+            {"function_tolerance", o.function_tolerance},
+            {"num_threads", o.num_threads},
+            {"covariance", o.covariance},
+            {"covariance_use_ceres", o.covariance_use_ceres}};
+  if (o.initial_pose_GB) {
+    j["initial_pose"] = {(*o.initial_pose_GB)(0), (*o.initial_pose_GB)(1), (*o.initial_pose_GB)(2)};
+  }
+  return j;
+}
+
+json EkfOptionsJson(const baseline::EkfOptions& o) {
+  return {{"bias_model", ToString(o.bias_model)},
+          {"twist_rate_sigma_xy", o.twist_rate_sigma_xy},
+          {"twist_rate_sigma_yaw", o.twist_rate_sigma_yaw},
+          {"initial_twist_sigma_xy", o.initial_twist_sigma_xy},
+          {"initial_twist_sigma_yaw", o.initial_twist_sigma_yaw},
+          {"bias_additive_sigma0", o.bias_additive_sigma0},
+          {"bias_additive_rw", o.bias_additive_rw},
+          {"bias_scale_sigma0", o.bias_scale_sigma0},
+          {"bias_scale_rw", o.bias_scale_rw},
+          {"pose_sigma_xy", o.pose_sigma_xy},
+          {"pose_sigma_yaw", o.pose_sigma_yaw},
+          {"count_sigma", o.count_sigma},
+          {"min_squal", o.min_squal},
+          {"drop_saturated", o.drop_saturated},
+          {"count_iterations", o.count_iterations},
+          {"gate_chi2", o.gate_chi2},
+          {"reinit_after_gated", o.reinit_after_gated},
+          {"rts", o.rts},
+          {"bias_output_dt", o.bias_output_dt}};
+}
+
+json KfOptionsJson(const baseline::ThesisKfOptions& o) {
+  const baseline::ThesisKfTuning& t = o.tuning;
+  return {{"integration", baseline::ToString(o.integration)},
+          {"q_pos_m2_per_s3", t.q_pos_m2_per_s3},
+          {"q_yaw_rad2_per_s3", t.q_yaw_rad2_per_s3},
+          {"r_scale", t.r_scale},
+          {"r_floor_xy_m", t.r_floor_xy_m},
+          {"r_floor_yaw_rad", t.r_floor_yaw_rad},
+          {"init_vel_sigma_mps", t.init_vel_sigma_mps},
+          {"init_yaw_rate_sigma_radps", t.init_yaw_rate_sigma_radps}};
+}
+
+json MetricsJson(const eval::Metrics& m) {
+  return {{"num_truth", m.num_truth},
+          {"num_evaluated", m.num_evaluated},
+          {"coverage", m.coverage},
+          {"rmse_x_m", JsonNumber(m.rmse_x_m)},
+          {"rmse_y_m", JsonNumber(m.rmse_y_m)},
+          {"rmse_pos_m", JsonNumber(m.rmse_pos_m)},
+          {"rmse_yaw_deg", JsonNumber(m.rmse_yaw_deg)},
+          {"max_pos_m", JsonNumber(m.max_pos_m)},
+          {"max_yaw_deg", JsonNumber(m.max_yaw_deg)},
+          {"mean_nees", JsonNumber(m.mean_nees)},
+          {"num_nees", m.num_nees},
+          {"rpe_trans_per_m", JsonNumber(m.rpe_trans_per_m)},
+          {"rpe_rot_per_m", JsonNumber(m.rpe_rot_per_m)},
+          {"rpe_rot_per_rad", JsonNumber(m.rpe_rot_per_rad)},
+          {"num_rpe_trans_segments", m.num_rpe_trans_segments},
+          {"num_rpe_rot_segments", m.num_rpe_rot_segments}};
+}
+
+}  // namespace ofsfuse::pipeline
