@@ -90,24 +90,8 @@ bool ParsePair(const std::string& name, int line_no, const std::vector<csv::Fiel
 
 BiasSample ParseBiasRow(std::string_view line, int line_no, const std::string& name,
                         const BiasColumns& b) {
-  line = csv::StripCr(line);
-  if (csv::IsBlank(line)) {
-    csv::Fail(
-        name, line_no, 1,
-        "expected a data row of " + std::to_string(b.num_columns) + " fields, found an empty line",
-        line);
-  }
   std::vector<csv::Field> f;
-  csv::SplitFields(line, &f);
-  const int n_fields = static_cast<int>(f.size());
-  if (n_fields != b.num_columns) {
-    const int column =
-        n_fields < b.num_columns ? static_cast<int>(line.size()) + 1 : f[b.num_columns].column;
-    csv::Fail(name, line_no, column,
-              "expected " + std::to_string(b.num_columns) + " fields as in the header, found " +
-                  std::to_string(n_fields),
-              line);
-  }
+  csv::SplitRow(name, line_no, b.num_columns, &line, &f);
   BiasSample s;
   s.t = csv::ParseDouble(name, line_no, f[b.col[kT]], "t");
   const csv::Field& fs = f[b.col[kSensor]];

@@ -150,6 +150,24 @@ int Header::Find(std::string_view name) const {
   return -1;
 }
 
+void SplitRow(const std::string& name, int line_no, int num_columns, std::string_view* line,
+              std::vector<Field>* fields) {
+  *line = StripCr(*line);
+  const std::string n = std::to_string(num_columns);
+  if (IsBlank(*line)) {
+    Fail(name, line_no, 1, "expected a data row of " + n + " fields, found an empty line", *line);
+  }
+  fields->reserve(num_columns);
+  SplitFields(*line, fields);
+  const int n_fields = static_cast<int>(fields->size());
+  if (n_fields != num_columns) {
+    const int column = n_fields < num_columns ? static_cast<int>(line->size()) + 1
+                                              : (*fields)[num_columns].column;
+    Fail(name, line_no, column,
+         "expected " + n + " fields as in the header, found " + std::to_string(n_fields), *line);
+  }
+}
+
 Header ParseHeader(std::string_view line, const std::string& name, int line_no) {
   // Columns count characters after a UTF-8 BOM, as editors show them.
   if (line.substr(0, 3) == "\xEF\xBB\xBF") line.remove_prefix(3);

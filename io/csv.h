@@ -24,6 +24,12 @@ bool IsBlank(std::string_view line);
 // Splits a line (no '\n') into fields; an empty line gives one empty field. Reuses *fields.
 void SplitFields(std::string_view line, std::vector<Field>* fields);
 
+// A data row of exactly num_columns fields (as many as the header): strips a trailing '\r' from
+// *line, splits it into *fields, and throws InputError naming the line and the column where the
+// row is short or long (an empty line is an error too).
+void SplitRow(const std::string& name, int line_no, int num_columns, std::string_view* line,
+              std::vector<Field>* fields);
+
 // Throws InputError("NAME:LINE:COLUMN: WHAT, got 'GOT'").
 [[noreturn]] void Fail(const std::string& name, int line, int column, const std::string& what,
                        std::string_view got);

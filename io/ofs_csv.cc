@@ -136,25 +136,8 @@ void OfsCsvParser::ParseHeader(std::string_view line, int line_no) {
 
 OfsEpoch OfsCsvParser::ParseRow(std::string_view line, int line_no) {
   if (num_columns_ == 0) throw std::logic_error("OfsCsvParser::ParseRow before ParseHeader");
-  line = csv::StripCr(line);
-  if (csv::IsBlank(line)) {
-    csv::Fail(
-        name_, line_no, 1,
-        "expected a data row of " + std::to_string(num_columns_) + " fields, found an empty line",
-        line);
-  }
   std::vector<csv::Field> f;
-  f.reserve(num_columns_);
-  csv::SplitFields(line, &f);
-  const int n_fields = static_cast<int>(f.size());
-  if (n_fields != num_columns_) {
-    const int column =
-        n_fields < num_columns_ ? static_cast<int>(line.size()) + 1 : f[num_columns_].column;
-    csv::Fail(name_, line_no, column,
-              "expected " + std::to_string(num_columns_) + " fields as in the header, found " +
-                  std::to_string(n_fields),
-              line);
-  }
+  csv::SplitRow(name_, line_no, num_columns_, &line, &f);
   OfsEpoch e;
   e.t = csv::ParseDouble(name_, line_no, f[0], "t");
   if (have_last_t_ && !(e.t > last_t_)) {
