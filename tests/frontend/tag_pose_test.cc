@@ -24,13 +24,7 @@ CameraIntrinsics SeedCamera() {
 MarkerMap TestMap() {
   MarkerMap map;
   auto add = [&](int id, double size, MarkerFrame f, double x, double y, double z, double yaw) {
-    Marker m;
-    m.id = id;
-    m.size_m = size;
-    m.frame = f;
-    m.position = Eigen::Vector3d(x, y, z);
-    m.yaw_rad = yaw;
-    map.tags.push_back(m);
+    map.tags.push_back({id, size, f, Eigen::Vector3d(x, y, z), yaw});
   };
   add(0, 0.10, MarkerFrame::kGround, -0.55, -0.30, 0.0, 0.0);
   add(1, 0.10, MarkerFrame::kGround, 0.55, -0.30, 0.0, 0.3);
