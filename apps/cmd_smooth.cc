@@ -28,37 +28,6 @@ struct SmoothArgs {
   bool quiet = false;
 };
 
-nlohmann::json SummaryJson(const graph::BatchSmootherResult& r) {
-  nlohmann::json factors = nlohmann::json::array();
-  for (const graph::FactorStats& f : r.factors) {
-    factors.push_back({{"type", f.type},
-                       {"count", f.count},
-                       {"dof", f.dof},
-                       {"chi2", f.chi2},
-                       {"chi2_per_dof", f.chi2_per_dof},
-                       {"outliers", f.outliers}});
-  }
-  return {{"epochs", r.epochs},
-          {"readings_used", r.readings_used},
-          {"readings_empty", r.readings_empty},
-          {"readings_low_squal", r.readings_squal},
-          {"readings_saturated", r.readings_saturated},
-          {"fixes_used", r.fixes_used},
-          {"fixes_rejected", r.fixes_rejected},
-          {"camera_outliers", r.camera_outliers},
-          {"ofs_outliers", r.ofs_outliers},
-          {"factors", factors},
-          {"iterations", r.solver.iterations},
-          {"solve_time_s", r.solver.solve_time_s},
-          {"covariance_time_s", r.solver.covariance_time_s},
-          {"covariance", r.covariance_ok},
-          {"initial_cost", r.solver.initial_cost},
-          {"final_cost", r.solver.final_cost},
-          {"termination", r.solver.termination},
-          {"t_first", r.trajectory.points.empty() ? 0.0 : r.trajectory.points.front().t},
-          {"t_last", r.trajectory.points.empty() ? 0.0 : r.trajectory.points.back().t}};
-}
-
 Eigen::Vector3d ParseInitialPose(const std::string& s) {
   Eigen::Vector3d p;
   size_t pos = 0;
@@ -122,7 +91,7 @@ void RunSmooth(const SmoothArgs& args) {
                                  {"camera", args.camera},
                                  {"config_file", config_source},
                                  {"options", options_json}};
-  const nlohmann::json summary = SummaryJson(result);
+  const nlohmann::json summary = pipeline::SmootherSummaryJson(result);
   io::WriteSidecarJson(args.out, config, summary);
   if (!args.bias_out.empty()) io::WriteSidecarJson(args.bias_out, config, summary);
   std::fputs(graph::FormatSummary(result).c_str(), stderr);

@@ -41,6 +41,37 @@ json SmootherOptionsJson(const graph::BatchSmootherOptions& o) {
   return j;
 }
 
+json SmootherSummaryJson(const graph::BatchSmootherResult& r) {
+  json factors = json::array();
+  for (const graph::FactorStats& f : r.factors) {
+    factors.push_back({{"type", f.type},
+                       {"count", f.count},
+                       {"dof", f.dof},
+                       {"chi2", f.chi2},
+                       {"chi2_per_dof", f.chi2_per_dof},
+                       {"outliers", f.outliers}});
+  }
+  return {{"epochs", r.epochs},
+          {"readings_used", r.readings_used},
+          {"readings_empty", r.readings_empty},
+          {"readings_low_squal", r.readings_squal},
+          {"readings_saturated", r.readings_saturated},
+          {"fixes_used", r.fixes_used},
+          {"fixes_rejected", r.fixes_rejected},
+          {"camera_outliers", r.camera_outliers},
+          {"ofs_outliers", r.ofs_outliers},
+          {"factors", factors},
+          {"iterations", r.solver.iterations},
+          {"solve_time_s", r.solver.solve_time_s},
+          {"covariance_time_s", r.solver.covariance_time_s},
+          {"covariance", r.covariance_ok},
+          {"initial_cost", r.solver.initial_cost},
+          {"final_cost", r.solver.final_cost},
+          {"termination", r.solver.termination},
+          {"t_first", r.trajectory.points.empty() ? 0.0 : r.trajectory.points.front().t},
+          {"t_last", r.trajectory.points.empty() ? 0.0 : r.trajectory.points.back().t}};
+}
+
 json EkfOptionsJson(const baseline::EkfOptions& o) {
   return {{"bias_model", ToString(o.bias_model)},
           {"twist_rate_sigma_xy", o.twist_rate_sigma_xy},

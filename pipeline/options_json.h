@@ -1,4 +1,4 @@
-// The estimators' options and the metrics as JSON, written once for the sidecars of
+// The estimators' options, the smoother's summary and the metrics as JSON, written once for the sidecars of
 // `ofsfuse smooth|ekf|kf|evaluate --json` and for `ofsfuse run`'s stage keys and metrics.json
 // (a stage is re-run when its options' JSON changes, so every field that changes a result
 // must be here).
@@ -16,6 +16,9 @@ namespace ofsfuse::pipeline {
 nlohmann::json JsonNumber(double v);
 
 nlohmann::json SmootherOptionsJson(const graph::BatchSmootherOptions& o);
+// What a smoother run did: counts of readings and fixes used/rejected, outliers, per-factor chi2,
+// solver statistics.
+nlohmann::json SmootherSummaryJson(const graph::BatchSmootherResult& r);
 nlohmann::json EkfOptionsJson(const baseline::EkfOptions& o);
 // The integration mode and the tuning (Q, R) in one object.
 nlohmann::json KfOptionsJson(const baseline::ThesisKfOptions& o);

@@ -348,22 +348,8 @@ class Pipeline {
                                  {"camera", camera_csv_},
                                  {"config_file", smoother_config_},
                                  {"options", SmootherOptionsJson(o)}};
-            const json summary = {{"epochs", r.epochs},
-                                  {"readings_used", r.readings_used},
-                                  {"readings_empty", r.readings_empty},
-                                  {"readings_low_squal", r.readings_squal},
-                                  {"readings_saturated", r.readings_saturated},
-                                  {"fixes_used", r.fixes_used},
-                                  {"fixes_rejected", r.fixes_rejected},
-                                  {"camera_outliers", r.camera_outliers},
-                                  {"ofs_outliers", r.ofs_outliers},
-                                  {"iterations", r.solver.iterations},
-                                  {"solve_time_s", r.solver.solve_time_s},
-                                  {"covariance_time_s", r.solver.covariance_time_s},
-                                  {"covariance", r.covariance_ok},
-                                  {"final_cost", r.solver.final_cost},
-                                  {"termination", r.solver.termination},
-                                  {"warnings", warnings}};
+            json summary = SmootherSummaryJson(r);
+            summary["warnings"] = warnings;
             io::WriteSidecarJson(traj, config, summary);
             io::WriteSidecarJson(bias, config, summary);
             Log(fmt::format("  smooth: {} epochs, {} fixes used ({} rejected, {} outliers), {} "
