@@ -2,7 +2,7 @@
 //
 //   bench_online_latency [--duration S] [--seeds N] [--window S] [--solve-rate HZ]
 //                        [--iterations N] [--motion-xy Q --motion-yaw Q] [--scale-prior S]
-//                        [--no-covariance 1]
+//                        [--no-covariance 1] [--solver sparse|ceres] [--threads N]
 //
 // Latency mode (seed 1, phase2 100 Hz, --duration, default 600 s): every OFS row is formatted as
 // the microcontroller sends it, then per epoch the publish latency is timed from "line parsed
@@ -14,6 +14,7 @@
 // Accuracy mode (seeds 1..N, 120 s each): ATE RMSE of the final (lagged) and the published
 // (real-time) estimates against the batch smoother and the thesis KF on the same run.
 #include <sys/resource.h>
+#include <time.h>
 
 #include <algorithm>
 #include <chrono>
@@ -36,6 +37,14 @@ namespace {
 using Clock = std::chrono::steady_clock;
 using namespace ofsfuse;
 
+// CPU time of the calling thread, s: what a solve costs independent of the machine's load (the
+// window solver is single-threaded).
+double ThreadCpuS() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
 double Pct(std::vector<double> v, double q) {
   if (v.empty()) return 0.0;
   std::sort(v.begin(), v.end());
@@ -52,11 +61,13 @@ long RssKb() {
   return -1;
 }
 
-// Over the estimate's epochs (the thesis KF starts at the first fix), matched to truth by t.
-double Rmse(const Trajectory& est, const Trajectory& truth) {
+// Over the estimate's epochs from t_from on (the first fix: where the thesis KF starts, and
+// before which the online estimate is the start prior's mean), matched to truth by t.
+double Rmse(const Trajectory& est, const Trajectory& truth, double t_from) {
   double s = 0.0;
   size_t n = 0, j = 0;
   for (const TrajectoryPoint& p : est.points) {
+    if (p.t < t_from) continue;
     while (j < truth.points.size() && truth.points[j].t < p.t - 1e-9) ++j;
     if (j == truth.points.size() || std::abs(truth.points[j].t - p.t) > 1e-9) continue;
     s += (p.T_GB.translation() - truth.points[j].T_GB.translation()).squaredNorm();
@@ -67,11 +78,13 @@ double Rmse(const Trajectory& est, const Trajectory& truth) {
 
 struct OnlineRun {
   Trajectory published, final;
-  std::vector<double> latency_s, fix_solve_s, rate_solve_s;
+  std::vector<double> latency_s, fix_solve_s, rate_solve_s, fix_solve_cpu_s;
+  std::vector<double> rss_t;
   std::vector<long> rss_kb;
   double wall_s = 0.0;
   double marg_s = 0.0, ceres_s = 0.0, cov_s = 0.0;
   int n_solves = 0;
+  long iterations = 0;
 };
 
 OnlineRun Replay(const sim::SimRun& run, const graph::SlidingWindowOptions& options,
@@ -102,18 +115,24 @@ OnlineRun Replay(const sim::SimRun& run, const graph::SlidingWindowOptions& opti
     out.latency_s.push_back(std::chrono::duration<double>(Clock::now() - t0).count());
     if (keep_trajectories) out.published.points.push_back(p);
     if (s.SolveDue()) {
+      const double cpu0 = ThreadCpuS();
       const graph::SolveReport r = s.Solve();
+      if (fix) out.fix_solve_cpu_s.push_back(ThreadCpuS() - cpu0);
       out.marg_s += r.marginalize_time_s;
       out.ceres_s += r.solve_time_s;
       out.cov_s += r.covariance_time_s;
       ++out.n_solves;
+      out.iterations += r.iterations;
       (fix ? out.fix_solve_s : out.rate_solve_s)
           .push_back(r.marginalize_time_s + r.solve_time_s + r.covariance_time_s);
     }
     for (const TrajectoryPoint& q : s.TakeFinal()) {
       if (keep_trajectories) out.final.points.push_back(q);
     }
-    if (k % (rows.size() / 10 + 1) == 0) out.rss_kb.push_back(RssKb());
+    if (k % (rows.size() / 10 + 1) == 0) {
+      out.rss_kb.push_back(RssKb());
+      out.rss_t.push_back(e.t - run.ofs.epochs.front().t);
+    }
   }
   s.Finish();
   for (const TrajectoryPoint& q : s.TakeFinal()) out.final.points.push_back(q);
@@ -140,6 +159,11 @@ int main(int argc, char** argv) {
     if (!std::strcmp(argv[i], "--motion-yaw")) options.batch.motion_sigma_yaw = std::atof(argv[i + 1]);
     if (!std::strcmp(argv[i], "--scale-prior")) options.batch.bias_prior_sigma_scale = std::atof(argv[i + 1]);
     if (!std::strcmp(argv[i], "--iterations")) options.max_iterations_per_solve = std::atoi(argv[i + 1]);
+    if (!std::strcmp(argv[i], "--threads")) options.batch.num_threads = std::atoi(argv[i + 1]);
+    if (!std::strcmp(argv[i], "--solver")) {
+      options.solver = std::strcmp(argv[i + 1], "ceres") == 0 ? graph::WindowSolver::kCeres
+                                                               : graph::WindowSolver::kSparseLm;
+    }
     if (!std::strcmp(argv[i], "--no-covariance")) options.covariance = std::atoi(argv[i + 1]) == 0;
   }
   options.window_s = window;
@@ -162,20 +186,27 @@ int main(int argc, char** argv) {
     std::printf("  solve on a fix ms (%zu): p50 %.2f  p99 %.2f  max %.2f\n", r.fix_solve_s.size(),
                 1e3 * Pct(r.fix_solve_s, 0.5), 1e3 * Pct(r.fix_solve_s, 0.99),
                 1e3 * Pct(r.fix_solve_s, 1.0));
+    std::printf("  solve on a fix, thread CPU ms: p50 %.2f  p99 %.2f  max %.2f\n",
+                1e3 * Pct(r.fix_solve_cpu_s, 0.5), 1e3 * Pct(r.fix_solve_cpu_s, 0.99),
+                1e3 * Pct(r.fix_solve_cpu_s, 1.0));
     std::printf("  periodic solve ms (%zu): p50 %.2f  p99 %.2f  max %.2f\n",
                 r.rate_solve_s.size(), 1e3 * Pct(r.rate_solve_s, 0.5),
                 1e3 * Pct(r.rate_solve_s, 0.99), 1e3 * Pct(r.rate_solve_s, 1.0));
     std::printf("  replay: %.2f s wall for %.0f s of data = %.1fx real time; epochs out %zu/%zu\n",
                 r.wall_s, data_s, data_s / r.wall_s, r.latency_s.size(), run.ofs.epochs.size());
-    std::printf("  solve parts ms (mean): marginalize %.2f  ceres %.2f  covariance %.2f\n",
+    std::printf("  solve parts ms (mean): marginalize %.2f  solve %.2f  covariance %.2f;"
+                " iterations per solve %.2f\n",
                 1e3 * r.marg_s / r.n_solves, 1e3 * r.ceres_s / r.n_solves,
-                1e3 * r.cov_s / r.n_solves);
-    std::printf("  RSS kB along the run:");
-    for (long kb : r.rss_kb) std::printf(" %ld", kb);
+                1e3 * r.cov_s / r.n_solves, static_cast<double>(r.iterations) / r.n_solves);
+    std::printf("  RSS kB along the run (data s: kB):");
+    for (size_t j = 0; j < r.rss_kb.size(); ++j) {
+      std::printf(" %.0f:%ld", j < r.rss_t.size() ? r.rss_t[j] : data_s, r.rss_kb[j]);
+    }
     std::printf("\n");
   }
 
-  std::printf("accuracy: phase2 120 s, ATE RMSE mm (final = lagged, published = real time)\n");
+  std::printf("accuracy: phase2 120 s, ATE RMSE mm from the first fix (final = lagged, "
+              "published = real time)\n");
   std::printf("  seed  final  published  batch  thesis_kf  final/batch\n");
   for (int seed = 1; seed <= seeds; ++seed) {
     sim::SimConfig config;
@@ -187,8 +218,9 @@ int main(int argc, char** argv) {
     const graph::BatchSmootherResult batch =
         graph::BatchSmoother(options.batch).Solve(run.rig, run.ofs, run.camera);
     const Trajectory kf = baseline::RunThesisKf(run.rig, run.ofs, run.camera);
-    const double a = Rmse(r.final, run.truth), b = Rmse(r.published, run.truth);
-    const double c = Rmse(batch.trajectory, run.truth), d = Rmse(kf, run.truth);
+    const double t0 = run.camera.front().t;
+    const double a = Rmse(r.final, run.truth, t0), b = Rmse(r.published, run.truth, t0);
+    const double c = Rmse(batch.trajectory, run.truth, t0), d = Rmse(kf, run.truth, t0);
     std::printf("  %4d  %5.2f  %9.2f  %5.2f  %9.2f  %11.2f\n", seed, 1e3 * a, 1e3 * b, 1e3 * c,
                 1e3 * d, a / c);
   }

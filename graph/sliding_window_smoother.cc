@@ -6,8 +6,13 @@
 #include <set>
 #include <stdexcept>
 
+#include <limits>
+#include <unordered_map>
+
 #include <ceres/ceres.h>
 #include <Eigen/Dense>
+#include <Eigen/Sparse>
+#include <Eigen/SparseCholesky>
 
 #include "core/error.h"
 #include "factors/bias_prior_factor.h"
@@ -58,6 +63,414 @@ double Seconds(std::chrono::steady_clock::time_point since) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
 
+// Levenberg-Marquardt over the window's factors with a fixed sparsity pattern, the window
+// solver (SlidingWindowSolver::kSparseLm). Why not Ceres: a Ceres Solve() re-derives everything
+// from scratch on each call (program, Jacobian layout, J^T J pattern, ordering, symbolic
+// factorisation), which for a 1000-pose window costs as much as the iterations themselves,
+// and its thread pool stalls on a busy 2-core machine. Here, per solve: the block pattern of
+// H = J^T J (lower triangle, CSC) and a scatter map from every factor's block pairs into it are
+// built once, with one AMD symbolic analysis; per iteration: each cost function is evaluated
+// with Jacobians (the analytic ones of factors/), J_a^T J_b is added in place, and
+// (H + diag(H) / radius) dx = -g is solved by a numeric LDL^T. The step rules are Ceres' LM
+// (radius 1e4, step quality 1e-3, radius update max(1/3, 1 - (2 rho - 1)^3), function
+// tolerance). Robust losses use the first-order corrector sqrt(rho') on r and J (the same
+// stationary points as Ceres' corrector). The Se2Manifold chart is additive with the yaw
+// wrapped, so the tangent step is applied block by block.
+class SparseLm {
+ public:
+  using SpMat = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
+  // Initial trust region radius: the damping is diag(H) / radius. Ceres' default 1e4 makes the
+  // first steps nearly gradient steps along the window's weak directions (the slow drift modes
+  // of a 1000-pose chain have eigenvalues ~1e-6 of the diagonal): it needed the full 5
+  // iterations per solve, with the cost falling linearly. 1e10 is Gauss-Newton unless a step
+  // fails, and a failed step shrinks the radius as usual.
+  static constexpr double kInitialRadius = 1e10;
+
+  // blocks: in elimination order (the caller interleaves poses and bias nodes by time, so the
+  // factor of H is banded and no ordering needs computing).
+  SparseLm(const std::vector<BlockInfo>& blocks, std::vector<FactorToMarginalize> factors)
+      : blocks_(blocks), factors_(std::move(factors)) {
+    const int nb = static_cast<int>(blocks_.size());
+    index_.reserve(2 * blocks_.size());
+    offset_.resize(nb + 1, 0);
+    for (int b = 0; b < nb; ++b) {
+      index_[blocks_[b].data] = b;
+      offset_[b + 1] = offset_[b] + blocks_[b].size;
+    }
+    dim_ = offset_[nb];
+    // Block pattern of the upper triangle: for each block column b, the blocks a <= b some
+    // factor couples to it (b itself last).
+    std::vector<std::vector<int>> nbr(nb);
+    for (int b = 0; b < nb; ++b) nbr[b].push_back(b);
+    fb_.resize(factors_.size());
+    size_t max_cols = 0;
+    for (size_t f = 0; f < factors_.size(); ++f) {
+      size_t cols = 0;
+      for (double* p : factors_[f].blocks) {
+        const auto it = index_.find(p);
+        if (it == index_.end()) throw std::logic_error("SparseLm: factor block not in the table");
+        fb_[f].push_back(it->second);
+        cols += blocks_[it->second].size;
+      }
+      max_cols = std::max(max_cols, cols);
+      max_rows_ = std::max(max_rows_, factors_[f].cost->num_residuals());
+      for (int a : fb_[f]) {
+        for (int b : fb_[f]) {
+          if (a < b) nbr[b].push_back(a);
+        }
+      }
+    }
+    // Scalar CSC: column (b, c) holds every neighbour block a < b whole, then rows 0..c of b.
+    std::vector<std::vector<int>> prefix(nb);  // first row of neighbour k within the column
+    std::vector<int> col_ptr(dim_ + 1, 0);
+    for (int b = 0; b < nb; ++b) {
+      auto& v = nbr[b];
+      std::sort(v.begin(), v.end());
+      v.erase(std::unique(v.begin(), v.end()), v.end());
+      int acc = 0;
+      for (int a : v) {
+        prefix[b].push_back(acc);
+        if (a != b) acc += blocks_[a].size;
+      }
+      for (int c = 0; c < blocks_[b].size; ++c) col_ptr[offset_[b] + c + 1] = acc + c + 1;
+    }
+    for (int j = 0; j < dim_; ++j) col_ptr[j + 1] += col_ptr[j];
+    std::vector<int> rows(col_ptr[dim_]);
+    for (int b = 0; b < nb; ++b) {
+      for (int c = 0; c < blocks_[b].size; ++c) {
+        int p = col_ptr[offset_[b] + c];
+        for (int a : nbr[b]) {
+          const int n = a == b ? c + 1 : blocks_[a].size;
+          for (int r = 0; r < n; ++r) rows[p++] = offset_[a] + r;
+        }
+      }
+    }
+    H_.resize(dim_, dim_);
+    H_.resizeNonZeros(static_cast<int>(rows.size()));
+    std::copy(col_ptr.begin(), col_ptr.end(), H_.outerIndexPtr());
+    std::copy(rows.begin(), rows.end(), H_.innerIndexPtr());
+    std::fill(H_.valuePtr(), H_.valuePtr() + rows.size(), 0.0);
+    // Scatter map: for factor f's block pair (i, j) with block(i) <= block(j), where block
+    // i's rows start within each column of block j; -1 for the lower pairs.
+    scatter_.resize(factors_.size());
+    for (size_t f = 0; f < factors_.size(); ++f) {
+      const auto& fb = fb_[f];
+      for (size_t i = 0; i < fb.size(); ++i) {
+        for (size_t j = 0; j < fb.size(); ++j) {
+          if (fb[i] > fb[j]) {
+            scatter_[f].push_back(-1);
+            continue;
+          }
+          const auto& v = nbr[fb[j]];
+          const auto k = std::lower_bound(v.begin(), v.end(), fb[i]) - v.begin();
+          scatter_[f].push_back(prefix[fb[j]][k]);
+        }
+      }
+    }
+    g_.resize(dim_);
+    r_buf_.resize(max_rows_);
+    jac_buf_.resize(static_cast<size_t>(max_rows_) * max_cols);
+    ldlt_.analyzePattern(H_);
+  }
+
+  struct Result {
+    int iterations = 0;
+    bool usable = true;
+  };
+
+  Result Solve(int max_iterations, double function_tolerance) {
+    Result res;
+    double cost = Linearize();
+    if (!std::isfinite(cost)) {
+      res.usable = false;
+      return res;
+    }
+    double radius = kInitialRadius, decrease = 2.0;
+    std::vector<double> x0(dim_);
+    Eigen::VectorXd dx(dim_);
+    SpMat A = H_;
+    const int* cp = H_.outerIndexPtr();
+    for (int it = 0; it < max_iterations; ++it) {
+      ++res.iterations;
+      // Damped system (the diagonal is the last entry of each column).
+      std::copy(H_.valuePtr(), H_.valuePtr() + H_.nonZeros(), A.valuePtr());
+      for (int j = 0; j < dim_; ++j) {
+        A.valuePtr()[cp[j + 1] - 1] += std::clamp(H_.valuePtr()[cp[j + 1] - 1], 1e-6, 1e32) / radius;
+      }
+      ldlt_.factorize(A);
+      bool ok = ldlt_.info() == Eigen::Success;
+      if (ok) {
+        dx = ldlt_.solve(-g_);
+        ok = dx.allFinite();
+      }
+      if (!ok) {
+        radius /= decrease;
+        decrease *= 2.0;
+        if (radius < 1e-32) break;
+        continue;
+      }
+      const double model_change = -(g_.dot(dx) + 0.5 * QuadForm(dx));
+      Save(&x0);
+      Plus(dx);
+      const double new_cost = Cost();
+      const double rho = (cost - new_cost) / std::max(model_change, 1e-300);
+      if (std::isfinite(new_cost) && model_change > 0.0 && rho > 1e-3) {
+        const double change = cost - new_cost;
+        radius = std::min(1e16, radius / std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3)));
+        decrease = 2.0;
+        const bool converged = change <= function_tolerance * cost ||
+                               dx.norm() <= 1e-8 * (XNorm() + 1e-8);
+        cost = Linearize();
+        if (converged) break;
+      } else {
+        Restore(x0);
+        radius /= decrease;
+        decrease *= 2.0;
+        if (model_change <= 0.0 && !(g_.cwiseAbs().maxCoeff() > 1e-10)) break;  // stationary
+      }
+    }
+    res.usable = std::isfinite(cost);
+    return res;
+  }
+
+  // Marginal covariance of every block (in the constructor's order) at the current values (H
+  // of the last linearisation, which Solve() leaves at the current values): H^-1 on the
+  // pattern of L by the Takahashi recursion, as graph/marginal_covariance.cc does.
+  bool Marginals(std::vector<Eigen::MatrixXd>* cov) {
+    ldlt_.factorize(H_);
+    if (ldlt_.info() != Eigen::Success) return false;
+    const Eigen::VectorXd D = ldlt_.vectorD();
+    if (!(D.array() > 0.0).all()) return false;
+    const SpMat& L = ldlt_.matrixL().nestedExpression();
+    const int n = dim_;
+    z_col_ptr_.assign(n + 1, 0);
+    z_row_.clear();
+    std::vector<double> l_val;
+    z_row_.reserve(L.nonZeros());
+    l_val.reserve(L.nonZeros());
+    for (int i = 0; i < n; ++i) {
+      for (SpMat::InnerIterator it(L, i); it; ++it) {
+        if (it.row() > i) {
+          z_row_.push_back(it.row());
+          l_val.push_back(it.value());
+        }
+      }
+      z_col_ptr_[i + 1] = static_cast<int>(z_row_.size());
+    }
+    z_val_.assign(z_row_.size(), 0.0);
+    z_diag_.assign(n, 0.0);
+    const std::vector<int>& row = z_row_;
+    const std::vector<int>& col_ptr = z_col_ptr_;
+    for (int i = n - 1; i >= 0; --i) {
+      const int p0 = col_ptr[i], p1 = col_ptr[i + 1];
+      for (int pj = p1 - 1; pj >= p0; --pj) {
+        const int j = row[pj];
+        double s = 0.0;
+        for (int pk = p0; pk < p1; ++pk) s += l_val[pk] * ZAt(row[pk], j);
+        z_val_[pj] = -s;
+      }
+      double s = 0.0;
+      for (int pk = p0; pk < p1; ++pk) s += l_val[pk] * z_val_[pk];
+      z_diag_[i] = 1.0 / D(i) - s;
+    }
+    have_z_ = true;
+    cov->resize(blocks_.size());
+    for (size_t b = 0; b < blocks_.size(); ++b) {
+      const int m = blocks_[b].size, o = offset_[b];
+      Eigen::MatrixXd& C = (*cov)[b];
+      C.resize(m, m);
+      for (int r = 0; r < m; ++r) {
+        for (int c = 0; c < m; ++c) C(r, c) = ZAt(o + r, o + c);
+      }
+    }
+    return true;
+  }
+
+  // After Marginals(): the joint covariance of the given blocks (stacked in that order), or an
+  // empty matrix when a pair lies outside the pattern of L (Takahashi has no value there) or
+  // the result is not positive definite.
+  Eigen::MatrixXd Joint(const std::vector<int>& ids) const {
+    if (!have_z_) return {};
+    int n = 0;
+    std::vector<int> start;
+    for (int b : ids) {
+      start.push_back(n);
+      n += blocks_[b].size;
+    }
+    Eigen::MatrixXd J(n, n);
+    for (size_t a = 0; a < ids.size(); ++a) {
+      for (size_t b = 0; b < ids.size(); ++b) {
+        for (int r = 0; r < blocks_[ids[a]].size; ++r) {
+          for (int c = 0; c < blocks_[ids[b]].size; ++c) {
+            const int i = offset_[ids[a]] + r, j = offset_[ids[b]] + c;
+            bool in = true;
+            const double v = ZAt(i, j, &in);
+            if (!in) return {};
+            J(start[a] + r, start[b] + c) = v;
+          }
+        }
+      }
+    }
+    J = 0.5 * (J + J.transpose());
+    if (Eigen::LLT<Eigen::MatrixXd>(J).info() != Eigen::Success) return {};
+    return J;
+  }
+
+ private:
+  // H, g at the current values; returns the cost 0.5 sum rho(|r|^2).
+  double Linearize() {
+    std::fill(H_.valuePtr(), H_.valuePtr() + H_.nonZeros(), 0.0);
+    g_.setZero();
+    double cost = 0.0;
+    const int* cp = H_.outerIndexPtr();
+    double* hv = H_.valuePtr();
+    double* jac_ptr[16];
+    const double* params[16];
+    for (size_t f = 0; f < factors_.size(); ++f) {
+      const FactorToMarginalize& fac = factors_[f];
+      const int nr = fac.cost->num_residuals();
+      const auto& fb = fb_[f];
+      const size_t m = fb.size();
+      if (m > 16) throw std::logic_error("SparseLm: more than 16 blocks in a factor");
+      size_t col = 0;
+      for (size_t i = 0; i < m; ++i) {
+        jac_ptr[i] = jac_buf_.data() + col * nr;
+        col += blocks_[fb[i]].size;
+        params[i] = fac.blocks[i];
+      }
+      Eigen::Map<Eigen::VectorXd> r(r_buf_.data(), nr);
+      if (!fac.cost->Evaluate(params, r.data(), jac_ptr)) {
+        return std::numeric_limits<double>::quiet_NaN();
+      }
+      const double sq = r.squaredNorm();
+      double w = 1.0;
+      if (fac.loss != nullptr) {
+        double rho[3];
+        fac.loss->Evaluate(sq, rho);
+        cost += 0.5 * rho[0];
+        w = std::sqrt(std::max(rho[1], 0.0));
+      } else {
+        cost += 0.5 * sq;
+      }
+      // g += w^2 J^T r and H += w^2 J_i^T J_j in place (plain loops: blocks are 2-3 columns).
+      const double w2 = w * w;
+      const double* rv = r.data();
+      for (size_t i = 0; i < m; ++i) {
+        const int bi = fb[i], si = blocks_[bi].size;
+        const double* Ji = jac_ptr[i];
+        double* gi = g_.data() + offset_[bi];
+        for (int q = 0; q < si; ++q) {
+          double acc = 0.0;
+          for (int k = 0; k < nr; ++k) acc += Ji[k * si + q] * rv[k];
+          gi[q] += w2 * acc;
+        }
+        for (size_t j = 0; j < m; ++j) {
+          const int base = scatter_[f][i * m + j];
+          if (base < 0) continue;
+          const int bj = fb[j], sj = blocks_[bj].size;
+          const double* Jj = jac_ptr[j];
+          for (int c = 0; c < sj; ++c) {
+            double* dst = hv + cp[offset_[bj] + c] + base;
+            const int n = bi == bj ? c + 1 : si;
+            for (int q = 0; q < n; ++q) {
+              double acc = 0.0;
+              for (int k = 0; k < nr; ++k) acc += Ji[k * si + q] * Jj[k * sj + c];
+              dst[q] += w2 * acc;
+            }
+          }
+        }
+      }
+    }
+    return cost;
+  }
+
+  double Cost() {
+    double cost = 0.0;
+    const double* params[16];
+    for (const FactorToMarginalize& fac : factors_) {
+      Eigen::Map<Eigen::VectorXd> r(r_buf_.data(), fac.cost->num_residuals());
+      for (size_t i = 0; i < fac.blocks.size(); ++i) params[i] = fac.blocks[i];
+      if (!fac.cost->Evaluate(params, r.data(), nullptr)) {
+        return std::numeric_limits<double>::quiet_NaN();
+      }
+      const double sq = r.squaredNorm();
+      if (fac.loss != nullptr) {
+        double rho[3];
+        fac.loss->Evaluate(sq, rho);
+        cost += 0.5 * rho[0];
+      } else {
+        cost += 0.5 * sq;
+      }
+    }
+    return cost;
+  }
+
+  void Save(std::vector<double>* x) const {
+    for (size_t b = 0; b < blocks_.size(); ++b) {
+      std::copy(blocks_[b].data, blocks_[b].data + blocks_[b].size, x->data() + offset_[b]);
+    }
+  }
+  void Restore(const std::vector<double>& x) {
+    for (size_t b = 0; b < blocks_.size(); ++b) {
+      std::copy(x.data() + offset_[b], x.data() + offset_[b] + blocks_[b].size, blocks_[b].data);
+    }
+  }
+  void Plus(const Eigen::VectorXd& dx) {
+    for (size_t b = 0; b < blocks_.size(); ++b) {
+      double* x = blocks_[b].data;
+      for (int k = 0; k < blocks_[b].size; ++k) x[k] += dx(offset_[b] + k);
+      if (blocks_[b].kind == BlockKind::kPose) x[2] = WrapAngle(x[2]);
+    }
+  }
+  // dx^T H dx from the upper triangle.
+  double QuadForm(const Eigen::VectorXd& dx) const {
+    const int* cp = H_.outerIndexPtr();
+    const int* ri = H_.innerIndexPtr();
+    const double* v = H_.valuePtr();
+    double s = 0.0;
+    for (int j = 0; j < dim_; ++j) {
+      double off = 0.0;
+      for (int p = cp[j]; p < cp[j + 1] - 1; ++p) off += v[p] * dx(ri[p]);
+      s += dx(j) * (2.0 * off + v[cp[j + 1] - 1] * dx(j));
+    }
+    return s;
+  }
+  double XNorm() const {
+    double s = 0.0;
+    for (const BlockInfo& b : blocks_) {
+      for (int k = 0; k < b.size; ++k) s += b.data[k] * b.data[k];
+    }
+    return std::sqrt(s);
+  }
+
+  std::vector<BlockInfo> blocks_;
+  std::vector<FactorToMarginalize> factors_;
+  std::unordered_map<const double*, int> index_;
+  std::vector<int> offset_;
+  int dim_ = 0;
+  int max_rows_ = 0;
+  std::vector<std::vector<int>> fb_;       // block indices per factor
+  std::vector<std::vector<int>> scatter_;  // per factor, m x m, -1 below the diagonal
+  SpMat H_;                                // upper triangle
+  Eigen::VectorXd g_;
+  Eigen::SimplicialLDLT<SpMat, Eigen::Upper, Eigen::NaturalOrdering<int>> ldlt_;
+  std::vector<double> r_buf_, jac_buf_;
+  // H^-1 on the pattern of L (Marginals()).
+  bool have_z_ = false;
+  std::vector<int> z_col_ptr_, z_row_;
+  std::vector<double> z_val_, z_diag_;
+
+  double ZAt(int a, int b, bool* in_pattern = nullptr) const {
+    if (a == b) return z_diag_[a];
+    if (a < b) std::swap(a, b);
+    const auto first = z_row_.begin() + z_col_ptr_[b], last = z_row_.begin() + z_col_ptr_[b + 1];
+    const auto it = std::lower_bound(first, last, a);
+    if (it != last && *it == a) return z_val_[it - z_row_.begin()];
+    if (in_pattern != nullptr) *in_pattern = false;
+    return 0.0;
+  }
+};
+
 }  // namespace
 
 struct SlidingWindowSmoother::Epoch {
@@ -83,7 +496,7 @@ struct SlidingWindowSmoother::Factor {
 };
 
 SlidingWindowSmoother::SlidingWindowSmoother(const Rig& rig, SlidingWindowOptions options)
-    : rig_(rig), options_(std::move(options)) {
+    : rig_(rig), options_(std::move(options)), propagator_(rig_, options_.batch) {
   const BatchSmootherOptions& o = options_.batch;
   if (rig_.sensors.empty()) throw InputError("rig has no sensors");
   CheckPositive(options_.window_s, "window_s");
@@ -106,11 +519,6 @@ SlidingWindowSmoother::SlidingWindowSmoother(const Rig& rig, SlidingWindowOption
   }
   count_sigma_ = o.count_sigma > 0.0 ? o.count_sigma : rig_.count_sigma;
   CheckPositive(count_sigma_, "count_sigma (rig noise.count_sigma)");
-  for (const OfsSensor& s : rig_.sensors) {
-    Eigen::Matrix<double, 2, 3> C;
-    for (int j = 0; j < 3; ++j) C.col(j) = PredictCounts<double>(s, Eigen::Vector3d::Unit(j));
-    C_.push_back(C);
-  }
   ofs_loss_ = MakeLoss(o.ofs_loss, o.ofs_loss_scale);
   camera_loss_ = MakeLoss(o.camera_loss, o.camera_loss_scale);
   aligned_ = o.initial_pose_GB.has_value();
@@ -205,52 +613,170 @@ SlidingWindowSmoother::BiasNode& SlidingWindowSmoother::NodeFor(double t) {
   return nodes_.rbegin()->second;
 }
 
-// Least-squares twist of epoch e's usable readings with the bias removed:
-//   z_i - b_i dt = diag(1 + s_i) C_i xi + n_i   =>   xi = N^-1 sum A_i^T W_i (z_i - b_i dt),
-//   N = sum A_i^T W_i A_i, Q = N^-1 (its covariance). Fewer than two readings: the previous body
-// velocity, with the motion factor's random-walk density as its uncertainty.
-Eigen::Vector3d SlidingWindowSmoother::PropagationTwist(const OfsEpoch& e, double dt,
-                                                        Eigen::Matrix3d* Q) const {
-  const BatchSmootherOptions& o = options_.batch;
-  static const BiasNode kNoBias;
-  const BiasNode& node = nodes_.empty() ? kNoBias : nodes_.rbegin()->second;
+EpochPropagator::EpochPropagator(const Rig& rig, const BatchSmootherOptions& options)
+    : o_(options),
+      count_sigma_(options.count_sigma > 0.0 ? options.count_sigma : rig.count_sigma),
+      n_sensors_(static_cast<int>(rig.sensors.size())),
+      use_b_(HasAdditive(options.bias_model)),
+      use_s_(HasScale(options.bias_model)) {
+  per_sensor_ = 2 * (use_b_ ? 1 : 0) + 2 * (use_s_ ? 1 : 0);
+  for (const OfsSensor& s : rig.sensors) {
+    Eigen::Matrix<double, 2, 3> C;
+    for (int j = 0; j < 3; ++j) C.col(j) = PredictCounts<double>(s, Eigen::Vector3d::Unit(j));
+    C_.push_back(C);
+  }
+}
+
+PropagationState EpochPropagator::Initial(double t, const Eigen::Vector3d& mean,
+                                          const Eigen::Vector3d& sigma) const {
+  PropagationState st;
+  st.t = t;
+  st.T_GB = SE2d(mean(0), mean(1), mean(2));
+  st.cov = sigma.cwiseAbs2().asDiagonal();
+  const int nb = bias_size();
+  st.bias = Eigen::VectorXd::Zero(nb);
+  st.cov_bias = Eigen::MatrixXd::Zero(nb, nb);
+  for (int i = 0; i < n_sensors_; ++i) {
+    int k = i * per_sensor_;
+    if (use_b_) {
+      st.cov_bias.diagonal().segment(k, 2).setConstant(o_.bias_prior_sigma_additive *
+                                                       o_.bias_prior_sigma_additive);
+      k += 2;
+    }
+    if (use_s_) {
+      st.cov_bias.diagonal().segment(k, 2).setConstant(o_.bias_prior_sigma_scale *
+                                                       o_.bias_prior_sigma_scale);
+    }
+  }
+  st.cov_pose_bias = Eigen::MatrixXd::Zero(3, nb);
+  return st;
+}
+
+TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* st) const {
+  const double dt = e.t - st->t;
+  const int nb = bias_size();
+  const bool track_bias = nb > 0 && st->cov_bias.rows() == nb && st->cov_pose_bias.cols() == nb;
   Eigen::Matrix3d N = Eigen::Matrix3d::Zero();
   Eigen::Vector3d v = Eigen::Vector3d::Zero();
+  struct Used {
+    int i;
+    double w;
+    Eigen::Matrix<double, 2, 3> A;
+  };
+  std::array<Used, 16> used_buf;
+  std::vector<Used> used_heap;
   int used = 0;
-  for (size_t i = 0; i < e.readings.size(); ++i) {
+  auto push = [&](const Used& u) {
+    if (used < 16) {
+      used_buf[used] = u;
+    } else {
+      used_heap.push_back(u);
+    }
+    ++used;
+  };
+  for (int i = 0; i < static_cast<int>(e.readings.size()) && i < n_sensors_; ++i) {
     const OfsReading& r = e.readings[i];
     if (!r.valid) continue;
-    if (o.drop_saturated && (r.dx <= -128.0 || r.dx >= 127.0 || r.dy <= -128.0 || r.dy >= 127.0)) {
+    if (o_.drop_saturated &&
+        (r.dx <= -128.0 || r.dx >= 127.0 || r.dy <= -128.0 || r.dy >= 127.0)) {
       continue;
     }
     double w = 1.0 / (count_sigma_ * count_sigma_);
-    if (o.squal_min > 0 && r.squal >= 0 && r.squal < o.squal_min) {
-      if (o.squal_action == SqualAction::kDrop) continue;
-      w /= o.squal_sigma_factor * o.squal_sigma_factor;
+    if (o_.squal_min > 0 && r.squal >= 0 && r.squal < o_.squal_min) {
+      if (o_.squal_action == SqualAction::kDrop) continue;
+      w /= o_.squal_sigma_factor * o_.squal_sigma_factor;
     }
     Eigen::Matrix<double, 2, 3> A = C_[i];
     Eigen::Vector2d z(r.dx, r.dy);
-    if (!node.s.empty()) {
-      A.row(0) *= 1.0 + node.s[i][0];
-      A.row(1) *= 1.0 + node.s[i][1];
+    const int k = i * per_sensor_;
+    if (use_b_) z -= st->bias.segment<2>(k) * dt;
+    if (use_s_) {
+      const int ks = k + (use_b_ ? 2 : 0);
+      A.row(0) *= 1.0 + st->bias(ks);
+      A.row(1) *= 1.0 + st->bias(ks + 1);
     }
-    if (!node.b.empty()) z -= Eigen::Vector2d(node.b[i][0], node.b[i][1]) * dt;
     N += w * A.transpose() * A;
     v += w * A.transpose() * z;
-    ++used;
+    push({i, w, A});
   }
+  auto used_at = [&](int j) -> const Used& { return j < 16 ? used_buf[j] : used_heap[j - 16]; };
+  Eigen::Matrix3d Q;
+  Eigen::Vector3d xi;
+  Eigen::MatrixXd B;  // d xi / d bias, 3 x nb
+  bool ls = false;
   if (used >= 2) {
     const Eigen::LDLT<Eigen::Matrix3d> ldlt(N);
     if (ldlt.info() == Eigen::Success && ldlt.isPositive() && ldlt.vectorD().minCoeff() > 1e-12) {
-      *Q = ldlt.solve(Eigen::Matrix3d::Identity());
-      return ldlt.solve(v);
+      Q = ldlt.solve(Eigen::Matrix3d::Identity());
+      xi = ldlt.solve(v);
+      ls = true;
+      if (track_bias) {
+        B = Eigen::MatrixXd::Zero(3, nb);
+        for (int j = 0; j < used; ++j) {
+          const Used& u = used_at(j);
+          const Eigen::Matrix<double, 3, 2> K = Q * u.A.transpose() * u.w;
+          int k = u.i * per_sensor_;
+          if (use_b_) {
+            B.middleCols<2>(k) = -dt * K;
+            k += 2;
+          }
+          if (use_s_) B.middleCols<2>(k) = -K * (C_[u.i] * xi).asDiagonal();
+        }
+      }
     }
   }
-  const double q_xy = o.motion_sigma_xy > 0.0 ? o.motion_sigma_xy : 1.0;
-  const double q_yaw = o.motion_sigma_yaw > 0.0 ? o.motion_sigma_yaw : 2.0;
-  // Velocity random walk over dt: displacement variance q^2 dt^3 / 3.
-  *Q = Eigen::Vector3d(q_xy * q_xy, q_xy * q_xy, q_yaw * q_yaw).asDiagonal() * (dt * dt * dt / 3);
-  return last_vel_ * dt;
+  if (!ls) {
+    const double q_xy = o_.motion_sigma_xy > 0.0 ? o_.motion_sigma_xy : 1.0;
+    const double q_yaw = o_.motion_sigma_yaw > 0.0 ? o_.motion_sigma_yaw : 2.0;
+    // Velocity random walk over dt: displacement variance q^2 dt^3 / 3.
+    Q = Eigen::Vector3d(q_xy * q_xy, q_xy * q_xy, q_yaw * q_yaw).asDiagonal() * (dt * dt * dt / 3);
+    xi = st->vel_B * dt;
+  }
+  const SE2d T_prev = st->T_GB;
+  const SE2d step = SE2d::Exp(xi);
+  // Covariance of additive (x, y, yaw) errors in G through T_k = T_k-1 Exp(xi):
+  //   F = d x_k / d x_k-1 = [I  J R t_rel; 0 1],  G = d x_k / d xi ~ blockdiag(R V(theta), 1)
+  const Eigen::Vector2d t_rel_G = T_prev.rotation() * step.translation();
+  Eigen::Matrix3d F = Eigen::Matrix3d::Identity();
+  F(0, 2) = -t_rel_G.y();
+  F(1, 2) = t_rel_G.x();
+  Eigen::Matrix3d G = Eigen::Matrix3d::Identity();
+  G.topLeftCorner<2, 2>() = T_prev.rotation() * LeftJacobianSE2(xi(2));
+  Eigen::Matrix3d P = F * st->cov * F.transpose() + G * Q * G.transpose();
+  if (track_bias) {
+    if (B.size() > 0) {
+      const Eigen::MatrixXd GB = G * B;
+      const Eigen::MatrixXd FPpb = F * st->cov_pose_bias;
+      const Eigen::MatrixXd GBPbb = GB * st->cov_bias;
+      const Eigen::Matrix3d cross = FPpb * GB.transpose();
+      P += cross + cross.transpose() + GBPbb * GB.transpose();
+      st->cov_pose_bias = FPpb + GBPbb;
+    } else {
+      st->cov_pose_bias = F * st->cov_pose_bias;
+    }
+    for (int i = 0; i < n_sensors_; ++i) {
+      int k = i * per_sensor_;
+      if (use_b_) {
+        st->cov_bias.diagonal().segment(k, 2).array() +=
+            o_.bias_rw_sigma_additive * o_.bias_rw_sigma_additive * dt;
+        k += 2;
+      }
+      if (use_s_) {
+        st->cov_bias.diagonal().segment(k, 2).array() +=
+            o_.bias_rw_sigma_scale * o_.bias_rw_sigma_scale * dt;
+      }
+    }
+  }
+  st->t = e.t;
+  st->T_GB = T_prev * step;
+  st->cov = 0.5 * (P + P.transpose());
+  st->vel_B = xi / dt;
+  TrajectoryPoint p;
+  p.t = e.t;
+  p.T_GB = st->T_GB;
+  p.cov = st->cov;
+  p.vel_B = st->vel_B;
+  return p;
 }
 
 TrajectoryPoint SlidingWindowSmoother::AddEpoch(const OfsEpoch& e) {
@@ -280,33 +806,22 @@ TrajectoryPoint SlidingWindowSmoother::AddEpoch(const OfsEpoch& e) {
     SE2d(mean(0), mean(1), mean(2)).ToArray(first.pose.data());
     first.cov = sigma.cwiseAbs2().asDiagonal();
     first.has_cov = true;
+    prop_ = propagator_.Initial(e.t, mean, sigma);
     AddFactor(std::unique_ptr<ceres::CostFunction>(factors::PosePriorFactor::Create(
                   mean, factors::SqrtInformationFromSigmas<3>(sigma))),
               nullptr, {first.pose.data()}, kPosePrior);
     if (o.bias_model != BiasModel::kNone) NodeFor(e.t);
     // The first row's counts cover an unknown interval: ignored, as in the batch smoother.
   } else {
-    const Epoch& prev = epochs_.back();
-    const double dt = e.t - prev.t;
+    const double dt = e.t - epochs_.back().t;
     BiasNode* node = o.bias_model != BiasModel::kNone ? &NodeFor(e.t) : nullptr;
-    Eigen::Matrix3d Q;
-    const Eigen::Vector3d xi = PropagationTwist(e, dt, &Q);
-    const SE2d T_prev = prev.T();
-    const SE2d step = SE2d::Exp(xi);
-    // Covariance of additive (x, y, yaw) errors in G through T_k = T_k-1 Exp(xi):
-    //   F = d x_k / d x_k-1 = [I  J R t_rel; 0 1],  G = d x_k / d xi ~ blockdiag(R V(theta), 1)
-    const Eigen::Vector2d t_rel_G = T_prev.rotation() * step.translation();
-    Eigen::Matrix3d F = Eigen::Matrix3d::Identity();
-    F(0, 2) = -t_rel_G.y();
-    F(1, 2) = t_rel_G.x();
-    Eigen::Matrix3d G = Eigen::Matrix3d::Identity();
-    G.topLeftCorner<2, 2>() = T_prev.rotation() * LeftJacobianSE2(xi(2));
+    const TrajectoryPoint published = propagator_.Propagate(e, &prop_);
     Epoch& cur = epochs_.emplace_back();
     cur.t = e.t;
-    (T_prev * step).ToArray(cur.pose.data());
-    cur.cov = F * prev.cov * F.transpose() + G * Q * G.transpose();
+    published.T_GB.ToArray(cur.pose.data());
+    cur.cov = published.cov;
     cur.has_cov = true;
-    cur.vel_B = xi / dt;
+    cur.vel_B = published.vel_B;
     last_vel_ = cur.vel_B;
     const Epoch& p = epochs_[epochs_.size() - 2];
 
@@ -411,6 +926,7 @@ void SlidingWindowSmoother::AlignToFirstFix(const CameraFix& fix) {
   }
   const SE2d C = fix.T_GB * T_est.Inverse();
   for (Epoch& e : epochs_) (C * e.T()).ToArray(e.pose.data());
+  prop_.T_GB = epochs_.back().T();
   if (pose_prior_factor_ != nullptr) {
     Factor* old = pose_prior_factor_;
     double* block = old->blocks[0];
@@ -561,6 +1077,69 @@ SolveReport SlidingWindowSmoother::SolveWindow(int max_iterations, bool covarian
   const BatchSmootherOptions& o = options_.batch;
   SolveReport report;
   const auto t_start = std::chrono::steady_clock::now();
+  if (options_.solver == WindowSolver::kSparseLm) {
+    // Elimination order: poses in time, each bias node right after the last pose it covers.
+    std::vector<BlockInfo> blocks;
+    std::vector<int> pose_at;  // epoch -> index in blocks
+    auto node_it = nodes_.begin();
+    std::vector<int> newest_bias;  // block ids of the newest node, per sensor b_i then s_i
+    auto push_node = [&](const BiasNode& node) {
+      if (&node == &nodes_.rbegin()->second) {
+        const int first = static_cast<int>(blocks.size());
+        const int nb = static_cast<int>(node.b.size()), ns = static_cast<int>(node.s.size());
+        newest_bias.clear();
+        for (size_t i = 0; i < rig_.sensors.size(); ++i) {
+          if (nb > 0) newest_bias.push_back(first + static_cast<int>(i));
+          if (ns > 0) newest_bias.push_back(first + nb + static_cast<int>(i));
+        }
+      }
+      for (const auto* v : {&node.b, &node.s}) {
+        for (const auto& u : *v) {
+          blocks.push_back({const_cast<double*>(u.data()), 2, BlockKind::kVector});
+        }
+      }
+    };
+    for (size_t k = 0; k < epochs_.size(); ++k) {
+      pose_at.push_back(static_cast<int>(blocks.size()));
+      blocks.push_back({epochs_[k].pose.data(), 3, BlockKind::kPose});
+      const int next = k + 1 < epochs_.size() ? NodeIndex(epochs_[k + 1].t)
+                                               : std::numeric_limits<int>::max();
+      while (node_it != nodes_.end() && node_it->first < next) push_node((node_it++)->second);
+    }
+    while (node_it != nodes_.end()) push_node((node_it++)->second);
+    std::vector<FactorToMarginalize> list;
+    list.reserve(factors_.size());
+    for (const auto& f : factors_) {
+      if (f->alive) list.push_back({f->cost.get(), f->loss, f->blocks});
+    }
+    SparseLm lm(blocks, std::move(list));
+    SparseLm::Result r;
+    if (max_iterations > 0) r = lm.Solve(max_iterations, o.function_tolerance);
+    report.iterations = r.iterations;
+    report.usable = r.usable;
+    report.window_epochs = static_cast<int>(epochs_.size());
+    report.solve_time_s = Seconds(t_start);
+    if (covariance) {
+      const auto t_cov = std::chrono::steady_clock::now();
+      std::vector<Eigen::MatrixXd> cov;
+      Eigen::MatrixXd joint;
+      if (lm.Marginals(&cov)) {
+        std::vector<Eigen::MatrixXd> pose_cov;
+        for (int i : pose_at) pose_cov.push_back(cov[i]);
+        StoreCovariances(pose_cov);
+        if (!newest_bias.empty()) {
+          std::vector<int> ids{pose_at.back()};
+          ids.insert(ids.end(), newest_bias.begin(), newest_bias.end());
+          joint = lm.Joint(ids);
+        }
+      }
+      report.covariance_time_s = Seconds(t_cov);
+      FinishSolve(joint.size() > 0 ? &joint : nullptr);
+      return report;
+    }
+    FinishSolve(nullptr);
+    return report;
+  }
   ceres::Problem::Options problem_options;
   problem_options.cost_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
@@ -604,22 +1183,64 @@ SolveReport SlidingWindowSmoother::SolveWindow(int max_iterations, bool covarian
       sizes.push_back(b.size);
     }
     std::vector<Eigen::MatrixXd> cov;
-    if (MarginalCovariances(problem, ptrs, sizes, o.num_threads, &cov)) {
-      for (size_t i = 0; i < epochs_.size(); ++i) {
-        epochs_[i].cov = 0.5 * (cov[i] + cov[i].transpose());
-        epochs_[i].has_cov = true;
-      }
-    }
+    if (MarginalCovariances(problem, ptrs, sizes, o.num_threads, &cov)) StoreCovariances(cov);
     report.covariance_time_s = Seconds(t_cov);
   }
+  FinishSolve(nullptr);
+  return report;
+}
+
+// cov: per epoch (its first epochs_.size() entries).
+void SlidingWindowSmoother::StoreCovariances(const std::vector<Eigen::MatrixXd>& cov) {
+  for (size_t i = 0; i < epochs_.size(); ++i) {
+    epochs_[i].cov = 0.5 * (cov[i] + cov[i].transpose());
+    epochs_[i].has_cov = true;
+  }
+}
+
+Eigen::VectorXd SlidingWindowSmoother::NewestBias() const {
+  Eigen::VectorXd v = Eigen::VectorXd::Zero(propagator_.bias_size());
+  if (nodes_.empty() || v.size() == 0) return v;
+  const BiasNode& node = nodes_.rbegin()->second;
+  int k = 0;
+  for (size_t i = 0; i < rig_.sensors.size(); ++i) {
+    if (!node.b.empty()) {
+      v.segment<2>(k) << node.b[i][0], node.b[i][1];
+      k += 2;
+    }
+    if (!node.s.empty()) {
+      v.segment<2>(k) << node.s[i][0], node.s[i][1];
+      k += 2;
+    }
+  }
+  return v;
+}
+
+// After a solve: velocity of the newest interval, and the propagation restarts from the solved
+// newest pose and bias; joint = covariance of (newest pose, newest bias node) when this solve
+// computed one (else the propagated covariances go on).
+void SlidingWindowSmoother::FinishSolve(const Eigen::MatrixXd* joint) {
   if (epochs_.size() >= 2) {
     Epoch& a = epochs_[epochs_.size() - 2];
     Epoch& b = epochs_.back();
     b.vel_B = a.T().Between(b.T()).Log() / (b.t - a.t);
     last_vel_ = b.vel_B;
   }
+  if (!epochs_.empty()) {
+    const Epoch& e = epochs_.back();
+    prop_.t = e.t;
+    prop_.T_GB = e.T();
+    prop_.vel_B = e.vel_B;
+    prop_.cov = e.cov;
+    prop_.bias = NewestBias();
+    const int nb = propagator_.bias_size();
+    if (joint != nullptr && joint->rows() == 3 + nb) {
+      prop_.cov = joint->topLeftCorner<3, 3>();
+      prop_.cov_pose_bias = joint->topRightCorner(3, nb);
+      prop_.cov_bias = joint->bottomRightCorner(nb, nb);
+    }
+  }
   ++stats_.solves;
-  return report;
 }
 
 SolveReport SlidingWindowSmoother::Solve() {

@@ -25,6 +25,7 @@
 #include <Eigen/Core>
 
 #include "core/rig.h"
+#include "core/se2.h"
 #include "core/types.h"
 #include "graph/batch_smoother.h"
 #include "graph/marginalization.h"
@@ -51,6 +52,14 @@ inline BatchSmootherOptions OnlineBatchDefaults() {
   return o;
 }
 
+// How a window is solved. Both minimise the same cost; kSparseLm is the default (about 4x
+// faster per solve here, see bench/README.md "Online latency"), kCeres is the reference.
+enum class WindowSolver {
+  kSparseLm,  // Levenberg-Marquardt on a fixed sparsity pattern, one AMD analysis per solve,
+              // single-threaded (sliding_window_smoother.cc SparseLm)
+  kCeres,     // a ceres::Problem built per solve, SPARSE_NORMAL_CHOLESKY, batch.num_threads
+};
+
 struct SlidingWindowOptions {
   // Every field that means the same as in the batch smoother (bias model, count sigma, SQUAL,
   // saturation, losses, motion factor, first-pose prior, num_threads, function_tolerance) is
@@ -58,7 +67,7 @@ struct SlidingWindowOptions {
   // (see below). progress is ignored.
   BatchSmootherOptions batch = OnlineBatchDefaults();
   // Length of the window, s (data time). Longer: closer to the batch result, slower solves
-  // (linear in the window). Default 10 s (1000 poses at 100 Hz, ~10 ms per solve here).
+  // (linear in the window). Default 10 s (1000 poses at 100 Hz, ~12 ms CPU per solve on a fix).
   double window_s = 10.0;
   // Periodic re-solve, Hz of data time, on top of the solve on every accepted camera fix.
   // Default 1 Hz: the bias estimates follow the drift between 0.2 Hz fixes. <= 0: fixes only.
@@ -78,6 +87,7 @@ struct SlidingWindowOptions {
   // solve, which is when it changes most. Default true.
   bool covariance_on_fixes_only = true;
   MarginalizationOptions marginalization;
+  WindowSolver solver = WindowSolver::kSparseLm;
 };
 
 // Why AddFix did or did not accept a fix.
@@ -108,6 +118,50 @@ struct OnlineStats {
   int marginalized_epochs = 0;
   int prior_rows = 0;              // rank of the current marginalization prior
   int prior_dropped_eigenvalues = 0;  // of the current prior (directions without information)
+};
+
+// The newest estimate and what propagating it needs. The bias vector stacks, per sensor, b_i
+// (2, when the model has it) then s_i (2, when the model has it); its covariance and its
+// cross-covariance with the pose come from the last solve's marginals.
+struct PropagationState {
+  double t = 0.0;
+  SE2d T_GB;
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();  // of the pose (additive x, y, yaw in G)
+  Eigen::Vector3d vel_B = Eigen::Vector3d::Zero();
+  Eigen::VectorXd bias;
+  Eigen::MatrixXd cov_bias;       // bias x bias
+  Eigen::MatrixXd cov_pose_bias;  // 3 x bias
+};
+
+// Dead reckoning of one OFS epoch with the current bias estimate: what is published between
+// solves. The twist is the least-squares one of the epoch's usable readings with the bias
+// removed,
+//   z_i - b_i dt = diag(1 + s_i) C_i xi + n_i  =>  xi = N^-1 sum A_i^T W_i (z_i - b_i dt),
+//   N = sum A_i^T W_i A_i,  Q = N^-1;
+// fewer than two readings: the previous body velocity with the motion factor's random walk.
+// T_k = T_k-1 Exp(xi); the pose covariance goes through F = d x_k / d x_k-1, G = d x_k / d xi
+// and carries the bias uncertainty: the bias error db moves the twist by B db,
+// B = d xi / d bias = -N^-1 A_i^T W_i [dt I | diag(C_i xi)], so with x = (pose, bias)
+//   P_pp' = F P_pp F^T + G Q G^T + F P_pb (GB)^T + GB P_bp F^T + GB P_bb (GB)^T
+//   P_pb' = F P_pb + GB P_bb,   P_bb' = P_bb + sigma_rw^2 dt I   (the bias random walk).
+// Without that term the published covariance is overconfident between fixes by the bias
+// share of the drift.
+class EpochPropagator {
+ public:
+  EpochPropagator(const Rig& rig, const BatchSmootherOptions& options);
+  // Advances *state to e.t (after state->t) and returns the published point.
+  TrajectoryPoint Propagate(const OfsEpoch& e, PropagationState* state) const;
+  // Length of PropagationState::bias for this rig and bias model.
+  int bias_size() const { return n_sensors_ * per_sensor_; }
+  // The first epoch's state: the first-pose prior and the zero-mean bias priors.
+  PropagationState Initial(double t, const Eigen::Vector3d& mean, const Eigen::Vector3d& sigma) const;
+
+ private:
+  BatchSmootherOptions o_;
+  double count_sigma_ = 0.5;
+  int n_sensors_ = 0, per_sensor_ = 0;
+  bool use_b_ = false, use_s_ = false;
+  std::vector<Eigen::Matrix<double, 2, 3>> C_;  // counts per unit twist, per sensor
 };
 
 class SlidingWindowSmoother {
@@ -142,6 +196,10 @@ class SlidingWindowSmoother {
 
   // The newest published estimate (AddEpoch's return value, or the solved one after a solve).
   TrajectoryPoint Newest() const;
+  // The state the next epoch is propagated from (the newest epoch's; after a solve, its solved
+  // pose, bias and joint covariance). What an asynchronous front end re-propagates from.
+  const PropagationState& Propagation() const { return prop_; }
+  const Rig& rig() const { return rig_; }
   // Current window estimates (oldest first), for tests and diagnostics.
   Trajectory Window() const;
   // Bias estimates of the nodes in the window (empty for BiasModel::kNone).
@@ -154,7 +212,6 @@ class SlidingWindowSmoother {
   struct BiasNode;
   struct Factor;
 
-  Eigen::Vector3d PropagationTwist(const OfsEpoch& e, double dt, Eigen::Matrix3d* Q) const;
   BiasNode& NodeFor(double t);
   int NodeIndex(double t) const;
   void AddFactor(std::unique_ptr<ceres::CostFunction> cost, const ceres::LossFunction* loss,
@@ -164,13 +221,17 @@ class SlidingWindowSmoother {
   void AlignToFirstFix(const CameraFix& fix);
   void MarginalizeFront();
   SolveReport SolveWindow(int max_iterations, bool covariance);
+  void StoreCovariances(const std::vector<Eigen::MatrixXd>& cov);
+  void FinishSolve(const Eigen::MatrixXd* joint);
+  Eigen::VectorXd NewestBias() const;
   void EmitFinal(const Epoch& e, const Epoch* next);
   std::vector<BlockInfo> AllBlocks() const;
 
   Rig rig_;
   SlidingWindowOptions options_;
   double count_sigma_ = 0.5;
-  std::vector<Eigen::Matrix<double, 2, 3>> C_;  // counts per unit twist, per sensor
+  EpochPropagator propagator_;
+  PropagationState prop_;
   std::unique_ptr<ceres::LossFunction> ofs_loss_, camera_loss_;
 
   std::deque<Epoch> epochs_;

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Fresh machine -> dependencies, Release build, a simulated phase-2 run, every estimator
-# (thesis KF baseline, EKF, Ceres batch smoother), the error table, and plots.
+# (thesis KF baseline, EKF, Ceres batch smoother, online smoother), the error table, and plots.
 #   scripts/demo.sh [OUT_DIR]     (default: demo-out)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -33,6 +33,16 @@ if "$BIN" smooth --help >/dev/null 2>&1; then
     --out "$OUT/smooth.csv" --bias-out "$OUT/smooth_bias.csv" --tum "$OUT/smooth.tum" --covariance
   ests+=("$OUT/smooth.csv")
 fi
+if "$BIN" online --help >/dev/null 2>&1; then
+  echo "== online sliding-window smoother (10 s window): published = real time, final = lagged" >&2
+  "$BIN" online --rig "$RUN/rig.yaml" --ofs "$RUN/ofs.csv" --camera "$RUN/camera.csv" \
+    --out "$OUT/online_published.csv" --final-out "$OUT/online_final.csv" --rate max \
+    2>"$OUT/online.log" || { cat "$OUT/online.log" >&2; exit 1; }
+  ests+=("$OUT/online_published.csv" "$OUT/online_final.csv")
+  # In the table only: its first epochs carry the 1 m start prior, whose 3-sigma band would set
+  # the scale of errors.png.
+  plot_skip="$OUT/online_published.csv"
+fi
 
 echo "== error table vs truth" >&2
 est_flags=()
@@ -41,7 +51,10 @@ for e in "${ests[@]}"; do est_flags+=(--est "$e"); done
 
 echo "== plots" >&2
 plot_flags=()
-for e in "${ests[@]}"; do plot_flags+=(--est "$(basename "${e%.csv}")=$e"); done
+for e in "${ests[@]}"; do
+  [ "$e" = "${plot_skip:-}" ] && continue
+  plot_flags+=(--est "$(basename "${e%.csv}")=$e")
+done
 [ -f "$OUT/smooth_bias.csv" ] && plot_flags+=(--bias "smoother=$OUT/smooth_bias.csv")
 /usr/bin/python3 scripts/plot.py --out "$OUT/plots" --truth "$RUN/truth.csv" \
   --camera "$RUN/camera.csv" --title "phase2 seed $SEED" "${plot_flags[@]}" >/dev/null

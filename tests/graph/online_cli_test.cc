@@ -1,13 +1,18 @@
 // ofsfuse online as a user runs it: stdin pipe, SIGINT mid-stream, a pty as the serial port, a
 // malformed line and a time jump. The binary is fork/exec'd (OFSFUSE_BINARY); outputs are checked
 // with our reader and with shared/tools/check_run.py (an independent reader of the formats).
+#include <arpa/inet.h>
 #include <fcntl.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <sys/time.h>
 #include <signal.h>
 #include <stdlib.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -279,6 +284,94 @@ TEST_F(OnlineCli, TimeJumpBackwardsIsRejectedWithAMessage) {
   const Trajectory out = io::ReadTrajectoryCsv(P("out.csv"));
   EXPECT_EQ(out.points.size(), run_.ofs.epochs.size());
   EXPECT_TRUE(CheckRun(P("out.csv")));
+}
+
+// --udp: one datagram per epoch, each the CSV row written to --out for that epoch (the control
+// loop reads the same bytes as the file). A local socket on an ephemeral port, read by a thread
+// while the replay runs; a file replay (synchronous solves) and a stdin stream (solves on the
+// worker thread) both.
+TEST_F(OnlineCli, UdpOutputSendsEachPoseRowAsOneDatagram) {
+  for (const bool live : {false, true}) {
+    const int sock = socket(AF_INET, SOCK_DGRAM, 0);
+    ASSERT_GE(sock, 0);
+    int rcvbuf = 8 << 20;
+    setsockopt(sock, SOL_SOCKET, SO_RCVBUF, &rcvbuf, sizeof rcvbuf);
+    timeval tv{0, 200000};  // recv gives up 0.2 s after the last datagram once the child ended
+    setsockopt(sock, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+    sockaddr_in addr{};
+    addr.sin_family = AF_INET;
+    addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    addr.sin_port = 0;
+    ASSERT_EQ(bind(sock, reinterpret_cast<sockaddr*>(&addr), sizeof addr), 0);
+    socklen_t len = sizeof addr;
+    ASSERT_EQ(getsockname(sock, reinterpret_cast<sockaddr*>(&addr), &len), 0);
+    const int port = ntohs(addr.sin_port);
+
+    std::vector<std::string> received;
+    std::atomic<bool> child_done{false};
+    std::thread reader([&] {
+      char buf[4096];
+      for (;;) {
+        const ssize_t n = recv(sock, buf, sizeof buf, 0);
+        if (n > 0) {
+          received.emplace_back(buf, static_cast<size_t>(n));
+        } else if (child_done) {
+          break;
+        }
+      }
+    });
+    std::vector<std::string> args = Base();
+    args.insert(args.end(), {"--udp", "127.0.0.1:" + std::to_string(port), "--ofs",
+                             live ? "-" : P("ofs.csv")});
+    Child c = Start(args, live, P("err.txt"));
+    ASSERT_GT(c.pid, 0);
+    if (live) {
+      WriteAll(c.stdin_fd, Rows(0, lines_.size()));
+      close(c.stdin_fd);
+    }
+    const int code = Wait(c.pid);
+    child_done = true;
+    reader.join();
+    close(sock);
+    ASSERT_EQ(code, 0) << Slurp(P("err.txt"));
+
+    std::istringstream out(Slurp(P("out.csv")));
+    std::string line;
+    std::getline(out, line);  // header: not sent
+    std::vector<std::string> rows;
+    while (std::getline(out, line)) rows.push_back(line);
+    ASSERT_EQ(rows.size(), run_.ofs.epochs.size());
+    ASSERT_EQ(received.size(), rows.size()) << (live ? "stdin" : "file");
+    for (size_t k = 0; k < rows.size(); ++k) ASSERT_EQ(received[k], rows[k]) << k;
+  }
+}
+
+// --async on a file replay: every epoch published once, in order, and the final estimates equal
+// to the --deterministic run (the worker sees the same sequence; summation order aside).
+TEST_F(OnlineCli, AsyncFileReplayMatchesDeterministicFinal) {
+  Trajectory fin[2];
+  for (int mode = 0; mode < 2; ++mode) {
+    std::vector<std::string> args = Base();
+    args.insert(args.end(), {"--ofs", P("ofs.csv"), mode == 0 ? "--deterministic" : "--async"});
+    Child c = Start(args, false, P("err.txt"));
+    ASSERT_GT(c.pid, 0);
+    ASSERT_EQ(Wait(c.pid), 0) << Slurp(P("err.txt"));
+    const Trajectory out = io::ReadTrajectoryCsv(P("out.csv"));
+    ASSERT_EQ(out.points.size(), run_.ofs.epochs.size());
+    for (size_t k = 0; k < out.points.size(); ++k) {
+      ASSERT_EQ(out.points[k].t, run_.ofs.epochs[k].t);
+    }
+    EXPECT_NE(Slurp(P("err.txt")).find(mode == 0 ? "\"asynchronous\":false"
+                                                 : "\"asynchronous\":true"),
+              std::string::npos);
+    fin[mode] = io::ReadTrajectoryCsv(P("final.csv"));
+  }
+  ASSERT_EQ(fin[0].points.size(), run_.ofs.epochs.size());
+  ASSERT_EQ(fin[1].points.size(), fin[0].points.size());
+  for (size_t k = 0; k < fin[0].points.size(); ++k) {
+    EXPECT_NEAR(fin[0].points[k].T_GB.x(), fin[1].points[k].T_GB.x(), 1e-6) << k;
+    EXPECT_NEAR(fin[0].points[k].T_GB.y(), fin[1].points[k].T_GB.y(), 1e-6) << k;
+  }
 }
 
 }  // namespace

@@ -317,6 +317,101 @@ TEST(SlidingWindowSmoother, LateAndOutOfOrderFixesAreInsertedAtTheirTime) {
             static_cast<int>(run.fixes.size()));
 }
 
+// The default SparseLm window solver minimises the same cost as the Ceres reference: with both
+// iterated to convergence on a run that marginalizes (4 s window, 20 s log), every final pose
+// agrees far below the noise and so do the marginal covariances (which both compute from H at
+// the solution; no robust loss is active on this Gaussian run).
+TEST(SlidingWindowSmoother, SparseLmAndCeresWindowSolversAgree) {
+  const SynthRun run = MakeRun({});
+  SlidingWindowOptions o = Options(4.0);
+  o.max_iterations_per_solve = 100;
+  o.batch.function_tolerance = 1e-14;
+  o.batch.max_iterations = 100;
+  o.covariance_on_fixes_only = false;
+  SlidingWindowOptions c = o;
+  c.solver = WindowSolver::kCeres;
+  const Output a = RunOnline(run, o);
+  const Output b = RunOnline(run, c);
+  ASSERT_EQ(a.final.points.size(), run.truth.size());
+  ASSERT_EQ(b.final.points.size(), run.truth.size());
+  EXPECT_GT(a.stats.marginalized_epochs, 700);
+  double max_xy = 0.0, max_yaw = 0.0, max_cov_rel = 0.0;
+  for (size_t k = 0; k < run.truth.size(); ++k) {
+    const TrajectoryPoint& p = a.final.points[k];
+    const TrajectoryPoint& q = b.final.points[k];
+    max_xy = std::max(max_xy, (p.T_GB.translation() - q.T_GB.translation()).norm());
+    max_yaw = std::max(max_yaw, std::abs(WrapAngle(p.T_GB.yaw() - q.T_GB.yaw())));
+    for (int i = 0; i < 3; ++i) {
+      ASSERT_GT(q.cov(i, i), 0.0);
+      max_cov_rel = std::max(max_cov_rel, std::abs(p.cov(i, i) / q.cov(i, i) - 1.0));
+    }
+  }
+  EXPECT_LT(max_xy, 1e-6);
+  EXPECT_LT(max_yaw, 1e-6);
+  EXPECT_LT(max_cov_rel, 1e-3);
+}
+
+// The published covariance carries the bias uncertainty (EpochPropagator): propagating 2 s of
+// noise-free counts with bias errors drawn from the bias covariance scatters the end pose by
+// what the propagated covariance adds over the count-noise-only one. Monte Carlo, 4000 draws:
+// a variance estimate is within ~2.2 % (1 sigma) of the truth, so 12 % is > 5 sigma; the bias
+// random walk is switched off so that only the initial bias error acts.
+TEST(EpochPropagator, CovarianceIncludesTheBiasUncertainty) {
+  const SynthRun run = MakeRun({});
+  BatchSmootherOptions o;
+  o.bias_model = BiasModel::kAdditiveScale;
+  o.bias_rw_sigma_additive = 1e-12;
+  o.bias_rw_sigma_scale = 1e-12;
+  const EpochPropagator prop(run.rig, o);
+  ASSERT_EQ(prop.bias_size(), 12);
+  PropagationState start = prop.Initial(run.log.epochs[0].t, Eigen::Vector3d(0.1, 0.2, 0.3),
+                                        Eigen::Vector3d::Zero());
+  for (int i = 0; i < 3; ++i) {
+    start.cov_bias.diagonal().segment<2>(4 * i).setConstant(3.0 * 3.0);        // b, counts/s
+    start.cov_bias.diagonal().segment<2>(4 * i + 2).setConstant(0.01 * 0.01);  // s
+  }
+  // Noise-free counts of the true motion.
+  std::vector<OfsEpoch> epochs(run.log.epochs.begin(), run.log.epochs.begin() + 101);
+  for (size_t k = 1; k < epochs.size(); ++k) {
+    const Eigen::Vector3d xi = run.truth[k - 1].Between(run.truth[k]).Log();
+    for (int i = 0; i < 3; ++i) {
+      const Eigen::Vector2d z = PredictCounts<double>(run.rig.sensors[i], xi);
+      epochs[k].readings[i].dx = z.x();
+      epochs[k].readings[i].dy = z.y();
+    }
+  }
+  auto propagate = [&](PropagationState st) {
+    for (size_t k = 1; k < epochs.size(); ++k) prop.Propagate(epochs[k], &st);
+    return st;
+  };
+  PropagationState no_bias_cov = start;
+  no_bias_cov.cov_bias.setZero();
+  const Eigen::Matrix3d added = propagate(start).cov - propagate(no_bias_cov).cov;
+  const SE2d mean = propagate(start).T_GB;
+  const Eigen::LLT<Eigen::MatrixXd> llt(start.cov_bias);
+  std::mt19937 rng(7);
+  std::normal_distribution<double> n01;
+  Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
+  const int draws = 4000;
+  for (int d = 0; d < draws; ++d) {
+    PropagationState st = start;
+    Eigen::VectorXd u(12);
+    for (int j = 0; j < 12; ++j) u(j) = n01(rng);
+    st.bias = llt.matrixL() * u;
+    const PropagationState end = propagate(st);
+    // Additive (x, y, yaw) errors in G, the convention of every covariance here.
+    const Eigen::Vector3d e(end.T_GB.x() - mean.x(), end.T_GB.y() - mean.y(),
+                            WrapAngle(end.T_GB.yaw() - mean.yaw()));
+    scatter += e * e.transpose();
+  }
+  scatter /= draws;
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_GT(added(i, i), 0.0);
+    EXPECT_NEAR(scatter(i, i) / added(i, i), 1.0, 0.12)
+        << "axis " << i << ": " << scatter(i, i) << " vs " << added(i, i);
+  }
+}
+
 TEST(SlidingWindowSmoother, RejectsTimeGoingBackwards) {
   const SynthRun run = MakeRun({});
   SlidingWindowSmoother s(run.rig, Options(4.0));

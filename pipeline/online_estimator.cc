@@ -1,0 +1,213 @@
+#include "pipeline/online_estimator.h"
+
+#include <cmath>
+#include <cstdio>
+#include <utility>
+
+#include "core/error.h"
+
+namespace ofsfuse::pipeline {
+
+namespace {
+
+// Epochs kept for re-propagation while no solution arrives (100 s at 100 Hz). A solution older
+// than the oldest kept epoch is skipped (the publisher keeps dead reckoning).
+constexpr size_t kMaxSince = 10000;
+
+std::string Num(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.9g", v);
+  return buf;
+}
+
+}  // namespace
+
+OnlineEstimator::OnlineEstimator(const Rig& rig, graph::SlidingWindowOptions options,
+                                 bool asynchronous)
+    : async_(asynchronous),
+      smoother_(std::make_unique<graph::SlidingWindowSmoother>(rig, options)),
+      propagator_(rig, smoother_->options().batch),
+      n_sensors_(static_cast<int>(rig.sensors.size())) {
+  if (async_) worker_ = std::thread(&OnlineEstimator::Worker, this);
+}
+
+OnlineEstimator::~OnlineEstimator() {
+  if (worker_.joinable()) {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      queue_.clear();
+      stop_ = true;
+    }
+    cv_.notify_one();
+    worker_.join();
+  }
+}
+
+TrajectoryPoint OnlineEstimator::AddEpoch(const OfsEpoch& e) {
+  if (!async_) return smoother_->AddEpoch(e);
+  if (finished_) throw std::logic_error("OnlineEstimator::AddEpoch after Finish");
+  if (static_cast<int>(e.readings.size()) != n_sensors_) {
+    throw InputError("OFS epoch at t=" + std::to_string(e.t) + " has " +
+                     std::to_string(e.readings.size()) + " sensors, the rig " +
+                     std::to_string(n_sensors_));
+  }
+  if (!std::isfinite(e.t) || (have_last_t_ && !(e.t > last_t_))) {
+    throw InputError("OFS epoch at t=" + std::to_string(e.t) +
+                     " is not after the previous epoch (time jump backwards)");
+  }
+  have_last_t_ = true;
+  last_t_ = e.t;
+  // A solution from the worker: restart from it and re-propagate the epochs given since.
+  Solution s;
+  bool fresh = false;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (have_solution_) {
+      s = std::move(solution_);
+      have_solution_ = false;
+      fresh = true;
+    }
+  }
+  if (fresh && s.seq > applied_seq_ && (since_.empty() || since_.front().first <= s.seq + 1)) {
+    while (!since_.empty() && since_.front().first <= s.seq) since_.pop_front();
+    state_ = std::move(s.state);
+    applied_seq_ = s.seq;
+    for (const auto& [seq, epoch] : since_) {
+      propagator_.Propagate(epoch, &state_);
+      ++repropagated_;
+    }
+    ++solutions_applied_;
+  }
+  ++seq_;
+  TrajectoryPoint p;
+  if (seq_ == 1) {
+    const graph::BatchSmootherOptions& o = smoother_->options().batch;
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    Eigen::Vector3d sigma(o.prior_sigma_xy, o.prior_sigma_xy, o.prior_sigma_yaw);
+    if (o.initial_pose_GB) {
+      mean = *o.initial_pose_GB;
+      sigma << o.initial_pose_sigma_xy, o.initial_pose_sigma_xy, o.initial_pose_sigma_yaw;
+    }
+    state_ = propagator_.Initial(e.t, mean, sigma);
+    p.t = e.t;
+    p.T_GB = state_.T_GB;
+    p.cov = state_.cov;
+    p.vel_B = state_.vel_B;
+  } else {
+    p = propagator_.Propagate(e, &state_);
+  }
+  since_.emplace_back(seq_, e);
+  if (since_.size() > kMaxSince) since_.pop_front();
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    queue_.emplace_back(e);
+  }
+  cv_.notify_one();
+  return p;
+}
+
+void OnlineEstimator::AfterPublish() {
+  if (async_ || finished_) return;
+  if (smoother_->SolveDue()) solves_.push_back(smoother_->Solve());
+}
+
+graph::FixStatus OnlineEstimator::AddFix(const CameraFix& fix) {
+  if (!async_) return smoother_->AddFix(fix);
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    queue_.emplace_back(fix);
+  }
+  cv_.notify_one();
+  return graph::FixStatus::kPending;
+}
+
+std::vector<TrajectoryPoint> OnlineEstimator::TakeFinal() {
+  if (!async_) return smoother_->TakeFinal();
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::vector<TrajectoryPoint> out;
+  out.swap(final_);
+  return out;
+}
+
+std::vector<std::string> OnlineEstimator::TakeWarnings() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::vector<std::string> out;
+  out.swap(warnings_);
+  return out;
+}
+
+void OnlineEstimator::Finish() {
+  if (finished_) return;
+  finished_ = true;
+  if (!async_) {
+    solves_.push_back(smoother_->Finish());
+    return;
+  }
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    stop_ = true;
+  }
+  cv_.notify_one();
+  worker_.join();
+}
+
+void OnlineEstimator::WaitIdle() {
+  if (!async_) return;
+  std::unique_lock<std::mutex> lock(mutex_);
+  idle_cv_.wait(lock, [&] { return (queue_.empty() && !busy_) || stop_; });
+}
+
+void OnlineEstimator::Solved() {
+  Solution s{smoother_->Propagation(), worker_seq_};
+  std::lock_guard<std::mutex> lock(mutex_);
+  solution_ = std::move(s);
+  have_solution_ = true;
+}
+
+void OnlineEstimator::Worker() {
+  for (;;) {
+    Item item;
+    {
+      std::unique_lock<std::mutex> lock(mutex_);
+      cv_.wait(lock, [&] { return !queue_.empty() || stop_; });
+      if (queue_.empty()) break;  // stop_ and everything processed
+      item = std::move(queue_.front());
+      queue_.pop_front();
+      busy_ = true;
+    }
+    std::string warning;
+    try {
+      if (const OfsEpoch* e = std::get_if<OfsEpoch>(&item)) {
+        smoother_->AddEpoch(*e);
+        ++worker_seq_;
+        if (smoother_->SolveDue()) {
+          solves_.push_back(smoother_->Solve());
+          Solved();
+        }
+      } else {
+        const CameraFix& f = std::get<CameraFix>(item);
+        if (smoother_->AddFix(f) == graph::FixStatus::kRejectedOld) {
+          warning = "camera fix at t=" + Num(f.t) +
+                    " is older than the window (or outside the OFS stream): rejected";
+        }
+      }
+    } catch (const InputError& ex) {
+      warning = std::string(ex.what()) + " (skipped)";
+    }
+    std::vector<TrajectoryPoint> fin = smoother_->TakeFinal();
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      final_.insert(final_.end(), fin.begin(), fin.end());
+      if (!warning.empty()) warnings_.push_back(std::move(warning));
+      busy_ = false;
+    }
+    idle_cv_.notify_all();
+  }
+  if (!finished_) return;  // destroyed without Finish()
+  solves_.push_back(smoother_->Finish());
+  std::vector<TrajectoryPoint> fin = smoother_->TakeFinal();
+  std::lock_guard<std::mutex> lock(mutex_);
+  final_.insert(final_.end(), fin.begin(), fin.end());
+}
+
+}  // namespace ofsfuse::pipeline

@@ -1,0 +1,111 @@
+// The online smoother behind `ofsfuse online`, synchronous or asynchronous (DESIGN.md "Online
+// smoother": solving off the publishing path is allowed live; --deterministic solves
+// synchronously so tests and benchmarks repeat exactly).
+//
+// Synchronous: the caller's thread owns the SlidingWindowSmoother; AddEpoch publishes, then
+// AfterPublish() runs a due solve (after the pose is written, so that epoch is never delayed,
+// but the next one waits for the solve).
+// Asynchronous: a worker thread owns the smoother and receives every epoch and fix through a
+// queue, in the order they were given; it solves when due and hands back the solved state
+// (pose, bias, joint covariance at its newest epoch). The publishing thread keeps an
+// EpochPropagator: each AddEpoch propagates at once from the latest solved state; when a new
+// solution arrives it re-propagates from the solved epoch through the epochs given since. No
+// epoch waits for a solve, none is dropped. The worker sees the same sequence of epochs and
+// fixes as the synchronous mode, so the final (lagged) estimates are identical; only the
+// published ones differ (a solution reaches the publisher some epochs later).
+#pragma once
+
+#include <condition_variable>
+#include <deque>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <variant>
+#include <vector>
+
+#include "core/rig.h"
+#include "core/types.h"
+#include "graph/sliding_window_smoother.h"
+
+namespace ofsfuse::pipeline {
+
+class OnlineEstimator {
+ public:
+  OnlineEstimator(const Rig& rig, graph::SlidingWindowOptions options, bool asynchronous);
+  ~OnlineEstimator();  // stops and joins the worker (without Finish: the window is dropped)
+  OnlineEstimator(const OnlineEstimator&) = delete;
+  OnlineEstimator& operator=(const OnlineEstimator&) = delete;
+
+  // The published pose of epoch e. Throws InputError (estimator unchanged) for a wrong sensor
+  // count or a t not after the previous epoch, in both modes.
+  TrajectoryPoint AddEpoch(const OfsEpoch& e);
+  // Synchronous: solves when due. Asynchronous: nothing (the worker does).
+  void AfterPublish();
+  // Synchronous: the smoother's status. Asynchronous: queued, kPending returned; rejections
+  // are counted in stats() and reported through TakeWarnings().
+  graph::FixStatus AddFix(const CameraFix& fix);
+  // Final estimates that became available since the last call, in time order.
+  std::vector<TrajectoryPoint> TakeFinal();
+  // Messages of the worker (rejected fixes, bad fix covariances), for stderr.
+  std::vector<std::string> TakeWarnings();
+  // End of the stream: every queued item is processed, the final solve runs, the worker
+  // joins. TakeFinal() then returns the rest.
+  void Finish();
+
+  // Asynchronous: blocks until the worker has processed everything given so far (and posted
+  // the solution of any solve that triggered). For tests that need a known hand-over point;
+  // the live path never waits.
+  void WaitIdle();
+
+  bool asynchronous() const { return async_; }
+  // Valid after Finish() (or at any time in the synchronous mode).
+  const graph::OnlineStats& stats() const { return smoother_->stats(); }
+  const std::vector<graph::SolveReport>& solves() const { return solves_; }
+  const graph::SlidingWindowOptions& options() const { return smoother_->options(); }
+  // Asynchronous: solutions the publisher re-propagated from, and the epochs re-propagated.
+  int solutions_applied() const { return solutions_applied_; }
+  long repropagated_epochs() const { return repropagated_; }
+
+ private:
+  struct Solution {
+    graph::PropagationState state;
+    long seq = 0;  // number of epochs the worker had added when it solved
+  };
+  using Item = std::variant<OfsEpoch, CameraFix>;
+  void Worker();
+  void Solved();  // worker: after a solve, publish the state
+
+  bool async_;
+  std::unique_ptr<graph::SlidingWindowSmoother> smoother_;
+  std::vector<graph::SolveReport> solves_;
+  bool finished_ = false;
+
+  // Publisher side (asynchronous).
+  graph::EpochPropagator propagator_;
+  graph::PropagationState state_;
+  std::deque<std::pair<long, OfsEpoch>> since_;  // epochs after the applied solution
+  long seq_ = 0;                                 // epochs given
+  long applied_seq_ = 0;
+  bool have_last_t_ = false;
+  double last_t_ = 0.0;
+  int n_sensors_ = 0;
+  int solutions_applied_ = 0;
+  long repropagated_ = 0;
+
+  // Shared (under mutex_).
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  std::deque<Item> queue_;
+  bool stop_ = false;
+  bool busy_ = false;
+  std::condition_variable idle_cv_;
+  bool have_solution_ = false;
+  Solution solution_;
+  std::vector<TrajectoryPoint> final_;
+  std::vector<std::string> warnings_;
+  std::thread worker_;
+  long worker_seq_ = 0;  // worker thread only
+};
+
+}  // namespace ofsfuse::pipeline

@@ -1,0 +1,609 @@
+#include "pipeline/online_session.h"
+
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <array>
+#include <atomic>
+#include <charconv>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <csignal>
+#include <cstdio>
+#include <deque>
+#include <fstream>
+#include <iostream>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <asio.hpp>
+#include <nlohmann/json.hpp>
+
+#include "core/error.h"
+#include "graph/sliding_window_smoother.h"
+#include "io/files.h"
+#include "pipeline/online_estimator.h"
+
+namespace ofsfuse::pipeline {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+using OnlineArgs = OnlineConfig;
+
+enum class EventType { kOfsLine, kOfsEnd, kCameraLine, kStop };
+
+struct Event {
+  EventType type = EventType::kOfsLine;
+  std::string text;
+  Clock::time_point arrival;
+  std::string error;  // kOfsEnd: why the source ended, if not a clean EOF
+};
+
+// Lines from reader threads, UDP datagrams and signals, in arrival order.
+class EventQueue {
+ public:
+  void Push(Event e) {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      events_.push_back(std::move(e));
+    }
+    cv_.notify_one();
+  }
+  Event Pop() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    cv_.wait(lock, [&] { return !events_.empty(); });
+    Event e = std::move(events_.front());
+    events_.pop_front();
+    return e;
+  }
+  bool TryPop(Event* e) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (events_.empty()) return false;
+    *e = std::move(events_.front());
+    events_.pop_front();
+    return true;
+  }
+
+ private:
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  std::deque<Event> events_;
+};
+
+std::pair<std::string, std::string> SplitHostPort(const std::string& s, const char* flag) {
+  const size_t colon = s.rfind(':');
+  if (colon == std::string::npos || colon == 0 || colon + 1 == s.size()) {
+    throw InputError(std::string(flag) + ": expected HOST:PORT, got '" + s + "'");
+  }
+  return {s.substr(0, colon), s.substr(colon + 1)};
+}
+
+bool IsCharDevice(const std::string& path) {
+  struct stat st {};
+  return ::stat(path.c_str(), &st) == 0 && S_ISCHR(st.st_mode);
+}
+
+// Reads lines from a file descriptor (stdin, a camera pipe) until EOF.
+void FdReader(int fd, EventType line_type, std::shared_ptr<EventQueue> queue) {
+  std::string buffer;
+  char chunk[4096];
+  for (;;) {
+    const ssize_t n = ::read(fd, chunk, sizeof chunk);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) break;
+    buffer.append(chunk, static_cast<size_t>(n));
+    size_t start = 0, nl;
+    while ((nl = buffer.find('\n', start)) != std::string::npos) {
+      queue->Push({line_type, buffer.substr(start, nl - start), Clock::now(), {}});
+      start = nl + 1;
+    }
+    buffer.erase(0, start);
+  }
+  if (!buffer.empty()) queue->Push({line_type, buffer, Clock::now(), {}});
+  if (line_type == EventType::kOfsLine) queue->Push({EventType::kOfsEnd, {}, Clock::now(), {}});
+}
+
+// Reads lines from a serial device (asio::serial_port: raw mode, 8N1, the given baud rate)
+// until the device hangs up (a closed pty master reads as EIO) or fails.
+void SerialReader(std::string device, int baud, std::shared_ptr<EventQueue> queue) {
+  std::string error;
+  try {
+    asio::io_context io;
+    asio::serial_port port(io);
+    port.open(device);
+    port.set_option(asio::serial_port_base::baud_rate(static_cast<unsigned>(baud)));
+    port.set_option(asio::serial_port_base::character_size(8));
+    port.set_option(asio::serial_port_base::parity(asio::serial_port_base::parity::none));
+    port.set_option(asio::serial_port_base::stop_bits(asio::serial_port_base::stop_bits::one));
+    port.set_option(
+        asio::serial_port_base::flow_control(asio::serial_port_base::flow_control::none));
+    asio::streambuf buf;
+    for (;;) {
+      asio::error_code ec;
+      const size_t n = asio::read_until(port, buf, '\n', ec);
+      if (n > 0) {
+        std::string line(asio::buffers_begin(buf.data()), asio::buffers_begin(buf.data()) + n);
+        buf.consume(n);
+        line.pop_back();
+        queue->Push({EventType::kOfsLine, std::move(line), Clock::now(), {}});
+        continue;
+      }
+      if (ec) {
+        if (ec != asio::error::eof && ec.value() != EIO) error = device + ": " + ec.message();
+        break;
+      }
+    }
+    if (buf.size() > 0) {
+      std::string rest(asio::buffers_begin(buf.data()), asio::buffers_end(buf.data()));
+      queue->Push({EventType::kOfsLine, std::move(rest), Clock::now(), {}});
+    }
+  } catch (const std::exception& e) {
+    error = device + ": " + e.what();
+  }
+  queue->Push({EventType::kOfsEnd, {}, Clock::now(), error});
+}
+
+// Latency percentiles in fixed memory (a live run is unbounded): log-spaced bins, 50 per
+// decade from 100 ns to 100 s (a percentile is the upper edge of its bin, within 4.7 %), and
+// the exact maximum.
+class LatencyHistogram {
+ public:
+  void Add(double s) {
+    ++n_;
+    max_ = std::max(max_, s);
+    const double x = std::log10(std::max(s, kMin) / kMin) * kPerDecade;
+    ++bins_[std::min(static_cast<size_t>(x), bins_.size() - 1)];
+  }
+  double Percentile(double q) const {  // s
+    if (n_ == 0) return 0.0;
+    if (q >= 1.0) return max_;
+    const double target = std::ceil(q * static_cast<double>(n_));
+    double acc = 0.0;
+    for (size_t i = 0; i < bins_.size(); ++i) {
+      acc += static_cast<double>(bins_[i]);
+      if (acc >= target) return std::min(max_, kMin * std::pow(10.0, (i + 1) / kPerDecade));
+    }
+    return max_;
+  }
+
+ private:
+  static constexpr double kMin = 1e-7, kPerDecade = 50.0;
+  std::array<long, 450> bins_{};
+  long n_ = 0;
+  double max_ = 0.0;
+};
+
+double Percentile(std::vector<double> v, double q) {
+  if (v.empty()) return 0.0;
+  const size_t k = std::min(v.size() - 1, static_cast<size_t>(std::ceil(q * v.size())) - 1);
+  std::nth_element(v.begin(), v.begin() + static_cast<long>(k), v.end());
+  return v[k];
+}
+
+class OnlineSession {
+ public:
+  OnlineSession(const OnlineArgs& args, const Rig& rig, graph::SlidingWindowOptions options,
+                bool asynchronous)
+      : args_(args),
+        rig_(rig),
+        smoother_(rig, options, asynchronous),
+        parser_(args.serial.empty() ? (args.ofs == "-" ? "<stdin>" : args.ofs) : args.serial,
+                static_cast<int>(rig.sensors.size())) {}
+
+  void OpenOutputs(asio::io_context& io) {
+    out_ = args_.out == "-" ? stdout : std::fopen(args_.out.c_str(), "w");
+    if (out_ == nullptr) throw InputError(args_.out + ": cannot open for writing");
+    WriteLine(out_, io::TrajectoryCsvHeader(true, true));
+    if (!args_.final_out.empty()) {
+      final_ = std::fopen(args_.final_out.c_str(), "w");
+      if (final_ == nullptr) throw InputError(args_.final_out + ": cannot open for writing");
+      WriteLine(final_, io::TrajectoryCsvHeader(smoother_.options().covariance, true));
+    }
+    if (!args_.udp.empty()) {
+      const auto [host, port] = SplitHostPort(args_.udp, "--udp");
+      asio::ip::udp::resolver resolver(io);
+      udp_target_ = *resolver.resolve(asio::ip::udp::v4(), host, port).begin();
+      udp_out_ = std::make_unique<asio::ip::udp::socket>(io);
+      udp_out_->open(asio::ip::udp::v4());
+    }
+  }
+
+  void SetCameraFile(std::vector<CameraFix> fixes) {
+    file_fixes_ = std::move(fixes);
+    std::stable_sort(file_fixes_.begin(), file_fixes_.end(),
+                     [](const CameraFix& a, const CameraFix& b) { return a.t < b.t; });
+  }
+
+  // One OFS line; returns false when input must stop (a fatal bad line).
+  bool OfsLine(std::string_view line, Clock::time_point arrival) {
+    const Clock::time_point t_start = Clock::now();
+    ++line_no_;
+    if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
+    if (line.empty()) return true;
+    try {
+      if (!parser_.has_header()) {
+        const std::string_view first = line.substr(0, line.find(','));
+        if (first == "t") {
+          parser_.ParseHeader(line, line_no_);
+          return true;
+        }
+        parser_.ParseHeader(io::OfsCsvHeader(static_cast<int>(rig_.sensors.size()), false), 0);
+      }
+      // A time jump backwards (a microcontroller reset, a replayed buffer) is rejected and the
+      // stream goes on; the parser's own check would make it a bad line.
+      const std::string_view tf = line.substr(0, line.find(','));
+      double t = 0.0;
+      const auto [ptr, ec] = std::from_chars(tf.data(), tf.data() + tf.size(), t);
+      if (ec == std::errc() && ptr == tf.data() + tf.size() && have_last_t_ && t <= last_t_) {
+        ++time_jumps_;
+        Warn(Name() + ":" + std::to_string(line_no_) + ": t=" + Num(t) +
+             " is not after the previous epoch t=" + Num(last_t_) +
+             ": time jump backwards, line rejected");
+        return true;
+      }
+      const OfsEpoch epoch = parser_.ParseRow(line, line_no_);
+      last_t_ = epoch.t;
+      have_last_t_ = true;
+      while (next_file_fix_ < file_fixes_.size() &&
+             file_fixes_[next_file_fix_].t + args_.camera_delay_s <= epoch.t) {
+        AddFix(file_fixes_[next_file_fix_++]);
+      }
+      const TrajectoryPoint p = smoother_.AddEpoch(epoch);
+      const std::string row = io::FormatTrajectoryRow(p, true, true);
+      WriteLine(out_, row);
+      if (udp_out_) {
+        asio::error_code ec_udp;
+        udp_out_->send_to(asio::buffer(row), udp_target_, 0, ec_udp);
+        if (ec_udp) ++udp_errors_;
+      }
+      const Clock::time_point t_written = Clock::now();
+      latency_s_.Add(std::chrono::duration<double>(t_written - t_start).count());
+      if (arrival != Clock::time_point()) {
+        arrival_latency_s_.Add(std::chrono::duration<double>(t_written - arrival).count());
+      }
+      smoother_.AfterPublish();
+      WriteFinal();
+    } catch (const InputError& e) {
+      ++bad_lines_;
+      if (args_.skip_bad_lines) {
+        Warn(std::string(e.what()) + " (line skipped)");
+        return true;
+      }
+      fatal_ = std::string(e.what());
+      return false;
+    }
+    return true;
+  }
+
+  void CameraLine(std::string_view line) {
+    while (!line.empty() && (line.back() == '\n' || line.back() == '\r')) line.remove_suffix(1);
+    if (line.empty()) return;
+    ++camera_lines_;
+    try {
+      if (line.substr(0, line.find(',')) == "t") {
+        camera_header_ = std::string(line);
+        return;
+      }
+      // One parser per row: fixes may arrive in any order (no increasing-t check across rows).
+      io::PoseCsvParser parser("camera", false);
+      std::string header = camera_header_;
+      if (header.empty()) {
+        const size_t fields = std::count(line.begin(), line.end(), ',') + 1;
+        header = io::CameraCsvHeader(fields == 10);
+      }
+      parser.ParseHeader(header, 1);
+      const TrajectoryPoint p = parser.ParseRow(line, camera_lines_ + 1);
+      AddFix(io::ToCameraFix(p, parser.has_cov()));
+    } catch (const InputError& e) {
+      ++bad_camera_lines_;
+      Warn(std::string("camera: ") + e.what() + " (fix skipped)");
+    }
+  }
+
+  void Finish() {
+    while (next_file_fix_ < file_fixes_.size()) AddFix(file_fixes_[next_file_fix_++]);
+    smoother_.Finish();
+    WriteFinal();
+    if (out_ != nullptr && out_ != stdout) std::fclose(out_);
+    if (out_ == stdout) std::fflush(stdout);
+    if (final_ != nullptr) std::fclose(final_);
+    out_ = final_ = nullptr;
+  }
+
+  nlohmann::json Summary() const {
+    const graph::OnlineStats& s = smoother_.stats();
+    std::vector<double> solve_ms;
+    for (const graph::SolveReport& r : smoother_.solves()) {
+      solve_ms.push_back(1e3 * (r.marginalize_time_s + r.solve_time_s + r.covariance_time_s));
+    }
+    auto ms = [](const LatencyHistogram& h, double q) { return 1e3 * h.Percentile(q); };
+    return {{"epochs", s.epochs},
+            {"lines", line_no_},
+            {"bad_lines", bad_lines_},
+            {"time_jumps_rejected", time_jumps_},
+            {"camera_lines", camera_lines_},
+            {"bad_camera_lines", bad_camera_lines_},
+            {"fixes_used", s.fixes_used},
+            {"fixes_rejected_old", s.fixes_rejected_old},
+            {"fixes_rejected_outside", s.fixes_rejected_outside},
+            {"readings_used", s.readings_used},
+            {"readings_empty", s.readings_empty},
+            {"readings_saturated", s.readings_saturated},
+            {"readings_low_squal", s.readings_squal},
+            {"solves", s.solves},
+            {"asynchronous", smoother_.asynchronous()},
+            {"solutions_applied", smoother_.solutions_applied()},
+            {"repropagated_epochs", smoother_.repropagated_epochs()},
+            {"marginalized_epochs", s.marginalized_epochs},
+            {"udp_send_errors", udp_errors_},
+            {"publish_latency_ms",
+             {{"p50", ms(latency_s_, 0.5)}, {"p99", ms(latency_s_, 0.99)},
+              {"max", ms(latency_s_, 1.0)}}},
+            {"arrival_latency_ms",
+             {{"p50", ms(arrival_latency_s_, 0.5)}, {"p99", ms(arrival_latency_s_, 0.99)},
+              {"max", ms(arrival_latency_s_, 1.0)}}},
+            {"solve_ms",
+             {{"p50", Percentile(solve_ms, 0.5)}, {"p99", Percentile(solve_ms, 0.99)},
+              {"max", Percentile(solve_ms, 1.0)}}},
+            {"interrupted", interrupted_},
+            {"error", fatal_.empty() ? nlohmann::json(nullptr) : nlohmann::json(fatal_)}};
+  }
+
+  const std::string& fatal() const { return fatal_; }
+  void set_interrupted() { interrupted_ = true; }
+
+ private:
+  std::string Name() const {
+    return args_.serial.empty() ? (args_.ofs == "-" ? "<stdin>" : args_.ofs) : args_.serial;
+  }
+  static std::string Num(double v) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.9g", v);
+    return buf;
+  }
+  static void Warn(const std::string& s) { std::fprintf(stderr, "online: %s\n", s.c_str()); }
+  static void WriteLine(FILE* f, const std::string& s) {
+    std::fwrite(s.data(), 1, s.size(), f);
+    std::fputc('\n', f);
+    std::fflush(f);
+  }
+  void AddFix(const CameraFix& f) {
+    if (smoother_.AddFix(f) == graph::FixStatus::kRejectedOld) {
+      Warn("camera fix at t=" + Num(f.t) + " is older than the window (or outside the OFS " +
+           "stream): rejected");
+    }
+  }
+  void WriteFinal() {
+    for (const std::string& w : smoother_.TakeWarnings()) Warn(w);
+    for (const TrajectoryPoint& p : smoother_.TakeFinal()) {
+      if (final_ != nullptr) {
+        WriteLine(final_, io::FormatTrajectoryRow(p, smoother_.options().covariance, true));
+      }
+    }
+  }
+
+  const OnlineArgs& args_;
+  Rig rig_;
+  OnlineEstimator smoother_;
+  io::OfsCsvParser parser_;
+  std::vector<CameraFix> file_fixes_;
+  size_t next_file_fix_ = 0;
+  std::string camera_header_;
+  FILE* out_ = nullptr;
+  FILE* final_ = nullptr;
+  std::unique_ptr<asio::ip::udp::socket> udp_out_;
+  asio::ip::udp::endpoint udp_target_;
+  int line_no_ = 0, bad_lines_ = 0, time_jumps_ = 0, camera_lines_ = 0, bad_camera_lines_ = 0;
+  int udp_errors_ = 0;
+  bool have_last_t_ = false, interrupted_ = false;
+  double last_t_ = 0.0;
+  std::string fatal_;
+  LatencyHistogram latency_s_, arrival_latency_s_;
+};
+
+// Receives camera rows, one per datagram, into the queue.
+class UdpCameraReceiver {
+ public:
+  UdpCameraReceiver(asio::io_context& io, const std::string& spec,
+                    std::shared_ptr<EventQueue> queue)
+      : socket_(io), queue_(std::move(queue)) {
+    const auto [host, port] = SplitHostPort(spec, "--camera udp:");
+    asio::ip::udp::resolver resolver(io);
+    const asio::ip::udp::endpoint ep = *resolver.resolve(asio::ip::udp::v4(), host, port).begin();
+    socket_.open(ep.protocol());
+    socket_.bind(ep);
+    Receive();
+  }
+
+ private:
+  void Receive() {
+    socket_.async_receive_from(asio::buffer(buf_), sender_,
+                               [this](const asio::error_code& ec, size_t n) {
+                                 if (ec == asio::error::operation_aborted) return;
+                                 if (!ec) {
+                                   queue_->Push({EventType::kCameraLine, std::string(buf_, n),
+                                                 Clock::now(), {}});
+                                 }
+                                 Receive();
+                               });
+  }
+  asio::ip::udp::socket socket_;
+  asio::ip::udp::endpoint sender_;
+  char buf_[2048];
+  std::shared_ptr<EventQueue> queue_;
+};
+
+std::optional<double> ParseRate(const std::string& s) {
+  if (s == "max") return std::nullopt;
+  if (s == "realtime") return 1.0;
+  double v = 0.0;
+  const auto [ptr, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
+  if (ec != std::errc() || ptr != s.data() + s.size() || !(v > 0.0) || !std::isfinite(v)) {
+    throw InputError("--rate: expected realtime, max or a positive factor, got '" + s + "'");
+  }
+  return v;
+}
+
+}  // namespace
+
+int RunOnline(const OnlineConfig& args) {
+  const std::optional<double> rate = ParseRate(args.rate);
+  graph::SlidingWindowOptions options;
+  options.window_s = args.window_s;
+  options.solve_rate_hz = args.solve_rate_hz;
+  options.max_iterations_per_solve = args.max_iterations_per_solve;
+  options.covariance = !args.no_covariance;
+  if (!args.bias_model.empty()) options.batch.bias_model = ParseBiasModel(args.bias_model);
+  if (args.serial.empty() && args.ofs.empty()) throw InputError("online: --ofs or --serial");
+  if (args.ofs == "-" && args.camera == "-") {
+    throw InputError("online: --ofs - and --camera - cannot both read stdin");
+  }
+  const Rig rig = io::ReadRigYaml(args.rig);
+  const bool ofs_live = !args.serial.empty() || args.ofs == "-" || IsCharDevice(args.ofs);
+  const std::string serial = !args.serial.empty() ? args.serial
+                             : (args.ofs != "-" && ofs_live) ? args.ofs
+                                                             : std::string();
+  std::ifstream ofs_file;
+  if (!ofs_live) {
+    ofs_file.open(args.ofs);
+    if (!ofs_file) throw InputError(args.ofs + ": cannot open");
+  }
+  OnlineArgs effective = args;
+  effective.serial = serial;
+  const bool asynchronous = !args.deterministic && (args.async || ofs_live);
+  OnlineSession session(effective, rig, options, asynchronous);
+  const bool camera_udp = args.camera.rfind("udp:", 0) == 0;
+  if (!args.camera.empty() && args.camera != "-" && !camera_udp) {
+    session.SetCameraFile(io::ReadCameraCsv(args.camera));
+  }
+
+  auto queue = std::make_shared<EventQueue>();
+  std::atomic<bool> stop{false};
+  asio::io_context io;
+  auto work = asio::make_work_guard(io);
+  asio::signal_set signals(io, SIGINT, SIGTERM);
+  signals.async_wait([&](const asio::error_code& ec, int) {
+    if (ec) return;
+    stop = true;
+    queue->Push({EventType::kStop, {}, Clock::now(), {}});
+  });
+  std::unique_ptr<UdpCameraReceiver> udp_camera;
+  if (camera_udp) udp_camera = std::make_unique<UdpCameraReceiver>(io, args.camera.substr(4), queue);
+  session.OpenOutputs(io);
+  std::thread io_thread([&] { io.run(); });
+
+  // Reader threads block in read(): detached, they end with the process.
+  if (ofs_live && serial.empty()) std::thread(FdReader, 0, EventType::kOfsLine, queue).detach();
+  if (!serial.empty()) std::thread(SerialReader, serial, args.baud, queue).detach();
+  if (args.camera == "-") std::thread(FdReader, 0, EventType::kCameraLine, queue).detach();
+
+  std::string source_error;
+  auto handle = [&](Event& e) -> bool {  // false: stop reading
+    switch (e.type) {
+      case EventType::kOfsLine: return session.OfsLine(e.text, e.arrival);
+      case EventType::kCameraLine:
+        if (e.error.empty()) session.CameraLine(e.text);
+        return true;
+      case EventType::kOfsEnd:
+        source_error = e.error;
+        return false;
+      case EventType::kStop:
+        session.set_interrupted();
+        return false;
+    }
+    return true;
+  };
+
+  if (!ofs_live) {
+    std::string line;
+    const Clock::time_point wall0 = Clock::now();
+    bool have_t0 = false;
+    double t0 = 0.0;
+    bool go = true;
+    while (go && !stop && std::getline(ofs_file, line)) {
+      Event e;
+      while (go && queue->TryPop(&e)) go = handle(e);
+      if (!go) break;
+      if (rate) {
+        // Pace by the row's t (its first field); a row without a number is not delayed.
+        double t = 0.0;
+        const auto [ptr, ec] = std::from_chars(line.data(), line.data() + line.size(), t);
+        if (ec == std::errc() && ptr != line.data()) {
+          if (!have_t0) {
+            t0 = t;
+            have_t0 = true;
+          }
+          const auto due = wall0 + std::chrono::duration_cast<Clock::duration>(
+                                       std::chrono::duration<double>((t - t0) / *rate));
+          while (!stop && Clock::now() < due) {
+            std::this_thread::sleep_for(std::min<Clock::duration>(
+                due - Clock::now(), std::chrono::milliseconds(20)));
+          }
+          if (stop) break;  // the line was not yet received by the replayed sensor
+        }
+      }
+      go = session.OfsLine(line, Clock::time_point());
+    }
+  } else {
+    for (;;) {
+      Event e = queue->Pop();
+      if (!handle(e)) break;
+    }
+  }
+  if (stop) session.set_interrupted();
+  // Everything already received is processed before the end (nothing lost on SIGINT).
+  if (session.fatal().empty()) {
+    Event e;
+    while (queue->TryPop(&e)) {
+      if (e.type == EventType::kOfsLine) {
+        if (!session.OfsLine(e.text, e.arrival)) break;
+      } else if (e.type == EventType::kCameraLine && e.error.empty()) {
+        session.CameraLine(e.text);
+      }
+    }
+  }
+  session.Finish();
+  signals.cancel();
+  work.reset();
+  io.stop();
+  io_thread.join();
+
+  const nlohmann::json summary = session.Summary();
+  if (args.out != "-") {
+    const nlohmann::json config = {{"command", "online"},
+                                   {"estimator", "sliding_window_smoother"},
+                                   {"rig", args.rig},
+                                   {"ofs", serial.empty() ? args.ofs : serial},
+                                   {"camera", args.camera},
+                                   {"window_s", options.window_s},
+                                   {"solve_rate_hz", options.solve_rate_hz},
+                                   {"max_iterations_per_solve", options.max_iterations_per_solve},
+                                   {"bias_model", ToString(options.batch.bias_model)},
+                                   {"covariance", options.covariance},
+                                   {"rate", args.rate},
+                                   {"camera_delay_s", args.camera_delay_s},
+                                   {"skip_bad_lines", args.skip_bad_lines},
+                                   {"deterministic", !asynchronous}};
+    io::WriteSidecarJson(args.out, config, summary);
+  }
+  std::fprintf(stderr, "online: %s\n", summary.dump().c_str());
+  if (!source_error.empty()) {
+    std::fprintf(stderr, "error: %s\n", source_error.c_str());
+    return 1;
+  }
+  if (!session.fatal().empty()) {
+    std::fprintf(stderr, "error: %s\n", session.fatal().c_str());
+    return 2;
+  }
+  return 0;
+}
+
+}  // namespace ofsfuse::pipeline

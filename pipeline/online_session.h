@@ -1,0 +1,45 @@
+// `ofsfuse online` without the flag parsing (apps/cmd_online.cc): sources, replay pacing, the
+// event queue, signals, outputs and the summary around pipeline::OnlineEstimator.
+//
+// Sources. A file is replayed at `rate` (data time / wall time; "max" = as fast as possible);
+// "-" and serial devices (`serial`, or `ofs` naming a character device) are read live by a
+// reader thread. A first line whose first field is "t" is the header, otherwise the rig's
+// default columns apply. Camera fixes from a file are delivered when the OFS stream passes
+// t_fix + camera_delay_s (to replay a detector's latency); from udp:HOST:PORT one camera.csv
+// row per datagram (a datagram starting with "t," sets the header), in any order.
+//
+// Solving: synchronous (`deterministic`, the default for file replay: runs repeat exactly) or
+// on a worker thread (the default for live sources, or `async` for a file): then no epoch
+// waits for a solve (pipeline/online_estimator.h).
+//
+// Nothing lost: EOF, SIGINT and SIGTERM (asio::signal_set) stop reading, process every line
+// already received, run the final solve, and write the remaining final estimates and the
+// sidecar. A malformed line is reported with its line number; with skip_bad_lines it is
+// skipped, otherwise input stops there and the exit code is 2 (everything before is written).
+// A time jump backwards is rejected with a message and skipped (counted in the summary).
+#pragma once
+
+#include <string>
+
+namespace ofsfuse::pipeline {
+
+struct OnlineConfig {
+  std::string rig, ofs, camera, out, final_out, udp, serial;
+  std::string rate = "max";  // realtime | max | factor (file replay)
+  std::string bias_model;    // empty: the smoother's default
+  int baud = 115200;
+  double window_s = 10.0;
+  double camera_delay_s = 0.0;
+  double solve_rate_hz = 1.0;
+  int max_iterations_per_solve = 5;
+  bool deterministic = false;  // solve synchronously even for a live source
+  bool async = false;          // solve on a worker thread even for a file
+  bool skip_bad_lines = false;
+  bool no_covariance = false;
+};
+
+// Runs the session; returns the exit code (0, 1 for a failed source, 2 for a bad line).
+// Throws InputError for bad arguments or inputs found before streaming starts.
+int RunOnline(const OnlineConfig& config);
+
+}  // namespace ofsfuse::pipeline
