@@ -1,6 +1,6 @@
 // ofsfuse drift --rig R --ofs O --camera C --out DIR [--folds K] [--target-error M]
 //               [--scheme interleaved|contiguous] [--models a,b,..] [--config Y]
-//               [--intervals s1,s2,..] [--noise-multipliers m1,m2,..] [--quiet]
+//               [--intervals s1,s2,..] [--noise-multipliers m1,m2,..] [--guard S] [--quiet]
 // Drift-model research (issue 7): which bias model fits (k-fold held-out fixes), how the drift
 // depends on the maneuver, and the camera rate the run needs. Writes DIR/models.csv,
 // drift_by_class.csv, planner.csv, bias.csv (best model), segments.csv, drift.json; figures by
@@ -33,9 +33,10 @@ struct DriftArgs {
   std::string rig, ofs, camera, out, config, scheme = "interleaved";
   std::vector<std::string> models;
   std::vector<double> intervals;
-  std::vector<double> noise_multipliers = {0.03, 0.1, 0.3, 1.0};
-  std::vector<double> count_multipliers = {0.1, 0.2, 0.3, 0.5, 1.0};
+  std::vector<double> noise_multipliers = graph::CrossValidationOptions().rw_multipliers;
+  std::vector<double> count_multipliers = graph::CrossValidationOptions().count_multipliers;
   int folds = 5;
+  double guard = -1.0;  // < 0: 1.5 x the median fix spacing
   double target_error = 0.0;
   bool quiet = false;
 };
@@ -45,17 +46,20 @@ std::string Num(double v) { return std::isfinite(v) ? fmt::format("{:.6g}", v) :
 
 std::string ModelsCsv(const std::vector<graph::ModelEvaluation>& ev) {
   std::ostringstream s;
-  s << "model,rank,n_heldout,rmse_pos_m,rmse_yaw_deg,mean_nll,mean_nees,rw_sigma_additive,"
-       "rw_sigma_scale,empirical_sd_additive,empirical_sd_scale,full_ofs_chi2_per_dof,time_s\n";
+  s << "model,rank,selected,nll_minus_best,nll_minus_best_se,n_heldout,rmse_pos_m,rmse_yaw_deg,"
+       "mean_nll,mean_nees,count_sigma,"
+       "rw_sigma_additive,rw_sigma_scale,empirical_sd_additive,empirical_sd_scale,"
+       "full_ofs_chi2_per_dof,time_s\n";
   for (const auto& e : ev) {
     double chi2 = NAN;
     for (const auto& f : e.full.factors) {
       if (f.type == "ofs") chi2 = f.chi2_per_dof;
     }
-    s << ToString(e.model) << ',' << e.rank << ',' << e.score.n << ',' << Num(e.score.rmse_pos_m)
-      << ',' << Num(e.score.rmse_yaw_deg) << ',' << Num(e.score.mean_nll) << ','
-      << Num(e.score.mean_nees) << ',' << Num(e.rw_sigma_additive) << ','
-      << Num(e.rw_sigma_scale) << ',' << Num(e.empirical.additive_sd_per_sqrt_s) << ','
+    s << ToString(e.model) << ',' << e.rank << ',' << (e.selected ? 1 : 0) << ','
+      << Num(e.nll_minus_best) << ',' << Num(e.nll_minus_best_se) << ',' << e.score.n << ','
+      << Num(e.score.rmse_pos_m) << ',' << Num(e.score.rmse_yaw_deg) << ',' << Num(e.score.mean_nll) << ','
+      << Num(e.score.mean_nees) << ',' << Num(e.count_sigma) << ','
+      << Num(e.rw_sigma_additive) << ',' << Num(e.rw_sigma_scale) << ',' << Num(e.empirical.additive_sd_per_sqrt_s) << ','
       << Num(e.empirical.scale_sd_per_sqrt_s) << ',' << Num(chi2) << ',' << Num(e.time_s) << '\n';
   }
   return s.str();
@@ -89,6 +93,8 @@ void RunDrift(const DriftArgs& args) {
   }
   cv.folds = args.folds;
   cv.scheme = eval::ParseFoldScheme(args.scheme);
+  cv.count_multipliers = args.count_multipliers;
+  cv.rw_multipliers = args.noise_multipliers;
   if (!args.models.empty()) {
     cv.models.clear();
     for (const std::string& m : args.models) cv.models.push_back(ParseBiasModel(m));
@@ -105,15 +111,27 @@ void RunDrift(const DriftArgs& args) {
     throw InputError(args.camera + ": " + std::to_string(fixes.size()) +
                      " fixes inside the OFS log; drift needs at least max(3, --folds)");
   }
+  {
+    // Guard: by default 1.5 median fix spacings, so that a held-out fix's nearest training fixes
+    // are two periods away (the drift over one period alone is often below the camera noise).
+    std::vector<double> dts;
+    for (size_t j = 1; j < fixes.size(); ++j) dts.push_back(fixes[j].t - fixes[j - 1].t);
+    std::nth_element(dts.begin(), dts.begin() + dts.size() / 2, dts.end());
+    cv.guard_s = args.guard >= 0.0 ? args.guard : 1.5 * dts[dts.size() / 2];
+  }
   std::filesystem::create_directories(args.out);
   const std::string dir = args.out + "/";
 
   // 1. Models by held-out fixes.
   const std::vector<graph::ModelEvaluation> ev = graph::CrossValidateModels(rig, ofs, fixes, cv);
   io::WriteFileAtomic(dir + "models.csv", ModelsCsv(ev));
+  // The model every later part uses: the one-standard-error choice (graph::ModelEvaluation).
   const graph::ModelEvaluation* best = &ev.front();
   for (const auto& e : ev) {
     if (e.rank == 1) best = &e;
+  }
+  for (const auto& e : ev) {
+    if (e.selected) best = &e;
   }
   io::WriteBiasCsv(dir + "bias.csv", best->full.bias);
   io::WriteTrajectoryCsv(dir + "trajectory.csv", best->full.trajectory);
@@ -136,15 +154,16 @@ void RunDrift(const DriftArgs& args) {
     }
     io::WriteFileAtomic(dir + "segments.csv", s.str());
   }
+  // Loss per metre by the interval regression between consecutive fixes (eval/drift_maneuver.h).
+  eval::DriftRateOptions rate_options;
+  for (const CameraFix& f : fixes) rate_options.interval_edges_s.push_back(f.t);
   const std::vector<eval::ClassDrift> drift =
-      eval::DriftByClass(rig, ofs, best->full.trajectory, labels, best->full.bias);
+      eval::DriftByClass(rig, ofs, best->full.trajectory, labels, best->full.bias, rate_options);
   io::WriteFileAtomic(dir + "drift_by_class.csv", DriftCsv(rig, drift));
 
   // 3. Planner: the best model with its process noise fitted by held-out likelihood.
   graph::PlannerOptions po;
-  const graph::ProcessNoiseFit noise = graph::FitProcessNoise(
-      rig, ofs, fixes, cv, best->model, args.count_multipliers, args.noise_multipliers);
-  po.smoother = noise.options;
+  po.smoother = best->options;
   po.intervals_s = args.intervals;
   po.progress = cv.progress;
   const std::vector<graph::PlannerRun> runs = graph::PlanCameraRate(rig, ofs, fixes, po);
@@ -179,16 +198,20 @@ void RunDrift(const DriftArgs& args) {
   const eval::PlannerAnswer measured_answer = eval::LowestRate(measured_points, target);
 
   // Table on stdout.
-  std::printf("%-15s %4s %8s %9s %9s %8s %8s %12s %12s\n", "model", "rank", "fixes", "RMSE mm",
-              "yaw deg", "NLL", "NEES", "rw (cfg)", "rw (emp)");
+  std::printf("held-out fixes: %d folds (%s), guard %.3g s; process noise fitted per model\n",
+              cv.folds, eval::ToString(cv.scheme).c_str(), cv.guard_s);
+  std::printf("%-15s %4s %6s %9s %9s %8s %16s %8s %8s %12s %12s\n", "model", "rank", "fixes",
+              "RMSE mm", "yaw deg", "NLL", "NLL-best +- SE", "NEES", "count sd", "rw (fit)",
+              "rw (emp)");
   for (const auto& e : ev) {
     const bool scale = HasScale(e.model);
     const double cfg = scale ? e.rw_sigma_scale : e.rw_sigma_additive;
     const double emp =
         scale ? e.empirical.scale_sd_per_sqrt_s : e.empirical.additive_sd_per_sqrt_s;
-    std::printf("%-15s %4d %8d %9.3f %9.4f %8.3f %8.2f %12.4g %12.4g\n", ToString(e.model).c_str(),
-                e.rank, e.score.n, e.score.rmse_pos_m * 1e3, e.score.rmse_yaw_deg,
-                e.score.mean_nll, e.score.mean_nees, cfg, emp);
+    std::printf("%-15s %4d %6d %9.3f %9.4f %8.3f %8.3f +- %5.3f %8.2f %8.3g %12.4g %12.4g%s\n",
+                ToString(e.model).c_str(), e.rank, e.score.n, e.score.rmse_pos_m * 1e3,
+                e.score.rmse_yaw_deg, e.score.mean_nll, e.nll_minus_best, e.nll_minus_best_se,
+                e.score.mean_nees, e.count_sigma, cfg, emp, e.selected ? "  <- selected" : "");
   }
   std::printf("\ndrift by maneuver (model %s): sensor class: loss counts/m [95%% CI], "
               "counts/rad [95%% CI]\n",
@@ -201,10 +224,12 @@ void RunDrift(const DriftArgs& args) {
                 c.loss_per_rad.hi);
   }
   std::printf("\ncamera-rate planner (target %.2f mm RMS position):\n", target * 1e3);
-  std::printf("  %10s %10s %14s %14s\n", "interval s", "rate Hz", "predicted mm", "measured mm");
+  std::printf("  %10s %10s %14s %18s %18s\n", "interval s", "rate Hz", "predicted mm",
+              "predicted@dropped", "measured@dropped");
   for (const auto& p : points) {
-    std::printf("  %10.3g %10.3g %14.3f %14.3f\n", p.interval_s, 1.0 / p.interval_s,
-                p.predicted_rms_pos_m * 1e3, p.measured_rms_pos_m * 1e3);
+    std::printf("  %10.3g %10.3g %14.3f %18.3f %18.3f\n", p.interval_s, 1.0 / p.interval_s,
+                p.predicted_rms_pos_m * 1e3, p.predicted_at_dropped_rms_pos_m * 1e3,
+                p.measured_rms_pos_m * 1e3);
   }
   if (std::isnan(answer.min_rate_hz)) {
     std::printf("  even the shortest interval exceeds the target\n");
@@ -233,8 +258,18 @@ void RunDrift(const DriftArgs& args) {
   for (const auto& e : ev) {
     models.push_back({{"model", ToString(e.model)},
                       {"rank", e.rank},
+                      {"selected", e.selected},
                       {"mean_nll", e.score.mean_nll},
                       {"mean_nees", e.score.mean_nees},
+                      {"count_sigma", e.count_sigma},
+                      {"rw_sigma_additive", std::isfinite(e.rw_sigma_additive)
+                                                ? nlohmann::json(e.rw_sigma_additive)
+                                                : nlohmann::json()},
+                      {"rw_sigma_scale", std::isfinite(e.rw_sigma_scale)
+                                             ? nlohmann::json(e.rw_sigma_scale)
+                                             : nlohmann::json()},
+                      {"nll_by_count_multiplier", e.count_nll},
+                      {"nll_by_rw_multiplier", e.rw_nll},
                       {"rmse_pos_m", e.score.rmse_pos_m}});
   }
   const nlohmann::json config = {{"command", "drift"},
@@ -242,6 +277,7 @@ void RunDrift(const DriftArgs& args) {
                                  {"ofs", args.ofs},
                                  {"camera", args.camera},
                                  {"folds", cv.folds},
+                                 {"guard_s", cv.guard_s},
                                  {"scheme", eval::ToString(cv.scheme)},
                                  {"config_file", args.config},
                                  {"noise_multipliers", args.noise_multipliers},
@@ -263,12 +299,10 @@ void RunDrift(const DriftArgs& args) {
         {"bounded", answer.bounded},
         {"measured_min_rate_hz",
          std::isfinite(measured_answer.min_rate_hz) ? measured_answer.min_rate_hz : -1.0},
+        {"model", ToString(best->model)},
         {"count_sigma", po.smoother.count_sigma},
         {"rw_sigma_additive", po.smoother.bias_rw_sigma_additive},
-        {"rw_sigma_scale", po.smoother.bias_rw_sigma_scale},
-        {"count_sigma_chi2", noise.count_sigma_chi2},
-        {"nll_by_count_multiplier", noise.count_nll},
-        {"nll_by_noise_multiplier", noise.rw_nll}}}};
+        {"rw_sigma_scale", po.smoother.bias_rw_sigma_scale}}}};
   io::WriteSidecarJson(dir + "drift", config, summary);
   if (!args.quiet) {
     std::fprintf(stderr, "drift: wrote %s{models,drift_by_class,planner,bias,segments}.csv; "
@@ -287,6 +321,9 @@ void SetupDrift(CLI::App& app) {
   cmd->add_option("--out", args->out, "output directory")->required();
   cmd->add_option("--folds", args->folds, "k of the k-fold over fixes (default 5)")
       ->check(CLI::Range(2, 1000000));
+  cmd->add_option("--guard", args->guard,
+                  "s: training fixes this close to a held-out fix are dropped too "
+                  "(default 1.5 x the median fix spacing; 0: none)");
   cmd->add_option("--target-error", args->target_error,
                   "planner target RMS position error, m (default: the camera's own RMSE)");
   cmd->add_option("--scheme", args->scheme, "fold scheme (default interleaved)")

@@ -1,5 +1,5 @@
 // ofsfuse simulate --scenario phase1|phase2 --seed N --out DIR [--duration S] [--ofs-rate HZ]
-//                  [--camera-rate HZ] [--drift lostcount|additive|scale|none]
+//                  [--camera-rate HZ] [--drift lostcount|additive|scale|none] [--drift-strength K]
 //                  [--camera-outliers FRACTION] [--dropout SENSOR:T0:T1 ...] [--left-handed I]
 //                  [--images [--intrinsics camera.yaml] [--markers markers.yaml]
 //                   [--camera-height M] [--supersample N] [--blur PX] [--noise GREY]]
@@ -38,6 +38,7 @@ namespace {
 
 struct SimulateArgs {
   std::string scenario, drift = "lostcount", out;
+  double drift_strength = 1.0;
   std::uint64_t seed = 1;
   double duration = 0.0, ofs_rate = 0.0, camera_rate = 0.0, outliers = 0.0;
   std::vector<std::string> dropouts;
@@ -134,6 +135,7 @@ void RunSimulate(const SimulateArgs& args) {
   sim::SimConfig config;
   config.scenario = sim::ParseScenario(args.scenario);
   config.drift = sim::ParseDrift(args.drift);
+  config.drift_strength = args.drift_strength;
   config.seed = args.seed;
   config.duration_s = args.duration;
   config.ofs_rate_hz = args.ofs_rate;
@@ -178,6 +180,7 @@ void RunSimulate(const SimulateArgs& args) {
                               {"ofs_rate_hz", args.ofs_rate},
                               {"camera_rate_hz", args.camera_rate},
                               {"drift", args.drift},
+                              {"drift_strength", args.drift_strength},
                               {"camera_outlier_fraction", args.outliers},
                               {"dropouts", dropouts},
                               {"left_handed_sensor", args.left_handed},
@@ -212,6 +215,9 @@ void SetupSimulate(CLI::App& app) {
   cmd->add_option("--camera-rate", args->camera_rate,
                   "Hz; default phase2 0.2, phase1 a fix at the start and after each step");
   cmd->add_option("--drift", args->drift, "lostcount (default) | additive | scale | none");
+  cmd->add_option("--drift-strength", args->drift_strength,
+                  "multiplies the --drift mechanism (default 1; docs/drift.md)")
+      ->check(CLI::NonNegativeNumber);
   cmd->add_option("--camera-outliers", args->outliers, "fraction of fixes that are outliers");
   cmd->add_option("--dropout", args->dropouts, "SENSOR:T0:T1, readings in [T0, T1) empty");
   cmd->add_option("--left-handed", args->left_handed, "index of a sensor with mirrored y axis");

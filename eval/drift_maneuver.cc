@@ -5,6 +5,9 @@
 #include <limits>
 #include <map>
 
+#include <Eigen/Cholesky>
+#include <Eigen/Dense>
+
 #include "core/error.h"
 #include "core/se2.h"
 #include "eval/metrics.h"
@@ -157,6 +160,21 @@ std::vector<ClassDrift> DriftByClass(const Rig& rig, const OfsLog& log, const Tr
     throw InputError("drift by class: trajectory, labels and OFS log differ in length");
   }
   const int ns = static_cast<int>(rig.sensors.size());
+  // Per-epoch twist xi_k (k >= 1) and its centred moving average over direction_window_s.
+  std::vector<Eigen::Vector3d> xi(n, Eigen::Vector3d::Zero()), xi_avg(n, Eigen::Vector3d::Zero());
+  for (int k = 1; k < n; ++k) xi[k] = traj.points[k - 1].T_GB.Between(traj.points[k].T_GB).Log();
+  {
+    std::vector<Eigen::Vector3d> cum(n + 1, Eigen::Vector3d::Zero());
+    for (int k = 0; k < n; ++k) cum[k + 1] = cum[k] + xi[k];
+    const double half = 0.5 * std::max(0.0, o.direction_window_s);
+    int lo = 1, hi = 1;  // window [lo, hi) over k >= 1
+    for (int k = 1; k < n; ++k) {
+      while (lo < k && traj.points[lo].t < traj.points[k].t - half) ++lo;
+      if (hi < k + 1) hi = k + 1;
+      while (hi < n && traj.points[hi].t <= traj.points[k].t + half) ++hi;
+      xi_avg[k] = (cum[hi] - cum[lo]) / double(hi - lo);
+    }
+  }
   std::vector<ClassDrift> out;
   for (int i = 0; i < ns; ++i) {
     const OfsSensor& sensor = rig.sensors[i];
@@ -179,21 +197,23 @@ std::vector<ClassDrift> DriftByClass(const Rig& rig, const OfsLog& log, const Tr
           cluster_start = t;
         }
         prev_k = k;
-        const Eigen::Vector3d xi = traj.points[k - 1].T_GB.Between(traj.points[k].T_GB).Log();
-        const Eigen::Vector2d c_pred = PredictCounts<double>(sensor, xi);
+        const Eigen::Vector2d c_pred = PredictCounts<double>(sensor, xi[k]);
         const Eigen::Vector2d res = Eigen::Vector2d(r.dx, r.dy) - c_pred;
-        const double cn = c_pred.norm();
-        const double lost = cn > 1e-12 ? -res.dot(c_pred) / cn : 0.0;
-        const double travel = sensor.scale_m_per_count * cn;
+        const Eigen::Vector2d c_dir = PredictCounts<double>(sensor, xi_avg[k]);
+        const double cn = c_dir.norm();
+        const Eigen::Vector2d u = cn > 1e-12 ? Eigen::Vector2d(c_dir / cn) : Eigen::Vector2d::Zero();
+        const double lost = -res.dot(u);
+        const double travel = sensor.scale_m_per_count * c_pred.dot(u);
+        const double turn = xi_avg[k](2) >= 0.0 ? xi[k](2) : -xi[k](2);
         loss.Add(lost, travel);
         loss_frac.Add(sensor.scale_m_per_count * lost, travel);
-        loss_rad.Add(lost, std::abs(xi(2)));
+        loss_rad.Add(lost, turn);
         rx.Add(res.x(), dt);
         ry.Add(res.y(), dt);
         ++d.readings;
         d.duration_s += dt;
         d.travel_m += travel;
-        d.turn_rad += std::abs(xi(2));
+        d.turn_rad += turn;
       }
       d.loss_per_m = Ratio(loss, o.min_travel_m);
       d.loss_fraction = Ratio(loss_frac, o.min_travel_m);
@@ -233,6 +253,81 @@ std::vector<ClassDrift> DriftByClass(const Rig& rig, const OfsLog& log, const Tr
       d.bias_rate_x = Ratio(bx, o.min_duration_s);
       d.bias_rate_y = Ratio(by, o.min_duration_s);
       out.push_back(d);
+    }
+  }
+  if (o.interval_edges_s.size() < 2) return out;
+
+  // Interval regression of the loss per metre (see the header): per sensor, per interval j
+  // between consecutive edges, L_j = sum_c D_jc R_c + e_j over the classes with enough travel.
+  const std::vector<double>& edges = o.interval_edges_s;
+  const int m = static_cast<int>(edges.size()) - 1;
+  for (int i = 0; i < ns; ++i) {
+    const OfsSensor& sensor = rig.sensors[i];
+    Eigen::VectorXd L = Eigen::VectorXd::Zero(m);
+    Eigen::MatrixXd D = Eigen::MatrixXd::Zero(m, kNumMotionClasses);
+    Eigen::MatrixXd Th = Eigen::MatrixXd::Zero(m, kNumMotionClasses);
+    for (int k = 1; k < n; ++k) {
+      const OfsReading& r = log.epochs[k].readings[i];
+      if (!r.valid) continue;
+      const double t = log.epochs[k].t;
+      const int j = static_cast<int>(std::upper_bound(edges.begin(), edges.end(), t) -
+                                     edges.begin()) - 1;
+      if (j < 0 || j >= m) continue;
+      const Eigen::Vector2d c_pred = PredictCounts<double>(sensor, xi[k]);
+      const Eigen::Vector2d c_dir = PredictCounts<double>(sensor, xi_avg[k]);
+      const double cn = c_dir.norm();
+      const Eigen::Vector2d u = cn > 1e-12 ? Eigen::Vector2d(c_dir / cn) : Eigen::Vector2d::Zero();
+      const int c = static_cast<int>(labels[k]);
+      L[j] += -(Eigen::Vector2d(r.dx, r.dy) - c_pred).dot(u);
+      D(j, c) += sensor.scale_m_per_count * c_pred.dot(u);
+      Th(j, c) += xi_avg[k](2) >= 0.0 ? xi[k](2) : -xi[k](2);
+    }
+    std::vector<int> cols;
+    for (int c = 0; c < kNumMotionClasses; ++c) {
+      if (D.col(c).sum() >= o.min_travel_m) cols.push_back(c);
+    }
+    const int p = static_cast<int>(cols.size());
+    if (p == 0) continue;
+    Eigen::MatrixXd A(m, p);
+    for (int q = 0; q < p; ++q) A.col(q) = D.col(cols[q]);
+    // Intervals with no travel in any kept class carry no information.
+    std::vector<int> rows;
+    for (int j = 0; j < m; ++j) {
+      if (A.row(j).cwiseAbs().sum() > 0.0) rows.push_back(j);
+    }
+    const int mr = static_cast<int>(rows.size());
+    for (int q = 0; q < p; ++q) {
+      ClassDrift& d = out[i * kNumMotionClasses + cols[q]];
+      d.loss_per_m = d.loss_fraction = d.loss_per_rad = RatioCi{kNaN, kNaN, kNaN, mr};
+    }
+    if (mr - p < 2) continue;
+    Eigen::MatrixXd Ar(mr, p);
+    Eigen::VectorXd Lr(mr);
+    for (int j = 0; j < mr; ++j) {
+      Ar.row(j) = A.row(rows[j]);
+      Lr[j] = L[rows[j]];
+    }
+    const Eigen::MatrixXd AtA = Ar.transpose() * Ar;
+    const Eigen::LDLT<Eigen::MatrixXd> ldlt(AtA);
+    if (ldlt.info() != Eigen::Success || ldlt.rcond() < 1e-12) continue;
+    const Eigen::VectorXd R = ldlt.solve(Ar.transpose() * Lr);
+    const Eigen::VectorXd e = Lr - Ar * R;
+    Eigen::MatrixXd meat = Eigen::MatrixXd::Zero(p, p);
+    for (int j = 0; j < mr; ++j) meat += e[j] * e[j] * Ar.row(j).transpose() * Ar.row(j);
+    const Eigen::MatrixXd inv = ldlt.solve(Eigen::MatrixXd::Identity(p, p));
+    const Eigen::MatrixXd V = inv * meat * inv * (double(mr) / (mr - p));
+    const double tq = StudentTQuantile(0.975, mr - p);
+    for (int q = 0; q < p; ++q) {
+      ClassDrift& d = out[i * kNumMotionClasses + cols[q]];
+      const double se = std::sqrt(std::max(0.0, V(q, q)));
+      d.loss_per_m = RatioCi{R[q], R[q] - tq * se, R[q] + tq * se, mr};
+      const double km = sensor.scale_m_per_count;
+      d.loss_fraction = RatioCi{km * R[q], km * (R[q] - tq * se), km * (R[q] + tq * se), mr};
+      const double turn = Th.col(cols[q]).sum(), travel = D.col(cols[q]).sum();
+      if (turn >= o.min_turn_rad) {
+        const double f = travel / turn;  // metres per radian of the class
+        d.loss_per_rad = RatioCi{f * R[q], f * (R[q] - tq * se), f * (R[q] + tq * se), mr};
+      }
     }
   }
   return out;

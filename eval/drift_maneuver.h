@@ -20,13 +20,29 @@
 // Drift per sensor per class, from the residual of the sensor's counts against the counts the
 // smoothed motion predicts (DESIGN.md count model, no bias): per reading k of sensor i, with
 // xi_k = Log(T_k-1^-1 T_k) of the smoothed poses, c_k = PredictCounts(sensor_i, xi_k), z_k the
-// reading, r_k = z_k - c_k (counts), and the sensor's travel over the table d_k = k_i |c_k| (m):
-//   lost counts     l_k = -r_k . c_k / |c_k|   (counts missing along the motion; > 0 = lost)
+// reading, r_k = z_k - c_k (counts), u_k the unit direction of motion (below), and the sensor's
+// travel over the table d_k = k_i c_k . u_k (m):
+//   lost counts     l_k = -r_k . u_k           (counts missing along the motion; > 0 = lost)
 //   loss_per_m      sum l_k / sum d_k           counts lost per metre the sensor travels
 //   loss_fraction   k_i sum l_k / sum d_k       the same as a fraction of the motion
-//   loss_per_rad    sum l_k / sum |theta_k|     counts lost per radian of body rotation
-//   rate_x, rate_y  sum r_k / sum dt_k          apparent additive bias, counts/s (a mouse chip
-//                                               reports nothing at rest: ~0 when still)
+//   loss_per_rad    sum l_k / sum theta_k sgn(theta_avg_k)   counts lost per radian of rotation
+// The direction u_k (and sgn theta_avg_k) comes from the twist averaged over direction_window_s
+// (PredictCounts of the centred moving average of xi), not from c_k itself, so that pose noise
+// in a smoothed trajectory's per-epoch motion enters linearly (projecting on c_k / |c_k| adds
+// n_k . (c_k + n_k) / |c_k + n_k| >= 0, a loss that is not there, for slow motion).
+//
+// On a smoothed trajectory the per-reading split of a common loss between the classes is the
+// bias model's, not the data's: only the camera sees a loss all sensors share, and only as the
+// motion between two fixes. Within a fix interval the smoother spreads it by its bias nodes
+// (bias_dt_s), so a pure translation between two roto-translations inherits their larger loss
+// (on lost-count runs, 1 Hz fixes, the ratios above overstated pure translation's loss by 10-80 %
+// and understated roto-translation's by ~5 %). With interval_edges_s (the CLI: the fix times)
+// loss_per_m is instead the interval regression L_j = sum_c D_jc R_c + e_j: L_j the counts lost
+// over interval j (sum of l_k: well determined, the fixes pin both ends), D_jc the sensor's
+// travel in class c during it; R by least squares over the intervals, 95 % CI from the
+// heteroscedasticity-robust (sandwich) covariance with t_{m-p}, m intervals with travel and
+// p classes with at least min_travel_m. loss_fraction = k_i R; loss_per_rad = R times the
+// class's travel per radian. Classes with less travel keep NaN.
 // and, from the fitted bias nodes (bias.csv), the bias growth per second: the mean of
 // (u_{j+1} - u_j) / dt over node pairs whose interval lies in the class (u the scale error,
 // 1/s, when the fit has one, else the additive bias, counts/s^2), per axis.
@@ -99,6 +115,12 @@ struct ClassDrift {
 
 struct DriftRateOptions {
   double cluster_s = 2.0;       // longest cluster of the batch-means variance, s
+  // Centred window of the twist average that gives the direction of motion u_k, s. Default
+  // 0.5 s (as SegmentationOptions::smoothing_window_s); <= 0: the per-epoch motion itself.
+  double direction_window_s = 0.5;
+  // Edges (s, increasing) of the intervals of the loss regression (see above; the CLI passes
+  // the fix times). Fewer than 2: the per-class ratios.
+  std::vector<double> interval_edges_s;
   double min_travel_m = 0.01;   // loss_per_m needs at least this sensor travel in the class
   double min_turn_rad = 0.02;   // loss_per_rad needs at least this body rotation in the class
   double min_duration_s = 1.0;  // rate_x/y and bias rates need this much time in the class

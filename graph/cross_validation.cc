@@ -35,17 +35,47 @@ BatchSmootherResult SolveWith(const BatchSmootherOptions& base, const Rig& rig, 
   return r;
 }
 
+}  // namespace
+
+std::vector<int> TrainingFixes(const std::vector<CameraFix>& fixes, const std::vector<int>& fold,
+                               int f, double guard_s) {
+  std::vector<double> held_t;
+  for (size_t j = 0; j < fixes.size(); ++j) {
+    if (fold[j] == f) held_t.push_back(fixes[j].t);
+  }
+  std::sort(held_t.begin(), held_t.end());
+  std::vector<int> train;
+  for (size_t j = 0; j < fixes.size(); ++j) {
+    if (fold[j] == f) continue;
+    if (guard_s > 0.0 && !held_t.empty()) {
+      const auto it = std::lower_bound(held_t.begin(), held_t.end(), fixes[j].t);
+      double d = std::numeric_limits<double>::infinity();
+      if (it != held_t.end()) d = std::min(d, *it - fixes[j].t);
+      if (it != held_t.begin()) d = std::min(d, fixes[j].t - *(it - 1));
+      if (d <= guard_s) continue;
+    }
+    train.push_back(static_cast<int>(j));
+  }
+  return train;
+}
+
+namespace {
+
 // k-fold held-out residuals of one option set (covariance on), in time order.
 std::vector<eval::HeldOutResidual> HeldOut(const BatchSmootherOptions& o, const Rig& rig,
                                            const OfsLog& log, const std::vector<CameraFix>& fixes,
-                                           const std::vector<int>& fold, int k,
+                                           const std::vector<int>& fold, int k, double guard_s,
                                            std::ostream* progress, const std::string& label) {
   std::vector<eval::HeldOutResidual> res(fixes.size());
   for (int f = 0; f < k; ++f) {
     const double t0 = Now();
     std::vector<CameraFix> train;
-    for (size_t j = 0; j < fixes.size(); ++j) {
-      if (fold[j] != f) train.push_back(fixes[j]);
+    for (int j : TrainingFixes(fixes, fold, f, guard_s)) train.push_back(fixes[j]);
+    if (train.size() < 2) {
+      throw InputError("drift: fold " + std::to_string(f + 1) + " of " + std::to_string(k) +
+                       " keeps " + std::to_string(train.size()) +
+                       " training fixes with a guard of " + std::to_string(guard_s) +
+                       " s; use more folds or a shorter --guard");
     }
     const BatchSmootherResult r = SolveWith(o, rig, log, train);
     std::vector<eval::HeldOutResidual> held;
@@ -97,10 +127,21 @@ std::vector<ModelEvaluation> CrossValidateModels(const Rig& rig, const OfsLog& l
     ev.model = m;
     BatchSmootherOptions o = options.smoother;
     o.bias_model = m;
-    ev.residuals =
-        HeldOut(o, rig, log, fixes, fold, options.folds, options.progress, ToString(m));
+    if (options.fit_noise) {
+      ProcessNoiseFit fit = FitProcessNoise(rig, log, fixes, options, m,
+                                            options.count_multipliers, options.rw_multipliers);
+      o = fit.options;
+      ev.residuals = std::move(fit.residuals);
+      ev.count_nll = std::move(fit.count_nll);
+      ev.rw_nll = std::move(fit.rw_nll);
+    } else {
+      ev.residuals = HeldOut(o, rig, log, fixes, fold, options.folds, options.guard_s,
+                             options.progress, ToString(m));
+    }
     ev.score = eval::ScoreHeldOut(ev.residuals);
+    ev.options = o;
     if (options.full_fit) ev.full = SolveWith(o, rig, log, fixes);
+    ev.count_sigma = o.count_sigma > 0.0 ? o.count_sigma : rig.count_sigma;
     ev.rw_sigma_additive = HasAdditive(m) ? o.bias_rw_sigma_additive : kNaN;
     ev.rw_sigma_scale = HasScale(m) ? o.bias_rw_sigma_scale : kNaN;
     ev.empirical = eval::EmpiricalBiasIncrements(ev.full.bias);
@@ -108,7 +149,8 @@ std::vector<ModelEvaluation> CrossValidateModels(const Rig& rig, const OfsLog& l
     if (options.progress != nullptr) {
       *options.progress << "drift: " << ToString(m) << ": held-out RMSE "
                         << ev.score.rmse_pos_m * 1e3 << " mm, NLL " << ev.score.mean_nll
-                        << ", NEES " << ev.score.mean_nees << " (" << ev.time_s << " s)\n";
+                        << ", NEES " << ev.score.mean_nees << ", count sigma " << ev.count_sigma
+                        << " (" << ev.time_s << " s)\n";
     }
     out.push_back(std::move(ev));
   }
@@ -116,6 +158,33 @@ std::vector<ModelEvaluation> CrossValidateModels(const Rig& rig, const OfsLog& l
   for (const ModelEvaluation& ev : out) nll.push_back(ev.score.mean_nll);
   const std::vector<int> rank = eval::RankByNll(nll);
   for (size_t i = 0; i < out.size(); ++i) out[i].rank = rank[i];
+  // One-standard-error rule (see ModelEvaluation::selected).
+  size_t best = 0;
+  for (size_t i = 0; i < out.size(); ++i) {
+    if (out[i].rank == 1) best = i;
+  }
+  auto complexity = [](BiasModel m) { return (HasAdditive(m) ? 1 : 0) + (HasScale(m) ? 1 : 0); };
+  int chosen = -1;
+  for (size_t i = 0; i < out.size(); ++i) {
+    ModelEvaluation& e = out[i];
+    const size_t n = std::min(e.residuals.size(), out[best].residuals.size());
+    double sum = 0, sum2 = 0;
+    for (size_t j = 0; j < n; ++j) {
+      const double d = e.residuals[j].nll - out[best].residuals[j].nll;
+      sum += d;
+      sum2 += d * d;
+    }
+    e.nll_minus_best = n > 0 ? sum / n : kNaN;
+    e.nll_minus_best_se =
+        n > 1 ? std::sqrt(std::max(0.0, (sum2 - sum * sum / n) / (n - 1)) / n) : kNaN;
+    if (!(e.nll_minus_best <= e.nll_minus_best_se) && i != best) continue;
+    if (chosen < 0 || complexity(e.model) < complexity(out[chosen].model) ||
+        (complexity(e.model) == complexity(out[chosen].model) &&
+         e.score.mean_nll < out[chosen].score.mean_nll)) {
+      chosen = static_cast<int>(i);
+    }
+  }
+  if (chosen >= 0) out[chosen].selected = true;
   return out;
 }
 
@@ -145,40 +214,59 @@ ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
                    << base.count_sigma << " counts\n";
     }
   }
-  // One grid: apply(o, m) scales the knob; the best multiplier's options become the base.
-  auto grid = [&](const std::vector<double>& mults, const char* what, auto apply,
-                  std::vector<double>* nll) {
+  // One grid: apply(o, m) scales the knob; the best multiplier's options become the base. While
+  // the best is at an end of the grid (and the grid has two points or more), the grid is extended
+  // by its end ratio, at most twice per end: a process noise far from the smoother's defaults is
+  // found rather than clipped.
+  auto grid = [&](std::vector<double> mults, const char* what, auto apply,
+                  std::vector<std::pair<double, double>>* nll) {
     if (mults.empty()) return;
+    std::sort(mults.begin(), mults.end());
     BatchSmootherOptions best = base;
-    double best_nll = std::numeric_limits<double>::infinity();
-    for (double m : mults) {
+    double best_nll = std::numeric_limits<double>::infinity(), best_m = mults.front();
+    auto try_one = [&](double m) {
       BatchSmootherOptions o = base;
       apply(o, m);
-      const eval::HeldOutScore s =
-          eval::ScoreHeldOut(HeldOut(o, rig, log, fixes, fold, cv.folds, nullptr, what));
+      std::vector<eval::HeldOutResidual> res =
+          HeldOut(o, rig, log, fixes, fold, cv.folds, cv.guard_s, nullptr, what);
+      const eval::HeldOutScore s = eval::ScoreHeldOut(res);
       if (cv.progress != nullptr) {
         *cv.progress << "drift: " << ToString(model) << " " << what << " x" << m << ": NLL "
                      << s.mean_nll << ", NEES " << s.mean_nees << "\n";
       }
-      nll->push_back(s.mean_nll);
+      nll->emplace_back(m, s.mean_nll);
       if (s.mean_nll < best_nll) {
         best_nll = s.mean_nll;
         best = o;
+        best_m = m;
+        fit.residuals = std::move(res);
       }
+    };
+    for (double m : mults) try_one(m);
+    if (mults.size() >= 2 && mults.front() > 0.0) {
+      const double up = mults.back() / mults[mults.size() - 2];
+      const double down = mults[1] / mults.front();
+      double hi = mults.back(), lo = mults.front();
+      for (int ext = 0; ext < 2 && best_m == hi && up > 1.0; ++ext) try_one(hi *= up);
+      for (int ext = 0; ext < 2 && best_m == lo && down > 1.0; ++ext) try_one(lo /= down);
     }
     base = best;
   };
   grid(count_multipliers, "count sigma",
        [](BatchSmootherOptions& o, double m) { o.count_sigma *= m; }, &fit.count_nll);
-  if (model != BiasModel::kNone) {
-    grid(rw_multipliers, "random walk",
-         [](BatchSmootherOptions& o, double m) {
-           o.bias_rw_sigma_additive *= m;
-           o.bias_rw_sigma_scale *= m;
-         },
-         &fit.rw_nll);
+  // The random walk of each bias state in turn (scale first, then additive for additive+scale).
+  if (HasScale(model)) {
+    grid(rw_multipliers, "random walk (scale)",
+         [](BatchSmootherOptions& o, double m) { o.bias_rw_sigma_scale *= m; }, &fit.rw_nll);
+  }
+  if (HasAdditive(model)) {
+    grid(rw_multipliers, "random walk (additive)",
+         [](BatchSmootherOptions& o, double m) { o.bias_rw_sigma_additive *= m; }, &fit.rw_nll);
   }
   fit.options = base;
+  if (fit.residuals.empty()) {  // both grids empty: the chi2 sigma as it is
+    fit.residuals = HeldOut(base, rig, log, fixes, fold, cv.folds, cv.guard_s, nullptr, "noise");
+  }
   return fit;
 }
 

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <ostream>
+#include <utility>
 #include <vector>
 
 #include "core/bias_model.h"
@@ -18,12 +19,30 @@ struct CrossValidationOptions {
   // Base smoother options; bias_model is set per model and covariance forced on (the NLL needs
   // the marginal covariance at the held-out fix), progress is not forwarded.
   BatchSmootherOptions smoother;
-  // Number of folds k (>= 2, <= the fixes in the OFS span). Cost: k + 1 solves with covariance
-  // per model (k folds and the full fit). Default 5.
+  // Number of folds k (>= 2, <= the fixes in the OFS span). Default 5.
   int folds = 5;
   eval::FoldScheme scheme = eval::FoldScheme::kInterleaved;
+  // Guard time, s: when fold f is held out, the fixes within guard_s of any of its fixes are
+  // dropped from its training set too (they are still scored in their own fold). Without a guard
+  // a held-out fix sits between two used fixes one camera period away, and when the drift over
+  // that span is below the camera noise every model predicts it alike. With interleaved folds a
+  // guard of g camera periods needs k > 2g + 1 (else a fold has no training fix left: InputError).
+  // Default 0 here; the CLI's --guard defaults to 1.5 median fix spacings; the ranking tests
+  // use 1.5 periods with k = 4.
+  double guard_s = 0.0;
   std::vector<BiasModel> models = {BiasModel::kNone, BiasModel::kAdditive, BiasModel::kScale,
                                    BiasModel::kAdditiveScale};
+  // Process noise per model, estimated rather than set by hand: when fit_noise, each model's
+  // count sigma (start: the full fit's OFS chi2, then x count_multipliers) and then its bias
+  // random-walk densities (x rw_multipliers; one multiplier for both densities of
+  // additive+scale) are chosen by the lowest k-fold held-out NLL, and the model is scored at
+  // that choice (FitProcessNoise). Every model gets the same grids, so the small optimism of
+  // choosing the best of a few grid points on the scored fixes is shared (the none model has the
+  // count grid only). Cost per model: 2 + k (count + rw grid sizes) solves with covariance.
+  // Off: the base smoother's sigmas for every model (k + 1 solves per model).
+  bool fit_noise = true;
+  std::vector<double> count_multipliers = {0.1, 0.2, 0.3, 0.5, 1.0};
+  std::vector<double> rw_multipliers = {0.01, 0.03, 0.1, 0.3, 1.0, 3.0};
   // Also fit each model with all fixes (ModelEvaluation::full, empirical). Cost: one solve per
   // model. Default true; tests that only rank models turn it off.
   bool full_fit = true;
@@ -36,12 +55,25 @@ struct ModelEvaluation {
   eval::HeldOutScore score;
   std::vector<eval::HeldOutResidual> residuals;  // one per held-out fix, in time order
   int rank = 0;                                  // by held-out NLL, 1 = best
-  // Process noise: the configured random-walk densities (NaN for a state the model lacks) and
-  // the empirical increments of the full fit's bias nodes (eval::EmpiricalBiasIncrements).
+  // The model chosen by the one-standard-error rule: the simplest model (none < additive = scale
+  // < additive+scale, in bias states per sensor) whose mean held-out NLL is within one standard
+  // error of the best's, the SE being that of the paired per-fix NLL difference to the best,
+  // sd / sqrt(n); ties in complexity go to the lower NLL. A nested model (additive+scale
+  // contains both) can always match the true simpler one up to noise, so rank 1 alone would
+  // pick it half the time; the rule keeps the mechanism the data actually need.
+  bool selected = false;
+  double nll_minus_best = 0.0, nll_minus_best_se = 0.0;  // paired, vs the rank-1 model
+  // Process noise: the count sigma and random-walk densities the model was scored with (fitted
+  // when fit_noise; NaN for a state the model lacks), and the empirical increments of the full
+  // fit's bias nodes (eval::EmpiricalBiasIncrements).
+  double count_sigma = 0.0;
   double rw_sigma_additive = 0.0, rw_sigma_scale = 0.0;
+  // (multiplier, held-out NLL) in the order tried (fit_noise; see ProcessNoiseFit).
+  std::vector<std::pair<double, double>> count_nll, rw_nll;
+  BatchSmootherOptions options;           // the smoother options the model was scored with
   eval::BiasIncrementStats empirical;
   BatchSmootherResult full;  // the fit with all fixes, with covariance (when full_fit)
-  double time_s = 0.0;       // wall time of this model's k + 1 solves
+  double time_s = 0.0;       // wall time of this model's solves
 };
 
 // Fixes outside the OFS span are dropped first (the smoother rejects them anyway). Throws
@@ -77,13 +109,18 @@ std::vector<PlannerRun> PlanCameraRate(const Rig& rig, const OfsLog& log,
 // as good as these): first the count sigma from the full fit's OFS chi2 per dof (variance factor
 // sigma^2 chi2/dof); then that sigma times each of count_multipliers, scored by k-fold held-out
 // NLL (the simulator's and the chip's quantisation error is bounded over a span, not white, so a
-// white model fitted per reading overstates the error it accumulates between fixes); then the
-// model's random-walk densities times each of rw_multipliers, likewise. The best of each grid is
-// kept. Cost: 1 + k * (count_multipliers + rw_multipliers) solves with covariance.
+// white model fitted per reading overstates the error it accumulates between fixes); then each
+// random-walk density of the model times each of rw_multipliers, likewise (scale, then additive).
+// The best of each grid is kept; a grid whose best is at an end is extended by its end ratio, at
+// most twice per end. The folds honour cv.guard_s. Cost: 1 + k * (grid points) solves with
+// covariance.
 struct ProcessNoiseFit {
   BatchSmootherOptions options;  // cv.smoother with model, count_sigma and densities fitted
   double count_sigma_chi2 = 0.0;
-  std::vector<double> count_nll, rw_nll;  // held-out NLL per multiplier
+  // (multiplier, held-out NLL) in the order tried; rw_nll holds the scale grid, then the
+  // additive grid (additive+scale fits the two densities one after the other).
+  std::vector<std::pair<double, double>> count_nll, rw_nll;
+  std::vector<eval::HeldOutResidual> residuals;  // the k-fold residuals at the chosen options
 };
 ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
                                 const std::vector<CameraFix>& fixes,
@@ -93,6 +130,10 @@ ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
 
 // Fix covariance as the smoother uses it: the fix's own, else the rig's camera sigmas.
 Eigen::Matrix3d CameraFixCovariance(const Rig& rig, const CameraFix& fix);
+
+// The training fixes of fold f: not in fold f and farther than guard_s from every fix of fold f.
+std::vector<int> TrainingFixes(const std::vector<CameraFix>& fixes, const std::vector<int>& fold,
+                               int f, double guard_s);
 
 // Fixes inside [first epoch, last epoch] of log.
 std::vector<CameraFix> FixesInSpan(const OfsLog& log, const std::vector<CameraFix>& fixes);

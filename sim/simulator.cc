@@ -52,6 +52,10 @@ void Validate(const SimConfig& c, int num_sensors) {
                      std::to_string(c.camera_outlier_fraction));
   }
   if (c.substeps < 1) throw InputError("simulate: substeps must be >= 1");
+  if (!(c.drift_strength >= 0.0) || !std::isfinite(c.drift_strength)) {
+    throw InputError("simulate: --drift-strength must be a finite number >= 0, got " +
+                     std::to_string(c.drift_strength));
+  }
   if (c.left_handed_sensor >= num_sensors) {
     throw InputError("simulate: left-handed sensor " + std::to_string(c.left_handed_sensor) +
                      " does not exist (the rig has " + std::to_string(num_sensors) + ")");
@@ -196,13 +200,17 @@ SimRun Simulate(const SimConfig& config) {
   // --- OFS readings.
   std::vector<SensorState> state(n_sensors);
   const LostCountParams& lp = config.lost;
+  const double strength = config.drift_strength;
+  run.exact_counts.assign(n_epochs,
+                          std::vector<Eigen::Vector2d>(n_sensors, Eigen::Vector2d::Zero()));
+  run.drifted_counts = run.exact_counts;
   std::gamma_distribution<double> gamma2(2.0, 0.5);  // mean 1, sd 0.71
   for (SensorState& s : state) {
     s.z = lp.susceptibility_sd * normal(drift_rng);
-    s.scale_err << config.scale.initial_sd * normal(drift_rng),
-        config.scale.initial_sd * normal(drift_rng);
-    s.bias << config.additive.initial_sd * normal(drift_rng),
-        config.additive.initial_sd * normal(drift_rng);
+    s.scale_err << strength * config.scale.initial_sd * normal(drift_rng),
+        strength * config.scale.initial_sd * normal(drift_rng);
+    s.bias << strength * config.additive.initial_sd * normal(drift_rng),
+        strength * config.additive.initial_sd * normal(drift_rng);
     for (int a = 0; a < 2; ++a) {
       s.asym[a] = std::clamp(lp.direction_asymmetry_sd * normal(drift_rng), -0.9, 0.9);
     }
@@ -243,14 +251,16 @@ SimRun Simulate(const SimConfig& config) {
             (h / 6.0) * (CountRate(sensor, vel[2 * j]) + 4.0 * CountRate(sensor, vel[2 * j + 1]) +
                          CountRate(sensor, vel[2 * j + 2]));
       }
+      run.exact_counts[k][i] = inc;
       const double dist_m = inc.norm() * sensor.scale_m_per_count;  // norm is frame-invariant
       const double speed = dist_m / dt;
       double loss_mean = 0.0;
       switch (config.drift) {
         case Drift::kLostCount: {
           st.z = ou_a * st.z + ou_b * normal(drift_rng);
-          const double f_mean = lp.base + lp.per_speed * speed + lp.per_yaw_rate * yaw_rate +
-                                lp.per_speed_yaw_rate * speed * yaw_rate;
+          const double f_mean = strength * (lp.base + lp.per_speed * speed +
+                                            lp.per_yaw_rate * yaw_rate +
+                                            lp.per_speed_yaw_rate * speed * yaw_rate);
           const double m = std::exp(st.z);
           const double u_common = gamma2(drift_rng);
           Eigen::Vector2d f;
@@ -260,7 +270,8 @@ SimRun Simulate(const SimConfig& config) {
             f[a] = std::min(lp.f_max, f_mean * m * u * (1.0 + st.asym[a] * dir));
           }
           // Bursts of bad tracking (hazard per metre and per radian of motion).
-          const double hazard = lp.burst_rate_per_m * dist_m + lp.burst_rate_per_rad * dyaw;
+          const double hazard =
+              strength * (lp.burst_rate_per_m * dist_m + lp.burst_rate_per_rad * dyaw);
           const double p_start = 1.0 - std::exp(-hazard);
           const double u_burst = uniform(drift_rng);
           const double u_len = uniform(drift_rng);
@@ -275,13 +286,13 @@ SimRun Simulate(const SimConfig& config) {
           break;
         }
         case Drift::kScale: {
-          const double sd = config.scale.random_walk_per_sqrt_s * std::sqrt(dt);
+          const double sd = strength * config.scale.random_walk_per_sqrt_s * std::sqrt(dt);
           st.scale_err += sd * Eigen::Vector2d(normal(drift_rng), normal(drift_rng));
           inc = inc.cwiseProduct(Eigen::Vector2d::Ones() + st.scale_err);
           break;
         }
         case Drift::kAdditive: {
-          const double sd = config.additive.random_walk_per_sqrt_s * std::sqrt(dt);
+          const double sd = strength * config.additive.random_walk_per_sqrt_s * std::sqrt(dt);
           st.bias += sd * Eigen::Vector2d(normal(drift_rng), normal(drift_rng));
           inc += st.bias * dt;
           break;
@@ -289,6 +300,7 @@ SimRun Simulate(const SimConfig& config) {
         case Drift::kNone:
           break;
       }
+      run.drifted_counts[k][i] = inc;
       // SQUAL: the chip's count of surface features; lower when it tracks badly.
       const double squal = st.squal_base - 200.0 * loss_mean + 2.0 * normal(squal_rng);
       OfsReading& r = run.ofs.epochs[k].readings[i];

@@ -86,6 +86,17 @@ struct SimConfig {
   AdditiveDriftParams additive;
   // OFS integration sub-steps per epoch (Simpson's rule on the exact sensor velocity).
   int substeps = 20;
+  // Drift strength: multiplies the chosen drift mechanism. kAdditive: the initial bias sd and
+  // its random walk; kScale: the initial scale-error sd and its random walk; kLostCount: the
+  // mean loss fraction f_mean and the burst hazard (f_max and burst_loss, caps, are kept).
+  // Default 1: the parameters above, tuned to the thesis' dead-reckoning drift. Drift research
+  // needs a drift that is identifiable from the fixes: the position drift over one fix interval
+  // well above the camera noise (tab. 5.4: 2.5 mm in x). At 1 Hz fixes on a phase2 run (speeds
+  // ~0.07 m/s) strength 10 gives ~5 mm (additive, 5 counts/s) and ~7 mm (scale, 5 %) per 2 s,
+  // 2-3x the camera sigma; at strength 1 the drift over a 1 s gap is 0.1-0.7 mm, far below it,
+  // and every bias model predicts a held-out fix equally well (tests/graph/
+  // cross_validation_test.cc, docs/drift.md). >= 0; 0 is no drift of the chosen kind.
+  double drift_strength = 1.0;
 };
 
 // One rigid step of phase1 (the rows of calibrate-ofs' motions.csv): delta = T_start^-1 T_end in
@@ -104,6 +115,11 @@ struct SimRun {
   std::vector<SE2d> camera_truth;    // true T_GB at each fix time (continuous trajectory)
   std::vector<bool> camera_outlier;  // whether fix j is a gross outlier
   std::vector<SlideMotion> motions;  // phase1 steps (empty in phase2)
+  // Drift truth per epoch per sensor ([epoch][sensor], counts in S_i; row 0 zero): the exact
+  // sensor increment over the reading's interval (before any drift, quantisation or dropout)
+  // and the increment after the drift (what entered the sub-count accumulator). Their
+  // difference is the realised lost (or, additive, gained) motion the drift tools estimate.
+  std::vector<std::vector<Eigen::Vector2d>> exact_counts, drifted_counts;
 };
 
 // The true rig of every scenario: three sensors at r = 259, 261, 257 mm (seed tab. 5.1) about

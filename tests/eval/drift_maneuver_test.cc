@@ -102,5 +102,66 @@ TEST(DriftManeuver, RecoversAConstantLossFraction) {
   EXPECT_LE(missed, 1);
 }
 
+// The realised loss of a simulated run per sensor per class, from the simulator's drift truth
+// (SimRun::exact_counts, drifted_counts): counts lost along the exact motion per metre of sensor
+// travel, sum (exact - drifted) . exact / |exact| / sum k |exact|, over the readings of the
+// class (labels of `labels`).
+std::vector<double> RealisedLossPerM(const sim::SimRun& run, const std::vector<MotionClass>& labels,
+                                     int sensor) {
+  std::vector<double> lost(kNumMotionClasses, 0.0), travel(kNumMotionClasses, 0.0);
+  const double k_m = run.rig.sensors[sensor].scale_m_per_count;
+  for (size_t k = 1; k < run.ofs.epochs.size(); ++k) {
+    if (!run.ofs.epochs[k].readings[sensor].valid) continue;
+    const Eigen::Vector2d& c = run.exact_counts[k][sensor];
+    const double cn = c.norm();
+    if (cn < 1e-12) continue;
+    const int cls = static_cast<int>(labels[k]);
+    lost[cls] += (c - run.drifted_counts[k][sensor]).dot(c) / cn;
+    travel[cls] += k_m * cn;
+  }
+  std::vector<double> r(kNumMotionClasses);
+  for (int c = 0; c < kNumMotionClasses; ++c) r[c] = travel[c] > 0 ? lost[c] / travel[c] : NAN;
+  return r;
+}
+
+// The full lost-count model (speed- and turn-dependent loss, susceptibility, direction asymmetry,
+// bursts) at the default strength and at strength 3, against the true trajectory: the loss per
+// metre of every (sensor, moving class) cell with 0.2 m of travel or more equals the simulator's
+// realised loss within 3 % (the constant-twist prediction per reading against the exactly
+// integrated motion) plus 5 counts over the cell's travel (the sub-count remainder, +-0.5 count
+// per axis, at each of the class's entries and exits). The 95 % CI is about the loss process,
+// of which the run is one realisation: it must contain the realised loss too. Seeds 1-3.
+TEST(DriftManeuver, LossPerMetreMatchesTheSimulatedTruth) {
+  for (double strength : {1.0, 3.0}) {
+    int cells = 0;
+    for (std::uint64_t seed : {1, 2, 3}) {
+      sim::SimConfig c;
+      c.scenario = sim::Scenario::kPhase2;
+      c.seed = seed;
+      c.duration_s = 60.0;
+      c.ofs_rate_hz = 50.0;
+      c.drift = sim::Drift::kLostCount;
+      c.drift_strength = strength;
+      const sim::SimRun run = sim::Simulate(c);
+      const std::vector<MotionClass> labels = ClassifyMotion(run.truth);
+      const std::vector<ClassDrift> d = DriftByClass(run.rig, run.ofs, run.truth, labels, {});
+      for (const ClassDrift& cd : d) {
+        if (cd.label == MotionClass::kStill || std::isnan(cd.loss_per_m.value)) continue;
+        if (cd.travel_m < 0.2) continue;
+        const double truth = RealisedLossPerM(run, labels, cd.sensor)[static_cast<int>(cd.label)];
+        std::printf("strength %.0f seed %d sensor %d %-16s travel %.2f m: loss %.2f [%.2f, %.2f] "
+                    "counts/m, realised %.2f\n",
+                    strength, int(seed), cd.sensor, ToString(cd.label).c_str(), cd.travel_m,
+                    cd.loss_per_m.value, cd.loss_per_m.lo, cd.loss_per_m.hi, truth);
+        EXPECT_NEAR(cd.loss_per_m.value, truth, 0.03 * std::abs(truth) + 5.0 / cd.travel_m);
+        EXPECT_LE(cd.loss_per_m.lo, truth);
+        EXPECT_GE(cd.loss_per_m.hi, truth);
+        ++cells;
+      }
+    }
+    EXPECT_GE(cells, 6);
+  }
+}
+
 }  // namespace
 }  // namespace ofsfuse::eval
