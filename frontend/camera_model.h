@@ -17,14 +17,15 @@ struct CameraIntrinsics {
   int width = 0, height = 0;  // pixels
 };
 
-// Reads camera.yaml (or any OpenCV FileStorage file with these four keys; .xml and .json as
-// OpenCV reads them). Throws InputError("PATH[:LINE]: ...") for a file that does not parse, a
-// missing key, a camera matrix that is not 3x3 with fx, fy > 0 and last row (0 0 1), a distortion
-// vector of another length, non-finite values or a non-positive image size. FileStorage keeps no
-// line numbers: LINE is that of the key's first occurrence in the text when it can be found.
+// Reads camera.yaml: YAML as OpenCV's FileStorage writes it ("%YAML:1.0" header, "!!opencv-matrix"
+// maps of rows, cols, dt, data) or plain YAML, and JSON, all read with yaml-cpp (OpenCV 4.6's
+// own YAML parser hangs on some malformed text, docs/reliability.md F7); XML (text starting
+// with '<') with cv::FileStorage. Other keys are ignored. Throws InputError("PATH[:LINE]: ...")
+// for a file that does not parse, a missing or duplicated key, a camera matrix that is not 3x3
+// with fx, fy > 0 and last row (0 0 1), a distortion vector of another length, non-finite
+// values or a non-positive image size. LINE is that of the key.
 CameraIntrinsics ReadCameraYaml(const std::string& path);
-// Parses the text of such a file; name is used in messages. YAML text must start with
-// "%YAML:1.0" or "%YAML 1.0" as OpenCV writes it (a missing header is accepted too).
+// Parses the text of such a file; name is used in messages. The "%YAML:1.0" header is optional.
 CameraIntrinsics ParseCameraYaml(const std::string& text, const std::string& name);
 
 }  // namespace ofsfuse::frontend

@@ -99,9 +99,8 @@ void ValidateInputs(const Rig& rig, const OfsLog& log) {
                        std::to_string(log.epochs[k].readings.size()) + " sensors, the rig " +
                        std::to_string(n));
     }
-    if (k > 0 && !(log.epochs[k].t > log.epochs[k - 1].t)) {
-      throw InputError("OFS epoch " + std::to_string(k) + ": t not strictly increasing");
-    }
+    if (!std::isfinite(log.epochs[k].t))
+      throw InputError("OFS epoch " + std::to_string(k) + ": t is not finite");
   }
 }
 
@@ -142,7 +141,27 @@ struct TypeBlocks {
   int dof = 0;
   double outlier_scale = -1.0;  // |r| above this is an outlier; < 0: never
   std::vector<ceres::ResidualBlockId> ids;
+  // Blocks taken out of the problem (gated camera fixes): still evaluated for the statistics.
+  std::vector<std::pair<ceres::CostFunction*, std::vector<double*>>> removed;
 };
+
+// The epochs of log whose t is after every earlier kept epoch's (duplicated rows and rows whose
+// t goes backwards are left out). Returns the number left out; *first_bad its index in log.
+int KeepIncreasing(const OfsLog& log, OfsLog* out, int* first_bad) {
+  out->num_sensors = log.num_sensors;
+  out->has_squal = log.has_squal;
+  out->epochs.clear();
+  out->epochs.reserve(log.epochs.size());
+  int dropped = 0;
+  for (size_t k = 0; k < log.epochs.size(); ++k) {
+    if (!out->epochs.empty() && !(log.epochs[k].t > out->epochs.back().t)) {
+      if (dropped++ == 0) *first_bad = static_cast<int>(k);
+      continue;
+    }
+    out->epochs.push_back(log.epochs[k]);
+  }
+  return dropped;
+}
 
 }  // namespace
 
@@ -237,9 +256,30 @@ BatchSmoother::BatchSmoother(BatchSmootherOptions options) : options_(std::move(
 
 BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
                                          const std::vector<CameraFix>& fixes) const {
+  ValidateInputs(rig, log);
+  bool increasing = true;
+  for (size_t k = 1; k < log.epochs.size() && increasing; ++k)
+    increasing = log.epochs[k].t > log.epochs[k - 1].t;
+  if (increasing) return SolveOrdered(rig, log, fixes);
+  // Duplicated rows (a retransmission) and rows whose t goes backwards cannot be placed in the
+  // graph: they are left out, counted and reported; the counts of a row left out are lost.
+  OfsLog kept;
+  int first_bad = 0;
+  const int dropped = KeepIncreasing(log, &kept, &first_bad);
+  BatchSmootherResult r = SolveOrdered(rig, kept, fixes);
+  r.epochs_out_of_order = dropped;
+  std::ostringstream w;
+  w.precision(17);
+  w << dropped << " OFS epochs whose t is not after the previous one (duplicated or backwards) "
+    << "left out, the first at row " << first_bad << " (t=" << log.epochs[first_bad].t << ")";
+  r.warnings.insert(r.warnings.begin(), w.str());
+  return r;
+}
+
+BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& log,
+                                                const std::vector<CameraFix>& fixes) const {
   const BatchSmootherOptions& o = options_;
   const auto t_build_start = std::chrono::steady_clock::now();
-  ValidateInputs(rig, log);
   BatchSmootherResult result;
   const int n_epochs = static_cast<int>(log.epochs.size());
   const int n_sensors = static_cast<int>(rig.sensors.size());
@@ -252,7 +292,29 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
   CheckPositive(count_sigma, "count_sigma (rig noise.count_sigma)");
 
   // --- parameter blocks ---
-  const std::vector<SE2d> guess = DeadReckoningGuess(rig, log, fixes, o.initial_pose_GB);
+  // The initial guess integrates the readings the graph uses: saturated readings (when dropped)
+  // and dropped low-SQUAL readings are left out of it too. A 2 s burst of saturated readings
+  // of one sensor integrated into the guess turned it by 180 deg, and the solve from there
+  // ended in a wrong minimum (docs/reliability.md, fault "saturation 2 s").
+  auto excluded = [&o](const OfsReading& r) {
+    return (o.drop_saturated && (r.dx <= -128.0 || r.dx >= 127.0 || r.dy <= -128.0 ||
+                                 r.dy >= 127.0)) ||
+           (o.squal_min > 0 && r.squal >= 0 && r.squal < o.squal_min &&
+            o.squal_action == SqualAction::kDrop);
+  };
+  bool any_excluded = false;
+  for (const OfsEpoch& e : log.epochs)
+    for (const OfsReading& r : e.readings) any_excluded = any_excluded || (r.valid && excluded(r));
+  std::vector<SE2d> guess;
+  if (any_excluded) {
+    OfsLog used = log;
+    for (OfsEpoch& e : used.epochs)
+      for (OfsReading& r : e.readings)
+        if (r.valid && excluded(r)) r.valid = false;
+    guess = DeadReckoningGuess(rig, used, fixes, o.initial_pose_GB);
+  } else {
+    guess = DeadReckoningGuess(rig, log, fixes, o.initial_pose_GB);
+  }
   std::vector<std::array<double, 3>> poses(n_epochs);
   for (int k = 0; k < n_epochs; ++k) guess[k].ToArray(poses[k].data());
 
@@ -303,11 +365,11 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
     ofs_blocks[i].dof = 2;
     ofs_blocks[i].outlier_scale = o.ofs_loss_scale;
   }
-  TypeBlocks camera_blocks{"camera", 3, o.camera_loss_scale, {}};
-  TypeBlocks motion_blocks{"motion", 3, -1.0, {}};
-  TypeBlocks prior_blocks{"pose_prior", 3, -1.0, {}};
-  TypeBlocks bias_rw_blocks{"bias_rw", 2, -1.0, {}};
-  TypeBlocks bias_prior_blocks{"bias_prior", 2, -1.0, {}};
+  TypeBlocks camera_blocks{"camera", 3, o.camera_loss_scale, {}, {}};
+  TypeBlocks motion_blocks{"motion", 3, -1.0, {}, {}};
+  TypeBlocks prior_blocks{"pose_prior", 3, -1.0, {}, {}};
+  TypeBlocks bias_rw_blocks{"bias_rw", 2, -1.0, {}, {}};
+  TypeBlocks bias_prior_blocks{"bias_prior", 2, -1.0, {}, {}};
 
   // --- OFS count factors: epoch k's reading covers (t_k-1, t_k]; epoch 0's is ignored ---
   for (TypeBlocks& tb : ofs_blocks) tb.ids.reserve(n_epochs);
@@ -345,6 +407,9 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
   }
 
   // --- camera factors ---
+  // Per camera block (parallel to camera_blocks.ids): its cost function, parameters and fix.
+  std::vector<std::pair<ceres::CostFunction*, std::vector<double*>>> camera_cost;
+  std::vector<int> camera_fix;
   int warned = 0;
   constexpr int kMaxWarnings = 10;
   for (size_t f = 0; f < fixes.size(); ++f) {
@@ -367,21 +432,23 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
       throw InputError("camera fix " + std::to_string(f) + ": covariance not positive definite");
     }
     const Eigen::Vector3d z(fix.T_GB.x(), fix.T_GB.y(), fix.T_GB.yaw());
-    ceres::ResidualBlockId id;
     const int k = n_epochs > 1 ? IntervalIndex(t, fix.t) : 0;
+    ceres::CostFunction* cost = nullptr;
+    std::vector<double*> params;
     if (n_epochs == 1 || std::abs(fix.t - t[k]) <= kSnapTolS) {
-      id = problem.AddResidualBlock(own(factors::CameraPoseFactor::Create(z, sqrt_info)),
-                                    camera_loss.get(), poses[k].data());
+      cost = own(factors::CameraPoseFactor::Create(z, sqrt_info));
+      params = {poses[k].data()};
     } else if (std::abs(fix.t - t[k + 1]) <= kSnapTolS) {
-      id = problem.AddResidualBlock(own(factors::CameraPoseFactor::Create(z, sqrt_info)),
-                                    camera_loss.get(), poses[k + 1].data());
+      cost = own(factors::CameraPoseFactor::Create(z, sqrt_info));
+      params = {poses[k + 1].data()};
     } else {
       const double s = (fix.t - t[k]) / (t[k + 1] - t[k]);
-      id = problem.AddResidualBlock(
-          own(factors::InterpolatedCameraPoseFactor::Create(z, s, sqrt_info)),
-          camera_loss.get(), poses[k].data(), poses[k + 1].data());
+      cost = own(factors::InterpolatedCameraPoseFactor::Create(z, s, sqrt_info));
+      params = {poses[k].data(), poses[k + 1].data()};
     }
-    camera_blocks.ids.push_back(id);
+    camera_blocks.ids.push_back(problem.AddResidualBlock(cost, camera_loss.get(), params));
+    camera_cost.push_back({cost, params});
+    camera_fix.push_back(static_cast<int>(f));
     ++result.fixes_used;
   }
   if (result.fixes_rejected > kMaxWarnings) {
@@ -476,6 +543,57 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
   result.solver.usable = summary.IsSolutionUsable();
   result.solver.termination = summary.message;
 
+  // --- camera gate (BatchSmootherOptions::camera_gate_sigma) ---
+  // A robust loss only bounds an outlier's pull (Huber: linear in |r|); a gross outlier at
+  // 20-80 sigma still bends the trajectory around it. After the solve, fixes whose whitened
+  // |r| exceeds the gate are taken out and the problem is solved again from there, until no
+  // fix exceeds it (at most 3 rounds, at most half of the fixes).
+  for (int round = 0; o.camera_gate_sigma > 0.0 && round < 3 && result.solver.usable;
+       ++round) {
+    const double gate2 = o.camera_gate_sigma * o.camera_gate_sigma;
+    std::vector<size_t> over;
+    for (size_t b = 0; b < camera_blocks.ids.size(); ++b) {
+      double cost = 0.0;
+      problem.EvaluateResidualBlock(camera_blocks.ids[b], false, &cost, nullptr, nullptr);
+      if (2.0 * cost > gate2) over.push_back(b);
+    }
+    if (over.empty()) break;
+    const size_t total = camera_blocks.ids.size() + camera_blocks.removed.size();
+    if (2 * (camera_blocks.removed.size() + over.size()) > total) {
+      result.warnings.push_back("camera gate: " + std::to_string(over.size()) +
+                                " more fixes beyond the gate (camera_gate_sigma) would leave fewer than half of the fixes: not gated");
+      break;
+    }
+    for (auto it = over.rbegin(); it != over.rend(); ++it) {
+      const size_t b = *it;
+      problem.RemoveResidualBlock(camera_blocks.ids[b]);
+      camera_blocks.removed.push_back(camera_cost[b]);
+      result.camera_gated_fixes.push_back(camera_fix[b]);
+      camera_blocks.ids.erase(camera_blocks.ids.begin() + b);
+      camera_cost.erase(camera_cost.begin() + b);
+      camera_fix.erase(camera_fix.begin() + b);
+    }
+    ceres::Solver::Summary again;
+    ceres::Solve(solver_options, &problem, &again);
+    result.solver.iterations += static_cast<int>(again.iterations.size()) - 1;
+    result.solver.solve_time_s += again.total_time_in_seconds;
+    result.solver.final_cost = again.final_cost;
+    result.solver.usable = again.IsSolutionUsable();
+    result.solver.termination = again.message;
+  }
+  std::sort(result.camera_gated_fixes.begin(), result.camera_gated_fixes.end());
+  result.camera_gated = static_cast<int>(result.camera_gated_fixes.size());
+  result.fixes_used -= result.camera_gated;
+  if (result.camera_gated > 0) {
+    std::ostringstream w;
+    w << result.camera_gated << " camera fixes beyond " << o.camera_gate_sigma
+      << " sigma after the solve left out (outliers):";
+    for (size_t g = 0; g < result.camera_gated_fixes.size() && g < 20; ++g)
+      w << " " << result.camera_gated_fixes[g];
+    if (result.camera_gated > 20) w << " ...";
+    result.warnings.push_back(w.str());
+  }
+
   // --- residual statistics (without the robust loss) ---
   auto stats_of = [&](const TypeBlocks& tb) {
     FactorStats st;
@@ -487,6 +605,15 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
       double cost = 0.0;
       problem.EvaluateResidualBlock(id, false, &cost, r.data(), nullptr);
       const double chi2 = 2.0 * cost;
+      st.chi2 += chi2;
+      if (tb.outlier_scale > 0.0 && chi2 > tb.outlier_scale * tb.outlier_scale) ++st.outliers;
+    }
+    for (const auto& [cost_fn, params] : tb.removed) {
+      std::array<double, 3> res{};
+      cost_fn->Evaluate(params.data(), res.data(), nullptr);
+      double chi2 = 0.0;
+      for (int d = 0; d < tb.dof; ++d) chi2 += res[d] * res[d];
+      ++st.count;
       st.chi2 += chi2;
       if (tb.outlier_scale > 0.0 && chi2 > tb.outlier_scale * tb.outlier_scale) ++st.outliers;
     }
@@ -513,6 +640,124 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
   for (const FactorStats& st : result.factors) {
     if (st.type == "camera") result.camera_outliers = st.outliers;
     if (st.type == "ofs") result.ofs_outliers = st.outliers;
+  }
+  // Fixes that disagree with the OFS motion more than their covariance allows, all of them a
+  // little (not a few gross outliers): a camera clock offset, wrong camera sigmas or a wrong
+  // rig. chi2/dof of the inliers; at 1 Hz on the simulator's runs it is 0.3-0.6.
+  {
+    double chi2 = 0.0;
+    int n = 0;
+    for (ceres::ResidualBlockId id : camera_blocks.ids) {
+      double cost = 0.0;
+      problem.EvaluateResidualBlock(id, false, &cost, nullptr, nullptr);
+      chi2 += 2.0 * cost;
+      ++n;
+    }
+    result.camera_chi2_per_dof = n > 0 ? chi2 / (3.0 * n) : 0.0;
+    if (n >= 10 && result.camera_chi2_per_dof > o.camera_chi2_warn) {
+      std::ostringstream w;
+      w.precision(3);
+      w << "camera residuals chi2/dof " << result.camera_chi2_per_dof << " over " << n
+        << " fixes (> " << o.camera_chi2_warn
+        << "): the fixes disagree with the OFS motion; check the camera clock offset "
+           "(frames.csv t), the camera sigmas and the rig";
+      result.warnings.push_back(w.str());
+    }
+  }
+  // Camera clock offset: a fix stamped delta late shows the pose of t - delta, so its residual
+  // e = z - p(t) ~ -v_G(t) delta. Weighted least squares of e on -v over the fixes used, with
+  // the fixes' information: delta and its sd. After the solve the trajectory has partly
+  // followed the fixes, so |delta| is an underestimate; the sd tells whether it is significant.
+  {
+    double num = 0.0, den = 0.0, max_gap = 0.0, gap_from = t_first;
+    std::vector<double> used_t;
+    for (size_t b = 0; b < camera_fix.size(); ++b) {
+      const CameraFix& fix = fixes[camera_fix[b]];
+      used_t.push_back(fix.t);
+      if (n_epochs < 2) continue;
+      const int k = IntervalIndex(t, fix.t);
+      const double dt = t[k + 1] - t[k];
+      const double sk = std::clamp((fix.t - t[k]) / dt, 0.0, 1.0);
+      const SE2d a = SE2d::FromArray(poses[k].data()), c = SE2d::FromArray(poses[k + 1].data());
+      const SE2d p = Interpolate(a, c, sk);
+      const Eigen::Vector3d v((c.x() - a.x()) / dt, (c.y() - a.y()) / dt,
+                              WrapAngle(c.yaw() - a.yaw()) / dt);
+      const Eigen::Vector3d e(fix.T_GB.x() - p.x(), fix.T_GB.y() - p.y(),
+                              WrapAngle(fix.T_GB.yaw() - p.yaw()));
+      const Eigen::Matrix3d W = FixCovariance(rig, fix).inverse();
+      num += -v.dot(W * e);
+      den += v.dot(W * v);
+    }
+    if (den > 0.0 && camera_fix.size() >= 10) {
+      result.camera_time_offset_s = num / den;
+      result.camera_time_offset_sd_s = 1.0 / std::sqrt(den);
+      const double z = std::abs(result.camera_time_offset_s) / result.camera_time_offset_sd_s;
+      if (z > o.camera_offset_warn_sigma) {
+        std::ostringstream w;
+        w.precision(3);
+        w << "camera fixes lag the OFS motion by " << 1e3 * result.camera_time_offset_s
+          << " ms (sd " << 1e3 * result.camera_time_offset_sd_s << " ms, " << z
+          << " sigma; an underestimate): check the camera clock offset (frames.csv t)";
+        result.warnings.push_back(w.str());
+      }
+    }
+    std::sort(used_t.begin(), used_t.end());
+    double prev = t_first;
+    for (double tf : used_t) {
+      if (tf - prev > max_gap) {
+        max_gap = tf - prev;
+        gap_from = prev;
+      }
+      prev = tf;
+    }
+    if (t_last - prev > max_gap) {
+      max_gap = t_last - prev;
+      gap_from = prev;
+    }
+    result.max_fix_gap_s = max_gap;
+    if (used_t.size() >= 2) {
+      std::vector<double> gaps;
+      for (size_t j = 1; j < used_t.size(); ++j) gaps.push_back(used_t[j] - used_t[j - 1]);
+      std::nth_element(gaps.begin(), gaps.begin() + gaps.size() / 2, gaps.end());
+      const double median = gaps[gaps.size() / 2];
+      if (max_gap > 5.0 * median && max_gap > 2.0) {
+        std::ostringstream w;
+        w.precision(4);
+        w << "no camera fix for " << max_gap << " s (t " << gap_from << " to "
+          << gap_from + max_gap << "; median interval " << median
+          << " s): the pose there is dead reckoning with the estimated biases";
+        result.warnings.push_back(w.str());
+      }
+    }
+  }
+  // OFS gaps: epochs where no sensor reading entered the graph (the motion model and the fixes
+  // carry the pose there).
+  {
+    std::vector<char> has(n_epochs, 0);
+    for (int k = 1; k < n_epochs; ++k) {
+      for (int i = 0; i < n_sensors && !has[k]; ++i) {
+        const OfsReading& r = log.epochs[k].readings[i];
+        const bool sat = o.drop_saturated && (r.dx <= -128.0 || r.dx >= 127.0 || r.dy <= -128.0 ||
+                                              r.dy >= 127.0);
+        const bool low = o.squal_min > 0 && r.squal >= 0 && r.squal < o.squal_min &&
+                         o.squal_action == SqualAction::kDrop;
+        has[k] = r.valid && !sat && !low;
+      }
+    }
+    double gap_s = 0.0;
+    for (int k = 1; k < n_epochs; ++k) {
+      if (has[k]) continue;
+      ++result.epochs_no_reading;
+      gap_s += t[k] - t[k - 1];
+    }
+    if (result.epochs_no_reading > 0) {
+      std::ostringstream w;
+      w.precision(3);
+      w << result.epochs_no_reading << " OFS epochs (" << gap_s
+        << " s) without any usable reading: the pose there comes from the motion model and "
+           "the camera fixes only";
+      result.warnings.push_back(w.str());
+    }
   }
 
   // --- marginal covariances (see BatchSmootherOptions::covariance) ---
@@ -635,7 +880,12 @@ std::string FormatSummary(const BatchSmootherResult& r) {
   s << "smooth: " << r.epochs << " epochs; " << r.readings_used << " OFS readings used ("
     << r.readings_empty << " empty, " << r.readings_squal << " low SQUAL, "
     << r.readings_saturated << " saturated); " << r.fixes_used << " camera fixes used, "
-    << r.fixes_rejected << " rejected (outside the log).\n";
+    << r.fixes_rejected << " rejected (outside the log), " << r.camera_gated
+    << " gated (outliers), longest interval without a fix " << r.max_fix_gap_s
+    << " s, camera clock lag estimate " << 1e3 * r.camera_time_offset_s << " +- "
+    << 1e3 * r.camera_time_offset_sd_s << " ms; " << r.epochs_no_reading
+    << " epochs without a reading, "
+    << r.epochs_out_of_order << " out of order (left out).\n";
   s << "  factors:";
   for (const FactorStats& f : r.factors) {
     if (f.type.rfind("ofs/", 0) == 0) continue;

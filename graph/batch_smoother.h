@@ -73,6 +73,22 @@ struct BatchSmootherOptions {
   // whitened |r| exceeds the scale after the solve is reported as an outlier.
   LossType camera_loss = LossType::kHuber;
   double camera_loss_scale = 3.0;
+  // Camera gate, in sigmas of the whitened residual norm: after the solve, fixes with |r| above
+  // it are left out and the problem is solved again (up to 3 rounds; never more than half of
+  // the fixes); they are counted (camera_gated) and named in the warnings. A robust loss alone
+  // bounds an outlier's pull but does not remove it: with Huber at 3 sigma, 5 % gross outliers
+  // (5-20 cm) raised the RMSE of a phase2 run by ~130 % (docs/reliability.md). Default 5:
+  // P(chi2(3) > 25) = 1.6e-5 for a good fix before the solve, and after it residuals are
+  // smaller. Costs a second solve (a few iterations from the solution) only when it gates.
+  // <= 0 disables.
+  double camera_gate_sigma = 5.0;
+  // A warning is added when the camera residuals' chi2/dof of the inliers exceeds this (with
+  // >= 10 fixes): all fixes disagree with the OFS motion a little (a camera clock offset, wrong
+  // sigmas). Default 3.
+  double camera_chi2_warn = 3.0;
+  // A warning is added when the camera clock lag estimated from the residuals
+  // (BatchSmootherResult::camera_time_offset_s) exceeds this many of its sds. Default 4.
+  double camera_offset_warn_sigma = 4.0;
 
   // --- motion smoothness (constant-twist) factor ---
   // Random-walk density of the body velocity, m/s/sqrt(s) (translation) and rad/s/sqrt(s)
@@ -149,6 +165,17 @@ struct BatchSmootherResult {
   int fixes_used = 0;
   int fixes_rejected = 0;          // outside [t_first, t_last]
   int camera_outliers = 0;         // camera factors flagged by the robust-loss threshold
+                                   // (gated ones included)
+  int camera_gated = 0;            // fixes left out by camera_gate_sigma (not in fixes_used)
+  std::vector<int> camera_gated_fixes;  // their indices in the fixes given, increasing
+  double camera_chi2_per_dof = 0.0;     // of the fixes used, after the solve
+  // Lag of the fixes' stamps behind the pose they show, from the residuals (>= 10 fixes):
+  // weighted least squares of e = z - p(t) on -v_G(t). An underestimate (the solve has partly
+  // followed the fixes); its sd says whether a lag is there. 0 with fewer fixes.
+  double camera_time_offset_s = 0.0, camera_time_offset_sd_s = 0.0;
+  double max_fix_gap_s = 0.0;           // longest interval without a used fix (log ends included)
+  int epochs_no_reading = 0;       // epochs (after the first) with no usable OFS reading
+  int epochs_out_of_order = 0;     // input epochs left out: t not after the previous one
   int ofs_outliers = 0;
   int readings_used = 0;
   int readings_empty = 0;          // no reading (empty field): no factor
@@ -163,13 +190,17 @@ class BatchSmoother {
   explicit BatchSmoother(BatchSmootherOptions options);
 
   // Builds the problem, solves it, and extracts the result. Throws InputError for inputs that
-  // cannot be smoothed (no epochs, sensor count differing from the rig, non-increasing t).
+  // cannot be smoothed (no epochs, sensor count differing from the rig, a non-finite t).
+  // Epochs whose t is not after the previous kept one (duplicated rows, rows out of order) are
+  // left out, counted (epochs_out_of_order) and reported in the warnings.
   BatchSmootherResult Solve(const Rig& rig, const OfsLog& log,
                             const std::vector<CameraFix>& fixes) const;
 
   const BatchSmootherOptions& options() const { return options_; }
 
  private:
+  BatchSmootherResult SolveOrdered(const Rig& rig, const OfsLog& log,
+                                   const std::vector<CameraFix>& fixes) const;
   BatchSmootherOptions options_;
 };
 

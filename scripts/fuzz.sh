@@ -8,7 +8,12 @@
 # report or timeout (-timeout=10 s per input) is a failure: its input is saved to
 # tests/regression/<target>/ and the script exits 1 after the other targets have run.
 # Environment: FUZZ_CXX (clang++-14), JOBS (2), FUZZ_TIMEOUT (10 s per input),
-# FUZZ_MAX_LEN (8192 bytes).
+# FUZZ_MAX_LEN (8192 bytes), FUZZ_REUSE_BUILD=1: FUZZ_BUILD_DIR is an existing clang build with
+# OFSFUSE_FUZZ=ON (scripts/sanitize.sh's build-asan, as scripts/test.sh does): no configure,
+# only `fuzz_all` brought up to date. A target that does not stop within its time + 60 s
+# (a hang libFuzzer's own -timeout did not catch) is killed and counted as failed.
+# FUZZ_SUMMARY=FILE also writes the per-target lines (target, status, executions, seconds,
+# edges) as TSV to FILE.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -40,13 +45,15 @@ add_subdirectory("$ROOT" ofsfuse)
 add_subdirectory("$ROOT/fuzz" fuzz)
 WRAP
 fi
-echo "fuzz: configuring $BUILD ($CXX)" >&2
-cmake -S "$SRC" -B "$BUILD" -DCMAKE_CXX_COMPILER="$CXX" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-  -DOFSFUSE_FUZZ=ON -DOFSFUSE_BUILD_TESTS=OFF -DOFSFUSE_BUILD_BENCH=OFF --no-warn-unused-cli \
-  >"$BUILD/configure.log"
-echo "fuzz: building fuzz_all" >&2
-cmake --build "$BUILD" -j"$JOBS" --target fuzz_all >"$BUILD/build.log" 2>&1 ||
-  { tail -40 "$BUILD/build.log" >&2; exit 2; }
+if [ -z "${FUZZ_REUSE_BUILD:-}" ]; then
+  echo "fuzz: configuring $BUILD ($CXX)" >&2
+  cmake -S "$SRC" -B "$BUILD" -DCMAKE_CXX_COMPILER="$CXX" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+    -DOFSFUSE_FUZZ=ON -DOFSFUSE_BUILD_TESTS=OFF -DOFSFUSE_BUILD_BENCH=OFF --no-warn-unused-cli \
+    >"$BUILD/configure.log"
+fi
+echo "fuzz: building fuzz_all in $BUILD" >&2
+cmake --build "$BUILD" -j"$JOBS" --target fuzz_all >"$BUILD/fuzz_build.log" 2>&1 ||
+  { tail -40 "$BUILD/fuzz_build.log" >&2; exit 2; }
 BIN=$(dirname "$(find "$BUILD" -name fuzz_ofs_csv -type f -perm -u+x | head -1)")
 
 export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=1:symbolize=1}
@@ -55,6 +62,7 @@ LOGS=$BUILD/logs
 mkdir -p "$LOGS"
 failed=()
 summary=()
+tsv=()
 for t in "${TARGETS[@]}"; do
   exe=$BIN/fuzz_$t
   [ -x "$exe" ] || { echo "fuzz: no target '$t' (known: ${ALL_TARGETS[*]})" >&2; exit 2; }
@@ -70,6 +78,7 @@ for t in "${TARGETS[@]}"; do
   mkdir -p "$work" "$regress"
   echo "fuzz: $t for ${SECONDS_PER_TARGET}s" >&2
   rc=0
+  timeout -k 10 $((SECONDS_PER_TARGET + 60)) \
   "$exe" "$work" "$seeds" -max_total_time="$SECONDS_PER_TARGET" -timeout="$TIMEOUT" \
     -max_len="$MAX_LEN" -rss_limit_mb=2048 -print_final_stats=1 \
     -artifact_prefix="$regress/" >"$LOGS/$t.log" 2>&1 || rc=$?
@@ -80,15 +89,18 @@ for t in "${TARGETS[@]}"; do
     found=$(ls -t "$regress" 2>/dev/null | head -1)
     summary+=("$(printf '%-16s FAILED (exit %d) after %s executions; input: tests/regression/%s/%s; log: %s' \
       "$t" "$rc" "${execs:-?}" "$t" "$found" "$LOGS/$t.log")")
+    tsv+=("$(printf '%s\tFAILED(exit %d)\t%s\t%s\t%s' "$t" "$rc" "${execs:-?}" "$SECONDS_PER_TARGET" "${cov:-?}")")
   else
     summary+=("$(printf '%-16s ok  %10s executions in %ss, coverage %s edges' "$t" "${execs:-?}" \
       "$SECONDS_PER_TARGET" "${cov:-?}")")
+    tsv+=("$(printf '%s\tok\t%s\t%s\t%s' "$t" "${execs:-?}" "$SECONDS_PER_TARGET" "${cov:-?}")")
   fi
   rmdir "$regress" 2>/dev/null || true  # leave no empty folder behind
 done
 
 echo
 printf '%s\n' "${summary[@]}"
+[ -n "${FUZZ_SUMMARY:-}" ] && printf '%s\n' "${tsv[@]}" >"$FUZZ_SUMMARY"
 if [ ${#failed[@]} -gt 0 ]; then
   echo "fuzz: FAILED: ${failed[*]}" >&2
   exit 1

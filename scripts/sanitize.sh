@@ -1,25 +1,38 @@
 #!/usr/bin/env bash
-# The whole test suite under AddressSanitizer (+ LeakSanitizer) and UndefinedBehaviorSanitizer:
+# The whole test suite under AddressSanitizer (+ LeakSanitizer) and UndefinedBehaviorSanitizer,
+# and the libFuzzer targets, from ONE clang build:
 #   scripts/sanitize.sh [CTEST_ARGS...]      e.g. scripts/sanitize.sh -R '^Ofs'
-# Builds in build-asan (ASAN_BUILD_DIR) with the default compiler at -O1 -g, every sanitizer
-# report fatal (-fno-sanitize-recover=undefined, halt_on_error), then runs ctest. Benchmarks are
-# not built. With the top level's OFSFUSE_FUZZ hook the fuzz targets are built as replay programs
-# and their corpora (tests/fuzz_corpus, tests/regression) run as tests too.
+# Builds ASAN_BUILD_DIR (build-asan) with clang++-14 (SAN_CXX) at -O1 -gline-tables-only,
+# -fsanitize=address,undefined, every report fatal (-fno-sanitize-recover=all), benchmarks off,
+# OFSFUSE_FUZZ on: the libraries the fuzz targets exercise are also compiled with
+# -fsanitize=fuzzer-no-link (fuzz/CMakeLists.txt), so the same objects serve the test programs
+# (linked with the ASan/UBSan runtimes only) and the fuzz_<name> programs (linked with
+# libFuzzer); scripts/fuzz.sh then runs them without another build (FUZZ_REUSE_BUILD=1).
+# Then ctest (LeakSanitizer on, halt_on_error, 1200 s per test). The fuzz seeds and regression
+# inputs are replayed as ctest tests fuzz_<name>_corpus.
 # SANITIZE_FOLDERS="core io frontend" builds and runs only the test programs of those folders
 # (tests/<folder>/, leaving out those that run the ofsfuse CLI) and the fuzz replays; default:
-# everything.
-# Timing and the reasons for -O1: docs/reliability.md.
+# everything. SANITIZE_BUILD_ONLY=1: build, run nothing.
+# Timing: docs/reliability.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scripts/setup.sh
 BUILD=${ASAN_BUILD_DIR:-build-asan}
+CXX=${SAN_CXX:-clang++-14}
 JOBS=${JOBS:-$(nproc)}
-SAN="-fsanitize=address,undefined -fno-omit-frame-pointer -fno-sanitize-recover=undefined"
+SAN="-fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer"
+if [ -f "$BUILD/CMakeCache.txt" ] &&
+   ! grep -q "^CMAKE_CXX_COMPILER:[A-Z]*=.*$(basename "$CXX")\$" "$BUILD/CMakeCache.txt"; then
+  echo "sanitize: $BUILD was configured with another compiler; remove it or set ASAN_BUILD_DIR" >&2
+  exit 2
+fi
 start=$(date +%s)
-cmake -S . -B "$BUILD" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
-  -DCMAKE_CXX_FLAGS="$SAN" -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g -DNDEBUG" \
+mkdir -p "$BUILD"
+cmake -S . -B "$BUILD" -DCMAKE_CXX_COMPILER="$CXX" -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+  -DCMAKE_CXX_FLAGS="$SAN" -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -gline-tables-only -DNDEBUG" \
   -DCMAKE_EXE_LINKER_FLAGS="-fsanitize=address,undefined" \
-  -DOFSFUSE_BUILD_BENCH=OFF -DOFSFUSE_FUZZ=ON --no-warn-unused-cli >/dev/null
+  -DOFSFUSE_BUILD_TESTS=ON -DOFSFUSE_BUILD_BENCH=OFF -DOFSFUSE_FUZZ=ON --no-warn-unused-cli \
+  >"$BUILD/configure.log" 2>&1 || { cat "$BUILD/configure.log" >&2; exit 2; }
 ctest_filter=()
 if [ -n "${SANITIZE_FOLDERS:-}" ]; then
   pattern="^(test_($(echo $SANITIZE_FOLDERS | tr ' ' '|'))_[a-z0-9_]+_test|fuzz_[a-z_]+)\$"
@@ -42,7 +55,9 @@ else
   cmake --build "$BUILD" -j"$JOBS"
 fi
 built=$(date +%s)
-export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:halt_on_error=1:abort_on_error=1:strict_string_checks=1:detect_stack_use_after_return=1}
+echo "sanitize: build $((built - start)) s" >&2
+[ -n "${SANITIZE_BUILD_ONLY:-}" ] && exit 0
+export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:halt_on_error=1:abort_on_error=1:strict_string_checks=1}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 rc=0
 ctest --test-dir "$BUILD" --output-on-failure -j"$JOBS" --timeout 1200 "${ctest_filter[@]}" "$@" ||

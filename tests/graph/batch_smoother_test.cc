@@ -368,6 +368,9 @@ TEST(BatchSmoother, RobustLossDownWeightsGrossCameraOutliers) {
   const BatchSmootherResult r = BatchSmoother(NoBias()).Solve(s.rig, s.log, s.fixes);
   BatchSmootherOptions plain = NoBias();
   plain.camera_loss = LossType::kNone;
+  // The loss alone: without the camera gate (which, after a plain least-squares first solve
+  // bent by the outliers, left out half of the fixes here: 2.5 mm).
+  plain.camera_gate_sigma = 0.0;
   const BatchSmootherResult r_plain = BatchSmoother(plain).Solve(s.rig, s.log, s.fixes);
   const Errors e = TrajectoryErrors(r.trajectory, s.truth);
   const Errors e_plain = TrajectoryErrors(r_plain.trajectory, s.truth);

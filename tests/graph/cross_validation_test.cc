@@ -73,7 +73,9 @@ void ExpectRanking(sim::Drift drift, BiasModel want, const char* name) {
         EXPECT_GT(e.score.mean_nees, 1.0);
         EXPECT_LT(e.score.mean_nees, 6.0);
       }
-      if (e.model == BiasModel::kNone) EXPECT_GT(e.rank, 1) << name << " seed " << seed;
+      if (e.model == BiasModel::kNone) {
+        EXPECT_GT(e.rank, 1) << name << " seed " << seed;
+      }
     }
   }
 }

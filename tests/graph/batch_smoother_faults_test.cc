@@ -1,0 +1,216 @@
+// Fault injection at estimator level (issue 8 item 3, docs/reliability.md "Fault injection"):
+// every fault of sim::StandardFaults on a simulated phase2 run (60 s, lost counts, camera 1 Hz,
+// seed 1) through the batch smoother, against the fault-free run. Per fault: the solve finishes
+// with a usable solution, the error stays within a bound, and the smoother's result reports the
+// problem (counters, warnings). The EKF and the thesis KF must finish too (no exception, finite
+// output); their errors are in the fault table (scripts/fault_table.sh), not asserted here.
+//
+// Bounds (reference: the fault-free smoother, RMSE r0 ~ 1.3 mm, max ~ 3.6 mm on this seed):
+//  - faults that only remove redundant or wrong data (one sensor of three, SQUAL-0 or saturated
+//    readings dropped, duplicated rows, outliers gated) leave the twist observed by >= 2 sensors
+//    and the fixes: RMSE <= 1.5 r0 (one sensor of three: the count noise of the twist grows by
+//    sqrt(3/2) for 10 of 60 s, i.e. < +10 % of RMSE; the rest +-5 %); 5 % outliers <= 1.2 r0
+//    (the issue's target: +20 %).
+//  - faults that leave the twist unobserved for 10 s (two or three sensors dropped): between fixes
+//    1 s apart the motion model carries the pose; the robot moves up to ~0.1 m/s, the
+//    constant-twist prior misses the acceleration over 1 s by a few cm at most: max <= 60 mm,
+//    RMSE <= 6 mm (measured 25 / 39 mm max, 3.7 / 3.8 mm RMSE).
+//  - 30 s without fixes: dead reckoning with the estimated scale bias; the simulator's lost
+//    counts drift a few cm per 30 s (sim/simulator.h, tuned to the thesis' drift): max <= 100 mm
+//    (measured 54 mm), RMSE <= 40 mm (23 mm).
+//  - camera clock offset 50 ms: every fix is off by v * 50 ms (3.5 mm at 0.07 m/s, 0.9 deg at
+//    0.3 rad/s), larger than the camera sigmas (2.5 / 1.0 mm, 0.35 deg): RMSE <= 3 r0 (2.1 r0).
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <string>
+
+#include <gtest/gtest.h>
+
+#include "baseline/ekf.h"
+#include "baseline/thesis_kf.h"
+#include "eval/metrics.h"
+#include "graph/batch_smoother.h"
+#include "sim/fault_injection.h"
+#include "sim/simulator.h"
+
+namespace ofsfuse::graph {
+namespace {
+
+constexpr double kDuration = 60.0;
+
+const sim::SimRun& Clean() {
+  static const sim::SimRun run = [] {
+    sim::SimConfig c;
+    c.seed = 1;
+    c.duration_s = kDuration;
+    c.camera_rate_hz = 1.0;
+    return sim::Simulate(c);
+  }();
+  return run;
+}
+
+BatchSmootherOptions Options() {
+  BatchSmootherOptions o;
+  o.squal_min = 1;  // SQUAL 0: no surface
+  o.squal_action = SqualAction::kDrop;
+  return o;
+}
+
+struct Case {
+  sim::SimRun run;
+  sim::FaultEffect effect;
+  BatchSmootherResult result;
+  eval::Metrics m;
+};
+
+Case RunFault(const std::string& name) {
+  Case c;
+  c.run = Clean();
+  if (name != "none") {
+    const std::vector<sim::Fault> faults = sim::StandardFaults(kDuration);
+    const auto it = std::find_if(faults.begin(), faults.end(),
+                                 [&](const sim::Fault& f) { return f.name == name; });
+    EXPECT_NE(it, faults.end()) << name;
+    if (it != faults.end()) c.effect = sim::ApplyFault(*it, &c.run);
+  }
+  c.result = BatchSmoother(Options()).Solve(c.run.rig, c.run.ofs, c.run.camera);
+  c.m = eval::Evaluate(Clean().truth, c.result.trajectory);
+  std::printf("%-28s rmse %.2f mm max %.1f mm yaw %.3f deg; gated %d, lag %.1f +- %.1f ms\n",
+              name.c_str(), 1e3 * c.m.rmse_pos_m, 1e3 * c.m.max_pos_m, c.m.rmse_yaw_deg,
+              c.result.camera_gated, 1e3 * c.result.camera_time_offset_s,
+              1e3 * c.result.camera_time_offset_sd_s);
+  EXPECT_TRUE(c.result.solver.usable) << name;
+  EXPECT_EQ(c.m.coverage, 1.0) << name;
+  return c;
+}
+
+double R0() {
+  static const double r0 = RunFault("none").m.rmse_pos_m;
+  return r0;
+}
+
+bool HasWarning(const BatchSmootherResult& r, const std::string& fragment) {
+  for (const std::string& w : r.warnings)
+    if (w.find(fragment) != std::string::npos) return true;
+  return false;
+}
+
+TEST(BatchSmootherFaults, NoFaultReportsNothing) {
+  const Case c = RunFault("none");
+  EXPECT_LT(c.m.rmse_pos_m, 2.5e-3);  // the camera's x sigma: the OFS make it better
+  EXPECT_EQ(c.result.camera_gated, 0);
+  EXPECT_EQ(c.result.epochs_no_reading, 0);
+  EXPECT_LT(std::abs(c.result.camera_time_offset_s), 4.0 * c.result.camera_time_offset_sd_s);
+  EXPECT_TRUE(c.result.warnings.empty());
+}
+
+TEST(BatchSmootherFaults, SensorsDropped) {
+  const Case one = RunFault("drop 1 sensor 10 s");
+  EXPECT_LE(one.m.rmse_pos_m, 1.5 * R0());
+  EXPECT_GE(one.result.readings_empty, one.effect.readings_changed);
+  EXPECT_EQ(one.result.epochs_no_reading, 0);
+  const Case two = RunFault("drop 2 sensors 10 s");
+  EXPECT_LE(two.m.rmse_pos_m, 6e-3);
+  EXPECT_LE(two.m.max_pos_m, 60e-3);
+  EXPECT_GE(two.result.readings_empty, two.effect.readings_changed);
+  const Case all = RunFault("drop all 3 sensors 10 s");
+  EXPECT_LE(all.m.rmse_pos_m, 6e-3);
+  EXPECT_LE(all.m.max_pos_m, 60e-3);
+  EXPECT_NEAR(all.result.epochs_no_reading, 1000, 1);  // 10 s at 100 Hz
+  EXPECT_TRUE(HasWarning(all.result, "without any usable reading"));
+}
+
+TEST(BatchSmootherFaults, SqualZeroAndSaturatedReadingsAreDroppedAndCounted) {
+  const Case z = RunFault("SQUAL zero 10 s");
+  EXPECT_LE(z.m.rmse_pos_m, 1.5 * R0());
+  EXPECT_EQ(z.result.readings_squal, z.effect.readings_changed);
+  const Case s = RunFault("saturation 2 s");
+  EXPECT_LE(s.m.rmse_pos_m, 1.5 * R0());  // was 112 mm / 180 deg: the guess used them
+  EXPECT_EQ(s.result.readings_saturated, s.effect.readings_changed);
+}
+
+TEST(BatchSmootherFaults, CameraOutliersAreGatedAndNamed) {
+  for (const char* name : {"camera outliers 5 %", "camera outliers 20 %"}) {
+    const Case c = RunFault(name);
+    std::vector<int> made;
+    for (size_t j = 0; j < c.effect.fix_is_outlier.size(); ++j)
+      if (c.effect.fix_is_outlier[j]) made.push_back(static_cast<int>(j));
+    ASSERT_FALSE(made.empty());
+    // Every outlier gated (5-20 cm is 20-80 sigma); at most 2 good fixes with them.
+    for (int j : made)
+      EXPECT_TRUE(std::count(c.result.camera_gated_fixes.begin(),
+                             c.result.camera_gated_fixes.end(), j))
+          << name << ": fix " << j;
+    EXPECT_LE(c.result.camera_gated, static_cast<int>(made.size()) + 2) << name;
+    EXPECT_TRUE(HasWarning(c.result, "left out (outliers)"));
+    EXPECT_LE(c.m.rmse_pos_m, (std::string(name).find("5 %") != std::string::npos ? 1.2 : 1.5) *
+                                  R0())
+        << name;
+  }
+}
+
+TEST(BatchSmootherFaults, CameraOutageIsBridgedAndReported) {
+  const Case c = RunFault("camera outage 30 s");
+  EXPECT_LE(c.m.rmse_pos_m, 40e-3);
+  EXPECT_LE(c.m.max_pos_m, 100e-3);
+  EXPECT_NEAR(c.result.max_fix_gap_s, 31.0, 0.01);  // 30 fixes removed: 31 s between two
+  EXPECT_TRUE(HasWarning(c.result, "no camera fix for"));
+}
+
+TEST(BatchSmootherFaults, DuplicatedAndBackwardsRowsAreLeftOutAndCounted) {
+  const Case d = RunFault("duplicated timestamps x20");
+  EXPECT_EQ(d.result.epochs_out_of_order, 20);
+  EXPECT_EQ(d.result.trajectory.points.size(), Clean().truth.points.size());
+  EXPECT_LE(d.m.rmse_pos_m, 1.05 * R0());  // a repeated row carries nothing new
+  const Case b = RunFault("backwards timestamps x20");
+  EXPECT_EQ(b.result.epochs_out_of_order, 20);
+  EXPECT_LE(b.m.rmse_pos_m, 1.5 * R0());  // 20 rows of 10 ms lost
+  EXPECT_TRUE(HasWarning(b.result, "not after the previous one"));
+}
+
+// Reported only weakly: after the solve the trajectory has followed the late fixes, and the lag
+// estimated from the residuals is 8 +- 3 ms of the 50 (fault-free: -1 +- 3 ms), below the
+// warning's 4 sigma. Asserted: the error bound and a positive lag estimate beyond 2 sd.
+TEST(BatchSmootherFaults, CameraClockOffsetIsBoundedAndShowsAsALag) {
+  const Case c = RunFault("camera clock offset 50 ms");
+  EXPECT_LE(c.m.rmse_pos_m, 3.0 * R0());
+  EXPECT_GT(c.result.camera_time_offset_s, 2.0 * c.result.camera_time_offset_sd_s);
+  EXPECT_LT(c.result.camera_time_offset_s, 0.05 + 3.0 * c.result.camera_time_offset_sd_s);
+}
+
+// The other estimators on the same faults: they finish without an exception and with finite
+// output (their errors: docs/reliability.md's table).
+TEST(BatchSmootherFaults, EkfAndThesisKfFinishEveryFault) {
+  baseline::EkfOptions eo;
+  eo.min_squal = 1;
+  eo.drop_saturated = true;
+  for (const sim::Fault& f : sim::StandardFaults(kDuration)) {
+    sim::SimRun run = Clean();
+    sim::ApplyFault(f, &run);
+    eval::Metrics m;
+    ASSERT_NO_THROW(m = eval::Evaluate(Clean().truth,
+                                       baseline::RunEkf(run.rig, run.ofs, run.camera, eo).best()))
+        << f.name;
+    EXPECT_TRUE(std::isfinite(m.rmse_pos_m)) << f.name;
+    ASSERT_NO_THROW(m = eval::Evaluate(Clean().truth,
+                                       baseline::RunThesisKf(run.rig, run.ofs, run.camera)))
+        << f.name;
+    EXPECT_TRUE(std::isfinite(m.rmse_pos_m)) << f.name;
+  }
+}
+
+// Found by the fault matrix, not fixed (baseline/ekf.cc is not this test's owner's): with two of
+// three sensors dropped for 10 s the EKF (+RTS) diverges (RMSE ~1e6 m, 9 fixes gated, 3
+// re-initialisations); one sensor gives 2 equations for the 3-DoF twist and the bias states.
+TEST(BatchSmootherFaults, DISABLED_EkfSurvivesTwoSensorsDropped) {
+  sim::SimRun run = Clean();
+  sim::ApplyFault(sim::StandardFaults(kDuration)[1], &run);
+  baseline::EkfOptions eo;
+  const eval::Metrics m =
+      eval::Evaluate(Clean().truth, baseline::RunEkf(run.rig, run.ofs, run.camera, eo).best());
+  EXPECT_LE(m.rmse_pos_m, 10e-3);
+}
+
+}  // namespace
+}  // namespace ofsfuse::graph
