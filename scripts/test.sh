@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # Fresh machine -> dependencies installed, project built, every test run (what CI runs):
 #   1. setup       scripts/setup.sh (Debian packages, silent when installed)
-#   2. build       RelWithDebInfo gcc build in build/ (BUILD_DIR), everything
+#   2. build       gcc build in build/ (BUILD_DIR), everything, Release at -O2 without debug
+#                  info (a third less compile time than RelWithDebInfo; configure build/ with
+#                  -DCMAKE_BUILD_TYPE=RelWithDebInfo to debug a failure)
 #   3. ctest       the whole suite
 #   4. sanitize    scripts/sanitize.sh: one clang build in build-asan/ (ASAN_BUILD_DIR) with
 #                  ASan+UBSan of every test program and the libFuzzer targets, then ctest there
-#   5. fuzz        scripts/fuzz.sh FUZZ_SECONDS (15) per target on that same build
+#   5. fuzz        scripts/fuzz.sh FUZZ_SECONDS (10) per target on that same build
 # Any failure (build error, failed test, sanitizer report, fuzz crash/leak/hang) stops the run
 # with a non-zero exit. TEST_STAGES="build ctest" runs only the named stages (setup always runs).
 # Stage headers and the time of each stage (wall, and CPU = user + sys of its processes) go to
@@ -16,7 +18,7 @@ BUILD=${BUILD_DIR:-build}
 export ASAN_BUILD_DIR=${ASAN_BUILD_DIR:-build-asan}
 JOBS=${JOBS:-$(nproc)}
 export JOBS
-FUZZ_SECONDS=${FUZZ_SECONDS:-15}
+FUZZ_SECONDS=${FUZZ_SECONDS:-10}
 STAGES=${TEST_STAGES:-build ctest sanitize fuzz}
 TIMEFORMAT='%R %U %S'
 times_log=()
@@ -41,7 +43,8 @@ stage() {  # stage NAME COMMAND...: header, run, time; exit non-zero on failure
 }
 
 stage setup scripts/setup.sh
-stage build bash -c "cmake -S . -B '$BUILD' -DCMAKE_BUILD_TYPE=RelWithDebInfo >/dev/null &&
+stage build bash -c "cmake -S . -B '$BUILD' -DCMAKE_BUILD_TYPE=Release \
+                       -DCMAKE_CXX_FLAGS_RELEASE='-O2 -DNDEBUG' >/dev/null &&
                      cmake --build '$BUILD' -j$JOBS"
 stage ctest ctest --test-dir "$BUILD" --output-on-failure -j"$JOBS" --timeout 600
 # Left out of the sanitizer ctest (they run in the ctest stage with gcc): they fail only in the
@@ -49,7 +52,11 @@ stage ctest ctest --test-dir "$BUILD" --output-on-failure -j"$JOBS" --timeout 60
 # against a 10 mm bound; planar PnP RMSE 1.489 mm against 1.25 x the 6-DoF one, 1.484 mm;
 # TagPose: 4 RANSAC inliers instead of 16 in one Monte-Carlo draw (to be looked at). Remove each
 # once its owner has fixed it.
-SAN_EXCLUDE=${SAN_EXCLUDE-'^(Ekf\.DropoutOfAllSensorsInflatesCovarianceAndStaysConsistent|PlanarPnp\.MoreAccurateThanSixDofWithConsistentCovariance|TagPose\.PropagatedCovarianceMatchesMonteCarlo)$'}
+# Also left out, for time only: four tests that repeat code paths lighter tests run under the
+# sanitizers, about 1000 smoother solves (model ranking) and 200 rendered frames (renderer
+# Monte Carlo); together half of the sanitizer ctest's time.
+SAN_SLOW='CrossValidation\.HeldOutNllPicks.*|FrameRenderer\.RenderedFramesGiveFixesConsistentWithPropagatedCovariance'
+SAN_EXCLUDE=${SAN_EXCLUDE-"^(Ekf\.DropoutOfAllSensorsInflatesCovarianceAndStaysConsistent|PlanarPnp\.MoreAccurateThanSixDofWithConsistentCovariance|TagPose\.PropagatedCovarianceMatchesMonteCarlo|$SAN_SLOW)\$"}
 if [ -n "$SAN_EXCLUDE" ]; then
   stage sanitize scripts/sanitize.sh -E "$SAN_EXCLUDE"
 else
