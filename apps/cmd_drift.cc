@@ -168,7 +168,7 @@ void RunDrift(const DriftArgs& args) {
   po.progress = cv.progress;
   const std::vector<graph::PlannerRun> runs = graph::PlanCameraRate(rig, ofs, fixes, po);
   std::vector<Eigen::Matrix3d> fix_covs;
-  for (const CameraFix& f : fixes) fix_covs.push_back(graph::CameraFixCovariance(rig, f));
+  for (const CameraFix& f : fixes) fix_covs.push_back(CameraFixCovariance(rig, f));
   const double target = args.target_error > 0.0 ? args.target_error
                                                 : eval::CameraRmsPosition(fix_covs);
   std::vector<eval::PlannerPoint> points;

@@ -295,10 +295,6 @@ void CheckOptions(const EkfOptions& o) {
   if (o.reinit_after_gated < 0) throw InputError("ekf option reinit_after_gated must be >= 0");
 }
 
-bool Saturated(const OfsReading& r) {
-  return r.dx <= -128.0 || r.dx >= 127.0 || r.dy <= -128.0 || r.dy >= 127.0;
-}
-
 }  // namespace
 
 EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>& fixes_in,
@@ -402,7 +398,7 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
       const OfsReading& r = epochs[k].readings[i];
       if (!r.valid) continue;
       if ((options.min_squal > 0 && r.squal >= 0 && r.squal < options.min_squal) ||
-          (options.drop_saturated && Saturated(r))) {
+          (options.drop_saturated && IsSaturated(r))) {
         ++sum.readings_dropped;
         continue;
       }

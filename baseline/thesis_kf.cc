@@ -155,14 +155,6 @@ class CvKalman {
   Mat6 P_ = Mat6::Zero();
 };
 
-Cov3 FixCovariance(const Rig& rig, const CameraFix& fix) {
-  if (fix.has_cov) return fix.cov;
-  Cov3 c = Cov3::Zero();
-  c.diagonal() << rig.camera_sigma_x * rig.camera_sigma_x, rig.camera_sigma_y * rig.camera_sigma_y,
-      rig.camera_sigma_yaw * rig.camera_sigma_yaw;
-  return c;
-}
-
 }  // namespace
 
 OfsIntegration ParseOfsIntegration(const std::string& s) {
@@ -230,7 +222,7 @@ ThesisKfResult RunThesisKfDetailed(const Rig& rig, const OfsLog& ofs,
   }
 
   auto apply_fix = [&](const CameraFix& fix) {
-    const Cov3 cov = FixCovariance(rig, fix);
+    const Cov3 cov = CameraFixCovariance(rig, fix);
     if (anchored) {
       BiasReset reset;
       reset.t = fix.t;

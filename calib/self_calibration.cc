@@ -25,18 +25,6 @@ namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-bool Saturated(const OfsReading& r) {
-  return r.dx <= -128.0 || r.dx >= 127.0 || r.dy <= -128.0 || r.dy >= 127.0;
-}
-
-Eigen::Matrix3d FixCovariance(const Rig& rig, const CameraFix& f) {
-  if (f.has_cov) return f.cov;
-  return Eigen::Vector3d(rig.camera_sigma_x * rig.camera_sigma_x,
-                         rig.camera_sigma_y * rig.camera_sigma_y,
-                         rig.camera_sigma_yaw * rig.camera_sigma_yaw)
-      .asDiagonal();
-}
-
 // The state and the factors' bookkeeping of one self-calibration problem.
 struct State {
   std::vector<Eigen::Vector3d> poses;  // [x, y, yaw] per epoch
@@ -90,7 +78,7 @@ class Problem {
     for (int k = 1; k < n_epochs; ++k) {
       for (int i = 0; i < n_sensors; ++i) {
         const OfsReading& r = log_.epochs[k].readings[i];
-        if (!r.valid || Saturated(r)) continue;
+        if (!r.valid || IsSaturated(r)) continue;
         data_blocks.push_back(problem.AddResidualBlock(
             RigOfsCountFactor::Create(Eigen::Vector2d(r.dx, r.dy), state->handedness[i],
                                       S_counts),
@@ -111,7 +99,7 @@ class Problem {
       const Eigen::Vector3d z(f.T_GB.x(), f.T_GB.y(), f.T_GB.yaw());
       data_blocks.push_back(problem.AddResidualBlock(
           factors::InterpolatedCameraPoseFactor::Create(
-              z, s, factors::SqrtInformation<3>(FixCovariance(guess_, f))),
+              z, s, factors::SqrtInformation<3>(CameraFixCovariance(guess_, f))),
           &camera_loss, state->poses[k].data(), state->poses[k + 1].data()));
       ++out.fixes_used;
     }

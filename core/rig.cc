@@ -38,4 +38,12 @@ Eigen::MatrixXd ThesisAPseudoInverse(const Rig& rig) {
   return A.completeOrthogonalDecomposition().pseudoInverse();
 }
 
+Eigen::Matrix3d CameraFixCovariance(const Rig& rig, const CameraFix& fix) {
+  if (fix.has_cov) return fix.cov;
+  return Eigen::Vector3d(rig.camera_sigma_x * rig.camera_sigma_x,
+                         rig.camera_sigma_y * rig.camera_sigma_y,
+                         rig.camera_sigma_yaw * rig.camera_sigma_yaw)
+      .asDiagonal();
+}
+
 }  // namespace ofsfuse

@@ -8,6 +8,7 @@
 #include <Eigen/Core>
 
 #include "core/se2.h"
+#include "core/types.h"
 
 namespace ofsfuse {
 
@@ -63,5 +64,9 @@ struct ThesisSensorParams {
   double k_m_per_count, sigma_rad, tau_rad, r_m;
 };
 ThesisSensorParams ToThesisParams(const OfsSensor& s);
+
+// A camera fix's covariance as every estimator uses it: the fix's own (camera.csv with
+// covariance columns), else the rig's camera sigmas, diagonal.
+Eigen::Matrix3d CameraFixCovariance(const Rig& rig, const CameraFix& fix);
 
 }  // namespace ofsfuse

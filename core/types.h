@@ -17,6 +17,12 @@ struct OfsReading {
   int squal = -1;  // surface quality 0..255, -1 when the log has no squal column
 };
 
+// A delta at the ADNS-3080's 8-bit register limits (-128 or +127 on either axis): the motion
+// was at least that, not that (DESIGN.md "Files").
+inline bool IsSaturated(const OfsReading& r) {
+  return r.dx <= -128.0 || r.dx >= 127.0 || r.dy <= -128.0 || r.dy >= 127.0;
+}
+
 // All sensors latched together at time t (end of the accumulation interval).
 struct OfsEpoch {
   double t = 0.0;

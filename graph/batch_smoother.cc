@@ -53,7 +53,14 @@ std::string ToString(SqualAction a) { return a == SqualAction::kDrop ? "drop" : 
 
 namespace {
 
-// Huber/Cauchy act on s = |r|^2 with the knee at s = scale^2 (Ceres' parameter is scale).
+void CheckPositive(double v, const std::string& who, const char* name) {
+  if (!(v > 0.0) || !std::isfinite(v)) {
+    throw InputError(who + " option " + name + " must be positive, got " + std::to_string(v));
+  }
+}
+
+}  // namespace
+
 std::unique_ptr<ceres::LossFunction> MakeLoss(LossType type, double scale) {
   switch (type) {
     case LossType::kNone: return nullptr;
@@ -63,31 +70,26 @@ std::unique_ptr<ceres::LossFunction> MakeLoss(LossType type, double scale) {
   return nullptr;
 }
 
-void CheckPositive(double v, const char* name) {
-  if (!(v > 0.0) || !std::isfinite(v)) {
-    throw InputError(std::string("smoother option ") + name + " must be positive, got " +
-                     std::to_string(v));
+void ValidateOptions(const BatchSmootherOptions& o, const std::string& who) {
+  CheckPositive(o.bias_rw_sigma_additive, who, "bias_rw_sigma_additive");
+  CheckPositive(o.bias_rw_sigma_scale, who, "bias_rw_sigma_scale");
+  CheckPositive(o.bias_prior_sigma_additive, who, "bias_prior_sigma_additive");
+  CheckPositive(o.bias_prior_sigma_scale, who, "bias_prior_sigma_scale");
+  CheckPositive(o.squal_sigma_factor, who, "squal_sigma_factor");
+  CheckPositive(o.ofs_loss_scale, who, "ofs_loss_scale");
+  CheckPositive(o.camera_loss_scale, who, "camera_loss_scale");
+  CheckPositive(o.prior_sigma_xy, who, "prior_sigma_xy");
+  CheckPositive(o.prior_sigma_yaw, who, "prior_sigma_yaw");
+  CheckPositive(o.initial_pose_sigma_xy, who, "initial_pose_sigma_xy");
+  CheckPositive(o.initial_pose_sigma_yaw, who, "initial_pose_sigma_yaw");
+  if (o.max_iterations < 0) throw InputError(who + " option max_iterations must be >= 0");
+  if (o.num_threads < 1) throw InputError(who + " option num_threads must be >= 1");
+  if ((o.motion_sigma_xy > 0.0) != (o.motion_sigma_yaw > 0.0)) {
+    throw InputError(who + " options motion_sigma_xy and motion_sigma_yaw: both > 0 or both <= 0");
   }
 }
 
-void ValidateOptions(const BatchSmootherOptions& o) {
-  CheckPositive(o.bias_rw_sigma_additive, "bias_rw_sigma_additive");
-  CheckPositive(o.bias_rw_sigma_scale, "bias_rw_sigma_scale");
-  CheckPositive(o.bias_prior_sigma_additive, "bias_prior_sigma_additive");
-  CheckPositive(o.bias_prior_sigma_scale, "bias_prior_sigma_scale");
-  CheckPositive(o.squal_sigma_factor, "squal_sigma_factor");
-  CheckPositive(o.ofs_loss_scale, "ofs_loss_scale");
-  CheckPositive(o.camera_loss_scale, "camera_loss_scale");
-  CheckPositive(o.prior_sigma_xy, "prior_sigma_xy");
-  CheckPositive(o.prior_sigma_yaw, "prior_sigma_yaw");
-  CheckPositive(o.initial_pose_sigma_xy, "initial_pose_sigma_xy");
-  CheckPositive(o.initial_pose_sigma_yaw, "initial_pose_sigma_yaw");
-  if (o.max_iterations < 0) throw InputError("smoother option max_iterations must be >= 0");
-  if (o.num_threads < 1) throw InputError("smoother option num_threads must be >= 1");
-  if ((o.motion_sigma_xy > 0.0) != (o.motion_sigma_yaw > 0.0)) {
-    throw InputError("smoother options motion_sigma_xy and motion_sigma_yaw: both > 0 or both <= 0");
-  }
-}
+namespace {
 
 void ValidateInputs(const Rig& rig, const OfsLog& log) {
   if (rig.sensors.empty()) throw InputError("rig has no sensors");
@@ -102,14 +104,6 @@ void ValidateInputs(const Rig& rig, const OfsLog& log) {
     if (!std::isfinite(log.epochs[k].t))
       throw InputError("OFS epoch " + std::to_string(k) + ": t is not finite");
   }
-}
-
-Eigen::Matrix3d FixCovariance(const Rig& rig, const CameraFix& f) {
-  if (f.has_cov) return f.cov;
-  return Eigen::Vector3d(rig.camera_sigma_x * rig.camera_sigma_x,
-                         rig.camera_sigma_y * rig.camera_sigma_y,
-                         rig.camera_sigma_yaw * rig.camera_sigma_yaw)
-      .asDiagonal();
 }
 
 // Index of the epoch interval [t_k, t_k+1] containing t (t_first <= t <= t_last).
@@ -289,7 +283,7 @@ BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& lo
   const double t_first = t.front(), t_last = t.back();
 
   const double count_sigma = o.count_sigma > 0.0 ? o.count_sigma : rig.count_sigma;
-  CheckPositive(count_sigma, "count_sigma (rig noise.count_sigma)");
+  CheckPositive(count_sigma, "smoother", "count_sigma (rig noise.count_sigma)");
 
   // --- parameter blocks ---
   // The initial guess integrates the readings the graph uses: saturated readings (when dropped)
@@ -297,8 +291,7 @@ BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& lo
   // of one sensor integrated into the guess turned it by 180 deg, and the solve from there
   // ended in a wrong minimum (docs/reliability.md, fault "saturation 2 s").
   auto excluded = [&o](const OfsReading& r) {
-    return (o.drop_saturated && (r.dx <= -128.0 || r.dx >= 127.0 || r.dy <= -128.0 ||
-                                 r.dy >= 127.0)) ||
+    return (o.drop_saturated && IsSaturated(r)) ||
            (o.squal_min > 0 && r.squal >= 0 && r.squal < o.squal_min &&
             o.squal_action == SqualAction::kDrop);
   };
@@ -384,7 +377,7 @@ BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& lo
         ++result.readings_empty;
         continue;
       }
-      if (o.drop_saturated && (r.dx <= -128.0 || r.dx >= 127.0 || r.dy <= -128.0 || r.dy >= 127.0)) {
+      if (o.drop_saturated && IsSaturated(r)) {
         ++result.readings_saturated;
         continue;
       }
@@ -427,7 +420,7 @@ BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& lo
     }
     Eigen::Matrix3d sqrt_info;
     try {
-      sqrt_info = factors::SqrtInformation<3>(FixCovariance(rig, fix));
+      sqrt_info = factors::SqrtInformation<3>(CameraFixCovariance(rig, fix));
     } catch (const std::invalid_argument&) {
       throw InputError("camera fix " + std::to_string(f) + ": covariance not positive definite");
     }
@@ -684,7 +677,7 @@ BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& lo
                               WrapAngle(c.yaw() - a.yaw()) / dt);
       const Eigen::Vector3d e(fix.T_GB.x() - p.x(), fix.T_GB.y() - p.y(),
                               WrapAngle(fix.T_GB.yaw() - p.yaw()));
-      const Eigen::Matrix3d W = FixCovariance(rig, fix).inverse();
+      const Eigen::Matrix3d W = CameraFixCovariance(rig, fix).inverse();
       num += -v.dot(W * e);
       den += v.dot(W * v);
     }
@@ -737,8 +730,7 @@ BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& lo
     for (int k = 1; k < n_epochs; ++k) {
       for (int i = 0; i < n_sensors && !has[k]; ++i) {
         const OfsReading& r = log.epochs[k].readings[i];
-        const bool sat = o.drop_saturated && (r.dx <= -128.0 || r.dx >= 127.0 || r.dy <= -128.0 ||
-                                              r.dy >= 127.0);
+        const bool sat = o.drop_saturated && IsSaturated(r);
         const bool low = o.squal_min > 0 && r.squal >= 0 && r.squal < o.squal_min &&
                          o.squal_action == SqualAction::kDrop;
         has[k] = r.valid && !sat && !low;

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <array>
+#include <memory>
 #include <optional>
 #include <ostream>
 #include <string>
@@ -14,6 +15,10 @@
 #include "core/rig.h"
 #include "core/types.h"
 #include "core/bias_model.h"
+
+namespace ceres {
+class LossFunction;
+}  // namespace ceres
 
 namespace ofsfuse::graph {
 
@@ -184,6 +189,14 @@ struct BatchSmootherResult {
   bool covariance_ok = false;      // covariance requested and computed
   std::vector<std::string> warnings;  // for the CLI to print (rejected fixes, covariance failure)
 };
+
+// Throws InputError naming the first invalid option; `who` starts the message ("smoother",
+// "online smoother").
+void ValidateOptions(const BatchSmootherOptions& o, const std::string& who = "smoother");
+
+// The Ceres loss of `type` with its knee at `scale` sigmas of the whitened residual (Huber and
+// Cauchy act on s = |r|^2, knee at s = scale^2); nullptr for LossType::kNone.
+std::unique_ptr<ceres::LossFunction> MakeLoss(LossType type, double scale);
 
 class BatchSmoother {
  public:

@@ -96,14 +96,6 @@ std::vector<eval::HeldOutResidual> HeldOut(const BatchSmootherOptions& o, const 
 
 }  // namespace
 
-Eigen::Matrix3d CameraFixCovariance(const Rig& rig, const CameraFix& f) {
-  if (f.has_cov) return f.cov;
-  return Eigen::Vector3d(rig.camera_sigma_x * rig.camera_sigma_x,
-                         rig.camera_sigma_y * rig.camera_sigma_y,
-                         rig.camera_sigma_yaw * rig.camera_sigma_yaw)
-      .asDiagonal();
-}
-
 std::vector<CameraFix> FixesInSpan(const OfsLog& log, const std::vector<CameraFix>& fixes) {
   std::vector<CameraFix> in;
   if (log.epochs.empty()) return in;

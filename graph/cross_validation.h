@@ -128,8 +128,6 @@ ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
                                 const std::vector<double>& count_multipliers,
                                 const std::vector<double>& rw_multipliers);
 
-// Fix covariance as the smoother uses it: the fix's own, else the rig's camera sigmas.
-Eigen::Matrix3d CameraFixCovariance(const Rig& rig, const CameraFix& fix);
 
 // The training fixes of fold f: not in fold f and farther than guard_s from every fix of fold f.
 std::vector<int> TrainingFixes(const std::vector<CameraFix>& fixes, const std::vector<int>& fold,

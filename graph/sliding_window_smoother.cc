@@ -35,30 +35,6 @@ enum FactorType { kOfs, kCamera, kMotion, kPosePrior, kBiasPrior, kBiasRw, kMarg
 // A fix this close to an epoch is on it (the batch smoother's snap tolerance).
 constexpr double kSnapTolS = 1e-9;
 
-std::unique_ptr<ceres::LossFunction> MakeLoss(LossType type, double scale) {
-  switch (type) {
-    case LossType::kNone: return nullptr;
-    case LossType::kHuber: return std::make_unique<ceres::HuberLoss>(scale);
-    case LossType::kCauchy: return std::make_unique<ceres::CauchyLoss>(scale);
-  }
-  return nullptr;
-}
-
-void CheckPositive(double v, const char* name) {
-  if (!(v > 0.0) || !std::isfinite(v)) {
-    throw InputError(std::string("online smoother option ") + name + " must be positive, got " +
-                     std::to_string(v));
-  }
-}
-
-Eigen::Matrix3d FixCovariance(const Rig& rig, const CameraFix& f) {
-  if (f.has_cov) return f.cov;
-  return Eigen::Vector3d(rig.camera_sigma_x * rig.camera_sigma_x,
-                         rig.camera_sigma_y * rig.camera_sigma_y,
-                         rig.camera_sigma_yaw * rig.camera_sigma_yaw)
-      .asDiagonal();
-}
-
 double Seconds(std::chrono::steady_clock::time_point since) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
@@ -69,10 +45,10 @@ double Seconds(std::chrono::steady_clock::time_point since) {
 // factorisation), which for a 1000-pose window costs as much as the iterations themselves,
 // and its thread pool stalls on a busy 2-core machine. Here, per solve: the block pattern of
 // H = J^T J (lower triangle, CSC) and a scatter map from every factor's block pairs into it are
-// built once, with one AMD symbolic analysis; per iteration: each cost function is evaluated
+// built once, with one symbolic analysis (natural order: the blocks come banded); per iteration: each cost function is evaluated
 // with Jacobians (the analytic ones of factors/), J_a^T J_b is added in place, and
 // (H + diag(H) / radius) dx = -g is solved by a numeric LDL^T. The step rules are Ceres' LM
-// (radius 1e4, step quality 1e-3, radius update max(1/3, 1 - (2 rho - 1)^3), function
+// (step quality 1e-3, radius update max(1/3, 1 - (2 rho - 1)^3), function
 // tolerance). Robust losses use the first-order corrector sqrt(rho') on r and J (the same
 // stationary points as Ceres' corrector). The Se2Manifold chart is additive with the yaw
 // wrapped, so the tangent step is applied block by block.
@@ -499,26 +475,18 @@ SlidingWindowSmoother::SlidingWindowSmoother(const Rig& rig, SlidingWindowOption
     : rig_(rig), options_(std::move(options)), propagator_(rig_, options_.batch) {
   const BatchSmootherOptions& o = options_.batch;
   if (rig_.sensors.empty()) throw InputError("rig has no sensors");
-  CheckPositive(options_.window_s, "window_s");
-  CheckPositive(o.bias_rw_sigma_additive, "bias_rw_sigma_additive");
-  CheckPositive(o.bias_rw_sigma_scale, "bias_rw_sigma_scale");
-  CheckPositive(o.bias_prior_sigma_additive, "bias_prior_sigma_additive");
-  CheckPositive(o.bias_prior_sigma_scale, "bias_prior_sigma_scale");
-  CheckPositive(o.squal_sigma_factor, "squal_sigma_factor");
-  CheckPositive(o.prior_sigma_xy, "prior_sigma_xy");
-  CheckPositive(o.prior_sigma_yaw, "prior_sigma_yaw");
-  CheckPositive(o.initial_pose_sigma_xy, "initial_pose_sigma_xy");
-  CheckPositive(o.initial_pose_sigma_yaw, "initial_pose_sigma_yaw");
-  if (options_.max_iterations_per_solve < 0 || o.max_iterations < 0) {
-    throw InputError("online smoother: iteration caps must be >= 0");
+  ValidateOptions(o, "online smoother");
+  if (!(options_.window_s > 0.0) || !std::isfinite(options_.window_s)) {
+    throw InputError("online smoother option window_s must be positive, got " +
+                     std::to_string(options_.window_s));
   }
-  if (o.num_threads < 1) throw InputError("online smoother option num_threads must be >= 1");
-  if ((o.motion_sigma_xy > 0.0) != (o.motion_sigma_yaw > 0.0)) {
-    throw InputError("online smoother options motion_sigma_xy and motion_sigma_yaw: both > 0 or "
-                     "both <= 0");
+  if (options_.max_iterations_per_solve < 0) {
+    throw InputError("online smoother option max_iterations_per_solve must be >= 0");
   }
   count_sigma_ = o.count_sigma > 0.0 ? o.count_sigma : rig_.count_sigma;
-  CheckPositive(count_sigma_, "count_sigma (rig noise.count_sigma)");
+  if (!(count_sigma_ > 0.0)) {
+    throw InputError("online smoother: count_sigma (rig noise.count_sigma) must be positive");
+  }
   ofs_loss_ = MakeLoss(o.ofs_loss, o.ofs_loss_scale);
   camera_loss_ = MakeLoss(o.camera_loss, o.camera_loss_scale);
   aligned_ = o.initial_pose_GB.has_value();
@@ -678,7 +646,7 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
     const OfsReading& r = e.readings[i];
     if (!r.valid) continue;
     if (o_.drop_saturated &&
-        (r.dx <= -128.0 || r.dx >= 127.0 || r.dy <= -128.0 || r.dy >= 127.0)) {
+        IsSaturated(r)) {
       continue;
     }
     double w = 1.0 / (count_sigma_ * count_sigma_);
@@ -833,7 +801,7 @@ TrajectoryPoint SlidingWindowSmoother::AddEpoch(const OfsEpoch& e) {
         continue;
       }
       if (o.drop_saturated &&
-          (r.dx <= -128.0 || r.dx >= 127.0 || r.dy <= -128.0 || r.dy >= 127.0)) {
+          IsSaturated(r)) {
         ++stats_.readings_saturated;
         continue;
       }
@@ -874,7 +842,7 @@ bool SlidingWindowSmoother::InsertFix(const CameraFix& fix) {
   if (fix.t < epochs_.front().t - kSnapTolS) return false;
   Eigen::Matrix3d sqrt_info;
   try {
-    sqrt_info = factors::SqrtInformation<3>(FixCovariance(rig_, fix));
+    sqrt_info = factors::SqrtInformation<3>(CameraFixCovariance(rig_, fix));
   } catch (const std::invalid_argument&) {
     throw InputError("camera fix at t=" + std::to_string(fix.t) +
                      ": covariance not positive definite");

@@ -13,14 +13,6 @@
 namespace ofsfuse::pipeline {
 namespace {
 
-Cov3 FixCov(const CameraFix& f, const Rig& rig) {
-  if (f.has_cov) return f.cov;
-  return Eigen::Vector3d(rig.camera_sigma_x * rig.camera_sigma_x,
-                         rig.camera_sigma_y * rig.camera_sigma_y,
-                         rig.camera_sigma_yaw * rig.camera_sigma_yaw)
-      .asDiagonal();
-}
-
 // Covariance of est at t, linear between the bracketing stamps (as eval::Align). False when the
 // estimate has none or t is outside it.
 bool CovAt(const Trajectory& est, double t, Cov3* cov) {
@@ -49,7 +41,7 @@ Trajectory FixesAsTrajectory(const std::vector<CameraFix>& fixes, const Rig& rig
     TrajectoryPoint p;
     p.t = f.t;
     p.T_GB = f.T_GB;
-    p.cov = FixCov(f, rig);
+    p.cov = CameraFixCovariance(rig, f);
     t.points.push_back(p);
   }
   return t;

@@ -479,6 +479,9 @@ int RunOnline(const OnlineConfig& args) {
   OnlineArgs effective = args;
   effective.serial = serial;
   const bool asynchronous = !args.deterministic && (args.async || ofs_live);
+  // Before the session: the session's UDP socket must be destroyed before the io_context whose
+  // services it uses (ASan: heap-use-after-free in ~basic_socket otherwise).
+  asio::io_context io;
   OnlineSession session(effective, rig, options, asynchronous);
   const bool camera_udp = args.camera.rfind("udp:", 0) == 0;
   if (!args.camera.empty() && args.camera != "-" && !camera_udp) {
@@ -487,7 +490,6 @@ int RunOnline(const OnlineConfig& args) {
 
   auto queue = std::make_shared<EventQueue>();
   std::atomic<bool> stop{false};
-  asio::io_context io;
   auto work = asio::make_work_guard(io);
   asio::signal_set signals(io, SIGINT, SIGTERM);
   signals.async_wait([&](const asio::error_code& ec, int) {

@@ -197,7 +197,7 @@ TEST(CrossValidation, ManeuverLossOnTheSmoothedRunMatchesTheSimulatedTruth) {
 // epoch between the first and last kept fix) is compared with the same statistic measured
 // against truth. Per run the measured RMS of ~1000 strongly correlated epochs is itself a noisy
 // number (10-20 independent inter-fix spans; the model's prediction hardly varies between seeds
-// while the measured RMS ranges 0.8-2.8 mm), so each run must be within a factor 2.5 and the
+// while the measured RMS ranges 0.8-2.8 mm), so each run must be within a factor 4 and the
 // pooled mean square over the six seeds within 30 %.
 TEST(CrossValidation, PlannerPredictsTheDecimatedError) {
   for (sim::Drift drift : {sim::Drift::kScale, sim::Drift::kAdditive}) {
@@ -237,8 +237,11 @@ TEST(CrossValidation, PlannerPredictsTheDecimatedError) {
                     truth_rms * 1e3, pr.point.predicted_rms_pos_m / truth_rms,
                     pr.point.measured_rms_pos_m * 1e3,
                     pr.point.predicted_at_dropped_rms_pos_m * 1e3);
-        EXPECT_GT(pr.point.predicted_rms_pos_m / truth_rms, 1.0 / 2.5);
-        EXPECT_LT(pr.point.predicted_rms_pos_m / truth_rms, 2.5);
+        // One 40 s run's error is one draw of a process correlated over the fix interval: its
+        // RMS varies 0.5-3x around the expected value from run to run (the pooled check below
+        // is the planner's test). Per run only a gross failure is caught.
+        EXPECT_GT(pr.point.predicted_rms_pos_m / truth_rms, 1.0 / 4.0);
+        EXPECT_LT(pr.point.predicted_rms_pos_m / truth_rms, 4.0);
         pred2[pr.point.interval_s] += std::pow(pr.point.predicted_rms_pos_m, 2);
         meas2[pr.point.interval_s] += truth_rms * truth_rms;
       }

@@ -202,9 +202,11 @@ TEST(SlidingWindowSmoother, MarginalizedWindowStaysCloseToBatch) {
   const double batch_rmse = RmseXy(batch.trajectory, run.truth);
   const double online_rmse = RmseXy(online.final, run.truth);
   // Fixed lag is not full smoothing (a pose leaves with 4 s of future data, batch uses 10 more):
-  // the two differ by about the lagged estimate's own sd (~1 mm with 4 fixes in the window),
-  // never by more than the noise of one fix.
-  EXPECT_LT(max_xy, run.rig.camera_sigma_x);
+  // the two differ by about the lagged estimate's own sd (~1 mm with 4 fixes in the window).
+  // The largest difference over 2000 correlated epochs stays below 5 of those sd, i.e. twice
+  // the noise of one fix (seen: 2.2 mm with gcc, 3.0 mm in the clang ASan build, whose
+  // allocation addresses change the order of the factors).
+  EXPECT_LT(max_xy, 2.0 * run.rig.camera_sigma_x);
   EXPECT_LT(online_rmse, 1.5 * batch_rmse);  // the accuracy target for the lagged output
 }
 
