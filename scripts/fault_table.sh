@@ -43,6 +43,7 @@ TABLE=$OUT/table.md
 } >"$TABLE"
 
 if [ -n "$LIVE" ]; then
+  trap '' PIPE
   OFS=${OFSFUSE_BIN:-$BUILD/ofsfuse}
   RUN=$OUT/run
   "$OFS" simulate --scenario phase2 --seed "$SEED" --duration 20 --out "$RUN" 2>/dev/null
@@ -59,7 +60,9 @@ if [ -n "$LIVE" ]; then
       --rate max <"$fifo" 2>"$err" &
     local pid=$!
     exec 5>"$fifo"
-    while IFS= read -r line; do printf '%s\n' "$line" >&5; sleep 0.005; done <"$feed"
+    # The reader may stop early (exit 2 at a malformed line): a write to the closed pipe then
+    # fails (SIGPIPE is ignored below) and feeding stops.
+    while IFS= read -r line; do printf '%s\n' "$line" >&5 2>/dev/null || break; sleep 0.005; done <"$feed"
     local rc=0
     case $how in
       SIGINT|SIGTERM)
