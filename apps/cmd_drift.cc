@@ -1,10 +1,10 @@
 // ofsfuse drift --rig R --ofs O --camera C --out DIR [--folds K] [--target-error M]
 //               [--scheme interleaved|contiguous] [--models a,b,..] [--config Y]
-//               [--intervals s1,s2,..] [--noise-multipliers m1,m2,..] [--guard S] [--quiet]
+//               [--intervals s1,s2,..] [--noise-multipliers m1,m2,..] [--guard S] [--quiet] [--no-plots]
 // Drift-model research (issue 7): which bias model fits (k-fold held-out fixes), how the drift
 // depends on the maneuver, and the camera rate the run needs. Writes DIR/models.csv,
-// drift_by_class.csv, planner.csv, bias.csv (best model), segments.csv, drift.json; figures by
-// /usr/bin/python3 scripts/plot_drift.py DIR.
+// drift_by_class.csv, planner.csv, bias.csv (best model), segments.csv, drift.json, and the figures
+// of /usr/bin/python3 scripts/plot_drift.py DIR (unless --no-plots).
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -25,6 +25,7 @@
 #include "graph/cross_validation.h"
 #include "graph/smoother_config.h"
 #include "io/files.h"
+#include "pipeline/run.h"
 
 namespace ofsfuse {
 namespace {
@@ -39,6 +40,7 @@ struct DriftArgs {
   double guard = -1.0;  // < 0: 1.5 x the median fix spacing
   double target_error = 0.0;
   bool quiet = false;
+  bool no_plots = false;
 };
 
 // "%.6g", empty for NaN (CSV readers take an empty field as missing).
@@ -305,9 +307,22 @@ void RunDrift(const DriftArgs& args) {
         {"rw_sigma_scale", po.smoother.bias_rw_sigma_scale}}}};
   io::WriteSidecarJson(dir + "drift", config, summary);
   if (!args.quiet) {
-    std::fprintf(stderr, "drift: wrote %s{models,drift_by_class,planner,bias,segments}.csv; "
-                 "figures: /usr/bin/python3 scripts/plot_drift.py %s\n",
-                 dir.c_str(), args.out.c_str());
+    std::fprintf(stderr, "drift: wrote %s{models,drift_by_class,planner,bias,segments}.csv\n",
+                 dir.c_str());
+  }
+  // The figures: the analysis is complete without them, so a missing script or matplotlib is a
+  // warning, not a failure.
+  if (!args.no_plots) {
+    const std::string script = pipeline::FindScript("plot_drift.py");
+    if (script.empty()) {
+      std::fprintf(stderr, "warning: scripts/plot_drift.py not found: no figures\n");
+    } else if (pipeline::RunPythonScript("/usr/bin/python3", script, {args.out}) != 0) {
+      std::fprintf(stderr, "warning: '/usr/bin/python3 %s %s' failed: no figures\n",
+                   script.c_str(), args.out.c_str());
+    } else if (!args.quiet) {
+      std::fprintf(stderr, "drift: figures bias.png, drift_by_class.png, planner.png in %s\n",
+                   args.out.c_str());
+    }
   }
 }
 
@@ -342,6 +357,8 @@ void SetupDrift(CLI::App& app) {
                   "count-sigma multipliers tried when fitting the count noise")
       ->delimiter(',');
   cmd->add_flag("--quiet", args->quiet, "no progress on stderr");
+  cmd->add_flag("--no-plots", args->no_plots,
+                "skip the figures (scripts/plot_drift.py with /usr/bin/python3)");
   cmd->callback([args]() { RunDrift(*args); });
 }
 

@@ -659,25 +659,15 @@ class Pipeline {
       io::WriteFileAtomic(data, d.dump(2) + "\n");
       std::error_code ec;
       fs::create_directories(figures, ec);
-      const std::string cmd = Quote(options_.python) + " " + Quote(report_script_) + " --data " +
-                              Quote(data) + " --out " + Quote(html) + " >&2";
-      const int rc = std::system(cmd.c_str());
+      const int rc = RunPythonScript(options_.python, report_script_, {"--data", data, "--out", html});
       if (rc != 0) {
         throw std::runtime_error(fmt::format(
-            "report: '{}' failed (status {}); the CSV outputs in {} are complete", cmd, rc,
+            "report: '{} {} --data {} --out {}' failed (status {}); the CSV outputs in {} are "
+            "complete", options_.python, report_script_, data, html, rc,
             out_.string()));
       }
     });
     result_.report_html = html;
-  }
-
-  static std::string Quote(const std::string& s) {
-    std::string q = "'";
-    for (char c : s) {
-      if (c == '\'') q += "'\\''";
-      else q += c;
-    }
-    return q + "'";
   }
 
   RunOptions options_;
@@ -704,23 +694,39 @@ RunResult RunPipeline(const std::string& dir, const RunOptions& options) {
   return p.Run();
 }
 
-std::string FindReportScript() {
+std::string FindScript(const std::string& name, const char* env_var) {
   std::vector<fs::path> candidates;
-  if (const char* env = std::getenv("OFSFUSE_REPORT_SCRIPT")) candidates.emplace_back(env);
+  if (const char* env = env_var != nullptr ? std::getenv(env_var) : nullptr) {
+    candidates.emplace_back(env);
+  }
 #ifdef OFSFUSE_SOURCE_DIR
-  candidates.push_back(fs::path(OFSFUSE_SOURCE_DIR) / "scripts" / "report.py");
+  candidates.push_back(fs::path(OFSFUSE_SOURCE_DIR) / "scripts" / name);
 #endif
   std::error_code ec;
   const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
   if (!ec) {
-    candidates.push_back(exe.parent_path().parent_path() / "scripts" / "report.py");
-    candidates.push_back(exe.parent_path().parent_path().parent_path() / "scripts" / "report.py");
+    candidates.push_back(exe.parent_path().parent_path() / "scripts" / name);
+    candidates.push_back(exe.parent_path().parent_path().parent_path() / "scripts" / name);
   }
-  candidates.push_back(fs::path("scripts") / "report.py");
+  candidates.push_back(fs::path("scripts") / name);
   for (const fs::path& c : candidates) {
     if (fs::is_regular_file(c, ec)) return fs::absolute(c).lexically_normal().string();
   }
   return "";
+}
+
+std::string FindReportScript() { return FindScript("report.py", "OFSFUSE_REPORT_SCRIPT"); }
+
+int RunPythonScript(const std::string& python, const std::string& script,
+                    const std::vector<std::string>& args) {
+  auto quote = [](const std::string& a) {
+    std::string q = "'";
+    for (char c : a) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+    return q + "'";
+  };
+  std::string cmd = quote(python) + " " + quote(script);
+  for (const std::string& a : args) cmd += " " + quote(a);
+  return std::system((cmd + " >&2").c_str());
 }
 
 }  // namespace ofsfuse::pipeline

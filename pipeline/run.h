@@ -62,9 +62,15 @@ struct RunResult {
 // a stage fails otherwise (no usable smoother solution, report.py failing).
 RunResult RunPipeline(const std::string& dir, const RunOptions& options);
 
-// scripts/report.py: $OFSFUSE_REPORT_SCRIPT, then (when compiled with OFSFUSE_SOURCE_DIR) the
+// scripts/NAME: $ENV_VAR (when given and set), then (when compiled with OFSFUSE_SOURCE_DIR) the
 // source tree's, then ../scripts and ../../scripts from the executable's folder, then
 // ./scripts. Empty when none exists.
+std::string FindScript(const std::string& name, const char* env_var = nullptr);
+// FindScript("report.py", "OFSFUSE_REPORT_SCRIPT").
 std::string FindReportScript();
+// Runs `python script args...` (each argument shell-quoted), its stdout sent to stderr; returns
+// std::system's status (0 on success).
+int RunPythonScript(const std::string& python, const std::string& script,
+                    const std::vector<std::string>& args);
 
 }  // namespace ofsfuse::pipeline
