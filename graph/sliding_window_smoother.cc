@@ -645,8 +645,7 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
   for (int i = 0; i < static_cast<int>(e.readings.size()) && i < n_sensors_; ++i) {
     const OfsReading& r = e.readings[i];
     if (!r.valid) continue;
-    if (o_.drop_saturated &&
-        IsSaturated(r)) {
+    if (o_.drop_saturated && IsSaturated(r)) {
       continue;
     }
     double w = 1.0 / (count_sigma_ * count_sigma_);
@@ -800,8 +799,7 @@ TrajectoryPoint SlidingWindowSmoother::AddEpoch(const OfsEpoch& e) {
         ++stats_.readings_empty;
         continue;
       }
-      if (o.drop_saturated &&
-          IsSaturated(r)) {
+      if (o.drop_saturated && IsSaturated(r)) {
         ++stats_.readings_saturated;
         continue;
       }
