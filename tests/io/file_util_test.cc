@@ -9,21 +9,13 @@
 
 #include "core/error.h"
 #include "io/files.h"
+#include "tests/io/io_test_util.h"
 
 namespace ofsfuse::io {
 namespace {
 
 using ::testing::HasSubstr;
 namespace fs = std::filesystem;
-
-fs::path TempDir() {
-  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  fs::path d = fs::temp_directory_path() / ("ofsfuse_io_" + std::string(info->test_suite_name()) +
-                                            "_" + info->name() + "_" + std::to_string(::getpid()));
-  fs::remove_all(d);
-  fs::create_directories(d);
-  return d;
-}
 
 TEST(WriteFileAtomic, WritesReplacesAndLeavesNoTmp) {
   const fs::path dir = TempDir();
