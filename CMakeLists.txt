@@ -1,6 +1,17 @@
 cmake_minimum_required(VERSION 3.18)
 project(ofsfuse VERSION 0.1.0 LANGUAGES CXX)
 
+# ccache (Debian package, scripts/setup.sh) when present: CI runs on the same machine, so the
+# cache carries over between fresh-clone runs. OFSFUSE_CCACHE=OFF builds without it.
+option(OFSFUSE_CCACHE "Compile through ccache when it is installed" ON)
+find_program(OFSFUSE_CCACHE_PROGRAM ccache)
+if(OFSFUSE_CCACHE AND OFSFUSE_CCACHE_PROGRAM)
+  # base_dir: paths under the source tree enter the hash relative, so a clone in another
+  # folder (CI's fresh clone) hits the entries an earlier build left.
+  set(CMAKE_CXX_COMPILER_LAUNCHER env CCACHE_BASEDIR=${CMAKE_SOURCE_DIR} CCACHE_NOHASHDIR=1
+      ${OFSFUSE_CCACHE_PROGRAM})
+endif()
+
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
@@ -46,7 +57,9 @@ endfunction()
 ofsfuse_library(core     DEPS Eigen3::Eigen)
 ofsfuse_library(io       DEPS ofsfuse_core yaml-cpp nlohmann_json::nlohmann_json)
 ofsfuse_library(factors  DEPS ofsfuse_core Ceres::ceres)
-ofsfuse_library(graph    DEPS ofsfuse_core ofsfuse_factors ofsfuse_eval Ceres::ceres yaml-cpp)
+ofsfuse_library(solver   DEPS ofsfuse_core ofsfuse_factors Ceres::ceres)
+ofsfuse_library(graph    DEPS ofsfuse_core ofsfuse_factors ofsfuse_solver ofsfuse_eval Ceres::ceres
+                         yaml-cpp)
 ofsfuse_library(baseline DEPS ofsfuse_core)
 ofsfuse_library(sim      DEPS ofsfuse_core)
 ofsfuse_library(eval     DEPS ofsfuse_core)
@@ -59,7 +72,8 @@ target_compile_definitions(ofsfuse_io PRIVATE OFSFUSE_VERSION="${PROJECT_VERSION
 target_compile_definitions(ofsfuse_pipeline PRIVATE OFSFUSE_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 add_library(ofsfuse_all INTERFACE)
-target_link_libraries(ofsfuse_all INTERFACE ofsfuse_core ofsfuse_io ofsfuse_factors ofsfuse_graph
+target_link_libraries(ofsfuse_all INTERFACE ofsfuse_core ofsfuse_io ofsfuse_factors ofsfuse_solver
+                      ofsfuse_graph
                       ofsfuse_baseline ofsfuse_sim ofsfuse_eval ofsfuse_frontend
                       ofsfuse_calib ofsfuse_pipeline)
 

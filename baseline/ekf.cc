@@ -1,5 +1,7 @@
 #include "baseline/ekf.h"
 
+#include "core/reading_use.h"
+
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
@@ -391,14 +393,18 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
   // Count update of epoch k (its interval (t_{k-1}, t_k]).
   std::vector<int> used;
   std::vector<Eigen::Vector2d> z;
+  ReadingRules rules;  // the EKF drops low-SQUAL readings (min_squal) instead of down-weighting
+  rules.drop_saturated = options.drop_saturated;
+  rules.squal_min = options.min_squal;
+  rules.squal_drop = true;
   auto count_update = [&](int k) {
     used.clear();
     z.clear();
     for (int i = 0; i < num_sensors; ++i) {
       const OfsReading& r = epochs[k].readings[i];
-      if (!r.valid) continue;
-      if ((options.min_squal > 0 && r.squal >= 0 && r.squal < options.min_squal) ||
-          (options.drop_saturated && IsSaturated(r))) {
+      const ReadingUse use = ClassifyReading(r, rules);
+      if (use == ReadingUse::kEmpty) continue;
+      if (!IsUsed(use)) {
         ++sum.readings_dropped;
         continue;
       }

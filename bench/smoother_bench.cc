@@ -1,7 +1,7 @@
 // Batch smoother benchmark (issue 3, DESIGN.md "Estimators": a 1-hour 100 Hz log in < 4 s and
 // < 1 GB without covariance, covariance timed separately).
 //
-//   smoother_bench [--duration S] [--seed N] [--no-naive] [--no-cov] [--time-ordering]
+//   smoother_bench [--duration S] [--seed N] [--no-naive] [--no-cov] [--solver sparse-lm|ceres]
 //                  [--function-tolerance F]
 //
 // Simulates one phase2 run (100 Hz OFS, 3 sensors, camera at 0.2 Hz, lost counts) and times, each
@@ -10,7 +10,8 @@
 //             block per sensor per epoch, Ceres' default Problem and Solver options except
 //             SPARSE_NORMAL_CHOLESKY on SuiteSparse; the same graph and initial guess as
 //             graph::BatchSmoother, so the ratio measures the implementation, not the model;
-//   smoother  graph::BatchSmoother with default options (no covariance);
+//   smoother  graph::BatchSmoother with default options (no covariance; --solver picks the
+//             solver, default sparse-lm);
 //   +cov      the same with options.covariance (the covariance time printed apart).
 // The RATIO smoother / naive is measured in the same run, so machine load mostly cancels. The
 // children inherit the simulated log: "rss" is the child's peak, "rss-log" subtracts the
@@ -163,13 +164,13 @@ Figures RunNaive(const sim::SimRun& run) {
   return fig;
 }
 
-bool g_time_ordering = false;
+graph::SolverType g_solver = graph::SolverType::kSparseLm;
 double g_function_tolerance = 0.0;
 
 Figures RunSmoother(const sim::SimRun& run, bool covariance) {
   graph::BatchSmootherOptions o;
   o.covariance = covariance;
-  o.time_ordering = g_time_ordering;
+  o.solver = g_solver;
   if (g_function_tolerance > 0.0) o.function_tolerance = g_function_tolerance;
   const auto t0 = Clock::now();
   const graph::BatchSmootherResult r = graph::BatchSmoother(o).Solve(run.rig, run.ofs, run.camera);
@@ -249,14 +250,14 @@ int main(int argc, char** argv) {
       seed = std::strtoull(argv[++a], nullptr, 10);
     } else if (s == "--no-naive") {
       naive = false;
-    } else if (s == "--time-ordering") {
-      g_time_ordering = true;
+    } else if (s == "--solver" && a + 1 < argc) {
+      g_solver = graph::ParseSolverType(argv[++a]);
     } else if (s == "--function-tolerance" && a + 1 < argc) {
       g_function_tolerance = std::atof(argv[++a]);
     } else if (s == "--no-cov") {
       cov = false;
     } else {
-      std::fprintf(stderr, "usage: %s [--duration S] [--seed N] [--no-naive] [--no-cov] [--time-ordering] "
+      std::fprintf(stderr, "usage: %s [--duration S] [--seed N] [--no-naive] [--no-cov] [--solver sparse-lm|ceres] "
                    "[--function-tolerance F]\n",
                    argv[0]);
       return 2;

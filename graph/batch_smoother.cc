@@ -7,89 +7,24 @@
 #include <map>
 #include <memory>
 #include <sstream>
+#include <limits>
 #include <stdexcept>
 
-#include <ceres/ceres.h>
 #include <Eigen/Dense>
 
 #include "core/error.h"
-#include "factors/bias_prior_factor.h"
-#include "factors/bias_random_walk_factor.h"
-#include "factors/camera_pose_factor.h"
-#include "factors/interpolated_camera_pose_factor.h"
-#include "factors/motion_smoothness_factor.h"
-#include "factors/ofs_count_factor.h"
-#include "factors/pose_prior_factor.h"
-#include "factors/se2_manifold.h"
-#include "factors/sqrt_information.h"
-#include "graph/marginal_covariance.h"
+#include "graph/factor_graph.h"
+#include "graph/graph_builder.h"
+#include "solver/ceres_adapter.h"
+#include "solver/sparse_lm.h"
 
 namespace ofsfuse::graph {
 
-
-LossType ParseLossType(const std::string& s) {
-  if (s == "none") return LossType::kNone;
-  if (s == "huber") return LossType::kHuber;
-  if (s == "cauchy") return LossType::kCauchy;
-  throw InputError("unknown loss '" + s + "' (expected huber|cauchy|none)");
-}
-
-std::string ToString(LossType t) {
-  switch (t) {
-    case LossType::kNone: return "none";
-    case LossType::kHuber: return "huber";
-    case LossType::kCauchy: return "cauchy";
-  }
-  return "none";
-}
-
-SqualAction ParseSqualAction(const std::string& s) {
-  if (s == "drop") return SqualAction::kDrop;
-  if (s == "downweight") return SqualAction::kDownweight;
-  throw InputError("unknown squal action '" + s + "' (expected drop|downweight)");
-}
-
-std::string ToString(SqualAction a) { return a == SqualAction::kDrop ? "drop" : "downweight"; }
-
 namespace {
 
-void CheckPositive(double v, const std::string& who, const char* name) {
-  if (!(v > 0.0) || !std::isfinite(v)) {
-    throw InputError(who + " option " + name + " must be positive, got " + std::to_string(v));
-  }
+double Seconds(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
-
-}  // namespace
-
-std::unique_ptr<ceres::LossFunction> MakeLoss(LossType type, double scale) {
-  switch (type) {
-    case LossType::kNone: return nullptr;
-    case LossType::kHuber: return std::make_unique<ceres::HuberLoss>(scale);
-    case LossType::kCauchy: return std::make_unique<ceres::CauchyLoss>(scale);
-  }
-  return nullptr;
-}
-
-void ValidateOptions(const BatchSmootherOptions& o, const std::string& who) {
-  CheckPositive(o.bias_rw_sigma_additive, who, "bias_rw_sigma_additive");
-  CheckPositive(o.bias_rw_sigma_scale, who, "bias_rw_sigma_scale");
-  CheckPositive(o.bias_prior_sigma_additive, who, "bias_prior_sigma_additive");
-  CheckPositive(o.bias_prior_sigma_scale, who, "bias_prior_sigma_scale");
-  CheckPositive(o.squal_sigma_factor, who, "squal_sigma_factor");
-  CheckPositive(o.ofs_loss_scale, who, "ofs_loss_scale");
-  CheckPositive(o.camera_loss_scale, who, "camera_loss_scale");
-  CheckPositive(o.prior_sigma_xy, who, "prior_sigma_xy");
-  CheckPositive(o.prior_sigma_yaw, who, "prior_sigma_yaw");
-  CheckPositive(o.initial_pose_sigma_xy, who, "initial_pose_sigma_xy");
-  CheckPositive(o.initial_pose_sigma_yaw, who, "initial_pose_sigma_yaw");
-  if (o.max_iterations < 0) throw InputError(who + " option max_iterations must be >= 0");
-  if (o.num_threads < 1) throw InputError(who + " option num_threads must be >= 1");
-  if ((o.motion_sigma_xy > 0.0) != (o.motion_sigma_yaw > 0.0)) {
-    throw InputError(who + " options motion_sigma_xy and motion_sigma_yaw: both > 0 or both <= 0");
-  }
-}
-
-namespace {
 
 void ValidateInputs(const Rig& rig, const OfsLog& log) {
   if (rig.sensors.empty()) throw InputError("rig has no sensors");
@@ -105,39 +40,6 @@ void ValidateInputs(const Rig& rig, const OfsLog& log) {
       throw InputError("OFS epoch " + std::to_string(k) + ": t is not finite");
   }
 }
-
-// Index of the epoch interval [t_k, t_k+1] containing t (t_first <= t <= t_last).
-int IntervalIndex(const std::vector<double>& t, double tc) {
-  const auto it = std::upper_bound(t.begin(), t.end(), tc);
-  int k = static_cast<int>(it - t.begin()) - 1;
-  return std::clamp(k, 0, static_cast<int>(t.size()) - 2);
-}
-
-// Snap tolerance: a fix this close to an epoch is on it (clock resolution of the logs).
-constexpr double kSnapTolS = 1e-9;
-
-class ProgressCallback final : public ceres::IterationCallback {
- public:
-  explicit ProgressCallback(std::ostream* os) : os_(os) {}
-  ceres::CallbackReturnType operator()(const ceres::IterationSummary& s) override {
-    (*os_) << "smooth: iter " << s.iteration << " cost " << s.cost << " |step| " << s.step_norm
-           << " " << (s.step_is_successful ? "ok" : "rejected") << "\n";
-    os_->flush();
-    return ceres::SOLVER_CONTINUE;
-  }
-
- private:
-  std::ostream* os_;
-};
-
-struct TypeBlocks {
-  std::string type;
-  int dof = 0;
-  double outlier_scale = -1.0;  // |r| above this is an outlier; < 0: never
-  std::vector<ceres::ResidualBlockId> ids;
-  // Blocks taken out of the problem (gated camera fixes): still evaluated for the statistics.
-  std::vector<std::pair<ceres::CostFunction*, std::vector<double*>>> removed;
-};
 
 // The epochs of log whose t is after every earlier kept epoch's (duplicated rows and rows whose
 // t goes backwards are left out). Returns the number left out; *first_bad its index in log.
@@ -155,6 +57,473 @@ int KeepIncreasing(const OfsLog& log, OfsLog* out, int* first_bad) {
     out->epochs.push_back(log.epochs[k]);
   }
   return dropped;
+}
+
+// The whole log in one store, with the ids the later steps need.
+struct BatchGraph {
+  FactorGraph g;
+  std::vector<double> t;               // epoch times
+  std::vector<StateId> pose;           // per epoch
+  std::vector<BiasNodeIds> nodes;      // per bias node (empty for BiasModel::kNone)
+  std::vector<FactorId> camera;        // camera factors (tag: the fix's index), in fix order
+  std::vector<StateId> order;          // elimination order: poses in time, each bias node
+                                       // right after the last epoch that reads it
+  double bias_dt_s = 0.0;
+  int node_of(double tk) const {
+    return std::min(BiasNodeIndex(tk, t.front(), bias_dt_s), static_cast<int>(nodes.size()) - 1);
+  }
+};
+
+// Step 1, build: poses at the initial guess, bias nodes, every factor of the model.
+void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<CameraFix>& fixes,
+           const std::vector<SE2d>& guess, BatchGraph* bg, BatchSmootherResult* result) {
+  const BatchSmootherOptions& o = builder.options();
+  const int n_epochs = static_cast<int>(log.epochs.size());
+  FactorGraph& g = bg->g;
+  bg->bias_dt_s = o.bias_dt_s;
+  bg->t.resize(n_epochs);
+  for (int k = 0; k < n_epochs; ++k) bg->t[k] = log.epochs[k].t;
+  const std::vector<double>& t = bg->t;
+  const double t_first = t.front(), t_last = t.back();
+  bg->pose.reserve(n_epochs);
+  for (int k = 0; k < n_epochs; ++k) {
+    double x[3];
+    guess[k].ToArray(x);
+    bg->pose.push_back(g.AddState(StateKind::kPose, x, t[k]));
+  }
+  if (o.bias_model != BiasModel::kNone) {
+    const int n_nodes = BiasNodeIndex(t_last, t_first, o.bias_dt_s) + 1;
+    for (int j = 0; j < n_nodes; ++j) {
+      bg->nodes.push_back(builder.AddBiasNode(&g, BiasNodeTime(j, t_first, o.bias_dt_s),
+                                              j > 0 ? &bg->nodes[j - 1] : nullptr));
+    }
+  }
+
+  // OFS count factors: epoch k's reading covers (t_k-1, t_k]; epoch 0's is ignored.
+  ReadingTally tally;
+  for (int k = 1; k < n_epochs; ++k) {
+    const BiasNodeIds* node = bg->nodes.empty() ? nullptr : &bg->nodes[bg->node_of(t[k])];
+    builder.AddReadings(&g, log.epochs[k], t[k] - t[k - 1], bg->pose[k - 1], bg->pose[k], node,
+                        &tally);
+  }
+  result->readings_used = tally.used;
+  result->readings_empty = tally.empty;
+  result->readings_squal = tally.squal;
+  result->readings_saturated = tally.saturated;
+
+  // Camera factors.
+  int warned = 0;
+  constexpr int kMaxWarnings = 10;
+  for (size_t f = 0; f < fixes.size(); ++f) {
+    const CameraFix& fix = fixes[f];
+    if (!(fix.t >= t_first && fix.t <= t_last)) {
+      ++result->fixes_rejected;
+      if (warned++ < kMaxWarnings) {
+        std::ostringstream w;
+        w.precision(17);
+        w << "camera fix " << f << " at t=" << fix.t << " is outside the OFS log [" << t_first
+          << ", " << t_last << "]: rejected";
+        result->warnings.push_back(w.str());
+      }
+      continue;
+    }
+    const FixPlacement where = PlaceFix(n_epochs, [&t](int i) { return t[i]; }, fix.t);
+    const StateId b = where.interpolated ? bg->pose[where.k + 1] : -1;
+    bg->camera.push_back(builder.AddFix(&g, fix, where, bg->pose[where.k], b, static_cast<int>(f),
+                                        "camera fix " + std::to_string(f)));
+    ++result->fixes_used;
+  }
+  // Time order (the camera gate compares each fix with its neighbours in time).
+  std::stable_sort(bg->camera.begin(), bg->camera.end(), [&](FactorId a, FactorId b) {
+    return fixes[g.factor(a).tag].t < fixes[g.factor(b).tag].t;
+  });
+  if (result->fixes_rejected > kMaxWarnings) {
+    result->warnings.push_back(std::to_string(result->fixes_rejected - kMaxWarnings) +
+                               " more camera fixes outside the OFS log rejected");
+  }
+
+  for (int k = 0; k + 2 < n_epochs; ++k) {
+    builder.AddMotion(&g, bg->pose[k], bg->pose[k + 1], bg->pose[k + 2], t[k + 1] - t[k],
+                      t[k + 2] - t[k + 1]);
+  }
+  builder.AddPosePrior(&g, bg->pose[0],
+                       FirstPosePrior(o, Eigen::Map<const Eigen::Vector3d>(g.value(bg->pose[0]))));
+
+  // Elimination order.
+  bg->order.reserve(g.num_live_states());
+  int next_node = 0;  // first bias node not yet placed
+  const int n_nodes = static_cast<int>(bg->nodes.size());
+  for (int k = 0; k < n_epochs; ++k) {
+    bg->order.push_back(bg->pose[k]);
+    const int last_node_used = k + 1 < n_epochs ? bg->node_of(t[k + 1]) - 1 : n_nodes - 1;
+    for (; next_node <= last_node_used && next_node < n_nodes; ++next_node) {
+      for (const auto* v : {&bg->nodes[next_node].b, &bg->nodes[next_node].s}) {
+        bg->order.insert(bg->order.end(), v->begin(), v->end());
+      }
+    }
+  }
+}
+
+// Step 2, solve: the live factors of the store by the chosen solver, from the current values.
+void SolveStore(BatchGraph* bg, const BatchSmootherOptions& o, bool first, SolverStats* stats) {
+  const auto t_start = std::chrono::steady_clock::now();
+  solver::Problem problem = bg->g.ToProblem(bg->order, bg->g.LiveFactors());
+  solver::SparseLmSummary s;
+  if (o.solver == SolverType::kSparseLm) {
+    solver::SparseLmOptions lm;
+    lm.max_iterations = o.max_iterations;
+    lm.function_tolerance = o.function_tolerance;
+    lm.progress = o.progress;
+    lm.progress_prefix = "smooth";
+    s = solver::SparseLm(problem).Solve(lm);
+  } else {
+    solver::CeresOptions co;
+    co.max_iterations = o.max_iterations;
+    co.function_tolerance = o.function_tolerance;
+    co.num_threads = o.num_threads;
+    co.progress = o.progress;
+    co.progress_prefix = "smooth";
+    s = solver::SolveWithCeres(problem, co);
+  }
+  stats->iterations += s.iterations;
+  stats->solve_time_s += Seconds(t_start);
+  if (first) stats->initial_cost = s.initial_cost;
+  stats->final_cost = s.final_cost;
+  stats->usable = s.usable;
+  stats->termination = s.message;
+  stats->rank_deficient = s.rank_deficient;
+}
+
+// Whitened |r|^2 of one factor at the current values (robust loss not applied).
+double Chi2(const FactorGraph& g, FactorId id) {
+  const FactorGraph::Factor& f = g.factor(id);
+  std::array<const double*, 8> params{};
+  for (size_t i = 0; i < f.states.size(); ++i) params[i] = g.value(f.states[i]);
+  std::array<double, 8> r{};
+  if (!f.cost->Evaluate(params.data(), r.data(), nullptr)) return std::numeric_limits<double>::infinity();
+  double chi2 = 0.0;
+  for (int d = 0; d < f.cost->num_residuals(); ++d) chi2 += r[d] * r[d];
+  return chi2;
+}
+
+// Step 3, camera gate (BatchSmootherOptions::camera_gate_sigma). A robust loss only bounds an
+// outlier's pull; a gross outlier at 20-80 sigma still bends the trajectory around it, and the
+// good fixes next to it then look bad too. So per round: a fix beyond the gate is left out only
+// when it is the worst of its neighbourhood (no neighbouring fix in use, before or after it,
+// is worse); then the problem is solved again, and every fix left out earlier that now fits
+// (within the gate) is taken back. Up to 8 rounds; never more than half of the fixes out.
+void GateCameraFixes(BatchGraph* bg, const BatchSmootherOptions& o, BatchSmootherResult* result) {
+  if (!(o.camera_gate_sigma > 0.0)) return;
+  const double gate2 = o.camera_gate_sigma * o.camera_gate_sigma;
+  FactorGraph& g = bg->g;
+  const std::vector<FactorId>& cam = bg->camera;  // in time order
+  for (int round = 0; round < 8 && result->solver.usable; ++round) {
+    std::vector<double> chi2(cam.size());
+    for (size_t c = 0; c < cam.size(); ++c) chi2[c] = Chi2(g, cam[c]);
+    std::vector<size_t> out, back;
+    size_t n_out = 0;
+    for (size_t c = 0; c < cam.size(); ++c) {
+      if (!g.alive(cam[c])) {
+        ++n_out;
+        if (chi2[c] <= gate2) back.push_back(c);
+        continue;
+      }
+      if (chi2[c] <= gate2) continue;
+      bool worst = true;
+      for (size_t d = c; d-- > 0 && worst;) {  // previous fix in use
+        if (!g.alive(cam[d])) continue;
+        worst = chi2[d] <= chi2[c];
+        break;
+      }
+      for (size_t d = c + 1; d < cam.size() && worst; ++d) {  // next fix in use
+        if (!g.alive(cam[d])) continue;
+        worst = chi2[d] < chi2[c];
+        break;
+      }
+      if (worst) out.push_back(c);
+    }
+    if (2 * (n_out - back.size() + out.size()) > cam.size()) {
+      result->warnings.push_back("camera gate: " + std::to_string(out.size()) +
+                                 " more fixes beyond the gate (camera_gate_sigma) would leave "
+                                 "fewer than half of the fixes: not gated");
+      out.clear();
+    }
+    if (out.empty() && back.empty()) break;
+    for (size_t c : out) g.RemoveFactor(cam[c]);
+    for (size_t c : back) g.RestoreFactor(cam[c]);
+    SolveStore(bg, o, false, &result->solver);
+  }
+  for (FactorId id : cam) {
+    if (!g.alive(id)) result->camera_gated_fixes.push_back(g.factor(id).tag);
+  }
+  std::sort(result->camera_gated_fixes.begin(), result->camera_gated_fixes.end());
+  result->camera_gated = static_cast<int>(result->camera_gated_fixes.size());
+  result->fixes_used -= result->camera_gated;
+  if (result->camera_gated > 0) {
+    std::ostringstream w;
+    w << result->camera_gated << " camera fixes beyond " << o.camera_gate_sigma
+      << " sigma after the solve left out (outliers):";
+    for (size_t k = 0; k < result->camera_gated_fixes.size() && k < 20; ++k)
+      w << " " << result->camera_gated_fixes[k];
+    if (result->camera_gated > 20) w << " ...";
+    result->warnings.push_back(w.str());
+  }
+}
+
+// Step 4, residual statistics per factor type (robust loss not applied; gated camera factors
+// included).
+void FactorStatistics(const BatchGraph& bg, const Rig& rig, const BatchSmootherOptions& o,
+                      BatchSmootherResult* result) {
+  const FactorGraph& g = bg.g;
+  const int n_sensors = static_cast<int>(rig.sensors.size());
+  std::vector<FactorStats> per_sensor(n_sensors);
+  for (int i = 0; i < n_sensors; ++i) {
+    per_sensor[i].type = "ofs/" + (rig.sensors[i].name.empty() ? std::to_string(i)
+                                                                 : rig.sensors[i].name);
+    per_sensor[i].dof = 2;
+  }
+  const std::array<FactorKind, 5> others{FactorKind::kCamera, FactorKind::kMotion,
+                                         FactorKind::kPosePrior, FactorKind::kBiasRandomWalk,
+                                         FactorKind::kBiasPrior};
+  std::array<FactorStats, 5> other;
+  const std::array<int, 5> dof{3, 3, 3, 2, 2};
+  for (size_t k = 0; k < others.size(); ++k) {
+    other[k].type = ToString(others[k]);
+    other[k].dof = dof[k];
+  }
+  auto add = [](FactorStats* st, double chi2, double outlier_scale) {
+    ++st->count;
+    st->chi2 += chi2;
+    if (outlier_scale > 0.0 && chi2 > outlier_scale * outlier_scale) ++st->outliers;
+  };
+  for (FactorId id = 0; id < g.next_factor_id(); ++id) {
+    const FactorGraph::Factor& f = g.factor(id);
+    const bool gated = f.kind == FactorKind::kCamera && !f.alive;
+    if (!f.alive && !gated) continue;
+    const double chi2 = Chi2(g, id);
+    if (f.kind == FactorKind::kOfs) {
+      add(&per_sensor[f.tag], chi2, o.ofs_loss_scale);
+      continue;
+    }
+    for (size_t k = 0; k < others.size(); ++k) {
+      if (f.kind == others[k]) add(&other[k], chi2, k == 0 ? o.camera_loss_scale : -1.0);
+    }
+  }
+  FactorStats ofs_all;
+  ofs_all.type = "ofs";
+  ofs_all.dof = 2;
+  for (FactorStats& st : per_sensor) {
+    st.chi2_per_dof = st.count > 0 ? st.chi2 / (st.count * st.dof) : 0.0;
+    ofs_all.count += st.count;
+    ofs_all.chi2 += st.chi2;
+    ofs_all.outliers += st.outliers;
+  }
+  ofs_all.chi2_per_dof = ofs_all.count > 0 ? ofs_all.chi2 / (2.0 * ofs_all.count) : 0.0;
+  result->factors.push_back(ofs_all);
+  for (const FactorStats& st : per_sensor) result->factors.push_back(st);
+  for (FactorStats& st : other) {
+    if (st.count == 0) continue;
+    st.chi2_per_dof = st.chi2 / (st.count * st.dof);
+    result->factors.push_back(st);
+  }
+  result->ofs_outliers = ofs_all.outliers;
+  result->camera_outliers = other[0].outliers;
+}
+
+// Step 5, diagnostics: the camera residuals' chi2 (all fixes a little off), the camera clock
+// lag, the longest interval without a fix, epochs without any reading.
+void Diagnostics(const BatchGraph& bg, const Rig& rig, const OfsLog& log,
+                 const std::vector<CameraFix>& fixes, const GraphBuilder& builder,
+                 BatchSmootherResult* result) {
+  const BatchSmootherOptions& o = builder.options();
+  const FactorGraph& g = bg.g;
+  const std::vector<double>& t = bg.t;
+  const int n_epochs = static_cast<int>(t.size());
+  const double t_first = t.front(), t_last = t.back();
+  // Fixes that disagree with the OFS motion more than their covariance allows, all of them a
+  // little (not a few gross outliers): a camera clock offset, wrong camera sigmas or a wrong
+  // rig. chi2/dof of the inliers; at 1 Hz on the simulator's runs it is 0.3-0.6.
+  std::vector<int> used;  // indices of the fixes in use
+  {
+    double chi2 = 0.0;
+    for (FactorId id : bg.camera) {
+      if (!g.alive(id)) continue;
+      chi2 += Chi2(g, id);
+      used.push_back(g.factor(id).tag);
+    }
+    const int n = static_cast<int>(used.size());
+    result->camera_chi2_per_dof = n > 0 ? chi2 / (3.0 * n) : 0.0;
+    if (n >= 10 && result->camera_chi2_per_dof > o.camera_chi2_warn) {
+      std::ostringstream w;
+      w.precision(3);
+      w << "camera residuals chi2/dof " << result->camera_chi2_per_dof << " over " << n
+        << " fixes (> " << o.camera_chi2_warn
+        << "): the fixes disagree with the OFS motion; check the camera clock offset "
+           "(frames.csv t), the camera sigmas and the rig";
+      result->warnings.push_back(w.str());
+    }
+  }
+  // Camera clock offset: a fix stamped delta late shows the pose of t - delta, so its residual
+  // e = z - p(t) ~ -v_G(t) delta. Weighted least squares of e on -v over the fixes used, with
+  // the fixes' information: delta and its sd. After the solve the trajectory has partly
+  // followed the fixes, so |delta| is an underestimate; the sd tells whether it is significant.
+  double num = 0.0, den = 0.0;
+  std::vector<double> used_t;
+  for (int f : used) {
+    const CameraFix& fix = fixes[f];
+    used_t.push_back(fix.t);
+    if (n_epochs < 2) continue;
+    FixPlacement w = PlaceFix(n_epochs, [&t](int i) { return t[i]; }, fix.t);
+    const int k = std::min(w.k, n_epochs - 2);
+    const double dt = t[k + 1] - t[k];
+    const double sk = std::clamp((fix.t - t[k]) / dt, 0.0, 1.0);
+    const SE2d a = SE2d::FromArray(g.value(bg.pose[k])), c = SE2d::FromArray(g.value(bg.pose[k + 1]));
+    const SE2d p = Interpolate(a, c, sk);
+    const Eigen::Vector3d v((c.x() - a.x()) / dt, (c.y() - a.y()) / dt,
+                            WrapAngle(c.yaw() - a.yaw()) / dt);
+    const Eigen::Vector3d e(fix.T_GB.x() - p.x(), fix.T_GB.y() - p.y(),
+                            WrapAngle(fix.T_GB.yaw() - p.yaw()));
+    const Eigen::Matrix3d W = CameraFixCovariance(rig, fix).inverse();
+    num += -v.dot(W * e);
+    den += v.dot(W * v);
+  }
+  if (den > 0.0 && used.size() >= 10) {
+    result->camera_time_offset_s = num / den;
+    result->camera_time_offset_sd_s = 1.0 / std::sqrt(den);
+    const double z = std::abs(result->camera_time_offset_s) / result->camera_time_offset_sd_s;
+    if (z > o.camera_offset_warn_sigma) {
+      std::ostringstream w;
+      w.precision(3);
+      w << "camera fixes lag the OFS motion by " << 1e3 * result->camera_time_offset_s
+        << " ms (sd " << 1e3 * result->camera_time_offset_sd_s << " ms, " << z
+        << " sigma; an underestimate): check the camera clock offset (frames.csv t)";
+      result->warnings.push_back(w.str());
+    }
+  }
+  std::sort(used_t.begin(), used_t.end());
+  double max_gap = 0.0, gap_from = t_first, prev = t_first;
+  for (double tf : used_t) {
+    if (tf - prev > max_gap) {
+      max_gap = tf - prev;
+      gap_from = prev;
+    }
+    prev = tf;
+  }
+  if (t_last - prev > max_gap) {
+    max_gap = t_last - prev;
+    gap_from = prev;
+  }
+  result->max_fix_gap_s = max_gap;
+  if (used_t.size() >= 2) {
+    std::vector<double> gaps;
+    for (size_t j = 1; j < used_t.size(); ++j) gaps.push_back(used_t[j] - used_t[j - 1]);
+    std::nth_element(gaps.begin(), gaps.begin() + gaps.size() / 2, gaps.end());
+    const double median = gaps[gaps.size() / 2];
+    if (max_gap > 5.0 * median && max_gap > 2.0) {
+      std::ostringstream w;
+      w.precision(4);
+      w << "no camera fix for " << max_gap << " s (t " << gap_from << " to "
+        << gap_from + max_gap << "; median interval " << median
+        << " s): the pose there is dead reckoning with the estimated biases";
+      result->warnings.push_back(w.str());
+    }
+  }
+  // OFS gaps: epochs where no sensor reading entered the graph (the motion model and the fixes
+  // carry the pose there).
+  double gap_s = 0.0;
+  for (int k = 1; k < n_epochs; ++k) {
+    bool has = false;
+    for (const OfsReading& r : log.epochs[k].readings) has = has || IsUsed(ClassifyReading(r, builder.rules()));
+    if (has) continue;
+    ++result->epochs_no_reading;
+    gap_s += t[k] - t[k - 1];
+  }
+  if (result->epochs_no_reading > 0) {
+    std::ostringstream w;
+    w.precision(3);
+    w << result->epochs_no_reading << " OFS epochs (" << gap_s
+      << " s) without any usable reading: the pose there comes from the motion model and "
+         "the camera fixes only";
+    result->warnings.push_back(w.str());
+  }
+}
+
+// Step 6, marginal covariance of every state in the elimination order (see
+// BatchSmootherOptions::covariance); empty when it failed.
+std::vector<Eigen::MatrixXd> Covariance(BatchGraph* bg, const BatchSmootherOptions& o,
+                                        BatchSmootherResult* result) {
+  const auto t_start = std::chrono::steady_clock::now();
+  solver::Problem problem = bg->g.ToProblem(bg->order, bg->g.LiveFactors());
+  std::vector<Eigen::MatrixXd> cov;
+  result->covariance_ok = o.covariance_use_ceres
+                              ? solver::CeresCovariance(problem, o.num_threads, &cov)
+                              : solver::SparseLm(problem).Marginals(&cov);
+  if (!result->covariance_ok) {
+    cov.clear();
+    result->warnings.push_back(
+        "covariance: the Hessian is singular or the computation failed; no covariance");
+  }
+  result->solver.covariance_time_s = Seconds(t_start);
+  return cov;
+}
+
+// Step 7, extract: poses, velocities, covariances and bias nodes into the result.
+void Extract(const BatchGraph& bg, const BatchSmootherOptions& o,
+             const std::vector<Eigen::MatrixXd>& cov, BatchSmootherResult* result) {
+  const FactorGraph& g = bg.g;
+  const int n_epochs = static_cast<int>(bg.t.size());
+  // Covariance of each state by id (cov follows bg.order).
+  std::map<StateId, const Eigen::MatrixXd*> cov_of;
+  for (size_t i = 0; i < cov.size(); ++i) cov_of[bg.order[i]] = &cov[i];
+  Trajectory& traj = result->trajectory;
+  traj.has_vel = true;
+  traj.has_cov = result->covariance_ok;
+  traj.points.resize(n_epochs);
+  std::vector<Eigen::Vector3d> interval_vel(std::max(0, n_epochs - 1));
+  for (int k = 0; k + 1 < n_epochs; ++k) {
+    interval_vel[k] = IntervalVelocity(SE2d::FromArray(g.value(bg.pose[k])),
+                                       SE2d::FromArray(g.value(bg.pose[k + 1])),
+                                       bg.t[k + 1] - bg.t[k]);
+  }
+  for (int k = 0; k < n_epochs; ++k) {
+    TrajectoryPoint& p = traj.points[k];
+    p.t = bg.t[k];
+    p.T_GB = SE2d::FromArray(g.value(bg.pose[k]));
+    if (result->covariance_ok) p.cov = *cov_of.at(bg.pose[k]);
+    // Constant body twist per interval: the body velocity at an epoch is the mean of the two
+    // intervals it joins (one at the ends).
+    if (n_epochs > 1) {
+      if (k == 0) {
+        p.vel_B = interval_vel.front();
+      } else if (k == n_epochs - 1) {
+        p.vel_B = interval_vel.back();
+      } else {
+        p.vel_B = 0.5 * (interval_vel[k - 1] + interval_vel[k]);
+      }
+    }
+  }
+  const int n_sensors =
+      bg.nodes.empty() ? 0 : static_cast<int>(std::max(bg.nodes[0].b.size(), bg.nodes[0].s.size()));
+  for (size_t j = 0; j < bg.nodes.size(); ++j) {
+    const BiasNodeIds& node = bg.nodes[j];
+    for (int i = 0; i < n_sensors; ++i) {
+      BiasSample bs;
+      bs.t = BiasNodeTime(static_cast<int>(j), bg.t.front(), o.bias_dt_s);
+      bs.sensor = i;
+      bs.has_sd = result->covariance_ok;
+      if (!node.b.empty()) {
+        bs.has_additive = true;
+        bs.b = Eigen::Map<const Eigen::Vector2d>(g.value(node.b[i]));
+        if (bs.has_sd) bs.sd.head<2>() = cov_of.at(node.b[i])->diagonal().cwiseMax(0.0).cwiseSqrt();
+      }
+      if (!node.s.empty()) {
+        bs.has_scale = true;
+        bs.s = Eigen::Map<const Eigen::Vector2d>(g.value(node.s[i]));
+        if (bs.has_sd) bs.sd.tail<2>() = cov_of.at(node.s[i])->diagonal().cwiseMax(0.0).cwiseSqrt();
+      }
+      result->bias.push_back(bs);
+    }
+  }
 }
 
 }  // namespace
@@ -222,12 +591,8 @@ std::vector<SE2d> DeadReckoningGuess(const Rig& rig, const OfsLog& log,
   std::vector<SE2d> corr;
   corr.reserve(anchors.size());
   for (const auto& [ta, T_a] : anchors) {
-    SE2d T_dr_a = dr[0];
-    if (n_epochs > 1) {
-      const int k = IntervalIndex(t, ta);
-      const double s = (ta - t[k]) / (t[k + 1] - t[k]);
-      T_dr_a = Interpolate(dr[k], dr[k + 1], s);
-    }
+    const FixPlacement w = PlaceFix(n_epochs, [&t](int i) { return t[i]; }, ta);
+    const SE2d T_dr_a = w.interpolated ? Interpolate(dr[w.k], dr[w.k + 1], w.s) : dr[w.k];
     corr.push_back(T_a * T_dr_a.Inverse());
   }
   std::vector<SE2d> out(n_epochs);
@@ -275,594 +640,43 @@ BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& lo
   const BatchSmootherOptions& o = options_;
   const auto t_build_start = std::chrono::steady_clock::now();
   BatchSmootherResult result;
-  const int n_epochs = static_cast<int>(log.epochs.size());
-  const int n_sensors = static_cast<int>(rig.sensors.size());
-  result.epochs = n_epochs;
-  std::vector<double> t(n_epochs);
-  for (int k = 0; k < n_epochs; ++k) t[k] = log.epochs[k].t;
-  const double t_first = t.front(), t_last = t.back();
+  result.epochs = static_cast<int>(log.epochs.size());
+  const GraphBuilder builder(rig, o, "smoother");
 
-  const double count_sigma = o.count_sigma > 0.0 ? o.count_sigma : rig.count_sigma;
-  CheckPositive(count_sigma, "smoother", "count_sigma (rig noise.count_sigma)");
-
-  // --- parameter blocks ---
   // The initial guess integrates the readings the graph uses: saturated readings (when dropped)
   // and dropped low-SQUAL readings are left out of it too. A 2 s burst of saturated readings
   // of one sensor integrated into the guess turned it by 180 deg, and the solve from there
   // ended in a wrong minimum (docs/reliability.md, fault "saturation 2 s").
-  auto excluded = [&o](const OfsReading& r) {
-    return (o.drop_saturated && IsSaturated(r)) ||
-           (o.squal_min > 0 && r.squal >= 0 && r.squal < o.squal_min &&
-            o.squal_action == SqualAction::kDrop);
-  };
   bool any_excluded = false;
-  for (const OfsEpoch& e : log.epochs)
-    for (const OfsReading& r : e.readings) any_excluded = any_excluded || (r.valid && excluded(r));
+  for (const OfsEpoch& e : log.epochs) {
+    for (const OfsReading& r : e.readings) {
+      any_excluded = any_excluded || (r.valid && !IsUsed(ClassifyReading(r, builder.rules())));
+    }
+  }
   std::vector<SE2d> guess;
   if (any_excluded) {
     OfsLog used = log;
-    for (OfsEpoch& e : used.epochs)
-      for (OfsReading& r : e.readings)
-        if (r.valid && excluded(r)) r.valid = false;
+    for (OfsEpoch& e : used.epochs) {
+      for (OfsReading& r : e.readings) r.valid = IsUsed(ClassifyReading(r, builder.rules()));
+    }
     guess = DeadReckoningGuess(rig, used, fixes, o.initial_pose_GB);
   } else {
     guess = DeadReckoningGuess(rig, log, fixes, o.initial_pose_GB);
   }
-  std::vector<std::array<double, 3>> poses(n_epochs);
-  for (int k = 0; k < n_epochs; ++k) guess[k].ToArray(poses[k].data());
 
-  const bool use_b = HasAdditive(o.bias_model);
-  const bool use_s = HasScale(o.bias_model);
-  const int n_nodes =
-      o.bias_dt_s > 0.0 ? static_cast<int>(std::floor((t_last - t_first) / o.bias_dt_s)) + 1 : 1;
-  // Node j of sensor i at index j * n_sensors + i; zero initial bias.
-  std::vector<std::array<double, 2>> b_nodes(use_b ? n_nodes * n_sensors : 0, {0.0, 0.0});
-  std::vector<std::array<double, 2>> s_nodes(use_s ? n_nodes * n_sensors : 0, {0.0, 0.0});
-  auto node_of = [&](double tk) {
-    if (o.bias_dt_s <= 0.0) return 0;
-    // Zero-order hold: the node at or before tk (the epoch that ends the reading's interval);
-    // the small epsilon keeps an epoch that lands on a node time on that node.
-    const int j = static_cast<int>(std::floor((tk - t_first) / o.bias_dt_s + 1e-9));
-    return std::clamp(j, 0, n_nodes - 1);
-  };
-
-  // The problem owns nothing: with TAKE_OWNERSHIP Ceres keeps a hash map entry per cost
-  // function (1.4 M on the 1-hour log) to delete each once; the cost functions live in
-  // cost_functions (declared before the problem, so they outlive it).
-  std::vector<std::unique_ptr<ceres::CostFunction>> cost_functions;
-  {
-    const size_t n_ofs = static_cast<size_t>(n_epochs) * n_sensors;
-    cost_functions.reserve(n_ofs + n_epochs + fixes.size() + 2 * n_nodes * n_sensors + 8);
+  BatchGraph bg;
+  Build(builder, log, fixes, guess, &bg, &result);
+  result.solver.build_time_s = Seconds(t_build_start);
+  SolveStore(&bg, o, true, &result.solver);
+  GateCameraFixes(&bg, o, &result);
+  if (result.solver.rank_deficient) {
+    result.warnings.push_back("solver: " + result.solver.termination);
   }
-  auto own = [&cost_functions](ceres::CostFunction* c) {
-    cost_functions.emplace_back(c);
-    return c;
-  };
-  ceres::Problem::Options problem_options;
-  problem_options.cost_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-  problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-  problem_options.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-  problem_options.enable_fast_removal = false;
-  ceres::Problem problem(problem_options);
-  factors::Se2Manifold se2_manifold;
-  for (auto& p : poses) problem.AddParameterBlock(p.data(), 3, &se2_manifold);
-
-  const std::unique_ptr<ceres::LossFunction> ofs_loss = MakeLoss(o.ofs_loss, o.ofs_loss_scale);
-  const std::unique_ptr<ceres::LossFunction> camera_loss =
-      MakeLoss(o.camera_loss, o.camera_loss_scale);
-
-  std::vector<TypeBlocks> ofs_blocks(n_sensors);
-  for (int i = 0; i < n_sensors; ++i) {
-    ofs_blocks[i].type = "ofs/" + (rig.sensors[i].name.empty() ? std::to_string(i)
-                                                                 : rig.sensors[i].name);
-    ofs_blocks[i].dof = 2;
-    ofs_blocks[i].outlier_scale = o.ofs_loss_scale;
-  }
-  TypeBlocks camera_blocks{"camera", 3, o.camera_loss_scale, {}, {}};
-  TypeBlocks motion_blocks{"motion", 3, -1.0, {}, {}};
-  TypeBlocks prior_blocks{"pose_prior", 3, -1.0, {}, {}};
-  TypeBlocks bias_rw_blocks{"bias_rw", 2, -1.0, {}, {}};
-  TypeBlocks bias_prior_blocks{"bias_prior", 2, -1.0, {}, {}};
-
-  // --- OFS count factors: epoch k's reading covers (t_k-1, t_k]; epoch 0's is ignored ---
-  for (TypeBlocks& tb : ofs_blocks) tb.ids.reserve(n_epochs);
-  motion_blocks.ids.reserve(n_epochs);
-  const Eigen::Matrix2d sqrt_info_nominal = Eigen::Matrix2d::Identity() / count_sigma;
-  for (int k = 1; k < n_epochs; ++k) {
-    const double dt = t[k] - t[k - 1];
-    const int j = node_of(t[k]);
-    for (int i = 0; i < n_sensors; ++i) {
-      const OfsReading& r = log.epochs[k].readings[i];
-      if (!r.valid) {
-        ++result.readings_empty;
-        continue;
-      }
-      if (o.drop_saturated && IsSaturated(r)) {
-        ++result.readings_saturated;
-        continue;
-      }
-      Eigen::Matrix2d sqrt_info = sqrt_info_nominal;
-      if (o.squal_min > 0 && r.squal >= 0 && r.squal < o.squal_min) {
-        ++result.readings_squal;
-        if (o.squal_action == SqualAction::kDrop) continue;
-        sqrt_info /= o.squal_sigma_factor;
-      }
-      ++result.readings_used;
-      ceres::CostFunction* cost = own(factors::OfsCountFactor::Create(
-          o.bias_model, rig.sensors[i], Eigen::Vector2d(r.dx, r.dy), dt, sqrt_info));
-      std::array<double*, 4> blocks{poses[k - 1].data(), poses[k].data(), nullptr, nullptr};
-      int n_blocks = 2;
-      if (use_b) blocks[n_blocks++] = b_nodes[j * n_sensors + i].data();
-      if (use_s) blocks[n_blocks++] = s_nodes[j * n_sensors + i].data();
-      ofs_blocks[i].ids.push_back(
-          problem.AddResidualBlock(cost, ofs_loss.get(), blocks.data(), n_blocks));
-    }
-  }
-
-  // --- camera factors ---
-  // Per camera block (parallel to camera_blocks.ids): its cost function, parameters and fix.
-  std::vector<std::pair<ceres::CostFunction*, std::vector<double*>>> camera_cost;
-  std::vector<int> camera_fix;
-  int warned = 0;
-  constexpr int kMaxWarnings = 10;
-  for (size_t f = 0; f < fixes.size(); ++f) {
-    const CameraFix& fix = fixes[f];
-    if (!(fix.t >= t_first && fix.t <= t_last)) {
-      ++result.fixes_rejected;
-      if (warned++ < kMaxWarnings) {
-        std::ostringstream w;
-        w.precision(17);
-        w << "camera fix " << f << " at t=" << fix.t << " is outside the OFS log [" << t_first
-          << ", " << t_last << "]: rejected";
-        result.warnings.push_back(w.str());
-      }
-      continue;
-    }
-    Eigen::Matrix3d sqrt_info;
-    try {
-      sqrt_info = factors::SqrtInformation<3>(CameraFixCovariance(rig, fix));
-    } catch (const std::invalid_argument&) {
-      throw InputError("camera fix " + std::to_string(f) + ": covariance not positive definite");
-    }
-    const Eigen::Vector3d z(fix.T_GB.x(), fix.T_GB.y(), fix.T_GB.yaw());
-    const int k = n_epochs > 1 ? IntervalIndex(t, fix.t) : 0;
-    ceres::CostFunction* cost = nullptr;
-    std::vector<double*> params;
-    if (n_epochs == 1 || std::abs(fix.t - t[k]) <= kSnapTolS) {
-      cost = own(factors::CameraPoseFactor::Create(z, sqrt_info));
-      params = {poses[k].data()};
-    } else if (std::abs(fix.t - t[k + 1]) <= kSnapTolS) {
-      cost = own(factors::CameraPoseFactor::Create(z, sqrt_info));
-      params = {poses[k + 1].data()};
-    } else {
-      const double s = (fix.t - t[k]) / (t[k + 1] - t[k]);
-      cost = own(factors::InterpolatedCameraPoseFactor::Create(z, s, sqrt_info));
-      params = {poses[k].data(), poses[k + 1].data()};
-    }
-    camera_blocks.ids.push_back(problem.AddResidualBlock(cost, camera_loss.get(), params));
-    camera_cost.push_back({cost, params});
-    camera_fix.push_back(static_cast<int>(f));
-    ++result.fixes_used;
-  }
-  if (result.fixes_rejected > kMaxWarnings) {
-    result.warnings.push_back(std::to_string(result.fixes_rejected - kMaxWarnings) +
-                              " more camera fixes outside the OFS log rejected");
-  }
-
-  // --- motion smoothness ---
-  if (o.motion_sigma_xy > 0.0) {
-    for (int k = 0; k + 2 < n_epochs; ++k) {
-      motion_blocks.ids.push_back(problem.AddResidualBlock(
-          own(factors::MotionSmoothnessFactor::Create(t[k + 1] - t[k], t[k + 2] - t[k + 1],
-                                                      o.motion_sigma_xy, o.motion_sigma_yaw)),
-          nullptr, poses[k].data(), poses[k + 1].data(), poses[k + 2].data()));
-    }
-  }
-
-  // --- first pose prior ---
-  {
-    Eigen::Vector3d mean(poses[0][0], poses[0][1], poses[0][2]);
-    Eigen::Vector3d sigma(o.prior_sigma_xy, o.prior_sigma_xy, o.prior_sigma_yaw);
-    if (o.initial_pose_GB) {
-      mean = *o.initial_pose_GB;
-      sigma << o.initial_pose_sigma_xy, o.initial_pose_sigma_xy, o.initial_pose_sigma_yaw;
-    }
-    prior_blocks.ids.push_back(problem.AddResidualBlock(
-        own(factors::PosePriorFactor::Create(mean,
-                                             factors::SqrtInformationFromSigmas<3>(sigma))),
-        nullptr, poses[0].data()));
-  }
-
-  // --- bias priors and random walks ---
-  const double bias_rw_dt = o.bias_dt_s > 0.0 ? o.bias_dt_s : 1.0;
-  auto add_bias_chain = [&](std::vector<std::array<double, 2>>& nodes, double prior_sigma,
-                            double rw_sigma) {
-    for (int i = 0; i < n_sensors; ++i) {
-      bias_prior_blocks.ids.push_back(problem.AddResidualBlock(
-          own(factors::BiasPriorFactor::Create(prior_sigma)), nullptr, nodes[i].data()));
-      for (int j = 0; j + 1 < n_nodes; ++j) {
-        bias_rw_blocks.ids.push_back(problem.AddResidualBlock(
-            own(factors::BiasRandomWalkFactor::Create(rw_sigma, bias_rw_dt)), nullptr,
-            nodes[j * n_sensors + i].data(), nodes[(j + 1) * n_sensors + i].data()));
-      }
-    }
-  };
-  if (use_b) add_bias_chain(b_nodes, o.bias_prior_sigma_additive, o.bias_rw_sigma_additive);
-  if (use_s) add_bias_chain(s_nodes, o.bias_prior_sigma_scale, o.bias_rw_sigma_scale);
-
-  // --- solve ---
-  ceres::Solver::Options solver_options;
-  solver_options.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
-  solver_options.sparse_linear_algebra_library_type =
-      ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::SUITE_SPARSE) ? ceres::SUITE_SPARSE
-                                                                            : ceres::EIGEN_SPARSE;
-  solver_options.max_num_iterations = o.max_iterations;
-  solver_options.function_tolerance = o.function_tolerance;
-  solver_options.num_threads = o.num_threads;
-  solver_options.use_inner_iterations = false;
-  std::shared_ptr<ceres::ParameterBlockOrdering> ordering;
-  if (o.time_ordering) {
-    ordering = std::make_shared<ceres::ParameterBlockOrdering>();
-    int group = 0;
-    int next_node = 0;  // first bias node not yet placed
-    for (int k = 0; k < n_epochs; ++k) {
-      ordering->AddElementToGroup(poses[k].data(), group++);
-      const int last_node_used = k + 1 < n_epochs ? node_of(t[k + 1]) - 1 : n_nodes - 1;
-      for (; next_node <= last_node_used; ++next_node) {
-        for (int i = 0; i < n_sensors; ++i) {
-          if (use_b) ordering->AddElementToGroup(b_nodes[next_node * n_sensors + i].data(), group);
-          if (use_s) ordering->AddElementToGroup(s_nodes[next_node * n_sensors + i].data(), group);
-        }
-        ++group;
-      }
-    }
-    solver_options.linear_solver_ordering = ordering;
-  }
-  solver_options.logging_type = ceres::SILENT;
-  solver_options.minimizer_progress_to_stdout = false;
-  std::unique_ptr<ProgressCallback> progress;
-  if (o.progress != nullptr) {
-    progress = std::make_unique<ProgressCallback>(o.progress);
-    solver_options.callbacks.push_back(progress.get());
-  }
-  ceres::Solver::Summary summary;
-  result.solver.build_time_s =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - t_build_start).count();
-  ceres::Solve(solver_options, &problem, &summary);
-  result.solver.iterations = static_cast<int>(summary.iterations.size()) - 1;
-  result.solver.solve_time_s = summary.total_time_in_seconds;
-  result.solver.initial_cost = summary.initial_cost;
-  result.solver.final_cost = summary.final_cost;
-  result.solver.usable = summary.IsSolutionUsable();
-  result.solver.termination = summary.message;
-
-  // --- camera gate (BatchSmootherOptions::camera_gate_sigma) ---
-  // A robust loss only bounds an outlier's pull (Huber: linear in |r|); a gross outlier at
-  // 20-80 sigma still bends the trajectory around it. After the solve, fixes whose whitened
-  // |r| exceeds the gate are taken out and the problem is solved again from there, until no
-  // fix exceeds it (at most 3 rounds, at most half of the fixes).
-  for (int round = 0; o.camera_gate_sigma > 0.0 && round < 3 && result.solver.usable;
-       ++round) {
-    const double gate2 = o.camera_gate_sigma * o.camera_gate_sigma;
-    std::vector<size_t> over;
-    for (size_t b = 0; b < camera_blocks.ids.size(); ++b) {
-      double cost = 0.0;
-      problem.EvaluateResidualBlock(camera_blocks.ids[b], false, &cost, nullptr, nullptr);
-      if (2.0 * cost > gate2) over.push_back(b);
-    }
-    if (over.empty()) break;
-    const size_t total = camera_blocks.ids.size() + camera_blocks.removed.size();
-    if (2 * (camera_blocks.removed.size() + over.size()) > total) {
-      result.warnings.push_back("camera gate: " + std::to_string(over.size()) +
-                                " more fixes beyond the gate (camera_gate_sigma) would leave fewer than half of the fixes: not gated");
-      break;
-    }
-    for (auto it = over.rbegin(); it != over.rend(); ++it) {
-      const size_t b = *it;
-      problem.RemoveResidualBlock(camera_blocks.ids[b]);
-      camera_blocks.removed.push_back(camera_cost[b]);
-      result.camera_gated_fixes.push_back(camera_fix[b]);
-      camera_blocks.ids.erase(camera_blocks.ids.begin() + b);
-      camera_cost.erase(camera_cost.begin() + b);
-      camera_fix.erase(camera_fix.begin() + b);
-    }
-    ceres::Solver::Summary again;
-    ceres::Solve(solver_options, &problem, &again);
-    result.solver.iterations += static_cast<int>(again.iterations.size()) - 1;
-    result.solver.solve_time_s += again.total_time_in_seconds;
-    result.solver.final_cost = again.final_cost;
-    result.solver.usable = again.IsSolutionUsable();
-    result.solver.termination = again.message;
-  }
-  std::sort(result.camera_gated_fixes.begin(), result.camera_gated_fixes.end());
-  result.camera_gated = static_cast<int>(result.camera_gated_fixes.size());
-  result.fixes_used -= result.camera_gated;
-  if (result.camera_gated > 0) {
-    std::ostringstream w;
-    w << result.camera_gated << " camera fixes beyond " << o.camera_gate_sigma
-      << " sigma after the solve left out (outliers):";
-    for (size_t g = 0; g < result.camera_gated_fixes.size() && g < 20; ++g)
-      w << " " << result.camera_gated_fixes[g];
-    if (result.camera_gated > 20) w << " ...";
-    result.warnings.push_back(w.str());
-  }
-
-  // --- residual statistics (without the robust loss) ---
-  auto stats_of = [&](const TypeBlocks& tb) {
-    FactorStats st;
-    st.type = tb.type;
-    st.dof = tb.dof;
-    st.count = static_cast<int>(tb.ids.size());
-    std::array<double, 3> r{};
-    for (ceres::ResidualBlockId id : tb.ids) {
-      double cost = 0.0;
-      problem.EvaluateResidualBlock(id, false, &cost, r.data(), nullptr);
-      const double chi2 = 2.0 * cost;
-      st.chi2 += chi2;
-      if (tb.outlier_scale > 0.0 && chi2 > tb.outlier_scale * tb.outlier_scale) ++st.outliers;
-    }
-    for (const auto& [cost_fn, params] : tb.removed) {
-      std::array<double, 3> res{};
-      cost_fn->Evaluate(params.data(), res.data(), nullptr);
-      double chi2 = 0.0;
-      for (int d = 0; d < tb.dof; ++d) chi2 += res[d] * res[d];
-      ++st.count;
-      st.chi2 += chi2;
-      if (tb.outlier_scale > 0.0 && chi2 > tb.outlier_scale * tb.outlier_scale) ++st.outliers;
-    }
-    st.chi2_per_dof = st.count > 0 ? st.chi2 / (st.count * st.dof) : 0.0;
-    return st;
-  };
-  FactorStats ofs_all;
-  ofs_all.type = "ofs";
-  ofs_all.dof = 2;
-  std::vector<FactorStats> per_sensor;
-  for (const TypeBlocks& tb : ofs_blocks) {
-    per_sensor.push_back(stats_of(tb));
-    ofs_all.count += per_sensor.back().count;
-    ofs_all.chi2 += per_sensor.back().chi2;
-    ofs_all.outliers += per_sensor.back().outliers;
-  }
-  ofs_all.chi2_per_dof = ofs_all.count > 0 ? ofs_all.chi2 / (2.0 * ofs_all.count) : 0.0;
-  result.factors.push_back(ofs_all);
-  for (const FactorStats& st : per_sensor) result.factors.push_back(st);
-  for (const TypeBlocks* tb :
-       {&camera_blocks, &motion_blocks, &prior_blocks, &bias_rw_blocks, &bias_prior_blocks}) {
-    if (!tb->ids.empty()) result.factors.push_back(stats_of(*tb));
-  }
-  for (const FactorStats& st : result.factors) {
-    if (st.type == "camera") result.camera_outliers = st.outliers;
-    if (st.type == "ofs") result.ofs_outliers = st.outliers;
-  }
-  // Fixes that disagree with the OFS motion more than their covariance allows, all of them a
-  // little (not a few gross outliers): a camera clock offset, wrong camera sigmas or a wrong
-  // rig. chi2/dof of the inliers; at 1 Hz on the simulator's runs it is 0.3-0.6.
-  {
-    double chi2 = 0.0;
-    int n = 0;
-    for (ceres::ResidualBlockId id : camera_blocks.ids) {
-      double cost = 0.0;
-      problem.EvaluateResidualBlock(id, false, &cost, nullptr, nullptr);
-      chi2 += 2.0 * cost;
-      ++n;
-    }
-    result.camera_chi2_per_dof = n > 0 ? chi2 / (3.0 * n) : 0.0;
-    if (n >= 10 && result.camera_chi2_per_dof > o.camera_chi2_warn) {
-      std::ostringstream w;
-      w.precision(3);
-      w << "camera residuals chi2/dof " << result.camera_chi2_per_dof << " over " << n
-        << " fixes (> " << o.camera_chi2_warn
-        << "): the fixes disagree with the OFS motion; check the camera clock offset "
-           "(frames.csv t), the camera sigmas and the rig";
-      result.warnings.push_back(w.str());
-    }
-  }
-  // Camera clock offset: a fix stamped delta late shows the pose of t - delta, so its residual
-  // e = z - p(t) ~ -v_G(t) delta. Weighted least squares of e on -v over the fixes used, with
-  // the fixes' information: delta and its sd. After the solve the trajectory has partly
-  // followed the fixes, so |delta| is an underestimate; the sd tells whether it is significant.
-  {
-    double num = 0.0, den = 0.0, max_gap = 0.0, gap_from = t_first;
-    std::vector<double> used_t;
-    for (size_t b = 0; b < camera_fix.size(); ++b) {
-      const CameraFix& fix = fixes[camera_fix[b]];
-      used_t.push_back(fix.t);
-      if (n_epochs < 2) continue;
-      const int k = IntervalIndex(t, fix.t);
-      const double dt = t[k + 1] - t[k];
-      const double sk = std::clamp((fix.t - t[k]) / dt, 0.0, 1.0);
-      const SE2d a = SE2d::FromArray(poses[k].data()), c = SE2d::FromArray(poses[k + 1].data());
-      const SE2d p = Interpolate(a, c, sk);
-      const Eigen::Vector3d v((c.x() - a.x()) / dt, (c.y() - a.y()) / dt,
-                              WrapAngle(c.yaw() - a.yaw()) / dt);
-      const Eigen::Vector3d e(fix.T_GB.x() - p.x(), fix.T_GB.y() - p.y(),
-                              WrapAngle(fix.T_GB.yaw() - p.yaw()));
-      const Eigen::Matrix3d W = CameraFixCovariance(rig, fix).inverse();
-      num += -v.dot(W * e);
-      den += v.dot(W * v);
-    }
-    if (den > 0.0 && camera_fix.size() >= 10) {
-      result.camera_time_offset_s = num / den;
-      result.camera_time_offset_sd_s = 1.0 / std::sqrt(den);
-      const double z = std::abs(result.camera_time_offset_s) / result.camera_time_offset_sd_s;
-      if (z > o.camera_offset_warn_sigma) {
-        std::ostringstream w;
-        w.precision(3);
-        w << "camera fixes lag the OFS motion by " << 1e3 * result.camera_time_offset_s
-          << " ms (sd " << 1e3 * result.camera_time_offset_sd_s << " ms, " << z
-          << " sigma; an underestimate): check the camera clock offset (frames.csv t)";
-        result.warnings.push_back(w.str());
-      }
-    }
-    std::sort(used_t.begin(), used_t.end());
-    double prev = t_first;
-    for (double tf : used_t) {
-      if (tf - prev > max_gap) {
-        max_gap = tf - prev;
-        gap_from = prev;
-      }
-      prev = tf;
-    }
-    if (t_last - prev > max_gap) {
-      max_gap = t_last - prev;
-      gap_from = prev;
-    }
-    result.max_fix_gap_s = max_gap;
-    if (used_t.size() >= 2) {
-      std::vector<double> gaps;
-      for (size_t j = 1; j < used_t.size(); ++j) gaps.push_back(used_t[j] - used_t[j - 1]);
-      std::nth_element(gaps.begin(), gaps.begin() + gaps.size() / 2, gaps.end());
-      const double median = gaps[gaps.size() / 2];
-      if (max_gap > 5.0 * median && max_gap > 2.0) {
-        std::ostringstream w;
-        w.precision(4);
-        w << "no camera fix for " << max_gap << " s (t " << gap_from << " to "
-          << gap_from + max_gap << "; median interval " << median
-          << " s): the pose there is dead reckoning with the estimated biases";
-        result.warnings.push_back(w.str());
-      }
-    }
-  }
-  // OFS gaps: epochs where no sensor reading entered the graph (the motion model and the fixes
-  // carry the pose there).
-  {
-    std::vector<char> has(n_epochs, 0);
-    for (int k = 1; k < n_epochs; ++k) {
-      for (int i = 0; i < n_sensors && !has[k]; ++i) {
-        const OfsReading& r = log.epochs[k].readings[i];
-        const bool sat = o.drop_saturated && IsSaturated(r);
-        const bool low = o.squal_min > 0 && r.squal >= 0 && r.squal < o.squal_min &&
-                         o.squal_action == SqualAction::kDrop;
-        has[k] = r.valid && !sat && !low;
-      }
-    }
-    double gap_s = 0.0;
-    for (int k = 1; k < n_epochs; ++k) {
-      if (has[k]) continue;
-      ++result.epochs_no_reading;
-      gap_s += t[k] - t[k - 1];
-    }
-    if (result.epochs_no_reading > 0) {
-      std::ostringstream w;
-      w.precision(3);
-      w << result.epochs_no_reading << " OFS epochs (" << gap_s
-        << " s) without any usable reading: the pose there comes from the motion model and "
-           "the camera fixes only";
-      result.warnings.push_back(w.str());
-    }
-  }
-
-  // --- marginal covariances (see BatchSmootherOptions::covariance) ---
-  std::vector<Eigen::Matrix3d> pose_cov;
-  std::vector<Eigen::Matrix2d> b_cov, s_cov;
-  if (o.covariance) {
-    const auto t_start = std::chrono::steady_clock::now();
-    std::vector<double*> blocks;
-    std::vector<int> sizes;
-    blocks.reserve(poses.size() + b_nodes.size() + s_nodes.size());
-    for (auto& p : poses) {
-      blocks.push_back(p.data());
-      sizes.push_back(3);
-    }
-    for (auto* nodes : {&b_nodes, &s_nodes}) {
-      for (auto& u : *nodes) {
-        blocks.push_back(u.data());
-        sizes.push_back(2);
-      }
-    }
-    std::vector<Eigen::MatrixXd> cov;
-    if (o.covariance_use_ceres) {
-      ceres::Covariance::Options cov_options;
-      cov_options.algorithm_type = ceres::SPARSE_QR;
-      cov_options.sparse_linear_algebra_library_type =
-          ceres::IsSparseLinearAlgebraLibraryTypeAvailable(ceres::SUITE_SPARSE)
-              ? ceres::SUITE_SPARSE
-              : ceres::EIGEN_SPARSE;
-      cov_options.num_threads = o.num_threads;
-      cov_options.apply_loss_function = true;
-      ceres::Covariance covariance(cov_options);
-      std::vector<std::pair<const double*, const double*>> pairs;
-      for (double* p : blocks) pairs.emplace_back(p, p);
-      if (covariance.Compute(pairs, &problem)) {
-        result.covariance_ok = true;
-        cov.resize(blocks.size());
-        for (size_t i = 0; i < blocks.size(); ++i) {
-          Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> c(sizes[i],
-                                                                                   sizes[i]);
-          covariance.GetCovarianceBlockInTangentSpace(blocks[i], blocks[i], c.data());
-          cov[i] = c;
-        }
-      }
-    } else {
-      result.covariance_ok = MarginalCovariances(problem, blocks, sizes, o.num_threads, &cov);
-    }
-    if (result.covariance_ok) {
-      size_t i = 0;
-      pose_cov.resize(poses.size());
-      for (auto& c : pose_cov) c = cov[i++];
-      b_cov.resize(b_nodes.size());
-      for (auto& c : b_cov) c = cov[i++];
-      s_cov.resize(s_nodes.size());
-      for (auto& c : s_cov) c = cov[i++];
-    } else {
-      result.warnings.push_back(
-          "covariance: the Hessian is singular or the computation failed; no covariance");
-    }
-    result.solver.covariance_time_s =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
-  }
-
-  // --- outputs ---
-  Trajectory& traj = result.trajectory;
-  traj.has_vel = true;
-  traj.has_cov = result.covariance_ok;
-  traj.points.resize(n_epochs);
-  std::vector<Eigen::Vector3d> interval_vel(std::max(0, n_epochs - 1));
-  for (int k = 0; k + 1 < n_epochs; ++k) {
-    const SE2d a = SE2d::FromArray(poses[k].data()), b = SE2d::FromArray(poses[k + 1].data());
-    interval_vel[k] = a.Between(b).Log() / (t[k + 1] - t[k]);
-  }
-  for (int k = 0; k < n_epochs; ++k) {
-    TrajectoryPoint& p = traj.points[k];
-    p.t = t[k];
-    p.T_GB = SE2d::FromArray(poses[k].data());
-    if (result.covariance_ok) p.cov = pose_cov[k];
-    // Constant body twist per interval: the body velocity at an epoch is the mean of the two
-    // intervals it joins (one at the ends).
-    if (n_epochs > 1) {
-      if (k == 0) {
-        p.vel_B = interval_vel.front();
-      } else if (k == n_epochs - 1) {
-        p.vel_B = interval_vel.back();
-      } else {
-        p.vel_B = 0.5 * (interval_vel[k - 1] + interval_vel[k]);
-      }
-    }
-  }
-  if (use_b || use_s) {
-    for (int j = 0; j < n_nodes; ++j) {
-      for (int i = 0; i < n_sensors; ++i) {
-        BiasSample bs;
-        bs.t = t_first + (o.bias_dt_s > 0.0 ? j * o.bias_dt_s : 0.0);
-        bs.sensor = i;
-        const int idx = j * n_sensors + i;
-        if (use_b) {
-          bs.has_additive = true;
-          bs.b << b_nodes[idx][0], b_nodes[idx][1];
-        }
-        if (use_s) {
-          bs.has_scale = true;
-          bs.s << s_nodes[idx][0], s_nodes[idx][1];
-        }
-        if (result.covariance_ok) {
-          bs.has_sd = true;
-          if (use_b) bs.sd.head<2>() = b_cov[idx].diagonal().cwiseMax(0.0).cwiseSqrt();
-          if (use_s) bs.sd.tail<2>() = s_cov[idx].diagonal().cwiseMax(0.0).cwiseSqrt();
-        }
-        result.bias.push_back(bs);
-      }
-    }
-  }
+  FactorStatistics(bg, rig, o, &result);
+  Diagnostics(bg, rig, log, fixes, builder, &result);
+  std::vector<Eigen::MatrixXd> cov;
+  if (o.covariance) cov = Covariance(&bg, o, &result);
+  Extract(bg, o, cov, &result);
   return result;
 }
 

@@ -4,7 +4,7 @@
 set -euo pipefail
 
 PACKAGES=(
-  build-essential cmake pkg-config git
+  build-essential cmake pkg-config git ccache
   libceres-dev libeigen3-dev libsuitesparse-dev libgoogle-glog-dev libgflags-dev
   libopencv-dev libopencv-contrib-dev
   libapriltag-dev

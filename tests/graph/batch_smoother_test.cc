@@ -222,11 +222,12 @@ TEST(BatchSmoother, RecoversAConstantAdditiveBias) {
   EXPECT_GT(TrajectoryErrors(r_none.trajectory, s.truth).rmse_xy, 1.5 * est.rmse_xy);
 }
 
-// The elimination order changes only the arithmetic: the time ordering (bias nodes interleaved)
-// reaches the same minimum as Ceres' AMD. Tolerance: both stop at function_tolerance, so the
-// poses may differ by a fraction of the step that remains (far below the count noise's 1e-4 m
-// per epoch); 2e-6 m / 2e-6 rad would fail for a wrongly built ordering that left a block out.
-TEST(BatchSmoother, TimeOrderingReachesTheSameSolution) {
+// The default solver (solver/sparse_lm.h, time-ordered banded LDL^T) and the Ceres adapter
+// (AMD, SuiteSparse) minimise the same cost on the same store. Tolerance: both stop at
+// function_tolerance 1e-12, so the poses may differ by a fraction of the step that remains (far
+// below the count noise's 1e-4 m per epoch); 1e-6 m / 1e-6 rad would fail for a factor left out
+// of one of them or a wrongly built ordering.
+TEST(BatchSmoother, SparseLmAndCeresReachTheSameSolution) {
   SynthConfig c;
   c.bias = {Eigen::Vector2d(30.0, -20.0), Eigen::Vector2d(-15.0, 10.0), Eigen::Vector2d(5.0, 25.0)};
   const Synthetic s = MakeRun(c);
@@ -234,7 +235,7 @@ TEST(BatchSmoother, TimeOrderingReachesTheSameSolution) {
   o.bias_model = BiasModel::kAdditiveScale;
   o.function_tolerance = 1e-12;
   const BatchSmootherResult a = BatchSmoother(o).Solve(s.rig, s.log, s.fixes);
-  o.time_ordering = true;
+  o.solver = SolverType::kCeres;
   const BatchSmootherResult b = BatchSmoother(o).Solve(s.rig, s.log, s.fixes);
   ASSERT_TRUE(a.solver.usable && b.solver.usable);
   ASSERT_EQ(a.trajectory.points.size(), b.trajectory.points.size());
@@ -245,8 +246,8 @@ TEST(BatchSmoother, TimeOrderingReachesTheSameSolution) {
     max_xy = std::max(max_xy, (pa.translation() - pb.translation()).norm());
     max_yaw = std::max(max_yaw, std::abs(WrapAngle(pa.yaw() - pb.yaw())));
   }
-  EXPECT_LT(max_xy, 2e-6);
-  EXPECT_LT(max_yaw, 2e-6);
+  EXPECT_LT(max_xy, 1e-6);
+  EXPECT_LT(max_yaw, 1e-6);
   EXPECT_NEAR(a.solver.final_cost, b.solver.final_cost, 1e-6 * a.solver.final_cost);
 }
 

@@ -1,0 +1,162 @@
+#include "graph/factor_graph.h"
+
+#include <algorithm>
+#include <stdexcept>
+
+namespace ofsfuse::graph {
+
+int StateSize(StateKind kind) { return kind == StateKind::kPose ? 3 : 2; }
+
+solver::Chart StateChart(StateKind kind) {
+  return kind == StateKind::kPose ? solver::Chart::kSe2 : solver::Chart::kEuclidean;
+}
+
+const char* ToString(StateKind kind) {
+  switch (kind) {
+    case StateKind::kPose: return "pose";
+    case StateKind::kBiasAdditive: return "bias_additive";
+    case StateKind::kBiasScale: return "bias_scale";
+  }
+  return "?";
+}
+
+const char* ToString(FactorKind kind) {
+  switch (kind) {
+    case FactorKind::kOfs: return "ofs";
+    case FactorKind::kCamera: return "camera";
+    case FactorKind::kMotion: return "motion";
+    case FactorKind::kPosePrior: return "pose_prior";
+    case FactorKind::kBiasPrior: return "bias_prior";
+    case FactorKind::kBiasRandomWalk: return "bias_rw";
+    case FactorKind::kMarginalPrior: return "marginal_prior";
+  }
+  return "?";
+}
+
+void FactorGraph::Throw(const std::string& what) { throw std::logic_error("FactorGraph: " + what); }
+
+StateId FactorGraph::AddState(StateKind kind, const double* x, double t, int sensor) {
+  State& s = states_.emplace_back();
+  s.kind = kind;
+  std::copy(x, x + StateSize(kind), s.x.begin());
+  s.t = t;
+  s.sensor = sensor;
+  ++live_states_;
+  return next_state_id() - 1;
+}
+
+void FactorGraph::RemoveState(StateId id) {
+  State& s = mutable_state(id);
+  if (!s.alive) return;
+  if (!s.factors.empty()) Throw("state " + std::to_string(id) + " removed with live factors");
+  s.alive = false;
+  --live_states_;
+  ReleaseFront();
+}
+
+FactorId FactorGraph::AddFactor(FactorKind kind, std::unique_ptr<ceres::CostFunction> cost,
+                                const ceres::LossFunction* loss, std::vector<StateId> states,
+                                int tag) {
+  const FactorId id = next_factor_id();
+  const auto& sizes = cost->parameter_block_sizes();
+  if (sizes.size() != states.size()) Throw("factor block count differs from its states");
+  for (size_t i = 0; i < states.size(); ++i) {
+    State& s = mutable_state(states[i]);
+    if (!s.alive) Throw("factor on removed state " + std::to_string(states[i]));
+    if (sizes[i] != StateSize(s.kind)) Throw("factor block size differs from its state's");
+    s.factors.push_back(id);  // ids increase: the list stays sorted
+  }
+  Factor& f = factors_.emplace_back();
+  f.kind = kind;
+  f.cost = std::move(cost);
+  f.loss = loss;
+  f.states = std::move(states);
+  f.tag = tag;
+  ++live_factors_;
+  return id;
+}
+
+void FactorGraph::RemoveFactor(FactorId id) {
+  Factor& f = factors_[Index(id, first_factor_, factors_)];
+  if (!f.alive) return;
+  f.alive = false;
+  --live_factors_;
+  for (StateId s : f.states) {
+    auto& v = mutable_state(s).factors;
+    const auto it = std::lower_bound(v.begin(), v.end(), id);
+    if (it != v.end() && *it == id) v.erase(it);
+  }
+  ReleaseFront();
+}
+
+void FactorGraph::RestoreFactor(FactorId id) {
+  Factor& f = factors_[Index(id, first_factor_, factors_)];
+  if (f.alive) return;
+  for (StateId s : f.states) {
+    if (!state(s).alive) Throw("restoring a factor on a removed state");
+  }
+  f.alive = true;
+  ++live_factors_;
+  for (StateId s : f.states) {
+    auto& v = mutable_state(s).factors;
+    v.insert(std::lower_bound(v.begin(), v.end(), id), id);
+  }
+}
+
+void FactorGraph::ReleaseFront() {
+  while (!factors_.empty() && !factors_.front().alive) {
+    factors_.pop_front();
+    ++first_factor_;
+  }
+  while (!states_.empty() && !states_.front().alive) {
+    states_.pop_front();
+    ++first_state_;
+  }
+}
+
+std::vector<StateId> FactorGraph::LiveStates() const {
+  std::vector<StateId> out;
+  out.reserve(live_states_);
+  for (size_t i = 0; i < states_.size(); ++i) {
+    if (states_[i].alive) out.push_back(first_state_ + static_cast<int>(i));
+  }
+  return out;
+}
+
+std::vector<FactorId> FactorGraph::LiveFactors() const {
+  std::vector<FactorId> out;
+  out.reserve(live_factors_);
+  for (size_t i = 0; i < factors_.size(); ++i) {
+    if (factors_[i].alive) out.push_back(first_factor_ + static_cast<int>(i));
+  }
+  return out;
+}
+
+solver::Problem FactorGraph::ToProblem(const std::vector<StateId>& order,
+                                       const std::vector<FactorId>& factors) {
+  solver::Problem p;
+  p.Reserve(order.size(), factors.size());
+  block_of_.assign(states_.size(), -1);
+  for (StateId id : order) {
+    const size_t i = Index(id, first_state_, states_);
+    State& s = states_[i];
+    if (!s.alive) Throw("ToProblem: removed state " + std::to_string(id));
+    if (block_of_[i] >= 0) Throw("ToProblem: state " + std::to_string(id) + " listed twice");
+    block_of_[i] = p.AddBlock(s.x.data(), StateSize(s.kind), StateChart(s.kind));
+  }
+  std::vector<int> blocks;
+  for (FactorId id : factors) {
+    const Factor& f = factor(id);
+    if (!f.alive) Throw("ToProblem: removed factor " + std::to_string(id));
+    blocks.clear();
+    for (StateId s : f.states) {
+      const int b = block_of_[Index(s, first_state_, states_)];
+      if (b < 0) Throw("ToProblem: factor " + std::to_string(id) + " reads a state not listed");
+      blocks.push_back(b);
+    }
+    p.AddTerm(f.cost.get(), f.loss, blocks);
+  }
+  return p;
+}
+
+}  // namespace ofsfuse::graph

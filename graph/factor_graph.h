@@ -1,0 +1,114 @@
+// The graph store every estimator builds on (batch smoother, window, self-calibration, drift
+// studies): typed states with stable integer ids and explicit kinds, factors that name the ids
+// they touch, adjacency for marginalization. Ids are handed out in increasing order and never
+// reused; every loop the solvers run (blocks, terms, sums) goes by id, so a run repeats bit for
+// bit on any allocator and any build. Values live in the store (a state's storage never moves).
+// Removal only marks: a removed factor keeps its cost function (the smoothers still evaluate
+// gated fixes for their statistics); storage at the front is released once everything before it
+// is removed (the window's steady state).
+#pragma once
+
+#include <array>
+#include <deque>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <ceres/cost_function.h>
+#include <ceres/loss_function.h>
+
+#include "solver/problem.h"
+
+namespace ofsfuse::graph {
+
+enum class StateKind {
+  kPose,          // [x, y, yaw] of T_GB, SE(2) chart
+  kBiasAdditive,  // b of one sensor at one bias node, counts/s (2)
+  kBiasScale,     // s of one sensor at one bias node, dimensionless (2)
+};
+int StateSize(StateKind kind);
+solver::Chart StateChart(StateKind kind);
+const char* ToString(StateKind kind);
+
+enum class FactorKind {
+  kOfs,          // one sensor's counts over one epoch interval
+  kCamera,       // one camera fix (at an epoch or interpolated)
+  kMotion,       // constant-twist smoothness over three epochs
+  kPosePrior,    // the first-pose prior
+  kBiasPrior,    // zero-mean prior on a first bias node
+  kBiasRandomWalk,
+  kMarginalPrior,  // the window's marginalization prior
+};
+const char* ToString(FactorKind kind);
+
+using StateId = int;
+using FactorId = int;
+
+class FactorGraph {
+ public:
+  struct State {
+    StateKind kind = StateKind::kPose;
+    std::array<double, 3> x{};
+    double t = 0.0;   // epoch time (poses) or node time (biases), s
+    int sensor = -1;  // biases: the sensor's index in the rig
+    bool alive = true;
+    std::vector<FactorId> factors;  // live factors touching it, increasing
+  };
+  struct Factor {
+    FactorKind kind = FactorKind::kOfs;
+    std::unique_ptr<ceres::CostFunction> cost;
+    const ceres::LossFunction* loss = nullptr;  // not owned; null: squared loss
+    std::vector<StateId> states;                // in the cost function's parameter order
+    int tag = -1;  // the caller's reference: camera factors, the fix's index; OFS, the sensor
+    bool alive = true;
+  };
+
+  StateId AddState(StateKind kind, const double* x, double t = 0.0, int sensor = -1);
+  // Its live factors must have been removed first (std::logic_error otherwise).
+  void RemoveState(StateId id);
+  FactorId AddFactor(FactorKind kind, std::unique_ptr<ceres::CostFunction> cost,
+                     const ceres::LossFunction* loss, std::vector<StateId> states, int tag = -1);
+  void RemoveFactor(FactorId id);
+  // A removed factor back in (the camera gate re-admitting a fix).
+  void RestoreFactor(FactorId id);
+
+  const State& state(StateId id) const { return states_[Index(id, first_state_, states_)]; }
+  double* value(StateId id) { return states_[Index(id, first_state_, states_)].x.data(); }
+  const double* value(StateId id) const { return state(id).x.data(); }
+  const Factor& factor(FactorId id) const { return factors_[Index(id, first_factor_, factors_)]; }
+  bool alive(FactorId id) const { return factor(id).alive; }
+
+  // Live ids in increasing order.
+  std::vector<StateId> LiveStates() const;
+  std::vector<FactorId> LiveFactors() const;
+  int num_live_states() const { return live_states_; }
+  int num_live_factors() const { return live_factors_; }
+  StateId next_state_id() const { return first_state_ + static_cast<int>(states_.size()); }
+  FactorId next_factor_id() const { return first_factor_ + static_cast<int>(factors_.size()); }
+
+  // The solver's view: `order` lists the states to solve, in elimination order; the factors
+  // given (live, each touching only states in `order`) become the terms in the order given.
+  // Values are shared with the store (the solver writes the solution into it).
+  solver::Problem ToProblem(const std::vector<StateId>& order,
+                            const std::vector<FactorId>& factors);
+
+ private:
+  template <class Deque>
+  static size_t Index(int id, int first, const Deque& d) {
+    const long i = static_cast<long>(id) - first;
+    if (i < 0 || i >= static_cast<long>(d.size())) Throw("id " + std::to_string(id) + " unknown");
+    return static_cast<size_t>(i);
+  }
+  [[noreturn]] static void Throw(const std::string& what);
+  State& mutable_state(StateId id) { return states_[Index(id, first_state_, states_)]; }
+  void ReleaseFront();
+
+  std::deque<State> states_;
+  std::deque<Factor> factors_;
+  StateId first_state_ = 0;
+  FactorId first_factor_ = 0;
+  int live_states_ = 0, live_factors_ = 0;
+  std::vector<int> block_of_;  // ToProblem scratch: state index -> block, -1
+};
+
+}  // namespace ofsfuse::graph

@@ -1,0 +1,154 @@
+#include "graph/graph_builder.h"
+
+#include <cmath>
+#include <stdexcept>
+
+#include <ceres/loss_function.h>
+
+#include "core/error.h"
+#include "factors/bias_prior_factor.h"
+#include "factors/bias_random_walk_factor.h"
+#include "factors/camera_pose_factor.h"
+#include "factors/interpolated_camera_pose_factor.h"
+#include "factors/motion_smoothness_factor.h"
+#include "factors/ofs_count_factor.h"
+#include "factors/pose_prior_factor.h"
+#include "factors/sqrt_information.h"
+
+namespace ofsfuse::graph {
+
+int BiasNodeIndex(double t, double t_first, double bias_dt_s) {
+  if (bias_dt_s <= 0.0) return 0;
+  return std::max(0, static_cast<int>(std::floor((t - t_first) / bias_dt_s + 1e-9)));
+}
+
+double BiasNodeTime(int j, double t_first, double bias_dt_s) {
+  return t_first + (bias_dt_s > 0.0 ? j * bias_dt_s : 0.0);
+}
+
+PosePrior FirstPosePrior(const BatchSmootherOptions& o, const Eigen::Vector3d& guess) {
+  PosePrior p;
+  if (o.initial_pose_GB) {
+    p.mean = *o.initial_pose_GB;
+    p.sigma << o.initial_pose_sigma_xy, o.initial_pose_sigma_xy, o.initial_pose_sigma_yaw;
+  } else {
+    p.mean = guess;
+    p.sigma << o.prior_sigma_xy, o.prior_sigma_xy, o.prior_sigma_yaw;
+  }
+  return p;
+}
+
+Eigen::Vector3d IntervalVelocity(const SE2d& a, const SE2d& b, double dt) {
+  return a.Between(b).Log() / dt;
+}
+
+GraphBuilder::GraphBuilder(const Rig& rig, const BatchSmootherOptions& options,
+                           const std::string& who)
+    : rig_(rig), o_(options), rules_(ReadingRulesOf(options)) {
+  count_sigma_ = o_.count_sigma > 0.0 ? o_.count_sigma : rig_.count_sigma;
+  if (!(count_sigma_ > 0.0) || !std::isfinite(count_sigma_)) {
+    throw InputError(who + " option count_sigma (rig noise.count_sigma) must be positive, got " +
+                     std::to_string(count_sigma_));
+  }
+  ofs_loss_ = MakeLoss(o_.ofs_loss, o_.ofs_loss_scale);
+  camera_loss_ = MakeLoss(o_.camera_loss, o_.camera_loss_scale);
+}
+
+void GraphBuilder::AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a,
+                               StateId b, const BiasNodeIds* node, ReadingTally* tally) const {
+  for (int i = 0; i < static_cast<int>(e.readings.size()); ++i) {
+    const OfsReading& r = e.readings[i];
+    const ReadingUse use = ClassifyReading(r, rules_);
+    switch (use) {
+      case ReadingUse::kEmpty: ++tally->empty; continue;
+      case ReadingUse::kSaturated: ++tally->saturated; continue;
+      case ReadingUse::kLowSqualDropped: ++tally->squal; continue;
+      case ReadingUse::kLowSqualDownweighted: ++tally->squal; break;
+      case ReadingUse::kUsed: break;
+    }
+    ++tally->used;
+    const Eigen::Matrix2d sqrt_info =
+        Eigen::Matrix2d::Identity() / (count_sigma_ * SigmaFactor(use, rules_));
+    std::vector<StateId> states{a, b};
+    if (node != nullptr && !node->b.empty()) states.push_back(node->b[i]);
+    if (node != nullptr && !node->s.empty()) states.push_back(node->s[i]);
+    g->AddFactor(FactorKind::kOfs,
+                 std::unique_ptr<ceres::CostFunction>(factors::OfsCountFactor::Create(
+                     o_.bias_model, rig_.sensors[i], Eigen::Vector2d(r.dx, r.dy), dt, sqrt_info)),
+                 ofs_loss_.get(), std::move(states), i);
+  }
+}
+
+FactorId GraphBuilder::AddMotion(FactorGraph* g, StateId a, StateId b, StateId c, double dt_ab,
+                                 double dt_bc) const {
+  if (!(o_.motion_sigma_xy > 0.0)) return -1;
+  return g->AddFactor(FactorKind::kMotion,
+                      std::unique_ptr<ceres::CostFunction>(factors::MotionSmoothnessFactor::Create(
+                          dt_ab, dt_bc, o_.motion_sigma_xy, o_.motion_sigma_yaw)),
+                      nullptr, {a, b, c});
+}
+
+FactorId GraphBuilder::AddPosePrior(FactorGraph* g, StateId pose, const PosePrior& prior) const {
+  return g->AddFactor(FactorKind::kPosePrior,
+                      std::unique_ptr<ceres::CostFunction>(factors::PosePriorFactor::Create(
+                          prior.mean, factors::SqrtInformationFromSigmas<3>(prior.sigma))),
+                      nullptr, {pose});
+}
+
+BiasNodeIds GraphBuilder::AddBiasNode(FactorGraph* g, double t, const BiasNodeIds* prev) const {
+  BiasNodeIds node;
+  const int n = static_cast<int>(rig_.sensors.size());
+  const double rw_dt = o_.bias_dt_s > 0.0 ? o_.bias_dt_s : 1.0;
+  auto chain = [&](StateKind kind, const std::vector<StateId>* from, double prior_sigma,
+                   double rw_sigma, std::vector<StateId>* out) {
+    for (int i = 0; i < n; ++i) {
+      const double zero[2] = {0.0, 0.0};
+      const StateId id = g->AddState(kind, from ? g->value((*from)[i]) : zero, t, i);
+      out->push_back(id);
+      if (from == nullptr) {
+        g->AddFactor(FactorKind::kBiasPrior,
+                     std::unique_ptr<ceres::CostFunction>(
+                         factors::BiasPriorFactor::Create(prior_sigma)),
+                     nullptr, {id}, i);
+      } else {
+        g->AddFactor(FactorKind::kBiasRandomWalk,
+                     std::unique_ptr<ceres::CostFunction>(
+                         factors::BiasRandomWalkFactor::Create(rw_sigma, rw_dt)),
+                     nullptr, {(*from)[i], id}, i);
+      }
+    }
+  };
+  // Per sensor: all additive states of the node, then all scale states.
+  if (HasAdditive(o_.bias_model)) {
+    chain(StateKind::kBiasAdditive, prev ? &prev->b : nullptr, o_.bias_prior_sigma_additive,
+          o_.bias_rw_sigma_additive, &node.b);
+  }
+  if (HasScale(o_.bias_model)) {
+    chain(StateKind::kBiasScale, prev ? &prev->s : nullptr, o_.bias_prior_sigma_scale,
+          o_.bias_rw_sigma_scale, &node.s);
+  }
+  return node;
+}
+
+FactorId GraphBuilder::AddFix(FactorGraph* g, const CameraFix& fix, const FixPlacement& where,
+                              StateId a, StateId b, int tag, const std::string& fix_name) const {
+  Eigen::Matrix3d sqrt_info;
+  try {
+    sqrt_info = factors::SqrtInformation<3>(CameraFixCovariance(rig_, fix));
+  } catch (const std::invalid_argument&) {
+    throw InputError(fix_name + ": covariance not positive definite");
+  }
+  const Eigen::Vector3d z(fix.T_GB.x(), fix.T_GB.y(), fix.T_GB.yaw());
+  if (!where.interpolated) {
+    return g->AddFactor(FactorKind::kCamera,
+                        std::unique_ptr<ceres::CostFunction>(
+                            factors::CameraPoseFactor::Create(z, sqrt_info)),
+                        camera_loss_.get(), {a}, tag);
+  }
+  return g->AddFactor(FactorKind::kCamera,
+                      std::unique_ptr<ceres::CostFunction>(
+                          factors::InterpolatedCameraPoseFactor::Create(z, where.s, sqrt_info)),
+                      camera_loss_.get(), {a, b}, tag);
+}
+
+}  // namespace ofsfuse::graph

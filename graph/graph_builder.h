@@ -1,0 +1,125 @@
+// The one builder of the smoothers' graphs (batch, window, self-calibration): every rule of the
+// model lives here once -- which reading becomes a count factor and with which sigma, which
+// bias node a reading uses, where a fix falls between epochs, the first-pose prior, the bias
+// priors and random walks, the motion factor, the velocity an epoch reports. The batch smoother
+// builds the whole log with it; the window appends epochs and fixes to its store with it.
+#pragma once
+
+#include <memory>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/reading_use.h"
+#include "core/rig.h"
+#include "core/se2.h"
+#include "core/types.h"
+#include "graph/factor_graph.h"
+#include "graph/smoother_options.h"
+
+namespace ofsfuse::graph {
+
+// A fix this close to an epoch is on it (clock resolution of the logs).
+constexpr double kSnapTolS = 1e-9;
+
+// Index of the bias node a reading ending at t uses: zero-order hold, the node at or before t
+// (node j starts at t_first + j bias_dt_s; the small epsilon keeps an epoch that lands on a node
+// time on that node). bias_dt_s <= 0: one node, 0.
+int BiasNodeIndex(double t, double t_first, double bias_dt_s);
+// Time of node j.
+double BiasNodeTime(int j, double t_first, double bias_dt_s);
+
+// Where a fix at t falls among n epochs with increasing times time_at(0..n-1), t inside
+// [time_at(0) - kSnapTolS, time_at(n-1) + kSnapTolS]: on epoch k (within kSnapTolS of it, or
+// n == 1), or interpolated at fraction s of the interval [k, k+1].
+struct FixPlacement {
+  int k = 0;
+  bool interpolated = false;
+  double s = 0.0;
+};
+template <class TimeAt>
+FixPlacement PlaceFix(int n, const TimeAt& time_at, double t) {
+  FixPlacement p;
+  if (n <= 1) return p;
+  int lo = 0, hi = n;  // first epoch with time > t
+  while (lo < hi) {
+    const int mid = (lo + hi) / 2;
+    if (time_at(mid) > t) {
+      hi = mid;
+    } else {
+      lo = mid + 1;
+    }
+  }
+  const int k = std::clamp(lo - 1, 0, n - 2);
+  const double t0 = time_at(k), t1 = time_at(k + 1);
+  if (std::abs(t - t0) <= kSnapTolS) {
+    p.k = k;
+  } else if (std::abs(t - t1) <= kSnapTolS) {
+    p.k = k + 1;
+  } else {
+    p.k = k;
+    p.interpolated = true;
+    p.s = std::clamp((t - t0) / (t1 - t0), 0.0, 1.0);
+  }
+  return p;
+}
+
+// The first-pose prior: with options.initial_pose_GB that pose and its tight sigmas; without,
+// `guess` (the start the estimator aligned) with the weak sigmas.
+struct PosePrior {
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  Eigen::Vector3d sigma = Eigen::Vector3d::Ones();
+};
+PosePrior FirstPosePrior(const BatchSmootherOptions& o, const Eigen::Vector3d& guess);
+
+// Body twist per second of the constant-twist interval between two poses dt apart.
+Eigen::Vector3d IntervalVelocity(const SE2d& a, const SE2d& b, double dt);
+
+// Bias states of one node: per sensor, additive and/or scale (empty when the model has none).
+struct BiasNodeIds {
+  std::vector<StateId> b, s;
+};
+
+// What happened to the readings given to AddReadings.
+struct ReadingTally {
+  int used = 0, empty = 0, squal = 0, saturated = 0;
+};
+
+class GraphBuilder {
+ public:
+  // Throws InputError for a count sigma (options or rig) that is not positive; `who` starts
+  // the message.
+  GraphBuilder(const Rig& rig, const BatchSmootherOptions& options, const std::string& who);
+
+  const BatchSmootherOptions& options() const { return o_; }
+  const ReadingRules& rules() const { return rules_; }
+  double count_sigma() const { return count_sigma_; }
+  const ceres::LossFunction* ofs_loss() const { return ofs_loss_.get(); }
+  const ceres::LossFunction* camera_loss() const { return camera_loss_.get(); }
+
+  // Count factors of epoch e's readings over the interval (t_a, t_a + dt] between poses a and
+  // b, with the bias states of `node` (null for BiasModel::kNone).
+  void AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
+                   const BiasNodeIds* node, ReadingTally* tally) const;
+  // The constant-twist factor over poses a, b, c (dt_ab, dt_bc); -1 when disabled.
+  FactorId AddMotion(FactorGraph* g, StateId a, StateId b, StateId c, double dt_ab,
+                     double dt_bc) const;
+  FactorId AddPosePrior(FactorGraph* g, StateId pose, const PosePrior& prior) const;
+  // Node at time t: the first one (prev null) starts at zero with the zero-mean priors; a next
+  // one starts at prev's values (the random walk's mean) tied to it by the random walks.
+  BiasNodeIds AddBiasNode(FactorGraph* g, double t, const BiasNodeIds* prev) const;
+  // Camera factor of `fix` on pose a (placement on an epoch) or between a and b (interpolated).
+  // tag: the caller's reference. Throws InputError naming `fix_name` when its covariance is not
+  // positive definite.
+  FactorId AddFix(FactorGraph* g, const CameraFix& fix, const FixPlacement& where, StateId a,
+                  StateId b, int tag, const std::string& fix_name) const;
+
+ private:
+  const Rig& rig_;
+  BatchSmootherOptions o_;
+  ReadingRules rules_;
+  double count_sigma_ = 0.5;
+  std::unique_ptr<ceres::LossFunction> ofs_loss_, camera_loss_;
+};
+
+}  // namespace ofsfuse::graph

@@ -1,0 +1,365 @@
+#include "solver/sparse_lm.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+#include <Eigen/Cholesky>
+
+namespace ofsfuse::solver {
+
+SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
+  const int nb = problem_.num_blocks();
+  offset_.assign(nb + 1, 0);
+  for (int b = 0; b < nb; ++b) offset_[b + 1] = offset_[b] + problem_.block(b).size;
+  dim_ = offset_[nb];
+  // Block pattern of the upper triangle: for each block column b, the blocks a <= b some term
+  // couples to it (b itself included), sorted.
+  std::vector<std::vector<int>> nbr(nb);
+  for (int b = 0; b < nb; ++b) nbr[b].push_back(b);
+  size_t max_cols = 0;
+  for (int t = 0; t < problem_.num_terms(); ++t) {
+    const int m = problem_.term_size(t);
+    const int* tb = problem_.term_blocks(t);
+    size_t cols = 0;
+    for (int i = 0; i < m; ++i) {
+      if (tb[i] < 0 || tb[i] >= nb) throw std::logic_error("SparseLm: term block out of range");
+      cols += problem_.block(tb[i]).size;
+      for (int j = 0; j < m; ++j) {
+        if (tb[i] < tb[j]) nbr[tb[j]].push_back(tb[i]);
+      }
+    }
+    max_cols = std::max(max_cols, cols);
+    max_rows_ = std::max(max_rows_, problem_.cost(t)->num_residuals());
+  }
+  // Scalar CSC: column (b, c) holds every neighbour block a < b whole, then rows 0..c of b.
+  std::vector<std::vector<int>> prefix(nb);  // first row of neighbour k within the column
+  std::vector<int> col_ptr(dim_ + 1, 0);
+  for (int b = 0; b < nb; ++b) {
+    auto& v = nbr[b];
+    std::sort(v.begin(), v.end());
+    v.erase(std::unique(v.begin(), v.end()), v.end());
+    int acc = 0;
+    for (int a : v) {
+      prefix[b].push_back(acc);
+      if (a != b) acc += problem_.block(a).size;
+    }
+    for (int c = 0; c < problem_.block(b).size; ++c) col_ptr[offset_[b] + c + 1] = acc + c + 1;
+  }
+  for (int j = 0; j < dim_; ++j) col_ptr[j + 1] += col_ptr[j];
+  std::vector<int> rows(col_ptr[dim_]);
+  for (int b = 0; b < nb; ++b) {
+    for (int c = 0; c < problem_.block(b).size; ++c) {
+      int p = col_ptr[offset_[b] + c];
+      for (int a : nbr[b]) {
+        const int n = a == b ? c + 1 : problem_.block(a).size;
+        for (int r = 0; r < n; ++r) rows[p++] = offset_[a] + r;
+      }
+    }
+  }
+  H_.resize(dim_, dim_);
+  H_.resizeNonZeros(static_cast<int>(rows.size()));
+  std::copy(col_ptr.begin(), col_ptr.end(), H_.outerIndexPtr());
+  std::copy(rows.begin(), rows.end(), H_.innerIndexPtr());
+  std::fill(H_.valuePtr(), H_.valuePtr() + rows.size(), 0.0);
+  // Scatter map: for term t's block pair (i, j) with block(i) <= block(j), where block i's
+  // rows start within each column of block j; -1 for the lower pairs.
+  scatter_ptr_.assign(problem_.num_terms() + 1, 0);
+  for (int t = 0; t < problem_.num_terms(); ++t) {
+    const int m = problem_.term_size(t);
+    const int* tb = problem_.term_blocks(t);
+    for (int i = 0; i < m; ++i) {
+      for (int j = 0; j < m; ++j) {
+        if (tb[i] > tb[j]) {
+          scatter_.push_back(-1);
+          continue;
+        }
+        const auto& v = nbr[tb[j]];
+        const auto k = std::lower_bound(v.begin(), v.end(), tb[i]) - v.begin();
+        scatter_.push_back(prefix[tb[j]][k]);
+      }
+    }
+    scatter_ptr_[t + 1] = static_cast<int>(scatter_.size());
+  }
+  g_.resize(dim_);
+  r_buf_.resize(max_rows_);
+  jac_buf_.resize(static_cast<size_t>(max_rows_) * max_cols);
+  ldlt_.analyzePattern(H_);
+}
+
+SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
+  SparseLmSummary res;
+  double cost = Linearize();
+  res.initial_cost = res.final_cost = cost;
+  if (!std::isfinite(cost)) {
+    res.message = "the cost is not finite at the initial values";
+    return res;
+  }
+  double radius = o.initial_radius, decrease = 2.0;
+  std::vector<double> x0(dim_);
+  Eigen::VectorXd dx(dim_);
+  Eigen::VectorXd diag(dim_);
+  const int* cp = H_.outerIndexPtr();
+  double* hv = H_.valuePtr();
+  res.message = "iteration cap reached";
+  for (int it = 0; it < o.max_iterations; ++it) {
+    ++res.iterations;
+    // Damped system, in place (the diagonal is the last entry of each column; restored after
+    // the factorisation, so H needs no copy).
+    for (int j = 0; j < dim_; ++j) {
+      double& h = hv[cp[j + 1] - 1];
+      diag(j) = h;
+      h += std::clamp(h, 1e-6, 1e32) / radius;
+    }
+    ldlt_.factorize(H_);
+    for (int j = 0; j < dim_; ++j) hv[cp[j + 1] - 1] = diag(j);
+    bool ok = ldlt_.info() == Eigen::Success;
+    if (ok) {
+      dx = ldlt_.solve(-g_);
+      ok = dx.allFinite();
+    }
+    if (!ok) {
+      radius /= decrease;
+      decrease *= 2.0;
+      if (radius < 1e-32) {
+        res.message = "the damped system stays singular";
+        break;
+      }
+      continue;
+    }
+    const double model_change = -(g_.dot(dx) + 0.5 * QuadForm(dx));
+    Save(&x0);
+    Plus(dx);
+    const double new_cost = Cost();
+    const double rho = (cost - new_cost) / std::max(model_change, 1e-300);
+    // Near the minimum the predicted decrease falls below the rounding of the cost and rho is
+    // noise: such a step is taken when the cost did not grow beyond rounding (it is the
+    // Gauss-Newton refinement a linear problem needs for its last digits), and ends the solve.
+    const bool at_rounding = model_change > 0.0 && model_change <= 1e-13 * std::abs(cost) &&
+                             new_cost <= cost + 1e-15 * std::abs(cost);
+    const bool accepted =
+        std::isfinite(new_cost) && model_change > 0.0 && (rho > 1e-3 || at_rounding);
+    if (o.progress != nullptr) {
+      (*o.progress) << o.progress_prefix << ": iter " << it + 1 << " cost "
+                    << (accepted ? new_cost : cost) << " |step| " << dx.norm() << " "
+                    << (accepted ? "ok" : "rejected") << "\n";
+      o.progress->flush();
+    }
+    if (accepted) {
+      const double change = cost - new_cost;
+      radius = std::min(1e16, radius / std::max(1.0 / 3.0, 1.0 - std::pow(2.0 * rho - 1.0, 3)));
+      decrease = 2.0;
+      const bool f_conv = change <= o.function_tolerance * cost || at_rounding;
+      const bool x_conv = dx.norm() <= o.parameter_tolerance * (XNorm() + o.parameter_tolerance);
+      cost = Linearize();
+      if (f_conv || x_conv) {
+        res.converged = true;
+        res.message = f_conv ? "function tolerance reached" : "parameter tolerance reached";
+        break;
+      }
+    } else {
+      Restore(x0);
+      radius /= decrease;
+      decrease *= 2.0;
+      if (model_change <= 0.0 && !(g_.cwiseAbs().maxCoeff() > 1e-10)) {
+        res.converged = true;
+        res.message = "stationary point (gradient below 1e-10)";
+        break;
+      }
+    }
+  }
+  res.final_cost = cost;
+  res.usable = std::isfinite(cost);
+  if (o.check_rank && res.usable && dim_ > 0) {
+    res.rank_deficient_column = FirstSingularColumn(o.rank_tolerance);
+    res.rank_deficient = res.rank_deficient_column >= 0;
+    if (res.rank_deficient) {
+      res.message += "; H is rank deficient at scalar column " +
+                     std::to_string(res.rank_deficient_column) +
+                     " (a direction without information)";
+    }
+  }
+  return res;
+}
+
+int SparseLm::FirstSingularColumn(double tolerance) {
+  ldlt_.factorize(H_);
+  const Eigen::VectorXd D = ldlt_.vectorD();
+  const int* cp = H_.outerIndexPtr();
+  for (int j = 0; j < dim_; ++j) {
+    const double h = H_.valuePtr()[cp[j + 1] - 1];
+    if (!(D(j) > tolerance * std::max(h, 1e-300))) return j;
+  }
+  return -1;
+}
+
+bool SparseLm::Marginals(std::vector<Eigen::MatrixXd>* cov) {
+  if (!std::isfinite(Linearize())) return false;
+  ldlt_.factorize(H_);
+  if (ldlt_.info() != Eigen::Success) return false;
+  if (!inverse_.Compute(ldlt_.matrixL().nestedExpression(), ldlt_.vectorD())) return false;
+  cov->resize(problem_.num_blocks());
+  for (int b = 0; b < problem_.num_blocks(); ++b) {
+    const int m = problem_.block(b).size, o = offset_[b];
+    Eigen::MatrixXd& C = (*cov)[b];
+    C.resize(m, m);
+    for (int r = 0; r < m; ++r) {
+      for (int c = 0; c < m; ++c) C(r, c) = inverse_.At(o + r, o + c);
+    }
+  }
+  return true;
+}
+
+Eigen::MatrixXd SparseLm::Joint(const std::vector<int>& ids) const {
+  if (!inverse_.ok()) return {};
+  int n = 0;
+  std::vector<int> start;
+  for (int b : ids) {
+    start.push_back(n);
+    n += problem_.block(b).size;
+  }
+  Eigen::MatrixXd J(n, n);
+  for (size_t a = 0; a < ids.size(); ++a) {
+    for (size_t b = 0; b < ids.size(); ++b) {
+      for (int r = 0; r < problem_.block(ids[a]).size; ++r) {
+        for (int c = 0; c < problem_.block(ids[b]).size; ++c) {
+          bool in = true;
+          const double v = inverse_.At(offset_[ids[a]] + r, offset_[ids[b]] + c, &in);
+          if (!in) return {};
+          J(start[a] + r, start[b] + c) = v;
+        }
+      }
+    }
+  }
+  J = 0.5 * (J + J.transpose());
+  if (Eigen::LLT<Eigen::MatrixXd>(J).info() != Eigen::Success) return {};
+  return J;
+}
+
+double SparseLm::Linearize() {
+  std::fill(H_.valuePtr(), H_.valuePtr() + H_.nonZeros(), 0.0);
+  g_.setZero();
+  double cost = 0.0;
+  const int* cp = H_.outerIndexPtr();
+  double* hv = H_.valuePtr();
+  std::vector<double*> jac_ptr;
+  std::vector<const double*> params;
+  for (int t = 0; t < problem_.num_terms(); ++t) {
+    const ceres::CostFunction* fn = problem_.cost(t);
+    const int nr = fn->num_residuals();
+    const int m = problem_.term_size(t);
+    const int* tb = problem_.term_blocks(t);
+    jac_ptr.resize(m);
+    params.resize(m);
+    size_t col = 0;
+    for (int i = 0; i < m; ++i) {
+      jac_ptr[i] = jac_buf_.data() + col * nr;
+      col += problem_.block(tb[i]).size;
+      params[i] = problem_.block(tb[i]).x;
+    }
+    double* rv = r_buf_.data();
+    if (!fn->Evaluate(params.data(), rv, jac_ptr.data())) {
+      return std::numeric_limits<double>::quiet_NaN();
+    }
+    double sq = 0.0;
+    for (int k = 0; k < nr; ++k) sq += rv[k] * rv[k];
+    double w = 1.0;
+    cost += RobustCost(problem_.loss(t), sq, &w);
+    // g += w^2 J^T r and H += w^2 J_i^T J_j in place (plain loops: blocks are 2-3 columns).
+    const double w2 = w * w;
+    const int* sc = scatter_.data() + scatter_ptr_[t];
+    for (int i = 0; i < m; ++i) {
+      const int bi = tb[i], si = problem_.block(bi).size;
+      const double* Ji = jac_ptr[i];
+      double* gi = g_.data() + offset_[bi];
+      for (int q = 0; q < si; ++q) {
+        double acc = 0.0;
+        for (int k = 0; k < nr; ++k) acc += Ji[k * si + q] * rv[k];
+        gi[q] += w2 * acc;
+      }
+      for (int j = 0; j < m; ++j) {
+        const int base = sc[i * m + j];
+        if (base < 0) continue;
+        const int bj = tb[j], sj = problem_.block(bj).size;
+        const double* Jj = jac_ptr[j];
+        for (int c = 0; c < sj; ++c) {
+          double* dst = hv + cp[offset_[bj] + c] + base;
+          const int n = bi == bj ? c + 1 : si;
+          for (int q = 0; q < n; ++q) {
+            double acc = 0.0;
+            for (int k = 0; k < nr; ++k) acc += Ji[k * si + q] * Jj[k * sj + c];
+            dst[q] += w2 * acc;
+          }
+        }
+      }
+    }
+  }
+  return cost;
+}
+
+double SparseLm::Cost() const {
+  double cost = 0.0;
+  std::vector<const double*> params;
+  std::vector<double> r(max_rows_);
+  for (int t = 0; t < problem_.num_terms(); ++t) {
+    const int m = problem_.term_size(t);
+    const int* tb = problem_.term_blocks(t);
+    params.resize(m);
+    for (int i = 0; i < m; ++i) params[i] = problem_.block(tb[i]).x;
+    const ceres::CostFunction* fn = problem_.cost(t);
+    if (!fn->Evaluate(params.data(), r.data(), nullptr)) {
+      return std::numeric_limits<double>::quiet_NaN();
+    }
+    double sq = 0.0;
+    for (int k = 0; k < fn->num_residuals(); ++k) sq += r[k] * r[k];
+    double w = 1.0;
+    cost += RobustCost(problem_.loss(t), sq, &w);
+  }
+  return cost;
+}
+
+void SparseLm::Save(std::vector<double>* x) const {
+  for (int b = 0; b < problem_.num_blocks(); ++b) {
+    const Block& blk = problem_.block(b);
+    std::copy(blk.x, blk.x + blk.size, x->data() + offset_[b]);
+  }
+}
+
+void SparseLm::Restore(const std::vector<double>& x) {
+  for (int b = 0; b < problem_.num_blocks(); ++b) {
+    const Block& blk = problem_.block(b);
+    std::copy(x.data() + offset_[b], x.data() + offset_[b] + blk.size, blk.x);
+  }
+}
+
+void SparseLm::Plus(const Eigen::VectorXd& dx) {
+  for (int b = 0; b < problem_.num_blocks(); ++b) {
+    const Block& blk = problem_.block(b);
+    BlockPlus(blk.chart, blk.size, dx.data() + offset_[b], blk.x);
+  }
+}
+
+// dx^T H dx from the upper triangle.
+double SparseLm::QuadForm(const Eigen::VectorXd& dx) const {
+  const int* cp = H_.outerIndexPtr();
+  const int* ri = H_.innerIndexPtr();
+  const double* v = H_.valuePtr();
+  double s = 0.0;
+  for (int j = 0; j < dim_; ++j) {
+    double off = 0.0;
+    for (int p = cp[j]; p < cp[j + 1] - 1; ++p) off += v[p] * dx(ri[p]);
+    s += dx(j) * (2.0 * off + v[cp[j + 1] - 1] * dx(j));
+  }
+  return s;
+}
+
+double SparseLm::XNorm() const {
+  double s = 0.0;
+  for (const Block& b : problem_.blocks()) {
+    for (int k = 0; k < b.size; ++k) s += b.x[k] * b.x[k];
+  }
+  return std::sqrt(s);
+}
+
+}  // namespace ofsfuse::solver

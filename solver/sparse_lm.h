@@ -1,0 +1,107 @@
+// Levenberg-Marquardt for the smoothers' sparse problems (the default solver of the batch
+// smoother and of the window; solver/ceres_adapter.h is the cross-check).
+//
+// Per construction: the block pattern of H = J^T J (upper triangle, CSC) and a scatter map from
+// every term's block pairs into it, and one symbolic analysis of H in the block order given
+// (natural order: the callers order states by time, each bias node after the last pose that
+// reads it, so the factor is banded and no fill-reducing ordering is computed). Per iteration:
+// every cost function is evaluated with its analytic Jacobians, w^2 J_a^T J_b is added in
+// place (w the robust weight of solver/problem.h), and (H + diag(H) / radius) dx = -g is solved
+// by a numeric LDL^T on that symbolic analysis. Step rules are Ceres' LM (step quality 1e-3,
+// radius update max(1/3, 1 - (2 rho - 1)^3), function and parameter tolerances).
+//
+// Why not Ceres for every solve: a Ceres Solve() redoes program, Jacobian layout, J^T J pattern,
+// AMD and CHOLMOD analysis each call, about 40 % of a window solve (perf), and its general
+// block-sparse Jacobian costs the 1-hour batch 2x a plain chain (bench/README.md).
+#pragma once
+
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/SparseCholesky>
+#include <Eigen/SparseCore>
+
+#include "solver/problem.h"
+#include "solver/sparse_inverse.h"
+
+namespace ofsfuse::solver {
+
+struct SparseLmOptions {
+  // Iteration cap; each is one linearisation and one numeric LDL^T. 0 evaluates only.
+  int max_iterations = 50;
+  // Stop when an accepted step lowers the cost by less than this fraction of it (Ceres'
+  // function_tolerance). Default 1e-6.
+  double function_tolerance = 1e-6;
+  // Stop when |dx| <= parameter_tolerance (|x| + parameter_tolerance). Default 1e-8.
+  double parameter_tolerance = 1e-8;
+  // Initial trust region radius: the damping is diag(H) / radius. 1e10 starts as Gauss-Newton
+  // (the smoothers start near the minimum; Ceres' 1e4 made the first steps gradient-like along
+  // the slow drift modes of a 1000-pose chain, whose eigenvalues are ~1e-6 of the diagonal).
+  double initial_radius = 1e10;
+  // After the solve, factor the undamped H once more and report a rank-deficient problem
+  // (SparseLmSummary::rank_deficient): a pivot D_i <= rank_tolerance * H_ii. Costs one
+  // numeric factorisation. Default on; the window turns it off (its covariance step detects
+  // the same).
+  bool check_rank = true;
+  double rank_tolerance = 1e-10;
+  // One line per iteration ("PREFIX: iter N cost C |step| S ok|rejected") when non-null.
+  std::ostream* progress = nullptr;
+  std::string progress_prefix = "lm";
+};
+
+struct SparseLmSummary {
+  int iterations = 0;  // linear solves (accepted and rejected steps)
+  double initial_cost = 0.0, final_cost = 0.0;  // 0.5 sum rho(|r|^2)
+  bool usable = false;          // finite cost at the returned values
+  bool converged = false;       // a tolerance was met (not the iteration cap)
+  bool rank_deficient = false;  // H singular at the solution (check_rank): some direction
+                                // has no information; the values there are arbitrary
+  int rank_deficient_column = -1;  // first such scalar column (block order)
+  std::string message;
+};
+
+class SparseLm {
+ public:
+  // The problem's blocks in elimination order. The problem and the values it points to must
+  // outlive the solver.
+  explicit SparseLm(const Problem& problem);
+
+  // Minimises from the blocks' current values; leaves the solution in them.
+  SparseLmSummary Solve(const SparseLmOptions& options);
+  // Cost at the current values (no Jacobians); NaN when a term fails to evaluate.
+  double Cost() const;
+
+  // Marginal covariance of every block at the current values (tangent space), from H of a
+  // fresh linearisation by the sparse inverse. false when H is not positive definite.
+  bool Marginals(std::vector<Eigen::MatrixXd>* cov);
+  // After Marginals(): the joint covariance of the given blocks (stacked in that order); empty
+  // when a pair lies outside the pattern of L or the result is not positive definite.
+  Eigen::MatrixXd Joint(const std::vector<int>& blocks) const;
+
+  int dim() const { return dim_; }
+
+ private:
+  using SpMat = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
+  double Linearize();  // H, g at the current values; returns the cost
+  void Save(std::vector<double>* x) const;
+  void Restore(const std::vector<double>& x);
+  void Plus(const Eigen::VectorXd& dx);
+  double QuadForm(const Eigen::VectorXd& dx) const;
+  double XNorm() const;
+  int FirstSingularColumn(double tolerance);  // factors the undamped H; -1 when regular
+
+  const Problem& problem_;
+  std::vector<int> offset_;
+  int dim_ = 0;
+  int max_rows_ = 0;
+  std::vector<int> scatter_ptr_, scatter_;  // per term, m x m offsets, -1 below the diagonal
+  SpMat H_;                                 // upper triangle
+  Eigen::VectorXd g_;
+  Eigen::SimplicialLDLT<SpMat, Eigen::Upper, Eigen::NaturalOrdering<int>> ldlt_;
+  std::vector<double> r_buf_, jac_buf_;
+  SparseInverse inverse_;
+};
+
+}  // namespace ofsfuse::solver
