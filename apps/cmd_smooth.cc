@@ -1,5 +1,5 @@
 // ofsfuse smooth --rig R --ofs O --camera C --out T [--bias-out B] [--tum F] [--config Y]
-//                [--bias-model M] [--loss L] [--covariance] [--initial-pose x,y,yaw]
+//                [--bias-model M] [--loss L] [--solver S] [--covariance] [--initial-pose x,y,yaw]
 // The Ceres batch smoother (graph/batch_smoother.h). Flags override --config (smoother.yaml).
 #include <cmath>
 #include <cstdio>
@@ -23,7 +23,7 @@ namespace {
 
 struct SmoothArgs {
   std::string rig, ofs, camera, out, bias_out, tum, config;
-  std::string bias_model, loss, initial_pose;
+  std::string bias_model, loss, initial_pose, solver;
   bool covariance = false;
   bool quiet = false;
 };
@@ -59,6 +59,7 @@ void RunSmooth(const SmoothArgs& args) {
   }
   if (!args.bias_model.empty()) options.bias_model = ParseBiasModel(args.bias_model);
   if (!args.loss.empty()) options.ofs_loss = options.camera_loss = graph::ParseLossType(args.loss);
+  if (!args.solver.empty()) options.solver = graph::ParseSolverType(args.solver);
   if (args.covariance) options.covariance = true;
   if (!args.initial_pose.empty()) options.initial_pose_GB = ParseInitialPose(args.initial_pose);
   if (!args.quiet) options.progress = &std::cerr;
@@ -113,6 +114,9 @@ void SetupSmooth(CLI::App& app) {
       ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale"}));
   cmd->add_option("--loss", args->loss, "robust loss of camera and OFS factors (default huber)")
       ->check(CLI::IsMember({"huber", "cauchy", "none"}));
+  cmd->add_option("--solver", args->solver,
+                  "sparse-lm (default: the project's sparse LM) or ceres (the Ceres reference)")
+      ->check(CLI::IsMember({"sparse-lm", "ceres"}));
   cmd->add_flag("--covariance", args->covariance,
                 "marginal pose covariance (and bias sd) in the outputs");
   cmd->add_option("--initial-pose", args->initial_pose,

@@ -61,7 +61,7 @@ int KeepIncreasing(const OfsLog& log, OfsLog* out, int* first_bad) {
 
 // The whole log in one store, with the ids the later steps need.
 struct BatchGraph {
-  FactorGraph g;
+  FactorGraph g{false};  // no adjacency: the batch never marginalizes
   std::vector<double> t;               // epoch times
   std::vector<StateId> pose;           // per epoch
   std::vector<BiasNodeIds> nodes;      // per bias node (empty for BiasModel::kNone)

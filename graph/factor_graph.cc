@@ -55,22 +55,24 @@ void FactorGraph::RemoveState(StateId id) {
 }
 
 FactorId FactorGraph::AddFactor(FactorKind kind, std::unique_ptr<ceres::CostFunction> cost,
-                                const ceres::LossFunction* loss, std::vector<StateId> states,
-                                int tag) {
+                                const ceres::LossFunction* loss, const StateId* states,
+                                int n_states, int tag) {
   const FactorId id = next_factor_id();
   const auto& sizes = cost->parameter_block_sizes();
-  if (sizes.size() != states.size()) Throw("factor block count differs from its states");
-  for (size_t i = 0; i < states.size(); ++i) {
+  if (static_cast<int>(sizes.size()) != n_states) {
+    Throw("factor block count differs from its states");
+  }
+  for (int i = 0; i < n_states; ++i) {
     State& s = mutable_state(states[i]);
     if (!s.alive) Throw("factor on removed state " + std::to_string(states[i]));
     if (sizes[i] != StateSize(s.kind)) Throw("factor block size differs from its state's");
-    s.factors.push_back(id);  // ids increase: the list stays sorted
+    if (adjacency_) s.factors.push_back(id);  // ids increase: the list stays sorted
   }
   Factor& f = factors_.emplace_back();
   f.kind = kind;
   f.cost = std::move(cost);
   f.loss = loss;
-  f.states = std::move(states);
+  f.states = StateList(states, n_states);
   f.tag = tag;
   ++live_factors_;
   return id;
@@ -82,6 +84,7 @@ void FactorGraph::RemoveFactor(FactorId id) {
   f.alive = false;
   --live_factors_;
   for (StateId s : f.states) {
+    if (!adjacency_) break;
     auto& v = mutable_state(s).factors;
     const auto it = std::lower_bound(v.begin(), v.end(), id);
     if (it != v.end() && *it == id) v.erase(it);
@@ -98,6 +101,7 @@ void FactorGraph::RestoreFactor(FactorId id) {
   f.alive = true;
   ++live_factors_;
   for (StateId s : f.states) {
+    if (!adjacency_) break;
     auto& v = mutable_state(s).factors;
     v.insert(std::lower_bound(v.begin(), v.end(), id), id);
   }

@@ -9,7 +9,9 @@
 #pragma once
 
 #include <array>
+#include <algorithm>
 #include <deque>
+#include <initializer_list>
 #include <memory>
 #include <string>
 #include <vector>
@@ -44,21 +46,50 @@ const char* ToString(FactorKind kind);
 using StateId = int;
 using FactorId = int;
 
+// The states of one factor: up to four inline (every factor of the model), more on the heap
+// (the window's marginalization prior). No allocation per factor on the 1-hour log.
+class StateList {
+ public:
+  StateList() = default;
+  StateList(const StateId* ids, int n) {
+    n_ = n;
+    if (n <= kInline) {
+      std::copy(ids, ids + n, inline_.begin());
+    } else {
+      heap_.assign(ids, ids + n);
+    }
+  }
+  const StateId* begin() const { return n_ <= kInline ? inline_.data() : heap_.data(); }
+  const StateId* end() const { return begin() + n_; }
+  size_t size() const { return static_cast<size_t>(n_); }
+  StateId operator[](size_t i) const { return begin()[i]; }
+
+ private:
+  static constexpr int kInline = 4;
+  std::array<StateId, kInline> inline_{};
+  std::vector<StateId> heap_;
+  int n_ = 0;
+};
+
 class FactorGraph {
  public:
+  // adjacency: keep each state's list of factors (FactorsOf, what marginalization needs). The
+  // batch smoother, which never marginalizes, turns it off.
+  explicit FactorGraph(bool adjacency = true) : adjacency_(adjacency) {}
+
   struct State {
     StateKind kind = StateKind::kPose;
     std::array<double, 3> x{};
     double t = 0.0;   // epoch time (poses) or node time (biases), s
     int sensor = -1;  // biases: the sensor's index in the rig
     bool alive = true;
-    std::vector<FactorId> factors;  // live factors touching it, increasing
+    std::vector<FactorId> factors;  // live factors touching it, increasing (with adjacency)
   };
   struct Factor {
     FactorKind kind = FactorKind::kOfs;
     std::unique_ptr<ceres::CostFunction> cost;
     const ceres::LossFunction* loss = nullptr;  // not owned; null: squared loss
-    std::vector<StateId> states;                // in the cost function's parameter order
+    StateList states;                           // in the cost function's parameter order
     int tag = -1;  // the caller's reference: camera factors, the fix's index; OFS, the sensor
     bool alive = true;
   };
@@ -67,7 +98,20 @@ class FactorGraph {
   // Its live factors must have been removed first (std::logic_error otherwise).
   void RemoveState(StateId id);
   FactorId AddFactor(FactorKind kind, std::unique_ptr<ceres::CostFunction> cost,
-                     const ceres::LossFunction* loss, std::vector<StateId> states, int tag = -1);
+                     const ceres::LossFunction* loss, const StateId* states, int n_states,
+                     int tag = -1);
+  FactorId AddFactor(FactorKind kind, std::unique_ptr<ceres::CostFunction> cost,
+                     const ceres::LossFunction* loss, std::initializer_list<StateId> states,
+                     int tag = -1) {
+    return AddFactor(kind, std::move(cost), loss, states.begin(),
+                     static_cast<int>(states.size()), tag);
+  }
+  FactorId AddFactor(FactorKind kind, std::unique_ptr<ceres::CostFunction> cost,
+                     const ceres::LossFunction* loss, const std::vector<StateId>& states,
+                     int tag = -1) {
+    return AddFactor(kind, std::move(cost), loss, states.data(), static_cast<int>(states.size()),
+                     tag);
+  }
   void RemoveFactor(FactorId id);
   // A removed factor back in (the camera gate re-admitting a fix).
   void RestoreFactor(FactorId id);
@@ -103,6 +147,7 @@ class FactorGraph {
   State& mutable_state(StateId id) { return states_[Index(id, first_state_, states_)]; }
   void ReleaseFront();
 
+  bool adjacency_ = true;
   std::deque<State> states_;
   std::deque<Factor> factors_;
   StateId first_state_ = 0;

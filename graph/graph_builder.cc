@@ -69,13 +69,14 @@ void GraphBuilder::AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, Sta
     ++tally->used;
     const Eigen::Matrix2d sqrt_info =
         Eigen::Matrix2d::Identity() / (count_sigma_ * SigmaFactor(use, rules_));
-    std::vector<StateId> states{a, b};
-    if (node != nullptr && !node->b.empty()) states.push_back(node->b[i]);
-    if (node != nullptr && !node->s.empty()) states.push_back(node->s[i]);
+    StateId states[4] = {a, b, -1, -1};
+    int n = 2;
+    if (node != nullptr && !node->b.empty()) states[n++] = node->b[i];
+    if (node != nullptr && !node->s.empty()) states[n++] = node->s[i];
     g->AddFactor(FactorKind::kOfs,
                  std::unique_ptr<ceres::CostFunction>(factors::OfsCountFactor::Create(
                      o_.bias_model, rig_.sensors[i], Eigen::Vector2d(r.dx, r.dy), dt, sqrt_info)),
-                 ofs_loss_.get(), std::move(states), i);
+                 ofs_loss_.get(), states, n, i);
   }
 }
 

@@ -1,6 +1,6 @@
 // Online fixed-lag smoother (DESIGN.md "Online smoother"): the batch smoother's graph restricted
 // to the last `window_s` seconds. Same factors, same options (BatchSmootherOptions), one pose
-// node per OFS epoch; states that leave the window are marginalized (graph/marginalization.h)
+// node per OFS epoch; states that leave the window are marginalized (solver/marginalization.h)
 // into a linear prior with first-estimate Jacobians; bias nodes are carried across the boundary
 // by that prior. Between solves each new epoch is published by propagating the newest solved
 // pose with the current bias estimate. With a window longer than the log nothing is
@@ -15,11 +15,8 @@
 // Takes values, never files.
 #pragma once
 
-#include <array>
 #include <deque>
 #include <map>
-#include <memory>
-#include <unordered_map>
 #include <vector>
 
 #include <Eigen/Core>
@@ -27,13 +24,11 @@
 #include "core/rig.h"
 #include "core/se2.h"
 #include "core/types.h"
-#include "graph/batch_smoother.h"
-#include "graph/marginalization.h"
-
-namespace ceres {
-class CostFunction;
-class LossFunction;
-}  // namespace ceres
+#include "graph/epoch_propagator.h"
+#include "graph/factor_graph.h"
+#include "graph/graph_builder.h"
+#include "graph/smoother_options.h"
+#include "solver/marginalization.h"
 
 namespace ofsfuse::graph {
 
@@ -52,13 +47,9 @@ inline BatchSmootherOptions OnlineBatchDefaults() {
   return o;
 }
 
-// How a window is solved. Both minimise the same cost; kSparseLm is the default (about 4x
-// faster per solve here, see bench/README.md "Online latency"), kCeres is the reference.
-enum class WindowSolver {
-  kSparseLm,  // Levenberg-Marquardt on a fixed sparsity pattern, one AMD analysis per solve,
-              // single-threaded (sliding_window_smoother.cc SparseLm)
-  kCeres,     // a ceres::Problem built per solve, SPARSE_NORMAL_CHOLESKY, batch.num_threads
-};
+// How a window is solved (graph/smoother_options.h SolverType): kSparseLm is the default
+// (about 4x faster per solve here, bench/README.md "Online latency"), kCeres the reference.
+using WindowSolver = SolverType;
 
 struct SlidingWindowOptions {
   // Every field that means the same as in the batch smoother (bias model, count sigma, SQUAL,
@@ -76,7 +67,7 @@ struct SlidingWindowOptions {
   // Levenberg-Marquardt iterations per window solve (bounded cost per solve; the window starts
   // from the previous solution, so 1-3 iterations usually converge). Default 5.
   int max_iterations_per_solve = 5;
-  // Marginal covariance of every window pose after each solve (graph/marginal_covariance.h,
+  // Marginal covariance of every window pose after each solve (solver/sparse_inverse.h,
   // linear in the window, ~2 ms for 10 s at 100 Hz): the published covariance is propagated
   // from it, and final estimates carry it. false: published covariance is propagated from the
   // first pose prior only (grows without bound) and final estimates have none.
@@ -86,7 +77,7 @@ struct SlidingWindowOptions {
   // much as the solve itself); final estimates then carry the covariance of the latest fix
   // solve, which is when it changes most. Default true.
   bool covariance_on_fixes_only = true;
-  MarginalizationOptions marginalization;
+  solver::MarginalizationOptions marginalization;
   WindowSolver solver = WindowSolver::kSparseLm;
 };
 
@@ -118,50 +109,6 @@ struct OnlineStats {
   int marginalized_epochs = 0;
   int prior_rows = 0;              // rank of the current marginalization prior
   int prior_dropped_eigenvalues = 0;  // of the current prior (directions without information)
-};
-
-// The newest estimate and what propagating it needs. The bias vector stacks, per sensor, b_i
-// (2, when the model has it) then s_i (2, when the model has it); its covariance and its
-// cross-covariance with the pose come from the last solve's marginals.
-struct PropagationState {
-  double t = 0.0;
-  SE2d T_GB;
-  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();  // of the pose (additive x, y, yaw in G)
-  Eigen::Vector3d vel_B = Eigen::Vector3d::Zero();
-  Eigen::VectorXd bias;
-  Eigen::MatrixXd cov_bias;       // bias x bias
-  Eigen::MatrixXd cov_pose_bias;  // 3 x bias
-};
-
-// Dead reckoning of one OFS epoch with the current bias estimate: what is published between
-// solves. The twist is the least-squares one of the epoch's usable readings with the bias
-// removed,
-//   z_i - b_i dt = diag(1 + s_i) C_i xi + n_i  =>  xi = N^-1 sum A_i^T W_i (z_i - b_i dt),
-//   N = sum A_i^T W_i A_i,  Q = N^-1;
-// fewer than two readings: the previous body velocity with the motion factor's random walk.
-// T_k = T_k-1 Exp(xi); the pose covariance goes through F = d x_k / d x_k-1, G = d x_k / d xi
-// and carries the bias uncertainty: the bias error db moves the twist by B db,
-// B = d xi / d bias = -N^-1 A_i^T W_i [dt I | diag(C_i xi)], so with x = (pose, bias)
-//   P_pp' = F P_pp F^T + G Q G^T + F P_pb (GB)^T + GB P_bp F^T + GB P_bb (GB)^T
-//   P_pb' = F P_pb + GB P_bb,   P_bb' = P_bb + sigma_rw^2 dt I   (the bias random walk).
-// Without that term the published covariance is overconfident between fixes by the bias
-// share of the drift.
-class EpochPropagator {
- public:
-  EpochPropagator(const Rig& rig, const BatchSmootherOptions& options);
-  // Advances *state to e.t (after state->t) and returns the published point.
-  TrajectoryPoint Propagate(const OfsEpoch& e, PropagationState* state) const;
-  // Length of PropagationState::bias for this rig and bias model.
-  int bias_size() const { return n_sensors_ * per_sensor_; }
-  // The first epoch's state: the first-pose prior and the zero-mean bias priors.
-  PropagationState Initial(double t, const Eigen::Vector3d& mean, const Eigen::Vector3d& sigma) const;
-
- private:
-  BatchSmootherOptions o_;
-  double count_sigma_ = 0.5;
-  int n_sensors_ = 0, per_sensor_ = 0;
-  bool use_b_ = false, use_s_ = false;
-  std::vector<Eigen::Matrix<double, 2, 3>> C_;  // counts per unit twist, per sensor
 };
 
 class SlidingWindowSmoother {
@@ -208,43 +155,43 @@ class SlidingWindowSmoother {
   const SlidingWindowOptions& options() const { return options_; }
 
  private:
-  struct Epoch;
-  struct BiasNode;
-  struct Factor;
-
-  BiasNode& NodeFor(double t);
+  struct Epoch {
+    double t = 0.0;
+    StateId pose = -1;
+    Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+    bool has_cov = false;
+    Eigen::Vector3d vel_B = Eigen::Vector3d::Zero();  // published: the interval ending here
+  };
+  SE2d PoseOf(const Epoch& e) const { return SE2d::FromArray(graph_.value(e.pose)); }
+  const BiasNodeIds& NodeFor(double t);
   int NodeIndex(double t) const;
-  void AddFactor(std::unique_ptr<ceres::CostFunction> cost, const ceres::LossFunction* loss,
-                 std::vector<double*> blocks, int type);
-  void KillFactor(Factor* f);
   bool InsertFix(const CameraFix& fix);  // false: before the window
   void AlignToFirstFix(const CameraFix& fix);
   void MarginalizeFront();
+  void MarginalizeOldest();
+  std::vector<StateId> EliminationOrder(std::vector<int>* pose_at,
+                                        std::vector<int>* newest_bias) const;
   SolveReport SolveWindow(int max_iterations, bool covariance);
-  void StoreCovariances(const std::vector<Eigen::MatrixXd>& cov);
   void FinishSolve(const Eigen::MatrixXd* joint);
   Eigen::VectorXd NewestBias() const;
   void EmitFinal(const Epoch& e, const Epoch* next);
-  std::vector<BlockInfo> AllBlocks() const;
 
   Rig rig_;
   SlidingWindowOptions options_;
-  double count_sigma_ = 0.5;
+  GraphBuilder builder_;  // reads rig_ and options_.batch
   EpochPropagator propagator_;
   PropagationState prop_;
-  std::unique_ptr<ceres::LossFunction> ofs_loss_, camera_loss_;
+  FactorGraph graph_;
 
   std::deque<Epoch> epochs_;
-  std::map<int, BiasNode> nodes_;
-  std::vector<std::unique_ptr<Factor>> factors_;
-  std::unordered_map<const double*, std::vector<Factor*>> adjacency_;
-  Factor* prior_factor_ = nullptr;       // the marginalization prior, or null
-  Factor* pose_prior_factor_ = nullptr;  // the first-pose prior while the first pose is in
+  std::map<int, BiasNodeIds> nodes_;  // by node index
+  FactorId prior_factor_ = -1;        // the marginalization prior, or -1
+  FactorId pose_prior_factor_ = -1;   // the first-pose prior while the first pose is in
   std::vector<CameraFix> pending_fixes_;
+  int fixes_seen_ = 0;                // tags of the camera factors
   std::vector<TrajectoryPoint> final_;
   Eigen::Vector3d last_final_interval_vel_ = Eigen::Vector3d::Zero();
   bool have_final_vel_ = false;
-  Eigen::Vector3d last_vel_ = Eigen::Vector3d::Zero();  // body velocity of the newest interval
   double t_first_ = 0.0;
   double last_solve_t_ = 0.0;
   bool fix_since_solve_ = false;

@@ -33,6 +33,7 @@ json SmootherOptionsJson(const graph::BatchSmootherOptions& o) {
             {"prior_sigma_yaw", o.prior_sigma_yaw},
             {"initial_pose_sigma_xy", o.initial_pose_sigma_xy},
             {"initial_pose_sigma_yaw", o.initial_pose_sigma_yaw},
+            {"solver", graph::ToString(o.solver)},
             {"max_iterations", o.max_iterations},
             {"function_tolerance", o.function_tolerance},
             {"num_threads", o.num_threads},

@@ -14,77 +14,106 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
   offset_.assign(nb + 1, 0);
   for (int b = 0; b < nb; ++b) offset_[b + 1] = offset_[b] + problem_.block(b).size;
   dim_ = offset_[nb];
-  // Block pattern of the upper triangle: for each block column b, the blocks a <= b some term
-  // couples to it (b itself included), sorted.
-  std::vector<std::vector<int>> nbr(nb);
-  for (int b = 0; b < nb; ++b) nbr[b].push_back(b);
-  size_t max_cols = 0;
-  for (int t = 0; t < problem_.num_terms(); ++t) {
-    const int m = problem_.term_size(t);
-    const int* tb = problem_.term_blocks(t);
-    size_t cols = 0;
-    for (int i = 0; i < m; ++i) {
-      if (tb[i] < 0 || tb[i] >= nb) throw std::logic_error("SparseLm: term block out of range");
-      cols += problem_.block(tb[i]).size;
-      for (int j = 0; j < m; ++j) {
-        if (tb[i] < tb[j]) nbr[tb[j]].push_back(tb[i]);
+  // Block pattern of the upper triangle, as CSR over block columns: for each block column b,
+  // the blocks a <= b some term couples to it (b itself included), sorted. Flat arrays: a
+  // vector per block would be a million allocations on the 1-hour log.
+  std::vector<int> nbr_ptr(nb + 1, 0), nbr;
+  {
+    // Pass 1: count the (duplicated) couplings per column; pass 2: fill; then sort and
+    // deduplicate each column's short list in place and compact.
+    size_t max_cols = 0;
+    std::vector<int> count(nb, 1);  // b itself
+    for (int t = 0; t < problem_.num_terms(); ++t) {
+      const int m = problem_.term_size(t);
+      const int* tb = problem_.term_blocks(t);
+      size_t cols = 0;
+      for (int i = 0; i < m; ++i) {
+        if (tb[i] < 0 || tb[i] >= nb) throw std::logic_error("SparseLm: term block out of range");
+        cols += problem_.block(tb[i]).size;
+        for (int j = 0; j < m; ++j) count[tb[j]] += tb[i] < tb[j];
+      }
+      max_cols = std::max(max_cols, cols);
+      max_rows_ = std::max(max_rows_, problem_.cost(t)->num_residuals());
+    }
+    std::vector<size_t> start(nb + 1, 0);
+    for (int b = 0; b < nb; ++b) start[b + 1] = start[b] + count[b];
+    std::vector<int> raw(start[nb]);
+    std::vector<size_t> fill(start.begin(), start.end() - 1);
+    for (int b = 0; b < nb; ++b) raw[fill[b]++] = b;
+    for (int t = 0; t < problem_.num_terms(); ++t) {
+      const int m = problem_.term_size(t);
+      const int* tb = problem_.term_blocks(t);
+      for (int i = 0; i < m; ++i) {
+        for (int j = 0; j < m; ++j) {
+          if (tb[i] < tb[j]) raw[fill[tb[j]]++] = tb[i];
+        }
       }
     }
-    max_cols = std::max(max_cols, cols);
-    max_rows_ = std::max(max_rows_, problem_.cost(t)->num_residuals());
+    nbr.reserve(raw.size());
+    for (int b = 0; b < nb; ++b) {
+      int* first = raw.data() + start[b];
+      int* last = raw.data() + start[b + 1];
+      std::sort(first, last);
+      last = std::unique(first, last);
+      nbr.insert(nbr.end(), first, last);
+      nbr_ptr[b + 1] = static_cast<int>(nbr.size());
+    }
+    jac_buf_.resize(static_cast<size_t>(max_rows_) * max_cols);
   }
   // Scalar CSC: column (b, c) holds every neighbour block a < b whole, then rows 0..c of b.
-  std::vector<std::vector<int>> prefix(nb);  // first row of neighbour k within the column
+  // prefix[k]: first row of neighbour k (in nbr order) within its column.
+  std::vector<int> prefix(nbr.size());
   std::vector<int> col_ptr(dim_ + 1, 0);
   for (int b = 0; b < nb; ++b) {
-    auto& v = nbr[b];
-    std::sort(v.begin(), v.end());
-    v.erase(std::unique(v.begin(), v.end()), v.end());
     int acc = 0;
-    for (int a : v) {
-      prefix[b].push_back(acc);
-      if (a != b) acc += problem_.block(a).size;
+    for (int k = nbr_ptr[b]; k < nbr_ptr[b + 1]; ++k) {
+      prefix[k] = acc;
+      if (nbr[k] != b) acc += problem_.block(nbr[k]).size;
     }
     for (int c = 0; c < problem_.block(b).size; ++c) col_ptr[offset_[b] + c + 1] = acc + c + 1;
   }
   for (int j = 0; j < dim_; ++j) col_ptr[j + 1] += col_ptr[j];
-  std::vector<int> rows(col_ptr[dim_]);
+  H_.resize(dim_, dim_);
+  H_.resizeNonZeros(col_ptr[dim_]);
+  std::copy(col_ptr.begin(), col_ptr.end(), H_.outerIndexPtr());
+  int* rows = H_.innerIndexPtr();
   for (int b = 0; b < nb; ++b) {
     for (int c = 0; c < problem_.block(b).size; ++c) {
       int p = col_ptr[offset_[b] + c];
-      for (int a : nbr[b]) {
+      for (int k = nbr_ptr[b]; k < nbr_ptr[b + 1]; ++k) {
+        const int a = nbr[k];
         const int n = a == b ? c + 1 : problem_.block(a).size;
         for (int r = 0; r < n; ++r) rows[p++] = offset_[a] + r;
       }
     }
   }
-  H_.resize(dim_, dim_);
-  H_.resizeNonZeros(static_cast<int>(rows.size()));
-  std::copy(col_ptr.begin(), col_ptr.end(), H_.outerIndexPtr());
-  std::copy(rows.begin(), rows.end(), H_.innerIndexPtr());
-  std::fill(H_.valuePtr(), H_.valuePtr() + rows.size(), 0.0);
+  std::fill(H_.valuePtr(), H_.valuePtr() + H_.nonZeros(), 0.0);
   // Scatter map: for term t's block pair (i, j) with block(i) <= block(j), where block i's
   // rows start within each column of block j; -1 for the lower pairs.
   scatter_ptr_.assign(problem_.num_terms() + 1, 0);
   for (int t = 0; t < problem_.num_terms(); ++t) {
     const int m = problem_.term_size(t);
+    scatter_ptr_[t + 1] = scatter_ptr_[t] + m * m;
+  }
+  scatter_.resize(scatter_ptr_.back());
+  for (int t = 0; t < problem_.num_terms(); ++t) {
+    const int m = problem_.term_size(t);
     const int* tb = problem_.term_blocks(t);
+    int* sc = scatter_.data() + scatter_ptr_[t];
     for (int i = 0; i < m; ++i) {
       for (int j = 0; j < m; ++j) {
         if (tb[i] > tb[j]) {
-          scatter_.push_back(-1);
+          sc[i * m + j] = -1;
           continue;
         }
-        const auto& v = nbr[tb[j]];
-        const auto k = std::lower_bound(v.begin(), v.end(), tb[i]) - v.begin();
-        scatter_.push_back(prefix[tb[j]][k]);
+        const int* first = nbr.data() + nbr_ptr[tb[j]];
+        const int* last = nbr.data() + nbr_ptr[tb[j] + 1];
+        sc[i * m + j] = prefix[std::lower_bound(first, last, tb[i]) - nbr.data()];
       }
     }
-    scatter_ptr_[t + 1] = static_cast<int>(scatter_.size());
   }
   g_.resize(dim_);
   r_buf_.resize(max_rows_);
-  jac_buf_.resize(static_cast<size_t>(max_rows_) * max_cols);
   ldlt_.analyzePattern(H_);
 }
 

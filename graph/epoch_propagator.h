@@ -1,0 +1,62 @@
+// Dead reckoning between the window's solves: what `ofsfuse online` publishes for each epoch
+// before the next solve reaches it (graph/sliding_window_smoother.h, pipeline/online_estimator.h).
+#pragma once
+
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/reading_use.h"
+#include "core/rig.h"
+#include "core/se2.h"
+#include "core/types.h"
+#include "graph/smoother_options.h"
+
+namespace ofsfuse::graph {
+
+// The newest estimate and what propagating it needs. The bias vector stacks, per sensor, b_i
+// (2, when the model has it) then s_i (2, when the model has it); its covariance and its
+// cross-covariance with the pose come from the last solve's marginals.
+struct PropagationState {
+  double t = 0.0;
+  SE2d T_GB;
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();  // of the pose (additive x, y, yaw in G)
+  Eigen::Vector3d vel_B = Eigen::Vector3d::Zero();
+  Eigen::VectorXd bias;
+  Eigen::MatrixXd cov_bias;       // bias x bias
+  Eigen::MatrixXd cov_pose_bias;  // 3 x bias
+};
+
+// Dead reckoning of one OFS epoch with the current bias estimate: what is published between
+// solves. The twist is the least-squares one of the epoch's usable readings with the bias
+// removed,
+//   z_i - b_i dt = diag(1 + s_i) C_i xi + n_i  =>  xi = N^-1 sum A_i^T W_i (z_i - b_i dt),
+//   N = sum A_i^T W_i A_i,  Q = N^-1;
+// fewer than two readings: the previous body velocity with the motion factor's random walk.
+// T_k = T_k-1 Exp(xi); the pose covariance goes through F = d x_k / d x_k-1, G = d x_k / d xi
+// and carries the bias uncertainty: the bias error db moves the twist by B db,
+// B = d xi / d bias = -N^-1 A_i^T W_i [dt I | diag(C_i xi)], so with x = (pose, bias)
+//   P_pp' = F P_pp F^T + G Q G^T + F P_pb (GB)^T + GB P_bp F^T + GB P_bb (GB)^T
+//   P_pb' = F P_pb + GB P_bb,   P_bb' = P_bb + sigma_rw^2 dt I   (the bias random walk).
+// Without that term the published covariance is overconfident between fixes by the bias
+// share of the drift.
+class EpochPropagator {
+ public:
+  EpochPropagator(const Rig& rig, const BatchSmootherOptions& options);
+  // Advances *state to e.t (after state->t) and returns the published point.
+  TrajectoryPoint Propagate(const OfsEpoch& e, PropagationState* state) const;
+  // Length of PropagationState::bias for this rig and bias model.
+  int bias_size() const { return n_sensors_ * per_sensor_; }
+  // The first epoch's state: the first-pose prior and the zero-mean bias priors.
+  PropagationState Initial(double t, const Eigen::Vector3d& mean, const Eigen::Vector3d& sigma) const;
+
+ private:
+  BatchSmootherOptions o_;
+  ReadingRules rules_;
+  double count_sigma_ = 0.5;
+  int n_sensors_ = 0, per_sensor_ = 0;
+  bool use_b_ = false, use_s_ = false;
+  std::vector<Eigen::Matrix<double, 2, 3>> C_;  // counts per unit twist, per sensor
+};
+
+}  // namespace ofsfuse::graph
