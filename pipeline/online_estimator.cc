@@ -20,11 +20,29 @@ std::string Num(double v) {
   return buf;
 }
 
+// Runs f; returns the message of what it threw, empty if nothing. An InputError (a rejected
+// input: the smoother is unchanged) passes through when pass_input.
+template <typename F>
+std::string Catch(F&& f, bool pass_input) {
+  try {
+    f();
+  } catch (const InputError& e) {
+    if (pass_input) throw;
+    return e.what();
+  } catch (const std::exception& e) {
+    return *e.what() != '\0' ? e.what() : "exception without a message";
+  } catch (...) {
+    return "unknown exception (not a std::exception)";
+  }
+  return {};
+}
+
 }  // namespace
 
 OnlineEstimator::OnlineEstimator(const Rig& rig, graph::SlidingWindowOptions options,
-                                 bool asynchronous)
+                                 bool asynchronous, SolveHook before_solve)
     : async_(asynchronous),
+      before_solve_(std::move(before_solve)),
       smoother_(std::make_unique<graph::SlidingWindowSmoother>(rig, options)),
       propagator_(rig, smoother_->options().batch),
       n_sensors_(static_cast<int>(rig.sensors.size())) {
@@ -43,8 +61,33 @@ OnlineEstimator::~OnlineEstimator() {
   }
 }
 
+template <typename F>
+void OnlineEstimator::RunSync(F&& f, bool pass_input) {
+  const std::string failure = Catch(std::forward<F>(f), pass_input);
+  if (!failure.empty()) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    failure_ = failure;
+  }
+  ThrowIfFailed();
+}
+
+void OnlineEstimator::ThrowIfFailed() {
+  std::string failure;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    failure = failure_;
+  }
+  if (failure.empty()) return;
+  throw SolverError(failure);
+}
+
 TrajectoryPoint OnlineEstimator::AddEpoch(const OfsEpoch& e) {
-  if (!async_) return smoother_->AddEpoch(e);
+  if (!async_) {
+    ThrowIfFailed();
+    TrajectoryPoint p;
+    RunSync([&] { p = smoother_->AddEpoch(e); }, true);
+    return p;
+  }
   if (finished_) throw std::logic_error("OnlineEstimator::AddEpoch after Finish");
   if (static_cast<int>(e.readings.size()) != n_sensors_) {
     throw InputError("OFS epoch at t=" + std::to_string(e.t) + " has " +
@@ -100,22 +143,28 @@ TrajectoryPoint OnlineEstimator::AddEpoch(const OfsEpoch& e) {
   if (since_.size() > kMaxSince) since_.pop_front();
   {
     std::lock_guard<std::mutex> lock(mutex_);
-    queue_.emplace_back(e);
+    if (failure_.empty()) queue_.emplace_back(e);  // else the worker has stopped
   }
   cv_.notify_one();
   return p;
 }
 
 void OnlineEstimator::AfterPublish() {
-  if (async_ || finished_) return;
-  if (smoother_->SolveDue()) solves_.push_back(smoother_->Solve());
+  ThrowIfFailed();
+  if (async_ || finished_ || !smoother_->SolveDue()) return;
+  RunSync([&] { Solve(false); }, false);
 }
 
 graph::FixStatus OnlineEstimator::AddFix(const CameraFix& fix) {
-  if (!async_) return smoother_->AddFix(fix);
+  ThrowIfFailed();
+  if (!async_) {
+    graph::FixStatus status = graph::FixStatus::kPending;
+    RunSync([&] { status = smoother_->AddFix(fix); }, true);
+    return status;
+  }
   {
     std::lock_guard<std::mutex> lock(mutex_);
-    queue_.emplace_back(fix);
+    if (failure_.empty()) queue_.emplace_back(fix);
   }
   cv_.notify_one();
   return graph::FixStatus::kPending;
@@ -136,25 +185,49 @@ std::vector<std::string> OnlineEstimator::TakeWarnings() {
   return out;
 }
 
+std::vector<graph::SolveReport> OnlineEstimator::solves() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return solves_;
+}
+
 void OnlineEstimator::Finish() {
-  if (finished_) return;
-  finished_ = true;
-  if (!async_) {
-    solves_.push_back(smoother_->Finish());
-    return;
+  if (!finished_) {
+    if (!async_) {
+      finished_ = true;
+      ThrowIfFailed();
+      RunSync([&] { Solve(true); }, false);
+      return;
+    }
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      finished_ = true;
+      stop_ = true;
+    }
+    cv_.notify_one();
+    worker_.join();
   }
-  {
-    std::lock_guard<std::mutex> lock(mutex_);
-    stop_ = true;
-  }
-  cv_.notify_one();
-  worker_.join();
+  ThrowIfFailed();
 }
 
 void OnlineEstimator::WaitIdle() {
   if (!async_) return;
-  std::unique_lock<std::mutex> lock(mutex_);
-  idle_cv_.wait(lock, [&] { return (queue_.empty() && !busy_) || stop_; });
+  {
+    std::unique_lock<std::mutex> lock(mutex_);
+    idle_cv_.wait(lock, [&] { return (queue_.empty() && !busy_) || stop_ || !failure_.empty(); });
+  }
+  ThrowIfFailed();
+}
+
+void OnlineEstimator::Solve(bool final) {
+  int index = 0;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    index = static_cast<int>(solves_.size());
+  }
+  if (before_solve_) before_solve_(index);
+  graph::SolveReport report = final ? smoother_->Finish() : smoother_->Solve();
+  std::lock_guard<std::mutex> lock(mutex_);
+  solves_.push_back(report);
 }
 
 void OnlineEstimator::Solved() {
@@ -162,6 +235,34 @@ void OnlineEstimator::Solved() {
   std::lock_guard<std::mutex> lock(mutex_);
   solution_ = std::move(s);
   have_solution_ = true;
+}
+
+std::string OnlineEstimator::Process(const Item& item) {
+  if (const OfsEpoch* e = std::get_if<OfsEpoch>(&item)) {
+    try {
+      smoother_->AddEpoch(*e);
+    } catch (const InputError& ex) {
+      return std::string(ex.what()) + " (skipped)";
+    }
+    ++worker_seq_;
+    if (smoother_->SolveDue()) {
+      Solve(false);
+      Solved();
+    }
+    return {};
+  }
+  const CameraFix& f = std::get<CameraFix>(item);
+  graph::FixStatus status = graph::FixStatus::kPending;
+  try {
+    status = smoother_->AddFix(f);
+  } catch (const InputError& ex) {
+    return std::string(ex.what()) + " (skipped)";
+  }
+  if (status == graph::FixStatus::kRejectedOld) {
+    return "camera fix at t=" + Num(f.t) +
+           " is older than the window (or outside the OFS stream): rejected";
+  }
+  return {};
 }
 
 void OnlineEstimator::Worker() {
@@ -176,38 +277,30 @@ void OnlineEstimator::Worker() {
       busy_ = true;
     }
     std::string warning;
-    try {
-      if (const OfsEpoch* e = std::get_if<OfsEpoch>(&item)) {
-        smoother_->AddEpoch(*e);
-        ++worker_seq_;
-        if (smoother_->SolveDue()) {
-          solves_.push_back(smoother_->Solve());
-          Solved();
-        }
-      } else {
-        const CameraFix& f = std::get<CameraFix>(item);
-        if (smoother_->AddFix(f) == graph::FixStatus::kRejectedOld) {
-          warning = "camera fix at t=" + Num(f.t) +
-                    " is older than the window (or outside the OFS stream): rejected";
-        }
-      }
-    } catch (const InputError& ex) {
-      warning = std::string(ex.what()) + " (skipped)";
-    }
+    const std::string failure = Catch([&] { warning = Process(item); }, false);
     std::vector<TrajectoryPoint> fin = smoother_->TakeFinal();
     {
       std::lock_guard<std::mutex> lock(mutex_);
       final_.insert(final_.end(), fin.begin(), fin.end());
       if (!warning.empty()) warnings_.push_back(std::move(warning));
+      if (!failure.empty()) {
+        failure_ = failure;
+        queue_.clear();
+      }
       busy_ = false;
     }
     idle_cv_.notify_all();
+    if (!failure.empty()) return;  // no final solve: the smoother's state is unknown
   }
-  if (!finished_) return;  // destroyed without Finish()
-  solves_.push_back(smoother_->Finish());
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!finished_) return;  // destroyed without Finish()
+  }
+  const std::string failure = Catch([&] { Solve(true); }, false);
   std::vector<TrajectoryPoint> fin = smoother_->TakeFinal();
   std::lock_guard<std::mutex> lock(mutex_);
   final_.insert(final_.end(), fin.begin(), fin.end());
+  if (!failure.empty()) failure_ = failure;
 }
 
 }  // namespace ofsfuse::pipeline

@@ -13,12 +13,23 @@
 // epoch waits for a solve, none is dropped. The worker sees the same sequence of epochs and
 // fixes as the synchronous mode, so the final (lagged) estimates are identical; only the
 // published ones differ (a solution reaches the publisher some epochs later).
+//
+// Solver failure: any exception from the smoother (marginalization, the solve, the covariance)
+// other than a rejected input (an InputError from adding an epoch or a fix) ends the
+// estimation. The worker stops (items still queued are dropped, no final solve) and every
+// later AfterPublish, AddFix, WaitIdle or Finish on the publishing thread throws SolverError
+// naming the cause; synchronously, the solve of AfterPublish or Finish throws it, and so does
+// every later call. Asynchronous AddEpoch never throws it: the publisher's dead reckoning does
+// not need the worker, so the epoch in hand is still published (no longer queued).
+// TakeFinal() returns the final estimates produced before the failure.
 #pragma once
 
 #include <condition_variable>
 #include <deque>
+#include <functional>
 #include <memory>
 #include <mutex>
+#include <stdexcept>
 #include <string>
 #include <thread>
 #include <variant>
@@ -30,9 +41,21 @@
 
 namespace ofsfuse::pipeline {
 
+// The smoother failed (the message names the cause); the estimator takes no more input.
+class SolverError : public std::runtime_error {
+ public:
+  explicit SolverError(const std::string& what) : std::runtime_error(what) {}
+};
+
 class OnlineEstimator {
  public:
-  OnlineEstimator(const Rig& rig, graph::SlidingWindowOptions options, bool asynchronous);
+  // Tests only (fault injection): called on the solving thread before each window solve and
+  // before the final one, with the number of solves done so far; an exception it throws is a
+  // solver failure. Empty in production.
+  using SolveHook = std::function<void(int solve_index)>;
+
+  OnlineEstimator(const Rig& rig, graph::SlidingWindowOptions options, bool asynchronous,
+                  SolveHook before_solve = {});
   ~OnlineEstimator();  // stops and joins the worker (without Finish: the window is dropped)
   OnlineEstimator(const OnlineEstimator&) = delete;
   OnlineEstimator& operator=(const OnlineEstimator&) = delete;
@@ -40,7 +63,8 @@ class OnlineEstimator {
   // The published pose of epoch e. Throws InputError (estimator unchanged) for a wrong sensor
   // count or a t not after the previous epoch, in both modes.
   TrajectoryPoint AddEpoch(const OfsEpoch& e);
-  // Synchronous: solves when due. Asynchronous: nothing (the worker does).
+  // Synchronous: solves when due. Asynchronous: nothing (the worker does) but report a
+  // failure of the worker (SolverError).
   void AfterPublish();
   // Synchronous: the smoother's status. Asynchronous: queued, kPending returned; rejections
   // are counted in stats() and reported through TakeWarnings().
@@ -50,7 +74,8 @@ class OnlineEstimator {
   // Messages of the worker (rejected fixes, bad fix covariances), for stderr.
   std::vector<std::string> TakeWarnings();
   // End of the stream: every queued item is processed, the final solve runs, the worker
-  // joins. TakeFinal() then returns the rest.
+  // joins. TakeFinal() then returns the rest. After a solver failure: joins, no final solve,
+  // throws SolverError.
   void Finish();
 
   // Asynchronous: blocks until the worker has processed everything given so far (and posted
@@ -61,7 +86,9 @@ class OnlineEstimator {
   bool asynchronous() const { return async_; }
   // Valid after Finish() (or at any time in the synchronous mode).
   const graph::OnlineStats& stats() const { return smoother_->stats(); }
-  const std::vector<graph::SolveReport>& solves() const { return solves_; }
+  // The reports of the solves so far (a copy: the worker appends to them).
+  std::vector<graph::SolveReport> solves() const;
+  // Immutable after construction.
   const graph::SlidingWindowOptions& options() const { return smoother_->options(); }
   // Asynchronous: solutions the publisher re-propagated from, and the epochs re-propagated.
   int solutions_applied() const { return solutions_applied_; }
@@ -74,12 +101,23 @@ class OnlineEstimator {
   };
   using Item = std::variant<OfsEpoch, CameraFix>;
   void Worker();
+  // Worker: adds the item to the smoother and solves when due; returns a warning for a
+  // rejected item. Anything it throws is a solver failure.
+  std::string Process(const Item& item);
+  // The solve when due (final: Finish's), through the hook; appends its report.
+  void Solve(bool final);
   void Solved();  // worker: after a solve, publish the state
+  // Publisher: throws SolverError if the smoother failed.
+  void ThrowIfFailed();
+  // Synchronous: runs f; what it throws (but an InputError when pass_input) becomes the
+  // failure, thrown as SolverError.
+  template <typename F>
+  void RunSync(F&& f, bool pass_input);
 
   bool async_;
+  const SolveHook before_solve_;
   std::unique_ptr<graph::SlidingWindowSmoother> smoother_;
-  std::vector<graph::SolveReport> solves_;
-  bool finished_ = false;
+  bool finished_ = false;  // publisher (read by the worker after stop_, under mutex_)
 
   // Publisher side (asynchronous).
   graph::EpochPropagator propagator_;
@@ -94,7 +132,9 @@ class OnlineEstimator {
   long repropagated_ = 0;
 
   // Shared (under mutex_).
-  std::mutex mutex_;
+  mutable std::mutex mutex_;
+  std::vector<graph::SolveReport> solves_;
+  std::string failure_;  // the worker's (or the synchronous solve's) failure, empty if none
   std::condition_variable cv_;
   std::deque<Item> queue_;
   bool stop_ = false;

@@ -194,7 +194,7 @@ class OnlineSession {
                 bool asynchronous)
       : args_(args),
         rig_(rig),
-        smoother_(rig, options, asynchronous),
+        smoother_(rig, options, asynchronous, args.before_solve),
         parser_(args.serial.empty() ? (args.ofs == "-" ? "<stdin>" : args.ofs) : args.serial,
                 static_cast<int>(rig.sensors.size())) {}
 
@@ -222,7 +222,7 @@ class OnlineSession {
                      [](const CameraFix& a, const CameraFix& b) { return a.t < b.t; });
   }
 
-  // One OFS line; returns false when input must stop (a fatal bad line).
+  // One OFS line; returns false when input must stop (a fatal bad line, a solver failure).
   bool OfsLine(std::string_view line, Clock::time_point arrival) {
     const Clock::time_point t_start = Clock::now();
     ++line_no_;
@@ -271,6 +271,9 @@ class OnlineSession {
       }
       smoother_.AfterPublish();
       WriteFinal();
+    } catch (const SolverError& e) {  // the epoch is written; Finish() writes the final rest
+      Failed(e);
+      return false;
     } catch (const InputError& e) {
       ++bad_lines_;
       if (args_.skip_bad_lines) {
@@ -283,14 +286,15 @@ class OnlineSession {
     return true;
   }
 
-  void CameraLine(std::string_view line) {
+  // One camera row; returns false when input must stop (a solver failure).
+  bool CameraLine(std::string_view line) {
     while (!line.empty() && (line.back() == '\n' || line.back() == '\r')) line.remove_suffix(1);
-    if (line.empty()) return;
+    if (line.empty()) return true;
     ++camera_lines_;
     try {
       if (line.substr(0, line.find(',')) == "t") {
         camera_header_ = std::string(line);
-        return;
+        return true;
       }
       // One parser per row: fixes may arrive in any order (no increasing-t check across rows).
       io::PoseCsvParser parser("camera", false);
@@ -306,11 +310,18 @@ class OnlineSession {
       ++bad_camera_lines_;
       Warn(std::string("camera: ") + e.what() + " (fix skipped)");
     }
+    return solver_error_.empty();
   }
 
   void Finish() {
-    while (next_file_fix_ < file_fixes_.size()) AddFix(file_fixes_[next_file_fix_++]);
-    smoother_.Finish();
+    while (solver_error_.empty() && next_file_fix_ < file_fixes_.size()) {
+      AddFix(file_fixes_[next_file_fix_++]);
+    }
+    try {
+      smoother_.Finish();
+    } catch (const SolverError& e) {
+      Failed(e);
+    }
     WriteFinal();
     if (out_ != nullptr && out_ != stdout) std::fclose(out_);
     if (out_ == stdout) std::fflush(stdout);
@@ -354,10 +365,13 @@ class OnlineSession {
              {{"p50", Percentile(solve_ms, 0.5)}, {"p99", Percentile(solve_ms, 0.99)},
               {"max", Percentile(solve_ms, 1.0)}}},
             {"interrupted", interrupted_},
-            {"error", fatal_.empty() ? nlohmann::json(nullptr) : nlohmann::json(fatal_)}};
+            {"error", !solver_error_.empty() ? nlohmann::json("solver failed: " + solver_error_)
+                      : !fatal_.empty()      ? nlohmann::json(fatal_)
+                                             : nlohmann::json(nullptr)}};
   }
 
   const std::string& fatal() const { return fatal_; }
+  const std::string& solver_error() const { return solver_error_; }
   void set_interrupted() { interrupted_ = true; }
 
  private:
@@ -375,11 +389,19 @@ class OnlineSession {
     std::fputc('\n', f);
     std::fflush(f);
   }
+  // A solver failure here is recorded, not thrown: the epoch in hand is still published.
   void AddFix(const CameraFix& f) {
-    if (smoother_.AddFix(f) == graph::FixStatus::kRejectedOld) {
-      Warn("camera fix at t=" + Num(f.t) + " is older than the window (or outside the OFS " +
-           "stream): rejected");
+    try {
+      if (smoother_.AddFix(f) == graph::FixStatus::kRejectedOld) {
+        Warn("camera fix at t=" + Num(f.t) + " is older than the window (or outside the OFS " +
+             "stream): rejected");
+      }
+    } catch (const SolverError& e) {
+      Failed(e);
     }
+  }
+  void Failed(const SolverError& e) {
+    if (solver_error_.empty()) solver_error_ = e.what();
   }
   void WriteFinal() {
     for (const std::string& w : smoother_.TakeWarnings()) Warn(w);
@@ -406,6 +428,7 @@ class OnlineSession {
   bool have_last_t_ = false, interrupted_ = false;
   double last_t_ = 0.0;
   std::string fatal_;
+  std::string solver_error_;  // the first solver failure; input stops
   LatencyHistogram latency_s_, arrival_latency_s_;
 };
 
@@ -511,9 +534,7 @@ int RunOnline(const OnlineConfig& args) {
   auto handle = [&](Event& e) -> bool {  // false: stop reading
     switch (e.type) {
       case EventType::kOfsLine: return session.OfsLine(e.text, e.arrival);
-      case EventType::kCameraLine:
-        if (e.error.empty()) session.CameraLine(e.text);
-        return true;
+      case EventType::kCameraLine: return !e.error.empty() || session.CameraLine(e.text);
       case EventType::kOfsEnd:
         source_error = e.error;
         return false;
@@ -562,13 +583,13 @@ int RunOnline(const OnlineConfig& args) {
   }
   if (stop) session.set_interrupted();
   // Everything already received is processed before the end (nothing lost on SIGINT).
-  if (session.fatal().empty()) {
+  if (session.fatal().empty() && session.solver_error().empty()) {
     Event e;
     while (queue->TryPop(&e)) {
       if (e.type == EventType::kOfsLine) {
         if (!session.OfsLine(e.text, e.arrival)) break;
       } else if (e.type == EventType::kCameraLine && e.error.empty()) {
-        session.CameraLine(e.text);
+        if (!session.CameraLine(e.text)) break;
       }
     }
   }
@@ -597,10 +618,11 @@ int RunOnline(const OnlineConfig& args) {
     io::WriteSidecarJson(args.out, config, summary);
   }
   std::fprintf(stderr, "online: %s\n", summary.dump().c_str());
-  if (!source_error.empty()) {
-    std::fprintf(stderr, "error: %s\n", source_error.c_str());
-    return 1;
+  if (!session.solver_error().empty()) {
+    std::fprintf(stderr, "online: solver failed: %s\n", session.solver_error().c_str());
   }
+  if (!source_error.empty()) std::fprintf(stderr, "error: %s\n", source_error.c_str());
+  if (!session.solver_error().empty() || !source_error.empty()) return 1;
   if (!session.fatal().empty()) {
     std::fprintf(stderr, "error: %s\n", session.fatal().c_str());
     return 2;

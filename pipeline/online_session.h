@@ -17,8 +17,13 @@
 // sidecar. A malformed line is reported with its line number; with skip_bad_lines it is
 // skipped, otherwise input stops there and the exit code is 2 (everything before is written).
 // A time jump backwards is rejected with a message and skipped (counted in the summary).
+// A solver failure (any exception from the smoother, pipeline/online_estimator.h) stops input
+// the same way: every epoch processed is written (the one in hand too), with the final
+// estimates produced before the failure and the sidecar; "online: solver failed: REASON" on
+// stderr, exit code 1.
 #pragma once
 
+#include <functional>
 #include <string>
 
 namespace ofsfuse::pipeline {
@@ -36,9 +41,12 @@ struct OnlineConfig {
   bool async = false;          // solve on a worker thread even for a file
   bool skip_bad_lines = false;
   bool no_covariance = false;
+  // Tests only: OnlineEstimator::SolveHook (fault injection); empty from the command line.
+  std::function<void(int solve_index)> before_solve;
 };
 
-// Runs the session; returns the exit code (0, 1 for a failed source, 2 for a bad line).
+// Runs the session; returns the exit code (0, 1 for a failed source or a solver failure, 2 for
+// a bad line).
 // Throws InputError for bad arguments or inputs found before streaming starts.
 int RunOnline(const OnlineConfig& config);
 

@@ -5,6 +5,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <stdexcept>
+#include <string>
 
 #include "core/error.h"
 #include "sim/simulator.h"
@@ -15,6 +17,7 @@ namespace {
 struct Output {
   Trajectory published, final;
   int solves = 0;
+  size_t reports = 0;  // solves(): the window solves and Finish's
 };
 
 // Feeds a simulated run as `ofsfuse online` does (fixes once the OFS stream passes them).
@@ -38,7 +41,69 @@ Output Feed(const sim::SimRun& run, const graph::SlidingWindowOptions& options, 
   est.Finish();
   for (const TrajectoryPoint& p : est.TakeFinal()) out.final.points.push_back(p);
   out.solves = est.stats().solves;
+  out.reports = est.solves().size();
   return out;
+}
+
+// A run whose solve number fail_at throws (through the test hook). given: the epochs given
+// until the failure was reported; error: SolverError's message.
+struct FailedRun {
+  Output out;
+  size_t given = 0;
+  std::string error;
+  size_t solves = 0;      // reports in solves()
+  bool rethrows = false;  // later calls throw SolverError again
+};
+
+// Feeds as Feed() does; wait (asynchronous only): WaitIdle after every epoch, so the failure
+// is reported at the epoch whose solve failed, as in the synchronous mode.
+FailedRun FeedFailing(const sim::SimRun& run, const graph::SlidingWindowOptions& options,
+                      bool async, bool wait, int fail_at, bool throw_int = false) {
+  OnlineEstimator est(run.rig, options, async, [fail_at, throw_int](int solve_index) {
+    if (solve_index != fail_at) return;
+    if (throw_int) throw 42;
+    throw std::runtime_error("injected fault in solve " + std::to_string(solve_index));
+  });
+  FailedRun r;
+  size_t next_fix = 0;
+  try {
+    for (const OfsEpoch& e : run.ofs.epochs) {
+      while (next_fix < run.camera.size() && run.camera[next_fix].t <= e.t) {
+        est.AddFix(run.camera[next_fix++]);
+      }
+      ++r.given;
+      r.out.published.points.push_back(est.AddEpoch(e));
+      est.AfterPublish();
+      if (async && wait) est.WaitIdle();
+      for (const TrajectoryPoint& p : est.TakeFinal()) r.out.final.points.push_back(p);
+    }
+    est.Finish();
+  } catch (const SolverError& ex) {
+    r.error = ex.what();
+  }
+  for (const TrajectoryPoint& p : est.TakeFinal()) r.out.final.points.push_back(p);
+  r.solves = est.solves().size();
+  if (!r.error.empty()) {
+    int thrown = 0;
+    try {
+      est.AfterPublish();
+    } catch (const SolverError&) {
+      ++thrown;
+    }
+    try {
+      est.Finish();
+    } catch (const SolverError&) {
+      ++thrown;
+    }
+    r.rethrows = thrown == 2;
+  }
+  return r;
+}
+
+// The published and final points are the first epochs of the run, in order, once each.
+void ExpectPrefix(const Trajectory& traj, const sim::SimRun& run, size_t n) {
+  ASSERT_EQ(traj.points.size(), n);
+  for (size_t k = 0; k < n; ++k) ASSERT_EQ(traj.points[k].t, run.ofs.epochs[k].t) << k;
 }
 
 // The epoch that delivers the first fix. That fix moves the dead-reckoned start rigidly onto
@@ -144,6 +209,50 @@ TEST(OnlineEstimator, AsyncRejectsTimeGoingBackwardsUnchanged) {
   est.Finish();
   EXPECT_EQ(est.stats().epochs, 3);
   EXPECT_EQ(est.TakeFinal().size(), 3u);
+}
+
+// A solve that throws (here the 13th, once the first epochs have left the window) ends the run
+// with SolverError naming the cause, synchronously and on the worker (no std::terminate): every
+// epoch given before it was published, the final estimates produced before it are kept, no
+// solve runs after it, and every later call reports it again. With the worker drained after
+// each epoch, the failure is reported at the same epoch as in the synchronous mode, with the
+// same final estimates.
+TEST(OnlineEstimator, SolverFailureIsReportedAndKeepsEveryEpochBeforeIt) {
+  const sim::SimRun run = Sim(1);
+  const int fail_at = 12;
+  const FailedRun sync = FeedFailing(run, Options(), false, false, fail_at);
+  const FailedRun async = FeedFailing(run, Options(), true, true, fail_at);
+  const FailedRun unpaced = FeedFailing(run, Options(), true, false, fail_at);
+  for (const FailedRun* r : {&sync, &async, &unpaced}) {
+    EXPECT_EQ(r->error, "injected fault in solve 12");
+    EXPECT_TRUE(r->rethrows);
+    EXPECT_EQ(r->solves, static_cast<size_t>(fail_at));
+    ExpectPrefix(r->out.published, run, r->given);
+    ExpectPrefix(r->out.final, run, r->out.final.points.size());
+    EXPECT_LT(r->out.final.points.size(), r->given);
+  }
+  EXPECT_LT(sync.given, run.ofs.epochs.size());  // input stopped at the failure
+  EXPECT_GT(sync.out.final.points.size(), 0u);
+  EXPECT_EQ(async.given, sync.given);
+  EXPECT_EQ(async.out.final.points.size(), sync.out.final.points.size());
+}
+
+// The final solve (Finish) fails: every epoch was published, Finish throws, the estimates that
+// left the window before it are kept. An exception that is no std::exception is reported too.
+TEST(OnlineEstimator, FailureInTheFinalSolveOrWithoutAMessageIsReported) {
+  const sim::SimRun run = Sim(2);
+  for (const bool async : {false, true}) {
+    const int last = static_cast<int>(Feed(run, Options(), async, 0).reports) - 1;  // Finish's
+    const FailedRun r = FeedFailing(run, Options(), async, false, last);
+    EXPECT_EQ(r.error, "injected fault in solve " + std::to_string(last)) << async;
+    ExpectPrefix(r.out.published, run, run.ofs.epochs.size());
+    ExpectPrefix(r.out.final, run, r.out.final.points.size());
+    EXPECT_LT(r.out.final.points.size(), run.ofs.epochs.size());
+
+    const FailedRun n = FeedFailing(run, Options(), async, true, 1, /*throw_int=*/true);
+    EXPECT_EQ(n.error, "unknown exception (not a std::exception)") << async;
+    ExpectPrefix(n.out.published, run, n.given);
+  }
 }
 
 }  // namespace
