@@ -114,7 +114,7 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
   }
   g_.resize(dim_);
   r_buf_.resize(max_rows_);
-  ldlt_.analyzePattern(H_);
+  ldlt_.AnalyzeInOrder(H_);
 }
 
 SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {

@@ -84,6 +84,18 @@ class SparseLm {
 
  private:
   using SpMat = Eigen::SparseMatrix<double, Eigen::ColMajor, int>;
+  // Eigen's SimplicialLDLT in the given order. Its analyzePattern() with NaturalOrdering<int>
+  // still builds the full symmetric matrix and a permuted copy (it tests for
+  // NaturalOrdering<Index>, a different type): a tenth of a batch solve. This analyses the
+  // upper triangle as it is.
+  class InOrderLdlt : public Eigen::SimplicialLDLT<SpMat, Eigen::Upper, Eigen::NaturalOrdering<int>> {
+   public:
+    void AnalyzeInOrder(const SpMat& upper) {
+      m_Pinv.resize(0);
+      m_P.resize(0);
+      analyzePattern_preordered(upper, true);
+    }
+  };
   double Linearize();  // H, g at the current values; returns the cost
   void Save(std::vector<double>* x) const;
   void Restore(const std::vector<double>& x);
@@ -99,7 +111,7 @@ class SparseLm {
   std::vector<int> scatter_ptr_, scatter_;  // per term, m x m offsets, -1 below the diagonal
   SpMat H_;                                 // upper triangle
   Eigen::VectorXd g_;
-  Eigen::SimplicialLDLT<SpMat, Eigen::Upper, Eigen::NaturalOrdering<int>> ldlt_;
+  InOrderLdlt ldlt_;
   std::vector<double> r_buf_, jac_buf_;
   SparseInverse inverse_;
 };
