@@ -1,7 +1,8 @@
 // ofsfuse online --rig R --ofs O|-|DEV --camera C|-|udp:HOST:PORT --out T|- [--final-out T2]
 //                [--window S] [--rate realtime|max|X] [--udp HOST:PORT] [--serial DEV --baud B]
 //                [--deterministic | --async] [--skip-bad-lines] [--camera-delay S]
-//                [--solve-rate HZ] [--max-iterations N] [--bias-model M] [--no-covariance]
+//                [--solve-rate HZ] [--max-iterations N] [--config smoother.yaml]
+//                [--bias-model M] [--no-covariance]
 // The live mode: flags only; the session is pipeline/online_session.h.
 #include <cstdlib>
 #include <memory>
@@ -40,6 +41,9 @@ void SetupOnline(CLI::App& app) {
                   "periodic re-solves per second of data (default 1; 0: on fixes only)");
   cmd->add_option("--max-iterations", args->max_iterations_per_solve,
                   "iterations per window solve (default 5)");
+  cmd->add_option("--config", args->config,
+                  "smoother.yaml: the model and solver options (BatchSmootherOptions keys) over "
+                  "the online defaults; flags override");
   cmd->add_option("--bias-model", args->bias_model, "OFS bias model (default scale)")
       ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale"}));
   cmd->add_flag("--no-covariance", args->no_covariance,

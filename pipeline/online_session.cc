@@ -28,7 +28,9 @@
 
 #include "core/error.h"
 #include "graph/sliding_window_smoother.h"
+#include "graph/smoother_config.h"
 #include "io/files.h"
+#include "pipeline/options_json.h"
 #include "pipeline/online_estimator.h"
 
 namespace ofsfuse::pipeline {
@@ -484,6 +486,9 @@ int RunOnline(const OnlineConfig& args) {
   options.solve_rate_hz = args.solve_rate_hz;
   options.max_iterations_per_solve = args.max_iterations_per_solve;
   options.covariance = !args.no_covariance;
+  if (!args.config.empty()) {
+    graph::ApplySmootherYaml(io::ReadFile(args.config), args.config, &options.batch);
+  }
   if (!args.bias_model.empty()) options.batch.bias_model = ParseBiasModel(args.bias_model);
   if (args.serial.empty() && args.ofs.empty()) throw InputError("online: --ofs or --serial");
   if (args.ofs == "-" && args.camera == "-") {
@@ -614,7 +619,9 @@ int RunOnline(const OnlineConfig& args) {
                                    {"rate", args.rate},
                                    {"camera_delay_s", args.camera_delay_s},
                                    {"skip_bad_lines", args.skip_bad_lines},
-                                   {"deterministic", !asynchronous}};
+                                   {"deterministic", !asynchronous},
+                                   {"config", args.config.empty() ? nlohmann::json() : nlohmann::json(args.config)},
+                                   {"smoother", SmootherOptionsJson(options.batch)}};
     io::WriteSidecarJson(args.out, config, summary);
   }
   std::fprintf(stderr, "online: %s\n", summary.dump().c_str());

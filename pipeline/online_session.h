@@ -31,6 +31,8 @@ namespace ofsfuse::pipeline {
 struct OnlineConfig {
   std::string rig, ofs, camera, out, final_out, udp, serial;
   std::string rate = "max";  // realtime | max | factor (file replay)
+  std::string config;        // smoother.yaml (graph/smoother_config.h) on top of the online
+                             // defaults; the flags override it. Empty: none
   std::string bias_model;    // empty: the smoother's default
   int baud = 115200;
   double window_s = 10.0;
