@@ -1,0 +1,299 @@
+#include "graph/batch_steps.h"
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <sstream>
+
+#include "solver/ceres_adapter.h"
+#include "solver/sparse_lm.h"
+
+namespace ofsfuse::graph::batch {
+
+namespace {
+
+double Seconds(std::chrono::steady_clock::time_point since) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
+}
+
+
+}  // namespace
+
+// Step 1, build: poses at the initial guess, bias nodes, every factor of the model.
+void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<CameraFix>& fixes,
+           const std::vector<SE2d>& guess, BatchGraph* bg, BatchSmootherResult* result) {
+  const BatchSmootherOptions& o = builder.options();
+  const int n_epochs = static_cast<int>(log.epochs.size());
+  FactorGraph& g = bg->g;
+  bg->bias_dt_s = o.bias_dt_s;
+  bg->t.resize(n_epochs);
+  for (int k = 0; k < n_epochs; ++k) bg->t[k] = log.epochs[k].t;
+  const std::vector<double>& t = bg->t;
+  const double t_first = t.front(), t_last = t.back();
+  bg->pose.reserve(n_epochs);
+  for (int k = 0; k < n_epochs; ++k) {
+    double x[3];
+    guess[k].ToArray(x);
+    bg->pose.push_back(g.AddState(StateKind::kPose, x, t[k]));
+  }
+  if (o.bias_model != BiasModel::kNone) {
+    const int n_nodes = BiasNodeIndex(t_last, t_first, o.bias_dt_s) + 1;
+    for (int j = 0; j < n_nodes; ++j) {
+      bg->nodes.push_back(builder.AddBiasNode(&g, BiasNodeTime(j, t_first, o.bias_dt_s),
+                                              j > 0 ? &bg->nodes[j - 1] : nullptr));
+    }
+  }
+
+  // OFS count factors: epoch k's reading covers (t_k-1, t_k]; epoch 0's is ignored.
+  ReadingTally tally;
+  for (int k = 1; k < n_epochs; ++k) {
+    const BiasNodeIds* node = bg->nodes.empty() ? nullptr : &bg->nodes[bg->node_of(t[k])];
+    builder.AddReadings(&g, log.epochs[k], t[k] - t[k - 1], bg->pose[k - 1], bg->pose[k], node,
+                        &tally);
+  }
+  result->readings_used = tally.used;
+  result->readings_empty = tally.empty;
+  result->readings_squal = tally.squal;
+  result->readings_saturated = tally.saturated;
+
+  // Camera factors.
+  int warned = 0;
+  constexpr int kMaxWarnings = 10;
+  for (size_t f = 0; f < fixes.size(); ++f) {
+    const CameraFix& fix = fixes[f];
+    if (!(fix.t >= t_first && fix.t <= t_last)) {
+      ++result->fixes_rejected;
+      if (warned++ < kMaxWarnings) {
+        std::ostringstream w;
+        w.precision(17);
+        w << "camera fix " << f << " at t=" << fix.t << " is outside the OFS log [" << t_first
+          << ", " << t_last << "]: rejected";
+        result->warnings.push_back(w.str());
+      }
+      continue;
+    }
+    const FixPlacement where = PlaceFix(n_epochs, [&t](int i) { return t[i]; }, fix.t);
+    const StateId b = where.interpolated ? bg->pose[where.k + 1] : -1;
+    bg->camera.push_back(builder.AddFix(&g, fix, where, bg->pose[where.k], b, static_cast<int>(f),
+                                        "camera fix " + std::to_string(f)));
+    ++result->fixes_used;
+  }
+  // Time order (the camera gate compares each fix with its neighbours in time).
+  std::stable_sort(bg->camera.begin(), bg->camera.end(), [&](FactorId a, FactorId b) {
+    return fixes[g.factor(a).tag].t < fixes[g.factor(b).tag].t;
+  });
+  if (result->fixes_rejected > kMaxWarnings) {
+    result->warnings.push_back(std::to_string(result->fixes_rejected - kMaxWarnings) +
+                               " more camera fixes outside the OFS log rejected");
+  }
+
+  for (int k = 0; k + 2 < n_epochs; ++k) {
+    builder.AddMotion(&g, bg->pose[k], bg->pose[k + 1], bg->pose[k + 2], t[k + 1] - t[k],
+                      t[k + 2] - t[k + 1]);
+  }
+  builder.AddPosePrior(&g, bg->pose[0],
+                       FirstPosePrior(o, Eigen::Map<const Eigen::Vector3d>(g.value(bg->pose[0]))));
+
+  // Elimination order.
+  bg->order.reserve(g.num_live_states());
+  int next_node = 0;  // first bias node not yet placed
+  const int n_nodes = static_cast<int>(bg->nodes.size());
+  for (int k = 0; k < n_epochs; ++k) {
+    bg->order.push_back(bg->pose[k]);
+    const int last_node_used = k + 1 < n_epochs ? bg->node_of(t[k + 1]) - 1 : n_nodes - 1;
+    for (; next_node <= last_node_used && next_node < n_nodes; ++next_node) {
+      for (const auto* v : {&bg->nodes[next_node].b, &bg->nodes[next_node].s}) {
+        bg->order.insert(bg->order.end(), v->begin(), v->end());
+      }
+    }
+  }
+}
+
+// Step 2, solve: the live factors of the store by the chosen solver, from the current values.
+void SolveStore(BatchGraph* bg, const BatchSmootherOptions& o, bool first, SolverStats* stats) {
+  const auto t_start = std::chrono::steady_clock::now();
+  solver::Problem problem = bg->g.ToProblem(bg->order, bg->g.LiveFactors());
+  solver::SparseLmSummary s;
+  if (o.solver == SolverType::kSparseLm) {
+    solver::SparseLmOptions lm;
+    lm.max_iterations = o.max_iterations;
+    lm.function_tolerance = o.function_tolerance;
+    lm.progress = o.progress;
+    lm.progress_prefix = "smooth";
+    s = solver::SparseLm(problem).Solve(lm);
+  } else {
+    solver::CeresOptions co;
+    co.max_iterations = o.max_iterations;
+    co.function_tolerance = o.function_tolerance;
+    co.num_threads = o.num_threads;
+    co.progress = o.progress;
+    co.progress_prefix = "smooth";
+    s = solver::SolveWithCeres(problem, co);
+  }
+  stats->iterations += s.iterations;
+  stats->solve_time_s += Seconds(t_start);
+  if (first) stats->initial_cost = s.initial_cost;
+  stats->final_cost = s.final_cost;
+  stats->usable = s.usable;
+  stats->termination = s.message;
+  stats->rank_deficient = s.rank_deficient;
+}
+
+// Whitened |r|^2 of one factor at the current values (robust loss not applied).
+double Chi2(const FactorGraph& g, FactorId id) {
+  const FactorGraph::Factor& f = g.factor(id);
+  std::array<const double*, 8> params{};
+  for (size_t i = 0; i < f.states.size(); ++i) params[i] = g.value(f.states[i]);
+  std::array<double, 8> r{};
+  if (!f.cost->Evaluate(params.data(), r.data(), nullptr)) return std::numeric_limits<double>::infinity();
+  double chi2 = 0.0;
+  for (int d = 0; d < f.cost->num_residuals(); ++d) chi2 += r[d] * r[d];
+  return chi2;
+}
+
+// Step 3, camera gate (BatchSmootherOptions::camera_gate_sigma). A robust loss only bounds an
+// outlier's pull; a gross outlier at 20-80 sigma still bends the trajectory around it, and the
+// good fixes next to it then look bad too. So per round: a fix beyond the gate is left out only
+// when it is the worst of its neighbourhood (no neighbouring fix in use, before or after it,
+// is worse); then the problem is solved again, and every fix left out earlier that now fits
+// (within the gate) is taken back. Up to 8 rounds; never more than half of the fixes out.
+void GateCameraFixes(BatchGraph* bg, const BatchSmootherOptions& o, BatchSmootherResult* result) {
+  if (!(o.camera_gate_sigma > 0.0)) return;
+  const double gate2 = o.camera_gate_sigma * o.camera_gate_sigma;
+  FactorGraph& g = bg->g;
+  const std::vector<FactorId>& cam = bg->camera;  // in time order
+  for (int round = 0; round < 8 && result->solver.usable; ++round) {
+    std::vector<double> chi2(cam.size());
+    for (size_t c = 0; c < cam.size(); ++c) chi2[c] = Chi2(g, cam[c]);
+    std::vector<size_t> out, back;
+    size_t n_out = 0;
+    for (size_t c = 0; c < cam.size(); ++c) {
+      if (!g.alive(cam[c])) {
+        ++n_out;
+        if (chi2[c] <= gate2) back.push_back(c);
+        continue;
+      }
+      if (chi2[c] <= gate2) continue;
+      bool worst = true;
+      for (size_t d = c; d-- > 0 && worst;) {  // previous fix in use
+        if (!g.alive(cam[d])) continue;
+        worst = chi2[d] <= chi2[c];
+        break;
+      }
+      for (size_t d = c + 1; d < cam.size() && worst; ++d) {  // next fix in use
+        if (!g.alive(cam[d])) continue;
+        worst = chi2[d] < chi2[c];
+        break;
+      }
+      if (worst) out.push_back(c);
+    }
+    if (2 * (n_out - back.size() + out.size()) > cam.size()) {
+      result->warnings.push_back("camera gate: " + std::to_string(out.size()) +
+                                 " more fixes beyond the gate (camera_gate_sigma) would leave "
+                                 "fewer than half of the fixes: not gated");
+      out.clear();
+    }
+    if (out.empty() && back.empty()) break;
+    for (size_t c : out) g.RemoveFactor(cam[c]);
+    for (size_t c : back) g.RestoreFactor(cam[c]);
+    SolveStore(bg, o, false, &result->solver);
+  }
+  for (FactorId id : cam) {
+    if (!g.alive(id)) result->camera_gated_fixes.push_back(g.factor(id).tag);
+  }
+  std::sort(result->camera_gated_fixes.begin(), result->camera_gated_fixes.end());
+  result->camera_gated = static_cast<int>(result->camera_gated_fixes.size());
+  result->fixes_used -= result->camera_gated;
+  if (result->camera_gated > 0) {
+    std::ostringstream w;
+    w << result->camera_gated << " camera fixes beyond " << o.camera_gate_sigma
+      << " sigma after the solve left out (outliers):";
+    for (size_t k = 0; k < result->camera_gated_fixes.size() && k < 20; ++k)
+      w << " " << result->camera_gated_fixes[k];
+    if (result->camera_gated > 20) w << " ...";
+    result->warnings.push_back(w.str());
+  }
+}
+
+// Step 6, marginal covariance of every state in the elimination order (see
+// BatchSmootherOptions::covariance); empty when it failed.
+std::vector<Eigen::MatrixXd> Covariance(BatchGraph* bg, const BatchSmootherOptions& o,
+                                        BatchSmootherResult* result) {
+  const auto t_start = std::chrono::steady_clock::now();
+  solver::Problem problem = bg->g.ToProblem(bg->order, bg->g.LiveFactors());
+  std::vector<Eigen::MatrixXd> cov;
+  result->covariance_ok = o.covariance_use_ceres
+                              ? solver::CeresCovariance(problem, o.num_threads, &cov)
+                              : solver::SparseLm(problem).Marginals(&cov);
+  if (!result->covariance_ok) {
+    cov.clear();
+    result->warnings.push_back(
+        "covariance: the Hessian is singular or the computation failed; no covariance");
+  }
+  result->solver.covariance_time_s = Seconds(t_start);
+  return cov;
+}
+
+// Step 7, extract: poses, velocities, covariances and bias nodes into the result.
+void Extract(const BatchGraph& bg, const BatchSmootherOptions& o,
+             const std::vector<Eigen::MatrixXd>& cov, BatchSmootherResult* result) {
+  const FactorGraph& g = bg.g;
+  const int n_epochs = static_cast<int>(bg.t.size());
+  // Covariance of each state by id (cov follows bg.order).
+  std::map<StateId, const Eigen::MatrixXd*> cov_of;
+  for (size_t i = 0; i < cov.size(); ++i) cov_of[bg.order[i]] = &cov[i];
+  Trajectory& traj = result->trajectory;
+  traj.has_vel = true;
+  traj.has_cov = result->covariance_ok;
+  traj.points.resize(n_epochs);
+  std::vector<Eigen::Vector3d> interval_vel(std::max(0, n_epochs - 1));
+  for (int k = 0; k + 1 < n_epochs; ++k) {
+    interval_vel[k] = IntervalVelocity(SE2d::FromArray(g.value(bg.pose[k])),
+                                       SE2d::FromArray(g.value(bg.pose[k + 1])),
+                                       bg.t[k + 1] - bg.t[k]);
+  }
+  for (int k = 0; k < n_epochs; ++k) {
+    TrajectoryPoint& p = traj.points[k];
+    p.t = bg.t[k];
+    p.T_GB = SE2d::FromArray(g.value(bg.pose[k]));
+    if (result->covariance_ok) p.cov = *cov_of.at(bg.pose[k]);
+    // Constant body twist per interval: the body velocity at an epoch is the mean of the two
+    // intervals it joins (one at the ends).
+    if (n_epochs > 1) {
+      if (k == 0) {
+        p.vel_B = interval_vel.front();
+      } else if (k == n_epochs - 1) {
+        p.vel_B = interval_vel.back();
+      } else {
+        p.vel_B = 0.5 * (interval_vel[k - 1] + interval_vel[k]);
+      }
+    }
+  }
+  const int n_sensors =
+      bg.nodes.empty() ? 0 : static_cast<int>(std::max(bg.nodes[0].b.size(), bg.nodes[0].s.size()));
+  for (size_t j = 0; j < bg.nodes.size(); ++j) {
+    const BiasNodeIds& node = bg.nodes[j];
+    for (int i = 0; i < n_sensors; ++i) {
+      BiasSample bs;
+      bs.t = BiasNodeTime(static_cast<int>(j), bg.t.front(), o.bias_dt_s);
+      bs.sensor = i;
+      bs.has_sd = result->covariance_ok;
+      if (!node.b.empty()) {
+        bs.has_additive = true;
+        bs.b = Eigen::Map<const Eigen::Vector2d>(g.value(node.b[i]));
+        if (bs.has_sd) bs.sd.head<2>() = cov_of.at(node.b[i])->diagonal().cwiseMax(0.0).cwiseSqrt();
+      }
+      if (!node.s.empty()) {
+        bs.has_scale = true;
+        bs.s = Eigen::Map<const Eigen::Vector2d>(g.value(node.s[i]));
+        if (bs.has_sd) bs.sd.tail<2>() = cov_of.at(node.s[i])->diagonal().cwiseMax(0.0).cwiseSqrt();
+      }
+      result->bias.push_back(bs);
+    }
+  }
+}
+
+}  // namespace ofsfuse::graph::batch

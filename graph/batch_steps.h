@@ -1,0 +1,71 @@
+// The batch smoother's steps, in the order graph/batch_smoother.cc runs them (build, solve,
+// gate, statistics, diagnostics, covariance, extract), each a function a test can call.
+#pragma once
+
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/rig.h"
+#include "core/types.h"
+#include "graph/batch_smoother.h"
+#include "graph/factor_graph.h"
+#include "graph/graph_builder.h"
+
+namespace ofsfuse::graph::batch {
+
+// The whole log in one store, with the ids the later steps need.
+struct BatchGraph {
+  FactorGraph g{false};  // no adjacency: the batch never marginalizes
+  std::vector<double> t;               // epoch times
+  std::vector<StateId> pose;           // per epoch
+  std::vector<BiasNodeIds> nodes;      // per bias node (empty for BiasModel::kNone)
+  std::vector<FactorId> camera;        // camera factors (tag: the fix's index), in time order (sorted by Build)
+  std::vector<StateId> order;          // elimination order: poses in time, each bias node
+                                       // right after the last epoch that reads it
+  double bias_dt_s = 0.0;
+  int node_of(double tk) const {
+    return std::min(BiasNodeIndex(tk, t.front(), bias_dt_s), static_cast<int>(nodes.size()) - 1);
+  }
+};
+
+// Step 1, build: poses at the initial guess, bias nodes, every factor of the model.
+void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<CameraFix>& fixes,
+           const std::vector<SE2d>& guess, BatchGraph* bg, BatchSmootherResult* result);
+
+// Step 2, solve: the live factors of the store by the chosen solver, from the current values.
+// first: this solve's initial cost is the run's.
+void SolveStore(BatchGraph* bg, const BatchSmootherOptions& o, bool first, SolverStats* stats);
+
+// Whitened |r|^2 of one factor at the current values (robust loss not applied).
+double Chi2(const FactorGraph& g, FactorId id);
+
+// Step 3, camera gate (BatchSmootherOptions::camera_gate_sigma). A robust loss only bounds an
+// outlier's pull; a gross outlier at 20-80 sigma still bends the trajectory around it, and the
+// good fixes next to it then look bad too. So per round: a fix beyond the gate is left out only
+// when it is the worst of its neighbourhood (no neighbouring fix in use, before or after it,
+// is worse); then the problem is solved again, and every fix left out earlier that now fits
+// (within the gate) is taken back. Up to 8 rounds; never more than half of the fixes out.
+void GateCameraFixes(BatchGraph* bg, const BatchSmootherOptions& o, BatchSmootherResult* result);
+
+// Step 4, residual statistics per factor type (robust loss not applied; gated camera factors
+// included).
+void FactorStatistics(const BatchGraph& bg, const Rig& rig, const BatchSmootherOptions& o,
+                      BatchSmootherResult* result);
+
+// Step 5, diagnostics: the camera residuals' chi2 (all fixes a little off), the camera clock
+// lag, the longest interval without a fix, epochs without any reading.
+void Diagnostics(const BatchGraph& bg, const Rig& rig, const OfsLog& log,
+                 const std::vector<CameraFix>& fixes, const GraphBuilder& builder,
+                 BatchSmootherResult* result);
+
+// Step 6, marginal covariance of every state in the elimination order (see
+// BatchSmootherOptions::covariance); empty when it failed.
+std::vector<Eigen::MatrixXd> Covariance(BatchGraph* bg, const BatchSmootherOptions& o,
+                                        BatchSmootherResult* result);
+
+// Step 7, extract: poses, velocities, covariances and bias nodes into the result.
+void Extract(const BatchGraph& bg, const BatchSmootherOptions& o,
+             const std::vector<Eigen::MatrixXd>& cov, BatchSmootherResult* result);
+
+}  // namespace ofsfuse::graph::batch
