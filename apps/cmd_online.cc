@@ -1,7 +1,7 @@
 // ofsfuse online --rig R --ofs O|-|DEV --camera C|-|udp:HOST:PORT --out T|- [--final-out T2]
 //                [--window S] [--rate realtime|max|X] [--udp HOST:PORT] [--serial DEV --baud B]
 //                [--deterministic | --async] [--skip-bad-lines] [--camera-delay S]
-//                [--solve-rate HZ] [--max-iterations N] [--config smoother.yaml]
+//                [--solve-rate HZ] [--max-iterations N] [--config smoother.yaml] [--set K=V]
 //                [--bias-model M] [--no-covariance]
 // The live mode: flags only; the session is pipeline/online_session.h.
 #include <cstdlib>
@@ -44,6 +44,8 @@ void SetupOnline(CLI::App& app) {
   cmd->add_option("--config", args->config,
                   "smoother.yaml: the model and solver options (BatchSmootherOptions keys) over "
                   "the online defaults; flags override");
+  cmd->add_option("--set", args->set,
+                  "KEY=VALUE: any smoother option (ofsfuse smooth --list-options), after --config");
   cmd->add_option("--bias-model", args->bias_model, "OFS bias model (default scale)")
       ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale"}));
   cmd->add_flag("--no-covariance", args->no_covariance,

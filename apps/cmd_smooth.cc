@@ -24,6 +24,8 @@ namespace {
 struct SmoothArgs {
   std::string rig, ofs, camera, out, bias_out, tum, config;
   std::string bias_model, loss, initial_pose, solver;
+  std::vector<std::string> set;  // KEY=VALUE of the options registry
+  bool list_options = false;
   bool covariance = false;
   bool quiet = false;
 };
@@ -51,12 +53,20 @@ Eigen::Vector3d ParseInitialPose(const std::string& s) {
 }
 
 void RunSmooth(const SmoothArgs& args) {
+  if (args.list_options) {
+    std::fputs(graph::SmootherOptionsTable().c_str(), stdout);
+    return;
+  }
+  if (args.rig.empty() || args.ofs.empty() || args.camera.empty() || args.out.empty()) {
+    throw InputError("smooth: --rig, --ofs, --camera and --out are required");
+  }
   graph::BatchSmootherOptions options;
   nlohmann::json config_source = nullptr;
   if (!args.config.empty()) {
     graph::ApplySmootherYaml(io::ReadFile(args.config), args.config, &options);
     config_source = args.config;
   }
+  graph::ApplySmootherSettings(args.set, "--set", &options);
   if (!args.bias_model.empty()) options.bias_model = ParseBiasModel(args.bias_model);
   if (!args.loss.empty()) options.ofs_loss = options.camera_loss = graph::ParseLossType(args.loss);
   if (!args.solver.empty()) options.solver = graph::ParseSolverType(args.solver);
@@ -102,14 +112,18 @@ void SetupSmooth(CLI::App& app) {
   auto args = std::make_shared<SmoothArgs>();
   CLI::App* cmd = app.add_subcommand(
       "smooth", "Batch smoother: OFS count factors + camera fixes in one Ceres solve");
-  cmd->add_option("--rig", args->rig, "rig.yaml")->required();
-  cmd->add_option("--ofs", args->ofs, "ofs.csv")->required();
-  cmd->add_option("--camera", args->camera, "camera.csv")->required();
-  cmd->add_option("--out", args->out, "output trajectory CSV (+ sidecar .json)")->required();
+  cmd->add_option("--rig", args->rig, "rig.yaml");
+  cmd->add_option("--ofs", args->ofs, "ofs.csv");
+  cmd->add_option("--camera", args->camera, "camera.csv");
+  cmd->add_option("--out", args->out, "output trajectory CSV (+ sidecar .json)");
   cmd->add_option("--bias-out", args->bias_out, "write the bias nodes here (bias.csv)");
   cmd->add_option("--tum", args->tum, "also write the trajectory in TUM format here");
   cmd->add_option("--config", args->config,
                   "smoother.yaml: BatchSmootherOptions field names as keys (flags override)");
+  cmd->add_option("--set", args->set,
+                  "KEY=VALUE: any smoother option (ofsfuse smooth --list-options), after --config");
+  cmd->add_flag("--list-options", args->list_options,
+                "print every smoother option with its default, unit and meaning, and exit");
   cmd->add_option("--bias-model", args->bias_model, "OFS bias model (default scale)")
       ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale"}));
   cmd->add_option("--loss", args->loss, "robust loss of camera and OFS factors (default huber)")

@@ -8,6 +8,7 @@
 #pragma once
 
 #include <string>
+#include <vector>
 
 #include "graph/batch_smoother.h"
 
@@ -17,5 +18,13 @@ namespace ofsfuse::graph {
 // of the wrong type or range.
 void ApplySmootherYaml(const std::string& text, const std::string& name,
                        BatchSmootherOptions* options);
+
+// KEY=VALUE settings (the CLI's --set), applied in order; InputError naming `where`, the key and
+// the value for a malformed entry, an unknown key or a value that does not parse.
+void ApplySmootherSettings(const std::vector<std::string>& key_values, const std::string& where,
+                           BatchSmootherOptions* options);
+
+// Every option of the registry, one line each: name, default, unit, meaning (--list-options).
+std::string SmootherOptionsTable();
 
 }  // namespace ofsfuse::graph

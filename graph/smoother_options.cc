@@ -1,6 +1,8 @@
 #include "graph/smoother_options.h"
 
 #include <cmath>
+#include <sstream>
+#include <stdexcept>
 
 #include <ceres/loss_function.h>
 
@@ -42,13 +44,186 @@ std::string ToString(SqualAction a) { return a == SqualAction::kDrop ? "drop" : 
 
 namespace {
 
-void CheckPositive(double v, const std::string& who, const char* name) {
-  if (!(v > 0.0) || !std::isfinite(v)) {
-    throw InputError(who + " option " + name + " must be positive, got " + std::to_string(v));
-  }
+using Field = OptionField;
+using T = OptionField::Type;
+using C = OptionField::Check;
+using O = BatchSmootherOptions;
+
+Field Dbl(const char* name, double O::*m, const char* unit, C check, const char* doc) {
+  Field f{name, unit, doc, T::kDouble, check};
+  f.d = m;
+  return f;
+}
+Field Int(const char* name, int O::*m, C check, const char* doc) {
+  Field f{name, "", doc, T::kInt, check};
+  f.i = m;
+  return f;
+}
+Field Bool(const char* name, bool O::*m, const char* doc) {
+  Field f{name, "", doc, T::kBool};
+  f.b = m;
+  return f;
+}
+template <class E>
+Field Choice(const char* name, E O::*m, std::vector<std::string> choices,
+             E (*parse)(const std::string&), const char* doc) {
+  Field f{name, "", doc, T::kChoice};
+  f.choices = std::move(choices);
+  f.get_text = [m](const O& o) { return ToString(o.*m); };
+  f.set_text = [m, parse](O* o, const std::string& v) { o->*m = parse(v); };
+  return f;
+}
+
+Field InitialPose() {
+  Field f{"initial_pose", "m, m, rad", "pose of the first epoch, x,y,yaw (unset: none)",
+          T::kPose};
+  f.get_text = [](const O& o) {
+    if (!o.initial_pose_GB) return std::string();
+    std::ostringstream s;
+    s.precision(17);
+    s << (*o.initial_pose_GB)(0) << "," << (*o.initial_pose_GB)(1) << ","
+      << (*o.initial_pose_GB)(2);
+    return s.str();
+  };
+  f.set_text = [](O* o, const std::string& v) {
+    std::istringstream in(v);
+    Eigen::Vector3d p;
+    char c1 = 0, c2 = 0;
+    if (!(in >> p(0) >> c1 >> p(1) >> c2 >> p(2)) || c1 != ',' || c2 != ',' ||
+        in.peek() != std::char_traits<char>::eof() || !p.allFinite()) {
+      throw InputError("expected x,y,yaw (three finite numbers), got '" + v + "'");
+    }
+    o->initial_pose_GB = p;
+  };
+  return f;
+}
+
+std::vector<Field> MakeFields() {
+  return {
+      Choice("bias_model", &O::bias_model, {"none", "additive", "scale", "additive+scale"},
+             &ParseBiasModel, "bias states of each sensor"),
+      Dbl("bias_dt_s", &O::bias_dt_s, "s", C::kFinite, "time between bias nodes; <= 0: one node"),
+      Dbl("bias_rw_sigma_additive", &O::bias_rw_sigma_additive, "counts/s/sqrt(s)", C::kPositive,
+          "random walk of the additive bias"),
+      Dbl("bias_rw_sigma_scale", &O::bias_rw_sigma_scale, "1/sqrt(s)", C::kPositive,
+          "random walk of the scale error"),
+      Dbl("bias_prior_sigma_additive", &O::bias_prior_sigma_additive, "counts/s", C::kPositive,
+          "prior sigma of the first additive bias node"),
+      Dbl("bias_prior_sigma_scale", &O::bias_prior_sigma_scale, "", C::kPositive,
+          "prior sigma of the first scale node"),
+      Dbl("count_sigma", &O::count_sigma, "counts", C::kFinite,
+          "count noise per axis per reading; <= 0: the rig's"),
+      Int("squal_min", &O::squal_min, C::kNone, "readings with squal below are low quality; 0: off"),
+      Choice("squal_action", &O::squal_action, {"drop", "downweight"}, &ParseSqualAction,
+             "what a low-quality reading gets"),
+      Dbl("squal_sigma_factor", &O::squal_sigma_factor, "", C::kPositive,
+          "count sigma factor of a down-weighted reading"),
+      Bool("drop_saturated", &O::drop_saturated, "drop readings at the 8-bit register limits"),
+      Choice("ofs_loss", &O::ofs_loss, {"none", "huber", "cauchy"}, &ParseLossType,
+             "robust loss of the OFS factors"),
+      Dbl("ofs_loss_scale", &O::ofs_loss_scale, "sigma", C::kPositive, "knee of the OFS loss"),
+      Choice("camera_loss", &O::camera_loss, {"none", "huber", "cauchy"}, &ParseLossType,
+             "robust loss of the camera factors"),
+      Dbl("camera_loss_scale", &O::camera_loss_scale, "sigma", C::kPositive,
+          "knee of the camera loss"),
+      Dbl("camera_gate_sigma", &O::camera_gate_sigma, "sigma", C::kFinite,
+          "camera gate (worst first, re-admitted when they fit); <= 0: off"),
+      Dbl("camera_chi2_warn", &O::camera_chi2_warn, "", C::kFinite,
+          "warn when the fixes' chi2/dof exceeds this"),
+      Dbl("camera_offset_warn_sigma", &O::camera_offset_warn_sigma, "sigma", C::kFinite,
+          "warn when the camera clock lag exceeds this many sds"),
+      Dbl("motion_sigma_xy", &O::motion_sigma_xy, "m/s/sqrt(s)", C::kFinite,
+          "constant-twist random walk, translation; <= 0: off"),
+      Dbl("motion_sigma_yaw", &O::motion_sigma_yaw, "rad/s/sqrt(s)", C::kFinite,
+          "constant-twist random walk, yaw; <= 0: off"),
+      InitialPose(),
+      Dbl("prior_sigma_xy", &O::prior_sigma_xy, "m", C::kPositive, "weak first-pose prior, x and y"),
+      Dbl("prior_sigma_yaw", &O::prior_sigma_yaw, "rad", C::kPositive, "weak first-pose prior, yaw"),
+      Dbl("initial_pose_sigma_xy", &O::initial_pose_sigma_xy, "m", C::kPositive,
+          "sigma of initial_pose, x and y"),
+      Dbl("initial_pose_sigma_yaw", &O::initial_pose_sigma_yaw, "rad", C::kPositive,
+          "sigma of initial_pose, yaw"),
+      Choice("solver", &O::solver, {"sparse-lm", "ceres"}, &ParseSolverType,
+             "sparse-lm (default) or the Ceres reference"),
+      Int("max_iterations", &O::max_iterations, C::kNonNegative,
+          "Levenberg-Marquardt iteration cap"),
+      Dbl("function_tolerance", &O::function_tolerance, "", C::kPositive,
+          "relative cost decrease at which the solver stops"),
+      Int("num_threads", &O::num_threads, C::kPositive, "threads of Ceres and ceres::Covariance"),
+      Bool("covariance", &O::covariance, "marginal covariance of every pose and bias node"),
+      Bool("covariance_use_ceres", &O::covariance_use_ceres,
+           "ceres::Covariance instead of the sparse inverse (cross-check)"),
+  };
+}
+
+std::string Number(double v) {
+  std::ostringstream s;
+  s.precision(17);
+  s << v;
+  return s.str();
 }
 
 }  // namespace
+
+const std::vector<OptionField>& SmootherOptionFields() {
+  static const std::vector<OptionField> fields = MakeFields();
+  return fields;
+}
+
+const OptionField* FindSmootherOption(const std::string& name) {
+  for (const OptionField& f : SmootherOptionFields()) {
+    if (f.name == name) return &f;
+  }
+  return nullptr;
+}
+
+std::string OptionText(const OptionField& f, const BatchSmootherOptions& o) {
+  switch (f.type) {
+    case T::kDouble: return Number(o.*f.d);
+    case T::kInt: return std::to_string(o.*f.i);
+    case T::kBool: return o.*f.b ? "true" : "false";
+    case T::kChoice:
+    case T::kPose: return f.get_text(o);
+  }
+  return "";
+}
+
+void SetOptionFromText(const std::string& key, const std::string& value, const std::string& where,
+                       BatchSmootherOptions* o) {
+  const OptionField* f = FindSmootherOption(key);
+  if (f == nullptr) throw InputError(where + ": unknown option '" + key + "'");
+  const std::string bad = where + ": " + key + ": ";
+  try {
+    size_t used = 0;
+    switch (f->type) {
+      case T::kDouble: {
+        const double v = std::stod(value, &used);
+        if (used != value.size()) throw std::invalid_argument("trailing text");
+        o->*f->d = v;
+        return;
+      }
+      case T::kInt: {
+        const int v = std::stoi(value, &used);
+        if (used != value.size()) throw std::invalid_argument("trailing text");
+        o->*f->i = v;
+        return;
+      }
+      case T::kBool:
+        if (value != "true" && value != "false") throw std::invalid_argument("not a bool");
+        o->*f->b = value == "true";
+        return;
+      case T::kChoice:
+      case T::kPose: f->set_text(o, value); return;
+    }
+  } catch (const InputError& e) {
+    throw InputError(bad + e.what());
+  } catch (const std::exception&) {
+    const char* expected = f->type == T::kDouble ? "a number"
+                           : f->type == T::kInt  ? "an integer"
+                                                 : "true or false";
+    throw InputError(bad + "expected " + expected + ", got '" + value + "'");
+  }
+}
 
 std::unique_ptr<ceres::LossFunction> MakeLoss(LossType type, double scale) {
   switch (type) {
@@ -60,23 +235,23 @@ std::unique_ptr<ceres::LossFunction> MakeLoss(LossType type, double scale) {
 }
 
 void ValidateOptions(const BatchSmootherOptions& o, const std::string& who) {
-  CheckPositive(o.bias_rw_sigma_additive, who, "bias_rw_sigma_additive");
-  CheckPositive(o.bias_rw_sigma_scale, who, "bias_rw_sigma_scale");
-  CheckPositive(o.bias_prior_sigma_additive, who, "bias_prior_sigma_additive");
-  CheckPositive(o.bias_prior_sigma_scale, who, "bias_prior_sigma_scale");
-  CheckPositive(o.squal_sigma_factor, who, "squal_sigma_factor");
-  CheckPositive(o.ofs_loss_scale, who, "ofs_loss_scale");
-  CheckPositive(o.camera_loss_scale, who, "camera_loss_scale");
-  CheckPositive(o.prior_sigma_xy, who, "prior_sigma_xy");
-  CheckPositive(o.prior_sigma_yaw, who, "prior_sigma_yaw");
-  CheckPositive(o.initial_pose_sigma_xy, who, "initial_pose_sigma_xy");
-  CheckPositive(o.initial_pose_sigma_yaw, who, "initial_pose_sigma_yaw");
-  if (o.max_iterations < 0) throw InputError(who + " option max_iterations must be >= 0");
-  if (o.num_threads < 1) throw InputError(who + " option num_threads must be >= 1");
+  for (const OptionField& f : SmootherOptionFields()) {
+    if (f.check == C::kNone) continue;
+    const double v = f.type == T::kDouble ? o.*f.d : f.type == T::kInt ? o.*f.i : 0.0;
+    const bool ok = f.check == C::kPositive      ? v > 0.0 && std::isfinite(v)
+                    : f.check == C::kNonNegative ? v >= 0.0 && std::isfinite(v)
+                                                 : std::isfinite(v);
+    if (!ok) {
+      const char* what = f.check == C::kPositive      ? "positive"
+                         : f.check == C::kNonNegative ? ">= 0"
+                                                      : "finite";
+      throw InputError(who + " option " + f.name + " must be " + what + ", got " +
+                       OptionText(f, o));
+    }
+  }
   if ((o.motion_sigma_xy > 0.0) != (o.motion_sigma_yaw > 0.0)) {
     throw InputError(who + " options motion_sigma_xy and motion_sigma_yaw: both > 0 or both <= 0");
   }
-  if (!std::isfinite(o.bias_dt_s)) throw InputError(who + " option bias_dt_s must be finite");
 }
 
 ReadingRules ReadingRulesOf(const BatchSmootherOptions& o) {

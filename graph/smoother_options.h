@@ -5,7 +5,9 @@
 #include <memory>
 #include <optional>
 #include <ostream>
+#include <functional>
 #include <string>
+#include <vector>
 
 #include <Eigen/Core>
 
@@ -155,6 +157,37 @@ void ValidateOptions(const BatchSmootherOptions& o, const std::string& who = "sm
 // The Ceres loss of `type` with its knee at `scale` sigmas of the whitened residual (Huber and
 // Cauchy act on s = |r|^2, knee at s = scale^2); nullptr for LossType::kNone.
 std::unique_ptr<ceres::LossFunction> MakeLoss(LossType type, double scale);
+
+// The options registry: one entry per field of BatchSmootherOptions (progress excepted) with its
+// name, unit, one-line doc and how to read and write it. The YAML config (smoother_config.cc),
+// the JSON sidecars (pipeline/options_json.cc), ValidateOptions, `--set KEY=VALUE` and
+// `--list-options` of the CLI all walk this list, so a field is declared here once.
+struct OptionField {
+  enum class Type { kDouble, kInt, kBool, kChoice, kPose };
+  enum class Check { kNone, kPositive, kNonNegative, kFinite };
+  std::string name;
+  std::string unit;  // "" when dimensionless or not a number
+  std::string doc;
+  Type type = Type::kDouble;
+  Check check = Check::kNone;
+  double BatchSmootherOptions::*d = nullptr;  // kDouble
+  int BatchSmootherOptions::*i = nullptr;     // kInt
+  bool BatchSmootherOptions::*b = nullptr;    // kBool
+  std::vector<std::string> choices;           // kChoice: the accepted values
+  // kChoice and kPose (initial_pose_GB: "x,y,yaw" or "" when unset): the value as text and
+  // back; the setter throws InputError for a value it does not accept.
+  std::function<std::string(const BatchSmootherOptions&)> get_text;
+  std::function<void(BatchSmootherOptions*, const std::string&)> set_text;
+};
+const std::vector<OptionField>& SmootherOptionFields();
+// The field called `name`, or null.
+const OptionField* FindSmootherOption(const std::string& name);
+// The value of a field as text (numbers with 17 significant digits).
+std::string OptionText(const OptionField& f, const BatchSmootherOptions& o);
+// Sets a field from text ("KEY=VALUE" of the CLI); InputError naming `where` and the key for an
+// unknown key or a value that does not parse. Range checks are ValidateOptions'.
+void SetOptionFromText(const std::string& key, const std::string& value, const std::string& where,
+                       BatchSmootherOptions* o);
 
 // The reading rules (core/reading_use.h) these options define.
 ReadingRules ReadingRulesOf(const BatchSmootherOptions& o);

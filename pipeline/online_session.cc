@@ -489,6 +489,7 @@ int RunOnline(const OnlineConfig& args) {
   if (!args.config.empty()) {
     graph::ApplySmootherYaml(io::ReadFile(args.config), args.config, &options.batch);
   }
+  graph::ApplySmootherSettings(args.set, "online --set", &options.batch);
   if (!args.bias_model.empty()) options.batch.bias_model = ParseBiasModel(args.bias_model);
   if (args.serial.empty() && args.ofs.empty()) throw InputError("online: --ofs or --serial");
   if (args.ofs == "-" && args.camera == "-") {

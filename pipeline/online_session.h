@@ -25,6 +25,7 @@
 
 #include <functional>
 #include <string>
+#include <vector>
 
 namespace ofsfuse::pipeline {
 
@@ -33,6 +34,7 @@ struct OnlineConfig {
   std::string rate = "max";  // realtime | max | factor (file replay)
   std::string config;        // smoother.yaml (graph/smoother_config.h) on top of the online
                              // defaults; the flags override it. Empty: none
+  std::vector<std::string> set;  // KEY=VALUE smoother options after `config` (--set)
   std::string bias_model;    // empty: the smoother's default
   int baud = 115200;
   double window_s = 10.0;

@@ -9,38 +9,21 @@ using nlohmann::json;
 json JsonNumber(double v) { return std::isfinite(v) ? json(v) : json(); }
 
 json SmootherOptionsJson(const graph::BatchSmootherOptions& o) {
-  json j = {{"bias_model", ToString(o.bias_model)},
-            {"bias_dt_s", o.bias_dt_s},
-            {"bias_rw_sigma_additive", o.bias_rw_sigma_additive},
-            {"bias_rw_sigma_scale", o.bias_rw_sigma_scale},
-            {"bias_prior_sigma_additive", o.bias_prior_sigma_additive},
-            {"bias_prior_sigma_scale", o.bias_prior_sigma_scale},
-            {"count_sigma", o.count_sigma},
-            {"squal_min", o.squal_min},
-            {"squal_action", graph::ToString(o.squal_action)},
-            {"squal_sigma_factor", o.squal_sigma_factor},
-            {"drop_saturated", o.drop_saturated},
-            {"ofs_loss", graph::ToString(o.ofs_loss)},
-            {"ofs_loss_scale", o.ofs_loss_scale},
-            {"camera_loss", graph::ToString(o.camera_loss)},
-            {"camera_loss_scale", o.camera_loss_scale},
-            {"camera_gate_sigma", o.camera_gate_sigma},
-            {"camera_chi2_warn", o.camera_chi2_warn},
-            {"camera_offset_warn_sigma", o.camera_offset_warn_sigma},
-            {"motion_sigma_xy", o.motion_sigma_xy},
-            {"motion_sigma_yaw", o.motion_sigma_yaw},
-            {"prior_sigma_xy", o.prior_sigma_xy},
-            {"prior_sigma_yaw", o.prior_sigma_yaw},
-            {"initial_pose_sigma_xy", o.initial_pose_sigma_xy},
-            {"initial_pose_sigma_yaw", o.initial_pose_sigma_yaw},
-            {"solver", graph::ToString(o.solver)},
-            {"max_iterations", o.max_iterations},
-            {"function_tolerance", o.function_tolerance},
-            {"num_threads", o.num_threads},
-            {"covariance", o.covariance},
-            {"covariance_use_ceres", o.covariance_use_ceres}};
-  if (o.initial_pose_GB) {
-    j["initial_pose"] = {(*o.initial_pose_GB)(0), (*o.initial_pose_GB)(1), (*o.initial_pose_GB)(2)};
+  // Every field of the options registry (graph/smoother_options.h), under its name.
+  using T = graph::OptionField::Type;
+  json j = json::object();
+  for (const graph::OptionField& f : graph::SmootherOptionFields()) {
+    switch (f.type) {
+      case T::kDouble: j[f.name] = JsonNumber(o.*f.d); break;
+      case T::kInt: j[f.name] = o.*f.i; break;
+      case T::kBool: j[f.name] = o.*f.b; break;
+      case T::kChoice: j[f.name] = f.get_text(o); break;
+      case T::kPose:
+        if (o.initial_pose_GB) {
+          j[f.name] = {(*o.initial_pose_GB)(0), (*o.initial_pose_GB)(1), (*o.initial_pose_GB)(2)};
+        }
+        break;
+    }
   }
   return j;
 }

@@ -3,16 +3,20 @@
 # byte-identical outputs (issue 13: every loop and sum of the estimation core is ordered by state
 # id, never by address, so neither the compiler nor the allocator may change a bit).
 #   scripts/repeat_check.sh BIN_A BIN_B      e.g. build/ofsfuse build-asan/ofsfuse
-# Simulates one phase2 run with BIN_A (60 s, seed 4, camera outliers on), runs both estimators
+# Simulates one phase2 run with BIN_A (60 s, seed 4, 1 Hz camera with 10 % outliers), runs both estimators
 # with each binary (smoother with covariance and bias output) and compares every CSV with cmp.
 # The .json sidecars hold timings and are not compared. Exit 0 when all match, 1 otherwise.
 set -euo pipefail
 [ $# -eq 2 ] || { echo "usage: $0 BIN_A BIN_B" >&2; exit 2; }
 A=$1
 B=$2
+for bin in "$A" "$B"; do
+  [ -x "$bin" ] || { echo "repeat_check: $bin: no such program" >&2; exit 2; }
+done
 dir=$(mktemp -d)
 trap 'rm -rf "$dir"' EXIT
-"$A" simulate --scenario phase2 --seed 4 --duration 60 --out "$dir/run" >/dev/null 2>&1
+"$A" simulate --scenario phase2 --seed 4 --duration 60 --camera-rate 1 --camera-outliers 0.1 \
+  --out "$dir/run" >/dev/null
 in=(--rig "$dir/run/rig.yaml" --ofs "$dir/run/ofs.csv" --camera "$dir/run/camera.csv")
 for which in A B; do
   bin=$A
