@@ -37,12 +37,16 @@ find_package(apriltag REQUIRED PATHS /usr/share/apriltag/cmake)
 add_library(ofsfuse_warnings INTERFACE)
 target_compile_options(ofsfuse_warnings INTERFACE -Wall -Wextra -Wpedantic)
 
-# One library per folder of DESIGN.md's layout. Sources are the folder's *.cc files;
-# a folder without sources yet is a header-only (INTERFACE) library.
-function(ofsfuse_library folder)
-  cmake_parse_arguments(ARG "" "" "DEPS" ${ARGN})
+# One library per folder of DESIGN.md's layout (DIR: a subfolder, graph/solver). Sources are the
+# folder's *.cc files; a folder without sources yet is a header-only (INTERFACE) library.
+function(ofsfuse_library name)
+  cmake_parse_arguments(ARG "" "DIR" "DEPS" ${ARGN})
+  set(folder ${name})
+  if(ARG_DIR)
+    set(folder ${ARG_DIR})
+  endif()
   file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/${folder}/*.cc)
-  set(target ofsfuse_${folder})
+  set(target ofsfuse_${name})
   if(srcs)
     add_library(${target} STATIC ${srcs})
     target_include_directories(${target} PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
@@ -57,12 +61,12 @@ endfunction()
 ofsfuse_library(core     DEPS Eigen3::Eigen)
 ofsfuse_library(io       DEPS ofsfuse_core yaml-cpp nlohmann_json::nlohmann_json)
 ofsfuse_library(factors  DEPS ofsfuse_core Ceres::ceres)
-ofsfuse_library(solver   DEPS ofsfuse_core ofsfuse_factors Ceres::ceres)
-ofsfuse_library(graph    DEPS ofsfuse_core ofsfuse_factors ofsfuse_solver ofsfuse_eval Ceres::ceres
-                         yaml-cpp)
+ofsfuse_library(solver   DIR graph/solver DEPS ofsfuse_core ofsfuse_factors Ceres::ceres)
+ofsfuse_library(graph    DEPS ofsfuse_core ofsfuse_factors ofsfuse_solver Ceres::ceres yaml-cpp)
 ofsfuse_library(baseline DEPS ofsfuse_core)
 ofsfuse_library(sim      DEPS ofsfuse_core)
 ofsfuse_library(eval     DEPS ofsfuse_core)
+ofsfuse_library(research DEPS ofsfuse_core ofsfuse_graph ofsfuse_eval)
 ofsfuse_library(calib    DEPS ofsfuse_core ofsfuse_factors ofsfuse_graph Ceres::ceres fmt::fmt)
 ofsfuse_library(frontend DEPS ofsfuse_core ${OpenCV_LIBS} apriltag::apriltag yaml-cpp)
 ofsfuse_library(pipeline DEPS ofsfuse_core ofsfuse_io ofsfuse_graph ofsfuse_baseline ofsfuse_eval
@@ -73,7 +77,7 @@ target_compile_definitions(ofsfuse_pipeline PRIVATE OFSFUSE_SOURCE_DIR="${PROJEC
 
 add_library(ofsfuse_all INTERFACE)
 target_link_libraries(ofsfuse_all INTERFACE ofsfuse_core ofsfuse_io ofsfuse_factors ofsfuse_solver
-                      ofsfuse_graph
+                      ofsfuse_graph ofsfuse_research
                       ofsfuse_baseline ofsfuse_sim ofsfuse_eval ofsfuse_frontend
                       ofsfuse_calib ofsfuse_pipeline)
 

@@ -22,7 +22,7 @@
 #include "eval/drift_maneuver.h"
 #include "eval/drift_models.h"
 #include "eval/drift_planner.h"
-#include "graph/cross_validation.h"
+#include "research/cross_validation.h"
 #include "graph/smoother_config.h"
 #include "io/files.h"
 #include "pipeline/run.h"
@@ -34,8 +34,8 @@ struct DriftArgs {
   std::string rig, ofs, camera, out, config, scheme = "interleaved";
   std::vector<std::string> models;
   std::vector<double> intervals;
-  std::vector<double> noise_multipliers = graph::CrossValidationOptions().rw_multipliers;
-  std::vector<double> count_multipliers = graph::CrossValidationOptions().count_multipliers;
+  std::vector<double> noise_multipliers = research::CrossValidationOptions().rw_multipliers;
+  std::vector<double> count_multipliers = research::CrossValidationOptions().count_multipliers;
   int folds = 5;
   double guard = -1.0;  // < 0: 1.5 x the median fix spacing
   double target_error = 0.0;
@@ -46,7 +46,7 @@ struct DriftArgs {
 // "%.6g", empty for NaN (CSV readers take an empty field as missing).
 std::string Num(double v) { return std::isfinite(v) ? fmt::format("{:.6g}", v) : ""; }
 
-std::string ModelsCsv(const std::vector<graph::ModelEvaluation>& ev) {
+std::string ModelsCsv(const std::vector<research::ModelEvaluation>& ev) {
   std::ostringstream s;
   s << "model,rank,selected,nll_minus_best,nll_minus_best_se,n_heldout,rmse_pos_m,rmse_yaw_deg,"
        "mean_nll,mean_nees,count_sigma,"
@@ -89,7 +89,7 @@ std::string DriftCsv(const Rig& rig, const std::vector<eval::ClassDrift>& d) {
 }
 
 void RunDrift(const DriftArgs& args) {
-  graph::CrossValidationOptions cv;
+  research::CrossValidationOptions cv;
   if (!args.config.empty()) {
     graph::ApplySmootherYaml(io::ReadFile(args.config), args.config, &cv.smoother);
   }
@@ -108,7 +108,7 @@ void RunDrift(const DriftArgs& args) {
 
   const Rig rig = io::ReadRigYaml(args.rig);
   const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
-  const std::vector<CameraFix> fixes = graph::FixesInSpan(ofs, io::ReadCameraCsv(args.camera));
+  const std::vector<CameraFix> fixes = research::FixesInSpan(ofs, io::ReadCameraCsv(args.camera));
   if (static_cast<int>(fixes.size()) < std::max(3, args.folds)) {
     throw InputError(args.camera + ": " + std::to_string(fixes.size()) +
                      " fixes inside the OFS log; drift needs at least max(3, --folds)");
@@ -125,10 +125,10 @@ void RunDrift(const DriftArgs& args) {
   const std::string dir = args.out + "/";
 
   // 1. Models by held-out fixes.
-  const std::vector<graph::ModelEvaluation> ev = graph::CrossValidateModels(rig, ofs, fixes, cv);
+  const std::vector<research::ModelEvaluation> ev = research::CrossValidateModels(rig, ofs, fixes, cv);
   io::WriteFileAtomic(dir + "models.csv", ModelsCsv(ev));
-  // The model every later part uses: the one-standard-error choice (graph::ModelEvaluation).
-  const graph::ModelEvaluation* best = &ev.front();
+  // The model every later part uses: the one-standard-error choice (research::ModelEvaluation).
+  const research::ModelEvaluation* best = &ev.front();
   for (const auto& e : ev) {
     if (e.rank == 1) best = &e;
   }
@@ -164,11 +164,11 @@ void RunDrift(const DriftArgs& args) {
   io::WriteFileAtomic(dir + "drift_by_class.csv", DriftCsv(rig, drift));
 
   // 3. Planner: the best model with its process noise fitted by held-out likelihood.
-  graph::PlannerOptions po;
+  research::PlannerOptions po;
   po.smoother = best->options;
   po.intervals_s = args.intervals;
   po.progress = cv.progress;
-  const std::vector<graph::PlannerRun> runs = graph::PlanCameraRate(rig, ofs, fixes, po);
+  const std::vector<research::PlannerRun> runs = research::PlanCameraRate(rig, ofs, fixes, po);
   std::vector<Eigen::Matrix3d> fix_covs;
   for (const CameraFix& f : fixes) fix_covs.push_back(CameraFixCovariance(rig, f));
   const double target = args.target_error > 0.0 ? args.target_error

@@ -1,5 +1,5 @@
 // Drift-model comparison by held-out camera fixes (issue 7, part 1): the values-only half. The
-// smoothing itself is graph/cross_validation.h; eval never uses graph (DESIGN.md "Layout").
+// smoothing itself is research/cross_validation.h; eval never uses graph (DESIGN.md "Layout").
 //
 // Folds. The camera fixes are split into k folds; fold f's fixes are held out, the run is
 // smoothed with the others, and the smoothed pose at each held-out fix time predicts the fix.

@@ -1,6 +1,6 @@
 // Camera-rate planner (issue 7, part 3), the values-only half: decimation of the fixes and the
 // lowest rate read off an error-vs-interval curve. The curve itself comes from smoothing
-// (graph/cross_validation.h, PlanCameraRate).
+// (research/cross_validation.h, PlanCameraRate).
 #pragma once
 
 #include <vector>

@@ -1,5 +1,5 @@
 // Batch smoother (DESIGN.md "Estimators / Batch smoother"): the whole log in one solve, on the
-// store of graph/factor_graph.h built by graph/graph_builder.h, solved by solver/sparse_lm.h
+// store of graph/factor_graph.h built by graph/graph_builder.h, solved by graph/solver/sparse_lm.h
 // (or Ceres, BatchSmootherOptions::solver), as named steps: build, solve, gate, statistics,
 // diagnostics, covariance, extract (graph/batch_smoother.cc).
 // One pose node per OFS epoch, per-sensor bias nodes every bias_dt_s (zero-order hold), one OFS
@@ -84,12 +84,19 @@ class BatchSmoother {
   // left out, counted (epochs_out_of_order) and reported in the warnings.
   BatchSmootherResult Solve(const Rig& rig, const OfsLog& log,
                             const std::vector<CameraFix>& fixes) const;
+  // The same, starting from `start` (one pose per epoch of a log with increasing times, e.g. the
+  // solution of the same log with other fixes: the drift studies' folds) instead of the dead-
+  // reckoning guess; the bias states start at zero. The minimum is the same; fewer iterations
+  // reach it. A start of another length (or a log with epochs left out) is ignored.
+  BatchSmootherResult Solve(const Rig& rig, const OfsLog& log, const std::vector<CameraFix>& fixes,
+                            const Trajectory& start) const;
 
   const BatchSmootherOptions& options() const { return options_; }
 
  private:
   BatchSmootherResult SolveOrdered(const Rig& rig, const OfsLog& log,
-                                   const std::vector<CameraFix>& fixes) const;
+                                   const std::vector<CameraFix>& fixes,
+                                   const Trajectory* start) const;
   BatchSmootherOptions options_;
 };
 

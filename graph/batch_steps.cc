@@ -8,8 +8,8 @@
 #include <map>
 #include <sstream>
 
-#include "solver/ceres_adapter.h"
-#include "solver/sparse_lm.h"
+#include "graph/solver/ceres_adapter.h"
+#include "graph/solver/sparse_lm.h"
 
 namespace ofsfuse::graph::batch {
 

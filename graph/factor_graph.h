@@ -19,7 +19,7 @@
 #include <ceres/cost_function.h>
 #include <ceres/loss_function.h>
 
-#include "solver/problem.h"
+#include "graph/solver/problem.h"
 
 namespace ofsfuse::graph {
 

@@ -10,8 +10,8 @@
 #include <Eigen/Dense>
 
 #include "core/error.h"
-#include "solver/ceres_adapter.h"
-#include "solver/sparse_lm.h"
+#include "graph/solver/ceres_adapter.h"
+#include "graph/solver/sparse_lm.h"
 
 namespace ofsfuse::graph {
 

@@ -1,6 +1,6 @@
 // Online fixed-lag smoother (DESIGN.md "Online smoother"): the batch smoother's graph restricted
 // to the last `window_s` seconds. Same factors, same options (BatchSmootherOptions), one pose
-// node per OFS epoch; states that leave the window are marginalized (solver/marginalization.h)
+// node per OFS epoch; states that leave the window are marginalized (graph/solver/marginalization.h)
 // into a linear prior with first-estimate Jacobians; bias nodes are carried across the boundary
 // by that prior. Between solves each new epoch is published by propagating the newest solved
 // pose with the current bias estimate. With a window longer than the log nothing is
@@ -28,7 +28,7 @@
 #include "graph/factor_graph.h"
 #include "graph/graph_builder.h"
 #include "graph/smoother_options.h"
-#include "solver/marginalization.h"
+#include "graph/solver/marginalization.h"
 
 namespace ofsfuse::graph {
 
@@ -67,7 +67,7 @@ struct SlidingWindowOptions {
   // Levenberg-Marquardt iterations per window solve (bounded cost per solve; the window starts
   // from the previous solution, so 1-3 iterations usually converge). Default 5.
   int max_iterations_per_solve = 5;
-  // Marginal covariance of every window pose after each solve (solver/sparse_inverse.h,
+  // Marginal covariance of every window pose after each solve (graph/solver/sparse_inverse.h,
   // linear in the window, ~2 ms for 10 s at 100 Hz): the published covariance is propagated
   // from it, and final estimates carry it. false: published covariance is propagated from the
   // first pose prior only (grows without bound) and final estimates have none.

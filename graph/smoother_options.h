@@ -22,8 +22,8 @@ class LossFunction;
 namespace ofsfuse::graph {
 
 // How a problem is solved. Both minimise the same cost on the same store (graph/factor_graph.h)
-// and are tested against each other; kSparseLm is the default (solver/sparse_lm.h: faster at
-// equal cost, bench/README.md), kCeres the reference (solver/ceres_adapter.h).
+// and are tested against each other; kSparseLm is the default (graph/solver/sparse_lm.h: faster at
+// equal cost, bench/README.md), kCeres the reference (graph/solver/ceres_adapter.h).
 enum class SolverType { kSparseLm, kCeres };
 SolverType ParseSolverType(const std::string& s);  // "sparse-lm" | "ceres"; InputError else
 std::string ToString(SolverType t);
@@ -139,8 +139,8 @@ struct BatchSmootherOptions {
   // threaded, so its results do not depend on it). Default 2.
   int num_threads = 2;
   // Marginal covariance of every pose (and bias node sd), from the Hessian with the robust
-  // weight of the solve (solver/problem.h, one rule everywhere). Off by default; timed apart
-  // from the solve. Method: the sparse inverse subset (solver/sparse_inverse.h), linear in the
+  // weight of the solve (graph/solver/problem.h, one rule everywhere). Off by default; timed apart
+  // from the solve. Method: the sparse inverse subset (graph/solver/sparse_inverse.h), linear in the
   // log length, whichever solver ran; covariance_use_ceres = true uses ceres::Covariance
   // (SPARSE_QR) instead, quadratic in the log length, for cross-checking on short logs.
   bool covariance = false;

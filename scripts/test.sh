@@ -7,7 +7,10 @@
 #   3. ctest       the whole suite
 #   4. sanitize    scripts/sanitize.sh: one clang build in build-asan/ (ASAN_BUILD_DIR) with
 #                  ASan+UBSan of every test program and the libFuzzer targets, then ctest there
-#   5. fuzz        scripts/fuzz.sh FUZZ_SECONDS (10) per target on that same build
+#   5. repeat      scripts/repeat_check.sh: the same input through `ofsfuse smooth` and `ofsfuse
+#                  online --deterministic` of both builds (gcc -O2 and clang ASan -O1): every
+#                  output byte-identical (the estimation core orders everything by state id)
+#   6. fuzz        scripts/fuzz.sh FUZZ_SECONDS (10) per target on that same build
 # Any failure (build error, failed test, sanitizer report, fuzz crash/leak/hang) stops the run
 # with a non-zero exit. TEST_STAGES="build ctest" runs only the named stages (setup always runs).
 # Stage headers and the time of each stage (wall, and CPU = user + sys of its processes) go to
@@ -19,7 +22,7 @@ export ASAN_BUILD_DIR=${ASAN_BUILD_DIR:-build-asan}
 JOBS=${JOBS:-$(nproc)}
 export JOBS
 FUZZ_SECONDS=${FUZZ_SECONDS:-10}
-STAGES=${TEST_STAGES:-build ctest sanitize fuzz}
+STAGES=${TEST_STAGES:-build ctest sanitize repeat fuzz}
 TIMEFORMAT='%R %U %S'
 times_log=()
 
@@ -62,6 +65,7 @@ if [ -n "$SAN_EXCLUDE" ]; then
 else
   stage sanitize scripts/sanitize.sh
 fi
+stage repeat scripts/repeat_check.sh "$BUILD/ofsfuse" "$ASAN_BUILD_DIR/ofsfuse"
 stage fuzz env FUZZ_REUSE_BUILD=1 FUZZ_BUILD_DIR="$ASAN_BUILD_DIR" scripts/fuzz.sh "$FUZZ_SECONDS"
 echo "=== test.sh: all stages passed ===" >&2
 printf '    %s\n' "${times_log[@]}" >&2

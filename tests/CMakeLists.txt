@@ -16,6 +16,7 @@ set(test_libs_calib    ofsfuse_calib ofsfuse_sim ofsfuse_io ofsfuse_eval ofsfuse
 set(test_libs_pipeline ofsfuse_all)
 set(test_libs_frontend ofsfuse_frontend ofsfuse_io)
 set(test_libs_graph    ofsfuse_graph ofsfuse_sim ofsfuse_io ofsfuse_eval ofsfuse_baseline)
+set(test_libs_research ofsfuse_research ofsfuse_sim ofsfuse_io ofsfuse_eval)
 
 file(GLOB_RECURSE test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cc)
 foreach(src ${test_srcs})

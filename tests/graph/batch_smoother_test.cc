@@ -222,7 +222,7 @@ TEST(BatchSmoother, RecoversAConstantAdditiveBias) {
   EXPECT_GT(TrajectoryErrors(r_none.trajectory, s.truth).rmse_xy, 1.5 * est.rmse_xy);
 }
 
-// The default solver (solver/sparse_lm.h, time-ordered banded LDL^T) and the Ceres adapter
+// The default solver (graph/solver/sparse_lm.h, time-ordered banded LDL^T) and the Ceres adapter
 // (AMD, SuiteSparse) minimise the same cost on the same store. Tolerance: both stop at
 // function_tolerance 1e-12, so the poses may differ by a fraction of the step that remains (far
 // below the count noise's 1e-4 m per epoch); 1e-6 m / 1e-6 rad would fail for a factor left out

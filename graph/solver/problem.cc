@@ -1,4 +1,4 @@
-#include "solver/problem.h"
+#include "graph/solver/problem.h"
 
 #include "core/se2.h"
 

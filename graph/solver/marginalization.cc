@@ -1,4 +1,4 @@
-#include "solver/marginalization.h"
+#include "graph/solver/marginalization.h"
 
 #include <algorithm>
 #include <cmath>

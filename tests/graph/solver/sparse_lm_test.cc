@@ -1,4 +1,4 @@
-#include "solver/sparse_lm.h"
+#include "graph/solver/sparse_lm.h"
 
 #include <memory>
 #include <random>
@@ -8,8 +8,8 @@
 #include <gtest/gtest.h>
 
 #include "core/se2.h"
-#include "solver/ceres_adapter.h"
-#include "tests/solver/linear_term.h"
+#include "graph/solver/ceres_adapter.h"
+#include "tests/graph/solver/linear_term.h"
 
 namespace ofsfuse::solver {
 namespace {

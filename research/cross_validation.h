@@ -1,7 +1,8 @@
-// k-fold cross-validation of the bias models on held-out camera fixes, and the camera-rate
-// planner's decimated solves (issue 7, parts 1 and 3): the orchestration of the batch smoother.
+// Drift research (research/, DESIGN.md "Layout"): k-fold cross-validation of the bias models on
+// held-out camera fixes, model selection, and the camera-rate planner's decimated solves
+// (issue 7, parts 1 and 3): the orchestration of the batch smoother, which knows nothing of it.
 // The scores, folds and decimation are eval/drift_models.h and eval/drift_planner.h (values
-// only); this file only runs BatchSmoother on subsets of the fixes.
+// only); this file only runs graph::BatchSmoother on subsets of the fixes.
 #pragma once
 
 #include <ostream>
@@ -13,12 +14,12 @@
 #include "eval/drift_planner.h"
 #include "graph/batch_smoother.h"
 
-namespace ofsfuse::graph {
+namespace ofsfuse::research {
 
 struct CrossValidationOptions {
   // Base smoother options; bias_model is set per model and covariance forced on (the NLL needs
   // the marginal covariance at the held-out fix), progress is not forwarded.
-  BatchSmootherOptions smoother;
+  graph::BatchSmootherOptions smoother;
   // Number of folds k (>= 2, <= the fixes in the OFS span). Default 5.
   int folds = 5;
   eval::FoldScheme scheme = eval::FoldScheme::kInterleaved;
@@ -70,9 +71,9 @@ struct ModelEvaluation {
   double rw_sigma_additive = 0.0, rw_sigma_scale = 0.0;
   // (multiplier, held-out NLL) in the order tried (fit_noise; see ProcessNoiseFit).
   std::vector<std::pair<double, double>> count_nll, rw_nll;
-  BatchSmootherOptions options;           // the smoother options the model was scored with
+  graph::BatchSmootherOptions options;           // the smoother options the model was scored with
   eval::BiasIncrementStats empirical;
-  BatchSmootherResult full;  // the fit with all fixes, with covariance (when full_fit)
+  graph::BatchSmootherResult full;  // the fit with all fixes, with covariance (when full_fit)
   double time_s = 0.0;       // wall time of this model's solves
 };
 
@@ -87,7 +88,7 @@ std::vector<ModelEvaluation> CrossValidateModels(const Rig& rig, const OfsLog& l
 // report the model's predicted position error (marginal covariance) and the error measured at
 // the dropped fixes (eval::PlannerPoint).
 struct PlannerOptions {
-  BatchSmootherOptions smoother;  // covariance forced on
+  graph::BatchSmootherOptions smoother;  // covariance forced on
   // Fix intervals to try, s. Empty: the median spacing of the fixes times 1, 2, 3, 5, 8, 12, 20
   // (those that leave at least 3 fixes).
   std::vector<double> intervals_s;
@@ -115,7 +116,7 @@ std::vector<PlannerRun> PlanCameraRate(const Rig& rig, const OfsLog& log,
 // most twice per end. The folds honour cv.guard_s. Cost: 1 + k * (grid points) solves with
 // covariance.
 struct ProcessNoiseFit {
-  BatchSmootherOptions options;  // cv.smoother with model, count_sigma and densities fitted
+  graph::BatchSmootherOptions options;  // cv.smoother with model, count_sigma and densities fitted
   double count_sigma_chi2 = 0.0;
   // (multiplier, held-out NLL) in the order tried; rw_nll holds the scale grid, then the
   // additive grid (additive+scale fits the two densities one after the other).
@@ -136,4 +137,4 @@ std::vector<int> TrainingFixes(const std::vector<CameraFix>& fixes, const std::v
 // Fixes inside [first epoch, last epoch] of log.
 std::vector<CameraFix> FixesInSpan(const OfsLog& log, const std::vector<CameraFix>& fixes);
 
-}  // namespace ofsfuse::graph
+}  // namespace ofsfuse::research

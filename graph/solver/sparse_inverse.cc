@@ -1,4 +1,4 @@
-#include "solver/sparse_inverse.h"
+#include "graph/solver/sparse_inverse.h"
 
 #include <algorithm>
 

@@ -1,4 +1,4 @@
-#include "solver/ceres_adapter.h"
+#include "graph/solver/ceres_adapter.h"
 
 #include <memory>
 

@@ -1,4 +1,4 @@
-#include "graph/cross_validation.h"
+#include "research/cross_validation.h"
 
 #include <algorithm>
 #include <chrono>
@@ -8,7 +8,12 @@
 
 #include "core/error.h"
 
-namespace ofsfuse::graph {
+namespace ofsfuse::research {
+
+using graph::BatchSmoother;
+using graph::BatchSmootherOptions;
+using graph::BatchSmootherResult;
+using graph::FactorStats;
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
@@ -18,12 +23,13 @@ double Now() {
       .count();
 }
 
+// start: the poses to start from (empty: the smoother's dead-reckoning guess).
 BatchSmootherResult SolveWith(const BatchSmootherOptions& base, const Rig& rig, const OfsLog& log,
-                              const std::vector<CameraFix>& fixes) {
+                              const std::vector<CameraFix>& fixes, const Trajectory& start = {}) {
   BatchSmootherOptions o = base;
   o.covariance = true;
   o.progress = nullptr;
-  BatchSmootherResult r = BatchSmoother(o).Solve(rig, log, fixes);
+  BatchSmootherResult r = BatchSmoother(o).Solve(rig, log, fixes, start);
   if (!r.solver.usable) {
     throw std::runtime_error("drift: smoother (" + ToString(o.bias_model) +
                              ") returned no usable solution: " + r.solver.termination);
@@ -67,6 +73,12 @@ std::vector<eval::HeldOutResidual> HeldOut(const BatchSmootherOptions& o, const 
                                            const std::vector<int>& fold, int k, double guard_s,
                                            std::ostream* progress, const std::string& label) {
   std::vector<eval::HeldOutResidual> res(fixes.size());
+  // Each fold starts from the solution with every fix (one solve without covariance): the
+  // folds' minima are near it, so they take a few iterations instead of a full solve each.
+  BatchSmootherOptions warm_options = o;
+  warm_options.progress = nullptr;
+  warm_options.covariance = false;
+  const Trajectory warm = BatchSmoother(warm_options).Solve(rig, log, fixes).trajectory;
   for (int f = 0; f < k; ++f) {
     const double t0 = Now();
     std::vector<CameraFix> train;
@@ -77,7 +89,7 @@ std::vector<eval::HeldOutResidual> HeldOut(const BatchSmootherOptions& o, const 
                        " training fixes with a guard of " + std::to_string(guard_s) +
                        " s; use more folds or a shorter --guard");
     }
-    const BatchSmootherResult r = SolveWith(o, rig, log, train);
+    const BatchSmootherResult r = SolveWith(o, rig, log, train, warm);
     std::vector<eval::HeldOutResidual> held;
     for (size_t j = 0; j < fixes.size(); ++j) {
       if (fold[j] != f) continue;
@@ -326,4 +338,4 @@ std::vector<PlannerRun> PlanCameraRate(const Rig& rig, const OfsLog& log,
   return out;
 }
 
-}  // namespace ofsfuse::graph
+}  // namespace ofsfuse::research

@@ -1,4 +1,4 @@
-#include "solver/sparse_lm.h"
+#include "graph/solver/sparse_lm.h"
 
 #include <algorithm>
 #include <cmath>

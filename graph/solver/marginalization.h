@@ -2,7 +2,7 @@
 // scheme of VINS-Mono's MarginalizationInfo and OKVIS' MarginalizationError).
 //
 // Given the terms f_j(x) touching the blocks m (to marginalize) and k (kept), linearised at
-// x_bar with the robust weight of solver/problem.h:
+// x_bar with the robust weight of graph/solver/problem.h:
 //   r_j(x_bar [+] d) ~ r_j + J_j d,   H = sum J_j^T J_j,   g = sum J_j^T r_j
 // the Schur complement onto k is
 //   H* = H_kk - H_km H_mm^+ H_mk,    g* = g_k - H_km H_mm^+ g_m
@@ -24,7 +24,7 @@
 #include <ceres/cost_function.h>
 #include <Eigen/Core>
 
-#include "solver/problem.h"
+#include "graph/solver/problem.h"
 
 namespace ofsfuse::solver {
 

@@ -1,12 +1,12 @@
 // Levenberg-Marquardt for the smoothers' sparse problems (the default solver of the batch
-// smoother and of the window; solver/ceres_adapter.h is the cross-check).
+// smoother and of the window; graph/solver/ceres_adapter.h is the cross-check).
 //
 // Per construction: the block pattern of H = J^T J (upper triangle, CSC) and a scatter map from
 // every term's block pairs into it, and one symbolic analysis of H in the block order given
 // (natural order: the callers order states by time, each bias node after the last pose that
 // reads it, so the factor is banded and no fill-reducing ordering is computed). Per iteration:
 // every cost function is evaluated with its analytic Jacobians, w^2 J_a^T J_b is added in
-// place (w the robust weight of solver/problem.h), and (H + diag(H) / radius) dx = -g is solved
+// place (w the robust weight of graph/solver/problem.h), and (H + diag(H) / radius) dx = -g is solved
 // by a numeric LDL^T on that symbolic analysis. Step rules are Ceres' LM (step quality 1e-3,
 // radius update max(1/3, 1 - (2 rho - 1)^3), function and parameter tolerances).
 //
@@ -23,8 +23,8 @@
 #include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
 
-#include "solver/problem.h"
-#include "solver/sparse_inverse.h"
+#include "graph/solver/problem.h"
+#include "graph/solver/sparse_inverse.h"
 
 namespace ofsfuse::solver {
 

@@ -10,8 +10,8 @@
 
 #include <Eigen/Core>
 
-#include "solver/problem.h"
-#include "solver/sparse_lm.h"
+#include "graph/solver/problem.h"
+#include "graph/solver/sparse_lm.h"
 
 namespace ofsfuse::solver {
 
@@ -29,7 +29,7 @@ struct CeresOptions {
 SparseLmSummary SolveWithCeres(const Problem& problem, const CeresOptions& options);
 
 // ceres::Covariance (SPARSE_QR) of every block, tangent space, robust loss applied with Ceres'
-// corrector: the independent reference for solver/sparse_inverse.h on short problems (quadratic
+// corrector: the independent reference for graph/solver/sparse_inverse.h on short problems (quadratic
 // in their length). false when Ceres reports the Jacobian rank deficient.
 bool CeresCovariance(const Problem& problem, int num_threads, std::vector<Eigen::MatrixXd>* cov);
 

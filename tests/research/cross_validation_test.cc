@@ -1,6 +1,6 @@
 // k-fold model comparison, maneuver segmentation of a smoothed run, and the camera-rate planner,
 // on simulated runs whose drift mechanism is known (sim/ loses counts by its own model).
-#include "graph/cross_validation.h"
+#include "research/cross_validation.h"
 
 #include <cmath>
 #include <cstdio>
@@ -12,8 +12,10 @@
 #include "eval/drift_maneuver.h"
 #include "sim/simulator.h"
 
-namespace ofsfuse::graph {
+namespace ofsfuse::research {
 namespace {
+
+using namespace ofsfuse::graph;
 
 // Short phase2 runs (40 s, OFS 25 Hz, camera 1 Hz) with a drift strong enough to be identified
 // from the fixes (SimConfig::drift_strength): the drift over the 4 s a guarded held-out fix lies
@@ -256,4 +258,4 @@ TEST(CrossValidation, PlannerPredictsTheDecimatedError) {
 }
 
 }  // namespace
-}  // namespace ofsfuse::graph
+}  // namespace ofsfuse::research

@@ -1,4 +1,4 @@
-#include "solver/marginalization.h"
+#include "graph/solver/marginalization.h"
 
 #include <memory>
 #include <random>
@@ -8,8 +8,8 @@
 #include <gtest/gtest.h>
 
 #include "core/se2.h"
-#include "solver/sparse_lm.h"
-#include "tests/solver/linear_term.h"
+#include "graph/solver/sparse_lm.h"
+#include "tests/graph/solver/linear_term.h"
 
 namespace ofsfuse::solver {
 namespace {
