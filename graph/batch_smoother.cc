@@ -145,31 +145,18 @@ BatchSmoother::BatchSmoother(BatchSmootherOptions options) : options_(std::move(
 }
 
 BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
-                                         const std::vector<CameraFix>& fixes,
-                                         const Trajectory& start) const {
-  ValidateInputs(rig, log);
-  bool increasing = true;
-  for (size_t k = 1; k < log.epochs.size() && increasing; ++k)
-    increasing = log.epochs[k].t > log.epochs[k - 1].t;
-  if (increasing && start.points.size() == log.epochs.size()) {
-    return SolveOrdered(rig, log, fixes, &start);
-  }
-  return Solve(rig, log, fixes);
-}
-
-BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
                                          const std::vector<CameraFix>& fixes) const {
   ValidateInputs(rig, log);
   bool increasing = true;
   for (size_t k = 1; k < log.epochs.size() && increasing; ++k)
     increasing = log.epochs[k].t > log.epochs[k - 1].t;
-  if (increasing) return SolveOrdered(rig, log, fixes, nullptr);
+  if (increasing) return SolveOrdered(rig, log, fixes);
   // Duplicated rows (a retransmission) and rows whose t goes backwards cannot be placed in the
   // graph: they are left out, counted and reported; the counts of a row left out are lost.
   OfsLog kept;
   int first_bad = 0;
   const int dropped = KeepIncreasing(log, &kept, &first_bad);
-  BatchSmootherResult r = SolveOrdered(rig, kept, fixes, nullptr);
+  BatchSmootherResult r = SolveOrdered(rig, kept, fixes);
   r.epochs_out_of_order = dropped;
   std::ostringstream w;
   w.precision(17);
@@ -180,8 +167,7 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
 }
 
 BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& log,
-                                                const std::vector<CameraFix>& fixes,
-                                                const Trajectory* start) const {
+                                                const std::vector<CameraFix>& fixes) const {
   const BatchSmootherOptions& o = options_;
   const auto t_build_start = std::chrono::steady_clock::now();
   BatchSmootherResult result;
@@ -199,9 +185,7 @@ BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& lo
     }
   }
   std::vector<SE2d> guess;
-  if (start != nullptr) {
-    for (const TrajectoryPoint& p : start->points) guess.push_back(p.T_GB);
-  } else if (any_excluded) {
+  if (any_excluded) {
     OfsLog used = log;
     for (OfsEpoch& e : used.epochs) {
       for (OfsReading& r : e.readings) r.valid = IsUsed(ClassifyReading(r, builder.rules()));

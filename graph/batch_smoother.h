@@ -84,19 +84,12 @@ class BatchSmoother {
   // left out, counted (epochs_out_of_order) and reported in the warnings.
   BatchSmootherResult Solve(const Rig& rig, const OfsLog& log,
                             const std::vector<CameraFix>& fixes) const;
-  // The same, starting from `start` (one pose per epoch of a log with increasing times, e.g. the
-  // solution of the same log with other fixes: the drift studies' folds) instead of the dead-
-  // reckoning guess; the bias states start at zero. The minimum is the same; fewer iterations
-  // reach it. A start of another length (or a log with epochs left out) is ignored.
-  BatchSmootherResult Solve(const Rig& rig, const OfsLog& log, const std::vector<CameraFix>& fixes,
-                            const Trajectory& start) const;
 
   const BatchSmootherOptions& options() const { return options_; }
 
  private:
   BatchSmootherResult SolveOrdered(const Rig& rig, const OfsLog& log,
-                                   const std::vector<CameraFix>& fixes,
-                                   const Trajectory* start) const;
+                                   const std::vector<CameraFix>& fixes) const;
   BatchSmootherOptions options_;
 };
 

@@ -23,13 +23,16 @@ double Now() {
       .count();
 }
 
-// start: the poses to start from (empty: the smoother's dead-reckoning guess).
+// Each fold starts from the smoother's own dead-reckoning guess, never from a solution that saw
+// the held-out fixes: with robust losses and the camera gate the fold's solve can stop in
+// another minimum, and a start fitted to the held-out fixes would leak them into the score
+// (tried: it changed the additive model's fitted count sigma 40x on a 120 s run).
 BatchSmootherResult SolveWith(const BatchSmootherOptions& base, const Rig& rig, const OfsLog& log,
-                              const std::vector<CameraFix>& fixes, const Trajectory& start = {}) {
+                              const std::vector<CameraFix>& fixes) {
   BatchSmootherOptions o = base;
   o.covariance = true;
   o.progress = nullptr;
-  BatchSmootherResult r = BatchSmoother(o).Solve(rig, log, fixes, start);
+  BatchSmootherResult r = BatchSmoother(o).Solve(rig, log, fixes);
   if (!r.solver.usable) {
     throw std::runtime_error("drift: smoother (" + ToString(o.bias_model) +
                              ") returned no usable solution: " + r.solver.termination);
@@ -73,12 +76,6 @@ std::vector<eval::HeldOutResidual> HeldOut(const BatchSmootherOptions& o, const 
                                            const std::vector<int>& fold, int k, double guard_s,
                                            std::ostream* progress, const std::string& label) {
   std::vector<eval::HeldOutResidual> res(fixes.size());
-  // Each fold starts from the solution with every fix (one solve without covariance): the
-  // folds' minima are near it, so they take a few iterations instead of a full solve each.
-  BatchSmootherOptions warm_options = o;
-  warm_options.progress = nullptr;
-  warm_options.covariance = false;
-  const Trajectory warm = BatchSmoother(warm_options).Solve(rig, log, fixes).trajectory;
   for (int f = 0; f < k; ++f) {
     const double t0 = Now();
     std::vector<CameraFix> train;
@@ -89,7 +86,7 @@ std::vector<eval::HeldOutResidual> HeldOut(const BatchSmootherOptions& o, const 
                        " training fixes with a guard of " + std::to_string(guard_s) +
                        " s; use more folds or a shorter --guard");
     }
-    const BatchSmootherResult r = SolveWith(o, rig, log, train, warm);
+    const BatchSmootherResult r = SolveWith(o, rig, log, train);
     std::vector<eval::HeldOutResidual> held;
     for (size_t j = 0; j < fixes.size(); ++j) {
       if (fold[j] != f) continue;
