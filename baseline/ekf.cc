@@ -1,7 +1,5 @@
 #include "baseline/ekf.h"
 
-#include "core/reading_use.h"
-
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
@@ -9,6 +7,7 @@
 #include <utility>
 
 #include "core/error.h"
+#include "core/reading_use.h"
 #include "core/se2.h"
 
 namespace ofsfuse::baseline {

@@ -17,9 +17,9 @@ struct ReadingRules {
 };
 
 enum class ReadingUse {
-  kEmpty,              // no reading (empty field): nothing to use
-  kSaturated,          // dropped: the motion was at least the register limit, not that
-  kLowSqualDropped,    // dropped for low SQUAL
+  kEmpty,                 // no reading (empty field): nothing to use
+  kSaturated,             // dropped: the motion was at least the register limit, not that
+  kLowSqualDropped,       // dropped for low SQUAL
   kLowSqualDownweighted,  // used with the sigma inflated by squal_sigma_factor
   kUsed,
 };

@@ -1,9 +1,8 @@
+#include <Eigen/Dense>
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <sstream>
-
-#include <Eigen/Dense>
 
 #include "graph/batch_steps.h"
 
@@ -17,8 +16,8 @@ void FactorStatistics(const BatchGraph& bg, const Rig& rig, const BatchSmootherO
   const int n_sensors = static_cast<int>(rig.sensors.size());
   std::vector<FactorStats> per_sensor(n_sensors);
   for (int i = 0; i < n_sensors; ++i) {
-    per_sensor[i].type = "ofs/" + (rig.sensors[i].name.empty() ? std::to_string(i)
-                                                                 : rig.sensors[i].name);
+    per_sensor[i].type =
+        "ofs/" + (rig.sensors[i].name.empty() ? std::to_string(i) : rig.sensors[i].name);
     per_sensor[i].dof = 2;
   }
   const std::array<FactorKind, 5> others{FactorKind::kCamera, FactorKind::kMotion,
@@ -112,11 +111,13 @@ void Diagnostics(const BatchGraph& bg, const Rig& rig, const OfsLog& log,
     const CameraFix& fix = fixes[f];
     used_t.push_back(fix.t);
     if (n_epochs < 2) continue;
-    FixPlacement w = PlaceFix(n_epochs, [&t](int i) { return t[i]; }, fix.t);
+    FixPlacement w = PlaceFix(
+        n_epochs, [&t](int i) { return t[i]; }, fix.t);
     const int k = std::min(w.k, n_epochs - 2);
     const double dt = t[k + 1] - t[k];
     const double sk = std::clamp((fix.t - t[k]) / dt, 0.0, 1.0);
-    const SE2d a = SE2d::FromArray(g.value(bg.pose[k])), c = SE2d::FromArray(g.value(bg.pose[k + 1]));
+    const SE2d a = SE2d::FromArray(g.value(bg.pose[k])),
+               c = SE2d::FromArray(g.value(bg.pose[k + 1]));
     const SE2d p = Interpolate(a, c, sk);
     const Eigen::Vector3d v((c.x() - a.x()) / dt, (c.y() - a.y()) / dt,
                             WrapAngle(c.yaw() - a.yaw()) / dt);
@@ -133,8 +134,8 @@ void Diagnostics(const BatchGraph& bg, const Rig& rig, const OfsLog& log,
     if (z > o.camera_offset_warn_sigma) {
       std::ostringstream w;
       w.precision(3);
-      w << "camera fixes lag the OFS motion by " << 1e3 * result->camera_time_offset_s
-        << " ms (sd " << 1e3 * result->camera_time_offset_sd_s << " ms, " << z
+      w << "camera fixes lag the OFS motion by " << 1e3 * result->camera_time_offset_s << " ms (sd "
+        << 1e3 * result->camera_time_offset_sd_s << " ms, " << z
         << " sigma; an underestimate): check the camera clock offset (frames.csv t)";
       result->warnings.push_back(w.str());
     }
@@ -161,8 +162,8 @@ void Diagnostics(const BatchGraph& bg, const Rig& rig, const OfsLog& log,
     if (max_gap > 5.0 * median && max_gap > 2.0) {
       std::ostringstream w;
       w.precision(4);
-      w << "no camera fix for " << max_gap << " s (t " << gap_from << " to "
-        << gap_from + max_gap << "; median interval " << median
+      w << "no camera fix for " << max_gap << " s (t " << gap_from << " to " << gap_from + max_gap
+        << "; median interval " << median
         << " s): the pose there is dead reckoning with the estimated biases";
       result->warnings.push_back(w.str());
     }
@@ -172,7 +173,8 @@ void Diagnostics(const BatchGraph& bg, const Rig& rig, const OfsLog& log,
   double gap_s = 0.0;
   for (int k = 1; k < n_epochs; ++k) {
     bool has = false;
-    for (const OfsReading& r : log.epochs[k].readings) has = has || IsUsed(ClassifyReading(r, builder.rules()));
+    for (const OfsReading& r : log.epochs[k].readings)
+      has = has || IsUsed(ClassifyReading(r, builder.rules()));
     if (has) continue;
     ++result->epochs_no_reading;
     gap_s += t[k] - t[k - 1];

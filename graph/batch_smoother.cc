@@ -1,16 +1,15 @@
 #include "graph/batch_smoother.h"
 
+#include <Eigen/Dense>
 #include <algorithm>
 #include <array>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <memory>
 #include <sstream>
-#include <limits>
 #include <stdexcept>
-
-#include <Eigen/Dense>
 
 #include "core/error.h"
 #include "graph/batch_steps.h"
@@ -88,8 +87,8 @@ std::vector<SE2d> DeadReckoningGuess(const Rig& rig, const OfsLog& log,
         for (int i = 0, r = 0; i < n_sensors; ++i) {
           if (mask & (1ull << i)) A_v.middleRows<2>(2 * r++) = A.middleRows<2>(2 * i);
         }
-        it = pinv_by_mask.emplace(mask, A_v.completeOrthogonalDecomposition().pseudoInverse())
-                 .first;
+        it =
+            pinv_by_mask.emplace(mask, A_v.completeOrthogonalDecomposition().pseudoInverse()).first;
       }
       Eigen::VectorXd z(2 * n_valid);
       for (int i = 0, r = 0; i < n_sensors; ++i) {
@@ -106,8 +105,8 @@ std::vector<SE2d> DeadReckoningGuess(const Rig& rig, const OfsLog& log,
   std::vector<std::pair<double, SE2d>> anchors;
   const double t0 = log.epochs.front().t, t1 = log.epochs.back().t;
   if (initial_pose_GB) {
-    anchors.emplace_back(t0, SE2d((*initial_pose_GB)(0), (*initial_pose_GB)(1),
-                                  (*initial_pose_GB)(2)));
+    anchors.emplace_back(t0,
+                         SE2d((*initial_pose_GB)(0), (*initial_pose_GB)(1), (*initial_pose_GB)(2)));
   }
   for (const CameraFix& f : fixes) {
     if (f.t >= t0 && f.t <= t1) anchors.emplace_back(f.t, f.T_GB);
@@ -122,7 +121,8 @@ std::vector<SE2d> DeadReckoningGuess(const Rig& rig, const OfsLog& log,
   std::vector<SE2d> corr;
   corr.reserve(anchors.size());
   for (const auto& [ta, T_a] : anchors) {
-    const FixPlacement w = PlaceFix(n_epochs, [&t](int i) { return t[i]; }, ta);
+    const FixPlacement w = PlaceFix(
+        n_epochs, [&t](int i) { return t[i]; }, ta);
     const SE2d T_dr_a = w.interpolated ? Interpolate(dr[w.k], dr[w.k + 1], w.s) : dr[w.k];
     corr.push_back(T_a * T_dr_a.Inverse());
   }
@@ -216,14 +216,13 @@ std::string FormatSummary(const BatchSmootherResult& r) {
   std::ostringstream s;
   s.precision(4);
   s << "smooth: " << r.epochs << " epochs; " << r.readings_used << " OFS readings used ("
-    << r.readings_empty << " empty, " << r.readings_squal << " low SQUAL, "
-    << r.readings_saturated << " saturated); " << r.fixes_used << " camera fixes used, "
-    << r.fixes_rejected << " rejected (outside the log), " << r.camera_gated
+    << r.readings_empty << " empty, " << r.readings_squal << " low SQUAL, " << r.readings_saturated
+    << " saturated); " << r.fixes_used << " camera fixes used, " << r.fixes_rejected
+    << " rejected (outside the log), " << r.camera_gated
     << " gated (outliers), longest interval without a fix " << r.max_fix_gap_s
     << " s, camera clock lag estimate " << 1e3 * r.camera_time_offset_s << " +- "
     << 1e3 * r.camera_time_offset_sd_s << " ms; " << r.epochs_no_reading
-    << " epochs without a reading, "
-    << r.epochs_out_of_order << " out of order (left out).\n";
+    << " epochs without a reading, " << r.epochs_out_of_order << " out of order (left out).\n";
   s << "  factors:";
   for (const FactorStats& f : r.factors) {
     if (f.type.rfind("ofs/", 0) == 0) continue;

@@ -21,15 +21,14 @@
 
 namespace ofsfuse::graph {
 
-
 // Residual statistics of one factor type after the solve (robust loss not applied).
 struct FactorStats {
-  std::string type;       // "ofs", "ofs/<sensor name>", "camera", "motion", "bias_rw", ...
-  int count = 0;          // residual blocks
-  int dof = 0;            // residual dimension per block
-  double chi2 = 0.0;      // sum of |r|^2 over the blocks (whitened)
+  std::string type;   // "ofs", "ofs/<sensor name>", "camera", "motion", "bias_rw", ...
+  int count = 0;      // residual blocks
+  int dof = 0;        // residual dimension per block
+  double chi2 = 0.0;  // sum of |r|^2 over the blocks (whitened)
   double chi2_per_dof = 0.0;
-  int outliers = 0;       // blocks with |r| above the type's robust-loss scale
+  int outliers = 0;  // blocks with |r| above the type's robust-loss scale
 };
 
 struct SolverStats {
@@ -38,41 +37,40 @@ struct SolverStats {
   double build_time_s = 0.0;       // initial guess + graph construction, before the solve
   double covariance_time_s = 0.0;  // 0 when covariance is off
   double initial_cost = 0.0, final_cost = 0.0;  // 0.5 sum rho(|r|^2)
-  bool usable = false;             // the solver returned a finite cost
-  bool rank_deficient = false;     // sparse-lm: H singular at the solution (a direction without
-                                   // information; named in the warnings)
-  std::string termination;         // the solver's message
+  bool usable = false;                          // the solver returned a finite cost
+  bool rank_deficient = false;  // sparse-lm: H singular at the solution (a direction without
+                                // information; named in the warnings)
+  std::string termination;      // the solver's message
 };
 
 struct BatchSmootherResult {
-  Trajectory trajectory;          // every epoch; velocity always, cov when options.covariance
-  std::vector<BiasSample> bias;   // per bias node per sensor (empty for BiasModel::kNone)
+  Trajectory trajectory;         // every epoch; velocity always, cov when options.covariance
+  std::vector<BiasSample> bias;  // per bias node per sensor (empty for BiasModel::kNone)
   std::vector<FactorStats> factors;
   SolverStats solver;
   int epochs = 0;
   int fixes_used = 0;
-  int fixes_rejected = 0;          // outside [t_first, t_last]
-  int camera_outliers = 0;         // camera factors flagged by the robust-loss threshold
-                                   // (gated ones included)
-  int camera_gated = 0;            // fixes left out by camera_gate_sigma (not in fixes_used)
+  int fixes_rejected = 0;               // outside [t_first, t_last]
+  int camera_outliers = 0;              // camera factors flagged by the robust-loss threshold
+                                        // (gated ones included)
+  int camera_gated = 0;                 // fixes left out by camera_gate_sigma (not in fixes_used)
   std::vector<int> camera_gated_fixes;  // their indices in the fixes given, increasing
   double camera_chi2_per_dof = 0.0;     // of the fixes used, after the solve
   // Lag of the fixes' stamps behind the pose they show, from the residuals (>= 10 fixes):
   // weighted least squares of e = z - p(t) on -v_G(t). An underestimate (the solve has partly
   // followed the fixes); its sd says whether a lag is there. 0 with fewer fixes.
   double camera_time_offset_s = 0.0, camera_time_offset_sd_s = 0.0;
-  double max_fix_gap_s = 0.0;           // longest interval without a used fix (log ends included)
-  int epochs_no_reading = 0;       // epochs (after the first) with no usable OFS reading
-  int epochs_out_of_order = 0;     // input epochs left out: t not after the previous one
+  double max_fix_gap_s = 0.0;   // longest interval without a used fix (log ends included)
+  int epochs_no_reading = 0;    // epochs (after the first) with no usable OFS reading
+  int epochs_out_of_order = 0;  // input epochs left out: t not after the previous one
   int ofs_outliers = 0;
   int readings_used = 0;
-  int readings_empty = 0;          // no reading (empty field): no factor
-  int readings_squal = 0;          // low SQUAL: dropped or down-weighted per squal_action
-  int readings_saturated = 0;      // dropped as saturated
-  bool covariance_ok = false;      // covariance requested and computed
+  int readings_empty = 0;             // no reading (empty field): no factor
+  int readings_squal = 0;             // low SQUAL: dropped or down-weighted per squal_action
+  int readings_saturated = 0;         // dropped as saturated
+  bool covariance_ok = false;         // covariance requested and computed
   std::vector<std::string> warnings;  // for the CLI to print (rejected fixes, covariance failure)
 };
-
 
 class BatchSmoother {
  public:

@@ -19,7 +19,6 @@ double Seconds(std::chrono::steady_clock::time_point since) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - since).count();
 }
 
-
 }  // namespace
 
 // Step 1, build: poses at the initial guess, bias nodes, every factor of the model.
@@ -75,7 +74,8 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
       }
       continue;
     }
-    const FixPlacement where = PlaceFix(n_epochs, [&t](int i) { return t[i]; }, fix.t);
+    const FixPlacement where = PlaceFix(
+        n_epochs, [&t](int i) { return t[i]; }, fix.t);
     const StateId b = where.interpolated ? bg->pose[where.k + 1] : -1;
     bg->camera.push_back(builder.AddFix(&g, fix, where, bg->pose[where.k], b, static_cast<int>(f),
                                         "camera fix " + std::to_string(f)));
@@ -148,7 +148,8 @@ double Chi2(const FactorGraph& g, FactorId id) {
   std::array<const double*, 8> params{};
   for (size_t i = 0; i < f.states.size(); ++i) params[i] = g.value(f.states[i]);
   std::array<double, 8> r{};
-  if (!f.cost->Evaluate(params.data(), r.data(), nullptr)) return std::numeric_limits<double>::infinity();
+  if (!f.cost->Evaluate(params.data(), r.data(), nullptr))
+    return std::numeric_limits<double>::infinity();
   double chi2 = 0.0;
   for (int d = 0; d < f.cost->num_residuals(); ++d) chi2 += r[d] * r[d];
   return chi2;
@@ -251,9 +252,9 @@ void Extract(const BatchGraph& bg, const BatchSmootherOptions& o,
   traj.points.resize(n_epochs);
   std::vector<Eigen::Vector3d> interval_vel(std::max(0, n_epochs - 1));
   for (int k = 0; k + 1 < n_epochs; ++k) {
-    interval_vel[k] = IntervalVelocity(SE2d::FromArray(g.value(bg.pose[k])),
-                                       SE2d::FromArray(g.value(bg.pose[k + 1])),
-                                       bg.t[k + 1] - bg.t[k]);
+    interval_vel[k] =
+        IntervalVelocity(SE2d::FromArray(g.value(bg.pose[k])),
+                         SE2d::FromArray(g.value(bg.pose[k + 1])), bg.t[k + 1] - bg.t[k]);
   }
   for (int k = 0; k < n_epochs; ++k) {
     TrajectoryPoint& p = traj.points[k];

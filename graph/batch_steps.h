@@ -2,9 +2,8 @@
 // gate, statistics, diagnostics, covariance, extract), each a function a test can call.
 #pragma once
 
-#include <vector>
-
 #include <Eigen/Core>
+#include <vector>
 
 #include "core/rig.h"
 #include "core/types.h"
@@ -16,13 +15,14 @@ namespace ofsfuse::graph::batch {
 
 // The whole log in one store, with the ids the later steps need.
 struct BatchGraph {
-  FactorGraph g{false};  // no adjacency: the batch never marginalizes
-  std::vector<double> t;               // epoch times
-  std::vector<StateId> pose;           // per epoch
-  std::vector<BiasNodeIds> nodes;      // per bias node (empty for BiasModel::kNone)
-  std::vector<FactorId> camera;        // camera factors (tag: the fix's index), in time order (sorted by Build)
-  std::vector<StateId> order;          // elimination order: poses in time, each bias node
-                                       // right after the last epoch that reads it
+  FactorGraph g{false};            // no adjacency: the batch never marginalizes
+  std::vector<double> t;           // epoch times
+  std::vector<StateId> pose;       // per epoch
+  std::vector<BiasNodeIds> nodes;  // per bias node (empty for BiasModel::kNone)
+  std::vector<FactorId>
+      camera;  // camera factors (tag: the fix's index), in time order (sorted by Build)
+  std::vector<StateId> order;  // elimination order: poses in time, each bias node
+                               // right after the last epoch that reads it
   double bias_dt_s = 0.0;
   int node_of(double tk) const {
     return std::min(BiasNodeIndex(tk, t.front(), bias_dt_s), static_cast<int>(nodes.size()) - 1);

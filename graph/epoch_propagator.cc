@@ -1,8 +1,7 @@
 #include "graph/epoch_propagator.h"
 
-#include <array>
-
 #include <Eigen/Dense>
+#include <array>
 
 #include "factors/ofs_count_factor.h"
 

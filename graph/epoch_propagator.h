@@ -2,9 +2,8 @@
 // before the next solve reaches it (graph/sliding_window_smoother.h, pipeline/online_estimator.h).
 #pragma once
 
-#include <vector>
-
 #include <Eigen/Core>
+#include <vector>
 
 #include "core/reading_use.h"
 #include "core/rig.h"
@@ -48,7 +47,8 @@ class EpochPropagator {
   // Length of PropagationState::bias for this rig and bias model.
   int bias_size() const { return n_sensors_ * per_sensor_; }
   // The first epoch's state: the first-pose prior and the zero-mean bias priors.
-  PropagationState Initial(double t, const Eigen::Vector3d& mean, const Eigen::Vector3d& sigma) const;
+  PropagationState Initial(double t, const Eigen::Vector3d& mean,
+                           const Eigen::Vector3d& sigma) const;
 
  private:
   BatchSmootherOptions o_;

@@ -13,22 +13,32 @@ solver::Chart StateChart(StateKind kind) {
 
 const char* ToString(StateKind kind) {
   switch (kind) {
-    case StateKind::kPose: return "pose";
-    case StateKind::kBiasAdditive: return "bias_additive";
-    case StateKind::kBiasScale: return "bias_scale";
+    case StateKind::kPose:
+      return "pose";
+    case StateKind::kBiasAdditive:
+      return "bias_additive";
+    case StateKind::kBiasScale:
+      return "bias_scale";
   }
   return "?";
 }
 
 const char* ToString(FactorKind kind) {
   switch (kind) {
-    case FactorKind::kOfs: return "ofs";
-    case FactorKind::kCamera: return "camera";
-    case FactorKind::kMotion: return "motion";
-    case FactorKind::kPosePrior: return "pose_prior";
-    case FactorKind::kBiasPrior: return "bias_prior";
-    case FactorKind::kBiasRandomWalk: return "bias_rw";
-    case FactorKind::kMarginalPrior: return "marginal_prior";
+    case FactorKind::kOfs:
+      return "ofs";
+    case FactorKind::kCamera:
+      return "camera";
+    case FactorKind::kMotion:
+      return "motion";
+    case FactorKind::kPosePrior:
+      return "pose_prior";
+    case FactorKind::kBiasPrior:
+      return "bias_prior";
+    case FactorKind::kBiasRandomWalk:
+      return "bias_rw";
+    case FactorKind::kMarginalPrior:
+      return "marginal_prior";
   }
   return "?";
 }

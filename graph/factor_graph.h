@@ -8,16 +8,16 @@
 // is removed (the window's steady state).
 #pragma once
 
-#include <array>
+#include <ceres/cost_function.h>
+#include <ceres/loss_function.h>
+
 #include <algorithm>
+#include <array>
 #include <deque>
 #include <initializer_list>
 #include <memory>
 #include <string>
 #include <vector>
-
-#include <ceres/cost_function.h>
-#include <ceres/loss_function.h>
 
 #include "graph/solver/problem.h"
 
@@ -33,11 +33,11 @@ solver::Chart StateChart(StateKind kind);
 const char* ToString(StateKind kind);
 
 enum class FactorKind {
-  kOfs,          // one sensor's counts over one epoch interval
-  kCamera,       // one camera fix (at an epoch or interpolated)
-  kMotion,       // constant-twist smoothness over three epochs
-  kPosePrior,    // the first-pose prior
-  kBiasPrior,    // zero-mean prior on a first bias node
+  kOfs,        // one sensor's counts over one epoch interval
+  kCamera,     // one camera fix (at an epoch or interpolated)
+  kMotion,     // constant-twist smoothness over three epochs
+  kPosePrior,  // the first-pose prior
+  kBiasPrior,  // zero-mean prior on a first bias node
   kBiasRandomWalk,
   kMarginalPrior,  // the window's marginalization prior
 };
@@ -103,8 +103,8 @@ class FactorGraph {
   FactorId AddFactor(FactorKind kind, std::unique_ptr<ceres::CostFunction> cost,
                      const ceres::LossFunction* loss, std::initializer_list<StateId> states,
                      int tag = -1) {
-    return AddFactor(kind, std::move(cost), loss, states.begin(),
-                     static_cast<int>(states.size()), tag);
+    return AddFactor(kind, std::move(cost), loss, states.begin(), static_cast<int>(states.size()),
+                     tag);
   }
   FactorId AddFactor(FactorKind kind, std::unique_ptr<ceres::CostFunction> cost,
                      const ceres::LossFunction* loss, const std::vector<StateId>& states,

@@ -1,9 +1,9 @@
 #include "graph/graph_builder.h"
 
+#include <ceres/loss_function.h>
+
 #include <cmath>
 #include <stdexcept>
-
-#include <ceres/loss_function.h>
 
 #include "core/error.h"
 #include "factors/bias_prior_factor.h"
@@ -54,17 +54,26 @@ GraphBuilder::GraphBuilder(const Rig& rig, const BatchSmootherOptions& options,
   camera_loss_ = MakeLoss(o_.camera_loss, o_.camera_loss_scale);
 }
 
-void GraphBuilder::AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a,
-                               StateId b, const BiasNodeIds* node, ReadingTally* tally) const {
+void GraphBuilder::AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
+                               const BiasNodeIds* node, ReadingTally* tally) const {
   for (int i = 0; i < static_cast<int>(e.readings.size()); ++i) {
     const OfsReading& r = e.readings[i];
     const ReadingUse use = ClassifyReading(r, rules_);
     switch (use) {
-      case ReadingUse::kEmpty: ++tally->empty; continue;
-      case ReadingUse::kSaturated: ++tally->saturated; continue;
-      case ReadingUse::kLowSqualDropped: ++tally->squal; continue;
-      case ReadingUse::kLowSqualDownweighted: ++tally->squal; break;
-      case ReadingUse::kUsed: break;
+      case ReadingUse::kEmpty:
+        ++tally->empty;
+        continue;
+      case ReadingUse::kSaturated:
+        ++tally->saturated;
+        continue;
+      case ReadingUse::kLowSqualDropped:
+        ++tally->squal;
+        continue;
+      case ReadingUse::kLowSqualDownweighted:
+        ++tally->squal;
+        break;
+      case ReadingUse::kUsed:
+        break;
     }
     ++tally->used;
     const Eigen::Matrix2d sqrt_info =
@@ -107,10 +116,10 @@ BiasNodeIds GraphBuilder::AddBiasNode(FactorGraph* g, double t, const BiasNodeId
       const StateId id = g->AddState(kind, from ? g->value((*from)[i]) : zero, t, i);
       out->push_back(id);
       if (from == nullptr) {
-        g->AddFactor(FactorKind::kBiasPrior,
-                     std::unique_ptr<ceres::CostFunction>(
-                         factors::BiasPriorFactor::Create(prior_sigma)),
-                     nullptr, {id}, i);
+        g->AddFactor(
+            FactorKind::kBiasPrior,
+            std::unique_ptr<ceres::CostFunction>(factors::BiasPriorFactor::Create(prior_sigma)),
+            nullptr, {id}, i);
       } else {
         g->AddFactor(FactorKind::kBiasRandomWalk,
                      std::unique_ptr<ceres::CostFunction>(
@@ -141,10 +150,10 @@ FactorId GraphBuilder::AddFix(FactorGraph* g, const CameraFix& fix, const FixPla
   }
   const Eigen::Vector3d z(fix.T_GB.x(), fix.T_GB.y(), fix.T_GB.yaw());
   if (!where.interpolated) {
-    return g->AddFactor(FactorKind::kCamera,
-                        std::unique_ptr<ceres::CostFunction>(
-                            factors::CameraPoseFactor::Create(z, sqrt_info)),
-                        camera_loss_.get(), {a}, tag);
+    return g->AddFactor(
+        FactorKind::kCamera,
+        std::unique_ptr<ceres::CostFunction>(factors::CameraPoseFactor::Create(z, sqrt_info)),
+        camera_loss_.get(), {a}, tag);
   }
   return g->AddFactor(FactorKind::kCamera,
                       std::unique_ptr<ceres::CostFunction>(

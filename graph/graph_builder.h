@@ -5,10 +5,9 @@
 // builds the whole log with it; the window appends epochs and fixes to its store with it.
 #pragma once
 
+#include <Eigen/Core>
 #include <memory>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/reading_use.h"
 #include "core/rig.h"

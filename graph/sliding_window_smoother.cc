@@ -1,13 +1,12 @@
 #include "graph/sliding_window_smoother.h"
 
+#include <Eigen/Dense>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
 #include <optional>
 #include <stdexcept>
-
-#include <Eigen/Dense>
 
 #include "core/error.h"
 #include "graph/solver/ceres_adapter.h"
@@ -128,7 +127,8 @@ TrajectoryPoint SlidingWindowSmoother::AddEpoch(const OfsEpoch& e) {
 bool SlidingWindowSmoother::InsertFix(const CameraFix& fix) {
   const int n = static_cast<int>(epochs_.size());
   if (fix.t < epochs_.front().t - kSnapTolS) return false;
-  const FixPlacement where = PlaceFix(n, [this](int i) { return epochs_[i].t; }, fix.t);
+  const FixPlacement where = PlaceFix(
+      n, [this](int i) { return epochs_[i].t; }, fix.t);
   builder_.AddFix(&graph_, fix, where, epochs_[where.k].pose,
                   where.interpolated ? epochs_[where.k + 1].pose : -1, fixes_seen_++,
                   "camera fix at t=" + std::to_string(fix.t));
@@ -142,7 +142,8 @@ void SlidingWindowSmoother::AlignToFirstFix(const CameraFix& fix) {
   aligned_ = true;
   if (prior_factor_ >= 0) return;  // the window already left the start: solves decide
   const int n = static_cast<int>(epochs_.size());
-  const FixPlacement where = PlaceFix(n, [this](int i) { return epochs_[i].t; }, fix.t);
+  const FixPlacement where = PlaceFix(
+      n, [this](int i) { return epochs_[i].t; }, fix.t);
   const SE2d T_est = where.interpolated ? Interpolate(PoseOf(epochs_[where.k]),
                                                       PoseOf(epochs_[where.k + 1]), where.s)
                                         : PoseOf(epochs_[where.k]);
@@ -272,10 +273,10 @@ void SlidingWindowSmoother::MarginalizeOldest() {
     // The prior's block indices refer to `problem`; its states are these.
     std::vector<StateId> states;
     for (int b : prior.blocks) states.push_back(table[b]);
-    prior_factor_ = graph_.AddFactor(FactorKind::kMarginalPrior,
-                                     std::make_unique<solver::LinearPriorCostFunction>(
-                                         std::move(prior)),
-                                     nullptr, std::move(states));
+    prior_factor_ =
+        graph_.AddFactor(FactorKind::kMarginalPrior,
+                         std::make_unique<solver::LinearPriorCostFunction>(std::move(prior)),
+                         nullptr, std::move(states));
   }
   for (StateId s : marg) graph_.RemoveState(s);
   for (int j : marg_nodes) nodes_.erase(j);
@@ -306,8 +307,8 @@ std::vector<StateId> SlidingWindowSmoother::EliminationOrder(std::vector<int>* p
   for (size_t k = 0; k < epochs_.size(); ++k) {
     pose_at->push_back(static_cast<int>(order.size()));
     order.push_back(epochs_[k].pose);
-    const int next = k + 1 < epochs_.size() ? NodeIndex(epochs_[k + 1].t)
-                                             : std::numeric_limits<int>::max();
+    const int next =
+        k + 1 < epochs_.size() ? NodeIndex(epochs_[k + 1].t) : std::numeric_limits<int>::max();
     while (node_it != nodes_.end() && node_it->first < next) push_node((node_it++)->second);
   }
   while (node_it != nodes_.end()) push_node((node_it++)->second);
@@ -414,9 +415,9 @@ SolveReport SlidingWindowSmoother::Solve() {
   const int before = stats_.marginalized_epochs;
   MarginalizeFront();
   const double t_marg = Seconds(t_start);
-  SolveReport r = SolveWindow(options_.max_iterations_per_solve,
-                              options_.covariance &&
-                                  (fix_since_solve_ || !options_.covariance_on_fixes_only));
+  SolveReport r =
+      SolveWindow(options_.max_iterations_per_solve,
+                  options_.covariance && (fix_since_solve_ || !options_.covariance_on_fixes_only));
   r.marginalize_time_s = t_marg;
   r.marginalized_epochs = stats_.marginalized_epochs - before;
   fix_since_solve_ = false;

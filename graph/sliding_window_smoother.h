@@ -1,7 +1,9 @@
 // Online fixed-lag smoother (DESIGN.md "Online smoother"): the batch smoother's graph restricted
-// to the last `window_s` seconds. Same factors, same options (BatchSmootherOptions), one pose
-// node per OFS epoch; states that leave the window are marginalized (graph/solver/marginalization.h)
-// into a linear prior with first-estimate Jacobians; bias nodes are carried across the boundary
+// to the last `window_s` seconds, on the same store (graph/factor_graph.h), built by the same
+// builder (graph/graph_builder.h) and solved by the same solver (graph/solver/) as the batch.
+// One pose node per OFS epoch; states that leave the window are marginalized
+// (graph/solver/marginalization.h) into a linear prior with first-estimate Jacobians, by state
+// id (so a run repeats bit for bit); bias nodes are carried across the boundary
 // by that prior. Between solves each new epoch is published by propagating the newest solved
 // pose with the current bias estimate. With a window longer than the log nothing is
 // marginalized and Finish() solves exactly the batch smoother's problem.
@@ -15,11 +17,10 @@
 // Takes values, never files.
 #pragma once
 
+#include <Eigen/Core>
 #include <deque>
 #include <map>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/rig.h"
 #include "core/se2.h"
@@ -83,18 +84,18 @@ struct SlidingWindowOptions {
 
 // Why AddFix did or did not accept a fix.
 enum class FixStatus {
-  kAccepted,      // a factor in the window (a solve is due when solve_on_fix)
-  kPending,       // later than the newest epoch: kept until the OFS stream reaches it
-  kRejectedOld,   // before the oldest epoch still in the window (too late)
+  kAccepted,     // a factor in the window (a solve is due when solve_on_fix)
+  kPending,      // later than the newest epoch: kept until the OFS stream reaches it
+  kRejectedOld,  // before the oldest epoch still in the window (too late)
 };
 
 struct SolveReport {
   double marginalize_time_s = 0.0;
-  double solve_time_s = 0.0;       // building the problem and Ceres Solve()
+  double solve_time_s = 0.0;  // building the problem and Ceres Solve()
   double covariance_time_s = 0.0;
   int iterations = 0;
-  int window_epochs = 0;           // poses in the solve
-  int marginalized_epochs = 0;     // poses that left the window before this solve
+  int window_epochs = 0;        // poses in the solve
+  int marginalized_epochs = 0;  // poses that left the window before this solve
   bool usable = true;
 };
 
@@ -102,12 +103,12 @@ struct OnlineStats {
   int epochs = 0;
   int solves = 0;
   int fixes_used = 0;
-  int fixes_pending = 0;          // currently waiting for OFS epochs
-  int fixes_rejected_old = 0;     // older than the window when they arrived
-  int fixes_rejected_outside = 0; // before the first epoch of the stream, or after the last
+  int fixes_pending = 0;           // currently waiting for OFS epochs
+  int fixes_rejected_old = 0;      // older than the window when they arrived
+  int fixes_rejected_outside = 0;  // before the first epoch of the stream, or after the last
   int readings_used = 0, readings_empty = 0, readings_squal = 0, readings_saturated = 0;
   int marginalized_epochs = 0;
-  int prior_rows = 0;              // rank of the current marginalization prior
+  int prior_rows = 0;                 // rank of the current marginalization prior
   int prior_dropped_eigenvalues = 0;  // of the current prior (directions without information)
 };
 
@@ -188,7 +189,7 @@ class SlidingWindowSmoother {
   FactorId prior_factor_ = -1;        // the marginalization prior, or -1
   FactorId pose_prior_factor_ = -1;   // the first-pose prior while the first pose is in
   std::vector<CameraFix> pending_fixes_;
-  int fixes_seen_ = 0;                // tags of the camera factors
+  int fixes_seen_ = 0;  // tags of the camera factors
   std::vector<TrajectoryPoint> final_;
   Eigen::Vector3d last_final_interval_vel_ = Eigen::Vector3d::Zero();
   bool have_final_vel_ = false;

@@ -1,8 +1,8 @@
 #include "graph/smoother_config.h"
 
-#include <sstream>
-
 #include <yaml-cpp/yaml.h>
+
+#include <sstream>
 
 #include "core/error.h"
 
@@ -26,8 +26,7 @@ T As(const YAML::Node& n, const std::string& name, const std::string& key, const
 
 }  // namespace
 
-void ApplySmootherYaml(const std::string& text, const std::string& name,
-                       BatchSmootherOptions* o) {
+void ApplySmootherYaml(const std::string& text, const std::string& name, BatchSmootherOptions* o) {
   YAML::Node root;
   try {
     root = YAML::Load(text);
@@ -45,9 +44,15 @@ void ApplySmootherYaml(const std::string& text, const std::string& name,
     if (f == nullptr) throw InputError(Where(name, it->first.Mark()) + "unknown key '" + key + "'");
     const YAML::Node n = it->second;
     switch (f->type) {
-      case T::kDouble: o->*f->d = As<double>(n, name, key, "a number"); break;
-      case T::kInt: o->*f->i = As<int>(n, name, key, "an integer"); break;
-      case T::kBool: o->*f->b = As<bool>(n, name, key, "true or false"); break;
+      case T::kDouble:
+        o->*f->d = As<double>(n, name, key, "a number");
+        break;
+      case T::kInt:
+        o->*f->i = As<int>(n, name, key, "an integer");
+        break;
+      case T::kBool:
+        o->*f->b = As<bool>(n, name, key, "true or false");
+        break;
       case T::kChoice: {
         const std::string v = As<std::string>(n, name, key, "a string");
         try {

@@ -1,10 +1,10 @@
 #include "graph/smoother_options.h"
 
+#include <ceres/loss_function.h>
+
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
-
-#include <ceres/loss_function.h>
 
 #include "core/error.h"
 
@@ -27,9 +27,12 @@ LossType ParseLossType(const std::string& s) {
 
 std::string ToString(LossType t) {
   switch (t) {
-    case LossType::kNone: return "none";
-    case LossType::kHuber: return "huber";
-    case LossType::kCauchy: return "cauchy";
+    case LossType::kNone:
+      return "none";
+    case LossType::kHuber:
+      return "huber";
+    case LossType::kCauchy:
+      return "cauchy";
   }
   return "none";
 }
@@ -49,25 +52,35 @@ using T = OptionField::Type;
 using C = OptionField::Check;
 using O = BatchSmootherOptions;
 
+Field Make(const char* name, const char* unit, const char* doc, T type, C check = C::kNone) {
+  Field f;
+  f.name = name;
+  f.unit = unit;
+  f.doc = doc;
+  f.type = type;
+  f.check = check;
+  return f;
+}
+
 Field Dbl(const char* name, double O::*m, const char* unit, C check, const char* doc) {
-  Field f{name, unit, doc, T::kDouble, check};
+  Field f = Make(name, unit, doc, T::kDouble, check);
   f.d = m;
   return f;
 }
 Field Int(const char* name, int O::*m, C check, const char* doc) {
-  Field f{name, "", doc, T::kInt, check};
+  Field f = Make(name, "", doc, T::kInt, check);
   f.i = m;
   return f;
 }
 Field Bool(const char* name, bool O::*m, const char* doc) {
-  Field f{name, "", doc, T::kBool};
+  Field f = Make(name, "", doc, T::kBool);
   f.b = m;
   return f;
 }
 template <class E>
 Field Choice(const char* name, E O::*m, std::vector<std::string> choices,
              E (*parse)(const std::string&), const char* doc) {
-  Field f{name, "", doc, T::kChoice};
+  Field f = Make(name, "", doc, T::kChoice);
   f.choices = std::move(choices);
   f.get_text = [m](const O& o) { return ToString(o.*m); };
   f.set_text = [m, parse](O* o, const std::string& v) { o->*m = parse(v); };
@@ -75,8 +88,8 @@ Field Choice(const char* name, E O::*m, std::vector<std::string> choices,
 }
 
 Field InitialPose() {
-  Field f{"initial_pose", "m, m, rad", "pose of the first epoch, x,y,yaw (unset: none)",
-          T::kPose};
+  Field f =
+      Make("initial_pose", "m, m, rad", "pose of the first epoch, x,y,yaw (unset: none)", T::kPose);
   f.get_text = [](const O& o) {
     if (!o.initial_pose_GB) return std::string();
     std::ostringstream s;
@@ -113,7 +126,8 @@ std::vector<Field> MakeFields() {
           "prior sigma of the first scale node"),
       Dbl("count_sigma", &O::count_sigma, "counts", C::kFinite,
           "count noise per axis per reading; <= 0: the rig's"),
-      Int("squal_min", &O::squal_min, C::kNone, "readings with squal below are low quality; 0: off"),
+      Int("squal_min", &O::squal_min, C::kNone,
+          "readings with squal below are low quality; 0: off"),
       Choice("squal_action", &O::squal_action, {"drop", "downweight"}, &ParseSqualAction,
              "what a low-quality reading gets"),
       Dbl("squal_sigma_factor", &O::squal_sigma_factor, "", C::kPositive,
@@ -137,8 +151,10 @@ std::vector<Field> MakeFields() {
       Dbl("motion_sigma_yaw", &O::motion_sigma_yaw, "rad/s/sqrt(s)", C::kFinite,
           "constant-twist random walk, yaw; <= 0: off"),
       InitialPose(),
-      Dbl("prior_sigma_xy", &O::prior_sigma_xy, "m", C::kPositive, "weak first-pose prior, x and y"),
-      Dbl("prior_sigma_yaw", &O::prior_sigma_yaw, "rad", C::kPositive, "weak first-pose prior, yaw"),
+      Dbl("prior_sigma_xy", &O::prior_sigma_xy, "m", C::kPositive,
+          "weak first-pose prior, x and y"),
+      Dbl("prior_sigma_yaw", &O::prior_sigma_yaw, "rad", C::kPositive,
+          "weak first-pose prior, yaw"),
       Dbl("initial_pose_sigma_xy", &O::initial_pose_sigma_xy, "m", C::kPositive,
           "sigma of initial_pose, x and y"),
       Dbl("initial_pose_sigma_yaw", &O::initial_pose_sigma_yaw, "rad", C::kPositive,
@@ -179,11 +195,15 @@ const OptionField* FindSmootherOption(const std::string& name) {
 
 std::string OptionText(const OptionField& f, const BatchSmootherOptions& o) {
   switch (f.type) {
-    case T::kDouble: return Number(o.*f.d);
-    case T::kInt: return std::to_string(o.*f.i);
-    case T::kBool: return o.*f.b ? "true" : "false";
+    case T::kDouble:
+      return Number(o.*f.d);
+    case T::kInt:
+      return std::to_string(o.*f.i);
+    case T::kBool:
+      return o.*f.b ? "true" : "false";
     case T::kChoice:
-    case T::kPose: return f.get_text(o);
+    case T::kPose:
+      return f.get_text(o);
   }
   return "";
 }
@@ -213,7 +233,9 @@ void SetOptionFromText(const std::string& key, const std::string& value, const s
         o->*f->b = value == "true";
         return;
       case T::kChoice:
-      case T::kPose: f->set_text(o, value); return;
+      case T::kPose:
+        f->set_text(o, value);
+        return;
     }
   } catch (const InputError& e) {
     throw InputError(bad + e.what());
@@ -227,9 +249,12 @@ void SetOptionFromText(const std::string& key, const std::string& value, const s
 
 std::unique_ptr<ceres::LossFunction> MakeLoss(LossType type, double scale) {
   switch (type) {
-    case LossType::kNone: return nullptr;
-    case LossType::kHuber: return std::make_unique<ceres::HuberLoss>(scale);
-    case LossType::kCauchy: return std::make_unique<ceres::CauchyLoss>(scale);
+    case LossType::kNone:
+      return nullptr;
+    case LossType::kHuber:
+      return std::make_unique<ceres::HuberLoss>(scale);
+    case LossType::kCauchy:
+      return std::make_unique<ceres::CauchyLoss>(scale);
   }
   return nullptr;
 }

@@ -2,14 +2,13 @@
 // estimator calls on them: validation and the robust loss of a factor type.
 #pragma once
 
+#include <Eigen/Core>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <ostream>
-#include <functional>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/bias_model.h"
 #include "core/reading_use.h"
@@ -140,8 +139,8 @@ struct BatchSmootherOptions {
   int num_threads = 2;
   // Marginal covariance of every pose (and bias node sd), from the Hessian with the robust
   // weight of the solve (graph/solver/problem.h, one rule everywhere). Off by default; timed apart
-  // from the solve. Method: the sparse inverse subset (graph/solver/sparse_inverse.h), linear in the
-  // log length, whichever solver ran; covariance_use_ceres = true uses ceres::Covariance
+  // from the solve. Method: the sparse inverse subset (graph/solver/sparse_inverse.h), linear in
+  // the log length, whichever solver ran; covariance_use_ceres = true uses ceres::Covariance
   // (SPARSE_QR) instead, quadratic in the log length, for cross-checking on short logs.
   bool covariance = false;
   bool covariance_use_ceres = false;

@@ -19,8 +19,7 @@ namespace {
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 double Now() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch())
-      .count();
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
 // Each fold starts from the smoother's own dead-reckoning guess, never from a solution that saw
@@ -129,8 +128,8 @@ std::vector<ModelEvaluation> CrossValidateModels(const Rig& rig, const OfsLog& l
     BatchSmootherOptions o = options.smoother;
     o.bias_model = m;
     if (options.fit_noise) {
-      ProcessNoiseFit fit = FitProcessNoise(rig, log, fixes, options, m,
-                                            options.count_multipliers, options.rw_multipliers);
+      ProcessNoiseFit fit = FitProcessNoise(rig, log, fixes, options, m, options.count_multipliers,
+                                            options.rw_multipliers);
       o = fit.options;
       ev.residuals = std::move(fit.residuals);
       ev.count_nll = std::move(fit.count_nll);
@@ -253,16 +252,19 @@ ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
     }
     base = best;
   };
-  grid(count_multipliers, "count sigma",
-       [](BatchSmootherOptions& o, double m) { o.count_sigma *= m; }, &fit.count_nll);
+  grid(
+      count_multipliers, "count sigma",
+      [](BatchSmootherOptions& o, double m) { o.count_sigma *= m; }, &fit.count_nll);
   // The random walk of each bias state in turn (scale first, then additive for additive+scale).
   if (HasScale(model)) {
-    grid(rw_multipliers, "random walk (scale)",
-         [](BatchSmootherOptions& o, double m) { o.bias_rw_sigma_scale *= m; }, &fit.rw_nll);
+    grid(
+        rw_multipliers, "random walk (scale)",
+        [](BatchSmootherOptions& o, double m) { o.bias_rw_sigma_scale *= m; }, &fit.rw_nll);
   }
   if (HasAdditive(model)) {
-    grid(rw_multipliers, "random walk (additive)",
-         [](BatchSmootherOptions& o, double m) { o.bias_rw_sigma_additive *= m; }, &fit.rw_nll);
+    grid(
+        rw_multipliers, "random walk (additive)",
+        [](BatchSmootherOptions& o, double m) { o.bias_rw_sigma_additive *= m; }, &fit.rw_nll);
   }
   fit.options = base;
   if (fit.residuals.empty()) {  // both grids empty: the chi2 sigma as it is

@@ -71,10 +71,10 @@ struct ModelEvaluation {
   double rw_sigma_additive = 0.0, rw_sigma_scale = 0.0;
   // (multiplier, held-out NLL) in the order tried (fit_noise; see ProcessNoiseFit).
   std::vector<std::pair<double, double>> count_nll, rw_nll;
-  graph::BatchSmootherOptions options;           // the smoother options the model was scored with
+  graph::BatchSmootherOptions options;  // the smoother options the model was scored with
   eval::BiasIncrementStats empirical;
   graph::BatchSmootherResult full;  // the fit with all fixes, with covariance (when full_fit)
-  double time_s = 0.0;       // wall time of this model's solves
+  double time_s = 0.0;              // wall time of this model's solves
 };
 
 // Fixes outside the OFS span are dropped first (the smoother rejects them anyway). Throws
@@ -128,7 +128,6 @@ ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
                                 const CrossValidationOptions& cv, BiasModel model,
                                 const std::vector<double>& count_multipliers,
                                 const std::vector<double>& rw_multipliers);
-
 
 // The training fixes of fold f: not in fold f and farther than guard_s from every fix of fold f.
 std::vector<int> TrainingFixes(const std::vector<CameraFix>& fixes, const std::vector<int>& fold,

@@ -1,8 +1,8 @@
 #include "graph/solver/ceres_adapter.h"
 
-#include <memory>
-
 #include <ceres/ceres.h>
+
+#include <memory>
 
 #include "factors/se2_manifold.h"
 
@@ -14,8 +14,8 @@ class ProgressCallback final : public ceres::IterationCallback {
  public:
   ProgressCallback(std::ostream* os, std::string prefix) : os_(os), prefix_(std::move(prefix)) {}
   ceres::CallbackReturnType operator()(const ceres::IterationSummary& s) override {
-    (*os_) << prefix_ << ": iter " << s.iteration << " cost " << s.cost << " |step| "
-           << s.step_norm << " " << (s.step_is_successful ? "ok" : "rejected") << "\n";
+    (*os_) << prefix_ << ": iter " << s.iteration << " cost " << s.cost << " |step| " << s.step_norm
+           << " " << (s.step_is_successful ? "ok" : "rejected") << "\n";
     os_->flush();
     return ceres::SOLVER_CONTINUE;
   }
@@ -93,8 +93,8 @@ SparseLmSummary SolveWithCeres(const Problem& problem, const CeresOptions& o) {
     out.message = summary.message;
   } else {
     double cost = 0.0;
-    out.usable = view.problem->Evaluate(ceres::Problem::EvaluateOptions(), &cost, nullptr,
-                                        nullptr, nullptr);
+    out.usable =
+        view.problem->Evaluate(ceres::Problem::EvaluateOptions(), &cost, nullptr, nullptr, nullptr);
     out.initial_cost = out.final_cost = cost;
     out.message = "no iterations";
   }

@@ -4,11 +4,10 @@
 // losses are borrowed, never owned.
 #pragma once
 
+#include <Eigen/Core>
 #include <ostream>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "graph/solver/problem.h"
 #include "graph/solver/sparse_lm.h"
@@ -29,8 +28,8 @@ struct CeresOptions {
 SparseLmSummary SolveWithCeres(const Problem& problem, const CeresOptions& options);
 
 // ceres::Covariance (SPARSE_QR) of every block, tangent space, robust loss applied with Ceres'
-// corrector: the independent reference for graph/solver/sparse_inverse.h on short problems (quadratic
-// in their length). false when Ceres reports the Jacobian rank deficient.
+// corrector: the independent reference for graph/solver/sparse_inverse.h on short problems
+// (quadratic in their length). false when Ceres reports the Jacobian rank deficient.
 bool CeresCovariance(const Problem& problem, int num_threads, std::vector<Eigen::MatrixXd>* cov);
 
 }  // namespace ofsfuse::solver

@@ -1,10 +1,9 @@
 #include "graph/solver/marginalization.h"
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
-
-#include <Eigen/Eigenvalues>
 
 namespace ofsfuse::solver {
 
@@ -40,8 +39,8 @@ namespace {
 // the threshold dropped: Apinv = S U diag(1/s) U^T S and the square root R = diag(s)^1/2 U^T S^-1
 // (A ~ R^T R).
 struct ScaledSplit {
-  Eigen::MatrixXd U;  // kept eigenvectors of the scaled matrix (columns)
-  Eigen::VectorXd s;  // their eigenvalues
+  Eigen::MatrixXd U;      // kept eigenvectors of the scaled matrix (columns)
+  Eigen::VectorXd s;      // their eigenvalues
   Eigen::VectorXd scale;  // S (diagonal)
   int dropped = 0;
 };
@@ -59,8 +58,8 @@ ScaledSplit SplitPsd(const Eigen::MatrixXd& A, const Eigen::VectorXd& diag_ref, 
     const double d = diag_ref(i);
     out.scale(i) = d > 0.0 && std::isfinite(d) ? 1.0 / std::sqrt(d) : 1.0;
   }
-  const Eigen::MatrixXd As = out.scale.asDiagonal() * (0.5 * (A + A.transpose())) *
-                             out.scale.asDiagonal();
+  const Eigen::MatrixXd As =
+      out.scale.asDiagonal() * (0.5 * (A + A.transpose())) * out.scale.asDiagonal();
   const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(As);
   const Eigen::VectorXd& ev = es.eigenvalues();
   std::vector<int> keep;
@@ -143,8 +142,8 @@ LinearPrior Marginalize(const Problem& problem, const std::vector<bool>& margina
 
   // Schur complement onto the kept blocks.
   const int dim_k = dim - dim_m;
-  const ScaledSplit mm = SplitPsd(H.topLeftCorner(dim_m, dim_m), H.diagonal().head(dim_m),
-                                  options.eigen_threshold);
+  const ScaledSplit mm =
+      SplitPsd(H.topLeftCorner(dim_m, dim_m), H.diagonal().head(dim_m), options.eigen_threshold);
   const Eigen::MatrixXd SU = mm.scale.asDiagonal() * mm.U;
   const Eigen::MatrixXd Hmm_pinv = SU * mm.s.cwiseInverse().asDiagonal() * SU.transpose();
   const Eigen::MatrixXd Hkm = H.bottomLeftCorner(dim_k, dim_m);
@@ -162,8 +161,7 @@ LinearPrior Marginalize(const Problem& problem, const std::vector<bool>& margina
   }
   // H* ~ R^T R, R = diag(s)^1/2 U^T S^-1; r0 = R^-T g* restricted to the kept directions,
   // = diag(s)^-1/2 U^T S g*.
-  prior.L = kk.s.cwiseSqrt().asDiagonal() * kk.U.transpose() *
-            kk.scale.cwiseInverse().asDiagonal();
+  prior.L = kk.s.cwiseSqrt().asDiagonal() * kk.U.transpose() * kk.scale.cwiseInverse().asDiagonal();
   prior.r0 = kk.s.cwiseSqrt().cwiseInverse().asDiagonal() *
              (kk.U.transpose() * (kk.scale.asDiagonal() * g_star));
   prior.dropped_eigenvalues = kk.dropped;

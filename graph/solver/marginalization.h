@@ -18,11 +18,11 @@
 // is dropped when its scaled eigenvalue is below eigen_threshold.
 #pragma once
 
+#include <ceres/cost_function.h>
+
+#include <Eigen/Core>
 #include <optional>
 #include <vector>
-
-#include <ceres/cost_function.h>
-#include <Eigen/Core>
 
 #include "graph/solver/problem.h"
 

@@ -5,13 +5,13 @@
 // graph::FactorGraph (the store) produces one of these for each solve.
 #pragma once
 
+#include <ceres/cost_function.h>
+#include <ceres/loss_function.h>
+
+#include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
 #include <vector>
-
-#include <ceres/cost_function.h>
-#include <ceres/loss_function.h>
-#include <Eigen/Core>
 
 namespace ofsfuse::solver {
 
@@ -35,8 +35,8 @@ class Problem {
   }
   // cost and loss are not owned (loss may be null); block indices in the cost function's
   // parameter order.
-  int AddTerm(const ceres::CostFunction* cost, const ceres::LossFunction* loss,
-              const int* blocks, int n_blocks) {
+  int AddTerm(const ceres::CostFunction* cost, const ceres::LossFunction* loss, const int* blocks,
+              int n_blocks) {
     cost_.push_back(cost);
     loss_.push_back(loss);
     term_blocks_.insert(term_blocks_.end(), blocks, blocks + n_blocks);

@@ -8,10 +8,9 @@
 // all take their covariances from here.
 #pragma once
 
-#include <vector>
-
 #include <Eigen/Core>
 #include <Eigen/SparseCore>
+#include <vector>
 
 namespace ofsfuse::solver {
 

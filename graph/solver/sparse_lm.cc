@@ -1,11 +1,10 @@
 #include "graph/solver/sparse_lm.h"
 
+#include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
-
-#include <Eigen/Cholesky>
 
 namespace ofsfuse::solver {
 

@@ -6,8 +6,8 @@
 // (natural order: the callers order states by time, each bias node after the last pose that
 // reads it, so the factor is banded and no fill-reducing ordering is computed). Per iteration:
 // every cost function is evaluated with its analytic Jacobians, w^2 J_a^T J_b is added in
-// place (w the robust weight of graph/solver/problem.h), and (H + diag(H) / radius) dx = -g is solved
-// by a numeric LDL^T on that symbolic analysis. Step rules are Ceres' LM (step quality 1e-3,
+// place (w the robust weight of graph/solver/problem.h), and (H + diag(H) / radius) dx = -g is
+// solved by a numeric LDL^T on that symbolic analysis. Step rules are Ceres' LM (step quality 1e-3,
 // radius update max(1/3, 1 - (2 rho - 1)^3), function and parameter tolerances).
 //
 // Why not Ceres for every solve: a Ceres Solve() redoes program, Jacobian layout, J^T J pattern,
@@ -15,13 +15,12 @@
 // block-sparse Jacobian costs the 1-hour batch 2x a plain chain (bench/README.md).
 #pragma once
 
-#include <ostream>
-#include <string>
-#include <vector>
-
 #include <Eigen/Core>
 #include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
+#include <ostream>
+#include <string>
+#include <vector>
 
 #include "graph/solver/problem.h"
 #include "graph/solver/sparse_inverse.h"
@@ -52,12 +51,12 @@ struct SparseLmOptions {
 };
 
 struct SparseLmSummary {
-  int iterations = 0;  // linear solves (accepted and rejected steps)
+  int iterations = 0;                           // linear solves (accepted and rejected steps)
   double initial_cost = 0.0, final_cost = 0.0;  // 0.5 sum rho(|r|^2)
-  bool usable = false;          // finite cost at the returned values
-  bool converged = false;       // a tolerance was met (not the iteration cap)
-  bool rank_deficient = false;  // H singular at the solution (check_rank): some direction
-                                // has no information; the values there are arbitrary
+  bool usable = false;                          // finite cost at the returned values
+  bool converged = false;                       // a tolerance was met (not the iteration cap)
+  bool rank_deficient = false;     // H singular at the solution (check_rank): some direction
+                                   // has no information; the values there are arbitrary
   int rank_deficient_column = -1;  // first such scalar column (block order)
   std::string message;
 };
@@ -88,7 +87,8 @@ class SparseLm {
   // still builds the full symmetric matrix and a permuted copy (it tests for
   // NaturalOrdering<Index>, a different type): a tenth of a batch solve. This analyses the
   // upper triangle as it is.
-  class InOrderLdlt : public Eigen::SimplicialLDLT<SpMat, Eigen::Upper, Eigen::NaturalOrdering<int>> {
+  class InOrderLdlt
+      : public Eigen::SimplicialLDLT<SpMat, Eigen::Upper, Eigen::NaturalOrdering<int>> {
    public:
     void AnalyzeInOrder(const SpMat& upper) {
       m_Pinv.resize(0);

@@ -3,6 +3,7 @@
 // pointer-keyed order would change), with 1 and 2 threads, and through the CLI (two processes,
 // byte-identical files). CI also compares the gcc Release and the clang ASan builds' outputs
 // (scripts/repeat_check.sh).
+#include <gtest/gtest.h>
 #include <unistd.h>
 
 #include <cstdlib>
@@ -13,8 +14,6 @@
 #include <sstream>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "graph/batch_smoother.h"
 #include "graph/sliding_window_smoother.h"
@@ -120,7 +119,8 @@ std::string Slurp(const fs::path& p) {
 int Sh(const std::string& cmd) { return std::system((cmd + " 2>/dev/null").c_str()); }
 
 TEST(Determinism, CliOutputsAreByteIdenticalOverTwoProcesses) {
-  const fs::path dir = fs::temp_directory_path() / ("ofsfuse_determinism_" + std::to_string(getpid()));
+  const fs::path dir =
+      fs::temp_directory_path() / ("ofsfuse_determinism_" + std::to_string(getpid()));
   fs::remove_all(dir);
   fs::create_directories(dir);
   const sim::SimRun run = MakeRun(30.0, true);
@@ -132,8 +132,9 @@ TEST(Determinism, CliOutputsAreByteIdenticalOverTwoProcesses) {
                          (dir / "ofs.csv").string() + " --camera " + (dir / "camera.csv").string();
   for (const char* tag : {"a", "b"}) {
     const std::string t = tag;
-    ASSERT_EQ(Sh(bin + " smooth" + in + " --covariance --quiet --out " + (dir / ("s" + t + ".csv")).string() +
-                 " --bias-out " + (dir / ("b" + t + ".csv")).string()),
+    ASSERT_EQ(Sh(bin + " smooth" + in + " --covariance --quiet --out " +
+                 (dir / ("s" + t + ".csv")).string() + " --bias-out " +
+                 (dir / ("b" + t + ".csv")).string()),
               0);
     ASSERT_EQ(Sh(bin + " online" + in + " --deterministic --window 5 --out " +
                  (dir / ("o" + t + ".csv")).string() + " --final-out " +

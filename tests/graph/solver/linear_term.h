@@ -1,16 +1,17 @@
 // Test helper: r = sum_b A_b x_b - z (already whitened), a linear-Gaussian term on any blocks.
 #pragma once
 
-#include <vector>
-
 #include <ceres/cost_function.h>
+
 #include <Eigen/Core>
+#include <vector>
 
 namespace ofsfuse::solver {
 
 class LinearTerm final : public ceres::CostFunction {
  public:
-  LinearTerm(std::vector<Eigen::MatrixXd> A, Eigen::VectorXd z) : A_(std::move(A)), z_(std::move(z)) {
+  LinearTerm(std::vector<Eigen::MatrixXd> A, Eigen::VectorXd z)
+      : A_(std::move(A)), z_(std::move(z)) {
     set_num_residuals(static_cast<int>(z_.size()));
     for (const auto& a : A_) mutable_parameter_block_sizes()->push_back(static_cast<int>(a.cols()));
   }

@@ -1,11 +1,11 @@
 #include "graph/solver/marginalization.h"
 
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
 #include <memory>
 #include <random>
 #include <set>
-
-#include <Eigen/Dense>
-#include <gtest/gtest.h>
 
 #include "core/se2.h"
 #include "graph/solver/sparse_lm.h"

@@ -1,11 +1,11 @@
 #include "graph/solver/sparse_lm.h"
 
+#include <ceres/ceres.h>
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
 #include <memory>
 #include <random>
-
-#include <ceres/ceres.h>
-#include <Eigen/Dense>
-#include <gtest/gtest.h>
 
 #include "core/se2.h"
 #include "graph/solver/ceres_adapter.h"
@@ -54,7 +54,8 @@ void MakeLinear(std::uint32_t seed, int n_blocks, LinearProblem* lp) {
   for (int b = 0; b < n_blocks; ++b) add({b});
   for (int b = 0; b + 1 < n_blocks; ++b) add({b, b + 1});
   add({0, n_blocks - 1});
-  for (auto& v : lp->x) lp->problem.AddBlock(v.data(), static_cast<int>(v.size()), Chart::kEuclidean);
+  for (auto& v : lp->x)
+    lp->problem.AddBlock(v.data(), static_cast<int>(v.size()), Chart::kEuclidean);
   lp->H = Eigen::MatrixXd::Zero(dim, dim);
   lp->rhs = Eigen::VectorXd::Zero(dim);
   for (size_t t = 0; t < lp->terms.size(); ++t) {
@@ -224,7 +225,8 @@ TEST(SparseLm, AgreesWithCeresOnANonlinearPoseChain) {
   std::vector<std::array<double, 3>> a(n), b(n);
   for (int k = 0; k < n; ++k) a[k] = {0.1 * k + 0.05 * n01(rng), 0.05 * n01(rng), 0.5 * n01(rng)};
   b = a;
-  for (int k = 0; k + 1 < n; ++k) terms.push_back(std::make_unique<Se2BetweenTerm>(SE2d::Exp(Eigen::Vector3d(0.1, 0.02, 0.3))));
+  for (int k = 0; k + 1 < n; ++k)
+    terms.push_back(std::make_unique<Se2BetweenTerm>(SE2d::Exp(Eigen::Vector3d(0.1, 0.02, 0.3))));
   // A loop closure: the first and last poses related too.
   terms.push_back(std::make_unique<Se2BetweenTerm>(SE2d(0.5, -0.2, 0.1)));
   auto build = [&](std::vector<std::array<double, 3>>& x, Problem* p) {
