@@ -118,6 +118,7 @@ void FactorGraph::RestoreFactor(FactorId id) {
 }
 
 void FactorGraph::ReleaseFront() {
+  if (!adjacency_) return;  // the batch store keeps every factor (its statistics read gated ones)
   while (!factors_.empty() && !factors_.front().alive) {
     factors_.pop_front();
     ++first_factor_;

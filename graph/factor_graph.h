@@ -1,11 +1,12 @@
-// The graph store every estimator builds on (batch smoother, window, self-calibration, drift
-// studies): typed states with stable integer ids and explicit kinds, factors that name the ids
+// The graph store the smoothers build on (batch and window, and through the batch the drift
+// studies; calib/self_calibration still has its own Ceres problem): typed states with stable integer ids and explicit kinds, factors that name the ids
 // they touch, adjacency for marginalization. Ids are handed out in increasing order and never
 // reused; every loop the solvers run (blocks, terms, sums) goes by id, so a run repeats bit for
 // bit on any allocator and any build. Values live in the store (a state's storage never moves).
 // Removal only marks: a removed factor keeps its cost function (the smoothers still evaluate
-// gated fixes for their statistics); storage at the front is released once everything before it
-// is removed (the window's steady state).
+// gated fixes for their statistics); with adjacency (the window), storage at the front is
+// released once everything before it is removed (the window's steady state); without (the
+// batch) nothing is released, so every id stays readable.
 #pragma once
 
 #include <ceres/cost_function.h>
