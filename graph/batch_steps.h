@@ -19,10 +19,10 @@ struct BatchGraph {
   std::vector<double> t;           // epoch times
   std::vector<StateId> pose;       // per epoch
   std::vector<BiasNodeIds> nodes;  // per bias node (empty for BiasModel::kNone)
-  std::vector<FactorId>
-      camera;  // camera factors (tag: the fix's index), in time order (sorted by Build)
-  std::vector<StateId> order;  // elimination order: poses in time, each bias node
-                               // right after the last epoch that reads it
+  // Camera factors (tag: the fix's index), in time order (sorted by Build).
+  std::vector<FactorId> camera;
+  // Elimination order: poses in time, each bias node right after the last epoch that reads it.
+  std::vector<StateId> order;
   double bias_dt_s = 0.0;
   int node_of(double tk) const {
     return std::min(BiasNodeIndex(tk, t.front(), bias_dt_s), static_cast<int>(nodes.size()) - 1);
