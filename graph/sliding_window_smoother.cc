@@ -348,7 +348,9 @@ SolveReport SlidingWindowSmoother::SolveWindow(int max_iterations, bool covarian
     // One covariance rule for both solvers: the sparse inverse of H with the robust weight.
     const auto t_cov = std::chrono::steady_clock::now();
     std::vector<Eigen::MatrixXd> cov;
-    if (lm.Marginals(&cov)) {
+    // H of the sparse LM's last iteration is at the solution; after Ceres, linearise anew.
+    const bool relinearize = options_.solver != SolverType::kSparseLm || max_iterations <= 0;
+    if (lm.Marginals(&cov, relinearize)) {
       for (size_t i = 0; i < epochs_.size(); ++i) {
         const Eigen::MatrixXd& c = cov[pose_at[i]];
         epochs_[i].cov = 0.5 * (c + c.transpose());

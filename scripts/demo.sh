@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Fresh machine -> dependencies, Release build, a simulated phase-2 run, every estimator
-# (thesis KF baseline, EKF, Ceres batch smoother, online smoother), the error table, and plots.
+# (thesis KF baseline, EKF, factor-graph batch smoother, online smoother), the error table, and plots.
 #   scripts/demo.sh [OUT_DIR]     (default: demo-out)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -28,7 +28,7 @@ if "$BIN" ekf --help >/dev/null 2>&1; then
   ests+=("$OUT/ekf.csv")
 fi
 if "$BIN" smooth --help >/dev/null 2>&1; then
-  echo "== batch smoother (Ceres)" >&2
+  echo "== batch smoother (factor graph, sparse LM)" >&2
   "$BIN" smooth --rig "$RUN/rig.yaml" --ofs "$RUN/ofs.csv" --camera "$RUN/camera.csv" \
     --out "$OUT/smooth.csv" --bias-out "$OUT/smooth_bias.csv" --tum "$OUT/smooth.tum" --covariance
   ests+=("$OUT/smooth.csv")

@@ -199,6 +199,8 @@ SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
   }
   res.final_cost = cost;
   res.usable = std::isfinite(cost);
+  solved_ = res.usable;  // H is at the returned values (relinearised after each accepted step,
+                         // the values restored after each rejected one)
   if (o.check_rank && res.usable && dim_ > 0) {
     res.rank_deficient_column = FirstSingularColumn(o.rank_tolerance);
     res.rank_deficient = res.rank_deficient_column >= 0;
@@ -222,8 +224,8 @@ int SparseLm::FirstSingularColumn(double tolerance) {
   return -1;
 }
 
-bool SparseLm::Marginals(std::vector<Eigen::MatrixXd>* cov) {
-  if (!std::isfinite(Linearize())) return false;
+bool SparseLm::Marginals(std::vector<Eigen::MatrixXd>* cov, bool relinearize) {
+  if ((relinearize || !solved_) && !std::isfinite(Linearize())) return false;
   ldlt_.factorize(H_);
   if (ldlt_.info() != Eigen::Success) return false;
   if (!inverse_.Compute(ldlt_.matrixL().nestedExpression(), ldlt_.vectorD())) return false;

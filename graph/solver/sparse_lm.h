@@ -72,9 +72,11 @@ class SparseLm {
   // Cost at the current values (no Jacobians); NaN when a term fails to evaluate.
   double Cost() const;
 
-  // Marginal covariance of every block at the current values (tangent space), from H of a
-  // fresh linearisation by the sparse inverse. false when H is not positive definite.
-  bool Marginals(std::vector<Eigen::MatrixXd>* cov);
+  // Marginal covariance of every block at the current values (tangent space), from H by the
+  // sparse inverse. false when H is not positive definite. relinearize = false reuses H of the
+  // last Solve(), which is always at the values it returns: only when nothing changed them
+  // since (the window's covariance right after its solve; saves one linearisation).
+  bool Marginals(std::vector<Eigen::MatrixXd>* cov, bool relinearize = true);
   // After Marginals(): the joint covariance of the given blocks (stacked in that order); empty
   // when a pair lies outside the pattern of L or the result is not positive definite.
   Eigen::MatrixXd Joint(const std::vector<int>& blocks) const;
@@ -114,6 +116,7 @@ class SparseLm {
   InOrderLdlt ldlt_;
   std::vector<double> r_buf_, jac_buf_;
   SparseInverse inverse_;
+  bool solved_ = false;  // H is at the values the last Solve() returned
 };
 
 }  // namespace ofsfuse::solver
