@@ -115,7 +115,10 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
 // Step 2, solve: the live factors of the store by the chosen solver, from the current values.
 void SolveStore(BatchGraph* bg, const BatchSmootherOptions& o, bool first, SolverStats* stats) {
   const auto t_start = std::chrono::steady_clock::now();
-  solver::Problem problem = bg->g.ToProblem(bg->order, bg->g.LiveFactors());
+  bg->last_lm.reset();
+  bg->last_problem = std::make_unique<solver::Problem>(
+      bg->g.ToProblem(bg->order, bg->g.LiveFactors()));
+  const solver::Problem& problem = *bg->last_problem;
   solver::SparseLmSummary s;
   if (o.solver == SolverType::kSparseLm) {
     solver::SparseLmOptions lm;
@@ -123,7 +126,9 @@ void SolveStore(BatchGraph* bg, const BatchSmootherOptions& o, bool first, Solve
     lm.function_tolerance = o.function_tolerance;
     lm.progress = o.progress;
     lm.progress_prefix = "smooth";
-    s = solver::SparseLm(problem).Solve(lm);
+    bg->last_lm = std::make_unique<solver::SparseLm>(problem);
+    s = bg->last_lm->Solve(lm);
+    if (!o.covariance || o.covariance_use_ceres) bg->last_lm.reset();
   } else {
     solver::CeresOptions co;
     co.max_iterations = o.max_iterations;
@@ -140,6 +145,7 @@ void SolveStore(BatchGraph* bg, const BatchSmootherOptions& o, bool first, Solve
   stats->usable = s.usable;
   stats->termination = s.message;
   stats->rank_deficient = s.rank_deficient;
+  if (bg->last_lm == nullptr) bg->last_problem.reset();
 }
 
 // Whitened |r|^2 of one factor at the current values (robust loss not applied).
@@ -224,11 +230,18 @@ void GateCameraFixes(BatchGraph* bg, const BatchSmootherOptions& o, BatchSmoothe
 std::vector<Eigen::MatrixXd> Covariance(BatchGraph* bg, const BatchSmootherOptions& o,
                                         BatchSmootherResult* result) {
   const auto t_start = std::chrono::steady_clock::now();
-  solver::Problem problem = bg->g.ToProblem(bg->order, bg->g.LiveFactors());
   std::vector<Eigen::MatrixXd> cov;
-  result->covariance_ok = o.covariance_use_ceres
-                              ? solver::CeresCovariance(problem, o.num_threads, &cov)
-                              : solver::SparseLm(problem).Marginals(&cov);
+  if (bg->last_lm != nullptr) {
+    // The solve's own H, at the solution (the gate's last re-solve if it gated).
+    result->covariance_ok = bg->last_lm->Marginals(&cov, /*relinearize=*/false);
+  } else {
+    const solver::Problem problem = bg->g.ToProblem(bg->order, bg->g.LiveFactors());
+    result->covariance_ok = o.covariance_use_ceres
+                                ? solver::CeresCovariance(problem, o.num_threads, &cov)
+                                : solver::SparseLm(problem).Marginals(&cov);
+  }
+  bg->last_lm.reset();
+  bg->last_problem.reset();
   if (!result->covariance_ok) {
     cov.clear();
     result->warnings.push_back(

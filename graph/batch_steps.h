@@ -3,6 +3,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <memory>
 #include <vector>
 
 #include "core/rig.h"
@@ -10,6 +11,8 @@
 #include "graph/batch_smoother.h"
 #include "graph/factor_graph.h"
 #include "graph/graph_builder.h"
+#include "graph/solver/problem.h"
+#include "graph/solver/sparse_lm.h"
 
 namespace ofsfuse::graph::batch {
 
@@ -24,6 +27,10 @@ struct BatchGraph {
   // Elimination order: poses in time, each bias node right after the last epoch that reads it.
   std::vector<StateId> order;
   double bias_dt_s = 0.0;
+  // The last sparse-LM solve, kept when the covariance step follows (its H is at the solution,
+  // so the covariance needs no new pattern, analysis or linearisation); null otherwise.
+  std::unique_ptr<solver::Problem> last_problem;
+  std::unique_ptr<solver::SparseLm> last_lm;
   int node_of(double tk) const {
     return std::min(BiasNodeIndex(tk, t.front(), bias_dt_s), static_cast<int>(nodes.size()) - 1);
   }
