@@ -83,9 +83,11 @@ struct BatchSmootherOptions {
   // whitened |r| exceeds the scale after the solve is reported as an outlier.
   LossType camera_loss = LossType::kHuber;
   double camera_loss_scale = 3.0;
-  // Camera gate, in sigmas of the whitened residual norm: after the solve, fixes with |r| above
-  // it are left out and the problem is solved again (up to 3 rounds; never more than half of
-  // the fixes); they are counted (camera_gated) and named in the warnings. A robust loss alone
+  // Camera gate, in sigmas of the whitened residual norm: after the solve, a fix with |r| above
+  // it is left out when no neighbouring fix in use is worse, the problem is solved again, and
+  // fixes left out earlier that now fit are taken back (up to 8 rounds; never more than half of
+  // the fixes out; graph/batch_steps.h GateCameraFixes); they are counted (camera_gated) and
+  // named in the warnings. A robust loss alone
   // bounds an outlier's pull but does not remove it: with Huber at 3 sigma, 5 % gross outliers
   // (5-20 cm) raised the RMSE of a phase2 run by ~130 % (docs/reliability.md). Default 5:
   // P(chi2(3) > 25) = 1.6e-5 for a good fix before the solve, and after it residuals are

@@ -230,13 +230,26 @@ TEST(BatchSmoother, RecoversAConstantAdditiveBias) {
 TEST(BatchSmoother, SparseLmAndCeresReachTheSameSolution) {
   SynthConfig c;
   c.bias = {Eigen::Vector2d(30.0, -20.0), Eigen::Vector2d(-15.0, 10.0), Eigen::Vector2d(5.0, 25.0)};
+  c.duration_s = 8.0;  // ceres::Covariance below is quadratic in the length
   const Synthetic s = MakeRun(c);
   BatchSmootherOptions o;
   o.bias_model = BiasModel::kAdditiveScale;
   o.function_tolerance = 1e-12;
+  o.covariance = true;
   const BatchSmootherResult a = BatchSmoother(o).Solve(s.rig, s.log, s.fixes);
+  // Fully independent: Ceres' solve and Ceres' own covariance (SPARSE_QR).
   o.solver = SolverType::kCeres;
+  o.covariance_use_ceres = true;
   const BatchSmootherResult b = BatchSmoother(o).Solve(s.rig, s.log, s.fixes);
+  ASSERT_TRUE(a.covariance_ok && b.covariance_ok);
+  double worst_cov = 0.0;
+  for (size_t k = 0; k < a.trajectory.points.size(); ++k) {
+    const Eigen::Matrix3d& ca = a.trajectory.points[k].cov;
+    const Eigen::Matrix3d& cb = b.trajectory.points[k].cov;
+    worst_cov = std::max(worst_cov, (ca - cb).norm() / cb.norm());
+  }
+  std::printf("sparse-lm vs Ceres: worst relative pose covariance difference %.3g\n", worst_cov);
+  EXPECT_LT(worst_cov, 1e-3);
   ASSERT_TRUE(a.solver.usable && b.solver.usable);
   ASSERT_EQ(a.trajectory.points.size(), b.trajectory.points.size());
   double max_xy = 0.0, max_yaw = 0.0;
