@@ -1,6 +1,6 @@
 // ofsfuse smooth --rig R --ofs O --camera C --out T [--bias-out B] [--tum F] [--config Y]
 //                [--bias-model M] [--loss L] [--solver S] [--covariance] [--initial-pose x,y,yaw]
-// The Ceres batch smoother (graph/batch_smoother.h). Flags override --config (smoother.yaml).
+// The batch smoother (graph/batch_smoother.h). Flags override --set, which overrides --config.
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -111,7 +111,7 @@ void RunSmooth(const SmoothArgs& args) {
 void SetupSmooth(CLI::App& app) {
   auto args = std::make_shared<SmoothArgs>();
   CLI::App* cmd = app.add_subcommand(
-      "smooth", "Batch smoother: OFS count factors + camera fixes in one Ceres solve");
+      "smooth", "Batch smoother: OFS count factors + camera fixes in one factor-graph solve");
   cmd->add_option("--rig", args->rig, "rig.yaml");
   cmd->add_option("--ofs", args->ofs, "ofs.csv");
   cmd->add_option("--camera", args->camera, "camera.csv");

@@ -1,4 +1,4 @@
-// The one builder of the smoothers' graphs (batch, window, self-calibration): every rule of the
+// The one builder of the smoothers' graphs (batch and window): every rule of the
 // model lives here once -- which reading becomes a count factor and with which sigma, which
 // bias node a reading uses, where a fix falls between epochs, the first-pose prior, the bias
 // priors and random walks, the motion factor, the velocity an epoch reports. The batch smoother

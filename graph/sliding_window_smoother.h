@@ -91,7 +91,7 @@ enum class FixStatus {
 
 struct SolveReport {
   double marginalize_time_s = 0.0;
-  double solve_time_s = 0.0;  // building the problem and Ceres Solve()
+  double solve_time_s = 0.0;  // the problem view and the solver (sparse LM or Ceres)
   double covariance_time_s = 0.0;
   int iterations = 0;
   int window_epochs = 0;        // poses in the solve
