@@ -5,7 +5,6 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
-#include <map>
 #include <sstream>
 
 #include "graph/solver/ceres_adapter.h"
@@ -116,8 +115,8 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
 void SolveStore(BatchGraph* bg, const BatchSmootherOptions& o, bool first, SolverStats* stats) {
   const auto t_start = std::chrono::steady_clock::now();
   bg->last_lm.reset();
-  bg->last_problem = std::make_unique<solver::Problem>(
-      bg->g.ToProblem(bg->order, bg->g.LiveFactors()));
+  bg->last_problem =
+      std::make_unique<solver::Problem>(bg->g.ToProblem(bg->order, bg->g.LiveFactors()));
   const solver::Problem& problem = *bg->last_problem;
   solver::SparseLmSummary s;
   if (o.solver == SolverType::kSparseLm) {
@@ -256,8 +255,9 @@ void Extract(const BatchGraph& bg, const BatchSmootherOptions& o,
              const std::vector<Eigen::MatrixXd>& cov, BatchSmootherResult* result) {
   const FactorGraph& g = bg.g;
   const int n_epochs = static_cast<int>(bg.t.size());
-  // Covariance of each state by id (cov follows bg.order).
-  std::map<StateId, const Eigen::MatrixXd*> cov_of;
+  // Covariance of each state by id (cov follows bg.order; the batch's ids are 0..n-1: its
+  // store never releases).
+  std::vector<const Eigen::MatrixXd*> cov_of(cov.empty() ? 0 : g.next_state_id(), nullptr);
   for (size_t i = 0; i < cov.size(); ++i) cov_of[bg.order[i]] = &cov[i];
   Trajectory& traj = result->trajectory;
   traj.has_vel = true;
@@ -273,37 +273,23 @@ void Extract(const BatchGraph& bg, const BatchSmootherOptions& o,
     TrajectoryPoint& p = traj.points[k];
     p.t = bg.t[k];
     p.T_GB = SE2d::FromArray(g.value(bg.pose[k]));
-    if (result->covariance_ok) p.cov = *cov_of.at(bg.pose[k]);
-    // Constant body twist per interval: the body velocity at an epoch is the mean of the two
-    // intervals it joins (one at the ends).
-    if (n_epochs > 1) {
-      if (k == 0) {
-        p.vel_B = interval_vel.front();
-      } else if (k == n_epochs - 1) {
-        p.vel_B = interval_vel.back();
-      } else {
-        p.vel_B = 0.5 * (interval_vel[k - 1] + interval_vel[k]);
-      }
-    }
+    if (result->covariance_ok) p.cov = *cov_of[bg.pose[k]];
+    p.vel_B = EpochVelocity(k > 0 ? &interval_vel[k - 1] : nullptr,
+                            k + 1 < n_epochs ? &interval_vel[k] : nullptr);
   }
   const int n_sensors =
       bg.nodes.empty() ? 0 : static_cast<int>(std::max(bg.nodes[0].b.size(), bg.nodes[0].s.size()));
   for (size_t j = 0; j < bg.nodes.size(); ++j) {
     const BiasNodeIds& node = bg.nodes[j];
     for (int i = 0; i < n_sensors; ++i) {
-      BiasSample bs;
-      bs.t = BiasNodeTime(static_cast<int>(j), bg.t.front(), o.bias_dt_s);
-      bs.sensor = i;
+      BiasSample bs =
+          BiasSampleOf(g, node, i, BiasNodeTime(static_cast<int>(j), bg.t.front(), o.bias_dt_s));
       bs.has_sd = result->covariance_ok;
-      if (!node.b.empty()) {
-        bs.has_additive = true;
-        bs.b = Eigen::Map<const Eigen::Vector2d>(g.value(node.b[i]));
-        if (bs.has_sd) bs.sd.head<2>() = cov_of.at(node.b[i])->diagonal().cwiseMax(0.0).cwiseSqrt();
+      if (bs.has_sd && bs.has_additive) {
+        bs.sd.head<2>() = cov_of[node.b[i]]->diagonal().cwiseMax(0.0).cwiseSqrt();
       }
-      if (!node.s.empty()) {
-        bs.has_scale = true;
-        bs.s = Eigen::Map<const Eigen::Vector2d>(g.value(node.s[i]));
-        if (bs.has_sd) bs.sd.tail<2>() = cov_of.at(node.s[i])->diagonal().cwiseMax(0.0).cwiseSqrt();
+      if (bs.has_sd && bs.has_scale) {
+        bs.sd.tail<2>() = cov_of[node.s[i]]->diagonal().cwiseMax(0.0).cwiseSqrt();
       }
       result->bias.push_back(bs);
     }

@@ -4,13 +4,14 @@
 #include <array>
 
 #include "factors/ofs_count_factor.h"
+#include "graph/graph_builder.h"
 
 namespace ofsfuse::graph {
 
 EpochPropagator::EpochPropagator(const Rig& rig, const BatchSmootherOptions& options)
     : o_(options),
       rules_(ReadingRulesOf(options)),
-      count_sigma_(options.count_sigma > 0.0 ? options.count_sigma : rig.count_sigma),
+      count_sigma_(CountSigma(options, rig)),
       n_sensors_(static_cast<int>(rig.sensors.size())),
       use_b_(HasAdditive(options.bias_model)),
       use_s_(HasScale(options.bias_model)) {

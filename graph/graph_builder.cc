@@ -17,6 +17,10 @@
 
 namespace ofsfuse::graph {
 
+double CountSigma(const BatchSmootherOptions& o, const Rig& rig) {
+  return o.count_sigma > 0.0 ? o.count_sigma : rig.count_sigma;
+}
+
 int BiasNodeIndex(double t, double t_first, double bias_dt_s) {
   if (bias_dt_s <= 0.0) return 0;
   return std::max(0, static_cast<int>(std::floor((t - t_first) / bias_dt_s + 1e-9)));
@@ -42,10 +46,32 @@ Eigen::Vector3d IntervalVelocity(const SE2d& a, const SE2d& b, double dt) {
   return a.Between(b).Log() / dt;
 }
 
+Eigen::Vector3d EpochVelocity(const Eigen::Vector3d* before, const Eigen::Vector3d* after) {
+  if (before != nullptr && after != nullptr) return 0.5 * (*before + *after);
+  if (before != nullptr) return *before;
+  if (after != nullptr) return *after;
+  return Eigen::Vector3d::Zero();
+}
+
+BiasSample BiasSampleOf(const FactorGraph& g, const BiasNodeIds& node, int i, double t) {
+  BiasSample s;
+  s.t = t;
+  s.sensor = i;
+  if (!node.b.empty()) {
+    s.has_additive = true;
+    s.b = Eigen::Map<const Eigen::Vector2d>(g.value(node.b[i]));
+  }
+  if (!node.s.empty()) {
+    s.has_scale = true;
+    s.s = Eigen::Map<const Eigen::Vector2d>(g.value(node.s[i]));
+  }
+  return s;
+}
+
 GraphBuilder::GraphBuilder(const Rig& rig, const BatchSmootherOptions& options,
                            const std::string& who)
     : rig_(rig), o_(options), rules_(ReadingRulesOf(options)) {
-  count_sigma_ = o_.count_sigma > 0.0 ? o_.count_sigma : rig_.count_sigma;
+  count_sigma_ = CountSigma(o_, rig_);
   if (!(count_sigma_ > 0.0) || !std::isfinite(count_sigma_)) {
     throw InputError(who + " option count_sigma (rig noise.count_sigma) must be positive, got " +
                      std::to_string(count_sigma_));

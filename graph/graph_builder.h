@@ -21,6 +21,9 @@ namespace ofsfuse::graph {
 // A fix this close to an epoch is on it (clock resolution of the logs).
 constexpr double kSnapTolS = 1e-9;
 
+// Count noise sigma per axis per reading: the options' when positive, else the rig's.
+double CountSigma(const BatchSmootherOptions& o, const Rig& rig);
+
 // Index of the bias node a reading ending at t uses: zero-order hold, the node at or before t
 // (node j starts at t_first + j bias_dt_s; the small epsilon keeps an epoch that lands on a node
 // time on that node). bias_dt_s <= 0: one node, 0.
@@ -73,11 +76,17 @@ PosePrior FirstPosePrior(const BatchSmootherOptions& o, const Eigen::Vector3d& g
 
 // Body twist per second of the constant-twist interval between two poses dt apart.
 Eigen::Vector3d IntervalVelocity(const SE2d& a, const SE2d& b, double dt);
+// The body velocity an epoch reports: the mean of the two intervals it joins, the one there is
+// at the ends of the log (null: no interval on that side; zero when neither).
+Eigen::Vector3d EpochVelocity(const Eigen::Vector3d* before, const Eigen::Vector3d* after);
 
 // Bias states of one node: per sensor, additive and/or scale (empty when the model has none).
 struct BiasNodeIds {
   std::vector<StateId> b, s;
 };
+
+// The bias sample (bias.csv row, no sd) of sensor i at a node of time t.
+BiasSample BiasSampleOf(const FactorGraph& g, const BiasNodeIds& node, int i, double t);
 
 // What happened to the readings given to AddReadings.
 struct ReadingTally {

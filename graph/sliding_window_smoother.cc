@@ -196,13 +196,14 @@ void SlidingWindowSmoother::EmitFinal(const Epoch& e, const Epoch* next) {
   p.T_GB = PoseOf(e);
   if (e.has_cov && options_.covariance) p.cov = e.cov;
   // Velocity as the batch smoother defines it: the mean of the two intervals an epoch joins.
+  const Eigen::Vector3d* before = have_final_vel_ ? &last_final_interval_vel_ : nullptr;
   if (next != nullptr) {
     const Eigen::Vector3d cur = IntervalVelocity(PoseOf(e), PoseOf(*next), next->t - e.t);
-    p.vel_B = have_final_vel_ ? Eigen::Vector3d(0.5 * (last_final_interval_vel_ + cur)) : cur;
+    p.vel_B = EpochVelocity(before, &cur);
     last_final_interval_vel_ = cur;
     have_final_vel_ = true;
   } else {
-    p.vel_B = last_final_interval_vel_;
+    p.vel_B = EpochVelocity(before, nullptr);
   }
   final_.push_back(p);
 }
@@ -478,18 +479,8 @@ std::vector<BiasSample> SlidingWindowSmoother::WindowBias() const {
   std::vector<BiasSample> out;
   for (const auto& [j, node] : nodes_) {
     for (size_t i = 0; i < rig_.sensors.size(); ++i) {
-      BiasSample s;
-      s.t = BiasNodeTime(j, t_first_, options_.batch.bias_dt_s);
-      s.sensor = static_cast<int>(i);
-      if (!node.b.empty()) {
-        s.has_additive = true;
-        s.b = Eigen::Map<const Eigen::Vector2d>(graph_.value(node.b[i]));
-      }
-      if (!node.s.empty()) {
-        s.has_scale = true;
-        s.s = Eigen::Map<const Eigen::Vector2d>(graph_.value(node.s[i]));
-      }
-      out.push_back(s);
+      out.push_back(BiasSampleOf(graph_, node, static_cast<int>(i),
+                                 BiasNodeTime(j, t_first_, options_.batch.bias_dt_s)));
     }
   }
   return out;
