@@ -1,6 +1,7 @@
 // ofsfuse simulate --scenario phase1|phase2 --seed N --out DIR [--duration S] [--ofs-rate HZ]
 //                  [--camera-rate HZ] [--drift lostcount|additive|scale|none] [--drift-strength K]
-//                  [--camera-outliers FRACTION] [--dropout SENSOR:T0:T1 ...] [--left-handed I]
+//                  [--camera-outliers FRACTION] [--camera-time-offset S]
+//                  [--dropout SENSOR:T0:T1 ...] [--left-handed I]
 //                  [--images [--intrinsics camera.yaml] [--markers markers.yaml]
 //                   [--camera-height M] [--supersample N] [--blur PX] [--noise GREY]]
 // Writes DIR/rig.yaml, ofs.csv, camera.csv, truth.csv (+ truth.csv.json with the configuration
@@ -39,6 +40,7 @@ namespace {
 struct SimulateArgs {
   std::string scenario, drift = "lostcount", out;
   double drift_strength = 1.0;
+  double camera_time_offset = 0.0;  // s
   std::uint64_t seed = 1;
   double duration = 0.0, ofs_rate = 0.0, camera_rate = 0.0, outliers = 0.0;
   std::vector<std::string> dropouts;
@@ -141,6 +143,7 @@ void RunSimulate(const SimulateArgs& args) {
   config.ofs_rate_hz = args.ofs_rate;
   config.camera_rate_hz = args.camera_rate;
   config.camera_outlier_fraction = args.outliers;
+  config.camera_time_offset_s = args.camera_time_offset;
   config.left_handed_sensor = args.left_handed;
   for (const std::string& d : args.dropouts) config.dropouts.push_back(ParseDropout(d));
 
@@ -182,6 +185,7 @@ void RunSimulate(const SimulateArgs& args) {
                               {"drift", args.drift},
                               {"drift_strength", args.drift_strength},
                               {"camera_outlier_fraction", args.outliers},
+                              {"camera_time_offset_s", args.camera_time_offset},
                               {"dropouts", dropouts},
                               {"left_handed_sensor", args.left_handed},
                               {"images", args.images}};
@@ -219,6 +223,9 @@ void SetupSimulate(CLI::App& app) {
                   "multiplies the --drift mechanism (default 1; docs/drift.md)")
       ->check(CLI::NonNegativeNumber);
   cmd->add_option("--camera-outliers", args->outliers, "fraction of fixes that are outliers");
+  cmd->add_option("--camera-time-offset", args->camera_time_offset,
+                  "s: the fix stamped t shows the pose at t + OFFSET (a late stamp: < 0)")
+      ->check(CLI::Range(-1.0, 1.0));
   cmd->add_option("--dropout", args->dropouts, "SENSOR:T0:T1, readings in [T0, T1) empty");
   cmd->add_option("--left-handed", args->left_handed, "index of a sensor with mirrored y axis");
   cmd->add_flag("--images", args->images,

@@ -31,6 +31,7 @@
 #include "core/se2.h"
 #include "eval/metrics.h"
 #include "graph/batch_smoother.h"
+#include "graph/smoother_options.h"
 #include "sim/simulator.h"
 
 namespace ofsfuse {
@@ -81,9 +82,15 @@ Row CameraRow(const sim::SimRun& run) {
   return r;
 }
 
+// Smoother options: the defaults with covariance, then every --set KEY=VALUE of the command line
+// (the options registry, as `ofsfuse smooth --set`), so a study runs from this one program.
+std::vector<std::pair<std::string, std::string>> g_smoother_sets;
+
 graph::BatchSmootherOptions SmootherOptions() {
   graph::BatchSmootherOptions o;
   o.covariance = true;
+  for (const auto& [k, v] : g_smoother_sets) graph::SetOptionFromText(k, v, "--set", &o);
+  graph::ValidateOptions(o);
   return o;
 }
 
@@ -190,10 +197,18 @@ int Main(int argc, char** argv) {
       phase = argv[++i];
     } else if (a == "--no-robustness") {
       robustness = false;
+    } else if (a == "--set" && i + 1 < argc) {
+      const std::string kv = argv[++i];
+      const size_t eq = kv.find('=');
+      if (eq == std::string::npos) {
+        std::fprintf(stderr, "--set wants KEY=VALUE, got '%s'\n", kv.c_str());
+        return 2;
+      }
+      g_smoother_sets.emplace_back(kv.substr(0, eq), kv.substr(eq + 1));
     } else {
       std::fprintf(stderr,
                    "usage: bench_accuracy_table [--seeds N] [--phase phase1|phase2|both] "
-                   "[--no-robustness]\n");
+                   "[--no-robustness] [--set KEY=VALUE]...\n");
       return 2;
     }
   }

@@ -34,9 +34,13 @@ void FactorStatistics(const BatchGraph& bg, const Rig& rig, const BatchSmootherO
     st->chi2 += chi2;
     if (outlier_scale > 0.0 && chi2 > outlier_scale * outlier_scale) ++st->outliers;
   };
+  // The camera factors of the fixes (a fix re-placed with the time offset left its earlier
+  // factor behind, removed: that one is not a gated fix).
+  std::vector<bool> fix_factor(g.next_factor_id(), false);
+  for (FactorId id : bg.camera) fix_factor[id] = true;
   for (FactorId id = 0; id < g.next_factor_id(); ++id) {
     const FactorGraph::Factor& f = g.factor(id);
-    const bool gated = f.kind == FactorKind::kCamera && !f.alive;
+    const bool gated = f.kind == FactorKind::kCamera && !f.alive && fix_factor[id];
     if (!f.alive && !gated) continue;
     const double chi2 = Chi2(g, id);
     if (f.kind == FactorKind::kOfs) {
@@ -109,13 +113,14 @@ void Diagnostics(const BatchGraph& bg, const Rig& rig, const OfsLog& log,
   std::vector<double> used_t;
   for (int f : used) {
     const CameraFix& fix = fixes[f];
+    const double tf = fix.t + bg.time_offset();  // what is left after an estimated offset
     used_t.push_back(fix.t);
     if (n_epochs < 2) continue;
     FixPlacement w = PlaceFix(
-        n_epochs, [&t](int i) { return t[i]; }, fix.t);
+        n_epochs, [&t](int i) { return t[i]; }, tf);
     const int k = std::min(w.k, n_epochs - 2);
     const double dt = t[k + 1] - t[k];
-    const double sk = std::clamp((fix.t - t[k]) / dt, 0.0, 1.0);
+    const double sk = std::clamp((tf - t[k]) / dt, 0.0, 1.0);
     const SE2d a = SE2d::FromArray(g.value(bg.pose[k])),
                c = SE2d::FromArray(g.value(bg.pose[k + 1]));
     const SE2d p = Interpolate(a, c, sk);

@@ -140,6 +140,29 @@ std::vector<SE2d> DeadReckoningGuess(const Rig& rig, const OfsLog& log,
   return out;
 }
 
+namespace {
+
+// The time offset's estimate and sd into the result, with a warning when the fixes cannot tell
+// it apart from zero motion (posterior sd above half the prior's: the robot was at rest at
+// the fixes, or too few of them).
+void TimeOffsetResult(const batch::BatchGraph& bg, const BatchSmootherOptions& o,
+                      BatchSmootherResult* result) {
+  result->time_offset_estimated = true;
+  result->time_offset_s = bg.time_offset();
+  result->time_offset_sd_s = std::sqrt(bg.td_variance);
+  if (!(result->time_offset_sd_s <= 0.5 * o.time_offset_sigma_s)) {
+    std::ostringstream w;
+    w.precision(3);
+    w << "camera time offset barely observable: " << 1e3 * result->time_offset_s << " +- "
+      << 1e3 * result->time_offset_sd_s << " ms against its prior sigma "
+      << 1e3 * o.time_offset_sigma_s
+      << " ms (the robot moves too little at the fixes); the estimate stays near the prior";
+    result->warnings.push_back(w.str());
+  }
+}
+
+}  // namespace
+
 BatchSmoother::BatchSmoother(BatchSmootherOptions options) : options_(std::move(options)) {
   ValidateOptions(options_);
 }
@@ -199,8 +222,12 @@ BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& lo
   BatchGraph bg;
   Build(builder, log, fixes, guess, &bg, &result);
   result.solver.build_time_s = Seconds(t_build_start);
-  SolveStore(&bg, o, true, &result.solver);
+  SolveWithTimeOffset(&bg, builder, fixes, true, &result.solver);
   GateCameraFixes(&bg, o, &result);
+  if (ReplaceOffsetFixes(&bg, builder, fixes)) {
+    SolveWithTimeOffset(&bg, builder, fixes, false, &result.solver);
+  }
+  if (bg.td >= 0) TimeOffsetResult(bg, o, &result);
   if (result.solver.rank_deficient) {
     result.warnings.push_back("solver: " + result.solver.termination);
   }
@@ -221,7 +248,12 @@ std::string FormatSummary(const BatchSmootherResult& r) {
     << " rejected (outside the log), " << r.camera_gated
     << " gated (outliers), longest interval without a fix " << r.max_fix_gap_s
     << " s, camera clock lag estimate " << 1e3 * r.camera_time_offset_s << " +- "
-    << 1e3 * r.camera_time_offset_sd_s << " ms; " << r.epochs_no_reading
+    << 1e3 * r.camera_time_offset_sd_s << " ms";
+  if (r.time_offset_estimated) {
+    s << ", camera time offset td " << 1e3 * r.time_offset_s << " +- " << 1e3 * r.time_offset_sd_s
+      << " ms";
+  }
+  s << "; " << r.epochs_no_reading
     << " epochs without a reading, " << r.epochs_out_of_order << " out of order (left out).\n";
   s << "  factors:";
   for (const FactorStats& f : r.factors) {

@@ -10,6 +10,7 @@
 
 #include <array>
 #include <memory>
+#include <limits>
 #include <optional>
 #include <ostream>
 #include <string>
@@ -60,6 +61,12 @@ struct BatchSmootherResult {
   // weighted least squares of e = z - p(t) on -v_G(t). An underestimate (the solve has partly
   // followed the fixes); its sd says whether a lag is there. 0 with fewer fixes.
   double camera_time_offset_s = 0.0, camera_time_offset_sd_s = 0.0;
+  // The estimated camera clock offset td (options.estimate_time_offset): a fix stamped t shows
+  // the pose at t + td (a detector that stamps late has td < 0; the lag above is then what is
+  // left after td). sd from the Hessian at the solution. NaN when not estimated.
+  bool time_offset_estimated = false;
+  double time_offset_s = std::numeric_limits<double>::quiet_NaN();
+  double time_offset_sd_s = std::numeric_limits<double>::quiet_NaN();
   double max_fix_gap_s = 0.0;   // longest interval without a used fix (log ends included)
   int epochs_no_reading = 0;    // epochs (after the first) with no usable OFS reading
   int epochs_out_of_order = 0;  // input epochs left out: t not after the previous one

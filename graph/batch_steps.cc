@@ -39,9 +39,22 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
   }
   if (o.bias_model != BiasModel::kNone) {
     const int n_nodes = BiasNodeIndex(t_last, t_first, o.bias_dt_s) + 1;
+    const int n_sensors = static_cast<int>(log.epochs.front().readings.size());
+    // Distance per node per sensor (the scale random walk per distance).
+    std::vector<std::vector<double>> travelled(n_nodes, std::vector<double>(n_sensors, 0.0));
+    if (o.bias_rw_sigma_scale_per_m > 0.0) {
+      for (int k = 1; k < n_epochs; ++k) {
+        std::vector<double>& d = travelled[std::min(BiasNodeIndex(t[k], t_first, o.bias_dt_s),
+                                                    n_nodes - 1)];
+        for (int i = 0; i < n_sensors; ++i) {
+          d[i] += builder.ReadingDistance(log.epochs[k].readings[i], i);
+        }
+      }
+    }
     for (int j = 0; j < n_nodes; ++j) {
       bg->nodes.push_back(builder.AddBiasNode(&g, BiasNodeTime(j, t_first, o.bias_dt_s),
-                                              j > 0 ? &bg->nodes[j - 1] : nullptr));
+                                              j > 0 ? &bg->nodes[j - 1] : nullptr,
+                                              j > 0 ? &travelled[j - 1] : nullptr));
     }
   }
 
@@ -73,11 +86,21 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
       }
       continue;
     }
-    const FixPlacement where = PlaceFix(
-        n_epochs, [&t](int i) { return t[i]; }, fix.t);
-    const StateId b = where.interpolated ? bg->pose[where.k + 1] : -1;
-    bg->camera.push_back(builder.AddFix(&g, fix, where, bg->pose[where.k], b, static_cast<int>(f),
-                                        "camera fix " + std::to_string(f)));
+    const std::string name = "camera fix " + std::to_string(f);
+    if (o.estimate_time_offset && n_epochs >= 2) {
+      if (bg->td < 0) bg->td = builder.AddTimeOffset(&g);
+      const FixPlacement w = PlaceFixInInterval(
+          n_epochs, [&t](int i) { return t[i]; }, fix.t + bg->time_offset());
+      bg->camera.push_back(builder.AddFixWithOffset(&g, fix, t[w.k], t[w.k + 1], bg->pose[w.k],
+                                                    bg->pose[w.k + 1], bg->td,
+                                                    static_cast<int>(f), name));
+    } else {
+      const FixPlacement where = PlaceFix(
+          n_epochs, [&t](int i) { return t[i]; }, fix.t);
+      const StateId b = where.interpolated ? bg->pose[where.k + 1] : -1;
+      bg->camera.push_back(
+          builder.AddFix(&g, fix, where, bg->pose[where.k], b, static_cast<int>(f), name));
+    }
     ++result->fixes_used;
   }
   // Time order (the camera gate compares each fix with its neighbours in time).
@@ -109,6 +132,42 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
       }
     }
   }
+  // The offset touches every fix: last, so it adds one row to L and no fill in the band.
+  if (bg->td >= 0) bg->order.push_back(bg->td);
+}
+
+bool ReplaceOffsetFixes(BatchGraph* bg, const GraphBuilder& builder,
+                        const std::vector<CameraFix>& fixes) {
+  if (bg->td < 0) return false;
+  FactorGraph& g = bg->g;
+  const std::vector<double>& t = bg->t;
+  const int n_epochs = static_cast<int>(t.size());
+  const double td = bg->time_offset();
+  bool moved = false;
+  for (FactorId& id : bg->camera) {
+    const int f = g.factor(id).tag;
+    const FixPlacement w = PlaceFixInInterval(
+        n_epochs, [&t](int i) { return t[i]; }, fixes[f].t + td);
+    if (g.factor(id).states[0] == bg->pose[w.k]) continue;
+    const bool alive = g.alive(id);
+    const FactorId moved_to =
+        builder.AddFixWithOffset(&g, fixes[f], t[w.k], t[w.k + 1], bg->pose[w.k],
+                                 bg->pose[w.k + 1], bg->td, f, "camera fix " + std::to_string(f));
+    if (alive) g.RemoveFactor(id);
+    if (!alive) g.RemoveFactor(moved_to);
+    id = moved_to;
+    moved = true;
+  }
+  return moved;
+}
+
+void SolveWithTimeOffset(BatchGraph* bg, const GraphBuilder& builder,
+                         const std::vector<CameraFix>& fixes, bool first, SolverStats* stats) {
+  SolveStore(bg, builder.options(), first, stats);
+  for (int round = 0; round < 5 && stats->usable && ReplaceOffsetFixes(bg, builder, fixes);
+       ++round) {
+    SolveStore(bg, builder.options(), false, stats);
+  }
 }
 
 // Step 2, solve: the live factors of the store by the chosen solver, from the current values.
@@ -127,6 +186,7 @@ void SolveStore(BatchGraph* bg, const BatchSmootherOptions& o, bool first, Solve
     lm.progress_prefix = "smooth";
     bg->last_lm = std::make_unique<solver::SparseLm>(problem);
     s = bg->last_lm->Solve(lm);
+    if (bg->td >= 0) bg->td_variance = bg->last_lm->LastScalarVariance();
     if (!o.covariance || o.covariance_use_ceres) bg->last_lm.reset();
   } else {
     solver::CeresOptions co;
@@ -136,6 +196,7 @@ void SolveStore(BatchGraph* bg, const BatchSmootherOptions& o, bool first, Solve
     co.progress = o.progress;
     co.progress_prefix = "smooth";
     s = solver::SolveWithCeres(problem, co);
+    if (bg->td >= 0) bg->td_variance = solver::SparseLm(problem).LastScalarVariance();
   }
   stats->iterations += s.iterations;
   stats->solve_time_s += Seconds(t_start);

@@ -27,6 +27,11 @@ struct BatchGraph {
   // Elimination order: poses in time, each bias node right after the last epoch that reads it.
   std::vector<StateId> order;
   double bias_dt_s = 0.0;
+  // The camera time offset (BatchSmootherOptions::estimate_time_offset), last in the order; -1
+  // when not estimated. Its camera factors are all on intervals (TimeOffsetCameraPoseFactor).
+  StateId td = -1;
+  double time_offset() const { return td >= 0 ? g.value(td)[0] : 0.0; }
+  double td_variance = 0.0;  // its marginal variance after the last solve, s^2
   // The last sparse-LM solve, kept when the covariance step follows (its H is at the solution,
   // so the covariance needs no new pattern, analysis or linearisation); null otherwise.
   std::unique_ptr<solver::Problem> last_problem;
@@ -43,6 +48,15 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
 // Step 2, solve: the live factors of the store by the chosen solver, from the current values.
 // first: this solve's initial cost is the run's.
 void SolveStore(BatchGraph* bg, const BatchSmootherOptions& o, bool first, SolverStats* stats);
+
+// With the time offset: every fix whose t + td now falls in another epoch interval than its
+// factor's gets a new factor there (gated stays gated); true when one moved. The caller solves
+// again (SolveWithTimeOffset).
+bool ReplaceOffsetFixes(BatchGraph* bg, const GraphBuilder& builder,
+                        const std::vector<CameraFix>& fixes);
+// SolveStore, then while fixes move to other intervals (up to 5 times): re-place, solve again.
+void SolveWithTimeOffset(BatchGraph* bg, const GraphBuilder& builder,
+                         const std::vector<CameraFix>& fixes, bool first, SolverStats* stats);
 
 // Whitened |r|^2 of one factor at the current values (robust loss not applied).
 double Chi2(const FactorGraph& g, FactorId id);

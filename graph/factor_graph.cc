@@ -5,7 +5,16 @@
 
 namespace ofsfuse::graph {
 
-int StateSize(StateKind kind) { return kind == StateKind::kPose ? 3 : 2; }
+int StateSize(StateKind kind) {
+  switch (kind) {
+    case StateKind::kPose:
+      return 3;
+    case StateKind::kTimeOffset:
+      return 1;
+    default:
+      return 2;
+  }
+}
 
 solver::Chart StateChart(StateKind kind) {
   return kind == StateKind::kPose ? solver::Chart::kSe2 : solver::Chart::kEuclidean;
@@ -19,6 +28,8 @@ const char* ToString(StateKind kind) {
       return "bias_additive";
     case StateKind::kBiasScale:
       return "bias_scale";
+    case StateKind::kTimeOffset:
+      return "time_offset";
   }
   return "?";
 }
@@ -39,6 +50,8 @@ const char* ToString(FactorKind kind) {
       return "bias_rw";
     case FactorKind::kMarginalPrior:
       return "marginal_prior";
+    case FactorKind::kTimeOffsetPrior:
+      return "time_offset_prior";
   }
   return "?";
 }

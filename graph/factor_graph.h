@@ -28,6 +28,7 @@ enum class StateKind {
   kPose,          // [x, y, yaw] of T_GB, SE(2) chart
   kBiasAdditive,  // b of one sensor at one bias node, counts/s (2)
   kBiasScale,     // s of one sensor at one bias node, dimensionless (2)
+  kTimeOffset,    // td, the camera clock's offset: a fix stamped t was taken at t + td, s (1)
 };
 int StateSize(StateKind kind);
 solver::Chart StateChart(StateKind kind);
@@ -41,6 +42,7 @@ enum class FactorKind {
   kBiasPrior,  // zero-mean prior on a first bias node
   kBiasRandomWalk,
   kMarginalPrior,  // the window's marginalization prior
+  kTimeOffsetPrior,  // zero-mean prior on the camera time offset
 };
 const char* ToString(FactorKind kind);
 

@@ -14,6 +14,8 @@
 #include "factors/ofs_count_factor.h"
 #include "factors/pose_prior_factor.h"
 #include "factors/sqrt_information.h"
+#include "factors/time_offset_camera_pose_factor.h"
+#include "factors/time_offset_prior_factor.h"
 
 namespace ofsfuse::graph {
 
@@ -131,13 +133,26 @@ FactorId GraphBuilder::AddPosePrior(FactorGraph* g, StateId pose, const PosePrio
                       nullptr, {pose});
 }
 
-BiasNodeIds GraphBuilder::AddBiasNode(FactorGraph* g, double t, const BiasNodeIds* prev) const {
+double GraphBuilder::ReadingDistance(const OfsReading& r, int i) const {
+  if (!IsUsed(ClassifyReading(r, rules_))) return 0.0;
+  return std::hypot(r.dx, r.dy) * rig_.sensors[i].scale_m_per_count;
+}
+
+BiasNodeIds GraphBuilder::AddBiasNode(FactorGraph* g, double t, const BiasNodeIds* prev,
+                                      const std::vector<double>* travelled_m) const {
   BiasNodeIds node;
   const int n = static_cast<int>(rig_.sensors.size());
   const double rw_dt = o_.bias_dt_s > 0.0 ? o_.bias_dt_s : 1.0;
   auto chain = [&](StateKind kind, const std::vector<StateId>* from, double prior_sigma,
-                   double rw_sigma, std::vector<StateId>* out) {
+                   double rw_sigma_t, std::vector<StateId>* out) {
     for (int i = 0; i < n; ++i) {
+      // The factor's sigma per sqrt(rw_dt) with the distance term folded in (scale only).
+      double rw_sigma = rw_sigma_t;
+      if (kind == StateKind::kBiasScale && travelled_m != nullptr &&
+          o_.bias_rw_sigma_scale_per_m > 0.0) {
+        const double q = o_.bias_rw_sigma_scale_per_m;
+        rw_sigma = std::sqrt(rw_sigma_t * rw_sigma_t + q * q * (*travelled_m)[i] / rw_dt);
+      }
       const double zero[2] = {0.0, 0.0};
       const StateId id = g->AddState(kind, from ? g->value((*from)[i]) : zero, t, i);
       out->push_back(id);
@@ -166,14 +181,44 @@ BiasNodeIds GraphBuilder::AddBiasNode(FactorGraph* g, double t, const BiasNodeId
   return node;
 }
 
-FactorId GraphBuilder::AddFix(FactorGraph* g, const CameraFix& fix, const FixPlacement& where,
-                              StateId a, StateId b, int tag, const std::string& fix_name) const {
-  Eigen::Matrix3d sqrt_info;
+namespace {
+
+Eigen::Matrix3d FixSqrtInformation(const Rig& rig, const CameraFix& fix,
+                                   const std::string& fix_name) {
   try {
-    sqrt_info = factors::SqrtInformation<3>(CameraFixCovariance(rig_, fix));
+    return factors::SqrtInformation<3>(CameraFixCovariance(rig, fix));
   } catch (const std::invalid_argument&) {
     throw InputError(fix_name + ": covariance not positive definite");
   }
+}
+
+}  // namespace
+
+FactorId GraphBuilder::AddFixWithOffset(FactorGraph* g, const CameraFix& fix, double t_a,
+                                        double t_b, StateId a, StateId b, StateId td, int tag,
+                                        const std::string& fix_name) const {
+  const Eigen::Matrix3d sqrt_info = FixSqrtInformation(rig_, fix, fix_name);
+  const Eigen::Vector3d z(fix.T_GB.x(), fix.T_GB.y(), fix.T_GB.yaw());
+  return g->AddFactor(FactorKind::kCamera,
+                      std::unique_ptr<ceres::CostFunction>(
+                          factors::TimeOffsetCameraPoseFactor::Create(z, fix.t - t_a, t_b - t_a,
+                                                                      sqrt_info)),
+                      camera_loss_.get(), {a, b, td}, tag);
+}
+
+StateId GraphBuilder::AddTimeOffset(FactorGraph* g) const {
+  const double zero = 0.0;
+  const StateId td = g->AddState(StateKind::kTimeOffset, &zero);
+  g->AddFactor(FactorKind::kTimeOffsetPrior,
+               std::unique_ptr<ceres::CostFunction>(
+                   factors::TimeOffsetPriorFactor::Create(o_.time_offset_sigma_s)),
+               nullptr, {td});
+  return td;
+}
+
+FactorId GraphBuilder::AddFix(FactorGraph* g, const CameraFix& fix, const FixPlacement& where,
+                              StateId a, StateId b, int tag, const std::string& fix_name) const {
+  const Eigen::Matrix3d sqrt_info = FixSqrtInformation(rig_, fix, fix_name);
   const Eigen::Vector3d z(fix.T_GB.x(), fix.T_GB.y(), fix.T_GB.yaw());
   if (!where.interpolated) {
     return g->AddFactor(

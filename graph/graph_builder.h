@@ -66,6 +66,20 @@ FixPlacement PlaceFix(int n, const TimeAt& time_at, double t) {
   return p;
 }
 
+// The interval [k, k+1] a fix at t falls in, for a factor that needs one (the camera time
+// offset's: its placement moves with td): PlaceFix, an on-epoch placement turned into the
+// interval it starts (s = 0) or, at the last epoch, ends (s = 1). n >= 2.
+template <class TimeAt>
+FixPlacement PlaceFixInInterval(int n, const TimeAt& time_at, double t) {
+  FixPlacement p = PlaceFix(n, time_at, t);
+  if (!p.interpolated) {
+    p.interpolated = true;
+    p.s = p.k + 1 < n ? 0.0 : 1.0;
+    if (p.k + 1 >= n) p.k = n - 2;
+  }
+  return p;
+}
+
 // The first-pose prior: with options.initial_pose_GB that pose and its tight sigmas; without,
 // `guess` (the start the estimator aligned) with the weak sigmas.
 struct PosePrior {
@@ -115,12 +129,24 @@ class GraphBuilder {
   FactorId AddPosePrior(FactorGraph* g, StateId pose, const PosePrior& prior) const;
   // Node at time t: the first one (prev null) starts at zero with the zero-mean priors; a next
   // one starts at prev's values (the random walk's mean) tied to it by the random walks.
-  BiasNodeIds AddBiasNode(FactorGraph* g, double t, const BiasNodeIds* prev) const;
+  // travelled_m: per sensor, the distance its used readings moved over prev's interval (the
+  // scale random walk per distance, options.bias_rw_sigma_scale_per_m); null: none.
+  BiasNodeIds AddBiasNode(FactorGraph* g, double t, const BiasNodeIds* prev,
+                          const std::vector<double>* travelled_m = nullptr) const;
+  // The distance a used reading of sensor i moved, m (what travelled_m sums).
+  double ReadingDistance(const OfsReading& r, int i) const;
   // Camera factor of `fix` on pose a (placement on an epoch) or between a and b (interpolated).
   // tag: the caller's reference. Throws InputError naming `fix_name` when its covariance is not
   // positive definite.
   FactorId AddFix(FactorGraph* g, const CameraFix& fix, const FixPlacement& where, StateId a,
                   StateId b, int tag, const std::string& fix_name) const;
+  // Camera factor of `fix` at t_fix + td on the interval between poses a (time t_a) and b
+  // (t_b), td the time-offset state (factors/time_offset_camera_pose_factor.h).
+  FactorId AddFixWithOffset(FactorGraph* g, const CameraFix& fix, double t_a, double t_b,
+                            StateId a, StateId b, StateId td, int tag,
+                            const std::string& fix_name) const;
+  // The camera time offset td (value 0) with its zero-mean prior (options.time_offset_sigma_s).
+  StateId AddTimeOffset(FactorGraph* g) const;
 
  private:
   const Rig& rig_;

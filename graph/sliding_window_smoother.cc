@@ -29,6 +29,11 @@ SlidingWindowSmoother::SlidingWindowSmoother(const Rig& rig, SlidingWindowOption
       propagator_(rig_, options_.batch) {
   if (rig_.sensors.empty()) throw InputError("rig has no sensors");
   ValidateOptions(options_.batch, "online smoother");
+  if (options_.batch.estimate_time_offset) {
+    throw InputError(
+        "online smoother: estimate_time_offset is not supported by the window yet (the batch "
+        "smoother estimates it; use its estimate as --camera-delay)");
+  }
   if (!(options_.window_s > 0.0) || !std::isfinite(options_.window_s)) {
     throw InputError("online smoother option window_s must be positive, got " +
                      std::to_string(options_.window_s));

@@ -52,6 +52,11 @@ struct BatchSmootherOptions {
   double bias_rw_sigma_additive = 2.0;
   // Random-walk density of the scale error, 1/sqrt(s). Default 0.01 (1 % per sqrt(s)).
   double bias_rw_sigma_scale = 0.01;
+  // Random walk of the scale error per distance the sensor travels, 1/sqrt(m): the variance
+  // between two nodes is bias_rw_sigma_scale^2 dt + this^2 d, d the distance the sensor's used
+  // counts say it moved over the earlier node's interval. Lost counts happen only in motion,
+  // so a chip's scale error changes with the distance, not with the time at rest. 0: off.
+  double bias_rw_sigma_scale_per_m = 0.0;
   // Zero-mean prior sigma on each sensor's first additive bias node, counts/s. Default 100
   // (weak: 100 counts/s is 5 cm/s at 0.5 mm/count).
   double bias_prior_sigma_additive = 100.0;
@@ -101,6 +106,15 @@ struct BatchSmootherOptions {
   // A warning is added when the camera clock lag estimated from the residuals
   // (BatchSmootherResult::camera_time_offset_s) exceeds this many of its sds. Default 4.
   double camera_offset_warn_sigma = 4.0;
+
+  // --- camera clock offset ---
+  // Estimate td, the offset of the camera's clock: a fix stamped t was taken at t + td on the
+  // OFS clock (the detector stamps on its own clock; exposure to stamp is tens of ms). One
+  // state for the run with a zero-mean prior of time_offset_sigma_s; every fix's factor
+  // interpolates the track at t + td (factors/time_offset_camera_pose_factor.h). Observable
+  // only while the robot moves at the fixes (a warning says when it is not). Default off.
+  bool estimate_time_offset = false;
+  double time_offset_sigma_s = 0.05;
 
   // --- motion smoothness (constant-twist) factor ---
   // Random-walk density of the body velocity, m/s/sqrt(s) (translation) and rad/s/sqrt(s)

@@ -104,6 +104,15 @@ std::vector<eval::HeldOutResidual> HeldOut(const BatchSmootherOptions& o, const 
 
 }  // namespace
 
+std::vector<eval::HeldOutResidual> KFoldHeldOut(const BatchSmootherOptions& options,
+                                                const Rig& rig, const OfsLog& log,
+                                                const std::vector<CameraFix>& fixes, int folds,
+                                                eval::FoldScheme scheme, double guard_s,
+                                                std::ostream* progress) {
+  const std::vector<int> fold = eval::AssignFolds(static_cast<int>(fixes.size()), folds, scheme);
+  return HeldOut(options, rig, log, fixes, fold, folds, guard_s, progress, "k-fold");
+}
+
 std::vector<CameraFix> FixesInSpan(const OfsLog& log, const std::vector<CameraFix>& fixes) {
   std::vector<CameraFix> in;
   if (log.epochs.empty()) return in;

@@ -129,6 +129,16 @@ ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
                                 const std::vector<double>& count_multipliers,
                                 const std::vector<double>& rw_multipliers);
 
+// The k-fold held-out residuals of one option set (one per fix of `fixes`, which must lie in the
+// OFS span, in their order): fold f is solved from the other folds' fixes (minus those within
+// guard_s of fold f's), with covariance, from the smoother's own start, and predicts fold f's
+// fixes. The score of a configuration by held-out fixes, never by truth (docs/model_study.md).
+std::vector<eval::HeldOutResidual> KFoldHeldOut(const graph::BatchSmootherOptions& options,
+                                                const Rig& rig, const OfsLog& log,
+                                                const std::vector<CameraFix>& fixes, int folds,
+                                                eval::FoldScheme scheme, double guard_s,
+                                                std::ostream* progress = nullptr);
+
 // The training fixes of fold f: not in fold f and farther than guard_s from every fix of fold f.
 std::vector<int> TrainingFixes(const std::vector<CameraFix>& fixes, const std::vector<int>& fold,
                                int f, double guard_s);

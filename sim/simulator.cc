@@ -47,6 +47,10 @@ void Validate(const SimConfig& c, int num_sensors) {
     throw InputError("simulate: --ofs-rate must be at least 1 Hz, got " +
                      std::to_string(c.ofs_rate_hz));
   }
+  if (!(std::abs(c.camera_time_offset_s) <= 1.0)) {
+    throw InputError("simulate: --camera-time-offset must be within [-1, 1] s, got " +
+                     std::to_string(c.camera_time_offset_s));
+  }
   if (c.camera_outlier_fraction < 0.0 || c.camera_outlier_fraction > 1.0) {
     throw InputError("simulate: --camera-outliers must be a fraction in [0, 1], got " +
                      std::to_string(c.camera_outlier_fraction));
@@ -350,8 +354,10 @@ SimRun Simulate(const SimConfig& config) {
   Cov3 cov = Cov3::Zero();
   cov.diagonal() << rig.camera_sigma_x * rig.camera_sigma_x,
       rig.camera_sigma_y * rig.camera_sigma_y, rig.camera_sigma_yaw * rig.camera_sigma_yaw;
+  const double td = config.camera_time_offset_s;
   for (double t : fix_times) {
-    const SE2d T_true = motion->At(t).T_GB;
+    if (t + td < 0.0 || t + td > t_last) continue;
+    const SE2d T_true = motion->At(t + td).T_GB;
     double ex = rig.camera_sigma_x * normal(camera_rng);
     double ey = rig.camera_sigma_y * normal(camera_rng);
     double eyaw = rig.camera_sigma_yaw * normal(camera_rng);

@@ -78,6 +78,10 @@ struct SimConfig {
   double camera_rate_hz = 0.0;  // <= 0: default (phase2 0.2 Hz; phase1 fixes at step ends)
   Drift drift = Drift::kLostCount;
   double camera_outlier_fraction = 0.0;  // fraction of fixes replaced by gross outliers
+  // Camera clock offset td, s: the fix stamped t shows the pose at t + td (a detector that
+  // stamps late: td < 0). Fixes whose t + td leaves the run are not drawn. The estimators'
+  // BatchSmootherOptions::estimate_time_offset has the same sign. |td| <= 1 s.
+  double camera_time_offset_s = 0.0;
   std::vector<Dropout> dropouts;
   // Added fields (defaults keep the agreed behaviour).
   int left_handed_sensor = -1;  // index of a sensor mounted mirrored (handedness -1); -1: none

@@ -224,6 +224,15 @@ int SparseLm::FirstSingularColumn(double tolerance) {
   return -1;
 }
 
+double SparseLm::LastScalarVariance() {
+  constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+  if (dim_ == 0 || (!solved_ && !std::isfinite(Linearize()))) return kNaN;
+  ldlt_.factorize(H_);
+  if (ldlt_.info() != Eigen::Success) return kNaN;
+  const double d = ldlt_.vectorD()(dim_ - 1);
+  return d > 0.0 ? 1.0 / d : kNaN;
+}
+
 bool SparseLm::Marginals(std::vector<Eigen::MatrixXd>* cov, bool relinearize) {
   if ((relinearize || !solved_) && !std::isfinite(Linearize())) return false;
   ldlt_.factorize(H_);

@@ -81,6 +81,12 @@ class SparseLm {
   // when a pair lies outside the pattern of L or the result is not positive definite.
   Eigen::MatrixXd Joint(const std::vector<int>& blocks) const;
 
+  // Marginal variance of the last scalar of the order (the last block, when of size 1): 1 / D
+  // of the last pivot of H = L D L^T, the Schur complement of everything before it. One
+  // numeric factorisation (and a linearisation when nothing was solved); NaN when H is not
+  // positive definite there. The batch's camera time offset, without the full covariance.
+  double LastScalarVariance();
+
   int dim() const { return dim_; }
 
  private:

@@ -1,0 +1,186 @@
+// The smoother's model defaults chosen by held-out fixes (issue 14, docs/model_study.md).
+//
+//   bench_model_study [--seeds N] [--phase phase1|phase2|both] [--folds K]
+//                     [--config NAME:KEY=VALUE,KEY=VALUE]...
+//
+// For every configuration (the defaults, named "default", plus each --config: the defaults with
+// the listed options of the registry set, as `ofsfuse smooth --set`), phase and seed 1..N:
+// sim::Simulate with the scenario defaults, then the k-fold held-out score of the batch smoother
+// (research::KFoldHeldOut, interleaved folds, guard 1.5 median fix spacings as `ofsfuse drift`):
+// the mean NLL and NEES of the held-out fixes, and their position RMSE. Choices are made on the
+// held-out NLL, never on the truth. For reference only, the full fit's RMSE against the truth and
+// its ratio to EKF+RTS (default options) are printed beside it. One row per configuration and
+// phase: mean over seeds, and the number of seeds on which the configuration's held-out NLL is
+// below the default's. Progress to stderr, the table to stdout.
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <map>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "baseline/ekf.h"
+#include "core/error.h"
+#include "eval/drift_models.h"
+#include "eval/metrics.h"
+#include "graph/batch_smoother.h"
+#include "graph/smoother_options.h"
+#include "research/cross_validation.h"
+#include "sim/simulator.h"
+
+namespace ofsfuse {
+namespace {
+
+struct Config {
+  std::string name;
+  std::vector<std::pair<std::string, std::string>> sets;
+};
+
+Config ParseConfig(const std::string& arg) {
+  Config c;
+  const size_t colon = arg.find(':');
+  if (colon == std::string::npos) throw InputError("--config wants NAME:KEY=VALUE,...: " + arg);
+  c.name = arg.substr(0, colon);
+  std::string rest = arg.substr(colon + 1);
+  size_t pos = 0;
+  while (pos < rest.size()) {
+    size_t comma = rest.find(',', pos);
+    if (comma == std::string::npos) comma = rest.size();
+    const std::string kv = rest.substr(pos, comma - pos);
+    const size_t eq = kv.find('=');
+    if (eq == std::string::npos) throw InputError("--config " + c.name + ": not KEY=VALUE: " + kv);
+    c.sets.emplace_back(kv.substr(0, eq), kv.substr(eq + 1));
+    pos = comma + 1;
+  }
+  return c;
+}
+
+graph::BatchSmootherOptions OptionsOf(const Config& c) {
+  graph::BatchSmootherOptions o;
+  for (const auto& [k, v] : c.sets) graph::SetOptionFromText(k, v, "--config " + c.name, &o);
+  graph::ValidateOptions(o);
+  return o;
+}
+
+double MedianSpacing(const std::vector<CameraFix>& fixes) {
+  std::vector<double> d;
+  for (size_t j = 1; j < fixes.size(); ++j) d.push_back(fixes[j].t - fixes[j - 1].t);
+  if (d.empty()) return 0.0;
+  std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
+  return d[d.size() / 2];
+}
+
+struct Cell {
+  double nll = 0, nees = 0, heldout_rmse_mm = 0, truth_rmse_mm = 0, truth_yaw_deg = 0,
+         ratio_rts = 0;
+};
+
+int Main(int argc, char** argv) {
+  int seeds = 5, folds = 5;
+  std::string phase = "both";
+  std::vector<Config> configs = {Config{"default", {}}};
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--seeds" && i + 1 < argc) {
+      seeds = std::atoi(argv[++i]);
+    } else if (a == "--folds" && i + 1 < argc) {
+      folds = std::atoi(argv[++i]);
+    } else if (a == "--phase" && i + 1 < argc) {
+      phase = argv[++i];
+    } else if (a == "--config" && i + 1 < argc) {
+      configs.push_back(ParseConfig(argv[++i]));
+    } else {
+      std::fprintf(stderr,
+                   "usage: bench_model_study [--seeds N] [--phase phase1|phase2|both] "
+                   "[--folds K] [--config NAME:KEY=VALUE,...]...\n");
+      return 2;
+    }
+  }
+  if (seeds < 1 || folds < 2 || (phase != "phase1" && phase != "phase2" && phase != "both")) {
+    std::fprintf(stderr, "bad --seeds, --folds or --phase\n");
+    return 2;
+  }
+  std::vector<graph::BatchSmootherOptions> options;
+  for (const Config& c : configs) options.push_back(OptionsOf(c));
+  std::vector<std::string> phases;
+  if (phase != "phase2") phases.push_back("phase1");
+  if (phase != "phase1") phases.push_back("phase2");
+
+  std::printf("| config | phase | held-out NLL | NLL < default | held-out NEES | held-out pos "
+              "RMSE mm | truth pos RMSE mm | truth yaw RMSE deg | / EKF+RTS (worst) |\n");
+  std::printf("|---|---|---|---|---|---|---|---|---|\n");
+  for (const std::string& ph : phases) {
+    // cells[config][seed]
+    std::vector<std::vector<Cell>> cells(configs.size());
+    for (int seed = 1; seed <= seeds; ++seed) {
+      sim::SimConfig sc;
+      sc.scenario = sim::ParseScenario(ph);
+      sc.seed = static_cast<std::uint64_t>(seed);
+      const sim::SimRun run = sim::Simulate(sc);
+      const std::vector<CameraFix> fixes = research::FixesInSpan(run.ofs, run.camera);
+      const double guard = 1.5 * MedianSpacing(fixes);
+      baseline::EkfOptions eo;
+      eo.rts = true;
+      const double rts_mm =
+          1e3 *
+          eval::Evaluate(run.truth, baseline::RunEkf(run.rig, run.ofs, run.camera, eo).best())
+              .rmse_pos_m;
+      for (size_t c = 0; c < configs.size(); ++c) {
+        Cell cell;
+        const eval::HeldOutScore s = eval::ScoreHeldOut(research::KFoldHeldOut(
+            options[c], run.rig, run.ofs, fixes, folds, eval::FoldScheme::kInterleaved, guard));
+        cell.nll = s.mean_nll;
+        cell.nees = s.mean_nees;
+        cell.heldout_rmse_mm = 1e3 * s.rmse_pos_m;
+        const graph::BatchSmootherResult full =
+            graph::BatchSmoother(options[c]).Solve(run.rig, run.ofs, run.camera);
+        const eval::Metrics m = eval::Evaluate(run.truth, full.trajectory);
+        cell.truth_rmse_mm = 1e3 * m.rmse_pos_m;
+        cell.truth_yaw_deg = m.rmse_yaw_deg;
+        cell.ratio_rts = cell.truth_rmse_mm / rts_mm;
+        cells[c].push_back(cell);
+        std::fprintf(stderr,
+                     "model_study: %s seed %d %s: held-out NLL %.3f NEES %.2f RMSE %.2f mm; "
+                     "truth %.2f mm (%.2fx EKF+RTS)\n",
+                     ph.c_str(), seed, configs[c].name.c_str(), cell.nll, cell.nees,
+                     cell.heldout_rmse_mm, cell.truth_rmse_mm, cell.ratio_rts);
+      }
+    }
+    for (size_t c = 0; c < configs.size(); ++c) {
+      Cell mean;
+      double worst_ratio = 0;
+      int better = 0;
+      for (int s = 0; s < seeds; ++s) {
+        const Cell& x = cells[c][s];
+        mean.nll += x.nll / seeds;
+        mean.nees += x.nees / seeds;
+        mean.heldout_rmse_mm += x.heldout_rmse_mm / seeds;
+        mean.truth_rmse_mm += x.truth_rmse_mm / seeds;
+        mean.truth_yaw_deg += x.truth_yaw_deg / seeds;
+        mean.ratio_rts += x.ratio_rts / seeds;
+        worst_ratio = std::max(worst_ratio, x.ratio_rts);
+        if (x.nll < cells[0][s].nll) ++better;
+      }
+      std::printf("| %s | %s | %.3f | %d/%d | %.2f | %.2f | %.2f | %.3f | %.2f (%.2f) |\n",
+                  configs[c].name.c_str(), ph.c_str(), mean.nll, better, seeds, mean.nees,
+                  mean.heldout_rmse_mm, mean.truth_rmse_mm, mean.truth_yaw_deg, mean.ratio_rts,
+                  worst_ratio);
+    }
+    std::fflush(stdout);
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace ofsfuse
+
+int main(int argc, char** argv) {
+  try {
+    return ofsfuse::Main(argc, argv);
+  } catch (const ofsfuse::InputError& e) {
+    std::fprintf(stderr, "bench_model_study: %s\n", e.what());
+    return 2;
+  }
+}
