@@ -138,9 +138,15 @@ class Filter {
   // Random walk of the twist rate and the biases over dt (F = I).
   void AddTwistBiasNoise(double dt, MatrixXd& P) const {
     if (dt <= 0.0) return;
-    P(3, 3) += o_.twist_rate_sigma_xy * o_.twist_rate_sigma_xy * dt;
-    P(4, 4) += o_.twist_rate_sigma_xy * o_.twist_rate_sigma_xy * dt;
-    P(5, 5) += o_.twist_rate_sigma_yaw * o_.twist_rate_sigma_yaw * dt;
+    // The twist's random walk, its variance capped (EkfOptions::twist_sigma_max_*).
+    auto grow = [&P, dt](int i, double q, double max_sd) {
+      double add = q * q * dt;
+      if (max_sd > 0.0) add = std::clamp(max_sd * max_sd - P(i, i), 0.0, add);
+      P(i, i) += add;
+    };
+    grow(3, o_.twist_rate_sigma_xy, o_.twist_sigma_max_xy);
+    grow(4, o_.twist_rate_sigma_xy, o_.twist_sigma_max_xy);
+    grow(5, o_.twist_rate_sigma_yaw, o_.twist_sigma_max_yaw);
     for (int i = 0; i < L_.num_sensors; ++i) {
       for (int a = 0; a < 2; ++a) {
         if (L_.additive)

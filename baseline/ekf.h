@@ -78,6 +78,14 @@ struct EkfOptions {
   // Initial twist-rate uncertainty at the first fix (v = 0 there): wide, the first counts decide.
   double initial_twist_sigma_xy = 0.5;   // m/s
   double initial_twist_sigma_yaw = 2.0;  // rad/s
+  // Ceiling of the twist-rate variance: the random walk adds variance only up to these sds (a
+  // robot on the table does not exceed them). Without it, a direction the counts do not see
+  // (one sensor left: a rotation about it) grows without bound (5 rad/s^2/sqrt(Hz): 16 rad/s
+  // after 10 s), the pose propagation's linearisation breaks and the filter diverged (RMSE
+  // 0.2-1e6 m on the fault matrix's "drop 2 sensors 10 s"). The mean is still a random walk
+  // (F = I), so the RTS pass is unchanged. <= 0: no ceiling.
+  double twist_sigma_max_xy = 0.5;   // m/s
+  double twist_sigma_max_yaw = 2.0;  // rad/s
 
   // Additive bias b (counts/s): initial sd around 0 and random-walk density. The initial sd
   // bounds how large a bias the filter accepts quickly (DESIGN.md phase 2: drifts of ~10 cm per

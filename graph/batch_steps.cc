@@ -60,10 +60,13 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
 
   // OFS count factors: epoch k's reading covers (t_k-1, t_k]; epoch 0's is ignored.
   ReadingTally tally;
+  std::vector<int> used(n_epochs, 0);  // readings used on the interval ending at epoch k
   for (int k = 1; k < n_epochs; ++k) {
     const BiasNodeIds* node = bg->nodes.empty() ? nullptr : &bg->nodes[bg->node_of(t[k])];
+    const int before = tally.used;
     builder.AddReadings(&g, log.epochs[k], t[k] - t[k - 1], bg->pose[k - 1], bg->pose[k], node,
                         &tally);
+    used[k] = tally.used - before;
   }
   result->readings_used = tally.used;
   result->readings_empty = tally.empty;
@@ -114,7 +117,7 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
 
   for (int k = 0; k + 2 < n_epochs; ++k) {
     builder.AddMotion(&g, bg->pose[k], bg->pose[k + 1], bg->pose[k + 2], t[k + 1] - t[k],
-                      t[k + 2] - t[k + 1]);
+                      t[k + 2] - t[k + 1], used[k + 1], used[k + 2]);
   }
   builder.AddPosePrior(&g, bg->pose[0],
                        FirstPosePrior(o, Eigen::Map<const Eigen::Vector3d>(g.value(bg->pose[0]))));

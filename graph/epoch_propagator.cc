@@ -14,7 +14,8 @@ EpochPropagator::EpochPropagator(const Rig& rig, const BatchSmootherOptions& opt
       count_sigma_(CountSigma(options, rig)),
       n_sensors_(static_cast<int>(rig.sensors.size())),
       use_b_(HasAdditive(options.bias_model)),
-      use_s_(HasScale(options.bias_model)) {
+      use_s_(HasScale(options.bias_model)),
+      sensors_(rig.sensors) {
   per_sensor_ = 2 * (use_b_ ? 1 : 0) + 2 * (use_s_ ? 1 : 0);
   for (const OfsSensor& s : rig.sensors) C_.push_back(factors::OfsCountFactor::CountsPerTwist(s));
 }
@@ -148,8 +149,8 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
         k += 2;
       }
       if (use_s_) {
-        st->cov_bias.diagonal().segment(k, 2).array() +=
-            o_.bias_rw_sigma_scale * o_.bias_rw_sigma_scale * dt;
+        st->cov_bias.diagonal().segment(k, 2).array() += ScaleRandomWalkVariance(
+            o_, dt, ReadingDistance(e.readings[i], sensors_[i], rules_));
       }
     }
   }

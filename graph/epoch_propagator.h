@@ -57,6 +57,7 @@ class EpochPropagator {
   int n_sensors_ = 0, per_sensor_ = 0;
   bool use_b_ = false, use_s_ = false;
   std::vector<Eigen::Matrix<double, 2, 3>> C_;  // counts per unit twist, per sensor
+  std::vector<OfsSensor> sensors_;               // for the distance a reading moved
 };
 
 }  // namespace ofsfuse::graph

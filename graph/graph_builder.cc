@@ -2,6 +2,7 @@
 
 #include <ceres/loss_function.h>
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 
@@ -118,11 +119,13 @@ void GraphBuilder::AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, Sta
 }
 
 FactorId GraphBuilder::AddMotion(FactorGraph* g, StateId a, StateId b, StateId c, double dt_ab,
-                                 double dt_bc) const {
+                                 double dt_bc, int used_ab, int used_bc) const {
   if (!(o_.motion_sigma_xy > 0.0)) return -1;
+  const bool sparse = std::min(used_ab, used_bc) < 2;
   return g->AddFactor(FactorKind::kMotion,
                       std::unique_ptr<ceres::CostFunction>(factors::MotionSmoothnessFactor::Create(
-                          dt_ab, dt_bc, o_.motion_sigma_xy, o_.motion_sigma_yaw)),
+                          dt_ab, dt_bc, sparse ? o_.motion_sigma_sparse_xy : o_.motion_sigma_xy,
+                          sparse ? o_.motion_sigma_sparse_yaw : o_.motion_sigma_yaw)),
                       nullptr, {a, b, c});
 }
 
@@ -133,9 +136,14 @@ FactorId GraphBuilder::AddPosePrior(FactorGraph* g, StateId pose, const PosePrio
                       nullptr, {pose});
 }
 
-double GraphBuilder::ReadingDistance(const OfsReading& r, int i) const {
-  if (!IsUsed(ClassifyReading(r, rules_))) return 0.0;
-  return std::hypot(r.dx, r.dy) * rig_.sensors[i].scale_m_per_count;
+double ReadingDistance(const OfsReading& r, const OfsSensor& sensor, const ReadingRules& rules) {
+  if (!IsUsed(ClassifyReading(r, rules))) return 0.0;
+  return std::hypot(r.dx, r.dy) * sensor.scale_m_per_count;
+}
+
+double ScaleRandomWalkVariance(const BatchSmootherOptions& o, double dt, double travelled_m) {
+  const double q_t = o.bias_rw_sigma_scale, q_d = o.bias_rw_sigma_scale_per_m;
+  return q_t * q_t * dt + q_d * q_d * travelled_m;
 }
 
 BiasNodeIds GraphBuilder::AddBiasNode(FactorGraph* g, double t, const BiasNodeIds* prev,
@@ -146,13 +154,12 @@ BiasNodeIds GraphBuilder::AddBiasNode(FactorGraph* g, double t, const BiasNodeId
   auto chain = [&](StateKind kind, const std::vector<StateId>* from, double prior_sigma,
                    double rw_sigma_t, std::vector<StateId>* out) {
     for (int i = 0; i < n; ++i) {
-      // The factor's sigma per sqrt(rw_dt) with the distance term folded in (scale only).
-      double rw_sigma = rw_sigma_t;
-      if (kind == StateKind::kBiasScale && travelled_m != nullptr &&
-          o_.bias_rw_sigma_scale_per_m > 0.0) {
-        const double q = o_.bias_rw_sigma_scale_per_m;
-        rw_sigma = std::sqrt(rw_sigma_t * rw_sigma_t + q * q * (*travelled_m)[i] / rw_dt);
-      }
+      // The factor's sigma per sqrt(rw_dt), the distance term folded in (scale only).
+      const double rw_sigma =
+          kind == StateKind::kBiasScale
+              ? std::sqrt(ScaleRandomWalkVariance(o_, rw_dt, travelled_m ? (*travelled_m)[i] : 0.0) /
+                          rw_dt)
+              : rw_sigma_t;
       const double zero[2] = {0.0, 0.0};
       const StateId id = g->AddState(kind, from ? g->value((*from)[i]) : zero, t, i);
       out->push_back(id);

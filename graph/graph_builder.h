@@ -88,6 +88,13 @@ struct PosePrior {
 };
 PosePrior FirstPosePrior(const BatchSmootherOptions& o, const Eigen::Vector3d& guess);
 
+// The distance a reading of `sensor` says it moved, m, when `rules` use it; else 0.
+double ReadingDistance(const OfsReading& r, const OfsSensor& sensor, const ReadingRules& rules);
+// Variance of the scale error's random walk over dt seconds in which the sensor travelled
+// travelled_m metres: bias_rw_sigma_scale^2 dt + bias_rw_sigma_scale_per_m^2 travelled_m (lost
+// counts happen in motion). The bias nodes' random walk and the propagator's growth.
+double ScaleRandomWalkVariance(const BatchSmootherOptions& o, double dt, double travelled_m);
+
 // Body twist per second of the constant-twist interval between two poses dt apart.
 Eigen::Vector3d IntervalVelocity(const SE2d& a, const SE2d& b, double dt);
 // The body velocity an epoch reports: the mean of the two intervals it joins, the one there is
@@ -123,18 +130,23 @@ class GraphBuilder {
   // b, with the bias states of `node` (null for BiasModel::kNone).
   void AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
                    const BiasNodeIds* node, ReadingTally* tally) const;
-  // The constant-twist factor over poses a, b, c (dt_ab, dt_bc); -1 when disabled.
-  FactorId AddMotion(FactorGraph* g, StateId a, StateId b, StateId c, double dt_ab,
-                     double dt_bc) const;
+  // The constant-twist factor over poses a, b, c (dt_ab, dt_bc); -1 when disabled. used_ab,
+  // used_bc: the sensor readings used on each interval (ReadingTally::used of its epoch): below
+  // two on either, the sparse sigmas (BatchSmootherOptions::motion_sigma_sparse_*).
+  FactorId AddMotion(FactorGraph* g, StateId a, StateId b, StateId c, double dt_ab, double dt_bc,
+                     int used_ab, int used_bc) const;
   FactorId AddPosePrior(FactorGraph* g, StateId pose, const PosePrior& prior) const;
   // Node at time t: the first one (prev null) starts at zero with the zero-mean priors; a next
   // one starts at prev's values (the random walk's mean) tied to it by the random walks.
   // travelled_m: per sensor, the distance its used readings moved over prev's interval (the
-  // scale random walk per distance, options.bias_rw_sigma_scale_per_m); null: none.
+  // scale random walk per distance, ScaleRandomWalkVariance); null: none.
   BiasNodeIds AddBiasNode(FactorGraph* g, double t, const BiasNodeIds* prev,
                           const std::vector<double>* travelled_m = nullptr) const;
-  // The distance a used reading of sensor i moved, m (what travelled_m sums).
-  double ReadingDistance(const OfsReading& r, int i) const;
+  // The distance reading r of sensor i moved, m, when the graph uses it; else 0 (what
+  // travelled_m sums).
+  double ReadingDistance(const OfsReading& r, int i) const {
+    return graph::ReadingDistance(r, rig_.sensors[i], rules_);
+  }
   // Camera factor of `fix` on pose a (placement on an epoch) or between a and b (interpolated).
   // tag: the caller's reference. Throws InputError naming `fix_name` when its covariance is not
   // positive definite.

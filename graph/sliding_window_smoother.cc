@@ -28,6 +28,7 @@ SlidingWindowSmoother::SlidingWindowSmoother(const Rig& rig, SlidingWindowOption
       builder_(rig_, options_.batch, "online smoother"),
       propagator_(rig_, options_.batch) {
   if (rig_.sensors.empty()) throw InputError("rig has no sensors");
+  travelled_.assign(rig_.sensors.size(), 0.0);
   ValidateOptions(options_.batch, "online smoother");
   if (options_.batch.estimate_time_offset) {
     throw InputError(
@@ -61,7 +62,9 @@ const BiasNodeIds& SlidingWindowSmoother::NodeFor(double t) {
   while (nodes_.rbegin()->first < j) {
     const int last = nodes_.rbegin()->first;
     const BiasNodeIds prev = nodes_.rbegin()->second;
-    nodes_[last + 1] = builder_.AddBiasNode(&graph_, BiasNodeTime(last + 1, t_first_, dt), &prev);
+    nodes_[last + 1] =
+        builder_.AddBiasNode(&graph_, BiasNodeTime(last + 1, t_first_, dt), &prev, &travelled_);
+    std::fill(travelled_.begin(), travelled_.end(), 0.0);
   }
   return nodes_.rbegin()->second;
 }
@@ -108,6 +111,8 @@ TrajectoryPoint SlidingWindowSmoother::AddEpoch(const OfsEpoch& e) {
     cur.vel_B = published.vel_B;
     ReadingTally tally;
     builder_.AddReadings(&graph_, e, dt, epochs_.back().pose, cur.pose, node, &tally);
+    for (int i = 0; i < n_sensors; ++i) travelled_[i] += builder_.ReadingDistance(e.readings[i], i);
+    cur.used = tally.used;
     stats_.readings_used += tally.used;
     stats_.readings_empty += tally.empty;
     stats_.readings_squal += tally.squal;
@@ -115,7 +120,8 @@ TrajectoryPoint SlidingWindowSmoother::AddEpoch(const OfsEpoch& e) {
     if (epochs_.size() >= 2) {
       const Epoch& a = epochs_[epochs_.size() - 2];
       const Epoch& b = epochs_.back();
-      builder_.AddMotion(&graph_, a.pose, b.pose, cur.pose, b.t - a.t, cur.t - b.t);
+      builder_.AddMotion(&graph_, a.pose, b.pose, cur.pose, b.t - a.t, cur.t - b.t, b.used,
+                         cur.used);
     }
     epochs_.push_back(cur);
   }

@@ -33,21 +33,6 @@
 
 namespace ofsfuse::graph {
 
-// The batch defaults except the motion smoothness factor, 10x weaker (motion_sigma_xy 10 m/s/
-// sqrt(s), motion_sigma_yaw 20 rad/s/sqrt(s)). Why: after the last fix the scale biases and the
-// twist share a direction the counts cannot see (all scales +e, all twists / (1 + e) predict the
-// same counts); the constant-twist prior, which prefers small velocity changes, pulls the newest
-// scale nodes along it (30-50 % scale errors seen on phase2), and the published pose, propagated
-// with them, drifted 2x faster than with the factor off (phase2 seeds 1-2: published ATE 14.7 /
-// 11.2 mm vs 8.1 / 7.0 mm; the final estimates are unaffected). 10x weaker keeps the factor's
-// job (rank when fewer than two sensors report) at the same accuracy as off.
-inline BatchSmootherOptions OnlineBatchDefaults() {
-  BatchSmootherOptions o;
-  o.motion_sigma_xy = 10.0;
-  o.motion_sigma_yaw = 20.0;
-  return o;
-}
-
 // How a window is solved (graph/smoother_options.h SolverType): kSparseLm is the default
 // (about 4x faster per solve here, bench/README.md "Online latency"), kCeres the reference.
 using WindowSolver = SolverType;
@@ -57,7 +42,7 @@ struct SlidingWindowOptions {
   // saturation, losses, motion factor, first-pose prior, num_threads, function_tolerance) is
   // taken from here. max_iterations is the cap of Finish()'s last solve; `covariance` is ignored
   // (see below). progress is ignored.
-  BatchSmootherOptions batch = OnlineBatchDefaults();
+  BatchSmootherOptions batch;
   // Length of the window, s (data time). Longer: closer to the batch result, slower solves
   // (linear in the window). Default 10 s (1000 poses at 100 Hz, ~12 ms CPU per solve on a fix).
   double window_s = 10.0;
@@ -162,6 +147,7 @@ class SlidingWindowSmoother {
     Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
     bool has_cov = false;
     Eigen::Vector3d vel_B = Eigen::Vector3d::Zero();  // published: the interval ending here
+    int used = 0;  // sensor readings used on the interval ending here
   };
   SE2d PoseOf(const Epoch& e) const { return SE2d::FromArray(graph_.value(e.pose)); }
   const BiasNodeIds& NodeFor(double t);
@@ -186,6 +172,7 @@ class SlidingWindowSmoother {
 
   std::deque<Epoch> epochs_;
   std::map<int, BiasNodeIds> nodes_;  // by node index
+  std::vector<double> travelled_;     // per sensor, distance over the newest node's interval, m
   FactorId prior_factor_ = -1;        // the marginalization prior, or -1
   FactorId pose_prior_factor_ = -1;   // the first-pose prior while the first pose is in
   std::vector<CameraFix> pending_fixes_;

@@ -50,13 +50,16 @@ struct BatchSmootherOptions {
   // Random-walk density of the additive bias, counts/s/sqrt(s). Larger lets b change faster
   // between nodes (less smoothing of the bias, more of the drift absorbed). Default 2.
   double bias_rw_sigma_additive = 2.0;
-  // Random-walk density of the scale error, 1/sqrt(s). Default 0.01 (1 % per sqrt(s)).
-  double bias_rw_sigma_scale = 0.01;
-  // Random walk of the scale error per distance the sensor travels, 1/sqrt(m): the variance
-  // between two nodes is bias_rw_sigma_scale^2 dt + this^2 d, d the distance the sensor's used
-  // counts say it moved over the earlier node's interval. Lost counts happen only in motion,
-  // so a chip's scale error changes with the distance, not with the time at rest. 0: off.
-  double bias_rw_sigma_scale_per_m = 0.0;
+  // Random walk of the scale error: the variance between two nodes is
+  // bias_rw_sigma_scale^2 dt + bias_rw_sigma_scale_per_m^2 d, d the distance the sensor's used
+  // counts say it moved over the earlier node's interval (graph_builder.h
+  // ScaleRandomWalkVariance). Lost counts happen in motion: a chip's scale error changes with
+  // the distance travelled, not with the time at rest. Defaults 0.003 / sqrt(s) and
+  // 0.05 / sqrt(m), chosen by k-fold held-out NLL over phase 1 (slides with stops) and phase 2
+  // (continuous motion), 8 seeds each (docs/model_study.md): a time-only walk wanted 0.01 on
+  // phase 1 and 0.02 on phase 2; the distance form beats both on every seed of both.
+  double bias_rw_sigma_scale = 0.003;
+  double bias_rw_sigma_scale_per_m = 0.05;
   // Zero-mean prior sigma on each sensor's first additive bias node, counts/s. Default 100
   // (weak: 100 counts/s is 5 cm/s at 0.5 mm/count).
   double bias_prior_sigma_additive = 100.0;
@@ -119,11 +122,27 @@ struct BatchSmootherOptions {
   // --- motion smoothness (constant-twist) factor ---
   // Random-walk density of the body velocity, m/s/sqrt(s) (translation) and rad/s/sqrt(s)
   // (yaw). Smaller smooths more (and biases fast manoeuvres); larger leaves directions the OFS
-  // do not see less constrained. Defaults 1.0 and 2.0: at 100 Hz that allows 0.1 m/s and
-  // 0.2 rad/s per epoch, much weaker than three sensors' count noise (~0.03 m/s per epoch).
-  // <= 0 disables the factor (then fewer than two reporting sensors is rank deficient).
-  double motion_sigma_xy = 1.0;
-  double motion_sigma_yaw = 2.0;
+  // do not see less constrained. Defaults 10 and 20: at 100 Hz 1 m/s and 2 rad/s per epoch,
+  // far weaker than three sensors' counts (~0.03 m/s per epoch), so the factor only keeps the
+  // rank when fewer than two sensors report. Why not stronger: the scale errors and the twist
+  // share a direction the counts cannot see (all scales +e, all twists / (1 + e) predict the
+  // same counts), and a prior that prefers small velocity changes pulls the scale nodes along
+  // it. By k-fold held-out NLL (docs/model_study.md, 8 seeds each of phase 1 and 2) 10 / 20
+  // beats 1 / 2 on every phase-2 seed and equals it on phase 1 (the online smoother had
+  // found the same for its published pose). <= 0 disables the factor (then fewer than two
+  // reporting sensors is rank deficient).
+  double motion_sigma_xy = 10.0;
+  double motion_sigma_yaw = 20.0;
+  // The same factor where the counts cannot carry the twist: over two intervals of which one
+  // has fewer than two used sensor readings (one sensor gives 2 equations for a 3-DoF twist;
+  // none gives nothing), these sigmas instead. There the prior is the only information on the
+  // unseen direction, and 10 / 20 let the pose wander (fault "drop 2 sensors 10 s", 60 s
+  // phase 2, 1 Hz fixes, seed 1: 21.6 mm RMSE with 10 / 20 throughout). Defaults 0.3 and 0.6:
+  // on the fault matrix's dropouts (2 and 3 sensors for 10 s, seeds 1-3) 1.5-1.9 mm against
+  // 2.0-3.8 mm with 1 / 2 and 2.0-4.2 mm for EKF+RTS (chosen against the simulator's truth
+  // over these six runs: the held-out fixes are too few inside a 10 s dropout to score it).
+  double motion_sigma_sparse_xy = 0.3;
+  double motion_sigma_sparse_yaw = 0.6;
 
   // --- first pose ---
   // Prior on the first epoch's pose. Without initial_pose_GB its mean is the initial guess

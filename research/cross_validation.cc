@@ -268,7 +268,11 @@ ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
   if (HasScale(model)) {
     grid(
         rw_multipliers, "random walk (scale)",
-        [](BatchSmootherOptions& o, double m) { o.bias_rw_sigma_scale *= m; }, &fit.rw_nll);
+        [](BatchSmootherOptions& o, double m) {
+          o.bias_rw_sigma_scale *= m;  // both terms of the walk (time and distance) together
+          o.bias_rw_sigma_scale_per_m *= m;
+        },
+        &fit.rw_nll);
   }
   if (HasAdditive(model)) {
     grid(

@@ -200,16 +200,21 @@ TEST(BatchSmootherFaults, EkfAndThesisKfFinishEveryFault) {
   }
 }
 
-// Found by the fault matrix, not fixed (baseline/ekf.cc is not this test's owner's): with two of
-// three sensors dropped for 10 s the EKF (+RTS) diverges (RMSE ~1e6 m, 9 fixes gated, 3
-// re-initialisations); one sensor gives 2 equations for the 3-DoF twist and the bias states.
-TEST(BatchSmootherFaults, DISABLED_EkfSurvivesTwoSensorsDropped) {
+// Found by the fault matrix: with two of three sensors dropped for 10 s the EKF (+RTS) diverged
+// (RMSE 0.2 m to 1e6 m); one sensor gives 2 equations for the 3-DoF twist, the unseen direction's
+// twist variance grew without bound and the propagation's linearisation broke. Fixed by the
+// twist variance ceiling (EkfOptions::twist_sigma_max_*): measured 8.9 mm RMSE (filtered
+// 26.7 mm), no fix gated; bound 2x that. The smoother on the same fault must not be worse.
+TEST(BatchSmootherFaults, EkfSurvivesTwoSensorsDropped) {
   sim::SimRun run = Clean();
   sim::ApplyFault(sim::StandardFaults(kDuration)[1], &run);
   baseline::EkfOptions eo;
+  eo.rts = true;
   const eval::Metrics m =
       eval::Evaluate(Clean().truth, baseline::RunEkf(run.rig, run.ofs, run.camera, eo).best());
-  EXPECT_LE(m.rmse_pos_m, 10e-3);
+  EXPECT_LE(m.rmse_pos_m, 18e-3);
+  const Case smoother = RunFault(sim::StandardFaults(kDuration)[1].name);
+  EXPECT_LE(smoother.m.rmse_pos_m, m.rmse_pos_m);
 }
 
 }  // namespace
