@@ -6,6 +6,7 @@
 #include <stdexcept>
 
 #include "core/error.h"
+#include "io/files.h"
 
 namespace ofsfuse::frontend::internal {
 
@@ -17,19 +18,9 @@ std::string ReadWholeFile(const std::string& path) {
   return ss.str();
 }
 
+// io/output_set.h: an exclusive temp beside path (never through a link), renamed over it.
 void WriteFileAtomic(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw std::runtime_error(tmp + ": cannot open for writing");
-    out << text;
-    out.flush();
-    if (!out) throw std::runtime_error(tmp + ": write failed");
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    std::remove(tmp.c_str());
-    throw std::runtime_error(path + ": cannot rename " + tmp + " over it");
-  }
+  io::WriteFileAtomic(path, text);
 }
 
 int LineOfKey(const std::string& text, const std::string& key) {

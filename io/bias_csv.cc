@@ -156,7 +156,7 @@ std::vector<BiasSample> ReadBiasCsv(const std::string& path) {
   return ParseBiasCsv(ReadFile(path), path);
 }
 
-void WriteBiasCsv(const std::string& path, const std::vector<BiasSample>& samples) {
+std::string BiasCsvText(const std::string& path, const std::vector<BiasSample>& samples) {
   bool with_sd = false;
   for (const BiasSample& s : samples) with_sd = with_sd || s.has_sd;
   std::string out = "t,sensor,bx,by,sx,sy";
@@ -181,7 +181,11 @@ void WriteBiasCsv(const std::string& path, const std::vector<BiasSample>& sample
     }
     out += '\n';
   }
-  WriteFileAtomic(path, out);
+  return out;
+}
+
+void WriteBiasCsv(const std::string& path, const std::vector<BiasSample>& samples) {
+  WriteFileAtomic(path, BiasCsvText(path, samples));
 }
 
 }  // namespace ofsfuse::io

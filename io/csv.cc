@@ -57,13 +57,42 @@ void SplitFields(std::string_view line, std::vector<Field>* fields) {
   }
 }
 
+std::string Echo(std::string_view text) {
+  const bool cut = text.size() > kEchoMaxChars;
+  size_t n = cut ? kEchoMaxChars : text.size();
+  // Do not cut a UTF-8 sequence in two (continuation bytes are 10xxxxxx).
+  while (cut && n > 0 && (static_cast<unsigned char>(text[n]) & 0xC0) == 0x80) --n;
+  const std::string_view shown = text.substr(0, n);
+  std::string out = "'";
+  for (const char ch : shown) {
+    const auto c = static_cast<unsigned char>(ch);
+    if (c >= 0x20 && c != 0x7f) {
+      out += ch;
+    } else if (c == 0) {
+      out += "\\0";
+    } else if (c == '\t') {
+      out += "\\t";
+    } else if (c == '\r') {
+      out += "\\r";
+    } else if (c == '\n') {
+      out += "\\n";
+    } else {
+      static const char kHex[] = "0123456789abcdef";
+      out += "\\x";
+      out += kHex[c >> 4];
+      out += kHex[c & 15];
+    }
+  }
+  if (cut) out += "...";
+  out += "'";
+  if (cut) out += " (" + std::to_string(text.size()) + " characters)";
+  return out;
+}
+
 void Fail(const std::string& name, int line, int column, const std::string& what,
           std::string_view got) {
-  std::string msg =
-      name + ":" + std::to_string(line) + ":" + std::to_string(column) + ": " + what + ", got '";
-  msg.append(got.data(), got.size());
-  msg += "'";
-  throw InputError(msg);
+  throw InputError(name + ":" + std::to_string(line) + ":" + std::to_string(column) + ": " + what +
+                   ", got " + Echo(got));
 }
 
 bool ToDouble(std::string_view s, double* v) {

@@ -30,9 +30,16 @@ void SplitFields(std::string_view line, std::vector<Field>* fields);
 void SplitRow(const std::string& name, int line_no, int num_columns, std::string_view* line,
               std::vector<Field>* fields);
 
-// Throws InputError("NAME:LINE:COLUMN: WHAT, got 'GOT'").
+// Throws InputError("NAME:LINE:COLUMN: WHAT, got " + Echo(GOT)).
 [[noreturn]] void Fail(const std::string& name, int line, int column, const std::string& what,
                        std::string_view got);
+
+// Text from an input as a message shows it: in single quotes, NUL and other control bytes
+// escaped (\0, \t, \r, \n, \xNN; bytes >= 0x80 kept, for UTF-8), and a text longer than
+// kEchoMaxChars cut to its first kEchoMaxChars characters: "'abc...' (10485760 characters)".
+// A 10 MB malformed line gives a message of about 250 bytes, not 10 MB on stderr.
+constexpr size_t kEchoMaxChars = 200;
+std::string Echo(std::string_view text);
 
 // Finite double (a leading '+' is accepted; "nan", "inf", hex and trailing text are not).
 // field_name is used in the message ("field 'x': expected a number, got 'abc'").

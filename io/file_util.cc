@@ -1,4 +1,4 @@
-// Whole-file reading, atomic writing and the JSON sidecar of every output.
+// Whole-file reading, atomic writing (io/output_set.h) and the JSON sidecar of every output.
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -9,6 +9,7 @@
 
 #include "core/error.h"
 #include "io/files.h"
+#include "io/output_set.h"
 
 #ifndef OFSFUSE_VERSION
 #define OFSFUSE_VERSION "0.1.0"
@@ -16,26 +17,10 @@
 
 namespace ofsfuse::io {
 
-void WriteFileAtomic(const std::string& path, const std::string& text) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) {
-      throw std::runtime_error(path + ": cannot write " + tmp + " (" + std::strerror(errno) + ")");
-    }
-    out.write(text.data(), static_cast<std::streamsize>(text.size()));
-    out.flush();
-    if (!out) {
-      out.close();
-      std::remove(tmp.c_str());
-      throw std::runtime_error(path + ": write to " + tmp + " failed");
-    }
-  }
-  if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    const int err = errno;
-    std::remove(tmp.c_str());
-    throw std::runtime_error(path + ": cannot rename " + tmp + " (" + std::strerror(err) + ")");
-  }
+void WriteFileAtomic(const std::string& path, std::string_view text) {
+  OutputSet set;
+  set.Stage(path, text);
+  set.Commit();
 }
 
 std::string ReadFile(const std::string& path) {
@@ -51,14 +36,20 @@ std::string ReadFile(const std::string& path) {
   return ss.str();
 }
 
-void WriteSidecarJson(const std::string& output_path, const nlohmann::json& config,
-                      const nlohmann::json& summary) {
+std::string SidecarPath(const std::string& output_path) { return output_path + ".json"; }
+
+std::string SidecarJsonText(const nlohmann::json& config, const nlohmann::json& summary) {
   nlohmann::json j;
   j["program"] = "ofsfuse";
   j["version"] = OFSFUSE_VERSION;
   j["config"] = config;
   j["summary"] = summary;
-  WriteFileAtomic(output_path + ".json", j.dump(2) + "\n");
+  return j.dump(2) + "\n";
+}
+
+void WriteSidecarJson(const std::string& output_path, const nlohmann::json& config,
+                      const nlohmann::json& summary) {
+  WriteFileAtomic(SidecarPath(output_path), SidecarJsonText(config, summary));
 }
 
 }  // namespace ofsfuse::io

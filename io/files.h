@@ -24,12 +24,14 @@ namespace ofsfuse::io {
 Rig ParseRigYaml(const std::string& text, const std::string& name);
 Rig ReadRigYaml(const std::string& path);
 void WriteRigYaml(const std::string& path, const Rig& rig);
+std::string RigYamlText(const std::string& path, const Rig& rig);  // path: for messages
 
 // ofs.csv: t,dx0,dy0[,squal0][,br0],dx1,... expected_sensors < 0 accepts any count, otherwise
 // the header must have exactly that many sensors (the rig's).
 OfsLog ParseOfsCsv(std::string_view text, const std::string& name, int expected_sensors = -1);
 OfsLog ReadOfsCsv(const std::string& path, int expected_sensors = -1);
 void WriteOfsCsv(const std::string& path, const OfsLog& log);
+std::string OfsCsvText(const std::string& path, const OfsLog& log);
 // The header WriteOfsCsv writes ("t,dx0,dy0[,squal0],dx1,..."; no newline), e.g. the rig's
 // default columns for a live stream without a header line.
 std::string OfsCsvHeader(int num_sensors, bool has_squal);
@@ -93,6 +95,7 @@ std::vector<CameraFix> ParseCameraCsv(std::string_view text, const std::string& 
 std::vector<CameraFix> ReadCameraCsv(const std::string& path);
 // Writes the covariance columns when every fix has_cov.
 void WriteCameraCsv(const std::string& path, const std::vector<CameraFix>& fixes);
+std::string CameraCsvText(const std::string& path, const std::vector<CameraFix>& fixes);
 // Header and one row (no newline) as WriteCameraCsv writes them, e.g. for UDP datagrams.
 std::string CameraCsvHeader(bool has_cov);
 std::string FormatCameraRow(const CameraFix& fix, bool with_cov);
@@ -102,25 +105,34 @@ CameraFix ToCameraFix(const TrajectoryPoint& p, bool has_cov);
 Trajectory ParseTrajectoryCsv(std::string_view text, const std::string& name);
 Trajectory ReadTrajectoryCsv(const std::string& path);
 void WriteTrajectoryCsv(const std::string& path, const Trajectory& traj);
+std::string TrajectoryCsvText(const std::string& path, const Trajectory& traj);
 // Header and one row (no newline) as WriteTrajectoryCsv writes them: the live mode's --out -
 // and --udp lines.
 std::string TrajectoryCsvHeader(bool has_cov, bool has_vel);
 std::string FormatTrajectoryRow(const TrajectoryPoint& p, bool has_cov, bool has_vel);
 // TUM: "t x y z qx qy qz qw" with z = 0, space separated, no header line.
 void WriteTum(const std::string& path, const Trajectory& traj);
+std::string TumText(const Trajectory& traj);
 
 // bias.csv: t,sensor,bx,by,sx,sy[,sd_bx,sd_by,sd_sx,sd_sy]; unused model fields empty.
 std::vector<BiasSample> ParseBiasCsv(std::string_view text, const std::string& name);
 std::vector<BiasSample> ReadBiasCsv(const std::string& path);
 void WriteBiasCsv(const std::string& path, const std::vector<BiasSample>& samples);
+std::string BiasCsvText(const std::string& path, const std::vector<BiasSample>& samples);
 
 // Sidecar OUTPUT.json: {"program": "ofsfuse", "version": ..., "config": config, "summary":
 // summary}.
 void WriteSidecarJson(const std::string& output_path, const nlohmann::json& config,
                       const nlohmann::json& summary);
+// The sidecar's path (OUTPUT.json) and text.
+std::string SidecarPath(const std::string& output_path);
+std::string SidecarJsonText(const nlohmann::json& config, const nlohmann::json& summary);
 
-// Writes text to path atomically (path.tmp, then rename). Throws std::runtime_error on failure.
-void WriteFileAtomic(const std::string& path, const std::string& text);
+// Writes text to path as a one-file io::OutputSet (io/output_set.h): an exclusive temp file in
+// path's directory, renamed over path; a FIFO or character device is written through. Throws
+// std::runtime_error on failure (InputError for a path that cannot be an output: a directory,
+// a block device, a socket), and leaves no temp file.
+void WriteFileAtomic(const std::string& path, std::string_view text);
 // Reads a whole file; InputError("PATH: cannot open") when it does not exist.
 std::string ReadFile(const std::string& path);
 

@@ -251,7 +251,7 @@ std::string FormatOfsRow(const OfsEpoch& epoch, bool has_squal) {
   return s;
 }
 
-void WriteOfsCsv(const std::string& path, const OfsLog& log) {
+std::string OfsCsvText(const std::string& path, const OfsLog& log) {
   if (log.num_sensors < 1) throw std::invalid_argument("WriteOfsCsv: " + path + ": no sensors");
   std::string out = OfsCsvHeader(log.num_sensors, log.has_squal);
   out += '\n';
@@ -271,7 +271,11 @@ void WriteOfsCsv(const std::string& path, const OfsLog& log) {
     AppendOfsRow(&out, e, log.has_squal);
     out += '\n';
   }
-  WriteFileAtomic(path, out);
+  return out;
+}
+
+void WriteOfsCsv(const std::string& path, const OfsLog& log) {
+  WriteFileAtomic(path, OfsCsvText(path, log));
 }
 
 }  // namespace ofsfuse::io

@@ -232,7 +232,7 @@ std::string FormatCameraRow(const CameraFix& fix, bool with_cov) {
   return s;
 }
 
-void WriteCameraCsv(const std::string& path, const std::vector<CameraFix>& fixes) {
+std::string CameraCsvText(const std::string& path, const std::vector<CameraFix>& fixes) {
   bool with_cov = !fixes.empty();
   for (const CameraFix& f : fixes) with_cov = with_cov && f.has_cov;
   std::string out = CameraCsvHeader(with_cov) + "\n";
@@ -243,7 +243,11 @@ void WriteCameraCsv(const std::string& path, const std::vector<CameraFix>& fixes
     AppendPoseRow(&out, fixes[k].t, fixes[k].T_GB, with_cov ? &fixes[k].cov : nullptr, nullptr);
     out += '\n';
   }
-  WriteFileAtomic(path, out);
+  return out;
+}
+
+void WriteCameraCsv(const std::string& path, const std::vector<CameraFix>& fixes) {
+  WriteFileAtomic(path, CameraCsvText(path, fixes));
 }
 
 // ---------------------------------------------------------------- trajectory CSV
@@ -280,7 +284,7 @@ std::string FormatTrajectoryRow(const TrajectoryPoint& p, bool has_cov, bool has
   return s;
 }
 
-void WriteTrajectoryCsv(const std::string& path, const Trajectory& traj) {
+std::string TrajectoryCsvText(const std::string& path, const Trajectory& traj) {
   std::string out = TrajectoryCsvHeader(traj.has_cov, traj.has_vel) + "\n";
   out.reserve(out.size() +
               traj.points.size() * (90 + (traj.has_cov ? 130 : 0) + (traj.has_vel ? 70 : 0)));
@@ -292,10 +296,14 @@ void WriteTrajectoryCsv(const std::string& path, const Trajectory& traj) {
                   traj.has_vel ? &p.vel_B : nullptr);
     out += '\n';
   }
-  WriteFileAtomic(path, out);
+  return out;
 }
 
-void WriteTum(const std::string& path, const Trajectory& traj) {
+void WriteTrajectoryCsv(const std::string& path, const Trajectory& traj) {
+  WriteFileAtomic(path, TrajectoryCsvText(path, traj));
+}
+
+std::string TumText(const Trajectory& traj) {
   // Rotation about +z by yaw: q = (0, 0, sin(yaw/2), cos(yaw/2)), scalar last as TUM wants.
   std::string out;
   out.reserve(traj.points.size() * 120);
@@ -312,7 +320,11 @@ void WriteTum(const std::string& path, const Trajectory& traj) {
     csv::AppendDouble(&out, std::cos(half));
     out += '\n';
   }
-  WriteFileAtomic(path, out);
+  return out;
+}
+
+void WriteTum(const std::string& path, const Trajectory& traj) {
+  WriteFileAtomic(path, TumText(traj));
 }
 
 }  // namespace ofsfuse::io

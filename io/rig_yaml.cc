@@ -240,7 +240,7 @@ Rig ParseRigYaml(const std::string& text, const std::string& name) {
 
 Rig ReadRigYaml(const std::string& path) { return ParseRigYaml(ReadFile(path), path); }
 
-void WriteRigYaml(const std::string& path, const Rig& rig) {
+std::string RigYamlText(const std::string& path, const Rig& rig) {
   auto check = [&](bool ok, const std::string& what) {
     if (!ok) throw std::invalid_argument("WriteRigYaml: " + path + ": " + what);
   };
@@ -276,7 +276,11 @@ void WriteRigYaml(const std::string& path, const Rig& rig) {
     out += "  sigma_y: " + YamlNumber(rig.camera_sigma_y) + "  # m\n";
   }
   out += "  sigma_yaw: " + YamlNumber(rig.camera_sigma_yaw) + "  # rad\n";
-  WriteFileAtomic(path, out);
+  return out;
+}
+
+void WriteRigYaml(const std::string& path, const Rig& rig) {
+  WriteFileAtomic(path, RigYamlText(path, rig));
 }
 
 }  // namespace ofsfuse::io
