@@ -11,6 +11,7 @@
 #include "apps/commands.h"
 #include "core/error.h"
 #include "frontend/camera_calibration.h"
+#include "io/output_set.h"
 
 namespace ofsfuse {
 namespace {
@@ -26,6 +27,9 @@ void RunCalibrate(CalibrateArgs& args) {
   args.options.square_m = args.square_m;
   args.options.detector = frontend::ParseCornerDetector(args.detector);
   const std::vector<std::string> images = frontend::ListCalibrationImages(args.images);
+  std::vector<io::NamedPath> inputs;
+  for (const std::string& image : images) inputs.push_back({"--images", image});
+  io::CheckOutputPaths("calibrate-camera", inputs, {{"--out", args.out}});
   const frontend::CalibrationResult r = frontend::CalibrateCamera(images, args.options, &std::cerr);
   frontend::WriteCameraYaml(args.out, r, args.options);
   const cv::Matx33d& K = r.intrinsics.K;

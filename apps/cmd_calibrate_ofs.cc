@@ -16,6 +16,7 @@
 #include "calib/slide_calibration.h"
 #include "core/error.h"
 #include "io/files.h"
+#include "io/output_set.h"
 
 namespace ofsfuse {
 namespace {
@@ -31,6 +32,12 @@ void RunCalibrateOfs(const CalibrateOfsArgs& a) {
   if (a.method == "self" && (a.camera.empty() || !a.motions.empty())) {
     throw InputError("calibrate-ofs --method self needs --camera (and no --motions)");
   }
+  io::CheckOutputPaths("calibrate-ofs",
+                       {{"--rig-guess", a.rig_guess},
+                        {"--ofs", a.ofs},
+                        {"--motions", a.motions},
+                        {"--camera", a.camera}},
+                       {{"--out", a.out}});
   const Rig guess = io::ReadRigYaml(a.rig_guess);
   const OfsLog ofs = io::ReadOfsCsv(a.ofs, static_cast<int>(guess.sensors.size()));
   Rig rig;

@@ -27,6 +27,7 @@
 #include "frontend/tag_pose.h"
 #include "io/csv.h"
 #include "io/files.h"
+#include "io/output_set.h"
 
 namespace ofsfuse {
 namespace {
@@ -78,6 +79,13 @@ std::vector<Frame> ReadFramesCsv(const std::string& path) {
 }
 
 void RunDetect(const DetectArgs& args) {
+  io::OutputSet outputs("detect");
+  outputs.AddInput("--intrinsics", args.intrinsics);
+  outputs.AddInput("--markers", args.markers);
+  outputs.AddInput("--frames", args.frames);
+  outputs.AddOutput("--out", args.out);
+  outputs.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
+  outputs.CheckPaths();
   const frontend::CameraIntrinsics camera = frontend::ReadCameraYaml(args.intrinsics);
   const frontend::MarkerMap markers = frontend::ReadMarkersYaml(args.markers);
   const std::vector<Frame> frames = ReadFramesCsv(args.frames);
@@ -169,7 +177,7 @@ void RunDetect(const DetectArgs& args) {
     std::fprintf(stderr, "[%zu/%zu] t=%g: %zu tags, body %d/%d corners, rms %.3f px, tilt %.2f deg\n",
                  i + 1, frames.size(), f.t, dets.size(), body_used, body_seen, body_rms, tilt_deg);
   }
-  io::WriteCameraCsv(args.out, fixes);
+  outputs.Stage(args.out, io::CameraCsvText(args.out, fixes));
   nlohmann::json config = {{"intrinsics", args.intrinsics},
                            {"markers", args.markers},
                            {"frames", args.frames},
@@ -190,7 +198,8 @@ void RunDetect(const DetectArgs& args) {
                             {"no_body", no_body},
                             {"tilted", tilted},
                             {"mean_body_rms_px", fixes.empty() ? 0.0 : sum_rms / fixes.size()}};
-  io::WriteSidecarJson(args.out, config, summary);
+  outputs.Stage(io::SidecarPath(args.out), io::SidecarJsonText(config, summary));
+  outputs.Commit();
   std::fprintf(stderr, "detect: %zu fixes from %zu frames (%d without ground, %d without body, %d tilted); wrote %s\n",
                fixes.size(), frames.size(), no_ground, no_body, tilted, args.out.c_str());
 }

@@ -25,6 +25,7 @@
 #include "research/cross_validation.h"
 #include "graph/smoother_config.h"
 #include "io/files.h"
+#include "io/output_set.h"
 #include "pipeline/run.h"
 
 namespace ofsfuse {
@@ -106,6 +107,19 @@ void RunDrift(const DriftArgs& args) {
   const graph::BatchSmoother check(cv.smoother);  // validates the options before any I/O
   (void)check;
 
+  const std::string dir = args.out + "/";
+  // Every output in DIR is staged and renamed together at the end (io/output_set.h).
+  io::OutputSet outputs("drift");
+  outputs.AddInput("--rig", args.rig);
+  outputs.AddInput("--ofs", args.ofs);
+  outputs.AddInput("--camera", args.camera);
+  outputs.AddInput("--config", args.config);
+  for (const char* name : {"models.csv", "bias.csv", "trajectory.csv", "segments.csv",
+                           "drift_by_class.csv", "planner.csv", "drift.json"}) {
+    outputs.AddOutput("--out (" + std::string(name) + ")", dir + name);
+  }
+  outputs.CheckPaths();
+
   const Rig rig = io::ReadRigYaml(args.rig);
   const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
   const std::vector<CameraFix> fixes = research::FixesInSpan(ofs, io::ReadCameraCsv(args.camera));
@@ -122,11 +136,10 @@ void RunDrift(const DriftArgs& args) {
     cv.guard_s = args.guard >= 0.0 ? args.guard : 1.5 * dts[dts.size() / 2];
   }
   std::filesystem::create_directories(args.out);
-  const std::string dir = args.out + "/";
 
   // 1. Models by held-out fixes.
   const std::vector<research::ModelEvaluation> ev = research::CrossValidateModels(rig, ofs, fixes, cv);
-  io::WriteFileAtomic(dir + "models.csv", ModelsCsv(ev));
+  outputs.Stage(dir + "models.csv", ModelsCsv(ev));
   // The model every later part uses: the one-standard-error choice (research::ModelEvaluation).
   const research::ModelEvaluation* best = &ev.front();
   for (const auto& e : ev) {
@@ -135,8 +148,9 @@ void RunDrift(const DriftArgs& args) {
   for (const auto& e : ev) {
     if (e.selected) best = &e;
   }
-  io::WriteBiasCsv(dir + "bias.csv", best->full.bias);
-  io::WriteTrajectoryCsv(dir + "trajectory.csv", best->full.trajectory);
+  outputs.Stage(dir + "bias.csv", io::BiasCsvText(dir + "bias.csv", best->full.bias));
+  outputs.Stage(dir + "trajectory.csv",
+                io::TrajectoryCsvText(dir + "trajectory.csv", best->full.trajectory));
 
   // 2. Drift by maneuver, on the best model's fit.
   eval::SegmentationOptions seg_options;
@@ -154,14 +168,14 @@ void RunDrift(const DriftArgs& args) {
     for (const auto& g : segments) {
       s << Num(g.t_start) << ',' << Num(g.t_end) << ',' << eval::ToString(g.label) << '\n';
     }
-    io::WriteFileAtomic(dir + "segments.csv", s.str());
+    outputs.Stage(dir + "segments.csv", s.str());
   }
   // Loss per metre by the interval regression between consecutive fixes (eval/drift_maneuver.h).
   eval::DriftRateOptions rate_options;
   for (const CameraFix& f : fixes) rate_options.interval_edges_s.push_back(f.t);
   const std::vector<eval::ClassDrift> drift =
       eval::DriftByClass(rig, ofs, best->full.trajectory, labels, best->full.bias, rate_options);
-  io::WriteFileAtomic(dir + "drift_by_class.csv", DriftCsv(rig, drift));
+  outputs.Stage(dir + "drift_by_class.csv", DriftCsv(rig, drift));
 
   // 3. Planner: the best model with its process noise fitted by held-out likelihood.
   research::PlannerOptions po;
@@ -186,7 +200,7 @@ void RunDrift(const DriftArgs& args) {
         << Num(p.predicted_rms_yaw_deg) << ',' << Num(p.predicted_at_dropped_rms_pos_m) << ','
         << Num(p.measured_rms_pos_m) << '\n';
     }
-    io::WriteFileAtomic(dir + "planner.csv", s.str());
+    outputs.Stage(dir + "planner.csv", s.str());
   }
   const eval::PlannerAnswer answer = eval::LowestRate(points, target);
   // The same read off the errors measured at the dropped fixes (where there are any): the check
@@ -305,7 +319,8 @@ void RunDrift(const DriftArgs& args) {
         {"count_sigma", po.smoother.count_sigma},
         {"rw_sigma_additive", po.smoother.bias_rw_sigma_additive},
         {"rw_sigma_scale", po.smoother.bias_rw_sigma_scale}}}};
-  io::WriteSidecarJson(dir + "drift", config, summary);
+  outputs.Stage(io::SidecarPath(dir + "drift"), io::SidecarJsonText(config, summary));
+  outputs.Commit();
   if (!args.quiet) {
     std::fprintf(stderr, "drift: wrote %s{models,drift_by_class,planner,bias,segments}.csv\n",
                  dir.c_str());

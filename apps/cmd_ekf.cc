@@ -13,6 +13,7 @@
 #include "baseline/ekf.h"
 #include "core/error.h"
 #include "io/files.h"
+#include "io/output_set.h"
 #include "pipeline/options_json.h"
 
 namespace ofsfuse {
@@ -27,6 +28,15 @@ struct EkfArgs {
 void RunEkfCommand(EkfArgs& args) {
   const auto t_start = std::chrono::steady_clock::now();
   args.options.bias_model = ParseBiasModel(args.bias_model);
+  io::OutputSet outputs("ekf");
+  outputs.AddInput("--rig", args.rig);
+  outputs.AddInput("--ofs", args.ofs);
+  outputs.AddInput("--camera", args.camera);
+  outputs.AddOutput("--out", args.out);
+  outputs.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
+  outputs.AddOutput("--tum", args.tum);
+  outputs.AddOutput("--bias-out", args.bias_out);
+  outputs.CheckPaths();
   const Rig rig = io::ReadRigYaml(args.rig);
   const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
   const std::vector<CameraFix> fixes = io::ReadCameraCsv(args.camera);
@@ -35,11 +45,11 @@ void RunEkfCommand(EkfArgs& args) {
   const auto t_run = std::chrono::steady_clock::now();
 
   const Trajectory& traj = result.best();
-  io::WriteTrajectoryCsv(args.out, traj);
-  if (!args.tum.empty()) io::WriteTum(args.tum, traj);
+  outputs.Stage(args.out, io::TrajectoryCsvText(args.out, traj));
+  if (!args.tum.empty()) outputs.Stage(args.tum, io::TumText(traj));
   const std::vector<BiasSample>& bias =
       args.options.rts ? result.bias_smoothed : result.bias_filtered;
-  if (!args.bias_out.empty()) io::WriteBiasCsv(args.bias_out, bias);
+  if (!args.bias_out.empty()) outputs.Stage(args.bias_out, io::BiasCsvText(args.bias_out, bias));
 
   const baseline::EkfSummary& s = result.summary;
   const double run_s = std::chrono::duration<double>(t_run - t_read).count();
@@ -65,7 +75,8 @@ void RunEkfCommand(EkfArgs& args) {
                                   {"t_last", traj.points.back().t},
                                   {"filter_time_s", run_s},
                                   {"total_time_s", total_s}};
-  io::WriteSidecarJson(args.out, config, summary);
+  outputs.Stage(io::SidecarPath(args.out), io::SidecarJsonText(config, summary));
+  outputs.Commit();
 
   fmt::print(stderr,
              "ekf{}: {} epochs in, {} out ({} before the first fix skipped, {} without a "

@@ -10,6 +10,7 @@
 #include "baseline/thesis_kf.h"
 #include "core/error.h"
 #include "io/files.h"
+#include "io/output_set.h"
 #include "pipeline/options_json.h"
 
 namespace ofsfuse {
@@ -25,12 +26,20 @@ void RunKf(const KfArgs& args) {
   baseline::ThesisKfOptions options;
   options.tuning = args.tuning;
   options.integration = baseline::ParseOfsIntegration(args.integration);
+  io::OutputSet outputs("kf");
+  outputs.AddInput("--rig", args.rig);
+  outputs.AddInput("--ofs", args.ofs);
+  outputs.AddInput("--camera", args.camera);
+  outputs.AddOutput("--out", args.out);
+  outputs.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
+  outputs.AddOutput("--tum", args.tum);
+  outputs.CheckPaths();
   const Rig rig = io::ReadRigYaml(args.rig);
   const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
   const std::vector<CameraFix> fixes = io::ReadCameraCsv(args.camera);
   const baseline::ThesisKfResult result = baseline::RunThesisKfDetailed(rig, ofs, fixes, options);
-  io::WriteTrajectoryCsv(args.out, result.trajectory);
-  if (!args.tum.empty()) io::WriteTum(args.tum, result.trajectory);
+  outputs.Stage(args.out, io::TrajectoryCsvText(args.out, result.trajectory));
+  if (!args.tum.empty()) outputs.Stage(args.tum, io::TumText(result.trajectory));
 
   double max_bias_xy = 0.0, max_bias_yaw = 0.0;
   for (const baseline::BiasReset& r : result.resets) {
@@ -51,7 +60,8 @@ void RunKf(const KfArgs& args) {
                                   {"t_first", result.trajectory.points.front().t},
                                   {"max_reset_bias_xy_m", max_bias_xy},
                                   {"max_reset_bias_yaw_rad", max_bias_yaw}};
-  io::WriteSidecarJson(args.out, config, summary);
+  outputs.Stage(io::SidecarPath(args.out), io::SidecarJsonText(config, summary));
+  outputs.Commit();
 }
 
 void SetupKf(CLI::App& app) {

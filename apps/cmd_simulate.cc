@@ -31,6 +31,7 @@
 #include "frontend/frame_renderer.h"
 #include "frontend/markers.h"
 #include "io/files.h"
+#include "io/output_set.h"
 #include "sim/simulator.h"
 
 namespace ofsfuse {
@@ -132,6 +133,16 @@ std::string MotionsCsv(const std::vector<sim::SlideMotion>& motions) {
 }
 
 void RunSimulate(const SimulateArgs& args) {
+  const std::filesystem::path out_dir(args.out);
+  io::OutputSet outputs("simulate");
+  outputs.AddInput("--intrinsics", args.intrinsics);
+  outputs.AddInput("--markers", args.markers);
+  for (const char* name : {"rig.yaml", "ofs.csv", "camera.csv", "truth.csv", "truth.csv.json",
+                           "motions.csv", "frames.csv", "frames_truth.csv", "camera.yaml",
+                           "markers.yaml"}) {
+    outputs.AddOutput("--out (" + std::string(name) + ")", (out_dir / name).string());
+  }
+  outputs.CheckPaths();
   sim::SimConfig config;
   config.scenario = sim::ParseScenario(args.scenario);
   config.drift = sim::ParseDrift(args.drift);
@@ -156,13 +167,18 @@ void RunSimulate(const SimulateArgs& args) {
   std::filesystem::create_directories(args.out, ec);
   if (ec) throw std::runtime_error(fmt::format("{}: cannot create: {}", args.out, ec.message()));
   const std::filesystem::path dir(args.out);
-  io::WriteRigYaml((dir / "rig.yaml").string(), run.rig);
-  io::WriteOfsCsv((dir / "ofs.csv").string(), run.ofs);
-  io::WriteCameraCsv((dir / "camera.csv").string(), run.camera);
+  // The run's files are staged and renamed together after the images (io/output_set.h).
+  auto stage = [&outputs, &dir](const char* name, auto text_of) {
+    const std::string path = (dir / name).string();
+    outputs.Stage(path, text_of(path));
+  };
+  stage("rig.yaml", [&](const std::string& p) { return io::RigYamlText(p, run.rig); });
+  stage("ofs.csv", [&](const std::string& p) { return io::OfsCsvText(p, run.ofs); });
+  stage("camera.csv", [&](const std::string& p) { return io::CameraCsvText(p, run.camera); });
   const std::string truth_path = (dir / "truth.csv").string();
-  io::WriteTrajectoryCsv(truth_path, run.truth);
+  stage("truth.csv", [&](const std::string& p) { return io::TrajectoryCsvText(p, run.truth); });
   if (!run.motions.empty()) {
-    io::WriteFileAtomic((dir / "motions.csv").string(), MotionsCsv(run.motions));
+    stage("motions.csv", [&](const std::string&) { return MotionsCsv(run.motions); });
   }
 
   nlohmann::json dropouts = nlohmann::json::array();
@@ -192,7 +208,8 @@ void RunSimulate(const SimulateArgs& args) {
                                   {"dead_reckoning_error_end_m", drift.position_m},
                                   {"dead_reckoning_error_end_yaw_rad", drift.yaw_rad}};
   if (args.images) RenderImages(args, run, &summary);
-  io::WriteSidecarJson(truth_path, cfg, summary);
+  outputs.Stage(io::SidecarPath(truth_path), io::SidecarJsonText(cfg, summary));
+  outputs.Commit();
 
   std::fprintf(stderr,
                "simulate %s seed %llu: %zu epochs over %.1f s, %zu fixes (%d outliers), "

@@ -16,6 +16,7 @@
 #include "graph/batch_smoother.h"
 #include "graph/smoother_config.h"
 #include "io/files.h"
+#include "io/output_set.h"
 #include "pipeline/options_json.h"
 
 namespace ofsfuse {
@@ -75,6 +76,21 @@ void RunSmooth(const SmoothArgs& args) {
   if (!args.quiet) options.progress = &std::cerr;
   const graph::BatchSmoother smoother(options);  // validates the options before any I/O
 
+  // No output may be an input or another output (io/output_set.h), checked before any I/O.
+  io::OutputSet outputs("smooth");
+  outputs.AddInput("--rig", args.rig);
+  outputs.AddInput("--ofs", args.ofs);
+  outputs.AddInput("--camera", args.camera);
+  outputs.AddInput("--config", args.config);
+  outputs.AddOutput("--out", args.out);
+  outputs.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
+  outputs.AddOutput("--tum", args.tum);
+  outputs.AddOutput("--bias-out", args.bias_out);
+  if (!args.bias_out.empty()) {
+    outputs.AddOutput("--bias-out (sidecar)", io::SidecarPath(args.bias_out));
+  }
+  outputs.CheckPaths();
+
   // Read everything before writing anything.
   const Rig rig = io::ReadRigYaml(args.rig);
   const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
@@ -91,9 +107,12 @@ void RunSmooth(const SmoothArgs& args) {
     const std::filesystem::path parent = std::filesystem::path(*path).parent_path();
     if (!path->empty() && !parent.empty()) std::filesystem::create_directories(parent);
   }
-  io::WriteTrajectoryCsv(args.out, result.trajectory);
-  if (!args.tum.empty()) io::WriteTum(args.tum, result.trajectory);
-  if (!args.bias_out.empty()) io::WriteBiasCsv(args.bias_out, result.bias);
+  // All outputs are staged and renamed together: an interrupted run leaves the old set.
+  outputs.Stage(args.out, io::TrajectoryCsvText(args.out, result.trajectory));
+  if (!args.tum.empty()) outputs.Stage(args.tum, io::TumText(result.trajectory));
+  if (!args.bias_out.empty()) {
+    outputs.Stage(args.bias_out, io::BiasCsvText(args.bias_out, result.bias));
+  }
   nlohmann::json options_json = pipeline::SmootherOptionsJson(options);
   const nlohmann::json config = {{"command", "smooth"},
                                  {"estimator", "batch_smoother"},
@@ -103,8 +122,10 @@ void RunSmooth(const SmoothArgs& args) {
                                  {"config_file", config_source},
                                  {"options", options_json}};
   const nlohmann::json summary = pipeline::SmootherSummaryJson(result);
-  io::WriteSidecarJson(args.out, config, summary);
-  if (!args.bias_out.empty()) io::WriteSidecarJson(args.bias_out, config, summary);
+  const std::string sidecar = io::SidecarJsonText(config, summary);
+  outputs.Stage(io::SidecarPath(args.out), sidecar);
+  if (!args.bias_out.empty()) outputs.Stage(io::SidecarPath(args.bias_out), sidecar);
+  outputs.Commit();
   std::fputs(graph::FormatSummary(result).c_str(), stderr);
 }
 

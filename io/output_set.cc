@@ -247,9 +247,6 @@ void OutputSet::CheckPaths() const { CheckOutputPaths(command_, inputs_, outputs
 
 void OutputSet::Stage(const std::string& path, std::string_view text) {
   if (committed_) throw std::logic_error("OutputSet::Stage after Commit: " + path);
-  for (const Staged& s : staged_) {
-    if (s.path == path) throw std::logic_error("OutputSet: " + path + " staged twice");
-  }
   Staged s;
   s.path = path;
   mode_t mode = DefaultMode();
@@ -269,6 +266,12 @@ void OutputSet::Stage(const std::string& path, std::string_view text) {
     }
   } else if (errno != ENOENT) {
     throw std::runtime_error(path + ": cannot write (" + Errno(errno) + ")");
+  }
+  for (const Staged& other : staged_) {
+    // Two streams into one device (/dev/null twice) are fine; two files at one path are not.
+    if (other.path == path && !(s.write_through && other.write_through)) {
+      throw std::logic_error("OutputSet: " + path + " staged twice");
+    }
   }
   if (s.write_through) {
     s.text.assign(text.data(), text.size());

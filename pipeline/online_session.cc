@@ -30,6 +30,7 @@
 #include "graph/sliding_window_smoother.h"
 #include "graph/smoother_config.h"
 #include "io/files.h"
+#include "io/output_set.h"
 #include "pipeline/options_json.h"
 #include "pipeline/online_estimator.h"
 
@@ -200,9 +201,18 @@ class OnlineSession {
         parser_(args.serial.empty() ? (args.ofs == "-" ? "<stdin>" : args.ofs) : args.serial,
                 static_cast<int>(rig.sensors.size())) {}
 
+  // --out and --final-out are streams (a FIFO or device is written through): they grow as
+  // epochs arrive, so they are not staged like the outputs of the offline commands. The sidecar
+  // of a previous run described the file truncated here: it is removed now and rewritten
+  // (atomically) at the end.
   void OpenOutputs(asio::io_context& io) {
     out_ = args_.out == "-" ? stdout : std::fopen(args_.out.c_str(), "w");
     if (out_ == nullptr) throw InputError(args_.out + ": cannot open for writing");
+    if (args_.out != "-") {
+      struct stat st {};
+      const std::string sidecar = io::SidecarPath(args_.out);
+      if (::lstat(sidecar.c_str(), &st) == 0 && S_ISREG(st.st_mode)) ::unlink(sidecar.c_str());
+    }
     WriteLine(out_, io::TrajectoryCsvHeader(true, true));
     if (!args_.final_out.empty()) {
       final_ = std::fopen(args_.final_out.c_str(), "w");
@@ -494,6 +504,21 @@ int RunOnline(const OnlineConfig& args) {
   if (args.serial.empty() && args.ofs.empty()) throw InputError("online: --ofs or --serial");
   if (args.ofs == "-" && args.camera == "-") {
     throw InputError("online: --ofs - and --camera - cannot both read stdin");
+  }
+  {
+    // Before anything is opened: --out truncates its file when the stream starts, so it must
+    // not be the OFS log it is about to read (io/output_set.h).
+    const bool camera_is_file = args.camera != "-" && args.camera.rfind("udp:", 0) != 0;
+    io::OutputSet paths("online");
+    paths.AddInput("--rig", args.rig);
+    paths.AddInput("--ofs", args.ofs);
+    paths.AddInput("--serial", args.serial);
+    if (camera_is_file) paths.AddInput("--camera", args.camera);
+    paths.AddInput("--config", args.config);
+    paths.AddOutput("--out", args.out);
+    if (args.out != "-") paths.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
+    paths.AddOutput("--final-out", args.final_out);
+    paths.CheckPaths();
   }
   const Rig rig = io::ReadRigYaml(args.rig);
   const bool ofs_live = !args.serial.empty() || args.ofs == "-" || IsCharDevice(args.ofs);

@@ -27,6 +27,7 @@
 #include "graph/smoother_config.h"
 #include "io/csv.h"
 #include "io/files.h"
+#include "io/output_set.h"
 #include "pipeline/cross_validation.h"
 #include "pipeline/drift_summary.h"
 #include "pipeline/options_json.h"
@@ -141,6 +142,7 @@ class Pipeline {
                     ToString(folder_.camera_source), folder_.truth.empty() ? "" : ", truth.csv",
                     folder_.smoother_yaml.empty() ? "" : ", smoother.yaml"));
     for (const std::string& n : folder_.notes) Log("note: " + n + "\n");
+    CheckOutputPaths();
     rig_ = io::ReadRigYaml(folder_.rig);
     ofs_ = io::ReadOfsCsv(folder_.ofs, static_cast<int>(rig_.sensors.size()));
     if (!folder_.truth.empty()) truth_ = io::ReadTrajectoryCsv(folder_.truth);
@@ -209,6 +211,28 @@ class Pipeline {
 
  private:
   std::string Out(const std::string& name) const { return (out_ / name).string(); }
+
+  // No file of out/ may be a file of the run folder (--out DIR with a camera.csv in it, a
+  // link): io/output_set.h. Each stage's files are written atomically, one by one.
+  void CheckOutputPaths() const {
+    std::vector<io::NamedPath> inputs;
+    for (const std::string* p :
+         {&folder_.rig, &folder_.ofs, &folder_.camera_csv, &folder_.frames_csv, &folder_.video,
+          &folder_.video_times, &folder_.camera_yaml, &folder_.markers_yaml, &folder_.truth,
+          &folder_.motions, &folder_.smoother_yaml, &options_.smoother_config}) {
+      if (!p->empty()) inputs.push_back({"RUN", *p});
+    }
+    std::vector<io::NamedPath> outputs;
+    for (const char* name :
+         {"camera.csv", "camera.csv.json", "detect_rejected.csv", "cv_errors.csv", "drift.json",
+          "ekf.csv", "ekf.csv.json", "ekf.tum", "ekf_bias.csv", "kf.csv", "kf.csv.json", "kf.tum",
+          "kf_ofs.csv", "kf_resets.csv", "metrics.csv", "metrics.json", "report_data.json",
+          "smooth.csv", "smooth.csv.json", "smooth.tum", "smooth_bias.csv", "smooth_bias.csv.json",
+          "smooth_fixes.csv", "stages.json"}) {
+      outputs.push_back({"--out (" + std::string(name) + ")", Out(name)});
+    }
+    io::CheckOutputPaths("run", inputs, outputs);
+  }
   void Log(const std::string& s) const {
     if (log_) *log_ << s << std::flush;
   }
