@@ -329,7 +329,7 @@ void OutputSet::Commit() {
   };
   for (size_t k = 0; k < staged_.size(); ++k) {
     if (!staged_[k].write_through) continue;
-    const std::string& path = staged_[k].path;
+    const std::string path = staged_[k].path;  // a copy: Abort() below clears staged_
     const int fd = ::open(path.c_str(), O_WRONLY | O_NONBLOCK | O_NOCTTY | O_CLOEXEC);
     if (fd < 0) {
       const int err = errno;
