@@ -207,7 +207,8 @@ void WriteAll(int fd, std::string_view text, const std::string& what) {
 void CheckOutputPaths(const std::string& command, const std::vector<NamedPath>& inputs,
                       const std::vector<NamedPath>& outputs) {
   std::vector<Resolved> in, out;
-  for (const NamedPath& p : inputs) in.push_back(IsSpecialPath(p.path) ? Resolved{} : Resolve(p.path));
+  for (const NamedPath& p : inputs)
+    in.push_back(IsSpecialPath(p.path) ? Resolved{} : Resolve(p.path));
   for (const NamedPath& p : outputs) {
     out.push_back(IsSpecialPath(p.path) ? Resolved{} : Resolve(p.path));
   }
@@ -344,7 +345,8 @@ void OutputSet::Commit() {
     if (::fstat(fd, &st) != 0 || !(S_ISFIFO(st.st_mode) || S_ISCHR(st.st_mode))) {
       close_all();
       Abort();
-      throw std::runtime_error(path + ": changed while the outputs were written (expected a FIFO "
+      throw std::runtime_error(path +
+                               ": changed while the outputs were written (expected a FIFO "
                                "or a character device)");
     }
     ::fcntl(fd, F_SETFL, ::fcntl(fd, F_GETFL) & ~O_NONBLOCK);

@@ -92,10 +92,10 @@ class OutputSet {
  private:
   struct Staged {
     std::string path;
-    std::string tmp;         // regular output: the temp file; empty for write-through
-    std::string text;        // write-through output: the bytes to stream at commit
+    std::string tmp;   // regular output: the temp file; empty for write-through
+    std::string text;  // write-through output: the bytes to stream at commit
     bool write_through = false;
-    int slot = -1;           // index in the signal-cleanup registry
+    int slot = -1;  // index in the signal-cleanup registry
   };
   std::string command_;
   std::vector<NamedPath> inputs_, outputs_;

@@ -274,13 +274,14 @@ class Pipeline {
     }
     const std::string rejected_csv = Out("detect_rejected.csv");
     Stage("detect", DetectOptionsJson(options_.detect), inputs, {camera_csv_, rejected_csv}, [&] {
+      io::OutputSet stage_out("run");  // the stage's files renamed together
       const DetectResult r =
           folder_.camera_source == CameraSource::kFrames
               ? DetectFrames(frames, folder_.camera_yaml, folder_.markers_yaml, options_.detect,
                              log_)
               : DetectVideo(folder_.video, video_times, folder_.camera_yaml, folder_.markers_yaml,
                             options_.detect, log_);
-      io::WriteCameraCsv(camera_csv_, r.fixes);
+      stage_out.Stage(camera_csv_, io::CameraCsvText(camera_csv_, r.fixes));
       std::string text = "t,file,reason\n";
       json warnings = json::array();
       for (const RejectedFrame& f : r.rejected) {
@@ -289,15 +290,16 @@ class Pipeline {
         warnings.push_back(fmt::format("detect: frame {} (t={:.3f} s) rejected: {}",
                                        fs::path(f.file).filename().string(), f.t, f.reason));
       }
-      io::WriteFileAtomic(rejected_csv, text);
-      io::WriteSidecarJson(camera_csv_,
+      stage_out.Stage(rejected_csv, text);
+      stage_out.Stage(io::SidecarPath(camera_csv_), io::SidecarJsonText(
                            {{"command", "run"}, {"stage", "detect"},
                             {"options", DetectOptionsJson(options_.detect)}},
                            {{"frames", r.frames},
                             {"fixes", r.fixes.size()},
                             {"rejected", r.rejected.size()},
                             {"mean_body_rms_px", r.mean_body_rms_px},
-                            {"warnings", warnings}});
+                            {"warnings", warnings}}));
+      stage_out.Commit();
       Log(fmt::format("  detect: {} fixes from {} frames, {} rejected, mean body rms {:.3f} px\n",
                       r.fixes.size(), r.frames, r.rejected.size(), r.mean_body_rms_px));
     });
@@ -341,6 +343,7 @@ class Pipeline {
                       bias = Out("smooth_bias.csv"), per_fix = Out("smooth_fixes.csv");
     Stage("smooth", SmootherOptionsJson(smoother_options_), EstimatorInputs(),
           {traj, tum, bias, per_fix}, [&] {
+            io::OutputSet stage_out("run");  // the stage's files renamed together
             graph::BatchSmootherOptions o = smoother_options_;
             const graph::BatchSmoother smoother(o);
             const graph::BatchSmootherResult r = smoother.Solve(rig_, ofs_, fixes_);
@@ -362,10 +365,10 @@ class Pipeline {
                     f.t, f.r_sigma, 1e3 * f.e.head<2>().norm(), f.e.z() * 180.0 / kPi));
               }
             }
-            io::WriteFileAtomic(per_fix, text);
-            io::WriteTrajectoryCsv(traj, r.trajectory);
-            io::WriteTum(tum, r.trajectory);
-            io::WriteBiasCsv(bias, r.bias);
+            stage_out.Stage(per_fix, text);
+            stage_out.Stage(traj, io::TrajectoryCsvText(traj, r.trajectory));
+            stage_out.Stage(tum, io::TumText(r.trajectory));
+            stage_out.Stage(bias, io::BiasCsvText(bias, r.bias));
             const json config = {{"command", "run"},
                                  {"stage", "smooth"},
                                  {"estimator", "batch_smoother"},
@@ -374,8 +377,9 @@ class Pipeline {
                                  {"options", SmootherOptionsJson(o)}};
             json summary = SmootherSummaryJson(r);
             summary["warnings"] = warnings;
-            io::WriteSidecarJson(traj, config, summary);
-            io::WriteSidecarJson(bias, config, summary);
+            stage_out.Stage(io::SidecarPath(traj), io::SidecarJsonText(config, summary));
+            stage_out.Stage(io::SidecarPath(bias), io::SidecarJsonText(config, summary));
+            stage_out.Commit();
             Log(fmt::format("  smooth: {} epochs, {} fixes used ({} rejected, {} outliers), {} "
                             "iterations, solve {:.2f} s, covariance {:.2f} s\n",
                             r.epochs, r.fixes_used, r.fixes_rejected, r.camera_outliers,
@@ -389,25 +393,25 @@ class Pipeline {
                       resets = Out("kf_resets.csv");
     Stage("kf", KfOptionsJson(kf_options_), {folder_.rig, folder_.ofs, camera_csv_},
           {traj, tum, track, resets}, [&] {
+            io::OutputSet stage_out("run");  // the stage's files renamed together
             const baseline::ThesisKfResult r =
                 baseline::RunThesisKfDetailed(rig_, ofs_, fixes_, kf_options_);
-            io::WriteTrajectoryCsv(traj, r.trajectory);
-            io::WriteTum(tum, r.trajectory);
-            io::WriteTrajectoryCsv(track, r.ofs_track);
+            stage_out.Stage(traj, io::TrajectoryCsvText(traj, r.trajectory));
+            stage_out.Stage(tum, io::TumText(r.trajectory));
+            stage_out.Stage(track, io::TrajectoryCsvText(track, r.ofs_track));
             std::string text = "t,bias_x,bias_y,bias_yaw\n";
             for (const baseline::BiasReset& b : r.resets) {
               text += Fmt(b.t) + "," + Fmt(b.bias.x()) + "," + Fmt(b.bias.y()) + "," +
                       Fmt(b.bias.z()) + "\n";
             }
-            io::WriteFileAtomic(resets, text);
+            stage_out.Stage(resets, text);
             const ResetStats s = SummarizeResets(r.resets);
             json warnings = json::array();
             if (r.fixes_ignored > 0) {
               warnings.push_back(fmt::format(
                   "kf: {} camera fixes outside the OFS log ignored", r.fixes_ignored));
             }
-            io::WriteSidecarJson(
-                traj,
+            stage_out.Stage(io::SidecarPath(traj), io::SidecarJsonText(
                 {{"command", "run"}, {"stage", "kf"}, {"estimator", "thesis_kf"},
                  {"options", KfOptionsJson(kf_options_)}},
                 {{"epochs_out", r.trajectory.points.size()},
@@ -420,7 +424,8 @@ class Pipeline {
                    {"max_yaw_rad", s.max_yaw_rad},
                    {"mean_rate_xy_m_per_s", JsonNumber(s.mean_rate_xy_m_per_s)},
                    {"mean_rate_yaw_rad_per_s", JsonNumber(s.mean_rate_yaw_rad_per_s)}}},
-                 {"warnings", warnings}});
+                 {"warnings", warnings}}));
+            stage_out.Commit();
             Log(fmt::format("  kf: {} resets, mean reset {:.1f} mm / {:.2f} deg, max {:.1f} mm / "
                             "{:.2f} deg\n",
                             s.resets, 1e3 * s.mean_xy_m, s.mean_yaw_rad * 180.0 / kPi,
@@ -432,11 +437,14 @@ class Pipeline {
     const std::string traj = Out("ekf.csv"), tum = Out("ekf.tum"), bias = Out("ekf_bias.csv");
     Stage("ekf", EkfOptionsJson(ekf_options_), {folder_.rig, folder_.ofs, camera_csv_},
           {traj, tum, bias}, [&] {
+            io::OutputSet stage_out("run");  // the stage's files renamed together
             const baseline::EkfResult r = baseline::RunEkf(rig_, ofs_, fixes_, ekf_options_);
             const baseline::EkfSummary& s = r.summary;
-            io::WriteTrajectoryCsv(traj, r.best());
-            io::WriteTum(tum, r.best());
-            io::WriteBiasCsv(bias, r.bias_smoothed.empty() ? r.bias_filtered : r.bias_smoothed);
+            stage_out.Stage(traj, io::TrajectoryCsvText(traj, r.best()));
+            stage_out.Stage(tum, io::TumText(r.best()));
+            const std::vector<BiasSample>& b =
+                r.bias_smoothed.empty() ? r.bias_filtered : r.bias_smoothed;
+            stage_out.Stage(bias, io::BiasCsvText(bias, b));
             json warnings = json::array();
             if (s.fixes_gated > 0) {
               warnings.push_back(fmt::format("ekf: {} camera fixes gated (chi2 > {})",
@@ -446,7 +454,7 @@ class Pipeline {
               warnings.push_back(fmt::format("ekf: re-initialised {} times after gated fixes",
                                              s.reinitialisations));
             }
-            io::WriteSidecarJson(traj,
+            stage_out.Stage(io::SidecarPath(traj), io::SidecarJsonText(
                                  {{"command", "run"}, {"stage", "ekf"}, {"estimator", "ekf+rts"},
                                   {"options", EkfOptionsJson(ekf_options_)}},
                                  {{"epochs_out", s.epochs_out},
@@ -454,7 +462,8 @@ class Pipeline {
                                   {"fixes_gated", s.fixes_gated},
                                   {"reinitialisations", s.reinitialisations},
                                   {"mean_fix_nis", s.mean_fix_nis},
-                                  {"warnings", warnings}});
+                                  {"warnings", warnings}}));
+            stage_out.Commit();
             Log(fmt::format("  ekf: {} fixes used, {} gated, mean fix NIS {:.2f}\n", s.fixes_used,
                             s.fixes_gated, s.mean_fix_nis));
           });

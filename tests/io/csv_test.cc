@@ -33,7 +33,9 @@ TEST(CsvEcho, ShortTextIsQuotedUnchanged) {
 
 TEST(CsvEcho, NulAndControlBytesAreEscaped) {
   EXPECT_EQ(csv::Echo(std::string("a\0b", 3)), "'a\\0b'");
-  EXPECT_EQ(csv::Echo("a\tb\rc\nd\x1b" "e\x7f"), "'a\\tb\\rc\\nd\\x1be\\x7f'");
+  EXPECT_EQ(csv::Echo("a\tb\rc\nd\x1b"
+                      "e\x7f"),
+            "'a\\tb\\rc\\nd\\x1be\\x7f'");
 }
 
 TEST(CsvEcho, LongTextIsCutTo200CharactersWithItsLength) {

@@ -4,6 +4,8 @@
 // (OFSFUSE_BINARY); every case checks the exit code, where the message points, that the inputs
 // are byte-identical afterwards and that no temp file is left.
 #include <fcntl.h>
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
@@ -18,9 +20,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
 
 namespace ofsfuse {
 namespace {
@@ -119,8 +118,8 @@ class OutputSetCli : public ::testing::Test {
 
   // Runs ofsfuse CMD --rig --ofs --camera (this test's copies) + extra; stderr in err_.
   int Run(const std::string& cmd, const std::vector<std::string>& extra) {
-    std::vector<std::string> args{cmd, "--rig", P("rig.yaml"), "--ofs", P("ofs.csv"),
-                                  "--camera", P("camera.csv")};
+    std::vector<std::string> args{cmd,          "--rig",    P("rig.yaml"),  "--ofs",
+                                  P("ofs.csv"), "--camera", P("camera.csv")};
     if (cmd == "smooth") args.push_back("--quiet");
     args.insert(args.end(), extra.begin(), extra.end());
     const int rc = Wait(Start(args, dir_ / "stderr.txt"));
@@ -179,12 +178,11 @@ TEST_F(OutputSetCli, TwoOutputsAtOnePathAreRefused) {
   }
   EXPECT_EQ(Run("smooth", {"--out", P("s.csv"), "--tum", P("s.csv.json")}), 2) << err_;
   EXPECT_THAT(err_, HasSubstr("--tum '" + P("s.csv.json") + "' and --out (sidecar)"));
-  EXPECT_EQ(Run("smooth", {"--out", P("s.csv"), "--bias-out", P("b.csv"), "--tum", P("b.csv")}),
-            2);
+  EXPECT_EQ(Run("smooth", {"--out", P("s.csv"), "--bias-out", P("b.csv"), "--tum", P("b.csv")}), 2);
   EXPECT_THAT(err_, HasSubstr("--bias-out '" + P("b.csv") + "' and --tum '" + P("b.csv") + "'"));
   EXPECT_EQ(Run("online", {"--out", P("o.csv"), "--final-out", P("o.csv")}), 2) << err_;
-  EXPECT_THAT(err_, HasSubstr("online: --final-out '" + P("o.csv") + "' and --out '" +
-                              P("o.csv") + "' are the same file"));
+  EXPECT_THAT(err_, HasSubstr("online: --final-out '" + P("o.csv") + "' and --out '" + P("o.csv") +
+                              "' are the same file"));
   EXPECT_FALSE(fs::exists(P("o.csv")));
   ExpectInputsUnchanged();
   EXPECT_THAT(Leftovers(dir_), IsEmpty());
@@ -217,7 +215,8 @@ TEST_F(OutputSetCli, AFifoOutputIsWrittenThroughOrRefusedAndStaysAFifo) {
     return ::lstat(fifo.c_str(), &st) == 0 && S_ISFIFO(st.st_mode);
   };
   EXPECT_EQ(Run("kf", {"--out", fifo.string(), "--tum", P("k.tum")}), 1) << err_;
-  EXPECT_THAT(err_, HasSubstr("error: " + fifo.string() + ": is a FIFO that no process is reading"));
+  EXPECT_THAT(err_,
+              HasSubstr("error: " + fifo.string() + ": is a FIFO that no process is reading"));
   EXPECT_TRUE(is_fifo());
   EXPECT_FALSE(fs::exists(P("k.tum")));  // the set stopped before any file was renamed
   EXPECT_FALSE(fs::exists(P("k.csv.json")));
@@ -245,15 +244,16 @@ TEST_F(OutputSetCli, AFifoOutputIsWrittenThroughOrRefusedAndStaysAFifo) {
 // sidecar, bias file and .tum. At every moment of the run the files are now the whole old set or
 // the whole new set. The delays sweep the run from reading to the end of the writes.
 TEST_F(OutputSetCli, SigtermDuringSmoothLeavesTheOldSetOrTheNewSet) {
-  const int sim = Wait(Start({"simulate", "--scenario", "phase2", "--seed", "6", "--duration",
-                              "120", "--out", P("big")},
-                             dir_ / "sim.err"));
+  const int sim = Wait(Start(
+      {"simulate", "--scenario", "phase2", "--seed", "6", "--duration", "120", "--out", P("big")},
+      dir_ / "sim.err"));
   ASSERT_EQ(sim, 0) << Slurp(dir_ / "sim.err");
   const std::vector<std::string> names = {"s.csv", "s.csv.json", "s.tum", "b.csv", "b.csv.json"};
   auto args = [&](const std::string& out_dir) {
     return std::vector<std::string>{
-        "smooth", "--rig", P("big/rig.yaml"), "--ofs", P("big/ofs.csv"), "--camera",
-        P("big/camera.csv"), "--covariance", "--quiet", "--out", out_dir + "/s.csv", "--tum",
+        "smooth",           "--rig",      P("big/rig.yaml"),   "--ofs",
+        P("big/ofs.csv"),   "--camera",   P("big/camera.csv"), "--covariance",
+        "--quiet",          "--out",      out_dir + "/s.csv",  "--tum",
         out_dir + "/s.tum", "--bias-out", out_dir + "/b.csv"};
   };
   fs::create_directories(dir_ / "ref");
@@ -292,8 +292,8 @@ TEST_F(OutputSetCli, SigtermDuringSmoothLeavesTheOldSetOrTheNewSet) {
     EXPECT_THAT(Leftovers(out), IsEmpty());
     for (const auto& [name, text] : inputs) EXPECT_EQ(Slurp(dir_ / "big" / name), text);
   }
-  std::printf("smooth run %.2f s; SIGTERM left the old set %d times, the new set %d times\n",
-              run_s, old_sets, new_sets);
+  std::printf("smooth run %.2f s; SIGTERM left the old set %d times, the new set %d times\n", run_s,
+              old_sets, new_sets);
   EXPECT_GT(old_sets, 0);  // the first delays fall in the reading and the solve
 }
 

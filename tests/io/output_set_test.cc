@@ -317,8 +317,8 @@ TEST(CheckOutputPaths, OutputThatIsAnInputIsRefusedNamingBothFlags) {
   fs::create_directories(dir / "sub");
   fs::create_symlink(dir / "ofs.csv", dir / "link.csv");
   fs::create_hard_link(dir / "ofs.csv", dir / "hard.csv");
-  for (const std::string& out : {ofs, other, (dir / "link.csv").string(),
-                                 (dir / "hard.csv").string()}) {
+  for (const std::string& out :
+       {ofs, other, (dir / "link.csv").string(), (dir / "hard.csv").string()}) {
     const std::string msg = CheckMessage({{"--rig", "rig.yaml"}, {"--ofs", ofs}}, {{"--out", out}});
     EXPECT_THAT(msg, HasSubstr("smooth: --out '" + out + "' is the same file as --ofs '" + ofs))
         << out;
@@ -331,8 +331,8 @@ TEST(CheckOutputPaths, OutputThatIsAnInputIsRefusedNamingBothFlags) {
 TEST(CheckOutputPaths, TwoOutputsAtOnePathAreRefused) {
   const fs::path dir = TempDir();
   const std::string s = (dir / "s.csv").string();
-  const std::string msg = CheckMessage({}, {{"--out", s}, {"--out (sidecar)", s + ".json"},
-                                            {"--tum", s + ".json"}});
+  const std::string msg =
+      CheckMessage({}, {{"--out", s}, {"--out (sidecar)", s + ".json"}, {"--tum", s + ".json"}});
   EXPECT_THAT(msg, HasSubstr("--tum '" + s + ".json' and --out (sidecar) '" + s + ".json'"));
   EXPECT_THAT(msg, HasSubstr("one output would overwrite the other"));
   fs::remove_all(dir);
