@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "io/csv.h"
 
 namespace ofsfuse::calib {
 namespace {
@@ -45,8 +46,8 @@ double ParseNumber(const std::string& name, int line, const Field& f, const char
   const auto [ptr, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
   if (s.empty() || ec != std::errc() || ptr != s.data() + s.size() || !std::isfinite(v)) {
     Fail(name, line, f.column,
-         std::string("field '") + column_name + "': expected a finite number, got '" +
-             std::string(f.text) + "'");
+         std::string("field '") + column_name + "': expected a finite number, got " +
+             io::csv::Echo(f.text));
   }
   return v;
 }
@@ -117,8 +118,8 @@ std::vector<SlideStep> ParseMotionsCsv(std::string_view text, const std::string&
     }
     if (!(v[1] > v[0])) {
       Fail(name, line_no, fields[col[1]].column,
-           "t_end must be after t_start (" + std::string(fields[col[0]].text) + "), got '" +
-               std::string(fields[col[1]].text) + "'");
+           "t_end must be after t_start (" + io::csv::Echo(fields[col[0]].text) + "), got " +
+               io::csv::Echo(fields[col[1]].text));
     }
     if (!steps.empty() && v[0] < steps.back().t_end) {
       Fail(name, line_no, fields[col[0]].column,

@@ -11,6 +11,7 @@
 #include "core/error.h"
 #include "frontend/apriltag_detector.h"
 #include "frontend/internal.h"
+#include "io/csv.h"
 
 namespace ofsfuse::frontend {
 namespace {
@@ -32,7 +33,7 @@ double ToDouble(const std::string& name, const YAML::Node& n, const std::string&
   if (!s.empty() && *b == '+') ++b;
   const auto r = std::from_chars(b, e, v);
   if (s.empty() || r.ec != std::errc() || r.ptr != e || !std::isfinite(v))
-    Fail(name, n.Mark(), what + ": expected a finite number, got '" + s + "'");
+    Fail(name, n.Mark(), what + ": expected a finite number, got " + io::csv::Echo(s));
   return v;
 }
 
@@ -41,7 +42,7 @@ int ToId(const std::string& name, const YAML::Node& n) {
   long long v = -1;
   const auto r = std::from_chars(s.data(), s.data() + s.size(), v);
   if (s.empty() || r.ec != std::errc() || r.ptr != s.data() + s.size() || v < 0 || v > 1 << 30)
-    Fail(name, n.Mark(), "'id': expected a non-negative integer, got '" + s + "'");
+    Fail(name, n.Mark(), "'id': expected a non-negative integer, got " + io::csv::Echo(s));
   return static_cast<int>(v);
 }
 
@@ -69,7 +70,7 @@ Marker ParseTag(const std::string& name, const YAML::Node& node) {
   } else if (frame == "ground") {
     m.frame = MarkerFrame::kGround;
   } else {
-    Fail(name, node["frame"].Mark(), "'frame': expected body or ground, got '" + frame + "'");
+    Fail(name, node["frame"].Mark(), "'frame': expected body or ground, got " + io::csv::Echo(frame));
   }
   const YAML::Node pose = node["pose"];
   if (!pose.IsSequence() || pose.size() != 4)
