@@ -220,11 +220,16 @@ class Pipeline {
          {&folder_.rig, &folder_.ofs, &folder_.camera_csv, &folder_.frames_csv, &folder_.video,
           &folder_.video_times, &folder_.camera_yaml, &folder_.markers_yaml, &folder_.truth,
           &folder_.motions, &folder_.smoother_yaml, &options_.smoother_config}) {
-      if (!p->empty()) inputs.push_back({"RUN", *p});
+      if (!p->empty()) inputs.push_back({"the run folder's", *p});
     }
     std::vector<io::NamedPath> outputs;
+    if (folder_.camera_source != CameraSource::kCameraCsv) {  // the detect stage's files
+      for (const char* name : {"camera.csv", "camera.csv.json", "detect_rejected.csv"}) {
+        outputs.push_back({"--out (" + std::string(name) + ")", Out(name)});
+      }
+    }
     for (const char* name :
-         {"camera.csv", "camera.csv.json", "detect_rejected.csv", "cv_errors.csv", "drift.json",
+         {"cv_errors.csv", "drift.json",
           "ekf.csv", "ekf.csv.json", "ekf.tum", "ekf_bias.csv", "kf.csv", "kf.csv.json", "kf.tum",
           "kf_ofs.csv", "kf_resets.csv", "metrics.csv", "metrics.json", "report_data.json",
           "smooth.csv", "smooth.csv.json", "smooth.tum", "smooth_bias.csv", "smooth_bias.csv.json",
