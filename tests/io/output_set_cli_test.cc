@@ -168,6 +168,44 @@ TEST_F(OutputSetCli, OutputThatIsAnInputIsRefusedAndTheInputKept) {
   }
 }
 
+// The same check in the other commands that write files.
+TEST_F(OutputSetCli, OtherCommandsRefuseAnOutputThatIsAnInput) {
+  auto run = [&](const std::vector<std::string>& args) {
+    const int rc = Wait(Start(args, dir_ / "stderr.txt"));
+    err_ = Slurp(dir_ / "stderr.txt");
+    return rc;
+  };
+  EXPECT_EQ(run({"detect", "--intrinsics", P("rig.yaml"), "--markers", P("rig.yaml"), "--frames",
+                 P("camera.csv"), "--out", P("camera.csv")}),
+            2);
+  EXPECT_THAT(err_, HasSubstr("detect: --out '" + P("camera.csv") + "' is the same file as --frames"));
+  fs::copy_file(dir_ / "camera.csv", dir_ / "models.csv");
+  inputs_["models.csv"] = Slurp(dir_ / "models.csv");
+  EXPECT_EQ(run({"drift", "--rig", P("rig.yaml"), "--ofs", P("ofs.csv"), "--camera", P("models.csv"),
+                 "--out", dir_.string(), "--no-plots"}),
+            2);
+  EXPECT_THAT(err_, HasSubstr("drift: --out (models.csv) '" + dir_.string() +
+                              "/models.csv' is the same file as --camera"));
+  EXPECT_EQ(run({"calibrate-ofs", "--method", "self", "--rig-guess", P("rig.yaml"), "--ofs",
+                 P("ofs.csv"), "--camera", P("camera.csv"), "--out", P("rig.yaml")}),
+            2);
+  EXPECT_THAT(err_, HasSubstr("calibrate-ofs: --out '" + P("rig.yaml") +
+                              "' is the same file as --rig-guess"));
+  EXPECT_EQ(run({"simulate", "--scenario", "phase2", "--out", dir_.string(), "--markers",
+                 P("markers.yaml")}),
+            2);
+  EXPECT_THAT(err_, HasSubstr("simulate: --out (markers.yaml) '" + dir_.string() +
+                              "/markers.yaml' is the same file as --markers"));
+  // A run folder whose out/smooth.csv is a hard link to its ofs.csv.
+  fs::create_directories(dir_ / "out");
+  fs::create_hard_link(dir_ / "ofs.csv", dir_ / "out" / "smooth.csv");
+  EXPECT_EQ(run({"run", dir_.string()}), 2) << err_;
+  EXPECT_THAT(err_, HasSubstr("run: --out (smooth.csv) '"));
+  EXPECT_THAT(err_, HasSubstr("is the same file as the run folder's '"));
+  ExpectInputsUnchanged();
+  EXPECT_THAT(Leftovers(dir_), IsEmpty());
+}
+
 TEST_F(OutputSetCli, TwoOutputsAtOnePathAreRefused) {
   for (const std::string cmd : {"smooth", "kf", "ekf"}) {
     SCOPED_TRACE(cmd);
