@@ -304,8 +304,12 @@ TEST_F(OutputSetCli, SigtermDuringSmoothLeavesTheOldSetOrTheNewSet) {
   int old_sets = 0, new_sets = 0;
   const fs::path out = dir_ / "out";
   fs::create_directories(out);
-  for (int k = 1; k <= 14; ++k) {
-    const double delay_s = run_s * 0.1 * k;  // 0.1 .. 1.4 of a run
+  // 0.1 .. 1.4 of a run, and finer over its last 15 % where the outputs are formatted and written.
+  std::vector<double> fractions;
+  for (int k = 1; k <= 14; ++k) fractions.push_back(0.1 * k);
+  for (int k = 0; k < 8; ++k) fractions.push_back(0.86 + 0.02 * k);
+  for (const double fraction : fractions) {
+    const double delay_s = run_s * fraction;
     SCOPED_TRACE("SIGTERM after " + std::to_string(delay_s) + " s");
     for (const std::string& n : names) Put(out / n, "old " + n + "\n");
     const pid_t pid = Start(args(out.string()), dir_ / "run.err");
