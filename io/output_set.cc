@@ -38,6 +38,16 @@ struct sigaction g_previous[kNumSignals];
 std::mutex g_registry_mutex;
 int g_registered = 0;  // under g_registry_mutex
 
+}  // namespace
+
+void RemoveStagedTempsNow() noexcept {
+  for (TempSlot& s : g_slots) {
+    if (s.used.load(std::memory_order_acquire)) ::unlink(s.path);
+  }
+}
+
+namespace {
+
 extern "C" void RemoveTempsOnSignal(int sig, siginfo_t* info, void* context) {
   int i = 0;
   while (i < kNumSignals && kSignals[i] != sig) ++i;
@@ -55,9 +65,7 @@ extern "C" void RemoveTempsOnSignal(int sig, siginfo_t* info, void* context) {
     return;
   }
   // The default action would end the process: remove the temps first, then end it.
-  for (TempSlot& s : g_slots) {
-    if (s.used.load(std::memory_order_acquire)) ::unlink(s.path);
-  }
+  RemoveStagedTempsNow();
   struct sigaction dfl {};
   dfl.sa_handler = SIG_DFL;
   sigemptyset(&dfl.sa_mask);

@@ -40,7 +40,8 @@
 // registered temp, restores the default and re-raises: the process ends as before, leaving the
 // previous set. When another handler was installed (a cooperative stop flag, asio::signal_set
 // in `ofsfuse online`) that handler is called instead and the program stays in control: its
-// exception unwinds to ~OutputSet, which removes the temps. Not covered: SIGKILL and power loss
+// exception unwinds to ~OutputSet, which removes the temps (a handler that ends the process
+// itself calls RemoveStagedTempsNow() first). Not covered: SIGKILL and power loss
 // (a temp may remain; its name starts with '.' and ends in ".tmp"). No fsync: the set is atomic
 // against interruption, not durable against a crash of the machine.
 #pragma once
@@ -63,6 +64,10 @@ struct NamedPath {
 // output would overwrite the other"). Empty paths, "-" and "udp:..." are skipped.
 void CheckOutputPaths(const std::string& command, const std::vector<NamedPath>& inputs,
                       const std::vector<NamedPath>& outputs);
+
+// Unlinks every staged temp of every OutputSet in the process; async-signal-safe. For a signal
+// handler that ends the process itself (_exit on a second SIGINT): call this first.
+void RemoveStagedTempsNow() noexcept;
 
 class OutputSet {
  public:

@@ -288,6 +288,17 @@ TEST(OutputSet, ACooperativeHandlerIsCalledAndTheProgramAborts) {
   fs::remove_all(dir);
 }
 
+TEST(OutputSet, RemoveStagedTempsNowUnlinksEveryTemp) {
+  const fs::path dir = TempDir();
+  OutputSet a, b;
+  a.Stage((dir / "a.csv").string(), "1");
+  b.Stage((dir / "b.csv").string(), "2");
+  EXPECT_EQ(Leftovers(dir).size(), 2u);
+  RemoveStagedTempsNow();
+  EXPECT_THAT(Leftovers(dir), ::testing::IsEmpty());
+  fs::remove_all(dir);
+}
+
 TEST(OutputSet, StagingOnePathTwiceIsALogicError) {
   const fs::path dir = TempDir();
   OutputSet set;
