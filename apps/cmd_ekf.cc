@@ -55,6 +55,9 @@ void RunEkfCommand(EkfArgs& args) {
                                   {"epochs_no_reading", s.epochs_no_reading},
                                   {"readings_used", s.readings_used},
                                   {"readings_dropped", s.readings_dropped},
+                                  {"readings_out_of_range", s.readings_out_of_range},
+                                  {"readings_across_gap", s.readings_across_gap},
+                                  {"time_gaps", s.time_gaps},
                                   {"fixes_in", s.fixes_in},
                                   {"fixes_used", s.fixes_used},
                                   {"fixes_gated", s.fixes_gated},
@@ -66,6 +69,18 @@ void RunEkfCommand(EkfArgs& args) {
                                   {"filter_time_s", run_s},
                                   {"total_time_s", total_s}};
   io::WriteSidecarJson(args.out, config, summary);
+  if (s.readings_out_of_range > 0) {
+    fmt::print(stderr,
+               "ekf: warning: {} OFS readings beyond the sensor's range (rig max_count, "
+               "limits.max_speed_m_s) left out\n",
+               s.readings_out_of_range);
+  }
+  if (s.time_gaps > 0) {
+    fmt::print(stderr,
+               "ekf: warning: {} time gap(s) longer than max_gap_s: readings left out, pose "
+               "re-anchored by the next fix\n",
+               s.time_gaps);
+  }
 
   fmt::print(stderr,
              "ekf{}: {} epochs in, {} out ({} before the first fix skipped, {} without a "

@@ -48,10 +48,17 @@ void RunKf(const KfArgs& args) {
                                   {"fixes", fixes.size()},
                                   {"resets", result.resets.size()},
                                   {"fixes_ignored", result.fixes_ignored},
+                                  {"readings_implausible", result.readings_implausible},
                                   {"t_first", result.trajectory.points.front().t},
                                   {"max_reset_bias_xy_m", max_bias_xy},
                                   {"max_reset_bias_yaw_rad", max_bias_yaw}};
   io::WriteSidecarJson(args.out, config, summary);
+  if (result.readings_implausible > 0) {
+    std::fprintf(stderr,
+                 "kf: warning: %d OFS readings left out as implausible (beyond the sensor's "
+                 "range or across a time gap, docs/reliability.md)\n",
+                 result.readings_implausible);
+  }
 }
 
 void SetupKf(CLI::App& app) {

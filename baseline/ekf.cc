@@ -135,6 +135,35 @@ class Filter {
     Symmetrise(P);
   }
 
+  // Across a time gap: the twist is unknown (mean 0 with its initial sigmas, so the pose holds
+  // rather than moving by the last twist times the gap), the pose anywhere within
+  // gap_pose_sigma_xy / pi (the next fix decides, its gate passes), the biases random-walk
+  // over the gap up to their initial sigmas. Cross terms of the twist dropped.
+  void EnterGap(double dt, VectorXd& x, MatrixXd& P) const {
+    x.segment<3>(3).setZero();
+    P.middleRows<3>(3).setZero();
+    P.middleCols<3>(3).setZero();
+    P(3, 3) = P(4, 4) = o_.initial_twist_sigma_xy * o_.initial_twist_sigma_xy;
+    P(5, 5) = o_.initial_twist_sigma_yaw * o_.initial_twist_sigma_yaw;
+    P(0, 0) += o_.gap_pose_sigma_xy * o_.gap_pose_sigma_xy;
+    P(1, 1) += o_.gap_pose_sigma_xy * o_.gap_pose_sigma_xy;
+    P(2, 2) += kPi * kPi;
+    for (int i = 0; i < L_.num_sensors; ++i) {
+      for (int a = 0; a < 2; ++a) {
+        if (L_.additive) {
+          double& v = P(L_.b(i) + a, L_.b(i) + a);
+          v = std::max(v, std::min(v + o_.bias_additive_rw * o_.bias_additive_rw * dt,
+                                   o_.bias_additive_sigma0 * o_.bias_additive_sigma0));
+        }
+        if (L_.scale) {
+          double& v = P(L_.s(i) + a, L_.s(i) + a);
+          v = std::max(v, std::min(v + o_.bias_scale_rw * o_.bias_scale_rw * dt,
+                                   o_.bias_scale_sigma0 * o_.bias_scale_sigma0));
+        }
+      }
+    }
+  }
+
   // Random walk of the twist rate and the biases over dt (F = I).
   void AddTwistBiasNoise(double dt, MatrixXd& P) const {
     if (dt <= 0.0) return;
@@ -401,8 +430,17 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
     z.clear();
     for (int i = 0; i < num_sensors; ++i) {
       const OfsReading& r = epochs[k].readings[i];
-      const ReadingUse use = ClassifyReading(r, rules);
+      const ReadingUse use =
+          ClassifyReading(r, rules, rig.sensors[i], rig.limits, epochs[k].t - epochs[k - 1].t);
       if (use == ReadingUse::kEmpty) continue;
+      if (use == ReadingUse::kOutOfRange) {
+        ++sum.readings_out_of_range;
+        continue;
+      }
+      if (use == ReadingUse::kAcrossGap) {
+        ++sum.readings_across_gap;
+        continue;
+      }
       if (!IsUsed(use)) {
         ++sum.readings_dropped;
         continue;
@@ -481,9 +519,17 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
       propagate_to(epochs[k - 1].t);
       output(k - 1);
       const double dt = epochs[k].t - epochs[k - 1].t;
-      filter.AddTwistBiasNoise(dt, P);
+      const bool gap = dt > rig.limits.max_gap_s;
+      if (gap) {
+        // A time gap: the readings of the interval are left out (ReadingUse::kAcrossGap) and
+        // nothing is extrapolated over it; the next fix re-anchors the pose.
+        ++sum.time_gaps;
+        filter.EnterGap(dt, x, P);
+      } else {
+        filter.AddTwistBiasNoise(dt, P);
+      }
       count_update(k);
-      store_node(dt, k - 1);
+      store_node(gap ? 0.0 : dt, k - 1);
       apply_fixes_until(epochs[k].t);
     }
     propagate_to(epochs[K - 1].t);

@@ -123,6 +123,11 @@ struct EkfOptions {
   // a bias and rejects every good fix afterwards. 0: never.
   int reinit_after_gated = 3;
 
+  // Pose sigma added across a time gap (an interval longer than the rig's limits.max_gap_s):
+  // where the robot went meanwhile is unknown; 1 m (about a lab table) lets the next fix through
+  // the gate and re-anchor the pose. The yaw gets pi.
+  double gap_pose_sigma_xy = 1.0;  // m
+
   // Rauch-Tung-Striebel backward pass (EkfResult::smoothed); costs one n x n matrix per epoch.
   bool rts = false;
 
@@ -137,11 +142,14 @@ struct EkfSummary {
   int epochs_no_reading = 0;  // output intervals without any usable reading
   int readings_used = 0;      // sensor readings in count updates
   int readings_dropped = 0;   // left out by min_squal / drop_saturated
+  int readings_out_of_range = 0;  // left out: beyond max_count / limits.max_speed_m_s
+  int readings_across_gap = 0;    // left out: their interval is a time gap
   int fixes_in = 0;           // fixes given
   int fixes_used = 0;         // initialisation + updates
   int fixes_gated = 0;        // rejected by the chi2 gate
   int fixes_outside = 0;      // before the first or after the last epoch
   int reinitialisations = 0;  // after reinit_after_gated consecutive gated fixes
+  int time_gaps = 0;          // intervals longer than rig limits.max_gap_s (EkfOptions::gap_pose_sigma_xy)
   double mean_fix_nis = 0.0;  // mean squared Mahalanobis innovation of the used updates (~3)
 };
 

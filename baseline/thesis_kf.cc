@@ -5,6 +5,7 @@
 #include <string>
 
 #include "core/error.h"
+#include "core/reading_use.h"
 
 namespace ofsfuse::baseline {
 namespace {
@@ -16,13 +17,22 @@ using Mat36 = Eigen::Matrix<double, 3, 6>;
 // A_r^+ for each subset r of reporting sensors (bit i set: sensor i reported), computed once.
 class IncrementSolver {
  public:
-  explicit IncrementSolver(const Rig& rig) : A_(ThesisA(rig)), n_(int(rig.sensors.size())) {}
+  explicit IncrementSolver(const Rig& rig)
+      : rig_(rig), A_(ThesisA(rig)), n_(int(rig.sensors.size())) {}
 
-  Eigen::Vector3d Solve(const OfsEpoch& epoch) {
+  // dt: the epoch's interval. Readings the sensor cannot produce (core/reading_use.h: beyond
+  // max_count or the speed limit, or across a time gap) are left out like an empty field and
+  // counted in *implausible; the thesis' method is otherwise unchanged.
+  Eigen::Vector3d Solve(const OfsEpoch& epoch, double dt, int* implausible) {
     unsigned long mask = 0;
     int m = 0;
     for (int i = 0; i < n_; ++i) {
-      if (epoch.readings[i].valid) {
+      const OfsReading& r = epoch.readings[i];
+      if (r.valid && !IsPlausible(r, rig_.sensors[i], rig_.limits, dt)) {
+        ++*implausible;
+        continue;
+      }
+      if (r.valid) {
         mask |= 1ul << i;
         ++m;
       }
@@ -50,6 +60,7 @@ class IncrementSolver {
   }
 
  private:
+  const Rig& rig_;
   Eigen::MatrixXd A_;
   int n_;
   std::map<unsigned long, Eigen::MatrixXd> pinv_;
@@ -172,7 +183,8 @@ Eigen::Vector3d ThesisBodyIncrement(const Rig& rig, const OfsEpoch& epoch) {
     throw InputError("OFS epoch has " + std::to_string(epoch.readings.size()) +
                      " readings, the rig has " + std::to_string(rig.sensors.size()) + " sensors");
   IncrementSolver solver(rig);
-  return solver.Solve(epoch);
+  int implausible = 0;
+  return solver.Solve(epoch, 0.0, &implausible);
 }
 
 ThesisKfResult RunThesisKfDetailed(const Rig& rig, const OfsLog& ofs,
@@ -246,9 +258,9 @@ ThesisKfResult RunThesisKfDetailed(const Rig& rig, const OfsLog& ofs,
     Eigen::Vector3d dS = Eigen::Vector3d::Zero();
     double t_prev = t_k, dt = 0.0;
     if (k > 0) {
-      dS = solver.Solve(epoch);
       t_prev = ofs.epochs[k - 1].t;
       dt = t_k - t_prev;
+      dS = solver.Solve(epoch, dt, &result.readings_implausible);
     }
     double used = 0.0;  // fraction of this epoch's increment already integrated
     bool fix_at_epoch = false;

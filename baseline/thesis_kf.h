@@ -107,6 +107,8 @@ struct ThesisKfResult {
   Trajectory ofs_track;   // the OFS pose (the KF's measurement) at the same epochs
   std::vector<BiasReset> resets;
   int fixes_ignored = 0;  // before the first or after the last OFS epoch
+  // Readings left out as implausible (out of range or across a time gap, core/reading_use.h).
+  int readings_implausible = 0;
 };
 
 ThesisKfResult RunThesisKfDetailed(const Rig& rig, const OfsLog& ofs,

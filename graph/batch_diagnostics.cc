@@ -173,8 +173,11 @@ void Diagnostics(const BatchGraph& bg, const Rig& rig, const OfsLog& log,
   double gap_s = 0.0;
   for (int k = 1; k < n_epochs; ++k) {
     bool has = false;
-    for (const OfsReading& r : log.epochs[k].readings)
-      has = has || IsUsed(ClassifyReading(r, builder.rules()));
+    const std::vector<OfsReading>& rs = log.epochs[k].readings;
+    for (size_t i = 0; i < rs.size(); ++i) {
+      has = has || IsUsed(ClassifyReading(rs[i], builder.rules(), builder.rig().sensors[i],
+                                          builder.rig().limits, t[k] - t[k - 1]));
+    }
     if (has) continue;
     ++result->epochs_no_reading;
     gap_s += t[k] - t[k - 1];

@@ -80,6 +80,10 @@ std::vector<SE2d> DeadReckoningGuess(const Rig& rig, const OfsLog& log,
       }
     }
     Eigen::Vector3d xi = vel * dt;
+    if (dt > rig.limits.max_gap_s) {  // a time gap: no motion known, none extrapolated
+      xi.setZero();
+      vel.setZero();
+    }
     if (n_valid >= 2) {
       auto it = pinv_by_mask.find(mask);
       if (it == pinv_by_mask.end()) {
@@ -178,17 +182,26 @@ BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& lo
   // and dropped low-SQUAL readings are left out of it too. A 2 s burst of saturated readings
   // of one sensor integrated into the guess turned it by 180 deg, and the solve from there
   // ended in a wrong minimum (docs/reliability.md, fault "saturation 2 s").
+  // Readings across a time gap and out of range are left out of it the same way.
+  auto use_of = [&](size_t k, size_t i) {
+    const double dt = k > 0 ? log.epochs[k].t - log.epochs[k - 1].t : 0.0;
+    return ClassifyReading(log.epochs[k].readings[i], builder.rules(), rig.sensors[i],
+                           rig.limits, dt);
+  };
   bool any_excluded = false;
-  for (const OfsEpoch& e : log.epochs) {
-    for (const OfsReading& r : e.readings) {
-      any_excluded = any_excluded || (r.valid && !IsUsed(ClassifyReading(r, builder.rules())));
+  for (size_t k = 0; k < log.epochs.size(); ++k) {
+    for (size_t i = 0; i < log.epochs[k].readings.size(); ++i) {
+      any_excluded =
+          any_excluded || (log.epochs[k].readings[i].valid && !IsUsed(use_of(k, i)));
     }
   }
   std::vector<SE2d> guess;
   if (any_excluded) {
     OfsLog used = log;
-    for (OfsEpoch& e : used.epochs) {
-      for (OfsReading& r : e.readings) r.valid = IsUsed(ClassifyReading(r, builder.rules()));
+    for (size_t k = 0; k < used.epochs.size(); ++k) {
+      for (size_t i = 0; i < used.epochs[k].readings.size(); ++i) {
+        used.epochs[k].readings[i].valid = IsUsed(use_of(k, i));
+      }
     }
     guess = DeadReckoningGuess(rig, used, fixes, o.initial_pose_GB);
   } else {
@@ -217,7 +230,8 @@ std::string FormatSummary(const BatchSmootherResult& r) {
   s.precision(4);
   s << "smooth: " << r.epochs << " epochs; " << r.readings_used << " OFS readings used ("
     << r.readings_empty << " empty, " << r.readings_squal << " low SQUAL, " << r.readings_saturated
-    << " saturated); " << r.fixes_used << " camera fixes used, " << r.fixes_rejected
+    << " saturated, " << r.readings_out_of_range << " out of range, " << r.readings_across_gap
+    << " across " << r.time_gaps << " time gaps); " << r.fixes_used << " camera fixes used, " << r.fixes_rejected
     << " rejected (outside the log), " << r.camera_gated
     << " gated (outliers), longest interval without a fix " << r.max_fix_gap_s
     << " s, camera clock lag estimate " << 1e3 * r.camera_time_offset_s << " +- "

@@ -68,6 +68,9 @@ struct BatchSmootherResult {
   int readings_empty = 0;             // no reading (empty field): no factor
   int readings_squal = 0;             // low SQUAL: dropped or down-weighted per squal_action
   int readings_saturated = 0;         // dropped as saturated
+  int readings_across_gap = 0;        // dropped: interval longer than rig limits.max_gap_s
+  int readings_out_of_range = 0;      // dropped: beyond max_count / limits.max_speed_m_s
+  int time_gaps = 0;                  // OFS intervals longer than limits.max_gap_s
   bool covariance_ok = false;         // covariance requested and computed
   std::vector<std::string> warnings;  // for the CLI to print (rejected fixes, covariance failure)
 };

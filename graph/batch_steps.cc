@@ -38,12 +38,20 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
     bg->pose.push_back(g.AddState(StateKind::kPose, x, t[k]));
   }
   if (o.bias_model != BiasModel::kNone) {
-    const int n_nodes = BiasNodeIndex(t_last, t_first, o.bias_dt_s) + 1;
-    for (int j = 0; j < n_nodes; ++j) {
-      bg->nodes.push_back(builder.AddBiasNode(&g, BiasNodeTime(j, t_first, o.bias_dt_s),
-                                              j > 0 ? &bg->nodes[j - 1] : nullptr));
+    // One node per slot that an epoch reads (slot 0 always): none across a time gap, where
+    // the random walk between the nodes either side spans the gap.
+    for (int k = 0; k < n_epochs; ++k) {
+      const int64_t j = BiasNodeIndex(t[k], t_first, o.bias_dt_s);
+      if (!bg->node_index.empty() && bg->node_index.back() >= j) continue;
+      const BiasNodeIds* prev = bg->nodes.empty() ? nullptr : &bg->nodes.back();
+      const double rw_dt = prev == nullptr ? 0.0 : (j - bg->node_index.back()) * o.bias_dt_s;
+      const bool adjacent = prev != nullptr && j == bg->node_index.back() + 1;
+      bg->nodes.push_back(builder.AddBiasNode(&g, BiasNodeTime(j, t_first, o.bias_dt_s), prev,
+                                              adjacent ? 0.0 : rw_dt));
+      bg->node_index.push_back(j);
     }
   }
+  (void)t_last;
 
   // OFS count factors: epoch k's reading covers (t_k-1, t_k]; epoch 0's is ignored.
   ReadingTally tally;
@@ -56,6 +64,34 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
   result->readings_empty = tally.empty;
   result->readings_squal = tally.squal;
   result->readings_saturated = tally.saturated;
+  result->readings_across_gap = tally.across_gap;
+  result->readings_out_of_range = tally.out_of_range;
+  // Time gaps: the interval's readings are left out (above); the motion factor across it is
+  // weak by its own dt, so the fixes after the gap decide where the robot went.
+  {
+    int gaps = 0;
+    double longest = 0.0;
+    for (int k = 1; k < n_epochs; ++k) {
+      if (t[k] - t[k - 1] > builder.rig().limits.max_gap_s) {
+        ++gaps;
+        longest = std::max(longest, t[k] - t[k - 1]);
+      }
+    }
+    result->time_gaps = gaps;
+    if (gaps > 0) {
+      std::ostringstream w;
+      w.precision(6);
+      w << gaps << " time gap(s) in the OFS log longer than max_gap_s="
+        << builder.rig().limits.max_gap_s << " s (longest " << longest
+        << " s): their readings left out, the pose across a gap comes from the camera fixes";
+      result->warnings.push_back(w.str());
+    }
+  }
+  if (tally.out_of_range > 0) {
+    result->warnings.push_back(std::to_string(tally.out_of_range) +
+                               " OFS readings beyond the sensor's range (rig max_count, "
+                               "limits.max_speed_m_s) left out");
+  }
 
   // Camera factors.
   int warned = 0;
@@ -89,6 +125,9 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
                                " more camera fixes outside the OFS log rejected");
   }
 
+  for (int k = 1; k < n_epochs; ++k) {
+    if (builder.IsGap(t[k] - t[k - 1])) builder.AddGap(&g, bg->pose[k - 1], bg->pose[k]);
+  }
   for (int k = 0; k + 2 < n_epochs; ++k) {
     builder.AddMotion(&g, bg->pose[k], bg->pose[k + 1], bg->pose[k + 2], t[k + 1] - t[k],
                       t[k + 2] - t[k + 1]);
@@ -283,7 +322,7 @@ void Extract(const BatchGraph& bg, const BatchSmootherOptions& o,
     const BiasNodeIds& node = bg.nodes[j];
     for (int i = 0; i < n_sensors; ++i) {
       BiasSample bs =
-          BiasSampleOf(g, node, i, BiasNodeTime(static_cast<int>(j), bg.t.front(), o.bias_dt_s));
+          BiasSampleOf(g, node, i, BiasNodeTime(bg.node_index[j], bg.t.front(), o.bias_dt_s));
       bs.has_sd = result->covariance_ok;
       if (bs.has_sd && bs.has_additive) {
         bs.sd.head<2>() = cov_of[node.b[i]]->diagonal().cwiseMax(0.0).cwiseSqrt();

@@ -3,6 +3,8 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
+#include <cstdint>
 #include <memory>
 #include <vector>
 
@@ -22,6 +24,7 @@ struct BatchGraph {
   std::vector<double> t;           // epoch times
   std::vector<StateId> pose;       // per epoch
   std::vector<BiasNodeIds> nodes;  // per bias node (empty for BiasModel::kNone)
+  std::vector<int64_t> node_index; // BiasNodeIndex of each node, increasing (slots read by epochs)
   // Camera factors (tag: the fix's index), in time order (sorted by Build).
   std::vector<FactorId> camera;
   // Elimination order: poses in time, each bias node right after the last epoch that reads it.
@@ -31,8 +34,11 @@ struct BatchGraph {
   // so the covariance needs no new pattern, analysis or linearisation); null otherwise.
   std::unique_ptr<solver::Problem> last_problem;
   std::unique_ptr<solver::SparseLm> last_lm;
+  // Position in `nodes` of the node an epoch at tk reads: the last one at or before its slot.
   int node_of(double tk) const {
-    return std::min(BiasNodeIndex(tk, t.front(), bias_dt_s), static_cast<int>(nodes.size()) - 1);
+    const int64_t j = BiasNodeIndex(tk, t.front(), bias_dt_s);
+    const auto it = std::upper_bound(node_index.begin(), node_index.end(), j);
+    return std::max(0, static_cast<int>(it - node_index.begin()) - 1);
   }
 };
 

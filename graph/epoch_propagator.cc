@@ -11,6 +11,8 @@ namespace ofsfuse::graph {
 EpochPropagator::EpochPropagator(const Rig& rig, const BatchSmootherOptions& options)
     : o_(options),
       rules_(ReadingRulesOf(options)),
+      sensors_(rig.sensors),
+      limits_(rig.limits),
       count_sigma_(CountSigma(options, rig)),
       n_sensors_(static_cast<int>(rig.sensors.size())),
       use_b_(HasAdditive(options.bias_model)),
@@ -68,7 +70,7 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
   };
   for (int i = 0; i < static_cast<int>(e.readings.size()) && i < n_sensors_; ++i) {
     const OfsReading& r = e.readings[i];
-    const ReadingUse use = ClassifyReading(r, rules_);
+    const ReadingUse use = ClassifyReading(r, rules_, sensors_[i], limits_, dt);
     if (!IsUsed(use)) continue;
     const double sigma = count_sigma_ * SigmaFactor(use, rules_);
     const double w = 1.0 / (sigma * sigma);
@@ -117,6 +119,16 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
     // Velocity random walk over dt: displacement variance q^2 dt^3 / 3.
     Q = Eigen::Vector3d(q_xy * q_xy, q_xy * q_xy, q_yaw * q_yaw).asDiagonal() * (dt * dt * dt / 3);
     xi = st->vel_B * dt;
+  }
+  if (dt > limits_.max_gap_s) {
+    // Across a time gap nothing is known of the motion (its readings are left out): the pose
+    // holds with the smoothers' gap factor's sigmas (factors/pose_gap_factor.h), rather than
+    // the last velocity extrapolated over the gap.
+    xi.setZero();
+    Q = Eigen::Vector3d(o_.gap_sigma_xy * o_.gap_sigma_xy, o_.gap_sigma_xy * o_.gap_sigma_xy,
+                        o_.gap_sigma_yaw * o_.gap_sigma_yaw)
+            .asDiagonal();
+    B.resize(0, 0);
   }
   const SE2d T_prev = st->T_GB;
   const SE2d step = SE2d::Exp(xi);

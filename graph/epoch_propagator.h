@@ -53,6 +53,8 @@ class EpochPropagator {
  private:
   BatchSmootherOptions o_;
   ReadingRules rules_;
+  std::vector<OfsSensor> sensors_;
+  PlausibilityLimits limits_;
   double count_sigma_ = 0.5;
   int n_sensors_ = 0, per_sensor_ = 0;
   bool use_b_ = false, use_s_ = false;

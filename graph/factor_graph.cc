@@ -39,6 +39,8 @@ const char* ToString(FactorKind kind) {
       return "bias_rw";
     case FactorKind::kMarginalPrior:
       return "marginal_prior";
+    case FactorKind::kGap:
+      return "gap";
   }
   return "?";
 }

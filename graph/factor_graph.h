@@ -41,6 +41,7 @@ enum class FactorKind {
   kBiasPrior,  // zero-mean prior on a first bias node
   kBiasRandomWalk,
   kMarginalPrior,  // the window's marginalization prior
+  kGap,            // weak relative pose across a time gap (factors/pose_gap_factor.h)
 };
 const char* ToString(FactorKind kind);
 

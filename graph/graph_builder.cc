@@ -12,6 +12,7 @@
 #include "factors/interpolated_camera_pose_factor.h"
 #include "factors/motion_smoothness_factor.h"
 #include "factors/ofs_count_factor.h"
+#include "factors/pose_gap_factor.h"
 #include "factors/pose_prior_factor.h"
 #include "factors/sqrt_information.h"
 
@@ -21,12 +22,14 @@ double CountSigma(const BatchSmootherOptions& o, const Rig& rig) {
   return o.count_sigma > 0.0 ? o.count_sigma : rig.count_sigma;
 }
 
-int BiasNodeIndex(double t, double t_first, double bias_dt_s) {
+int64_t BiasNodeIndex(double t, double t_first, double bias_dt_s) {
   if (bias_dt_s <= 0.0) return 0;
-  return std::max(0, static_cast<int>(std::floor((t - t_first) / bias_dt_s + 1e-9)));
+  const double j = std::floor((t - t_first) / bias_dt_s + 1e-9);
+  // Beyond 2^62 slots (t / bias_dt_s absurd): the last slot; the options' validation keeps it far.
+  return j <= 0.0 ? 0 : j >= 4.6e18 ? int64_t{1} << 62 : static_cast<int64_t>(j);
 }
 
-double BiasNodeTime(int j, double t_first, double bias_dt_s) {
+double BiasNodeTime(int64_t j, double t_first, double bias_dt_s) {
   return t_first + (bias_dt_s > 0.0 ? j * bias_dt_s : 0.0);
 }
 
@@ -84,10 +87,16 @@ void GraphBuilder::AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, Sta
                                const BiasNodeIds* node, ReadingTally* tally) const {
   for (int i = 0; i < static_cast<int>(e.readings.size()); ++i) {
     const OfsReading& r = e.readings[i];
-    const ReadingUse use = ClassifyReading(r, rules_);
+    const ReadingUse use = ClassifyReading(r, rules_, rig_.sensors[i], rig_.limits, dt);
     switch (use) {
       case ReadingUse::kEmpty:
         ++tally->empty;
+        continue;
+      case ReadingUse::kAcrossGap:
+        ++tally->across_gap;
+        continue;
+      case ReadingUse::kOutOfRange:
+        ++tally->out_of_range;
         continue;
       case ReadingUse::kSaturated:
         ++tally->saturated;
@@ -117,11 +126,18 @@ void GraphBuilder::AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, Sta
 
 FactorId GraphBuilder::AddMotion(FactorGraph* g, StateId a, StateId b, StateId c, double dt_ab,
                                  double dt_bc) const {
-  if (!(o_.motion_sigma_xy > 0.0)) return -1;
+  if (!(o_.motion_sigma_xy > 0.0) || IsGap(dt_ab) || IsGap(dt_bc)) return -1;
   return g->AddFactor(FactorKind::kMotion,
                       std::unique_ptr<ceres::CostFunction>(factors::MotionSmoothnessFactor::Create(
                           dt_ab, dt_bc, o_.motion_sigma_xy, o_.motion_sigma_yaw)),
                       nullptr, {a, b, c});
+}
+
+FactorId GraphBuilder::AddGap(FactorGraph* g, StateId a, StateId b) const {
+  return g->AddFactor(FactorKind::kGap,
+                      std::unique_ptr<ceres::CostFunction>(
+                          factors::PoseGapFactor::Create(o_.gap_sigma_xy, o_.gap_sigma_yaw)),
+                      nullptr, {a, b});
 }
 
 FactorId GraphBuilder::AddPosePrior(FactorGraph* g, StateId pose, const PosePrior& prior) const {
@@ -131,10 +147,11 @@ FactorId GraphBuilder::AddPosePrior(FactorGraph* g, StateId pose, const PosePrio
                       nullptr, {pose});
 }
 
-BiasNodeIds GraphBuilder::AddBiasNode(FactorGraph* g, double t, const BiasNodeIds* prev) const {
+BiasNodeIds GraphBuilder::AddBiasNode(FactorGraph* g, double t, const BiasNodeIds* prev,
+                                      double rw_dt_s) const {
   BiasNodeIds node;
   const int n = static_cast<int>(rig_.sensors.size());
-  const double rw_dt = o_.bias_dt_s > 0.0 ? o_.bias_dt_s : 1.0;
+  const double rw_dt = rw_dt_s > 0.0 ? rw_dt_s : o_.bias_dt_s > 0.0 ? o_.bias_dt_s : 1.0;
   auto chain = [&](StateKind kind, const std::vector<StateId>* from, double prior_sigma,
                    double rw_sigma, std::vector<StateId>* out) {
     for (int i = 0; i < n; ++i) {

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <cstdint>
 #include <memory>
 #include <vector>
 
@@ -27,9 +28,11 @@ double CountSigma(const BatchSmootherOptions& o, const Rig& rig);
 // Index of the bias node a reading ending at t uses: zero-order hold, the node at or before t
 // (node j starts at t_first + j bias_dt_s; the small epsilon keeps an epoch that lands on a node
 // time on that node). bias_dt_s <= 0: one node, 0.
-int BiasNodeIndex(double t, double t_first, double bias_dt_s);
+// 64 bits: a 1e6 s log with bias_dt_s 1e-6 has 1e12 node slots. Nodes exist only where an
+// epoch reads them (no chain of empty nodes across a time gap: memory bounded by the data).
+int64_t BiasNodeIndex(double t, double t_first, double bias_dt_s);
 // Time of node j.
-double BiasNodeTime(int j, double t_first, double bias_dt_s);
+double BiasNodeTime(int64_t j, double t_first, double bias_dt_s);
 
 // Where a fix at t falls among n epochs with increasing times time_at(0..n-1), t inside
 // [time_at(0) - kSnapTolS, time_at(n-1) + kSnapTolS]: on epoch k (within kSnapTolS of it, or
@@ -91,6 +94,8 @@ BiasSample BiasSampleOf(const FactorGraph& g, const BiasNodeIds& node, int i, do
 // What happened to the readings given to AddReadings.
 struct ReadingTally {
   int used = 0, empty = 0, squal = 0, saturated = 0;
+  int across_gap = 0;    // interval longer than rig.limits.max_gap_s
+  int out_of_range = 0;  // beyond the sensor's max_count or rig.limits.max_speed_m_s
 };
 
 class GraphBuilder {
@@ -100,6 +105,7 @@ class GraphBuilder {
   GraphBuilder(const Rig& rig, const BatchSmootherOptions& options, const std::string& who);
 
   const BatchSmootherOptions& options() const { return o_; }
+  const Rig& rig() const { return rig_; }
   const ReadingRules& rules() const { return rules_; }
   double count_sigma() const { return count_sigma_; }
   const ceres::LossFunction* ofs_loss() const { return ofs_loss_.get(); }
@@ -109,13 +115,23 @@ class GraphBuilder {
   // b, with the bias states of `node` (null for BiasModel::kNone).
   void AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
                    const BiasNodeIds* node, ReadingTally* tally) const;
-  // The constant-twist factor over poses a, b, c (dt_ab, dt_bc); -1 when disabled.
+  // The constant-twist factor over poses a, b, c (dt_ab, dt_bc); -1 when disabled or when
+  // either interval is a time gap (longer than the rig's limits.max_gap_s: AddGap instead).
+  // Whether an interval of dt is a time gap.
+  bool IsGap(double dt) const { return dt > rig_.limits.max_gap_s; }
+  // The weak "somewhere near" factor between the poses either side of a gap
+  // (factors/pose_gap_factor.h; options gap_sigma_xy, gap_sigma_yaw).
+  FactorId AddGap(FactorGraph* g, StateId a, StateId b) const;
   FactorId AddMotion(FactorGraph* g, StateId a, StateId b, StateId c, double dt_ab,
                      double dt_bc) const;
   FactorId AddPosePrior(FactorGraph* g, StateId pose, const PosePrior& prior) const;
   // Node at time t: the first one (prev null) starts at zero with the zero-mean priors; a next
   // one starts at prev's values (the random walk's mean) tied to it by the random walks.
-  BiasNodeIds AddBiasNode(FactorGraph* g, double t, const BiasNodeIds* prev) const;
+  // rw_dt_s: time since prev for its random walk (<= 0: bias_dt_s, or 1 s for one node); a node
+  // after empty slots (a time gap) is tied to prev over the whole span, which is what the chain
+  // of empty nodes would marginalize to.
+  BiasNodeIds AddBiasNode(FactorGraph* g, double t, const BiasNodeIds* prev,
+                          double rw_dt_s = 0.0) const;
   // Camera factor of `fix` on pose a (placement on an epoch) or between a and b (interpolated).
   // tag: the caller's reference. Throws InputError naming `fix_name` when its covariance is not
   // positive definite.

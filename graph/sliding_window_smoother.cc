@@ -41,22 +41,25 @@ SlidingWindowSmoother::SlidingWindowSmoother(const Rig& rig, SlidingWindowOption
 
 SlidingWindowSmoother::~SlidingWindowSmoother() = default;
 
-int SlidingWindowSmoother::NodeIndex(double t) const {
+int64_t SlidingWindowSmoother::NodeIndex(double t) const {
   return BiasNodeIndex(t, t_first_, options_.batch.bias_dt_s);
 }
 
-// The node of a reading ending at t, created (with the nodes before it) when new: the first
-// with the zero-mean priors, each next one tied to its predecessor by the random walks.
+// The node of a reading ending at t, created when new: the first with the zero-mean priors,
+// each next one tied to its predecessor by the random walks -- over the whole span when slots
+// were skipped (a time gap: no chain of empty nodes, so memory and the marginalization stay
+// bounded by the data, not by the gap's length).
 const BiasNodeIds& SlidingWindowSmoother::NodeFor(double t) {
-  const int j = NodeIndex(t);
+  const int64_t j = NodeIndex(t);
   const double dt = options_.batch.bias_dt_s;
   if (nodes_.empty()) {
     return nodes_[j] = builder_.AddBiasNode(&graph_, BiasNodeTime(j, t_first_, dt), nullptr);
   }
-  while (nodes_.rbegin()->first < j) {
-    const int last = nodes_.rbegin()->first;
+  const int64_t last = nodes_.rbegin()->first;
+  if (last < j) {
     const BiasNodeIds prev = nodes_.rbegin()->second;
-    nodes_[last + 1] = builder_.AddBiasNode(&graph_, BiasNodeTime(last + 1, t_first_, dt), &prev);
+    const double rw_dt = j == last + 1 ? 0.0 : (j - last) * dt;
+    nodes_[j] = builder_.AddBiasNode(&graph_, BiasNodeTime(j, t_first_, dt), &prev, rw_dt);
   }
   return nodes_.rbegin()->second;
 }
@@ -107,6 +110,10 @@ TrajectoryPoint SlidingWindowSmoother::AddEpoch(const OfsEpoch& e) {
     stats_.readings_empty += tally.empty;
     stats_.readings_squal += tally.squal;
     stats_.readings_saturated += tally.saturated;
+    stats_.readings_across_gap += tally.across_gap;
+    stats_.readings_out_of_range += tally.out_of_range;
+    if (dt > rig_.limits.max_gap_s) ++stats_.time_gaps;
+    if (builder_.IsGap(dt)) builder_.AddGap(&graph_, epochs_.back().pose, cur.pose);
     if (epochs_.size() >= 2) {
       const Epoch& a = epochs_[epochs_.size() - 2];
       const Epoch& b = epochs_.back();
@@ -220,9 +227,9 @@ void SlidingWindowSmoother::MarginalizeFront() {
 // Every set below is ordered by id, so the sums repeat bit for bit.
 void SlidingWindowSmoother::MarginalizeOldest() {
   const Epoch e0 = epochs_.front();
-  const int keep_node = NodeIndex(epochs_[1].t);
+  const int64_t keep_node = NodeIndex(epochs_[1].t);
   std::vector<StateId> marg{e0.pose};
-  std::vector<int> marg_nodes;
+  std::vector<int64_t> marg_nodes;
   for (const auto& [j, node] : nodes_) {
     if (j >= keep_node) break;
     marg_nodes.push_back(j);
@@ -280,7 +287,7 @@ void SlidingWindowSmoother::MarginalizeOldest() {
                          nullptr, std::move(states));
   }
   for (StateId s : marg) graph_.RemoveState(s);
-  for (int j : marg_nodes) nodes_.erase(j);
+  for (int64_t j : marg_nodes) nodes_.erase(j);
   epochs_.pop_front();
 }
 
@@ -308,8 +315,8 @@ std::vector<StateId> SlidingWindowSmoother::EliminationOrder(std::vector<int>* p
   for (size_t k = 0; k < epochs_.size(); ++k) {
     pose_at->push_back(static_cast<int>(order.size()));
     order.push_back(epochs_[k].pose);
-    const int next =
-        k + 1 < epochs_.size() ? NodeIndex(epochs_[k + 1].t) : std::numeric_limits<int>::max();
+    const int64_t next =
+        k + 1 < epochs_.size() ? NodeIndex(epochs_[k + 1].t) : std::numeric_limits<int64_t>::max();
     while (node_it != nodes_.end() && node_it->first < next) push_node((node_it++)->second);
   }
   while (node_it != nodes_.end()) push_node((node_it++)->second);

@@ -107,6 +107,8 @@ struct OnlineStats {
   int fixes_rejected_old = 0;      // older than the window when they arrived
   int fixes_rejected_outside = 0;  // before the first epoch of the stream, or after the last
   int readings_used = 0, readings_empty = 0, readings_squal = 0, readings_saturated = 0;
+  int readings_across_gap = 0, readings_out_of_range = 0;  // left out (core/reading_use.h)
+  int time_gaps = 0;  // OFS intervals longer than rig limits.max_gap_s
   int marginalized_epochs = 0;
   int prior_rows = 0;                 // rank of the current marginalization prior
   int prior_dropped_eigenvalues = 0;  // of the current prior (directions without information)
@@ -165,7 +167,7 @@ class SlidingWindowSmoother {
   };
   SE2d PoseOf(const Epoch& e) const { return SE2d::FromArray(graph_.value(e.pose)); }
   const BiasNodeIds& NodeFor(double t);
-  int NodeIndex(double t) const;
+  int64_t NodeIndex(double t) const;
   bool InsertFix(const CameraFix& fix);  // false: before the window
   void AlignToFirstFix(const CameraFix& fix);
   void MarginalizeFront();
@@ -185,7 +187,7 @@ class SlidingWindowSmoother {
   FactorGraph graph_;
 
   std::deque<Epoch> epochs_;
-  std::map<int, BiasNodeIds> nodes_;  // by node index
+  std::map<int64_t, BiasNodeIds> nodes_;  // by node index; only slots that epochs read
   FactorId prior_factor_ = -1;        // the marginalization prior, or -1
   FactorId pose_prior_factor_ = -1;   // the first-pose prior while the first pose is in
   std::vector<CameraFix> pending_fixes_;

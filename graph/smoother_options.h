@@ -111,6 +111,13 @@ struct BatchSmootherOptions {
   double motion_sigma_xy = 1.0;
   double motion_sigma_yaw = 2.0;
 
+  // --- time gaps (an OFS interval longer than the rig's limits.max_gap_s) ---
+  // Sigmas of the weak relative-pose factor across a gap (its readings are left out, no
+  // constant-twist factor spans it): where the robot went meanwhile is unknown, the fixes
+  // after the gap decide. Defaults 1 m (about a lab table) and pi.
+  double gap_sigma_xy = 1.0;
+  double gap_sigma_yaw = kPi;
+
   // --- first pose ---
   // Prior on the first epoch's pose. Without initial_pose_GB its mean is the initial guess
   // (dead reckoning aligned to the first fix) and its sigmas are weak (defaults 1 m, pi rad),

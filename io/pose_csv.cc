@@ -164,6 +164,19 @@ TrajectoryPoint PoseCsvParser::ParseRow(std::string_view line, int line_no) {
               f[col_[kT]].text);
   }
   const double x = get(kX), y = get(kY), yaw = get(kYaw);
+  if (!allow_velocity_) {
+    // A camera fix off any table (core/rig.h kMaxFixCoordinateM): a detector's garbage, which
+    // the solver would otherwise report without a location.
+    for (int slot : {kX, kY}) {
+      const double v = slot == kX ? x : y;
+      if (std::abs(v) > kMaxFixCoordinateM) {
+        csv::Fail(name_, line_no, f[col_[slot]].column,
+                  std::string("field '") + kSlotNames[slot] + "': expected a position on the table (|" +
+                      kSlotNames[slot] + "| <= " + csv::FormatDouble(kMaxFixCoordinateM) + " m)",
+                  f[col_[slot]].text);
+      }
+    }
+  }
   // SE2d wraps yaw to (-pi, pi] with yaw - 2 pi floor((yaw + pi) / 2 pi), which loses the angle
   // once 2 pi n is rounded to ulp(yaw) (|yaw| > ~1e16: the result is far outside (-pi, pi] and
   // wraps to another value when written and read again). std::remainder is exact: reduce first.

@@ -32,11 +32,19 @@ class RigParser {
     }
     Rig rig;
     bool have_sensors = false;
-    ForEachKey(root, "", {"sensors", "noise", "camera"},
+    ForEachKey(root, "", {"sensors", "noise", "camera", "limits"},
                [&](const std::string& key, const YAML::Node& value) {
                  if (key == "sensors") {
                    ParseSensors(value, &rig);
                    have_sensors = true;
+                 } else if (key == "limits") {
+                   if (value.IsNull()) return;
+                   ForEachKey(value, "limits", {"max_speed_m_s", "max_gap_s"},
+                              [&](const std::string& k, const YAML::Node& v) {
+                                (k == "max_speed_m_s" ? rig.limits.max_speed_m_s
+                                                      : rig.limits.max_gap_s) =
+                                    Positive(v, "limits." + k, k == "max_gap_s" ? "s" : "m/s");
+                              });
                  } else if (key == "noise") {
                    if (value.IsNull()) return;
                    ForEachKey(value, "noise", {"count_sigma"},
@@ -139,12 +147,20 @@ class RigParser {
       OfsSensor sensor;
       sensor.name = "ofs" + std::to_string(i);
       bool have_position = false, have_scale = false;
-      ForEachKey(s, ctx, {"name", "position", "mount_angle", "scale", "handedness"},
+      ForEachKey(s, ctx, {"name", "position", "mount_angle", "scale", "handedness", "max_count"},
                  [&](const std::string& key, const YAML::Node& v) {
                    const std::string what = ctx + "." + key;
                    if (key == "name") {
                      if (!v.IsScalar()) Fail(v, what + ": expected a name", Text(v));
                      sensor.name = v.Scalar();
+                     for (const OfsSensor& other : rig->sensors) {
+                       if (other.name == sensor.name) {
+                         Fail(v, what + ": expected a name no other sensor has (duplicate)",
+                              Text(v));
+                       }
+                     }
+                   } else if (key == "max_count") {
+                     sensor.max_count = Positive(v, what, "counts per row");
                    } else if (key == "position") {
                      if (!v.IsSequence() || v.size() != 2) {
                        Fail(v, what + ": expected [x, y] in metres", Text(v));
@@ -260,6 +276,9 @@ void WriteRigYaml(const std::string& path, const Rig& rig) {
     out += "    scale: " + YamlNumber(s.scale_m_per_count) + "  # m per count\n";
     out += std::string("    handedness: ") + (s.handedness > 0 ? "right" : "left") +
            "  # right | left\n";
+    if (s.max_count != OfsSensor().max_count) {
+      out += "    max_count: " + YamlNumber(s.max_count) + "  # counts per row, per axis\n";
+    }
   }
   check(rig.count_sigma > 0 && rig.camera_sigma_x > 0 && rig.camera_sigma_y > 0 &&
             rig.camera_sigma_yaw > 0 && std::isfinite(rig.count_sigma) &&
@@ -276,6 +295,13 @@ void WriteRigYaml(const std::string& path, const Rig& rig) {
     out += "  sigma_y: " + YamlNumber(rig.camera_sigma_y) + "  # m\n";
   }
   out += "  sigma_yaw: " + YamlNumber(rig.camera_sigma_yaw) + "  # rad\n";
+  const PlausibilityLimits defaults;
+  if (rig.limits.max_speed_m_s != defaults.max_speed_m_s ||
+      rig.limits.max_gap_s != defaults.max_gap_s) {
+    out += "limits:  # physical plausibility (docs/reliability.md)\n";
+    out += "  max_speed_m_s: " + YamlNumber(rig.limits.max_speed_m_s) + "\n";
+    out += "  max_gap_s: " + YamlNumber(rig.limits.max_gap_s) + "\n";
+  }
   WriteFileAtomic(path, out);
 }
 

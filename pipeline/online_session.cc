@@ -252,6 +252,11 @@ class OnlineSession {
         return true;
       }
       const OfsEpoch epoch = parser_.ParseRow(line, line_no_);
+      if (have_last_t_ && epoch.t - last_t_ > rig_.limits.max_gap_s) {
+        Warn(Name() + ":" + std::to_string(line_no_) + ": time gap of " + Num(epoch.t - last_t_) +
+             " s (> limits.max_gap_s " + Num(rig_.limits.max_gap_s) +
+             "): the interval's readings are left out, the next fix re-anchors the pose");
+      }
       last_t_ = epoch.t;
       have_last_t_ = true;
       while (next_file_fix_ < file_fixes_.size() &&
@@ -350,6 +355,9 @@ class OnlineSession {
             {"readings_used", s.readings_used},
             {"readings_empty", s.readings_empty},
             {"readings_saturated", s.readings_saturated},
+            {"readings_across_gap", s.readings_across_gap},
+            {"readings_out_of_range", s.readings_out_of_range},
+            {"time_gaps", s.time_gaps},
             {"readings_low_squal", s.readings_squal},
             {"solves", s.solves},
             {"asynchronous", smoother_.asynchronous()},
