@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdio>
 #include <memory>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -46,6 +47,11 @@ void RunCalibrateOfs(const CalibrateOfsArgs& a) {
   } else {
     const std::vector<CameraFix> fixes = io::ReadCameraCsv(a.camera);
     const calib::SelfCalibrationResult r = calib::SelfCalibrate(guess, ofs, fixes);
+    if (!r.usable) {
+      for (const std::string& w : r.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
+      throw std::runtime_error("calibrate-ofs: self-calibration failed (no usable solution); " +
+                               a.out + " not written");
+    }
     rig = r.rig;
     warnings = r.warnings;
     std::vector<calib::SensorFit> fits(rig.sensors.size());

@@ -338,9 +338,11 @@ void SetupDrift(CLI::App& app) {
       ->check(CLI::Range(2, 1000000));
   cmd->add_option("--guard", args->guard,
                   "s: training fixes this close to a held-out fix are dropped too "
-                  "(default 1.5 x the median fix spacing; 0: none)");
+                  "(default 1.5 x the median fix spacing; 0: none)")
+      ->check(CLI::Range(0.0, 1e6));
   cmd->add_option("--target-error", args->target_error,
-                  "planner target RMS position error, m (default: the camera's own RMSE)");
+                  "planner target RMS position error, m (default: the camera's own RMSE)")
+      ->check(CLI::Range(1e-9, 1e3));
   cmd->add_option("--scheme", args->scheme, "fold scheme (default interleaved)")
       ->check(CLI::IsMember({"interleaved", "contiguous"}));
   cmd->add_option("--models", args->models, "bias models to compare (default all four)")
@@ -349,13 +351,16 @@ void SetupDrift(CLI::App& app) {
   cmd->add_option("--config", args->config, "smoother.yaml (BatchSmootherOptions fields)");
   cmd->add_option("--intervals", args->intervals,
                   "planner fix intervals, s (default: 1,2,3,5,8,12,20 x the median spacing)")
-      ->delimiter(',');
+      ->delimiter(',')
+      ->check(CLI::Range(1e-3, 1e6));
   cmd->add_option("--noise-multipliers", args->noise_multipliers,
                   "random-walk multipliers tried when fitting the process noise")
-      ->delimiter(',');
+      ->delimiter(',')
+      ->check(CLI::Range(1e-6, 1e6));
   cmd->add_option("--count-multipliers", args->count_multipliers,
                   "count-sigma multipliers tried when fitting the count noise")
-      ->delimiter(',');
+      ->delimiter(',')
+      ->check(CLI::Range(1e-6, 1e6));
   cmd->add_flag("--quiet", args->quiet, "no progress on stderr");
   cmd->add_flag("--no-plots", args->no_plots,
                 "skip the figures (scripts/plot_drift.py with /usr/bin/python3)");

@@ -83,10 +83,12 @@ void SetupEvaluate(CLI::App& app) {
   cmd->add_flag("--json", args->json, "print a JSON array instead of the table");
   cmd->add_option("--rpe-segment-m", args->options.rpe_segment_m,
                   "truth path length of a translation RPE segment, m")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::Range(1e-6, 1e6));
   cmd->add_option("--rpe-segment-rad", args->options.rpe_segment_rad,
                   "truth turned angle of a rotation RPE segment, rad")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::Range(1e-6, 1e6));
   cmd->footer(
       "Columns: rmse_p = sqrt(mean |e_xy|^2); rpe_t = relative translation error per metre "
       "travelled (%); rpe_rm = relative yaw error per metre (deg/m); rpe_rr = relative yaw error "

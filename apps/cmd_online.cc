@@ -22,11 +22,13 @@ void SetupOnline(CLI::App& app) {
   cmd->add_option("--camera", args->camera, "camera.csv, - (stdin) or udp:HOST:PORT");
   cmd->add_option("--out", args->out, "newest pose per epoch (trajectory CSV), or -")->required();
   cmd->add_option("--final-out", args->final_out, "final (lagged) estimates as they leave");
-  cmd->add_option("--window", args->window_s, "window length, s (default 10)");
+  cmd->add_option("--window", args->window_s, "window length, s (default 10)")
+      ->check(CLI::Range(1e-3, 3600.0));
   cmd->add_option("--rate", args->rate, "file replay: realtime | max | factor (default max)");
   cmd->add_option("--udp", args->udp, "also send each pose line as one datagram to HOST:PORT");
   cmd->add_option("--serial", args->serial, "read the OFS rows from this serial device");
-  cmd->add_option("--baud", args->baud, "serial baud rate (default 115200)");
+  cmd->add_option("--baud", args->baud, "serial baud rate (default 115200)")
+      ->check(CLI::Range(50, 4000000));
   auto* det = cmd->add_flag("--deterministic", args->deterministic,
                             "solve synchronously (the default for file replay; live sources "
                             "solve on a worker thread)");
@@ -36,11 +38,14 @@ void SetupOnline(CLI::App& app) {
   cmd->add_flag("--skip-bad-lines", args->skip_bad_lines,
                 "report and skip malformed OFS lines instead of stopping with exit code 2");
   cmd->add_option("--camera-delay", args->camera_delay_s,
-                  "file replay: deliver each fix this many seconds after its time");
+                  "file replay: deliver each fix this many seconds after its time")
+      ->check(CLI::Range(0.0, 3600.0));
   cmd->add_option("--solve-rate", args->solve_rate_hz,
-                  "periodic re-solves per second of data (default 1; 0: on fixes only)");
+                  "periodic re-solves per second of data (default 1; 0: on fixes only)")
+      ->check(CLI::Range(0.0, 1000.0));
   cmd->add_option("--max-iterations", args->max_iterations_per_solve,
-                  "iterations per window solve (default 5)");
+                  "iterations per window solve (default 5)")
+      ->check(CLI::Range(0, 1000));
   cmd->add_option("--config", args->config,
                   "smoother.yaml: the model and solver options (BatchSmootherOptions keys) over "
                   "the online defaults; flags override");

@@ -210,17 +210,22 @@ void SetupSimulate(CLI::App& app) {
   cmd->add_option("--seed", args->seed, "random seed (deterministic output)");
   cmd->add_option("--out", args->out, "output folder (created if missing)")->required();
   cmd->add_option("--duration", args->duration,
-                  "s; phase2 default 120; phase1 runs its steps (a smaller value truncates)");
-  cmd->add_option("--ofs-rate", args->ofs_rate, "Hz; default phase1 10, phase2 100");
+                  "s; phase2 default 120; phase1 runs its steps (a smaller value truncates)")
+      ->check(CLI::Range(1e-3, 86400.0));
+  cmd->add_option("--ofs-rate", args->ofs_rate, "Hz; default phase1 10, phase2 100")
+      ->check(CLI::Range(0.1, 2000.0));
   cmd->add_option("--camera-rate", args->camera_rate,
-                  "Hz; default phase2 0.2, phase1 a fix at the start and after each step");
+                  "Hz; default phase2 0.2, phase1 a fix at the start and after each step")
+      ->check(CLI::Range(1e-4, 1000.0));
   cmd->add_option("--drift", args->drift, "lostcount (default) | additive | scale | none");
   cmd->add_option("--drift-strength", args->drift_strength,
                   "multiplies the --drift mechanism (default 1; docs/drift.md)")
       ->check(CLI::NonNegativeNumber);
-  cmd->add_option("--camera-outliers", args->outliers, "fraction of fixes that are outliers");
+  cmd->add_option("--camera-outliers", args->outliers, "fraction of fixes that are outliers")
+      ->check(CLI::Range(0.0, 1.0));
   cmd->add_option("--dropout", args->dropouts, "SENSOR:T0:T1, readings in [T0, T1) empty");
-  cmd->add_option("--left-handed", args->left_handed, "index of a sensor with mirrored y axis");
+  cmd->add_option("--left-handed", args->left_handed, "index of a sensor with mirrored y axis")
+      ->check(CLI::Range(0, 63));
   cmd->add_flag("--images", args->images,
                 "also render the camera frames at the fix times (frames/, frames.csv, "
                 "frames_truth.csv, camera.yaml, markers.yaml)");
@@ -228,13 +233,17 @@ void SetupSimulate(CLI::App& app) {
                   "camera.yaml for --images (default: the seed's 1280x720, 68 deg camera)");
   cmd->add_option("--markers", args->markers, "markers.yaml for --images (default: 3 body + 4 ground tags)");
   cmd->add_option("--camera-height", args->camera_height, "m above the body tags, for --images")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::Range(0.05, 100.0));
   cmd->add_option("--supersample", args->supersample, "sub-pixels per axis, for --images")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::Range(1, 16));
   cmd->add_option("--blur", args->blur, "Gaussian blur sigma, px, for --images")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 100.0));
   cmd->add_option("--noise", args->noise, "image noise sigma, grey levels, for --images")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 255.0));
   cmd->callback([args]() { RunSimulate(*args); });
 }
 

@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "core/error.h"
+#include "core/rig.h"
 
 namespace ofsfuse::calib {
 namespace {
@@ -115,6 +116,16 @@ std::vector<SlideStep> ParseMotionsCsv(std::string_view text, const std::string&
     for (size_t c = 0; c < kColumns.size(); ++c) {
       v[c] = ParseNumber(name, line_no, fields[col[c]], kColumns[c]);
     }
+    // A slide is a motion on the table: beyond core/rig.h kMaxFixCoordinateM it is garbage (a
+    // dy of 1e155 overflowed the covariance SVD of the slide calibration into a SIGSEGV).
+    for (size_t c = 2; c <= 3; ++c) {
+      if (std::abs(v[c]) > kMaxFixCoordinateM) {
+        Fail(name, line_no, fields[col[c]].column,
+             std::string("field '") + kColumns[c] + "': expected a displacement on the table (|" +
+                 kColumns[c] + "| <= " + std::to_string(static_cast<int>(kMaxFixCoordinateM)) +
+                 " m), got '" + std::string(fields[col[c]].text) + "'");
+      }
+    }
     if (!(v[1] > v[0])) {
       Fail(name, line_no, fields[col[1]].column,
            "t_end must be after t_start (" + std::string(fields[col[0]].text) + "), got '" +
@@ -129,7 +140,7 @@ std::vector<SlideStep> ParseMotionsCsv(std::string_view text, const std::string&
     SlideStep s;
     s.t_start = v[0];
     s.t_end = v[1];
-    s.delta = SE2d(v[2], v[3], v[4]);
+    s.delta = SE2d(v[2], v[3], std::remainder(v[4], 2.0 * kPi));  // exact for any finite yaw
     steps.push_back(s);
   }
   if (n_columns == 0) Fail(name, 1, 1, "empty file: expected the header t_start,t_end,dx,dy,dyaw");

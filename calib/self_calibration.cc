@@ -311,6 +311,11 @@ SelfCalibrationResult SelfCalibrate(const Rig& guess, const OfsLog& log,
     result.cov.push_back(c);
     result.sd.push_back(sd);
   }
+  result.usable = best_out.usable && std::isfinite(best_out.cost);
+  for (const OfsSensor& s : result.rig.sensors) {
+    result.usable = result.usable && s.p_B.allFinite() && std::isfinite(s.mount_angle_rad) &&
+                    std::isfinite(s.scale_m_per_count) && s.scale_m_per_count > 0.0;
+  }
   result.trajectory.points.reserve(log.epochs.size());
   for (size_t k = 0; k < log.epochs.size(); ++k) {
     TrajectoryPoint p;

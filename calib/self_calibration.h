@@ -62,6 +62,9 @@ struct SelfCalibrationResult {
   double chi2_per_dof = 0.0;             // whitened OFS + camera residuals
   std::vector<double> cost_mirrored;     // per sensor, final cost with it mirrored (0: not run)
   std::vector<std::string> warnings;
+  // False when the final solve gave no usable solution or a non-finite rig / cost: the rig is
+  // then the guess's and must not be written (calibrate-ofs exits 1).
+  bool usable = true;
 };
 
 // Throws InputError for a log whose sensor count differs from the guess, fewer than two epochs,

@@ -125,8 +125,15 @@ MarkerMap ParseMarkersYaml(const std::string& text, const std::string& name) {
   if (!tags.IsSequence() || tags.size() == 0)
     Fail(name, tags.Mark(), "'tags': expected a non-empty list of tags");
   std::map<int, int> first_line;
+  // An id the family does not have can never be detected: a typo, not a marker.
+  const int num_codes = AprilTagFamily(map.family).num_codes();
   for (const YAML::Node& t : tags) {
     Marker m = ParseTag(name, t);
+    if (m.id >= num_codes) {
+      Fail(name, t["id"].Mark(),
+           "'id': expected an id of family " + map.family + " (0.." +
+               std::to_string(num_codes - 1) + "), got " + std::to_string(m.id));
+    }
     const auto [it, inserted] = first_line.emplace(m.id, t["id"].Mark().line + 1);
     if (!inserted)
       Fail(name, t["id"].Mark(),

@@ -85,7 +85,15 @@ std::pair<std::string, std::string> SplitHostPort(const std::string& s, const ch
   if (colon == std::string::npos || colon == 0 || colon + 1 == s.size()) {
     throw InputError(std::string(flag) + ": expected HOST:PORT, got '" + s + "'");
   }
-  return {s.substr(0, colon), s.substr(colon + 1)};
+  // A port number 1..65535 (a service name or 99999 would be resolved, or fail, late).
+  const std::string port = s.substr(colon + 1);
+  int p = 0;
+  const auto [ptr, ec] = std::from_chars(port.data(), port.data() + port.size(), p);
+  if (ec != std::errc() || ptr != port.data() + port.size() || p < 1 || p > 65535) {
+    throw InputError(std::string(flag) + ": expected a port number 1..65535 in HOST:PORT, got '" +
+                     port + "'");
+  }
+  return {s.substr(0, colon), port};
 }
 
 bool IsCharDevice(const std::string& path) {
@@ -489,6 +497,9 @@ std::optional<double> ParseRate(const std::string& s) {
 
 int RunOnline(const OnlineConfig& args) {
   const std::optional<double> rate = ParseRate(args.rate);
+  // Every address is checked before any output is opened.
+  if (!args.udp.empty()) SplitHostPort(args.udp, "--udp");
+  if (args.camera.rfind("udp:", 0) == 0) SplitHostPort(args.camera.substr(4), "--camera udp:");
   graph::SlidingWindowOptions options;
   options.window_s = args.window_s;
   options.solve_rate_hz = args.solve_rate_hz;

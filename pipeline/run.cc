@@ -196,6 +196,12 @@ class Pipeline {
                                                                     : Out("camera.csv");
     if (folder_.camera_source != CameraSource::kCameraCsv) StageDetect(frames, video_times);
     fixes_ = io::ReadCameraCsv(camera_csv_);
+    if (fixes_.empty()) {
+      // A header-only camera.csv is a valid file, but every estimator of the run needs a fix to
+      // anchor the OFS track in G (and the per-fix residuals need one to compare with).
+      throw InputError(camera_csv_ + ":2:1: expected at least one camera fix after the header " +
+                       "(the run's estimators anchor the OFS track in G at a fix), got none");
+    }
     StageSmooth();
     StageKf();
     StageEkf();
