@@ -9,6 +9,7 @@
 #include <stdexcept>
 
 #include "core/error.h"
+#include "core/stop.h"
 #include "graph/solver/ceres_adapter.h"
 #include "graph/solver/sparse_lm.h"
 
@@ -216,7 +217,10 @@ void SlidingWindowSmoother::EmitFinal(const Epoch& e, const Epoch* next) {
 }
 
 void SlidingWindowSmoother::MarginalizeFront() {
-  while (epochs_.size() > 3 && epochs_.front().t < epochs_.back().t - options_.window_s) {
+  // Bounded by the data (one Schur complement of ~20 states per epoch, bias nodes only where
+  // epochs read them); a stop request (core/stop.h) ends it at once, the window keeps the rest.
+  while (epochs_.size() > 3 && epochs_.front().t < epochs_.back().t - options_.window_s &&
+         !StopRequested()) {
     MarginalizeOldest();
     ++stats_.marginalized_epochs;
   }

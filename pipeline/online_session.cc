@@ -27,6 +27,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/error.h"
+#include "core/stop.h"
 #include "graph/sliding_window_smoother.h"
 #include "graph/smoother_config.h"
 #include "io/files.h"
@@ -543,6 +544,7 @@ int RunOnline(const OnlineConfig& args) {
   signals.async_wait([&](const asio::error_code& ec, int) {
     if (ec) return;
     stop = true;
+    RequestStop();  // a solve or marginalization in progress returns at once (core/stop.h)
     queue->Push({EventType::kStop, {}, Clock::now(), {}});
   });
   std::unique_ptr<UdpCameraReceiver> udp_camera;

@@ -6,6 +6,8 @@
 #include <limits>
 #include <stdexcept>
 
+#include "core/stop.h"
+
 namespace ofsfuse::solver {
 
 SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
@@ -132,6 +134,10 @@ SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
   double* hv = H_.valuePtr();
   res.message = "iteration cap reached";
   for (int it = 0; it < o.max_iterations; ++it) {
+    if (StopRequested()) {  // SIGINT/SIGTERM (core/stop.h): the last accepted values stand
+      res.message = "stopped by a signal";
+      break;
+    }
     ++res.iterations;
     // Damped system, in place (the diagonal is the last entry of each column; restored after
     // the factorisation, so H needs no copy).

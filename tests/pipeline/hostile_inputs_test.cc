@@ -1,0 +1,374 @@
+// Hostile but well-formed inputs (issue 17, items 1, 5, 6, 7; docs/reliability.md "Hostile
+// inputs"): time gaps, counts the sensor cannot produce, fixes off the table, absurd slide
+// motions, flags out of range, a signal during a gapped live run. The binary is fork/exec'd
+// (OFSFUSE_BINARY) as a user runs it; each test checks the exit code, the message's location,
+// that the inputs are unchanged and, for the estimators, an error bound against the truth.
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include "io/files.h"
+#include "sim/simulator.h"
+
+namespace ofsfuse {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+// Starts OFSFUSE_BINARY with args, stdin /dev/null, stderr to err_path.
+pid_t Start(const std::vector<std::string>& args, const std::string& err_path) {
+  const pid_t pid = fork();
+  if (pid == 0) {
+    std::freopen("/dev/null", "r", stdin);
+    std::freopen(err_path.c_str(), "w", stderr);
+    std::freopen("/dev/null", "w", stdout);
+    std::vector<char*> argv;
+    std::string bin = OFSFUSE_BINARY;
+    argv.push_back(bin.data());
+    std::vector<std::string> copy = args;
+    for (std::string& a : copy) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    execv(bin.c_str(), argv.data());
+    _exit(127);
+  }
+  return pid;
+}
+
+// Exit code, or -2 after timeout_s (the child is killed).
+int Wait(pid_t pid, double timeout_s = 120.0) {
+  int status = 0;
+  const auto until = Clock::now() + std::chrono::duration<double>(timeout_s);
+  while (Clock::now() < until) {
+    if (waitpid(pid, &status, WNOHANG) == pid) return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  kill(pid, SIGKILL);
+  waitpid(pid, &status, 0);
+  return -2;
+}
+
+std::string Slurp(const std::string& path) {
+  std::ifstream f(path, std::ios::binary);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+int CountLines(const std::string& path) {
+  const std::string s = Slurp(path);
+  return static_cast<int>(std::count(s.begin(), s.end(), '\n'));
+}
+
+// Position error of est against truth at the same times, over truth epochs t >= t_from.
+struct Err {
+  double rmse = 0.0, max = 0.0;
+  int n = 0;
+};
+Err PositionError(const Trajectory& truth, const Trajectory& est, double t_from) {
+  Err e;
+  size_t j = 0;
+  double sum = 0.0;
+  for (const TrajectoryPoint& p : est.points) {
+    while (j < truth.points.size() && truth.points[j].t < p.t - 1e-9) ++j;
+    if (j == truth.points.size()) break;
+    if (std::abs(truth.points[j].t - p.t) > 1e-9 || p.t < t_from) continue;
+    const double d = (p.T_GB.translation() - truth.points[j].T_GB.translation()).norm();
+    sum += d * d;
+    e.max = std::max(e.max, d);
+    ++e.n;
+  }
+  e.rmse = e.n > 0 ? std::sqrt(sum / e.n) : 0.0;
+  return e;
+}
+
+class HostileInputs : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    dir_ = fs::temp_directory_path() /
+           ("ofsfuse_hostile_" + std::to_string(getpid()) + "_" +
+            ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    fs::remove_all(dir_);
+    fs::create_directories(dir_);
+    sim::SimConfig config;
+    config.scenario = sim::Scenario::kPhase2;
+    config.duration_s = 20.0;
+    config.camera_rate_hz = 1.0;
+    config.seed = 3;
+    run_ = sim::Simulate(config);
+    io::WriteRigYaml(P("rig.yaml"), run_.rig);
+    io::WriteOfsCsv(P("ofs.csv"), run_.ofs);
+    io::WriteCameraCsv(P("camera.csv"), run_.camera);
+    io::WriteTrajectoryCsv(P("truth.csv"), run_.truth);
+  }
+  void TearDown() override { fs::remove_all(dir_); }
+  std::string P(const std::string& name) const { return (dir_ / name).string(); }
+
+  // The issue's repro: every epoch from t = 10 s on (and every fix after 10 s) shifted by gap_s;
+  // the truth is shifted the same way (the robot did not move during the gap).
+  void WriteGapped(double gap_s) {
+    OfsLog ofs = run_.ofs;
+    for (OfsEpoch& e : ofs.epochs) {
+      if (e.t >= 10.0 - 1e-9) e.t += gap_s;
+    }
+    std::vector<CameraFix> cam = run_.camera;
+    for (CameraFix& f : cam) {
+      if (f.t > 10.0) f.t += gap_s;
+    }
+    Trajectory truth = run_.truth;
+    for (TrajectoryPoint& p : truth.points) {
+      if (p.t >= 10.0 - 1e-9) p.t += gap_s;
+    }
+    io::WriteOfsCsv(P("gap.csv"), ofs);
+    io::WriteCameraCsv(P("gapcam.csv"), cam);
+    io::WriteTrajectoryCsv(P("gaptruth.csv"), truth);
+  }
+
+  // Runs a command to its end; returns the exit code and the elapsed wall time.
+  int Run(const std::vector<std::string>& args, double* elapsed_s = nullptr,
+          double timeout_s = 120.0) {
+    const auto t0 = Clock::now();
+    const int rc = Wait(Start(args, P("err.txt")), timeout_s);
+    if (elapsed_s) *elapsed_s = std::chrono::duration<double>(Clock::now() - t0).count();
+    return rc;
+  }
+  std::string Err() const { return Slurp(P("err.txt")); }
+  nlohmann::json Sidecar(const std::string& out) const {
+    return nlohmann::json::parse(Slurp(P(out + ".json")));
+  }
+
+  fs::path dir_;
+  sim::SimRun run_;
+};
+
+// Item 1: a 1000 s forward gap sent `online` into minutes of marginalization at 1.2 GB. Now
+// every estimator finishes fast, writes every epoch, and stays near the truth.
+TEST_F(HostileInputs, TimeGap1000sEveryEstimatorFinishesBoundedAndNearTruth) {
+  WriteGapped(1000.0);
+  const std::string ofs_before = Slurp(P("gap.csv"));
+  const Trajectory truth = io::ReadTrajectoryCsv(P("gaptruth.csv"));
+  for (const std::string cmd : {"online", "smooth", "ekf", "kf"}) {
+    SCOPED_TRACE(cmd);
+    const std::string out = cmd + ".csv";
+    double elapsed = 0.0;
+    ASSERT_EQ(Run({cmd, "--rig", P("rig.yaml"), "--ofs", P("gap.csv"), "--camera", P("gapcam.csv"),
+                   "--out", P(out)},
+                  &elapsed, 60.0),
+              0)
+        << Err();
+    // ~1 s each here (Release, 2 busy cores); before the fix online did not end in 20 s.
+    EXPECT_LT(elapsed, 15.0);
+    const Trajectory est = io::ReadTrajectoryCsv(P(out));
+    // online and smooth: every epoch; the filters start at the first epoch after the first fix.
+    EXPECT_GE(est.points.size(), run_.ofs.epochs.size() - 1);
+    // After 1.5 s (the first fix aligns online's dead reckoning): measured max 7.0 (smooth),
+    // 14.7 (ekf), 13.8 (kf), 14.6 mm (online), RMSE 2.2-4.5 mm; without the gap the same run
+    // gives 4.1 / 14.7 / 13.1 / 14.6 mm. Bounds 40 mm max, 10 mm RMSE: ~2-3x the measured, far
+    // below the EKF's 424 mm before the fix.
+    const ofsfuse::Err e = PositionError(truth, est, 1.5);
+    EXPECT_GT(e.n, 1500);
+    EXPECT_LT(e.max, 0.040) << "rmse " << e.rmse;
+    EXPECT_LT(e.rmse, 0.010);
+    if (cmd != "kf") {
+      EXPECT_EQ(Sidecar(out)["summary"]["time_gaps"], 1);
+    }
+  }
+  EXPECT_EQ(Slurp(P("gap.csv")), ofs_before);
+}
+
+// Item 1: a 1e6 s gap (5.6 GB and an abort before) and bias_dt_s 1e-6 (4 GB): memory is bounded
+// by the data -- bias nodes exist only where epochs read them.
+TEST_F(HostileInputs, HugeGapAndTinyBiasIntervalStayBoundedByTheData) {
+  WriteGapped(1e6);
+  for (const std::string cmd : {"online", "smooth"}) {
+    SCOPED_TRACE(cmd);
+    double elapsed = 0.0;
+    ASSERT_EQ(Run({cmd, "--rig", P("rig.yaml"), "--ofs", P("gap.csv"), "--camera", P("gapcam.csv"),
+                   "--out", P("o.csv")},
+                  &elapsed, 60.0),
+              0)
+        << Err();
+    EXPECT_LT(elapsed, 15.0);
+    EXPECT_EQ(CountLines(P("o.csv")), static_cast<int>(run_.ofs.epochs.size()) + 1);
+  }
+  {
+    std::ofstream(P("tiny.yaml")) << "bias_dt_s: 1.0e-6\n";
+    for (const std::string cmd : {"online", "smooth"}) {
+      SCOPED_TRACE(cmd);
+      double elapsed = 0.0;
+      ASSERT_EQ(Run({cmd, "--rig", P("rig.yaml"), "--ofs", P("ofs.csv"), "--camera",
+                     P("camera.csv"), "--out", P("t.csv"), "--config", P("tiny.yaml")},
+                    &elapsed, 60.0),
+                0)
+          << Err();
+      EXPECT_LT(elapsed, 15.0);  // ~1-2 s here: one bias node per epoch, not 2e7
+    }
+  }
+}
+
+// Item 1 / signals: SIGTERM while a gapped log is replayed ends the process within 2 s, with
+// every epoch received so far written and the sidecar marking the run interrupted.
+TEST_F(HostileInputs, SigtermDuringGappedOnlineRunEndsFastWithEveryReceivedEpoch) {
+  WriteGapped(1000.0);
+  // --rate 10: the 10 s before the gap take 1 s, the gap 100 s.
+  const pid_t pid = Start({"online", "--rig", P("rig.yaml"), "--ofs", P("gap.csv"), "--camera",
+                           P("gapcam.csv"), "--out", P("o.csv"), "--rate", "10"},
+                          P("err.txt"));
+  ASSERT_GT(pid, 0);
+  std::this_thread::sleep_for(std::chrono::milliseconds(2500));  // inside the gap
+  const auto t_kill = Clock::now();
+  kill(pid, SIGTERM);
+  const int rc = Wait(pid, 30.0);
+  const double took = std::chrono::duration<double>(Clock::now() - t_kill).count();
+  ASSERT_EQ(rc, 0) << Err();
+  EXPECT_LT(took, 2.0);  // measured ~0.15 s
+  // Every epoch before the gap was received (rows up to t = 9.99 s); all are written, in order.
+  const Trajectory out = io::ReadTrajectoryCsv(P("o.csv"));
+  ASSERT_EQ(out.points.size(), 1000u);
+  for (size_t k = 0; k < out.points.size(); ++k) ASSERT_EQ(out.points[k].t, run_.ofs.epochs[k].t);
+  EXPECT_TRUE(Sidecar("o.csv")["summary"]["interrupted"].get<bool>());
+}
+
+// Item 5: one count of 30000 (an ADNS-3080 reports a signed byte per read) gave the KF a 5 m
+// error and the EKF 0.93 m / 156 deg, exit 0. It is now left out and counted by every estimator.
+TEST_F(HostileInputs, AbsurdCountIsLeftOutCountedAndHarmless) {
+  OfsLog ofs = run_.ofs;
+  ofs.epochs[498].readings[0].dx = 30000.0;
+  io::WriteOfsCsv(P("absurd.csv"), ofs);
+  for (const std::string cmd : {"kf", "ekf", "smooth", "online"}) {
+    SCOPED_TRACE(cmd);
+    const std::string out = cmd + ".csv";
+    ASSERT_EQ(Run({cmd, "--rig", P("rig.yaml"), "--ofs", P("absurd.csv"), "--camera",
+                   P("camera.csv"), "--out", P(out)}),
+              0)
+        << Err();
+    const nlohmann::json s = Sidecar(out)["summary"];
+    EXPECT_EQ(cmd == "kf" ? s["readings_implausible"] : s["readings_out_of_range"], 1);
+    // Measured max after 1.5 s: kf 13.1, ekf 14.7, smooth 4.1, online 14.6 mm -- the same as
+    // the clean log to 0.1 mm. Bound 40 mm, ~3x (before: kf 5 m, ekf 0.93 m).
+    const ofsfuse::Err e = PositionError(run_.truth, io::ReadTrajectoryCsv(P(out)), 1.5);
+    EXPECT_LT(e.max, 0.040) << "rmse " << e.rmse;
+  }
+}
+
+// Item 5: a fix with x = 1e300 made smooth exit 1 "Ceres returned no usable solution" with no
+// location. The camera reader now stops with exit 2 at file:line:column; nothing is written.
+TEST_F(HostileInputs, FixOffTheTableIsExit2AtFileLineColumn) {
+  std::string cam = Slurp(P("camera.csv"));
+  // Line 5 = the 4th fix; its x is the second field.
+  std::vector<std::string> lines;
+  std::istringstream in(cam);
+  for (std::string l; std::getline(in, l);) lines.push_back(l);
+  const size_t c1 = lines[4].find(','), c2 = lines[4].find(',', c1 + 1);
+  lines[4] = lines[4].substr(0, c1 + 1) + "1e300" + lines[4].substr(c2);
+  std::string bad;
+  for (const std::string& l : lines) bad += l + "\n";
+  std::ofstream(P("bad.csv")) << bad;
+  for (const std::string cmd : {"smooth", "ekf", "kf"}) {
+    SCOPED_TRACE(cmd);
+    EXPECT_EQ(Run({cmd, "--rig", P("rig.yaml"), "--ofs", P("ofs.csv"), "--camera", P("bad.csv"),
+                   "--out", P("x.csv")}),
+              2);
+    EXPECT_NE(Err().find("bad.csv:5:" + std::to_string(c1 + 2) + ": field 'x'"),
+              std::string::npos)
+        << Err();
+    EXPECT_FALSE(fs::exists(P("x.csv")));
+  }
+  EXPECT_EQ(Slurp(P("bad.csv")), bad);
+}
+
+// Item 6: motions.csv with dy = 1e155 crashed calibrate-ofs --method slides (SIGSEGV in the SVD).
+TEST_F(HostileInputs, AbsurdSlideMotionIsExit2NotACrash) {
+  sim::SimConfig config;
+  config.scenario = sim::Scenario::kPhase1;
+  config.seed = 2;
+  const sim::SimRun p1 = sim::Simulate(config);
+  io::WriteRigYaml(P("p1rig.yaml"), p1.rig);
+  io::WriteOfsCsv(P("p1ofs.csv"), p1.ofs);
+  std::ofstream(P("motions.csv")) << "t_start,t_end,dx,dy,dyaw\n3,11,0,0.2,0\n14,22,0,1e155,0\n";
+  EXPECT_EQ(Run({"calibrate-ofs", "--method", "slides", "--rig-guess", P("p1rig.yaml"), "--ofs",
+                 P("p1ofs.csv"), "--motions", P("motions.csv"), "--out", P("r.yaml")}),
+            2);
+  EXPECT_NE(Err().find("motions.csv:3:9: field 'dy'"), std::string::npos) << Err();
+  EXPECT_FALSE(fs::exists(P("r.yaml")));
+}
+
+// Item 7: numeric flags out of range are exit 2 naming the flag, before any output is opened.
+TEST_F(HostileInputs, FlagsOutOfRangeAreExit2NamingTheFlag) {
+  const std::string rig = P("rig.yaml"), ofs = P("ofs.csv"), cam = P("camera.csv");
+  const std::string out = P("o.csv");
+  struct Case {
+    std::vector<std::string> args;
+    std::string flag;
+  };
+  const std::vector<Case> cases = {
+      {{"simulate", "--scenario", "phase2", "--out", P("sim"), "--duration", "-5"}, "--duration"},
+      {{"simulate", "--scenario", "phase2", "--out", P("sim"), "--ofs-rate", "0"}, "--ofs-rate"},
+      {{"simulate", "--scenario", "phase2", "--out", P("sim"), "--camera-rate", "-1"},
+       "--camera-rate"},
+      {{"simulate", "--scenario", "phase2", "--out", P("sim"), "--camera-outliers", "1.5"},
+       "--camera-outliers"},
+      {{"drift", "--rig", rig, "--ofs", ofs, "--camera", cam, "--out", P("d"), "--guard", "-1"},
+       "--guard"},
+      {{"drift", "--rig", rig, "--ofs", ofs, "--camera", cam, "--out", P("d"), "--intervals",
+        "1,0,3"},
+       "--intervals"},
+      {{"evaluate", "--truth", P("truth.csv"), "--est", P("truth.csv"), "--rpe-segment-m", "0"},
+       "--rpe-segment-m"},
+      {{"online", "--rig", rig, "--ofs", ofs, "--out", out, "--udp", "localhost:99999"}, "--udp"},
+      {{"online", "--rig", rig, "--ofs", ofs, "--out", out, "--camera", "udp:localhost:0"},
+       "--camera udp:"},
+      {{"online", "--rig", rig, "--ofs", ofs, "--out", out, "--window", "-3"}, "--window"},
+      {{"online", "--rig", rig, "--ofs", ofs, "--out", out, "--solve-rate", "-1"}, "--solve-rate"},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.flag);
+    EXPECT_EQ(Run(c.args), 2);
+    EXPECT_NE(Err().find(c.flag), std::string::npos) << Err();
+    EXPECT_FALSE(fs::exists(out));
+    EXPECT_FALSE(fs::exists(P("sim")));
+    EXPECT_FALSE(fs::exists(P("d")));
+  }
+}
+
+// Item 7: two rig sensors with the same name are exit 2 at the second name's line.
+TEST_F(HostileInputs, DuplicateRigSensorNameIsExit2) {
+  std::string rig = Slurp(P("rig.yaml"));
+  const size_t at = rig.find("name: ofs1");
+  ASSERT_NE(at, std::string::npos);
+  rig.replace(at, 10, "name: ofs0");
+  std::ofstream(P("dup.yaml")) << rig;
+  EXPECT_EQ(Run({"smooth", "--rig", P("dup.yaml"), "--ofs", P("ofs.csv"), "--camera",
+                 P("camera.csv"), "--out", P("o.csv")}),
+            2);
+  EXPECT_NE(Err().find("dup.yaml:"), std::string::npos) << Err();
+  EXPECT_NE(Err().find("duplicate"), std::string::npos) << Err();
+  EXPECT_FALSE(fs::exists(P("o.csv")));
+}
+
+// Item 7: a run folder whose camera.csv is a header only said "the truth trajectory is empty".
+TEST_F(HostileInputs, RunFolderWithHeaderOnlyCameraNamesTheCameraFile) {
+  fs::create_directories(P("run"));
+  for (const char* f : {"rig.yaml", "ofs.csv", "truth.csv"}) fs::copy_file(P(f), P("run/") + f);
+  std::ofstream(P("run/camera.csv")) << "t,x,y,yaw\n";
+  EXPECT_EQ(Run({"run", P("run"), "--no-report"}), 2);
+  EXPECT_NE(Err().find("camera.csv:2:1: expected at least one camera fix"), std::string::npos)
+      << Err();
+}
+
+}  // namespace
+}  // namespace ofsfuse
