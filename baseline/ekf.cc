@@ -455,6 +455,11 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
 
   size_t fi = 1;
   int consecutive_gated = 0;
+  // Fixes accepted since the (re-)initialisation: the initialising fix is unconfirmed until one
+  // agrees with it. A gated fix right after it means the first fix (or this one) is wrong: the
+  // filter restarts at once at the newer one (a wrong first fix must not poison the run; the
+  // next fix checks the restart in turn), instead of after reinit_after_gated fixes.
+  int accepted_since_init = 0;
   double nis_sum = 0.0;
   int nis_count = 0;
   auto apply_fixes_until = [&](double t_end) {
@@ -465,6 +470,7 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
       double nis = 0.0;
       if (filter.CameraUpdate(f, R, x, P, &nis)) {
         consecutive_gated = 0;
+        ++accepted_since_init;
         nis_sum += nis;
         ++nis_count;
         ++sum.fixes_used;
@@ -472,7 +478,9 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
         continue;
       }
       ++sum.fixes_gated;
-      if (options.reinit_after_gated > 0 && ++consecutive_gated >= options.reinit_after_gated) {
+      ++consecutive_gated;
+      if (options.reinit_after_gated > 0 &&
+          (consecutive_gated >= options.reinit_after_gated || accepted_since_init == 0)) {
         // The state that rejected them is not trusted: an accepted wrong fix (or a wrong first
         // one) is explained as drift, i.e. a wrong bias with a small covariance. Restart at this
         // fix as at the first one; only the twist-rate mean is kept (the counts re-fix it).
@@ -480,6 +488,7 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
         filter.Init(Eigen::Vector3d(f.T_GB.x(), f.T_GB.y(), f.T_GB.yaw()), R, x, P);
         x.segment<3>(3) = v;
         consecutive_gated = 0;
+        accepted_since_init = 0;
         ++sum.reinitialisations;
         ++sum.fixes_used;
         store_node(0.0, -1);

@@ -137,9 +137,9 @@ bool SlidingWindowSmoother::InsertFix(const CameraFix& fix) {
   if (fix.t < epochs_.front().t - kSnapTolS) return false;
   const FixPlacement where = PlaceFix(
       n, [this](int i) { return epochs_[i].t; }, fix.t);
-  builder_.AddFix(&graph_, fix, where, epochs_[where.k].pose,
-                  where.interpolated ? epochs_[where.k + 1].pose : -1, fixes_seen_++,
-                  "camera fix at t=" + std::to_string(fix.t));
+  last_fix_factor_ = builder_.AddFix(&graph_, fix, where, epochs_[where.k].pose,
+                                     where.interpolated ? epochs_[where.k + 1].pose : -1,
+                                     fixes_seen_++, "camera fix at t=" + std::to_string(fix.t));
   return true;
 }
 
@@ -167,6 +167,40 @@ void SlidingWindowSmoother::AlignToFirstFix(const CameraFix& fix) {
   }
 }
 
+// The fix after the one that aligned the start: if the window (aligned to that one) and this
+// fix disagree beyond camera_gate_sigma (whitened by the epoch's covariance plus the fix's),
+// the aligning fix was wrong or this one is: the aligning one's factor is removed and the
+// window re-aligned to this fix, which becomes the provisional one (the next fix checks it in
+// turn). So a wrong first fix costs one fix interval, not the run (docs/reliability.md). Only
+// while the window still holds its start (nothing marginalized: the prior would keep the
+// wrong alignment); then the solves and the robust loss decide, as before.
+void SlidingWindowSmoother::CheckProvisionalFix(const CameraFix& fix) {
+  const FactorId provisional = provisional_fix_factor_;
+  provisional_fix_factor_ = -1;
+  const double gate = options_.batch.camera_gate_sigma;
+  if (!(gate > 0.0) || prior_factor_ >= 0) return;
+  const int n = static_cast<int>(epochs_.size());
+  const FixPlacement where = PlaceFix(
+      n, [this](int i) { return epochs_[i].t; }, fix.t);
+  const Epoch& e = epochs_[where.k];
+  const SE2d T_est = where.interpolated
+                         ? Interpolate(PoseOf(e), PoseOf(epochs_[where.k + 1]), where.s)
+                         : PoseOf(e);
+  const Eigen::Vector3d r(fix.T_GB.x() - T_est.x(), fix.T_GB.y() - T_est.y(),
+                          WrapAngle(fix.T_GB.yaw() - T_est.yaw()));
+  const Eigen::Matrix3d S = e.cov + CameraFixCovariance(rig_, fix);
+  const Eigen::LDLT<Eigen::Matrix3d> ldlt(S);
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) return;
+  const double d2 = r.dot(ldlt.solve(r));
+  if (!(d2 > gate * gate)) return;  // confirmed
+  graph_.RemoveFactor(provisional);
+  --stats_.fixes_used;
+  ++stats_.fixes_rejected_first;
+  aligned_ = false;
+  AlignToFirstFix(fix);
+  provisional_fix_factor_ = last_fix_factor_;
+}
+
 FixStatus SlidingWindowSmoother::AddFix(const CameraFix& fix) {
   if (finished_ || !std::isfinite(fix.t)) {
     ++stats_.fixes_rejected_outside;
@@ -186,7 +220,12 @@ FixStatus SlidingWindowSmoother::AddFix(const CameraFix& fix) {
     return FixStatus::kRejectedOld;
   }
   ++stats_.fixes_used;
-  if (!aligned_) AlignToFirstFix(fix);
+  if (!aligned_) {
+    AlignToFirstFix(fix);
+    provisional_fix_factor_ = prior_factor_ < 0 ? last_fix_factor_ : -1;
+  } else if (provisional_fix_factor_ >= 0) {
+    CheckProvisionalFix(fix);
+  }
   fix_since_solve_ = true;
   return FixStatus::kAccepted;
 }

@@ -106,6 +106,9 @@ struct OnlineStats {
   int fixes_pending = 0;           // currently waiting for OFS epochs
   int fixes_rejected_old = 0;      // older than the window when they arrived
   int fixes_rejected_outside = 0;  // before the first epoch of the stream, or after the last
+  // Fixes that aligned the start and were contradicted by the next fix (beyond
+  // camera_gate_sigma): their factor removed, the window re-aligned to the next one.
+  int fixes_rejected_first = 0;
   int readings_used = 0, readings_empty = 0, readings_squal = 0, readings_saturated = 0;
   int readings_across_gap = 0, readings_out_of_range = 0;  // left out (core/reading_use.h)
   int time_gaps = 0;  // OFS intervals longer than rig limits.max_gap_s
@@ -170,6 +173,7 @@ class SlidingWindowSmoother {
   int64_t NodeIndex(double t) const;
   bool InsertFix(const CameraFix& fix);  // false: before the window
   void AlignToFirstFix(const CameraFix& fix);
+  void CheckProvisionalFix(const CameraFix& fix);
   void MarginalizeFront();
   void MarginalizeOldest();
   std::vector<StateId> EliminationOrder(std::vector<int>* pose_at,
@@ -199,6 +203,10 @@ class SlidingWindowSmoother {
   double last_solve_t_ = 0.0;
   bool fix_since_solve_ = false;
   bool aligned_ = false;  // the first fix has aligned the dead-reckoned start
+  // The fix that aligned the start is provisional until the next fix agrees with it (a wrong
+  // first fix must not poison the run): its factor, -1 once confirmed.
+  FactorId provisional_fix_factor_ = -1;
+  FactorId last_fix_factor_ = -1;  // the factor InsertFix added last
   bool finished_ = false;
   OnlineStats stats_;
 };

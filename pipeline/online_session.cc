@@ -361,6 +361,7 @@ class OnlineSession {
             {"fixes_used", s.fixes_used},
             {"fixes_rejected_old", s.fixes_rejected_old},
             {"fixes_rejected_outside", s.fixes_rejected_outside},
+            {"fixes_rejected_first", s.fixes_rejected_first},
             {"readings_used", s.readings_used},
             {"readings_empty", s.readings_empty},
             {"readings_saturated", s.readings_saturated},
