@@ -56,12 +56,14 @@ Outcome Run(const std::function<Trajectory(std::string*)>& estimator, const Traj
 }
 
 std::string SmootherReport(const graph::BatchSmootherResult& r) {
-  char buf[320];
+  char buf[400];
   std::snprintf(buf, sizeof buf,
-                "%d empty, %d low SQUAL, %d saturated readings; %d epochs without reading; "
+                "%d empty, %d low SQUAL, %d saturated, %d out of range readings; %d time gaps; "
+                "%d epochs without reading; "
                 "%d out of order; %d fixes gated; longest gap between fixes %.0f s; camera lag "
                 "%.1f +- %.1f ms; %zu warnings",
-                r.readings_empty, r.readings_squal, r.readings_saturated, r.epochs_no_reading,
+                r.readings_empty, r.readings_squal, r.readings_saturated, r.readings_out_of_range,
+                r.time_gaps, r.epochs_no_reading,
                 r.epochs_out_of_order, r.camera_gated, r.max_fix_gap_s,
                 1e3 * r.camera_time_offset_s, 1e3 * r.camera_time_offset_sd_s, r.warnings.size());
   return buf;
@@ -70,9 +72,10 @@ std::string SmootherReport(const graph::BatchSmootherResult& r) {
 std::string EkfReport(const baseline::EkfSummary& s) {
   char buf[320];
   std::snprintf(buf, sizeof buf,
-                "%d readings dropped; %d intervals without reading; %d fixes gated; "
-                "%d re-inits; mean NIS %.2f",
-                s.readings_dropped, s.epochs_no_reading, s.fixes_gated, s.reinitialisations,
+                "%d readings dropped, %d out of range; %d time gaps; %d intervals without "
+                "reading; %d fixes gated; %d re-inits; mean NIS %.2f",
+                s.readings_dropped, s.readings_out_of_range, s.time_gaps, s.epochs_no_reading,
+                s.fixes_gated, s.reinitialisations,
                 s.mean_fix_nis);
   return buf;
 }
@@ -115,6 +118,7 @@ int Main(int argc, char** argv) {
 
   std::vector<sim::Fault> faults = sim::StandardFaults(duration);
   faults.insert(faults.begin(), sim::MakeFault("none (reference)", sim::FaultKind::kNone));
+  for (const sim::Fault& f : sim::HostileFaults(duration)) faults.push_back(f);
   const char* names[3] = {"smoother", "EKF+RTS", "thesis KF"};
   std::vector<double> ref_rmse(3, 0.0);
   if (markdown) {
@@ -134,21 +138,22 @@ int Main(int argc, char** argv) {
               *rep = SmootherReport(r);
               return r.trajectory;
             },
-            clean.truth),
+            run.truth),
         Run([&](std::string* rep) {
               const baseline::EkfResult r = baseline::RunEkf(run.rig, run.ofs, run.camera, eo);
               *rep = EkfReport(r.summary);
               return r.best();
             },
-            clean.truth),
+            run.truth),
         Run([&](std::string* rep) {
               const baseline::ThesisKfResult r =
                   baseline::RunThesisKfDetailed(run.rig, run.ofs, run.camera);
               *rep = std::to_string(r.resets.size()) + " bias resets, " +
-                     std::to_string(r.fixes_ignored) + " fixes ignored (no fault detection)";
+                     std::to_string(r.fixes_ignored) + " fixes ignored (no fault detection), " +
+                     std::to_string(r.readings_implausible) + " implausible readings left out";
               return r.trajectory;
             },
-            clean.truth)};
+            run.truth)};
     for (int e = 0; e < 3; ++e) {
       const Outcome& o = out[e];
       if (f.kind == sim::FaultKind::kNone) ref_rmse[e] = o.m.rmse_pos_m;

@@ -160,6 +160,42 @@ FaultEffect ApplyFault(const Fault& f, SimRun* run) {
         ++eff.fixes_changed;
       }
       break;
+    case FaultKind::kTimeGap:
+      for (OfsEpoch& e : run->ofs.epochs) {
+        if (e.t >= f.t_start) e.t += f.offset_s;
+      }
+      for (CameraFix& fix : run->camera) {
+        if (fix.t >= f.t_start) {
+          fix.t += f.offset_s;
+          ++eff.fixes_changed;
+        }
+      }
+      for (TrajectoryPoint& p : run->truth.points) {
+        if (p.t >= f.t_start) p.t += f.offset_s;
+      }
+      break;
+    case FaultKind::kAbsurdCount:
+      for (OfsEpoch& e : run->ofs.epochs) {
+        if (e.t < f.t_start) continue;
+        for (int i : f.sensors) {
+          if (i < 0 || i >= static_cast<int>(e.readings.size())) {
+            throw InputError("ApplyFault: sensor index outside the rig");
+          }
+          e.readings[i].valid = true;
+          e.readings[i].dx = f.count;
+          ++eff.readings_changed;
+        }
+        break;
+      }
+      break;
+    case FaultKind::kBadFirstFix:
+      if (!run->camera.empty()) {
+        CameraFix& fix = run->camera.front();
+        fix.T_GB = SE2d(fix.T_GB.x() + f.offset_s, fix.T_GB.y(), fix.T_GB.yaw());
+        run->camera_outlier.front() = true;
+        ++eff.fixes_changed;
+      }
+      break;
   }
   eff.fix_is_outlier = run->camera_outlier;
   return eff;
@@ -197,6 +233,22 @@ std::vector<Fault> StandardFaults(double duration_s) {
   f = MakeFault("camera clock offset 50 ms", FaultKind::kCameraClockOffset);
   f.offset_s = 0.05;
   add(f);
+  return v;
+}
+
+std::vector<Fault> HostileFaults(double duration_s) {
+  if (!(duration_s >= 60.0)) throw InputError("HostileFaults: the run must last >= 60 s");
+  const double t0 = 0.4 * duration_s;
+  std::vector<Fault> v;
+  Fault f = MakeFault("time gap 1000 s", FaultKind::kTimeGap, {}, t0, t0);
+  f.offset_s = 1000.0;
+  v.push_back(f);
+  f = MakeFault("absurd count 30000", FaultKind::kAbsurdCount, {0}, t0, t0);
+  f.count = 30000;
+  v.push_back(f);
+  f = MakeFault("bad first fix 1 m", FaultKind::kBadFirstFix);
+  f.offset_s = 1.0;
+  v.push_back(f);
   return v;
 }
 

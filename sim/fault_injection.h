@@ -19,6 +19,12 @@
 //                        order: the later one's t goes backwards)
 //   kCameraClockOffset   every fix is stamped offset_s late (t + offset_s): the camera clock
 //                        runs offset_s behind the OFS clock's truth
+//   kTimeGap             every OFS epoch, fix and truth point at t >= t_start moves offset_s
+//                        later (the logger paused; the robot did not move meanwhile). The one
+//                        fault that changes run->truth: its times follow.
+//   kAbsurdCount         the listed sensors' dx at the first epoch at or after t_start is
+//                        `count` (30000: no signed byte; an SPI glitch)
+//   kBadFirstFix         the first fix is moved offset_s metres along x (a wrong first PnP)
 #pragma once
 
 #include <cstdint>
@@ -39,6 +45,9 @@ enum class FaultKind {
   kDuplicateTimestamps,
   kBackwardsTimestamps,
   kCameraClockOffset,
+  kTimeGap,
+  kAbsurdCount,
+  kBadFirstFix,
 };
 
 struct Fault {
@@ -76,5 +85,9 @@ FaultEffect ApplyFault(const Fault& fault, SimRun* run);
 //   duplicated timestamps, 20 backwards timestamps, camera clock offset 50 ms.
 // The intervals start at 40 % of the run (mid-motion, after the estimators have settled).
 std::vector<Fault> StandardFaults(double duration_s);
+
+// The hostile-input faults of issue 17 (docs/reliability.md "Hostile inputs"), placed as above:
+//   time gap 1000 s, absurd count 30000 (sensor 0), bad first fix 1 m.
+std::vector<Fault> HostileFaults(double duration_s);
 
 }  // namespace ofsfuse::sim

@@ -376,22 +376,24 @@ TEST(Ekf, GrossOutlierFixIsGated) {
   EXPECT_GT(max_err_ungated, 0.02);
 }
 
-TEST(Ekf, ConsecutiveGatedFixesReinitialise) {
+TEST(Ekf, GatedFixAfterAnUnconfirmedFirstFixReinitialises) {
   SynthConfig c;
   c.duration_s = 15.0;
   SynthRun run = MakeRun(c);
-  // The first fix is wrong by 50 cm: the next (correct) fixes are gated until the third one
-  // re-initialises the filter; after that it tracks the truth again and gates nothing. (Right
-  // after a start the bias is unknown, sd 50 counts/s ~ 2.5 cm/s of drift: an error of a few
-  // times that could pass the gate and be learnt as bias, hence an offset this large.)
+  // The first fix is wrong by 50 cm: the next (correct) fix is gated and, since no fix ever
+  // confirmed the first one, re-initialises the filter at once (issue 17: a wrong first fix
+  // costs one fix interval; before, three gated fixes). After that it tracks the truth again
+  // and gates nothing. (Right after a start the bias is unknown, sd 50 counts/s ~ 2.5 cm/s of
+  // drift: an error of a few times that could pass the gate and be learnt as bias, hence an
+  // offset this large.)
   run.fixes[0].T_GB =
       SE2d(run.fixes[0].T_GB.x() + 0.5, run.fixes[0].T_GB.y(), run.fixes[0].T_GB.yaw());
   const EkfResult res = RunEkf(run.rig, run.ofs, run.fixes, MatchedOptions());
-  EXPECT_EQ(res.summary.fixes_gated, 3);
+  EXPECT_EQ(res.summary.fixes_gated, 1);
   EXPECT_EQ(res.summary.reinitialisations, 1);
-  // From the re-initialisation (the 4th fix, 3.5 s) on, the error is at the noise level.
+  // From the re-initialisation (the 2nd fix) on, the error is at the noise level.
   for (size_t i = 0; i < res.filtered.points.size(); ++i) {
-    if (res.filtered.points[i].t < run.fixes[3].t) continue;
+    if (res.filtered.points[i].t < run.fixes[1].t) continue;
     const Eigen::Vector3d e =
         PoseError(res.filtered.points[i].T_GB, run.truth[c.first_fix_epoch + i]);
     ASSERT_LT(e.head<2>().norm(), 0.015) << res.filtered.points[i].t;

@@ -91,14 +91,40 @@ TEST(RigYaml, SigmaXyIsOverriddenPerAxisInAnyKeyOrder) {
   EXPECT_EQ(b.camera_sigma_y, Rig().camera_sigma_y);
 }
 
+TEST(RigYaml, PlausibilityLimitsAndMaxCountReadWrittenAndChecked) {
+  // Defaults (ADNS-3080: 128 counts per row; core/rig.h PlausibilityLimits).
+  const Rig d = ParseRigYaml(kDesignRig, "rig.yaml");
+  EXPECT_EQ(d.sensors[0].max_count, 128.0);
+  EXPECT_EQ(d.limits.max_gap_s, PlausibilityLimits().max_gap_s);
+  std::string s = kDesignRig;
+  s.replace(s.find("    scale: 5.1e-4"), 17, "    scale: 5.1e-4\n    max_count: 512");
+  s += "limits:\n  max_speed_m_s: 2.0\n  max_gap_s: 0.5\n";
+  const Rig r = ParseRigYaml(s, "rig.yaml");
+  EXPECT_EQ(r.sensors[1].max_count, 512.0);
+  EXPECT_EQ(r.limits.max_speed_m_s, 2.0);
+  EXPECT_EQ(r.limits.max_gap_s, 0.5);
+  // Round trip through the writer (non-default values only are written).
+  const std::string path = ::testing::TempDir() + "/rig_limits.yaml";
+  WriteRigYaml(path, r);
+  const Rig back = ReadRigYaml(path);
+  EXPECT_EQ(back.sensors[1].max_count, 512.0);
+  EXPECT_EQ(back.sensors[0].max_count, 128.0);
+  EXPECT_EQ(back.limits.max_gap_s, 0.5);
+  EXPECT_THAT(ErrorOf(std::string(kDesignRig) + "limits:\n  max_gap_s: -1\n"),
+              HasSubstr("limits.max_gap_s"));
+  s = kDesignRig;
+  s.replace(s.find("name: ofs1"), 10, "name: ofs0");
+  EXPECT_THAT(ErrorOf(s), HasSubstr("sensors[1].name: expected a name no other sensor has"));
+}
+
 TEST(RigYaml, RejectsUnknownKeysWithLineAndColumn) {
   EXPECT_THAT(ErrorOf(std::string(kDesignRig) + "extra: 1\n"),
               HasSubstr("rig.yaml:18:1: unknown key; expected one of sensors, noise, camera, "
-                        "got 'extra'"));
+                        "limits, got 'extra'"));
   std::string s = kDesignRig;
   s.replace(s.find("    scale: 5.1e-4"), 17, "    scal: 5.1e-4");
   EXPECT_THAT(ErrorOf(s), HasSubstr("rig.yaml:10:5: sensors[1]: unknown key; expected one of "
-                                    "name, position, mount_angle, scale, handedness, got 'scal'"));
+                                    "name, position, mount_angle, scale, handedness, max_count, got 'scal'"));
   s = kDesignRig;
   s.replace(s.find("  count_sigma"), 13, "  count_sigm");
   EXPECT_THAT(ErrorOf(s), HasSubstr("rig.yaml:13:3: noise: unknown key; expected one of "

@@ -265,6 +265,37 @@ TEST_F(HostileInputs, AbsurdCountIsLeftOutCountedAndHarmless) {
   }
 }
 
+// Item 5: a first fix 1 m off left online 0.4-1.4 m wrong to the end of the run. The window's
+// aligning fix is now provisional: the next fix contradicts it, it is removed and the window
+// re-aligned. Phase 2 at its default 0.2 Hz camera, 40 s (8 fixes).
+TEST_F(HostileInputs, BadFirstFixInOnlineIsDroppedWhenTheNextFixContradictsIt) {
+  sim::SimConfig config;
+  config.scenario = sim::Scenario::kPhase2;
+  config.duration_s = 40.0;
+  config.seed = 3;
+  const sim::SimRun r = sim::Simulate(config);
+  std::vector<CameraFix> cam = r.camera;
+  ASSERT_GE(cam.size(), 6u);
+  cam[0].T_GB = SE2d(cam[0].T_GB.x() + 1.0, cam[0].T_GB.y(), cam[0].T_GB.yaw());
+  io::WriteRigYaml(P("r.yaml"), r.rig);
+  io::WriteOfsCsv(P("o.csv"), r.ofs);
+  io::WriteCameraCsv(P("c.csv"), cam);
+  ASSERT_EQ(Run({"online", "--rig", P("r.yaml"), "--ofs", P("o.csv"), "--camera", P("c.csv"),
+                 "--out", P("out.csv"), "--final-out", P("final.csv")}),
+            0)
+      << Err();
+  EXPECT_EQ(Sidecar("out.csv")["summary"]["fixes_rejected_first"], 1);
+  // From 0.5 s after the second fix (~5 s) on: measured max 20.8 mm published, 5.2 mm final
+  // (seed 3; before the fix 0.8-0.95 m at 5-20 s). Bound 50 mm: ~2.4x the published.
+  const double t2 = cam[1].t + 0.5;
+  for (const char* f : {"out.csv", "final.csv"}) {
+    SCOPED_TRACE(f);
+    const ofsfuse::Err e = PositionError(r.truth, io::ReadTrajectoryCsv(P(f)), t2);
+    EXPECT_GT(e.n, 3000);
+    EXPECT_LT(e.max, 0.050) << "rmse " << e.rmse;
+  }
+}
+
 // Item 5: a fix with x = 1e300 made smooth exit 1 "Ceres returned no usable solution" with no
 // location. The camera reader now stops with exit 2 at file:line:column; nothing is written.
 TEST_F(HostileInputs, FixOffTheTableIsExit2AtFileLineColumn) {

@@ -136,5 +136,38 @@ TEST(FaultInjection, StandardFaultsAreTheIssuesElevenAndBadFaultsAreInputErrors)
   EXPECT_THROW(StandardFaults(10.0), InputError);
 }
 
+TEST(FaultInjection, HostileFaultsDoWhatTheySay) {
+  const std::vector<Fault> v = HostileFaults(60.0);
+  ASSERT_EQ(v.size(), 3u);
+  const SimRun clean = MakeRun();
+  {  // time gap: epochs, fixes and truth from t0 on move 1000 s later together
+    SimRun run = clean;
+    ApplyFault(v[0], &run);
+    const double t0 = v[0].t_start;
+    for (size_t k = 0; k < run.ofs.epochs.size(); ++k) {
+      const double t = clean.ofs.epochs[k].t;
+      ASSERT_EQ(run.ofs.epochs[k].t, t >= t0 ? t + 1000.0 : t);
+      ASSERT_EQ(run.truth.points[k].t, run.ofs.epochs[k].t);
+    }
+    for (size_t j = 0; j < run.camera.size(); ++j) {
+      const double t = clean.camera[j].t;
+      ASSERT_EQ(run.camera[j].t, t >= t0 ? t + 1000.0 : t);
+    }
+  }
+  {  // absurd count: one reading of sensor 0 is 30000
+    SimRun run = clean;
+    const FaultEffect eff = ApplyFault(v[1], &run);
+    EXPECT_EQ(eff.readings_changed, 1);
+    EXPECT_EQ(CountIf(run.ofs, [](const OfsReading& r) { return r.dx == 30000.0; }), 1);
+  }
+  {  // bad first fix: 1 m along x, marked as an outlier
+    SimRun run = clean;
+    ApplyFault(v[2], &run);
+    EXPECT_DOUBLE_EQ(run.camera[0].T_GB.x(), clean.camera[0].T_GB.x() + 1.0);
+    EXPECT_TRUE(run.camera_outlier[0]);
+    EXPECT_EQ(run.camera[1].T_GB.x(), clean.camera[1].T_GB.x());
+  }
+}
+
 }  // namespace
 }  // namespace ofsfuse::sim
