@@ -75,6 +75,15 @@ void RunEkfCommand(EkfArgs& args) {
                "limits.max_speed_m_s) left out\n",
                s.readings_out_of_range);
   }
+  if (s.fixes_in >= 10 && s.fixes_gated * 10 > s.fixes_in) {
+    // More than 10 % of the fixes rejected: the filter disagrees with the camera (diverged,
+    // or the camera is wrong): the result must not pass silently (issue 17: 100 fixes gated
+    // on a 1-hour log, 16.8 m error, no warning).
+    fmt::print(stderr,
+               "ekf: warning: {} of {} camera fixes gated: the filter and the camera disagree "
+               "(divergence or bad fixes); check the result against the fixes\n",
+               s.fixes_gated, s.fixes_in);
+  }
   if (s.time_gaps > 0) {
     fmt::print(stderr,
                "ekf: warning: {} time gap(s) longer than max_gap_s: readings left out, pose "

@@ -170,8 +170,80 @@ BatchSmootherResult BatchSmoother::Solve(const Rig& rig, const OfsLog& log,
   return r;
 }
 
+namespace {
+
+// The first and the last fix have one neighbour each, so the camera gate (which leaves out a
+// fix only when no neighbouring fix in use is worse) cannot tell a wrong end fix from a good
+// neighbour: a first fix 1 m off made the solve gate 10 good fixes and keep it (fault matrix
+// "bad first fix 1 m"). Checked before the solve against the OFS dead reckoning instead: an end
+// fix whose relative pose to its neighbour disagrees with the dead-reckoned motion by more
+// than 0.25 m + 10 % of the path (or 20 deg + 10 % of the turn), while that neighbour agrees
+// with its own next one, is left out. Far beyond the drift of any interval between fixes and
+// beyond the gross outliers the gate handles (5-20 cm); clean logs are unaffected.
+std::vector<CameraFix> DropContradictedEndFixes(const Rig& rig, const OfsLog& log,
+                                                const std::vector<CameraFix>& fixes,
+                                                BatchSmootherResult* result) {
+  const int n = static_cast<int>(log.epochs.size());
+  std::vector<int> in;  // fixes inside the log, in time order
+  for (size_t f = 0; f < fixes.size(); ++f) {
+    if (fixes[f].t >= log.epochs.front().t && fixes[f].t <= log.epochs.back().t) {
+      in.push_back(static_cast<int>(f));
+    }
+  }
+  if (in.size() < 3 || n < 2) return fixes;
+  std::stable_sort(in.begin(), in.end(),
+                   [&](int a, int b) { return fixes[a].t < fixes[b].t; });
+  const std::vector<SE2d> dr = DeadReckoningGuess(rig, log, {}, std::nullopt);
+  std::vector<double> path(n, 0.0), turn(n, 0.0);
+  for (int k = 1; k < n; ++k) {
+    const SE2d step = dr[k - 1].Between(dr[k]);
+    path[k] = path[k - 1] + step.translation().norm();
+    turn[k] = turn[k - 1] + std::abs(step.yaw());
+  }
+  auto time_at = [&](int i) { return log.epochs[i].t; };
+  struct At {
+    SE2d T;
+    double path, turn;
+  };
+  auto at = [&](double t) {
+    const FixPlacement w = PlaceFix(n, time_at, t);
+    if (!w.interpolated) return At{dr[w.k], path[w.k], turn[w.k]};
+    return At{Interpolate(dr[w.k], dr[w.k + 1], w.s), path[w.k] + w.s * (path[w.k + 1] - path[w.k]),
+              turn[w.k] + w.s * (turn[w.k + 1] - turn[w.k])};
+  };
+  auto agree = [&](int a, int b) {
+    const At da = at(fixes[a].t), db = at(fixes[b].t);
+    const SE2d rel_fix = fixes[a].T_GB.Between(fixes[b].T_GB);
+    const SE2d rel_dr = da.T.Between(db.T);
+    const double e_xy = (rel_fix.translation() - rel_dr.translation()).norm();
+    const double e_yaw = std::abs(WrapAngle(rel_fix.yaw() - rel_dr.yaw()));
+    return e_xy <= 0.25 + 0.1 * (db.path - da.path) &&
+           e_yaw <= 20.0 * kPi / 180.0 + 0.1 * (db.turn - da.turn);
+  };
+  std::vector<bool> drop(fixes.size(), false);
+  const int m = static_cast<int>(in.size());
+  if (!agree(in[0], in[1]) && agree(in[1], in[2])) drop[in[0]] = true;
+  if (!agree(in[m - 2], in[m - 1]) && agree(in[m - 3], in[m - 2])) drop[in[m - 1]] = true;
+  std::vector<CameraFix> kept;
+  for (size_t f = 0; f < fixes.size(); ++f) {
+    if (!drop[f]) {
+      kept.push_back(fixes[f]);
+      continue;
+    }
+    ++result->fixes_rejected;
+    std::ostringstream w;
+    w.precision(17);
+    w << "camera fix " << f << " at t=" << fixes[f].t << " (an end of the run) contradicts the "
+      << "OFS motion to its neighbour, which agrees with the next one: left out";
+    result->warnings.push_back(w.str());
+  }
+  return kept;
+}
+
+}  // namespace
+
 BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& log,
-                                                const std::vector<CameraFix>& fixes) const {
+                                                const std::vector<CameraFix>& fixes_in) const {
   const BatchSmootherOptions& o = options_;
   const auto t_build_start = std::chrono::steady_clock::now();
   BatchSmootherResult result;
@@ -196,6 +268,7 @@ BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& lo
     }
   }
   std::vector<SE2d> guess;
+  std::vector<CameraFix> fixes;
   if (any_excluded) {
     OfsLog used = log;
     for (size_t k = 0; k < used.epochs.size(); ++k) {
@@ -203,8 +276,10 @@ BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& lo
         used.epochs[k].readings[i].valid = IsUsed(use_of(k, i));
       }
     }
+    fixes = DropContradictedEndFixes(rig, used, fixes_in, &result);
     guess = DeadReckoningGuess(rig, used, fixes, o.initial_pose_GB);
   } else {
+    fixes = DropContradictedEndFixes(rig, log, fixes_in, &result);
     guess = DeadReckoningGuess(rig, log, fixes, o.initial_pose_GB);
   }
 

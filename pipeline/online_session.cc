@@ -338,6 +338,11 @@ class OnlineSession {
     } catch (const SolverError& e) {
       Failed(e);
     }
+    if (smoother_.stats().readings_out_of_range > 0) {
+      Warn(std::to_string(smoother_.stats().readings_out_of_range) +
+           " OFS readings beyond the sensor's range (rig max_count, limits.max_speed_m_s) left "
+           "out");
+    }
     WriteFinal();
     if (out_ != nullptr && out_ != stdout) std::fclose(out_);
     if (out_ == stdout) std::fflush(stdout);

@@ -294,6 +294,20 @@ TEST_F(HostileInputs, BadFirstFixInOnlineIsDroppedWhenTheNextFixContradictsIt) {
     EXPECT_GT(e.n, 3000);
     EXPECT_LT(e.max, 0.050) << "rmse " << e.rmse;
   }
+  // The batch smoother (an end fix contradicted by the OFS motion to its neighbour is left out
+  // before the solve; before: 10 good fixes gated, max 1 m) and the EKF (re-initialised at the
+  // second fix; before: at the fourth). Measured max from t2: smooth 9.1 mm, ekf 22.0 mm
+  // (bound 50 mm: ~2.3x the larger).
+  for (const std::string cmd : {"smooth", "ekf"}) {
+    SCOPED_TRACE(cmd);
+    ASSERT_EQ(Run({cmd, "--rig", P("r.yaml"), "--ofs", P("o.csv"), "--camera", P("c.csv"),
+                   "--out", P(cmd + ".csv")}),
+              0)
+        << Err();
+    const ofsfuse::Err e = PositionError(r.truth, io::ReadTrajectoryCsv(P(cmd + ".csv")), t2);
+    EXPECT_GT(e.n, 3000);
+    EXPECT_LT(e.max, 0.050) << "rmse " << e.rmse;
+  }
 }
 
 // Item 5: a fix with x = 1e300 made smooth exit 1 "Ceres returned no usable solution" with no
