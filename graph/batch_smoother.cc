@@ -307,7 +307,7 @@ std::string FormatSummary(const BatchSmootherResult& r) {
     << r.readings_empty << " empty, " << r.readings_squal << " low SQUAL, " << r.readings_saturated
     << " saturated, " << r.readings_out_of_range << " out of range, " << r.readings_across_gap
     << " across " << r.time_gaps << " time gaps); " << r.fixes_used << " camera fixes used, " << r.fixes_rejected
-    << " rejected (outside the log), " << r.camera_gated
+    << " rejected (outside the log or a contradicted end fix), " << r.camera_gated
     << " gated (outliers), longest interval without a fix " << r.max_fix_gap_s
     << " s, camera clock lag estimate " << 1e3 * r.camera_time_offset_s << " +- "
     << 1e3 * r.camera_time_offset_sd_s << " ms; " << r.epochs_no_reading
