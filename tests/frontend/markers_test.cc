@@ -74,6 +74,9 @@ TEST(MarkersYaml, RejectsBadInputWithLineAndColumn) {
   ExpectError(Replace(good, "family: tag36h11", "family: tag36h11\nscale: 2"),
               "m.yaml:2:1: unknown key 'scale'");
   ExpectError(Replace(good, "id: 5", "id: 0"), "m.yaml:7:9: duplicate tag id 0 (first at line 3)");
+  // tag36h11 has 587 codes (0..586): an id beyond can never be detected (issue 17).
+  ExpectError(Replace(good, "id: 5", "id: 587"),
+              "m.yaml:7:9: 'id': expected an id of family tag36h11 (0..586), got 587");
   ExpectError(Replace(good, "frame: ground", "frame: table"),
               "m.yaml:9:12: 'frame': expected body or ground, got 'table'");
   ExpectError(Replace(good, "size: 0.1", "size: 0"), "m.yaml:8:11: 'size': expected > 0 m");
