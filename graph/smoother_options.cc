@@ -72,6 +72,11 @@ Field Int(const char* name, int O::*m, C check, const char* doc) {
   f.i = m;
   return f;
 }
+Field In(Field f, double lo, double hi) {
+  f.lo = lo;
+  f.hi = hi;
+  return f;
+}
 Field Bool(const char* name, bool O::*m, const char* doc) {
   Field f = Make(name, "", doc, T::kBool);
   f.b = m;
@@ -126,8 +131,9 @@ std::vector<Field> MakeFields() {
           "prior sigma of the first scale node"),
       Dbl("count_sigma", &O::count_sigma, "counts", C::kFinite,
           "count noise per axis per reading; <= 0: the rig's"),
-      Int("squal_min", &O::squal_min, C::kNone,
-          "readings with squal below are low quality; 0: off"),
+      In(Int("squal_min", &O::squal_min, C::kNone,
+             "readings with squal below are low quality; 0: off"),
+         0, 256),
       Choice("squal_action", &O::squal_action, {"drop", "downweight"}, &ParseSqualAction,
              "what a low-quality reading gets"),
       Dbl("squal_sigma_factor", &O::squal_sigma_factor, "", C::kPositive,
@@ -165,11 +171,15 @@ std::vector<Field> MakeFields() {
           "sigma of initial_pose, yaw"),
       Choice("solver", &O::solver, {"sparse-lm", "ceres"}, &ParseSolverType,
              "sparse-lm (default) or the Ceres reference"),
-      Int("max_iterations", &O::max_iterations, C::kNonNegative,
-          "Levenberg-Marquardt iteration cap"),
-      Dbl("function_tolerance", &O::function_tolerance, "", C::kPositive,
-          "relative cost decrease at which the solver stops"),
-      Int("num_threads", &O::num_threads, C::kPositive, "threads of Ceres and ceres::Covariance"),
+      In(Int("max_iterations", &O::max_iterations, C::kNonNegative,
+             "Levenberg-Marquardt iteration cap"),
+         0, 100000),
+      In(Dbl("function_tolerance", &O::function_tolerance, "", C::kPositive,
+             "relative cost decrease at which the solver stops"),
+         0.0, 1.0),
+      In(Int("num_threads", &O::num_threads, C::kPositive,
+             "threads of Ceres and ceres::Covariance"),
+         1, 256),
       Bool("covariance", &O::covariance, "marginal covariance of every pose and bias node"),
       Bool("covariance_use_ceres", &O::covariance_use_ceres,
            "ceres::Covariance instead of the sparse inverse (cross-check)"),
@@ -276,6 +286,14 @@ void ValidateOptions(const BatchSmootherOptions& o, const std::string& who) {
                                                       : "finite";
       throw InputError(who + " option " + f.name + " must be " + what + ", got " +
                        OptionText(f, o));
+    }
+  }
+  for (const OptionField& f : SmootherOptionFields()) {
+    if (f.type != T::kDouble && f.type != T::kInt) continue;
+    const double v = f.type == T::kDouble ? o.*f.d : o.*f.i;
+    if (!(v >= f.lo && v <= f.hi)) {
+      throw InputError(who + " option " + f.name + " must be in [" + Number(f.lo) + ", " +
+                       Number(f.hi) + "], got " + OptionText(f, o));
     }
   }
   if ((o.motion_sigma_xy > 0.0) != (o.motion_sigma_yaw > 0.0)) {

@@ -4,6 +4,7 @@
 
 #include <Eigen/Core>
 #include <functional>
+#include <limits>
 #include <memory>
 #include <optional>
 #include <ostream>
@@ -178,6 +179,10 @@ struct OptionField {
   std::string doc;
   Type type = Type::kDouble;
   Check check = Check::kNone;
+  // Range of a number (kDouble, kInt) on top of `check`, inclusive; ValidateOptions names both
+  // ends (issue 17: a value out of range is an error, not a silent default or a hang).
+  double lo = -std::numeric_limits<double>::infinity();
+  double hi = std::numeric_limits<double>::infinity();
   double BatchSmootherOptions::*d = nullptr;  // kDouble
   int BatchSmootherOptions::*i = nullptr;     // kInt
   bool BatchSmootherOptions::*b = nullptr;    // kBool

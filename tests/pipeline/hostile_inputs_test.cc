@@ -379,6 +379,12 @@ TEST_F(HostileInputs, FlagsOutOfRangeAreExit2NamingTheFlag) {
        "--camera udp:"},
       {{"online", "--rig", rig, "--ofs", ofs, "--out", out, "--window", "-3"}, "--window"},
       {{"online", "--rig", rig, "--ofs", ofs, "--out", out, "--solve-rate", "-1"}, "--solve-rate"},
+      // The options registry's ranges (graph/smoother_options.cc), through --set and a config.
+      {{"smooth", "--rig", rig, "--ofs", ofs, "--camera", cam, "--out", out, "--set",
+        "squal_min=-5"},
+       "squal_min must be in [0, 256]"},
+      {{"online", "--rig", rig, "--ofs", ofs, "--out", out, "--set", "num_threads=1000"},
+       "num_threads must be in [1, 256]"},
   };
   for (const Case& c : cases) {
     SCOPED_TRACE(c.flag);
