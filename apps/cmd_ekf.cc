@@ -65,6 +65,9 @@ void RunEkfCommand(EkfArgs& args) {
                                   {"epochs_no_reading", s.epochs_no_reading},
                                   {"readings_used", s.readings_used},
                                   {"readings_dropped", s.readings_dropped},
+                                  {"readings_out_of_range", s.readings_out_of_range},
+                                  {"readings_across_gap", s.readings_across_gap},
+                                  {"time_gaps", s.time_gaps},
                                   {"fixes_in", s.fixes_in},
                                   {"fixes_used", s.fixes_used},
                                   {"fixes_gated", s.fixes_gated},
@@ -77,6 +80,27 @@ void RunEkfCommand(EkfArgs& args) {
                                   {"total_time_s", total_s}};
   outputs.Stage(io::SidecarPath(args.out), io::SidecarJsonText(config, summary));
   outputs.Commit();
+  if (s.readings_out_of_range > 0) {
+    fmt::print(stderr,
+               "ekf: warning: {} OFS readings beyond the sensor's range (rig max_count, "
+               "limits.max_speed_m_s) left out\n",
+               s.readings_out_of_range);
+  }
+  if (s.fixes_in >= 10 && s.fixes_gated * 10 > s.fixes_in) {
+    // More than 10 % of the fixes rejected: the filter disagrees with the camera (diverged,
+    // or the camera is wrong): the result must not pass silently (issue 17: 100 fixes gated
+    // on a 1-hour log, 16.8 m error, no warning).
+    fmt::print(stderr,
+               "ekf: warning: {} of {} camera fixes gated: the filter and the camera disagree "
+               "(divergence or bad fixes); check the result against the fixes\n",
+               s.fixes_gated, s.fixes_in);
+  }
+  if (s.time_gaps > 0) {
+    fmt::print(stderr,
+               "ekf: warning: {} time gap(s) longer than max_gap_s: readings left out, pose "
+               "re-anchored by the next fix\n",
+               s.time_gaps);
+  }
 
   fmt::print(stderr,
              "ekf{}: {} epochs in, {} out ({} before the first fix skipped, {} without a "

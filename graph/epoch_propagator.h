@@ -53,11 +53,12 @@ class EpochPropagator {
  private:
   BatchSmootherOptions o_;
   ReadingRules rules_;
+  std::vector<OfsSensor> sensors_;
+  PlausibilityLimits limits_;
   double count_sigma_ = 0.5;
   int n_sensors_ = 0, per_sensor_ = 0;
   bool use_b_ = false, use_s_ = false;
   std::vector<Eigen::Matrix<double, 2, 3>> C_;  // counts per unit twist, per sensor
-  std::vector<OfsSensor> sensors_;               // for the distance a reading moved
 };
 
 }  // namespace ofsfuse::graph

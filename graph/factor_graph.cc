@@ -52,6 +52,8 @@ const char* ToString(FactorKind kind) {
       return "marginal_prior";
     case FactorKind::kTimeOffsetPrior:
       return "time_offset_prior";
+    case FactorKind::kGap:
+      return "gap";
   }
   return "?";
 }

@@ -43,6 +43,7 @@ enum class FactorKind {
   kBiasRandomWalk,
   kMarginalPrior,  // the window's marginalization prior
   kTimeOffsetPrior,  // zero-mean prior on the camera time offset
+  kGap,            // weak relative pose across a time gap (factors/pose_gap_factor.h)
 };
 const char* ToString(FactorKind kind);
 

@@ -9,6 +9,7 @@
 #include <stdexcept>
 
 #include "core/error.h"
+#include "core/stop.h"
 #include "graph/solver/ceres_adapter.h"
 #include "graph/solver/sparse_lm.h"
 
@@ -47,23 +48,26 @@ SlidingWindowSmoother::SlidingWindowSmoother(const Rig& rig, SlidingWindowOption
 
 SlidingWindowSmoother::~SlidingWindowSmoother() = default;
 
-int SlidingWindowSmoother::NodeIndex(double t) const {
+int64_t SlidingWindowSmoother::NodeIndex(double t) const {
   return BiasNodeIndex(t, t_first_, options_.batch.bias_dt_s);
 }
 
-// The node of a reading ending at t, created (with the nodes before it) when new: the first
-// with the zero-mean priors, each next one tied to its predecessor by the random walks.
+// The node of a reading ending at t, created when new: the first with the zero-mean priors,
+// each next one tied to its predecessor by the random walks -- over the whole span when slots
+// were skipped (a time gap: no chain of empty nodes, so memory and the marginalization stay
+// bounded by the data, not by the gap's length).
 const BiasNodeIds& SlidingWindowSmoother::NodeFor(double t) {
-  const int j = NodeIndex(t);
+  const int64_t j = NodeIndex(t);
   const double dt = options_.batch.bias_dt_s;
   if (nodes_.empty()) {
     return nodes_[j] = builder_.AddBiasNode(&graph_, BiasNodeTime(j, t_first_, dt), nullptr);
   }
-  while (nodes_.rbegin()->first < j) {
-    const int last = nodes_.rbegin()->first;
+  const int64_t last = nodes_.rbegin()->first;
+  if (last < j) {
     const BiasNodeIds prev = nodes_.rbegin()->second;
-    nodes_[last + 1] =
-        builder_.AddBiasNode(&graph_, BiasNodeTime(last + 1, t_first_, dt), &prev, &travelled_);
+    const double rw_dt = j == last + 1 ? 0.0 : (j - last) * dt;
+    nodes_[j] =
+        builder_.AddBiasNode(&graph_, BiasNodeTime(j, t_first_, dt), &prev, rw_dt, &travelled_);
     std::fill(travelled_.begin(), travelled_.end(), 0.0);
   }
   return nodes_.rbegin()->second;
@@ -111,12 +115,18 @@ TrajectoryPoint SlidingWindowSmoother::AddEpoch(const OfsEpoch& e) {
     cur.vel_B = published.vel_B;
     ReadingTally tally;
     builder_.AddReadings(&graph_, e, dt, epochs_.back().pose, cur.pose, node, &tally);
-    for (int i = 0; i < n_sensors; ++i) travelled_[i] += builder_.ReadingDistance(e.readings[i], i);
+    for (int i = 0; i < n_sensors; ++i) {
+      travelled_[i] += builder_.ReadingDistance(e.readings[i], i, dt);
+    }
     cur.used = tally.used;
     stats_.readings_used += tally.used;
     stats_.readings_empty += tally.empty;
     stats_.readings_squal += tally.squal;
     stats_.readings_saturated += tally.saturated;
+    stats_.readings_across_gap += tally.across_gap;
+    stats_.readings_out_of_range += tally.out_of_range;
+    if (dt > rig_.limits.max_gap_s) ++stats_.time_gaps;
+    if (builder_.IsGap(dt)) builder_.AddGap(&graph_, epochs_.back().pose, cur.pose);
     if (epochs_.size() >= 2) {
       const Epoch& a = epochs_[epochs_.size() - 2];
       const Epoch& b = epochs_.back();
@@ -140,9 +150,9 @@ bool SlidingWindowSmoother::InsertFix(const CameraFix& fix) {
   if (fix.t < epochs_.front().t - kSnapTolS) return false;
   const FixPlacement where = PlaceFix(
       n, [this](int i) { return epochs_[i].t; }, fix.t);
-  builder_.AddFix(&graph_, fix, where, epochs_[where.k].pose,
-                  where.interpolated ? epochs_[where.k + 1].pose : -1, fixes_seen_++,
-                  "camera fix at t=" + std::to_string(fix.t));
+  last_fix_factor_ = builder_.AddFix(&graph_, fix, where, epochs_[where.k].pose,
+                                     where.interpolated ? epochs_[where.k + 1].pose : -1,
+                                     fixes_seen_++, "camera fix at t=" + std::to_string(fix.t));
   return true;
 }
 
@@ -170,6 +180,40 @@ void SlidingWindowSmoother::AlignToFirstFix(const CameraFix& fix) {
   }
 }
 
+// The fix after the one that aligned the start: if the window (aligned to that one) and this
+// fix disagree beyond camera_gate_sigma (whitened by the epoch's covariance plus the fix's),
+// the aligning fix was wrong or this one is: the aligning one's factor is removed and the
+// window re-aligned to this fix, which becomes the provisional one (the next fix checks it in
+// turn). So a wrong first fix costs one fix interval, not the run (docs/reliability.md). Only
+// while the window still holds its start (nothing marginalized: the prior would keep the
+// wrong alignment); then the solves and the robust loss decide, as before.
+void SlidingWindowSmoother::CheckProvisionalFix(const CameraFix& fix) {
+  const FactorId provisional = provisional_fix_factor_;
+  provisional_fix_factor_ = -1;
+  const double gate = options_.batch.camera_gate_sigma;
+  if (!(gate > 0.0) || prior_factor_ >= 0) return;
+  const int n = static_cast<int>(epochs_.size());
+  const FixPlacement where = PlaceFix(
+      n, [this](int i) { return epochs_[i].t; }, fix.t);
+  const Epoch& e = epochs_[where.k];
+  const SE2d T_est = where.interpolated
+                         ? Interpolate(PoseOf(e), PoseOf(epochs_[where.k + 1]), where.s)
+                         : PoseOf(e);
+  const Eigen::Vector3d r(fix.T_GB.x() - T_est.x(), fix.T_GB.y() - T_est.y(),
+                          WrapAngle(fix.T_GB.yaw() - T_est.yaw()));
+  const Eigen::Matrix3d S = e.cov + CameraFixCovariance(rig_, fix);
+  const Eigen::LDLT<Eigen::Matrix3d> ldlt(S);
+  if (ldlt.info() != Eigen::Success || !ldlt.isPositive()) return;
+  const double d2 = r.dot(ldlt.solve(r));
+  if (!(d2 > gate * gate)) return;  // confirmed
+  graph_.RemoveFactor(provisional);
+  --stats_.fixes_used;
+  ++stats_.fixes_rejected_first;
+  aligned_ = false;
+  AlignToFirstFix(fix);
+  provisional_fix_factor_ = last_fix_factor_;
+}
+
 FixStatus SlidingWindowSmoother::AddFix(const CameraFix& fix) {
   if (finished_ || !std::isfinite(fix.t)) {
     ++stats_.fixes_rejected_outside;
@@ -189,7 +233,12 @@ FixStatus SlidingWindowSmoother::AddFix(const CameraFix& fix) {
     return FixStatus::kRejectedOld;
   }
   ++stats_.fixes_used;
-  if (!aligned_) AlignToFirstFix(fix);
+  if (!aligned_) {
+    AlignToFirstFix(fix);
+    provisional_fix_factor_ = prior_factor_ < 0 ? last_fix_factor_ : -1;
+  } else if (provisional_fix_factor_ >= 0) {
+    CheckProvisionalFix(fix);
+  }
   fix_since_solve_ = true;
   return FixStatus::kAccepted;
 }
@@ -220,7 +269,10 @@ void SlidingWindowSmoother::EmitFinal(const Epoch& e, const Epoch* next) {
 }
 
 void SlidingWindowSmoother::MarginalizeFront() {
-  while (epochs_.size() > 3 && epochs_.front().t < epochs_.back().t - options_.window_s) {
+  // Bounded by the data (one Schur complement of ~20 states per epoch, bias nodes only where
+  // epochs read them); a stop request (core/stop.h) ends it at once, the window keeps the rest.
+  while (epochs_.size() > 3 && epochs_.front().t < epochs_.back().t - options_.window_s &&
+         !StopRequested()) {
     MarginalizeOldest();
     ++stats_.marginalized_epochs;
   }
@@ -231,9 +283,9 @@ void SlidingWindowSmoother::MarginalizeFront() {
 // Every set below is ordered by id, so the sums repeat bit for bit.
 void SlidingWindowSmoother::MarginalizeOldest() {
   const Epoch e0 = epochs_.front();
-  const int keep_node = NodeIndex(epochs_[1].t);
+  const int64_t keep_node = NodeIndex(epochs_[1].t);
   std::vector<StateId> marg{e0.pose};
-  std::vector<int> marg_nodes;
+  std::vector<int64_t> marg_nodes;
   for (const auto& [j, node] : nodes_) {
     if (j >= keep_node) break;
     marg_nodes.push_back(j);
@@ -291,7 +343,7 @@ void SlidingWindowSmoother::MarginalizeOldest() {
                          nullptr, std::move(states));
   }
   for (StateId s : marg) graph_.RemoveState(s);
-  for (int j : marg_nodes) nodes_.erase(j);
+  for (int64_t j : marg_nodes) nodes_.erase(j);
   epochs_.pop_front();
 }
 
@@ -319,8 +371,8 @@ std::vector<StateId> SlidingWindowSmoother::EliminationOrder(std::vector<int>* p
   for (size_t k = 0; k < epochs_.size(); ++k) {
     pose_at->push_back(static_cast<int>(order.size()));
     order.push_back(epochs_[k].pose);
-    const int next =
-        k + 1 < epochs_.size() ? NodeIndex(epochs_[k + 1].t) : std::numeric_limits<int>::max();
+    const int64_t next =
+        k + 1 < epochs_.size() ? NodeIndex(epochs_[k + 1].t) : std::numeric_limits<int64_t>::max();
     while (node_it != nodes_.end() && node_it->first < next) push_node((node_it++)->second);
   }
   while (node_it != nodes_.end()) push_node((node_it++)->second);

@@ -91,7 +91,12 @@ struct OnlineStats {
   int fixes_pending = 0;           // currently waiting for OFS epochs
   int fixes_rejected_old = 0;      // older than the window when they arrived
   int fixes_rejected_outside = 0;  // before the first epoch of the stream, or after the last
+  // Fixes that aligned the start and were contradicted by the next fix (beyond
+  // camera_gate_sigma): their factor removed, the window re-aligned to the next one.
+  int fixes_rejected_first = 0;
   int readings_used = 0, readings_empty = 0, readings_squal = 0, readings_saturated = 0;
+  int readings_across_gap = 0, readings_out_of_range = 0;  // left out (core/reading_use.h)
+  int time_gaps = 0;  // OFS intervals longer than rig limits.max_gap_s
   int marginalized_epochs = 0;
   int prior_rows = 0;                 // rank of the current marginalization prior
   int prior_dropped_eigenvalues = 0;  // of the current prior (directions without information)
@@ -151,9 +156,10 @@ class SlidingWindowSmoother {
   };
   SE2d PoseOf(const Epoch& e) const { return SE2d::FromArray(graph_.value(e.pose)); }
   const BiasNodeIds& NodeFor(double t);
-  int NodeIndex(double t) const;
+  int64_t NodeIndex(double t) const;
   bool InsertFix(const CameraFix& fix);  // false: before the window
   void AlignToFirstFix(const CameraFix& fix);
+  void CheckProvisionalFix(const CameraFix& fix);
   void MarginalizeFront();
   void MarginalizeOldest();
   std::vector<StateId> EliminationOrder(std::vector<int>* pose_at,
@@ -171,8 +177,8 @@ class SlidingWindowSmoother {
   FactorGraph graph_;
 
   std::deque<Epoch> epochs_;
-  std::map<int, BiasNodeIds> nodes_;  // by node index
-  std::vector<double> travelled_;     // per sensor, distance over the newest node's interval, m
+  std::map<int64_t, BiasNodeIds> nodes_;  // by node index; only slots that epochs read
+  std::vector<double> travelled_;  // per sensor, distance over the newest node's interval, m
   FactorId prior_factor_ = -1;        // the marginalization prior, or -1
   FactorId pose_prior_factor_ = -1;   // the first-pose prior while the first pose is in
   std::vector<CameraFix> pending_fixes_;
@@ -184,6 +190,10 @@ class SlidingWindowSmoother {
   double last_solve_t_ = 0.0;
   bool fix_since_solve_ = false;
   bool aligned_ = false;  // the first fix has aligned the dead-reckoned start
+  // The fix that aligned the start is provisional until the next fix agrees with it (a wrong
+  // first fix must not poison the run): its factor, -1 once confirmed.
+  FactorId provisional_fix_factor_ = -1;
+  FactorId last_fix_factor_ = -1;  // the factor InsertFix added last
   bool finished_ = false;
   OnlineStats stats_;
 };

@@ -4,6 +4,7 @@
 
 #include <Eigen/Core>
 #include <functional>
+#include <limits>
 #include <memory>
 #include <optional>
 #include <ostream>
@@ -144,6 +145,13 @@ struct BatchSmootherOptions {
   double motion_sigma_sparse_xy = 0.3;
   double motion_sigma_sparse_yaw = 0.6;
 
+  // --- time gaps (an OFS interval longer than the rig's limits.max_gap_s) ---
+  // Sigmas of the weak relative-pose factor across a gap (its readings are left out, no
+  // constant-twist factor spans it): where the robot went meanwhile is unknown, the fixes
+  // after the gap decide. Defaults 1 m (about a lab table) and pi.
+  double gap_sigma_xy = 1.0;
+  double gap_sigma_yaw = kPi;
+
   // --- first pose ---
   // Prior on the first epoch's pose. Without initial_pose_GB its mean is the initial guess
   // (dead reckoning aligned to the first fix) and its sigmas are weak (defaults 1 m, pi rad),
@@ -204,6 +212,10 @@ struct OptionField {
   std::string doc;
   Type type = Type::kDouble;
   Check check = Check::kNone;
+  // Range of a number (kDouble, kInt) on top of `check`, inclusive; ValidateOptions names both
+  // ends (issue 17: a value out of range is an error, not a silent default or a hang).
+  double lo = -std::numeric_limits<double>::infinity();
+  double hi = std::numeric_limits<double>::infinity();
   double BatchSmootherOptions::*d = nullptr;  // kDouble
   int BatchSmootherOptions::*i = nullptr;     // kInt
   bool BatchSmootherOptions::*b = nullptr;    // kBool

@@ -27,6 +27,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/error.h"
+#include "core/stop.h"
 #include "graph/sliding_window_smoother.h"
 #include "graph/smoother_config.h"
 #include "io/files.h"
@@ -86,7 +87,15 @@ std::pair<std::string, std::string> SplitHostPort(const std::string& s, const ch
   if (colon == std::string::npos || colon == 0 || colon + 1 == s.size()) {
     throw InputError(std::string(flag) + ": expected HOST:PORT, got '" + s + "'");
   }
-  return {s.substr(0, colon), s.substr(colon + 1)};
+  // A port number 1..65535 (a service name or 99999 would be resolved, or fail, late).
+  const std::string port = s.substr(colon + 1);
+  int p = 0;
+  const auto [ptr, ec] = std::from_chars(port.data(), port.data() + port.size(), p);
+  if (ec != std::errc() || ptr != port.data() + port.size() || p < 1 || p > 65535) {
+    throw InputError(std::string(flag) + ": expected a port number 1..65535 in HOST:PORT, got '" +
+                     port + "'");
+  }
+  return {s.substr(0, colon), port};
 }
 
 bool IsCharDevice(const std::string& path) {
@@ -262,6 +271,11 @@ class OnlineSession {
         return true;
       }
       const OfsEpoch epoch = parser_.ParseRow(line, line_no_);
+      if (have_last_t_ && epoch.t - last_t_ > rig_.limits.max_gap_s) {
+        Warn(Name() + ":" + std::to_string(line_no_) + ": time gap of " + Num(epoch.t - last_t_) +
+             " s (> limits.max_gap_s " + Num(rig_.limits.max_gap_s) +
+             "): the interval's readings are left out, the next fix re-anchors the pose");
+      }
       last_t_ = epoch.t;
       have_last_t_ = true;
       while (next_file_fix_ < file_fixes_.size() &&
@@ -334,6 +348,11 @@ class OnlineSession {
     } catch (const SolverError& e) {
       Failed(e);
     }
+    if (smoother_.stats().readings_out_of_range > 0) {
+      Warn(std::to_string(smoother_.stats().readings_out_of_range) +
+           " OFS readings beyond the sensor's range (rig max_count, limits.max_speed_m_s) left "
+           "out");
+    }
     WriteFinal();
     if (out_ != nullptr && out_ != stdout) std::fclose(out_);
     if (out_ == stdout) std::fflush(stdout);
@@ -357,9 +376,13 @@ class OnlineSession {
             {"fixes_used", s.fixes_used},
             {"fixes_rejected_old", s.fixes_rejected_old},
             {"fixes_rejected_outside", s.fixes_rejected_outside},
+            {"fixes_rejected_first", s.fixes_rejected_first},
             {"readings_used", s.readings_used},
             {"readings_empty", s.readings_empty},
             {"readings_saturated", s.readings_saturated},
+            {"readings_across_gap", s.readings_across_gap},
+            {"readings_out_of_range", s.readings_out_of_range},
+            {"time_gaps", s.time_gaps},
             {"readings_low_squal", s.readings_squal},
             {"solves", s.solves},
             {"asynchronous", smoother_.asynchronous()},
@@ -491,6 +514,9 @@ std::optional<double> ParseRate(const std::string& s) {
 
 int RunOnline(const OnlineConfig& args) {
   const std::optional<double> rate = ParseRate(args.rate);
+  // Every address is checked before any output is opened.
+  if (!args.udp.empty()) SplitHostPort(args.udp, "--udp");
+  if (args.camera.rfind("udp:", 0) == 0) SplitHostPort(args.camera.substr(4), "--camera udp:");
   graph::SlidingWindowOptions options;
   options.window_s = args.window_s;
   options.solve_rate_hz = args.solve_rate_hz;
@@ -549,6 +575,7 @@ int RunOnline(const OnlineConfig& args) {
   signals.async_wait([&](const asio::error_code& ec, int) {
     if (ec) return;
     stop = true;
+    RequestStop();  // a solve or marginalization in progress returns at once (core/stop.h)
     queue->Push({EventType::kStop, {}, Clock::now(), {}});
   });
   std::unique_ptr<UdpCameraReceiver> udp_camera;
