@@ -20,6 +20,7 @@
 #include "core/types.h"
 #include "io/files.h"
 #include "sim/simulator.h"
+#include "tests/cli_test_util.h"
 
 namespace ofsfuse::baseline {
 namespace {
@@ -611,11 +612,7 @@ TEST(EkfOnSimulator, Phase2Sanity) {
 namespace ofsfuse::baseline {
 namespace {
 
-int RunCli(const std::string& args) {
-  const std::string cmd = std::string(OFSFUSE_BINARY) + " " + args + " 2>/dev/null";
-  const int status = std::system(cmd.c_str());
-  return WEXITSTATUS(status);
-}
+int RunCli(const std::string& args) { return testutil::Sh(testutil::Cli(args)); }
 
 // The CLI as an outside client: files in, files out, exit code 2 on bad input.
 TEST(EkfCli, WritesTrajectorySidecarAndTum) {

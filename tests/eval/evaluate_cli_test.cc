@@ -11,21 +11,15 @@
 #include <sstream>
 #include <string>
 
+#include "tests/cli_test_util.h"
+
 namespace {
 
 namespace fs = std::filesystem;
 
+// Runs ofsfuse with args (shell words); stdout to *out; stderr dropped. tests/cli_test_util.h.
 int RunCli(const std::string& args, std::string* out = nullptr) {
-  const std::string cmd = std::string(OFSFUSE_BINARY) + " " + args;
-  FILE* pipe = popen((cmd + " 2>/dev/null").c_str(), "r");
-  if (pipe == nullptr) return -1;
-  std::string text;
-  char buf[4096];
-  size_t n;
-  while ((n = fread(buf, 1, sizeof buf, pipe)) > 0) text.append(buf, n);
-  const int status = pclose(pipe);
-  if (out) *out = text;
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return ofsfuse::testutil::Sh(ofsfuse::testutil::Cli(args), out);
 }
 
 bool HasSubcommand(const std::string& name) { return RunCli(name + " --help") == 0; }

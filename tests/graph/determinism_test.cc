@@ -18,6 +18,7 @@
 #include "graph/batch_smoother.h"
 #include "graph/sliding_window_smoother.h"
 #include "io/files.h"
+#include "tests/cli_test_util.h"
 #include "sim/simulator.h"
 
 namespace ofsfuse::graph {
@@ -116,7 +117,7 @@ std::string Slurp(const fs::path& p) {
   return s.str();
 }
 
-int Sh(const std::string& cmd) { return std::system((cmd + " 2>/dev/null").c_str()); }
+int Sh(const std::string& cmd) { return testutil::Sh(cmd); }  // tests/cli_test_util.h
 
 TEST(Determinism, CliOutputsAreByteIdenticalOverTwoProcesses) {
   const fs::path dir =

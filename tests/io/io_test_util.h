@@ -9,6 +9,8 @@
 #include <filesystem>
 #include <string>
 
+#include "tests/cli_test_util.h"
+
 namespace ofsfuse::io {
 
 namespace fs = std::filesystem;
@@ -22,14 +24,9 @@ inline fs::path TempDir() {
   return d;
 }
 
-inline std::string CheckRunScript() {
-  return std::string(OFSFUSE_SOURCE_DIR) + "/../shared/tools/check_run.py";
-}
-// The checker needs Debian's python3 with python3-yaml; without them the test is skipped.
-inline bool CheckRunAvailable() {
-  return fs::exists("/usr/bin/python3") && fs::exists(CheckRunScript()) &&
-         std::system("/usr/bin/python3 -c 'import yaml' > /dev/null 2>&1") == 0;
-}
+// The checker's location and availability: tests/cli_test_util.h (one helper for every test).
+using testutil::CheckRunAvailable;
+using testutil::CheckRunScript;
 inline int CheckRun(const std::string& kind, const fs::path& file) {
   const std::string cmd = "/usr/bin/python3 " + CheckRunScript() + " --kind " + kind + " " +
                           file.string() + " > " + file.string() + ".check 2>&1";

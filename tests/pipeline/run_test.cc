@@ -19,25 +19,15 @@
 #include <nlohmann/json.hpp>
 
 #include "io/files.h"
+#include "tests/cli_test_util.h"
 
 namespace ofsfuse::pipeline {
 namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-// Runs a shell command; stdout and stderr to *out / *err when given.
-int Sh(const std::string& cmd, std::string* out = nullptr, std::string* err = nullptr) {
-  const std::string base = (fs::temp_directory_path() / ("ofsfuse_sh_" + std::to_string(getpid())))
-                               .string();
-  const int status = std::system((cmd + " >" + base + ".out 2>" + base + ".err").c_str());
-  if (out) *out = io::ReadFile(base + ".out");
-  if (err) *err = io::ReadFile(base + ".err");
-  fs::remove(base + ".out");
-  fs::remove(base + ".err");
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-}
-
-std::string Cli(const std::string& args) { return std::string(OFSFUSE_BINARY) + " " + args; }
+using testutil::Cli;  // tests/cli_test_util.h
+using testutil::Sh;
 
 class RunTest : public ::testing::Test {
  protected:

@@ -1,0 +1,146 @@
+// One child-process helper for every test that runs the ofsfuse binary as a user does
+// (OFSFUSE_BINARY, from the repo root), and for the independent format checker
+// shared/tools/check_run.py (an outside reader of what the tools write).
+//   RunOfsfuse({"smooth", "--rig", ...})  fork/exec, no shell: exit code, stdout, stderr
+//   Sh("cmd ...", &out, &err)             through /bin/sh, for pipelines and redirections
+//   ScratchDir("name")                    a fresh folder per test and process
+//   CheckRun("traj", file) / CheckRunDir(dir)  0 when the checker accepts (skip: CheckRunAvailable)
+#pragma once
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+namespace ofsfuse::testutil {
+
+namespace fs = std::filesystem;
+
+inline std::string Slurp(const fs::path& path) {
+  std::ifstream f(path);
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+// A fresh, empty folder named after the running test and the process (tests run in parallel).
+inline fs::path ScratchDir(const std::string& prefix) {
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  std::string name = "ofsfuse_" + prefix + "_" + std::to_string(::getpid());
+  if (info != nullptr) name += std::string("_") + info->test_suite_name() + "_" + info->name();
+  const fs::path d = fs::temp_directory_path() / name;
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+struct CliResult {
+  int rc = -1;  // exit code; -1 killed by a signal, -2 timed out (then killed)
+  std::string out, err;
+};
+
+// Runs OFSFUSE_BINARY with args, stdin from /dev/null, stdout/stderr captured (through files, so
+// a chatty child cannot block on a full pipe). Gives up after timeout_s.
+inline CliResult RunOfsfuse(const std::vector<std::string>& args, int timeout_s = 120) {
+  static int counter = 0;
+  const std::string base = (fs::temp_directory_path() /
+                            ("ofsfuse_cli_" + std::to_string(::getpid()) + "_" +
+                             std::to_string(counter++)))
+                               .string();
+  const std::string out_path = base + ".out", err_path = base + ".err";
+  CliResult r;
+  const pid_t pid = fork();
+  if (pid < 0) return r;
+  if (pid == 0) {
+    const int in = open("/dev/null", O_RDONLY);
+    const int out = open(out_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int err = open(err_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    dup2(in, 0);
+    dup2(out, 1);
+    dup2(err, 2);
+    std::string bin = OFSFUSE_BINARY;
+    std::vector<std::string> copy = args;
+    std::vector<char*> argv{bin.data()};
+    for (std::string& a : copy) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    execv(bin.c_str(), argv.data());
+    _exit(127);
+  }
+  int status = 0;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(timeout_s);
+  bool done = false;
+  while (!done) {
+    if (waitpid(pid, &status, WNOHANG) == pid) {
+      done = true;
+      r.rc = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    } else if (std::chrono::steady_clock::now() > deadline) {
+      kill(pid, SIGKILL);
+      waitpid(pid, &status, 0);
+      done = true;
+      r.rc = -2;
+    } else {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+  }
+  r.out = Slurp(out_path);
+  r.err = Slurp(err_path);
+  fs::remove(out_path);
+  fs::remove(err_path);
+  return r;
+}
+
+// Runs cmd through /bin/sh with stdout/stderr captured; returns the exit code (-1: signal).
+inline int Sh(const std::string& cmd, std::string* out = nullptr, std::string* err = nullptr) {
+  static int counter = 0;
+  const std::string base = (fs::temp_directory_path() /
+                            ("ofsfuse_sh_" + std::to_string(::getpid()) + "_" +
+                             std::to_string(counter++)))
+                               .string();
+  const int status = std::system((cmd + " >" + base + ".out 2>" + base + ".err").c_str());
+  if (out) *out = Slurp(base + ".out");
+  if (err) *err = Slurp(base + ".err");
+  fs::remove(base + ".out");
+  fs::remove(base + ".err");
+  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+}
+
+// "OFSFUSE_BINARY args", for Sh.
+inline std::string Cli(const std::string& args) { return std::string(OFSFUSE_BINARY) + " " + args; }
+
+inline std::string CheckRunScript() {
+  return std::string(OFSFUSE_SOURCE_DIR) + "/../shared/tools/check_run.py";
+}
+// The checker lives in ../shared beside the repo and needs Debian's python3 with python3-yaml.
+inline bool CheckRunAvailable() {
+  return fs::exists("/usr/bin/python3") && fs::exists(CheckRunScript()) &&
+         std::system("/usr/bin/python3 -c 'import yaml' > /dev/null 2>&1") == 0;
+}
+// check_run.py --kind KIND FILE; its report in *report. 0 when the file conforms.
+inline int CheckRun(const std::string& kind, const fs::path& file, std::string* report = nullptr) {
+  std::string out;
+  const int rc = Sh("/usr/bin/python3 " + CheckRunScript() + " --kind " + kind + " " +
+                        file.string(),
+                    &out, report);
+  if (report) *report = out + *report;
+  return rc;
+}
+// check_run.py DIR: every known file of a run folder.
+inline int CheckRunDir(const fs::path& dir, std::string* report = nullptr) {
+  std::string out;
+  const int rc = Sh("/usr/bin/python3 " + CheckRunScript() + " " + dir.string(), &out, report);
+  if (report) *report = out + *report;
+  return rc;
+}
+
+}  // namespace ofsfuse::testutil
