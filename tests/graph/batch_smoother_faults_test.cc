@@ -2,8 +2,8 @@
 // every fault of sim::StandardFaults on a simulated phase2 run (60 s, lost counts, camera 1 Hz,
 // seed 1) through the batch smoother, against the fault-free run. Per fault: the solve finishes
 // with a usable solution, the error stays within a bound, and the smoother's result reports the
-// problem (counters, warnings). The EKF and the thesis KF must finish too (no exception, finite
-// output); their errors are in the fault table (scripts/fault_table.sh), not asserted here.
+// problem (counters, warnings). The EKF and the thesis KF must finish too, each within a bound
+// per fault (kBaselineBounds; the full table: scripts/fault_table.sh).
 //
 // Bounds (reference: the fault-free smoother, RMSE r0 ~ 1.3 mm, max ~ 3.6 mm on this seed):
 //  - faults that only remove redundant or wrong data (one sensor of three, SQUAL-0 or saturated
@@ -23,7 +23,9 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <iterator>
 #include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -179,37 +181,86 @@ TEST(BatchSmootherFaults, CameraClockOffsetIsBoundedAndShowsAsALag) {
   EXPECT_LT(c.result.camera_time_offset_s, 0.05 + 3.0 * c.result.camera_time_offset_sd_s);
 }
 
-// The other estimators on the same faults: they finish without an exception and with finite
-// output (their errors: docs/reliability.md's table).
-TEST(BatchSmootherFaults, EkfAndThesisKfFinishEveryFault) {
+// The other estimators on the same faults: each finishes without an exception and keeps its
+// error within a bound per fault. Bounds ~2x the value measured on this seed (EKF + RTS with the
+// defaults, gating SQUAL 0 and saturated readings; thesis KF + reset as published, which uses
+// every reading and every fix), measured RMSE / max in the comment of each row.
+struct BaselineBound {
+  const char* fault;
+  double ekf_rmse_m, ekf_max_m;  // < 0: not asserted here (see the test below the table)
+  double kf_rmse_m, kf_max_m;
+};
+constexpr BaselineBound kBaselineBounds[] = {
+    // fault                       EKF rmse, max     KF rmse, max   measured EKF | KF (mm)
+    {"drop 1 sensor 10 s",         3e-3, 13e-3,      6.5e-3, 27e-3},   // 1.39/6.4 | 3.21/13.2
+    {"drop 2 sensors 10 s",        -1, -1,           15e-3, 120e-3},   // diverges | 7.60/60.0
+    {"drop all 3 sensors 10 s",    14.5e-3, 140e-3,  27e-3, 160e-3},   // 7.14/69.5 | 13.2/80.0
+    {"SQUAL zero 10 s",            2.7e-3, 7e-3,     13e-3, 65e-3},    // 1.31/3.3 | 6.30/32.4
+    {"saturation 2 s",             2.6e-3, 7e-3,     131e-3, 1070e-3}, // 1.28/3.3 | 65.6/535
+    {"camera outliers 5 %",        2.7e-3, 7.5e-3,   62e-3, 310e-3},   // 1.35/3.7 | 31.1/154
+    {"camera outliers 20 %",       30e-3, 226e-3,    110e-3, 400e-3},  // 14.6/113 | 54.2/196
+    {"camera outage 30 s",         29e-3, 68e-3,     37e-3, 75e-3},    // 14.3/34.0 | 18.3/37.3
+    {"duplicated timestamps x20",  2.7e-3, 7.5e-3,   6e-3, 26e-3},     // 1.32/3.7 | 3.01/13.0
+    {"backwards timestamps x20",   2.8e-3, 9e-3,     6.1e-3, 26e-3},   // 1.38/4.4 | 3.04/13.0
+    {"camera clock offset 50 ms",  5.5e-3, 12e-3,    10.5e-3, 36e-3},  // 2.72/5.8 | 5.26/17.9
+};
+
+baseline::EkfOptions FaultEkfOptions() {
   baseline::EkfOptions eo;
   eo.min_squal = 1;
   eo.drop_saturated = true;
-  for (const sim::Fault& f : sim::StandardFaults(kDuration)) {
+  eo.rts = true;
+  return eo;
+}
+
+TEST(BatchSmootherFaults, EkfAndThesisKfStayWithinABoundOnEveryFault) {
+  const std::vector<sim::Fault> faults = sim::StandardFaults(kDuration);
+  ASSERT_EQ(faults.size(), std::size(kBaselineBounds));
+  for (const BaselineBound& bound : kBaselineBounds) {
+    const auto it = std::find_if(faults.begin(), faults.end(),
+                                 [&](const sim::Fault& f) { return f.name == bound.fault; });
+    ASSERT_NE(it, faults.end()) << bound.fault;
     sim::SimRun run = Clean();
-    sim::ApplyFault(f, &run);
-    eval::Metrics m;
-    ASSERT_NO_THROW(m = eval::Evaluate(Clean().truth,
-                                       baseline::RunEkf(run.rig, run.ofs, run.camera, eo).best()))
-        << f.name;
-    EXPECT_TRUE(std::isfinite(m.rmse_pos_m)) << f.name;
-    ASSERT_NO_THROW(m = eval::Evaluate(Clean().truth,
+    sim::ApplyFault(*it, &run);
+    eval::Metrics e, k;
+    ASSERT_NO_THROW(e = eval::Evaluate(Clean().truth, baseline::RunEkf(run.rig, run.ofs, run.camera,
+                                                                       FaultEkfOptions())
+                                                          .best()))
+        << bound.fault;
+    ASSERT_NO_THROW(k = eval::Evaluate(Clean().truth,
                                        baseline::RunThesisKf(run.rig, run.ofs, run.camera)))
-        << f.name;
-    EXPECT_TRUE(std::isfinite(m.rmse_pos_m)) << f.name;
+        << bound.fault;
+    std::printf("%-26s ekf rmse %.2f mm max %.1f mm yaw %.3f deg | kf rmse %.2f mm max %.1f mm "
+                "yaw %.3f deg\n",
+                bound.fault, 1e3 * e.rmse_pos_m, 1e3 * e.max_pos_m, e.rmse_yaw_deg,
+                1e3 * k.rmse_pos_m, 1e3 * k.max_pos_m, k.rmse_yaw_deg);
+    EXPECT_GT(e.coverage, 0.999) << bound.fault;  // the epochs before the first fix: none out
+    if (bound.ekf_rmse_m > 0) {
+      EXPECT_LE(e.rmse_pos_m, bound.ekf_rmse_m) << bound.fault;
+      EXPECT_LE(e.max_pos_m, bound.ekf_max_m) << bound.fault;
+    }
+    EXPECT_LE(k.rmse_pos_m, bound.kf_rmse_m) << bound.fault;
+    EXPECT_LE(k.max_pos_m, bound.kf_max_m) << bound.fault;
   }
 }
 
-// Found by the fault matrix, not fixed (baseline/ekf.cc is not this test's owner's): with two of
-// three sensors dropped for 10 s the EKF (+RTS) diverges (RMSE ~1e6 m, 9 fixes gated, 3
-// re-initialisations); one sensor gives 2 equations for the 3-DoF twist and the bias states.
-TEST(BatchSmootherFaults, DISABLED_EkfSurvivesTwoSensorsDropped) {
+// KNOWN FAILURE (issue 14; baseline/ekf.cc is not this test's owner's): with two of three sensors
+// dropped for 10 s the EKF (+RTS) diverges: RMSE 1.3e6 m, max 1.1e7 m, yaw RMSE 77 deg (one
+// sensor gives 2 equations for the 3-DoF twist and the bias states). Asserted: the bound the
+// smoother meets on the same fault (top of this file: the constant-twist model carries 1 s
+// between fixes; RMSE <= 6 mm, max <= 60 mm), which the thesis KF nearly meets (7.6 / 60 mm).
+TEST(BatchSmootherFaults, EkfSurvivesTwoSensorsDropped) {
   sim::SimRun run = Clean();
-  sim::ApplyFault(sim::StandardFaults(kDuration)[1], &run);
-  baseline::EkfOptions eo;
-  const eval::Metrics m =
-      eval::Evaluate(Clean().truth, baseline::RunEkf(run.rig, run.ofs, run.camera, eo).best());
-  EXPECT_LE(m.rmse_pos_m, 10e-3);
+  const std::vector<sim::Fault> faults = sim::StandardFaults(kDuration);
+  const auto it = std::find_if(faults.begin(), faults.end(),
+                               [](const sim::Fault& f) { return f.name == "drop 2 sensors 10 s"; });
+  ASSERT_NE(it, faults.end());
+  sim::ApplyFault(*it, &run);
+  const eval::Metrics m = eval::Evaluate(
+      Clean().truth, baseline::RunEkf(run.rig, run.ofs, run.camera, FaultEkfOptions()).best());
+  std::printf("EKF, two sensors dropped: RMSE %.3g m, max %.3g m\n", m.rmse_pos_m, m.max_pos_m);
+  EXPECT_LE(m.rmse_pos_m, 6e-3);
+  EXPECT_LE(m.max_pos_m, 60e-3);
 }
 
 }  // namespace
