@@ -9,6 +9,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <string>
 
 #include <gtest/gtest.h>
 
@@ -49,19 +50,38 @@ double RmsePos(const Trajectory& truth, const Trajectory& est) {
   return std::sqrt(s / truth.points.size());
 }
 
-// No fix: no InputError and no warning; the solve is usable, nothing anchors G, and the pose
-// covariance says so (the first-pose prior's 1 m, pi rad).
+// No fix: no InputError, the solve is usable, nothing anchors G, and the pose covariance says
+// so: every pose's sd is at least the first-pose prior's (1 m, pi rad; the OFS add only relative
+// information). Measured: 1.00-1.26 m, pi rad.
 TEST(BatchSmootherDegenerateTest, NoFixesSolvesWithThePriorsUncertainty) {
+  const sim::SimRun run = Simulate20s();
+  const BatchSmootherOptions o = Options();
+  const BatchSmootherResult r = BatchSmoother(o).Solve(run.rig, run.ofs, {});
+  ASSERT_TRUE(r.solver.usable) << r.solver.termination;
+  EXPECT_EQ(r.fixes_used, 0);
+  ASSERT_EQ(r.trajectory.points.size(), run.truth.points.size());
+  ASSERT_TRUE(r.covariance_ok);
+  for (size_t k : {size_t{0}, r.trajectory.points.size() / 2, r.trajectory.points.size() - 1}) {
+    const Cov3& P = r.trajectory.points[k].cov;
+    std::printf("no fixes: epoch %zu sd x %.3f m, y %.3f m, yaw %.3f rad\n", k, std::sqrt(P(0, 0)),
+                std::sqrt(P(1, 1)), std::sqrt(P(2, 2)));
+    // >= the prior's sd (0.98: the Schur inverse's rounding, nothing more).
+    EXPECT_GT(std::sqrt(P(0, 0)), 0.98 * o.prior_sigma_xy) << k;
+    EXPECT_GT(std::sqrt(P(1, 1)), 0.98 * o.prior_sigma_xy) << k;
+    EXPECT_GT(std::sqrt(P(2, 2)), 0.98 * o.prior_sigma_yaw) << k;
+  }
+}
+
+// KNOWN FAILURE (issue 19 / the estimation core's, graph/batch_diagnostics.cc; not changed here):
+// with no fix the result carries no warning, so `ofsfuse smooth` writes a trajectory in an
+// arbitrary frame without a hint. The old test asserted warnings.empty(), i.e. the bug.
+TEST(BatchSmootherDegenerateTest, NoFixesWarnsThatNothingAnchorsTheFrame) {
   const sim::SimRun run = Simulate20s();
   const BatchSmootherResult r = BatchSmoother(Options()).Solve(run.rig, run.ofs, {});
   ASSERT_TRUE(r.solver.usable) << r.solver.termination;
-  EXPECT_EQ(r.fixes_used, 0);
-  EXPECT_TRUE(r.warnings.empty());  // observed: the CLI gets no hint that G is unanchored
-  ASSERT_EQ(r.trajectory.points.size(), run.truth.points.size());
-  ASSERT_TRUE(r.covariance_ok);
-  const Cov3& P = r.trajectory.points[r.trajectory.points.size() / 2].cov;
-  EXPECT_GT(std::sqrt(P(0, 0)), 0.5);
-  EXPECT_GT(std::sqrt(P(2, 2)), 1.0);
+  bool warned = false;
+  for (const std::string& w : r.warnings) warned |= w.find("fix") != std::string::npos;
+  EXPECT_TRUE(warned) << "no warning names the missing camera fixes";
 }
 
 // Without bias states the no-fix solution is the dead-reckoned track: relative to the start it
