@@ -2,7 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <ceres/autodiff_cost_function.h>
+
 #include <Eigen/Dense>
+#include <array>
 #include <memory>
 #include <random>
 #include <set>
@@ -190,24 +193,94 @@ TEST(Marginalization, LinearisesAtTheOverridePoint) {
               1e-12);
 }
 
+// A nonlinear SE(2) term: r = W (Log(T_a^-1 T_b) - z), the shape of an odometry factor, so its
+// Jacobian depends on the linearisation point (unlike LinearTerm's).
+struct RelativePoseFunctor {
+  Eigen::Vector3d z;
+  double w;
+  template <typename T>
+  bool operator()(const T* a, const T* b, T* r) const {
+    const Vec3<T> xi = SE2<T>::FromArray(a).Inverse().operator*(SE2<T>::FromArray(b)).Log();
+    for (int i = 0; i < 3; ++i) r[i] = T(w) * (xi(i) - T(z(i)));
+    return true;
+  }
+};
+
+// Marginalize on pose blocks: x0 (absolute term) -> x1 (nonlinear relative term) -> x2, x1
+// marginalized, x2 kept with its yaw near +pi. The prior is linearised once, at x_bar, and then
+// r(x) = r0 + L (x [-] x_bar) with the yaw difference wrapped and L fixed (first-estimate
+// Jacobian): evaluated at x_bar, at a point past +pi (yaw -3.1 is 0.083 rad from 3.1, not 6.2)
+// and at a point far from x_bar, the residual follows that formula and the Jacobian is L
+// everywhere. L^T L is the Schur complement of H, computed here from the terms' Jacobians.
 TEST(Marginalization, PoseBlocksUseTheWrappedChartAndFixedJacobian) {
-  // The prior residual is r0 + L (x [-] x_bar) with the yaw difference wrapped, and L fixed.
-  LinearPrior prior;
-  prior.blocks = {0};
-  prior.charts = {Chart::kSe2};
-  prior.x_bar = {Eigen::Vector3d(0.0, 0.0, 3.1)};
-  prior.r0 = Eigen::Vector3d(0.1, 0.2, 0.3);
-  prior.L = 2.0 * Eigen::Matrix3d::Identity();
+  std::array<double, 3> x0{0.1, -0.2, 3.0}, x1{0.4, -0.1, 3.05}, x2{0.6, 0.1, 3.1};
+  LinearTerm abs0({Eigen::MatrixXd::Identity(3, 3) * 10.0}, Eigen::Vector3d(1.0, -2.0, 30.0));
+  auto* rel01 = new ceres::AutoDiffCostFunction<RelativePoseFunctor, 3, 3, 3>(
+      new RelativePoseFunctor{Eigen::Vector3d(0.3, 0.05, 0.05), 20.0});
+  auto* rel12 = new ceres::AutoDiffCostFunction<RelativePoseFunctor, 3, 3, 3>(
+      new RelativePoseFunctor{Eigen::Vector3d(0.2, 0.2, 0.05), 20.0});
+  std::unique_ptr<ceres::CostFunction> own01(rel01), own12(rel12);
+  Problem p;
+  p.AddBlock(x0.data(), 3, Chart::kSe2);
+  p.AddBlock(x1.data(), 3, Chart::kSe2);
+  p.AddBlock(x2.data(), 3, Chart::kSe2);
+  p.AddTerm(&abs0, nullptr, {0});
+  p.AddTerm(rel01, nullptr, {0, 1});
+  p.AddTerm(rel12, nullptr, {1, 2});
+  const LinearPrior prior = Marginalize(p, {true, true, false}, {});
+  ASSERT_EQ(prior.blocks, std::vector<int>{2});
+  ASSERT_EQ(prior.charts, std::vector<Chart>{Chart::kSe2});
+  ASSERT_EQ(prior.r0.size(), 3);
+  EXPECT_EQ(prior.dropped_eigenvalues, 0);
+  EXPECT_NEAR((prior.x_bar[0] - Eigen::Map<const Eigen::Vector3d>(x2.data())).norm(), 0.0, 0.0);
+
+  // H and g at x_bar from the terms' own Jacobians (tangent = ambient for both charts).
+  Eigen::Matrix<double, 9, 9> H = Eigen::Matrix<double, 9, 9>::Zero();
+  Eigen::Matrix<double, 9, 1> g = Eigen::Matrix<double, 9, 1>::Zero();
+  auto accumulate = [&](const ceres::CostFunction* f, std::vector<int> blocks) {
+    std::vector<const double*> params;
+    for (int b : blocks) params.push_back(b == 0 ? x0.data() : b == 1 ? x1.data() : x2.data());
+    Eigen::Vector3d r;
+    std::vector<Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> J(blocks.size());
+    std::vector<double*> jp;
+    for (auto& j : J) jp.push_back(j.data());
+    ASSERT_TRUE(f->Evaluate(params.data(), r.data(), jp.data()));
+    for (size_t i = 0; i < blocks.size(); ++i) {
+      g.segment<3>(3 * blocks[i]) += J[i].transpose() * r;
+      for (size_t k = 0; k < blocks.size(); ++k)
+        H.block<3, 3>(3 * blocks[i], 3 * blocks[k]) += J[i].transpose() * J[k];
+    }
+  };
+  accumulate(&abs0, {0});
+  accumulate(rel01, {0, 1});
+  accumulate(rel12, {1, 2});
+  const Eigen::Matrix<double, 6, 6> Hmm = H.topLeftCorner<6, 6>();
+  const Eigen::Matrix<double, 3, 6> Hkm = H.bottomLeftCorner<3, 6>();
+  const Eigen::Matrix3d Hs = H.bottomRightCorner<3, 3>() - Hkm * Hmm.ldlt().solve(Hkm.transpose());
+  const Eigen::Vector3d gs = g.tail<3>() - Hkm * Hmm.ldlt().solve(g.head<6>());
+  EXPECT_LT((prior.L.transpose() * prior.L - Hs).norm(), 1e-9 * Hs.norm());
+  EXPECT_LT((prior.L.transpose() * prior.r0 - gs).norm(), 1e-9 * (gs.norm() + 1.0));
+
   const LinearPriorCostFunction cost(prior);
-  std::array<double, 3> x{0.5, 0.0, -3.1};  // yaw 0.0832 rad past +pi, not -6.2
-  const double* params[] = {x.data()};
-  Eigen::Vector3d r;
-  Eigen::Matrix<double, 3, 3, Eigen::RowMajor> J;
-  double* jac[] = {J.data()};
-  ASSERT_TRUE(cost.Evaluate(params, r.data(), jac));
-  EXPECT_NEAR(r(0), 0.1 + 2 * 0.5, 1e-12);
-  EXPECT_NEAR(r(2), 0.3 + 2 * (2 * kPi - 6.2), 1e-12);
-  EXPECT_NEAR((J - 2.0 * Eigen::Matrix3d::Identity()).norm(), 0.0, 0.0);
+  const Eigen::Vector3d xb = prior.x_bar[0];
+  for (const Eigen::Vector3d& x : {xb, Eigen::Vector3d(0.5, 0.0, -3.1),
+                                   Eigen::Vector3d(-1.0, 2.0, 0.5)}) {
+    Eigen::Vector3d d = x - xb;
+    d(2) = WrapAngle(d(2));
+    const double* params[] = {x.data()};
+    Eigen::Vector3d r;
+    Eigen::Matrix<double, 3, 3, Eigen::RowMajor> J;
+    double* jac[] = {J.data()};
+    ASSERT_TRUE(cost.Evaluate(params, r.data(), jac));
+    EXPECT_LT((r - (prior.r0 + prior.L * d)).norm(), 1e-12) << x.transpose();
+    EXPECT_NEAR((J - prior.L).norm(), 0.0, 0.0) << x.transpose();  // fixed, not relinearised
+  }
+  // Past +pi: the wrapped difference (0.083 rad), not the raw one (-6.2 rad).
+  const Eigen::Vector3d past(xb(0), xb(1), -3.1);
+  const double* pp[] = {past.data()};
+  Eigen::Vector3d r_past;
+  ASSERT_TRUE(cost.Evaluate(pp, r_past.data(), nullptr));
+  EXPECT_LT((r_past - prior.r0).norm(), 0.1 * prior.L.norm());
 }
 
 }  // namespace
