@@ -121,6 +121,10 @@ TEST(FrameRenderer, PlateOccludesGroundTagAndTagsLeaveTheView) {
   EXPECT_EQ(body, 0);
 }
 
+// Two-sided 99.9 % band of the mean NEES of 12 independent 3-DoF errors: chi2(36)/12 quantiles
+// 0.0005 and 0.9995 (eval::ChiSquareQuantile; eval is not linked into the frontend tests).
+constexpr double kNees12Lo = 1.200, kNees12Hi = 5.882;
+
 struct Stats {
   Eigen::Vector3d sq = Eigen::Vector3d::Zero();
   double nees = 0.0;
@@ -142,9 +146,11 @@ void Print(const char* what, const Stats& s) {
 // Rendered frames (blur 0.6 px, noise 2 grey levels, lighting gradient, distortion) -> detect ->
 // fixes. The corner noise of such frames is measured from the PnP residuals (sigma^2 =
 // sum r^2 / (2 N - 6) over the body tags' 6-DoF fits), and the covariances are propagated from
-// it: the mean 3-DoF NEES over the frames must then be within the 99.9% band of chi2(3N)/N
-// (N = 12 frames: [1.59, 4.96]) when T_CG is exact; rendered corners have small systematic errors
-// (edge blur and sampling) on top of the noise, so the bound is checked, not equality.
+// it: the frames are independent draws, so the mean 3-DoF NEES over them must be inside the
+// two-sided 99.9 % band of chi2(3N)/N, N = 12: [1.200, 5.882] (chi2(36) quantiles 0.0005 and
+// 0.9995, / 12; the old comment's [1.59, 4.96] was no quantile pair of chi2(36)). Measured:
+// 6-DoF exact T_CG 1.41, planar 1.97, 6-DoF per-frame T_CG 1.57, planar 2.23. Rendered corners
+// have small systematic errors (edge blur, sampling) on top of the noise, which raise the NEES.
 TEST(FrameRenderer, RenderedFramesGiveFixesConsistentWithPropagatedCovariance) {
   const CameraIntrinsics cam = SeedCamera();
   const MarkerMap map = TestbedMarkers(0.05);
@@ -206,8 +212,8 @@ TEST(FrameRenderer, RenderedFramesGiveFixesConsistentWithPropagatedCovariance) {
   Print("6-DoF, T_CG per frame", six_est);
   Print("planar, T_CG per frame", planar_est);
   for (const Stats* s : {&six_fixed, &planar_fixed, &six_est, &planar_est}) {
-    EXPECT_LT(s->nees / s->n, 4.96);
-    EXPECT_GT(s->nees / s->n, 0.3);  // not grossly underconfident either
+    EXPECT_LT(s->nees / s->n, kNees12Hi);
+    EXPECT_GT(s->nees / s->n, kNees12Lo);
   }
   // Planar is the more accurate with the camera pose known (see planar_pnp_test for 400 trials).
   EXPECT_LT(planar_fixed.Rmse().head<2>().norm(), six_fixed.Rmse().head<2>().norm());
@@ -247,9 +253,15 @@ TEST(FrameRenderer, WriteRenderedRunWritesWhatDetectReads) {
 
 // simulate --images -> detect (default --pose planar) -> fixes against frames_truth.csv: every
 // frame gives a fix, and the errors are consistent with the covariance detect reports when its
-// --corner-sigma is the corner noise of these frames (0.054 px measured above; 0.06 given):
-// mean NEES over the 12 frames within [0.3, 4.96] (chi2(36)/12 99.9% upper bound; the lower
-// bound only rejects a grossly underconfident covariance).
+// --corner-sigma is the corner noise of these frames. That noise depends on the rendering
+// (--supersample 3 here; 0.054 px above at the default): detect runs once to measure it from its
+// planar PnP residuals (per frame rms^2 = sum |r|^2 / 12 body corners; sigma^2 = rms^2 12 / 21,
+// 24 coordinates minus 3 DoF), then again with it. The old test gave 0.06 px, which is ~2x these
+// frames' noise: mean NEES 0.53, accepted by a one-sided [0.3, 4.96]. Asserted: the two-sided
+// 99.9 % band over the 12 independent frames, [1.200, 5.882].
+// KNOWN FAILURE (frontend, reported with issue 19): with the measured sigma (0.0485 px) the mean
+// NEES is 0.82, i.e. detect's planar covariance is ~3.7x the errors' variance (position RMSE
+// 0.017 mm); the library's planar fixes above give 1.97-2.23 on the default rendering.
 TEST(FrameRenderer, SimulateImagesThenDetectEndToEnd) {
   if (!fs::exists(OFSFUSE_BINARY)) GTEST_SKIP() << OFSFUSE_BINARY << " not built";
   const fs::path dir = fs::temp_directory_path() / "ofsfuse_simulate_images_test";
@@ -258,12 +270,35 @@ TEST(FrameRenderer, SimulateImagesThenDetectEndToEnd) {
                           " simulate --scenario phase2 --seed 3 --duration 30 --camera-rate 0.4 "
                           "--images --supersample 3 --out " + dir.string() + " 2> " + (dir.string() + "_sim.log");
   ASSERT_EQ(std::system(sim.c_str()), 0) << sim;
-  const std::string det = std::string(OFSFUSE_BINARY) + " detect --intrinsics " +
-                          (dir / "camera.yaml").string() + " --markers " +
-                          (dir / "markers.yaml").string() + " --frames " +
-                          (dir / "frames.csv").string() + " --quad-decimate 1 --corner-sigma 0.06 --out " +
-                          (dir / "fixes.csv").string() + " 2> " + (dir.string() + "_det.log");
-  ASSERT_EQ(std::system(det.c_str()), 0) << det;
+  auto detect = [&](double corner_sigma) {
+    const std::string det = std::string(OFSFUSE_BINARY) + " detect --intrinsics " +
+                            (dir / "camera.yaml").string() + " --markers " +
+                            (dir / "markers.yaml").string() + " --frames " +
+                            (dir / "frames.csv").string() +
+                            " --quad-decimate 1 --corner-sigma " + std::to_string(corner_sigma) +
+                            " --out " + (dir / "fixes.csv").string() + " 2> " +
+                            (dir.string() + "_det.log");
+    return std::system(det.c_str());
+  };
+  ASSERT_EQ(detect(0.06), 0);
+  double sum_rms2 = 0.0;
+  int frames_seen = 0;
+  {
+    std::ifstream log(dir.string() + "_det.log");
+    std::string line;
+    while (std::getline(log, line)) {
+      const size_t at = line.find(", rms ");
+      if (line.rfind("[", 0) != 0 || at == std::string::npos) continue;
+      const double rms = std::stod(line.substr(at + 6));
+      sum_rms2 += rms * rms;
+      ++frames_seen;
+    }
+  }
+  ASSERT_GE(frames_seen, 10);
+  const double sigma = std::sqrt(sum_rms2 / frames_seen * 12.0 / 21.0);
+  std::printf("corner sigma of the --supersample 3 frames from detect's residuals: %.4f px\n",
+              sigma);
+  ASSERT_EQ(detect(sigma), 0);
   const Trajectory truth = io::ReadTrajectoryCsv((dir / "frames_truth.csv").string());
   const std::vector<CameraFix> fixes = io::ReadCameraCsv((dir / "fixes.csv").string());
   ASSERT_GE(truth.points.size(), 10u);
@@ -281,8 +316,8 @@ TEST(FrameRenderer, SimulateImagesThenDetectEndToEnd) {
   const double n = static_cast<double>(fixes.size());
   std::printf("simulate --images -> detect: %zu fixes, position RMSE %.3f mm, mean NEES %.2f\n",
               fixes.size(), 1e3 * std::sqrt(sq_pos / n), nees / n);
-  EXPECT_LT(nees / n, 4.96);
-  EXPECT_GT(nees / n, 0.3);
+  EXPECT_LT(nees / n, kNees12Hi);
+  EXPECT_GT(nees / n, kNees12Lo);
   EXPECT_LT(std::sqrt(sq_pos / n), 1e-4);  // 0.1 mm: sub-pixel corners at ~1.2 mm/px
   fs::remove_all(dir);
   fs::remove(dir.string() + "_sim.log");
