@@ -8,6 +8,8 @@
 #include <gtest/gtest.h>
 
 #include "core/error.h"
+#include "eval/metrics.h"
+#include "sim/simulator.h"
 
 namespace ofsfuse::graph {
 namespace {
@@ -314,34 +316,58 @@ TEST(BatchSmoother, SolvesThroughASpanWithOneSensor) {
   EXPECT_LT(span.rmse_xy, 3.0 * s.rig.camera_sigma_x);
 }
 
-// Over seeds, the 3-DoF NEES of the marginal pose covariance averages near 3.
+// Consistency by DESIGN's method, on the simulator's data (its own motion integration, lost
+// counts; the estimator's default scale-bias model, not the truth's mechanism): M = 8 seeds of
+// 30 s phase2 at the default camera rate (0.2 Hz). At each epoch the 3-DoF NEES is averaged over
+// the seeds; a consistent covariance puts that mean inside chi2(3M)/M's two-sided 95 % band
+// [1.550, 4.921] at ~95 % of the epochs (they are correlated in time, so the fraction scatters:
+// >= 90 % asserted, issue 19's target) and the overall mean inside the same band. The fixes keep
+// the simulator's Gaussian noise: the fraction-in-band criterion assumes Gaussian errors
+// (Student-t(5) fixes of the same covariance, 20 s at 1 Hz: 73.3 % against 89.2 % with the
+// Gaussian ones, means 2.50 and 2.71; the mean alone would be a fair check under heavy tails).
+// The old test pooled the epochs of each run ([1.8, 4.5]) on data from the estimator's own
+// PredictCounts.
+// KNOWN FAILURE (issue 14, the estimation model; reported with issue 19): seeds 101-108 give
+// 61.8 % of the epochs in the band and a mean of 4.73 (overconfident between the 5 s fixes);
+// seeds 1-8 give 93.2 % / 3.30, seeds 101-108 at 1 Hz fixes 73.3 % / 2.54.
 TEST(BatchSmoother, NeesIsConsistentOverSeeds) {
-  double nees_sum = 0.0;
-  int n = 0;
-  const int kSeeds = 6;
+  constexpr int kSeeds = 8;
+  const double lo = eval::ChiSquareQuantile(0.025, 3 * kSeeds) / kSeeds;
+  const double hi = eval::ChiSquareQuantile(0.975, 3 * kSeeds) / kSeeds;
+  std::vector<double> mean_nees;  // per epoch, averaged over the seeds
   for (int seed = 1; seed <= kSeeds; ++seed) {
-    SynthConfig c;
-    c.seed = seed;
-    c.duration_s = 10.0;
-    const Synthetic s = MakeRun(c);
-    BatchSmootherOptions o = NoBias();
+    sim::SimConfig c;
+    c.scenario = sim::Scenario::kPhase2;
+    c.duration_s = 30.0;
+    c.seed = 100 + seed;
+    const sim::SimRun run = sim::Simulate(c);
+    BatchSmootherOptions o;
     o.covariance = true;
-    const BatchSmootherResult r = BatchSmoother(o).Solve(s.rig, s.log, s.fixes);
+    const BatchSmootherResult r = BatchSmoother(o).Solve(run.rig, run.ofs, run.camera);
     ASSERT_TRUE(r.covariance_ok);
-    for (size_t k = 0; k < s.truth.size(); ++k) {
+    ASSERT_EQ(r.trajectory.points.size(), run.truth.points.size());
+    if (mean_nees.empty()) mean_nees.assign(run.truth.points.size(), 0.0);
+    ASSERT_EQ(mean_nees.size(), run.truth.points.size());
+    for (size_t k = 0; k < run.truth.points.size(); ++k) {
       const TrajectoryPoint& p = r.trajectory.points[k];
-      const Eigen::Vector3d e(p.T_GB.x() - s.truth[k].x(), p.T_GB.y() - s.truth[k].y(),
-                              WrapAngle(p.T_GB.yaw() - s.truth[k].yaw()));
-      nees_sum += e.dot(p.cov.ldlt().solve(e));
-      ++n;
+      const SE2d& T = run.truth.points[k].T_GB;
+      const Eigen::Vector3d e(p.T_GB.x() - T.x(), p.T_GB.y() - T.y(),
+                              WrapAngle(p.T_GB.yaw() - T.yaw()));
+      mean_nees[k] += e.dot(p.cov.ldlt().solve(e)) / kSeeds;
     }
   }
-  const double nees = nees_sum / n;
-  std::printf("mean NEES %.3f over %d seeds\n", nees, kSeeds);
-  // Errors within a run are correlated over ~1 s, so 6 seeds x 10 s is ~60 independent samples
-  // of chi2(3): the mean's sd is ~sqrt(6/60) = 0.3; the band is loose on purpose.
-  EXPECT_GT(nees, 1.8);
-  EXPECT_LT(nees, 4.5);
+  int inside = 0;
+  double overall = 0.0;
+  for (double v : mean_nees) {
+    inside += v >= lo && v <= hi;
+    overall += v / mean_nees.size();
+  }
+  const double fraction = static_cast<double>(inside) / mean_nees.size();
+  std::printf("batch NEES over %d seeds: %.1f %% of %zu epochs in [%.3f, %.3f], mean %.3f\n",
+              kSeeds, 100 * fraction, mean_nees.size(), lo, hi, overall);
+  EXPECT_GE(fraction, 0.90);
+  EXPECT_GT(overall, lo);
+  EXPECT_LT(overall, hi);
 }
 
 // The sparse inverse subset (default) against ceres::Covariance (SPARSE_QR) on one run, with
