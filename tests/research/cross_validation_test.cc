@@ -10,6 +10,7 @@
 
 #include "core/error.h"
 #include "eval/drift_maneuver.h"
+#include "eval/metrics.h"
 #include "sim/simulator.h"
 
 namespace ofsfuse::research {
@@ -51,12 +52,18 @@ CrossValidationOptions TestCv() {
 // Held-out ranking of the four models on three seeds of one simulated drift; `want` must be the
 // selected model (lowest held-out NLL, or the simplest within one SE of it: additive+scale nests
 // both and ties the true simpler model up to noise) and rank 1 or 2, the bias-free model must
-// lose (the drift is visible), and the winner's held-out NEES must be near 3 (between 1 and 6: 40 held-out fixes,
-// chi2(120)/40 has a 99 % range of [2.2, 4.0]; the white count model is conservative, which
-// lowers it).
+// lose (the drift is visible), and the winner's held-out NEES must be consistent: each held-out
+// fix is predicted by a solve without it and carries its own camera noise, so the fix NEES are
+// taken as independent; their mean over the 3 seeds x 40 fixes must lie in chi2(3n)/n's two-sided
+// 99 % band, n = 120: [2.455, 3.607] (the old test accepted [1, 6] per seed). Measured means:
+// additive 3.07 (2.93, 3.27, 3.00), scale 2.72 (2.42, 3.20, 2.55), lost counts 4.72 (3.45,
+// 4.95, 5.77) -- the last a KNOWN FAILURE (reported with issue 19; the model is issue 14's): the
+// scale random walk is overconfident on the simulator's one-sided, bursty lost counts.
 void ExpectRanking(sim::Drift drift, BiasModel want, const char* name) {
   CrossValidationOptions o = TestCv();
   o.full_fit = false;
+  double nees_sum = 0.0;
+  int nees_n = 0;
   for (std::uint64_t seed : {1, 2, 3}) {
     const sim::SimRun run = sim::Simulate(ShortRun(drift, seed));
     const std::vector<ModelEvaluation> ev = CrossValidateModels(run.rig, run.ofs, run.camera, o);
@@ -72,14 +79,22 @@ void ExpectRanking(sim::Drift drift, BiasModel want, const char* name) {
       if (e.model == want) {
         EXPECT_TRUE(e.selected) << name << " seed " << seed;
         EXPECT_LE(e.rank, 2) << name << " seed " << seed;
-        EXPECT_GT(e.score.mean_nees, 1.0);
-        EXPECT_LT(e.score.mean_nees, 6.0);
+        nees_sum += e.score.mean_nees * e.score.n;
+        nees_n += e.score.n;
       }
       if (e.model == BiasModel::kNone) {
         EXPECT_GT(e.rank, 1) << name << " seed " << seed;
       }
     }
   }
+  ASSERT_GT(nees_n, 0);
+  const double nees = nees_sum / nees_n;
+  const double lo = eval::ChiSquareQuantile(0.005, 3 * nees_n) / nees_n;
+  const double hi = eval::ChiSquareQuantile(0.995, 3 * nees_n) / nees_n;
+  std::printf("truth %s: winner's held-out NEES %.3f over %d fixes, 99 %% band [%.3f, %.3f]\n", name,
+              nees, nees_n, lo, hi);
+  EXPECT_GT(nees, lo) << name;
+  EXPECT_LT(nees, hi) << name;
 }
 
 TEST(CrossValidation, HeldOutNllPicksAdditiveForAdditiveTruth) {
