@@ -597,10 +597,15 @@ TEST(EkfOnSimulator, Phase2Sanity) {
         "smoothed %.2f mm %.3f deg\n",
         drift == sim::Drift::kAdditive ? "additive" : "lost-count", ToString(o.bias_model).c_str(),
         1e3 * s.pos_f, s.yaw_f * 180 / kPi, s.nees_f, 1e3 * s.pos_s, s.yaw_s * 180 / kPi);
-    // DESIGN.md phase 2: the thesis KF + reset errs by up to 2.5 cm / 4 deg; the EKF must be
-    // well inside that, and the smoother better than the filter.
-    EXPECT_LT(s.pos_f, 0.025);
-    EXPECT_LT(s.yaw_f, 4.0 * kPi / 180);
+    // ~2x the values measured on seed 3 (DESIGN.md's phase-2 KF level, 2.5 cm / 4 deg, was the
+    // old bound: 3-8x these): additive drift + model: filtered 3.17 mm / 0.426 deg, RTS 1.51 mm
+    // / 0.280 deg; lost counts + scale model: filtered 9.62 mm / 1.184 deg, RTS 4.16 mm /
+    // 0.735 deg. The smoother must beat the filter.
+    const bool additive = drift == sim::Drift::kAdditive;
+    EXPECT_LT(s.pos_f, additive ? 6.5e-3 : 19.5e-3);
+    EXPECT_LT(s.yaw_f, (additive ? 0.85 : 2.4) * kPi / 180);
+    EXPECT_LT(s.pos_s, additive ? 3.0e-3 : 8.5e-3);
+    EXPECT_LT(s.yaw_s, (additive ? 0.56 : 1.5) * kPi / 180);
     EXPECT_LT(s.pos_s, s.pos_f);
     EXPECT_LT(s.yaw_s, s.yaw_f);
   }

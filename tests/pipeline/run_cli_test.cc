@@ -67,9 +67,11 @@ TEST_F(RunCliTest, WithoutTruthEvaluatesLeaveOneOutOnTheFixes) {
   EXPECT_EQ(s["num_truth"], num_fixes_);
   EXPECT_DOUBLE_EQ(s["coverage"].get<double>(), 1.0);
   // The held-out error includes the camera noise (x 2.5 mm, y 1.0 mm): above 0.6 sigma, and the
-  // smoother 2 s away from the nearest used fix is within a few mm.
+  // smoother 2 s away from the nearest used fix is within a few mm. Measured 5.107 mm (camera
+  // 2.5 mm and a prediction error of ~4.4 mm in quadrature): bound ~2x, 10 mm (was 20 mm).
+  std::printf("run without truth: smoother LOO rmse_x %.3f mm\n", 1e3 * s["rmse_x_m"].get<double>());
   EXPECT_GT(s["rmse_x_m"].get<double>(), 0.6 * 2.5e-3);
-  EXPECT_LT(s["rmse_x_m"].get<double>(), 4 * 2.5e-3 + 10e-3);
+  EXPECT_LT(s["rmse_x_m"].get<double>(), 10e-3);
   // The cross-validation errors: one row per estimator per held-out fix it spans.
   const std::string cv = io::ReadFile(d + "/out/cv_errors.csv");
   const int rows = static_cast<int>(std::count(cv.begin(), cv.end(), '\n')) - 1;

@@ -160,10 +160,13 @@ void RunTest::ComparisonTableEqualsEvaluate() {
       EXPECT_EQ(value, ev[i][key]) << metrics["estimators"][i]["name"] << " " << key;
     }
   }
-  // The smoother is the most accurate of the three on this run, and under the seed's phase-2
-  // KF level (2.5 cm).
+  // The smoother beats the thesis KF on this run and stays within ~2x its measured RMSE: 0.680 mm
+  // (thesis KF 6.150 mm, EKF 0.671 mm; the old bound was the seed's phase-2 KF level, 25 mm).
+  std::printf("run: smoother RMSE %.3f mm, thesis KF %.3f mm, EKF %.3f mm\n",
+              1e3 * ev[0]["rmse_pos_m"].get<double>(), 1e3 * ev[1]["rmse_pos_m"].get<double>(),
+              1e3 * ev[2]["rmse_pos_m"].get<double>());
   EXPECT_LT(ev[0]["rmse_pos_m"].get<double>(), ev[1]["rmse_pos_m"].get<double>());
-  EXPECT_LT(ev[0]["rmse_pos_m"].get<double>(), 0.025);
+  EXPECT_LT(ev[0]["rmse_pos_m"].get<double>(), 1.4e-3);
 
   // The HTML table: rows in the same order, cells in `ofsfuse evaluate`'s units and precision.
   ASSERT_EQ(page_rc_, 0) << page_out_ << page_err_;
