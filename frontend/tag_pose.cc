@@ -80,6 +80,12 @@ std::optional<ObjectPose> SolveTagPnp(const std::vector<TagDetection>& detection
     }
   };
   solve(object, image, flags);
+  // IPPE's closed form over many coplanar corners is not the ML pose: on a wide plane seen
+  // nearly face-on it can miss far corners by more than ransac_threshold_px (4-5 px in 12 of
+  // 20000 draws of TagPose.PropagatedCovarianceMatchesMonteCarlo's setup), and gating before
+  // refinement then keeps a subset (4-14 of 16 inliers). SQPNP, globally optimal, is a second
+  // all-corner hypothesis: 0 of 20000.
+  if (coplanar) solve(object, image, cv::SOLVEPNP_SQPNP);
   const bool ransac = pose.num_corners >= options.ransac_min_corners;
   if (ransac) {
     for (int t = 0; t + 4 <= pose.num_corners; t += 4) {

@@ -165,12 +165,12 @@ TEST(PlanarPnp, MoreAccurateThanSixDofWithConsistentCovariance) {
   // 3 is far beyond the ~5% sampling error of an RMSE over 400 trials.
   for (int k = 0; k < 2; ++k) EXPECT_LT(3.0 * planar_fixed.Rmse()(k), six_fixed.Rmse()(k)) << k;
   EXPECT_LT(planar_fixed.Rmse()(2), six_fixed.Rmse()(2));
-  // T_CG from each frame's 4 ground tags: its error (~1 mm at the body) dominates both, and the
-  // two are comparable (within 25%); the planar yaw stays the better one.
-  for (int k = 0; k < 2; ++k) {
-    EXPECT_LT(planar_est.Rmse()(k), 1.25 * six_est.Rmse()(k)) << k;
-    EXPECT_GT(planar_est.Rmse()(k), 0.75 * six_est.Rmse()(k)) << k;
-  }
+  // T_CG from each frame's 4 ground tags. Before SQPNP became a second all-corner hypothesis of
+  // SolveTagPnp (frontend/tag_pose.cc), the refined IPPE pose of the ground tags erred by ~1 mm
+  // at the body and dominated both (6-DoF 1.08/1.48 mm, planar 1.23/1.47 mm); now 6-DoF
+  // 0.741/0.582 mm and planar 0.221/0.169 mm (ratio 0.30/0.29): the planar fit stays the more
+  // accurate one, bound ~2x the measured ratio.
+  for (int k = 0; k < 2; ++k) EXPECT_LT(planar_est.Rmse()(k), 0.6 * six_est.Rmse()(k)) << k;
   EXPECT_LT(planar_est.Rmse()(2), six_est.Rmse()(2));
 }
 
