@@ -50,16 +50,19 @@ stage build bash -c "cmake -S . -B '$BUILD' -DCMAKE_BUILD_TYPE=Release \
                        -DCMAKE_CXX_FLAGS_RELEASE='-O2 -DNDEBUG' >/dev/null &&
                      cmake --build '$BUILD' -j$JOBS"
 stage ctest ctest --test-dir "$BUILD" --output-on-failure -j"$JOBS" --timeout 600
-# Left out of the sanitizer ctest (they run in the ctest stage with gcc): they fail only in the
+# Left out of the sanitizer ctest (it runs in the ctest stage with gcc): it fails only in the
 # clang -O1 build, without a sanitizer report (docs/reliability.md): an EKF pose error of 10.7 mm
-# against a 10 mm bound; planar PnP RMSE 1.489 mm against 1.25 x the 6-DoF one, 1.484 mm;
-# TagPose: 4 RANSAC inliers instead of 16 in one Monte-Carlo draw (to be looked at). Remove each
-# once its owner has fixed it.
+# against a 10 mm bound (issue 14's). Remove once its owner has fixed it.
+# No longer left out (issue 19): TagPose.PropagatedCovarianceMatchesMonteCarlo (its 4 RANSAC
+# inliers of 16 were a real bug, 12 of 20000 draws with gcc too: IPPE's closed form missed far
+# corners by 4-5 px and the gate came before refinement; fixed in frontend/tag_pose.cc, 0 of
+# 20000) and PlanarPnp.MoreAccurateThanSixDofWithConsistentCovariance (the per-frame comparison
+# that sat at 1.489 vs 1.25 x 1.484 mm is now 0.22 vs 0.74 mm, same fix). Not yet re-run under clang.
 # Also left out, for time only: four tests that repeat code paths lighter tests run under the
 # sanitizers, about 1000 smoother solves (model ranking) and 200 rendered frames (renderer
 # Monte Carlo); together half of the sanitizer ctest's time.
 SAN_SLOW='CrossValidation\.HeldOutNllPicks.*|FrameRenderer\.RenderedFramesGiveFixesConsistentWithPropagatedCovariance'
-SAN_EXCLUDE=${SAN_EXCLUDE-"^(Ekf\.DropoutOfAllSensorsInflatesCovarianceAndStaysConsistent|PlanarPnp\.MoreAccurateThanSixDofWithConsistentCovariance|TagPose\.PropagatedCovarianceMatchesMonteCarlo|$SAN_SLOW)\$"}
+SAN_EXCLUDE=${SAN_EXCLUDE-"^(Ekf\.DropoutOfAllSensorsInflatesCovarianceAndStaysConsistent|$SAN_SLOW)\$"}
 if [ -n "$SAN_EXCLUDE" ]; then
   stage sanitize scripts/sanitize.sh -E "$SAN_EXCLUDE"
 else
