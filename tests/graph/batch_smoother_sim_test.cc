@@ -94,5 +94,62 @@ TEST(BatchSmootherSim, Phase2LostCountsBeatsTheCameraAlone) {
               worst_ratio);
 }
 
+// The scale bias states estimate the simulator's scale error, sign included (a sign flip of the
+// scale in the count factor gives the same trajectory with -s, so only the bias values show it;
+// scripts/mutate.sh factor-scale-bias-sign). Drift kScale at strength 10: per sensor and axis a
+// scale error of sd 10 % (random walk 0.5 %/sqrt(s)); the realised error of each sensor axis over
+// the run is the least-squares ratio of the drifted to the exact counts (SimRun's drift truth).
+// The smoother's estimate, averaged over its bias nodes, must be within 4 of its reported sd
+// plus 1 % (the random walk over 40 s, ~3 %, makes the mean over nodes differ from the mean of
+// the realisation by ~1 %), with the right sign, on every axis whose error is > 3 %. Measured
+// (seed 5): within 1.1 sd on all six axes; 5 of 6 estimates are 8-30 % smaller in magnitude
+// than the realised error (a shrink towards the prior's zero).
+TEST(BatchSmootherSim, ScaleBiasStatesRecoverTheSimulatedScaleError) {
+  sim::SimConfig config;
+  config.scenario = sim::Scenario::kPhase2;
+  config.duration_s = 40.0;
+  config.camera_rate_hz = 1.0;
+  config.drift = sim::Drift::kScale;
+  config.drift_strength = 10.0;
+  config.seed = 5;
+  const sim::SimRun run = sim::Simulate(config);
+  BatchSmootherOptions o;
+  o.bias_model = BiasModel::kScale;
+  o.covariance = true;
+  const BatchSmootherResult r = BatchSmoother(o).Solve(run.rig, run.ofs, run.camera);
+  ASSERT_TRUE(r.solver.usable);
+  ASSERT_TRUE(r.covariance_ok);
+  const int n_sensors = static_cast<int>(run.rig.sensors.size());
+  int checked = 0;
+  for (int i = 0; i < n_sensors; ++i) {
+    for (int a = 0; a < 2; ++a) {
+      double num = 0.0, den = 0.0;
+      for (size_t k = 1; k < run.exact_counts.size(); ++k) {
+        num += run.drifted_counts[k][i](a) * run.exact_counts[k][i](a);
+        den += run.exact_counts[k][i](a) * run.exact_counts[k][i](a);
+      }
+      const double s_true = num / den - 1.0;
+      double s_est = 0.0, sd = 0.0;
+      int nodes = 0;
+      for (const BiasSample& b : r.bias) {
+        if (b.sensor != i || !b.has_scale) continue;
+        s_est += b.s(a);
+        sd += b.has_sd ? b.sd(2 + a) : 0.0;
+        ++nodes;
+      }
+      ASSERT_GT(nodes, 0);
+      s_est /= nodes;
+      sd /= nodes;
+      std::printf("sensor %d axis %d: simulated scale error %+.4f, estimated %+.4f (sd %.4f)\n", i,
+                  a, s_true, s_est, sd);
+      if (std::abs(s_true) < 0.03) continue;
+      ++checked;
+      EXPECT_NEAR(s_est, s_true, 4.0 * sd + 0.01) << "sensor " << i << " axis " << a;
+      EXPECT_GT(s_est * s_true, 0.0) << "sensor " << i << " axis " << a;  // the sign
+    }
+  }
+  EXPECT_GE(checked, 2);
+}
+
 }  // namespace
 }  // namespace ofsfuse::graph
