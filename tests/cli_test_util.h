@@ -2,6 +2,7 @@
 // (OFSFUSE_BINARY, from the repo root), and for the independent format checker
 // shared/tools/check_run.py (an outside reader of what the tools write).
 //   RunOfsfuse({"smooth", "--rig", ...})  fork/exec, no shell: exit code, stdout, stderr
+//   StartOfsfuse / WaitChild              the same without waiting (live mode: stdin pipe, signals)
 //   Sh("cmd ...", &out, &err)             through /bin/sh, for pipelines and redirections
 //   ScratchDir("name")                    a fresh folder per test and process
 //   CheckRun("traj", file) / CheckRunDir(dir)  0 when the checker accepts (skip: CheckRunAvailable)
@@ -98,6 +99,58 @@ inline CliResult RunOfsfuse(const std::vector<std::string>& args, int timeout_s 
   fs::remove(out_path);
   fs::remove(err_path);
   return r;
+}
+
+struct ChildProcess {
+  pid_t pid = -1;
+  int stdin_fd = -1;  // write end of the child's stdin pipe, or -1
+};
+
+// Starts OFSFUSE_BINARY with args without waiting (live-mode tests: a pipe as stdin when
+// pipe_stdin, else /dev/null; stdout inherited; stderr to err_path). Wait with WaitChild.
+inline ChildProcess StartOfsfuse(const std::vector<std::string>& args, bool pipe_stdin,
+                                 const std::string& err_path) {
+  int fds[2] = {-1, -1};
+  if (pipe_stdin && pipe(fds) != 0) return {};
+  const pid_t pid = fork();
+  if (pid == 0) {
+    if (pipe_stdin) {
+      dup2(fds[0], 0);
+      close(fds[0]);
+      close(fds[1]);
+    } else {
+      const int devnull = open("/dev/null", O_RDONLY);
+      dup2(devnull, 0);
+    }
+    const int err = open(err_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    dup2(err, 2);
+    std::string bin = OFSFUSE_BINARY;
+    std::vector<std::string> copy = args;
+    std::vector<char*> argv{bin.data()};
+    for (std::string& a : copy) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    execv(bin.c_str(), argv.data());
+    _exit(127);
+  }
+  ChildProcess c;
+  c.pid = pid;
+  if (pipe_stdin) {
+    close(fds[0]);
+    c.stdin_fd = fds[1];
+  }
+  return c;
+}
+
+// Waits for a child: its exit code, -1 killed by a signal, -2 timed out (then killed).
+inline int WaitChild(pid_t pid, int timeout_s = 60) {
+  int status = 0;
+  for (int i = 0; i < 10 * timeout_s; ++i) {
+    if (waitpid(pid, &status, WNOHANG) == pid) return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  kill(pid, SIGKILL);
+  waitpid(pid, &status, 0);
+  return -2;
 }
 
 // Runs cmd through /bin/sh with stdout/stderr captured; returns the exit code (-1: signal).

@@ -26,61 +26,20 @@
 
 #include "io/files.h"
 #include "sim/simulator.h"
+#include "tests/cli_test_util.h"
 
 namespace ofsfuse {
 namespace {
 
 namespace fs = std::filesystem;
 
-struct Child {
-  pid_t pid = -1;
-  int stdin_fd = -1;  // write end of the child's stdin pipe, or -1
-};
-
-// Starts OFSFUSE_BINARY with args; stdin from a pipe when pipe_stdin; stderr to err_path.
+// The child-process helpers: tests/cli_test_util.h.
+using Child = testutil::ChildProcess;
+using testutil::Slurp;
 Child Start(const std::vector<std::string>& args, bool pipe_stdin, const std::string& err_path) {
-  int fds[2] = {-1, -1};
-  if (pipe_stdin && pipe(fds) != 0) return {};
-  const pid_t pid = fork();
-  if (pid == 0) {
-    if (pipe_stdin) {
-      dup2(fds[0], 0);
-      close(fds[0]);
-      close(fds[1]);
-    } else {
-      const int devnull = open("/dev/null", O_RDONLY);
-      dup2(devnull, 0);
-    }
-    const int err = open(err_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    dup2(err, 2);
-    std::vector<char*> argv;
-    std::string bin = OFSFUSE_BINARY;
-    argv.push_back(bin.data());
-    std::vector<std::string> copy = args;
-    for (std::string& a : copy) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    execv(bin.c_str(), argv.data());
-    _exit(127);
-  }
-  Child c;
-  c.pid = pid;
-  if (pipe_stdin) {
-    close(fds[0]);
-    c.stdin_fd = fds[1];
-  }
-  return c;
+  return testutil::StartOfsfuse(args, pipe_stdin, err_path);
 }
-
-int Wait(pid_t pid) {
-  int status = 0;
-  for (int i = 0; i < 600; ++i) {  // 60 s
-    if (waitpid(pid, &status, WNOHANG) == pid) return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
-  }
-  kill(pid, SIGKILL);
-  waitpid(pid, &status, 0);
-  return -2;
-}
+int Wait(pid_t pid) { return testutil::WaitChild(pid, 60); }
 
 void WriteAll(int fd, const std::string& s) {
   size_t done = 0;
@@ -89,13 +48,6 @@ void WriteAll(int fd, const std::string& s) {
     if (n <= 0) return;
     done += static_cast<size_t>(n);
   }
-}
-
-std::string Slurp(const std::string& path) {
-  std::ifstream f(path);
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
 }
 
 int CountLines(const std::string& path) {
@@ -115,13 +67,12 @@ bool WaitForLines(const std::string& path, int n) {
 // The outside reader lives in ../shared beside the repo; where that folder is absent (a bare
 // clone) this part of the check is skipped with a message and our own reader's checks remain.
 bool CheckRun(const std::string& path) {
-  const std::string script = std::string(OFSFUSE_SOURCE_DIR) + "/../shared/tools/check_run.py";
-  if (!std::filesystem::exists(script)) {
-    std::fprintf(stderr, "note: %s absent, check_run.py part skipped\n", script.c_str());
+  if (!testutil::CheckRunAvailable()) {
+    std::fprintf(stderr, "note: %s absent, check_run.py part skipped\n",
+                 testutil::CheckRunScript().c_str());
     return true;
   }
-  const std::string cmd = "/usr/bin/python3 " + script + " --kind traj " + path + " > /dev/null";
-  return std::system(cmd.c_str()) == 0;
+  return testutil::CheckRun("traj", path) == 0;
 }
 
 class OnlineCli : public ::testing::Test {

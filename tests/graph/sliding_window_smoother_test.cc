@@ -9,7 +9,9 @@
 #include <gtest/gtest.h>
 
 #include "core/error.h"
+#include "eval/metrics.h"
 #include "graph/batch_smoother.h"
+#include "sim/simulator.h"
 
 namespace ofsfuse::graph {
 namespace {
@@ -464,6 +466,96 @@ TEST(SlidingWindowSmoother, RejectsTimeGoingBackwards) {
   EXPECT_THROW(s.AddEpoch(run.log.epochs[0]), InputError);
   EXPECT_NO_THROW(s.AddEpoch(run.log.epochs[2]));  // unchanged after the rejection
   EXPECT_EQ(s.stats().epochs, 3);
+}
+
+// Consistency after marginalization (DESIGN: "the tests must show it"), by DESIGN's method on
+// the simulator's data, as BatchSmoother.NeesIsConsistentOverSeeds (same 8 seeds, 30 s phase2,
+// 0.2 Hz fixes): the per-epoch NEES averaged over the seeds must lie in chi2(24)/8's two-sided
+// 95 % band [1.550, 4.921] at >= 90 % of the epochs, and its overall mean inside the band, for
+// the final estimates (as they leave the 10 s window) and for the published ones (the newest
+// pose at every epoch, propagated from the last solve), from the first fix on.
+// KNOWN FAILURE (issue 14 / issue 19's "online consistency"): final 87.5 % of the epochs in the
+// band, mean 2.65 (the mean passes); published 62.3 %, mean 3.80 (the per-epoch mean scatters
+// outside the band on both sides). The batch with its own defaults scores 61.8 % / 4.73 on the
+// same runs (BatchSmoother.NeesIsConsistentOverSeeds).
+TEST(SlidingWindowSmoother, FinalAndPublishedNeesConsistentOverSeeds) {
+  constexpr int kSeeds = 8;
+  const double lo = eval::ChiSquareQuantile(0.025, 3 * kSeeds) / kSeeds;
+  const double hi = eval::ChiSquareQuantile(0.975, 3 * kSeeds) / kSeeds;
+  std::vector<double> nees_final, nees_pub;
+  std::vector<int> n_final, n_pub;
+  for (int seed = 1; seed <= kSeeds; ++seed) {
+    sim::SimConfig c;
+    c.scenario = sim::Scenario::kPhase2;
+    c.duration_s = 30.0;
+    c.seed = 100 + seed;
+    const sim::SimRun run = sim::Simulate(c);
+    const size_t n = run.truth.points.size();
+    if (nees_final.empty()) {
+      nees_final.assign(n, 0.0);
+      nees_pub.assign(n, 0.0);
+      n_final.assign(n, 0);
+      n_pub.assign(n, 0);
+    }
+    ASSERT_EQ(nees_final.size(), n);
+    auto nees_at = [&](const TrajectoryPoint& p, size_t k) {
+      const SE2d& T = run.truth.points[k].T_GB;
+      const Eigen::Vector3d e(p.T_GB.x() - T.x(), p.T_GB.y() - T.y(),
+                              WrapAngle(p.T_GB.yaw() - T.yaw()));
+      return e.dot(p.cov.ldlt().solve(e));
+    };
+    auto index_of = [&](double t) {
+      const auto it = std::lower_bound(
+          run.truth.points.begin(), run.truth.points.end(), t - 1e-9,
+          [](const TrajectoryPoint& p, double v) { return p.t < v; });
+      return static_cast<size_t>(it - run.truth.points.begin());
+    };
+    auto take_final = [&](SlidingWindowSmoother& w) {
+      for (const TrajectoryPoint& p : w.TakeFinal()) {
+        const size_t k = index_of(p.t);
+        if (k >= n || std::abs(run.truth.points[k].t - p.t) > 1e-9) continue;
+        if (p.t < run.camera.front().t) continue;
+        nees_final[k] += nees_at(p, k);
+        ++n_final[k];
+      }
+    };
+    SlidingWindowSmoother w(run.rig, SlidingWindowOptions{});
+    size_t f = 0;
+    for (size_t k = 0; k < n; ++k) {
+      const TrajectoryPoint pub = w.AddEpoch(run.ofs.epochs[k]);
+      for (; f < run.camera.size() && run.camera[f].t <= run.ofs.epochs[k].t; ++f)
+        w.AddFix(run.camera[f]);
+      if (w.SolveDue()) w.Solve();
+      if (f > 0) {
+        nees_pub[k] += nees_at(pub, k);
+        ++n_pub[k];
+      }
+      take_final(w);
+    }
+    w.Finish();
+    take_final(w);
+  }
+  auto score = [&](const char* what, const std::vector<double>& sum, const std::vector<int>& cnt) {
+    int inside = 0, epochs = 0;
+    double overall = 0.0;
+    for (size_t k = 0; k < sum.size(); ++k) {
+      if (cnt[k] != kSeeds) continue;  // every seed past its first fix
+      const double v = sum[k] / kSeeds;
+      inside += v >= lo && v <= hi;
+      overall += v;
+      ++epochs;
+    }
+    overall /= std::max(epochs, 1);
+    const double fraction = static_cast<double>(inside) / std::max(epochs, 1);
+    std::printf("window %s NEES over %d seeds: %.1f %% of %d epochs in [%.3f, %.3f], mean %.3f\n",
+                what, kSeeds, 100 * fraction, epochs, lo, hi, overall);
+    EXPECT_GT(epochs, 2000) << what;
+    EXPECT_GE(fraction, 0.90) << what;
+    EXPECT_GT(overall, lo) << what;
+    EXPECT_LT(overall, hi) << what;
+  };
+  score("final", nees_final, n_final);
+  score("published", nees_pub, n_pub);
 }
 
 }  // namespace
