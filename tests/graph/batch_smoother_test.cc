@@ -269,22 +269,29 @@ TEST(BatchSmoother, SparseLmAndCeresReachTheSameSolution) {
 // Fixes halfway between 10 Hz epochs on a fast run (up to ~0.4 m/s): snapping a fix to the
 // nearest epoch misplaces it by up to v * 0.05 s = 2 cm, interpolation not at all.
 TEST(BatchSmoother, InterpolatesFixesBetweenEpochsBetterThanSnapping) {
-  SynthConfig c;
-  c.rate_hz = 10.0;
-  c.speed = 4.0;
-  c.camera_rate_hz = 2.0;
-  c.camera_phase_s = 0.25;  // t_k + 0.05: exactly between two epochs
-  c.duration_s = 30.0;
-  const Synthetic s = MakeRun(c);
-  std::vector<CameraFix> snapped = s.fixes;
-  for (CameraFix& f : snapped) f.t = s.log.epochs.front().t + std::round((f.t - 10.0) * 10.0) / 10.0;
-  const BatchSmootherResult r_int = BatchSmoother(NoBias()).Solve(s.rig, s.log, s.fixes);
-  const BatchSmootherResult r_snap = BatchSmoother(NoBias()).Solve(s.rig, s.log, snapped);
-  const Errors e_int = TrajectoryErrors(r_int.trajectory, s.truth);
-  const Errors e_snap = TrajectoryErrors(r_snap.trajectory, s.truth);
-  std::printf("interpolated %.3f mm, snapped %.3f mm\n", e_int.rmse_xy * 1e3, e_snap.rmse_xy * 1e3);
-  EXPECT_LT(e_int.rmse_xy, 0.7 * e_snap.rmse_xy);
-  EXPECT_LT(e_int.rmse_xy, 0.6 * FixErrors(s.fixes, c.speed).rmse_xy);
+  // Two phases: t_k + 0.05, exactly between two epochs (s = 0.5), and t_k + 0.03 (s = 0.3; at
+  // s = 0.5 an interpolation run backwards, s -> 1 - s, gives the same pose: scripts/mutate.sh
+  // camera-interp-reversed).
+  for (double phase : {0.25, 0.23}) {
+    SynthConfig c;
+    c.rate_hz = 10.0;
+    c.speed = 4.0;
+    c.camera_rate_hz = 2.0;
+    c.camera_phase_s = phase;
+    c.duration_s = 30.0;
+    const Synthetic s = MakeRun(c);
+    std::vector<CameraFix> snapped = s.fixes;
+    for (CameraFix& f : snapped)
+      f.t = s.log.epochs.front().t + std::round((f.t - 10.0) * 10.0) / 10.0;
+    const BatchSmootherResult r_int = BatchSmoother(NoBias()).Solve(s.rig, s.log, s.fixes);
+    const BatchSmootherResult r_snap = BatchSmoother(NoBias()).Solve(s.rig, s.log, snapped);
+    const Errors e_int = TrajectoryErrors(r_int.trajectory, s.truth);
+    const Errors e_snap = TrajectoryErrors(r_snap.trajectory, s.truth);
+    std::printf("phase %.2f s: interpolated %.3f mm, snapped %.3f mm\n", phase, e_int.rmse_xy * 1e3,
+                e_snap.rmse_xy * 1e3);
+    EXPECT_LT(e_int.rmse_xy, 0.7 * e_snap.rmse_xy) << phase;
+    EXPECT_LT(e_int.rmse_xy, 0.6 * FixErrors(s.fixes, c.speed).rmse_xy) << phase;
+  }
 }
 
 // Sensors 1 and 2 give no reading for 4 s: one sensor's 2 equations for 3 DoF; the motion factor
