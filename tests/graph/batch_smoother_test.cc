@@ -269,15 +269,16 @@ TEST(BatchSmoother, SparseLmAndCeresReachTheSameSolution) {
 // Fixes halfway between 10 Hz epochs on a fast run (up to ~0.4 m/s): snapping a fix to the
 // nearest epoch misplaces it by up to v * 0.05 s = 2 cm, interpolation not at all.
 TEST(BatchSmoother, InterpolatesFixesBetweenEpochsBetterThanSnapping) {
-  // Two phases: t_k + 0.05, exactly between two epochs (s = 0.5), and t_k + 0.03 (s = 0.3; at
-  // s = 0.5 an interpolation run backwards, s -> 1 - s, gives the same pose: scripts/mutate.sh
-  // camera-interp-reversed).
-  for (double phase : {0.25, 0.23}) {
+  // Fixes at 2 Hz exactly between two epochs (s = 0.5), and at 1.7 Hz, where s takes every value
+  // in [0, 1). At s = 0.5 an interpolation run backwards (s -> 1 - s) gives the same pose, and a
+  // constant s error is a constant time shift that the camera clock-offset state absorbs; varying
+  // s exposes it (scripts/mutate.sh camera-interp-reversed).
+  for (double rate : {2.0, 1.7}) {
     SynthConfig c;
     c.rate_hz = 10.0;
     c.speed = 4.0;
-    c.camera_rate_hz = 2.0;
-    c.camera_phase_s = phase;
+    c.camera_rate_hz = rate;
+    c.camera_phase_s = 0.25;  // first fix t_k + 0.05
     c.duration_s = 30.0;
     const Synthetic s = MakeRun(c);
     std::vector<CameraFix> snapped = s.fixes;
@@ -287,10 +288,10 @@ TEST(BatchSmoother, InterpolatesFixesBetweenEpochsBetterThanSnapping) {
     const BatchSmootherResult r_snap = BatchSmoother(NoBias()).Solve(s.rig, s.log, snapped);
     const Errors e_int = TrajectoryErrors(r_int.trajectory, s.truth);
     const Errors e_snap = TrajectoryErrors(r_snap.trajectory, s.truth);
-    std::printf("phase %.2f s: interpolated %.3f mm, snapped %.3f mm\n", phase, e_int.rmse_xy * 1e3,
-                e_snap.rmse_xy * 1e3);
-    EXPECT_LT(e_int.rmse_xy, 0.7 * e_snap.rmse_xy) << phase;
-    EXPECT_LT(e_int.rmse_xy, 0.6 * FixErrors(s.fixes, c.speed).rmse_xy) << phase;
+    std::printf("fixes at %.1f Hz: interpolated %.3f mm, snapped %.3f mm\n", rate,
+                e_int.rmse_xy * 1e3, e_snap.rmse_xy * 1e3);
+    EXPECT_LT(e_int.rmse_xy, 0.7 * e_snap.rmse_xy) << rate;
+    EXPECT_LT(e_int.rmse_xy, 0.6 * FixErrors(s.fixes, c.speed).rmse_xy) << rate;
   }
 }
 
