@@ -277,7 +277,9 @@ TEST(ThesisKf, SimPhase2ResetsBeatDeadReckoning) {
     EXPECT_LT(kf.rmse_yaw_deg, dr.rmse_yaw_deg) << seed;
     EXPECT_GT(cu.rmse_pos_m, 2 * kf.rmse_pos_m) << seed;
     // The seed's phase-2 level is 2.5 cm / 4 deg maxima for its run; the simulated lost counts
-    // are harsher in places, so bound the RMSE only: 2 cm, 2 deg.
+    // are harsher in places (maxima 29.5-68.1 mm, 4.0-9.3 deg on seeds 1-5), so bound the RMSE
+    // only: measured 8.7-12.0 mm, 1.01-1.78 deg; bounds 2 cm, 2 deg (1.7x and 1.1x the worst
+    // seed; the yaw bound is the tight one).
     EXPECT_LT(kf.rmse_pos_m, 0.02) << seed;
     EXPECT_LT(kf.rmse_yaw_deg, 2.0) << seed;
   }
