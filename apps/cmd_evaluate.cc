@@ -2,11 +2,14 @@
 // Metrics of eval/metrics.h, one row per estimate; --json prints a JSON array instead.
 #include <fmt/core.h>
 
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -30,6 +33,15 @@ struct EvaluateArgs {
 std::string Cell(double v, double scale, int width, int precision) {
   if (!std::isfinite(v)) return fmt::format("{:>{}}", "-", width);
   return fmt::format("{:>{}.{}f}", v * scale, width, precision);
+}
+
+// stdout is evaluate's only output: a write that failed (a full disk, a closed pipe) is exit 1,
+// never a lost table with exit 0.
+void FlushStdout() {
+  if (std::fflush(stdout) != 0 || std::ferror(stdout)) {
+    throw std::runtime_error("evaluate: cannot write to stdout (" +
+                             std::string(std::strerror(errno)) + ")");
+  }
 }
 
 void RunEvaluate(const EvaluateArgs& args) {
@@ -56,6 +68,7 @@ void RunEvaluate(const EvaluateArgs& args) {
   }
   if (args.json) {
     std::printf("%s\n", out.dump(2).c_str());
+    FlushStdout();
     return;
   }
   std::printf(
@@ -70,6 +83,7 @@ void RunEvaluate(const EvaluateArgs& args) {
                   "%", "mm", "mm", "mm", "deg", "mm", "deg", "", "%", "deg/m", "%")
           .c_str());
   for (const std::string& r : rows) std::printf("%s\n", r.c_str());
+  FlushStdout();
 }
 
 void SetupEvaluate(CLI::App& app) {

@@ -95,6 +95,15 @@ void Diagnostics(const BatchGraph& bg, const Rig& rig, const OfsLog& log,
     }
     const int n = static_cast<int>(used.size());
     result->camera_chi2_per_dof = n > 0 ? chi2 / (3.0 * n) : 0.0;
+    if (n == 0) {
+      result->warnings.push_back(
+          "no camera fix used: nothing anchors the trajectory to the table; it is the dead "
+          "reckoning from the first-pose prior (--initial-pose) with that prior's uncertainty");
+    } else if (n == 1) {
+      result->warnings.push_back(
+          "one camera fix used: the trajectory is anchored at that fix only; away from it the "
+          "pose is dead reckoning with the estimated biases");
+    }
     if (n >= 10 && result->camera_chi2_per_dof > o.camera_chi2_warn) {
       std::ostringstream w;
       w.precision(3);

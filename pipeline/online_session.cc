@@ -4,6 +4,8 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <stdexcept>
+
 #include <algorithm>
 #include <array>
 #include <atomic>
@@ -216,7 +218,7 @@ class OnlineSession {
   // (atomically) at the end.
   void OpenOutputs(asio::io_context& io) {
     out_ = args_.out == "-" ? stdout : std::fopen(args_.out.c_str(), "w");
-    if (out_ == nullptr) throw InputError(args_.out + ": cannot open for writing");
+    if (out_ == nullptr) throw std::runtime_error(args_.out + ": cannot open for writing");
     if (args_.out != "-") {
       struct stat st {};
       const std::string sidecar = io::SidecarPath(args_.out);
@@ -225,7 +227,9 @@ class OnlineSession {
     WriteLine(out_, io::TrajectoryCsvHeader(true, true));
     if (!args_.final_out.empty()) {
       final_ = std::fopen(args_.final_out.c_str(), "w");
-      if (final_ == nullptr) throw InputError(args_.final_out + ": cannot open for writing");
+      if (final_ == nullptr) {
+        throw std::runtime_error(args_.final_out + ": cannot open for writing");
+      }
       WriteLine(final_, io::TrajectoryCsvHeader(smoother_.options().covariance, true));
     }
     if (!args_.udp.empty()) {

@@ -197,9 +197,8 @@ TEST_F(OfsfuseCli, Online) {
                                                    {"--deterministic", "--out", P("x.csv")}))));
 }
 
-// KNOWN FAILURE, kept apart so that the rest of Online stays green: pipeline/online_session.cc
-// throws InputError for an output it cannot open, so online exits 2 where DESIGN gives 1 for
-// anything but bad input. Reported with issue 19 (a one-word fix there: std::runtime_error).
+// An output online cannot open is exit 1 (DESIGN: 2 is for bad input only); it was exit 2 until
+// pipeline/online_session.cc threw std::runtime_error for it.
 TEST_F(OfsfuseCli, OnlineUnwritableOutputExits1) {
   const std::vector<std::string> base = Cat({"online"}, Inputs());
   ExpectUnwritable(RunOfsfuse(Cat(base, {"--deterministic", "--out", Unwritable("o.csv")})));
@@ -289,9 +288,8 @@ TEST_F(OfsfuseCli, Evaluate) {
 }
 
 // evaluate writes only to stdout: a full stdout is its unwritable output.
-// KNOWN FAILURE, kept apart from Evaluate: apps/cmd_evaluate.cc does not check the stream after
-// writing, so `evaluate > /dev/full` exits 0 and the table is lost silently. Reported with issue
-// 19 (apps/ is issue 17's).
+// `evaluate > /dev/full` exited 0 with the table lost; apps/cmd_evaluate.cc now checks the
+// stream after writing.
 TEST_F(OfsfuseCli, EvaluateToAFullStdoutExits1) {
   ASSERT_EQ(RunOfsfuse(Cat({"kf"}, Cat(Inputs(), {"--out", P("ev_kf2.csv")}))).rc, 0);
   std::string err;

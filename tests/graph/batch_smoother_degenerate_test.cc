@@ -72,9 +72,9 @@ TEST(BatchSmootherDegenerateTest, NoFixesSolvesWithThePriorsUncertainty) {
   }
 }
 
-// KNOWN FAILURE (issue 19 / the estimation core's, graph/batch_diagnostics.cc; not changed here):
-// with no fix the result carries no warning, so `ofsfuse smooth` writes a trajectory in an
-// arbitrary frame without a hint. The old test asserted warnings.empty(), i.e. the bug.
+// With no fix the result must say that nothing anchors the frame (graph/batch_diagnostics.cc),
+// or `ofsfuse smooth` writes a trajectory in an arbitrary frame without a hint. The old test
+// asserted warnings.empty(), i.e. the bug.
 TEST(BatchSmootherDegenerateTest, NoFixesWarnsThatNothingAnchorsTheFrame) {
   const sim::SimRun run = Simulate20s();
   const BatchSmootherResult r = BatchSmoother(Options()).Solve(run.rig, run.ofs, {});

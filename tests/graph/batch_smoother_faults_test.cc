@@ -260,8 +260,7 @@ TEST(BatchSmootherFaults, EkfSurvivesTwoSensorsDropped) {
   sim::ApplyFault(*it, &run);
   const eval::Metrics m = eval::Evaluate(
       Clean().truth, baseline::RunEkf(run.rig, run.ofs, run.camera, FaultEkfOptions()).best());
-  std::printf("EKF, two sensors dropped: RMSE %.3g m, max %.3g m
-", m.rmse_pos_m, m.max_pos_m);
+  std::printf("EKF, two sensors dropped: RMSE %.3g m, max %.3g m\n", m.rmse_pos_m, m.max_pos_m);
   EXPECT_LE(m.rmse_pos_m, 6e-3);
   EXPECT_LE(m.max_pos_m, 60e-3);
   const Case smoother = RunFault(it->name);
