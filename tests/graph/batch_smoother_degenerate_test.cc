@@ -1,10 +1,11 @@
 // graph::BatchSmoother on degenerate inputs: no camera fix, a single fix, and all sensors but one
-// lost for a span. Observed behaviour (the header documents no special case for these): no
-// InputError and no warning; the solve is usable. Without fixes nothing anchors G and the pose
-// covariance is the first-pose prior's; with bias_model none the track is dead reckoning. With
-// the default scale bias, zero or one fix leaves the scale nodes unobservable and the solve
-// shrinks the track (DISABLED_ tests below, the known issue). One sensor left plus the
-// constant-twist motion factor carries a 3 s gap between fixes.
+// lost for a span. Behaviour: no InputError, a warning when no fix or one fix anchors the
+// frame; the solve is usable. Without fixes nothing anchors G and the pose covariance is the
+// first-pose prior's; with bias_model none the track is dead reckoning. With the default scale
+// bias, zero or one fix leaves the scale nodes unobservable: the earlier strong motion factor
+// (1 m/s/sqrt(s)) drove them to s ~ +0.6 and shrank the track; with the held-out-chosen one
+// (10, docs/model_study.md) the scale stays at its prior and the track is dead reckoning. One
+// sensor left plus the constant-twist motion factor carries a 3 s gap between fixes.
 #include "graph/batch_smoother.h"
 
 #include <cmath>
@@ -105,11 +106,11 @@ TEST(BatchSmootherDegenerateTest, NoFixesNoBiasIsDeadReckoning) {
   EXPECT_LT(d.yaw_rad, 0.2 * e_dr.yaw_rad + 1e-3);
 }
 
-// KNOWN ISSUE (reported to the graph/ owner, not fixed here): with the default scale bias and
-// no fix, the scale nodes are unobservable and the solve drives them to s ~ +0.6 (3 sigma of the
-// 0.2 prior; the motion factor prefers less motion), shrinking the track by ~1/1.6: seed 3, 20 s:
-// relative end error 89 mm / 5.4 deg against DeadReckon's 5.1 mm / 3.9 deg. Enable when fixed.
-TEST(BatchSmootherDegenerateTest, DISABLED_NoFixesDefaultBiasIsNoWorseThanDeadReckoning) {
+// With the issue-13 defaults the scale nodes were driven to s ~ +0.6 here (3 sigma of the 0.2
+// prior; the strong motion factor preferred less motion), shrinking the track by ~1/1.6: seed 3,
+// 20 s: relative end error 89 mm / 5.4 deg against DeadReckon's 5.1 mm / 3.9 deg. Passes since
+// the motion factor is weak where three sensors report (issue 14).
+TEST(BatchSmootherDegenerateTest, NoFixesDefaultBiasIsNoWorseThanDeadReckoning) {
   const sim::SimRun run = Simulate20s();
   const BatchSmootherResult r = BatchSmoother(Options()).Solve(run.rig, run.ofs, {});
   const Trajectory dr = sim::DeadReckon(run.rig, run.ofs, SE2d());
@@ -153,11 +154,11 @@ TEST(BatchSmootherDegenerateTest, SingleFixAnchorsTheFrameThere) {
   EXPECT_GT(sd_end, sd_fix);
 }
 
-// KNOWN ISSUE (same cause as above: one fix does not observe the scale nodes): 10 s from the
-// single fix the error is ~0.2 m / 3-8 deg while the reported sd is 12 mm (seed 3: RMSE 126 mm,
-// error 201 mm at 0 s, 178 mm at 20 s). The expectation: no worse than dead reckoning from the
-// fix, and a covariance that covers the error. Enable when fixed.
-TEST(BatchSmootherDegenerateTest, DISABLED_SingleFixAwayFromTheFixIsDeadReckoning) {
+// Same cause as above with the issue-13 defaults: 10 s from the single fix the error was ~0.2 m /
+// 3-8 deg while the reported sd was 12 mm (seed 3: RMSE 126 mm). The expectation: no worse than
+// dead reckoning from the fix, and a covariance that covers the error; met since issue 14's
+// defaults.
+TEST(BatchSmootherDegenerateTest, SingleFixAwayFromTheFixIsDeadReckoning) {
   const sim::SimRun run = Simulate20s();
   const CameraFix fix = run.camera[run.camera.size() / 2];
   const BatchSmootherResult r = BatchSmoother(Options()).Solve(run.rig, run.ofs, {fix});
