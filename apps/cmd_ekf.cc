@@ -29,12 +29,7 @@ void RunEkfCommand(EkfArgs& args) {
   const auto t_start = std::chrono::steady_clock::now();
   args.options.bias_model = ParseBiasModel(args.bias_model);
   io::OutputSet outputs("ekf");
-  outputs.AddInput("--rig", args.rig);
-  outputs.AddInput("--ofs", args.ofs);
-  outputs.AddInput("--camera", args.camera);
-  outputs.AddOutput("--out", args.out);
-  outputs.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
-  outputs.AddOutput("--tum", args.tum);
+  outputs.AddEstimatorPaths(args.rig, args.ofs, args.camera, args.out, args.tum);
   outputs.AddOutput("--bias-out", args.bias_out);
   outputs.CheckPaths();
   const Rig rig = io::ReadRigYaml(args.rig);

@@ -27,12 +27,7 @@ void RunKf(const KfArgs& args) {
   options.tuning = args.tuning;
   options.integration = baseline::ParseOfsIntegration(args.integration);
   io::OutputSet outputs("kf");
-  outputs.AddInput("--rig", args.rig);
-  outputs.AddInput("--ofs", args.ofs);
-  outputs.AddInput("--camera", args.camera);
-  outputs.AddOutput("--out", args.out);
-  outputs.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
-  outputs.AddOutput("--tum", args.tum);
+  outputs.AddEstimatorPaths(args.rig, args.ofs, args.camera, args.out, args.tum);
   outputs.CheckPaths();
   const Rig rig = io::ReadRigYaml(args.rig);
   const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));

@@ -28,6 +28,7 @@ struct SmoothArgs {
   std::vector<std::string> set;  // KEY=VALUE of the options registry
   bool list_options = false;
   bool covariance = false;
+  bool estimate_time_offset = false;
   bool quiet = false;
 };
 
@@ -72,19 +73,15 @@ void RunSmooth(const SmoothArgs& args) {
   if (!args.loss.empty()) options.ofs_loss = options.camera_loss = graph::ParseLossType(args.loss);
   if (!args.solver.empty()) options.solver = graph::ParseSolverType(args.solver);
   if (args.covariance) options.covariance = true;
+  if (args.estimate_time_offset) options.estimate_time_offset = true;
   if (!args.initial_pose.empty()) options.initial_pose_GB = ParseInitialPose(args.initial_pose);
   if (!args.quiet) options.progress = &std::cerr;
   const graph::BatchSmoother smoother(options);  // validates the options before any I/O
 
   // No output may be an input or another output (io/output_set.h), checked before any I/O.
   io::OutputSet outputs("smooth");
-  outputs.AddInput("--rig", args.rig);
-  outputs.AddInput("--ofs", args.ofs);
-  outputs.AddInput("--camera", args.camera);
+  outputs.AddEstimatorPaths(args.rig, args.ofs, args.camera, args.out, args.tum);
   outputs.AddInput("--config", args.config);
-  outputs.AddOutput("--out", args.out);
-  outputs.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
-  outputs.AddOutput("--tum", args.tum);
   outputs.AddOutput("--bias-out", args.bias_out);
   if (!args.bias_out.empty()) {
     outputs.AddOutput("--bias-out (sidecar)", io::SidecarPath(args.bias_out));
@@ -156,6 +153,8 @@ void SetupSmooth(CLI::App& app) {
                 "marginal pose covariance (and bias sd) in the outputs");
   cmd->add_option("--initial-pose", args->initial_pose,
                   "x,y,yaw (m, m, rad) of the first epoch, for a run whose first fix is late");
+  cmd->add_flag("--estimate-time-offset", args->estimate_time_offset,
+                "estimate the camera clock offset td (estimate_time_offset; summary and sidecar)");
   cmd->add_flag("--quiet", args->quiet, "no per-iteration progress on stderr");
   cmd->callback([args]() { RunSmooth(*args); });
 }

@@ -16,6 +16,20 @@ namespace ofsfuse::factors {
 //   e      = (x_pred - z_x, y_pred - z_y, WrapAngle(yaw_pred - z_yaw))   additive errors in G
 //   r      = S e,  S^T S = cov^-1
 // Never snapped to the nearest epoch: at 100 Hz and 0.3 m/s snapping costs up to 1.5 mm.
+// The residual above for poses a, b at fraction s (shared with the time-offset camera factor).
+template <typename T>
+void InterpolatedFixResidual(const T* pose_k, const T* pose_k1, const T& s,
+                             const Eigen::Vector3d& z_GB, const Eigen::Matrix3d& sqrt_info,
+                             T* residual) {
+  const SE2<T> T_pred = Interpolate(SE2<T>::FromArray(pose_k), SE2<T>::FromArray(pose_k1), s);
+  Vec3<T> e;
+  e(0) = T_pred.x() - T(z_GB(0));
+  e(1) = T_pred.y() - T(z_GB(1));
+  e(2) = WrapAngle(T_pred.yaw() - T(z_GB(2)));
+  Eigen::Map<Vec3<T>> r(residual);
+  r = sqrt_info.cast<T>() * e;
+}
+
 class InterpolatedCameraPoseFactor {
  public:
   InterpolatedCameraPoseFactor(const Eigen::Vector3d& z_GB, double s,
@@ -24,14 +38,7 @@ class InterpolatedCameraPoseFactor {
 
   template <typename T>
   bool operator()(const T* pose_k, const T* pose_k1, T* residual) const {
-    const SE2<T> T_pred =
-        Interpolate(SE2<T>::FromArray(pose_k), SE2<T>::FromArray(pose_k1), T(s_));
-    Vec3<T> e;
-    e(0) = T_pred.x() - T(z_GB_(0));
-    e(1) = T_pred.y() - T(z_GB_(1));
-    e(2) = WrapAngle(T_pred.yaw() - T(z_GB_(2)));
-    Eigen::Map<Vec3<T>> r(residual);
-    r = sqrt_info_.cast<T>() * e;
+    InterpolatedFixResidual(pose_k, pose_k1, T(s_), z_GB_, sqrt_info_, residual);
     return true;
   }
 

@@ -7,6 +7,7 @@
 #include <Eigen/Core>
 
 #include "core/se2.h"
+#include "factors/interpolated_camera_pose_factor.h"
 
 namespace ofsfuse::factors {
 
@@ -29,14 +30,8 @@ class TimeOffsetCameraPoseFactor {
 
   template <typename T>
   bool operator()(const T* pose_k, const T* pose_k1, const T* td, T* residual) const {
-    const T s = (T(tc_) + td[0]) / T(dt_);
-    const SE2<T> T_pred = Interpolate(SE2<T>::FromArray(pose_k), SE2<T>::FromArray(pose_k1), s);
-    Vec3<T> e;
-    e(0) = T_pred.x() - T(z_GB_(0));
-    e(1) = T_pred.y() - T(z_GB_(1));
-    e(2) = WrapAngle(T_pred.yaw() - T(z_GB_(2)));
-    Eigen::Map<Vec3<T>> r(residual);
-    r = sqrt_info_.cast<T>() * e;
+    InterpolatedFixResidual(pose_k, pose_k1, (T(tc_) + td[0]) / T(dt_), z_GB_, sqrt_info_,
+                            residual);
     return true;
   }
 

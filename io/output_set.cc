@@ -15,6 +15,7 @@
 #include <system_error>
 
 #include "core/error.h"
+#include "io/files.h"
 
 namespace ofsfuse::io {
 namespace fs = std::filesystem;
@@ -250,6 +251,17 @@ void OutputSet::AddInput(const std::string& flag, const std::string& path) {
 
 void OutputSet::AddOutput(const std::string& flag, const std::string& path) {
   if (!path.empty()) outputs_.push_back({flag, path});
+}
+
+void OutputSet::AddEstimatorPaths(const std::string& rig, const std::string& ofs,
+                                  const std::string& camera, const std::string& out,
+                                  const std::string& tum) {
+  AddInput("--rig", rig);
+  AddInput("--ofs", ofs);
+  AddInput("--camera", camera);
+  AddOutput("--out", out);
+  AddOutput("--out (sidecar)", SidecarPath(out));
+  AddOutput("--tum", tum);
 }
 
 void OutputSet::CheckPaths() const { CheckOutputPaths(command_, inputs_, outputs_); }

@@ -80,6 +80,11 @@ class OutputSet {
   void AddInput(const std::string& flag, const std::string& path);
   void AddOutput(const std::string& flag, const std::string& path);
   void CheckPaths() const;  // CheckOutputPaths(command, inputs, outputs)
+  // The paths every estimator command has: inputs --rig, --ofs, --camera; outputs --out with
+  // its sidecar (OUT.json) and --tum.
+  void AddEstimatorPaths(const std::string& rig, const std::string& ofs,
+                         const std::string& camera, const std::string& out,
+                         const std::string& tum);
 
   // Writes text to a new temp file beside path (or keeps it for a write-through output).
   // A path staged twice in one set is a std::logic_error. Throws std::runtime_error when the
