@@ -1,7 +1,14 @@
 // io::ParseOfsCsv on arbitrary text. An accepted log must (a) be accepted again when the sensor
 // count is imposed (expected_sensors = N) and rejected for N + 1, and (b) survive the writer:
-// OfsCsvHeader + FormatOfsRow -> ParseOfsCsv gives the same epochs bit for bit.
+// OfsCsvHeader + FormatOfsRow -> ParseOfsCsv gives the same epochs bit for bit. (c) The
+// plausibility layer (core/reading_use.h) on every reading with the default sensor and limits:
+// a reading it lets through is within the register range and the speed limit, one it calls
+// out of range is beyond one of them, one over a longer interval than max_gap_s is a gap.
+#include <algorithm>
+#include <cmath>
+
 #include "core/error.h"
+#include "core/reading_use.h"
 #include "fuzz/fuzz_util.h"
 #include "io/files.h"
 
@@ -40,6 +47,29 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   for (size_t k = 0; k < log.epochs.size(); ++k) {
     FUZZ_CHECK(static_cast<int>(log.epochs[k].readings.size()) == log.num_sensors);
     if (k > 0) FUZZ_CHECK(log.epochs[k].t > log.epochs[k - 1].t);
+  }
+  const OfsSensor sensor;
+  const PlausibilityLimits limits;
+  const ReadingRules rules;
+  for (size_t k = 1; k < log.epochs.size(); ++k) {
+    const double dt = log.epochs[k].t - log.epochs[k - 1].t;
+    for (const OfsReading& r : log.epochs[k].readings) {
+      const ReadingUse u = ClassifyReading(r, rules, sensor, limits, dt);
+      if (!r.valid) {
+        FUZZ_CHECK(u == ReadingUse::kEmpty);
+        continue;
+      }
+      const double m = std::max(std::abs(r.dx), std::abs(r.dy));
+      const bool too_fast =
+          std::hypot(r.dx, r.dy) * sensor.scale_m_per_count > limits.max_speed_m_s * dt;
+      if (dt > limits.max_gap_s) {
+        FUZZ_CHECK(u == ReadingUse::kAcrossGap);
+      } else if (m > sensor.max_count || too_fast) {
+        FUZZ_CHECK(u == ReadingUse::kOutOfRange);
+      } else {
+        FUZZ_CHECK(u != ReadingUse::kOutOfRange && u != ReadingUse::kAcrossGap);
+      }
+    }
   }
   FUZZ_CHECK(io::ParseOfsCsv(text, "fuzz.csv", log.num_sensors).epochs.size() ==
              log.epochs.size());

@@ -23,7 +23,10 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     FUZZ_CHECK(s.p_B.allFinite() && std::isfinite(s.mount_angle_rad));
     FUZZ_CHECK(s.scale_m_per_count > 0.0 && std::isfinite(s.scale_m_per_count));
     FUZZ_CHECK(s.handedness == 1 || s.handedness == -1);
+    FUZZ_CHECK(s.max_count > 0.0 && std::isfinite(s.max_count));  // the plausibility limits
   }
+  FUZZ_CHECK(rig.limits.max_speed_m_s > 0.0 && std::isfinite(rig.limits.max_speed_m_s));
+  FUZZ_CHECK(rig.limits.max_gap_s > 0.0 && std::isfinite(rig.limits.max_gap_s));
   FUZZ_CHECK(rig.count_sigma > 0.0 && rig.camera_sigma_x > 0.0 && rig.camera_sigma_y > 0.0 &&
              rig.camera_sigma_yaw > 0.0);
   static const struct Cleanup {
