@@ -222,6 +222,20 @@ int XmlPositiveInt(const cv::FileStorage& fs, const std::string& text, const std
 }
 
 RawCamera ParseXml(const std::string& text, const std::string& name) {
+  // OpenCV 4.6's XML parser dereferences null on some truncated files ("<?xml ve=": SIGSEGV,
+  // found by fuzzing, tests/regression/camera_yaml/): an unclosed declaration or a missing
+  // <opencv_storage> element is refused before it sees the text.
+  const size_t decl = text.find("<?");
+  if (decl != std::string::npos && text.find("?>", decl) == std::string::npos) {
+    throw InputError(name + ": not an OpenCV FileStorage XML file (unclosed '<?' declaration)");
+  }
+  const size_t open_tag = text.find("<opencv_storage>");
+  if (open_tag == std::string::npos ||
+      text.find("</opencv_storage>", open_tag) == std::string::npos) {
+    throw InputError(name +
+                     ": not an OpenCV FileStorage XML file (no <opencv_storage> ... "
+                     "</opencv_storage>)");
+  }
   cv::FileStorage fs;
   try {
     if (!fs.open(text, cv::FileStorage::READ | cv::FileStorage::MEMORY | cv::FileStorage::FORMAT_XML))
