@@ -29,10 +29,39 @@ namespace ofsfuse::testutil {
 namespace fs = std::filesystem;
 
 inline std::string Slurp(const fs::path& path) {
-  std::ifstream f(path);
+  std::ifstream f(path, std::ios::binary);
   std::stringstream ss;
   ss << f.rdbuf();
   return ss.str();
+}
+
+inline void Put(const fs::path& path, const std::string& text) {
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  out << text;
+}
+
+// Every entry below dir whose name contains ".tmp" or ".old": the output sets' temps
+// (".NAME.XXXXXX.tmp"), their rollback links (".old") and the old scheme's NAME.tmp.
+inline std::vector<std::string> Leftovers(const fs::path& dir) {
+  std::vector<std::string> found;
+  for (const auto& e : fs::recursive_directory_iterator(dir)) {
+    const std::string name = e.path().filename().string();
+    if (name.find(".tmp") != std::string::npos || name.find(".old") != std::string::npos) {
+      found.push_back(name);
+    }
+  }
+  return found;
+}
+
+// In a forked child: execs OFSFUSE_BINARY with args (never returns; 127 when exec fails).
+[[noreturn]] inline void ExecOfsfuse(const std::vector<std::string>& args) {
+  std::string bin = OFSFUSE_BINARY;
+  std::vector<std::string> copy = args;
+  std::vector<char*> argv{bin.data()};
+  for (std::string& a : copy) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  execv(bin.c_str(), argv.data());
+  _exit(127);
 }
 
 // A fresh, empty folder named after the running test and the process (tests run in parallel).
@@ -70,13 +99,7 @@ inline CliResult RunOfsfuse(const std::vector<std::string>& args, int timeout_s 
     dup2(in, 0);
     dup2(out, 1);
     dup2(err, 2);
-    std::string bin = OFSFUSE_BINARY;
-    std::vector<std::string> copy = args;
-    std::vector<char*> argv{bin.data()};
-    for (std::string& a : copy) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    execv(bin.c_str(), argv.data());
-    _exit(127);
+    ExecOfsfuse(args);
   }
   int status = 0;
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(timeout_s);
@@ -124,13 +147,7 @@ inline ChildProcess StartOfsfuse(const std::vector<std::string>& args, bool pipe
     }
     const int err = open(err_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     dup2(err, 2);
-    std::string bin = OFSFUSE_BINARY;
-    std::vector<std::string> copy = args;
-    std::vector<char*> argv{bin.data()};
-    for (std::string& a : copy) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    execv(bin.c_str(), argv.data());
-    _exit(127);
+    ExecOfsfuse(args);
   }
   ChildProcess c;
   c.pid = pid;

@@ -21,6 +21,8 @@
 #include <thread>
 #include <vector>
 
+#include "tests/cli_test_util.h"
+
 namespace ofsfuse {
 namespace {
 
@@ -29,29 +31,9 @@ using ::testing::HasSubstr;
 using ::testing::IsEmpty;
 using ::testing::Not;
 
-std::string Slurp(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-void Put(const fs::path& p, const std::string& text) {
-  std::ofstream out(p, std::ios::binary | std::ios::trunc);
-  out << text;
-}
-
-// Temps (".NAME.XXXXXX.tmp"), rollback links (".old") and the old scheme's NAME.tmp.
-std::vector<std::string> Leftovers(const fs::path& dir) {
-  std::vector<std::string> found;
-  for (const auto& e : fs::recursive_directory_iterator(dir)) {
-    const std::string name = e.path().filename().string();
-    if (name.find(".tmp") != std::string::npos || name.find(".old") != std::string::npos) {
-      found.push_back(name);
-    }
-  }
-  return found;
-}
+using testutil::Leftovers;
+using testutil::Put;
+using testutil::Slurp;
 
 pid_t Start(const std::vector<std::string>& args, const fs::path& err) {
   const pid_t pid = ::fork();
@@ -61,13 +43,7 @@ pid_t Start(const std::vector<std::string>& args, const fs::path& err) {
     ::dup2(devnull, 1);
     const int e = ::open(err.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
     ::dup2(e, 2);
-    std::vector<std::string> copy = args;
-    std::string bin = OFSFUSE_BINARY;
-    std::vector<char*> argv{bin.data()};
-    for (std::string& a : copy) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    ::execv(bin.c_str(), argv.data());
-    ::_exit(127);
+    testutil::ExecOfsfuse(args);
   }
   return pid;
 }

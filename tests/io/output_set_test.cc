@@ -27,29 +27,9 @@ namespace {
 
 using ::testing::HasSubstr;
 
-std::string Slurp(const fs::path& p) {
-  std::ifstream in(p, std::ios::binary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-void Put(const fs::path& p, const std::string& text) {
-  std::ofstream out(p, std::ios::binary | std::ios::trunc);
-  out << text;
-}
-
-// Every entry of dir whose name contains ".tmp" or ".old" (our temps and backups).
-std::vector<std::string> Leftovers(const fs::path& dir) {
-  std::vector<std::string> found;
-  for (const auto& e : fs::directory_iterator(dir)) {
-    const std::string name = e.path().filename().string();
-    if (name.find(".tmp") != std::string::npos || name.find(".old") != std::string::npos) {
-      found.push_back(name);
-    }
-  }
-  return found;
-}
+using testutil::Leftovers;
+using testutil::Put;
+using testutil::Slurp;
 
 bool IsFifo(const fs::path& p) {
   struct stat st {};

@@ -23,6 +23,7 @@
 
 #include "io/files.h"
 #include "sim/simulator.h"
+#include "tests/cli_test_util.h"
 
 namespace ofsfuse {
 namespace {
@@ -37,14 +38,7 @@ pid_t Start(const std::vector<std::string>& args, const std::string& err_path) {
     std::freopen("/dev/null", "r", stdin);
     std::freopen(err_path.c_str(), "w", stderr);
     std::freopen("/dev/null", "w", stdout);
-    std::vector<char*> argv;
-    std::string bin = OFSFUSE_BINARY;
-    argv.push_back(bin.data());
-    std::vector<std::string> copy = args;
-    for (std::string& a : copy) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    execv(bin.c_str(), argv.data());
-    _exit(127);
+    testutil::ExecOfsfuse(args);
   }
   return pid;
 }
