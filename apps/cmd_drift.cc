@@ -360,9 +360,9 @@ void SetupDrift(CLI::App& app) {
       ->check(CLI::Range(1e-9, 1e3));
   cmd->add_option("--scheme", args->scheme, "fold scheme (default interleaved)")
       ->check(CLI::IsMember({"interleaved", "contiguous"}));
-  cmd->add_option("--models", args->models, "bias models to compare (default all four)")
+  cmd->add_option("--models", args->models, "bias models to compare (default all five)")
       ->delimiter(',')
-      ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale"}));
+      ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale", "lostcount"}));
   cmd->add_option("--config", args->config, "smoother.yaml (BatchSmootherOptions fields)");
   cmd->add_option("--intervals", args->intervals,
                   "planner fix intervals, s (default: 1,2,3,5,8,12,20 x the median spacing)")

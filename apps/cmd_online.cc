@@ -52,7 +52,7 @@ void SetupOnline(CLI::App& app) {
   cmd->add_option("--set", args->set,
                   "KEY=VALUE: any smoother option (ofsfuse smooth --list-options), after --config");
   cmd->add_option("--bias-model", args->bias_model, "OFS bias model (default scale)")
-      ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale"}));
+      ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale", "lostcount"}));
   cmd->add_flag("--no-covariance", args->no_covariance,
                 "skip the marginal covariance after each solve");
   cmd->callback([args]() {

@@ -59,7 +59,7 @@ void SetupRun(CLI::App& app) {
                   "smoother.yaml (default DIR/smoother.yaml when present)");
   cmd->add_option("--bias-model", o.bias_model,
                   "OFS bias model of the smoother and the EKF (default scale)")
-      ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale"}));
+      ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale", "lostcount"}));
   cmd->add_option("--folds", o.cv_folds,
                   "without truth.csv: K-fold cross-validation on the camera fixes (0: "
                   "leave-one-out up to --loo-max-fixes fixes, 10-fold above)")

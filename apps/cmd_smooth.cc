@@ -143,7 +143,7 @@ void SetupSmooth(CLI::App& app) {
   cmd->add_flag("--list-options", args->list_options,
                 "print every smoother option with its default, unit and meaning, and exit");
   cmd->add_option("--bias-model", args->bias_model, "OFS bias model (default scale)")
-      ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale"}));
+      ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale", "lostcount"}));
   cmd->add_option("--loss", args->loss, "robust loss of camera and OFS factors (default huber)")
       ->check(CLI::IsMember({"huber", "cauchy", "none"}));
   cmd->add_option("--solver", args->solver,

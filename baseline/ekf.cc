@@ -327,6 +327,10 @@ void CheckOptions(const EkfOptions& o) {
   nonneg(o.pose_sigma_yaw, "pose_sigma_yaw");
   pos(o.bias_output_dt, "bias_output_dt");
   if (!std::isfinite(o.count_sigma)) throw InputError("ekf option count_sigma must be finite");
+  if (o.bias_model == BiasModel::kLostCount) {
+    throw InputError("ekf option bias_model: lostcount is the smoothers' (the EKF's models are "
+                     "none, additive, scale, additive+scale)");
+  }
   if (o.count_iterations < 1) throw InputError("ekf option count_iterations must be >= 1");
   if (o.reinit_after_gated < 0) throw InputError("ekf option reinit_after_gated must be >= 0");
 }

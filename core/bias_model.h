@@ -12,20 +12,28 @@ enum class BiasModel {
   kAdditive,       // + b dt, b in counts/s (2-vector per sensor per bias node)
   kScale,          // (1 + s) . PredictCounts(xi), s dimensionless per axis
   kAdditiveScale,  // (1 + s) . PredictCounts(xi) + b dt
+  kLostCount,      // (1 + s - k a(theta) / dt) . PredictCounts(xi): the scale error plus a lost
+                   // fraction k per rad/s of yaw rate (k in s/rad, one per sensor per node;
+                   // a(theta) a smooth |theta|, factors/ofs_count_factor.h)
 };
 
 inline bool HasAdditive(BiasModel m) {
   return m == BiasModel::kAdditive || m == BiasModel::kAdditiveScale;
 }
-inline bool HasScale(BiasModel m) { return m == BiasModel::kScale || m == BiasModel::kAdditiveScale; }
+inline bool HasScale(BiasModel m) {
+  return m == BiasModel::kScale || m == BiasModel::kAdditiveScale || m == BiasModel::kLostCount;
+}
+inline bool HasTurnLoss(BiasModel m) { return m == BiasModel::kLostCount; }
 
-// "none" | "additive" | "scale" | "additive+scale"; InputError otherwise.
+// "none" | "additive" | "scale" | "additive+scale" | "lostcount"; InputError otherwise.
 inline BiasModel ParseBiasModel(const std::string& s) {
   if (s == "none") return BiasModel::kNone;
   if (s == "additive") return BiasModel::kAdditive;
   if (s == "scale") return BiasModel::kScale;
   if (s == "additive+scale") return BiasModel::kAdditiveScale;
-  throw InputError("unknown bias model '" + s + "' (expected none|additive|scale|additive+scale)");
+  if (s == "lostcount") return BiasModel::kLostCount;
+  throw InputError("unknown bias model '" + s +
+                   "' (expected none|additive|scale|additive+scale|lostcount)");
 }
 
 inline std::string ToString(BiasModel m) {
@@ -34,6 +42,7 @@ inline std::string ToString(BiasModel m) {
     case BiasModel::kAdditive: return "additive";
     case BiasModel::kScale: return "scale";
     case BiasModel::kAdditiveScale: return "additive+scale";
+    case BiasModel::kLostCount: return "lostcount";
   }
   return "none";
 }

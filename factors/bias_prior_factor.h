@@ -6,28 +6,38 @@
 
 namespace ofsfuse::factors {
 
-// Residual of a bias node u (2-vector: additive b in counts/s, or scale s dimensionless) against
+// Residual of a bias node u (size N: additive b in counts/s or scale s dimensionless, N = 2; the
+// turn loss k in s/rad, N = 1) against
 // a zero-mean Gaussian prior with per-axis sigma (DESIGN.md "Bias models"):
 //   r = u / sigma   (component-wise)
 // Placed on the first bias node of each sensor only; the random walk carries it forward. It
 // keeps the bias observable through spans where the OFS redundancy and the camera cannot.
-class BiasPriorFactor {
+template <int N>
+class BiasPriorFactorN {
  public:
-  explicit BiasPriorFactor(double sigma) : sqrt_info_(1.0 / sigma) {}
+  explicit BiasPriorFactorN(double sigma) : sqrt_info_(1.0 / sigma) {}
 
   template <typename T>
   bool operator()(const T* u, T* residual) const {
-    residual[0] = T(sqrt_info_) * u[0];
-    residual[1] = T(sqrt_info_) * u[1];
+    for (int i = 0; i < N; ++i) residual[i] = T(sqrt_info_) * u[i];
     return true;
-  }
-
-  static ceres::CostFunction* Create(double sigma) {
-    return new ceres::AutoDiffCostFunction<BiasPriorFactor, 2, 2>(new BiasPriorFactor(sigma));
   }
 
  private:
   double sqrt_info_;
+};
+
+class BiasPriorFactor {
+ public:
+  // size: 2 (additive, scale) or 1 (turn loss).
+  static ceres::CostFunction* Create(double sigma, int size = 2) {
+    if (size == 1) {
+      return new ceres::AutoDiffCostFunction<BiasPriorFactorN<1>, 1, 1>(
+          new BiasPriorFactorN<1>(sigma));
+    }
+    return new ceres::AutoDiffCostFunction<BiasPriorFactorN<2>, 2, 2>(
+        new BiasPriorFactorN<2>(sigma));
+  }
 };
 
 }  // namespace ofsfuse::factors

@@ -12,16 +12,24 @@
 
 namespace ofsfuse::factors {
 
+// Smoothing of |theta| in the turn-loss term, rad over one interval (0.01 rad/s at 100 Hz).
+constexpr double kTurnLossEps = 1e-4;
+
 // Residual of sensor i's counts z (in S_i, counts) over the interval between poses T_k, T_k+1
 // (blocks [x, y, yaw] of T_GB), DESIGN.md "Frames and the OFS model" and "Bias models":
 //   xi   = Log(T_k^-1 T_k+1)                        twist of the relative motion, in B_k
 //   c(xi) = (1/k_i) H_i R(-beta_i) (rho + theta J p_i)   = PredictCounts(sensor_i, xi)
-//   pred = (1 + s) . c(xi) + b dt                     (b, s: this sensor's bias node, zero-order
-//                                                      hold; absent terms per the bias model)
+//   pred = (1 + s - k a(theta) / dt) . c(xi) + b dt   (b, s, k: this sensor's bias node,
+//                                                      zero-order hold; absent terms per the
+//                                                      bias model; k only in kLostCount)
+//   a(theta) = sqrt(theta^2 + eps^2) - eps, a smooth |theta| (eps = kTurnLossEps): k is the
+//   fraction of the motion the chip loses per rad/s of yaw rate, s/rad (lost counts grow under
+//   rotation; the sign of k is left to the data, its prior is zero-mean).
 //   r    = S (z - pred),  S = sqrt information of the count noise (counts^-1)
 // c is linear in xi, so the 2x3 matrix C = [c(e1) c(e2) c(e3)] is taken from core's
 // PredictCounts once in the constructor and reused (same model, no trig per evaluation).
-// Parameter blocks: pose_k (3), pose_k1 (3), then b (2, counts/s) and/or s (2, dimensionless).
+// Parameter blocks: pose_k (3), pose_k1 (3), then b (2, counts/s) and/or s (2, dimensionless),
+// then k (1, s/rad) for kLostCount.
 class OfsCountFactor {
  public:
   OfsCountFactor(BiasModel model, const OfsSensor& sensor, const Eigen::Vector2d& counts,
@@ -40,10 +48,11 @@ class OfsCountFactor {
     return model_ == BiasModel::kAdditive ? Evaluate<T>(pose_k, pose_k1, bias, nullptr, residual)
                                           : Evaluate<T>(pose_k, pose_k1, nullptr, bias, residual);
   }
-  // kAdditiveScale.
+  // kAdditiveScale (b, s) or kLostCount (s, k).
   template <typename T>
-  bool operator()(const T* pose_k, const T* pose_k1, const T* b, const T* s, T* residual) const {
-    return Evaluate<T>(pose_k, pose_k1, b, s, residual);
+  bool operator()(const T* pose_k, const T* pose_k1, const T* u, const T* v, T* residual) const {
+    return model_ == BiasModel::kLostCount ? Evaluate<T>(pose_k, pose_k1, nullptr, u, residual, v)
+                                           : Evaluate<T>(pose_k, pose_k1, u, v, residual);
   }
 
   // The analytic cost function (OfsCountCostFunction below), what the smoothers use.
@@ -64,6 +73,8 @@ class OfsCountFactor {
         return new ceres::AutoDiffCostFunction<OfsCountFactor, 2, 3, 3, 2>(f);
       case BiasModel::kAdditiveScale:
         return new ceres::AutoDiffCostFunction<OfsCountFactor, 2, 3, 3, 2, 2>(f);
+      case BiasModel::kLostCount:
+        return new ceres::AutoDiffCostFunction<OfsCountFactor, 2, 3, 3, 2, 1>(f);
     }
     delete f;
     return nullptr;
@@ -78,14 +89,21 @@ class OfsCountFactor {
 
  private:
   template <typename T>
-  bool Evaluate(const T* pose_k, const T* pose_k1, const T* b, const T* s, T* residual) const {
+  bool Evaluate(const T* pose_k, const T* pose_k1, const T* b, const T* s, T* residual,
+                const T* k = nullptr) const {
     const SE2<T> T_k = SE2<T>::FromArray(pose_k);
     const SE2<T> T_k1 = SE2<T>::FromArray(pose_k1);
     const Vec3<T> xi = T_k.Between(T_k1).Log();
     Vec2<T> pred = C_.cast<T>() * xi;
     if (s != nullptr) {
-      pred.x() *= T(1.0) + s[0];
-      pred.y() *= T(1.0) + s[1];
+      T loss(0.0);
+      if (k != nullptr) {
+        using std::sqrt;
+        loss = k[0] / T(dt_s_) *
+               (sqrt(xi(2) * xi(2) + T(kTurnLossEps * kTurnLossEps)) - T(kTurnLossEps));
+      }
+      pred.x() *= T(1.0) + s[0] - loss;
+      pred.y() *= T(1.0) + s[1] - loss;
     }
     if (b != nullptr) {
       pred.x() += b[0] * T(dt_s_);
@@ -104,32 +122,40 @@ class OfsCountFactor {
 };
 
 // The same residual as OfsCountFactor with hand-written Jacobians (factors/relative_twist.h):
-//   dr/dpose = -S diag(1 + s) C dxi/dpose,  dr/ds = -S diag(C xi),  dr/db = -S dt.
-// Parameter blocks as OfsCountFactor: NumBias = 0 (kNone), 1 (kAdditive or kScale, the model
-// says which), 2 (kAdditiveScale: b then s). Evaluating it costs about a third of the autodiff
-// version (no Jets of 8-10 dual parts).
-template <int NumBias>
+//   dr/dpose = -S diag(g) C dxi/dpose + S c (k a'(theta) / dt) dtheta/dpose,
+//   g = 1 + s - k a(theta) / dt,  dr/ds = -S diag(C xi),  dr/db = -S dt,
+//   dr/dk = S c a(theta) / dt.
+// Layout (the parameter blocks after the two poses): kNoBias, kOneBias (b or s, the model says
+// which), kAdditiveScale (b then s), kScaleTurnLoss (s then k). Evaluating it costs about a
+// third of the autodiff version (no Jets of 8-10 dual parts).
+enum class OfsLayout { kNoBias, kOneBias, kAdditiveScale, kScaleTurnLoss };
+
+template <OfsLayout L>
 class OfsCountCostFunction;
 
 namespace internal {
-template <int NumBias>
+template <OfsLayout L>
 struct OfsCountSizedBase;
 template <>
-struct OfsCountSizedBase<0> {
+struct OfsCountSizedBase<OfsLayout::kNoBias> {
   using type = ceres::SizedCostFunction<2, 3, 3>;
 };
 template <>
-struct OfsCountSizedBase<1> {
+struct OfsCountSizedBase<OfsLayout::kOneBias> {
   using type = ceres::SizedCostFunction<2, 3, 3, 2>;
 };
 template <>
-struct OfsCountSizedBase<2> {
+struct OfsCountSizedBase<OfsLayout::kAdditiveScale> {
   using type = ceres::SizedCostFunction<2, 3, 3, 2, 2>;
+};
+template <>
+struct OfsCountSizedBase<OfsLayout::kScaleTurnLoss> {
+  using type = ceres::SizedCostFunction<2, 3, 3, 2, 1>;
 };
 }  // namespace internal
 
-template <int NumBias>
-class OfsCountCostFunction final : public internal::OfsCountSizedBase<NumBias>::type {
+template <OfsLayout L>
+class OfsCountCostFunction final : public internal::OfsCountSizedBase<L>::type {
  public:
   OfsCountCostFunction(BiasModel model, const Eigen::Matrix<double, 2, 3>& C,
                        const Eigen::Vector2d& counts, double dt_s, const Eigen::Matrix2d& sqrt_info)
@@ -140,18 +166,28 @@ class OfsCountCostFunction final : public internal::OfsCountSizedBase<NumBias>::
                 double** jacobians) const override {
     using RowMat23 = Eigen::Matrix<double, 2, 3, Eigen::RowMajor>;
     using RowMat22 = Eigen::Matrix<double, 2, 2, Eigen::RowMajor>;
+    constexpr bool kTurn = L == OfsLayout::kScaleTurnLoss;
+    constexpr int kS = L == OfsLayout::kAdditiveScale ? 3 : 2;  // block of s (when present)
     const bool want_j = jacobians != nullptr && (jacobians[0] != nullptr || jacobians[1] != nullptr);
     Eigen::Vector3d xi;
     Eigen::Matrix3d J_a, J_b;
     RelativeTwist(parameters[0], parameters[1], &xi, want_j ? &J_a : nullptr,
                   want_j ? &J_b : nullptr);
-    const double* b = has_b_ ? parameters[2] : nullptr;
-    const double* s = has_s_ ? parameters[NumBias + 1] : nullptr;
+    const double* b = L != OfsLayout::kNoBias && has_b_ ? parameters[2] : nullptr;
+    const double* s = L != OfsLayout::kNoBias && has_s_ ? parameters[kS] : nullptr;
     const Eigen::Vector2d c = C_ * xi;
     Eigen::Vector2d pred = c;
     Eigen::Vector2d gain(1.0, 1.0);
+    double a = 0.0, da = 0.0;  // a(theta) / dt and d(k a / dt) / dtheta
     if (s != nullptr) {
       gain << 1.0 + s[0], 1.0 + s[1];
+      if constexpr (kTurn) {
+        const double k = parameters[3][0];
+        const double root = std::sqrt(xi(2) * xi(2) + kTurnLossEps * kTurnLossEps);
+        a = (root - kTurnLossEps) / dt_s_;
+        da = k * xi(2) / (root * dt_s_);
+        gain.array() -= k * a;
+      }
       pred = pred.cwiseProduct(gain);
     }
     if (b != nullptr) pred += dt_s_ * Eigen::Vector2d(b[0], b[1]);
@@ -162,12 +198,20 @@ class OfsCountCostFunction final : public internal::OfsCountSizedBase<NumBias>::
       const RowMat23 SDC = -(sqrt_info_ * gain.asDiagonal() * C_);
       if (jacobians[0] != nullptr) Eigen::Map<RowMat23>{jacobians[0]} = SDC * J_a;
       if (jacobians[1] != nullptr) Eigen::Map<RowMat23>{jacobians[1]} = SDC * J_b;
+      if (kTurn && da != 0.0) {
+        const Eigen::Vector2d Sc = da * (sqrt_info_ * c);
+        if (jacobians[0] != nullptr) Eigen::Map<RowMat23>{jacobians[0]} += Sc * J_a.row(2);
+        if (jacobians[1] != nullptr) Eigen::Map<RowMat23>{jacobians[1]} += Sc * J_b.row(2);
+      }
     }
     if (b != nullptr && jacobians[2] != nullptr) {
       Eigen::Map<RowMat22>{jacobians[2]} = -dt_s_ * sqrt_info_;
     }
-    if (s != nullptr && jacobians[NumBias + 1] != nullptr) {
-      Eigen::Map<RowMat22>{jacobians[NumBias + 1]} = -(sqrt_info_ * c.asDiagonal());
+    if (s != nullptr && jacobians[kS] != nullptr) {
+      Eigen::Map<RowMat22>{jacobians[kS]} = -(sqrt_info_ * c.asDiagonal());
+    }
+    if constexpr (kTurn) {
+      if (jacobians[3] != nullptr) Eigen::Map<Eigen::Vector2d>{jacobians[3]} = a * (sqrt_info_ * c);
     }
     return true;
   }
@@ -186,12 +230,16 @@ inline ceres::CostFunction* OfsCountFactor::Create(BiasModel model, const OfsSen
   const Eigen::Matrix<double, 2, 3> C = CountsPerTwist(sensor);
   switch (model) {
     case BiasModel::kNone:
-      return new OfsCountCostFunction<0>(model, C, counts, dt_s, sqrt_info);
+      return new OfsCountCostFunction<OfsLayout::kNoBias>(model, C, counts, dt_s, sqrt_info);
     case BiasModel::kAdditive:
     case BiasModel::kScale:
-      return new OfsCountCostFunction<1>(model, C, counts, dt_s, sqrt_info);
+      return new OfsCountCostFunction<OfsLayout::kOneBias>(model, C, counts, dt_s, sqrt_info);
     case BiasModel::kAdditiveScale:
-      return new OfsCountCostFunction<2>(model, C, counts, dt_s, sqrt_info);
+      return new OfsCountCostFunction<OfsLayout::kAdditiveScale>(model, C, counts, dt_s,
+                                                                 sqrt_info);
+    case BiasModel::kLostCount:
+      return new OfsCountCostFunction<OfsLayout::kScaleTurnLoss>(model, C, counts, dt_s,
+                                                                 sqrt_info);
   }
   return nullptr;
 }

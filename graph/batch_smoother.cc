@@ -342,6 +342,11 @@ std::string FormatSummary(const BatchSmootherResult& r) {
     s << ", camera time offset td " << 1e3 * r.time_offset_s << " +- " << 1e3 * r.time_offset_sd_s
       << " ms";
   }
+  if (!r.turn_loss.empty()) {
+    s << ", turn loss per sensor";
+    for (double k : r.turn_loss) s << " " << k;
+    s << " s/rad";
+  }
   s << "; " << r.epochs_no_reading
     << " epochs without a reading, " << r.epochs_out_of_order << " out of order (left out).\n";
   s << "  factors:";

@@ -67,6 +67,9 @@ struct BatchSmootherResult {
   bool time_offset_estimated = false;
   double time_offset_s = std::numeric_limits<double>::quiet_NaN();
   double time_offset_sd_s = std::numeric_limits<double>::quiet_NaN();
+  // bias_model lostcount: each sensor's turn loss k (motion lost per rad/s of yaw rate, s/rad),
+  // the mean over its bias nodes (bias.csv has no column for it). Empty otherwise.
+  std::vector<double> turn_loss;
   double max_fix_gap_s = 0.0;   // longest interval without a used fix (log ends included)
   int epochs_no_reading = 0;    // epochs (after the first) with no usable OFS reading
   int epochs_out_of_order = 0;  // input epochs left out: t not after the previous one

@@ -170,7 +170,8 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
     bg->order.push_back(bg->pose[k]);
     const int last_node_used = k + 1 < n_epochs ? bg->node_of(t[k + 1]) - 1 : n_nodes - 1;
     for (; next_node <= last_node_used && next_node < n_nodes; ++next_node) {
-      for (const auto* v : {&bg->nodes[next_node].b, &bg->nodes[next_node].s}) {
+      for (const auto* v :
+           {&bg->nodes[next_node].b, &bg->nodes[next_node].s, &bg->nodes[next_node].k}) {
         bg->order.insert(bg->order.end(), v->begin(), v->end());
       }
     }
@@ -383,6 +384,13 @@ void Extract(const BatchGraph& bg, const BatchSmootherOptions& o,
   }
   const int n_sensors =
       bg.nodes.empty() ? 0 : static_cast<int>(std::max(bg.nodes[0].b.size(), bg.nodes[0].s.size()));
+  if (!bg.nodes.empty() && !bg.nodes[0].k.empty()) {
+    result->turn_loss.assign(n_sensors, 0.0);
+    for (const BiasNodeIds& node : bg.nodes) {
+      for (int i = 0; i < n_sensors; ++i) result->turn_loss[i] += g.value(node.k[i])[0];
+    }
+    for (double& k : result->turn_loss) k /= static_cast<double>(bg.nodes.size());
+  }
   for (size_t j = 0; j < bg.nodes.size(); ++j) {
     const BiasNodeIds& node = bg.nodes[j];
     for (int i = 0; i < n_sensors; ++i) {

@@ -37,7 +37,8 @@ struct PropagationState {
 // B = d xi / d bias = -N^-1 A_i^T W_i [dt I | diag(C_i xi)], so with x = (pose, bias)
 //   P_pp' = F P_pp F^T + G Q G^T + F P_pb (GB)^T + GB P_bp F^T + GB P_bb (GB)^T
 //   P_pb' = F P_pb + GB P_bb,   P_bb' = P_bb + sigma_rw^2 dt I   (the bias random walk).
-// Without that term the published covariance is overconfident between fixes by the bias
+// kLostCount: the turn loss k is not carried (the twist uses the scale only; the window's
+// factors hold k). Without that term the published covariance is overconfident between fixes by the bias
 // share of the drift.
 class EpochPropagator {
  public:

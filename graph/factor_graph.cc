@@ -10,6 +10,7 @@ int StateSize(StateKind kind) {
     case StateKind::kPose:
       return 3;
     case StateKind::kTimeOffset:
+    case StateKind::kBiasTurnLoss:
       return 1;
     default:
       return 2;
@@ -30,6 +31,8 @@ const char* ToString(StateKind kind) {
       return "bias_scale";
     case StateKind::kTimeOffset:
       return "time_offset";
+    case StateKind::kBiasTurnLoss:
+      return "bias_turn_loss";
   }
   return "?";
 }

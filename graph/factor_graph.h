@@ -29,6 +29,7 @@ enum class StateKind {
   kBiasAdditive,  // b of one sensor at one bias node, counts/s (2)
   kBiasScale,     // s of one sensor at one bias node, dimensionless (2)
   kTimeOffset,    // td, the camera clock's offset: a fix stamped t was taken at t + td, s (1)
+  kBiasTurnLoss,  // k of one sensor at one bias node: motion lost per rad/s of yaw rate, s/rad (1)
 };
 int StateSize(StateKind kind);
 solver::Chart StateChart(StateKind kind);

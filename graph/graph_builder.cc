@@ -120,6 +120,7 @@ void GraphBuilder::AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, Sta
     int n = 2;
     if (node != nullptr && !node->b.empty()) states[n++] = node->b[i];
     if (node != nullptr && !node->s.empty()) states[n++] = node->s[i];
+    if (node != nullptr && !node->k.empty()) states[n++] = node->k[i];
     g->AddFactor(FactorKind::kOfs,
                  std::unique_ptr<ceres::CostFunction>(factors::OfsCountFactor::Create(
                      o_.bias_model, rig_.sensors[i], Eigen::Vector2d(r.dx, r.dy), dt, sqrt_info)),
@@ -179,22 +180,23 @@ BiasNodeIds GraphBuilder::AddBiasNode(FactorGraph* g, double t, const BiasNodeId
                           rw_dt)
               : rw_sigma_t;
       const double zero[2] = {0.0, 0.0};
+      const int size = StateSize(kind);
       const StateId id = g->AddState(kind, from ? g->value((*from)[i]) : zero, t, i);
       out->push_back(id);
       if (from == nullptr) {
-        g->AddFactor(
-            FactorKind::kBiasPrior,
-            std::unique_ptr<ceres::CostFunction>(factors::BiasPriorFactor::Create(prior_sigma)),
-            nullptr, {id}, i);
+        g->AddFactor(FactorKind::kBiasPrior,
+                     std::unique_ptr<ceres::CostFunction>(
+                         factors::BiasPriorFactor::Create(prior_sigma, size)),
+                     nullptr, {id}, i);
       } else {
         g->AddFactor(FactorKind::kBiasRandomWalk,
                      std::unique_ptr<ceres::CostFunction>(
-                         factors::BiasRandomWalkFactor::Create(rw_sigma, rw_dt)),
+                         factors::BiasRandomWalkFactor::Create(rw_sigma, rw_dt, size)),
                      nullptr, {(*from)[i], id}, i);
       }
     }
   };
-  // Per sensor: all additive states of the node, then all scale states.
+  // Per sensor: all additive states of the node, then all scale states, then the turn losses.
   if (HasAdditive(o_.bias_model)) {
     chain(StateKind::kBiasAdditive, prev ? &prev->b : nullptr, o_.bias_prior_sigma_additive,
           o_.bias_rw_sigma_additive, &node.b);
@@ -202,6 +204,10 @@ BiasNodeIds GraphBuilder::AddBiasNode(FactorGraph* g, double t, const BiasNodeId
   if (HasScale(o_.bias_model)) {
     chain(StateKind::kBiasScale, prev ? &prev->s : nullptr, o_.bias_prior_sigma_scale,
           o_.bias_rw_sigma_scale, &node.s);
+  }
+  if (HasTurnLoss(o_.bias_model)) {
+    chain(StateKind::kBiasTurnLoss, prev ? &prev->k : nullptr, o_.bias_prior_sigma_turn_loss,
+          o_.bias_rw_sigma_turn_loss, &node.k);
   }
   return node;
 }

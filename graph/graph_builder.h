@@ -106,9 +106,10 @@ Eigen::Vector3d IntervalVelocity(const SE2d& a, const SE2d& b, double dt);
 // at the ends of the log (null: no interval on that side; zero when neither).
 Eigen::Vector3d EpochVelocity(const Eigen::Vector3d* before, const Eigen::Vector3d* after);
 
-// Bias states of one node: per sensor, additive and/or scale (empty when the model has none).
+// Bias states of one node: per sensor, additive and/or scale, and the turn loss (kLostCount);
+// empty when the model has none.
 struct BiasNodeIds {
-  std::vector<StateId> b, s;
+  std::vector<StateId> b, s, k;
 };
 
 // The bias sample (bias.csv row, no sd) of sensor i at a node of time t.

@@ -291,6 +291,7 @@ void SlidingWindowSmoother::MarginalizeOldest() {
     marg_nodes.push_back(j);
     marg.insert(marg.end(), node.b.begin(), node.b.end());
     marg.insert(marg.end(), node.s.begin(), node.s.end());
+    marg.insert(marg.end(), node.k.begin(), node.k.end());
   }
   std::sort(marg.begin(), marg.end());
   std::vector<FactorId> involved;
@@ -349,7 +350,8 @@ void SlidingWindowSmoother::MarginalizeOldest() {
 
 // Poses in time, each bias node right after the last pose whose reading uses it (a banded
 // factor, no ordering to compute). pose_at: each epoch's position in the order; newest_bias:
-// the positions of the newest node's states, per sensor b_i then s_i.
+// the positions of the newest node's states the propagator carries, per sensor b_i then s_i
+// (the turn loss k is held by the factors only: graph/epoch_propagator.h).
 std::vector<StateId> SlidingWindowSmoother::EliminationOrder(std::vector<int>* pose_at,
                                                              std::vector<int>* newest_bias) const {
   std::vector<StateId> order;
@@ -367,6 +369,7 @@ std::vector<StateId> SlidingWindowSmoother::EliminationOrder(std::vector<int>* p
     }
     order.insert(order.end(), node.b.begin(), node.b.end());
     order.insert(order.end(), node.s.begin(), node.s.end());
+    order.insert(order.end(), node.k.begin(), node.k.end());
   };
   for (size_t k = 0; k < epochs_.size(); ++k) {
     pose_at->push_back(static_cast<int>(order.size()));

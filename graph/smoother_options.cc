@@ -118,7 +118,8 @@ Field InitialPose() {
 
 std::vector<Field> MakeFields() {
   return {
-      Choice("bias_model", &O::bias_model, {"none", "additive", "scale", "additive+scale"},
+      Choice("bias_model", &O::bias_model,
+             {"none", "additive", "scale", "additive+scale", "lostcount"},
              &ParseBiasModel, "bias states of each sensor"),
       Dbl("bias_dt_s", &O::bias_dt_s, "s", C::kFinite, "time between bias nodes; <= 0: one node"),
       Dbl("bias_rw_sigma_additive", &O::bias_rw_sigma_additive, "counts/s/sqrt(s)", C::kPositive,
@@ -131,6 +132,10 @@ std::vector<Field> MakeFields() {
           "prior sigma of the first additive bias node"),
       Dbl("bias_prior_sigma_scale", &O::bias_prior_sigma_scale, "", C::kPositive,
           "prior sigma of the first scale node"),
+      Dbl("bias_prior_sigma_turn_loss", &O::bias_prior_sigma_turn_loss, "s/rad", C::kPositive,
+          "lostcount: prior sigma of the first turn-loss node"),
+      Dbl("bias_rw_sigma_turn_loss", &O::bias_rw_sigma_turn_loss, "s/rad/sqrt(s)", C::kPositive,
+          "lostcount: random walk of the turn loss"),
       Dbl("count_sigma", &O::count_sigma, "counts", C::kFinite,
           "count noise per axis per reading; <= 0: the rig's"),
       In(Int("squal_min", &O::squal_min, C::kNone,

@@ -66,6 +66,10 @@ struct BatchSmootherOptions {
   double bias_prior_sigma_additive = 100.0;
   // Zero-mean prior sigma on the first scale node, dimensionless. Default 0.2.
   double bias_prior_sigma_scale = 0.2;
+  // kLostCount's turn loss k (motion lost per rad/s of yaw rate, s/rad): zero-mean prior sigma
+  // on the first node and random walk per sqrt(s) (docs/model_study.md).
+  double bias_prior_sigma_turn_loss = 0.5;
+  double bias_rw_sigma_turn_loss = 0.02;
 
   // --- OFS factors ---
   // Count noise sigma per axis per reading, counts; <= 0 takes the rig's noise.count_sigma.

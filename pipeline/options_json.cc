@@ -56,6 +56,7 @@ json SmootherSummaryJson(const graph::BatchSmootherResult& r) {
           {"time_offset_estimated", r.time_offset_estimated},
           {"time_offset_s", JsonNumber(r.time_offset_s)},
           {"time_offset_sd_s", JsonNumber(r.time_offset_sd_s)},
+          {"turn_loss_s_per_rad", r.turn_loss},
           {"max_fix_gap_s", r.max_fix_gap_s},
           {"epochs_no_reading", r.epochs_no_reading},
           {"epochs_out_of_order", r.epochs_out_of_order},

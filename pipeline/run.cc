@@ -154,7 +154,10 @@ class Pipeline {
     }
     if (!options_.bias_model.empty()) {
       smoother_options_.bias_model = ParseBiasModel(options_.bias_model);
-      ekf_options_.bias_model = smoother_options_.bias_model;
+      // The EKF has no turn-loss state: with lostcount it runs the scale model it contains.
+      ekf_options_.bias_model = smoother_options_.bias_model == BiasModel::kLostCount
+                                    ? BiasModel::kScale
+                                    : smoother_options_.bias_model;
     }
     smoother_options_.covariance = options_.covariance;
     ekf_options_.rts = true;

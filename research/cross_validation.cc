@@ -172,7 +172,9 @@ std::vector<ModelEvaluation> CrossValidateModels(const Rig& rig, const OfsLog& l
   for (size_t i = 0; i < out.size(); ++i) {
     if (out[i].rank == 1) best = i;
   }
-  auto complexity = [](BiasModel m) { return (HasAdditive(m) ? 1 : 0) + (HasScale(m) ? 1 : 0); };
+  auto complexity = [](BiasModel m) {
+    return (HasAdditive(m) ? 1 : 0) + (HasScale(m) ? 1 : 0) + (HasTurnLoss(m) ? 1 : 0);
+  };
   int chosen = -1;
   for (size_t i = 0; i < out.size(); ++i) {
     ModelEvaluation& e = out[i];

@@ -32,7 +32,7 @@ struct CrossValidationOptions {
   // use 1.5 periods with k = 4.
   double guard_s = 0.0;
   std::vector<BiasModel> models = {BiasModel::kNone, BiasModel::kAdditive, BiasModel::kScale,
-                                   BiasModel::kAdditiveScale};
+                                   BiasModel::kAdditiveScale, BiasModel::kLostCount};
   // Process noise per model, estimated rather than set by hand: when fit_noise, each model's
   // count sigma (start: the full fit's OFS chi2, then x count_multipliers) and then its bias
   // random-walk densities (x rw_multipliers; one multiplier for both densities of
@@ -57,8 +57,8 @@ struct ModelEvaluation {
   std::vector<eval::HeldOutResidual> residuals;  // one per held-out fix, in time order
   int rank = 0;                                  // by held-out NLL, 1 = best
   // The model chosen by the one-standard-error rule: the simplest model (none < additive = scale
-  // < additive+scale, in bias states per sensor) whose mean held-out NLL is within one standard
-  // error of the best's, the SE being that of the paired per-fix NLL difference to the best,
+  // < additive+scale = lostcount, in bias state kinds per sensor) whose mean held-out NLL is
+  // within one standard error of the best's, the SE being that of the paired per-fix NLL difference to the best,
   // sd / sqrt(n); ties in complexity go to the lower NLL. A nested model (additive+scale
   // contains both) can always match the true simpler one up to noise, so rank 1 alone would
   // pick it half the time; the rule keeps the mechanism the data actually need.

@@ -21,12 +21,20 @@ struct Meas {
 };
 
 TEST(BiasPriorFactor, ResidualIsBiasOverSigma) {
-  BiasPriorFactor f(50.0);
+  BiasPriorFactorN<2> f(50.0);
   const double b[2] = {25.0, -100.0};
   double r[2];
   f(b, r);
   EXPECT_DOUBLE_EQ(r[0], 0.5);
   EXPECT_DOUBLE_EQ(r[1], -2.0);
+  // Size 1 (the turn loss): one residual, the block's size 1.
+  std::unique_ptr<ceres::CostFunction> one(BiasPriorFactor::Create(0.5, 1));
+  ASSERT_EQ(one->num_residuals(), 1);
+  ASSERT_EQ(one->parameter_block_sizes(), std::vector<int32_t>{1});
+  const double k[1] = {0.2};
+  const double* p[] = {k};
+  ASSERT_TRUE(one->Evaluate(p, r, nullptr));
+  EXPECT_DOUBLE_EQ(r[0], 0.4);
 }
 
 TEST(BiasPriorFactor, JacobianMatchesNumeric) {

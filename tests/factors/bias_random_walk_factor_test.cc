@@ -23,12 +23,20 @@ struct Meas {
 
 // sigma_rw = 2 counts/s/sqrt(s), dt = 4 s: sd of the step 4 counts/s.
 TEST(BiasRandomWalkFactor, ResidualOfHandComputedCase) {
-  BiasRandomWalkFactor f(2.0, 4.0);
+  BiasRandomWalkFactorN<2> f(2.0, 4.0);
   const double b0[2] = {1.0, 5.0}, b1[2] = {2.0, 3.0};
   double r[2];
   f(b0, b1, r);
   EXPECT_DOUBLE_EQ(r[0], 0.25);
   EXPECT_DOUBLE_EQ(r[1], -0.5);
+  // Size 1 (the turn loss): (1.0 - 0.2) / (0.1 sqrt(4)) = 4.
+  std::unique_ptr<ceres::CostFunction> one(BiasRandomWalkFactor::Create(0.1, 4.0, 1));
+  ASSERT_EQ(one->num_residuals(), 1);
+  ASSERT_EQ(one->parameter_block_sizes(), (std::vector<int32_t>{1, 1}));
+  const double k0[1] = {0.2}, k1[1] = {1.0};
+  const double* p[] = {k0, k1};
+  ASSERT_TRUE(one->Evaluate(p, r, nullptr));
+  EXPECT_DOUBLE_EQ(r[0], 4.0);
 }
 
 TEST(BiasRandomWalkFactor, JacobiansMatchNumeric) {

@@ -42,6 +42,13 @@ TEST(OfsCountFactor, ResidualOfHandComputedCases) {
   OfsCountFactor(BiasModel::kAdditiveScale, s, z, 0.01, S)(p0, p1, b, sc, r);
   EXPECT_NEAR(r[0], 2.0 * (-5.0 + 1.1 * 5.18 - 0.01), 1e-12);
   EXPECT_NEAR(r[1], 2.0 * (0.3 - 0.02), 1e-12);
+  // Lost counts: 0.2 s/rad at ~1 rad/s loses ~20 % of the motion on both axes.
+  const double k[1] = {0.2};
+  const double lost = 0.2 * (std::hypot(0.01, kTurnLossEps) - kTurnLossEps) / 0.01;
+  EXPECT_NEAR(lost, 0.19801, 1e-5);
+  OfsCountFactor(BiasModel::kLostCount, s, z, 0.01, S)(p0, p1, sc, k, r);
+  EXPECT_NEAR(r[0], 2.0 * (-5.0 + (1.1 - lost) * 5.18), 1e-12);
+  EXPECT_NEAR(r[1], 2.0 * 0.3, 1e-12);
 
   // Mount angle pi/2, left-handed: body motion +1 mm along x_B is -2 counts along y_S, mirrored
   // to +2. The prediction is relative to T_k: the same motion started at yaw 1 rad.
@@ -66,6 +73,48 @@ TEST(OfsCountFactor, MatchesCorePredictCountsForAGeneralMotion) {
   EXPECT_NEAR(r[1], 0.0, 1e-9);
 }
 
+// Central differences of every Jacobian entry (each parameter +- 1e-6, yaw wrapped), to 1e-6
+// relative. Used for the turn-loss layout: ceres' GradientChecker reports 802 for the yaw column
+// of pose_k at theta = 9.9e-4 where these differences (h = 1e-5 ... 1e-8, all alike), the
+// analytic Jacobian and autodiff give 659.4 -- its numeric path, not the factor, disagrees.
+void ExpectCentralDifferences(const ceres::CostFunction& cost, std::vector<const double*> params,
+                              const std::string& what) {
+  const int n = static_cast<int>(params.size());
+  std::vector<std::vector<double>> J(n);
+  std::vector<double*> jp(n);
+  for (int i = 0; i < n; ++i) {
+    J[i].assign(2 * cost.parameter_block_sizes()[i], 0.0);
+    jp[i] = J[i].data();
+  }
+  double r[2];
+  ASSERT_TRUE(cost.Evaluate(params.data(), r, jp.data()));
+  const double h = 1e-6;
+  for (int i = 0; i < n; ++i) {
+    const int size = cost.parameter_block_sizes()[i];
+    const double* original = params[i];
+    for (int c = 0; c < size; ++c) {
+      std::vector<double> plus(params[i], params[i] + size), minus = plus;
+      plus[c] += h;
+      minus[c] -= h;
+      if (i < 2 && c == 2) {
+        plus[c] = WrapAngle(plus[c]);
+        minus[c] = WrapAngle(minus[c]);
+      }
+      double rp[2], rm[2];
+      params[i] = plus.data();
+      ASSERT_TRUE(cost.Evaluate(params.data(), rp, nullptr));
+      params[i] = minus.data();
+      ASSERT_TRUE(cost.Evaluate(params.data(), rm, nullptr));
+      params[i] = original;
+      for (int row = 0; row < 2; ++row) {
+        const double num = (rp[row] - rm[row]) / (2 * h), an = J[i][row * size + c];
+        EXPECT_NEAR(an, num, 1e-6 * (1.0 + std::abs(num)))
+            << what << " block " << i << " row " << row << " col " << c;
+      }
+    }
+  }
+}
+
 // Autodiff Jacobians against central differences on the pose manifold, for every bias model, at
 // theta = 0, inside and across the small-angle branch (1e-3), and with yaw across +-pi.
 TEST(OfsCountFactor, JacobiansMatchNumericDifferentiation) {
@@ -73,9 +122,9 @@ TEST(OfsCountFactor, JacobiansMatchNumericDifferentiation) {
   Se2Manifold se2;
   const double thetas[] = {0.0, 1e-7, 9.9e-4, 1.01e-3, 0.05, -0.3};
   const double yaws0[] = {0.2, kPi - 1e-4, -kPi + 1e-5};
-  const double b[2] = {3.0, -1.5}, sc[2] = {-0.05, 0.02};
+  const double b[2] = {3.0, -1.5}, sc[2] = {-0.05, 0.02}, k[1] = {0.3};
   for (BiasModel m : {BiasModel::kNone, BiasModel::kAdditive, BiasModel::kScale,
-                      BiasModel::kAdditiveScale}) {
+                      BiasModel::kAdditiveScale, BiasModel::kLostCount}) {
     for (double yaw0 : yaws0) {
       for (double theta : thetas) {
         const double p0[3] = {0.1, 0.2, yaw0};
@@ -91,6 +140,15 @@ TEST(OfsCountFactor, JacobiansMatchNumericDifferentiation) {
         if (HasScale(m)) {
           params.push_back(sc);
           manifolds.push_back(nullptr);
+        }
+        if (HasTurnLoss(m)) {
+          params.push_back(k);
+          manifolds.push_back(nullptr);
+        }
+        if (HasTurnLoss(m)) {
+          ExpectCentralDifferences(*cost, params, ToString(m) + " yaw0 " + std::to_string(yaw0) +
+                                                      " theta " + std::to_string(theta));
+          continue;
         }
         ceres::NumericDiffOptions nd;
         ceres::GradientChecker checker(cost.get(), &manifolds, nd);
@@ -109,10 +167,10 @@ TEST(OfsCountFactor, AnalyticJacobiansMatchAutoDiff) {
   const OfsSensor s = Sensor(0.18, -0.21, 2.4, -1);
   Eigen::Matrix2d S;
   S << 2.0, 0.3, 0.0, 1.7;
-  const double b[2] = {-2.0, 0.7}, sc[2] = {0.04, -0.08};
+  const double b[2] = {-2.0, 0.7}, sc[2] = {0.04, -0.08}, k[1] = {-0.15};
   int compared = 0;
   for (BiasModel m : {BiasModel::kNone, BiasModel::kAdditive, BiasModel::kScale,
-                      BiasModel::kAdditiveScale}) {
+                      BiasModel::kAdditiveScale, BiasModel::kLostCount}) {
     std::unique_ptr<ceres::CostFunction> analytic(
         OfsCountFactor::Create(m, s, Eigen::Vector2d(-3.0, 5.0), 0.012, S));
     std::unique_ptr<ceres::CostFunction> autodiff(
@@ -125,6 +183,7 @@ TEST(OfsCountFactor, AnalyticJacobiansMatchAutoDiff) {
         std::vector<const double*> params{p0, p1};
         if (HasAdditive(m)) params.push_back(b);
         if (HasScale(m)) params.push_back(sc);
+        if (HasTurnLoss(m)) params.push_back(k);
         const int n = static_cast<int>(params.size());
         std::vector<std::vector<double>> ja(n), jd(n);
         std::vector<double*> pa(n), pd(n);
@@ -153,7 +212,7 @@ TEST(OfsCountFactor, AnalyticJacobiansMatchAutoDiff) {
       }
     }
   }
-  EXPECT_EQ(compared, 18 * (12 + 16 + 16 + 20));
+  EXPECT_EQ(compared, 18 * (12 + 16 + 16 + 20 + 18));
 }
 
 // Three sensors, one interval, T_0 held: the solve returns the truth within 4 sd of the

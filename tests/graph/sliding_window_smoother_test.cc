@@ -161,7 +161,7 @@ TEST(SlidingWindowSmoother, WindowCoveringTheLogEqualsTheBatchSmoother) {
   RunConfig c;
   c.duration_s = 12.0;
   const SynthRun run = MakeRun(c);
-  for (BiasModel model : {BiasModel::kAdditive, BiasModel::kScale}) {
+  for (BiasModel model : {BiasModel::kAdditive, BiasModel::kScale, BiasModel::kLostCount}) {
     SlidingWindowOptions o = Options(1000.0);
     o.batch.bias_model = model;
     o.batch.function_tolerance = 1e-14;
