@@ -56,11 +56,11 @@ CrossValidationOptions TestCv() {
 // fix is predicted by a solve without it and carries its own camera noise, so the fix NEES are
 // taken as independent; their mean over the 3 seeds x 40 fixes must lie in chi2(3n)/n's two-sided
 // 99 % band, n = 120: [2.455, 3.607] (the old test accepted [1, 6] per seed). Measured means:
-// additive 3.07 (2.93, 3.27, 3.00), scale 2.72 (2.42, 3.20, 2.55), lost counts 4.72 (3.45,
-// 4.95, 5.77) with the issue-13 defaults, 6.23 with the held-out-chosen ones (docs/
-// model_study.md): no bias model here describes the simulator's one-sided, bursty lost counts
-// (issue 14's lost-count model is not built), and the scale model is overconfident on them. For
-// lost counts the upper end is therefore max_nees = 8 (measured 6.23 +30 %), not the band's.
+// additive 3.07 (2.93, 3.27, 3.00), scale 2.68 (2.36, 3.19, 2.50), lost counts 4.91 (4.15, 4.70,
+// 5.86) with the lost-count model (6.23 with the scale model before it existed): the simulator's
+// bursts and per-reading randomness are still outside every model, so the held-out fixes there
+// are predicted overconfidently. For lost counts the upper end is therefore max_nees = 8, not
+// the band's.
 void ExpectRanking(sim::Drift drift, BiasModel want, const char* name, double max_nees = 0.0) {
   CrossValidationOptions o = TestCv();
   o.full_fit = false;
@@ -69,7 +69,7 @@ void ExpectRanking(sim::Drift drift, BiasModel want, const char* name, double ma
   for (std::uint64_t seed : {1, 2, 3}) {
     const sim::SimRun run = sim::Simulate(ShortRun(drift, seed));
     const std::vector<ModelEvaluation> ev = CrossValidateModels(run.rig, run.ofs, run.camera, o);
-    ASSERT_EQ(ev.size(), 4u);
+    ASSERT_EQ(ev.size(), 5u);
     for (const ModelEvaluation& e : ev) {
       std::printf("truth %-9s seed %d  %-15s held-out RMSE %6.3f mm  NLL %7.3f  NEES %6.2f  "
                   "count sd %.3f  rw %.3g/%.3g  rank %d  dNLL %.3f +- %.3f%s\n",
@@ -105,10 +105,10 @@ TEST(CrossValidation, HeldOutNllPicksAdditiveForAdditiveTruth) {
 TEST(CrossValidation, HeldOutNllPicksScaleForScaleTruth) {
   ExpectRanking(sim::Drift::kScale, BiasModel::kScale, "scale");
 }
-// Lost counts: one-sided, proportional to the motion (and growing with speed and turn rate):
-// scale-like.
-TEST(CrossValidation, HeldOutNllPicksScaleForLostCountTruth) {
-  ExpectRanking(sim::Drift::kLostCount, BiasModel::kScale, "lostcount", 8.0);
+// Lost counts: one-sided, proportional to the motion and growing with speed and turn rate: the
+// lost-count model (scale + turn loss) is the one the held-out fixes choose.
+TEST(CrossValidation, HeldOutNllPicksLostCountForLostCountTruth) {
+  ExpectRanking(sim::Drift::kLostCount, BiasModel::kLostCount, "lostcount", 8.0);
 }
 
 // The guard drops the training fixes near a held-out one, and a guard too wide for the folds is
