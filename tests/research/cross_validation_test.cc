@@ -49,7 +49,7 @@ CrossValidationOptions TestCv() {
   return o;
 }
 
-// Held-out ranking of the four models on three seeds of one simulated drift; `want` must be the
+// Held-out ranking of the five models on three seeds of one simulated drift; `want` must be the
 // selected model (lowest held-out NLL, or the simplest within one SE of it: additive+scale nests
 // both and ties the true simpler model up to noise) and rank 1 or 2, the bias-free model must
 // lose (the drift is visible), and the winner's held-out NEES must be consistent: each held-out
