@@ -66,7 +66,7 @@ ofsfuse_library(graph    DEPS ofsfuse_core ofsfuse_factors ofsfuse_solver Ceres:
 ofsfuse_library(baseline DEPS ofsfuse_core)
 ofsfuse_library(sim      DEPS ofsfuse_core)
 ofsfuse_library(eval     DEPS ofsfuse_core)
-ofsfuse_library(research DEPS ofsfuse_core ofsfuse_graph ofsfuse_eval)
+ofsfuse_library(research DEPS ofsfuse_core ofsfuse_io ofsfuse_graph ofsfuse_eval fmt::fmt)
 ofsfuse_library(calib    DEPS ofsfuse_core ofsfuse_io ofsfuse_factors ofsfuse_graph Ceres::ceres fmt::fmt)
 ofsfuse_library(frontend DEPS ofsfuse_core ofsfuse_io ${OpenCV_LIBS} apriltag::apriltag yaml-cpp)
 ofsfuse_library(pipeline DEPS ofsfuse_core ofsfuse_io ofsfuse_graph ofsfuse_baseline ofsfuse_eval

@@ -22,16 +22,24 @@ double Now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
 }
 
+// How the research solves run: the overall meter (counts each solve) and the LM iterations cap.
+struct SolveContext {
+  StudyProgress* meter = nullptr;
+  int max_iterations = 0;  // 0: the smoother's own
+};
+
 // Each fold starts from the smoother's own dead-reckoning guess, never from a solution that saw
 // the held-out fixes: with robust losses and the camera gate the fold's solve can stop in
 // another minimum, and a start fitted to the held-out fixes would leak them into the score
 // (tried: it changed the additive model's fitted count sigma 40x on a 120 s run).
 BatchSmootherResult SolveWith(const BatchSmootherOptions& base, const Rig& rig, const OfsLog& log,
-                              const std::vector<CameraFix>& fixes) {
+                              const std::vector<CameraFix>& fixes, const SolveContext& ctx) {
   BatchSmootherOptions o = base;
   o.covariance = true;
   o.progress = nullptr;
+  if (ctx.max_iterations > 0) o.max_iterations = std::min(o.max_iterations, ctx.max_iterations);
   BatchSmootherResult r = BatchSmoother(o).Solve(rig, log, fixes);
+  if (ctx.meter != nullptr) ctx.meter->Done();
   if (!r.solver.usable) {
     throw std::runtime_error("drift: smoother (" + ToString(o.bias_model) +
                              ") returned no usable solution: " + r.solver.termination);
@@ -41,6 +49,12 @@ BatchSmootherResult SolveWith(const BatchSmootherOptions& base, const Rig& rig, 
                              ") could not compute the marginal covariance");
   }
   return r;
+}
+
+SolveContext ContextOf(const CrossValidationOptions& cv) { return {cv.meter, cv.max_iterations}; }
+
+std::string Status(const StudyProgress* meter) {
+  return meter != nullptr ? " " + meter->Status() : std::string();
 }
 
 }  // namespace
@@ -73,7 +87,8 @@ namespace {
 std::vector<eval::HeldOutResidual> HeldOut(const BatchSmootherOptions& o, const Rig& rig,
                                            const OfsLog& log, const std::vector<CameraFix>& fixes,
                                            const std::vector<int>& fold, int k, double guard_s,
-                                           std::ostream* progress, const std::string& label) {
+                                           std::ostream* progress, const std::string& label,
+                                           const SolveContext& ctx = {}) {
   std::vector<eval::HeldOutResidual> res(fixes.size());
   for (int f = 0; f < k; ++f) {
     const double t0 = Now();
@@ -85,7 +100,7 @@ std::vector<eval::HeldOutResidual> HeldOut(const BatchSmootherOptions& o, const 
                        " training fixes with a guard of " + std::to_string(guard_s) +
                        " s; use more folds or a shorter --guard");
     }
-    const BatchSmootherResult r = SolveWith(o, rig, log, train);
+    const BatchSmootherResult r = SolveWith(o, rig, log, train, ctx);
     std::vector<eval::HeldOutResidual> held;
     for (size_t j = 0; j < fixes.size(); ++j) {
       if (fold[j] != f) continue;
@@ -96,7 +111,8 @@ std::vector<eval::HeldOutResidual> HeldOut(const BatchSmootherOptions& o, const 
       const eval::HeldOutScore s = eval::ScoreHeldOut(held);
       *progress << "drift: " << label << " fold " << f + 1 << "/" << k << ": " << s.n
                 << " held out, RMSE " << s.rmse_pos_m * 1e3 << " mm, NLL " << s.mean_nll
-                << ", NEES " << s.mean_nees << " (" << Now() - t0 << " s)\n";
+                << ", NEES " << s.mean_nees << " (" << Now() - t0 << " s)" << Status(ctx.meter)
+                << "\n";
     }
   }
   return res;
@@ -129,6 +145,22 @@ std::vector<ModelEvaluation> CrossValidateModels(const Rig& rig, const OfsLog& l
   const std::vector<CameraFix> fixes = FixesInSpan(log, all_fixes);
   const std::vector<int> fold =
       eval::AssignFolds(static_cast<int>(fixes.size()), options.folds, options.scheme);
+  const SolveContext ctx = ContextOf(options);
+  if (options.meter != nullptr) {
+    // Every grid point planned; a walk that stops early takes its unused points back.
+    for (BiasModel m : options.models) {
+      int n = options.full_fit ? 1 : 0;
+      if (options.fit_noise) {
+        const int rw_grids = (HasScale(m) ? 1 : 0) + (HasAdditive(m) ? 1 : 0);
+        const int points = static_cast<int>(options.count_multipliers.size()) +
+                           rw_grids * static_cast<int>(options.rw_multipliers.size());
+        n += 1 + options.folds * std::max(points, 1);
+      } else {
+        n += options.folds;
+      }
+      options.meter->Plan(n);
+    }
+  }
   std::vector<ModelEvaluation> out;
   for (BiasModel m : options.models) {
     const double t0 = Now();
@@ -145,11 +177,11 @@ std::vector<ModelEvaluation> CrossValidateModels(const Rig& rig, const OfsLog& l
       ev.rw_nll = std::move(fit.rw_nll);
     } else {
       ev.residuals = HeldOut(o, rig, log, fixes, fold, options.folds, options.guard_s,
-                             options.progress, ToString(m));
+                             options.progress, ToString(m), ctx);
     }
     ev.score = eval::ScoreHeldOut(ev.residuals);
     ev.options = o;
-    if (options.full_fit) ev.full = SolveWith(o, rig, log, fixes);
+    if (options.full_fit) ev.full = SolveWith(o, rig, log, fixes, ctx);
     ev.count_sigma = o.count_sigma > 0.0 ? o.count_sigma : rig.count_sigma;
     ev.rw_sigma_additive = HasAdditive(m) ? o.bias_rw_sigma_additive : kNaN;
     ev.rw_sigma_scale = HasScale(m) ? o.bias_rw_sigma_scale : kNaN;
@@ -159,7 +191,7 @@ std::vector<ModelEvaluation> CrossValidateModels(const Rig& rig, const OfsLog& l
       *options.progress << "drift: " << ToString(m) << ": held-out RMSE "
                         << ev.score.rmse_pos_m * 1e3 << " mm, NLL " << ev.score.mean_nll
                         << ", NEES " << ev.score.mean_nees << ", count sigma " << ev.count_sigma
-                        << " (" << ev.time_s << " s)\n";
+                        << " (" << ev.time_s << " s)" << Status(options.meter) << "\n";
     }
     out.push_back(std::move(ev));
   }
@@ -209,7 +241,7 @@ ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
   BatchSmootherOptions base = cv.smoother;
   base.bias_model = model;
   {
-    const BatchSmootherResult full = SolveWith(base, rig, log, fixes);
+    const BatchSmootherResult full = SolveWith(base, rig, log, fixes, ContextOf(cv));
     const double sigma0 = base.count_sigma > 0.0 ? base.count_sigma : rig.count_sigma;
     base.count_sigma = sigma0;
     for (const FactorStats& f : full.factors) {
@@ -226,32 +258,62 @@ ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
   // One grid: apply(o, m) scales the knob; the best multiplier's options become the base. While
   // the best is at an end of the grid (and the grid has two points or more), the grid is extended
   // by its end ratio, at most twice per end: a process noise far from the smoother's defaults is
-  // found rather than clipped.
+  // found rather than clipped. With cv.grid_walk the grid is walked from the point nearest x1
+  // towards the lower NLL (CrossValidationOptions::grid_walk). x1 of a later grid is the earlier
+  // grid's best as it is: its score is reused, not solved again (the same options, bit for bit).
+  const SolveContext ctx = ContextOf(cv);
+  bool base_scored = false;
+  std::vector<eval::HeldOutResidual> base_res;
   auto grid = [&](std::vector<double> mults, const char* what, auto apply,
                   std::vector<std::pair<double, double>>* nll) {
     if (mults.empty()) return;
     std::sort(mults.begin(), mults.end());
+    mults.erase(std::unique(mults.begin(), mults.end()), mults.end());
+    const int planned_points = static_cast<int>(mults.size());
+    int used_points = 0;  // grid points solved or reused (each planned as cv.folds solves)
     BatchSmootherOptions best = base;
     double best_nll = std::numeric_limits<double>::infinity(), best_m = mults.front();
+    std::vector<eval::HeldOutResidual> best_res;
     auto try_one = [&](double m) {
       BatchSmootherOptions o = base;
       apply(o, m);
-      std::vector<eval::HeldOutResidual> res =
-          HeldOut(o, rig, log, fixes, fold, cv.folds, cv.guard_s, nullptr, what);
+      std::vector<eval::HeldOutResidual> res;
+      const bool extension = used_points >= planned_points;
+      ++used_points;
+      if (m == 1.0 && base_scored) {
+        res = base_res;
+        if (cv.meter != nullptr && !extension) cv.meter->Plan(-cv.folds);  // planned, not needed
+      } else {
+        if (cv.meter != nullptr && extension) cv.meter->Plan(cv.folds);
+        res = HeldOut(o, rig, log, fixes, fold, cv.folds, cv.guard_s, nullptr, what, ctx);
+      }
       const eval::HeldOutScore s = eval::ScoreHeldOut(res);
       if (cv.progress != nullptr) {
         *cv.progress << "drift: " << ToString(model) << " " << what << " x" << m << ": NLL "
-                     << s.mean_nll << ", NEES " << s.mean_nees << "\n";
+                     << s.mean_nll << ", NEES " << s.mean_nees << Status(cv.meter) << "\n";
       }
       nll->emplace_back(m, s.mean_nll);
       if (s.mean_nll < best_nll) {
         best_nll = s.mean_nll;
         best = o;
         best_m = m;
-        fit.residuals = std::move(res);
+        best_res = std::move(res);
       }
     };
-    for (double m : mults) try_one(m);
+    if (!cv.grid_walk) {
+      for (double m : mults) try_one(m);
+    } else {
+      size_t i0 = 0;
+      for (size_t i = 1; i < mults.size(); ++i) {
+        if (std::abs(std::log(mults[i])) < std::abs(std::log(mults[i0]))) i0 = i;
+      }
+      size_t lo = i0, hi = i0;
+      try_one(mults[i0]);
+      if (i0 > 0) try_one(mults[--lo]);
+      if (hi + 1 < mults.size()) try_one(mults[++hi]);
+      while (best_m == mults[lo] && lo > 0) try_one(mults[--lo]);
+      while (best_m == mults[hi] && hi + 1 < mults.size()) try_one(mults[++hi]);
+    }
     if (mults.size() >= 2 && mults.front() > 0.0) {
       const double up = mults.back() / mults[mults.size() - 2];
       const double down = mults[1] / mults.front();
@@ -259,7 +321,14 @@ ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
       for (int ext = 0; ext < 2 && best_m == hi && up > 1.0; ++ext) try_one(hi *= up);
       for (int ext = 0; ext < 2 && best_m == lo && down > 1.0; ++ext) try_one(lo /= down);
     }
+    // Grid points planned but not needed (the walk stopped early).
+    if (cv.meter != nullptr && used_points < planned_points) {
+      cv.meter->Plan(-(planned_points - used_points) * cv.folds);
+    }
     base = best;
+    base_scored = true;
+    base_res = best_res;
+    fit.residuals = std::move(best_res);
   };
   grid(
       count_multipliers, "count sigma",
@@ -281,25 +350,46 @@ ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
   }
   fit.options = base;
   if (fit.residuals.empty()) {  // both grids empty: the chi2 sigma as it is
-    fit.residuals = HeldOut(base, rig, log, fixes, fold, cv.folds, cv.guard_s, nullptr, "noise");
+    fit.residuals =
+        HeldOut(base, rig, log, fixes, fold, cv.folds, cv.guard_s, nullptr, "noise", ContextOf(cv));
   }
   return fit;
+}
+
+std::vector<double> PlannerIntervals(const std::vector<CameraFix>& fixes,
+                                     const std::vector<double>& requested,
+                                     std::vector<PlannerSkip>* skipped) {
+  std::vector<double> candidates = requested;
+  if (candidates.empty() && fixes.size() >= 2) {
+    std::vector<double> dts;
+    for (size_t j = 1; j < fixes.size(); ++j) dts.push_back(fixes[j].t - fixes[j - 1].t);
+    std::nth_element(dts.begin(), dts.begin() + dts.size() / 2, dts.end());
+    const double median = dts[dts.size() / 2];
+    for (double m : {1.0, 2.0, 3.0, 5.0, 8.0, 12.0, 20.0}) candidates.push_back(m * median);
+  }
+  std::vector<double> intervals;
+  for (double interval : candidates) {
+    const int kept = static_cast<int>(eval::DecimateFixes(fixes, interval).size());
+    if (kept >= 3) {
+      intervals.push_back(interval);
+    } else if (skipped != nullptr) {
+      skipped->push_back({interval, kept,
+                          "keeps " + std::to_string(kept) + " of " +
+                              std::to_string(fixes.size()) +
+                              " fixes (the planner needs 3: a span between kept fixes and a "
+                              "dropped fix inside it)"});
+    }
+  }
+  return intervals;
 }
 
 std::vector<PlannerRun> PlanCameraRate(const Rig& rig, const OfsLog& log,
                                        const std::vector<CameraFix>& all_fixes,
                                        const PlannerOptions& options) {
   const std::vector<CameraFix> fixes = FixesInSpan(log, all_fixes);
-  std::vector<double> intervals = options.intervals_s;
-  if (intervals.empty() && fixes.size() >= 2) {
-    std::vector<double> dts;
-    for (size_t j = 1; j < fixes.size(); ++j) dts.push_back(fixes[j].t - fixes[j - 1].t);
-    std::nth_element(dts.begin(), dts.begin() + dts.size() / 2, dts.end());
-    const double median = dts[dts.size() / 2];
-    for (double m : {1.0, 2.0, 3.0, 5.0, 8.0, 12.0, 20.0}) {
-      if (eval::DecimateFixes(fixes, m * median).size() >= 3) intervals.push_back(m * median);
-    }
-  }
+  const std::vector<double> intervals = PlannerIntervals(fixes, options.intervals_s, nullptr);
+  if (options.meter != nullptr) options.meter->Plan(static_cast<int>(intervals.size()), "planner");
+  const SolveContext ctx{options.meter, 0};
   std::vector<PlannerRun> out;
   for (double interval : intervals) {
     const double t0 = Now();
@@ -311,7 +401,7 @@ std::vector<PlannerRun> PlanCameraRate(const Rig& rig, const OfsLog& log,
       kept.push_back(fixes[j]);
       is_kept[j] = true;
     }
-    const BatchSmootherResult r = SolveWith(options.smoother, rig, log, kept);
+    const BatchSmootherResult r = SolveWith(options.smoother, rig, log, kept, ctx);
     eval::PlannerPoint& p = run.point;
     p.interval_s = interval;
     p.fixes_kept = static_cast<int>(kept.size());
@@ -343,7 +433,8 @@ std::vector<PlannerRun> PlanCameraRate(const Rig& rig, const OfsLog& log,
       *options.progress << "drift: planner interval " << interval << " s: " << p.fixes_kept
                         << " fixes, predicted " << p.predicted_rms_pos_m * 1e3
                         << " mm, measured at " << p.fixes_dropped << " dropped fixes "
-                        << p.measured_rms_pos_m * 1e3 << " mm (" << Now() - t0 << " s)\n";
+                        << p.measured_rms_pos_m * 1e3 << " mm (" << Now() - t0 << " s)"
+                        << Status(options.meter) << "\n";
     }
     out.push_back(std::move(run));
   }

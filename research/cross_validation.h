@@ -6,6 +6,7 @@
 #pragma once
 
 #include <ostream>
+#include <string>
 #include <utility>
 #include <vector>
 
@@ -13,6 +14,7 @@
 #include "eval/drift_models.h"
 #include "eval/drift_planner.h"
 #include "graph/batch_smoother.h"
+#include "research/progress.h"
 
 namespace ofsfuse::research {
 
@@ -47,8 +49,21 @@ struct CrossValidationOptions {
   // Also fit each model with all fixes (ModelEvaluation::full, empirical). Cost: one solve per
   // model. Default true; tests that only rank models turn it off.
   bool full_fit = true;
-  // One line per fold per model ("cv additive fold 2/5: ...") when non-null.
+  // Grid search (issue 13, drift CPU): true walks each grid from the multiplier nearest 1 (the
+  // chi2 count sigma, the configured random walk) towards the lower held-out NLL and stops at the
+  // first grid point that is worse than the best so far (then the end extensions as before):
+  // the same minimum as the full grid when the NLL over the grid has one minimum, without the
+  // solves at the far, mis-tuned end (count sigma x0.1 put 23k OFS factors past the Huber knee and
+  // took the longest solves). false: every grid point.
+  bool grid_walk = true;
+  // LM iterations cap of every research solve (0: the smoother's max_iterations), applied on top
+  // of options.smoother.max_iterations (the smaller wins).
+  int max_iterations = 0;
+  // One line per model and per grid point when non-null.
   std::ostream* progress = nullptr;
+  // Overall progress (solves done of planned, time left) appended to the progress lines and
+  // counted per solve, when non-null.
+  StudyProgress* meter = nullptr;
 };
 
 struct ModelEvaluation {
@@ -93,8 +108,21 @@ struct PlannerOptions {
   // (those that leave at least 3 fixes).
   std::vector<double> intervals_s;
   std::ostream* progress = nullptr;
+  StudyProgress* meter = nullptr;  // counts the planner's solves (Plan at the start)
   bool keep_trajectories = false;  // fill PlannerRun::trajectory (tests compare with truth)
 };
+
+// The planner's intervals: options.intervals_s, or the default multiples of the median spacing;
+// an interval that keeps fewer than 3 fixes is not run, and is listed in *skipped with the
+// reason (when skipped is non-null).
+struct PlannerSkip {
+  double interval_s = 0.0;
+  int fixes_kept = 0;
+  std::string reason;
+};
+std::vector<double> PlannerIntervals(const std::vector<CameraFix>& fixes,
+                                     const std::vector<double>& requested,
+                                     std::vector<PlannerSkip>* skipped);
 
 struct PlannerRun {
   eval::PlannerPoint point;

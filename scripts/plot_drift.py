@@ -4,7 +4,7 @@
 usage: /usr/bin/python3 scripts/plot_drift.py DIR [--out FIGDIR]
 
 Writes FIGDIR (default DIR) /bias.png (bias per sensor over time, +-2 sigma bands, maneuver
-classes shaded), drift_by_class.png (count loss per metre and per radian per class, 95 % CI),
+classes shaded; not for a selected model without bias states, and a stale one is removed), drift_by_class.png (count loss per metre and per radian per class, 95 % CI),
 planner.png (predicted and measured RMS position error vs fix interval, the target line).
 """
 import argparse
@@ -43,8 +43,12 @@ def plot_bias(d, figdir):
     segs = read_csv(os.path.join(d, "segments.csv")) if os.path.exists(
         os.path.join(d, "segments.csv")) else []
     if not rows:
-        print("plot_drift: bias.csv is empty (best model has no bias states); no bias.png")
-        return
+        stale = os.path.join(figdir, "bias.png")
+        if os.path.exists(stale):  # from an earlier run whose selected model had bias states
+            os.remove(stale)
+            print(f"plot_drift: removed the stale {stale}")
+        print("plot_drift: bias.csv is empty (the selected model has no bias states); no bias.png")
+        return False
     sensors = sorted({int(r["sensor"]) for r in rows})
     fields = [f for f in ("bx", "by", "sx", "sy") if rows[0].get(f, "") != ""]
     fig, axes = plt.subplots(len(fields), 1, sharex=True, figsize=(10, 2.5 * len(fields)),
@@ -71,6 +75,7 @@ def plot_bias(d, figdir):
     fig.tight_layout()
     fig.savefig(os.path.join(figdir, "bias.png"), dpi=120)
     plt.close(fig)
+    return True
 
 
 def plot_drift_by_class(d, figdir):
@@ -102,10 +107,14 @@ def plot_drift_by_class(d, figdir):
     fig.tight_layout()
     fig.savefig(os.path.join(figdir, "drift_by_class.png"), dpi=120)
     plt.close(fig)
+    return True
 
 
 def plot_planner(d, figdir):
     rows = read_csv(os.path.join(d, "planner.csv"))
+    if not rows:
+        print("plot_drift: planner.csv has no rows (no interval kept 3 fixes); no planner.png")
+        return False
     target = None
     side = os.path.join(d, "drift.json")
     if os.path.exists(side):
@@ -131,6 +140,7 @@ def plot_planner(d, figdir):
     fig.tight_layout()
     fig.savefig(os.path.join(figdir, "planner.png"), dpi=120)
     plt.close(fig)
+    return True
 
 
 def main():
@@ -143,10 +153,10 @@ def main():
     for name in ("models.csv", "drift_by_class.csv", "planner.csv", "bias.csv"):
         if not os.path.exists(os.path.join(a.dir, name)):
             sys.exit(f"plot_drift: {os.path.join(a.dir, name)} missing (run ofsfuse drift first)")
-    plot_bias(a.dir, figdir)
-    plot_drift_by_class(a.dir, figdir)
-    plot_planner(a.dir, figdir)
-    print(f"plot_drift: figures in {figdir}")
+    written = [name for name, ok in (("bias.png", plot_bias(a.dir, figdir)),
+                                     ("drift_by_class.png", plot_drift_by_class(a.dir, figdir)),
+                                     ("planner.png", plot_planner(a.dir, figdir))) if ok]
+    print(f"plot_drift: wrote {', '.join(written) if written else 'no figure'} in {figdir}")
 
 
 if __name__ == "__main__":
