@@ -6,8 +6,6 @@
 #include <memory>
 #include <string>
 
-#include <fmt/core.h>
-
 #include "apps/commands.h"
 #include "core/error.h"
 #include "frontend/camera_calibration.h"
@@ -32,13 +30,8 @@ void RunCalibrate(CalibrateArgs& args) {
   io::CheckOutputPaths("calibrate-camera", inputs, {{"--out", args.out}});
   const frontend::CalibrationResult r = frontend::CalibrateCamera(images, args.options, &std::cerr);
   frontend::WriteCameraYaml(args.out, r, args.options);
-  const cv::Matx33d& K = r.intrinsics.K;
-  std::fprintf(stderr, "%s\n",
-               fmt::format("calibrate-camera: {} of {} images used ({} skipped), RMS {:.4f} px, "
-                           "fx {:.3f} fy {:.3f} cx {:.3f} cy {:.3f}; wrote {}",
-                           r.used_images.size(), images.size(), r.skipped_images.size(), r.rms_px,
-                           K(0, 0), K(1, 1), K(0, 2), K(1, 2), args.out)
-                   .c_str());
+  std::fprintf(stderr, "%s\n", frontend::FormatCalibrationSummary(r, images.size()).c_str());
+  std::fprintf(stderr, "calibrate-camera: wrote %s\n", args.out.c_str());
 }
 
 void SetupCalibrate(CLI::App& app) {
@@ -51,7 +44,9 @@ void SetupCalibrate(CLI::App& app) {
       ->required();
   cmd->add_option("--board", args->board, "inner corners per row x per column, e.g. 9x6")
       ->required();
-  cmd->add_option("--square", args->square_m, "square edge, m")->required();
+  cmd->add_option("--square", args->square_m,
+                  "square edge, m (0.025 for 25 mm; above 0.5 m is refused as a unit slip)")
+      ->required();
   cmd->add_option("--out", args->out, "camera.yaml to write")->required();
   cmd->add_flag("--fix-aspect-ratio", args->options.fix_aspect_ratio,
                 "CALIB_FIX_ASPECT_RATIO: fx = fy (square pixels)");

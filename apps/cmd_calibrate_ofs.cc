@@ -2,14 +2,17 @@
 //                       --out rig.yaml
 // OFS rig calibration (calib/): slides = seed sec. 5.4.2 closed form + refinement from known
 // slide motions; self = smoothing of a run with camera fixes with the rig estimated. Prints the
-// table of the seed's tab. 5.1 layout (plus mount angle and position, with sd) on stdout and
-// warnings (handedness corrected, unidentifiable parameters) on stderr.
+// table of the seed's tab. 5.1 layout (plus mount angle and position, with sd) on stdout,
+// warnings (handedness corrected, unidentifiable parameters) and the files written on stderr;
+// writes rig.yaml and its sidecar rig.yaml.json (inputs, the fit's sd, chi2/dof, warnings).
 #include <cmath>
 #include <cstdio>
 #include <memory>
 #include <stdexcept>
 #include <string>
 #include <vector>
+
+#include <nlohmann/json.hpp>
 
 #include "apps/commands.h"
 #include "calib/motions_csv.h"
@@ -22,6 +25,8 @@
 namespace ofsfuse {
 namespace {
 
+nlohmann::json Num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlohmann::json(); }
+
 struct CalibrateOfsArgs {
   std::string method, rig_guess, ofs, motions, camera, out;
 };
@@ -33,22 +38,36 @@ void RunCalibrateOfs(const CalibrateOfsArgs& a) {
   if (a.method == "self" && (a.camera.empty() || !a.motions.empty())) {
     throw InputError("calibrate-ofs --method self needs --camera (and no --motions)");
   }
-  io::CheckOutputPaths("calibrate-ofs",
-                       {{"--rig-guess", a.rig_guess},
-                        {"--ofs", a.ofs},
-                        {"--motions", a.motions},
-                        {"--camera", a.camera}},
-                       {{"--out", a.out}});
+  // rig.yaml and its sidecar rig.yaml.json, staged and renamed together (io/output_set.h).
+  io::OutputSet outputs("calibrate-ofs");
+  outputs.AddInput("--rig-guess", a.rig_guess);
+  outputs.AddInput("--ofs", a.ofs);
+  outputs.AddInput("--motions", a.motions);
+  outputs.AddInput("--camera", a.camera);
+  outputs.AddOutput("--out", a.out);
+  outputs.AddOutput("--out (sidecar)", io::SidecarPath(a.out));
+  outputs.CheckPaths();
   const Rig guess = io::ReadRigYaml(a.rig_guess);
   const OfsLog ofs = io::ReadOfsCsv(a.ofs, static_cast<int>(guess.sensors.size()));
   Rig rig;
   std::vector<std::string> warnings;
   std::string table;
+  std::vector<calib::SensorFit> fits;  // the sd per sensor (empty entries: none)
+  nlohmann::json summary = nlohmann::json::object();
   if (a.method == "slides") {
     const std::vector<calib::SlideStep> steps = calib::ReadMotionsCsv(a.motions);
     const calib::SlideCalibrationResult r = calib::CalibrateSlides(guess, ofs, steps);
     rig = r.refined;
     warnings = r.warnings;
+    fits = r.fits;
+    nlohmann::json residual = nlohmann::json::array();
+    for (const calib::SensorFit& f : r.fits) {
+      residual.push_back({{"rms_counts", f.rms_counts},
+                          {"residual_var_counts2", f.residual_var},
+                          {"steps_used", f.steps_used}});
+    }
+    summary["steps"] = steps.size();
+    summary["fit_per_sensor"] = residual;
     table = calib::FormatRigTable(r.closed_form, {}, "closed form (seed eqs. 5.6-5.8)") + "\n" +
             calib::FormatRigTable(r.refined, r.fits, "refined (seed eqs. 5.9-5.11), +- 1 sd");
   } else {
@@ -61,7 +80,7 @@ void RunCalibrateOfs(const CalibrateOfsArgs& a) {
     }
     rig = r.rig;
     warnings = r.warnings;
-    std::vector<calib::SensorFit> fits(rig.sensors.size());
+    fits.assign(rig.sensors.size(), calib::SensorFit());
     for (size_t i = 0; i < fits.size(); ++i) {
       fits[i].sd = r.sd[i];
       const Eigen::Vector2d p = rig.sensors[i].p_B;
@@ -75,10 +94,39 @@ void RunCalibrateOfs(const CalibrateOfsArgs& a) {
     std::snprintf(line, sizeof(line), "chi2/dof %.3f, condition of the rig information %.3g\n",
                   r.chi2_per_dof, r.identifiability.condition);
     table += line;
+    summary["chi2_per_dof"] = Num(r.chi2_per_dof);
+    summary["final_cost"] = Num(r.final_cost);
+    summary["condition"] = Num(r.identifiability.condition);
+    summary["fixes"] = fixes.size();
   }
   for (const std::string& w : warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
-  io::WriteRigYaml(a.out, rig);
+  nlohmann::json sensors = nlohmann::json::array();
+  for (size_t i = 0; i < rig.sensors.size(); ++i) {
+    const OfsSensor& s = rig.sensors[i];
+    nlohmann::json j = {{"name", s.name},
+                        {"p_B_m", {s.p_B.x(), s.p_B.y()}},
+                        {"mount_angle_rad", s.mount_angle_rad},
+                        {"scale_m_per_count", s.scale_m_per_count},
+                        {"handedness", s.handedness}};
+    if (i < fits.size()) {
+      // sd of [px, py, beta, k] (m, m, rad, m/count); null: kept at the guess.
+      j["sd"] = {Num(fits[i].sd(0)), Num(fits[i].sd(1)), Num(fits[i].sd(2)), Num(fits[i].sd(3))};
+    }
+    sensors.push_back(j);
+  }
+  summary["sensors"] = sensors;
+  summary["warnings"] = warnings;
+  const nlohmann::json config = {{"command", "calibrate-ofs"}, {"method", a.method},
+                                 {"rig_guess", a.rig_guess},   {"ofs", a.ofs},
+                                 {"motions", a.motions},       {"camera", a.camera},
+                                 {"out", a.out}};
+  outputs.Stage(a.out, io::RigYamlText(a.out, rig));
+  outputs.Stage(io::SidecarPath(a.out), io::SidecarJsonText(config, summary));
+  outputs.Commit();
   std::fputs(table.c_str(), stdout);
+  std::fflush(stdout);
+  std::fprintf(stderr, "calibrate-ofs: wrote %s and %s\n", a.out.c_str(),
+               io::SidecarPath(a.out).c_str());
 }
 
 void SetupCalibrateOfs(CLI::App& app) {

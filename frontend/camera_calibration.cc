@@ -4,6 +4,7 @@
 #include <cctype>
 #include <charconv>
 #include <cmath>
+#include <cstdio>
 #include <ctime>
 #include <filesystem>
 #include <sstream>
@@ -55,9 +56,25 @@ void CheckOptions(const CalibrationOptions& o) {
   if (!(o.square_m > 0.0) || !std::isfinite(o.square_m))
     throw InputError("calibrate-camera: square size must be > 0 m, got " +
                      std::to_string(o.square_m));
+  if (o.square_m > kMaxSquareM) {
+    char hint[256];
+    std::snprintf(hint, sizeof hint,
+                  "calibrate-camera: --square %g m is above %g m: the unit is metres (a %g mm "
+                  "square is --square %g)",
+                  o.square_m, kMaxSquareM, o.square_m, o.square_m / 1000.0);
+    throw InputError(hint);
+  }
 }
 
+std::string BoardText(cv::Size b) { return std::to_string(b.width) + "x" + std::to_string(b.height); }
+
 }  // namespace
+
+const std::vector<std::string>& IntrinsicsNames() {
+  static const std::vector<std::string> names = {"fx", "fy", "cx", "cy", "k1",
+                                                 "k2", "p1", "p2", "k3"};
+  return names;
+}
 
 cv::Size ParseBoardSize(const std::string& text) {
   const size_t x = text.find_first_of("xX");
@@ -177,10 +194,25 @@ CalibrationResult CalibrateCamera(const std::vector<std::string>& image_paths,
              << options.board.width << "x" << options.board.height << " board found, skipped\n";
     }
   }
-  if (result.used_images.size() < 3)
-    throw InputError("calibrate-camera: a board was found in " +
-                     std::to_string(result.used_images.size()) + " of " +
-                     std::to_string(image_paths.size()) + " images; at least 3 are needed");
+  if (result.used_images.size() < 3) {
+    std::string msg = "calibrate-camera: a " + BoardText(options.board) + " board was found in " +
+                      std::to_string(result.used_images.size()) + " of " +
+                      std::to_string(image_paths.size()) +
+                      " images; at least 3 are needed. --board counts the inner corners (where "
+                      "four squares meet) per row x per column: a board of 10x7 squares has 9x6 "
+                      "inner corners";
+    // Squares counted instead of inner corners: one less per side finds the board.
+    const cv::Size smaller(options.board.width - 1, options.board.height - 1);
+    if (smaller.width >= 2 && smaller.height >= 2 && !result.skipped_images.empty()) {
+      const cv::Mat grey = cv::imread(result.skipped_images.front(), cv::IMREAD_GRAYSCALE);
+      std::vector<cv::Point2f> corners;
+      if (!grey.empty() && FindChessboard(grey, smaller, options.detector, &corners)) {
+        msg += "; a " + BoardText(smaller) + " board is found in " +
+               result.skipped_images.front() + ": try --board " + BoardText(smaller);
+      }
+    }
+    throw InputError(msg);
+  }
 
   int flags = 0;
   if (options.fix_aspect_ratio) flags |= cv::CALIB_FIX_ASPECT_RATIO;
@@ -191,9 +223,15 @@ CalibrationResult CalibrateCamera(const std::vector<std::string>& image_paths,
   cv::Mat K = cv::Mat::eye(3, 3, CV_64F);
   cv::Mat dist = cv::Mat::zeros(1, 5, CV_64F);
   std::vector<cv::Mat> rvecs, tvecs;
+  cv::Mat sd_intrinsics, sd_extrinsics, per_view;
   result.rms_px = cv::calibrateCamera(
-      object_points, result.corners, image_size, K, dist, rvecs, tvecs, flags,
+      object_points, result.corners, image_size, K, dist, rvecs, tvecs, sd_intrinsics,
+      sd_extrinsics, per_view, flags,
       cv::TermCriteria(cv::TermCriteria::COUNT + cv::TermCriteria::EPS, 100, DBL_EPSILON));
+  // fx fy cx cy k1 k2 p1 p2 k3 of OpenCV's 18 (k4-k6, s1-s4, tauX, tauY: not estimated here).
+  for (int i = 0; i < 9 && i < static_cast<int>(sd_intrinsics.total()); ++i) {
+    result.sd_intrinsics.push_back(sd_intrinsics.at<double>(i));
+  }
   if (log) *log << "calibrate-camera: " << result.used_images.size() << " views, RMS "
                 << result.rms_px << " px\n";
   result.intrinsics.K = cv::Matx33d(K);
@@ -213,6 +251,36 @@ CalibrationResult CalibrateCamera(const std::vector<std::string>& image_paths,
     result.per_view_rms_px.push_back(std::sqrt(sq / projected.size()));
   }
   return result;
+}
+
+std::string FormatCalibrationSummary(const CalibrationResult& r, size_t images) {
+  char line[256];
+  std::snprintf(line, sizeof line,
+                "calibrate-camera: %zu of %zu images used (%zu skipped), RMS reprojection error "
+                "%.4f px\n",
+                r.used_images.size(), images, r.skipped_images.size(), r.rms_px);
+  std::string s = line;
+  const cv::Matx33d& K = r.intrinsics.K;
+  const double values[9] = {K(0, 0), K(1, 1), K(0, 2), K(1, 2),
+                            r.intrinsics.dist.total() > 0 ? r.intrinsics.dist.at<double>(0) : 0.0,
+                            r.intrinsics.dist.total() > 1 ? r.intrinsics.dist.at<double>(1) : 0.0,
+                            r.intrinsics.dist.total() > 2 ? r.intrinsics.dist.at<double>(2) : 0.0,
+                            r.intrinsics.dist.total() > 3 ? r.intrinsics.dist.at<double>(3) : 0.0,
+                            r.intrinsics.dist.total() > 4 ? r.intrinsics.dist.at<double>(4) : 0.0};
+  s += "  intrinsics +- 1 sd (OpenCV stdDeviationsIntrinsics; 0: fixed by a flag):\n";
+  for (int i = 0; i < 9; ++i) {
+    const double sd = i < static_cast<int>(r.sd_intrinsics.size()) ? r.sd_intrinsics[i] : NAN;
+    if (i < 4) {
+      std::snprintf(line, sizeof line, "    %-2s %10.3f +- %.3f px\n", IntrinsicsNames()[i].c_str(),
+                    values[i], sd);
+    } else {
+      std::snprintf(line, sizeof line, "    %-2s %10.5f +- %.5f\n", IntrinsicsNames()[i].c_str(),
+                    values[i], sd);
+    }
+    s += line;
+  }
+  s.pop_back();
+  return s;
 }
 
 namespace {
@@ -248,6 +316,13 @@ void WriteCameraYaml(const std::string& path, const CalibrationResult& result,
   store << "fix_k3" << static_cast<int>(options.fix_k3);
   store << "corner_detector" << (options.detector == CornerDetector::kClassic ? "classic" : "sb");
   store << "avg_reprojection_error" << result.rms_px;
+  if (!result.sd_intrinsics.empty()) {
+    // OpenCV's stdDeviationsIntrinsics order; also as named scalars for a reader by key.
+    store << "intrinsics_std_deviations" << cv::Mat(result.sd_intrinsics, true);
+    store << "intrinsics_std_deviations_names" << "[";
+    for (size_t i = 0; i < result.sd_intrinsics.size(); ++i) store << IntrinsicsNames()[i];
+    store << "]";
+  }
   store << "per_view_reprojection_errors" << cv::Mat(result.per_view_rms_px, true);
   store << "images" << result.used_images;
   store << "skipped_images" << "[";

@@ -46,7 +46,15 @@ struct CalibrationResult {
   std::vector<std::string> skipped_images;        // no board found
   std::vector<std::vector<cv::Point2f>> corners;  // per used image, row-major from the first
   std::vector<cv::Vec3d> rvecs, tvecs;            // board pose in the camera per used image
+  // Standard deviations of the intrinsics, cv::calibrateCamera's stdDeviationsIntrinsics: fx,
+  // fy, cx, cy, k1, k2, p1, p2, k3 (px for the first four), from the Jacobian at the solution and
+  // the reprojection residuals' variance. 0 for a parameter the flags fix (k3 with --fix-k3,
+  // p1, p2 with --zero-tangent; fy with --fix-aspect-ratio, which ties it to fx).
+  std::vector<double> sd_intrinsics;
 };
+
+// Names of the entries of CalibrationResult::sd_intrinsics, in order.
+const std::vector<std::string>& IntrinsicsNames();
 
 // "AxB" with integers A, B >= 2 -> cv::Size(A, B). InputError otherwise.
 cv::Size ParseBoardSize(const std::string& text);
@@ -66,14 +74,21 @@ bool FindChessboard(const cv::Mat& grey, cv::Size board, CornerDetector detector
 CornerDetector ParseCornerDetector(const std::string& text);
 
 // Calibrates from image files. Progress (one line per image) and a warning per image without a
-// board go to *log (nullptr: silent). InputError for a bad board size or square, an image that
-// cannot be read, images of different sizes, or fewer than 3 images with a board.
+// board go to *log (nullptr: silent). InputError for a bad board size or square (a square edge
+// above kMaxSquareM: millimetres given for metres), an image that cannot be read, images of
+// different sizes, or fewer than 3 images with a board (with the hint that --board counts inner
+// corners, and the board size that was found instead when one less per side finds it).
+constexpr double kMaxSquareM = 0.5;
 CalibrationResult CalibrateCamera(const std::vector<std::string>& image_paths,
                                   const CalibrationOptions& options, std::ostream* log);
 
+// The closing lines of calibrate-camera: images used and skipped, RMS, and each intrinsic with
+// its standard deviation ("fx 531.91 +- 0.72 px", "k1 -0.3110 +- 0.0041").
+std::string FormatCalibrationSummary(const CalibrationResult& result, size_t images);
+
 // Writes camera.yaml (OpenCV FileStorage YAML, atomically via PATH.tmp): camera_matrix,
 // distortion_coefficients, image_width, image_height, avg_reprojection_error,
-// per_view_reprojection_errors, board_width, board_height, square_size, flags, the flag names,
+// per_view_reprojection_errors, intrinsics_std_deviations (+ _names), board_width, board_height, square_size, flags, the flag names,
 // nr_of_frames and the image lists. ReadCameraYaml and cv::FileStorage read it back.
 void WriteCameraYaml(const std::string& path, const CalibrationResult& result,
                      const CalibrationOptions& options);

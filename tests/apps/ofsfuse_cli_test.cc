@@ -340,6 +340,21 @@ TEST_F(OfsfuseCli, CalibrateOfs) {
   }
   const Rig cal = io::ReadRigYaml(P("p1_cal.yaml"));
   ASSERT_EQ(cal.sensors.size(), p1.rig.sensors.size());
+  // The sidecar and the "wrote" line (issue 18 item 7): the sidecar's sensors are the rig's.
+  EXPECT_NE(r.err.find("calibrate-ofs: wrote " + P("p1_cal.yaml") + " and " +
+                       P("p1_cal.yaml.json")),
+            std::string::npos)
+      << r.err;
+  {
+    const json side = json::parse(testutil::Slurp(P("p1_cal.yaml.json")));
+    EXPECT_EQ(side["config"]["method"], "slides");
+    ASSERT_EQ(side["summary"]["sensors"].size(), cal.sensors.size());
+    for (size_t i = 0; i < cal.sensors.size(); ++i) {
+      EXPECT_DOUBLE_EQ(side["summary"]["sensors"][i]["scale_m_per_count"].get<double>(),
+                       cal.sensors[i].scale_m_per_count);
+      EXPECT_GT(side["summary"]["sensors"][i]["sd"][3].get<double>(), 0.0);  // sd of k
+    }
+  }
   for (size_t i = 0; i < cal.sensors.size(); ++i) {
     const OfsSensor &e = cal.sensors[i], &t = p1.rig.sensors[i];
     std::printf("slides sensor %zu: scale %+.3f %%, position %.2f mm, mount %.3f deg\n", i,
@@ -363,6 +378,11 @@ TEST_F(OfsfuseCli, CalibrateOfs) {
     EXPECT_EQ(testutil::CheckRun("rig", P("p2_cal.yaml"), &report), 0) << report;
   }
   const Rig self = io::ReadRigYaml(P("p2_cal.yaml"));
+  {
+    const json side = json::parse(testutil::Slurp(P("p2_cal.yaml.json")));
+    EXPECT_EQ(side["config"]["method"], "self");
+    EXPECT_GT(side["summary"]["chi2_per_dof"].get<double>(), 0.0);
+  }
   ASSERT_EQ(self.sensors.size(), run_->rig.sensors.size());
   for (size_t i = 0; i < self.sensors.size(); ++i) {
     const double err = self.sensors[i].scale_m_per_count / run_->rig.sensors[i].scale_m_per_count;

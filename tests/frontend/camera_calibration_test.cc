@@ -118,6 +118,73 @@ TEST(CalibrateCamera, ReproducesOpenCvReferenceOnChessboardLeft) {
   fs::remove_all(dir);
 }
 
+// The standard deviations of the intrinsics (OpenCV's stdDeviationsIntrinsics) in the result,
+// the YAML and the summary. On the 13 sample views (0.39 px RMS) fx is known to ~1 px: measured
+// sd fx 0.84 px with the sb detector (fx and fy free); a fixed parameter has sd 0. The two
+// detectors' fx differ by 4 px (5 sd): the sd is the noise of one detector's corners, not its
+// bias (the truth study, docs/calibration.md).
+TEST(CalibrateCamera, StandardDeviationsOfTheIntrinsics) {
+  SKIP_WITHOUT_DATA();
+  CalibrationOptions o = BoardOptions(CornerDetector::kSectorBased);
+  o.fix_aspect_ratio = false;
+  o.fix_k3 = true;
+  const CalibrationResult r = CalibrateCamera(ListCalibrationImages(kBoardDir), o, nullptr);
+  ASSERT_EQ(r.sd_intrinsics.size(), 9u);
+  for (int i = 0; i < 4; ++i) {
+    EXPECT_GT(r.sd_intrinsics[i], 0.2) << IntrinsicsNames()[i];
+    EXPECT_LT(r.sd_intrinsics[i], 3.0) << IntrinsicsNames()[i];
+  }
+  EXPECT_GT(r.sd_intrinsics[4], 0.0);   // k1
+  EXPECT_LT(r.sd_intrinsics[4], 0.05);  // k1 = -0.31: well determined
+  EXPECT_EQ(r.sd_intrinsics[8], 0.0);   // k3 fixed
+  const fs::path dir = TempDir("sd");
+  const std::string yaml = (dir / "camera.yaml").string();
+  WriteCameraYaml(yaml, r, o);
+  cv::FileStorage store(yaml, cv::FileStorage::READ);
+  cv::Mat sd;
+  store["intrinsics_std_deviations"] >> sd;
+  ASSERT_EQ(sd.total(), 9u);
+  for (int i = 0; i < 9; ++i) EXPECT_DOUBLE_EQ(sd.at<double>(i), r.sd_intrinsics[i]);
+  std::vector<std::string> names;
+  store["intrinsics_std_deviations_names"] >> names;
+  EXPECT_EQ(names, IntrinsicsNames());
+  EXPECT_NO_THROW(ReadCameraYaml(yaml));  // the extra keys do not bother our reader
+  const std::string summary = FormatCalibrationSummary(r, 13);
+  char fx[64];
+  std::snprintf(fx, sizeof fx, "fx %10.3f +- %.3f px", r.intrinsics.K(0, 0), r.sd_intrinsics[0]);
+  EXPECT_NE(summary.find(fx), std::string::npos) << summary;
+  fs::remove_all(dir);
+}
+
+// A square edge in millimetres is refused with the unit named; a board counted in squares gets
+// the inner-corner hint and the size that is found.
+TEST(CalibrateCamera, UnitAndBoardSizeHints) {
+  CalibrationOptions o = BoardOptions();
+  o.square_m = 25.0;
+  try {
+    CalibrateCamera({"x.jpg"}, o, nullptr);
+    ADD_FAILURE() << "--square 25 accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("the unit is metres"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("--square 0.025"), std::string::npos) << e.what();
+  }
+  o.square_m = 0.5;  // a large board, still metres
+  EXPECT_THROW(CalibrateCamera({"/nonexistent.jpg"}, o, nullptr), InputError);  // the image
+  SKIP_WITHOUT_DATA();
+  o = BoardOptions();
+  o.board = cv::Size(10, 7);  // squares, not inner corners
+  const std::vector<std::string> images = {kBoardDir + "/left01.jpg", kBoardDir + "/left02.jpg",
+                                           kBoardDir + "/left03.jpg"};
+  try {
+    CalibrateCamera(images, o, nullptr);
+    ADD_FAILURE() << "10x7 found";
+  } catch (const InputError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("inner corners"), std::string::npos) << what;
+    EXPECT_NE(what.find("try --board 9x6"), std::string::npos) << what;
+  }
+}
+
 TEST(CalibrateCamera, ListsAndSkipsAnImageWithoutBoard) {
   SKIP_WITHOUT_DATA();
   const fs::path dir = TempDir("skip");
