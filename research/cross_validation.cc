@@ -274,12 +274,11 @@ ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
     BatchSmootherOptions best = base;
     double best_nll = std::numeric_limits<double>::infinity(), best_m = mults.front();
     std::vector<eval::HeldOutResidual> best_res;
-    auto try_one = [&](double m) {
+    auto try_one = [&](double m, bool extension) {
       BatchSmootherOptions o = base;
       apply(o, m);
       std::vector<eval::HeldOutResidual> res;
-      const bool extension = used_points >= planned_points;
-      ++used_points;
+      if (!extension) ++used_points;
       if (m == 1.0 && base_scored) {
         res = base_res;
         if (cv.meter != nullptr && !extension) cv.meter->Plan(-cv.folds);  // planned, not needed
@@ -300,26 +299,46 @@ ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
         best_res = std::move(res);
       }
     };
-    if (!cv.grid_walk) {
-      for (double m : mults) try_one(m);
-    } else {
-      size_t i0 = 0;
-      for (size_t i = 1; i < mults.size(); ++i) {
-        if (std::abs(std::log(mults[i])) < std::abs(std::log(mults[i0]))) i0 = i;
-      }
-      size_t lo = i0, hi = i0;
-      try_one(mults[i0]);
-      if (i0 > 0) try_one(mults[--lo]);
-      if (hi + 1 < mults.size()) try_one(mults[++hi]);
-      while (best_m == mults[lo] && lo > 0) try_one(mults[--lo]);
-      while (best_m == mults[hi] && hi + 1 < mults.size()) try_one(mults[++hi]);
-    }
+    // The grid with its end extensions (up to two points beyond each end, by the end ratio),
+    // which are tried only while the best point is the end next to them.
+    std::vector<double> ext = mults;
+    size_t first = 0;  // index of mults.front() in ext
     if (mults.size() >= 2 && mults.front() > 0.0) {
       const double up = mults.back() / mults[mults.size() - 2];
       const double down = mults[1] / mults.front();
-      double hi = mults.back(), lo = mults.front();
-      for (int ext = 0; ext < 2 && best_m == hi && up > 1.0; ++ext) try_one(hi *= up);
-      for (int ext = 0; ext < 2 && best_m == lo && down > 1.0; ++ext) try_one(lo /= down);
+      if (up > 1.0) {
+        for (int e = 1; e <= 2; ++e) ext.push_back(ext.back() * up);
+      }
+      if (down > 1.0) {
+        for (int e = 1; e <= 2; ++e) ext.insert(ext.begin(), ext.front() / down);
+        first = 2;
+      }
+    }
+    const size_t last = first + mults.size() - 1;
+    auto is_ext = [&](size_t i) { return i < first || i > last; };
+    if (!cv.grid_walk) {
+      for (double m : mults) try_one(m, false);
+      for (size_t i = last + 1; i < ext.size() && best_m == ext[i - 1]; ++i) try_one(ext[i], true);
+      for (size_t i = first; i-- > 0 && best_m == ext[i + 1];) try_one(ext[i], true);
+    } else {
+      size_t i0 = first;
+      for (size_t i = first; i <= last; ++i) {
+        if (std::abs(std::log(ext[i])) < std::abs(std::log(ext[i0]))) i0 = i;
+      }
+      // Upwards first: a larger noise is the softer problem (a few LM iterations), while a
+      // noise far too small puts thousands of factors past the robust knee and is the slowest
+      // solve of the study. Downwards only when the point above is not better.
+      try_one(ext[i0], is_ext(i0));
+      for (size_t i = i0 + 1; i < ext.size(); ++i) {
+        try_one(ext[i], is_ext(i));
+        if (best_m != ext[i]) break;
+      }
+      if (best_m == ext[i0]) {
+        for (size_t i = i0; i-- > 0;) {
+          try_one(ext[i], is_ext(i));
+          if (best_m != ext[i]) break;
+        }
+      }
     }
     // Grid points planned but not needed (the walk stopped early).
     if (cv.meter != nullptr && used_points < planned_points) {
