@@ -1,7 +1,7 @@
 // ofsfuse drift --rig R --ofs O --camera C --out DIR [--folds K] [--target-error M]
 //               [--scheme interleaved|contiguous] [--models a,b,..] [--config Y]
 //               [--intervals s1,s2,..] [--noise-multipliers m1,m2,..] [--guard S] [--quiet] [--no-plots]
-//               [--full-grid] [--max-iterations N]
+//               [--full-grid] [--max-iterations N] [--fold-tolerance T]
 // Drift-model research (issue 7): which bias model fits (k-fold held-out fixes), how the drift
 // depends on the maneuver, and the camera rate the run needs. The study, its tables and files
 // are research/drift_study.h; this file parses flags, reads the inputs and writes DIR/models.csv,
@@ -40,6 +40,7 @@ struct DriftArgs {
   double guard = -1.0;  // < 0: 1.5 x the median fix spacing
   double target_error = 0.0;
   int max_iterations = 0;  // 0: the smoother's own cap
+  double fold_tolerance = research::CrossValidationOptions().fold_function_tolerance;
   bool full_grid = false;
   bool quiet = false;
   bool no_plots = false;
@@ -58,6 +59,7 @@ void RunDrift(const DriftArgs& args) {
   cv.guard_s = args.guard;
   cv.grid_walk = !args.full_grid;
   cv.max_iterations = args.max_iterations;
+  cv.fold_function_tolerance = args.fold_tolerance;
   if (!args.models.empty()) {
     cv.models.clear();
     for (const std::string& m : args.models) cv.models.push_back(ParseBiasModel(m));
@@ -177,6 +179,10 @@ void SetupDrift(CLI::App& app) {
                   "LM iterations cap of the study's cross-validation solves (default: the "
                   "smoother's max_iterations)")
       ->check(CLI::Range(1, 100000));
+  cmd->add_option("--fold-tolerance", args->fold_tolerance,
+                  "LM function tolerance of the k-fold solves (default 1e-4; 0: the smoother's "
+                  "function_tolerance); full fits and the planner keep the smoother's")
+      ->check(CLI::Range(0.0, 0.1));
   cmd->add_flag("--quiet", args->quiet, "no progress on stderr");
   cmd->add_flag("--no-plots", args->no_plots,
                 "skip the figures (scripts/plot_drift.py with /usr/bin/python3)");

@@ -26,6 +26,7 @@ double Now() {
 struct SolveContext {
   StudyProgress* meter = nullptr;
   int max_iterations = 0;  // 0: the smoother's own
+  double function_tolerance = 0.0;  // 0: the smoother's own
 };
 
 // Each fold starts from the smoother's own dead-reckoning guess, never from a solution that saw
@@ -38,6 +39,7 @@ BatchSmootherResult SolveWith(const BatchSmootherOptions& base, const Rig& rig, 
   o.covariance = true;
   o.progress = nullptr;
   if (ctx.max_iterations > 0) o.max_iterations = std::min(o.max_iterations, ctx.max_iterations);
+  if (ctx.function_tolerance > 0.0) o.function_tolerance = ctx.function_tolerance;
   BatchSmootherResult r = BatchSmoother(o).Solve(rig, log, fixes);
   if (ctx.meter != nullptr) ctx.meter->Done();
   if (!r.solver.usable) {
@@ -51,7 +53,13 @@ BatchSmootherResult SolveWith(const BatchSmootherOptions& base, const Rig& rig, 
   return r;
 }
 
-SolveContext ContextOf(const CrossValidationOptions& cv) { return {cv.meter, cv.max_iterations}; }
+// Full-data solves (the chi2 count sigma, the full fit) and the k-fold solves (looser tolerance).
+SolveContext ContextOf(const CrossValidationOptions& cv) {
+  return {cv.meter, cv.max_iterations, 0.0};
+}
+SolveContext FoldContextOf(const CrossValidationOptions& cv) {
+  return {cv.meter, cv.max_iterations, cv.fold_function_tolerance};
+}
 
 std::string Status(const StudyProgress* meter) {
   return meter != nullptr ? " " + meter->Status() : std::string();
@@ -177,7 +185,7 @@ std::vector<ModelEvaluation> CrossValidateModels(const Rig& rig, const OfsLog& l
       ev.rw_nll = std::move(fit.rw_nll);
     } else {
       ev.residuals = HeldOut(o, rig, log, fixes, fold, options.folds, options.guard_s,
-                             options.progress, ToString(m), ctx);
+                             options.progress, ToString(m), FoldContextOf(options));
     }
     ev.score = eval::ScoreHeldOut(ev.residuals);
     ev.options = o;
@@ -261,7 +269,7 @@ ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
   // found rather than clipped. With cv.grid_walk the grid is walked from the point nearest x1
   // towards the lower NLL (CrossValidationOptions::grid_walk). x1 of a later grid is the earlier
   // grid's best as it is: its score is reused, not solved again (the same options, bit for bit).
-  const SolveContext ctx = ContextOf(cv);
+  const SolveContext ctx = FoldContextOf(cv);
   bool base_scored = false;
   std::vector<eval::HeldOutResidual> base_res;
   auto grid = [&](std::vector<double> mults, const char* what, auto apply,
@@ -370,7 +378,8 @@ ProcessNoiseFit FitProcessNoise(const Rig& rig, const OfsLog& log,
   fit.options = base;
   if (fit.residuals.empty()) {  // both grids empty: the chi2 sigma as it is
     fit.residuals =
-        HeldOut(base, rig, log, fixes, fold, cv.folds, cv.guard_s, nullptr, "noise", ContextOf(cv));
+        HeldOut(base, rig, log, fixes, fold, cv.folds, cv.guard_s, nullptr, "noise",
+                FoldContextOf(cv));
   }
   return fit;
 }
@@ -408,7 +417,7 @@ std::vector<PlannerRun> PlanCameraRate(const Rig& rig, const OfsLog& log,
   const std::vector<CameraFix> fixes = FixesInSpan(log, all_fixes);
   const std::vector<double> intervals = PlannerIntervals(fixes, options.intervals_s, nullptr);
   if (options.meter != nullptr) options.meter->Plan(static_cast<int>(intervals.size()), "planner");
-  const SolveContext ctx{options.meter, 0};
+  const SolveContext ctx{options.meter, 0, 0.0};
   std::vector<PlannerRun> out;
   for (double interval : intervals) {
     const double t0 = Now();

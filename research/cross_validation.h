@@ -59,6 +59,13 @@ struct CrossValidationOptions {
   // LM iterations cap of every research solve (0: the smoother's max_iterations), applied on top
   // of options.smoother.max_iterations (the smaller wins).
   int max_iterations = 0;
+  // LM function tolerance of the k-fold solves (0: the smoother's function_tolerance, 1e-6). A
+  // fold solve only predicts its held-out fixes; 1e-4 stops it a few iterations earlier and moves
+  // the held-out NLL by < 0.01 nats/fix on the 120 s phase2 run (the SE of the model differences
+  // there: 0.37-1.2), a quarter less CPU for the study. The count sigma's chi2 solve, the full
+  // fits and the planner keep the smoother's tolerance, so the files made from them (bias.csv,
+  // trajectory.csv, planner.csv, the figures) do not depend on it.
+  double fold_function_tolerance = 1e-4;
   // One line per model and per grid point when non-null.
   std::ostream* progress = nullptr;
   // Overall progress (solves done of planned, time left) appended to the progress lines and

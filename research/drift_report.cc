@@ -190,6 +190,7 @@ nlohmann::json DriftConfigJson(const DriftStudy& study, nlohmann::json inputs) {
   inputs["count_multipliers"] = cv.count_multipliers;
   inputs["grid_walk"] = cv.grid_walk;
   inputs["max_iterations"] = cv.max_iterations;
+  inputs["fold_function_tolerance"] = cv.fold_function_tolerance;
   inputs["segmentation"] = {{"still_speed_m_s", seg.still_speed_m_s},
                             {"still_yaw_rate_rad_s", seg.still_yaw_rate_rad_s},
                             {"smoothing_window_s", seg.smoothing_window_s},

@@ -86,48 +86,39 @@ TEST(ChessboardRenderer, CornersAreWhereTheModelProjectsThem) {
   }
 }
 
-// Both detectors on the same rendered views (15 views, boards filling 35-70 % of the image
-// diagonal, 3 seeds of poses and noise); the default detector's mean fx (and fy) error over the
-// seeds must be below 3 sd of that mean, the sd being the calibrations' own fx sd (OpenCV's
-// stdDeviationsIntrinsics, from the corner residuals: the bound the corner noise sets) / sqrt(3):
-// no detector bias beyond the noise. Measured (bench/chessboard_truth.cc, docs/calibration.md):
-// sb +0.86 px mean fx error with sd 1.09 px per calibration; classic (cornerSubPix 11x11) fails
-// on the views whose squares are smaller than its 23 px window (per-view RMS 3 px, fx sd 8 px).
+// The default detector on rendered views (15 views, boards filling 35-70 % of the image
+// diagonal, 3 seeds of poses and noise): its mean fx (and fy) error over the seeds must be below
+// 3 sd of that mean, the sd being the calibrations' own fx sd (OpenCV's stdDeviationsIntrinsics,
+// from the corner residuals: the bound the corner noise sets) / sqrt(3): no detector bias beyond
+// the noise. The comparison of both detectors over 5 seeds and two board sizes is
+// bench/chessboard_truth.cc (docs/calibration.md): sb +1.13 +- 1.00 px in fx on these boards,
+// classic (cornerSubPix 11x11) +1.66 +- 1.11 px with 5x the sd in cx and 10x the k1 error, because
+// its 23 px window is larger than the smallest views' squares.
 TEST(ChessboardTruth, DefaultDetectorIsUnbiasedOnRenderedViews) {
   const fs::path dir = testutil::ScratchDir("chess_truth");
   const CameraIntrinsics truth = TruthCamera();
   const ChessboardScene scene;
-  const CornerDetector default_detector = CalibrationOptions().detector;
-  for (CornerDetector d : {CornerDetector::kSectorBased, CornerDetector::kClassic}) {
-    Errors mean{0, 0, 0, 0, 0};
-    double sd_fx = 0.0, rms = 0.0;
-    const int seeds = 3;
-    for (int seed = 1; seed <= seeds; ++seed) {
-      const CalibrationResult r = CalibrateRendered(dir, d, ViewOptions(), seed, scene);
-      ASSERT_GE(r.used_images.size(), 12u);
-      const Errors e = ErrorsOf(r, truth);
-      std::printf("%-7s seed %d: fx %+.3f fy %+.3f cx %+.3f cy %+.3f px, k1 %+.5f; sd fx %.3f, "
-                  "RMS %.3f px\n",
-                  d == CornerDetector::kClassic ? "classic" : "sb", seed, e.fx, e.fy, e.cx, e.cy,
-                  e.k1, r.sd_intrinsics[0], r.rms_px);
-      mean.fx += e.fx / seeds;
-      mean.fy += e.fy / seeds;
-      mean.cx += e.cx / seeds;
-      mean.cy += e.cy / seeds;
-      mean.k1 += e.k1 / seeds;
-      sd_fx += r.sd_intrinsics[0] / seeds;
-      rms += r.rms_px / seeds;
-    }
-    std::printf("%-7s mean: fx %+.3f fy %+.3f cx %+.3f cy %+.3f px, k1 %+.5f; sd fx %.3f px "
-                "(one calibration), RMS %.3f px\n",
-                d == CornerDetector::kClassic ? "classic" : "sb", mean.fx, mean.fy, mean.cx,
-                mean.cy, mean.k1, sd_fx, rms);
-    if (d == default_detector) {
-      // The mean of 3 independent calibrations has sd sd_fx / sqrt(3); 3 of those.
-      EXPECT_LT(std::abs(mean.fx), 3.0 * sd_fx / std::sqrt(3.0));
-      EXPECT_LT(std::abs(mean.fy), 3.0 * sd_fx / std::sqrt(3.0));
-    }
+  const CornerDetector d = CalibrationOptions().detector;
+  ASSERT_EQ(d, CornerDetector::kSectorBased);  // the detector the truth study chose
+  Errors mean{0, 0, 0, 0, 0};
+  double sd_fx = 0.0;
+  const int seeds = 3;
+  for (int seed = 1; seed <= seeds; ++seed) {
+    const CalibrationResult r = CalibrateRendered(dir, d, ViewOptions(), seed, scene);
+    ASSERT_GE(r.used_images.size(), 14u);
+    const Errors e = ErrorsOf(r, truth);
+    std::printf("sb seed %d: fx %+.3f fy %+.3f cx %+.3f cy %+.3f px, k1 %+.5f; sd fx %.3f, RMS "
+                "%.3f px\n",
+                seed, e.fx, e.fy, e.cx, e.cy, e.k1, r.sd_intrinsics[0], r.rms_px);
+    EXPECT_LT(r.rms_px, 0.25);  // rendered corners with 2 grey levels of noise: ~0.11 px
+    mean.fx += e.fx / seeds;
+    mean.fy += e.fy / seeds;
+    sd_fx += r.sd_intrinsics[0] / seeds;
   }
+  std::printf("sb mean: fx %+.3f fy %+.3f px; sd fx %.3f px per calibration\n", mean.fx, mean.fy,
+              sd_fx);
+  EXPECT_LT(std::abs(mean.fx), 3.0 * sd_fx / std::sqrt(3.0));
+  EXPECT_LT(std::abs(mean.fy), 3.0 * sd_fx / std::sqrt(3.0));
   fs::remove_all(dir);
 }
 
