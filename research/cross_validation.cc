@@ -6,6 +6,8 @@
 #include <limits>
 #include <stdexcept>
 
+#include <fmt/core.h>
+
 #include "core/error.h"
 
 namespace ofsfuse::research {
@@ -461,7 +463,10 @@ std::vector<PlannerRun> PlanCameraRate(const Rig& rig, const OfsLog& log,
       *options.progress << "drift: planner interval " << interval << " s: " << p.fixes_kept
                         << " fixes, predicted " << p.predicted_rms_pos_m * 1e3
                         << " mm, measured at " << p.fixes_dropped << " dropped fixes "
-                        << p.measured_rms_pos_m * 1e3 << " mm (" << Now() - t0 << " s)"
+                        << (std::isfinite(p.measured_rms_pos_m)
+                                ? fmt::format("{:.4g} mm", p.measured_rms_pos_m * 1e3)
+                                : std::string("- (nothing to measure)"))
+                        << " (" << Now() - t0 << " s)"
                         << Status(options.meter) << "\n";
     }
     out.push_back(std::move(run));

@@ -54,8 +54,9 @@ CalibrationResult CalibrateRendered(const fs::path& dir, CornerDetector detector
 }
 
 // The renderer: the corners it draws are where the camera model projects the board's corners.
-// Classic + cornerSubPix on a noise-free, blur-free view finds them to a few hundredths of a
-// pixel (the 8x8 area sampling), so the rendering, not the detector, is what this checks.
+// Classic + cornerSubPix on a noise-free view finds them to 0.02-0.055 px (measured; its own
+// error on a tilted, blurred corner and the 8x8 area sampling), so 0.1 px catches what a renderer
+// gets wrong: the pixel-centre convention (0.5 px), a distortion sign or order (pixels).
 TEST(ChessboardRenderer, CornersAreWhereTheModelProjectsThem) {
   const CameraIntrinsics truth = TruthCamera();
   ChessboardScene scene;
@@ -82,7 +83,7 @@ TEST(ChessboardRenderer, CornersAreWhereTheModelProjectsThem) {
     }
     const double rms = std::sqrt(sq / proj.size());
     std::printf("rendered view: classic corners vs projection RMS %.4f px\n", rms);
-    EXPECT_LT(rms, 0.05);
+    EXPECT_LT(rms, 0.1);
   }
 }
 
