@@ -22,6 +22,7 @@ namespace {
 struct EkfArgs {
   std::string rig, ofs, camera, out, tum, bias_out;
   std::string bias_model = "scale";
+  bool quiet = false;
   baseline::EkfOptions options;
 };
 
@@ -97,6 +98,7 @@ void RunEkfCommand(EkfArgs& args) {
                s.time_gaps);
   }
 
+  if (args.quiet) return;
   fmt::print(stderr,
              "ekf{}: {} epochs in, {} out ({} before the first fix skipped, {} without a "
              "reading); fixes: {} in, {} used, {} gated, {} outside the log, {} "
@@ -121,6 +123,7 @@ void SetupEkf(CLI::App& app) {
   cmd->add_option("--bias-out", args->bias_out, "bias.csv of the bias states");
   cmd->add_option("--bias-model", args->bias_model, "none | additive | scale | additive+scale")
       ->capture_default_str();
+  cmd->add_flag("--quiet", args->quiet, "no summary on stderr (warnings are still printed)");
   cmd->add_flag("--rts", o.rts, "add the Rauch-Tung-Striebel backward pass (smoothed output)");
   cmd->add_option("--gate-chi2", o.gate_chi2,
                   "camera gate on the squared Mahalanobis innovation (<= 0: off)")

@@ -1,5 +1,6 @@
-// ofsfuse evaluate --truth T --est E [--est E2 ...] [--name N ...] [--json]
-// Metrics of eval/metrics.h, one row per estimate; --json prints a JSON array instead.
+// ofsfuse evaluate --truth T --est E [--est E2 ...] [--name N ...] [--json] [--format auto|csv|tum]
+// Metrics of eval/metrics.h, one row per estimate; --json prints a JSON array instead. Files are
+// trajectory CSV or TUM (io/files.h ReadTrajectory: by the .tum extension, or --format).
 #include <fmt/core.h>
 
 #include <cerrno>
@@ -27,6 +28,7 @@ struct EvaluateArgs {
   std::vector<std::string> est;
   std::vector<std::string> names;
   bool json = false;
+  std::string format = "auto";
   eval::EvalOptions options;
 };
 
@@ -48,13 +50,13 @@ void RunEvaluate(const EvaluateArgs& args) {
   if (!args.names.empty() && args.names.size() != args.est.size())
     throw InputError(fmt::format("evaluate: {} --name for {} --est (give one per estimate or none)",
                                  args.names.size(), args.est.size()));
-  const Trajectory truth = io::ReadTrajectoryCsv(args.truth);
+  const Trajectory truth = io::ReadTrajectory(args.truth, args.format);
   nlohmann::json out = nlohmann::json::array();
   std::vector<std::string> rows;
   for (size_t i = 0; i < args.est.size(); ++i) {
     const std::string name =
         args.names.empty() ? std::filesystem::path(args.est[i]).stem().string() : args.names[i];
-    const Trajectory est = io::ReadTrajectoryCsv(args.est[i]);
+    const Trajectory est = io::ReadTrajectory(args.est[i], args.format);
     const eval::Metrics m = eval::Evaluate(truth, est, args.options);
     nlohmann::json row = {{"name", name}, {"file", args.est[i]}};
     row.update(pipeline::MetricsJson(m));
@@ -95,6 +97,11 @@ void SetupEvaluate(CLI::App& app) {
   cmd->add_option("--est", args->est, "estimated trajectory CSV (repeatable)")->required();
   cmd->add_option("--name", args->names, "row name per --est (default: file stem)");
   cmd->add_flag("--json", args->json, "print a JSON array instead of the table");
+  cmd->add_option("--format", args->format,
+                  "format of --truth and --est: auto (TUM for a .tum file, CSV otherwise), csv, "
+                  "tum (t x y z qx qy qz qw, as evo reads and writes; no covariance, so no NEES)")
+      ->check(CLI::IsMember({"auto", "csv", "tum"}))
+      ->capture_default_str();
   cmd->add_option("--rpe-segment-m", args->options.rpe_segment_m,
                   "truth path length of a translation RPE segment, m")
       ->capture_default_str()

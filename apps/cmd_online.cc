@@ -1,4 +1,4 @@
-// ofsfuse online --rig R --ofs O|-|DEV --camera C|-|udp:HOST:PORT --out T|- [--final-out T2]
+// ofsfuse online --rig R --ofs O|-|DEV --camera C|-|udp:HOST:PORT --out T|- [--final-out T2] [--tum F]
 //                [--window S] [--rate realtime|max|X] [--udp HOST:PORT] [--serial DEV --baud B]
 //                [--deterministic | --async] [--skip-bad-lines] [--camera-delay S]
 //                [--solve-rate HZ] [--max-iterations N] [--config smoother.yaml] [--set K=V]
@@ -22,6 +22,7 @@ void SetupOnline(CLI::App& app) {
   cmd->add_option("--camera", args->camera, "camera.csv, - (stdin) or udp:HOST:PORT");
   cmd->add_option("--out", args->out, "newest pose per epoch (trajectory CSV), or -")->required();
   cmd->add_option("--final-out", args->final_out, "final (lagged) estimates as they leave");
+  cmd->add_option("--tum", args->tum, "also write the --out poses in TUM format here (for evo)");
   cmd->add_option("--window", args->window_s, "window length, s (default 10)")
       ->check(CLI::Range(1e-3, 3600.0));
   cmd->add_option("--rate", args->rate, "file replay: realtime | max | factor (default max)");

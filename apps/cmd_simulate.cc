@@ -5,7 +5,7 @@
 //                  [--images [--intrinsics camera.yaml] [--markers markers.yaml]
 //                   [--camera-height M] [--supersample N] [--blur PX] [--noise GREY]]
 // Writes DIR/rig.yaml, ofs.csv, camera.csv, truth.csv (+ truth.csv.json with the configuration
-// and summary) and, for phase1, motions.csv (the slide steps, as calibrate-ofs reads them).
+// and summary), truth.tum (the truth in TUM format, for evo) and, for phase1, motions.csv (the slide steps, as calibrate-ofs reads them).
 // --images also renders the camera's frame at every fix time from the TRUE pose there
 // (frontend/frame_renderer.h): DIR/frames/NNNNNN.png, frames.csv (t,file), frames_truth.csv
 // (t,x,y,yaw), camera.yaml, markers.yaml. Default camera: the seed's (frontend::SeedCamera),
@@ -140,7 +140,7 @@ void RunSimulate(const SimulateArgs& args) {
   outputs.AddInput("--intrinsics", args.intrinsics);
   outputs.AddInput("--markers", args.markers);
   for (const char* name : {"rig.yaml", "ofs.csv", "camera.csv", "truth.csv", "truth.csv.json",
-                           "motions.csv", "frames.csv", "frames_truth.csv", "camera.yaml",
+                           "truth.tum", "motions.csv", "frames.csv", "frames_truth.csv", "camera.yaml",
                            "markers.yaml"}) {
     outputs.AddOutput("--out (" + std::string(name) + ")", (out_dir / name).string());
   }
@@ -180,6 +180,7 @@ void RunSimulate(const SimulateArgs& args) {
   stage("camera.csv", [&](const std::string& p) { return io::CameraCsvText(p, run.camera); });
   const std::string truth_path = (dir / "truth.csv").string();
   stage("truth.csv", [&](const std::string& p) { return io::TrajectoryCsvText(p, run.truth); });
+  stage("truth.tum", [&](const std::string&) { return io::TumText(run.truth); });
   if (!run.motions.empty()) {
     stage("motions.csv", [&](const std::string&) { return MotionsCsv(run.motions); });
   }

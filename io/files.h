@@ -113,6 +113,20 @@ std::string FormatTrajectoryRow(const TrajectoryPoint& p, bool has_cov, bool has
 // TUM: "t x y z qx qy qz qw" with z = 0, space separated, no header line.
 void WriteTum(const std::string& path, const Trajectory& traj);
 std::string TumText(const Trajectory& traj);
+// One TUM line as TumText writes it (no newline), e.g. for a streamed output.
+std::string FormatTumRow(const TrajectoryPoint& p);
+// Reads TUM (what evo and TumText write): 8 numbers per line separated by blanks, lines starting
+// with '#' and blank lines ignored, t strictly increasing, a unit quaternion (|q| within 1e-3 of
+// 1, normalised on reading) of a rotation about z only (roll and pitch within 0.01 rad: this is a
+// planar estimator; z is ignored). yaw = atan2(2 (qw qz + qx qy), 1 - 2 (qy^2 + qz^2)). No
+// covariance or velocity. InputError names the file, line, column and field.
+Trajectory ParseTum(std::string_view text, const std::string& name);
+Trajectory ReadTum(const std::string& path);
+// A trajectory file in either format: `format` "csv", "tum" or "auto" (TUM when the file name
+// ends in .tum, CSV otherwise). InputError for another format name.
+enum class TrajectoryFormat { kCsv, kTum };
+TrajectoryFormat TrajectoryFormatOf(const std::string& path, const std::string& format);
+Trajectory ReadTrajectory(const std::string& path, const std::string& format = "auto");
 
 // bias.csv: t,sensor,bx,by,sx,sy[,sd_bx,sd_by,sd_sx,sd_sy]; unused model fields empty.
 std::vector<BiasSample> ParseBiasCsv(std::string_view text, const std::string& name);

@@ -3,6 +3,7 @@
 // write -> read trip is bitwise exact.
 #include <Eigen/Cholesky>
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <stdexcept>
 #include <utility>
@@ -316,24 +317,127 @@ void WriteTrajectoryCsv(const std::string& path, const Trajectory& traj) {
   WriteFileAtomic(path, TrajectoryCsvText(path, traj));
 }
 
-std::string TumText(const Trajectory& traj) {
+std::string FormatTumRow(const TrajectoryPoint& p) {
   // Rotation about +z by yaw: q = (0, 0, sin(yaw/2), cos(yaw/2)), scalar last as TUM wants.
+  std::string out;
+  const double half = 0.5 * p.T_GB.yaw();
+  csv::AppendDouble(&out, p.t);
+  out += ' ';
+  csv::AppendDouble(&out, p.T_GB.x());
+  out += ' ';
+  csv::AppendDouble(&out, p.T_GB.y());
+  out += " 0 0 0 ";
+  csv::AppendDouble(&out, std::sin(half));
+  out += ' ';
+  csv::AppendDouble(&out, std::cos(half));
+  return out;
+}
+
+std::string TumText(const Trajectory& traj) {
   std::string out;
   out.reserve(traj.points.size() * 120);
   for (const TrajectoryPoint& p : traj.points) {
-    const double half = 0.5 * p.T_GB.yaw();
-    csv::AppendDouble(&out, p.t);
-    out += ' ';
-    csv::AppendDouble(&out, p.T_GB.x());
-    out += ' ';
-    csv::AppendDouble(&out, p.T_GB.y());
-    out += " 0 0 0 ";
-    csv::AppendDouble(&out, std::sin(half));
-    out += ' ';
-    csv::AppendDouble(&out, std::cos(half));
+    out += FormatTumRow(p);
     out += '\n';
   }
   return out;
+}
+
+// ---------------------------------------------------------------- TUM reader
+
+namespace {
+
+// Splits a TUM line on blanks (space, tab), remembering each field's 1-based column.
+void SplitBlanks(std::string_view line, std::vector<csv::Field>* fields) {
+  fields->clear();
+  size_t i = 0;
+  while (i < line.size()) {
+    while (i < line.size() && (line[i] == ' ' || line[i] == '\t')) ++i;
+    if (i >= line.size()) break;
+    const size_t start = i;
+    while (i < line.size() && line[i] != ' ' && line[i] != '\t') ++i;
+    fields->push_back({line.substr(start, i - start), static_cast<int>(start) + 1});
+  }
+}
+
+}  // namespace
+
+Trajectory ParseTum(std::string_view text, const std::string& name) {
+  static const char* const kTumNames[8] = {"t", "x", "y", "z", "qx", "qy", "qz", "qw"};
+  Trajectory traj;
+  traj.points.reserve(std::count(text.begin(), text.end(), '\n'));
+  std::vector<csv::Field> f;
+  int line_no = 0;
+  size_t pos = 0;
+  while (pos < text.size()) {
+    size_t end = text.find('\n', pos);
+    if (end == std::string_view::npos) end = text.size();
+    std::string_view line = csv::StripCr(text.substr(pos, end - pos));
+    pos = end + 1;
+    ++line_no;
+    SplitBlanks(line, &f);
+    if (f.empty() || f[0].text[0] == '#') continue;
+    if (f.size() != 8) {
+      csv::Fail(name, line_no, f.size() > 8 ? f[8].column : static_cast<int>(line.size()) + 1,
+                "expected 8 blank-separated numbers 't x y z qx qy qz qw' (TUM), found " +
+                    std::to_string(f.size()),
+                line);
+    }
+    double v[8];
+    for (int k = 0; k < 8; ++k) v[k] = csv::ParseDouble(name, line_no, f[k], kTumNames[k]);
+    TrajectoryPoint p;
+    p.t = v[0];
+    if (!traj.points.empty() && !(p.t > traj.points.back().t)) {
+      csv::Fail(name, line_no, f[0].column,
+                "field 't': expected a time after the previous row's " +
+                    csv::FormatDouble(traj.points.back().t) + " (strictly increasing)",
+                f[0].text);
+    }
+    const double qn = std::sqrt(v[4] * v[4] + v[5] * v[5] + v[6] * v[6] + v[7] * v[7]);
+    if (!(std::abs(qn - 1.0) <= 1e-3)) {
+      csv::Fail(name, line_no, f[4].column,
+                "fields 'qx'..'qw': expected a unit quaternion (|q| = " + csv::FormatDouble(qn) +
+                    ")",
+                line.substr(f[4].column - 1));
+    }
+    const double qx = v[4] / qn, qy = v[5] / qn, qz = v[6] / qn, qw = v[7] / qn;
+    // Tilt of the body z axis from the table normal: 2 asin(sqrt(qx^2 + qy^2)).
+    const double tilt = 2.0 * std::asin(std::min(1.0, std::sqrt(qx * qx + qy * qy)));
+    if (tilt > 0.01) {
+      csv::Fail(name, line_no, f[4].column,
+                "fields 'qx'..'qw': expected a rotation about z (a planar pose), the body is "
+                "tilted by " + csv::FormatDouble(tilt) + " rad",
+                line.substr(f[4].column - 1));
+    }
+    const double yaw = std::atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz));
+    p.T_GB = SE2d(v[1], v[2], yaw);
+    traj.points.push_back(p);
+  }
+  if (traj.points.empty()) {
+    csv::Fail(name, line_no + 1, 1, "expected at least one pose line (TUM)", "");
+  }
+  return traj;
+}
+
+Trajectory ReadTum(const std::string& path) { return ParseTum(ReadFile(path), path); }
+
+TrajectoryFormat TrajectoryFormatOf(const std::string& path, const std::string& format) {
+  if (format == "csv") return TrajectoryFormat::kCsv;
+  if (format == "tum") return TrajectoryFormat::kTum;
+  if (format != "auto") {
+    throw InputError("trajectory format '" + format + "': expected csv, tum or auto");
+  }
+  const std::string ext = ".tum";
+  const bool tum = path.size() >= ext.size() &&
+                   std::equal(ext.rbegin(), ext.rend(), path.rbegin(), [](char a, char b) {
+                     return a == std::tolower(static_cast<unsigned char>(b));
+                   });
+  return tum ? TrajectoryFormat::kTum : TrajectoryFormat::kCsv;
+}
+
+Trajectory ReadTrajectory(const std::string& path, const std::string& format) {
+  return TrajectoryFormatOf(path, format) == TrajectoryFormat::kTum ? ReadTum(path)
+                                                                     : ReadTrajectoryCsv(path);
 }
 
 void WriteTum(const std::string& path, const Trajectory& traj) {

@@ -232,6 +232,10 @@ class OnlineSession {
       }
       WriteLine(final_, io::TrajectoryCsvHeader(smoother_.options().covariance, true));
     }
+    if (!args_.tum.empty()) {  // --tum: the --out poses in TUM format, streamed the same way
+      tum_ = std::fopen(args_.tum.c_str(), "w");
+      if (tum_ == nullptr) throw std::runtime_error(args_.tum + ": cannot open for writing");
+    }
     if (!args_.udp.empty()) {
       const auto [host, port] = SplitHostPort(args_.udp, "--udp");
       asio::ip::udp::resolver resolver(io);
@@ -289,6 +293,7 @@ class OnlineSession {
       const TrajectoryPoint p = smoother_.AddEpoch(epoch);
       const std::string row = io::FormatTrajectoryRow(p, true, true);
       WriteLine(out_, row);
+      if (tum_ != nullptr) WriteLine(tum_, io::FormatTumRow(p));
       if (udp_out_) {
         asio::error_code ec_udp;
         udp_out_->send_to(asio::buffer(row), udp_target_, 0, ec_udp);
@@ -361,7 +366,8 @@ class OnlineSession {
     if (out_ != nullptr && out_ != stdout) std::fclose(out_);
     if (out_ == stdout) std::fflush(stdout);
     if (final_ != nullptr) std::fclose(final_);
-    out_ = final_ = nullptr;
+    if (tum_ != nullptr) std::fclose(tum_);
+    out_ = final_ = tum_ = nullptr;
   }
 
   nlohmann::json Summary() const {
@@ -460,6 +466,7 @@ class OnlineSession {
   std::string camera_header_;
   FILE* out_ = nullptr;
   FILE* final_ = nullptr;
+  FILE* tum_ = nullptr;
   std::unique_ptr<asio::ip::udp::socket> udp_out_;
   asio::ip::udp::endpoint udp_target_;
   int line_no_ = 0, bad_lines_ = 0, time_jumps_ = 0, camera_lines_ = 0, bad_camera_lines_ = 0;
@@ -548,6 +555,7 @@ int RunOnline(const OnlineConfig& args) {
     paths.AddOutput("--out", args.out);
     if (args.out != "-") paths.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
     paths.AddOutput("--final-out", args.final_out);
+    paths.AddOutput("--tum", args.tum);
     paths.CheckPaths();
   }
   const Rig rig = io::ReadRigYaml(args.rig);

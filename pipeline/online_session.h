@@ -31,6 +31,7 @@ namespace ofsfuse::pipeline {
 
 struct OnlineConfig {
   std::string rig, ofs, camera, out, final_out, udp, serial;
+  std::string tum;           // --tum: the --out poses in TUM format too (empty: none)
   std::string rate = "max";  // realtime | max | factor (file replay)
   std::string config;        // smoother.yaml (graph/smoother_config.h) on top of the online
                              // defaults; the flags override it. Empty: none

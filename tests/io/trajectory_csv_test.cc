@@ -197,5 +197,75 @@ TEST(TrajectoryCsv, HugeYawIsWrappedExactlyAndRoundTrips) {
   for (int k = 0; k < 5; ++k) EXPECT_EQ(back.points[k].T_GB.yaw(), traj.points[k].T_GB.yaw());
 }
 
+std::string TumErrorOf(const std::string& text) {
+  try {
+    ParseTum(text, "traj.tum");
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "<no InputError>";
+}
+
+// What TumText writes, ParseTum reads back: t, x, y exactly (shortest round trip), yaw to a few
+// ulp (through sin/cos of yaw/2 and atan2), over random poses with every yaw.
+TEST(Tum, ReadBackOfTheWriterIsExactToRounding) {
+  std::mt19937 rng(5);
+  const Trajectory traj = RandomTrajectory(&rng, 2000, false, false);
+  const Trajectory back = ParseTum(TumText(traj), "traj.tum");
+  ASSERT_EQ(back.points.size(), traj.points.size());
+  EXPECT_FALSE(back.has_cov);
+  EXPECT_FALSE(back.has_vel);
+  for (size_t k = 0; k < traj.points.size(); ++k) {
+    const TrajectoryPoint &a = traj.points[k], &b = back.points[k];
+    ASSERT_EQ(a.t, b.t);
+    ASSERT_EQ(a.T_GB.x(), b.T_GB.x());
+    ASSERT_EQ(a.T_GB.y(), b.T_GB.y());
+    ASSERT_NEAR(WrapAngle(a.T_GB.yaw() - b.T_GB.yaw()), 0.0, 1e-14) << a.T_GB.yaw();
+  }
+}
+
+// evo's files: comments, tabs, several blanks, a quaternion not exactly normalised, z != 0.
+TEST(Tum, ReadsEvoStyleLines) {
+  const double h = 0.3;  // yaw 0.6
+  const std::string text = "# timestamp tx ty tz qx qy qz qw\n\n1.0 0.5\t-0.25  0.7 0 0 " +
+                           std::to_string(std::sin(h) * 1.0004) + " " +
+                           std::to_string(std::cos(h) * 1.0004) + "\r\n2 1 2 0 0 0 -1 0\n";
+  const Trajectory t = ParseTum(text, "traj.tum");
+  ASSERT_EQ(t.points.size(), 2u);
+  EXPECT_EQ(t.points[0].t, 1.0);
+  EXPECT_EQ(t.points[0].T_GB.x(), 0.5);
+  EXPECT_EQ(t.points[0].T_GB.y(), -0.25);
+  EXPECT_NEAR(t.points[0].T_GB.yaw(), 0.6, 1e-5);  // std::to_string keeps 6 decimals
+  EXPECT_NEAR(std::abs(t.points[1].T_GB.yaw()), kPi, 1e-15);  // q = -z: yaw pi
+}
+
+TEST(Tum, RejectsBadInput) {
+  EXPECT_THAT(TumErrorOf(""), HasSubstr("traj.tum:1:1: expected at least one pose line"));
+  EXPECT_THAT(TumErrorOf("# only a comment\n"), HasSubstr("traj.tum:2:1: expected at least one"));
+  EXPECT_THAT(TumErrorOf("t,x,y,yaw\n0,0,0,0\n"),
+              HasSubstr("traj.tum:1:10: expected 8 blank-separated numbers 't x y z qx qy qz qw' "
+                        "(TUM), found 1"));
+  EXPECT_THAT(TumErrorOf("0 0 0 0 0 0 0 1 9\n"), HasSubstr("traj.tum:1:17: expected 8"));
+  EXPECT_THAT(TumErrorOf("0 0 abc 0 0 0 0 1\n"),
+              HasSubstr("traj.tum:1:5: field 'y': expected a number, got 'abc'"));
+  EXPECT_THAT(TumErrorOf("0 0 0 0 0 0 0 nan\n"), HasSubstr("traj.tum:1:15: field 'qw'"));
+  EXPECT_THAT(TumErrorOf("0 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n"),
+              HasSubstr("traj.tum:3:1: field 't': expected a time after the previous row's 1"));
+  EXPECT_THAT(TumErrorOf("0 0 0 0 0 0 0 2\n"),
+              HasSubstr("traj.tum:1:9: fields 'qx'..'qw': expected a unit quaternion"));
+  EXPECT_THAT(TumErrorOf("0 0 0 0 0.1 0 0 0.995\n"),
+              HasSubstr("traj.tum:1:9: fields 'qx'..'qw': expected a rotation about z"));
+}
+
+TEST(Tum, FormatByExtensionOrName) {
+  EXPECT_EQ(TrajectoryFormatOf("a/smooth.tum", "auto"), TrajectoryFormat::kTum);
+  EXPECT_EQ(TrajectoryFormatOf("a/SMOOTH.TUM", "auto"), TrajectoryFormat::kTum);
+  EXPECT_EQ(TrajectoryFormatOf("a/smooth.csv", "auto"), TrajectoryFormat::kCsv);
+  EXPECT_EQ(TrajectoryFormatOf("tum", "auto"), TrajectoryFormat::kCsv);
+  EXPECT_EQ(TrajectoryFormatOf("a/smooth.txt", "tum"), TrajectoryFormat::kTum);
+  EXPECT_EQ(TrajectoryFormatOf("a/smooth.tum", "csv"), TrajectoryFormat::kCsv);
+  EXPECT_THROW(TrajectoryFormatOf("a.csv", "kitti"), InputError);
+}
+
 }  // namespace
 }  // namespace ofsfuse::io
