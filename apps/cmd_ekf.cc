@@ -14,6 +14,8 @@
 #include "core/error.h"
 #include "io/files.h"
 #include "io/output_set.h"
+#include "graph/smoother_options.h"
+#include "pipeline/model_settings.h"
 #include "pipeline/options_json.h"
 
 namespace ofsfuse {
@@ -51,10 +53,18 @@ void RunEkfCommand(EkfArgs& args) {
   const double run_s = std::chrono::duration<double>(t_run - t_read).count();
   const double total_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  // The model against the smoother's defaults (the shared model, pipeline/model_settings.h).
+  const std::vector<pipeline::ModelSetting> model = pipeline::CompareModels(
+      graph::BatchSmootherOptions(), args.options, baseline::ThesisKfOptions());
   const nlohmann::json config = {
-      {"command", "ekf"},      {"estimator", args.options.rts ? "ekf+rts" : "ekf"},
-      {"rig", args.rig},       {"ofs", args.ofs},
-      {"camera", args.camera}, {"options", pipeline::EkfOptionsJson(args.options)}};
+      {"command", "ekf"},
+      {"estimator", args.options.rts ? "ekf+rts" : "ekf"},
+      {"rig", args.rig},
+      {"ofs", args.ofs},
+      {"camera", args.camera},
+      {"options", pipeline::EkfOptionsJson(args.options)},
+      {"model", pipeline::ModelSettingsJson(model)},
+      {"model_differences", pipeline::ModelDifferences(model)}};
   const nlohmann::json summary = {{"epochs_in", s.epochs_in},
                                   {"epochs_out", s.epochs_out},
                                   {"epochs_skipped_before_first_fix", s.epochs_skipped},
@@ -110,6 +120,8 @@ void RunEkfCommand(EkfArgs& args) {
 
 void SetupEkf(CLI::App& app) {
   auto args = std::make_shared<EkfArgs>();
+  // The OFS model settings are the smoother's defaults (one model, pipeline/model_settings.h).
+  args->options = pipeline::EkfWithSharedModel(graph::BatchSmootherOptions());
   baseline::EkfOptions& o = args->options;
   CLI::App* cmd =
       app.add_subcommand("ekf",
@@ -137,7 +149,10 @@ void SetupEkf(CLI::App& app) {
   cmd->add_option("--min-squal", o.min_squal, "drop readings with squal below this")
       ->capture_default_str();
   cmd->add_flag("--drop-saturated", o.drop_saturated,
-                "drop readings at -128 or +127 (one register read per row)");
+                "drop readings at -128 or +127 (one register read per row; the default, as the "
+                "smoother's drop_saturated)");
+  cmd->add_flag("--keep-saturated{false}", o.drop_saturated,
+                "use readings at -128 or +127 (rows that sum several register reads)");
   cmd->add_option("--twist-rate-sigma-xy", o.twist_rate_sigma_xy,
                   "random walk of (vx, vy), m/s^2/sqrt(Hz)")
       ->capture_default_str();

@@ -4,6 +4,7 @@
 // Progress per stage on stderr, the comparison table on stdout.
 #include <algorithm>
 #include <cstdio>
+#include <fstream>
 #include <iostream>
 #include <memory>
 #include <string>
@@ -21,7 +22,39 @@ struct RunArgs {
   bool no_report = false, no_covariance = false, quiet = false;
 };
 
+// The command line as typed (for the report's provenance): /proc/self/cmdline, each argument
+// quoted for a POSIX shell when it needs it.
+std::string CommandLine() {
+  std::ifstream in("/proc/self/cmdline", std::ios::binary);
+  std::string all((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::string out, arg;
+  auto flush = [&] {
+    const bool plain = !arg.empty() && arg.find_first_not_of(
+                                           "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
+                                           "0123456789_-+=/.,:@%") == std::string::npos;
+    if (!out.empty()) out += ' ';
+    if (plain) {
+      out += arg;
+    } else {
+      out += '\'';
+      for (char c : arg) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
+      out += '\'';
+    }
+    arg.clear();
+  };
+  for (char c : all) {
+    if (c == '\0') {
+      flush();
+    } else {
+      arg += c;
+    }
+  }
+  if (!arg.empty()) flush();
+  return out;
+}
+
 void RunRun(RunArgs& a) {
+  a.options.command_line = CommandLine();
   a.options.report = !a.no_report;
   a.options.covariance = !a.no_covariance;
   a.options.log = a.quiet ? nullptr : &std::cerr;
@@ -32,7 +65,7 @@ void RunRun(RunArgs& a) {
   const pipeline::RunResult r = pipeline::RunPipeline(a.dir, a.options);
   std::fputs(r.metrics_table.c_str(), stdout);
   if (!r.warnings.empty()) {
-    std::fprintf(stderr, "%zu warnings:\n", r.warnings.size());
+    std::fprintf(stderr, "%zu warning%s:\n", r.warnings.size(), r.warnings.size() == 1 ? "" : "s");
     const size_t shown = std::min<size_t>(r.warnings.size(), 20);
     for (size_t i = 0; i < shown; ++i) std::fprintf(stderr, "  %s\n", r.warnings[i].c_str());
     if (shown < r.warnings.size()) {

@@ -398,6 +398,7 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
   filter.Init(Eigen::Vector3d(fixes[0].T_GB.x(), fixes[0].T_GB.y(), fixes[0].T_GB.yaw()),
               fix_cov(fixes[0]), x, P);
   ++sum.fixes_used;
+  result.fixes.push_back({fixes[0].t, std::nan(""), EkfFixRecord::Use::kInit});
   double t_pose = fixes[0].t;
   double tau_since_node = 0.0;
   std::vector<Node> nodes;
@@ -475,6 +476,7 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
       const Eigen::Matrix3d R = fix_cov(f);
       double nis = 0.0;
       if (filter.CameraUpdate(f, R, x, P, &nis)) {
+        result.fixes.push_back({f.t, nis, EkfFixRecord::Use::kUsed});
         consecutive_gated = 0;
         ++accepted_since_init;
         nis_sum += nis;
@@ -485,6 +487,7 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
       }
       ++sum.fixes_gated;
       ++consecutive_gated;
+      result.fixes.push_back({f.t, nis, EkfFixRecord::Use::kGated});
       if (options.reinit_after_gated > 0 &&
           (consecutive_gated >= options.reinit_after_gated || accepted_since_init == 0)) {
         // The state that rejected them is not trusted: an accepted wrong fix (or a wrong first
@@ -497,6 +500,7 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
         accepted_since_init = 0;
         ++sum.reinitialisations;
         ++sum.fixes_used;
+        result.fixes.back().use = EkfFixRecord::Use::kReinit;
         store_node(0.0, -1);
       }
     }

@@ -59,6 +59,11 @@ namespace ofsfuse::baseline {
 
 // Every tuning number of the EKF, in one place. Densities q are continuous-time: the discrete
 // variance over an interval dt is sigma^2 dt.
+// One model (issue 18): the OFS model settings (bias model, saturation, count noise, the bias
+// priors, the additive random walk, SQUAL) default to the batch smoother's
+// (graph/smoother_options.h); the commands set them from its options registry
+// (pipeline/model_settings.h EkfWithSharedModel), which also lists where the models differ (the
+// scale random walk: time-only here) for the sidecars and the report.
 struct EkfOptions {
   // Which bias fields each sensor carries. Default scale: on the simulator's lost-count drift
   // (phase2, seeds 1-3, 120 s) it gave the lowest RMSE (~7 mm / 1 deg filtered) with no good fix
@@ -91,13 +96,18 @@ struct EkfOptions {
   // bounds how large a bias the filter accepts quickly (DESIGN.md phase 2: drifts of ~10 cm per
   // 5 s, i.e. ~40 counts/s at 0.5 mm/count); the random walk lets it follow a slowly changing
   // bias (larger: follows faster, noisier estimate, larger pose covariance between fixes).
-  double bias_additive_sigma0 = 50.0;  // counts/s
-  double bias_additive_rw = 0.5;       // counts/s/sqrt(s)
+  // Defaults: the smoother's bias_prior_sigma_additive and bias_rw_sigma_additive (until issue
+  // 18: 50 and 0.5).
+  double bias_additive_sigma0 = 100.0;  // counts/s
+  double bias_additive_rw = 2.0;        // counts/s/sqrt(s)
   // Scale error s (dimensionless, counts = (1 + s) . predicted): initial sd and random walk.
   // Lost counts vary with the motion (speed, turning, bursts): the scale error of a real chip is
   // not constant, and a random walk of 0.02/sqrt(s) (2% in 1 s, 4.5% in 5 s = the phase-2 fix
   // interval) is what the sweep above needed; 0.005 gated good fixes on a lost-count run.
-  double bias_scale_sigma0 = 0.1;
+  // The initial sd is the smoother's bias_prior_sigma_scale (until issue 18: 0.1; phase 2 seeds
+  // 1-4 at 0.2 and 1 Hz fixes: RMSE within 4 % either way, no fix gated). The walk stays
+  // time-only: the smoother's has a distance term the EKF does not model (a stated difference).
+  double bias_scale_sigma0 = 0.2;
   double bias_scale_rw = 0.02;  // 1/sqrt(s)
 
   // Pose process noise on top of the constant-twist propagation (model mismatch: the twist is
@@ -111,8 +121,9 @@ struct EkfOptions {
   // Readings with squal < min_squal are left out (0: keep all; logs without squal keep all).
   int min_squal = 0;
   // Leave out a reading with a count at -128 or +127 (8-bit register saturated). Only right when
-  // each row is one register read (DESIGN.md "Files"); off by default.
-  bool drop_saturated = false;
+  // each row is one register read (DESIGN.md "Files"). Default on, as the smoother's
+  // drop_saturated (until issue 18 off: the two estimators then saw different readings).
+  bool drop_saturated = true;
   // Iterated-EKF passes of the count update (relinearise the bilinear scale term at the updated
   // twist). The additive and none models are linear in the state: one pass is exact.
   int count_iterations = 3;
@@ -161,6 +172,16 @@ struct EkfSummary {
   double mean_fix_nis = 0.0;  // mean squared Mahalanobis innovation of the used updates (~3)
 };
 
+// One camera fix inside the log as the forward filter saw it, in time order (the report's fix
+// table). nis: the squared Mahalanobis distance of the innovation before the update, chi2(3)
+// for a consistent filter (NaN for the initialising first fix, which has no prediction).
+struct EkfFixRecord {
+  enum class Use { kInit, kUsed, kGated, kReinit };  // kReinit: gated, then restarted there
+  double t = 0.0;
+  double nis = 0.0;
+  Use use = Use::kUsed;
+};
+
 struct EkfResult {
   Trajectory filtered;  // forward pass: one point per epoch from the first fix on (cov, vel)
   Trajectory smoothed;  // RTS pass, same epochs; empty unless options.rts
@@ -169,6 +190,7 @@ struct EkfResult {
   std::vector<BiasSample> bias_filtered;
   std::vector<BiasSample> bias_smoothed;  // empty unless options.rts
   EkfSummary summary;
+  std::vector<EkfFixRecord> fixes;  // every fix inside the log, in time order
   // The best estimate: smoothed when options.rts, filtered otherwise.
   const Trajectory& best() const { return smoothed.points.empty() ? filtered : smoothed; }
 };

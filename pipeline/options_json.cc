@@ -78,6 +78,8 @@ json EkfOptionsJson(const baseline::EkfOptions& o) {
           {"twist_rate_sigma_yaw", o.twist_rate_sigma_yaw},
           {"initial_twist_sigma_xy", o.initial_twist_sigma_xy},
           {"initial_twist_sigma_yaw", o.initial_twist_sigma_yaw},
+          {"twist_sigma_max_xy", o.twist_sigma_max_xy},
+          {"twist_sigma_max_yaw", o.twist_sigma_max_yaw},
           {"bias_additive_sigma0", o.bias_additive_sigma0},
           {"bias_additive_rw", o.bias_additive_rw},
           {"bias_scale_sigma0", o.bias_scale_sigma0},
@@ -90,6 +92,7 @@ json EkfOptionsJson(const baseline::EkfOptions& o) {
           {"count_iterations", o.count_iterations},
           {"gate_chi2", o.gate_chi2},
           {"reinit_after_gated", o.reinit_after_gated},
+          {"gap_pose_sigma_xy", o.gap_pose_sigma_xy},
           {"rts", o.rts},
           {"bias_output_dt", o.bias_output_dt}};
 }

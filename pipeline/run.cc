@@ -30,7 +30,9 @@
 #include "io/output_set.h"
 #include "pipeline/cross_validation.h"
 #include "pipeline/drift_summary.h"
+#include "pipeline/model_settings.h"
 #include "pipeline/options_json.h"
+#include "pipeline/report_data.h"
 #include "pipeline/run_folder.h"
 #include "pipeline/stage_cache.h"
 
@@ -157,6 +159,8 @@ class Pipeline {
       ekf_options_.bias_model = smoother_options_.bias_model;
     }
     smoother_options_.covariance = options_.covariance;
+    // One model: the EKF takes the smoother's OFS model settings (smoother.yaml included).
+    ekf_options_ = EkfWithSharedModel(smoother_options_, ekf_options_);
     ekf_options_.rts = true;
     graph::BatchSmoother check(smoother_options_);  // validates the options
     (void)check;
@@ -235,8 +239,8 @@ class Pipeline {
       }
     }
     for (const char* name :
-         {"cv_errors.csv", "drift.json",
-          "ekf.csv", "ekf.csv.json", "ekf.tum", "ekf_bias.csv", "kf.csv", "kf.csv.json", "kf.tum",
+         {"cv_errors.csv", "bias_stats.csv", "bias_stats.json",
+          "ekf.csv", "ekf.csv.json", "ekf.tum", "ekf_bias.csv", "ekf_fixes.csv", "kf.csv", "kf.csv.json", "kf.tum",
           "kf_ofs.csv", "kf_resets.csv", "metrics.csv", "metrics.json", "report_data.json",
           "smooth.csv", "smooth.csv.json", "smooth.tum", "smooth_bias.csv", "smooth_bias.csv.json",
           "smooth_fixes.csv", "stages.json"}) {
@@ -365,10 +369,23 @@ class Pipeline {
             json warnings = json::array();
             for (const std::string& w : r.warnings) warnings.push_back("smooth: " + w);
             const std::vector<FixResidual> res = FixResiduals(r.trajectory, o);
-            std::string text = "t,ex,ey,eyaw,r_sigma,outlier\n";
+            // nis: the squared whitened residual (chi2(3) for a consistent fit); gated: left
+            // out by camera_gate_sigma (graph/batch_steps.h), its residual that of a fix unused.
+            std::vector<char> gated(fixes_.size(), 0);
+            for (int i : r.camera_gated_fixes) {
+              if (i >= 0 && i < static_cast<int>(gated.size())) gated[i] = 1;
+            }
+            json gated_fixes = json::array();
+            std::string text = "t,ex,ey,eyaw,r_sigma,outlier,nis,gated\n";
             for (const FixResidual& f : res) {
+              const bool g = gated[f.index] != 0;
               text += Fmt(f.t) + "," + Fmt(f.e.x()) + "," + Fmt(f.e.y()) + "," + Fmt(f.e.z()) +
-                      "," + Fmt(f.r_sigma) + "," + (f.outlier ? "1" : "0") + "\n";
+                      "," + Fmt(f.r_sigma) + "," + (f.outlier ? "1" : "0") + "," +
+                      Fmt(f.r_sigma * f.r_sigma) + "," + (g ? "1" : "0") + "\n";
+              if (g) {
+                gated_fixes.push_back({{"index", f.index}, {"t", f.t},
+                                       {"nis", f.r_sigma * f.r_sigma}});
+              }
               if (f.outlier) {
                 warnings.push_back(fmt::format(
                     "smooth: camera fix at t={:.3f} s is an outlier: {:.1f} sigma from the "
@@ -388,6 +405,7 @@ class Pipeline {
                                  {"options", SmootherOptionsJson(o)}};
             json summary = SmootherSummaryJson(r);
             summary["warnings"] = warnings;
+            summary["gated_fixes"] = gated_fixes;
             stage_out.Stage(io::SidecarPath(traj), io::SidecarJsonText(config, summary));
             stage_out.Stage(io::SidecarPath(bias), io::SidecarJsonText(config, summary));
             stage_out.Commit();
@@ -445,9 +463,10 @@ class Pipeline {
   }
 
   void StageEkf() {
-    const std::string traj = Out("ekf.csv"), tum = Out("ekf.tum"), bias = Out("ekf_bias.csv");
+    const std::string traj = Out("ekf.csv"), tum = Out("ekf.tum"), bias = Out("ekf_bias.csv"),
+                      per_fix = Out("ekf_fixes.csv");
     Stage("ekf", EkfOptionsJson(ekf_options_), {folder_.rig, folder_.ofs, camera_csv_},
-          {traj, tum, bias}, [&] {
+          {traj, tum, bias, per_fix}, [&] {
             io::OutputSet stage_out("run");  // the stage's files renamed together
             const baseline::EkfResult r = baseline::RunEkf(rig_, ofs_, fixes_, ekf_options_);
             const baseline::EkfSummary& s = r.summary;
@@ -456,6 +475,21 @@ class Pipeline {
             const std::vector<BiasSample>& b =
                 r.bias_smoothed.empty() ? r.bias_filtered : r.bias_smoothed;
             stage_out.Stage(bias, io::BiasCsvText(bias, b));
+            // Per fix: the innovation's NIS before the update (chi2(3)) and what the filter did.
+            std::string text = "t,nis,use\n";
+            json gated_fixes = json::array();
+            for (const baseline::EkfFixRecord& f : r.fixes) {
+              using U = baseline::EkfFixRecord::Use;
+              const char* use = f.use == U::kInit     ? "init"
+                                : f.use == U::kUsed   ? "used"
+                                : f.use == U::kGated  ? "gated"
+                                                      : "reinit";
+              text += Fmt(f.t) + "," + Fmt(f.nis) + "," + use + "\n";
+              if (f.use == U::kGated || f.use == U::kReinit) {
+                gated_fixes.push_back({{"t", f.t}, {"nis", f.nis}, {"reinit", f.use == U::kReinit}});
+              }
+            }
+            stage_out.Stage(per_fix, text);
             json warnings = json::array();
             if (s.fixes_gated > 0) {
               warnings.push_back(fmt::format("ekf: {} camera fixes gated (chi2 > {})",
@@ -467,10 +501,13 @@ class Pipeline {
             }
             stage_out.Stage(io::SidecarPath(traj), io::SidecarJsonText(
                                  {{"command", "run"}, {"stage", "ekf"}, {"estimator", "ekf+rts"},
-                                  {"options", EkfOptionsJson(ekf_options_)}},
+                                  {"options", EkfOptionsJson(ekf_options_)},
+                                  {"model_differences", ModelDifferences(CompareModels(
+                                       smoother_options_, ekf_options_, kf_options_))}},
                                  {{"epochs_out", s.epochs_out},
                                   {"fixes_used", s.fixes_used},
                                   {"fixes_gated", s.fixes_gated},
+                                  {"gated_fixes", gated_fixes},
                                   {"reinitialisations", s.reinitialisations},
                                   {"mean_fix_nis", s.mean_fix_nis},
                                   {"warnings", warnings}}));
@@ -487,7 +524,7 @@ class Pipeline {
 
   std::vector<EstimatorDef> Estimators() const {
     std::vector<EstimatorDef> e;
-    e.push_back({"smoother", "batch smoother (Ceres)", "smooth.csv",
+    e.push_back({"smoother", "batch smoother", "smooth.csv",
                  [this](const std::vector<CameraFix>& f) {
                    return graph::BatchSmoother(smoother_options_).Solve(rig_, ofs_, f).trajectory;
                  }});
@@ -578,8 +615,9 @@ class Pipeline {
   }
 
   void StageDrift() {
-    const std::string drift_csv = Out("drift.csv"), drift_json = Out("drift.json");
-    Stage("drift", {{"dropout_min_s", options_.dropout_min_s}},
+    // Bias statistics and OFS log health (not `ofsfuse drift`, the drift research tool).
+    const std::string drift_csv = Out("bias_stats.csv"), drift_json = Out("bias_stats.json");
+    Stage("bias_stats", {{"dropout_min_s", options_.dropout_min_s}},
           {folder_.rig, folder_.ofs, Out("smooth_bias.csv"), Out("kf.csv"), Out("kf.csv.json"),
            Out("ekf_bias.csv")},
           {drift_csv, drift_json}, [&] {
@@ -638,8 +676,13 @@ class Pipeline {
                             {"warnings", warnings}};
             io::WriteFileAtomic(drift_json, j.dump(2) + "\n");
             for (const BiasFieldStats& s : stats) {
-              Log(fmt::format("  drift: {} {}: mean {:.4g}, sd {:.3g}, range [{:.4g}, {:.4g}]\n",
-                              s.sensor_name, s.field, s.mean, s.sd, s.min, s.max));
+              const bool scale = !s.field.empty() && s.field[0] == 's';
+              const double k = scale ? 100.0 : 1.0;
+              const char* unit = scale ? " %" : " counts/s";
+              Log(fmt::format("  bias_stats: {} {}: mean {:.3g}{}, sd {:.3g}{}, range [{:.3g}, "
+                              "{:.3g}]{}\n",
+                              s.sensor_name, s.field, k * s.mean, unit, k * s.sd, unit,
+                              k * s.min, k * s.max, unit));
             }
           });
   }
@@ -651,8 +694,23 @@ class Pipeline {
     for (const std::string& s : sources) {
       for (const std::string& w : SidecarWarnings(s)) result_.warnings.push_back(w);
     }
-    const json drift = ReadJsonFile(Out("drift.json"));
+    const json drift = ReadJsonFile(Out("bias_stats.json"));
     for (const json& w : drift["warnings"]) result_.warnings.push_back(w.get<std::string>());
+  }
+
+  // Every fix an estimator gated, from the stage sidecars (a skipped stage's too):
+  // [{"estimator", "t", "nis"}, ...] in time order per estimator.
+  json GatedFixes() const {
+    json out = json::array();
+    for (const auto& [name, file] : {std::pair{"smoother", "smooth.csv"},
+                                     std::pair{"ekf_rts", "ekf.csv"}}) {
+      const json j = ReadJsonFile(io::SidecarPath(Out(file)));
+      if (!j.contains("summary") || !j["summary"].contains("gated_fixes")) continue;
+      for (const json& g : j["summary"]["gated_fixes"]) {
+        out.push_back({{"estimator", name}, {"t", g["t"]}, {"nis", g["nis"]}});
+      }
+    }
+    return out;
   }
 
   void StageReport() {
@@ -663,12 +721,13 @@ class Pipeline {
                                        Out("smooth_bias.csv"), Out("smooth_fixes.csv"),
                                        Out("kf.csv"),     Out("kf_ofs.csv"), Out("kf_resets.csv"),
                                        Out("ekf.csv"),    Out("ekf_bias.csv"), Out("metrics.json"),
-                                       Out("drift.json")};
+                                       Out("bias_stats.json"), Out("ekf_fixes.csv"),
+                                       Out("smooth.csv.json"), Out("ekf.csv.json")};
     if (with_truth) inputs.push_back(folder_.truth);
     else inputs.push_back(Out("cv_errors.csv"));
     json warnings = result_.warnings;
-    const std::vector<std::string> figs = {"xy.png", "pose.png", "errors.png", "bias.png",
-                                           "ofs_drift.png"};
+    const std::vector<std::string> figs = {"xy.png",   "pose.png", "errors.png", "nees.png",
+                                           "fixes.png", "bias.png", "ofs_drift.png"};
     std::vector<std::string> outputs = {html, data};
     for (const std::string& f : figs) outputs.push_back((figures / f).string());
     Stage("report", {{"python", options_.python}, {"warnings", warnings}}, inputs, outputs, [&] {
@@ -685,7 +744,7 @@ class Pipeline {
           {"truth", with_truth ? json(abs(folder_.truth)) : json()},
           {"cv_errors", with_truth ? json() : json(abs(Out("cv_errors.csv")))},
           {"estimators",
-           {{{"name", "smoother"}, {"label", "batch smoother (Ceres)"},
+           {{{"name", "smoother"}, {"label", "batch smoother"},
              {"traj", abs(Out("smooth.csv"))}, {"bias", abs(Out("smooth_bias.csv"))}},
             {{"name", "thesis_kf"}, {"label", "thesis KF + reset"}, {"traj", abs(Out("kf.csv"))}},
             {{"name", "ekf_rts"}, {"label", "EKF + RTS"}, {"traj", abs(Out("ekf.csv"))},
@@ -693,8 +752,23 @@ class Pipeline {
           {"kf_ofs_track", abs(Out("kf_ofs.csv"))},
           {"kf_resets", abs(Out("kf_resets.csv"))},
           {"smooth_fixes", abs(Out("smooth_fixes.csv"))},
+          {"ekf_fixes", abs(Out("ekf_fixes.csv"))},
+          {"gated_fixes", GatedFixes()},
+          {"gates",
+           {{"smoother_nis", smoother_options_.camera_gate_sigma > 0
+                                 ? json(smoother_options_.camera_gate_sigma *
+                                        smoother_options_.camera_gate_sigma)
+                                 : json()},
+            {"smoother_outlier_nis",
+             smoother_options_.camera_loss == graph::LossType::kNone
+                 ? 9.0
+                 : smoother_options_.camera_loss_scale * smoother_options_.camera_loss_scale},
+            {"ekf_rts_nis", ekf_options_.gate_chi2 > 0 ? json(ekf_options_.gate_chi2) : json()}}},
+          {"chi2", ChiSquareBoundsJson()},
+          {"provenance",
+           ProvenanceJson(options_.command_line, smoother_options_, ekf_options_, kf_options_)},
           {"metrics", ReadJsonFile(Out("metrics.json"))},
-          {"drift", ReadJsonFile(Out("drift.json"))},
+          {"drift", ReadJsonFile(Out("bias_stats.json"))},
           {"sensors", json::array()},
           {"warnings", warnings},
           {"stages", stages},

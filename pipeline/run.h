@@ -3,17 +3,22 @@
 //
 //   detect    frames or video -> camera.csv, detect_rejected.csv   (only without DIR/camera.csv)
 //   smooth    graph::BatchSmoother (marginal covariance on) -> smooth.csv, smooth.tum,
-//             smooth_bias.csv, smooth_fixes.csv (per-fix whitened residual, outlier flag)
+//             smooth_bias.csv, smooth_fixes.csv (per-fix whitened residual, NIS, outlier and
+//             gated flags)
 //   kf        the thesis KF + reset -> kf.csv, kf.tum, kf_ofs.csv (its OFS pose track),
 //             kf_resets.csv (t,bias_x,bias_y,bias_yaw)
-//   ekf       EKF with bias states + RTS -> ekf.csv, ekf.tum, ekf_bias.csv
+//   ekf       EKF with bias states + RTS, the smoother's OFS model settings
+//             (pipeline/model_settings.h) -> ekf.csv, ekf.tum, ekf_bias.csv, ekf_fixes.csv
+//             (per fix: innovation NIS, init/used/gated/reinit)
 //   evaluate  against DIR/truth.csv (eval::Evaluate, as `ofsfuse evaluate`) or, without truth,
 //             against the camera fixes held out (pipeline/cross_validation.h; fixes the
 //             smoother flags as outliers are held out but kept out of the metrics) ->
 //             metrics.json, metrics.csv, cv_errors.csv (no truth only)
-//   drift     bias statistics per sensor, KF reset statistics, OFS log health -> drift.csv,
-//             drift.json (with the run's warnings: dropouts, saturated readings)
-//   report    scripts/report.py -> report.html (self-contained), figures/*.png
+//   bias_stats  bias statistics per sensor, KF reset statistics, OFS log health ->
+//             bias_stats.csv, bias_stats.json (with the run's warnings: dropouts, saturated
+//             readings). Not the drift research of `ofsfuse drift` (docs/drift.md).
+//   report    scripts/report.py -> report.html (self-contained), figures/*.png, from
+//             report_data.json (paths, metrics, gated fixes, chi2 bounds, provenance)
 // Each output trajectory has the usual sidecar .json. Progress goes to options.log per stage.
 // A stage is skipped when its key (pipeline/stage_cache.h) is unchanged; force reruns all.
 #pragma once
@@ -31,6 +36,7 @@ struct RunOptions {
   bool force = false;           // rerun every stage
   std::string smoother_config;  // smoother.yaml; empty: DIR/smoother.yaml when present
   std::string bias_model;       // empty: the smoother's and EKF's defaults (both scale)
+  std::string command_line;     // the command as typed, for the report's provenance
   bool covariance = true;       // smoother marginal covariance (the report's 3-sigma bands)
   DetectOptions detect;
   // Without truth: folds of the camera cross-validation. 0 (default): leave-one-out up to

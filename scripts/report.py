@@ -12,9 +12,20 @@ files, the KF's OFS track and resets, the metrics, the drift summary and the war
   errors.png     x, y, yaw error vs time with +-3 sigma bands (against truth), or the errors at
                  the held-out camera fixes (cross-validation) with the smoother's +-3 sigma band
                  widened by the fix's own sigma
+  nees.png       NEES of each estimator with a covariance over time (against truth), with the
+                 chi2(3) 95 % band of one epoch and the expected value 3; without truth the NIS
+                 at the held-out fixes
+  fixes.png      per camera fix: the smoother's residual (mm, deg) and NIS, the EKF's
+                 innovation NIS, against the chi2(3) 99 % bound and each gate; gated and
+                 outlier fixes marked
   bias.png       OFS bias per sensor and field (smoother +-3 sigma, EKF dashed)
   ofs_drift.png  the OFS pose error of the thesis KF's OFS track (sawtooth: re-anchored at each
                  fix; with truth) and the bias found at each reset (seed eqs. 5.20-5.21)
+Each estimator has its own colour (colour-blind safe) and line style (solid, dashed, dash-dot), so
+the figures survive greyscale printing; legends sit outside the data. The page also has the fix
+table (every gated or outlier fix, all fixes folded) and a provenance block (version, date,
+command, every option of every estimator, the model settings side by side with the ones that
+differ between estimators highlighted).
 --check prints JSON {"tables": [[[cell, ...], ...], ...], "images": [src...], "links": [href...],
 "errors": [...]} where errors lists unbalanced tags. Needs Debian's python3-matplotlib and
 python3-numpy: run with /usr/bin/python3.
@@ -62,7 +73,10 @@ def wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def resample(t_ref, est, cols=("x", "y", "yaw", "var_x", "var_y", "var_yaw")):
+COV_COLS = ("var_x", "cov_xy", "cov_xyaw", "var_y", "cov_yyaw", "var_yaw")
+
+
+def resample(t_ref, est, cols=("x", "y", "yaw") + COV_COLS):
     """est at t_ref inside its span (yaw unwrapped for interpolation); the mask of t_ref used."""
     import numpy as np
     t = est["t"]
@@ -87,12 +101,49 @@ def align_yaw(t, yaw, ref_t, ref_yaw):
     return yaw + 2 * np.pi * np.round((r - yaw) / (2 * np.pi))
 
 
-COLORS = {"smoother": "C0", "thesis_kf": "C1", "ekf_rts": "C2"}
+# Per estimator: colour (Okabe-Ito, colour-blind safe; dark blue / orange / green differ in grey
+# too), line style (solid / dashed / dash-dot: what survives greyscale), width and drawing order
+# (the smoother on top, so the EKF's line cannot hide it), and how its +-3 sigma band is drawn
+# (the smoother's filled, the others' as outlines in their own line style).
+STYLE = {
+    "smoother": {"color": "#0b3d91", "ls": "-", "lw": 1.5, "z": 5, "band": "fill"},
+    "ekf_rts": {"color": "#e69f00", "ls": "--", "lw": 1.3, "z": 4, "band": "line"},
+    "thesis_kf": {"color": "#009e73", "ls": "-.", "lw": 1.1, "z": 3, "band": "line"},
+}
+TRUTH = {"color": "#9a9a9a", "ls": "-", "lw": 3.0, "z": 1}
+OTHER = {"color": "#cc79a7", "ls": ":", "lw": 1.1, "z": 2, "band": "line"}
+
+
+def style(name):
+    return STYLE.get(name, OTHER)
+
+
+def line_kw(name):
+    st = style(name)
+    return {"color": st["color"], "ls": st["ls"], "lw": st["lw"], "zorder": st["z"]}
+
+
+def band(ax, t, lo, hi, name):
+    """The +-3 sigma band of estimator `name` (its style: filled or outlined)."""
+    st = style(name)
+    if st.get("band") == "fill":
+        ax.fill_between(t, lo, hi, color=st["color"], alpha=0.16, lw=0, zorder=st["z"] - 3)
+    else:
+        for b in (lo, hi):
+            ax.plot(t, b, color=st["color"], ls=st["ls"], lw=0.7, alpha=0.8, zorder=st["z"] - 2)
+
+
+def legend_outside(ax, **kw):
+    """The legend to the right of the axes, never over the data (savefig's tight box keeps it)."""
+    h, lab = ax.get_legend_handles_labels()
+    if h:
+        ax.legend(h, lab, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+                  fontsize=8, **kw)
 
 
 def png(fig, path):
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     data = buf.getvalue()
     with open(path, "wb") as f:
         f.write(data)
@@ -123,9 +174,10 @@ def figures(d):
     # 1. XY path.
     fig, ax = plt.subplots(figsize=(9, 6.5))
     if truth is not None:
-        ax.plot(truth["x"], truth["y"], "k-", lw=2.2, label="truth")
+        ax.plot(truth["x"], truth["y"], color=TRUTH["color"], lw=TRUTH["lw"], zorder=1,
+                label="truth")
     for e, tr in ests:
-        ax.plot(tr["x"], tr["y"], lw=1.1, color=COLORS.get(e["name"]), label=e["label"])
+        ax.plot(tr["x"], tr["y"], label=e["label"], **line_kw(e["name"]))
     if has_cam:
         ax.plot(cam["x"], cam["y"], "r+", ms=9, mew=1.5, label="camera fixes")
         ax.plot(cam["x"][:1], cam["y"][:1], "ro", ms=6, mfc="none", label="first fix")
@@ -137,7 +189,7 @@ def figures(d):
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    legend_outside(ax)
     ax.set_title("XY path")
     fig.tight_layout()
     out.append(("xy.png", "XY path of the robot: truth (when known), the three estimators and "
@@ -157,15 +209,15 @@ def figures(d):
     for ax, (c, lab, k) in zip(axes, [("x", "x [m]", 1), ("y", "y [m]", 1),
                                       ("yaw", "yaw [deg]", deg)]):
         if truth is not None:
-            ax.plot(truth["t"], series(truth, c) * k, "k-", lw=2.0, label="truth")
+            ax.plot(truth["t"], series(truth, c) * k, color=TRUTH["color"], lw=TRUTH["lw"],
+                    zorder=1, label="truth")
         for e, tr in ests:
-            ax.plot(tr["t"], series(tr, c) * k, lw=1.0, color=COLORS.get(e["name"]),
-                    label=e["label"])
+            ax.plot(tr["t"], series(tr, c) * k, label=e["label"], **line_kw(e["name"]))
         if has_cam:
             ax.plot(cam["t"], series(cam, c) * k, "r+", ms=8, label="camera")
         ax.set_ylabel(lab)
         ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=8, loc="best", ncol=2)
+    legend_outside(axes[0])
     axes[-1].set_xlabel("t [s]")
     fig.suptitle("pose vs time")
     fig.tight_layout()
@@ -180,31 +232,33 @@ def figures(d):
     if truth is not None:
         for e, tr in ests:
             inside, r = resample(truth["t"], tr)
-            col = COLORS.get(e["name"])
             for ax, (c, lab, k, var) in zip(axes, units):
                 err = r[c] - truth[c][inside]
                 if c == "yaw":
                     err = wrap(err)
-                ax.plot(r["t"], err * k, color=col, lw=1.0, label=e["label"])
+                ax.plot(r["t"], err * k, label=e["label"], **line_kw(e["name"]))
                 if var in r:
                     s = 3 * np.sqrt(np.maximum(r[var], 0)) * k
-                    ax.fill_between(r["t"], -s, s, color=col, alpha=0.13, lw=0)
+                    band(ax, r["t"], -s, s, e["name"])
         title = "error vs truth (bands: +-3 sigma of each estimator's covariance)"
-        caption = ("Error of each estimator against truth; shaded: its own +-3 sigma band. The "
-                   "thesis KF's covariance is, as published, overconfident.")
+        caption = ("Error of each estimator against truth with its own +-3 sigma band (the "
+                   "smoother's shaded, the others' as thin lines in the estimator's line style). "
+                   "The thesis KF's covariance is, as published, overconfident.")
     else:
         cv = read_csv(d["cv_errors"])
         smooth = dict(ests[0][1])
         used = cv["used"] > 0.5 if "used" in cv else np.ones(cv["t"].size, bool)
+        markers = {"smoother": "o", "ekf_rts": "s", "thesis_kf": "^"}
         for i, (e, _) in enumerate(ests):
             m = cv["estimator"] == e["name"]
-            col = COLORS.get(e["name"])
+            col = style(e["name"])["color"]
+            mk = markers.get(e["name"], "D")
             for ax, (c, lab, k, var) in zip(axes, units):
                 t = cv["t"][m].astype(float)
                 v = cv["e" + c][m].astype(float) * k
                 u = used[m]
-                ax.plot(t[u], v[u], "o", ms=4, color=col, label=e["label"])
-                ax.plot(t[~u], v[~u], "o", ms=7, mfc="none", mec=col)
+                ax.plot(t[u], v[u], mk, ms=4, color=col, label=e["label"])
+                ax.plot(t[~u], v[~u], mk, ms=7, mfc="none", mec=col)
         if np.any(~used):
             axes[0].plot([], [], "o", ms=7, mfc="none", mec="grey",
                          label="at outlier fixes (not in the table)")
@@ -215,7 +269,7 @@ def figures(d):
             if var in cam:
                 v = v + cam[var][inside]
             s = 3 * np.sqrt(np.maximum(v, 0)) * k
-            ax.fill_between(r["t"], -s, s, color=COLORS["smoother"], alpha=0.13, lw=0,
+            ax.fill_between(r["t"], -s, s, color=STYLE["smoother"]["color"], alpha=0.16, lw=0,
                             step="mid")
             # Errors span orders of magnitude (outlier fixes, the KF's drift): linear inside the
             # smoother's typical band, logarithmic outside.
@@ -232,12 +286,15 @@ def figures(d):
         ax.axhline(0, color="k", lw=0.5)
         ax.set_ylabel(lab)
         ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize=8, loc="best")
+    legend_outside(axes[0])
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(title)
     fig.tight_layout()
     out.append(("errors.png", caption, png(fig, os.path.join(d["figures_dir"], "errors.png"))))
     plt.close(fig)
+
+    out.append(nees_figure(d, truth, ests, plt, np))
+    out.append(fixes_figure(d, plt, np))
 
     # 4. Bias per sensor.
     biases = [(e, read_csv(e["bias"])) for e in d["estimators"] if e.get("bias")]
@@ -258,9 +315,8 @@ def figures(d):
                 if f not in b:
                     continue
                 m = b["sensor"] == j
-                col = COLORS.get(e["name"])
-                style = "-" if e["name"] == "smoother" else "--"
-                ax.plot(b["t"][m], b[f][m] * scale, style, color=col, lw=1.1, label=e["label"])
+                col = style(e["name"])["color"]
+                ax.plot(b["t"][m], b[f][m] * scale, label=e["label"], **line_kw(e["name"]))
                 sd = "sd_" + f
                 if e["name"] == "smoother" and sd in b and not np.all(np.isnan(b[sd][m])):
                     ax.fill_between(b["t"][m], (b[f][m] - 3 * b[sd][m]) * scale,
@@ -272,7 +328,7 @@ def figures(d):
             unit = "[%]" if f.startswith("s") else "[counts/s]"
             ax.set_title(f"{name}: {f} {unit}", fontsize=9)
     if fields:
-        axes[0][0].legend(fontsize=7)
+        legend_outside(axes[0][-1])
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     fig.suptitle("OFS bias per sensor (smoother +-3 sigma; EKF dashed)")
@@ -302,7 +358,7 @@ def figures(d):
     for ax in axes:
         ax.axhline(0, color="k", lw=0.5)
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8, loc="upper left")
+        legend_outside(ax)
     axes[-1].set_xlabel("t [s]")
     fig.suptitle("OFS drift: dead-reckoned OFS pose re-anchored at each camera fix")
     fig.tight_layout()
@@ -311,6 +367,258 @@ def figures(d):
                 png(fig, os.path.join(d["figures_dir"], "ofs_drift.png"))))
     plt.close(fig)
     return out
+
+
+def chi2_bounds(d):
+    c = d.get("chi2") or {}
+    lo, hi = c.get("band_95", [0.2158, 9.3484])
+    return float(lo), float(hi), float(c.get("expected", 3.0)), float(c.get("p99", 11.3449))
+
+
+def nees_figure(d, truth, ests, plt, np):
+    """NEES over time (truth) or NIS at the held-out fixes (no truth), with the chi2(3) band of
+    one epoch and the expected value."""
+    lo, hi, expected, _ = chi2_bounds(d)
+    fig, ax = plt.subplots(figsize=(10, 4.2))
+    drawn = 0
+    if truth is not None:
+        for e, tr in ests:
+            if not all(c in tr for c in COV_COLS):
+                continue
+            inside, r = resample(truth["t"], tr)
+            err = np.stack([r["x"] - truth["x"][inside], r["y"] - truth["y"][inside],
+                            wrap(r["yaw"] - truth["yaw"][inside])], axis=1)
+            P = np.empty((err.shape[0], 3, 3))
+            for k, (i, j) in enumerate([(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]):
+                P[:, i, j] = P[:, j, i] = r[COV_COLS[k]]
+            ok = np.all(np.isfinite(P.reshape(-1, 9)), axis=1) & (np.linalg.det(P) > 0)
+            nees = np.full(err.shape[0], np.nan)
+            nees[ok] = np.einsum("ni,ni->n", err[ok],
+                                 np.linalg.solve(P[ok], err[ok][:, :, None])[:, :, 0])
+            nees = np.maximum(nees, 1e-6)
+            ax.plot(r["t"], nees, label=f"{e['label']} (mean {np.nanmean(nees):.2f})",
+                    **line_kw(e["name"]))
+            drawn += 1
+        what = "NEES (3-DoF) against truth"
+        caption = (f"NEES of each estimator with a covariance at every epoch (log scale); shaded: "
+                   f"the chi2(3) 95 % band of one epoch [{lo:.2f}, {hi:.2f}], dotted: the "
+                   f"expected value {expected:g}. Consecutive epochs are correlated: the band "
+                   "shows where one epoch's value should lie, the fraction inside over a "
+                   "single run is not a test (that needs seeds, DESIGN.md \"Consistency\").")
+    else:
+        cv = read_csv(d["cv_errors"])
+        markers = {"smoother": "o", "ekf_rts": "s", "thesis_kf": "^"}
+        for e, _ in ests:
+            m = cv["estimator"] == e["name"]
+            if not np.any(m):
+                continue
+            nis = np.maximum(cv["nis"][m].astype(float), 1e-6)
+            st = style(e["name"])
+            ax.plot(cv["t"][m].astype(float), nis, markers.get(e["name"], "D"), ms=4,
+                    color=st["color"], label=f"{e['label']} (mean {np.nanmean(nis):.2f})",
+                    zorder=st["z"])
+            drawn += 1
+        what = "NIS at the held-out camera fixes"
+        caption = (f"No truth: the NIS of each estimator at the fixes it did not use (its "
+                   f"covariance plus the fix's). Shaded: the chi2(3) 95 % band of one fix "
+                   f"[{lo:.2f}, {hi:.2f}]; dotted: the expected value {expected:g}.")
+    ax.axhspan(lo, hi, color="#bbbbbb", alpha=0.35, lw=0, zorder=0,
+               label=f"chi2(3) 95 % band [{lo:.2f}, {hi:.2f}]")
+    ax.axhline(expected, color="k", ls=":", lw=1.0, zorder=1, label=f"expected {expected:g}")
+    ax.set_yscale("log")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(what.split(" ")[0])
+    ax.grid(True, alpha=0.3, which="both")
+    legend_outside(ax)
+    ax.set_title(what + ("" if drawn else " (no estimator with a covariance)"))
+    data = png(fig, os.path.join(d["figures_dir"], "nees.png"))
+    plt.close(fig)
+    return ("nees.png", caption, data)
+
+
+def fix_rows(d):
+    """The per-fix tables of the smoother and the EKF, joined on t: {t: {...}} (sorted)."""
+    rows = {}
+    sf_path, ef_path = d.get("smooth_fixes"), d.get("ekf_fixes")
+    if sf_path and os.path.exists(sf_path):
+        sf = read_csv(sf_path)
+        nis = sf["nis"] if "nis" in sf else sf["r_sigma"] ** 2
+        gated = sf["gated"] if "gated" in sf else sf["t"] * 0
+        for i in range(sf["t"].size):
+            rows.setdefault(round(float(sf["t"][i]), 9), {}).update({
+                "t": float(sf["t"][i]), "s_exy_m": math.hypot(sf["ex"][i], sf["ey"][i]),
+                "s_eyaw_rad": float(sf["eyaw"][i]), "s_nis": float(nis[i]),
+                "s_status": "gated" if gated[i] > 0.5 else (
+                    "outlier" if sf["outlier"][i] > 0.5 else "used")})
+    if ef_path and os.path.exists(ef_path):
+        ef = read_csv(ef_path)
+        for i in range(ef["t"].size):
+            rows.setdefault(round(float(ef["t"][i]), 9), {"t": float(ef["t"][i])}).update({
+                "e_nis": float(ef["nis"][i]), "e_status": str(ef["use"][i])})
+    return [rows[k] for k in sorted(rows)]
+
+
+def fixes_figure(d, plt, np):
+    """Per fix: NIS of the smoother (after the solve) and of the EKF (innovation) against the
+    chi2(3) 99 % bound and the gates; the smoother's residual in mm and deg."""
+    rows = fix_rows(d)
+    _, _, expected, p99 = chi2_bounds(d)
+    gates = d.get("gates") or {}
+    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True,
+                             gridspec_kw={"height_ratios": [2, 1, 1]})
+    ax = axes[0]
+
+    def col(key, status=None, which=None):
+        return np.array([r.get(key, math.nan) for r in rows
+                         if status is None or r.get(which) in status], dtype=float)
+
+    for name, key, st_key, label in (("smoother", "s_nis", "s_status", "smoother (residual)"),
+                                     ("ekf_rts", "e_nis", "e_status", "EKF (innovation)")):
+        sty = style(name)
+        t, v = col("t"), col(key)
+        m = np.isfinite(v)
+        if not np.any(m):
+            continue
+        v = np.maximum(v, 1e-6)
+        ax.plot(t[m], v[m], marker="o" if name == "smoother" else "s", ms=3.5, ls=sty["ls"],
+                lw=0.8, color=sty["color"], zorder=sty["z"], label=label)
+        for status, mk, lab in ((("gated", "reinit"), "X", "gated"), (("outlier",), "o",
+                                                                       "outlier")):
+            tg = col("t", status, st_key)
+            vg = np.maximum(col(key, status, st_key), 1e-6)
+            if tg.size:
+                ax.plot(tg, vg, mk, ms=11, mfc="none" if mk == "o" else sty["color"],
+                        mec="k", mew=1.2, ls="none", zorder=8,
+                        label=f"{label}: {lab} ({tg.size})")
+    ax.axhline(p99, color="k", ls="--", lw=0.9, label=f"chi2(3) 99 % ({p99:.2f})")
+    ax.axhline(expected, color="k", ls=":", lw=0.9, label=f"expected {expected:g}")
+    for key, name, lab in (("smoother_nis", "smoother", "smoother gate"),
+                           ("ekf_rts_nis", "ekf_rts", "EKF gate")):
+        if gates.get(key):
+            ax.axhline(gates[key], color=style(name)["color"], ls=(0, (1, 2)), lw=1.4,
+                       label=f"{lab} ({gates[key]:g})")
+    ax.set_yscale("log")
+    ax.set_ylabel("NIS")
+    for a, key, k, lab in ((axes[1], "s_exy_m", 1e3, "|residual xy| [mm]"),
+                           (axes[2], "s_eyaw_rad", 180.0 / math.pi, "residual yaw [deg]")):
+        t, v = col("t"), col(key) * k
+        sty = style("smoother")
+        a.plot(t, v, marker="o", ms=3.5, lw=0.8, color=sty["color"], ls=sty["ls"],
+               label="smoother")
+        for status, mk in ((("gated",), "X"), (("outlier",), "o")):
+            tg, vg = col("t", status, "s_status"), col(key, status, "s_status") * k
+            if tg.size:
+                a.plot(tg, vg, mk, ms=11, mfc="none" if mk == "o" else sty["color"], mec="k",
+                       mew=1.2, ls="none", zorder=8, label=status[0])
+        a.axhline(0, color="k", lw=0.5)
+        a.set_ylabel(lab)
+    for a in axes:
+        a.grid(True, alpha=0.3)
+        legend_outside(a)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle("camera fixes: NIS and residuals (X gated, o outlier)")
+    data = png(fig, os.path.join(d["figures_dir"], "fixes.png"))
+    plt.close(fig)
+    return ("fixes.png", "Per camera fix: the smoother's NIS (squared whitened residual after the "
+            "solve; a gated fix's is that of a fix it did not use) and the EKF's innovation NIS "
+            "before its update, against the chi2(3) 99 % bound and each estimator's gate; below, "
+            "the smoother's residual. X: gated, o: outlier (above the robust loss' knee).", data)
+
+
+def fix_table(d):
+    rows = fix_rows(d)
+    if not rows:
+        return "<p>No per-fix table (no fixes).</p>"
+    deg = 180.0 / math.pi
+    flagged = [r for r in rows
+               if r.get("s_status") in ("gated", "outlier") or r.get("e_status") in ("gated",
+                                                                                        "reinit")]
+
+    def table(rs, ident):
+        h = [f'<table class="fixes" id="{ident}"><thead><tr><th>t<br><small>s</small></th>'
+             "<th>smoother |e_xy|<br><small>mm</small></th><th>smoother e_yaw<br><small>deg"
+             "</small></th><th>smoother NIS</th><th>smoother</th><th>EKF NIS</th><th>EKF</th>"
+             "</tr></thead><tbody>"]
+        for r in rs:
+            cls = ' class="flag"' if r in flagged else ""
+            h.append(f"<tr{cls}><td>{r['t']:.3f}</td><td>{cell(r.get('s_exy_m'), 1e3, 2)}</td>"
+                     f"<td>{cell(r.get('s_eyaw_rad'), deg, 3)}</td>"
+                     f"<td>{cell(r.get('s_nis'), 1, 2)}</td>"
+                     f"<td>{html.escape(r.get('s_status', '-'))}</td>"
+                     f"<td>{cell(r.get('e_nis'), 1, 2)}</td>"
+                     f"<td>{html.escape(r.get('e_status', '-'))}</td></tr>")
+        h.append("</tbody></table>")
+        return "".join(h)
+
+    _, _, expected, p99 = chi2_bounds(d)
+    gates = d.get("gates") or {}
+    n_sg = sum(r.get("s_status") == "gated" for r in rows)
+    n_so = sum(r.get("s_status") == "outlier" for r in rows)
+    n_eg = sum(r.get("e_status") in ("gated", "reinit") for r in rows)
+    p = [f"<p>{len(rows)} fixes. Smoother: {n_sg} gated (NIS above "
+         f"{cell(gates.get('smoother_nis'), 1, 0)}), {n_so} outliers (NIS above "
+         f"{cell(gates.get('smoother_outlier_nis'), 1, 0)}); EKF: {n_eg} gated (innovation NIS "
+         f"above {cell(gates.get('ekf_rts_nis'), 1, 0)}). A consistent fit has NIS ~ chi2(3): "
+         f"mean {expected:g}, 99 % below {p99:.2f}.</p>"]
+    if flagged:
+        p.append("<p>Gated and outlier fixes:</p>" + table(flagged, "flagged_fixes"))
+    else:
+        p.append("<p>No fix gated or flagged as an outlier.</p>")
+    p.append(f"<details><summary>all {len(rows)} fixes</summary>{table(rows, 'all_fixes')}"
+             "</details>")
+    return "".join(p)
+
+
+def provenance(d):
+    pv = d.get("provenance")
+    if not pv:
+        return "<p>No provenance recorded.</p>"
+
+    def val(v):
+        if v is None:
+            return "-"
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, float):
+            return f"{v:.6g}"
+        if isinstance(v, list):
+            return ", ".join(val(x) for x in v)
+        return str(v)
+
+    p = ['<table class="prov" id="provenance"><tbody>']
+    for k in ("program", "version", "date", "command"):
+        p.append(f"<tr><th>{k}</th><td><code>{html.escape(val(pv.get(k)))}</code></td></tr>")
+    p.append("</tbody></table>")
+    model = pv.get("model", [])
+    if model:
+        n_diff = sum(1 for m in model if m.get("differs"))
+        p.append(f"<p>Model settings of the estimators, side by side ({n_diff} differ between "
+                 "the smoother and the EKF, marked <b>differs</b> and highlighted; the thesis KF "
+                 "keeps the thesis' own model):</p>")
+        p.append('<table class="model" id="model"><thead><tr><th>setting</th><th>unit</th>'
+                 "<th>smoother</th><th>EKF + RTS</th><th>thesis KF</th><th></th><th>note</th>"
+                 "</tr></thead><tbody>")
+        for m in model:
+            cls = ' class="differs"' if m.get("differs") else ""
+            ekf = val(m.get("ekf"))
+            if m.get("ekf_option") and m.get("ekf_option") != m["name"]:
+                ekf += f" ({m['ekf_option']})"
+            p.append(f"<tr{cls}><td>{html.escape(m['name'])}</td>"
+                     f"<td>{html.escape(m.get('unit') or '')}</td>"
+                     f"<td>{html.escape(val(m.get('smoother')))}</td><td>{html.escape(ekf)}</td>"
+                     f"<td>{html.escape(val(m.get('thesis_kf')))}</td>"
+                     f"<td>{'<b>differs</b>' if m.get('differs') else 'same'}</td>"
+                     f"<td class=\"note\">{html.escape(m.get('note', ''))}</td></tr>")
+        p.append("</tbody></table>")
+    labels = {"smoother": "batch smoother", "ekf_rts": "EKF + RTS", "thesis_kf": "thesis KF"}
+    for name, opts in (pv.get("estimators") or {}).items():
+        p.append(f'<details><summary>every option of the {html.escape(labels.get(name, name))} '
+                 f'({len(opts)})</summary><table class="options" id="options_{html.escape(name)}">'
+                 "<thead><tr><th>option</th><th>value</th></tr></thead><tbody>")
+        for k in sorted(opts):
+            p.append(f"<tr><td>{html.escape(k)}</td><td>{html.escape(val(opts[k]))}</td></tr>")
+        p.append("</tbody></table></details>")
+    return "".join(p)
 
 
 def cell(v, scale, prec):
@@ -328,7 +636,7 @@ METRIC_COLS = [  # key, header, unit, scale, precision
     ("rmse_yaw_deg", "RMSE yaw", "deg", 1.0, 3),
     ("max_pos_m", "max pos", "mm", 1e3, 3),
     ("max_yaw_deg", "max yaw", "deg", 1.0, 3),
-    ("mean_nees", "NEES", "", 1.0, 2),
+    ("mean_nees", "NEES", "expected 3", 1.0, 2),
     ("rpe_trans_per_m", "RPE trans", "%", 1e2, 3),
     ("rpe_rot_per_m", "RPE rot", "deg/m", 180.0 / math.pi, 3),
     ("rpe_rot_per_rad", "RPE rot", "%/rad", 1e2, 3),
@@ -402,6 +710,8 @@ th,td{border:1px solid #bbb;padding:3px 7px;text-align:right}
 th{background:#eee} td:first-child,th:first-child{text-align:left}
 figure{margin:1em 0} img{max-width:100%;border:1px solid #ddd}
 figcaption{font-size:0.85em;color:#555} .warn li{font-family:monospace;font-size:0.85em}
+tr.differs td{background:#ffe9a8;font-weight:bold} tr.flag td{background:#fde2e2}
+td.note{text-align:left;font-size:0.85em;max-width:32em} table.prov td{text-align:left}
 """
 
 
@@ -446,7 +756,9 @@ def write_report(d, out_path):
         p.append(f'<figure id="{name[:-4]}"><img alt="{html.escape(name)}" '
                  f'src="data:image/png;base64,{b64}"><figcaption>{html.escape(caption)} '
                  f'(<a href="{html.escape(rel)}">{html.escape(rel)}</a>)</figcaption></figure>')
-    p.append("<h2>Drift summary</h2>")
+    p.append("<h2>Camera fixes</h2>")
+    p.append(fix_table(d))
+    p.append("<h2>Bias statistics</h2>")
     p.append(drift_tables(d.get("drift", {})))
     p.append("<h2>Stages</h2><table><thead><tr><th>stage</th><th>status</th><th>time</th></tr>"
              "</thead><tbody>")
@@ -455,6 +767,8 @@ def write_report(d, out_path):
         p.append(f"<tr><td>{html.escape(s['name'])}</td><td>{status}</td>"
                  f"<td>{s['seconds']:.2f} s</td></tr>")
     p.append("<tr><td>report</td><td>ran</td><td>-</td></tr></tbody></table>")
+    p.append("<h2>Provenance</h2>")
+    p.append(provenance(d))
     p.append("<p>Output files: ")
     files = sorted(f for f in os.listdir(out_dir)
                    if os.path.isfile(os.path.join(out_dir, f)) and not f.endswith(".tmp"))

@@ -86,16 +86,17 @@ void RunTest::ProducesEveryOutput() {
        {"camera.csv", "camera.csv.json", "detect_rejected.csv", "smooth.csv", "smooth.csv.json",
         "smooth.tum", "smooth_bias.csv", "smooth_fixes.csv", "kf.csv", "kf.csv.json", "kf.tum",
         "kf_ofs.csv", "kf_resets.csv", "ekf.csv", "ekf.csv.json", "ekf.tum", "ekf_bias.csv",
-        "metrics.json", "metrics.csv", "drift.csv", "drift.json", "report.html",
+        "metrics.json", "metrics.csv", "bias_stats.csv", "bias_stats.json", "report.html",
         "report_data.json", "stages.json", "figures/xy.png", "figures/pose.png",
-        "figures/errors.png", "figures/bias.png", "figures/ofs_drift.png"}) {
+        "figures/errors.png", "figures/nees.png", "figures/fixes.png", "figures/bias.png",
+        "figures/ofs_drift.png", "ekf_fixes.csv"}) {
     EXPECT_TRUE(fs::is_regular_file(Out(f))) << f;
     if (fs::is_regular_file(Out(f))) {
       EXPECT_GT(fs::file_size(Out(f)), 10u) << f;
     }
   }
   // Progress per stage on stderr.
-  for (const char* s : {"] detect", "] smooth", "] kf", "] ekf", "] evaluate", "] drift",
+  for (const char* s : {"] detect", "] smooth", "] kf", "] ekf", "] evaluate", "] bias_stats",
                         "] report"}) {
     EXPECT_NE(err_[0].find(s), std::string::npos) << s << "\n" << err_[0];
   }
@@ -202,7 +203,7 @@ void RunTest::HtmlParsesAndEmbedsExistingImages() {
   ASSERT_EQ(page_rc_, 0) << page_out_ << page_err_;
   const json page = json::parse(page_out_);
   EXPECT_TRUE(page["errors"].empty()) << page["errors"];
-  ASSERT_EQ(page["images"].size(), 5u);
+  ASSERT_EQ(page["images"].size(), 7u);
   const std::string prefix = "data:image/png;base64,";
   std::map<std::string, bool> linked;
   for (const json& l : page["links"]) {
@@ -211,7 +212,8 @@ void RunTest::HtmlParsesAndEmbedsExistingImages() {
     linked[href] = true;
   }
   for (const char* f : {"figures/xy.png", "figures/pose.png", "figures/errors.png",
-                        "figures/bias.png", "figures/ofs_drift.png"}) {
+                        "figures/nees.png", "figures/fixes.png", "figures/bias.png",
+                        "figures/ofs_drift.png"}) {
     EXPECT_TRUE(linked[f]) << f;
   }
   for (const json& s : page["images"]) {
@@ -235,7 +237,7 @@ void RunTest::HtmlParsesAndEmbedsExistingImages() {
 void RunTest::SecondRunSkipsUnchangedStages() {
   ASSERT_EQ(rc_[1], 0) << err_[1];
   EXPECT_NE(err_[1].find("run: 0 of 7 stages ran"), std::string::npos) << err_[1];
-  for (const char* s : {"detect", "smooth", "kf", "ekf", "evaluate", "drift", "report"}) {
+  for (const char* s : {"detect", "smooth", "kf", "ekf", "evaluate", "bias_stats", "report"}) {
     EXPECT_NE(err_[1].find(std::string("] ") + s + ": inputs unchanged, skipped"),
               std::string::npos)
         << s << "\n" << err_[1];
@@ -247,7 +249,7 @@ void RunTest::SecondRunSkipsUnchangedStages() {
               std::string::npos)
         << s << "\n" << err_[2];
   }
-  for (const char* s : {"smooth", "evaluate", "drift"}) {
+  for (const char* s : {"smooth", "evaluate", "bias_stats"}) {
     EXPECT_NE(err_[2].find(std::string("] ") + s + " ..."), std::string::npos)
         << s << "\n" << err_[2];
   }
