@@ -103,19 +103,21 @@ void RunEkfCommand(EkfArgs& args) {
   }
   if (s.time_gaps > 0) {
     fmt::print(stderr,
-               "ekf: warning: {} time gap(s) longer than max_gap_s: readings left out, pose "
+               "ekf: warning: {} time gap{} longer than max_gap_s: readings left out, pose "
                "re-anchored by the next fix\n",
-               s.time_gaps);
+               s.time_gaps, s.time_gaps == 1 ? "" : "s");
   }
 
   if (args.quiet) return;
   fmt::print(stderr,
              "ekf{}: {} epochs in, {} out ({} before the first fix skipped, {} without a "
-             "reading); fixes: {} in, {} used, {} gated, {} outside the log, {} "
-             "re-initialisations; mean fix NIS {:.2f}; filter {:.3f} s, total {:.3f} s\n",
+             "reading); fixes: {} in, {} used, {} gated (innovation NIS > {:g}), {} outside the "
+             "log, {} re-initialisation{}; mean fix NIS {:.2f} (expected 3); filter {:.3f} s, "
+             "total {:.3f} s; wrote {}{}\n",
              args.options.rts ? "+rts" : "", s.epochs_in, s.epochs_out, s.epochs_skipped,
-             s.epochs_no_reading, s.fixes_in, s.fixes_used, s.fixes_gated, s.fixes_outside,
-             s.reinitialisations, s.mean_fix_nis, run_s, total_s);
+             s.epochs_no_reading, s.fixes_in, s.fixes_used, s.fixes_gated, args.options.gate_chi2,
+             s.fixes_outside, s.reinitialisations, s.reinitialisations == 1 ? "" : "s",
+             s.mean_fix_nis, run_s, total_s, args.out, args.tum.empty() ? "" : " and " + args.tum);
 }
 
 void SetupEkf(CLI::App& app) {

@@ -52,12 +52,19 @@ void RunEvaluate(const EvaluateArgs& args) {
                                  args.names.size(), args.est.size()));
   const Trajectory truth = io::ReadTrajectory(args.truth, args.format);
   nlohmann::json out = nlohmann::json::array();
-  std::vector<std::string> rows;
+  std::vector<std::string> rows, notes;
   for (size_t i = 0; i < args.est.size(); ++i) {
     const std::string name =
         args.names.empty() ? std::filesystem::path(args.est[i]).stem().string() : args.names[i];
     const Trajectory est = io::ReadTrajectory(args.est[i], args.format);
     const eval::Metrics m = eval::Evaluate(truth, est, args.options);
+    if (!est.has_cov) {
+      notes.push_back(fmt::format(
+          "evaluate: nees of {} is \"-\": {} has no covariance columns ({})", name, args.est[i],
+          io::TrajectoryFormatOf(args.est[i], args.format) == io::TrajectoryFormat::kTum
+              ? "TUM carries none"
+              : "ofsfuse smooth writes them with --covariance; kf, ekf and run always"));
+    }
     nlohmann::json row = {{"name", name}, {"file", args.est[i]}};
     row.update(pipeline::MetricsJson(m));
     out.push_back(row);
@@ -86,6 +93,7 @@ void RunEvaluate(const EvaluateArgs& args) {
           .c_str());
   for (const std::string& r : rows) std::printf("%s\n", r.c_str());
   FlushStdout();
+  for (const std::string& n : notes) std::fprintf(stderr, "%s\n", n.c_str());
 }
 
 void SetupEvaluate(CLI::App& app) {

@@ -1,5 +1,8 @@
 // ofsfuse kf --rig R --ofs O --camera C --out T [--tum F] [--integration incremental|cumulative]
+//            [--quiet]
 // The seed thesis' KF + bias reset baseline (baseline/thesis_kf.h).
+#include <fmt/core.h>
+
 #include <algorithm>
 #include <cmath>
 #include <memory>
@@ -19,6 +22,7 @@ namespace {
 struct KfArgs {
   std::string rig, ofs, camera, out, tum;
   std::string integration = "incremental";
+  bool quiet = false;
   baseline::ThesisKfTuning tuning;
 };
 
@@ -46,7 +50,13 @@ void RunKf(const KfArgs& args) {
                                  {"rig", args.rig},
                                  {"ofs", args.ofs},
                                  {"camera", args.camera},
-                                 {"options", pipeline::KfOptionsJson(options)}};
+                                 {"options", pipeline::KfOptionsJson(options)},
+                                 {"model",
+                                  "the thesis' own (baseline/thesis_kf.h): OFS poses from A+ "
+                                  "increments, constant-velocity KF, no bias states (a bias "
+                                  "reset at every fix, eqs. 5.20-5.21), every plausible reading "
+                                  "(no saturation or SQUAL rule), measurement noise from the "
+                                  "rig's count_sigma times r_scale"}};
   const nlohmann::json summary = {{"epochs_out", result.trajectory.points.size()},
                                   {"epochs_in", ofs.epochs.size()},
                                   {"fixes", fixes.size()},
@@ -64,6 +74,16 @@ void RunKf(const KfArgs& args) {
                  "range or across a time gap, docs/reliability.md)\n",
                  result.readings_implausible);
   }
+  if (args.quiet) return;
+  const size_t n_out = result.trajectory.points.size();
+  fmt::print(stderr,
+             "kf: {} epoch{} in, {} out from t = {:.3f} s; {} fix{}: {} reset{}, {} outside the "
+             "log ignored; largest reset {:.1f} mm / {:.2f} deg; wrote {}{}\n",
+             ofs.epochs.size(), ofs.epochs.size() == 1 ? "" : "s", n_out,
+             result.trajectory.points.front().t, fixes.size(), fixes.size() == 1 ? "" : "es",
+             result.resets.size(), result.resets.size() == 1 ? "" : "s", result.fixes_ignored,
+             1e3 * max_bias_xy, max_bias_yaw * 180.0 / kPi, args.out,
+             args.tum.empty() ? "" : " and " + args.tum);
 }
 
 void SetupKf(CLI::App& app) {
@@ -75,6 +95,7 @@ void SetupKf(CLI::App& app) {
   cmd->add_option("--camera", args->camera, "camera.csv")->required();
   cmd->add_option("--out", args->out, "output trajectory CSV (+ sidecar .json)")->required();
   cmd->add_option("--tum", args->tum, "also write the TUM format here");
+  cmd->add_flag("--quiet", args->quiet, "no summary on stderr (warnings are still printed)");
   cmd->add_option("--integration", args->integration,
                   "OFS pose integration: incremental (p += R(yaw) rho) or cumulative (literal "
                   "eq. 5.16)")

@@ -1,5 +1,6 @@
 // ofsfuse run DIR [--out DIR/out] [--force] [--config smoother.yaml] [--bias-model M]
 //                 [--folds K] [--no-covariance] [--no-report] [--python P] [--report-script S]
+//                 [--skip-bad-lines] [--quiet]
 // The whole pipeline on a lab run folder (pipeline/run.h; the folder: docs/run_folder.md).
 // Progress per stage on stderr, the comparison table on stdout.
 #include <algorithm>
@@ -118,6 +119,9 @@ void SetupRun(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--report-script", o.report_script,
                   "scripts/report.py (default: found next to the build or $OFSFUSE_REPORT_SCRIPT)");
+  cmd->add_flag("--skip-bad-lines", o.skip_bad_lines,
+                "report (file:line) and skip malformed ofs.csv rows instead of stopping with "
+                "exit code 2; they are listed among the run's warnings");
   cmd->add_flag("--quiet", args->quiet, "no progress on stderr");
   cmd->callback([args]() { RunRun(*args); });
 }

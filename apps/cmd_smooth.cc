@@ -123,7 +123,14 @@ void RunSmooth(const SmoothArgs& args) {
   outputs.Stage(io::SidecarPath(args.out), sidecar);
   if (!args.bias_out.empty()) outputs.Stage(io::SidecarPath(args.bias_out), sidecar);
   outputs.Commit();
+  if (args.quiet) return;
   std::fputs(graph::FormatSummary(result).c_str(), stderr);
+  if (!options.covariance) {
+    std::fprintf(stderr,
+                 "smooth: no marginal covariance (off by default, --covariance turns it on): %s "
+                 "has no covariance columns, so `ofsfuse evaluate` shows its NEES as \"-\"\n",
+                 args.out.c_str());
+  }
 }
 
 void SetupSmooth(CLI::App& app) {
@@ -155,7 +162,8 @@ void SetupSmooth(CLI::App& app) {
                   "x,y,yaw (m, m, rad) of the first epoch, for a run whose first fix is late");
   cmd->add_flag("--estimate-time-offset", args->estimate_time_offset,
                 "estimate the camera clock offset td (estimate_time_offset; summary and sidecar)");
-  cmd->add_flag("--quiet", args->quiet, "no per-iteration progress on stderr");
+  cmd->add_flag("--quiet", args->quiet,
+                "no progress or summary on stderr (warnings are still printed)");
   cmd->callback([args]() { RunSmooth(*args); });
 }
 

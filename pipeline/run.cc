@@ -118,6 +118,36 @@ json ReadJsonFile(const std::string& path) {
   }
 }
 
+// ofs.csv with malformed data rows skipped (RunOptions::skip_bad_lines): each one named in
+// *skipped ("FILE:LINE:COLUMN: what (line skipped)"). The header must parse, and a row must.
+OfsLog ReadOfsCsvSkippingBadLines(const std::string& path, int num_sensors,
+                                  std::vector<std::string>* skipped) {
+  const std::string text = io::ReadFile(path);
+  io::csv::LineReader lines(text);
+  std::string_view line;
+  int line_no = 0;
+  if (!lines.Next(&line, &line_no)) {
+    io::csv::Fail(path, 1, 1, "expected a header line 't,dx0,dy0,...', the file is empty", "");
+  }
+  io::OfsCsvParser parser(path, num_sensors);
+  parser.ParseHeader(line, line_no);
+  OfsLog log;
+  log.num_sensors = parser.num_sensors();
+  log.has_squal = parser.has_squal();
+  while (lines.Next(&line, &line_no)) {
+    try {
+      log.epochs.push_back(parser.ParseRow(line, line_no));
+    } catch (const InputError& e) {  // the parser is unchanged: the next row goes on
+      skipped->push_back(std::string(e.what()) + " (line skipped)");
+    }
+  }
+  if (log.epochs.empty()) {
+    io::csv::Fail(path, line_no + 1, 1, "expected at least one valid data row after the header",
+                  "");
+  }
+  return log;
+}
+
 std::vector<std::string> SidecarWarnings(const std::string& output) {
   std::vector<std::string> w;
   const std::string p = output + ".json";
@@ -146,7 +176,13 @@ class Pipeline {
     for (const std::string& n : folder_.notes) Log("note: " + n + "\n");
     CheckOutputPaths();
     rig_ = io::ReadRigYaml(folder_.rig);
-    ofs_ = io::ReadOfsCsv(folder_.ofs, static_cast<int>(rig_.sensors.size()));
+    if (options_.skip_bad_lines) {
+      ofs_ = ReadOfsCsvSkippingBadLines(folder_.ofs, static_cast<int>(rig_.sensors.size()),
+                                        &skipped_lines_);
+      for (const std::string& s : skipped_lines_) Log("warning: " + s + "\n");
+    } else {
+      ofs_ = io::ReadOfsCsv(folder_.ofs, static_cast<int>(rig_.sensors.size()));
+    }
     if (!folder_.truth.empty()) truth_ = io::ReadTrajectoryCsv(folder_.truth);
     smoother_config_ = options_.smoother_config.empty() ? folder_.smoother_yaml
                                                         : options_.smoother_config;
@@ -689,6 +725,7 @@ class Pipeline {
 
   void CollectWarnings() {
     for (const std::string& n : folder_.notes) result_.warnings.push_back("run folder: " + n);
+    for (const std::string& s : skipped_lines_) result_.warnings.push_back("ofs: " + s);
     std::vector<std::string> sources = {Out("smooth.csv"), Out("kf.csv"), Out("ekf.csv")};
     if (folder_.camera_source != CameraSource::kCameraCsv) sources.insert(sources.begin(), camera_csv_);
     for (const std::string& s : sources) {
@@ -799,6 +836,7 @@ class Pipeline {
   OfsLog ofs_;
   Trajectory truth_;
   std::vector<CameraFix> fixes_;
+  std::vector<std::string> skipped_lines_;  // skip_bad_lines: the malformed ofs.csv rows
   std::string camera_csv_, smoother_config_, report_script_;
   graph::BatchSmootherOptions smoother_options_;
   baseline::ThesisKfOptions kf_options_;

@@ -37,6 +37,9 @@ struct RunOptions {
   std::string smoother_config;  // smoother.yaml; empty: DIR/smoother.yaml when present
   std::string bias_model;       // empty: the smoother's and EKF's defaults (both scale)
   std::string command_line;     // the command as typed, for the report's provenance
+  // Malformed ofs.csv data rows are reported (file:line, in the run's warnings) and skipped
+  // instead of stopping with exit code 2 (`run --skip-bad-lines`, as `online`'s).
+  bool skip_bad_lines = false;
   bool covariance = true;       // smoother marginal covariance (the report's 3-sigma bands)
   DetectOptions detect;
   // Without truth: folds of the camera cross-validation. 0 (default): leave-one-out up to

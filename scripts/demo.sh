@@ -24,13 +24,16 @@ echo "== thesis KF (baseline)" >&2
 ests+=("$OUT/kf.csv")
 if "$BIN" ekf --help >/dev/null 2>&1; then
   echo "== EKF with bias states (+RTS)" >&2
-  "$BIN" ekf --rig "$RUN/rig.yaml" --ofs "$RUN/ofs.csv" --camera "$RUN/camera.csv" --out "$OUT/ekf.csv" --rts
+  "$BIN" ekf --rig "$RUN/rig.yaml" --ofs "$RUN/ofs.csv" --camera "$RUN/camera.csv" --out "$OUT/ekf.csv" --rts \
+    --bias-out "$OUT/ekf_bias.csv" --tum "$OUT/ekf.tum"
   ests+=("$OUT/ekf.csv")
 fi
 if "$BIN" smooth --help >/dev/null 2>&1; then
   echo "== batch smoother (factor graph, sparse LM)" >&2
   "$BIN" smooth --rig "$RUN/rig.yaml" --ofs "$RUN/ofs.csv" --camera "$RUN/camera.csv" \
-    --out "$OUT/smooth.csv" --bias-out "$OUT/smooth_bias.csv" --tum "$OUT/smooth.tum" --covariance
+    --out "$OUT/smooth.csv" --bias-out "$OUT/smooth_bias.csv" --tum "$OUT/smooth.tum" --covariance \
+    2> "$OUT/smooth.log" || { cat "$OUT/smooth.log" >&2; exit 1; }
+  tail -n 4 "$OUT/smooth.log" >&2  # the summary; the per-iteration progress stays in the log
   ests+=("$OUT/smooth.csv")
 fi
 if "$BIN" online --help >/dev/null 2>&1; then
@@ -56,8 +59,12 @@ for e in "${ests[@]}"; do
   plot_flags+=(--est "$(basename "${e%.csv}")=$e")
 done
 [ -f "$OUT/smooth_bias.csv" ] && plot_flags+=(--bias "smoother=$OUT/smooth_bias.csv")
+[ -f "$OUT/ekf_bias.csv" ] && plot_flags+=(--bias "ekf=$OUT/ekf_bias.csv")
+# PNG for the screen; --format pdf (or svg) writes vector figures for a paper.
 /usr/bin/python3 scripts/plot.py --out "$OUT/plots" --truth "$RUN/truth.csv" \
   --camera "$RUN/camera.csv" --title "phase2 seed $SEED" "${plot_flags[@]}" >/dev/null
+echo "== the same error table from the TUM files (as evo reads them)" >&2
+"$BIN" evaluate --truth "$RUN/truth.tum" --est "$OUT/smooth.tum" --est "$OUT/ekf.tum"
 echo "== one command per run: rendered frames -> fixes -> smoother -> report" >&2
 LAB="$OUT/lab_run"
 rm -rf "$LAB"
@@ -65,5 +72,5 @@ rm -rf "$LAB"
 rm "$LAB/camera.csv"   # make `run` detect the fixes from the rendered frames
 "$BIN" run "$LAB" | tee "$OUT/run_table.txt"
 
-echo "demo: error table in $OUT/errors.txt, plots in $OUT/plots/ (xy.png, pose.png, errors.png),"
+echo "demo: error table in $OUT/errors.txt, plots in $OUT/plots/ (xy.png, pose.png, errors.png, bias.png),"
 echo "      report of the rendered run in $LAB/out/report.html (open it in a browser)"

@@ -160,6 +160,10 @@ EkfOptions MatchedOptions() {
   // is the matching model.
   o.bias_model = BiasModel::kAdditive;
   o.bias_additive_rw = 0.05;
+  // A prior that covers the injected biases (<= 15 counts/s) at about 3 sd. Pinned here since
+  // issue 18 moved the default to the smoother's 100 (a prior that wide inflates the first
+  // periods' reported sd, which the consistency check below averages over).
+  o.bias_additive_sigma0 = 50.0;
   return o;
 }
 

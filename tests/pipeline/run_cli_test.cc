@@ -4,6 +4,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -86,7 +87,7 @@ TEST_F(RunCliTest, WithoutTruthEvaluatesLeaveOneOutOnTheFixes) {
             0)
       << out << err;
   const json page = json::parse(out);
-  EXPECT_EQ(page["images"].size(), 5u);
+  EXPECT_EQ(page["images"].size(), 7u);  // xy, pose, errors, nees (NIS), fixes, bias, ofs_drift
   EXPECT_NE(io::ReadFile(d + "/out/report.html").find("NIS"), std::string::npos);
 
   // K-fold: only the evaluation reruns.
@@ -98,6 +99,28 @@ TEST_F(RunCliTest, WithoutTruthEvaluatesLeaveOneOutOnTheFixes) {
   // --force reruns everything.
   ASSERT_EQ(Sh(Cli("run " + d + " --folds 3 --no-report --force"), &out, &err), 0) << err;
   EXPECT_NE(err.find("run: 5 of 5 stages ran"), std::string::npos) << err;
+}
+
+// --skip-bad-lines: a malformed ofs.csv row stops `run` with exit 2 naming file:line; with the
+// flag it is reported, listed among the run's warnings, and the run goes on without that epoch.
+TEST_F(RunCliTest, SkipBadLinesReportsAndSkipsAMalformedRow) {
+  const std::string d = MakeRun("badline", true, 10.0);
+  std::string text = io::ReadFile(d + "/ofs.csv");
+  size_t at = 0;
+  for (int n = 1; n < 20; ++n) at = text.find('\n', at) + 1;  // the start of line 20
+  text.insert(text.find(',', at) + 1, "x");                   // dx0 of line 20: "x..."
+  testutil::Put(d + "/ofs.csv", text);
+  const int epochs = static_cast<int>(std::count(text.begin(), text.end(), '\n')) - 1;
+  std::string out, err;
+  EXPECT_EQ(Sh(Cli("run " + d + " --no-report"), &out, &err), 2) << err;
+  EXPECT_NE(err.find("ofs.csv:20:"), std::string::npos) << err;
+  ASSERT_EQ(Sh(Cli("run " + d + " --no-report --skip-bad-lines"), &out, &err), 0) << err;
+  EXPECT_NE(err.find("ofs.csv:20:"), std::string::npos) << err;
+  EXPECT_NE(err.find("(line skipped)"), std::string::npos) << err;
+  EXPECT_EQ(err.find(" 1 warnings"), std::string::npos) << err;  // the plural right
+  EXPECT_EQ(err.find("\n1 warnings"), std::string::npos) << err;
+  const Trajectory smooth = io::ReadTrajectoryCsv(d + "/out/smooth.csv");
+  EXPECT_EQ(static_cast<int>(smooth.points.size()), epochs - 1);
 }
 
 TEST_F(RunCliTest, MissingRequiredFileIsNamed) {
