@@ -134,8 +134,16 @@ struct EkfOptions {
   // lost-count phase-2 run (seed 4, 600 s) 16.27 gated 8 of 120 good fixes at 0.2 Hz, 30 none,
   // while 30 still gated all 11 of 11 simulated gross outliers (5-20 cm, 5-20 deg; seed 5).
   // Smaller: rejects more good fixes after a hard drift; larger: lets moderate outliers in.
+  // Issue 18 raised it to 50 (P(chi2_3 > 50) = 8e-11): 30 gated good fixes in the first seconds
+  // after the initialising fix, while the scale states are still converging (NIS 33-35; phase 2
+  // clean runs, 36 = seeds 1-12 x fixes at 0.2 / 0.5 / 1 Hz: seed 7 at 0.5 Hz 2 fixes, RMSE
+  // 2.12 mm gated vs 2.00 without; seed 12 at 0.2 Hz 1 fix and a restart; fault matrix seed 3
+  // "backwards timestamps x20" 1 fix). 50 gated none of them, and on 18 runs with simulated
+  // gross outliers (5 % and 20 % at 1 Hz, 5 % at 0.2 Hz, seeds 1-6) 30, 50, 80 and 120 gate
+  // the same fixes with the same RMSE: a 5-20 cm outlier's NIS is in the hundreds. What 50 lets
+  // in that 30 did not: a fix 5.5-7 sigma off (about 16-21 mm with 3 mm of combined sigma).
   // <= 0: no gating.
-  double gate_chi2 = 30.0;
+  double gate_chi2 = 50.0;
   // After this many consecutive gated fixes the filter is re-initialised at the newest fix as at
   // the first one (pose = fix, biases 0 with their initial sigmas, the twist-rate mean kept).
   // The whole state, not only the pose: a filter that accepted a wrong fix has explained it as

@@ -677,5 +677,44 @@ TEST(EkfCli, WritesTrajectorySidecarAndTum) {
   std::filesystem::remove_all(dir);
 }
 
+// The gate default (EkfOptions::gate_chi2, issue 18): on clean phase-2 runs where 30 gated good
+// fixes in the first seconds (seed 7 with fixes at 0.5 Hz: 2; seed 12 at 0.2 Hz: 1 and a
+// restart) the default gates none, and on a run with 5 % gross outliers (5-20 cm) it still gates
+// exactly the outliers.
+TEST(EkfGate, DefaultGatesNoGoodFixOnCleanRunsAndEveryGrossOutlier) {
+  for (const auto& [seed, rate] : {std::pair{7, 0.5}, std::pair{12, 0.2}}) {
+    sim::SimConfig c;
+    c.scenario = sim::Scenario::kPhase2;
+    c.seed = seed;
+    c.camera_rate_hz = rate;
+    const sim::SimRun run = sim::Simulate(c);
+    EkfOptions o;
+    const EkfResult r = RunEkf(run.rig, run.ofs, run.camera, o);
+    EXPECT_EQ(r.summary.fixes_gated, 0) << "seed " << seed;
+    EXPECT_EQ(r.summary.reinitialisations, 0) << "seed " << seed;
+    o.gate_chi2 = 30.0;  // the old default: the case this test was written for
+    EXPECT_GT(RunEkf(run.rig, run.ofs, run.camera, o).summary.fixes_gated, 0) << "seed " << seed;
+  }
+  sim::SimConfig c;
+  c.scenario = sim::Scenario::kPhase2;
+  c.seed = 1;
+  c.camera_rate_hz = 1.0;
+  c.camera_outlier_fraction = 0.05;
+  const sim::SimRun run = sim::Simulate(c);
+  int outliers = 0;
+  for (bool b : run.camera_outlier) outliers += b ? 1 : 0;
+  ASSERT_GE(outliers, 3);
+  const EkfResult r = RunEkf(run.rig, run.ofs, run.camera, EkfOptions());
+  EXPECT_EQ(r.summary.fixes_gated, outliers);
+  ASSERT_EQ(r.fixes.size(), run.camera.size());  // every fix inside the log, in time order
+  for (size_t j = 0; j < run.camera.size(); ++j) {
+    EXPECT_EQ(r.fixes[j].t, run.camera[j].t);
+    const bool gated = r.fixes[j].use == EkfFixRecord::Use::kGated;
+    EXPECT_EQ(gated, static_cast<bool>(run.camera_outlier[j])) << "fix " << j << " NIS "
+                                                                << r.fixes[j].nis;
+    if (gated) EXPECT_GT(r.fixes[j].nis, EkfOptions().gate_chi2);
+  }
+}
+
 }  // namespace
 }  // namespace ofsfuse::baseline
