@@ -89,7 +89,7 @@ void RunEvaluate(const EvaluateArgs& args) {
   std::printf(
       "%s\n",
       fmt::format("{:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}", "",
-                  "%", "mm", "mm", "mm", "deg", "mm", "deg", "", "%", "deg/m", "%")
+                  "%", "mm", "mm", "mm", "deg", "mm", "deg", "exp. 3", "%", "deg/m", "%")
           .c_str());
   for (const std::string& r : rows) std::printf("%s\n", r.c_str());
   FlushStdout();

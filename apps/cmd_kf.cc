@@ -14,6 +14,7 @@
 #include "core/error.h"
 #include "io/files.h"
 #include "io/output_set.h"
+#include "pipeline/model_settings.h"
 #include "pipeline/options_json.h"
 
 namespace ofsfuse {
@@ -51,12 +52,7 @@ void RunKf(const KfArgs& args) {
                                  {"ofs", args.ofs},
                                  {"camera", args.camera},
                                  {"options", pipeline::KfOptionsJson(options)},
-                                 {"model",
-                                  "the thesis' own (baseline/thesis_kf.h): OFS poses from A+ "
-                                  "increments, constant-velocity KF, no bias states (a bias "
-                                  "reset at every fix, eqs. 5.20-5.21), every plausible reading "
-                                  "(no saturation or SQUAL rule), measurement noise from the "
-                                  "rig's count_sigma times r_scale"}};
+                                 {"model", pipeline::kThesisKfModel}};
   const nlohmann::json summary = {{"epochs_out", result.trajectory.points.size()},
                                   {"epochs_in", ofs.epochs.size()},
                                   {"fixes", fixes.size()},

@@ -10,6 +10,11 @@ namespace ofsfuse::pipeline {
 
 using nlohmann::json;
 
+const char* const kThesisKfModel =
+    "the thesis' own (baseline/thesis_kf.h): OFS poses from A+ increments, constant-velocity KF, "
+    "no bias states (a bias reset at every fix, eqs. 5.20-5.21), every plausible reading (no "
+    "saturation or SQUAL rule), measurement noise from the rig's count_sigma times r_scale";
+
 baseline::EkfOptions EkfWithSharedModel(const graph::BatchSmootherOptions& s,
                                         baseline::EkfOptions base) {
   base.bias_model = s.bias_model;

@@ -45,6 +45,9 @@ struct ModelSetting {
 std::vector<ModelSetting> CompareModels(const graph::BatchSmootherOptions& s,
                                         const baseline::EkfOptions& e,
                                         const baseline::ThesisKfOptions& k);
+// The thesis KF's model in one sentence, for its sidecars ("model").
+extern const char* const kThesisKfModel;
+
 // [{name, unit, doc, smoother, ekf, ekf_option, thesis_kf, differs, note}, ...]
 nlohmann::json ModelSettingsJson(const std::vector<ModelSetting>& settings);
 // Only the settings that differ between the smoother and the EKF, as "NAME: smoother V, EKF W

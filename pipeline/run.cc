@@ -98,7 +98,7 @@ std::string MetricsTable(const json& metrics) {
                    "cov%", "rmse_x", "rmse_y", "rmse_p", "rmse_yw", "max_p", "max_yw",
                    metrics["reference"] == "truth" ? "nees" : "nis");
   s += fmt::format("{:<12} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}\n", "", "%", "mm",
-                   "mm", "mm", "deg", "mm", "deg", "");
+                   "mm", "mm", "deg", "mm", "deg", "exp. 3");
   for (const json& e : metrics["estimators"]) {
     const json& m = e["metrics"];
     s += fmt::format("{:<12} {:>6.1f} {} {} {} {} {} {} {}\n", e["name"].get<std::string>(),
@@ -478,7 +478,7 @@ class Pipeline {
             }
             stage_out.Stage(io::SidecarPath(traj), io::SidecarJsonText(
                 {{"command", "run"}, {"stage", "kf"}, {"estimator", "thesis_kf"},
-                 {"options", KfOptionsJson(kf_options_)}},
+                 {"options", KfOptionsJson(kf_options_)}, {"model", kThesisKfModel}},
                 {{"epochs_out", r.trajectory.points.size()},
                  {"fixes_ignored", r.fixes_ignored},
                  {"resets",
