@@ -569,6 +569,28 @@ def fix_table(d):
     return "".join(p)
 
 
+def comparison_notes(d):
+    """Under the comparison table: the fixes each estimator gated, and where the estimators'
+    models differ (the full lists: the fix table and the provenance)."""
+    gated = {}
+    for g in d.get("gated_fixes", []):
+        gated.setdefault(g["estimator"], []).append(g)
+    labels = {"smoother": "smoother", "ekf_rts": "EKF + RTS"}
+    parts = []
+    for name in ("smoother", "ekf_rts"):
+        gs = gated.get(name, [])
+        ts = ", ".join(f"{g['t']:.2f} s" for g in gs[:8]) + (" ..." if len(gs) > 8 else "")
+        parts.append(f"{labels[name]} {len(gs)}" + (f" (t = {ts})" if gs else ""))
+    p = [f'<p class="notes">Camera fixes gated: {"; ".join(parts)}; the thesis KF gates none '
+         '(it resets at every fix); every fix in the section "Camera fixes".</p>']
+    diffs = (d.get("provenance") or {}).get("model_differences", [])
+    if diffs:
+        p.append('<p class="notes">The estimators share the smoother\'s OFS model settings '
+                 "except (all settings in the section \"Provenance\"):</p><ul class=\"notes\">" +
+                 "".join(f"<li>{html.escape(x)}</li>" for x in diffs) + "</ul>")
+    return "".join(p)
+
+
 def provenance(d):
     pv = d.get("provenance")
     if not pv:
@@ -727,7 +749,7 @@ def write_report(d, out_path):
          f"<p>Run folder <code>{html.escape(d['run_dir'])}</code>; camera fixes from "
          f"<code>{html.escape(d['camera_source'])}</code>; evaluated against "
          f"<b>{html.escape(metrics['reference'])}</b>.</p>",
-         "<h2>Comparison</h2>", metrics_table(metrics)]
+         "<h2>Comparison</h2>", metrics_table(metrics), comparison_notes(d)]
     if metrics["reference"] != "truth":
         ex = metrics.get("excluded_outlier_fixes") or 0
         p.append("<p>Without truth the errors are taken at camera fixes that the estimator did "
@@ -756,7 +778,7 @@ def write_report(d, out_path):
         p.append(f'<figure id="{name[:-4]}"><img alt="{html.escape(name)}" '
                  f'src="data:image/png;base64,{b64}"><figcaption>{html.escape(caption)} '
                  f'(<a href="{html.escape(rel)}">{html.escape(rel)}</a>)</figcaption></figure>')
-    p.append("<h2>Camera fixes</h2>")
+    p.append('<h2 id="camera_fixes">Camera fixes</h2>')
     p.append(fix_table(d))
     p.append("<h2>Bias statistics</h2>")
     p.append(drift_tables(d.get("drift", {})))
@@ -767,7 +789,7 @@ def write_report(d, out_path):
         p.append(f"<tr><td>{html.escape(s['name'])}</td><td>{status}</td>"
                  f"<td>{s['seconds']:.2f} s</td></tr>")
     p.append("<tr><td>report</td><td>ran</td><td>-</td></tr></tbody></table>")
-    p.append("<h2>Provenance</h2>")
+    p.append('<h2 id="prov">Provenance</h2>')
     p.append(provenance(d))
     p.append("<p>Output files: ")
     files = sorted(f for f in os.listdir(out_dir)
