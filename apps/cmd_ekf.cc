@@ -153,8 +153,9 @@ void SetupEkf(CLI::App& app) {
   cmd->add_flag("--drop-saturated", o.drop_saturated,
                 "drop readings at -128 or +127 (one register read per row; the default, as the "
                 "smoother's drop_saturated)");
-  cmd->add_flag("--keep-saturated{false}", o.drop_saturated,
-                "use readings at -128 or +127 (rows that sum several register reads)");
+  cmd->add_flag_callback(
+      "--keep-saturated", [&o] { o.drop_saturated = false; },
+      "use readings at -128 or +127 (rows that sum several register reads)");
   cmd->add_option("--twist-rate-sigma-xy", o.twist_rate_sigma_xy,
                   "random walk of (vx, vy), m/s^2/sqrt(Hz)")
       ->capture_default_str();

@@ -28,6 +28,7 @@ struct EvaluateArgs {
   std::vector<std::string> est;
   std::vector<std::string> names;
   bool json = false;
+  bool quiet = false;
   std::string format = "auto";
   eval::EvalOptions options;
 };
@@ -93,7 +94,9 @@ void RunEvaluate(const EvaluateArgs& args) {
           .c_str());
   for (const std::string& r : rows) std::printf("%s\n", r.c_str());
   FlushStdout();
-  for (const std::string& n : notes) std::fprintf(stderr, "%s\n", n.c_str());
+  if (!args.quiet) {
+    for (const std::string& n : notes) std::fprintf(stderr, "%s\n", n.c_str());
+  }
 }
 
 void SetupEvaluate(CLI::App& app) {
@@ -105,6 +108,7 @@ void SetupEvaluate(CLI::App& app) {
   cmd->add_option("--est", args->est, "estimated trajectory CSV (repeatable)")->required();
   cmd->add_option("--name", args->names, "row name per --est (default: file stem)");
   cmd->add_flag("--json", args->json, "print a JSON array instead of the table");
+  cmd->add_flag("--quiet", args->quiet, "no notes on stderr (why a NEES is \"-\")");
   cmd->add_option("--format", args->format,
                   "format of --truth and --est: auto (TUM for a .tum file, CSV otherwise), csv, "
                   "tum (t x y z qx qy qz qw, as evo reads and writes; no covariance, so no NEES)")

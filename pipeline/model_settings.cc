@@ -60,8 +60,7 @@ std::vector<ModelSetting> CompareModels(const graph::BatchSmootherOptions& s,
     m.ekf = std::move(ekf_value);
     m.thesis_kf = std::move(kf_value);
     m.differs = !Same(m.smoother, m.ekf);
-    m.note = m.differs ? "EKF set apart from the shared model (--" + ekf_name + " or its default)"
-                       : "shared";
+    m.note = m.differs ? "set apart: the EKF's " + ekf_name + " is not the smoother's" : "shared";
     if (!kf_note.empty()) m.note += "; thesis KF: " + kf_note;
     out.push_back(std::move(m));
   };
