@@ -1,0 +1,68 @@
+// The console of the estimator commands (issue 18 item 8): one human summary paragraph on stderr
+// (the JSON stays in the sidecar), --quiet everywhere silences it (warnings excepted), correct
+// plurals, and `smooth` says why `evaluate` will show its NEES as "-".
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "tests/cli_test_util.h"
+
+namespace ofsfuse {
+namespace {
+
+namespace fs = std::filesystem;
+using testutil::CliResult;
+using testutil::RunOfsfuse;
+
+TEST(ConsoleCli, SummaryParagraphsQuietAndTheNeesNote) {
+  const fs::path d = testutil::ScratchDir("console_cli");
+  auto P = [&](const std::string& n) { return (d / n).string(); };
+  ASSERT_EQ(RunOfsfuse({"simulate", "--scenario", "phase2", "--seed", "2", "--duration", "10",
+                        "--camera-rate", "1", "--out", P("run")})
+                .rc,
+            0);
+  auto cmd = [&](const std::string& c, std::vector<std::string> more) {
+    std::vector<std::string> a = {c, "--rig", P("run/rig.yaml"), "--ofs", P("run/ofs.csv"),
+                                  "--camera", P("run/camera.csv")};
+    a.insert(a.end(), more.begin(), more.end());
+    return RunOfsfuse(a);
+  };
+  const CliResult kf = cmd("kf", {"--out", P("kf.csv")});
+  ASSERT_EQ(kf.rc, 0) << kf.err;
+  EXPECT_NE(kf.err.find("kf: 1001 epochs in"), std::string::npos) << kf.err;
+  EXPECT_NE(kf.err.find("10 fixes: 9 resets"), std::string::npos) << kf.err;  // 1 Hz, t < 10 s
+  EXPECT_NE(kf.err.find("wrote " + P("kf.csv")), std::string::npos) << kf.err;
+  EXPECT_EQ(kf.err.find('{'), std::string::npos) << kf.err;  // no JSON on the console
+  const CliResult ekf = cmd("ekf", {"--out", P("ekf.csv"), "--rts"});
+  ASSERT_EQ(ekf.rc, 0) << ekf.err;
+  EXPECT_NE(ekf.err.find("0 re-initialisations"), std::string::npos) << ekf.err;  // plural
+  EXPECT_NE(ekf.err.find("gated (innovation NIS > 50)"), std::string::npos) << ekf.err;
+  const CliResult sm = cmd("smooth", {"--out", P("smooth.csv")});
+  ASSERT_EQ(sm.rc, 0) << sm.err;
+  EXPECT_NE(sm.err.find("shows its NEES as \"-\""), std::string::npos) << sm.err;
+  const CliResult smc = cmd("smooth", {"--out", P("smooth_cov.csv"), "--covariance"});
+  ASSERT_EQ(smc.rc, 0) << smc.err;
+  EXPECT_EQ(smc.err.find("NEES as"), std::string::npos) << smc.err;
+  for (const auto& [c, out] : {std::pair{"kf", "q_kf.csv"}, std::pair{"ekf", "q_ekf.csv"},
+                               std::pair{"smooth", "q_smooth.csv"}}) {
+    const CliResult q = cmd(c, {"--out", P(out), "--quiet"});
+    ASSERT_EQ(q.rc, 0) << c << ": " << q.err;
+    EXPECT_EQ(q.err, "") << c;
+  }
+  // evaluate: the note on stderr says why NEES is "-", the table on stdout stays a table.
+  const CliResult ev = RunOfsfuse({"evaluate", "--truth", P("run/truth.csv"), "--est",
+                                   P("smooth.csv"), "--est", P("smooth_cov.csv")});
+  ASSERT_EQ(ev.rc, 0) << ev.err;
+  EXPECT_NE(ev.err.find("nees of smooth is \"-\""), std::string::npos) << ev.err;
+  EXPECT_EQ(ev.err.find("smooth_cov"), std::string::npos) << ev.err;
+  EXPECT_EQ(RunOfsfuse({"evaluate", "--truth", P("run/truth.csv"), "--est", P("smooth.csv"),
+                        "--quiet"})
+                .err,
+            "");
+  fs::remove_all(d);
+}
+
+}  // namespace
+}  // namespace ofsfuse
