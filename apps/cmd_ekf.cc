@@ -14,6 +14,8 @@
 #include "core/error.h"
 #include "io/files.h"
 #include "io/output_set.h"
+#include "graph/smoother_options.h"
+#include "pipeline/model_settings.h"
 #include "pipeline/options_json.h"
 
 namespace ofsfuse {
@@ -22,6 +24,7 @@ namespace {
 struct EkfArgs {
   std::string rig, ofs, camera, out, tum, bias_out;
   std::string bias_model = "scale";
+  bool quiet = false;
   baseline::EkfOptions options;
 };
 
@@ -50,10 +53,18 @@ void RunEkfCommand(EkfArgs& args) {
   const double run_s = std::chrono::duration<double>(t_run - t_read).count();
   const double total_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  // The model against the smoother's defaults (the shared model, pipeline/model_settings.h).
+  const std::vector<pipeline::ModelSetting> model = pipeline::CompareModels(
+      graph::BatchSmootherOptions(), args.options, baseline::ThesisKfOptions());
   const nlohmann::json config = {
-      {"command", "ekf"},      {"estimator", args.options.rts ? "ekf+rts" : "ekf"},
-      {"rig", args.rig},       {"ofs", args.ofs},
-      {"camera", args.camera}, {"options", pipeline::EkfOptionsJson(args.options)}};
+      {"command", "ekf"},
+      {"estimator", args.options.rts ? "ekf+rts" : "ekf"},
+      {"rig", args.rig},
+      {"ofs", args.ofs},
+      {"camera", args.camera},
+      {"options", pipeline::EkfOptionsJson(args.options)},
+      {"model", pipeline::ModelSettingsJson(model)},
+      {"model_differences", pipeline::ModelDifferences(model)}};
   const nlohmann::json summary = {{"epochs_in", s.epochs_in},
                                   {"epochs_out", s.epochs_out},
                                   {"epochs_skipped_before_first_fix", s.epochs_skipped},
@@ -92,22 +103,27 @@ void RunEkfCommand(EkfArgs& args) {
   }
   if (s.time_gaps > 0) {
     fmt::print(stderr,
-               "ekf: warning: {} time gap(s) longer than max_gap_s: readings left out, pose "
+               "ekf: warning: {} time gap{} longer than max_gap_s: readings left out, pose "
                "re-anchored by the next fix\n",
-               s.time_gaps);
+               s.time_gaps, s.time_gaps == 1 ? "" : "s");
   }
 
+  if (args.quiet) return;
   fmt::print(stderr,
              "ekf{}: {} epochs in, {} out ({} before the first fix skipped, {} without a "
-             "reading); fixes: {} in, {} used, {} gated, {} outside the log, {} "
-             "re-initialisations; mean fix NIS {:.2f}; filter {:.3f} s, total {:.3f} s\n",
+             "reading); fixes: {} in, {} used, {} gated (innovation NIS > {:g}), {} outside the "
+             "log, {} re-initialisation{}; mean fix NIS {:.2f} (expected 3); filter {:.3f} s, "
+             "total {:.3f} s; wrote {}{}\n",
              args.options.rts ? "+rts" : "", s.epochs_in, s.epochs_out, s.epochs_skipped,
-             s.epochs_no_reading, s.fixes_in, s.fixes_used, s.fixes_gated, s.fixes_outside,
-             s.reinitialisations, s.mean_fix_nis, run_s, total_s);
+             s.epochs_no_reading, s.fixes_in, s.fixes_used, s.fixes_gated, args.options.gate_chi2,
+             s.fixes_outside, s.reinitialisations, s.reinitialisations == 1 ? "" : "s",
+             s.mean_fix_nis, run_s, total_s, args.out, args.tum.empty() ? "" : " and " + args.tum);
 }
 
 void SetupEkf(CLI::App& app) {
   auto args = std::make_shared<EkfArgs>();
+  // The OFS model settings are the smoother's defaults (one model, pipeline/model_settings.h).
+  args->options = pipeline::EkfWithSharedModel(graph::BatchSmootherOptions());
   baseline::EkfOptions& o = args->options;
   CLI::App* cmd =
       app.add_subcommand("ekf",
@@ -121,6 +137,7 @@ void SetupEkf(CLI::App& app) {
   cmd->add_option("--bias-out", args->bias_out, "bias.csv of the bias states");
   cmd->add_option("--bias-model", args->bias_model, "none | additive | scale | additive+scale")
       ->capture_default_str();
+  cmd->add_flag("--quiet", args->quiet, "no summary on stderr (warnings are still printed)");
   cmd->add_flag("--rts", o.rts, "add the Rauch-Tung-Striebel backward pass (smoothed output)");
   cmd->add_option("--gate-chi2", o.gate_chi2,
                   "camera gate on the squared Mahalanobis innovation (<= 0: off)")
@@ -134,7 +151,11 @@ void SetupEkf(CLI::App& app) {
   cmd->add_option("--min-squal", o.min_squal, "drop readings with squal below this")
       ->capture_default_str();
   cmd->add_flag("--drop-saturated", o.drop_saturated,
-                "drop readings at -128 or +127 (one register read per row)");
+                "drop readings at -128 or +127 (one register read per row; the default, as the "
+                "smoother's drop_saturated)");
+  cmd->add_flag_callback(
+      "--keep-saturated", [&o] { o.drop_saturated = false; },
+      "use readings at -128 or +127 (rows that sum several register reads)");
   cmd->add_option("--twist-rate-sigma-xy", o.twist_rate_sigma_xy,
                   "random walk of (vx, vy), m/s^2/sqrt(Hz)")
       ->capture_default_str();

@@ -1,5 +1,6 @@
-// ofsfuse evaluate --truth T --est E [--est E2 ...] [--name N ...] [--json]
-// Metrics of eval/metrics.h, one row per estimate; --json prints a JSON array instead.
+// ofsfuse evaluate --truth T --est E [--est E2 ...] [--name N ...] [--json] [--format auto|csv|tum]
+// Metrics of eval/metrics.h, one row per estimate; --json prints a JSON array instead. Files are
+// trajectory CSV or TUM (io/files.h ReadTrajectory: by the .tum extension, or --format).
 #include <fmt/core.h>
 
 #include <cerrno>
@@ -27,6 +28,8 @@ struct EvaluateArgs {
   std::vector<std::string> est;
   std::vector<std::string> names;
   bool json = false;
+  bool quiet = false;
+  std::string format = "auto";
   eval::EvalOptions options;
 };
 
@@ -48,14 +51,21 @@ void RunEvaluate(const EvaluateArgs& args) {
   if (!args.names.empty() && args.names.size() != args.est.size())
     throw InputError(fmt::format("evaluate: {} --name for {} --est (give one per estimate or none)",
                                  args.names.size(), args.est.size()));
-  const Trajectory truth = io::ReadTrajectoryCsv(args.truth);
+  const Trajectory truth = io::ReadTrajectory(args.truth, args.format);
   nlohmann::json out = nlohmann::json::array();
-  std::vector<std::string> rows;
+  std::vector<std::string> rows, notes;
   for (size_t i = 0; i < args.est.size(); ++i) {
     const std::string name =
         args.names.empty() ? std::filesystem::path(args.est[i]).stem().string() : args.names[i];
-    const Trajectory est = io::ReadTrajectoryCsv(args.est[i]);
+    const Trajectory est = io::ReadTrajectory(args.est[i], args.format);
     const eval::Metrics m = eval::Evaluate(truth, est, args.options);
+    if (!est.has_cov) {
+      notes.push_back(fmt::format(
+          "evaluate: nees of {} is \"-\": {} has no covariance columns ({})", name, args.est[i],
+          io::TrajectoryFormatOf(args.est[i], args.format) == io::TrajectoryFormat::kTum
+              ? "TUM carries none"
+              : "ofsfuse smooth writes them with --covariance; kf, ekf and run always"));
+    }
     nlohmann::json row = {{"name", name}, {"file", args.est[i]}};
     row.update(pipeline::MetricsJson(m));
     out.push_back(row);
@@ -80,10 +90,13 @@ void RunEvaluate(const EvaluateArgs& args) {
   std::printf(
       "%s\n",
       fmt::format("{:<16} {:>6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}", "",
-                  "%", "mm", "mm", "mm", "deg", "mm", "deg", "", "%", "deg/m", "%")
+                  "%", "mm", "mm", "mm", "deg", "mm", "deg", "exp. 3", "%", "deg/m", "%")
           .c_str());
   for (const std::string& r : rows) std::printf("%s\n", r.c_str());
   FlushStdout();
+  if (!args.quiet) {
+    for (const std::string& n : notes) std::fprintf(stderr, "%s\n", n.c_str());
+  }
 }
 
 void SetupEvaluate(CLI::App& app) {
@@ -95,6 +108,12 @@ void SetupEvaluate(CLI::App& app) {
   cmd->add_option("--est", args->est, "estimated trajectory CSV (repeatable)")->required();
   cmd->add_option("--name", args->names, "row name per --est (default: file stem)");
   cmd->add_flag("--json", args->json, "print a JSON array instead of the table");
+  cmd->add_flag("--quiet", args->quiet, "no notes on stderr (why a NEES is \"-\")");
+  cmd->add_option("--format", args->format,
+                  "format of --truth and --est: auto (TUM for a .tum file, CSV otherwise), csv, "
+                  "tum (t x y z qx qy qz qw, as evo reads and writes; no covariance, so no NEES)")
+      ->check(CLI::IsMember({"auto", "csv", "tum"}))
+      ->capture_default_str();
   cmd->add_option("--rpe-segment-m", args->options.rpe_segment_m,
                   "truth path length of a translation RPE segment, m")
       ->capture_default_str()

@@ -1,9 +1,11 @@
 // ofsfuse run DIR [--out DIR/out] [--force] [--config smoother.yaml] [--bias-model M]
 //                 [--folds K] [--no-covariance] [--no-report] [--python P] [--report-script S]
+//                 [--skip-bad-lines] [--quiet]
 // The whole pipeline on a lab run folder (pipeline/run.h; the folder: docs/run_folder.md).
 // Progress per stage on stderr, the comparison table on stdout.
 #include <algorithm>
 #include <cstdio>
+#include <fstream>
 #include <iostream>
 #include <memory>
 #include <string>
@@ -21,7 +23,39 @@ struct RunArgs {
   bool no_report = false, no_covariance = false, quiet = false;
 };
 
+// The command line as typed (for the report's provenance): /proc/self/cmdline, each argument
+// quoted for a POSIX shell when it needs it.
+std::string CommandLine() {
+  std::ifstream in("/proc/self/cmdline", std::ios::binary);
+  std::string all((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  std::string out, arg;
+  auto flush = [&] {
+    const bool plain = !arg.empty() && arg.find_first_not_of(
+                                           "abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ"
+                                           "0123456789_-+=/.,:@%") == std::string::npos;
+    if (!out.empty()) out += ' ';
+    if (plain) {
+      out += arg;
+    } else {
+      out += '\'';
+      for (char c : arg) out += c == '\'' ? std::string("'\\''") : std::string(1, c);
+      out += '\'';
+    }
+    arg.clear();
+  };
+  for (char c : all) {
+    if (c == '\0') {
+      flush();
+    } else {
+      arg += c;
+    }
+  }
+  if (!arg.empty()) flush();
+  return out;
+}
+
 void RunRun(RunArgs& a) {
+  a.options.command_line = CommandLine();
   a.options.report = !a.no_report;
   a.options.covariance = !a.no_covariance;
   a.options.log = a.quiet ? nullptr : &std::cerr;
@@ -32,7 +66,7 @@ void RunRun(RunArgs& a) {
   const pipeline::RunResult r = pipeline::RunPipeline(a.dir, a.options);
   std::fputs(r.metrics_table.c_str(), stdout);
   if (!r.warnings.empty()) {
-    std::fprintf(stderr, "%zu warnings:\n", r.warnings.size());
+    std::fprintf(stderr, "%zu warning%s:\n", r.warnings.size(), r.warnings.size() == 1 ? "" : "s");
     const size_t shown = std::min<size_t>(r.warnings.size(), 20);
     for (size_t i = 0; i < shown; ++i) std::fprintf(stderr, "  %s\n", r.warnings[i].c_str());
     if (shown < r.warnings.size()) {
@@ -85,6 +119,9 @@ void SetupRun(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--report-script", o.report_script,
                   "scripts/report.py (default: found next to the build or $OFSFUSE_REPORT_SCRIPT)");
+  cmd->add_flag("--skip-bad-lines", o.skip_bad_lines,
+                "report (file:line) and skip malformed ofs.csv rows instead of stopping with "
+                "exit code 2; they are listed among the run's warnings");
   cmd->add_flag("--quiet", args->quiet, "no progress on stderr");
   cmd->callback([args]() { RunRun(*args); });
 }
