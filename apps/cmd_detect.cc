@@ -1,4 +1,8 @@
 // ofsfuse detect --intrinsics camera.yaml --markers markers.yaml --frames frames.csv --out camera.csv
+// ofsfuse detect --intrinsics camera.yaml --markers markers.yaml --live SOURCE [--out camera.csv]
+//                [--udp HOST:PORT] [--rate realtime|max|X] [--workers N] [--queue N] [--times CSV]
+//                [--width W --height H --fps F] [--exposure-offset S] [--time-offset S]
+//   (pipeline/detect_live.h: a device, a video or a frames.csv, fixes streamed as they come)
 // For each frame (frames.csv: t,file; file relative to frames.csv's folder): AprilTag detection,
 // ground-tag PnP -> T_CG, body-tag PnP -> T_CB, T_GB = T_CG^-1 T_CB projected onto the plane, with
 // the covariance propagated from --corner-sigma (frontend/tag_pose.h). --pose planar (default)
@@ -7,6 +11,7 @@
 // bench/README.md). Frames without a fix are
 // reported on stderr and skipped. Writes camera.csv with covariance and a sidecar camera.csv.json.
 #include <cmath>
+#include <cstdlib>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
@@ -19,6 +24,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "apps/commands.h"
+#include "apps/live_flags.h"
 #include "core/error.h"
 #include "frontend/apriltag_detector.h"
 #include "frontend/camera_model.h"
@@ -28,6 +34,7 @@
 #include "io/csv.h"
 #include "io/files.h"
 #include "io/output_set.h"
+#include "pipeline/detect_live.h"
 
 namespace ofsfuse {
 namespace {
@@ -39,6 +46,8 @@ struct DetectArgs {
   bool fixed_ground = false;
   double max_tilt_deg = 5.0;
   std::string pose = "planar";  // planar | 6dof
+  pipeline::LiveCameraConfig live;  // --live SOURCE
+  std::string udp;
 };
 
 struct Frame {
@@ -210,8 +219,15 @@ void SetupDetect(CLI::App& app) {
       "detect", "AprilTag camera fixes: frames -> camera.csv (T_GB with covariance)");
   cmd->add_option("--intrinsics", args->intrinsics, "camera.yaml (OpenCV FileStorage)")->required();
   cmd->add_option("--markers", args->markers, "markers.yaml")->required();
-  cmd->add_option("--frames", args->frames, "frames.csv: t,file")->required();
-  cmd->add_option("--out", args->out, "camera.csv to write")->required();
+  auto* frames = cmd->add_option("--frames", args->frames, "frames.csv: t,file");
+  auto* live = cmd->add_option("--live", args->live.source,
+                               "live source: a V4L2 device (/dev/video0), a video file or a "
+                               "frames.csv replayed at --rate (docs/live.md)");
+  frames->excludes(live);
+  cmd->add_option("--out", args->out,
+                  "camera.csv to write (with --live: a stream, one row per fix as it is solved)");
+  cmd->add_option("--udp", args->udp, "with --live: send each fix row as one datagram to HOST:PORT");
+  AddLiveSourceFlags(cmd, &args->live, /*with_rate=*/true);
   cmd->add_option("--quad-decimate", args->tag.quad_decimate,
                   "detect quads on an image decimated by this factor (1 = full resolution, best corners)")
       ->capture_default_str();
@@ -239,7 +255,30 @@ void SetupDetect(CLI::App& app) {
                   "body pose: planar (3-DoF fit with T_CG fixed and known tag heights) | 6dof "
                   "(PnP, then projected onto the plane)")
       ->capture_default_str();
-  cmd->callback([args]() { RunDetect(*args); });
+  cmd->callback([args]() {
+    if (args->live.source.empty()) {
+      if (args->frames.empty()) throw InputError("detect: give --frames frames.csv or --live SOURCE");
+      if (args->out.empty()) throw InputError("detect: --out is required with --frames");
+      if (!args->udp.empty()) throw InputError("detect: --udp needs --live");
+      RunDetect(*args);
+      return;
+    }
+    if (args->pose != "planar" && args->pose != "6dof")
+      throw InputError("--pose: expected planar or 6dof, got '" + args->pose + "'");
+    pipeline::DetectLiveConfig c;
+    c.camera = args->live;
+    c.camera.intrinsics = args->intrinsics;
+    c.camera.markers = args->markers;
+    c.camera.detector.detect.tag = args->tag;
+    c.camera.detector.detect.pnp = args->pnp;
+    c.camera.detector.detect.planar = args->pose == "planar";
+    c.camera.detector.detect.fixed_ground = args->fixed_ground;
+    c.camera.detector.detect.max_tilt_deg = args->max_tilt_deg;
+    c.out = args->out;
+    c.udp = args->udp;
+    const int code = pipeline::RunDetectLive(c);
+    if (code != 0) std::exit(code);
+  });
 }
 
 const bool registered = RegisterCommand(&SetupDetect);

@@ -78,101 +78,102 @@ std::vector<double> ReadVideoTimes(const std::string& path) {
   return t;
 }
 
+FrameFixer::FrameFixer(const std::string& camera_yaml, const std::string& markers_yaml,
+                       const DetectOptions& options)
+    : camera_yaml_(camera_yaml),
+      camera_(frontend::ReadCameraYaml(camera_yaml)),
+      markers_(frontend::ReadMarkersYaml(markers_yaml)),
+      options_(options) {
+  tag_options_ = options.tag;
+  tag_options_.family = markers_.family;
+  planar_options_.corner_sigma_px = options.pnp.corner_sigma_px;
+  planar_options_.outlier_threshold_px = options.pnp.ransac_threshold_px;
+}
+
+void FrameFixer::CheckSize(const cv::Mat& grey, const std::string& name) const {
+  if (grey.cols != camera_.width || grey.rows != camera_.height) {
+    throw InputError(fmt::format("{}: image is {}x{}, {} says {}x{}", name, grey.cols, grey.rows,
+                                 camera_yaml_, camera_.width, camera_.height));
+  }
+}
+
+bool FrameFixer::Solve(const std::vector<frontend::TagDetection>& dets, double t,
+                       const std::string& name, DetectResult* r) {
+  ++r->frames;
+  bool ground_from_this_frame = false;
+  if (!(options_.fixed_ground && ground_)) {
+    auto g = frontend::SolveTagPnp(dets, markers_, frontend::MarkerFrame::kGround, camera_,
+                                   options_.pnp);
+    if (g) {
+      ground_ = g;
+      ground_from_this_frame = true;
+    }
+  }
+  if (!ground_) {
+    r->rejected.push_back({t, name, "no ground tag seen yet"});
+    return false;
+  }
+  CameraFix c;
+  c.t = t;
+  c.has_cov = true;
+  double rms = 0.0;
+  if (options_.planar) {
+    // A T_CG reused from an earlier frame is treated as exact (its error is common to the
+    // fixes sharing it), as in ofsfuse detect.
+    const auto body = frontend::SolvePlanarPnp(dets, markers_, camera_, *ground_,
+                                               planar_options_, ground_from_this_frame);
+    if (!body) {
+      r->rejected.push_back({t, name, "no body tag"});
+      return false;
+    }
+    c.T_GB = body->T_GB;
+    c.cov = body->cov;
+    rms = body->rms_px;
+  } else {
+    const auto body = frontend::SolveTagPnp(dets, markers_, frontend::MarkerFrame::kBody,
+                                            camera_, options_.pnp);
+    if (!body) {
+      r->rejected.push_back({t, name, "no body tag"});
+      return false;
+    }
+    const frontend::PlanarFix fix =
+        frontend::ComposePlanarFix(*ground_, *body, ground_from_this_frame);
+    if (fix.tilt_rad > options_.max_tilt_deg * kPi / 180.0) {
+      r->rejected.push_back({t, name,
+                             fmt::format("body tilt {:.2f} deg > {:.2f} deg",
+                                         fix.tilt_rad * 180.0 / kPi, options_.max_tilt_deg)});
+      return false;
+    }
+    c.T_GB = fix.T_GB;
+    c.cov = fix.cov;
+    rms = body->rms_px;
+  }
+  sum_rms_ += rms;
+  r->fixes.push_back(c);
+  return true;
+}
+
+void FrameFixer::Finish(DetectResult* r) const {
+  r->mean_body_rms_px = r->fixes.empty() ? 0.0 : sum_rms_ / r->fixes.size();
+}
+
 namespace {
 
-// Per-frame state of the detection loop (the same steps as apps/cmd_detect.cc).
+// The sequential loop: one detector, frames in order.
 class FrameDetector {
  public:
   FrameDetector(const std::string& camera_yaml, const std::string& markers_yaml,
                 const DetectOptions& options)
-      : camera_yaml_(camera_yaml),
-        camera_(frontend::ReadCameraYaml(camera_yaml)),
-        markers_(frontend::ReadMarkersYaml(markers_yaml)),
-        options_(options),
-        detector_(TagOptions(options, markers_)) {
-    planar_options_.corner_sigma_px = options.pnp.corner_sigma_px;
-    planar_options_.outlier_threshold_px = options.pnp.ransac_threshold_px;
-  }
-
+      : fixer_(camera_yaml, markers_yaml, options), detector_(fixer_.tag_options()) {}
   void Process(const cv::Mat& grey, double t, const std::string& name, DetectResult* r) {
-    ++r->frames;
-    if (grey.cols != camera_.width || grey.rows != camera_.height) {
-      throw InputError(fmt::format("{}: image is {}x{}, {} says {}x{}", name, grey.cols, grey.rows,
-                                   camera_yaml_, camera_.width, camera_.height));
-    }
-    const std::vector<frontend::TagDetection> dets = detector_.Detect(grey);
-    bool ground_from_this_frame = false;
-    if (!(options_.fixed_ground && ground_)) {
-      auto g = frontend::SolveTagPnp(dets, markers_, frontend::MarkerFrame::kGround, camera_,
-                                     options_.pnp);
-      if (g) {
-        ground_ = g;
-        ground_from_this_frame = true;
-      }
-    }
-    if (!ground_) {
-      r->rejected.push_back({t, name, "no ground tag seen yet"});
-      return;
-    }
-    CameraFix c;
-    c.t = t;
-    c.has_cov = true;
-    double rms = 0.0;
-    if (options_.planar) {
-      // A T_CG reused from an earlier frame is treated as exact (its error is common to the
-      // fixes sharing it), as in ofsfuse detect.
-      const auto body = frontend::SolvePlanarPnp(dets, markers_, camera_, *ground_,
-                                                 planar_options_, ground_from_this_frame);
-      if (!body) {
-        r->rejected.push_back({t, name, "no body tag"});
-        return;
-      }
-      c.T_GB = body->T_GB;
-      c.cov = body->cov;
-      rms = body->rms_px;
-    } else {
-      const auto body = frontend::SolveTagPnp(dets, markers_, frontend::MarkerFrame::kBody,
-                                              camera_, options_.pnp);
-      if (!body) {
-        r->rejected.push_back({t, name, "no body tag"});
-        return;
-      }
-      const frontend::PlanarFix fix =
-          frontend::ComposePlanarFix(*ground_, *body, ground_from_this_frame);
-      if (fix.tilt_rad > options_.max_tilt_deg * kPi / 180.0) {
-        r->rejected.push_back({t, name,
-                               fmt::format("body tilt {:.2f} deg > {:.2f} deg",
-                                           fix.tilt_rad * 180.0 / kPi, options_.max_tilt_deg)});
-        return;
-      }
-      c.T_GB = fix.T_GB;
-      c.cov = fix.cov;
-      rms = body->rms_px;
-    }
-    sum_rms_ += rms;
-    r->fixes.push_back(c);
+    fixer_.CheckSize(grey, name);
+    fixer_.Solve(detector_.Detect(grey), t, name, r);
   }
-
-  void Finish(DetectResult* r) const {
-    r->mean_body_rms_px = r->fixes.empty() ? 0.0 : sum_rms_ / r->fixes.size();
-  }
+  void Finish(DetectResult* r) const { fixer_.Finish(r); }
 
  private:
-  static frontend::AprilTagOptions TagOptions(const DetectOptions& o,
-                                              const frontend::MarkerMap& m) {
-    frontend::AprilTagOptions t = o.tag;
-    t.family = m.family;
-    return t;
-  }
-
-  std::string camera_yaml_;
-  frontend::CameraIntrinsics camera_;
-  frontend::MarkerMap markers_;
-  DetectOptions options_;
+  FrameFixer fixer_;
   frontend::AprilTagDetector detector_;
-  frontend::PlanarPnpOptions planar_options_;
-  std::optional<frontend::ObjectPose> ground_;
-  double sum_rms_ = 0.0;
 };
 
 void Progress(std::ostream* log, size_t i, size_t n, const DetectResult& r) {

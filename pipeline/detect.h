@@ -3,12 +3,16 @@
 // that reports every frame without a fix instead of printing it, and that also reads a video.
 #pragma once
 
+#include <optional>
 #include <ostream>
 #include <string>
 #include <vector>
 
 #include "core/types.h"
 #include "frontend/apriltag_detector.h"
+#include "frontend/camera_model.h"
+#include "frontend/markers.h"
+#include "frontend/planar_pnp.h"
 #include "frontend/tag_pose.h"
 
 namespace ofsfuse::pipeline {
@@ -44,6 +48,37 @@ struct DetectResult {
   std::vector<RejectedFrame> rejected;
   int frames = 0;
   double mean_body_rms_px = 0.0;  // over the fixes
+};
+
+// The per-frame steps after tag detection, in frame order (the ground pose T_CG carries over
+// from frame to frame): ground PnP, then the planar body fit or 6-DoF PnP + projection. Split
+// from the detection so that a pool can detect frames in parallel (pipeline/live_detector.h)
+// and this part still sees them in order: the fixes are then the same as the sequential loop's.
+class FrameFixer {
+ public:
+  // Reads the intrinsics and the marker map (InputError naming the file).
+  FrameFixer(const std::string& camera_yaml, const std::string& markers_yaml,
+             const DetectOptions& options);
+  // The detector options with the family of markers.yaml.
+  const frontend::AprilTagOptions& tag_options() const { return tag_options_; }
+  const frontend::CameraIntrinsics& camera() const { return camera_; }
+  // InputError when the image size differs from the intrinsics.
+  void CheckSize(const cv::Mat& grey, const std::string& name) const;
+  // One frame's detections: appends a fix (true) or a RejectedFrame (false) to *r.
+  bool Solve(const std::vector<frontend::TagDetection>& dets, double t, const std::string& name,
+             DetectResult* r);
+  // Sets r->mean_body_rms_px over the fixes solved so far.
+  void Finish(DetectResult* r) const;
+
+ private:
+  std::string camera_yaml_;
+  frontend::CameraIntrinsics camera_;
+  frontend::MarkerMap markers_;
+  DetectOptions options_;
+  frontend::AprilTagOptions tag_options_;
+  frontend::PlanarPnpOptions planar_options_;
+  std::optional<frontend::ObjectPose> ground_;
+  double sum_rms_ = 0.0;
 };
 
 // Runs detection on frames (images read with cv::imread) or on a video (cv::VideoCapture; times

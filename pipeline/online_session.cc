@@ -35,6 +35,8 @@
 #include "io/files.h"
 #include "io/output_set.h"
 #include "pipeline/options_json.h"
+#include "pipeline/detect_live.h"
+#include "pipeline/latency_histogram.h"
 #include "pipeline/online_estimator.h"
 
 namespace ofsfuse::pipeline {
@@ -83,22 +85,6 @@ class EventQueue {
   std::condition_variable cv_;
   std::deque<Event> events_;
 };
-
-std::pair<std::string, std::string> SplitHostPort(const std::string& s, const char* flag) {
-  const size_t colon = s.rfind(':');
-  if (colon == std::string::npos || colon == 0 || colon + 1 == s.size()) {
-    throw InputError(std::string(flag) + ": expected HOST:PORT, got '" + s + "'");
-  }
-  // A port number 1..65535 (a service name or 99999 would be resolved, or fail, late).
-  const std::string port = s.substr(colon + 1);
-  int p = 0;
-  const auto [ptr, ec] = std::from_chars(port.data(), port.data() + port.size(), p);
-  if (ec != std::errc() || ptr != port.data() + port.size() || p < 1 || p > 65535) {
-    throw InputError(std::string(flag) + ": expected a port number 1..65535 in HOST:PORT, got '" +
-                     port + "'");
-  }
-  return {s.substr(0, colon), port};
-}
 
 bool IsCharDevice(const std::string& path) {
   struct stat st {};
@@ -165,35 +151,6 @@ void SerialReader(std::string device, int baud, std::shared_ptr<EventQueue> queu
   queue->Push({EventType::kOfsEnd, {}, Clock::now(), error});
 }
 
-// Latency percentiles in fixed memory (a live run is unbounded): log-spaced bins, 50 per
-// decade from 100 ns to 100 s (a percentile is the upper edge of its bin, within 4.7 %), and
-// the exact maximum.
-class LatencyHistogram {
- public:
-  void Add(double s) {
-    ++n_;
-    max_ = std::max(max_, s);
-    const double x = std::log10(std::max(s, kMin) / kMin) * kPerDecade;
-    ++bins_[std::min(static_cast<size_t>(x), bins_.size() - 1)];
-  }
-  double Percentile(double q) const {  // s
-    if (n_ == 0) return 0.0;
-    if (q >= 1.0) return max_;
-    const double target = std::ceil(q * static_cast<double>(n_));
-    double acc = 0.0;
-    for (size_t i = 0; i < bins_.size(); ++i) {
-      acc += static_cast<double>(bins_[i]);
-      if (acc >= target) return std::min(max_, kMin * std::pow(10.0, (i + 1) / kPerDecade));
-    }
-    return max_;
-  }
-
- private:
-  static constexpr double kMin = 1e-7, kPerDecade = 50.0;
-  std::array<long, 450> bins_{};
-  long n_ = 0;
-  double max_ = 0.0;
-};
 
 double Percentile(std::vector<double> v, double q) {
   if (v.empty()) return 0.0;
@@ -503,21 +460,10 @@ class UdpCameraReceiver {
   std::shared_ptr<EventQueue> queue_;
 };
 
-std::optional<double> ParseRate(const std::string& s) {
-  if (s == "max") return std::nullopt;
-  if (s == "realtime") return 1.0;
-  double v = 0.0;
-  const auto [ptr, ec] = std::from_chars(s.data(), s.data() + s.size(), v);
-  if (ec != std::errc() || ptr != s.data() + s.size() || !(v > 0.0) || !std::isfinite(v)) {
-    throw InputError("--rate: expected realtime, max or a positive factor, got '" + s + "'");
-  }
-  return v;
-}
-
 }  // namespace
 
 int RunOnline(const OnlineConfig& args) {
-  const std::optional<double> rate = ParseRate(args.rate);
+  const std::optional<double> rate = ParseReplayRate(args.rate, "--rate");
   // Every address is checked before any output is opened.
   if (!args.udp.empty()) SplitHostPort(args.udp, "--udp");
   if (args.camera.rfind("udp:", 0) == 0) SplitHostPort(args.camera.substr(4), "--camera udp:");
