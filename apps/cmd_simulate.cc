@@ -3,7 +3,8 @@
 //                  [--camera-outliers FRACTION] [--camera-time-offset S]
 //                  [--dropout SENSOR:T0:T1 ...] [--left-handed I]
 //                  [--images [--intrinsics camera.yaml] [--markers markers.yaml]
-//                   [--camera-height M] [--supersample N] [--blur PX] [--noise GREY]]
+//                   [--camera-height M] [--supersample N] [--blur PX] [--noise GREY]
+//                   [--video run.mkv [--video-codec ffv1|mjpg]]]
 // Writes DIR/rig.yaml, ofs.csv, camera.csv, truth.csv (+ truth.csv.json with the configuration
 // and summary) and, for phase1, motions.csv (the slide steps, as calibrate-ofs reads them).
 // --images also renders the camera's frame at every fix time from the TRUE pose there
@@ -51,7 +52,13 @@ struct SimulateArgs {
   double camera_height = 1.16;  // above the body tags, m
   int supersample = 4;
   double blur = 0.6, noise = 2.0;
+  std::string video, video_codec = "ffv1";
 };
+
+// The frame times of --video: video_times.csv beside the video (as a run folder has it).
+std::string VideoTimesPath(const std::string& video) {
+  return (std::filesystem::path(video).parent_path() / "video_times.csv").string();
+}
 
 // Renders the fixes' frames (the true poses, not the noisy fixes).
 void RenderImages(const SimulateArgs& args, const sim::SimRun& run, nlohmann::json* summary) {
@@ -79,6 +86,13 @@ void RenderImages(const SimulateArgs& args, const sim::SimRun& run, nlohmann::js
   for (std::size_t j = 0; j < run.camera.size(); ++j)
     poses.emplace_back(run.camera[j].t, run.camera_truth[j]);
   const auto frames = frontend::WriteRenderedRun(args.out, renderer, poses, &std::cerr);
+  if (!args.video.empty()) {
+    frontend::WriteRenderedVideo(args.out, frames, args.video, args.video_codec);
+    (*summary)["video"] = args.video;
+    (*summary)["video_codec"] = args.video_codec;
+    std::fprintf(stderr, "wrote %s (%s, %zu frames; frame times in %s)\n", args.video.c_str(),
+                 args.video_codec.c_str(), frames.size(), VideoTimesPath(args.video).c_str());
+  }
   int no_body = 0, no_ground = 0;
   for (const auto& f : frames) {
     no_body += f.body_tags_visible == 0;
@@ -143,6 +157,11 @@ void RunSimulate(const SimulateArgs& args) {
                            "motions.csv", "frames.csv", "frames_truth.csv", "camera.yaml",
                            "markers.yaml"}) {
     outputs.AddOutput("--out (" + std::string(name) + ")", (out_dir / name).string());
+  }
+  if (!args.video.empty()) {
+    if (!args.images) throw InputError("--video needs --images (the video holds the rendered frames)");
+    outputs.AddOutput("--video", args.video);
+    outputs.AddOutput("--video (times)", VideoTimesPath(args.video));
   }
   outputs.CheckPaths();
   sim::SimConfig config;
@@ -212,6 +231,11 @@ void RunSimulate(const SimulateArgs& args) {
                                   {"dead_reckoning_error_end_m", drift.position_m},
                                   {"dead_reckoning_error_end_yaw_rad", drift.yaw_rad}};
   if (args.images) RenderImages(args, run, &summary);
+  if (!args.video.empty()) {
+    std::string times = "t\n";
+    for (const CameraFix& f : run.camera) times += fmt::format("{:.9g}\n", f.t);
+    outputs.Stage(VideoTimesPath(args.video), times);
+  }
   outputs.Stage(io::SidecarPath(truth_path), io::SidecarJsonText(cfg, summary));
   outputs.Commit();
 
@@ -268,6 +292,12 @@ void SetupSimulate(CLI::App& app) {
   cmd->add_option("--noise", args->noise, "image noise sigma, grey levels, for --images")
       ->capture_default_str()
       ->check(CLI::Range(0.0, 255.0));
+  cmd->add_option("--video", args->video,
+                  "with --images: also write the frames as one video (.mkv or .avi); frame k's "
+                  "time is row k of video_times.csv beside it (and of frames.csv)");
+  cmd->add_option("--video-codec", args->video_codec,
+                  "ffv1 (lossless, default) | mjpg (lossy JPEG frames)")
+      ->check(CLI::IsMember({"ffv1", "mjpg"}));
   cmd->callback([args]() { RunSimulate(*args); });
 }
 

@@ -9,6 +9,7 @@
 
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.h"
@@ -408,6 +409,46 @@ std::vector<RenderedFrame> WriteRenderedRun(const std::string& dir, const FrameR
   internal::WriteFileAtomic((fs::path(dir) / "frames.csv").string(), csv);
   internal::WriteFileAtomic((fs::path(dir) / "frames_truth.csv").string(), truth);
   return frames;
+}
+
+void WriteRenderedVideo(const std::string& dir, const std::vector<RenderedFrame>& frames,
+                        const std::string& video_path, const std::string& codec) {
+  namespace fs = std::filesystem;
+  int fourcc = 0;
+  if (codec == "ffv1") {
+    fourcc = cv::VideoWriter::fourcc('F', 'F', 'V', '1');
+  } else if (codec == "mjpg") {
+    fourcc = cv::VideoWriter::fourcc('M', 'J', 'P', 'G');
+  } else {
+    throw InputError("--video-codec: expected ffv1 or mjpg, got '" + codec + "'");
+  }
+  if (frames.empty()) throw InputError(video_path + ": no frames to write");
+  const double span = frames.back().t - frames.front().t;
+  const double fps = frames.size() > 1 && span > 0.0 ? (frames.size() - 1) / span : 1.0;
+  const fs::path target(video_path);
+  const fs::path temp = target.parent_path() /
+                        ("." + target.stem().string() + ".partial" + target.extension().string());
+  cv::Mat first = cv::imread((fs::path(dir) / frames.front().file).string(), cv::IMREAD_GRAYSCALE);
+  if (first.empty()) throw std::runtime_error(frames.front().file + ": cannot read back");
+  cv::VideoWriter writer;
+  if (!writer.open(temp.string(), cv::CAP_FFMPEG, fourcc, fps, first.size(), /*isColor=*/false) ||
+      !writer.isOpened()) {
+    std::error_code ec;
+    fs::remove(temp, ec);
+    throw InputError(video_path + ": this OpenCV build cannot write " + codec + " into '" +
+                     target.extension().string() + "' (FFmpeg backend); try --video-codec " +
+                     (codec == "ffv1" ? "mjpg" : "ffv1") + " or a .mkv / .avi name");
+  }
+  for (size_t k = 0; k < frames.size(); ++k) {
+    const cv::Mat img =
+        k == 0 ? first : cv::imread((fs::path(dir) / frames[k].file).string(), cv::IMREAD_GRAYSCALE);
+    if (img.empty()) throw std::runtime_error(frames[k].file + ": cannot read back");
+    writer.write(img);
+  }
+  writer.release();
+  std::error_code ec;
+  fs::rename(temp, target, ec);
+  if (ec) throw std::runtime_error(video_path + ": cannot rename the video into place: " + ec.message());
 }
 
 }  // namespace ofsfuse::frontend

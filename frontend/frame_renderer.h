@@ -130,4 +130,15 @@ std::vector<RenderedFrame> WriteRenderedRun(const std::string& dir, const FrameR
                                             const std::vector<std::pair<double, SE2d>>& poses,
                                             std::ostream* log);
 
+// The frames WriteRenderedRun wrote (DIR/frames/...) as one video at `video_path`
+// (cv::VideoWriter, FFmpeg backend, grey): codec "ffv1" (lossless: the video decodes to the
+// PNGs' pixels) or "mjpg" (JPEG per frame, quality 95 by OpenCV's default: lossy). The container
+// comes from the extension (.mkv, .avi). The nominal frame rate in the container is
+// (N - 1) / (t_last - t_first); the exact frame times are the caller's (video_times.csv). The
+// video is written to a temp file beside the target and renamed onto it at the end. InputError
+// for an unknown codec or when this OpenCV build cannot write it into that container (the
+// message names the alternative); std::runtime_error when a frame cannot be read back.
+void WriteRenderedVideo(const std::string& dir, const std::vector<RenderedFrame>& frames,
+                        const std::string& video_path, const std::string& codec);
+
 }  // namespace ofsfuse::frontend
