@@ -2,12 +2,14 @@
 //                [--window S] [--rate realtime|max|X] [--udp HOST:PORT] [--serial DEV --baud B]
 //                [--deterministic | --async] [--skip-bad-lines] [--camera-delay S]
 //                [--solve-rate HZ] [--max-iterations N] [--config smoother.yaml] [--set K=V]
-//                [--bias-model M] [--no-covariance]
+//                [--bias-model M] [--no-covariance] [--record DIR]
+//                [--camera live:SOURCE [--intrinsics C --markers M] [--workers N] ...]
 // The live mode: flags only; the session is pipeline/online_session.h.
 #include <cstdlib>
 #include <memory>
 
 #include "apps/commands.h"
+#include "apps/live_flags.h"
 #include "pipeline/online_session.h"
 
 namespace ofsfuse {
@@ -18,15 +20,37 @@ void SetupOnline(CLI::App& app) {
   CLI::App* cmd = app.add_subcommand(
       "online", "Live sliding-window smoother: a pose per OFS epoch, final lagged estimates");
   cmd->add_option("--rig", args->rig, "rig.yaml")->required();
-  cmd->add_option("--ofs", args->ofs, "ofs.csv to replay, - (stdin) or a serial device");
-  cmd->add_option("--camera", args->camera, "camera.csv, - (stdin) or udp:HOST:PORT");
+  cmd->add_option("--ofs", args->ofs,
+                  "ofs.csv to replay, - (stdin) or a serial device such as /dev/ttyACM0");
+  cmd->add_option("--camera", args->camera,
+                  "camera.csv, - (stdin), udp:HOST:PORT, or live:SOURCE (the detector in this "
+                  "process: a V4L2 device, a video or a frames.csv; docs/live.md)");
   cmd->add_option("--out", args->out, "newest pose per epoch (trajectory CSV), or -")->required();
   cmd->add_option("--final-out", args->final_out, "final (lagged) estimates as they leave");
   cmd->add_option("--window", args->window_s, "window length, s (default 10)")
       ->check(CLI::Range(1e-3, 3600.0));
-  cmd->add_option("--rate", args->rate, "file replay: realtime | max | factor (default max)");
+  cmd->add_option("--rate", args->rate,
+                  "replay of a file or of stdin (and of a live:FILE camera): realtime | max | "
+                  "factor (default max; stdin at max is read as it arrives)");
   cmd->add_option("--udp", args->udp, "also send each pose line as one datagram to HOST:PORT");
-  cmd->add_option("--serial", args->serial, "read the OFS rows from this serial device");
+  cmd->add_option("--serial", args->serial, "the same as --ofs DEVICE (old name)");
+  cmd->add_option("--record", args->record,
+                  "write the run as a run folder (ofs.csv, camera.csv with every fix received, "
+                  "rig.yaml) for ofsfuse run DIR; DIR must not hold a recording already");
+  cmd->add_option("--intrinsics", args->live.intrinsics,
+                  "live:SOURCE: camera.yaml (default: camera.yaml beside SOURCE)");
+  cmd->add_option("--markers", args->live.markers,
+                  "live:SOURCE: markers.yaml (default: markers.yaml beside SOURCE)");
+  cmd->add_option("--quad-decimate", args->live.detector.detect.tag.quad_decimate,
+                  "live:SOURCE: AprilTag quad decimation (as ofsfuse detect)")
+      ->capture_default_str();
+  cmd->add_option("--nthreads", args->live.detector.detect.tag.nthreads,
+                  "live:SOURCE: libapriltag threads per worker")
+      ->capture_default_str();
+  cmd->add_option("--corner-sigma", args->live.detector.detect.pnp.corner_sigma_px,
+                  "live:SOURCE: corner noise, px (sets the fix covariance)")
+      ->capture_default_str();
+  AddLiveSourceFlags(cmd, &args->live, /*with_rate=*/false);
   cmd->add_option("--baud", args->baud, "serial baud rate (default 115200)")
       ->check(CLI::Range(50, 4000000));
   auto* det = cmd->add_flag("--deterministic", args->deterministic,

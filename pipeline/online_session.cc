@@ -5,6 +5,9 @@
 #include <unistd.h>
 
 #include <stdexcept>
+#include <cerrno>
+#include <cstring>
+#include <filesystem>
 
 #include <algorithm>
 #include <array>
@@ -38,6 +41,8 @@
 #include "pipeline/detect_live.h"
 #include "pipeline/latency_histogram.h"
 #include "pipeline/online_estimator.h"
+#include "pipeline/run_recorder.h"
+#include "pipeline/live_detector.h"
 
 namespace ofsfuse::pipeline {
 namespace {
@@ -111,20 +116,42 @@ void FdReader(int fd, EventType line_type, std::shared_ptr<EventQueue> queue) {
   if (line_type == EventType::kOfsLine) queue->Push({EventType::kOfsEnd, {}, Clock::now(), {}});
 }
 
-// Reads lines from a serial device (asio::serial_port: raw mode, 8N1, the given baud rate)
-// until the device hangs up (a closed pty master reads as EIO) or fails.
-void SerialReader(std::string device, int baud, std::shared_ptr<EventQueue> queue) {
+// A serial device (asio::serial_port: raw mode, 8N1, the given baud rate), opened before the
+// stream starts so that a missing device, a permission or a device that is no tty is an
+// InputError with the system's text (exit code 2) and nothing is written.
+struct SerialPort {
+  asio::io_context io;
+  asio::serial_port port{io};
+};
+
+std::shared_ptr<SerialPort> OpenSerial(const std::string& device, int baud) {
+  auto s = std::make_shared<SerialPort>();
+  asio::error_code ec;
+  s->port.open(device, ec);
+  if (!ec) s->port.set_option(asio::serial_port_base::baud_rate(static_cast<unsigned>(baud)), ec);
+  if (!ec) s->port.set_option(asio::serial_port_base::character_size(8), ec);
+  if (!ec) {
+    s->port.set_option(asio::serial_port_base::parity(asio::serial_port_base::parity::none), ec);
+  }
+  if (!ec) {
+    s->port.set_option(asio::serial_port_base::stop_bits(asio::serial_port_base::stop_bits::one),
+                       ec);
+  }
+  if (!ec) {
+    s->port.set_option(
+        asio::serial_port_base::flow_control(asio::serial_port_base::flow_control::none), ec);
+  }
+  if (ec) throw InputError(device + ": cannot open the serial device: " + ec.message());
+  return s;
+}
+
+// Reads lines from the open serial device until it hangs up (a closed pty master reads as EIO)
+// or fails.
+void SerialReader(std::string device, std::shared_ptr<SerialPort> serial,
+                  std::shared_ptr<EventQueue> queue) {
   std::string error;
   try {
-    asio::io_context io;
-    asio::serial_port port(io);
-    port.open(device);
-    port.set_option(asio::serial_port_base::baud_rate(static_cast<unsigned>(baud)));
-    port.set_option(asio::serial_port_base::character_size(8));
-    port.set_option(asio::serial_port_base::parity(asio::serial_port_base::parity::none));
-    port.set_option(asio::serial_port_base::stop_bits(asio::serial_port_base::stop_bits::one));
-    port.set_option(
-        asio::serial_port_base::flow_control(asio::serial_port_base::flow_control::none));
+    asio::serial_port& port = serial->port;
     asio::streambuf buf;
     for (;;) {
       asio::error_code ec;
@@ -150,7 +177,6 @@ void SerialReader(std::string device, int baud, std::shared_ptr<EventQueue> queu
   }
   queue->Push({EventType::kOfsEnd, {}, Clock::now(), error});
 }
-
 
 double Percentile(std::vector<double> v, double q) {
   if (v.empty()) return 0.0;
@@ -215,9 +241,12 @@ class OnlineSession {
         const std::string_view first = line.substr(0, line.find(','));
         if (first == "t") {
           parser_.ParseHeader(line, line_no_);
+          if (recorder_) recorder_->OfsHeader(line);
           return true;
         }
-        parser_.ParseHeader(io::OfsCsvHeader(static_cast<int>(rig_.sensors.size()), false), 0);
+        const std::string header = io::OfsCsvHeader(static_cast<int>(rig_.sensors.size()), false);
+        parser_.ParseHeader(header, 0);
+        if (recorder_) recorder_->OfsHeader(header);
       }
       // A time jump backwards (a microcontroller reset, a replayed buffer) is rejected and the
       // stream goes on; the parser's own check would make it a bad line.
@@ -232,6 +261,7 @@ class OnlineSession {
         return true;
       }
       const OfsEpoch epoch = parser_.ParseRow(line, line_no_);
+      if (recorder_) recorder_->OfsRow(line);
       if (have_last_t_ && epoch.t - last_t_ > rig_.limits.max_gap_s) {
         Warn(Name() + ":" + std::to_string(line_no_) + ": time gap of " + Num(epoch.t - last_t_) +
              " s (> limits.max_gap_s " + Num(rig_.limits.max_gap_s) +
@@ -315,6 +345,7 @@ class OnlineSession {
            "out");
     }
     WriteFinal();
+    if (recorder_) recorder_->Finish();
     if (out_ != nullptr && out_ != stdout) std::fclose(out_);
     if (out_ == stdout) std::fflush(stdout);
     if (final_ != nullptr) std::fclose(final_);
@@ -366,6 +397,10 @@ class OnlineSession {
                                              : nlohmann::json(nullptr)}};
   }
 
+  // --record DIR: from now on every accepted OFS line and every fix goes there too.
+  void Record(std::unique_ptr<RunRecorder> recorder) { recorder_ = std::move(recorder); }
+  const RunRecorder* recorder() const { return recorder_.get(); }
+
   const std::string& fatal() const { return fatal_; }
   const std::string& solver_error() const { return solver_error_; }
   void set_interrupted() { interrupted_ = true; }
@@ -387,6 +422,7 @@ class OnlineSession {
   }
   // A solver failure here is recorded, not thrown: the epoch in hand is still published.
   void AddFix(const CameraFix& f) {
+    if (recorder_) recorder_->Fix(f);
     try {
       if (smoother_.AddFix(f) == graph::FixStatus::kRejectedOld) {
         Warn("camera fix at t=" + Num(f.t) + " is older than the window (or outside the OFS " +
@@ -426,6 +462,7 @@ class OnlineSession {
   std::string fatal_;
   std::string solver_error_;  // the first solver failure; input stops
   LatencyHistogram latency_s_, arrival_latency_s_;
+  std::unique_ptr<RunRecorder> recorder_;
 };
 
 // Receives camera rows, one per datagram, into the queue.
@@ -477,36 +514,82 @@ int RunOnline(const OnlineConfig& args) {
   }
   graph::ApplySmootherSettings(args.set, "online --set", &options.batch);
   if (!args.bias_model.empty()) options.batch.bias_model = ParseBiasModel(args.bias_model);
-  if (args.serial.empty() && args.ofs.empty()) throw InputError("online: --ofs or --serial");
+  if (!args.serial.empty() && !args.ofs.empty() && args.serial != args.ofs) {
+    throw InputError("online: --serial is another name for --ofs DEVICE: give one of them");
+  }
+  const std::string ofs_arg = args.ofs.empty() ? args.serial : args.ofs;
+  if (ofs_arg.empty()) throw InputError("online: --ofs FILE|-|DEVICE is required");
+  // --camera live:SOURCE: the live detector in this process (pipeline/live_detector.h).
+  const bool camera_live = args.camera.rfind("live:", 0) == 0;
+  LiveCameraConfig live = args.live;
+  if (camera_live) {
+    live.source = args.camera.substr(5);
+    live.rate = args.rate;
+    ResolveLiveCameraFiles(&live, "online ");
+  }
   if (args.ofs == "-" && args.camera == "-") {
     throw InputError("online: --ofs - and --camera - cannot both read stdin");
   }
   {
     // Before anything is opened: --out truncates its file when the stream starts, so it must
     // not be the OFS log it is about to read (io/output_set.h).
-    const bool camera_is_file = args.camera != "-" && args.camera.rfind("udp:", 0) != 0;
+    const bool camera_is_file =
+        args.camera != "-" && args.camera.rfind("udp:", 0) != 0 && !camera_live;
     io::OutputSet paths("online");
     paths.AddInput("--rig", args.rig);
-    paths.AddInput("--ofs", args.ofs);
-    paths.AddInput("--serial", args.serial);
+    paths.AddInput("--ofs", ofs_arg);
     if (camera_is_file) paths.AddInput("--camera", args.camera);
+    if (camera_live) {
+      if (live.source.rfind("/dev/", 0) != 0) paths.AddInput("--camera live:", live.source);
+      paths.AddInput("--intrinsics", live.intrinsics);
+      paths.AddInput("--markers", live.markers);
+      paths.AddInput("--times", live.source_options.times);
+    }
     paths.AddInput("--config", args.config);
+    if (!args.record.empty()) {
+      const std::vector<std::string> rec = RunRecorder::Files(args.record);
+      paths.AddOutput("--record (ofs.csv)", rec[0]);
+      paths.AddOutput("--record (camera.csv)", rec[1]);
+    }
     paths.AddOutput("--out", args.out);
     if (args.out != "-") paths.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
     paths.AddOutput("--final-out", args.final_out);
     paths.CheckPaths();
   }
   const Rig rig = io::ReadRigYaml(args.rig);
-  const bool ofs_live = !args.serial.empty() || args.ofs == "-" || IsCharDevice(args.ofs);
-  const std::string serial = !args.serial.empty() ? args.serial
-                             : (args.ofs != "-" && ofs_live) ? args.ofs
-                                                             : std::string();
+  // The OFS source: a serial device (a character device named by --ofs, or --serial), stdin
+  // read live as lines arrive, or replayed at --rate (a file, or stdin with a rate other than
+  // max: the rows' own timing), the same paced loop for both.
+  const bool ofs_stdin = ofs_arg == "-";
+  const std::string serial = !ofs_stdin && IsCharDevice(ofs_arg) ? ofs_arg : std::string();
+  const bool ofs_live = !serial.empty() || (ofs_stdin && !rate);
   std::ifstream ofs_file;
-  if (!ofs_live) {
-    ofs_file.open(args.ofs);
-    if (!ofs_file) throw InputError(args.ofs + ": cannot open");
+  if (!ofs_live && !ofs_stdin) {
+    if (ofs_arg.rfind("/dev/", 0) == 0 && !std::filesystem::exists(ofs_arg)) {
+      throw InputError(ofs_arg + ": cannot open the serial device: No such file or directory");
+    }
+    errno = 0;
+    ofs_file.open(ofs_arg);
+    if (!ofs_file) {
+      throw InputError(ofs_arg + ": cannot open" +
+                       (errno != 0 ? std::string(": ") + std::strerror(errno) : std::string()));
+    }
+  }
+  std::istream& ofs_in = ofs_stdin ? std::cin : ofs_file;
+  std::shared_ptr<SerialPort> serial_port;
+  if (!serial.empty()) serial_port = OpenSerial(serial, args.baud);
+  if (camera_live && !ofs_live && !rate) {
+    throw InputError("online: --camera live:" + live.source + " with a replayed --ofs needs "
+                     "--rate realtime or a factor: at max the OFS replay outruns the detector");
+  }
+  std::unique_ptr<FrameSource> live_source;
+  auto anchor = std::make_shared<PaceAnchor>();
+  if (camera_live) {
+    if (!ofs_live) live.source_options.anchor = anchor;  // frames on the OFS replay's clock
+    live_source = OpenFrameSource(live.source, live.source_options);
   }
   OnlineArgs effective = args;
+  effective.ofs = ofs_arg;
   effective.serial = serial;
   const bool asynchronous = !args.deterministic && (args.async || ofs_live);
   // Before the session: the session's UDP socket must be destroyed before the io_context whose
@@ -514,7 +597,7 @@ int RunOnline(const OnlineConfig& args) {
   asio::io_context io;
   OnlineSession session(effective, rig, options, asynchronous);
   const bool camera_udp = args.camera.rfind("udp:", 0) == 0;
-  if (!args.camera.empty() && args.camera != "-" && !camera_udp) {
+  if (!args.camera.empty() && args.camera != "-" && !camera_udp && !camera_live) {
     session.SetCameraFile(io::ReadCameraCsv(args.camera));
   }
 
@@ -530,12 +613,44 @@ int RunOnline(const OnlineConfig& args) {
   });
   std::unique_ptr<UdpCameraReceiver> udp_camera;
   if (camera_udp) udp_camera = std::make_unique<UdpCameraReceiver>(io, args.camera.substr(4), queue);
+  if (!args.record.empty()) session.Record(std::make_unique<RunRecorder>(args.record, args.rig));
   session.OpenOutputs(io);
   std::thread io_thread([&] { io.run(); });
 
+  // The live detector's fixes enter the queue as camera.csv rows, like UDP datagrams.
+  std::atomic<bool> camera_stop{false};
+  LiveStats live_stats;
+  std::string live_error;
+  bool live_input_error = false;
+  std::thread live_thread;
+  if (camera_live) {
+    live_thread = std::thread([&] {
+      try {
+        live_stats = RunLiveDetector(
+            *live_source, live.intrinsics, live.markers, live.detector,
+            [&](const LiveResult& r) {
+              if (r.has_fix) {
+                queue->Push({EventType::kCameraLine, io::FormatCameraRow(r.fix, true),
+                             Clock::now(), {}});
+              }
+            },
+            camera_stop);
+      } catch (const InputError& e) {
+        live_error = e.what();
+        live_input_error = true;
+      } catch (const std::exception& e) {
+        live_error = e.what();
+      }
+      if (!live_error.empty()) {
+        std::fprintf(stderr, "online: live camera stopped: %s (the OFS stream goes on)\n",
+                     live_error.c_str());
+      }
+    });
+  }
+
   // Reader threads block in read(): detached, they end with the process.
   if (ofs_live && serial.empty()) std::thread(FdReader, 0, EventType::kOfsLine, queue).detach();
-  if (!serial.empty()) std::thread(SerialReader, serial, args.baud, queue).detach();
+  if (!serial.empty()) std::thread(SerialReader, serial, serial_port, queue).detach();
   if (args.camera == "-") std::thread(FdReader, 0, EventType::kCameraLine, queue).detach();
 
   std::string source_error;
@@ -559,7 +674,7 @@ int RunOnline(const OnlineConfig& args) {
     bool have_t0 = false;
     double t0 = 0.0;
     bool go = true;
-    while (go && !stop && std::getline(ofs_file, line)) {
+    while (go && !stop && std::getline(ofs_in, line)) {
       Event e;
       while (go && queue->TryPop(&e)) go = handle(e);
       if (!go) break;
@@ -571,6 +686,7 @@ int RunOnline(const OnlineConfig& args) {
           if (!have_t0) {
             t0 = t;
             have_t0 = true;
+            anchor->Set(wall0, t0);
           }
           const auto due = wall0 + std::chrono::duration_cast<Clock::duration>(
                                        std::chrono::duration<double>((t - t0) / *rate));
@@ -590,6 +706,9 @@ int RunOnline(const OnlineConfig& args) {
     }
   }
   if (stop) session.set_interrupted();
+  // The live detector finishes the frames it has taken; their fixes are drained below.
+  camera_stop = true;
+  if (live_thread.joinable()) live_thread.join();
   // Everything already received is processed before the end (nothing lost on SIGINT).
   if (session.fatal().empty() && session.solver_error().empty()) {
     Event e;
@@ -607,12 +726,29 @@ int RunOnline(const OnlineConfig& args) {
   io.stop();
   io_thread.join();
 
-  const nlohmann::json summary = session.Summary();
+  nlohmann::json summary = session.Summary();
+  if (camera_live) {
+    summary["live_camera"] = {
+        {"frames", live_stats.frames},
+        {"fixes", live_stats.fixes},
+        {"rejected", live_stats.rejected},
+        {"dropped", live_stats.dropped},
+        {"latency_ms",
+         {{"p50", 1e3 * live_stats.latency_p50_s}, {"p99", 1e3 * live_stats.latency_p99_s},
+          {"max", 1e3 * live_stats.latency_max_s}}},
+        {"error", live_error.empty() ? nlohmann::json(nullptr) : nlohmann::json(live_error)}};
+  }
+  if (session.recorder() != nullptr) {
+    summary["record"] = {{"dir", session.recorder()->dir()},
+                         {"ofs_rows", session.recorder()->ofs_rows()},
+                         {"fixes", session.recorder()->fixes()}};
+  }
   if (args.out != "-") {
     const nlohmann::json config = {{"command", "online"},
                                    {"estimator", "sliding_window_smoother"},
                                    {"rig", args.rig},
-                                   {"ofs", serial.empty() ? args.ofs : serial},
+                                   {"ofs", ofs_arg},
+                                   {"record", args.record},
                                    {"camera", args.camera},
                                    {"window_s", options.window_s},
                                    {"solve_rate_hz", options.solve_rate_hz},
@@ -636,6 +772,10 @@ int RunOnline(const OnlineConfig& args) {
   if (!session.fatal().empty()) {
     std::fprintf(stderr, "error: %s\n", session.fatal().c_str());
     return 2;
+  }
+  if (!live_error.empty()) {
+    std::fprintf(stderr, "error: live camera: %s\n", live_error.c_str());
+    return live_input_error ? 2 : 1;
   }
   return 0;
 }

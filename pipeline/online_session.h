@@ -27,10 +27,15 @@
 #include <string>
 #include <vector>
 
+#include "pipeline/detect_live.h"
+
 namespace ofsfuse::pipeline {
 
 struct OnlineConfig {
-  std::string rig, ofs, camera, out, final_out, udp, serial;
+  std::string rig, ofs, camera, out, final_out, udp;
+  std::string serial;  // another name for ofs = DEVICE (kept for old scripts)
+  std::string record;  // --record DIR: the run as a run folder (pipeline/run_recorder.h)
+  LiveCameraConfig live;  // --camera live:SOURCE: its options (source and rate are set here)
   std::string rate = "max";  // realtime | max | factor (file replay)
   std::string config;        // smoother.yaml (graph/smoother_config.h) on top of the online
                              // defaults; the flags override it. Empty: none
