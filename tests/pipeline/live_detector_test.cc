@@ -1,0 +1,313 @@
+// The live detector (pipeline/live_detector.h) and `ofsfuse detect --live`: a frames.csv source
+// gives the fixes of `detect --frames` (same times, poses to 1e-9), a lossless video the same, a
+// lossy (MJPG) video the same within the codec's error, UDP datagrams byte-identical to the CSV
+// rows, back-pressure (a source faster than detection drops and counts frames, the backlog
+// stays bounded), and a missing camera device is exit code 2 naming it.
+#include "pipeline/live_detector.h"
+
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+#include <sys/time.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cmath>
+#include <filesystem>
+#include <mutex>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <fmt/core.h>
+#include <opencv2/imgcodecs.hpp>
+
+#include "frontend/frame_renderer.h"
+#include "io/files.h"
+#include "tests/cli_test_util.h"
+
+namespace ofsfuse::pipeline {
+namespace {
+
+namespace fs = std::filesystem;
+using testutil::RunOfsfuse;
+using testutil::Slurp;
+
+// One rendered 3 s run (15 frames at 5 Hz) with its FFV1 video, shared by the tests of this
+// program and reused across the processes ctest starts (built once per binary, in a folder
+// named after the binary's mtime; made in a private folder and renamed into place).
+const fs::path& RenderedRun() {
+  static const fs::path dir = [] {
+    struct stat st {};
+    ::stat(OFSFUSE_BINARY, &st);
+    const fs::path d = fs::temp_directory_path() /
+                       ("ofsfuse_live_run_" + std::to_string(static_cast<long>(st.st_mtime)));
+    if (fs::exists(d / "done")) return d;
+    const fs::path tmp = fs::temp_directory_path() / ("ofsfuse_live_run_tmp_" + std::to_string(::getpid()));
+    fs::remove_all(tmp);
+    const testutil::CliResult r =
+        RunOfsfuse({"simulate", "--scenario", "phase2", "--seed", "5", "--duration", "3",
+                    "--camera-rate", "5", "--images", "--out", (tmp / "run").string(), "--video",
+                    (tmp / "run" / "video.mkv").string()},
+                   600);
+    EXPECT_EQ(r.rc, 0) << r.err;
+    testutil::Put(tmp / "done", "");
+    std::error_code ec;
+    fs::rename(tmp, d, ec);  // another process may have won: use its copy
+    if (ec) fs::remove_all(tmp);
+    return d;
+  }();
+  return dir;
+}
+fs::path RunDir() { return RenderedRun() / "run"; }
+
+std::vector<CameraFix> DetectFramesCli(const fs::path& out) {
+  const auto r = RunOfsfuse({"detect", "--intrinsics", (RunDir() / "camera.yaml").string(),
+                             "--markers", (RunDir() / "markers.yaml").string(), "--frames",
+                             (RunDir() / "frames.csv").string(), "--out", out.string()});
+  EXPECT_EQ(r.rc, 0) << r.err;
+  return io::ReadCameraCsv(out.string());
+}
+
+// Same times exactly, poses (x, y in m; yaw in rad) to tol.
+void ExpectSameFixes(const std::vector<CameraFix>& a, const std::vector<CameraFix>& b, double tol) {
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t k = 0; k < a.size(); ++k) {
+    EXPECT_EQ(a[k].t, b[k].t) << k;
+    EXPECT_NEAR(a[k].T_GB.x(), b[k].T_GB.x(), tol) << k;
+    EXPECT_NEAR(a[k].T_GB.y(), b[k].T_GB.y(), tol) << k;
+    EXPECT_NEAR(a[k].T_GB.yaw(), b[k].T_GB.yaw(), tol) << k;
+  }
+}
+
+TEST(DetectLive, FramesCsvSourceGivesTheFixesOfDetectFrames) {
+  const fs::path d = testutil::ScratchDir("live");
+  const std::vector<CameraFix> batch = DetectFramesCli(d / "batch.csv");
+  ASSERT_EQ(batch.size(), 15u);
+  // At max (no frame dropped) with two workers: frames detected out of order, solved in order.
+  const auto r = RunOfsfuse({"detect", "--intrinsics", (RunDir() / "camera.yaml").string(),
+                             "--markers", (RunDir() / "markers.yaml").string(), "--live",
+                             (RunDir() / "frames.csv").string(), "--rate", "max", "--workers", "2",
+                             "--out", (d / "live.csv").string()});
+  ASSERT_EQ(r.rc, 0) << r.err;
+  ExpectSameFixes(io::ReadCameraCsv((d / "live.csv").string()), batch, 1e-9);
+  EXPECT_EQ(Slurp(d / "live.csv"), Slurp(d / "batch.csv"));  // the same writer, byte for byte
+  const std::string side = Slurp(d / "live.csv.json");
+  EXPECT_NE(side.find("\"dropped\": 0"), std::string::npos) << side;
+}
+
+TEST(DetectLive, LosslessVideoGivesTheSameFixesAndTimes) {
+  const fs::path d = testutil::ScratchDir("live");
+  const std::vector<CameraFix> batch = DetectFramesCli(d / "batch.csv");
+  // The times come from video_times.csv beside the video (written by simulate --video).
+  const auto r = RunOfsfuse({"detect", "--intrinsics", (RunDir() / "camera.yaml").string(),
+                             "--markers", (RunDir() / "markers.yaml").string(), "--live",
+                             (RunDir() / "video.mkv").string(), "--rate", "max", "--out",
+                             (d / "video.csv").string()});
+  ASSERT_EQ(r.rc, 0) << r.err;
+  // FFV1 is lossless: the decoded frames are the PNGs' pixels.
+  ExpectSameFixes(io::ReadCameraCsv((d / "video.csv").string()), batch, 1e-9);
+}
+
+TEST(DetectLive, MjpgVideoGivesTheSameFixesWithinTheCodecError) {
+  const fs::path d = testutil::ScratchDir("live");
+  const std::vector<CameraFix> batch = DetectFramesCli(d / "batch.csv");
+  // The same frames through the lossy codec.
+  std::vector<frontend::RenderedFrame> frames;
+  for (const FrameRef& f : ReadFramesCsv((RunDir() / "frames.csv").string())) {
+    frontend::RenderedFrame r;
+    r.t = f.t;
+    r.file = fs::relative(f.file, RunDir()).string();
+    frames.push_back(r);
+  }
+  frontend::WriteRenderedVideo(RunDir().string(), frames, (d / "run.avi").string(), "mjpg");
+  std::string times = "t\n";
+  for (const auto& f : frames) times += fmt::format("{:.9g}\n", f.t);
+  testutil::Put(d / "video_times.csv", times);
+  const auto r = RunOfsfuse({"detect", "--intrinsics", (RunDir() / "camera.yaml").string(),
+                             "--markers", (RunDir() / "markers.yaml").string(), "--live",
+                             (d / "run.avi").string(), "--rate", "max", "--out",
+                             (d / "mjpg.csv").string()});
+  ASSERT_EQ(r.rc, 0) << r.err;
+  const std::vector<CameraFix> mjpg = io::ReadCameraCsv((d / "mjpg.csv").string());
+  ASSERT_EQ(mjpg.size(), batch.size());
+  // JPEG at OpenCV's quality 95 adds about a grey level of error per pixel, less than the
+  // rendering's own noise (2 grey levels) that the fix covariance (corner sigma) covers: each
+  // difference must be within 3 sigma of the fix's own standard deviation per axis, and not be
+  // zero (the codec did change the pixels).
+  double sum_sq = 0.0;
+  for (size_t k = 0; k < mjpg.size(); ++k) {
+    EXPECT_EQ(mjpg[k].t, batch[k].t);
+    const double sx = std::sqrt(batch[k].cov(0, 0)), sy = std::sqrt(batch[k].cov(1, 1));
+    const double syaw = std::sqrt(batch[k].cov(2, 2));
+    EXPECT_LT(std::abs(mjpg[k].T_GB.x() - batch[k].T_GB.x()), 3 * sx) << k;
+    EXPECT_LT(std::abs(mjpg[k].T_GB.y() - batch[k].T_GB.y()), 3 * sy) << k;
+    EXPECT_LT(std::abs(mjpg[k].T_GB.yaw() - batch[k].T_GB.yaw()), 3 * syaw) << k;
+    sum_sq += std::pow(mjpg[k].T_GB.x() - batch[k].T_GB.x(), 2);
+  }
+  EXPECT_GT(sum_sq, 0.0);
+}
+
+// Receives datagrams on 127.0.0.1 (an ephemeral port) until `quiet_ms` pass without one.
+class UdpSink {
+ public:
+  UdpSink() {
+    fd_ = ::socket(AF_INET, SOCK_DGRAM, 0);
+    sockaddr_in a{};
+    a.sin_family = AF_INET;
+    a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    a.sin_port = 0;
+    ::bind(fd_, reinterpret_cast<sockaddr*>(&a), sizeof a);
+    socklen_t len = sizeof a;
+    ::getsockname(fd_, reinterpret_cast<sockaddr*>(&a), &len);
+    port_ = ntohs(a.sin_port);
+    int size = 1 << 20;
+    ::setsockopt(fd_, SOL_SOCKET, SO_RCVBUF, &size, sizeof size);
+    timeval tv{0, 200000};
+    ::setsockopt(fd_, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+    thread_ = std::thread([this] {
+      char buf[4096];
+      while (!done_) {
+        const ssize_t n = ::recv(fd_, buf, sizeof buf, 0);
+        if (n > 0) {
+          std::lock_guard<std::mutex> lock(mutex_);
+          got_.emplace_back(buf, static_cast<size_t>(n));
+        }
+      }
+    });
+  }
+  ~UdpSink() {
+    done_ = true;
+    thread_.join();
+    ::close(fd_);
+  }
+  int port() const { return port_; }
+  std::vector<std::string> Take() {
+    std::this_thread::sleep_for(std::chrono::milliseconds(400));
+    std::lock_guard<std::mutex> lock(mutex_);
+    return got_;
+  }
+
+ private:
+  int fd_ = -1, port_ = 0;
+  std::atomic<bool> done_{false};
+  std::mutex mutex_;
+  std::vector<std::string> got_;
+  std::thread thread_;
+};
+
+TEST(DetectLive, UdpDatagramsAreTheCsvRowsByteForByte) {
+  const fs::path d = testutil::ScratchDir("live");
+  UdpSink sink;
+  const auto r = RunOfsfuse({"detect", "--intrinsics", (RunDir() / "camera.yaml").string(),
+                             "--markers", (RunDir() / "markers.yaml").string(), "--live",
+                             (RunDir() / "frames.csv").string(), "--rate", "max", "--udp",
+                             "127.0.0.1:" + std::to_string(sink.port()), "--out",
+                             (d / "live.csv").string()});
+  ASSERT_EQ(r.rc, 0) << r.err;
+  const std::vector<std::string> got = sink.Take();
+  std::vector<std::string> rows;
+  std::istringstream in(Slurp(d / "live.csv"));
+  for (std::string line; std::getline(in, line);) rows.push_back(line);
+  ASSERT_EQ(rows.size(), 16u);  // header + 15 fixes
+  ASSERT_EQ(got.size(), rows.size());
+  for (size_t k = 0; k < rows.size(); ++k) EXPECT_EQ(got[k], rows[k]) << k;
+}
+
+// A source that hands out copies of one frame as fast as it is asked: faster than detection.
+class FloodSource : public FrameSource {
+ public:
+  FloodSource(cv::Mat grey, long n, bool real_time) : grey_(std::move(grey)), n_(n), rt_(real_time) {}
+  bool Next(LiveFrame* f, const std::atomic<bool>& stop) override {
+    if (stop || taken_ >= n_) return false;
+    f->grey = grey_.clone();
+    f->t_capture = 0.01 * static_cast<double>(taken_);
+    f->name = "flood#" + std::to_string(taken_);
+    f->captured = LiveClock::now();
+    ++taken_;
+    return true;
+  }
+  bool real_time() const override { return rt_; }
+  long taken() const { return taken_; }
+
+ private:
+  cv::Mat grey_;
+  long n_;
+  bool rt_;
+  std::atomic<long> taken_{0};
+};
+
+TEST(LiveDetector, AFasterSourceDropsFramesCountsThemAndKeepsTheBacklogBounded) {
+  const cv::Mat grey = cv::imread((RunDir() / "frames" / "000000.png").string(), cv::IMREAD_GRAYSCALE);
+  ASSERT_FALSE(grey.empty());
+  LiveDetectorOptions o;
+  o.workers = 1;
+  o.queue = 2;
+  FloodSource source(grey, 60, /*real_time=*/true);
+  std::vector<long> order;
+  long max_backlog = 0;
+  const std::atomic<bool> stop{false};
+  const LiveStats s = RunLiveDetector(
+      source, (RunDir() / "camera.yaml").string(), (RunDir() / "markers.yaml").string(), o,
+      [&](const LiveResult& r) {
+        order.push_back(r.frame);
+        // Frames taken from the source after this one, when its fix comes out: the queue and
+        // the worker hold at most queue + workers of them, plus the one being pushed.
+        max_backlog = std::max(max_backlog, source.taken() - 1 - r.frame);
+      },
+      stop);
+  EXPECT_EQ(s.frames, 60);
+  EXPECT_GT(s.dropped, 0);                          // detection (ms) is slower than a copy (us)
+  EXPECT_EQ(s.detected + s.dropped, s.frames);      // every frame used or counted as dropped
+  EXPECT_EQ(static_cast<long>(order.size()), s.detected);
+  EXPECT_TRUE(std::is_sorted(order.begin(), order.end()));  // never reordered
+  EXPECT_LE(s.max_queued, 2);
+  EXPECT_LE(max_backlog, o.queue + o.workers + 1);
+  EXPECT_EQ(s.fixes, s.detected);                   // the same frame every time: always a fix
+}
+
+TEST(LiveDetector, AFileAtMaxRateWaitsForThePoolAndDropsNothing) {
+  const cv::Mat grey = cv::imread((RunDir() / "frames" / "000000.png").string(), cv::IMREAD_GRAYSCALE);
+  LiveDetectorOptions o;
+  o.workers = 2;
+  o.queue = 1;
+  FloodSource source(grey, 12, /*real_time=*/false);
+  std::vector<long> order;
+  const std::atomic<bool> stop{false};
+  const LiveStats s = RunLiveDetector(source, (RunDir() / "camera.yaml").string(),
+                                      (RunDir() / "markers.yaml").string(), o,
+                                      [&](const LiveResult& r) { order.push_back(r.frame); }, stop);
+  EXPECT_EQ(s.dropped, 0);
+  ASSERT_EQ(order.size(), 12u);
+  for (long k = 0; k < 12; ++k) EXPECT_EQ(order[k], k);
+}
+
+TEST(DetectLive, AMissingCameraDeviceIsExitTwoNamingIt) {
+  const fs::path d = testutil::ScratchDir("live");
+  const auto r = RunOfsfuse({"detect", "--intrinsics", (RunDir() / "camera.yaml").string(),
+                             "--markers", (RunDir() / "markers.yaml").string(), "--live",
+                             "/dev/video97", "--width", "1280", "--height", "720", "--fps", "30",
+                             "--out", (d / "x.csv").string()});
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_NE(r.err.find("/dev/video97: cannot open camera device: No such file or directory"),
+            std::string::npos)
+      << r.err;
+  EXPECT_FALSE(fs::exists(d / "x.csv"));
+}
+
+TEST(DetectLive, AFrameOfTheWrongSizeIsExitTwoNamingTheFile) {
+  const fs::path d = testutil::ScratchDir("live");
+  cv::imwrite((d / "small.png").string(), cv::Mat(100, 100, CV_8UC1, cv::Scalar(128)));
+  testutil::Put(d / "frames.csv", "t,file\n0.5,small.png\n");
+  const auto r = RunOfsfuse({"detect", "--intrinsics", (RunDir() / "camera.yaml").string(),
+                             "--markers", (RunDir() / "markers.yaml").string(), "--live",
+                             (d / "frames.csv").string(), "--out", (d / "x.csv").string()});
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_NE(r.err.find("small.png: image is 100x100"), std::string::npos) << r.err;
+}
+
+}  // namespace
+}  // namespace ofsfuse::pipeline
