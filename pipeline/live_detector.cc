@@ -45,6 +45,13 @@ bool PaceAnchor::Wait(LiveClock::time_point* wall0, double* t0, const std::atomi
   return true;
 }
 
+void PaceAnchor::End(double t_end) {
+  t_end_ = t_end;
+  ended_ = true;
+}
+
+bool PaceAnchor::IsAfterEnd(double t) const { return ended_ && t > t_end_; }
+
 namespace {
 
 bool IsCharDevice(const std::string& path) {
@@ -100,10 +107,11 @@ class Pacer {
     const auto due = wall0_ + std::chrono::duration_cast<LiveClock::duration>(
                                   std::chrono::duration<double>((t - t0_) / *rate_));
     while (!stop && LiveClock::now() < due) {
+      if (anchor_ && anchor_->IsAfterEnd(t)) return false;
       std::this_thread::sleep_for(
           std::min<LiveClock::duration>(due - LiveClock::now(), std::chrono::milliseconds(20)));
     }
-    return !stop;
+    return !stop && !(anchor_ && anchor_->IsAfterEnd(t));
   }
   bool paced() const { return rate_.has_value(); }
 

@@ -62,11 +62,17 @@ class PaceAnchor {
   void Set(LiveClock::time_point wall0, double t0);
   // Waits until Set() was called or *stop; false when stopped.
   bool Wait(LiveClock::time_point* wall0, double* t0, const std::atomic<bool>& stop);
+  // The other stream ended at data time t_end: frames stamped later are not taken (the source
+  // ends), so a replay finishes the frames up to the end of the OFS log and no more.
+  void End(double t_end);
+  bool IsAfterEnd(double t) const;
 
  private:
   std::mutex mutex_;
   std::condition_variable cv_;
   bool set_ = false;
+  std::atomic<bool> ended_{false};
+  std::atomic<double> t_end_{0.0};
   LiveClock::time_point wall0_;
   double t0_ = 0.0;
 };

@@ -654,6 +654,8 @@ int RunOnline(const OnlineConfig& args) {
   if (args.camera == "-") std::thread(FdReader, 0, EventType::kCameraLine, queue).detach();
 
   std::string source_error;
+  bool ofs_replayed = false;
+  double t_last = 0.0;
   auto handle = [&](Event& e) -> bool {  // false: stop reading
     switch (e.type) {
       case EventType::kOfsLine: return session.OfsLine(e.text, e.arrival);
@@ -674,6 +676,7 @@ int RunOnline(const OnlineConfig& args) {
     bool have_t0 = false;
     double t0 = 0.0;
     bool go = true;
+    ofs_replayed = true;
     while (go && !stop && std::getline(ofs_in, line)) {
       Event e;
       while (go && queue->TryPop(&e)) go = handle(e);
@@ -688,6 +691,7 @@ int RunOnline(const OnlineConfig& args) {
             have_t0 = true;
             anchor->Set(wall0, t0);
           }
+          t_last = t;
           const auto due = wall0 + std::chrono::duration_cast<Clock::duration>(
                                        std::chrono::duration<double>((t - t0) / *rate));
           while (!stop && Clock::now() < due) {
@@ -706,8 +710,14 @@ int RunOnline(const OnlineConfig& args) {
     }
   }
   if (stop) session.set_interrupted();
-  // The live detector finishes the frames it has taken; their fixes are drained below.
-  camera_stop = true;
+  // The live detector finishes the frames it has taken; their fixes are drained below. At the
+  // end of a replayed log it first takes the frames up to the log's last epoch.
+  const bool live_file = camera_live && live.source.rfind("/dev/", 0) != 0 && !IsCharDevice(live.source);
+  if (stop || !ofs_replayed || !live_file || !session.fatal().empty() ||
+      !session.solver_error().empty()) {
+    camera_stop = true;
+  }
+  anchor->End(t_last);
   if (live_thread.joinable()) live_thread.join();
   // Everything already received is processed before the end (nothing lost on SIGINT).
   if (session.fatal().empty() && session.solver_error().empty()) {

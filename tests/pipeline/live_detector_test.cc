@@ -28,6 +28,7 @@
 #include "frontend/frame_renderer.h"
 #include "io/files.h"
 #include "tests/cli_test_util.h"
+#include "tests/pipeline/live_test_util.h"
 
 namespace ofsfuse::pipeline {
 namespace {
@@ -35,34 +36,7 @@ namespace {
 namespace fs = std::filesystem;
 using testutil::RunOfsfuse;
 using testutil::Slurp;
-
-// One rendered 3 s run (15 frames at 5 Hz) with its FFV1 video, shared by the tests of this
-// program and reused across the processes ctest starts (built once per binary, in a folder
-// named after the binary's mtime; made in a private folder and renamed into place).
-const fs::path& RenderedRun() {
-  static const fs::path dir = [] {
-    struct stat st {};
-    ::stat(OFSFUSE_BINARY, &st);
-    const fs::path d = fs::temp_directory_path() /
-                       ("ofsfuse_live_run_" + std::to_string(static_cast<long>(st.st_mtime)));
-    if (fs::exists(d / "done")) return d;
-    const fs::path tmp = fs::temp_directory_path() / ("ofsfuse_live_run_tmp_" + std::to_string(::getpid()));
-    fs::remove_all(tmp);
-    const testutil::CliResult r =
-        RunOfsfuse({"simulate", "--scenario", "phase2", "--seed", "5", "--duration", "3",
-                    "--camera-rate", "5", "--images", "--out", (tmp / "run").string(), "--video",
-                    (tmp / "run" / "video.mkv").string()},
-                   600);
-    EXPECT_EQ(r.rc, 0) << r.err;
-    testutil::Put(tmp / "done", "");
-    std::error_code ec;
-    fs::rename(tmp, d, ec);  // another process may have won: use its copy
-    if (ec) fs::remove_all(tmp);
-    return d;
-  }();
-  return dir;
-}
-fs::path RunDir() { return RenderedRun() / "run"; }
+using testutil::RunDir;
 
 std::vector<CameraFix> DetectFramesCli(const fs::path& out) {
   const auto r = RunOfsfuse({"detect", "--intrinsics", (RunDir() / "camera.yaml").string(),
