@@ -8,6 +8,7 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -45,6 +46,18 @@ std::vector<double> Numbers(const std::vector<std::string>& v) {
   std::vector<double> out;
   for (const std::string& s : v) out.push_back(std::stod(s));
   return out;
+}
+
+// Waits until the file has at least n lines (true) or 30 s pass.
+bool WaitForLines(const fs::path& path, size_t n) {
+  for (int i = 0; i < 3000; ++i) {
+    if (fs::exists(path)) {
+      const std::string s = Slurp(path);
+      if (static_cast<size_t>(std::count(s.begin(), s.end(), '\n')) >= n) return true;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  return false;
 }
 
 nlohmann::json Summary(const fs::path& out) {
@@ -86,7 +99,8 @@ TEST(OnlineLive, SigintMidRunLosesNoEpoch) {
   const fs::path d = testutil::ScratchDir("onlive");
   const testutil::ChildProcess c =
       testutil::StartOfsfuse(OnlineLiveArgs(d, "realtime"), false, (d / "err.txt").string());
-  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  // Mid-run: 0.5 s of the 3 s log published (whatever the start-up took on a loaded machine).
+  ASSERT_TRUE(WaitForLines(d / "live.csv", 51));
   ::kill(c.pid, SIGINT);
   ASSERT_EQ(testutil::WaitChild(c.pid, 60), 0) << Slurp(d / "err.txt");
   const std::vector<std::string> ofs_t = TimesOf(RunDir() / "ofs.csv");
@@ -158,7 +172,8 @@ TEST(OnlineLive, RecordKeepsTheFixesReceivedByUdp) {
        "--rate", "realtime", "--out", (d / "live.csv").string(), "--record",
        (d / "rec").string()},
       false, (d / "err.txt").string());
-  std::this_thread::sleep_for(std::chrono::milliseconds(700));
+  // The receiver is bound before --out is opened: once the stream has its first epochs, send.
+  ASSERT_TRUE(WaitForLines(d / "live.csv", 3));
   // The simulator's fixes as a detector would send them, one row per datagram.
   const int tx = ::socket(AF_INET, SOCK_DGRAM, 0);
   std::istringstream in(Slurp(RunDir() / "camera.csv"));
