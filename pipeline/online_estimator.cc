@@ -46,6 +46,7 @@ OnlineEstimator::OnlineEstimator(const Rig& rig, graph::SlidingWindowOptions opt
       smoother_(std::make_unique<graph::SlidingWindowSmoother>(rig, options)),
       propagator_(rig, smoother_->options().batch),
       n_sensors_(static_cast<int>(rig.sensors.size())) {
+  known_start_ = smoother_->options().batch.initial_pose_GB.has_value();
   if (async_) worker_ = std::thread(&OnlineEstimator::Worker, this);
 }
 
@@ -86,6 +87,7 @@ TrajectoryPoint OnlineEstimator::AddEpoch(const OfsEpoch& e) {
     ThrowIfFailed();
     TrajectoryPoint p;
     RunSync([&] { p = smoother_->AddEpoch(e); }, true);
+    last_aligned_ = known_start_ || smoother_->stats().fixes_used > 0;
     return p;
   }
   if (finished_) throw std::logic_error("OnlineEstimator::AddEpoch after Finish");
@@ -114,6 +116,7 @@ TrajectoryPoint OnlineEstimator::AddEpoch(const OfsEpoch& e) {
   if (fresh && s.seq > applied_seq_ && (since_.empty() || since_.front().first <= s.seq + 1)) {
     while (!since_.empty() && since_.front().first <= s.seq) since_.pop_front();
     state_ = std::move(s.state);
+    state_aligned_ = s.aligned;
     applied_seq_ = s.seq;
     for (const auto& [seq, epoch] : since_) {
       propagator_.Propagate(epoch, &state_);
@@ -139,6 +142,7 @@ TrajectoryPoint OnlineEstimator::AddEpoch(const OfsEpoch& e) {
   } else {
     p = propagator_.Propagate(e, &state_);
   }
+  last_aligned_ = known_start_ || state_aligned_;
   since_.emplace_back(seq_, e);
   if (since_.size() > kMaxSince) since_.pop_front();
   {
@@ -231,7 +235,7 @@ void OnlineEstimator::Solve(bool final) {
 }
 
 void OnlineEstimator::Solved() {
-  Solution s{smoother_->Propagation(), worker_seq_};
+  Solution s{smoother_->Propagation(), worker_seq_, smoother_->stats().fixes_used > 0};
   std::lock_guard<std::mutex> lock(mutex_);
   solution_ = std::move(s);
   have_solution_ = true;

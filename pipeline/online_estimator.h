@@ -84,6 +84,11 @@ class OnlineEstimator {
   void WaitIdle();
 
   bool asynchronous() const { return async_; }
+  // Whether the pose the last AddEpoch returned rests on a camera fix: true once a fix has
+  // aligned the window (synchronous: the smoother has used a fix; asynchronous: the solution it
+  // was propagated from had one), or from the start when the options give initial_pose_GB.
+  // Before, it is dead reckoning from the start prior (prior_sigma_xy: metres off).
+  bool aligned() const { return last_aligned_; }
   // Valid after Finish() (or at any time in the synchronous mode).
   const graph::OnlineStats& stats() const { return smoother_->stats(); }
   // The reports of the solves so far (a copy: the worker appends to them).
@@ -98,6 +103,7 @@ class OnlineEstimator {
   struct Solution {
     graph::PropagationState state;
     long seq = 0;  // number of epochs the worker had added when it solved
+    bool aligned = false;  // the window had used a fix
   };
   using Item = std::variant<OfsEpoch, CameraFix>;
   void Worker();
@@ -129,6 +135,9 @@ class OnlineEstimator {
   double last_t_ = 0.0;
   int n_sensors_ = 0;
   int solutions_applied_ = 0;
+  bool known_start_ = false;     // initial_pose_GB given
+  bool state_aligned_ = false;   // state_ derives from an aligned solution
+  bool last_aligned_ = false;
   long repropagated_ = 0;
 
   // Shared (under mutex_).

@@ -274,12 +274,20 @@ class OnlineSession {
         AddFix(file_fixes_[next_file_fix_++]);
       }
       const TrajectoryPoint p = smoother_.AddEpoch(epoch);
-      const std::string row = io::FormatTrajectoryRow(p, true, true);
-      WriteLine(out_, row);
-      if (udp_out_) {
-        asio::error_code ec_udp;
-        udp_out_->send_to(asio::buffer(row), udp_target_, 0, ec_udp);
-        if (ec_udp) ++udp_errors_;
+      // Start-up: a pose before the first fix aligned the window is the start prior dead
+      // reckoned (metres off): not published unless asked for (docs/live.md).
+      if (smoother_.aligned() || args_.publish_unaligned) {
+        const std::string row = io::FormatTrajectoryRow(p, true, true);
+        WriteLine(out_, row);
+        if (udp_out_) {
+          asio::error_code ec_udp;
+          udp_out_->send_to(asio::buffer(row), udp_target_, 0, ec_udp);
+          if (ec_udp) ++udp_errors_;
+        }
+        ++published_;
+        if (!smoother_.aligned()) ++published_unaligned_;
+      } else {
+        ++withheld_;
       }
       const Clock::time_point t_written = Clock::now();
       latency_s_.Add(std::chrono::duration<double>(t_written - t_start).count());
@@ -360,6 +368,9 @@ class OnlineSession {
     }
     auto ms = [](const LatencyHistogram& h, double q) { return 1e3 * h.Percentile(q); };
     return {{"epochs", s.epochs},
+            {"published", published_},
+            {"withheld_unaligned", withheld_},
+            {"published_unaligned", published_unaligned_},
             {"lines", line_no_},
             {"bad_lines", bad_lines_},
             {"time_jumps_rejected", time_jumps_},
@@ -457,6 +468,7 @@ class OnlineSession {
   asio::ip::udp::endpoint udp_target_;
   int line_no_ = 0, bad_lines_ = 0, time_jumps_ = 0, camera_lines_ = 0, bad_camera_lines_ = 0;
   int udp_errors_ = 0;
+  long published_ = 0, withheld_ = 0, published_unaligned_ = 0;
   bool have_last_t_ = false, interrupted_ = false;
   double last_t_ = 0.0;
   std::string fatal_;

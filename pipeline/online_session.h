@@ -50,6 +50,9 @@ struct OnlineConfig {
   bool async = false;          // solve on a worker thread even for a file
   bool skip_bad_lines = false;
   bool no_covariance = false;
+  // Publish (--out, --udp) the epochs before the first fix aligned the window too: the start
+  // prior dead reckoned. Default: they are withheld and counted (summary withheld_unaligned).
+  bool publish_unaligned = false;
   // Tests only: OnlineEstimator::SolveHook (fault injection); empty from the command line.
   std::function<void(int solve_index)> before_solve;
 };

@@ -98,7 +98,7 @@ class OnlineCli : public ::testing::Test {
   std::string P(const std::string& name) const { return (dir_ / name).string(); }
   std::vector<std::string> Base() const {
     return {"online", "--rig", P("rig.yaml"), "--camera", P("camera.csv"), "--out", P("out.csv"),
-            "--final-out", P("final.csv"), "--window", "3"};
+            "--final-out", P("final.csv"), "--window", "3", "--publish-unaligned"};
   }
   std::string Rows(size_t from, size_t to) const {  // lines_[from, to) joined
     std::string s;

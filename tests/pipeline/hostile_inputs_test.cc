@@ -191,9 +191,10 @@ TEST_F(HostileInputs, HugeGapAndTinyBiasIntervalStayBoundedByTheData) {
   for (const std::string cmd : {"online", "smooth"}) {
     SCOPED_TRACE(cmd);
     double elapsed = 0.0;
-    ASSERT_EQ(Run({cmd, "--rig", P("rig.yaml"), "--ofs", P("gap.csv"), "--camera", P("gapcam.csv"),
-                   "--out", P("o.csv")},
-                  &elapsed, 60.0),
+    std::vector<std::string> args = {cmd, "--rig", P("rig.yaml"), "--ofs", P("gap.csv"),
+                                     "--camera", P("gapcam.csv"), "--out", P("o.csv")};
+    if (cmd == "online") args.push_back("--publish-unaligned");  // every epoch, start-up too
+    ASSERT_EQ(Run(args, &elapsed, 60.0),
               0)
         << Err();
     EXPECT_LT(elapsed, 15.0);
@@ -220,7 +221,8 @@ TEST_F(HostileInputs, SigtermDuringGappedOnlineRunEndsFastWithEveryReceivedEpoch
   WriteGapped(1000.0);
   // --rate 10: the 10 s before the gap take 1 s, the gap 100 s.
   const pid_t pid = Start({"online", "--rig", P("rig.yaml"), "--ofs", P("gap.csv"), "--camera",
-                           P("gapcam.csv"), "--out", P("o.csv"), "--rate", "10"},
+                           P("gapcam.csv"), "--out", P("o.csv"), "--rate", "10",
+                           "--publish-unaligned"},
                           P("err.txt"));
   ASSERT_GT(pid, 0);
   std::this_thread::sleep_for(std::chrono::milliseconds(2500));  // inside the gap
@@ -275,7 +277,7 @@ TEST_F(HostileInputs, BadFirstFixInOnlineIsDroppedWhenTheNextFixContradictsIt) {
   io::WriteOfsCsv(P("o.csv"), r.ofs);
   io::WriteCameraCsv(P("c.csv"), cam);
   ASSERT_EQ(Run({"online", "--rig", P("r.yaml"), "--ofs", P("o.csv"), "--camera", P("c.csv"),
-                 "--out", P("out.csv"), "--final-out", P("final.csv")}),
+                 "--out", P("out.csv"), "--final-out", P("final.csv"), "--publish-unaligned"}),
             0)
       << Err();
   EXPECT_EQ(Sidecar("out.csv")["summary"]["fixes_rejected_first"], 1);

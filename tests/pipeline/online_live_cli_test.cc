@@ -77,10 +77,15 @@ TEST(OnlineLive, LiveVideoCameraPublishesEveryEpochOnce) {
   ASSERT_EQ(r.rc, 0) << r.err;
   const std::vector<double> ofs_t = Numbers(TimesOf(RunDir() / "ofs.csv"));
   const std::vector<double> out_t = Numbers(TimesOf(d / "live.csv"));
-  ASSERT_EQ(out_t.size(), ofs_t.size());  // one pose per epoch, none twice, none missing
-  for (size_t k = 0; k < ofs_t.size(); ++k) EXPECT_NEAR(out_t[k], ofs_t[k], 1e-9) << k;
-  EXPECT_EQ(TimesOf(d / "final.csv").size(), ofs_t.size());
   const nlohmann::json s = Summary(d / "live.csv");
+  // One pose per epoch, none twice, none missing, from the first epoch after a fix aligned the
+  // run (the ones before are the start prior: withheld and counted).
+  const size_t w = s["withheld_unaligned"].get<size_t>();
+  ASSERT_EQ(w + out_t.size(), ofs_t.size());
+  ASSERT_GT(out_t.size(), 0u);  // (how many were withheld depends on the detection latency)
+  for (size_t k = 0; k < out_t.size(); ++k) EXPECT_NEAR(out_t[k], ofs_t[w + k], 1e-9) << k;
+  EXPECT_EQ(s["published_unaligned"].get<int>(), 0);
+  EXPECT_EQ(TimesOf(d / "final.csv").size(), ofs_t.size());
   const nlohmann::json& cam = s["live_camera"];
   EXPECT_EQ(cam["frames"].get<int>(), 15);
   // Every frame used or counted: a fix, a frame without one, or dropped (fell behind).
@@ -100,19 +105,20 @@ TEST(OnlineLive, SigintMidRunLosesNoEpoch) {
   const testutil::ChildProcess c =
       testutil::StartOfsfuse(OnlineLiveArgs(d, "realtime"), false, (d / "err.txt").string());
   // Mid-run: 0.5 s of the 3 s log published (whatever the start-up took on a loaded machine).
-  ASSERT_TRUE(WaitForLines(d / "live.csv", 51));
+  ASSERT_TRUE(WaitForLines(d / "live.csv", 51));  // header + 50 epochs
   ::kill(c.pid, SIGINT);
   ASSERT_EQ(testutil::WaitChild(c.pid, 60), 0) << Slurp(d / "err.txt");
   const std::vector<std::string> ofs_t = TimesOf(RunDir() / "ofs.csv");
   const std::vector<double> out_t = Numbers(TimesOf(d / "live.csv"));
   const nlohmann::json s = Summary(d / "live.csv");
   EXPECT_TRUE(s["interrupted"].get<bool>());
-  const size_t k = out_t.size();
-  ASSERT_GT(k, 10u);
+  const size_t k = s["epochs"].get<size_t>();
+  const size_t w = s["withheld_unaligned"].get<size_t>();
+  ASSERT_GT(k, 50u);
   ASSERT_LT(k, ofs_t.size());  // stopped mid-run
-  // Every epoch read before the signal was published, in order, once.
-  EXPECT_EQ(static_cast<size_t>(s["epochs"].get<int>()), k);
-  for (size_t i = 0; i < k; ++i) EXPECT_NEAR(out_t[i], std::stod(ofs_t[i]), 1e-9) << i;
+  // Every epoch read before the signal was published (after the start-up ones), in order, once.
+  ASSERT_EQ(w + out_t.size(), k);
+  for (size_t i = 0; i < out_t.size(); ++i) EXPECT_NEAR(out_t[i], std::stod(ofs_t[w + i]), 1e-9) << i;
   // and left the window as a final estimate.
   EXPECT_EQ(TimesOf(d / "final.csv").size(), k);
 }
@@ -173,7 +179,7 @@ TEST(OnlineLive, RecordKeepsTheFixesReceivedByUdp) {
        (d / "rec").string()},
       false, (d / "err.txt").string());
   // The receiver is bound before --out is opened: once the stream has its first epochs, send.
-  ASSERT_TRUE(WaitForLines(d / "live.csv", 3));
+  ASSERT_TRUE(WaitForLines(d / "live.csv", 1));
   // The simulator's fixes as a detector would send them, one row per datagram.
   const int tx = ::socket(AF_INET, SOCK_DGRAM, 0);
   std::istringstream in(Slurp(RunDir() / "camera.csv"));
@@ -214,7 +220,7 @@ TEST(OnlineLive, StdinHonoursRateRealtime) {
   const auto start = std::chrono::steady_clock::now();
   std::string err;
   const int rc = testutil::Sh(testutil::Cli("online --rig " + (RunDir() / "rig.yaml").string() +
-                                            " --ofs - --rate realtime --out " +
+                                            " --ofs - --rate realtime --publish-unaligned --out " +
                                             (d / "out.csv").string() + " < " +
                                             (d / "ofs3.csv").string()),
                               nullptr, &err);
@@ -223,6 +229,49 @@ TEST(OnlineLive, StdinHonoursRateRealtime) {
   // The replay pacing: the rows' own timing (a duration check of the pacing, not a speed test).
   EXPECT_GE(wall, 0.97 * (t - t0));
   EXPECT_EQ(TimesOf(d / "out.csv").size(), TimesOf(d / "ofs3.csv").size());
+}
+
+TEST(OnlineStartup, NoPoseIsPublishedBeforeTheFirstFixAlignsTheRun) {
+  const fs::path d = testutil::ScratchDir("onlive");
+  // The simulator's fixes from t = 1 s on: the first second is dead reckoning from the start
+  // prior (the origin), while the robot starts elsewhere.
+  std::vector<CameraFix> fixes = io::ReadCameraCsv((RunDir() / "camera.csv").string());
+  fixes.erase(std::remove_if(fixes.begin(), fixes.end(), [](const CameraFix& f) { return f.t < 1.0; }),
+              fixes.end());
+  ASSERT_FALSE(fixes.empty());
+  io::WriteCameraCsv((d / "late.csv").string(), fixes);
+  const std::vector<std::string> base = {"online", "--rig", (RunDir() / "rig.yaml").string(),
+                                         "--ofs", (RunDir() / "ofs.csv").string(), "--camera",
+                                         (d / "late.csv").string()};
+  std::vector<std::string> held = base, all = base;
+  held.insert(held.end(), {"--out", (d / "held.csv").string()});
+  all.insert(all.end(), {"--out", (d / "all.csv").string(), "--publish-unaligned"});
+  ASSERT_EQ(RunOfsfuse(held).rc, 0);
+  ASSERT_EQ(RunOfsfuse(all).rc, 0);
+  const Trajectory truth = io::ReadTrajectoryCsv((RunDir() / "truth.csv").string());
+  const Trajectory h = io::ReadTrajectoryCsv((d / "held.csv").string());
+  const Trajectory a = io::ReadTrajectoryCsv((d / "all.csv").string());
+  ASSERT_EQ(a.points.size(), truth.points.size());
+  // The first published epoch is the first at or after the first fix (the fix is added when the
+  // replay reaches its time, before that epoch is published).
+  ASSERT_FALSE(h.points.empty());
+  size_t first = 0;
+  while (truth.points[first].t < fixes.front().t - 1e-9) ++first;
+  EXPECT_NEAR(h.points.front().t, truth.points[first].t, 1e-9);
+  ASSERT_EQ(h.points.size(), truth.points.size() - first);
+  EXPECT_EQ(Summary(d / "held.csv")["withheld_unaligned"].get<size_t>(), first);
+  // What was withheld is far off (the start prior), what is published is on the truth: the
+  // robot starts ~0.2 m from the origin, the aligned poses are within a few camera sigmas.
+  double worst_withheld = 0.0, worst_published = 0.0;
+  for (size_t k = 0; k < a.points.size(); ++k) {
+    const double e = std::hypot(a.points[k].T_GB.x() - truth.points[k].T_GB.x(),
+                                a.points[k].T_GB.y() - truth.points[k].T_GB.y());
+    (k < first ? worst_withheld : worst_published) =
+        std::max(k < first ? worst_withheld : worst_published, e);
+  }
+  EXPECT_GT(worst_withheld, 0.05);
+  EXPECT_LT(worst_published, 0.01);
+  EXPECT_EQ(Summary(d / "all.csv")["published_unaligned"].get<size_t>(), first);
 }
 
 TEST(OnlineLive, DeviceErrorsCarryTheSystemTextAndExitTwo) {

@@ -86,6 +86,7 @@ class OnlineSession : public ::testing::Test {
   // Runs the session; returns its exit code, stderr in *err.
   int Run(std::string* err) {
     ::testing::internal::CaptureStderr();
+    config_.publish_unaligned = true;  // every epoch, as the estimator counts them
     const int code = RunOnline(config_);
     *err = ::testing::internal::GetCapturedStderr();
     return code;
