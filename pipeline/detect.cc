@@ -60,22 +60,39 @@ std::vector<double> ReadVideoTimes(const std::string& path) {
   int line_no = 0;
   if (!lines.Next(&line, &line_no)) throw InputError(path + ":1:1: empty file, expected header t");
   const io::csv::Header header = io::csv::ParseHeader(line, path, line_no);
-  if (header.fields.size() != 1 || header.Find("t") != 0) {
-    throw InputError(path + ":1:1: expected the header t");
-  }
+  const int col = header.Find("t");
+  if (col < 0) throw InputError(path + ":1:1: expected a header with a column t");
   std::vector<double> t;
   std::vector<io::csv::Field> fields;
   while (lines.Next(&line, &line_no)) {
     io::csv::SplitFields(line, &fields);
-    if (fields.size() != 1) io::csv::Fail(path, line_no, 1, "expected 1 field (t)", line);
-    const double v = io::csv::ParseDouble(path, line_no, fields[0], "t");
+    if (fields.size() != header.fields.size()) {
+      io::csv::Fail(path, line_no, 1,
+                    fmt::format("expected {} fields like the header", header.fields.size()), line);
+    }
+    const double v = io::csv::ParseDouble(path, line_no, fields[col], "t");
     if (!t.empty() && !(v > t.back())) {
-      io::csv::Fail(path, line_no, fields[0].column, "t must be strictly increasing", fields[0].text);
+      io::csv::Fail(path, line_no, fields[col].column, "t must be strictly increasing",
+                    fields[col].text);
     }
     t.push_back(v);
   }
   if (t.empty()) throw InputError(path + ":2:1: no rows");
   return t;
+}
+
+nlohmann::json DetectOptionsJson(const DetectOptions& o) {
+  return {{"quad_decimate", o.tag.quad_decimate},
+          {"quad_sigma", o.tag.quad_sigma},
+          {"refine_edges", o.tag.refine_edges},
+          {"decode_sharpening", o.tag.decode_sharpening},
+          {"max_hamming", o.tag.max_hamming},
+          {"corner_sigma_px", o.pnp.corner_sigma_px},
+          {"ransac_min_corners", o.pnp.ransac_min_corners},
+          {"ransac_threshold_px", o.pnp.ransac_threshold_px},
+          {"pose", o.planar ? "planar" : "6dof"},
+          {"fixed_ground", o.fixed_ground},
+          {"max_tilt_deg", o.max_tilt_deg}};
 }
 
 FrameFixer::FrameFixer(const std::string& camera_yaml, const std::string& markers_yaml,

@@ -8,6 +8,8 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
+
 #include "core/types.h"
 #include "frontend/apriltag_detector.h"
 #include "frontend/camera_model.h"
@@ -25,7 +27,8 @@ struct FrameRef {
 // frames.csv: header t,file; t strictly increasing; file relative to the csv's folder. Throws
 // InputError("PATH:LINE:COLUMN: ...").
 std::vector<FrameRef> ReadFramesCsv(const std::string& path);
-// video_times.csv: header t, one row per frame of the video, strictly increasing.
+// video_times.csv: a header with a column t (other columns ignored: a frames.csv works too),
+// one row per frame of the video, t strictly increasing.
 std::vector<double> ReadVideoTimes(const std::string& path);
 
 struct DetectOptions {
@@ -35,6 +38,9 @@ struct DetectOptions {
   bool fixed_ground = false;   // T_CG once, from the first frame with ground tags
   double max_tilt_deg = 5.0;   // 6-DoF only: drop fixes whose body z axis tilts more than this
 };
+
+// Every option that changes the fixes (not nthreads), for sidecars and stage keys.
+nlohmann::json DetectOptionsJson(const DetectOptions& o);
 
 // A frame that gave no fix, and why.
 struct RejectedFrame {

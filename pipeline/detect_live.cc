@@ -212,28 +212,19 @@ int RunDetectLive(const DetectLiveConfig& config) {
       {"udp_send_errors", udp_errors},
       {"interrupted", g_stop.load()}};
   if (!config.out.empty()) {
-    const DetectOptions& d = cam.detector.detect;
-    const nlohmann::json cfg = {{"command", "detect --live"},
-                                {"source", cam.source},
-                                {"intrinsics", cam.intrinsics},
-                                {"markers", cam.markers},
-                                {"times", cam.source_options.times},
-                                {"rate", cam.rate},
-                                {"udp", config.udp},
-                                {"workers", cam.detector.workers},
-                                {"queue", stats.queue_capacity},
-                                {"exposure_offset_s", cam.detector.exposure_offset_s},
-                                {"time_offset_s", cam.detector.time_offset_s},
-                                {"quad_decimate", d.tag.quad_decimate},
-                                {"quad_sigma", d.tag.quad_sigma},
-                                {"nthreads", d.tag.nthreads},
-                                {"refine_edges", d.tag.refine_edges},
-                                {"decode_sharpening", d.tag.decode_sharpening},
-                                {"corner_sigma_px", d.pnp.corner_sigma_px},
-                                {"ransac_threshold_px", d.pnp.ransac_threshold_px},
-                                {"fixed_ground", d.fixed_ground},
-                                {"max_tilt_deg", d.max_tilt_deg},
-                                {"pose", d.planar ? "planar" : "6dof"}};
+    nlohmann::json cfg = {{"command", "detect --live"},
+                          {"source", cam.source},
+                          {"intrinsics", cam.intrinsics},
+                          {"markers", cam.markers},
+                          {"times", cam.source_options.times},
+                          {"rate", cam.rate},
+                          {"udp", config.udp},
+                          {"workers", cam.detector.workers},
+                          {"queue", stats.queue_capacity},
+                          {"exposure_offset_s", cam.detector.exposure_offset_s},
+                          {"time_offset_s", cam.detector.time_offset_s},
+                          {"nthreads", cam.detector.detect.tag.nthreads}};
+    cfg.update(DetectOptionsJson(cam.detector.detect));
     io::WriteSidecarJson(config.out, cfg, summary);
   }
   std::fprintf(stderr,

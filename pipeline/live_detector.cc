@@ -59,35 +59,6 @@ bool IsCharDevice(const std::string& path) {
   return ::stat(path.c_str(), &st) == 0 && S_ISCHR(st.st_mode);
 }
 
-// Column t of a CSV (video_times.csv, frames.csv), strictly increasing.
-std::vector<double> ReadTimesColumn(const std::string& path) {
-  const std::string text = io::ReadFile(path);
-  io::csv::LineReader lines(text);
-  std::string_view line;
-  int line_no = 0;
-  if (!lines.Next(&line, &line_no)) throw InputError(path + ":1:1: empty file, expected a header with t");
-  const io::csv::Header header = io::csv::ParseHeader(line, path, line_no);
-  const int col = header.Find("t");
-  if (col < 0) throw InputError(path + ":1:1: no column t in the header");
-  std::vector<double> t;
-  std::vector<io::csv::Field> fields;
-  while (lines.Next(&line, &line_no)) {
-    io::csv::SplitFields(line, &fields);
-    if (fields.size() != header.fields.size()) {
-      io::csv::Fail(path, line_no, 1,
-                    fmt::format("expected {} fields like the header", header.fields.size()), line);
-    }
-    const double v = io::csv::ParseDouble(path, line_no, fields[col], "t");
-    if (!t.empty() && !(v > t.back())) {
-      io::csv::Fail(path, line_no, fields[col].column, "t must be strictly increasing",
-                    fields[col].text);
-    }
-    t.push_back(v);
-  }
-  if (t.empty()) throw InputError(path + ":2:1: no rows");
-  return t;
-}
-
 // Waits until the frame stamped t is due; false when stopped first.
 class Pacer {
  public:
@@ -166,7 +137,7 @@ class VideoSource : public FrameSource {
       if (std::filesystem::is_regular_file(beside)) times = beside.string();
     }
     if (!times.empty()) {
-      times_ = ReadTimesColumn(times);
+      times_ = ReadVideoTimes(times);
       times_path_ = times;
     }
     if (!cap_.open(path) || !cap_.isOpened()) {

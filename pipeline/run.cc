@@ -43,20 +43,6 @@ namespace {
 // Bumped when a stage's outputs change meaning, so that old stages.json keys never match.
 constexpr int kStageSchema = 1;
 
-json DetectOptionsJson(const DetectOptions& o) {
-  return {{"quad_decimate", o.tag.quad_decimate},
-          {"quad_sigma", o.tag.quad_sigma},
-          {"refine_edges", o.tag.refine_edges},
-          {"decode_sharpening", o.tag.decode_sharpening},
-          {"max_hamming", o.tag.max_hamming},
-          {"corner_sigma_px", o.pnp.corner_sigma_px},
-          {"ransac_min_corners", o.pnp.ransac_min_corners},
-          {"ransac_threshold_px", o.pnp.ransac_threshold_px},
-          {"pose", o.planar ? "planar" : "6dof"},
-          {"fixed_ground", o.fixed_ground},
-          {"max_tilt_deg", o.max_tilt_deg}};
-}
-
 std::string CsvSafe(std::string s) {
   for (char& c : s) {
     if (c == ',' || c == '\n' || c == '\r') c = ';';
