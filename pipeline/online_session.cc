@@ -587,7 +587,6 @@ int RunOnline(const OnlineConfig& args) {
                        (errno != 0 ? std::string(": ") + std::strerror(errno) : std::string()));
     }
   }
-  std::istream& ofs_in = ofs_stdin ? std::cin : ofs_file;
   std::shared_ptr<SerialPort> serial_port;
   if (!serial.empty()) serial_port = OpenSerial(serial, args.baud);
   if (camera_live && !ofs_live && !rate) {
@@ -661,7 +660,8 @@ int RunOnline(const OnlineConfig& args) {
   }
 
   // Reader threads block in read(): detached, they end with the process.
-  if (ofs_live && serial.empty()) std::thread(FdReader, 0, EventType::kOfsLine, queue).detach();
+  // stdin (live, or paced from the queue so that a signal stops an idle pipe too).
+  if (ofs_stdin) std::thread(FdReader, 0, EventType::kOfsLine, queue).detach();
   if (!serial.empty()) std::thread(SerialReader, serial, serial_port, queue).detach();
   if (args.camera == "-") std::thread(FdReader, 0, EventType::kCameraLine, queue).detach();
 
@@ -689,9 +689,22 @@ int RunOnline(const OnlineConfig& args) {
     double t0 = 0.0;
     bool go = true;
     ofs_replayed = true;
-    while (go && !stop && std::getline(ofs_in, line)) {
+    // The next OFS line: from the file, or (stdin) from the reader thread through the queue,
+    // handling the camera lines, the end and a signal met on the way.
+    auto next_line = [&](std::string* out) -> bool {
+      if (!ofs_stdin) return static_cast<bool>(std::getline(ofs_file, *out));
+      for (;;) {
+        Event e = queue->Pop();
+        if (e.type == EventType::kOfsLine) {
+          *out = std::move(e.text);
+          return true;
+        }
+        if (!handle(e)) return false;
+      }
+    };
+    while (go && !stop && next_line(&line)) {
       Event e;
-      while (go && queue->TryPop(&e)) go = handle(e);
+      while (!ofs_stdin && go && queue->TryPop(&e)) go = handle(e);
       if (!go) break;
       if (rate) {
         // Pace by the row's t (its first field); a row without a number is not delayed.

@@ -231,6 +231,25 @@ TEST(OnlineLive, StdinHonoursRateRealtime) {
   EXPECT_EQ(TimesOf(d / "out.csv").size(), TimesOf(d / "ofs3.csv").size());
 }
 
+TEST(OnlineLive, SigintStopsAPacedStdinThatHasGoneQuiet) {
+  const fs::path d = testutil::ScratchDir("onlive");
+  const testutil::ChildProcess c = testutil::StartOfsfuse(
+      {"online", "--rig", (RunDir() / "rig.yaml").string(), "--ofs", "-", "--rate", "realtime",
+       "--publish-unaligned", "--out", (d / "out.csv").string()},
+      true, (d / "err.txt").string());
+  // Ten rows, then the writer keeps the pipe open and sends nothing.
+  std::istringstream in(Slurp(RunDir() / "ofs.csv"));
+  std::string text, line;
+  for (int i = 0; i < 11 && std::getline(in, line); ++i) text += line + "\n";
+  ASSERT_EQ(::write(c.stdin_fd, text.data(), text.size()), static_cast<ssize_t>(text.size()));
+  ASSERT_TRUE(WaitForLines(d / "out.csv", 11));
+  ::kill(c.pid, SIGINT);
+  EXPECT_EQ(testutil::WaitChild(c.pid, 20), 0) << Slurp(d / "err.txt");  // not -2 (hung)
+  ::close(c.stdin_fd);
+  EXPECT_EQ(TimesOf(d / "out.csv").size(), 10u);
+  EXPECT_TRUE(Summary(d / "out.csv")["interrupted"].get<bool>());
+}
+
 TEST(OnlineStartup, NoPoseIsPublishedBeforeTheFirstFixAlignsTheRun) {
   const fs::path d = testutil::ScratchDir("onlive");
   // The simulator's fixes from t = 1 s on: the first second is dead reckoning from the start
