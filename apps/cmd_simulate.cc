@@ -164,6 +164,7 @@ void RunSimulate(const SimulateArgs& args) {
     outputs.AddOutput("--video (times)", VideoTimesPath(args.video));
   }
   outputs.CheckPaths();
+  if (!args.video.empty()) frontend::CheckVideoWritable(args.video, args.video_codec);
   sim::SimConfig config;
   config.scenario = sim::ParseScenario(args.scenario);
   config.drift = sim::ParseDrift(args.drift);

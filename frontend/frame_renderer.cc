@@ -411,34 +411,60 @@ std::vector<RenderedFrame> WriteRenderedRun(const std::string& dir, const FrameR
   return frames;
 }
 
+namespace {
+
+int VideoFourcc(const std::string& codec) {
+  if (codec == "ffv1") return cv::VideoWriter::fourcc('F', 'F', 'V', '1');
+  if (codec == "mjpg") return cv::VideoWriter::fourcc('M', 'J', 'P', 'G');
+  throw InputError("--video-codec: expected ffv1 or mjpg, got '" + codec + "'");
+}
+
+std::filesystem::path PartialVideoPath(const std::filesystem::path& target) {
+  return target.parent_path() /
+         ("." + target.stem().string() + ".partial" + target.extension().string());
+}
+
+// Opens `writer` on `temp`; InputError naming the alternative when this build cannot.
+void OpenVideoWriter(cv::VideoWriter* writer, const std::filesystem::path& temp,
+                     const std::string& video_path, const std::string& codec, double fps,
+                     cv::Size size) {
+  if (!writer->open(temp.string(), cv::CAP_FFMPEG, VideoFourcc(codec), fps, size,
+                    /*isColor=*/false) ||
+      !writer->isOpened()) {
+    std::error_code ec;
+    std::filesystem::remove(temp, ec);
+    throw InputError(video_path + ": this OpenCV build cannot write " + codec + " into '" +
+                     std::filesystem::path(video_path).extension().string() +
+                     "' (FFmpeg backend); try --video-codec " + (codec == "ffv1" ? "mjpg" : "ffv1") +
+                     " or a .mkv / .avi name");
+  }
+}
+
+}  // namespace
+
+void CheckVideoWritable(const std::string& video_path, const std::string& codec) {
+  const std::filesystem::path temp = PartialVideoPath(video_path);
+  std::error_code ec;
+  std::filesystem::create_directories(temp.parent_path().empty() ? "." : temp.parent_path(), ec);
+  cv::VideoWriter writer;
+  OpenVideoWriter(&writer, temp, video_path, codec, 10.0, cv::Size(64, 64));
+  writer.write(cv::Mat(64, 64, CV_8UC1, cv::Scalar(128)));
+  writer.release();
+  std::filesystem::remove(temp, ec);
+}
+
 void WriteRenderedVideo(const std::string& dir, const std::vector<RenderedFrame>& frames,
                         const std::string& video_path, const std::string& codec) {
   namespace fs = std::filesystem;
-  int fourcc = 0;
-  if (codec == "ffv1") {
-    fourcc = cv::VideoWriter::fourcc('F', 'F', 'V', '1');
-  } else if (codec == "mjpg") {
-    fourcc = cv::VideoWriter::fourcc('M', 'J', 'P', 'G');
-  } else {
-    throw InputError("--video-codec: expected ffv1 or mjpg, got '" + codec + "'");
-  }
   if (frames.empty()) throw InputError(video_path + ": no frames to write");
   const double span = frames.back().t - frames.front().t;
   const double fps = frames.size() > 1 && span > 0.0 ? (frames.size() - 1) / span : 1.0;
   const fs::path target(video_path);
-  const fs::path temp = target.parent_path() /
-                        ("." + target.stem().string() + ".partial" + target.extension().string());
+  const fs::path temp = PartialVideoPath(target);
   cv::Mat first = cv::imread((fs::path(dir) / frames.front().file).string(), cv::IMREAD_GRAYSCALE);
   if (first.empty()) throw std::runtime_error(frames.front().file + ": cannot read back");
   cv::VideoWriter writer;
-  if (!writer.open(temp.string(), cv::CAP_FFMPEG, fourcc, fps, first.size(), /*isColor=*/false) ||
-      !writer.isOpened()) {
-    std::error_code ec;
-    fs::remove(temp, ec);
-    throw InputError(video_path + ": this OpenCV build cannot write " + codec + " into '" +
-                     target.extension().string() + "' (FFmpeg backend); try --video-codec " +
-                     (codec == "ffv1" ? "mjpg" : "ffv1") + " or a .mkv / .avi name");
-  }
+  OpenVideoWriter(&writer, temp, video_path, codec, fps, first.size());
   for (size_t k = 0; k < frames.size(); ++k) {
     const cv::Mat img =
         k == 0 ? first : cv::imread((fs::path(dir) / frames[k].file).string(), cv::IMREAD_GRAYSCALE);

@@ -140,5 +140,8 @@ std::vector<RenderedFrame> WriteRenderedRun(const std::string& dir, const FrameR
 // message names the alternative); std::runtime_error when a frame cannot be read back.
 void WriteRenderedVideo(const std::string& dir, const std::vector<RenderedFrame>& frames,
                         const std::string& video_path, const std::string& codec);
+// The same InputError as WriteRenderedVideo, found before any frame is rendered: writes and
+// removes a one-frame probe video beside video_path.
+void CheckVideoWritable(const std::string& video_path, const std::string& codec);
 
 }  // namespace ofsfuse::frontend

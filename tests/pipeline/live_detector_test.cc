@@ -259,6 +259,23 @@ TEST(LiveDetector, AFileAtMaxRateWaitsForThePoolAndDropsNothing) {
   for (long k = 0; k < 12; ++k) EXPECT_EQ(order[k], k);
 }
 
+TEST(SimulateVideo, ACodecTheBuildCannotWriteIsRefusedBeforeRendering) {
+  const fs::path d = testutil::ScratchDir("live");
+  // FFV1 does not go into an MP4 container with this OpenCV/FFmpeg.
+  const auto r = RunOfsfuse({"simulate", "--scenario", "phase2", "--duration", "2", "--images",
+                             "--out", (d / "run").string(), "--video", (d / "run" / "v.mp4").string()});
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_NE(r.err.find("cannot write ffv1 into '.mp4'"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("try --video-codec mjpg"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(d / "run" / "frames"));  // nothing rendered
+  EXPECT_FALSE(fs::exists(d / "run" / "v.mp4"));
+  // --video without --images.
+  const auto n = RunOfsfuse({"simulate", "--scenario", "phase2", "--out", (d / "r2").string(),
+                             "--video", (d / "r2" / "v.mkv").string()});
+  EXPECT_EQ(n.rc, 2);
+  EXPECT_NE(n.err.find("--video needs --images"), std::string::npos) << n.err;
+}
+
 TEST(DetectLive, AMissingCameraDeviceIsExitTwoNamingIt) {
   const fs::path d = testutil::ScratchDir("live");
   const auto r = RunOfsfuse({"detect", "--intrinsics", (RunDir() / "camera.yaml").string(),
