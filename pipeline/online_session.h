@@ -2,8 +2,16 @@
 // event queue, signals, outputs and the summary around pipeline::OnlineEstimator.
 //
 // Sources. A file is replayed at `rate` (data time / wall time; "max" = as fast as possible);
-// "-" and serial devices (`serial`, or `ofs` naming a character device) are read live by a
-// reader thread. A first line whose first field is "t" is the header, otherwise the rig's
+// "-" is read live by a reader thread at "max", and replayed like a file (its lines still
+// come through the reader thread, so a signal stops an idle pipe) at any other rate; a serial
+// device (`ofs` naming a character device; `serial` is another name for it) is opened before
+// anything is written (InputError with the system's text) and read by a reader thread.
+// camera "live:SOURCE" runs the live detector (pipeline/live_detector.h) on a thread of the
+// session: its fixes enter the queue as camera.csv rows; a file source runs on the OFS
+// replay's clock (PaceAnchor) and needs a rate other than max.
+// Start-up: an epoch before the first fix aligned the window (OnlineEstimator::aligned) is not
+// published unless `publish_unaligned`; the summary counts withheld and published epochs.
+// `record` writes the run as a run folder (pipeline/run_recorder.h). A first line whose first field is "t" is the header, otherwise the rig's
 // default columns apply. Camera fixes from a file are delivered when the OFS stream passes
 // t_fix + camera_delay_s (to replay a detector's latency); from udp:HOST:PORT one camera.csv
 // row per datagram (a datagram starting with "t," sets the header), in any order.
