@@ -712,7 +712,9 @@ TEST(EkfGate, DefaultGatesNoGoodFixOnCleanRunsAndEveryGrossOutlier) {
     const bool gated = r.fixes[j].use == EkfFixRecord::Use::kGated;
     EXPECT_EQ(gated, static_cast<bool>(run.camera_outlier[j])) << "fix " << j << " NIS "
                                                                 << r.fixes[j].nis;
-    if (gated) EXPECT_GT(r.fixes[j].nis, EkfOptions().gate_chi2);
+    if (gated) {
+      EXPECT_GT(r.fixes[j].nis, EkfOptions().gate_chi2);
+    }
   }
 }
 
