@@ -310,8 +310,13 @@ BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& lo
   BatchGraph bg;
   Build(builder, log, fixes, guess, &bg, &result);
   result.solver.build_time_s = Seconds(t_build_start);
+  const std::vector<FactorId> holds = HoldTurnLoss(&bg);
   SolveWithTimeOffset(&bg, builder, fixes, true, &result.solver);
   GateCameraFixes(&bg, o, &result);
+  if (!holds.empty()) {
+    ReleaseTurnLoss(&bg, holds);
+    SolveWithTimeOffset(&bg, builder, fixes, false, &result.solver);
+  }
   if (ReplaceOffsetFixes(&bg, builder, fixes)) {
     SolveWithTimeOffset(&bg, builder, fixes, false, &result.solver);
   }

@@ -7,6 +7,7 @@
 #include <limits>
 #include <sstream>
 
+#include "factors/bias_prior_factor.h"
 #include "graph/solver/ceres_adapter.h"
 #include "graph/solver/sparse_lm.h"
 
@@ -271,6 +272,24 @@ double Chi2(const FactorGraph& g, FactorId id) {
 // when it is the worst of its neighbourhood (no neighbouring fix in use, before or after it,
 // is worse); then the problem is solved again, and every fix left out earlier that now fits
 // (within the gate) is taken back. Up to 8 rounds; never more than half of the fixes out.
+std::vector<FactorId> HoldTurnLoss(BatchGraph* bg) {
+  constexpr double kHoldSigma = 1e-6;  // s/rad: k stays at 0 to far below its effect
+  std::vector<FactorId> holds;
+  for (const BiasNodeIds& node : bg->nodes) {
+    for (size_t i = 0; i < node.k.size(); ++i) {
+      holds.push_back(bg->g.AddFactor(
+          FactorKind::kBiasPrior,
+          std::unique_ptr<ceres::CostFunction>(factors::BiasPriorFactor::Create(kHoldSigma, 1)),
+          nullptr, {node.k[i]}, static_cast<int>(i)));
+    }
+  }
+  return holds;
+}
+
+void ReleaseTurnLoss(BatchGraph* bg, const std::vector<FactorId>& holds) {
+  for (FactorId id : holds) bg->g.RemoveFactor(id);
+}
+
 void GateCameraFixes(BatchGraph* bg, const BatchSmootherOptions& o, BatchSmootherResult* result) {
   if (!(o.camera_gate_sigma > 0.0)) return;
   const double gate2 = o.camera_gate_sigma * o.camera_gate_sigma;

@@ -75,6 +75,15 @@ double Chi2(const FactorGraph& g, FactorId id);
 // (within the gate) is taken back. Up to 8 rounds; never more than half of the fixes out.
 void GateCameraFixes(BatchGraph* bg, const BatchSmootherOptions& o, BatchSmootherResult* result);
 
+// bias_model lostcount: the turn-loss states held at zero (a tight prior on each) through the
+// first solve and the camera gate, released for one more solve after it. Free from the start,
+// a gross outlier fix pulled every k to ~1.2 s/rad (the odometry switched off under rotation, so
+// the track could follow the outliers), a minimum the solve never left once the gate had removed
+// them (60 s, 1 Hz, 20 % outliers: 23 mm RMSE against 1.8 with scale; held: as scale, then the
+// turn loss fitted on the good fixes). Returns the hold factors (none for the other models).
+std::vector<FactorId> HoldTurnLoss(BatchGraph* bg);
+void ReleaseTurnLoss(BatchGraph* bg, const std::vector<FactorId>& holds);
+
 // Step 4, residual statistics per factor type (robust loss not applied; gated camera factors
 // included).
 void FactorStatistics(const BatchGraph& bg, const Rig& rig, const BatchSmootherOptions& o,
