@@ -118,5 +118,37 @@ TEST(LostCountModel, StaysNearZeroWhenNothingIsLostUnderRotation) {
   EXPECT_LT(lost.err.rmse_pos_m, 1.1 * scale.err.rmse_pos_m);
 }
 
+// Gross outlier fixes (20 % of a 1 Hz run, 5-10 cm off): the turn-loss states are held at zero
+// until the camera gate has removed them (graph/batch_steps.h HoldTurnLoss). Free from the
+// start they went to ~1.2 s/rad on this run (the odometry switched off under rotation, the track
+// following the outliers: 23 mm RMSE against 1.8 mm with scale). Measured with the hold: every
+// outlier gated, 1.53 mm, k 0.60 / 0.15 / 0.14 (the same as on the clean run: 0.60 / 0.14 /
+// 0.14). Bounds: the outliers gated, RMSE no worse than the scale model's, each k within 0.1 of
+// its value on the same run without outliers.
+TEST(LostCountModel, OutlierFixesDoNotPullTheTurnLoss) {
+  sim::SimConfig c;
+  c.scenario = sim::Scenario::kPhase2;
+  c.seed = 3;
+  c.duration_s = 60.0;
+  c.camera_rate_hz = 1.0;
+  const sim::SimRun clean = sim::Simulate(c);
+  c.camera_outlier_fraction = 0.2;
+  const sim::SimRun run = sim::Simulate(c);
+  const Fit scale = Smooth(run, BiasModel::kScale);
+  const Fit lost = Smooth(run, BiasModel::kLostCount);
+  const Fit lost_clean = Smooth(clean, BiasModel::kLostCount);
+  int outliers = 0;
+  for (bool b : run.camera_outlier) outliers += b ? 1 : 0;
+  ASSERT_GT(outliers, 5);
+  EXPECT_GE(lost.res.camera_gated, outliers);
+  std::printf("20 %% outliers: scale %.3f mm, lostcount %.3f mm (%d gated of %d outliers)\n",
+              1e3 * scale.err.rmse_pos_m, 1e3 * lost.err.rmse_pos_m, lost.res.camera_gated,
+              outliers);
+  EXPECT_LE(lost.err.rmse_pos_m, scale.err.rmse_pos_m);
+  for (size_t i = 0; i < lost.res.turn_loss.size(); ++i) {
+    EXPECT_NEAR(lost.res.turn_loss[i], lost_clean.res.turn_loss[i], 0.1) << "sensor " << i;
+  }
+}
+
 }  // namespace
 }  // namespace ofsfuse::graph
