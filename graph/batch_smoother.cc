@@ -310,8 +310,9 @@ BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& lo
   BatchGraph bg;
   Build(builder, log, fixes, guess, &bg, &result);
   result.solver.build_time_s = Seconds(t_build_start);
-  const std::vector<FactorId> holds = HoldTurnLoss(&bg);
   SolveWithTimeOffset(&bg, builder, fixes, true, &result.solver);
+  const std::vector<FactorId> holds = HoldTurnLossForTheGate(&bg, o);
+  if (!holds.empty()) SolveWithTimeOffset(&bg, builder, fixes, false, &result.solver);
   GateCameraFixes(&bg, o, &result);
   if (!holds.empty()) {
     ReleaseTurnLoss(&bg, holds);

@@ -272,11 +272,19 @@ double Chi2(const FactorGraph& g, FactorId id) {
 // when it is the worst of its neighbourhood (no neighbouring fix in use, before or after it,
 // is worse); then the problem is solved again, and every fix left out earlier that now fits
 // (within the gate) is taken back. Up to 8 rounds; never more than half of the fixes out.
-std::vector<FactorId> HoldTurnLoss(BatchGraph* bg) {
+std::vector<FactorId> HoldTurnLossForTheGate(BatchGraph* bg, const BatchSmootherOptions& o) {
   constexpr double kHoldSigma = 1e-6;  // s/rad: k stays at 0 to far below its effect
   std::vector<FactorId> holds;
+  if (bg->nodes.empty() || bg->nodes[0].k.empty() || !(o.camera_gate_sigma > 0.0)) return holds;
+  bool beyond = false;
+  for (FactorId id : bg->camera) {
+    beyond = beyond || (bg->g.alive(id) &&
+                        Chi2(bg->g, id) > o.camera_gate_sigma * o.camera_gate_sigma);
+  }
+  if (!beyond) return holds;
   for (const BiasNodeIds& node : bg->nodes) {
     for (size_t i = 0; i < node.k.size(); ++i) {
+      bg->g.value(node.k[i])[0] = 0.0;
       holds.push_back(bg->g.AddFactor(
           FactorKind::kBiasPrior,
           std::unique_ptr<ceres::CostFunction>(factors::BiasPriorFactor::Create(kHoldSigma, 1)),

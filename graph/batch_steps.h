@@ -75,13 +75,16 @@ double Chi2(const FactorGraph& g, FactorId id);
 // (within the gate) is taken back. Up to 8 rounds; never more than half of the fixes out.
 void GateCameraFixes(BatchGraph* bg, const BatchSmootherOptions& o, BatchSmootherResult* result);
 
-// bias_model lostcount: the turn-loss states held at zero (a tight prior on each) through the
-// first solve and the camera gate, released for one more solve after it. Free from the start,
-// a gross outlier fix pulled every k to ~1.2 s/rad (the odometry switched off under rotation, so
-// the track could follow the outliers), a minimum the solve never left once the gate had removed
-// them (60 s, 1 Hz, 20 % outliers: 23 mm RMSE against 1.8 with scale; held: as scale, then the
-// turn loss fitted on the good fixes). Returns the hold factors (none for the other models).
-std::vector<FactorId> HoldTurnLoss(BatchGraph* bg);
+// bias_model lostcount with a fix beyond the camera gate after the first solve: the turn-loss
+// states are set back to zero and held there (a tight prior on each) through a new solve and
+// the gate, then released for one more solve. Left free, a gross outlier fix pulled every k to
+// ~1.2 s/rad (the odometry switched off under rotation, so the track could follow the
+// outliers), a minimum the solve never left once the gate had removed them (60 s, 1 Hz, 20 %
+// outliers: 23 mm RMSE against 1.8 with scale; held: 1.53 mm). Without such a fix nothing is
+// held (held there, the released solve found a worse minimum than the free one: the k-fold
+// choice of lostcount on lost-count runs fell from 3/3 seeds to 1/3). Returns the hold factors
+// (none: nothing to hold).
+std::vector<FactorId> HoldTurnLossForTheGate(BatchGraph* bg, const BatchSmootherOptions& o);
 void ReleaseTurnLoss(BatchGraph* bg, const std::vector<FactorId>& holds);
 
 // Step 4, residual statistics per factor type (robust loss not applied; gated camera factors
