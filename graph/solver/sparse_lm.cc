@@ -165,7 +165,10 @@ SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
     const double model_change = -(g_.dot(dx) + 0.5 * QuadForm(dx));
     Save(&x0);
     Plus(dx);
-    const double new_cost = Cost();
+    // The trial point linearised at once: an accepted step (nearly every step of the smoothers'
+    // solves) needs H and g there next, so its cost comes with them and no separate residual
+    // pass is spent; a rejected one linearises the restored point again.
+    const double new_cost = Linearize();
     const double rho = (cost - new_cost) / std::max(model_change, 1e-300);
     // Near the minimum the predicted decrease falls below the rounding of the cost and rho is
     // noise: such a step is taken when the cost did not grow beyond rounding (it is the
@@ -186,7 +189,7 @@ SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
       decrease = 2.0;
       const bool f_conv = change <= o.function_tolerance * cost || at_rounding;
       const bool x_conv = dx.norm() <= o.parameter_tolerance * (XNorm() + o.parameter_tolerance);
-      cost = Linearize();
+      cost = new_cost;
       if (f_conv || x_conv) {
         res.converged = true;
         res.message = f_conv ? "function tolerance reached" : "parameter tolerance reached";
@@ -194,6 +197,7 @@ SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
       }
     } else {
       Restore(x0);
+      cost = Linearize();
       radius /= decrease;
       decrease *= 2.0;
       if (model_change <= 0.0 && !(g_.cwiseAbs().maxCoeff() > 1e-10)) {
