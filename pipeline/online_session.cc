@@ -516,6 +516,48 @@ class UdpCameraReceiver {
   std::shared_ptr<EventQueue> queue_;
 };
 
+// The run in words on stderr (issue 18: one human paragraph per command); every number is also
+// in the sidecar (OUT.json), or, with --out - (no sidecar), in the JSON line that follows.
+std::string OnlineSummaryText(const nlohmann::json& s, const std::string& out) {
+  auto num = [&](const char* k) { return s.value(k, 0); };
+  auto plural = [](long n, const char* one, const char* many) {
+    return std::to_string(n) + " " + (n == 1 ? one : many);
+  };
+  std::ostringstream w;
+  w.precision(3);
+  w << "online: " << plural(num("epochs"), "epoch", "epochs") << ", "
+    << plural(num("published"), "pose", "poses") << " published";
+  if (num("withheld_unaligned") > 0) {
+    w << " (" << num("withheld_unaligned")
+      << " withheld before the first fix aligned the run; --publish-unaligned shows them)";
+  }
+  w << "; " << plural(num("fixes_used"), "camera fix", "camera fixes") << " used";
+  const long rejected = num("fixes_rejected_first") + num("fixes_rejected_old") +
+                        num("fixes_rejected_outside");
+  if (rejected > 0) w << ", " << rejected << " rejected";
+  w << "; " << plural(num("solves"), "solve", "solves")
+    << (s.value("asynchronous", false) ? " on a worker thread"
+                                       : " in line (--deterministic)");
+  if (s.contains("solve_ms")) {
+    w << " (p50 " << s["solve_ms"].value("p50", 0.0) << " ms, p99 "
+      << s["solve_ms"].value("p99", 0.0) << " ms)";
+  }
+  if (s.contains("publish_latency_ms")) {
+    w << ", publish latency p99 " << s["publish_latency_ms"].value("p99", 0.0) << " ms";
+  }
+  const long bad = num("bad_lines") + num("bad_camera_lines");
+  if (bad > 0) w << "; " << plural(bad, "malformed line", "malformed lines") << " skipped";
+  if (num("time_gaps") > 0) w << "; " << plural(num("time_gaps"), "time gap", "time gaps");
+  if (s.value("interrupted", false)) w << "; interrupted by a signal (everything received written)";
+  w << ".\n";
+  if (out != "-") {
+    w << "online: summary in " << io::SidecarPath(out) << "\n";
+  } else {
+    w << "online: summary " << s.dump() << "\n";
+  }
+  return w.str();
+}
+
 }  // namespace
 
 int RunOnline(const OnlineConfig& args) {
@@ -806,7 +848,7 @@ int RunOnline(const OnlineConfig& args) {
                                    {"smoother", SmootherOptionsJson(options.batch)}};
     io::WriteSidecarJson(args.out, config, summary);
   }
-  std::fprintf(stderr, "online: %s\n", summary.dump().c_str());
+  std::fprintf(stderr, "%s", OnlineSummaryText(summary, args.out).c_str());
   if (!session.solver_error().empty()) {
     std::fprintf(stderr, "online: solver failed: %s\n", session.solver_error().c_str());
   }

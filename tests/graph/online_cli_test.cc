@@ -312,8 +312,13 @@ TEST_F(OnlineCli, AsyncFileReplayMatchesDeterministicFinal) {
     for (size_t k = 0; k < out.points.size(); ++k) {
       ASSERT_EQ(out.points[k].t, run_.ofs.epochs[k].t);
     }
-    EXPECT_NE(Slurp(P("err.txt")).find(mode == 0 ? "\"asynchronous\":false"
-                                                 : "\"asynchronous\":true"),
+    // The mode in the sidecar's summary and in words on stderr.
+    const std::string sidecar = Slurp(P("out.csv.json"));
+    EXPECT_NE(sidecar.find(mode == 0 ? "\"asynchronous\": false" : "\"asynchronous\": true"),
+              std::string::npos)
+        << sidecar.substr(0, 400);
+    EXPECT_NE(Slurp(P("err.txt")).find(mode == 0 ? "in line (--deterministic)"
+                                                 : "on a worker thread"),
               std::string::npos);
     fin[mode] = io::ReadTrajectoryCsv(P("final.csv"));
   }
