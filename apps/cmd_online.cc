@@ -78,6 +78,8 @@ void SetupOnline(CLI::App& app) {
                   "KEY=VALUE: any smoother option (ofsfuse smooth --list-options), after --config");
   cmd->add_option("--bias-model", args->bias_model, "OFS bias model (default scale)")
       ->check(CLI::IsMember({"none", "additive", "scale", "additive+scale", "lostcount"}));
+  cmd->add_flag("--quiet", args->quiet,
+                "no summary paragraph on stderr (warnings and errors are still printed)");
   cmd->add_flag("--publish-unaligned", args->publish_unaligned,
                 "also publish the epochs before the first camera fix aligned the run (dead "
                 "reckoning from the start prior); default: withheld and counted");

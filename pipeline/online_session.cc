@@ -848,7 +848,7 @@ int RunOnline(const OnlineConfig& args) {
                                    {"smoother", SmootherOptionsJson(options.batch)}};
     io::WriteSidecarJson(args.out, config, summary);
   }
-  std::fprintf(stderr, "%s", OnlineSummaryText(summary, args.out).c_str());
+  if (!args.quiet) std::fprintf(stderr, "%s", OnlineSummaryText(summary, args.out).c_str());
   if (!session.solver_error().empty()) {
     std::fprintf(stderr, "online: solver failed: %s\n", session.solver_error().c_str());
   }

@@ -62,6 +62,7 @@ struct OnlineConfig {
   // Publish (--out, --udp) the epochs before the first fix aligned the window too: the start
   // prior dead reckoned. Default: they are withheld and counted (summary withheld_unaligned).
   bool publish_unaligned = false;
+  bool quiet = false;  // --quiet: no summary paragraph on stderr (warnings and errors still)
   // Tests only: OnlineEstimator::SolveHook (fault injection); empty from the command line.
   std::function<void(int solve_index)> before_solve;
 };

@@ -45,8 +45,16 @@ TEST(ConsoleCli, SummaryParagraphsQuietAndTheNeesNote) {
   const CliResult smc = cmd("smooth", {"--out", P("smooth_cov.csv"), "--covariance"});
   ASSERT_EQ(smc.rc, 0) << smc.err;
   EXPECT_EQ(smc.err.find("NEES as"), std::string::npos) << smc.err;
+  // online: the run in words (10 s at 100 Hz, 1 Hz fixes), no JSON on the console.
+  const CliResult on = cmd("online", {"--out", P("online.csv"), "--rate", "max", "--deterministic"});
+  ASSERT_EQ(on.rc, 0) << on.err;
+  EXPECT_NE(on.err.find("online: 1001 epochs, "), std::string::npos) << on.err;
+  EXPECT_NE(on.err.find("10 camera fixes used"), std::string::npos) << on.err;
+  EXPECT_NE(on.err.find("summary in " + P("online.csv") + ".json"), std::string::npos) << on.err;
+  EXPECT_EQ(on.err.find('{'), std::string::npos) << on.err;
   for (const auto& [c, out] : {std::pair{"kf", "q_kf.csv"}, std::pair{"ekf", "q_ekf.csv"},
-                               std::pair{"smooth", "q_smooth.csv"}}) {
+                               std::pair{"smooth", "q_smooth.csv"},
+                               std::pair{"online", "q_online.csv"}}) {
     const CliResult q = cmd(c, {"--out", P(out), "--quiet"});
     ASSERT_EQ(q.rc, 0) << c << ": " << q.err;
     EXPECT_EQ(q.err, "") << c;
