@@ -246,8 +246,8 @@ nlohmann::json DriftSummaryJson(const DriftStudy& study) {
 }
 
 std::vector<std::string> DriftOutputNames() {
-  return {"models.csv",         "bias.csv",    "trajectory.csv", "segments.csv",
-          "drift_by_class.csv", "planner.csv", "drift.json"};
+  return {"models.csv",     "bias.csv",           "trajectory.csv", "trajectory.tum",
+          "segments.csv",   "drift_by_class.csv", "planner.csv",    "drift.json"};
 }
 
 std::vector<std::pair<std::string, std::string>> DriftOutputFiles(const DriftStudy& study,
@@ -258,6 +258,7 @@ std::vector<std::pair<std::string, std::string>> DriftOutputFiles(const DriftStu
   return {{"models.csv", ModelsCsv(study)},
           {"bias.csv", io::BiasCsvText(dir + "bias.csv", best.full.bias)},
           {"trajectory.csv", io::TrajectoryCsvText(dir + "trajectory.csv", best.full.trajectory)},
+          {"trajectory.tum", io::TumText(best.full.trajectory)},  // for evo, as every estimator's
           {"segments.csv", SegmentsCsv(study)},
           {"drift_by_class.csv", DriftByClassCsv(study, rig)},
           {"planner.csv", PlannerCsv(study)},

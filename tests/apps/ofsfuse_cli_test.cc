@@ -415,6 +415,15 @@ TEST_F(OfsfuseCli, Drift) {
   EXPECT_NE(models.find("\nscale,1,1,"), std::string::npos) << models;  // rank 1, selected
   const eval::Metrics m = CheckTrajectory(P("drift/trajectory.csv"));
   EXPECT_LT(m.rmse_pos_m, 3.5e-3);  // the selected model's smoother (see Smooth)
+  // The same track for evo: trajectory.tum holds every pose of trajectory.csv.
+  const Trajectory csv = io::ReadTrajectoryCsv(P("drift/trajectory.csv"));
+  const Trajectory tum = io::ReadTrajectory(P("drift/trajectory.tum"), "auto");
+  ASSERT_EQ(tum.points.size(), csv.points.size());
+  for (size_t k = 0; k < csv.points.size(); ++k) {
+    EXPECT_NEAR(tum.points[k].t, csv.points[k].t, 1e-9);
+    EXPECT_NEAR((tum.points[k].T_GB.translation() - csv.points[k].T_GB.translation()).norm(), 0.0,
+                1e-9);
+  }
   if (testutil::CheckRunAvailable()) {
     std::string report;
     EXPECT_EQ(testutil::CheckRun("bias", P("drift/bias.csv"), &report), 0) << report;

@@ -189,7 +189,7 @@ TEST(DriftCli, ListsExactlyWhatItWrote) {
        "--guard", "0", "--models", "none", "--count-multipliers", "1", "--intervals", "1,2"},
       300);
   ASSERT_EQ(r.rc, 0) << r.err;
-  EXPECT_NE(r.err.find("wrote models.csv, bias.csv, trajectory.csv, segments.csv, "
+  EXPECT_NE(r.err.find("wrote models.csv, bias.csv, trajectory.csv, trajectory.tum, segments.csv, "
                        "drift_by_class.csv, planner.csv, drift.json in"),
             std::string::npos)
       << r.err;
