@@ -29,6 +29,7 @@ nlohmann::json Num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlo
 
 struct CalibrateOfsArgs {
   std::string method, rig_guess, ofs, motions, camera, out;
+  bool quiet = false;
 };
 
 void RunCalibrateOfs(const CalibrateOfsArgs& a) {
@@ -125,8 +126,10 @@ void RunCalibrateOfs(const CalibrateOfsArgs& a) {
   outputs.Commit();
   std::fputs(table.c_str(), stdout);
   std::fflush(stdout);
-  std::fprintf(stderr, "calibrate-ofs: wrote %s and %s\n", a.out.c_str(),
-               io::SidecarPath(a.out).c_str());
+  if (!a.quiet) {
+    std::fprintf(stderr, "calibrate-ofs: wrote %s and %s\n", a.out.c_str(),
+                 io::SidecarPath(a.out).c_str());
+  }
 }
 
 void SetupCalibrateOfs(CLI::App& app) {
@@ -142,6 +145,7 @@ void SetupCalibrateOfs(CLI::App& app) {
   cmd->add_option("--motions", args->motions, "motions.csv (slides)");
   cmd->add_option("--camera", args->camera, "camera.csv (self)");
   cmd->add_option("--out", args->out, "calibrated rig.yaml")->required();
+  cmd->add_flag("--quiet", args->quiet, "no \"wrote\" line on stderr (warnings are still printed)");
   cmd->callback([args]() { RunCalibrateOfs(*args); });
 }
 
