@@ -4,7 +4,9 @@
 //                  [--dropout SENSOR:T0:T1 ...] [--left-handed I]
 //                  [--images [--intrinsics camera.yaml] [--markers markers.yaml]
 //                   [--camera-height M] [--supersample N] [--blur PX] [--noise GREY]
-//                   [--video run.mkv [--video-codec ffv1|mjpg]]]
+//                   [--video run.mkv [--video-codec ffv1|mjpg]]
+//                   [--ideal-camera] [--calibration-error K] [--survey-error K]
+//                   [--placement-error K] [--exposure S] [--lighting-drift K] [--lab-seed N]]
 // Writes DIR/rig.yaml, ofs.csv, camera.csv, truth.csv (+ truth.csv.json with the configuration
 // and summary), truth.tum (the truth in TUM format, for evo) and, for phase1, motions.csv (the slide steps, as calibrate-ofs reads them).
 // --images also renders the camera's frame at every fix time from the TRUE pose there
@@ -12,6 +14,11 @@
 // (t,x,y,yaw), camera.yaml, markers.yaml. Default camera: the seed's (frontend::SeedCamera),
 // 1.16 m above the body tags, looking down with a small tilt; default markers:
 // frontend::TestbedMarkers (3 body tags 0.05 m above the table, 4 ground tags).
+// A real lab's errors are on by default (frontend/lab_errors.h, docs/lab_errors.md): the frames
+// are rendered with the intrinsics off by a calibration's error, the tags where they really are
+// (survey and placement error), motion blur over the exposure and lighting changes, while
+// camera.yaml / markers.yaml hold the nominal intrinsics and the surveyed markers. K scales a
+// source (0 off, 1 default); --ideal-camera turns them all off (frames as before).
 #include <fmt/core.h>
 
 #include <iostream>
@@ -25,19 +32,29 @@
 #include <nlohmann/json.hpp>
 #include <string>
 #include <system_error>
+#include <tuple>
 #include <vector>
 
 #include "apps/commands.h"
 #include "core/error.h"
 #include "frontend/camera_model.h"
 #include "frontend/frame_renderer.h"
+#include "frontend/lab_errors.h"
 #include "frontend/markers.h"
 #include "io/files.h"
 #include "io/output_set.h"
+#include "pipeline/lab_run.h"
 #include "sim/simulator.h"
 
 namespace ofsfuse {
 namespace {
+
+// Lab-error scales and exposure not given on the command line (resolved in RenderImages).
+frontend::LabErrorOptions Unset() {
+  frontend::LabErrorOptions o;
+  o.calibration = o.survey = o.placement = o.lighting = o.exposure_s = -1.0;
+  return o;
+}
 
 struct SimulateArgs {
   std::string scenario, drift = "lostcount", out;
@@ -53,6 +70,9 @@ struct SimulateArgs {
   int supersample = 4;
   double blur = 0.6, noise = 2.0;
   std::string video, video_codec = "ffv1";
+  bool ideal_camera = false;
+  frontend::LabErrorOptions lab = Unset();
+  std::uint64_t lab_seed = 0;  // 0: --seed
 };
 
 // The frame times of --video: video_times.csv beside the video (as a run folder has it).
@@ -73,19 +93,31 @@ void RenderImages(const SimulateArgs& args, const sim::SimRun& run, nlohmann::js
     if (m.frame == frontend::MarkerFrame::kBody) body_z = std::max(body_z, m.position.z());
   if (!(args.camera_height > 0.0))
     throw InputError(fmt::format("--camera-height must be > 0, got {}", args.camera_height));
-  // A small, fixed mounting error of the camera (tilts and yaw, rad).
-  const Eigen::Isometry3d T_GC =
-      frontend::DownwardCameraPose(args.camera_height + body_z, 0.012, -0.008, 0.02);
+  const Eigen::Isometry3d T_GC = pipeline::SimulatedCameraPose(args.camera_height + body_z);
+  // A source given explicitly is on even with --ideal-camera (one source at a time).
+  frontend::LabErrorOptions lab = args.lab;
+  const frontend::LabErrorOptions ideal = frontend::IdealLab(), real;
+  for (auto [v, off, on] : {std::tuple{&lab.calibration, ideal.calibration, real.calibration},
+                            std::tuple{&lab.survey, ideal.survey, real.survey},
+                            std::tuple{&lab.placement, ideal.placement, real.placement},
+                            std::tuple{&lab.lighting, ideal.lighting, real.lighting}})
+    if (*v < 0.0) *v = args.ideal_camera ? off : on;
+  if (lab.exposure_s < 0.0) lab.exposure_s = args.ideal_camera ? 0.0 : real.exposure_s;
+  lab.seed = args.lab_seed != 0 ? args.lab_seed : args.seed;
   frontend::RenderOptions options;
   options.supersample = args.supersample;
   options.blur_sigma_px = args.blur;
   options.noise_sigma = args.noise;
   options.seed = args.seed;
-  const frontend::FrameRenderer renderer(camera, T_GC, markers, options);
-  std::vector<std::pair<double, SE2d>> poses;
-  for (std::size_t j = 0; j < run.camera.size(); ++j)
-    poses.emplace_back(run.camera[j].t, run.camera_truth[j]);
-  const auto frames = frontend::WriteRenderedRun(args.out, renderer, poses, &std::cerr);
+  std::fprintf(stderr,
+               "lab errors: calibration x%g, survey x%g, placement x%g, exposure %.1f ms, "
+               "lighting x%g%s\n",
+               lab.calibration, lab.survey, lab.placement, frontend::ExposureTime(lab) * 1e3,
+               lab.lighting, args.ideal_camera ? " (--ideal-camera)" : "");
+  const pipeline::LabRun lab_run =
+      pipeline::RenderLabRun(args.out, run, camera, markers, T_GC, options, lab, &std::cerr);
+  (*summary)["lab_errors"] = lab_run.lab;
+  const auto& frames = lab_run.frames;
   if (!args.video.empty()) {
     frontend::WriteRenderedVideo(args.out, frames, args.video, args.video_codec);
     (*summary)["video"] = args.video;
@@ -300,6 +332,31 @@ void SetupSimulate(CLI::App& app) {
   cmd->add_option("--video-codec", args->video_codec,
                   "ffv1 (lossless, default) | mjpg (lossy JPEG frames)")
       ->check(CLI::IsMember({"ffv1", "mjpg"}));
+  cmd->add_flag("--ideal-camera", args->ideal_camera,
+                "with --images: no lab errors (the rendering's intrinsics and markers are the "
+                "files', no motion blur, constant lighting): fixes ~0.03 mm from the truth; a "
+                "source flag given with it turns that source on");
+  auto scale = [&](const char* flag, double* v, const char* what) {
+    cmd->add_option(flag, *v, std::string(what) + "; scale, 0 = off (default 1, with --ideal-camera 0)")
+        ->check(CLI::Range(0.0, 100.0));
+  };
+  scale("--calibration-error", &args->lab.calibration,
+        "with --images: render with intrinsics off by a calibration's error (sd fx/fy 0.7 px, "
+        "cx/cy 1.5 px, k1 0.005); camera.yaml holds the nominal ones");
+  scale("--survey-error", &args->lab.survey,
+        "with --images: ground tags 1 mm (sd per axis) and 0.2 deg from where markers.yaml says");
+  scale("--placement-error", &args->lab.placement,
+        "with --images: body tags 0.5 mm (sd per axis, and height) and 0.3 deg from where "
+        "markers.yaml says");
+  scale("--lighting-drift", &args->lab.lighting,
+        "with --images: per-frame gain (sd 10 %) and offset (sd 6 grey levels), vignetting 0.30");
+  cmd->add_option("--exposure", args->lab.exposure_s,
+                  "with --images: exposure, s, over which the motion blurs each frame (0 = none; "
+                  "default 0.008, with --ideal-camera 0)")
+      ->check(CLI::Range(0.0, 1.0));
+  cmd->add_option("--lab-seed", args->lab_seed,
+                  "with --images: realisation of the calibration/survey/placement errors "
+                  "(default: --seed)");
   cmd->callback([args]() { RunSimulate(*args); });
 }
 

@@ -298,7 +298,30 @@ cv::Mat FrameRenderer::RenderIdeal(const SE2d& T_GB) const {
 }
 
 cv::Mat FrameRenderer::Render(const SE2d& T_GB, std::uint64_t frame_index) const {
-  cv::Mat img = RenderIdeal(T_GB);
+  return Finish(RenderIdeal(T_GB), frame_index);
+}
+
+cv::Mat FrameRenderer::Render(const std::vector<SE2d>& exposure, std::uint64_t frame_index) const {
+  if (exposure.empty()) throw InputError("FrameRenderer::Render: no pose over the exposure");
+  cv::Mat sum = RenderIdeal(exposure.front());
+  for (size_t i = 1; i < exposure.size(); ++i) sum += RenderIdeal(exposure[i]);
+  if (exposure.size() > 1) sum *= 1.0 / static_cast<double>(exposure.size());
+  return Finish(sum, frame_index);
+}
+
+cv::Mat FrameRenderer::Finish(cv::Mat img, std::uint64_t frame_index) const {
+  if (options_.gain_sd > 0.0 || options_.offset_sd > 0.0) {
+    // Its own stream, so that the noise realisation does not depend on the lighting.
+    std::seed_seq lseq{static_cast<std::uint32_t>(options_.seed),
+                       static_cast<std::uint32_t>(options_.seed >> 32),
+                       static_cast<std::uint32_t>(frame_index),
+                       static_cast<std::uint32_t>(frame_index >> 32), 0x11947u};
+    std::mt19937_64 lrng(lseq);
+    std::normal_distribution<double> n(0.0, 1.0);
+    const double gain = std::max(0.05, 1.0 + options_.gain_sd * n(lrng));
+    const double offset = options_.offset_sd * n(lrng);
+    img.convertTo(img, CV_32F, gain, offset);
+  }
   if (options_.blur_sigma_px > 0.0)
     cv::GaussianBlur(img, img, cv::Size(0, 0), options_.blur_sigma_px, options_.blur_sigma_px,
                      cv::BORDER_REPLICATE);
@@ -364,13 +387,18 @@ std::vector<int> FrameRenderer::VisibleTags(const SE2d& T_GB) const {
 
 std::vector<RenderedFrame> WriteRenderedRun(const std::string& dir, const FrameRenderer& renderer,
                                             const std::vector<std::pair<double, SE2d>>& poses,
-                                            std::ostream* log) {
+                                            std::ostream* log, const RenderedRunOptions& run) {
   namespace fs = std::filesystem;
+  if (!run.exposure.empty() && run.exposure.size() != poses.size())
+    throw InputError("WriteRenderedRun: " + std::to_string(run.exposure.size()) +
+                     " exposure lists for " + std::to_string(poses.size()) + " poses");
   std::error_code ec;
   fs::create_directories(fs::path(dir) / "frames", ec);
   if (ec) throw std::runtime_error(dir + "/frames: cannot create: " + ec.message());
-  WriteCameraYaml((fs::path(dir) / "camera.yaml").string(), renderer.camera());
-  WriteMarkersYaml((fs::path(dir) / "markers.yaml").string(), renderer.markers());
+  WriteCameraYaml((fs::path(dir) / "camera.yaml").string(),
+                  run.written_camera ? *run.written_camera : renderer.camera());
+  WriteMarkersYaml((fs::path(dir) / "markers.yaml").string(),
+                   run.written_markers ? *run.written_markers : renderer.markers());
   int n_body = 0, n_ground = 0;
   for (const Marker& m : renderer.markers().tags) (m.frame == MarkerFrame::kBody ? n_body : n_ground)++;
   std::vector<RenderedFrame> frames;
@@ -386,7 +414,9 @@ std::vector<RenderedFrame> WriteRenderedRun(const std::string& dir, const FrameR
       const Marker* m = renderer.markers().Find(id);
       (m->frame == MarkerFrame::kBody ? f.body_tags_visible : f.ground_tags_visible)++;
     }
-    const cv::Mat img = renderer.Render(f.T_GB, k);
+    const cv::Mat img = run.exposure.empty() || run.exposure[k].size() <= 1
+                            ? renderer.Render(f.T_GB, k)
+                            : renderer.Render(run.exposure[k], k);
     const std::string path = (fs::path(dir) / f.file).string();
     if (!cv::imwrite(path, img)) throw std::runtime_error(path + ": cannot write");
     std::snprintf(buf, sizeof(buf), "%.9g,%s\n", f.t, f.file.c_str());

@@ -49,6 +49,10 @@ struct RenderOptions {
   // Radius of the robot's top plate (a disc about B's origin at the body tags' height, drawn
   // under them; it occludes ground tags as the robot would). 0 = no plate.
   double plate_radius_m = 0.13;
+  // Lighting change per frame (frontend/lab_errors.h): the frame's radiance times
+  // (1 + gain_sd N(0,1)) plus offset_sd N(0,1) grey levels, drawn from seed and k. 0 = none.
+  double gain_sd = 0.0;
+  double offset_sd = 0.0;
   std::uint64_t seed = 1;  // noise of frame k uses seed and k
 };
 
@@ -81,6 +85,9 @@ class FrameRenderer {
 
   // The 8-bit grey frame with the body at T_GB; frame_index selects the noise realisation.
   cv::Mat Render(const SE2d& T_GB, std::uint64_t frame_index = 0) const;
+  // Motion blur: the mean of the ideal frames at the poses sampled over the exposure (one pose:
+  // Render(T_GB)), then blur, lighting change, noise and quantisation as Render.
+  cv::Mat Render(const std::vector<SE2d>& exposure, std::uint64_t frame_index) const;
   // Noise-free, unquantised, unblurred (CV_32F, grey levels): the area-sampled scene radiance
   // times the lighting gain.
   cv::Mat RenderIdeal(const SE2d& T_GB) const;
@@ -102,6 +109,7 @@ class FrameRenderer {
     double cell_m;      // cell edge, m
     double half_total;  // half of the tag image's edge, m
   };
+  cv::Mat Finish(cv::Mat radiance, std::uint64_t frame_index) const;
   // Scene radiance along the normalised camera ray (xn, yn, 1), body at T_GB.
   double Radiance(double xn, double yn, const SE2d& T_GB) const;
 
@@ -126,9 +134,18 @@ struct RenderedFrame {
 // DIR/camera.yaml (intrinsics) and DIR/markers.yaml. Progress ("[k/N] t=..") and a warning per
 // frame in which no body tag or no ground tag is visible go to *log (nullptr: silent).
 // std::runtime_error when a file cannot be written.
+// Files that differ from what the renderer drew (frontend/lab_errors.h): camera.yaml and
+// markers.yaml then hold these (the calibrated intrinsics, the surveyed markers), and frame k
+// is rendered over exposure[k] (motion blur; frames_truth.csv keeps poses[k], mid-exposure).
+struct RenderedRunOptions {
+  const CameraIntrinsics* written_camera = nullptr;  // nullptr: renderer.camera()
+  const MarkerMap* written_markers = nullptr;        // nullptr: renderer.markers()
+  std::vector<std::vector<SE2d>> exposure;           // empty, or one list per pose
+};
 std::vector<RenderedFrame> WriteRenderedRun(const std::string& dir, const FrameRenderer& renderer,
                                             const std::vector<std::pair<double, SE2d>>& poses,
-                                            std::ostream* log);
+                                            std::ostream* log,
+                                            const RenderedRunOptions& run = RenderedRunOptions());
 
 // The frames WriteRenderedRun wrote (DIR/frames/...) as one video at `video_path`
 // (cv::VideoWriter, FFmpeg backend, grey): codec "ffv1" (lossless: the video decodes to the

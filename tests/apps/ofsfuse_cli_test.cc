@@ -457,7 +457,7 @@ TEST_F(OfsfuseCli, Run) {
 TEST_F(OfsfuseCli, Detect) {
   const std::string img = P("img");
   ASSERT_EQ(RunOfsfuse({"simulate", "--scenario", "phase2", "--seed", "4", "--duration", "2",
-                        "--camera-rate", "2", "--images", "--out", img})
+                        "--camera-rate", "2", "--images", "--ideal-camera", "--out", img})
                 .rc,
             0);
   const std::vector<std::string> in = {"detect", "--intrinsics", img + "/camera.yaml",

@@ -36,7 +36,7 @@ class RunTest : public ::testing::Test {
     fs::remove_all(dir_);
     // 20 s of phase 2 with a fix every 2 s: 10 rendered frames.
     sim_rc_ = Sh(Cli("simulate --scenario phase2 --seed 3 --duration 20 --camera-rate 0.5 "
-                     "--images --out " + dir_), nullptr, &sim_err_);
+                     "--images --ideal-camera --out " + dir_), nullptr, &sim_err_);
     if (sim_rc_ != 0) return;
     fs::remove(fs::path(dir_) / "camera.csv");
     rc_[0] = Sh(Cli("run " + dir_), &out_[0], &err_[0]);

@@ -1,0 +1,39 @@
+// The rendered frames of a simulated run with a real lab's errors (frontend/lab_errors.h): what
+// `ofsfuse simulate --images` writes, as a library call (bench/lab_errors.cc, tests).
+#pragma once
+
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include <Eigen/Geometry>
+#include <nlohmann/json.hpp>
+
+#include "frontend/camera_model.h"
+#include "frontend/frame_renderer.h"
+#include "frontend/lab_errors.h"
+#include "frontend/markers.h"
+#include "sim/simulator.h"
+
+namespace ofsfuse::pipeline {
+
+struct LabRun {
+  std::vector<frontend::RenderedFrame> frames;
+  nlohmann::json lab;  // the realised errors (sidecar "lab_errors": render intrinsics, true tags)
+};
+
+// The simulated camera's mounting: looking down from height_m above the table with a small,
+// fixed mounting error (tilts 0.012, -0.008 rad, yaw 0.02 rad).
+Eigen::Isometry3d SimulatedCameraPose(double height_m);
+
+// Renders the frame of every fix of `run` at its true pose (run.camera_truth) into dir
+// (WriteRenderedRun): with the intrinsics RenderIntrinsics(camera, lab), the tags at
+// TrueMarkers(markers, lab), the motion over ExposureTime(lab) (sim::ExposurePoses), the
+// lighting change of `lab` on top of `options`; camera.yaml and markers.yaml hold `camera` and
+// `markers` (the calibrated and surveyed ones).
+LabRun RenderLabRun(const std::string& dir, const sim::SimRun& run,
+                    const frontend::CameraIntrinsics& camera, const frontend::MarkerMap& markers,
+                    const Eigen::Isometry3d& T_GC, frontend::RenderOptions options,
+                    const frontend::LabErrorOptions& lab, std::ostream* log);
+
+}  // namespace ofsfuse::pipeline
