@@ -341,10 +341,10 @@ void SetupSimulate(CLI::App& app) {
         ->check(CLI::Range(0.0, 100.0));
   };
   scale("--calibration-error", &args->lab.calibration,
-        "with --images: render with intrinsics off by a calibration's error (sd fx/fy 0.7 px, "
-        "cx/cy 1.5 px, k1 0.005); camera.yaml holds the nominal ones");
+        "with --images: render with intrinsics off by a calibration's error (sd fx/fy 1 px, "
+        "cx/cy 2 px, k1 0.005); camera.yaml holds the nominal ones");
   scale("--survey-error", &args->lab.survey,
-        "with --images: ground tags 1 mm (sd per axis) and 0.2 deg from where markers.yaml says");
+        "with --images: ground tags 1.5 mm (sd per axis) and 0.3 deg from where markers.yaml says");
   scale("--placement-error", &args->lab.placement,
         "with --images: body tags 0.5 mm (sd per axis, and height) and 0.3 deg from where "
         "markers.yaml says");

@@ -23,11 +23,12 @@
 namespace ofsfuse::frontend {
 
 struct LabErrorOptions {
-  // Calibration error (sd): typical of a 20-view chessboard calibration of a 720p camera.
-  double fx_sd_px = 0.7, fy_sd_px = 0.7, cx_sd_px = 1.5, cy_sd_px = 1.5, k1_sd = 0.005;
-  // Ground-tag survey (sd per axis; yaw of each tag).
-  double ground_sd_m = 1.0e-3, ground_yaw_sd_rad = 0.0035;  // 1 mm, 0.2 deg
-  // Body-tag placement (sd per axis; yaw; height).
+  // Calibration error (sd): the upper end of a typical chessboard calibration of a 720p camera
+  // (fx/fy 0.5-1 px, cx/cy 1-2 px, k1 ~0.005).
+  double fx_sd_px = 1.0, fy_sd_px = 1.0, cx_sd_px = 2.0, cy_sd_px = 2.0, k1_sd = 0.005;
+  // Ground-tag survey (sd per axis; yaw of each tag): a tape-and-square survey.
+  double ground_sd_m = 1.5e-3, ground_yaw_sd_rad = 0.005;  // 1.5 mm, 0.29 deg
+  // Body-tag placement (sd per axis; yaw; height): tags glued by hand on the top plate.
   double body_sd_m = 0.5e-3, body_yaw_sd_rad = 0.005, body_height_sd_m = 0.5e-3;  // 0.29 deg
   double exposure_s = 0.008;  // motion blur: the frame integrates the motion over this time
   // Lighting: per-frame gain (1 + gain_sd N(0,1)) and offset (offset_sd N(0,1) grey levels);
