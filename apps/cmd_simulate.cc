@@ -346,7 +346,7 @@ void SetupSimulate(CLI::App& app) {
   scale("--survey-error", &args->lab.survey,
         "with --images: ground tags 1.5 mm (sd per axis) and 0.3 deg from where markers.yaml says");
   scale("--placement-error", &args->lab.placement,
-        "with --images: body tags 0.5 mm (sd per axis, and height) and 0.3 deg from where "
+        "with --images: body tags 0.7 mm (sd per axis; height 0.5 mm) and 0.5 deg from where "
         "markers.yaml says");
   scale("--lighting-drift", &args->lab.lighting,
         "with --images: per-frame gain (sd 10 %) and offset (sd 6 grey levels), vignetting 0.30");

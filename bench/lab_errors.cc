@@ -11,7 +11,8 @@
 // the true pose of each frame pooled over seeds and frames, the mean over seeds of the per-run
 // mean error magnitude (the part common to a run's frames), and the NEES of the detector's
 // covariance on the first frame of each seed (independent errors: chi2(3N)/N under a consistent
-// covariance; the 95 % band is printed). Progress to stderr.
+// covariance; the 95 % band is printed) and the corner sigma that would make that mean 3 (the
+// covariance scales with sigma^2, the ground pose's included). Progress to stderr.
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -80,7 +81,8 @@ int Main(int argc, char** argv) {
   std::printf("phase2, %d lab seeds x %.0f s at %.2f Hz, corner sigma %.2f px; NEES 95%% band "
               "[%.2f, %.2f]\n\n", seeds, duration, rate, corner_sigma, lo, hi);
   std::printf("| frames | fixes | RMSE x mm | RMSE y mm | RMSE yaw deg | per-run mean |e| mm | "
-              "reported sd x, y mm | NEES (first frames) |\n|---|---|---|---|---|---|---|---|\n");
+              "reported sd x, y mm | NEES (first frames) | sigma for NEES 3 px |\n"
+              "|---|---|---|---|---|---|---|---|---|\n");
   for (const Config& cfg : Configs()) {
     double sx = 0, sy = 0, syaw = 0, common = 0, nees = 0, vx = 0, vy = 0;
     int n = 0;
@@ -126,10 +128,11 @@ int Main(int argc, char** argv) {
       std::fprintf(stderr, "%s seed %d: %d fixes\n", cfg.name, s, k);
     }
     if (n == 0) continue;
-    std::printf("| %s | %d | %.3f | %.3f | %.4f | %.3f | %.3f, %.3f | %.1f |\n", cfg.name, n,
+    std::printf("| %s | %d | %.3f | %.3f | %.4f | %.3f | %.3f, %.3f | %.1f | %.2f |\n", cfg.name, n,
                 1e3 * std::sqrt(sx / n), 1e3 * std::sqrt(sy / n),
                 std::sqrt(syaw / n) * 180.0 / kPi, 1e3 * common / seeds,
-                1e3 * std::sqrt(vx / n), 1e3 * std::sqrt(vy / n), nees / seeds);
+                1e3 * std::sqrt(vx / n), 1e3 * std::sqrt(vy / n), nees / seeds,
+                corner_sigma * std::sqrt(nees / seeds / 3.0));
     std::fflush(stdout);
   }
   std::filesystem::remove_all(dir);

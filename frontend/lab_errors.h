@@ -29,7 +29,7 @@ struct LabErrorOptions {
   // Ground-tag survey (sd per axis; yaw of each tag): a tape-and-square survey.
   double ground_sd_m = 1.5e-3, ground_yaw_sd_rad = 0.005;  // 1.5 mm, 0.29 deg
   // Body-tag placement (sd per axis; yaw; height): tags glued by hand on the top plate.
-  double body_sd_m = 0.5e-3, body_yaw_sd_rad = 0.005, body_height_sd_m = 0.5e-3;  // 0.29 deg
+  double body_sd_m = 0.7e-3, body_yaw_sd_rad = 0.0087, body_height_sd_m = 0.5e-3;  // 0.5 deg
   double exposure_s = 0.008;  // motion blur: the frame integrates the motion over this time
   // Lighting: per-frame gain (1 + gain_sd N(0,1)) and offset (offset_sd N(0,1) grey levels);
   // the vignetting used instead of RenderOptions' (0.15) when lighting is on.

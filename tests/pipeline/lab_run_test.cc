@@ -41,6 +41,8 @@ struct Detected {
 
 const Eigen::Isometry3d kT_GC = SimulatedCameraPose(1.16 + 0.05);
 
+void Redetect(Detected* d, double corner_sigma);
+
 // phase2 seed `seed`, frames every 1/rate s over `duration` s, rendered with `lab` (its seed =
 // `seed`), detected with the default options (corner sigma `corner_sigma`).
 Detected RenderAndDetect(const fs::path& base, const std::string& name, LabErrorOptions lab,
@@ -58,19 +60,28 @@ Detected RenderAndDetect(const fs::path& base, const std::string& name, LabError
   d.dir = (base / name).string();
   d.lab = RenderLabRun(d.dir, d.run, frontend::SeedCamera(), frontend::TestbedMarkers(0.05), kT_GC,
                        ro, lab, nullptr);
+  Redetect(&d, corner_sigma);
+  return d;
+}
+
+// Detects d's frames again with corner sigma `corner_sigma` (the fixes and covariances).
+void Redetect(Detected* dp, double corner_sigma) {
+  Detected& d = *dp;
+  d.fix.clear();
+  d.cov.clear();
+  d.truth.clear();
   std::vector<FrameRef> refs;
   for (const auto& f : d.lab.frames) refs.push_back({f.t, d.dir + "/" + f.file});
   DetectOptions o;
   o.pnp.corner_sigma_px = corner_sigma;
   const DetectResult r = DetectFrames(refs, d.dir + "/camera.yaml", d.dir + "/markers.yaml", o, nullptr);
-  EXPECT_EQ(r.fixes.size(), d.lab.frames.size()) << name;
+  EXPECT_EQ(r.fixes.size(), d.lab.frames.size()) << d.dir;
   for (size_t k = 0; k < r.fixes.size() && k < d.lab.frames.size(); ++k) {
     EXPECT_EQ(r.fixes[k].t, d.lab.frames[k].t);
     d.fix.push_back(r.fixes[k].T_GB);
     d.cov.push_back(r.fixes[k].cov);
     d.truth.push_back(d.lab.frames[k].T_GB);
   }
-  return d;
 }
 
 Eigen::Vector3d Error(const SE2d& fix, const SE2d& truth) {
@@ -280,6 +291,48 @@ TEST(LabRun, LightingChangesTheFramesNotTheFixes) {
   EXPECT_LT(s_light, 0.2);
   EXPECT_LT(s_ideal, 0.01);
   EXPECT_LT(RmsPos(d), 0.1e-3);
+}
+
+// The default lab (`simulate --images`) over 16 lab seeds (31-46; the first frame of each: the
+// errors are common to a run's frames, so seeds, not frames, are the independent draws): the fix
+// error is the seed camera's order (tab. 5.4: x 2.5 mm, y 1.0 mm, yaw 0.35 deg), and the
+// detector's covariance, checked by the mean NEES over the seeds (chi2(48)/16 if consistent):
+// with the default corner sigma (0.3 px: corner noise only) it is overconfident, far beyond the
+// band; with the lab's corner sigma (1.75 px, docs/lab_errors.md, from seeds 1-8 and 21-28) it
+// is inside the 95 % band.
+TEST(LabRun, DefaultLabErrorIsTheSeedCamerasAndItsCovarianceNeedsTheLabSigma) {
+  const fs::path dir = testutil::ScratchDir("lab");
+  constexpr int kSeeds = 16;
+  const double lo = eval::ChiSquareQuantile(0.025, 3 * kSeeds) / kSeeds;
+  const double hi = eval::ChiSquareQuantile(0.975, 3 * kSeeds) / kSeeds;
+  double sx = 0, sy = 0, syaw = 0, nees_default = 0, nees_lab = 0;
+  int n = 0;
+  for (int s = 31; s < 31 + kSeeds; ++s) {
+    Detected d = RenderAndDetect(dir, "s" + std::to_string(s), LabErrorOptions(), s, 1.0, 0.25);
+    ASSERT_EQ(d.fix.size(), 1u);
+    const Eigen::Vector3d e0 = Error(d.fix[0], d.truth[0]);
+    sx += e0.x() * e0.x();
+    sy += e0.y() * e0.y();
+    syaw += e0.z() * e0.z();
+    ++n;
+    nees_default += e0.dot(d.cov[0].inverse() * e0) / kSeeds;
+    Redetect(&d, 1.75);
+    nees_lab += e0.dot(d.cov[0].inverse() * e0) / kSeeds;
+    EXPECT_LT((Error(d.fix[0], d.truth[0]) - e0).norm(), 1e-9);  // the sigma moves no fix
+  }
+  const double rx = std::sqrt(sx / n), ry = std::sqrt(sy / n), ryaw = std::sqrt(syaw / n);
+  std::printf("default lab: RMSE x %.3f mm, y %.3f mm, yaw %.4f deg over %d fixes; mean NEES "
+              "%.1f (corner sigma 0.3 px), %.2f (1.75 px); band [%.2f, %.2f]\n", 1e3 * rx,
+              1e3 * ry, ryaw * 180 / kPi, n, nees_default, nees_lab, lo, hi);
+  EXPECT_GT(rx, 2.5e-3 / 2);
+  EXPECT_LT(rx, 2.5e-3 * 2);
+  EXPECT_GT(ry, 1.0e-3 / 2);
+  EXPECT_LT(ry, 1.0e-3 * 2);
+  EXPECT_GT(ryaw, 0.35 * kPi / 180 / 2);
+  EXPECT_LT(ryaw, 0.35 * kPi / 180 * 2);
+  EXPECT_GT(nees_default, hi);
+  EXPECT_GT(nees_lab, lo);
+  EXPECT_LT(nees_lab, hi);
 }
 
 }  // namespace
