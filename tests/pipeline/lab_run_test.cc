@@ -10,6 +10,7 @@
 #include <vector>
 
 #include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
@@ -333,6 +334,58 @@ TEST(LabRun, DefaultLabErrorIsTheSeedCamerasAndItsCovarianceNeedsTheLabSigma) {
   EXPECT_GT(nees_default, hi);
   EXPECT_GT(nees_lab, lo);
   EXPECT_LT(nees_lab, hi);
+}
+
+// The CLI: the default turns every source on; --ideal-camera turns them off and a source flag
+// given with it turns that one on; markers.yaml / camera.yaml hold the surveyed / nominal ones
+// while the sidecar records where the tags really were; a negative scale is refused (exit 2).
+TEST(LabRun, SimulateFlagsSelectTheSources) {
+  const fs::path dir = testutil::ScratchDir("lab");
+  auto lab_of = [&](const std::string& name, std::vector<std::string> extra) {
+    std::vector<std::string> a = {"simulate", "--scenario", "phase2", "--seed", "3", "--duration",
+                                  "1", "--camera-rate", "0.5", "--images", "--out",
+                                  (dir / name).string()};
+    a.insert(a.end(), extra.begin(), extra.end());
+    const testutil::CliResult r = testutil::RunOfsfuse(a);
+    EXPECT_EQ(r.rc, 0) << r.err;
+    return nlohmann::json::parse(testutil::Slurp(dir / name / "truth.csv.json"))["summary"]["lab_errors"];
+  };
+  const nlohmann::json def = lab_of("default", {});
+  EXPECT_EQ(def["calibration"], 1.0);
+  EXPECT_EQ(def["survey"], 1.0);
+  EXPECT_EQ(def["placement"], 1.0);
+  EXPECT_EQ(def["lighting"], 1.0);
+  EXPECT_EQ(def["exposure_s"], 0.008);
+  EXPECT_NE(def["render_fx"].get<double>(), frontend::SeedCamera().K(0, 0));
+  const nlohmann::json one = lab_of("survey", {"--ideal-camera", "--survey-error", "1"});
+  EXPECT_EQ(one["survey"], 1.0);
+  EXPECT_EQ(one["calibration"], 0.0);
+  EXPECT_EQ(one["placement"], 0.0);
+  EXPECT_EQ(one["lighting"], 0.0);
+  EXPECT_EQ(one["exposure_s"], 0.0);
+  EXPECT_EQ(one["render_fx"].get<double>(), frontend::SeedCamera().K(0, 0));
+  // markers.yaml: the surveyed (nominal) map; the sidecar: the true ground tags, mm off.
+  const frontend::MarkerMap files = frontend::ReadMarkersYaml((dir / "survey" / "markers.yaml").string());
+  const frontend::MarkerMap nominal = frontend::TestbedMarkers(0.05);
+  ASSERT_EQ(files.tags.size(), nominal.tags.size());
+  ASSERT_EQ(one["true_markers"].size(), nominal.tags.size());
+  for (size_t i = 0; i < files.tags.size(); ++i) {
+    EXPECT_NEAR((files.tags[i].position - nominal.tags[i].position).norm(), 0.0, 1e-9);
+    const double moved = std::hypot(one["true_markers"][i]["x"].get<double>() - nominal.tags[i].position.x(),
+                                    one["true_markers"][i]["y"].get<double>() - nominal.tags[i].position.y());
+    if (nominal.tags[i].frame == frontend::MarkerFrame::kGround) {
+      EXPECT_GT(moved, 1e-5) << i;
+      EXPECT_LT(moved, 10e-3) << i;  // 1.5 mm sd per axis: < 10 mm always in practice
+    } else {
+      EXPECT_EQ(moved, 0.0) << i;
+    }
+  }
+  const testutil::CliResult bad = testutil::RunOfsfuse(
+      {"simulate", "--scenario", "phase2", "--duration", "1", "--images", "--survey-error", "-1",
+       "--out", (dir / "bad").string()});
+  EXPECT_EQ(bad.rc, 2) << bad.err;
+  EXPECT_NE(bad.err.find("--survey-error"), std::string::npos) << bad.err;
+  EXPECT_FALSE(fs::exists(dir / "bad" / "frames"));
 }
 
 }  // namespace
