@@ -263,14 +263,15 @@ TEST(FrameRenderer, WriteRenderedRunWritesWhatDetectReads) {
 // the mean NEES is 0.82, i.e. detect's planar covariance is ~3.7x the errors' variance (position
 // RMSE 0.017 mm); the library's planar fixes above give 1.97-2.23 on the default rendering.
 // Asserted until that is found: never overconfident (the band's upper end) and conservative by
-// at most 6x in variance (NEES > 0.5).
+// at most 6x in variance (NEES > 0.5). Ideal frames (--ideal-camera): lab frames carry
+// systematic errors the corner noise does not model (tests/pipeline/lab_run_test.cc).
 TEST(FrameRenderer, SimulateImagesThenDetectEndToEnd) {
   if (!fs::exists(OFSFUSE_BINARY)) GTEST_SKIP() << OFSFUSE_BINARY << " not built";
   const fs::path dir = fs::temp_directory_path() / "ofsfuse_simulate_images_test";
   fs::remove_all(dir);
   const std::string sim = std::string(OFSFUSE_BINARY) +
                           " simulate --scenario phase2 --seed 3 --duration 30 --camera-rate 0.4 "
-                          "--images --supersample 3 --out " + dir.string() + " 2> " + (dir.string() + "_sim.log");
+                          "--images --ideal-camera --supersample 3 --out " + dir.string() + " 2> " + (dir.string() + "_sim.log");
   ASSERT_EQ(std::system(sim.c_str()), 0) << sim;
   auto detect = [&](double corner_sigma) {
     const std::string det = std::string(OFSFUSE_BINARY) + " detect --intrinsics " +
