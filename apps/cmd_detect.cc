@@ -5,35 +5,27 @@
 //   (pipeline/detect_live.h: a device, a video or a frames.csv, fixes streamed as they come)
 // For each frame (frames.csv: t,file; file relative to frames.csv's folder): AprilTag detection,
 // ground-tag PnP -> T_CG, body-tag PnP -> T_CB, T_GB = T_CG^-1 T_CB projected onto the plane, with
-// the covariance propagated from --corner-sigma (frontend/tag_pose.h). --pose planar (default)
+// the covariance propagated from --corner-sigma (frontend/tag_pose.h); the loop is
+// pipeline/detect.h's DetectFrames, the one `ofsfuse run` uses. --pose planar (default)
 // replaces the body-tag PnP by the planar 3-DoF fit of frontend/planar_pnp.h (x, y, yaw with T_CG
 // fixed and the tag heights known), the more accurate one (planar_pnp_test, frame_renderer_test;
-// bench/README.md). Frames without a fix are
-// reported on stderr and skipped. Writes camera.csv with covariance and a sidecar camera.csv.json.
-#include <cmath>
-#include <cstdlib>
+// bench/README.md). Progress every 10% on stderr; frames without a fix are reported on stderr
+// and skipped. Writes camera.csv with covariance and a sidecar camera.csv.json.
 #include <cstdio>
-#include <filesystem>
+#include <cstdlib>
+#include <iostream>
 #include <memory>
-#include <optional>
 #include <string>
 #include <vector>
 
-#include <fmt/core.h>
 #include <nlohmann/json.hpp>
-#include <opencv2/imgcodecs.hpp>
 
 #include "apps/commands.h"
 #include "apps/live_flags.h"
 #include "core/error.h"
-#include "frontend/apriltag_detector.h"
-#include "frontend/camera_model.h"
-#include "frontend/markers.h"
-#include "frontend/planar_pnp.h"
-#include "frontend/tag_pose.h"
-#include "io/csv.h"
 #include "io/files.h"
 #include "io/output_set.h"
+#include "pipeline/detect.h"
 #include "pipeline/detect_live.h"
 
 namespace ofsfuse {
@@ -50,41 +42,15 @@ struct DetectArgs {
   std::string udp;
 };
 
-struct Frame {
-  double t = 0.0;
-  std::string file;
-};
-
-std::vector<Frame> ReadFramesCsv(const std::string& path) {
-  const std::string text = io::ReadFile(path);
-  const std::filesystem::path base = std::filesystem::path(path).parent_path();
-  io::csv::LineReader lines(text);
-  std::string_view line;
-  int line_no = 0;
-  if (!lines.Next(&line, &line_no)) throw InputError(path + ":1:1: empty file, expected header t,file");
-  const io::csv::Header header = io::csv::ParseHeader(line, path, line_no);
-  const int col_t = header.Find("t"), col_file = header.Find("file");
-  if (col_t < 0 || col_file < 0 || header.fields.size() != 2)
-    throw InputError(path + ":1:1: expected the header t,file");
-  std::vector<Frame> frames;
-  std::vector<io::csv::Field> fields;
-  while (lines.Next(&line, &line_no)) {
-    io::csv::SplitFields(line, &fields);
-    if (fields.size() != 2)
-      io::csv::Fail(path, line_no, 1, "expected 2 fields (t,file)", line);
-    Frame f;
-    f.t = io::csv::ParseDouble(path, line_no, fields[col_t], "t");
-    if (!frames.empty() && !(f.t > frames.back().t))
-      io::csv::Fail(path, line_no, fields[col_t].column, "t must be strictly increasing",
-                    fields[col_t].text);
-    if (fields[col_file].text.empty())
-      io::csv::Fail(path, line_no, fields[col_file].column, "empty file name", "");
-    const std::filesystem::path p(std::string(fields[col_file].text));
-    f.file = p.is_absolute() ? p.string() : (base / p).string();
-    frames.push_back(f);
-  }
-  if (frames.empty()) throw InputError(path + ": no frames");
-  return frames;
+// The options of the library loop (pipeline/detect.h) from the flags.
+pipeline::DetectOptions ToDetectOptions(const DetectArgs& args) {
+  pipeline::DetectOptions o;
+  o.tag = args.tag;
+  o.pnp = args.pnp;
+  o.planar = args.pose == "planar";
+  o.fixed_ground = args.fixed_ground;
+  o.max_tilt_deg = args.max_tilt_deg;
+  return o;
 }
 
 void RunDetect(const DetectArgs& args) {
@@ -95,122 +61,42 @@ void RunDetect(const DetectArgs& args) {
   outputs.AddOutput("--out", args.out);
   outputs.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
   outputs.CheckPaths();
-  const frontend::CameraIntrinsics camera = frontend::ReadCameraYaml(args.intrinsics);
-  const frontend::MarkerMap markers = frontend::ReadMarkersYaml(args.markers);
-  const std::vector<Frame> frames = ReadFramesCsv(args.frames);
-  frontend::AprilTagOptions tag_options = args.tag;
-  tag_options.family = markers.family;
-  frontend::AprilTagDetector detector(tag_options);
-  if (args.pose != "planar" && args.pose != "6dof")
-    throw InputError("--pose: expected planar or 6dof, got '" + args.pose + "'");
-  const bool planar = args.pose == "planar";
-  frontend::PlanarPnpOptions planar_options;
-  planar_options.corner_sigma_px = args.pnp.corner_sigma_px;
-  planar_options.outlier_threshold_px = args.pnp.ransac_threshold_px;
-
-  std::vector<CameraFix> fixes;
-  std::optional<frontend::ObjectPose> ground;  // the latest T_CG
-  bool ground_from_this_frame = false;
+  const std::vector<pipeline::FrameRef> frames = pipeline::ReadFramesCsv(args.frames);
+  const pipeline::DetectResult r = pipeline::DetectFrames(
+      frames, args.intrinsics, args.markers, ToDetectOptions(args), &std::cerr);
   int no_ground = 0, no_body = 0, tilted = 0;
-  double sum_rms = 0.0;
-  for (size_t i = 0; i < frames.size(); ++i) {
-    const Frame& f = frames[i];
-    const cv::Mat grey = cv::imread(f.file, cv::IMREAD_GRAYSCALE);
-    if (grey.empty()) throw InputError(f.file + ": cannot read image (frame " + std::to_string(i + 1) + ")");
-    if (grey.cols != camera.width || grey.rows != camera.height)
-      throw InputError(fmt::format("{}: image is {}x{}, {} says {}x{}", f.file, grey.cols, grey.rows,
-                                   args.intrinsics, camera.width, camera.height));
-    const std::vector<frontend::TagDetection> dets = detector.Detect(grey);
-    ground_from_this_frame = false;
-    if (!(args.fixed_ground && ground)) {
-      auto g = frontend::SolveTagPnp(dets, markers, frontend::MarkerFrame::kGround, camera, args.pnp);
-      if (g) {
-        ground = g;
-        ground_from_this_frame = true;
-      }
-    }
-    if (!ground) {
-      ++no_ground;
-      std::fprintf(stderr, "warning: %s (t=%g): no ground tag seen yet, no fix\n", f.file.c_str(), f.t);
-      continue;
-    }
-    CameraFix c;
-    c.t = f.t;
-    c.has_cov = true;
-    int body_used = 0, body_seen = 0;
-    double body_rms = 0.0, tilt_deg = 0.0;
-    if (planar) {
-      // T_CG reused from an earlier frame (or fixed) is treated as exact, as below.
-      const auto body = frontend::SolvePlanarPnp(dets, markers, camera, *ground, planar_options,
-                                                 ground_from_this_frame);
-      if (!body) {
-        ++no_body;
-        std::fprintf(stderr, "warning: %s (t=%g): no body tag, no fix\n", f.file.c_str(), f.t);
-        continue;
-      }
-      for (const frontend::TagDetection& d : dets) {
-        const frontend::Marker* m = markers.Find(d.id);
-        body_seen += (m && m->frame == frontend::MarkerFrame::kBody) ? 4 : 0;
-      }
-      c.T_GB = body->T_GB;
-      c.cov = body->cov;
-      body_used = body->num_corners;
-      body_rms = body->rms_px;
-    } else {
-      const auto body =
-          frontend::SolveTagPnp(dets, markers, frontend::MarkerFrame::kBody, camera, args.pnp);
-      if (!body) {
-        ++no_body;
-        std::fprintf(stderr, "warning: %s (t=%g): no body tag, no fix\n", f.file.c_str(), f.t);
-        continue;
-      }
-      // A T_CG reused from an earlier frame (or fixed) is treated as exact here: its error is
-      // common to the fixes that share it, which independent per-fix covariances cannot express.
-      const frontend::PlanarFix fix =
-          frontend::ComposePlanarFix(*ground, *body, ground_from_this_frame);
-      if (fix.tilt_rad > args.max_tilt_deg * kPi / 180.0) {
-        ++tilted;
-        std::fprintf(stderr, "warning: %s (t=%g): body tilt %.2f deg > %.2f deg, fix dropped\n",
-                     f.file.c_str(), f.t, fix.tilt_rad * 180.0 / kPi, args.max_tilt_deg);
-        continue;
-      }
-      c.T_GB = fix.T_GB;
-      c.cov = fix.cov;
-      body_used = body->num_inliers;
-      body_seen = body->num_corners;
-      body_rms = body->rms_px;
-      tilt_deg = fix.tilt_rad * 180.0 / kPi;
-    }
-    fixes.push_back(c);
-    sum_rms += body_rms;
-    std::fprintf(stderr, "[%zu/%zu] t=%g: %zu tags, body %d/%d corners, rms %.3f px, tilt %.2f deg\n",
-                 i + 1, frames.size(), f.t, dets.size(), body_used, body_seen, body_rms, tilt_deg);
+  for (const pipeline::RejectedFrame& f : r.rejected) {
+    no_ground += f.kind == pipeline::RejectedFrame::kNoGround;
+    no_body += f.kind == pipeline::RejectedFrame::kNoBody;
+    tilted += f.kind == pipeline::RejectedFrame::kTilted;
+    std::fprintf(stderr, "warning: %s (t=%g): %s, no fix\n", f.file.c_str(), f.t,
+                 f.reason.c_str());
   }
-  outputs.Stage(args.out, io::CameraCsvText(args.out, fixes));
+  outputs.Stage(args.out, io::CameraCsvText(args.out, r.fixes));
   nlohmann::json config = {{"intrinsics", args.intrinsics},
                            {"markers", args.markers},
                            {"frames", args.frames},
-                           {"family", tag_options.family},
-                           {"quad_decimate", tag_options.quad_decimate},
-                           {"quad_sigma", tag_options.quad_sigma},
-                           {"nthreads", tag_options.nthreads},
-                           {"refine_edges", tag_options.refine_edges},
-                           {"decode_sharpening", tag_options.decode_sharpening},
+                           {"family", r.family},
+                           {"quad_decimate", args.tag.quad_decimate},
+                           {"quad_sigma", args.tag.quad_sigma},
+                           {"nthreads", args.tag.nthreads},
+                           {"refine_edges", args.tag.refine_edges},
+                           {"decode_sharpening", args.tag.decode_sharpening},
                            {"corner_sigma_px", args.pnp.corner_sigma_px},
                            {"ransac_threshold_px", args.pnp.ransac_threshold_px},
                            {"fixed_ground", args.fixed_ground},
                            {"max_tilt_deg", args.max_tilt_deg},
                            {"pose", args.pose}};
-  nlohmann::json summary = {{"frames", frames.size()},
-                            {"fixes", fixes.size()},
+  nlohmann::json summary = {{"frames", r.frames},
+                            {"fixes", r.fixes.size()},
                             {"no_ground", no_ground},
                             {"no_body", no_body},
                             {"tilted", tilted},
-                            {"mean_body_rms_px", fixes.empty() ? 0.0 : sum_rms / fixes.size()}};
+                            {"mean_body_rms_px", r.mean_body_rms_px}};
   outputs.Stage(io::SidecarPath(args.out), io::SidecarJsonText(config, summary));
   outputs.Commit();
-  std::fprintf(stderr, "detect: %zu fixes from %zu frames (%d without ground, %d without body, %d tilted); wrote %s\n",
-               fixes.size(), frames.size(), no_ground, no_body, tilted, args.out.c_str());
+  std::fprintf(stderr, "detect: %zu fixes from %d frames (%d without ground, %d without body, %d tilted); wrote %s\n",
+               r.fixes.size(), r.frames, no_ground, no_body, tilted, args.out.c_str());
 }
 
 void SetupDetect(CLI::App& app) {
@@ -256,6 +142,8 @@ void SetupDetect(CLI::App& app) {
                   "(PnP, then projected onto the plane)")
       ->capture_default_str();
   cmd->callback([args]() {
+    if (args->pose != "planar" && args->pose != "6dof")
+      throw InputError("--pose: expected planar or 6dof, got '" + args->pose + "'");
     if (args->live.source.empty()) {
       if (args->frames.empty()) throw InputError("detect: give --frames frames.csv or --live SOURCE");
       if (args->out.empty()) throw InputError("detect: --out is required with --frames");
@@ -263,17 +151,11 @@ void SetupDetect(CLI::App& app) {
       RunDetect(*args);
       return;
     }
-    if (args->pose != "planar" && args->pose != "6dof")
-      throw InputError("--pose: expected planar or 6dof, got '" + args->pose + "'");
     pipeline::DetectLiveConfig c;
     c.camera = args->live;
     c.camera.intrinsics = args->intrinsics;
     c.camera.markers = args->markers;
-    c.camera.detector.detect.tag = args->tag;
-    c.camera.detector.detect.pnp = args->pnp;
-    c.camera.detector.detect.planar = args->pose == "planar";
-    c.camera.detector.detect.fixed_ground = args->fixed_ground;
-    c.camera.detector.detect.max_tilt_deg = args->max_tilt_deg;
+    c.camera.detector.detect = ToDetectOptions(*args);
     c.out = args->out;
     c.udp = args->udp;
     const int code = pipeline::RunDetectLive(c);

@@ -127,7 +127,7 @@ bool FrameFixer::Solve(const std::vector<frontend::TagDetection>& dets, double t
     }
   }
   if (!ground_) {
-    r->rejected.push_back({t, name, "no ground tag seen yet"});
+    r->rejected.push_back({t, name, "no ground tag seen yet", RejectedFrame::kNoGround});
     return false;
   }
   CameraFix c;
@@ -140,7 +140,7 @@ bool FrameFixer::Solve(const std::vector<frontend::TagDetection>& dets, double t
     const auto body = frontend::SolvePlanarPnp(dets, markers_, camera_, *ground_,
                                                planar_options_, ground_from_this_frame);
     if (!body) {
-      r->rejected.push_back({t, name, "no body tag"});
+      r->rejected.push_back({t, name, "no body tag", RejectedFrame::kNoBody});
       return false;
     }
     c.T_GB = body->T_GB;
@@ -150,7 +150,7 @@ bool FrameFixer::Solve(const std::vector<frontend::TagDetection>& dets, double t
     const auto body = frontend::SolveTagPnp(dets, markers_, frontend::MarkerFrame::kBody,
                                             camera_, options_.pnp);
     if (!body) {
-      r->rejected.push_back({t, name, "no body tag"});
+      r->rejected.push_back({t, name, "no body tag", RejectedFrame::kNoBody});
       return false;
     }
     const frontend::PlanarFix fix =
@@ -158,7 +158,8 @@ bool FrameFixer::Solve(const std::vector<frontend::TagDetection>& dets, double t
     if (fix.tilt_rad > options_.max_tilt_deg * kPi / 180.0) {
       r->rejected.push_back({t, name,
                              fmt::format("body tilt {:.2f} deg > {:.2f} deg",
-                                         fix.tilt_rad * 180.0 / kPi, options_.max_tilt_deg)});
+                                         fix.tilt_rad * 180.0 / kPi, options_.max_tilt_deg),
+                             RejectedFrame::kTilted});
       return false;
     }
     c.T_GB = fix.T_GB;
@@ -171,6 +172,7 @@ bool FrameFixer::Solve(const std::vector<frontend::TagDetection>& dets, double t
 }
 
 void FrameFixer::Finish(DetectResult* r) const {
+  r->family = markers_.family;
   r->mean_body_rms_px = r->fixes.empty() ? 0.0 : sum_rms_ / r->fixes.size();
 }
 

@@ -44,9 +44,11 @@ nlohmann::json DetectOptionsJson(const DetectOptions& o);
 
 // A frame that gave no fix, and why.
 struct RejectedFrame {
+  enum Kind { kNoGround, kNoBody, kTilted };
   double t = 0.0;
   std::string file;  // image file, or "video.mp4#k"
   std::string reason;  // "no ground tag seen yet" | "no body tag" | "body tilt X deg > Y deg"
+  Kind kind = kNoGround;  // the reason, for counting
 };
 
 struct DetectResult {
@@ -54,6 +56,7 @@ struct DetectResult {
   std::vector<RejectedFrame> rejected;
   int frames = 0;
   double mean_body_rms_px = 0.0;  // over the fixes
+  std::string family;  // the tag family of markers.yaml
 };
 
 // The per-frame steps after tag detection, in frame order (the ground pose T_CG carries over
