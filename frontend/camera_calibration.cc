@@ -253,6 +253,20 @@ CalibrationResult CalibrateCamera(const std::vector<std::string>& image_paths,
   return result;
 }
 
+namespace {
+
+// fx fy cx cy k1 k2 p1 p2 k3, in the order of IntrinsicsNames() (0 for a missing coefficient).
+std::vector<double> IntrinsicsValues(const CameraIntrinsics& intr) {
+  const cv::Matx33d& K = intr.K;
+  std::vector<double> values = {K(0, 0), K(1, 1), K(0, 2), K(1, 2)};
+  for (size_t i = 0; i < 5; ++i) {
+    values.push_back(intr.dist.total() > i ? intr.dist.at<double>(i) : 0.0);
+  }
+  return values;
+}
+
+}  // namespace
+
 std::string FormatCalibrationSummary(const CalibrationResult& r, size_t images) {
   char line[256];
   std::snprintf(line, sizeof line,
@@ -260,13 +274,7 @@ std::string FormatCalibrationSummary(const CalibrationResult& r, size_t images) 
                 "%.4f px\n",
                 r.used_images.size(), images, r.skipped_images.size(), r.rms_px);
   std::string s = line;
-  const cv::Matx33d& K = r.intrinsics.K;
-  const double values[9] = {K(0, 0), K(1, 1), K(0, 2), K(1, 2),
-                            r.intrinsics.dist.total() > 0 ? r.intrinsics.dist.at<double>(0) : 0.0,
-                            r.intrinsics.dist.total() > 1 ? r.intrinsics.dist.at<double>(1) : 0.0,
-                            r.intrinsics.dist.total() > 2 ? r.intrinsics.dist.at<double>(2) : 0.0,
-                            r.intrinsics.dist.total() > 3 ? r.intrinsics.dist.at<double>(3) : 0.0,
-                            r.intrinsics.dist.total() > 4 ? r.intrinsics.dist.at<double>(4) : 0.0};
+  const std::vector<double> values = IntrinsicsValues(r.intrinsics);
   s += "  intrinsics +- 1 sd (OpenCV stdDeviationsIntrinsics; 0: fixed by a flag):\n";
   for (int i = 0; i < 9; ++i) {
     const double sd = i < static_cast<int>(r.sd_intrinsics.size()) ? r.sd_intrinsics[i] : NAN;
@@ -292,14 +300,9 @@ void WriteIntrinsicsKeys(cv::FileStorage& store, const CameraIntrinsics& intr) {
   store << "distortion_coefficients" << intr.dist;
 }
 
-void WriteStore(const std::string& path, cv::FileStorage& store) {
-  internal::WriteFileAtomic(path, store.releaseAndGetString());
-}
-
 }  // namespace
 
-void WriteCameraYaml(const std::string& path, const CalibrationResult& result,
-                     const CalibrationOptions& options) {
+std::string CameraYamlText(const CalibrationResult& result, const CalibrationOptions& options) {
   cv::FileStorage store(".yaml", cv::FileStorage::WRITE | cv::FileStorage::MEMORY);
   const std::time_t now = std::time(nullptr);
   char stamp[64];
@@ -328,13 +331,58 @@ void WriteCameraYaml(const std::string& path, const CalibrationResult& result,
   store << "skipped_images" << "[";
   for (const std::string& s : result.skipped_images) store << s;
   store << "]";
-  WriteStore(path, store);
+  return store.releaseAndGetString();
+}
+
+std::string CameraYamlText(const CameraIntrinsics& intrinsics) {
+  cv::FileStorage store(".yaml", cv::FileStorage::WRITE | cv::FileStorage::MEMORY);
+  WriteIntrinsicsKeys(store, intrinsics);
+  return store.releaseAndGetString();
+}
+
+void WriteCameraYaml(const std::string& path, const CalibrationResult& result,
+                     const CalibrationOptions& options) {
+  internal::WriteFileAtomic(path, CameraYamlText(result, options));
 }
 
 void WriteCameraYaml(const std::string& path, const CameraIntrinsics& intrinsics) {
-  cv::FileStorage store(".yaml", cv::FileStorage::WRITE | cv::FileStorage::MEMORY);
-  WriteIntrinsicsKeys(store, intrinsics);
-  WriteStore(path, store);
+  internal::WriteFileAtomic(path, CameraYamlText(intrinsics));
+}
+
+nlohmann::json CalibrationOptionsJson(const CalibrationOptions& o) {
+  return {{"board_width", o.board.width},
+          {"board_height", o.board.height},
+          {"square_m", o.square_m},
+          {"corner_detector", o.detector == CornerDetector::kClassic ? "classic" : "sb"},
+          {"fix_aspect_ratio", o.fix_aspect_ratio},
+          {"zero_tangent", o.zero_tangent},
+          {"fix_k3", o.fix_k3}};
+}
+
+nlohmann::json CalibrationSummaryJson(const CalibrationResult& r, size_t images) {
+  nlohmann::json views = nlohmann::json::array();
+  for (size_t v = 0; v < r.used_images.size() && v < r.per_view_rms_px.size(); ++v) {
+    views.push_back({{"image", r.used_images[v]}, {"rms_px", r.per_view_rms_px[v]}});
+  }
+  const std::vector<double> values = IntrinsicsValues(r.intrinsics);
+  nlohmann::json intrinsics = nlohmann::json::object();
+  for (size_t i = 0; i < IntrinsicsNames().size(); ++i) {
+    // sd null when OpenCV gave none (a JSON number cannot be NaN).
+    const nlohmann::json sd = i < r.sd_intrinsics.size() && std::isfinite(r.sd_intrinsics[i])
+                                  ? nlohmann::json(r.sd_intrinsics[i])
+                                  : nlohmann::json();
+    intrinsics[IntrinsicsNames()[i]] = {{"value", values[i]}, {"sd", sd}};
+  }
+  return {{"images", images},
+          {"images_used", r.used_images.size()},
+          {"images_skipped", r.skipped_images.size()},
+          {"skipped_images", r.skipped_images},
+          {"image_width", r.intrinsics.width},
+          {"image_height", r.intrinsics.height},
+          {"flags", r.flags},
+          {"rms_reprojection_error_px", r.rms_px},
+          {"per_view_reprojection_errors", views},
+          {"intrinsics", intrinsics}};
 }
 
 }  // namespace ofsfuse::frontend

@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
 #include "frontend/camera_model.h"
@@ -86,13 +87,24 @@ CalibrationResult CalibrateCamera(const std::vector<std::string>& image_paths,
 // its standard deviation ("fx 531.91 +- 0.72 px", "k1 -0.3110 +- 0.0041").
 std::string FormatCalibrationSummary(const CalibrationResult& result, size_t images);
 
-// Writes camera.yaml (OpenCV FileStorage YAML, atomically via PATH.tmp): camera_matrix,
-// distortion_coefficients, image_width, image_height, avg_reprojection_error,
-// per_view_reprojection_errors, intrinsics_std_deviations (+ _names), board_width, board_height, square_size, flags, the flag names,
-// nr_of_frames and the image lists. ReadCameraYaml and cv::FileStorage read it back.
+// The text of camera.yaml (OpenCV FileStorage YAML): camera_matrix, distortion_coefficients,
+// image_width, image_height, avg_reprojection_error, per_view_reprojection_errors,
+// intrinsics_std_deviations (+ _names), board_width, board_height, square_size, flags, the flag
+// names, nr_of_frames and the image lists. ReadCameraYaml and cv::FileStorage read it back.
+// For a command that stages it with its sidecar (io/output_set.h).
+std::string CameraYamlText(const CalibrationResult& result, const CalibrationOptions& options);
+// Only the four intrinsics keys (e.g. for a simulated camera).
+std::string CameraYamlText(const CameraIntrinsics& intrinsics);
+// The same texts written atomically (via a temp file and a rename).
 void WriteCameraYaml(const std::string& path, const CalibrationResult& result,
                      const CalibrationOptions& options);
-// Only the four intrinsics keys (e.g. for a simulated camera).
 void WriteCameraYaml(const std::string& path, const CameraIntrinsics& intrinsics);
+
+// For camera.yaml.json (io/files.h SidecarJsonText). The options: every field that changes
+// the result (board, square_m, detector, the three flags) and the cv::calibrateCamera flags.
+nlohmann::json CalibrationOptionsJson(const CalibrationOptions& options);
+// The result: images given/used/skipped (with the skipped names), image size, rms_px, one
+// {image, rms_px} per used view, and each intrinsic of IntrinsicsNames() as {value, sd}.
+nlohmann::json CalibrationSummaryJson(const CalibrationResult& result, size_t images);
 
 }  // namespace ofsfuse::frontend

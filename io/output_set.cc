@@ -239,6 +239,25 @@ void CheckOutputPaths(const std::string& command, const std::vector<NamedPath>& 
   }
 }
 
+void CheckOutputKinds(const std::string& command, const std::vector<NamedPath>& outputs) {
+  for (const NamedPath& p : outputs) {
+    if (IsSpecialPath(p.path)) continue;
+    // As Stage: a symlink to a directory is replaced, not refused; a device behind one is not.
+    struct stat st {};
+    if (::lstat(p.path.c_str(), &st) != 0) continue;  // a new file
+    struct stat target = st;
+    if (S_ISLNK(st.st_mode) && ::stat(p.path.c_str(), &target) != 0) continue;  // dangling
+    const char* kind = S_ISDIR(st.st_mode)        ? "a directory"
+                       : S_ISBLK(target.st_mode)  ? "a block device"
+                       : S_ISSOCK(target.st_mode) ? "a socket"
+                                                  : nullptr;
+    if (kind) {
+      throw InputError(Prefix(command) + p.flag + " '" + p.path + "' is " + kind +
+                       ", expected a file to write");
+    }
+  }
+}
+
 OutputSet::OutputSet(std::string command) : command_(std::move(command)) {}
 
 OutputSet::~OutputSet() {
@@ -265,6 +284,8 @@ void OutputSet::AddEstimatorPaths(const std::string& rig, const std::string& ofs
 }
 
 void OutputSet::CheckPaths() const { CheckOutputPaths(command_, inputs_, outputs_); }
+
+void OutputSet::CheckKinds() const { CheckOutputKinds(command_, outputs_); }
 
 void OutputSet::Stage(const std::string& path, std::string_view text) {
   if (committed_) throw std::logic_error("OutputSet::Stage after Commit: " + path);

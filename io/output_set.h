@@ -65,6 +65,11 @@ struct NamedPath {
 void CheckOutputPaths(const std::string& command, const std::vector<NamedPath>& inputs,
                       const std::vector<NamedPath>& outputs);
 
+// Throws InputError("COMMAND: --out 'P' is a directory, expected a file to write") for an output
+// path that is an existing directory (not a symlink to one: Stage replaces the link), block
+// device or socket: what OutputSet::Stage refuses, found before the command computes anything.
+void CheckOutputKinds(const std::string& command, const std::vector<NamedPath>& outputs);
+
 // Unlinks every staged temp of every OutputSet in the process; async-signal-safe. For a signal
 // handler that ends the process itself (_exit on a second SIGINT): call this first.
 void RemoveStagedTempsNow() noexcept;
@@ -80,6 +85,7 @@ class OutputSet {
   void AddInput(const std::string& flag, const std::string& path);
   void AddOutput(const std::string& flag, const std::string& path);
   void CheckPaths() const;  // CheckOutputPaths(command, inputs, outputs)
+  void CheckKinds() const;  // CheckOutputKinds(command, outputs)
   // The paths every estimator command has: inputs --rig, --ofs, --camera; outputs --out with
   // its sidecar (OUT.json) and --tum.
   void AddEstimatorPaths(const std::string& rig, const std::string& ofs,
