@@ -61,6 +61,7 @@ void RunDetect(const DetectArgs& args) {
   outputs.AddOutput("--out", args.out);
   outputs.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
   outputs.CheckPaths();
+  outputs.CheckKinds();
   const std::vector<pipeline::FrameRef> frames = pipeline::ReadFramesCsv(args.frames);
   const pipeline::DetectResult r = pipeline::DetectFrames(
       frames, args.intrinsics, args.markers, ToDetectOptions(args), &std::cerr);

@@ -60,8 +60,13 @@ std::string VideoTimesPath(const std::string& video) {
   return (std::filesystem::path(video).parent_path() / "video_times.csv").string();
 }
 
-// Renders the fixes' frames (the true poses, not the noisy fixes).
-void RenderImages(const SimulateArgs& args, const sim::SimRun& run, nlohmann::json* summary) {
+// Renders the fixes' frames (the true poses, not the noisy fixes). The images DIR/frames/*.png
+// (and the --video, its own temp + rename) are written directly, one file per frame: too large
+// to hold as texts. frames.csv, frames_truth.csv, camera.yaml and markers.yaml are staged in
+// *outputs with the run's other files, so an interrupted run leaves no new index or camera
+// beside an old camera.csv.
+void RenderImages(const SimulateArgs& args, const sim::SimRun& run, io::OutputSet* outputs,
+                  nlohmann::json* summary) {
   const frontend::CameraIntrinsics camera = args.intrinsics.empty()
                                                 ? frontend::SeedCamera()
                                                 : frontend::ReadCameraYaml(args.intrinsics);
@@ -85,7 +90,14 @@ void RenderImages(const SimulateArgs& args, const sim::SimRun& run, nlohmann::js
   std::vector<std::pair<double, SE2d>> poses;
   for (std::size_t j = 0; j < run.camera.size(); ++j)
     poses.emplace_back(run.camera[j].t, run.camera_truth[j]);
-  const auto frames = frontend::WriteRenderedRun(args.out, renderer, poses, &std::cerr);
+  const frontend::RenderedRunFiles files =
+      frontend::RenderRunFrames(args.out, renderer, poses, &std::cerr);
+  const std::filesystem::path dir(args.out);
+  outputs->Stage((dir / "frames.csv").string(), files.frames_csv);
+  outputs->Stage((dir / "frames_truth.csv").string(), files.frames_truth_csv);
+  outputs->Stage((dir / "camera.yaml").string(), files.camera_yaml);
+  outputs->Stage((dir / "markers.yaml").string(), files.markers_yaml);
+  const std::vector<frontend::RenderedFrame>& frames = files.frames;
   if (!args.video.empty()) {
     frontend::WriteRenderedVideo(args.out, frames, args.video, args.video_codec);
     (*summary)["video"] = args.video;
@@ -164,6 +176,7 @@ void RunSimulate(const SimulateArgs& args) {
     outputs.AddOutput("--video (times)", VideoTimesPath(args.video));
   }
   outputs.CheckPaths();
+  outputs.CheckKinds();
   if (!args.video.empty()) frontend::CheckVideoWritable(args.video, args.video_codec);
   sim::SimConfig config;
   config.scenario = sim::ParseScenario(args.scenario);
@@ -232,7 +245,7 @@ void RunSimulate(const SimulateArgs& args) {
                                   {"duration_s", t_end},
                                   {"dead_reckoning_error_end_m", drift.position_m},
                                   {"dead_reckoning_error_end_yaw_rad", drift.yaw_rad}};
-  if (args.images) RenderImages(args, run, &summary);
+  if (args.images) RenderImages(args, run, &outputs, &summary);
   if (!args.video.empty()) {
     std::string times = "t\n";
     for (const CameraFix& f : run.camera) times += fmt::format("{:.9g}\n", f.t);

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <random>
 #include <stdexcept>
+#include <utility>
 
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -362,15 +363,13 @@ std::vector<int> FrameRenderer::VisibleTags(const SE2d& T_GB) const {
   return ids;
 }
 
-std::vector<RenderedFrame> WriteRenderedRun(const std::string& dir, const FrameRenderer& renderer,
-                                            const std::vector<std::pair<double, SE2d>>& poses,
-                                            std::ostream* log) {
+RenderedRunFiles RenderRunFrames(const std::string& dir, const FrameRenderer& renderer,
+                                 const std::vector<std::pair<double, SE2d>>& poses,
+                                 std::ostream* log) {
   namespace fs = std::filesystem;
   std::error_code ec;
   fs::create_directories(fs::path(dir) / "frames", ec);
   if (ec) throw std::runtime_error(dir + "/frames: cannot create: " + ec.message());
-  WriteCameraYaml((fs::path(dir) / "camera.yaml").string(), renderer.camera());
-  WriteMarkersYaml((fs::path(dir) / "markers.yaml").string(), renderer.markers());
   int n_body = 0, n_ground = 0;
   for (const Marker& m : renderer.markers().tags) (m.frame == MarkerFrame::kBody ? n_body : n_ground)++;
   std::vector<RenderedFrame> frames;
@@ -406,9 +405,20 @@ std::vector<RenderedFrame> WriteRenderedRun(const std::string& dir, const FrameR
     }
     frames.push_back(f);
   }
-  internal::WriteFileAtomic((fs::path(dir) / "frames.csv").string(), csv);
-  internal::WriteFileAtomic((fs::path(dir) / "frames_truth.csv").string(), truth);
-  return frames;
+  return {std::move(frames), std::move(csv), std::move(truth), CameraYamlText(renderer.camera()),
+          FormatMarkersYaml(renderer.markers())};
+}
+
+std::vector<RenderedFrame> WriteRenderedRun(const std::string& dir, const FrameRenderer& renderer,
+                                            const std::vector<std::pair<double, SE2d>>& poses,
+                                            std::ostream* log) {
+  namespace fs = std::filesystem;
+  RenderedRunFiles run = RenderRunFrames(dir, renderer, poses, log);
+  internal::WriteFileAtomic((fs::path(dir) / "frames.csv").string(), run.frames_csv);
+  internal::WriteFileAtomic((fs::path(dir) / "frames_truth.csv").string(), run.frames_truth_csv);
+  internal::WriteFileAtomic((fs::path(dir) / "camera.yaml").string(), run.camera_yaml);
+  internal::WriteFileAtomic((fs::path(dir) / "markers.yaml").string(), run.markers_yaml);
+  return std::move(run.frames);
 }
 
 namespace {

@@ -121,11 +121,24 @@ struct RenderedFrame {
   int body_tags_visible = 0, ground_tags_visible = 0;
 };
 
-// Renders one frame per (t, T_GB) and writes DIR/frames/NNNNNN.png (NNNNNN = 0-based index),
-// DIR/frames.csv (t,file), DIR/frames_truth.csv (t,x,y,yaw: the true pose of each frame),
-// DIR/camera.yaml (intrinsics) and DIR/markers.yaml. Progress ("[k/N] t=..") and a warning per
-// frame in which no body tag or no ground tag is visible go to *log (nullptr: silent).
-// std::runtime_error when a file cannot be written.
+// The frames RenderRunFrames wrote and the texts of the run's other files, for the caller to
+// stage with its own outputs (io/output_set.h).
+struct RenderedRunFiles {
+  std::vector<RenderedFrame> frames;
+  std::string frames_csv;        // DIR/frames.csv: t,file
+  std::string frames_truth_csv;  // DIR/frames_truth.csv: t,x,y,yaw, the true pose of each frame
+  std::string camera_yaml;       // DIR/camera.yaml: the intrinsics
+  std::string markers_yaml;      // DIR/markers.yaml
+};
+// Renders one frame per (t, T_GB) and writes DIR/frames/NNNNNN.png (NNNNNN = 0-based index)
+// directly, one image at a time; returns the other files as texts. Progress ("[k/N] t=..") and
+// a warning per frame in which no body tag or no ground tag is visible go to *log (nullptr:
+// silent). std::runtime_error when an image cannot be written.
+RenderedRunFiles RenderRunFrames(const std::string& dir, const FrameRenderer& renderer,
+                                 const std::vector<std::pair<double, SE2d>>& poses,
+                                 std::ostream* log);
+// RenderRunFrames, then DIR/frames.csv, frames_truth.csv, camera.yaml and markers.yaml written
+// (each atomically).
 std::vector<RenderedFrame> WriteRenderedRun(const std::string& dir, const FrameRenderer& renderer,
                                             const std::vector<std::pair<double, SE2d>>& poses,
                                             std::ostream* log);
