@@ -63,8 +63,9 @@ void RunDetect(const DetectArgs& args) {
   outputs.CheckPaths();
   outputs.CheckKinds();
   const std::vector<pipeline::FrameRef> frames = pipeline::ReadFramesCsv(args.frames);
-  const pipeline::DetectResult r = pipeline::DetectFrames(
-      frames, args.intrinsics, args.markers, ToDetectOptions(args), &std::cerr);
+  const pipeline::DetectOptions options = ToDetectOptions(args);
+  const pipeline::DetectResult r =
+      pipeline::DetectFrames(frames, args.intrinsics, args.markers, options, &std::cerr);
   int no_ground = 0, no_body = 0, tilted = 0;
   for (const pipeline::RejectedFrame& f : r.rejected) {
     no_ground += f.kind == pipeline::RejectedFrame::kNoGround;
@@ -74,20 +75,12 @@ void RunDetect(const DetectArgs& args) {
                  f.reason.c_str());
   }
   outputs.Stage(args.out, io::CameraCsvText(args.out, r.fixes));
-  nlohmann::json config = {{"intrinsics", args.intrinsics},
-                           {"markers", args.markers},
-                           {"frames", args.frames},
-                           {"family", r.family},
-                           {"quad_decimate", args.tag.quad_decimate},
-                           {"quad_sigma", args.tag.quad_sigma},
-                           {"nthreads", args.tag.nthreads},
-                           {"refine_edges", args.tag.refine_edges},
-                           {"decode_sharpening", args.tag.decode_sharpening},
-                           {"corner_sigma_px", args.pnp.corner_sigma_px},
-                           {"ransac_threshold_px", args.pnp.ransac_threshold_px},
-                           {"fixed_ground", args.fixed_ground},
-                           {"max_tilt_deg", args.max_tilt_deg},
-                           {"pose", args.pose}};
+  nlohmann::json config = pipeline::DetectOptionsJson(options);  // what changes the fixes
+  config["intrinsics"] = args.intrinsics;
+  config["markers"] = args.markers;
+  config["frames"] = args.frames;
+  config["family"] = r.family;
+  config["nthreads"] = args.tag.nthreads;
   nlohmann::json summary = {{"frames", r.frames},
                             {"fixes", r.fixes.size()},
                             {"no_ground", no_ground},
@@ -96,7 +89,9 @@ void RunDetect(const DetectArgs& args) {
                             {"mean_body_rms_px", r.mean_body_rms_px}};
   outputs.Stage(io::SidecarPath(args.out), io::SidecarJsonText(config, summary));
   outputs.Commit();
-  std::fprintf(stderr, "detect: %zu fixes from %d frames (%d without ground, %d without body, %d tilted); wrote %s\n",
+  std::fprintf(stderr,
+               "detect: %zu fixes from %d frames (%d without ground, %d without body, %d "
+               "tilted); wrote %s\n",
                r.fixes.size(), r.frames, no_ground, no_body, tilted, args.out.c_str());
 }
 

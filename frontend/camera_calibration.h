@@ -101,9 +101,10 @@ void WriteCameraYaml(const std::string& path, const CalibrationResult& result,
 void WriteCameraYaml(const std::string& path, const CameraIntrinsics& intrinsics);
 
 // For camera.yaml.json (io/files.h SidecarJsonText). The options: every field that changes
-// the result (board, square_m, detector, the three flags) and the cv::calibrateCamera flags.
+// the result (board, square_m, detector, the three flags).
 nlohmann::json CalibrationOptionsJson(const CalibrationOptions& options);
-// The result: images given/used/skipped (with the skipped names), image size, rms_px, one
+// The result: images given/used/skipped (with the skipped names), image size, the
+// cv::calibrateCamera flags, rms_reprojection_error_px, one
 // {image, rms_px} per used view, and each intrinsic of IntrinsicsNames() as {value, sd}.
 nlohmann::json CalibrationSummaryJson(const CalibrationResult& result, size_t images);
 

@@ -162,6 +162,40 @@ TEST(OutputSet, DirectoryIsRefusedAsAnInputError) {
   fs::remove_all(dir);
 }
 
+// CheckKinds refuses before any work what Stage would refuse after it, and only that: a
+// directory (named with its flag), not a symlink to one (Stage replaces the link), a new
+// file, an existing file or a character device.
+TEST(OutputSet, CheckKindsRefusesADirectoryAndOnlyWhatStageRefuses) {
+  const fs::path dir = TempDir();
+  fs::create_directories(dir / "out");
+  Put(dir / "file.csv", "x");
+  fs::create_directory_symlink(dir / "out", dir / "link");
+  OutputSet ok("cmd");
+  ok.AddOutput("--a", (dir / "new.csv").string());
+  ok.AddOutput("--b", (dir / "file.csv").string());
+  ok.AddOutput("--c", (dir / "link").string());
+  ok.AddOutput("--d", "/dev/null");
+  ok.AddOutput("--e", "-");
+  EXPECT_NO_THROW(ok.CheckKinds());
+  OutputSet bad("cmd");
+  bad.AddOutput("--a", (dir / "new.csv").string());
+  bad.AddOutput("--out (sidecar)", (dir / "out").string());
+  try {
+    bad.CheckKinds();
+    ADD_FAILURE() << "no throw";
+  } catch (const InputError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("cmd: --out (sidecar) '" + (dir / "out").string() +
+                                    "' is a directory, expected a file to write"));
+  }
+  EXPECT_THROW(bad.Stage((dir / "out").string(), "x"), InputError);  // Stage agrees
+  ok.Stage((dir / "link").string(), "replaced\n");
+  ok.Commit();
+  EXPECT_FALSE(fs::is_symlink(dir / "link"));
+  EXPECT_EQ(Slurp(dir / "link"), "replaced\n");
+  EXPECT_TRUE(fs::is_directory(dir / "out"));
+  fs::remove_all(dir);
+}
+
 TEST(OutputSet, AnExceptionBeforeTheCommitLeavesTheOldSetAndNoTemp) {
   const fs::path dir = TempDir();
   Put(dir / "a.csv", "old a\n");
