@@ -66,13 +66,26 @@ void RunDetect(const DetectArgs& args) {
   const pipeline::DetectOptions options = ToDetectOptions(args);
   const pipeline::DetectResult r =
       pipeline::DetectFrames(frames, args.intrinsics, args.markers, options, &std::cerr);
+  // One line per frame, in frame order (the times are strictly increasing): the fix's quality
+  // or why there is none.
   int no_ground = 0, no_body = 0, tilted = 0;
-  for (const pipeline::RejectedFrame& f : r.rejected) {
-    no_ground += f.kind == pipeline::RejectedFrame::kNoGround;
-    no_body += f.kind == pipeline::RejectedFrame::kNoBody;
-    tilted += f.kind == pipeline::RejectedFrame::kTilted;
-    std::fprintf(stderr, "warning: %s (t=%g): %s, no fix\n", f.file.c_str(), f.t,
-                 f.reason.c_str());
+  size_t i_fix = 0, i_rejected = 0;
+  for (int k = 1; k <= r.frames; ++k) {
+    if (i_rejected < r.rejected.size() &&
+        (i_fix == r.fixes.size() || r.rejected[i_rejected].t < r.fixes[i_fix].t)) {
+      const pipeline::RejectedFrame& f = r.rejected[i_rejected++];
+      no_ground += f.kind == pipeline::RejectedFrame::kNoGround;
+      no_body += f.kind == pipeline::RejectedFrame::kNoBody;
+      tilted += f.kind == pipeline::RejectedFrame::kTilted;
+      std::fprintf(stderr, "warning: %s (t=%g): %s, no fix\n", f.file.c_str(), f.t,
+                   f.reason.c_str());
+    } else if (i_fix < r.fixes.size()) {
+      const pipeline::FixStats& s = r.fix_stats[i_fix];
+      std::fprintf(stderr,
+                   "[%d/%d] t=%g: %d tags, body %d/%d corners, rms %.3f px, tilt %.2f deg\n", k,
+                   r.frames, r.fixes[i_fix++].t, s.tags, s.body_corners_used,
+                   s.body_corners_seen, s.body_rms_px, s.tilt_deg);
+    }
   }
   outputs.Stage(args.out, io::CameraCsvText(args.out, r.fixes));
   nlohmann::json config = pipeline::DetectOptionsJson(options);  // what changes the fixes

@@ -133,7 +133,8 @@ bool FrameFixer::Solve(const std::vector<frontend::TagDetection>& dets, double t
   CameraFix c;
   c.t = t;
   c.has_cov = true;
-  double rms = 0.0;
+  FixStats stats;
+  stats.tags = static_cast<int>(dets.size());
   if (options_.planar) {
     // A T_CG reused from an earlier frame is treated as exact (its error is common to the
     // fixes sharing it), as in ofsfuse detect.
@@ -143,9 +144,14 @@ bool FrameFixer::Solve(const std::vector<frontend::TagDetection>& dets, double t
       r->rejected.push_back({t, name, "no body tag", RejectedFrame::kNoBody});
       return false;
     }
+    for (const frontend::TagDetection& d : dets) {
+      const frontend::Marker* m = markers_.Find(d.id);
+      stats.body_corners_seen += (m && m->frame == frontend::MarkerFrame::kBody) ? 4 : 0;
+    }
     c.T_GB = body->T_GB;
     c.cov = body->cov;
-    rms = body->rms_px;
+    stats.body_corners_used = body->num_corners;
+    stats.body_rms_px = body->rms_px;
   } else {
     const auto body = frontend::SolveTagPnp(dets, markers_, frontend::MarkerFrame::kBody,
                                             camera_, options_.pnp);
@@ -164,10 +170,14 @@ bool FrameFixer::Solve(const std::vector<frontend::TagDetection>& dets, double t
     }
     c.T_GB = fix.T_GB;
     c.cov = fix.cov;
-    rms = body->rms_px;
+    stats.body_corners_used = body->num_inliers;
+    stats.body_corners_seen = body->num_corners;
+    stats.body_rms_px = body->rms_px;
+    stats.tilt_deg = fix.tilt_rad * 180.0 / kPi;
   }
-  sum_rms_ += rms;
+  sum_rms_ += stats.body_rms_px;
   r->fixes.push_back(c);
+  r->fix_stats.push_back(stats);
   return true;
 }
 

@@ -51,8 +51,18 @@ struct RejectedFrame {
   Kind kind = kNoGround;  // the reason, for counting
 };
 
+// How well a fix's frame was seen, for progress lines and diagnostics.
+struct FixStats {
+  int tags = 0;               // tags detected in the frame (any id)
+  int body_corners_used = 0;  // planar: corners in the fit; 6-DoF: PnP inliers
+  int body_corners_seen = 0;  // corners of the body tags detected
+  double body_rms_px = 0.0;   // reprojection RMS of the body fit
+  double tilt_deg = 0.0;      // 6-DoF: body z axis to the table normal; planar: 0
+};
+
 struct DetectResult {
   std::vector<CameraFix> fixes;  // with covariance
+  std::vector<FixStats> fix_stats;  // one per fix, in the same order
   std::vector<RejectedFrame> rejected;
   int frames = 0;
   double mean_body_rms_px = 0.0;  // over the fixes
