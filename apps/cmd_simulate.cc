@@ -80,8 +80,13 @@ std::string VideoTimesPath(const std::string& video) {
   return (std::filesystem::path(video).parent_path() / "video_times.csv").string();
 }
 
-// Renders the fixes' frames (the true poses, not the noisy fixes).
-void RenderImages(const SimulateArgs& args, const sim::SimRun& run, nlohmann::json* summary) {
+// Renders the fixes' frames (the true poses, not the noisy fixes). The images DIR/frames/*.png
+// (and the --video, its own temp + rename) are written directly, one file per frame: too large
+// to hold as texts. frames.csv, frames_truth.csv, camera.yaml and markers.yaml are staged in
+// *outputs with the run's other files, so an interrupted run leaves no new index or camera
+// beside an old camera.csv.
+void RenderImages(const SimulateArgs& args, const sim::SimRun& run, io::OutputSet* outputs,
+                  nlohmann::json* summary) {
   const frontend::CameraIntrinsics camera = args.intrinsics.empty()
                                                 ? frontend::SeedCamera()
                                                 : frontend::ReadCameraYaml(args.intrinsics);
@@ -114,10 +119,17 @@ void RenderImages(const SimulateArgs& args, const sim::SimRun& run, nlohmann::js
                "lighting x%g%s\n",
                lab.calibration, lab.survey, lab.placement, frontend::ExposureTime(lab) * 1e3,
                lab.lighting, args.ideal_camera ? " (--ideal-camera)" : "");
-  const pipeline::LabRun lab_run =
-      pipeline::RenderLabRun(args.out, run, camera, markers, T_GC, options, lab, &std::cerr);
+  // The images are written as they are rendered; the run's other files are staged with the
+  // run's outputs (io/output_set.h).
+  const pipeline::LabRun lab_run = pipeline::RenderLabRun(args.out, run, camera, markers, T_GC,
+                                                          options, lab, &std::cerr, false);
   (*summary)["lab_errors"] = lab_run.lab;
-  const auto& frames = lab_run.frames;
+  const std::filesystem::path dir(args.out);
+  outputs->Stage((dir / "frames.csv").string(), lab_run.files.frames_csv);
+  outputs->Stage((dir / "frames_truth.csv").string(), lab_run.files.frames_truth_csv);
+  outputs->Stage((dir / "camera.yaml").string(), lab_run.files.camera_yaml);
+  outputs->Stage((dir / "markers.yaml").string(), lab_run.files.markers_yaml);
+  const auto& frames = lab_run.files.frames;
   if (!args.video.empty()) {
     frontend::WriteRenderedVideo(args.out, frames, args.video, args.video_codec);
     (*summary)["video"] = args.video;
@@ -196,6 +208,7 @@ void RunSimulate(const SimulateArgs& args) {
     outputs.AddOutput("--video (times)", VideoTimesPath(args.video));
   }
   outputs.CheckPaths();
+  outputs.CheckKinds();
   if (!args.video.empty()) frontend::CheckVideoWritable(args.video, args.video_codec);
   sim::SimConfig config;
   config.scenario = sim::ParseScenario(args.scenario);
@@ -264,7 +277,7 @@ void RunSimulate(const SimulateArgs& args) {
                                   {"duration_s", t_end},
                                   {"dead_reckoning_error_end_m", drift.position_m},
                                   {"dead_reckoning_error_end_yaw_rad", drift.yaw_rad}};
-  if (args.images) RenderImages(args, run, &summary);
+  if (args.images) RenderImages(args, run, &outputs, &summary);
   if (!args.video.empty()) {
     std::string times = "t\n";
     for (const CameraFix& f : run.camera) times += fmt::format("{:.9g}\n", f.t);

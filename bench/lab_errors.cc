@@ -101,16 +101,16 @@ int Main(int argc, char** argv) {
       std::filesystem::remove_all(d);
       const pipeline::LabRun lr = pipeline::RenderLabRun(d, run, camera, markers, T_GC, ro, lab, nullptr);
       std::vector<pipeline::FrameRef> refs;
-      for (const auto& f : lr.frames) refs.push_back({f.t, d + "/" + f.file});
+      for (const auto& f : lr.files.frames) refs.push_back({f.t, d + "/" + f.file});
       const pipeline::DetectResult r =
           pipeline::DetectFrames(refs, d + "/camera.yaml", d + "/markers.yaml", det, nullptr);
       double mx = 0, my = 0;
       int k = 0;
       for (const CameraFix& fix : r.fixes) {
         size_t j = 0;
-        while (j < lr.frames.size() && lr.frames[j].t != fix.t) ++j;
-        if (j == lr.frames.size()) continue;
-        const SE2d& T = lr.frames[j].T_GB;
+        while (j < lr.files.frames.size() && lr.files.frames[j].t != fix.t) ++j;
+        if (j == lr.files.frames.size()) continue;
+        const SE2d& T = lr.files.frames[j].T_GB;
         const Eigen::Vector3d e(fix.T_GB.x() - T.x(), fix.T_GB.y() - T.y(),
                                 WrapAngle(fix.T_GB.yaw() - T.yaw()));
         sx += e.x() * e.x();

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <random>
 #include <stdexcept>
+#include <utility>
 
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -385,20 +386,16 @@ std::vector<int> FrameRenderer::VisibleTags(const SE2d& T_GB) const {
   return ids;
 }
 
-std::vector<RenderedFrame> WriteRenderedRun(const std::string& dir, const FrameRenderer& renderer,
-                                            const std::vector<std::pair<double, SE2d>>& poses,
-                                            std::ostream* log, const RenderedRunOptions& run) {
+RenderedRunFiles RenderRunFrames(const std::string& dir, const FrameRenderer& renderer,
+                                 const std::vector<std::pair<double, SE2d>>& poses,
+                                 std::ostream* log, const RenderedRunOptions& run) {
   namespace fs = std::filesystem;
   if (!run.exposure.empty() && run.exposure.size() != poses.size())
-    throw InputError("WriteRenderedRun: " + std::to_string(run.exposure.size()) +
+    throw InputError("RenderRunFrames: " + std::to_string(run.exposure.size()) +
                      " exposure lists for " + std::to_string(poses.size()) + " poses");
   std::error_code ec;
   fs::create_directories(fs::path(dir) / "frames", ec);
   if (ec) throw std::runtime_error(dir + "/frames: cannot create: " + ec.message());
-  WriteCameraYaml((fs::path(dir) / "camera.yaml").string(),
-                  run.written_camera ? *run.written_camera : renderer.camera());
-  WriteMarkersYaml((fs::path(dir) / "markers.yaml").string(),
-                   run.written_markers ? *run.written_markers : renderer.markers());
   int n_body = 0, n_ground = 0;
   for (const Marker& m : renderer.markers().tags) (m.frame == MarkerFrame::kBody ? n_body : n_ground)++;
   std::vector<RenderedFrame> frames;
@@ -436,9 +433,21 @@ std::vector<RenderedFrame> WriteRenderedRun(const std::string& dir, const FrameR
     }
     frames.push_back(f);
   }
-  internal::WriteFileAtomic((fs::path(dir) / "frames.csv").string(), csv);
-  internal::WriteFileAtomic((fs::path(dir) / "frames_truth.csv").string(), truth);
-  return frames;
+  return {std::move(frames), std::move(csv), std::move(truth),
+          CameraYamlText(run.written_camera ? *run.written_camera : renderer.camera()),
+          FormatMarkersYaml(run.written_markers ? *run.written_markers : renderer.markers())};
+}
+
+std::vector<RenderedFrame> WriteRenderedRun(const std::string& dir, const FrameRenderer& renderer,
+                                            const std::vector<std::pair<double, SE2d>>& poses,
+                                            std::ostream* log, const RenderedRunOptions& options) {
+  namespace fs = std::filesystem;
+  RenderedRunFiles run = RenderRunFrames(dir, renderer, poses, log, options);
+  internal::WriteFileAtomic((fs::path(dir) / "frames.csv").string(), run.frames_csv);
+  internal::WriteFileAtomic((fs::path(dir) / "frames_truth.csv").string(), run.frames_truth_csv);
+  internal::WriteFileAtomic((fs::path(dir) / "camera.yaml").string(), run.camera_yaml);
+  internal::WriteFileAtomic((fs::path(dir) / "markers.yaml").string(), run.markers_yaml);
+  return std::move(run.frames);
 }
 
 namespace {

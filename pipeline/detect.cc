@@ -127,30 +127,36 @@ bool FrameFixer::Solve(const std::vector<frontend::TagDetection>& dets, double t
     }
   }
   if (!ground_) {
-    r->rejected.push_back({t, name, "no ground tag seen yet"});
+    r->rejected.push_back({t, name, "no ground tag seen yet", RejectedFrame::kNoGround});
     return false;
   }
   CameraFix c;
   c.t = t;
   c.has_cov = true;
-  double rms = 0.0;
+  FixStats stats;
+  stats.tags = static_cast<int>(dets.size());
   if (options_.planar) {
     // A T_CG reused from an earlier frame is treated as exact (its error is common to the
     // fixes sharing it), as in ofsfuse detect.
     const auto body = frontend::SolvePlanarPnp(dets, markers_, camera_, *ground_,
                                                planar_options_, ground_from_this_frame);
     if (!body) {
-      r->rejected.push_back({t, name, "no body tag"});
+      r->rejected.push_back({t, name, "no body tag", RejectedFrame::kNoBody});
       return false;
+    }
+    for (const frontend::TagDetection& d : dets) {
+      const frontend::Marker* m = markers_.Find(d.id);
+      stats.body_corners_seen += (m && m->frame == frontend::MarkerFrame::kBody) ? 4 : 0;
     }
     c.T_GB = body->T_GB;
     c.cov = body->cov;
-    rms = body->rms_px;
+    stats.body_corners_used = body->num_corners;
+    stats.body_rms_px = body->rms_px;
   } else {
     const auto body = frontend::SolveTagPnp(dets, markers_, frontend::MarkerFrame::kBody,
                                             camera_, options_.pnp);
     if (!body) {
-      r->rejected.push_back({t, name, "no body tag"});
+      r->rejected.push_back({t, name, "no body tag", RejectedFrame::kNoBody});
       return false;
     }
     const frontend::PlanarFix fix =
@@ -158,19 +164,25 @@ bool FrameFixer::Solve(const std::vector<frontend::TagDetection>& dets, double t
     if (fix.tilt_rad > options_.max_tilt_deg * kPi / 180.0) {
       r->rejected.push_back({t, name,
                              fmt::format("body tilt {:.2f} deg > {:.2f} deg",
-                                         fix.tilt_rad * 180.0 / kPi, options_.max_tilt_deg)});
+                                         fix.tilt_rad * 180.0 / kPi, options_.max_tilt_deg),
+                             RejectedFrame::kTilted});
       return false;
     }
     c.T_GB = fix.T_GB;
     c.cov = fix.cov;
-    rms = body->rms_px;
+    stats.body_corners_used = body->num_inliers;
+    stats.body_corners_seen = body->num_corners;
+    stats.body_rms_px = body->rms_px;
+    stats.tilt_deg = fix.tilt_rad * 180.0 / kPi;
   }
-  sum_rms_ += rms;
+  sum_rms_ += stats.body_rms_px;
   r->fixes.push_back(c);
+  r->fix_stats.push_back(stats);
   return true;
 }
 
 void FrameFixer::Finish(DetectResult* r) const {
+  r->family = markers_.family;
   r->mean_body_rms_px = r->fixes.empty() ? 0.0 : sum_rms_ / r->fixes.size();
 }
 

@@ -44,16 +44,29 @@ nlohmann::json DetectOptionsJson(const DetectOptions& o);
 
 // A frame that gave no fix, and why.
 struct RejectedFrame {
+  enum Kind { kNoGround, kNoBody, kTilted };
   double t = 0.0;
   std::string file;  // image file, or "video.mp4#k"
   std::string reason;  // "no ground tag seen yet" | "no body tag" | "body tilt X deg > Y deg"
+  Kind kind = kNoGround;  // the reason, for counting
+};
+
+// How well a fix's frame was seen, for progress lines and diagnostics.
+struct FixStats {
+  int tags = 0;               // tags detected in the frame (any id)
+  int body_corners_used = 0;  // planar: corners in the fit; 6-DoF: PnP inliers
+  int body_corners_seen = 0;  // corners of the body tags detected
+  double body_rms_px = 0.0;   // reprojection RMS of the body fit
+  double tilt_deg = 0.0;      // 6-DoF: body z axis to the table normal; planar: 0
 };
 
 struct DetectResult {
   std::vector<CameraFix> fixes;  // with covariance
+  std::vector<FixStats> fix_stats;  // one per fix, in the same order
   std::vector<RejectedFrame> rejected;
   int frames = 0;
   double mean_body_rms_px = 0.0;  // over the fixes
+  std::string family;  // the tag family of markers.yaml
 };
 
 // The per-frame steps after tag detection, in frame order (the ground pose T_CG carries over

@@ -1,5 +1,8 @@
 #include "pipeline/lab_run.h"
 
+#include <filesystem>
+
+#include "io/files.h"
 #include "sim/exposure.h"
 
 namespace ofsfuse::pipeline {
@@ -22,7 +25,7 @@ Eigen::Isometry3d SimulatedCameraPose(double height_m) {
 LabRun RenderLabRun(const std::string& dir, const sim::SimRun& run,
                     const frontend::CameraIntrinsics& camera, const frontend::MarkerMap& markers,
                     const Eigen::Isometry3d& T_GC, frontend::RenderOptions options,
-                    const frontend::LabErrorOptions& lab, std::ostream* log) {
+                    const frontend::LabErrorOptions& lab, std::ostream* log, bool write_files) {
   options.gain_sd = lab.lighting * lab.gain_sd;
   options.offset_sd = lab.lighting * lab.offset_sd_grey;
   if (lab.lighting > 0.0) options.vignetting += lab.lighting * (lab.vignetting - options.vignetting);
@@ -55,7 +58,15 @@ LabRun RenderLabRun(const std::string& dir, const sim::SimRun& run,
              {"render_cy", render_camera.K(1, 2)},
              {"render_k1", render_camera.dist.total() ? render_camera.dist.at<double>(0) : 0.0},
              {"true_markers", MarkersJson(true_markers)}};
-  out.frames = frontend::WriteRenderedRun(dir, renderer, poses, log, files);
+  out.files = frontend::RenderRunFrames(dir, renderer, poses, log, files);
+  if (write_files) {
+    namespace fs = std::filesystem;
+    const fs::path d(dir);
+    io::WriteFileAtomic((d / "frames.csv").string(), out.files.frames_csv);
+    io::WriteFileAtomic((d / "frames_truth.csv").string(), out.files.frames_truth_csv);
+    io::WriteFileAtomic((d / "camera.yaml").string(), out.files.camera_yaml);
+    io::WriteFileAtomic((d / "markers.yaml").string(), out.files.markers_yaml);
+  }
   return out;
 }
 

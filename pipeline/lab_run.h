@@ -18,7 +18,9 @@
 namespace ofsfuse::pipeline {
 
 struct LabRun {
-  std::vector<frontend::RenderedFrame> frames;
+  // The frames written and the texts of frames.csv, frames_truth.csv, camera.yaml, markers.yaml
+  // (written into dir too when RenderLabRun's write_files).
+  frontend::RenderedRunFiles files;
   nlohmann::json lab;  // the realised errors (sidecar "lab_errors": render intrinsics, true tags)
 };
 
@@ -30,10 +32,12 @@ Eigen::Isometry3d SimulatedCameraPose(double height_m);
 // (WriteRenderedRun): with the intrinsics RenderIntrinsics(camera, lab), the tags at
 // TrueMarkers(markers, lab), the motion over ExposureTime(lab) (sim::ExposurePoses), the
 // lighting change of `lab` on top of `options`; camera.yaml and markers.yaml hold `camera` and
-// `markers` (the calibrated and surveyed ones).
+// `markers` (the calibrated and surveyed ones). write_files = false: only the images are written,
+// the other files are returned for the caller to stage (`simulate`).
 LabRun RenderLabRun(const std::string& dir, const sim::SimRun& run,
                     const frontend::CameraIntrinsics& camera, const frontend::MarkerMap& markers,
                     const Eigen::Isometry3d& T_GC, frontend::RenderOptions options,
-                    const frontend::LabErrorOptions& lab, std::ostream* log);
+                    const frontend::LabErrorOptions& lab, std::ostream* log,
+                    bool write_files = true);
 
 }  // namespace ofsfuse::pipeline

@@ -72,16 +72,16 @@ void Redetect(Detected* dp, double corner_sigma) {
   d.cov.clear();
   d.truth.clear();
   std::vector<FrameRef> refs;
-  for (const auto& f : d.lab.frames) refs.push_back({f.t, d.dir + "/" + f.file});
+  for (const auto& f : d.lab.files.frames) refs.push_back({f.t, d.dir + "/" + f.file});
   DetectOptions o;
   o.pnp.corner_sigma_px = corner_sigma;
   const DetectResult r = DetectFrames(refs, d.dir + "/camera.yaml", d.dir + "/markers.yaml", o, nullptr);
-  EXPECT_EQ(r.fixes.size(), d.lab.frames.size()) << d.dir;
-  for (size_t k = 0; k < r.fixes.size() && k < d.lab.frames.size(); ++k) {
-    EXPECT_EQ(r.fixes[k].t, d.lab.frames[k].t);
+  EXPECT_EQ(r.fixes.size(), d.lab.files.frames.size()) << d.dir;
+  for (size_t k = 0; k < r.fixes.size() && k < d.lab.files.frames.size(); ++k) {
+    EXPECT_EQ(r.fixes[k].t, d.lab.files.frames[k].t);
     d.fix.push_back(r.fixes[k].T_GB);
     d.cov.push_back(r.fixes[k].cov);
-    d.truth.push_back(d.lab.frames[k].T_GB);
+    d.truth.push_back(d.lab.files.frames[k].T_GB);
   }
 }
 
@@ -163,7 +163,7 @@ TEST(LabRun, IdealLabRendersTodaysFrames) {
                                   frontend::TestbedMarkers(0.05), kT_GC, ro, frontend::IdealLab(), nullptr);
   const frontend::FrameRenderer renderer(frontend::SeedCamera(), kT_GC, frontend::TestbedMarkers(0.05), ro);
   const cv::Mat today = renderer.Render(run.camera_truth[0], 0);
-  const cv::Mat ideal = cv::imread((dir / "a" / lab.frames[0].file).string(), cv::IMREAD_GRAYSCALE);
+  const cv::Mat ideal = cv::imread((dir / "a" / lab.files.frames[0].file).string(), cv::IMREAD_GRAYSCALE);
   ASSERT_EQ(ideal.size(), today.size());
   EXPECT_EQ(cv::norm(ideal, today, cv::NORM_INF), 0.0);
 }
@@ -251,10 +251,10 @@ TEST(LabRun, MotionBlurIsCentredOnTheStamp) {
   int moving = 0;
   for (size_t k = 0; k < d.fix.size(); ++k) {
     const std::vector<SE2d> p =
-        sim::ExposurePoses(d.run.truth, d.lab.frames[k].t, d.truth[k], lab.exposure_s);
+        sim::ExposurePoses(d.run.truth, d.lab.files.frames[k].t, d.truth[k], lab.exposure_s);
     const double half = 0.5 * (p.back().translation() - p.front().translation()).norm();
-    const cv::Mat a = cv::imread(d.dir + "/" + d.lab.frames[k].file, cv::IMREAD_GRAYSCALE);
-    const cv::Mat b = cv::imread(sharp.dir + "/" + sharp.lab.frames[k].file, cv::IMREAD_GRAYSCALE);
+    const cv::Mat a = cv::imread(d.dir + "/" + d.lab.files.frames[k].file, cv::IMREAD_GRAYSCALE);
+    const cv::Mat b = cv::imread(sharp.dir + "/" + sharp.lab.files.frames[k].file, cv::IMREAD_GRAYSCALE);
     const double diff = cv::norm(a, b, cv::NORM_INF);
     const double e = Error(d.fix[k], d.truth[k]).head<2>().norm();
     std::printf("blur frame %zu: %zu poses, half travel %.3f mm, max pixel change %.0f, fix "
@@ -277,7 +277,7 @@ TEST(LabRun, LightingChangesTheFramesNotTheFixes) {
   const Detected d = RenderAndDetect(dir, "light", lab, 7, 24.0, 0.25);
   auto spread = [](const Detected& r) {
     std::vector<double> m;
-    for (const auto& f : r.lab.frames)
+    for (const auto& f : r.lab.files.frames)
       m.push_back(cv::mean(cv::imread(r.dir + "/" + f.file, cv::IMREAD_GRAYSCALE))[0]);
     double mean = 0.0, var = 0.0;
     for (double v : m) mean += v / m.size();
