@@ -25,6 +25,7 @@ struct CalibrateArgs {
   std::string images, board, out, detector = "sb";
   double square_m = 0.0;
   frontend::CalibrationOptions options;
+  bool quiet = false;
 };
 
 void RunCalibrate(CalibrateArgs& args) {
@@ -39,7 +40,7 @@ void RunCalibrate(CalibrateArgs& args) {
   outputs.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
   outputs.CheckPaths();
   outputs.CheckKinds();
-  const frontend::CalibrationResult r = frontend::CalibrateCamera(images, args.options, &std::cerr);
+  const frontend::CalibrationResult r = frontend::CalibrateCamera(images, args.options, args.quiet ? nullptr : &std::cerr);
   outputs.Stage(args.out, frontend::CameraYamlText(r, args.options));
   nlohmann::json config = frontend::CalibrationOptionsJson(args.options);
   config["command"] = "calibrate-camera";
@@ -47,6 +48,7 @@ void RunCalibrate(CalibrateArgs& args) {
   outputs.Stage(io::SidecarPath(args.out),
                 io::SidecarJsonText(config, frontend::CalibrationSummaryJson(r, images.size())));
   outputs.Commit();
+  if (args.quiet) return;
   std::fprintf(stderr, "%s\n", frontend::FormatCalibrationSummary(r, images.size()).c_str());
   std::fprintf(stderr, "calibrate-camera: wrote %s and %s\n", args.out.c_str(),
                io::SidecarPath(args.out).c_str());
@@ -57,6 +59,7 @@ void SetupCalibrate(CLI::App& app) {
   CLI::App* cmd = app.add_subcommand(
       "calibrate-camera",
       "Zhang chessboard calibration (OpenCV), 5-parameter distortion, OpenCV FileStorage YAML out");
+  cmd->add_flag("--quiet", args->quiet, "no progress or summary on stderr (errors still)");
   cmd->add_option("--images", args->images,
                   "directory of images, OpenCV image list (.xml/.yaml) or text list (one per line)")
       ->required();

@@ -38,6 +38,7 @@ struct DetectArgs {
   bool fixed_ground = false;
   double max_tilt_deg = 5.0;
   std::string pose = "planar";  // planar | 6dof
+  bool quiet = false;           // no per-frame lines or summary (warnings still)
   pipeline::LiveCameraConfig live;  // --live SOURCE
   std::string udp;
 };
@@ -65,7 +66,8 @@ void RunDetect(const DetectArgs& args) {
   const std::vector<pipeline::FrameRef> frames = pipeline::ReadFramesCsv(args.frames);
   const pipeline::DetectOptions options = ToDetectOptions(args);
   const pipeline::DetectResult r =
-      pipeline::DetectFrames(frames, args.intrinsics, args.markers, options, &std::cerr);
+      pipeline::DetectFrames(frames, args.intrinsics, args.markers, options,
+                             args.quiet ? nullptr : &std::cerr);
   // One line per frame, in frame order (the times are strictly increasing): the fix's quality
   // or why there is none.
   int no_ground = 0, no_body = 0, tilted = 0;
@@ -81,6 +83,10 @@ void RunDetect(const DetectArgs& args) {
                    f.reason.c_str());
     } else if (i_fix < r.fixes.size()) {
       const pipeline::FixStats& s = r.fix_stats[i_fix];
+      if (args.quiet) {
+        ++i_fix;
+        continue;
+      }
       std::fprintf(stderr,
                    "[%d/%d] t=%g: %d tags, body %d/%d corners, rms %.3f px, tilt %.2f deg\n", k,
                    r.frames, r.fixes[i_fix++].t, s.tags, s.body_corners_used,
@@ -102,6 +108,7 @@ void RunDetect(const DetectArgs& args) {
                             {"mean_body_rms_px", r.mean_body_rms_px}};
   outputs.Stage(io::SidecarPath(args.out), io::SidecarJsonText(config, summary));
   outputs.Commit();
+  if (args.quiet) return;
   std::fprintf(stderr,
                "detect: %zu fixes from %d frames (%d without ground, %d without body, %d "
                "tilted); wrote %s\n",
@@ -114,6 +121,9 @@ void SetupDetect(CLI::App& app) {
       "detect", "AprilTag camera fixes: frames -> camera.csv (T_GB with covariance)");
   cmd->add_option("--intrinsics", args->intrinsics, "camera.yaml (OpenCV FileStorage)")->required();
   cmd->add_option("--markers", args->markers, "markers.yaml")->required();
+  cmd->add_flag("--quiet", args->quiet,
+                "no per-frame lines or summary on stderr (warnings are still printed; "
+                "--frames only)");
   auto* frames = cmd->add_option("--frames", args->frames, "frames.csv: t,file");
   auto* live = cmd->add_option("--live", args->live.source,
                                "live source: a V4L2 device (/dev/video0), a video file or a "

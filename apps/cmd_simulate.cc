@@ -71,6 +71,7 @@ struct SimulateArgs {
   double blur = 0.6, noise = 2.0;
   std::string video, video_codec = "ffv1";
   bool ideal_camera = false;
+  bool quiet = false;
   frontend::LabErrorOptions lab = Unset();
   std::uint64_t lab_seed = 0;  // 0: --seed
 };
@@ -114,7 +115,8 @@ void RenderImages(const SimulateArgs& args, const sim::SimRun& run, io::OutputSe
   options.blur_sigma_px = args.blur;
   options.noise_sigma = args.noise;
   options.seed = args.seed;
-  std::fprintf(stderr,
+  if (!args.quiet)
+    std::fprintf(stderr,
                "lab errors: calibration x%g, survey x%g, placement x%g, exposure %.1f ms, "
                "lighting x%g%s\n",
                lab.calibration, lab.survey, lab.placement, frontend::ExposureTime(lab) * 1e3,
@@ -122,7 +124,8 @@ void RenderImages(const SimulateArgs& args, const sim::SimRun& run, io::OutputSe
   // The images are written as they are rendered; the run's other files are staged with the
   // run's outputs (io/output_set.h).
   const pipeline::LabRun lab_run = pipeline::RenderLabRun(args.out, run, camera, markers, T_GC,
-                                                          options, lab, &std::cerr, false);
+                                                          options, lab, args.quiet ? nullptr : &std::cerr,
+                                                          false);
   (*summary)["lab_errors"] = lab_run.lab;
   const std::filesystem::path dir(args.out);
   outputs->Stage((dir / "frames.csv").string(), lab_run.files.frames_csv);
@@ -134,7 +137,8 @@ void RenderImages(const SimulateArgs& args, const sim::SimRun& run, io::OutputSe
     frontend::WriteRenderedVideo(args.out, frames, args.video, args.video_codec);
     (*summary)["video"] = args.video;
     (*summary)["video_codec"] = args.video_codec;
-    std::fprintf(stderr, "wrote %s (%s, %zu frames; frame times in %s)\n", args.video.c_str(),
+    if (!args.quiet)
+      std::fprintf(stderr, "wrote %s (%s, %zu frames; frame times in %s)\n", args.video.c_str(),
                  args.video_codec.c_str(), frames.size(), VideoTimesPath(args.video).c_str());
   }
   int no_body = 0, no_ground = 0;
@@ -145,7 +149,8 @@ void RenderImages(const SimulateArgs& args, const sim::SimRun& run, io::OutputSe
   (*summary)["frames"] = frames.size();
   (*summary)["frames_without_body_tags"] = no_body;
   (*summary)["frames_without_ground_tags"] = no_ground;
-  std::fprintf(stderr, "rendered %zu frames (%d without a body tag, %d without a ground tag)\n",
+  if (!args.quiet)
+    std::fprintf(stderr, "rendered %zu frames (%d without a body tag, %d without a ground tag)\n",
                frames.size(), no_body, no_ground);
 }
 
@@ -286,6 +291,7 @@ void RunSimulate(const SimulateArgs& args) {
   outputs.Stage(io::SidecarPath(truth_path), io::SidecarJsonText(cfg, summary));
   outputs.Commit();
 
+  if (args.quiet) return;
   std::fprintf(stderr,
                "simulate %s seed %llu: %zu epochs over %.1f s, %zu fixes (%d outliers), "
                "dead-reckoning drift at the end %.1f mm / %.2f deg\n",
@@ -297,6 +303,7 @@ void RunSimulate(const SimulateArgs& args) {
 void SetupSimulate(CLI::App& app) {
   auto args = std::make_shared<SimulateArgs>();
   CLI::App* cmd = app.add_subcommand("simulate", "Simulate a testbed run (sim/simulator.h)");
+  cmd->add_flag("--quiet", args->quiet, "no progress or summary on stderr");
   cmd->add_option("--scenario", args->scenario, "phase1 (slide tests) | phase2 (air bearing)")
       ->required();
   cmd->add_option("--seed", args->seed, "random seed (deterministic output)");

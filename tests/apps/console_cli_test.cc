@@ -72,5 +72,40 @@ TEST(ConsoleCli, SummaryParagraphsQuietAndTheNeesNote) {
   fs::remove_all(d);
 }
 
+// --quiet on the commands that make data (simulate, detect, calibrate-camera): nothing on
+// stderr, the files written as without it.
+TEST(ConsoleCli, QuietOnTheDataCommands) {
+  const fs::path d = testutil::ScratchDir("console_quiet");
+  auto P = [&](const std::string& n) { return (d / n).string(); };
+  const CliResult sim = RunOfsfuse({"simulate", "--scenario", "phase2", "--seed", "1", "--duration",
+                                    "2", "--camera-rate", "2", "--images", "--ideal-camera",
+                                    "--out", P("run"), "--quiet"});
+  ASSERT_EQ(sim.rc, 0) << sim.err;
+  EXPECT_EQ(sim.err, "");
+  EXPECT_TRUE(fs::exists(P("run/frames.csv")));
+  const CliResult det = RunOfsfuse({"detect", "--intrinsics", P("run/camera.yaml"), "--markers",
+                                    P("run/markers.yaml"), "--frames", P("run/frames.csv"),
+                                    "--out", P("cam.csv"), "--quiet"});
+  ASSERT_EQ(det.rc, 0) << det.err;
+  EXPECT_EQ(det.err, "");
+  EXPECT_TRUE(fs::exists(P("cam.csv")));
+  const CliResult loud = RunOfsfuse({"detect", "--intrinsics", P("run/camera.yaml"), "--markers",
+                                     P("run/markers.yaml"), "--frames", P("run/frames.csv"),
+                                     "--out", P("cam2.csv")});
+  ASSERT_EQ(loud.rc, 0) << loud.err;
+  EXPECT_NE(loud.err.find("detect: "), std::string::npos) << loud.err;
+  EXPECT_EQ(testutil::Slurp(P("cam.csv")), testutil::Slurp(P("cam2.csv")));
+  const fs::path images = fs::path(OFSFUSE_SOURCE_DIR) / "../shared/data/chessboard_left";
+  if (fs::exists(images)) {
+    const CliResult cal = RunOfsfuse({"calibrate-camera", "--images", images.string(), "--board",
+                                      "9x6", "--square", "0.025", "--out", P("camera.yaml"),
+                                      "--quiet"});
+    ASSERT_EQ(cal.rc, 0) << cal.err;
+    EXPECT_EQ(cal.err, "");
+    EXPECT_TRUE(fs::exists(P("camera.yaml")));
+  }
+  fs::remove_all(d);
+}
+
 }  // namespace
 }  // namespace ofsfuse
