@@ -73,7 +73,9 @@ std::vector<std::string> OnlineLiveArgs(const fs::path& d, const std::string& ra
 
 TEST(OnlineLive, LiveVideoCameraPublishesEveryEpochOnce) {
   const fs::path d = testutil::ScratchDir("onlive");
-  const auto r = RunOfsfuse(OnlineLiveArgs(d, "2"));
+  // At 1x (3 s): the first fix must arrive while the log replays, on a loaded machine or under
+  // ASan too (at 2x one loaded run got none in time and withheld every pose).
+  const auto r = RunOfsfuse(OnlineLiveArgs(d, "1"));
   ASSERT_EQ(r.rc, 0) << r.err;
   const std::vector<double> ofs_t = Numbers(TimesOf(RunDir() / "ofs.csv"));
   const std::vector<double> out_t = Numbers(TimesOf(d / "live.csv"));
@@ -125,7 +127,7 @@ TEST(OnlineLive, SigintMidRunLosesNoEpoch) {
 
 TEST(OnlineLive, RecordThenRunReproducesTheFinalEstimates) {
   const fs::path d = testutil::ScratchDir("onlive");
-  std::vector<std::string> args = OnlineLiveArgs(d, "2");
+  std::vector<std::string> args = OnlineLiveArgs(d, "1");  // 1x: room for the detector under ASan
   args.insert(args.end(), {"--record", (d / "rec").string()});
   const auto r = RunOfsfuse(args);
   ASSERT_EQ(r.rc, 0) << r.err;
