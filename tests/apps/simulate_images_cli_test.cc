@@ -33,10 +33,11 @@ TEST(SimulateImagesCli, SigtermWhileRenderingLeavesEveryStagedFileAsItWas) {
   const fs::path out = dir / "run";
   fs::create_directories(out);
   for (const char* f : kStaged) Put(out / f, std::string("old ") + f + "\n");
-  // 20 frames of 1280x720 at 4x4 supersampling: ~0.25 s each here.
+  // 20 frames of 1280x720 at 4x4 supersampling: ~0.25 s each here (ideal frames: the lab's
+  // motion blur renders each frame up to 16 times, past the timeout under ASan).
   const testutil::ChildProcess child = testutil::StartOfsfuse(
       {"simulate", "--scenario", "phase2", "--seed", "3", "--duration", "10", "--camera-rate",
-       "2", "--images", "--out", out.string()},
+       "2", "--images", "--ideal-camera", "--out", out.string()},
       false, (dir / "sim.err").string());
   ASSERT_GT(child.pid, 0);
   // Stop it once the second image exists: rendering has begun, 18 frames remain.
@@ -57,7 +58,7 @@ TEST(SimulateImagesCli, SigtermWhileRenderingLeavesEveryStagedFileAsItWas) {
   // The same run to the end: the whole new set, which detect reads.
   const testutil::CliResult r = testutil::RunOfsfuse(
       {"simulate", "--scenario", "phase2", "--seed", "3", "--duration", "10", "--camera-rate",
-       "2", "--images", "--out", out.string()});
+       "2", "--images", "--ideal-camera", "--out", out.string()});
   ASSERT_EQ(r.rc, 0) << r.err;
   for (const char* f : kStaged) {
     EXPECT_NE(Slurp(out / f), std::string("old ") + f + "\n") << f << " was not written";

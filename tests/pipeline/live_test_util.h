@@ -29,7 +29,7 @@ inline const fs::path& RenderedRun() {
     fs::remove_all(tmp);
     const testutil::CliResult r =
         testutil::RunOfsfuse({"simulate", "--scenario", "phase2", "--seed", "5", "--duration", "3",
-                    "--camera-rate", "5", "--images", "--out", (tmp / "run").string(), "--video",
+                    "--camera-rate", "5", "--images", "--ideal-camera", "--out", (tmp / "run").string(), "--video",
                     (tmp / "run" / "video.mkv").string()},
                    600);
     EXPECT_EQ(r.rc, 0) << r.err;
