@@ -38,8 +38,8 @@ struct PropagationState {
 //   P_pp' = F P_pp F^T + G Q G^T + F P_pb (GB)^T + GB P_bp F^T + GB P_bb (GB)^T
 //   P_pb' = F P_pb + GB P_bb,   P_bb' = P_bb + sigma_rw^2 dt I   (the bias random walk).
 // kLostCount: the turn loss k is not carried (the twist uses the scale only; the window's
-// factors hold k). Without that term the published covariance is overconfident between fixes by the bias
-// share of the drift.
+// factors hold k). Without the bias term the published covariance is overconfident between
+// fixes by the bias share of the drift.
 class EpochPropagator {
  public:
   EpochPropagator(const Rig& rig, const BatchSmootherOptions& options);

@@ -347,27 +347,6 @@ double SparseLm::Linearize() {
   return cost;
 }
 
-double SparseLm::Cost() const {
-  double cost = 0.0;
-  std::vector<const double*> params;
-  std::vector<double> r(max_rows_);
-  for (int t = 0; t < problem_.num_terms(); ++t) {
-    const int m = problem_.term_size(t);
-    const int* tb = problem_.term_blocks(t);
-    params.resize(m);
-    for (int i = 0; i < m; ++i) params[i] = problem_.block(tb[i]).x;
-    const ceres::CostFunction* fn = problem_.cost(t);
-    if (!fn->Evaluate(params.data(), r.data(), nullptr)) {
-      return std::numeric_limits<double>::quiet_NaN();
-    }
-    double sq = 0.0;
-    for (int k = 0; k < fn->num_residuals(); ++k) sq += r[k] * r[k];
-    double w = 1.0;
-    cost += RobustCost(problem_.loss(t), sq, &w);
-  }
-  return cost;
-}
-
 void SparseLm::Save(std::vector<double>* x) const {
   for (int b = 0; b < problem_.num_blocks(); ++b) {
     const Block& blk = problem_.block(b);

@@ -69,8 +69,6 @@ class SparseLm {
 
   // Minimises from the blocks' current values; leaves the solution in them.
   SparseLmSummary Solve(const SparseLmOptions& options);
-  // Cost at the current values (no Jacobians); NaN when a term fails to evaluate.
-  double Cost() const;
 
   // Marginal covariance of every block at the current values (tangent space), from H by the
   // sparse inverse. false when H is not positive definite. relinearize = false reuses H of the
