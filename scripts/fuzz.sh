@@ -13,7 +13,8 @@
 # only `fuzz_all` brought up to date. A target that does not stop within its time + 60 s
 # (a hang libFuzzer's own -timeout did not catch) is killed and counted as failed.
 # FUZZ_SUMMARY=FILE also writes the per-target lines (target, status, executions, seconds,
-# edges) as TSV to FILE.
+# edges) as TSV to FILE. FUZZ_RUNS=N stops each target after N executions instead (SECONDS is then
+# only the cap), for the long runs of docs/reliability.md that must reach a count.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -78,10 +79,14 @@ for t in "${TARGETS[@]}"; do
   mkdir -p "$work" "$regress"
   echo "fuzz: $t for ${SECONDS_PER_TARGET}s" >&2
   rc=0
+  t0=$SECONDS
+  runs=()
+  [ -n "${FUZZ_RUNS:-}" ] && runs=(-runs="$FUZZ_RUNS")
   timeout -k 10 $((SECONDS_PER_TARGET + 60)) \
   "$exe" "$work" "$seeds" -max_total_time="$SECONDS_PER_TARGET" -timeout="$TIMEOUT" \
-    -max_len="$MAX_LEN" -rss_limit_mb=2048 -print_final_stats=1 \
+    -max_len="$MAX_LEN" -rss_limit_mb=2048 -print_final_stats=1 "${runs[@]}" \
     -artifact_prefix="$regress/" >"$LOGS/$t.log" 2>&1 || rc=$?
+  took=$((SECONDS - t0))
   execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$LOGS/$t.log" | tail -1)
   cov=$(grep -oE 'cov: [0-9]+' "$LOGS/$t.log" | tail -1 | cut -d' ' -f2)
   if [ "$rc" -ne 0 ]; then
@@ -89,11 +94,11 @@ for t in "${TARGETS[@]}"; do
     found=$(ls -t "$regress" 2>/dev/null | head -1)
     summary+=("$(printf '%-16s FAILED (exit %d) after %s executions; input: tests/regression/%s/%s; log: %s' \
       "$t" "$rc" "${execs:-?}" "$t" "$found" "$LOGS/$t.log")")
-    tsv+=("$(printf '%s\tFAILED(exit %d)\t%s\t%s\t%s' "$t" "$rc" "${execs:-?}" "$SECONDS_PER_TARGET" "${cov:-?}")")
+    tsv+=("$(printf '%s\tFAILED(exit %d)\t%s\t%s\t%s' "$t" "$rc" "${execs:-?}" "$took" "${cov:-?}")")
   else
     summary+=("$(printf '%-16s ok  %10s executions in %ss, coverage %s edges' "$t" "${execs:-?}" \
-      "$SECONDS_PER_TARGET" "${cov:-?}")")
-    tsv+=("$(printf '%s\tok\t%s\t%s\t%s' "$t" "${execs:-?}" "$SECONDS_PER_TARGET" "${cov:-?}")")
+      "$took" "${cov:-?}")")
+    tsv+=("$(printf '%s\tok\t%s\t%s\t%s' "$t" "${execs:-?}" "$took" "${cov:-?}")")
   fi
   rmdir "$regress" 2>/dev/null || true  # leave no empty folder behind
 done

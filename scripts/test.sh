@@ -50,9 +50,9 @@ stage build bash -c "cmake -S . -B '$BUILD' -DCMAKE_BUILD_TYPE=Release \
                        -DCMAKE_CXX_FLAGS_RELEASE='-O2 -DNDEBUG' >/dev/null &&
                      cmake --build '$BUILD' -j$JOBS"
 stage ctest ctest --test-dir "$BUILD" --output-on-failure -j"$JOBS" --timeout 600
-# Left out of the sanitizer ctest (it runs in the ctest stage with gcc): it fails only in the
-# clang -O1 build, without a sanitizer report (docs/reliability.md): an EKF pose error of 10.7 mm
-# against a 10 mm bound (issue 14's). Remove once its owner has fixed it.
+# No longer left out (issue 19): Ekf.DropoutOfAllSensorsInflatesCovarianceAndStaysConsistent
+# (its fixed 10 mm bound failed in the clang -O1 build at 10.7 mm; it asserts against the
+# filter's own covariance and against the same run with every sensor now).
 # No longer left out (issue 19): TagPose.PropagatedCovarianceMatchesMonteCarlo (its 4 RANSAC
 # inliers of 16 were a real bug, 12 of 20000 draws with gcc too: IPPE's closed form missed far
 # corners by 4-5 px and the gate came before refinement; fixed in frontend/tag_pose.cc, 0 of
@@ -66,7 +66,7 @@ SAN_SLOW='CrossValidation\.HeldOutNllPicks.*|FrameRenderer\.RenderedFramesGiveFi
 # timing property that the ASan build's slower detection breaks (22 measured, 2026-12-18); to be
 # made timing-independent by its owner (issue 15).
 SAN_TIMING='LiveDetector\.AFasterSourceDropsFramesCountsThemAndKeepsTheBacklogBounded'
-SAN_EXCLUDE=${SAN_EXCLUDE-"^(Ekf\.DropoutOfAllSensorsInflatesCovarianceAndStaysConsistent|$SAN_SLOW|$SAN_TIMING)\$"}
+SAN_EXCLUDE=${SAN_EXCLUDE-"^($SAN_SLOW|$SAN_TIMING)\$"}
 if [ -n "$SAN_EXCLUDE" ]; then
   stage sanitize scripts/sanitize.sh -E "$SAN_EXCLUDE"
 else

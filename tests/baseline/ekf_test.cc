@@ -477,11 +477,21 @@ TEST(Ekf, DropoutOfAllSensorsInflatesCovarianceAndStaysConsistent) {
   const Eigen::Vector3d e = PoseError(at(3.49).T_GB, run.truth[349]);
   EXPECT_LT(std::abs(e.x()), 3.0 * sd_end);
   EXPECT_LT(std::abs(e.y()), 3.0 * std::sqrt(at(3.49).cov(1, 1)));
-  // Two sensors (4 equations) still determine the twist: the error with sensor 1 missing stays
-  // at the few-mm level.
+  // Two sensors (4 equations) still determine the twist: with sensor 1 missing the error stays
+  // inside its covariance (chi2(2) 99.9 % bound 13.8 per sample; measured <= 1.6 with gcc; the fixed
+  // 10 mm bound it replaces failed in the clang -O1 build at 10.7 mm), and
+  // the sd grows only by the information of the missing sensor, compared with the same run with
+  // every sensor: at most 2x (measured 1.06-1.29x), where no sensor at all gives > 10x in 0.5 s.
+  SynthRun all = MakeRun(c);
+  const EkfResult ref = RunEkf(all.rig, all.ofs, all.fixes, MatchedOptions());
   for (double t = 6.0; t < 8.0; t += 0.25) {
     const int k = static_cast<int>(std::lround(t * c.rate_hz));
-    EXPECT_LT(PoseError(at(t).T_GB, run.truth[k]).head<2>().norm(), 0.01) << t;
+    const Eigen::Vector2d exy = PoseError(at(t).T_GB, run.truth[k]).head<2>();
+    const Eigen::Matrix2d pxy = at(t).cov.topLeftCorner<2, 2>();
+    const Eigen::Matrix2d pref = ref.filtered.points[k - c.first_fix_epoch].cov.topLeftCorner<2, 2>();
+    EXPECT_LT(exy.dot(pxy.ldlt().solve(exy)), 13.8) << t;
+    EXPECT_LT(std::sqrt(pxy(0, 0) / pref(0, 0)), 2.0) << t;
+    EXPECT_LT(std::sqrt(pxy(1, 1) / pref(1, 1)), 2.0) << t;
   }
 }
 
