@@ -479,12 +479,20 @@ TEST(SlidingWindowSmoother, RejectsTimeGoingBackwards) {
 // 62.3 % / 3.80). Issue 19's 90 % target is not met yet (issue 14). Asserted: the means inside
 // the band, and fractions of at least 75 % (final) and 62 % (published), a little under the
 // measured values, so that a change that breaks the consistency after marginalization fails.
+// What the marginalization itself owes is the batch's consistency on the same data: the batch
+// smoother with covariance on the same seeds gives 80.8 % / 2.31, so the final estimates' mean
+// must be within 10 % of the batch's (measured +0.4 %) and their fraction at most 5 points
+// below (measured +1.2). The shortfall against 90 % is the shared model's (the white count
+// noise of a quantiser whose remainder carries over: count_sigma 0.35 gives 94 % / 3.25 for
+// the batch and 90 % / 3.27 final, but the held-out fixes choose ~0.57), not the window's. The
+// published estimates are overconfident where the EKF's filtered ones are too (59 %, mean 4.15
+// on these seeds): the prediction side of the same model.
 TEST(SlidingWindowSmoother, FinalAndPublishedNeesConsistentOverSeeds) {
   constexpr int kSeeds = 8;
   const double lo = eval::ChiSquareQuantile(0.025, 3 * kSeeds) / kSeeds;
   const double hi = eval::ChiSquareQuantile(0.975, 3 * kSeeds) / kSeeds;
-  std::vector<double> nees_final, nees_pub;
-  std::vector<int> n_final, n_pub;
+  std::vector<double> nees_final, nees_pub, nees_batch;
+  std::vector<int> n_final, n_pub, n_batch;
   for (int seed = 1; seed <= kSeeds; ++seed) {
     sim::SimConfig c;
     c.scenario = sim::Scenario::kPhase2;
@@ -495,8 +503,10 @@ TEST(SlidingWindowSmoother, FinalAndPublishedNeesConsistentOverSeeds) {
     if (nees_final.empty()) {
       nees_final.assign(n, 0.0);
       nees_pub.assign(n, 0.0);
+      nees_batch.assign(n, 0.0);
       n_final.assign(n, 0);
       n_pub.assign(n, 0);
+      n_batch.assign(n, 0);
     }
     ASSERT_EQ(nees_final.size(), n);
     auto nees_at = [&](const TrajectoryPoint& p, size_t k) {
@@ -520,6 +530,18 @@ TEST(SlidingWindowSmoother, FinalAndPublishedNeesConsistentOverSeeds) {
         ++n_final[k];
       }
     };
+    BatchSmootherOptions batch_options = SlidingWindowOptions{}.batch;
+    batch_options.covariance = true;
+    const BatchSmootherResult batch =
+        BatchSmoother(batch_options).Solve(run.rig, run.ofs, run.camera);
+    ASSERT_TRUE(batch.covariance_ok);
+    for (const TrajectoryPoint& p : batch.trajectory.points) {
+      const size_t k = index_of(p.t);
+      if (k >= n || std::abs(run.truth.points[k].t - p.t) > 1e-9) continue;
+      if (p.t < run.camera.front().t) continue;
+      nees_batch[k] += nees_at(p, k);
+      ++n_batch[k];
+    }
     SlidingWindowSmoother w(run.rig, SlidingWindowOptions{});
     size_t f = 0;
     for (size_t k = 0; k < n; ++k) {
@@ -549,15 +571,19 @@ TEST(SlidingWindowSmoother, FinalAndPublishedNeesConsistentOverSeeds) {
     }
     overall /= std::max(epochs, 1);
     const double fraction = static_cast<double>(inside) / std::max(epochs, 1);
-    std::printf("window %s NEES over %d seeds: %.1f %% of %d epochs in [%.3f, %.3f], mean %.3f\n",
+    std::printf("%s NEES over %d seeds: %.1f %% of %d epochs in [%.3f, %.3f], mean %.3f\n",
                 what, kSeeds, 100 * fraction, epochs, lo, hi, overall);
     EXPECT_GT(epochs, 2000) << what;
     EXPECT_GE(fraction, min_fraction) << what;
     EXPECT_GT(overall, lo) << what;
     EXPECT_LT(overall, hi) << what;
+    return std::make_pair(fraction, overall);
   };
-  score("final", nees_final, n_final, 0.75);
+  const auto [batch_fraction, batch_mean] = score("batch", nees_batch, n_batch, 0.75);
+  const auto [final_fraction, final_mean] = score("final", nees_final, n_final, 0.75);
   score("published", nees_pub, n_pub, 0.62);
+  EXPECT_LT(std::abs(final_mean / batch_mean - 1.0), 0.10);
+  EXPECT_GT(final_fraction, batch_fraction - 0.05);
 }
 
 }  // namespace
