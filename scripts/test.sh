@@ -58,10 +58,12 @@ stage ctest ctest --test-dir "$BUILD" --output-on-failure -j"$JOBS" --timeout 60
 # corners by 4-5 px and the gate came before refinement; fixed in frontend/tag_pose.cc, 0 of
 # 20000) and PlanarPnp.MoreAccurateThanSixDofWithConsistentCovariance (the per-frame comparison
 # that sat at 1.489 vs 1.25 x 1.484 mm is now 0.22 vs 0.74 mm, same fix). Not yet re-run under clang.
-# Also left out, for time only: four tests that repeat code paths lighter tests run under the
-# sanitizers, about 1000 smoother solves (model ranking) and 200 rendered frames (renderer
-# Monte Carlo); together half of the sanitizer ctest's time.
-SAN_SLOW='CrossValidation\.HeldOutNllPicks.*|FrameRenderer\.RenderedFramesGiveFixesConsistentWithPropagatedCovariance'
+# Also left out, for time only: five tests that repeat code paths lighter tests run under the
+# sanitizers, about 1000 smoother solves (model ranking), 200 rendered frames (renderer
+# Monte Carlo) and 45 rendered chessboard views with 3 calibrations (38 s of CPU with gcc; the
+# renderer runs under ASan in ChessboardRenderer.CornersAreWhereTheModelProjectsThem, calibration
+# in the CalibrateCamera tests).
+SAN_SLOW='CrossValidation\.HeldOutNllPicks.*|FrameRenderer\.RenderedFramesGiveFixesConsistentWithPropagatedCovariance|ChessboardTruth\.DefaultDetectorIsUnbiasedOnRenderedViews'
 # Left out under ASan (runs in the gcc ctest): its backlog bound (queue + workers + 1 = 4) is a
 # timing property that the ASan build's slower detection breaks (22 measured, 2026-12-18); to be
 # made timing-independent by its owner (issue 15).
