@@ -57,7 +57,8 @@ stage ctest ctest --test-dir "$BUILD" --output-on-failure -j"$JOBS" --timeout 60
 # inliers of 16 were a real bug, 12 of 20000 draws with gcc too: IPPE's closed form missed far
 # corners by 4-5 px and the gate came before refinement; fixed in frontend/tag_pose.cc, 0 of
 # 20000) and PlanarPnp.MoreAccurateThanSixDofWithConsistentCovariance (the per-frame comparison
-# that sat at 1.489 vs 1.25 x 1.484 mm is now 0.22 vs 0.74 mm, same fix). Not yet re-run under clang.
+# that sat at 1.489 vs 1.25 x 1.484 mm is now 0.22 vs 0.74 mm, same fix); both pass in the clang sanitizer
+# ctest since (CI, 2026-12-18).
 # Also left out, for time only: five tests that repeat code paths lighter tests run under the
 # sanitizers, about 1000 smoother solves (model ranking), 200 rendered frames (renderer
 # Monte Carlo) and 45 rendered chessboard views with 3 calibrations (38 s of CPU with gcc; the
