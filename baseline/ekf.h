@@ -53,6 +53,7 @@
 
 #include "core/rig.h"
 #include "core/bias_model.h"
+#include "core/twist_propagation.h"
 #include "core/types.h"
 
 namespace ofsfuse::baseline {
@@ -209,14 +210,9 @@ struct EkfResult {
 EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>& fixes,
                  const EkfOptions& options = EkfOptions());
 
-// Pose propagation T' = T * Exp(v tau) on the (x, y, yaw) state and its Jacobians with respect to
-// the pose (3x3) and to the twist rate v (3x3). Exposed for the tests.
-struct PosePropagation {
-  Eigen::Vector3d pose;  // (x, y, yaw) of T', yaw wrapped
-  Eigen::Matrix3d J_pose;
-  Eigen::Matrix3d J_twist_rate;
-};
-PosePropagation PropagatePose(const Eigen::Vector3d& pose, const Eigen::Vector3d& v_B,
-                              double tau_s);
+// Pose propagation T' = T * Exp(v tau) and its Jacobians: the one rule in
+// core/twist_propagation.h, shared with the graph form of this model (graph/process_model_smoother.h).
+using ::ofsfuse::PosePropagation;
+using ::ofsfuse::PropagatePose;
 
 }  // namespace ofsfuse::baseline

@@ -30,6 +30,8 @@ enum class StateKind {
   kBiasScale,     // s of one sensor at one bias node, dimensionless (2)
   kTimeOffset,    // td, the camera clock's offset: a fix stamped t was taken at t + td, s (1)
   kBiasTurnLoss,  // k of one sensor at one bias node: motion lost per rad/s of yaw rate, s/rad (1)
+  kTwist,         // v = (vx, vy, wz) of T_GB, the constant body twist rate of one OFS interval,
+                  // m/s and rad/s (3; graph/process_model_smoother.h, the EKF's model)
 };
 int StateSize(StateKind kind);
 solver::Chart StateChart(StateKind kind);
@@ -45,6 +47,10 @@ enum class FactorKind {
   kMarginalPrior,  // the window's marginalization prior
   kTimeOffsetPrior,  // zero-mean prior on the camera time offset
   kGap,            // weak relative pose across a time gap (factors/pose_gap_factor.h)
+  // The EKF's process model (graph/process_model_smoother.h):
+  kTwistPose,         // pose propagated by an interval's twist rate (factors/twist_pose_factor.h)
+  kTwistRandomWalk,   // twist rate random walk between intervals
+  kTwistPrior,        // zero-mean prior on the first twist rate
 };
 const char* ToString(FactorKind kind);
 
