@@ -2,7 +2,7 @@
 //                [--window S] [--rate realtime|max|X] [--udp HOST:PORT] [--serial DEV --baud B]
 //                [--deterministic | --async] [--skip-bad-lines] [--camera-delay S]
 //                [--solve-rate HZ] [--max-iterations N] [--config smoother.yaml] [--set K=V]
-//                [--bias-model M] [--no-covariance] [--record DIR]
+//                [--bias-model M] [--no-covariance] [--estimate-time-offset] [--record DIR]
 //                [--camera live:SOURCE [--intrinsics C --markers M] [--workers N] ...]
 // The live mode: flags only; the session is pipeline/online_session.h.
 #include <cstdlib>
@@ -85,6 +85,9 @@ void SetupOnline(CLI::App& app) {
                 "reckoning from the start prior); default: withheld and counted");
   cmd->add_flag("--no-covariance", args->no_covariance,
                 "skip the marginal covariance after each solve");
+  cmd->add_flag("--estimate-time-offset", args->estimate_time_offset,
+                "estimate the camera clock offset td in the window (estimate_time_offset; "
+                "estimate and sd in the summary and the sidecar)");
   cmd->callback([args]() {
     const int code = pipeline::RunOnline(*args);
     if (code != 0) std::exit(code);

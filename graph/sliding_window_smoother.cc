@@ -10,6 +10,7 @@
 
 #include "core/error.h"
 #include "core/stop.h"
+#include "factors/time_offset_prior_factor.h"
 #include "graph/solver/ceres_adapter.h"
 #include "graph/solver/sparse_lm.h"
 
@@ -31,11 +32,6 @@ SlidingWindowSmoother::SlidingWindowSmoother(const Rig& rig, SlidingWindowOption
   if (rig_.sensors.empty()) throw InputError("rig has no sensors");
   travelled_.assign(rig_.sensors.size(), 0.0);
   ValidateOptions(options_.batch, "online smoother");
-  if (options_.batch.estimate_time_offset) {
-    throw InputError(
-        "online smoother: estimate_time_offset is not supported by the window yet (the batch "
-        "smoother estimates it; use its estimate as --camera-delay)");
-  }
   if (!(options_.window_s > 0.0) || !std::isfinite(options_.window_s)) {
     throw InputError("online smoother option window_s must be positive, got " +
                      std::to_string(options_.window_s));
@@ -44,6 +40,13 @@ SlidingWindowSmoother::SlidingWindowSmoother(const Rig& rig, SlidingWindowOption
     throw InputError("online smoother option max_iterations_per_solve must be >= 0");
   }
   aligned_ = options_.batch.initial_pose_GB.has_value();
+  if (options_.batch.estimate_time_offset) {
+    td_ = builder_.AddTimeOffset(&graph_);
+    td_prior_ = graph_.state(td_).factors.front();
+    stats_.time_offset_estimated = true;
+    stats_.time_offset_s = 0.0;
+    stats_.time_offset_sd_s = options_.batch.time_offset_sigma_s;
+  }
 }
 
 SlidingWindowSmoother::~SlidingWindowSmoother() = default;
@@ -148,6 +151,15 @@ TrajectoryPoint SlidingWindowSmoother::AddEpoch(const OfsEpoch& e) {
 bool SlidingWindowSmoother::InsertFix(const CameraFix& fix) {
   const int n = static_cast<int>(epochs_.size());
   if (fix.t < epochs_.front().t - kSnapTolS) return false;
+  if (td_ >= 0) {
+    const FixPlacement w = OffsetPlacement(fix.t);
+    const int tag = fixes_seen_++;
+    last_fix_factor_ = builder_.AddFixWithOffset(
+        &graph_, fix, epochs_[w.k].t, epochs_[w.k + 1].t, epochs_[w.k].pose,
+        epochs_[w.k + 1].pose, td_, tag, "camera fix at t=" + std::to_string(fix.t));
+    offset_fixes_.push_back({last_fix_factor_, fix, tag});
+    return true;
+  }
   const FixPlacement where = PlaceFix(
       n, [this](int i) { return epochs_[i].t; }, fix.t);
   last_fix_factor_ = builder_.AddFix(&graph_, fix, where, epochs_[where.k].pose,
@@ -207,6 +219,10 @@ void SlidingWindowSmoother::CheckProvisionalFix(const CameraFix& fix) {
   const double d2 = r.dot(ldlt.solve(r));
   if (!(d2 > gate * gate)) return;  // confirmed
   graph_.RemoveFactor(provisional);
+  offset_fixes_.erase(
+      std::remove_if(offset_fixes_.begin(), offset_fixes_.end(),
+                     [provisional](const OffsetFix& of) { return of.factor == provisional; }),
+      offset_fixes_.end());
   --stats_.fixes_used;
   ++stats_.fixes_rejected_first;
   aligned_ = false;
@@ -219,7 +235,9 @@ FixStatus SlidingWindowSmoother::AddFix(const CameraFix& fix) {
     ++stats_.fixes_rejected_outside;
     return FixStatus::kRejectedOld;
   }
-  if (epochs_.empty() || fix.t > epochs_.back().t + kSnapTolS) {
+  // With td a fix needs an interval (two epochs) to be placed in.
+  if (epochs_.empty() || fix.t > epochs_.back().t + kSnapTolS ||
+      (td_ >= 0 && epochs_.size() < 2)) {
     pending_fixes_.push_back(fix);
     stats_.fixes_pending = static_cast<int>(pending_fixes_.size());
     return FixStatus::kPending;
@@ -276,6 +294,75 @@ void SlidingWindowSmoother::MarginalizeFront() {
     MarginalizeOldest();
     ++stats_.marginalized_epochs;
   }
+  if (td_ >= 0 && !epochs_.empty() && td_ < epochs_.front().pose) RehomeTimeOffset();
+}
+
+FixPlacement SlidingWindowSmoother::OffsetPlacement(double t_fix) const {
+  return PlaceFixInInterval(
+      static_cast<int>(epochs_.size()), [this](int i) { return epochs_[i].t; },
+      t_fix + graph_.value(td_)[0]);
+}
+
+// After a solve: a fix whose t + td now falls in another interval of the window gets its factor
+// there (graph/batch_steps.h ReplaceOffsetFixes); marginalized or rejected ones are forgotten.
+void SlidingWindowSmoother::ReplaceOffsetFixes() {
+  std::vector<OffsetFix> kept;
+  for (OffsetFix& of : offset_fixes_) {
+    if (!graph_.alive(of.factor)) continue;
+    const FixPlacement w = OffsetPlacement(of.fix.t);
+    if (graph_.factor(of.factor).states[0] != epochs_[w.k].pose) {
+      const FactorId moved = builder_.AddFixWithOffset(
+          &graph_, of.fix, epochs_[w.k].t, epochs_[w.k + 1].t, epochs_[w.k].pose,
+          epochs_[w.k + 1].pose, td_, of.tag, "camera fix at t=" + std::to_string(of.fix.t));
+      graph_.RemoveFactor(of.factor);
+      if (provisional_fix_factor_ == of.factor) provisional_fix_factor_ = moved;
+      if (last_fix_factor_ == of.factor) last_fix_factor_ = moved;
+      of.factor = moved;
+    }
+    kept.push_back(of);
+  }
+  offset_fixes_.swap(kept);
+}
+
+// td at the newest id: a new state with td's value, every live factor on td made anew on it
+// (its prior, the marginalization prior, the camera factors), the old state removed. The same
+// information: only the ids change, so the store can release its front.
+void SlidingWindowSmoother::RehomeTimeOffset() {
+  const StateId td2 = graph_.AddState(StateKind::kTimeOffset, graph_.value(td_));
+  const std::vector<FactorId> on_td = graph_.state(td_).factors;
+  for (FactorId f : on_td) {
+    const FactorGraph::Factor& old = graph_.factor(f);
+    std::vector<StateId> states(old.states.begin(), old.states.end());
+    std::replace(states.begin(), states.end(), td_, td2);
+    FactorId made = -1;
+    if (f == td_prior_) {
+      made = td_prior_ = graph_.AddFactor(
+          FactorKind::kTimeOffsetPrior,
+          std::unique_ptr<ceres::CostFunction>(
+              factors::TimeOffsetPriorFactor::Create(options_.batch.time_offset_sigma_s)),
+          nullptr, states);
+    } else if (f == prior_factor_) {
+      solver::LinearPrior copy =
+          static_cast<const solver::LinearPriorCostFunction*>(old.cost.get())->prior();
+      made = prior_factor_ = graph_.AddFactor(
+          FactorKind::kMarginalPrior,
+          std::make_unique<solver::LinearPriorCostFunction>(std::move(copy)), nullptr, states);
+    } else {
+      for (OffsetFix& of : offset_fixes_) {
+        if (of.factor != f) continue;
+        made = builder_.AddFixWithOffset(&graph_, of.fix, graph_.state(states[0]).t,
+                                         graph_.state(states[1]).t, states[0], states[1], td2,
+                                         of.tag, "camera fix at t=" + std::to_string(of.fix.t));
+        if (provisional_fix_factor_ == f) provisional_fix_factor_ = made;
+        if (last_fix_factor_ == f) last_fix_factor_ = made;
+        of.factor = made;
+      }
+      if (made < 0) throw std::logic_error("SlidingWindowSmoother: unknown factor on td");
+    }
+    graph_.RemoveFactor(f);
+  }
+  graph_.RemoveState(td_);
+  td_ = td2;
 }
 
 // One epoch at a time (sequential elimination keeps each Schur complement ~20 states): the
@@ -328,6 +415,13 @@ void SlidingWindowSmoother::MarginalizeOldest() {
   EmitFinal(e0, &epochs_[1]);
   solver::LinearPrior prior = solver::Marginalize(problem, flags, x_bar, options_.marginalization);
   for (FactorId f : involved) graph_.RemoveFactor(f);
+  // Their ids may be released from the store at once: td's list forgets them now.
+  offset_fixes_.erase(std::remove_if(offset_fixes_.begin(), offset_fixes_.end(),
+                                     [&involved](const OffsetFix& of) {
+                                       return std::binary_search(involved.begin(), involved.end(),
+                                                                 of.factor);
+                                     }),
+                      offset_fixes_.end());
   if (std::binary_search(involved.begin(), involved.end(), pose_prior_factor_)) {
     pose_prior_factor_ = -1;
   }
@@ -379,6 +473,8 @@ std::vector<StateId> SlidingWindowSmoother::EliminationOrder(std::vector<int>* p
     while (node_it != nodes_.end() && node_it->first < next) push_node((node_it++)->second);
   }
   while (node_it != nodes_.end()) push_node((node_it++)->second);
+  // td touches every fix: last, one row of L and no fill in the band.
+  if (td_ >= 0) order.push_back(td_);
   return order;
 }
 
@@ -428,10 +524,15 @@ SolveReport SlidingWindowSmoother::SolveWindow(int max_iterations, bool covarian
         ids.insert(ids.end(), newest_bias.begin(), newest_bias.end());
         joint = lm.Joint(ids);
       }
+      if (td_ >= 0) stats_.time_offset_sd_s = std::sqrt(std::max(0.0, cov.back()(0, 0)));
     }
     report.covariance_time_s = Seconds(t_cov);
   }
   FinishSolve(joint.size() > 0 ? &joint : nullptr);
+  if (td_ >= 0) {
+    stats_.time_offset_s = graph_.value(td_)[0];
+    ReplaceOffsetFixes();
+  }
   return report;
 }
 

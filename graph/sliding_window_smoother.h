@@ -14,11 +14,19 @@
 //   for each camera fix: s.AddFix(f);             // any order, late up to the window
 //   for (p : s.TakeFinal()) write_final(p);       // states as they leave the window
 //   s.Finish(); TakeFinal() returns the rest.
+// Camera time offset (batch.estimate_time_offset): one constant state td with the batch's
+// bounded zero-mean prior (time_offset_sigma_s); every fix is a TimeOffsetCameraPoseFactor at
+// t + td on the interval it falls in at the current td (re-placed after a solve that moves it
+// across an epoch, as the batch does). td never leaves the window: the marginalization carries
+// the information of the fixes it drops into the prior on td, and when td's state becomes the
+// oldest in the store it is re-created at the newest id (its factors re-made on the new id:
+// the store releases storage only from the front).
 // Takes values, never files.
 #pragma once
 
 #include <Eigen/Core>
 #include <deque>
+#include <limits>
 #include <map>
 #include <vector>
 
@@ -100,6 +108,11 @@ struct OnlineStats {
   int marginalized_epochs = 0;
   int prior_rows = 0;                 // rank of the current marginalization prior
   int prior_dropped_eigenvalues = 0;  // of the current prior (directions without information)
+  // The camera time offset td (batch.estimate_time_offset): the latest solve's estimate and its
+  // marginal sd (from the latest solve that computed a covariance; before any, the prior's).
+  bool time_offset_estimated = false;
+  double time_offset_s = std::numeric_limits<double>::quiet_NaN();
+  double time_offset_sd_s = std::numeric_limits<double>::quiet_NaN();
 };
 
 class SlidingWindowSmoother {
@@ -168,6 +181,11 @@ class SlidingWindowSmoother {
   void FinishSolve(const Eigen::MatrixXd* joint);
   Eigen::VectorXd NewestBias() const;
   void EmitFinal(const Epoch& e, const Epoch* next);
+  // td: the interval a fix falls in at the current td; re-placing the factors td moved; the
+  // state re-created at the newest id (see the class comment).
+  FixPlacement OffsetPlacement(double t_fix) const;
+  void ReplaceOffsetFixes();
+  void RehomeTimeOffset();
 
   Rig rig_;
   SlidingWindowOptions options_;
@@ -194,6 +212,16 @@ class SlidingWindowSmoother {
   // first fix must not poison the run): its factor, -1 once confirmed.
   FactorId provisional_fix_factor_ = -1;
   FactorId last_fix_factor_ = -1;  // the factor InsertFix added last
+  // The time offset td (-1: not estimated), its prior factor, and the live camera factors
+  // through it with their fixes (re-placed when td moves; dropped once marginalized).
+  StateId td_ = -1;
+  FactorId td_prior_ = -1;
+  struct OffsetFix {
+    FactorId factor;
+    CameraFix fix;
+    int tag;
+  };
+  std::vector<OffsetFix> offset_fixes_;
   bool finished_ = false;
   OnlineStats stats_;
 };

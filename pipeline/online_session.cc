@@ -373,7 +373,7 @@ class OnlineSession {
       solve_ms.push_back(1e3 * (r.marginalize_time_s + r.solve_time_s + r.covariance_time_s));
     }
     auto ms = [](const LatencyHistogram& h, double q) { return 1e3 * h.Percentile(q); };
-    return {{"epochs", s.epochs},
+    nlohmann::json j = {{"epochs", s.epochs},
             {"published", published_},
             {"withheld_unaligned", withheld_},
             {"published_unaligned", published_unaligned_},
@@ -412,6 +412,11 @@ class OnlineSession {
             {"error", !solver_error_.empty() ? nlohmann::json("solver failed: " + solver_error_)
                       : !fatal_.empty()      ? nlohmann::json(fatal_)
                                              : nlohmann::json(nullptr)}};
+    if (s.time_offset_estimated) {
+      j["time_offset_s"] = JsonNumber(s.time_offset_s);
+      j["time_offset_sd_s"] = JsonNumber(s.time_offset_sd_s);
+    }
+    return j;
   }
 
   // --record DIR: from now on every accepted OFS line and every fix goes there too.
@@ -548,6 +553,10 @@ std::string OnlineSummaryText(const nlohmann::json& s, const std::string& out) {
   const long bad = num("bad_lines") + num("bad_camera_lines");
   if (bad > 0) w << "; " << plural(bad, "malformed line", "malformed lines") << " skipped";
   if (num("time_gaps") > 0) w << "; " << plural(num("time_gaps"), "time gap", "time gaps");
+  if (s.contains("time_offset_s") && s["time_offset_s"].is_number()) {
+    w << "; camera time offset td " << 1e3 * s["time_offset_s"].get<double>() << " +- "
+      << 1e3 * s.value("time_offset_sd_s", 0.0) << " ms";
+  }
   if (s.value("interrupted", false)) w << "; interrupted by a signal (everything received written)";
   w << ".\n";
   if (out != "-") {
@@ -575,6 +584,7 @@ int RunOnline(const OnlineConfig& args) {
   }
   graph::ApplySmootherSettings(args.set, "online --set", &options.batch);
   if (!args.bias_model.empty()) options.batch.bias_model = ParseBiasModel(args.bias_model);
+  if (args.estimate_time_offset) options.batch.estimate_time_offset = true;
   if (!args.serial.empty() && !args.ofs.empty() && args.serial != args.ofs) {
     throw InputError("online: --serial is another name for --ofs DEVICE: give one of them");
   }

@@ -59,6 +59,9 @@ struct OnlineConfig {
   bool async = false;          // solve on a worker thread even for a file
   bool skip_bad_lines = false;
   bool no_covariance = false;
+  // --estimate-time-offset: the camera clock offset td as a window state (graph/
+  // sliding_window_smoother.h); its estimate and sd in the summary and the sidecar.
+  bool estimate_time_offset = false;
   // Publish (--out, --udp) the epochs before the first fix aligned the window too: the start
   // prior dead reckoned. Default: they are withheld and counted (summary withheld_unaligned).
   bool publish_unaligned = false;
