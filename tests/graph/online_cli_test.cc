@@ -2,6 +2,8 @@
 // malformed line and a time jump. The binary is fork/exec'd (OFSFUSE_BINARY); outputs are checked
 // with our reader and with shared/tools/check_run.py (an independent reader of the formats).
 #include <arpa/inet.h>
+#include <cmath>
+#include <cstdlib>
 #include <fcntl.h>
 #include <netinet/in.h>
 #include <sys/socket.h>
@@ -328,6 +330,31 @@ TEST_F(OnlineCli, AsyncFileReplayMatchesDeterministicFinal) {
     EXPECT_NEAR(fin[0].points[k].T_GB.x(), fin[1].points[k].T_GB.x(), 1e-6) << k;
     EXPECT_NEAR(fin[0].points[k].T_GB.y(), fin[1].points[k].T_GB.y(), 1e-6) << k;
   }
+}
+
+// --estimate-time-offset: td a window state; its estimate and sd in the sidecar's summary and in
+// the paragraph on stderr. 12 s at 0.2 Hz: a few fixes, so only that it is there, finite, with
+// an sd below its prior (0.1 s: the fixes carry information on it) and not absurd.
+TEST_F(OnlineCli, EstimateTimeOffsetReportsTdInTheSidecar) {
+  std::vector<std::string> args = Base();
+  args.insert(args.end(), {"--ofs", P("ofs.csv"), "--deterministic", "--estimate-time-offset"});
+  Child c = Start(args, false, P("err.txt"));
+  ASSERT_GT(c.pid, 0);
+  ASSERT_EQ(Wait(c.pid), 0) << Slurp(P("err.txt"));
+  const std::string sidecar = Slurp(P("out.csv.json"));
+  auto number_after = [&sidecar](const std::string& key) {
+    const size_t at = sidecar.find("\"" + key + "\": ");
+    return at == std::string::npos ? std::nan("") : std::atof(sidecar.c_str() + at + key.size() + 4);
+  };
+  const double td = number_after("time_offset_s"), sd = number_after("time_offset_sd_s");
+  EXPECT_TRUE(std::isfinite(td)) << sidecar.substr(0, 600);
+  EXPECT_GT(sd, 0.0);
+  EXPECT_LT(sd, 0.1);
+  EXPECT_LT(std::abs(td), 5.0 * sd);
+  EXPECT_NE(sidecar.find("\"estimate_time_offset\": true"), std::string::npos);
+  EXPECT_NE(Slurp(P("err.txt")).find("camera time offset td"), std::string::npos)
+      << Slurp(P("err.txt"));
+  EXPECT_EQ(io::ReadTrajectoryCsv(P("final.csv")).points.size(), run_.ofs.epochs.size());
 }
 
 }  // namespace
