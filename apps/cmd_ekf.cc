@@ -1,6 +1,7 @@
 // ofsfuse ekf --rig R --ofs O --camera C --out T [--tum F] [--bias-out B]
-//             [--bias-model none|additive|scale|additive+scale] [--rts] [tuning flags]
-// The EKF baseline with bias states and the camera as a measurement (baseline/ekf.h).
+//             [--bias-model none|additive|scale|additive+scale] [--rts | --map] [tuning flags]
+// The EKF baseline with bias states and the camera as a measurement (baseline/ekf.h); --map
+// solves the same model as a factor graph instead (graph/process_model_smoother.h).
 #include <fmt/core.h>
 
 #include <chrono>
@@ -14,6 +15,7 @@
 #include "core/error.h"
 #include "io/files.h"
 #include "io/output_set.h"
+#include "graph/process_model_smoother.h"
 #include "graph/smoother_options.h"
 #include "pipeline/model_settings.h"
 #include "pipeline/options_json.h"
@@ -25,8 +27,55 @@ struct EkfArgs {
   std::string rig, ofs, camera, out, tum, bias_out;
   std::string bias_model = "scale";
   bool quiet = false;
+  bool map = false;  // --map: the EKF's model as a factor graph, MAP by sparse LM
   baseline::EkfOptions options;
 };
+
+// --map: the process-model smoother on the EKF's options (no gate, no twist ceiling: the
+// graph's differences from the filter, graph/process_model_smoother.h).
+void RunMapCommand(EkfArgs& args) {
+  const auto t_start = std::chrono::steady_clock::now();
+  args.options.bias_model = ParseBiasModel(args.bias_model);
+  io::OutputSet outputs("ekf --map");
+  outputs.AddEstimatorPaths(args.rig, args.ofs, args.camera, args.out, args.tum);
+  outputs.AddOutput("--bias-out", args.bias_out);
+  outputs.CheckPaths();
+  const Rig rig = io::ReadRigYaml(args.rig);
+  const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
+  const std::vector<CameraFix> fixes = io::ReadCameraCsv(args.camera);
+  const graph::ProcessModelResult r = graph::RunProcessModelSmoother(rig, ofs, fixes, args.options);
+  outputs.Stage(args.out, io::TrajectoryCsvText(args.out, r.smoothed));
+  if (!args.tum.empty()) outputs.Stage(args.tum, io::TumText(r.smoothed));
+  if (!args.bias_out.empty()) outputs.Stage(args.bias_out, io::BiasCsvText(args.bias_out, r.bias));
+  const graph::ProcessModelSummary& s = r.summary;
+  const double total_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
+  const nlohmann::json config = {{"command", "ekf --map"},
+                                 {"estimator", "ekf_model_map"},
+                                 {"rig", args.rig},
+                                 {"ofs", args.ofs},
+                                 {"camera", args.camera},
+                                 {"options", pipeline::EkfOptionsJson(args.options)}};
+  const nlohmann::json summary = {{"epochs_out", s.epochs_out},
+                                  {"states", s.states},
+                                  {"factors", s.factors},
+                                  {"readings_used", s.readings_used},
+                                  {"fixes_used", s.fixes_used},
+                                  {"iterations", s.iterations},
+                                  {"final_cost", s.final_cost},
+                                  {"converged", s.converged},
+                                  {"covariance_ok", s.covariance_ok},
+                                  {"total_time_s", total_s}};
+  outputs.Stage(io::SidecarPath(args.out), io::SidecarJsonText(config, summary));
+  outputs.Commit();
+  if (!s.converged) fmt::print(stderr, "ekf --map: warning: the solve did not converge\n");
+  if (args.quiet) return;
+  fmt::print(stderr,
+             "ekf --map: the EKF's model as a factor graph: {} epochs, {} states, {} factors; "
+             "{} readings, {} fixes; {} LM iterations{}; {:.3f} s; wrote {}\n",
+             s.epochs_out, s.states, s.factors, s.readings_used, s.fixes_used, s.iterations,
+             s.covariance_ok ? "" : " (no covariance)", total_s, args.out);
+}
 
 void RunEkfCommand(EkfArgs& args) {
   const auto t_start = std::chrono::steady_clock::now();
@@ -138,7 +187,12 @@ void SetupEkf(CLI::App& app) {
   cmd->add_option("--bias-model", args->bias_model, "none | additive | scale | additive+scale")
       ->capture_default_str();
   cmd->add_flag("--quiet", args->quiet, "no summary on stderr (warnings are still printed)");
-  cmd->add_flag("--rts", o.rts, "add the Rauch-Tung-Striebel backward pass (smoothed output)");
+  auto* rts = cmd->add_flag("--rts", o.rts,
+                            "add the Rauch-Tung-Striebel backward pass (smoothed output)");
+  cmd->add_flag("--map", args->map,
+                "solve the EKF's model as a factor graph by sparse LM (its MAP smoother; no gate, "
+                "no twist ceiling, no time gaps)")
+      ->excludes(rts);
   cmd->add_option("--gate-chi2", o.gate_chi2,
                   "camera gate on the squared Mahalanobis innovation (<= 0: off)")
       ->capture_default_str();
@@ -174,7 +228,13 @@ void SetupEkf(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--bias-output-dt", o.bias_output_dt, "spacing of the bias.csv rows, s")
       ->capture_default_str();
-  cmd->callback([args]() { RunEkfCommand(*args); });
+  cmd->callback([args]() {
+    if (args->map) {
+      RunMapCommand(*args);
+    } else {
+      RunEkfCommand(*args);
+    }
+  });
 }
 
 const bool registered = RegisterCommand(&SetupEkf);

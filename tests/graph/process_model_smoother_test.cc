@@ -5,6 +5,8 @@
 #include <Eigen/Dense>
 #include <cmath>
 #include <cstdint>
+#include <filesystem>
+#include <string>
 #include <random>
 #include <vector>
 
@@ -13,6 +15,8 @@
 #include "core/rig.h"
 #include "core/se2.h"
 #include "core/types.h"
+#include "io/files.h"
+#include "tests/cli_test_util.h"
 
 namespace ofsfuse::graph {
 namespace {
@@ -226,6 +230,61 @@ TEST(ProcessModelSmoother, RejectsWhatItDoesNotModel) {
                InputError);
   EXPECT_THROW(RunProcessModelSmoother(run.rig, run.ofs, {}, LinearGaussianOptions()),
                InputError);
+}
+
+// ofsfuse ekf --map: the library's result in the file, with its sidecar; a time gap is an input
+// error (exit 2, nothing written).
+TEST(ProcessModelSmoother, EkfMapCommandWritesTheLibraryResult) {
+  const std::filesystem::path dir = testutil::ScratchDir("pm_cli");
+  Case c;
+  c.duration_s = 6.0;
+  SimRun run = MakeRun(c);
+  for (OfsEpoch& e : run.ofs.epochs) {  // ofs.csv stores integer counts
+    for (OfsReading& rd : e.readings) {
+      rd.dx = std::round(rd.dx);
+      rd.dy = std::round(rd.dy);
+    }
+  }
+  io::WriteRigYaml((dir / "rig.yaml").string(), run.rig);
+  io::WriteOfsCsv((dir / "ofs.csv").string(), run.ofs);
+  io::WriteCameraCsv((dir / "camera.csv").string(), run.fixes);
+  const std::vector<std::string> common = {"ekf", "--rig", (dir / "rig.yaml").string(), "--ofs",
+                                           (dir / "ofs.csv").string(), "--camera",
+                                           (dir / "camera.csv").string(), "--bias-model",
+                                           "additive", "--map"};
+  std::vector<std::string> args = common;
+  args.insert(args.end(), {"--out", (dir / "map.csv").string()});
+  const testutil::CliResult r = testutil::RunOfsfuse(args);
+  ASSERT_EQ(r.rc, 0) << r.err;
+  EXPECT_NE(r.err.find("the EKF's model as a factor graph"), std::string::npos) << r.err;
+  const Trajectory traj = io::ReadTrajectoryCsv((dir / "map.csv").string());
+  EXPECT_TRUE(traj.has_cov);
+  EXPECT_TRUE(std::filesystem::exists(dir / "map.csv.json"));
+  EXPECT_NE(testutil::Slurp(dir / "map.csv.json").find("\"ekf_model_map\""), std::string::npos);
+  // The library on the same files with the EKF's defaults (the command's shared model is the
+  // same numbers): equal to the file's precision.
+  baseline::EkfOptions o;
+  o.bias_model = BiasModel::kAdditive;
+  const ProcessModelResult lib = RunProcessModelSmoother(
+      io::ReadRigYaml((dir / "rig.yaml").string()), io::ReadOfsCsv((dir / "ofs.csv").string(), 3),
+      io::ReadCameraCsv((dir / "camera.csv").string()), o);
+  ASSERT_EQ(traj.points.size(), lib.smoothed.points.size());
+  for (size_t i = 0; i < traj.points.size(); ++i) {
+    ASSERT_NEAR((traj.points[i].T_GB.translation() - lib.smoothed.points[i].T_GB.translation())
+                    .norm(),
+                0.0, 1e-9)
+        << i;
+  }
+  // A 6 s hole: exit 2, nothing written.
+  for (size_t k = 150; k < run.ofs.epochs.size(); ++k) run.ofs.epochs[k].t += 6.0;
+  io::WriteOfsCsv((dir / "ofs.csv").string(), run.ofs);
+  args = common;
+  args.insert(args.end(), {"--out", (dir / "gap.csv").string()});
+  const testutil::CliResult g = testutil::RunOfsfuse(args);
+  EXPECT_EQ(g.rc, 2) << g.err;
+  EXPECT_NE(g.err.find("time gap"), std::string::npos) << g.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "gap.csv"));
+  std::filesystem::remove_all(dir);
 }
 
 }  // namespace
