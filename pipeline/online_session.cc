@@ -352,6 +352,14 @@ class OnlineSession {
     } catch (const SolverError& e) {
       Failed(e);
     }
+    const graph::OnlineStats& st = smoother_.stats();
+    const double td_sigma = smoother_.options().batch.time_offset_sigma_s;
+    if (st.time_offset_estimated && !(st.time_offset_sd_s <= 0.5 * td_sigma)) {
+      // As the batch's: the fixes did not show td (the robot at rest at the fixes, or too few).
+      Warn("camera time offset barely observable: " + std::to_string(1e3 * st.time_offset_s) +
+           " +- " + std::to_string(1e3 * st.time_offset_sd_s) + " ms against its prior sigma " +
+           std::to_string(1e3 * td_sigma) + " ms (the robot must move at the fixes)");
+    }
     if (smoother_.stats().readings_out_of_range > 0) {
       Warn(std::to_string(smoother_.stats().readings_out_of_range) +
            " OFS readings beyond the sensor's range (rig max_count, limits.max_speed_m_s) left "
