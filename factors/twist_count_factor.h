@@ -22,8 +22,12 @@ class TwistCountFactor final : public ceres::CostFunction {
  public:
   TwistCountFactor(BiasModel model, const Eigen::Matrix<double, 2, 3>& C,
                    const Eigen::Vector2d& counts, double dt_s, double count_sigma)
-      : has_b_(HasAdditive(model)), has_s_(HasScale(model)), C_(C), counts_(counts),
-        dt_s_(dt_s), s_(1.0 / count_sigma) {
+      : has_b_(HasAdditive(model)),
+        has_s_(HasScale(model)),
+        C_(C),
+        counts_(counts),
+        dt_s_(dt_s),
+        s_(1.0 / count_sigma) {
     set_num_residuals(2);
     mutable_parameter_block_sizes()->push_back(3);
     if (has_b_) mutable_parameter_block_sizes()->push_back(2);

@@ -15,7 +15,8 @@ namespace ofsfuse::factors {
 // the OFS interval containing (t, t + tau] (baseline/ekf.h "Process model";
 // core/twist_propagation.h):
 //   e = pose_b [-] PropagatePose(pose_a, v, tau)   (x, y additive in G, yaw wrapped)
-//   r = S e,  S = diag(1 / (sigma_xy sqrt(tau)), 1 / (sigma_xy sqrt(tau)), 1 / (sigma_yaw sqrt(tau)))
+//   r = S e,  S = diag(1 / (sigma_xy sqrt(tau)), 1 / (sigma_xy sqrt(tau)), 1 / (sigma_yaw
+//   sqrt(tau)))
 // sigma_*: the pose process-noise densities (EkfOptions::pose_sigma_*), m/sqrt(s), rad/sqrt(s).
 // Jacobians: dr/dpose_a = -S J_pose, dr/dv = -S J_twist_rate, dr/dpose_b = S (the SE(2) chart
 // of factors/se2_manifold.h has the identity plus-Jacobian).

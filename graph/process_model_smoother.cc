@@ -78,8 +78,7 @@ class Builder {
   // returns the least-squares twist of its counts (the initial value) in *v0.
   void AddTwistAndCounts(int k, bool first, EpochStates* es, ProcessModelSummary* sum);
   // The pose chain from (prev, t_prev) through the fixes in (t_prev, t_k] to pose_k.
-  void AddPoseChain(int k, StateId prev, double t_prev, EpochStates* es,
-                    ProcessModelSummary* sum);
+  void AddPoseChain(int k, StateId prev, double t_prev, EpochStates* es, ProcessModelSummary* sum);
 
   const Rig& rig_;
   const OfsLog& ofs_;
@@ -109,7 +108,8 @@ void Builder::AddTwistAndCounts(int k, bool first, EpochStates* es, ProcessModel
     used.push_back(i);
     z.segment<2>(2 * i) << r.dx, r.dy;
   }
-  Eigen::Vector3d v0 = first ? Eigen::Vector3d::Zero() : Eigen::Vector3d(g_.value(ep_.back().twist));
+  Eigen::Vector3d v0 =
+      first ? Eigen::Vector3d::Zero() : Eigen::Vector3d(g_.value(ep_.back().twist));
   if (static_cast<int>(used.size()) == n && dt > 0.0) v0 = pinv_all_ * z / dt;
   es->twist = NewState(StateKind::kTwist, v0.data(), ofs_.epochs[k].t);
   const double zero[3] = {0.0, 0.0, 0.0};
@@ -151,8 +151,8 @@ void Builder::AddTwistAndCounts(int k, bool first, EpochStates* es, ProcessModel
                  nullptr, {es->twist});
   } else {
     g_.AddFactor(FactorKind::kTwistRandomWalk,
-                 std::make_unique<factors::TwistRandomWalkFactor>(
-                     o_.twist_rate_sigma_xy, o_.twist_rate_sigma_yaw, dt),
+                 std::make_unique<factors::TwistRandomWalkFactor>(o_.twist_rate_sigma_xy,
+                                                                  o_.twist_rate_sigma_yaw, dt),
                  nullptr, {ep_.back().twist, es->twist});
   }
   for (int i : used) {
@@ -172,10 +172,10 @@ void Builder::AddPoseChain(int k, StateId prev, double t_prev, EpochStates* es,
   const double t_k = ofs_.epochs[k].t;
   const Eigen::Vector3d v(g_.value(es->twist));
   auto link = [&](StateId a, StateId b, double tau) {
-    g_.AddFactor(FactorKind::kTwistPose,
-                 std::make_unique<factors::TwistPoseFactor>(tau, o_.pose_sigma_xy,
-                                                            o_.pose_sigma_yaw),
-                 nullptr, {a, es->twist, b});
+    g_.AddFactor(
+        FactorKind::kTwistPose,
+        std::make_unique<factors::TwistPoseFactor>(tau, o_.pose_sigma_xy, o_.pose_sigma_yaw),
+        nullptr, {a, es->twist, b});
   };
   auto propagated = [&](StateId from, double tau) {
     return PropagatePose(Eigen::Vector3d(g_.value(from)), v, tau).pose;

@@ -34,19 +34,19 @@
 namespace ofsfuse::graph {
 
 struct ProcessModelSummary {
-  int epochs_out = 0;      // output epochs (from the first fix on)
-  int states = 0;          // states in the graph
-  int factors = 0;         // factors in the graph
-  int readings_used = 0;   // count factors
-  int fixes_used = 0;      // camera factors (the first fix included)
-  int iterations = 0;      // LM iterations
+  int epochs_out = 0;     // output epochs (from the first fix on)
+  int states = 0;         // states in the graph
+  int factors = 0;        // factors in the graph
+  int readings_used = 0;  // count factors
+  int fixes_used = 0;     // camera factors (the first fix included)
+  int iterations = 0;     // LM iterations
   double final_cost = 0.0;
   bool converged = false;
   bool covariance_ok = false;
 };
 
 struct ProcessModelResult {
-  Trajectory smoothed;  // one point per OFS epoch from the first fix on, cov and vel (v_k)
+  Trajectory smoothed;           // one point per OFS epoch from the first fix on, cov and vel (v_k)
   std::vector<BiasSample> bias;  // every bias_output_dt (and the last epoch), with sd
   ProcessModelSummary summary;
 };

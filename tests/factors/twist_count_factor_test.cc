@@ -1,11 +1,11 @@
 #include "factors/twist_count_factor.h"
 
-#include <memory>
-#include <random>
-
 #include <ceres/ceres.h>
 #include <ceres/gradient_checker.h>
 #include <gtest/gtest.h>
+
+#include <memory>
+#include <random>
 
 #include "core/rig.h"
 
@@ -43,8 +43,8 @@ TEST(TwistCountFactor, ResidualOfHandComputedCase) {
 TEST(TwistCountFactor, JacobiansMatchNumericForEveryModel) {
   const OfsSensor sensor{"ofs1", Eigen::Vector2d(-0.226, -0.130), 1.9, 5.2e-4, -1};
   const double v[3] = {0.12, -0.07, 0.4}, b[2] = {3.0, -2.0}, s[2] = {0.05, -0.02};
-  for (BiasModel m : {BiasModel::kNone, BiasModel::kAdditive, BiasModel::kScale,
-                      BiasModel::kAdditiveScale}) {
+  for (BiasModel m :
+       {BiasModel::kNone, BiasModel::kAdditive, BiasModel::kScale, BiasModel::kAdditiveScale}) {
     TwistCountFactor f(m, CountsPerUnitTwist(sensor), Eigen::Vector2d(2.0, -3.0), 0.01, 0.5);
     std::vector<const double*> params = {v};
     if (HasAdditive(m)) params.push_back(b);
@@ -77,8 +77,8 @@ TEST(TwistCountFactor, TinySolveSeparatesTwistAndBias) {
       const Eigen::Matrix<double, 2, 3> C = CountsPerUnitTwist(sensors[i]);
       const Eigen::Vector2d z =
           C * v_true * dt + b_true[i] * dt + sigma * Eigen::Vector2d(n01(rng), n01(rng));
-      problem.AddResidualBlock(new TwistCountFactor(BiasModel::kAdditive, C, z, dt, sigma),
-                               nullptr, v, b[i].data());
+      problem.AddResidualBlock(new TwistCountFactor(BiasModel::kAdditive, C, z, dt, sigma), nullptr,
+                               v, b[i].data());
     }
   }
   ceres::Solver::Options o;

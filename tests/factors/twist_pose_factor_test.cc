@@ -1,11 +1,11 @@
 #include "factors/twist_pose_factor.h"
 
-#include <memory>
-#include <random>
-
 #include <ceres/ceres.h>
 #include <ceres/gradient_checker.h>
 #include <gtest/gtest.h>
+
+#include <memory>
+#include <random>
 
 #include "core/se2.h"
 #include "factors/camera_pose_factor.h"
@@ -64,10 +64,10 @@ TEST(TwistPoseFactor, TinySolveRecoversTheJoiningTwist) {
   problem.AddParameterBlock(a, 3, new Se2Manifold);
   problem.AddParameterBlock(b, 3, new Se2Manifold);
   const Eigen::Matrix3d S = SqrtInformationFromSigmas<3>(Eigen::Vector3d(1e-4, 1e-4, 1e-4));
-  problem.AddResidualBlock(CameraPoseFactor::Create(Eigen::Vector3d(a[0], a[1], a[2]), S),
-                           nullptr, a);
-  problem.AddResidualBlock(CameraPoseFactor::Create(Eigen::Vector3d(b[0], b[1], b[2]), S),
-                           nullptr, b);
+  problem.AddResidualBlock(CameraPoseFactor::Create(Eigen::Vector3d(a[0], a[1], a[2]), S), nullptr,
+                           a);
+  problem.AddResidualBlock(CameraPoseFactor::Create(Eigen::Vector3d(b[0], b[1], b[2]), S), nullptr,
+                           b);
   problem.AddResidualBlock(new TwistPoseFactor(1.0, 1e-3, 1e-3), nullptr, a, v, b);
   ceres::Solver::Options o;
   ceres::Solver::Summary sum;

@@ -1,11 +1,11 @@
 #include "factors/twist_random_walk_factor.h"
 
-#include <memory>
-#include <random>
-
 #include <ceres/ceres.h>
 #include <ceres/gradient_checker.h>
 #include <gtest/gtest.h>
+
+#include <memory>
+#include <random>
 
 #include "factors/twist_prior_factor.h"
 
@@ -58,8 +58,8 @@ TEST(TwistRandomWalkFactor, TinySolvePoolsMeasurements) {
   ceres::Problem problem;
   for (int k = 0; k < n; ++k) {
     const Eigen::Vector3d z = truth + m * Eigen::Vector3d(n01(rng), n01(rng), n01(rng));
-    problem.AddResidualBlock(
-        new ceres::AutoDiffCostFunction<Meas, 3, 3>(new Meas{z, 1.0 / m}), nullptr, v[k].data());
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<Meas, 3, 3>(new Meas{z, 1.0 / m}),
+                             nullptr, v[k].data());
     if (k > 0) {
       problem.AddResidualBlock(new TwistRandomWalkFactor(1e-4, 1e-4, 0.01), nullptr,
                                v[k - 1].data(), v[k].data());

@@ -6,8 +6,8 @@
 #include <cmath>
 #include <cstdint>
 #include <filesystem>
-#include <string>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "baseline/ekf.h"
@@ -42,7 +42,7 @@ struct Case {
   int first_fix_epoch = 7;  // the first fix 0.4 of the way into the interval after it
   double count_sigma = 0.5;
   double camera_sigma_xy = 0.0025, camera_sigma_yaw = 0.0062;
-  bool rotate = false;  // false: pure translation (yaw 0), the linear-Gaussian case
+  bool rotate = false;     // false: pure translation (yaw 0), the linear-Gaussian case
   double amplitude = 1.0;  // scales the truth's translation
   double bias = 1.0;       // scales the injected additive bias
 };
@@ -57,7 +57,8 @@ struct SimRun {
 SE2d TruthAt(double t, bool rotate, double amplitude) {
   const double x = 0.3 * std::sin(0.31 * t) + 0.1 * std::sin(0.9 * t);
   const double y = 0.25 * std::sin(0.23 * t + 0.4) + 0.08 * std::cos(1.1 * t);
-  return SE2d(amplitude * x, amplitude * y, rotate ? 1.2 * std::sin(0.19 * t) + 0.3 * std::sin(0.7 * t) : 0.0);
+  return SE2d(amplitude * x, amplitude * y,
+              rotate ? 1.2 * std::sin(0.19 * t) + 0.3 * std::sin(0.7 * t) : 0.0);
 }
 
 // Counts = PredictCounts(Log(T_k-1^-1 T_k)) + b dt + N(0, count_sigma^2), b a slowly drifting
@@ -79,7 +80,9 @@ SimRun MakeRun(const Case& c) {
       if (k > 0) {
         const double dt = e.t - run.ofs.epochs.back().t;
         const Eigen::Vector3d xi = run.truth[k - 1].Between(run.truth[k]).Log();
-        const Eigen::Vector2d b = c.bias * Eigen::Vector2d(10.0 * (i - 1) + 2.0 * std::sin(0.3 * e.t + i), -6.0 + 4.0 * i);
+        const Eigen::Vector2d b =
+            c.bias *
+            Eigen::Vector2d(10.0 * (i - 1) + 2.0 * std::sin(0.3 * e.t + i), -6.0 + 4.0 * i);
         const Eigen::Vector2d counts = PredictCounts<double>(run.rig.sensors[i], xi) + b * dt +
                                        c.count_sigma * Eigen::Vector2d(gauss(rng), gauss(rng));
         r.dx = counts.x();
@@ -228,8 +231,7 @@ TEST(ProcessModelSmoother, RejectsWhatItDoesNotModel) {
   for (size_t k = 200; k < run.ofs.epochs.size(); ++k) run.ofs.epochs[k].t += 6.0;
   EXPECT_THROW(RunProcessModelSmoother(run.rig, run.ofs, run.fixes, LinearGaussianOptions()),
                InputError);
-  EXPECT_THROW(RunProcessModelSmoother(run.rig, run.ofs, {}, LinearGaussianOptions()),
-               InputError);
+  EXPECT_THROW(RunProcessModelSmoother(run.rig, run.ofs, {}, LinearGaussianOptions()), InputError);
 }
 
 // ofsfuse ekf --map: the library's result in the file, with its sidecar; a time gap is an input
@@ -248,10 +250,16 @@ TEST(ProcessModelSmoother, EkfMapCommandWritesTheLibraryResult) {
   io::WriteRigYaml((dir / "rig.yaml").string(), run.rig);
   io::WriteOfsCsv((dir / "ofs.csv").string(), run.ofs);
   io::WriteCameraCsv((dir / "camera.csv").string(), run.fixes);
-  const std::vector<std::string> common = {"ekf", "--rig", (dir / "rig.yaml").string(), "--ofs",
-                                           (dir / "ofs.csv").string(), "--camera",
-                                           (dir / "camera.csv").string(), "--bias-model",
-                                           "additive", "--map"};
+  const std::vector<std::string> common = {"ekf",
+                                           "--rig",
+                                           (dir / "rig.yaml").string(),
+                                           "--ofs",
+                                           (dir / "ofs.csv").string(),
+                                           "--camera",
+                                           (dir / "camera.csv").string(),
+                                           "--bias-model",
+                                           "additive",
+                                           "--map"};
   std::vector<std::string> args = common;
   args.insert(args.end(), {"--out", (dir / "map.csv").string()});
   const testutil::CliResult r = testutil::RunOfsfuse(args);
@@ -270,9 +278,9 @@ TEST(ProcessModelSmoother, EkfMapCommandWritesTheLibraryResult) {
       io::ReadCameraCsv((dir / "camera.csv").string()), o);
   ASSERT_EQ(traj.points.size(), lib.smoothed.points.size());
   for (size_t i = 0; i < traj.points.size(); ++i) {
-    ASSERT_NEAR((traj.points[i].T_GB.translation() - lib.smoothed.points[i].T_GB.translation())
-                    .norm(),
-                0.0, 1e-9)
+    ASSERT_NEAR(
+        (traj.points[i].T_GB.translation() - lib.smoothed.points[i].T_GB.translation()).norm(), 0.0,
+        1e-9)
         << i;
   }
   // A 6 s hole: exit 2, nothing written.

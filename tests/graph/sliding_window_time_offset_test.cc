@@ -1,10 +1,10 @@
 // The camera clock offset td in the sliding-window smoother (issue 14 item 4): one constant state
 // with the batch's prior, carried through the marginalization, on the simulator's independent
 // data (sim/ draws each fix from the true motion at t + td and stamps it t).
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <cstdio>
-
-#include <gtest/gtest.h>
 
 #include "eval/metrics.h"
 #include "graph/batch_smoother.h"
@@ -76,11 +76,12 @@ TEST(WindowTimeOffset, FiftyMillisecondsRecoveredAndAgreesWithTheBatch) {
     ASSERT_TRUE(shifted.stats.time_offset_estimated);
     const double td = shifted.stats.time_offset_s, sd = shifted.stats.time_offset_sd_s;
     const double rmse = RmseMm(shifted_run, shifted.final);
-    std::printf("seed %d: window td %.2f +- %.2f ms, batch %.2f +- %.2f ms; RMSE %.2f mm (no "
-                "offset %.2f, offset ignored %.2f)\n",
-                static_cast<int>(seed), 1e3 * td, 1e3 * sd, 1e3 * batch.time_offset_s,
-                1e3 * batch.time_offset_sd_s, rmse, RmseMm(clean_run, clean.final),
-                RmseMm(shifted_run, ignored.final));
+    std::printf(
+        "seed %d: window td %.2f +- %.2f ms, batch %.2f +- %.2f ms; RMSE %.2f mm (no "
+        "offset %.2f, offset ignored %.2f)\n",
+        static_cast<int>(seed), 1e3 * td, 1e3 * sd, 1e3 * batch.time_offset_s,
+        1e3 * batch.time_offset_sd_s, rmse, RmseMm(clean_run, clean.final),
+        RmseMm(shifted_run, ignored.final));
     EXPECT_EQ(shifted.final.points.size(), shifted_run.ofs.epochs.size());
     EXPECT_GT(shifted.stats.marginalized_epochs, 10000);  // td carried through the window
     EXPECT_LT(std::abs(td + 0.05), 3.0 * sd) << "seed " << seed;
