@@ -56,43 +56,73 @@ TEST(TwistCountFactor, JacobiansMatchNumericForEveryModel) {
   }
 }
 
-// Three sensors, n intervals of one constant twist with an additive bias per sensor: the
-// redundant counts (6 per interval for 3 twist unknowns) observe the biases. The bias and the
-// twist come back within 4 sd of the noise-limited estimate (sd from the Ceres covariance).
+// Three sensors, four segments of 500 intervals at four different twists, an additive bias per
+// sensor. The counts alone never separate a common twist u from the biases A u (A the stacked
+// counts per unit twist: b_i = C_i u mimics the robot moving by u): that is what the camera
+// observes in the estimators. Here a direct measurement of the first segment's twist (sd 1e-3)
+// stands in for it; then the redundant sensors give every twist and bias, within 4 sd of the
+// Ceres covariance.
+struct TwistMeasurement {
+  Eigen::Vector3d z;
+  template <typename T>
+  bool operator()(const T* v, T* r) const {
+    for (int j = 0; j < 3; ++j) r[j] = (v[j] - T(z(j))) / T(1e-3);
+    return true;
+  }
+};
+
 TEST(TwistCountFactor, TinySolveSeparatesTwistAndBias) {
   const std::vector<OfsSensor> sensors = {
       {"ofs0", Eigen::Vector2d(0.0, 0.259), 0.0, 5.0e-4, +1},
       {"ofs1", Eigen::Vector2d(-0.226, -0.130), 1.9, 5.2e-4, +1},
       {"ofs2", Eigen::Vector2d(0.222, -0.128), -2.5, 4.9e-4, -1}};
-  const Eigen::Vector3d v_true(0.1, -0.05, 0.3);
+  const std::vector<Eigen::Vector3d> v_true = {
+      {0.1, -0.05, 0.3}, {-0.08, 0.02, -0.5}, {0.0, 0.12, 0.1}, {0.15, 0.1, 0.0}};
   const std::vector<Eigen::Vector2d> b_true = {{10.0, -5.0}, {-4.0, 8.0}, {6.0, 2.0}};
   const double dt = 0.01, sigma = 0.5;
   std::mt19937 rng(7);
   std::normal_distribution<double> n01;
-  double v[3] = {0.0, 0.0, 0.0};
+  std::vector<std::array<double, 3>> v(v_true.size(), {0.0, 0.0, 0.0});
   std::vector<std::array<double, 2>> b(3, {0.0, 0.0});
   ceres::Problem problem;
-  for (int k = 0; k < 2000; ++k) {
-    for (int i = 0; i < 3; ++i) {
-      const Eigen::Matrix<double, 2, 3> C = CountsPerUnitTwist(sensors[i]);
-      const Eigen::Vector2d z =
-          C * v_true * dt + b_true[i] * dt + sigma * Eigen::Vector2d(n01(rng), n01(rng));
-      problem.AddResidualBlock(new TwistCountFactor(BiasModel::kAdditive, C, z, dt, sigma), nullptr,
-                               v, b[i].data());
+  for (size_t seg = 0; seg < v_true.size(); ++seg) {
+    for (int k = 0; k < 500; ++k) {
+      for (int i = 0; i < 3; ++i) {
+        const Eigen::Matrix<double, 2, 3> C = CountsPerUnitTwist(sensors[i]);
+        const Eigen::Vector2d z =
+            C * v_true[seg] * dt + b_true[i] * dt + sigma * Eigen::Vector2d(n01(rng), n01(rng));
+        problem.AddResidualBlock(new TwistCountFactor(BiasModel::kAdditive, C, z, dt, sigma),
+                                 nullptr, v[seg].data(), b[i].data());
+      }
     }
   }
+  problem.AddResidualBlock(
+      new ceres::AutoDiffCostFunction<TwistMeasurement, 3, 3>(new TwistMeasurement{v_true[0]}),
+      nullptr, v[0].data());
   ceres::Solver::Options o;
   ceres::Solver::Summary sum;
   ceres::Solve(o, &problem, &sum);
   ceres::Covariance::Options co;
   ceres::Covariance cov(co);
-  std::vector<std::pair<const double*, const double*>> blocks{{v, v}, {b[0].data(), b[0].data()}};
+  std::vector<std::pair<const double*, const double*>> blocks;
+  for (auto& x : v) blocks.emplace_back(x.data(), x.data());
+  for (auto& x : b) blocks.emplace_back(x.data(), x.data());
   ASSERT_TRUE(cov.Compute(blocks, &problem));
-  double cv[9], cb[4];
-  cov.GetCovarianceBlock(v, v, cv);
-  cov.GetCovarianceBlock(b[0].data(), b[0].data(), cb);
-  for (int j = 0; j < 3; ++j) EXPECT_NEAR(v[j], v_true(j), 4.0 * std::sqrt(cv[4 * j])) << j;
-  for (int j = 0; j < 2; ++j) EXPECT_NEAR(b[0][j], b_true[0](j), 4.0 * std::sqrt(cb[3 * j])) << j;
+  for (size_t seg = 0; seg < v.size(); ++seg) {
+    double cv[9];
+    cov.GetCovarianceBlock(v[seg].data(), v[seg].data(), cv);
+    for (int j = 0; j < 3; ++j) {
+      EXPECT_NEAR(v[seg][j], v_true[seg](j), 4.0 * std::sqrt(cv[4 * j])) << seg << " " << j;
+    }
+  }
+  for (int i = 0; i < 3; ++i) {
+    double cb[4];
+    cov.GetCovarianceBlock(b[i].data(), b[i].data(), cb);
+    for (int j = 0; j < 2; ++j) {
+      EXPECT_NEAR(b[i][j], b_true[i](j), 4.0 * std::sqrt(cb[3 * j])) << i << " " << j;
+    }
+    EXPECT_LT(std::sqrt(cb[0]), 5.0);  // the bias is observed, not left at its scale
+  }
 }
 
 }  // namespace
