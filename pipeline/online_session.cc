@@ -352,6 +352,14 @@ class OnlineSession {
     } catch (const SolverError& e) {
       Failed(e);
     }
+    const graph::OnlineStats& st = smoother_.stats();
+    const double td_sigma = smoother_.options().batch.time_offset_sigma_s;
+    if (st.time_offset_estimated && !(st.time_offset_sd_s <= 0.5 * td_sigma)) {
+      // As the batch's: the fixes did not show td (the robot at rest at the fixes, or too few).
+      Warn("camera time offset barely observable: " + std::to_string(1e3 * st.time_offset_s) +
+           " +- " + std::to_string(1e3 * st.time_offset_sd_s) + " ms against its prior sigma " +
+           std::to_string(1e3 * td_sigma) + " ms (the robot must move at the fixes)");
+    }
     if (smoother_.stats().readings_out_of_range > 0) {
       Warn(std::to_string(smoother_.stats().readings_out_of_range) +
            " OFS readings beyond the sensor's range (rig max_count, limits.max_speed_m_s) left "
@@ -373,7 +381,7 @@ class OnlineSession {
       solve_ms.push_back(1e3 * (r.marginalize_time_s + r.solve_time_s + r.covariance_time_s));
     }
     auto ms = [](const LatencyHistogram& h, double q) { return 1e3 * h.Percentile(q); };
-    return {{"epochs", s.epochs},
+    nlohmann::json j = {{"epochs", s.epochs},
             {"published", published_},
             {"withheld_unaligned", withheld_},
             {"published_unaligned", published_unaligned_},
@@ -412,6 +420,11 @@ class OnlineSession {
             {"error", !solver_error_.empty() ? nlohmann::json("solver failed: " + solver_error_)
                       : !fatal_.empty()      ? nlohmann::json(fatal_)
                                              : nlohmann::json(nullptr)}};
+    if (s.time_offset_estimated) {
+      j["time_offset_s"] = JsonNumber(s.time_offset_s);
+      j["time_offset_sd_s"] = JsonNumber(s.time_offset_sd_s);
+    }
+    return j;
   }
 
   // --record DIR: from now on every accepted OFS line and every fix goes there too.
@@ -548,6 +561,10 @@ std::string OnlineSummaryText(const nlohmann::json& s, const std::string& out) {
   const long bad = num("bad_lines") + num("bad_camera_lines");
   if (bad > 0) w << "; " << plural(bad, "malformed line", "malformed lines") << " skipped";
   if (num("time_gaps") > 0) w << "; " << plural(num("time_gaps"), "time gap", "time gaps");
+  if (s.contains("time_offset_s") && s["time_offset_s"].is_number()) {
+    w << "; camera time offset td " << 1e3 * s["time_offset_s"].get<double>() << " +- "
+      << 1e3 * s.value("time_offset_sd_s", 0.0) << " ms";
+  }
   if (s.value("interrupted", false)) w << "; interrupted by a signal (everything received written)";
   w << ".\n";
   if (out != "-") {
@@ -575,6 +592,7 @@ int RunOnline(const OnlineConfig& args) {
   }
   graph::ApplySmootherSettings(args.set, "online --set", &options.batch);
   if (!args.bias_model.empty()) options.batch.bias_model = ParseBiasModel(args.bias_model);
+  if (args.estimate_time_offset) options.batch.estimate_time_offset = true;
   if (!args.serial.empty() && !args.ofs.empty() && args.serial != args.ofs) {
     throw InputError("online: --serial is another name for --ofs DEVICE: give one of them");
   }
