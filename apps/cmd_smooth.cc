@@ -1,7 +1,9 @@
 // ofsfuse smooth --rig R --ofs O --camera C --out T [--bias-out B] [--tum F] [--config Y]
 //                [--bias-model M] [--loss L] [--solver S] [--covariance] [--initial-pose x,y,yaw]
 // The batch smoother (graph/batch_smoother.h). Flags override --set, which overrides --config.
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <filesystem>
 #include <iostream>
@@ -14,6 +16,7 @@
 #include "apps/commands.h"
 #include "core/error.h"
 #include "graph/batch_smoother.h"
+#include "graph/solver/huge_pages.h"
 #include "graph/smoother_config.h"
 #include "io/files.h"
 #include "io/output_set.h"
@@ -90,6 +93,11 @@ void RunSmooth(const SmoothArgs& args) {
 
   // Read everything before writing anything.
   const Rig rig = io::ReadRigYaml(args.rig);
+  // ~100 bytes of store and solver per byte of ofs.csv (the 1-hour log: 11 MB -> 1.1 GB).
+  std::error_code size_error;
+  const uintmax_t ofs_bytes = std::filesystem::file_size(args.ofs, size_error);
+  solver::ReserveHugePageHeap(
+      size_error ? 0 : static_cast<size_t>(std::min<uintmax_t>(100 * ofs_bytes, uintmax_t{8} << 30)));
   const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
   const std::vector<CameraFix> fixes = io::ReadCameraCsv(args.camera);
 

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include "graph/solver/huge_pages.h"
+
 namespace ofsfuse::solver {
 
 bool SparseInverse::Compute(const SpMat& L, const Eigen::VectorXd& D) {
@@ -11,8 +13,10 @@ bool SparseInverse::Compute(const SpMat& L, const Eigen::VectorXd& D) {
   col_ptr_.assign(n + 1, 0);
   row_.clear();
   row_.reserve(L.nonZeros());
+  AdviseHugePagesFor(row_.data(), row_.capacity());
   std::vector<double> l_val;
   l_val.reserve(L.nonZeros());
+  AdviseHugePagesFor(l_val.data(), l_val.capacity());
   for (int i = 0; i < n; ++i) {
     for (SpMat::InnerIterator it(L, i); it; ++it) {
       if (it.row() > i) {
@@ -21,6 +25,11 @@ bool SparseInverse::Compute(const SpMat& L, const Eigen::VectorXd& D) {
       }
     }
     col_ptr_[i + 1] = static_cast<int>(row_.size());
+  }
+  if (val_.capacity() < row_.size()) {
+    val_ = std::vector<double>();
+    val_.reserve(row_.size());
+    AdviseHugePagesFor(val_.data(), val_.capacity());
   }
   val_.assign(row_.size(), 0.0);
   diag_.assign(n, 0.0);

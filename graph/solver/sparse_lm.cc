@@ -7,8 +7,26 @@
 #include <stdexcept>
 
 #include "core/stop.h"
+#include "graph/solver/huge_pages.h"
 
 namespace ofsfuse::solver {
+
+namespace {
+
+// v->reserve(n), the new storage advised for huge pages before anything touches it.
+template <class T>
+void ReserveHuge(std::vector<T>* v, size_t n) {
+  if (v->capacity() >= n) return;
+  v->reserve(n);
+  AdviseHugePagesFor(v->data(), n);
+}
+
+}  // namespace
+
+void SparseLm::InOrderLdlt::AdviseL() {
+  AdviseHugePagesFor(m_matrix.valuePtr(), static_cast<size_t>(m_matrix.nonZeros()));
+  AdviseHugePagesFor(m_matrix.innerIndexPtr(), static_cast<size_t>(m_matrix.nonZeros()));
+}
 
 SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
   const int nb = problem_.num_blocks();
@@ -38,7 +56,9 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
     }
     std::vector<size_t> start(nb + 1, 0);
     for (int b = 0; b < nb; ++b) start[b + 1] = start[b] + count[b];
-    std::vector<int> raw(start[nb]);
+    std::vector<int> raw;
+    ReserveHuge(&raw, start[nb]);
+    raw.resize(start[nb]);
     std::vector<size_t> fill(start.begin(), start.end() - 1);
     for (int b = 0; b < nb; ++b) raw[fill[b]++] = b;
     for (int t = 0; t < problem_.num_terms(); ++t) {
@@ -50,7 +70,7 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
         }
       }
     }
-    nbr.reserve(raw.size());
+    ReserveHuge(&nbr, raw.size());
     for (int b = 0; b < nb; ++b) {
       int* first = raw.data() + start[b];
       int* last = raw.data() + start[b + 1];
@@ -76,6 +96,8 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
   for (int j = 0; j < dim_; ++j) col_ptr[j + 1] += col_ptr[j];
   H_.resize(dim_, dim_);
   H_.resizeNonZeros(col_ptr[dim_]);
+  AdviseHugePagesFor(H_.valuePtr(), H_.nonZeros());
+  AdviseHugePagesFor(H_.innerIndexPtr(), H_.nonZeros());
   std::copy(col_ptr.begin(), col_ptr.end(), H_.outerIndexPtr());
   int* rows = H_.innerIndexPtr();
   for (int b = 0; b < nb; ++b) {
@@ -96,6 +118,7 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
     const int m = problem_.term_size(t);
     scatter_ptr_[t + 1] = scatter_ptr_[t] + m * m;
   }
+  ReserveHuge(&scatter_, scatter_ptr_.back());
   scatter_.resize(scatter_ptr_.back());
   for (int t = 0; t < problem_.num_terms(); ++t) {
     const int m = problem_.term_size(t);

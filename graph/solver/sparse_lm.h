@@ -100,7 +100,9 @@ class SparseLm {
       m_Pinv.resize(0);
       m_P.resize(0);
       analyzePattern_preordered(upper, true);
+      AdviseL();  // L's storage is allocated, not yet written (factorize fills it)
     }
+    void AdviseL();  // graph/solver/huge_pages.h for L's values and row indices
   };
   double Linearize();  // H, g at the current values; returns the cost
   void Save(std::vector<double>* x) const;
