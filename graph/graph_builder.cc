@@ -83,6 +83,15 @@ GraphBuilder::GraphBuilder(const Rig& rig, const BatchSmootherOptions& options,
                      std::to_string(count_sigma_));
   }
   ofs_loss_ = MakeLoss(o_.ofs_loss, o_.ofs_loss_scale);
+  for (const OfsSensor& sensor : rig_.sensors) {
+    const Eigen::Matrix<double, 2, 3> C = factors::OfsCountFactor::CountsPerTwist(sensor);
+    auto& m = ofs_models_.emplace_back();
+    int u = 0;
+    for (ReadingUse use : {ReadingUse::kUsed, ReadingUse::kLowSqualDownweighted}) {
+      m[u++] = std::make_shared<const factors::OfsCountModel>(factors::OfsCountModel{
+          C, Eigen::Matrix2d::Identity() / (count_sigma_ * SigmaFactor(use, rules_))});
+    }
+  }
   camera_loss_ = MakeLoss(o_.camera_loss, o_.camera_loss_scale);
 }
 
@@ -114,8 +123,6 @@ void GraphBuilder::AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, Sta
         break;
     }
     ++tally->used;
-    const Eigen::Matrix2d sqrt_info =
-        Eigen::Matrix2d::Identity() / (count_sigma_ * SigmaFactor(use, rules_));
     StateId states[4] = {a, b, -1, -1};
     int n = 2;
     if (node != nullptr && !node->b.empty()) states[n++] = node->b[i];
@@ -123,7 +130,8 @@ void GraphBuilder::AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, Sta
     if (node != nullptr && !node->k.empty()) states[n++] = node->k[i];
     g->AddFactor(FactorKind::kOfs,
                  std::unique_ptr<ceres::CostFunction>(factors::OfsCountFactor::Create(
-                     o_.bias_model, rig_.sensors[i], Eigen::Vector2d(r.dx, r.dy), dt, sqrt_info)),
+                     o_.bias_model, ofs_models_[i][use == ReadingUse::kUsed ? 0 : 1],
+                     Eigen::Vector2d(r.dx, r.dy), dt)),
                  ofs_loss_.get(), states, n, i);
   }
 }

@@ -6,6 +6,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <vector>
@@ -14,6 +15,7 @@
 #include "core/rig.h"
 #include "core/se2.h"
 #include "core/types.h"
+#include "factors/ofs_count_factor.h"
 #include "graph/factor_graph.h"
 #include "graph/smoother_options.h"
 
@@ -184,6 +186,9 @@ class GraphBuilder {
   ReadingRules rules_;
   double count_sigma_ = 0.5;
   std::unique_ptr<ceres::LossFunction> ofs_loss_, camera_loss_;
+  // Per sensor, C and S of its count factors: [0] kUsed, [1] kLowSqualDownweighted (one
+  // shared object per sensor and sigma instead of a copy in every reading's cost function).
+  std::vector<std::array<std::shared_ptr<const factors::OfsCountModel>, 2>> ofs_models_;
 };
 
 }  // namespace ofsfuse::graph
