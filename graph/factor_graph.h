@@ -58,13 +58,17 @@ class StateList {
   StateList() = default;
   StateList(const StateId* ids, int n) {
     n_ = n;
-    if (n <= kInline) {
-      std::copy(ids, ids + n, inline_.begin());
-    } else {
-      heap_.assign(ids, ids + n);
-    }
+    if (n > kInline) heap_.reset(new StateId[n]);
+    std::copy(ids, ids + n, n <= kInline ? inline_.data() : heap_.get());
   }
-  const StateId* begin() const { return n_ <= kInline ? inline_.data() : heap_.data(); }
+  StateList(const StateList& o) : StateList(o.begin(), o.n_) {}
+  StateList(StateList&&) noexcept = default;
+  StateList& operator=(const StateList& o) {
+    if (this != &o) *this = StateList(o);
+    return *this;
+  }
+  StateList& operator=(StateList&&) noexcept = default;
+  const StateId* begin() const { return n_ <= kInline ? inline_.data() : heap_.get(); }
   const StateId* end() const { return begin() + n_; }
   size_t size() const { return static_cast<size_t>(n_); }
   StateId operator[](size_t i) const { return begin()[i]; }
@@ -72,7 +76,7 @@ class StateList {
  private:
   static constexpr int kInline = 4;
   std::array<StateId, kInline> inline_{};
-  std::vector<StateId> heap_;
+  std::unique_ptr<StateId[]> heap_;  // a pointer, not a vector: 16 B less per factor
   int n_ = 0;
 };
 

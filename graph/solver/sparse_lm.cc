@@ -111,12 +111,18 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
     }
   }
   std::fill(H_.valuePtr(), H_.valuePtr() + H_.nonZeros(), 0.0);
-  // Scatter map: for term t's block pair (i, j) with block(i) <= block(j), where block i's
-  // rows start within each column of block j; -1 for the lower pairs.
+  // Scatter map: for each of term t's block pairs (i, j) with block(i) <= block(j), in (i, j)
+  // order, where block i's rows start within each column of block j (the lower pairs are not
+  // stored: Linearize skips them by the same test).
   scatter_ptr_.assign(problem_.num_terms() + 1, 0);
   for (int t = 0; t < problem_.num_terms(); ++t) {
     const int m = problem_.term_size(t);
-    scatter_ptr_[t + 1] = scatter_ptr_[t] + m * m;
+    const int* tb = problem_.term_blocks(t);
+    int upper = 0;
+    for (int i = 0; i < m; ++i) {
+      for (int j = 0; j < m; ++j) upper += tb[i] <= tb[j];
+    }
+    scatter_ptr_[t + 1] = scatter_ptr_[t] + upper;
   }
   ReserveHuge(&scatter_, scatter_ptr_.back());
   scatter_.resize(scatter_ptr_.back());
@@ -126,13 +132,10 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
     int* sc = scatter_.data() + scatter_ptr_[t];
     for (int i = 0; i < m; ++i) {
       for (int j = 0; j < m; ++j) {
-        if (tb[i] > tb[j]) {
-          sc[i * m + j] = -1;
-          continue;
-        }
+        if (tb[i] > tb[j]) continue;
         const int* first = nbr.data() + nbr_ptr[tb[j]];
         const int* last = nbr.data() + nbr_ptr[tb[j] + 1];
-        sc[i * m + j] = prefix[std::lower_bound(first, last, tb[i]) - nbr.data()];
+        *sc++ = prefix[std::lower_bound(first, last, tb[i]) - nbr.data()];
       }
     }
   }
@@ -351,8 +354,8 @@ double SparseLm::Linearize() {
         gi[q] += w2 * acc;
       }
       for (int j = 0; j < m; ++j) {
-        const int base = sc[i * m + j];
-        if (base < 0) continue;
+        if (bi > tb[j]) continue;  // the lower pairs (not in the scatter map)
+        const int base = *sc++;
         const int bj = tb[j], sj = problem_.block(bj).size;
         const double* Jj = jac_ptr[j];
         for (int c = 0; c < sj; ++c) {

@@ -116,7 +116,7 @@ class SparseLm {
   std::vector<int> offset_;
   int dim_ = 0;
   int max_rows_ = 0;
-  std::vector<int> scatter_ptr_, scatter_;  // per term, m x m offsets, -1 below the diagonal
+  std::vector<int> scatter_ptr_, scatter_;  // per term, the offsets of its upper block pairs
   SpMat H_;                                 // upper triangle
   Eigen::VectorXd g_;
   InOrderLdlt ldlt_;
