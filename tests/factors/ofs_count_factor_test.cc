@@ -160,6 +160,46 @@ TEST(OfsCountFactor, JacobiansMatchNumericDifferentiation) {
   }
 }
 
+// The builder's cost functions share C and S (OfsCountModel, one per sensor and sigma) instead of
+// copying them: bit for bit the residuals and Jacobians of a cost function that owns its copy, for
+// every bias model and a non-diagonal S; and two readings sharing one model stay independent.
+TEST(OfsCountFactor, SharedModelGivesTheSameResidualsAndJacobiansBitForBit) {
+  const OfsSensor s = Sensor(0.17, -0.09, 0.7, -1);
+  Eigen::Matrix2d S;
+  S << 2.0, 0.0, 0.4, 1.5;
+  const auto shared = std::make_shared<const OfsCountModel>(
+      OfsCountModel{OfsCountFactor::CountsPerTwist(s), S});
+  const double p0[3] = {0.1, 0.2, 0.3}, p1[3] = {0.104, 0.197, 0.31};
+  const double u[2] = {0.04, -0.03}, v[2] = {-0.02, 0.05};
+  for (BiasModel m : {BiasModel::kNone, BiasModel::kAdditive, BiasModel::kScale,
+                      BiasModel::kAdditiveScale, BiasModel::kLostCount}) {
+    std::unique_ptr<ceres::CostFunction> own(
+        OfsCountFactor::Create(m, s, Eigen::Vector2d(3.0, -4.0), 0.01, S));
+    std::unique_ptr<ceres::CostFunction> other(
+        OfsCountFactor::Create(m, shared, Eigen::Vector2d(-7.0, 2.0), 0.011));
+    std::unique_ptr<ceres::CostFunction> with(
+        OfsCountFactor::Create(m, shared, Eigen::Vector2d(3.0, -4.0), 0.01));
+    const double* params[4] = {p0, p1, u, v};
+    double r_own[2], r_with[2], r_other[2];
+    std::vector<std::vector<double>> j_own(4, std::vector<double>(6)), j_with = j_own, j_other = j_own;
+    double* jo[4] = {j_own[0].data(), j_own[1].data(), j_own[2].data(), j_own[3].data()};
+    double* jw[4] = {j_with[0].data(), j_with[1].data(), j_with[2].data(), j_with[3].data()};
+    double* jt[4] = {j_other[0].data(), j_other[1].data(), j_other[2].data(), j_other[3].data()};
+    ASSERT_TRUE(own->Evaluate(params, r_own, jo));
+    ASSERT_TRUE(other->Evaluate(params, r_other, jt));
+    ASSERT_TRUE(with->Evaluate(params, r_with, jw));
+    EXPECT_EQ(r_own[0], r_with[0]) << ToString(m);
+    EXPECT_EQ(r_own[1], r_with[1]) << ToString(m);
+    EXPECT_NE(r_own[0], r_other[0]) << ToString(m);  // its own counts and dt, not the first's
+    const std::vector<int32_t>& sizes = own->parameter_block_sizes();
+    for (size_t b = 0; b < sizes.size(); ++b) {
+      for (int k = 0; k < 2 * sizes[b]; ++k) {
+        EXPECT_EQ(j_own[b][k], j_with[b][k]) << ToString(m) << " block " << b << " entry " << k;
+      }
+    }
+  }
+}
+
 // The analytic cost function (Create) against the autodiff reference (CreateAutoDiff): residuals
 // and every Jacobian agree to rounding, for every bias model, across the small-angle branch and
 // the yaw wrap, with a non-diagonal sqrt information.

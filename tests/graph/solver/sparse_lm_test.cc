@@ -91,6 +91,64 @@ TEST(SparseLm, SolvesLinearLeastSquaresToMachinePrecision) {
   }
 }
 
+// Terms may name their blocks in any order (the scatter map keeps only the pairs of the upper
+// triangle, by block index, whatever the term's parameter order): a chain whose relative terms
+// read (b + 1, b) and a three-block term read backwards reaches the dense normal equations'
+// solution as the forward-ordered problem does.
+TEST(SparseLm, TermsReadingBlocksInAnyOrderSolveToMachinePrecision) {
+  for (std::uint32_t seed = 11; seed <= 13; ++seed) {
+    std::mt19937 rng(seed);
+    const int n = 9;
+    std::vector<std::vector<double>> x;
+    std::vector<int> offset;
+    int dim = 0;
+    for (int b = 0; b < n; ++b) {
+      x.emplace_back(1 + b % 3, -0.2);
+      offset.push_back(dim);
+      dim += 1 + b % 3;
+    }
+    std::vector<std::unique_ptr<LinearTerm>> terms;
+    std::vector<std::vector<int>> blocks;
+    auto add = [&](std::vector<int> bl) {
+      std::vector<Eigen::MatrixXd> A;
+      for (int b : bl) A.push_back(Random(&rng, 4, static_cast<int>(x[b].size())));
+      terms.push_back(std::make_unique<LinearTerm>(A, Random(&rng, 4, 1)));
+      blocks.push_back(bl);
+    };
+    for (int b = 0; b < n; ++b) add({b});
+    for (int b = 0; b + 1 < n; ++b) add({b + 1, b});
+    add({n - 1, 4, 0});
+    add({2, 7, 5});
+    Problem problem;
+    for (auto& v : x) problem.AddBlock(v.data(), static_cast<int>(v.size()), Chart::kEuclidean);
+    Eigen::MatrixXd H = Eigen::MatrixXd::Zero(dim, dim);
+    Eigen::VectorXd rhs = Eigen::VectorXd::Zero(dim);
+    for (size_t t = 0; t < terms.size(); ++t) {
+      problem.AddTerm(terms[t].get(), nullptr, blocks[t]);
+      const auto& A = terms[t]->A();
+      for (size_t i = 0; i < blocks[t].size(); ++i) {
+        rhs.segment(offset[blocks[t][i]], A[i].cols()) += A[i].transpose() * terms[t]->z();
+        for (size_t j = 0; j < blocks[t].size(); ++j) {
+          H.block(offset[blocks[t][i]], offset[blocks[t][j]], A[i].cols(), A[j].cols()) +=
+              A[i].transpose() * A[j];
+        }
+      }
+    }
+    const Eigen::VectorXd x_ref = H.ldlt().solve(rhs);
+    SparseLmOptions o;
+    o.function_tolerance = 1e-16;
+    o.parameter_tolerance = 1e-16;
+    const SparseLmSummary s = SparseLm(problem).Solve(o);
+    ASSERT_TRUE(s.usable) << s.message;
+    EXPECT_FALSE(s.rank_deficient);
+    for (int b = 0; b < n; ++b) {
+      for (size_t k = 0; k < x[b].size(); ++k) {
+        EXPECT_NEAR(x[b][k], x_ref(offset[b] + static_cast<int>(k)), 1e-12) << "seed " << seed;
+      }
+    }
+  }
+}
+
 TEST(SparseLm, MarginalsAreTheInverseHessianBlocks) {
   LinearProblem lp;
   MakeLinear(7, 15, &lp);
