@@ -42,6 +42,7 @@
 #include "factors/se2_manifold.h"
 #include "factors/sqrt_information.h"
 #include "graph/batch_smoother.h"
+#include "graph/solver/huge_pages.h"
 #include "sim/simulator.h"
 
 namespace ofsfuse {
@@ -172,6 +173,10 @@ Figures RunSmoother(const sim::SimRun& run, bool covariance) {
   o.covariance = covariance;
   o.solver = g_solver;
   if (g_function_tolerance > 0.0) o.function_tolerance = g_function_tolerance;
+  // As `ofsfuse smooth` does (100 B per byte of ofs.csv, whose rows are ~30 B): the store's
+  // small objects on a huge-page heap (graph/solver/huge_pages.h). The naive baseline runs
+  // without it (plain Ceres as a user would call it).
+  solver::ReserveHugePageHeap(3000 * run.ofs.epochs.size());
   const auto t0 = Clock::now();
   const graph::BatchSmootherResult r = graph::BatchSmoother(o).Solve(run.rig, run.ofs, run.camera);
   const double total = Seconds(t0);

@@ -75,10 +75,10 @@ class MotionSmoothnessCostFunction final : public ceres::SizedCostFunction<3, 3,
     const bool want_j = jacobians != nullptr;
     Eigen::Vector3d xi_a, xi_b;
     Eigen::Matrix3d Ja_a, Jb_a, Ja_b, Jb_b;  // J<block>_<interval>
-    RelativeTwist(parameters[0], parameters[1], &xi_a, want_j ? &Ja_a : nullptr,
-                  want_j ? &Jb_a : nullptr);
-    RelativeTwist(parameters[1], parameters[2], &xi_b, want_j ? &Ja_b : nullptr,
-                  want_j ? &Jb_b : nullptr);
+    CachedRelativeTwist(parameters[0], parameters[1], &xi_a, want_j ? &Ja_a : nullptr,
+                        want_j ? &Jb_a : nullptr);
+    CachedRelativeTwist(parameters[1], parameters[2], &xi_b, want_j ? &Ja_b : nullptr,
+                        want_j ? &Jb_b : nullptr);
     Eigen::Map<Eigen::Vector3d> r(residuals);
     r = w_.cwiseProduct(xi_b * inv_dt_b_ - xi_a * inv_dt_a_);
     if (!want_j) return true;

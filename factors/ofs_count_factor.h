@@ -191,8 +191,8 @@ class OfsCountCostFunction final : public internal::OfsCountSizedBase<L>::type {
     const bool want_j = jacobians != nullptr && (jacobians[0] != nullptr || jacobians[1] != nullptr);
     Eigen::Vector3d xi;
     Eigen::Matrix3d J_a, J_b;
-    RelativeTwist(parameters[0], parameters[1], &xi, want_j ? &J_a : nullptr,
-                  want_j ? &J_b : nullptr);
+    CachedRelativeTwist(parameters[0], parameters[1], &xi, want_j ? &J_a : nullptr,
+                        want_j ? &J_b : nullptr);
     const double* b = L != OfsLayout::kNoBias && has_b_ ? parameters[2] : nullptr;
     const double* s = L != OfsLayout::kNoBias && has_s_ ? parameters[kS] : nullptr;
     const Eigen::Vector2d c = C_ * xi;

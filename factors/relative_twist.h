@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cmath>
+#include <cstring>
 
 #include <Eigen/Core>
 
@@ -50,6 +51,39 @@ inline void RelativeTwist(const double* pose_a, const double* pose_b, Eigen::Vec
     const double gy = -half * uy - c * ux - drho_dth_y;
     *J_a << -m00, -m01, gx, -m10, -m11, gy, 0.0, 0.0, -1.0;
   }
+}
+
+// RelativeTwist with a one-entry cache per thread: the smoothers evaluate the three sensors'
+// count factors of one epoch one after the other, all on the same two poses, and the motion
+// factor of epoch k reads the interval the one of k - 1 read last. A call whose two blocks are
+// bit for bit the last call's returns the stored result (the same bits RelativeTwist would
+// compute again); anything else computes and stores. About a sixth of the batch solve's
+// factor evaluation on the 1-hour log.
+inline void CachedRelativeTwist(const double* pose_a, const double* pose_b, Eigen::Vector3d* xi,
+                                Eigen::Matrix3d* J_a, Eigen::Matrix3d* J_b) {
+  struct Entry {
+    double in[6];
+    Eigen::Vector3d xi;
+    Eigen::Matrix3d J_a, J_b;
+    bool valid = false, with_j = false;
+  };
+  thread_local Entry e;
+  const bool want_j = J_a != nullptr || J_b != nullptr;
+  if (e.valid && (e.with_j || !want_j) && std::memcmp(e.in, pose_a, 3 * sizeof(double)) == 0 &&
+      std::memcmp(e.in + 3, pose_b, 3 * sizeof(double)) == 0) {
+    *xi = e.xi;
+    if (J_a != nullptr) *J_a = e.J_a;
+    if (J_b != nullptr) *J_b = e.J_b;
+    return;
+  }
+  RelativeTwist(pose_a, pose_b, &e.xi, want_j ? &e.J_a : nullptr, want_j ? &e.J_b : nullptr);
+  std::memcpy(e.in, pose_a, 3 * sizeof(double));
+  std::memcpy(e.in + 3, pose_b, 3 * sizeof(double));
+  e.valid = true;
+  e.with_j = want_j;
+  *xi = e.xi;
+  if (J_a != nullptr) *J_a = e.J_a;
+  if (J_b != nullptr) *J_b = e.J_b;
 }
 
 }  // namespace ofsfuse::factors
