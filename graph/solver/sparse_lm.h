@@ -100,7 +100,9 @@ class SparseLm {
       m_Pinv.resize(0);
       m_P.resize(0);
       analyzePattern_preordered(upper, true);
+      AdviseL();  // L's storage is allocated, not yet written (factorize fills it)
     }
+    void AdviseL();  // graph/solver/huge_pages.h for L's values and row indices
   };
   double Linearize();  // H, g at the current values; returns the cost
   void Save(std::vector<double>* x) const;
@@ -114,7 +116,7 @@ class SparseLm {
   std::vector<int> offset_;
   int dim_ = 0;
   int max_rows_ = 0;
-  std::vector<int> scatter_ptr_, scatter_;  // per term, m x m offsets, -1 below the diagonal
+  std::vector<int> scatter_ptr_, scatter_;  // per term, the offsets of its upper block pairs
   SpMat H_;                                 // upper triangle
   Eigen::VectorXd g_;
   InOrderLdlt ldlt_;
