@@ -35,6 +35,7 @@ struct DetectArgs {
   std::string intrinsics, markers, frames, out;
   frontend::AprilTagOptions tag;
   frontend::PnpOptions pnp;
+  frontend::RoiOptions roi;
   bool fixed_ground = false;
   double max_tilt_deg = 5.0;
   std::string pose = "planar";  // planar | 6dof
@@ -48,6 +49,7 @@ pipeline::DetectOptions ToDetectOptions(const DetectArgs& args) {
   pipeline::DetectOptions o;
   o.tag = args.tag;
   o.pnp = args.pnp;
+  o.roi = args.roi;
   o.planar = args.pose == "planar";
   o.fixed_ground = args.fixed_ground;
   o.max_tilt_deg = args.max_tilt_deg;
@@ -133,6 +135,7 @@ void SetupDetect(CLI::App& app) {
                   "camera.csv to write (with --live: a stream, one row per fix as it is solved)");
   cmd->add_option("--udp", args->udp, "with --live: send each fix row as one datagram to HOST:PORT");
   AddLiveSourceFlags(cmd, &args->live, /*with_rate=*/true);
+  AddRoiFlags(cmd, &args->roi);
   cmd->add_option("--quad-decimate", args->tag.quad_decimate,
                   "detect quads on an image decimated by this factor (1 = full resolution, best corners)")
       ->capture_default_str();

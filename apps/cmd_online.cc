@@ -52,6 +52,7 @@ void SetupOnline(CLI::App& app) {
                   "live:SOURCE: corner noise, px (sets the fix covariance)")
       ->capture_default_str();
   AddLiveSourceFlags(cmd, &args->live, /*with_rate=*/false);
+  AddRoiFlags(cmd, &args->live.detector.detect.roi);
   cmd->add_option("--baud", args->baud, "serial baud rate (default 115200)")
       ->check(CLI::Range(50, 4000000));
   auto* det = cmd->add_flag("--deterministic", args->deterministic,

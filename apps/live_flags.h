@@ -42,4 +42,22 @@ inline void AddLiveSourceFlags(CLI::App* cmd, pipeline::LiveCameraConfig* c, boo
       ->check(CLI::Range(-1e9, 1e9));
 }
 
+// --roi on|off, --roi-margin, --roi-full-every (frontend/roi_tracker.h), for detect and online.
+inline void AddRoiFlags(CLI::App* cmd, frontend::RoiOptions* roi) {
+  cmd->add_option_function<std::string>(
+         "--roi", [roi](const std::string& v) { roi->enabled = v == "on"; },
+         "detect tags in regions around their predicted positions, the whole frame when one is "
+         "lost and every --roi-full-every frames: on | off (every frame whole)")
+      ->check(CLI::IsMember({"on", "off"}))
+      ->default_str(roi->enabled ? "on" : "off");
+  cmd->add_option("--roi-margin", roi->margin_px,
+                  "px added around each predicted tag (covers the motion between frames)")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 10000.0));
+  cmd->add_option("--roi-full-every", roi->full_every,
+                  "a full-frame search every N frames (finds tags that came into view)")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000000));
+}
+
 }  // namespace ofsfuse

@@ -87,6 +87,9 @@ nlohmann::json DetectOptionsJson(const DetectOptions& o) {
           {"refine_edges", o.tag.refine_edges},
           {"decode_sharpening", o.tag.decode_sharpening},
           {"max_hamming", o.tag.max_hamming},
+          {"roi", o.roi.enabled},
+          {"roi_margin_px", o.roi.margin_px},
+          {"roi_full_every", o.roi.full_every},
           {"corner_sigma_px", o.pnp.corner_sigma_px},
           {"ransac_min_corners", o.pnp.ransac_min_corners},
           {"ransac_threshold_px", o.pnp.ransac_threshold_px},
@@ -193,16 +196,16 @@ class FrameDetector {
  public:
   FrameDetector(const std::string& camera_yaml, const std::string& markers_yaml,
                 const DetectOptions& options)
-      : fixer_(camera_yaml, markers_yaml, options), detector_(fixer_.tag_options()) {}
+      : fixer_(camera_yaml, markers_yaml, options), detector_(fixer_.tag_options(), options.roi) {}
   void Process(const cv::Mat& grey, double t, const std::string& name, DetectResult* r) {
     fixer_.CheckSize(grey, name);
-    fixer_.Solve(detector_.Detect(grey), t, name, r);
+    fixer_.Solve(detector_.Detect(grey, t), t, name, r);
   }
   void Finish(DetectResult* r) const { fixer_.Finish(r); }
 
  private:
   FrameFixer fixer_;
-  frontend::AprilTagDetector detector_;
+  frontend::TrackingTagDetector detector_;
 };
 
 void Progress(std::ostream* log, size_t i, size_t n, const DetectResult& r) {

@@ -15,6 +15,7 @@
 #include "frontend/camera_model.h"
 #include "frontend/markers.h"
 #include "frontend/planar_pnp.h"
+#include "frontend/roi_tracker.h"
 #include "frontend/tag_pose.h"
 
 namespace ofsfuse::pipeline {
@@ -34,6 +35,10 @@ std::vector<double> ReadVideoTimes(const std::string& path);
 struct DetectOptions {
   frontend::AprilTagOptions tag;  // family is taken from markers.yaml
   frontend::PnpOptions pnp;
+  // Detection in regions of interest around the tags predicted from the previous frame, with
+  // a full-frame search when a tag is lost and periodically (frontend/roi_tracker.h): the same
+  // fixes within the detector's noise at ~1/5 of the CPU (bench/README.md). --roi on|off.
+  frontend::RoiOptions roi;
   bool planar = true;          // planar 3-DoF body fit (default) or 6-DoF PnP + projection
   bool fixed_ground = false;   // T_CG once, from the first frame with ground tags
   double max_tilt_deg = 5.0;   // 6-DoF only: drop fixes whose body z axis tilts more than this

@@ -249,7 +249,16 @@ class Pipeline {
     std::vector<frontend::TagDetection> dets;
   };
 
-  Pipeline(int capacity, bool real_time) : capacity_(capacity), real_time_(real_time) {}
+  // capacity: queued frames; max_in_flight: frames taken by the workers and not yet handed to
+  // the solve (detecting, or detected and waiting for an earlier frame): with one more in the
+  // solve, at most capacity + max_in_flight + 1 frames are held whatever the timing.
+  Pipeline(int capacity, int max_in_flight, bool real_time, const frontend::RoiOptions& roi,
+           int roi_align_px, std::function<void(long)> before_detect)
+      : capacity_(capacity),
+        max_in_flight_(max_in_flight),
+        real_time_(real_time),
+        predictor_(roi, roi_align_px),
+        before_detect_(std::move(before_detect)) {}
 
   // Source thread. Waits for room (not real time) or pushes out the oldest (real time).
   void Push(LiveFrame f) {
@@ -302,20 +311,37 @@ class Pipeline {
         long seq;
         cv::Mat grey;
         std::string name;
+        double t = 0.0;
+        frontend::RoiPlan plan;
         {
           std::unique_lock<std::mutex> lock(mutex_);
-          work_.wait(lock, [&] { return !queue_.empty() || closed_ || failed_; });
+          work_.wait(lock, [&] {
+            return (!queue_.empty() && in_flight_ < max_in_flight_) ||
+                   (closed_ && queue_.empty()) || failed_;
+          });
           if (failed_ || queue_.empty()) return;
           seq = queue_.front();
           queue_.pop_front();
+          ++in_flight_;
           grey = slots_[seq].frame.grey;
           name = slots_[seq].frame.name;
+          t = slots_[seq].frame.t_capture;
+          // The newest finished frame's tags predict this one's (the frame before it when one
+          // worker, else whichever finished last: the ROI fixes equal the full frame's within
+          // the detector's noise either way).
+          plan = predictor_.Plan(t, grey.size());
           room_.notify_one();
         }
+        if (before_detect_) before_detect_(seq);
         fixer.CheckSize(grey, name);
-        std::vector<frontend::TagDetection> dets = detector.Detect(grey);
+        frontend::RoiFrameStats roi_stats;
+        std::vector<frontend::TagDetection> dets =
+            frontend::DetectWithPlan(detector, grey, plan, &roi_stats);
         {
           std::lock_guard<std::mutex> lock(mutex_);
+          predictor_.Update(t, dets);
+          full_searches_ += roi_stats.full;
+          roi_fallbacks_ += roi_stats.fallback;
           Slot& s = slots_[seq];
           s.dets = std::move(dets);
           s.frame.grey.release();
@@ -338,6 +364,10 @@ class Pipeline {
         *out = std::move(it->second);
         slots_.erase(it);
         ++next_out_;
+        if (!out->dropped) {
+          --in_flight_;
+          work_.notify_all();
+        }
         return true;
       }
       if (closed_ && next_out_ >= next_seq_) return false;
@@ -353,10 +383,23 @@ class Pipeline {
     std::lock_guard<std::mutex> lock(mutex_);
     return max_queued_;
   }
+  long full_searches() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return full_searches_;
+  }
+  long roi_fallbacks() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return roi_fallbacks_;
+  }
 
  private:
   const int capacity_;
+  const int max_in_flight_;
   const bool real_time_;
+  frontend::TagPredictor predictor_;  // under mutex_
+  std::function<void(long)> before_detect_;
+  int in_flight_ = 0;
+  long full_searches_ = 0, roi_fallbacks_ = 0;
   std::mutex mutex_;
   std::condition_variable work_, solved_, room_;
   std::deque<long> queue_;     // frames waiting for a worker
@@ -381,7 +424,8 @@ LiveStats RunLiveDetector(FrameSource& source, const std::string& camera_yaml,
   frontend::AprilTagDetector check(fixer.tag_options());  // bad options fail here, not in a worker
   LiveStats stats;
   stats.queue_capacity = options.queue > 0 ? options.queue : options.workers;
-  Pipeline pipe(stats.queue_capacity, source.real_time());
+  Pipeline pipe(stats.queue_capacity, options.workers, source.real_time(), options.detect.roi,
+                frontend::RoiAlignment(fixer.tag_options()), options.before_detect);
   const double shift = options.exposure_offset_s + options.time_offset_s;
   const auto wall0 = LiveClock::now();
   LatencyHistogram latency;
@@ -445,6 +489,8 @@ LiveStats RunLiveDetector(FrameSource& source, const std::string& camera_yaml,
   stats.rejected = rejected;
   stats.dropped = pipe.dropped();
   stats.max_queued = pipe.max_queued();
+  stats.full_searches = pipe.full_searches();
+  stats.roi_fallbacks = pipe.roi_fallbacks();
   stats.latency_p50_s = latency.Percentile(0.5);
   stats.latency_p99_s = latency.Percentile(0.99);
   stats.latency_max_s = latency.Percentile(1.0);

@@ -14,8 +14,11 @@
 // A file source is paced at `rate` (data time per wall time; nullopt: as fast as the pool takes
 // frames, none dropped). A device or a paced file is real time: a frame captured while the
 // queue is full pushes out the oldest queued one, which is dropped and counted. The queue
-// holds at most `queue` frames, so the latency from capture to the fix's row is bounded by
-// about (queue + workers) detection times.
+// holds at most `queue` frames and a worker takes a frame only while fewer than `workers` are
+// taken and not yet solved, so at most queue + workers + 1 frames are held at any time and the
+// latency from capture to the fix's row is bounded by about (queue + workers) detection times.
+// Detection uses regions of interest around the tags of the newest finished frame
+// (DetectOptions::roi, frontend/roi_tracker.h).
 //
 // Clock model. The fix's t is on the OFS clock at mid-exposure:
 //     t_fix = t_capture + exposure_offset_s + time_offset_s
@@ -109,6 +112,10 @@ struct LiveDetectorOptions {
   int queue = 0;          // frames waiting for a worker; 0: = workers
   double exposure_offset_s = 0.0;
   double time_offset_s = 0.0;
+  // Instrumentation: called by a worker with the frame's index just before it detects the
+  // frame (after taking it from the queue). Tests hold a worker here to build an exact
+  // schedule of drops (live_detector_test); empty: none.
+  std::function<void(long frame)> before_detect;
 };
 
 // One frame's outcome, in frame order.
@@ -128,6 +135,8 @@ struct LiveStats {
   long dropped = 0;          // fell behind: pushed out of the full queue, never detected
   int queue_capacity = 0;
   int max_queued = 0;        // the most frames ever waiting
+  long full_searches = 0;    // frames searched whole (ROI off, periodic, lost tag)
+  long roi_fallbacks = 0;    // of which: a predicted tag was not in its ROI
   double latency_p50_s = 0.0, latency_p99_s = 0.0, latency_max_s = 0.0;  // over detected frames
   double wall_s = 0.0;
 };

@@ -62,11 +62,7 @@ stage ctest ctest --test-dir "$BUILD" --output-on-failure -j"$JOBS" --timeout 60
 # sanitizers, about 1000 smoother solves (model ranking) and 200 rendered frames (renderer
 # Monte Carlo); together half of the sanitizer ctest's time.
 SAN_SLOW='CrossValidation\.HeldOutNllPicks.*|FrameRenderer\.RenderedFramesGiveFixesConsistentWithPropagatedCovariance'
-# Left out under ASan (runs in the gcc ctest): its backlog bound (queue + workers + 1 = 4) is a
-# timing property that the ASan build's slower detection breaks (22 measured, 2026-12-18); to be
-# made timing-independent by its owner (issue 15).
-SAN_TIMING='LiveDetector\.AFasterSourceDropsFramesCountsThemAndKeepsTheBacklogBounded'
-SAN_EXCLUDE=${SAN_EXCLUDE-"^(Ekf\.DropoutOfAllSensorsInflatesCovarianceAndStaysConsistent|$SAN_SLOW|$SAN_TIMING)\$"}
+SAN_EXCLUDE=${SAN_EXCLUDE-"^(Ekf\.DropoutOfAllSensorsInflatesCovarianceAndStaysConsistent|$SAN_SLOW)\$"}
 if [ -n "$SAN_EXCLUDE" ]; then
   stage sanitize scripts/sanitize.sh -E "$SAN_EXCLUDE"
 else

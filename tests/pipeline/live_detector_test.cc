@@ -15,7 +15,10 @@
 #include <atomic>
 #include <cmath>
 #include <filesystem>
+#include <condition_variable>
+#include <functional>
 #include <mutex>
+#include <set>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -214,33 +217,187 @@ class FloodSource : public FrameSource {
   std::atomic<long> taken_{0};
 };
 
+// A real-time source whose frames are released against the pool's state, so that what is
+// dropped follows from the schedule, not from how fast this build detects. Next(k) waits, before
+// releasing frame k, for the event `gate(k)` names (the worker holding a frame, a frame's
+// result); the pool reports them through before_detect and the result callback.
+class ScheduledSource : public FrameSource {
+ public:
+  enum class Wait { kNone, kWorkerHolds, kResultOut, kCallbackEntered };
+  struct Gate {
+    Wait wait = Wait::kNone;
+    long frame = -1;  // the frame whose event is awaited
+  };
+  ScheduledSource(cv::Mat grey, long n, std::function<Gate(long)> gate)
+      : grey_(std::move(grey)), n_(n), gate_(std::move(gate)) {}
+  bool Next(LiveFrame* f, const std::atomic<bool>& stop) override {
+    long k = 0;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (stop || taken_ >= n_) {
+        ended_ = true;  // also lets a held worker go
+        cv_.notify_all();
+        return false;
+      }
+      k = taken_;
+    }
+    const Gate g = gate_(k);  // may call Release
+    std::unique_lock<std::mutex> lock(mutex_);
+    cv_.wait(lock, [&] {
+      switch (g.wait) {
+        case Wait::kWorkerHolds: return held_.count(g.frame) > 0;
+        case Wait::kResultOut: return last_out_ >= g.frame;
+        case Wait::kCallbackEntered: return entered_.count(g.frame) > 0;
+        case Wait::kNone: break;
+      }
+      return true;
+    });
+    f->grey = grey_.clone();
+    f->t_capture = 0.01 * static_cast<double>(taken_);
+    f->name = "scheduled#" + std::to_string(taken_);
+    f->captured = LiveClock::now();
+    ++taken_;
+    return true;
+  }
+  bool real_time() const override { return true; }
+  // before_detect: records that a worker holds `frame`; with `hold`, keeps it until Release(frame)
+  // or the source's end.
+  void WorkerHolds(long frame, bool hold) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    held_.insert(frame);
+    cv_.notify_all();
+    if (hold) cv_.wait(lock, [&] { return released_.count(frame) > 0 || ended_; });
+  }
+  void Release(long frame) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    released_.insert(frame);
+    cv_.notify_all();
+  }
+  // The result callback: entered (returns the frames taken so far); Out when it returns.
+  long Entered(long frame) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    entered_.insert(frame);
+    cv_.notify_all();
+    return taken_;
+  }
+  void Out(long frame) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    last_out_ = frame;
+    cv_.notify_all();
+  }
+  // Waits until the source has ended (every frame taken).
+  void WaitEnded() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    cv_.wait(lock, [&] { return ended_; });
+  }
+
+ private:
+  cv::Mat grey_;
+  long n_;
+  std::function<Gate(long)> gate_;
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  long taken_ = 0, last_out_ = -1;
+  bool ended_ = false;
+  std::set<long> held_, released_, entered_;
+};
+
+// Frames held by the pipeline after frame r when r's result came out: the frames taken by then
+// (taken_at[i] for output i) that come out later (the dropped ones never do).
+long MaxHeldAfter(const std::vector<long>& order, const std::vector<long>& taken_at) {
+  long worst = 0;
+  for (size_t i = 0; i < order.size(); ++i) {
+    long held = 0;
+    for (size_t j = i + 1; j < order.size(); ++j) held += order[j] < taken_at[i];
+    worst = std::max(worst, held);
+  }
+  return worst;
+}
+
 TEST(LiveDetector, AFasterSourceDropsFramesCountsThemAndKeepsTheBacklogBounded) {
   const cv::Mat grey = cv::imread((RunDir() / "frames" / "000000.png").string(), cv::IMREAD_GRAYSCALE);
   ASSERT_FALSE(grey.empty());
+  // Rounds of 7 frames: the round's first frame b is released when the previous round is out;
+  // the other six while the one worker is held on b (before_detect), so they arrive faster than
+  // it detects by construction: the queue (2) keeps the last two, the four before are pushed
+  // out. Then the worker goes on: b, b + 5, b + 6 come out.
+  constexpr long kPerRound = 7, kRounds = 4;
+  using Gate = ScheduledSource::Gate;
+  using Wait = ScheduledSource::Wait;
+  ScheduledSource* src = nullptr;
+  ScheduledSource source(grey, kPerRound * kRounds, [&](long k) -> Gate {
+    const long b = k - k % kPerRound;
+    if (k % kPerRound == 1) return {Wait::kWorkerHolds, b};
+    if (k % kPerRound == 0 && k > 0) {
+      src->Release(k - kPerRound);  // the previous round's first frame
+      return {Wait::kResultOut, k - 1};
+    }
+    return {};
+  });
+  src = &source;
   LiveDetectorOptions o;
   o.workers = 1;
   o.queue = 2;
-  FloodSource source(grey, 60, /*real_time=*/true);
-  std::vector<long> order;
-  long max_backlog = 0;
+  o.before_detect = [&](long k) { source.WorkerHolds(k, k % kPerRound == 0); };
+  std::vector<long> order, taken_at;
   const std::atomic<bool> stop{false};
   const LiveStats s = RunLiveDetector(
       source, (RunDir() / "camera.yaml").string(), (RunDir() / "markers.yaml").string(), o,
       [&](const LiveResult& r) {
+        taken_at.push_back(source.Entered(r.frame));
         order.push_back(r.frame);
-        // Frames taken from the source after this one, when its fix comes out: the queue and
-        // the worker hold at most queue + workers of them, plus the one being pushed.
-        max_backlog = std::max(max_backlog, source.taken() - 1 - r.frame);
+        source.Out(r.frame);
       },
       stop);
-  EXPECT_EQ(s.frames, 60);
-  EXPECT_GT(s.dropped, 0);                          // detection (ms) is slower than a copy (us)
+  std::vector<long> expected;
+  for (long b = 0; b < kPerRound * kRounds; b += kPerRound) {
+    expected.insert(expected.end(), {b, b + kPerRound - 2, b + kPerRound - 1});
+  }
+  EXPECT_EQ(s.frames, kPerRound * kRounds);
+  EXPECT_EQ(s.dropped, kRounds * (kPerRound - 3));  // counted, exactly
   EXPECT_EQ(s.detected + s.dropped, s.frames);      // every frame used or counted as dropped
-  EXPECT_EQ(static_cast<long>(order.size()), s.detected);
-  EXPECT_TRUE(std::is_sorted(order.begin(), order.end()));  // never reordered
-  EXPECT_LE(s.max_queued, 2);
-  EXPECT_LE(max_backlog, o.queue + o.workers + 1);
-  EXPECT_EQ(s.fixes, s.detected);                   // the same frame every time: always a fix
+  EXPECT_EQ(order, expected);                       // in order, the newest kept
+  EXPECT_EQ(s.max_queued, 2);
+  // When b comes out, its round's six later frames have been taken and two of them are held:
+  // within queue + workers + 1.
+  EXPECT_EQ(MaxHeldAfter(order, taken_at), 2);
+  EXPECT_LE(MaxHeldAfter(order, taken_at), o.queue + o.workers + 1);
+  EXPECT_EQ(s.fixes, s.detected);  // the same frame every time: always a fix
+}
+
+TEST(LiveDetector, ASlowConsumerStopsTheWorkersAndTheQueueDropsTheRest) {
+  const cv::Mat grey = cv::imread((RunDir() / "frames" / "000000.png").string(), cv::IMREAD_GRAYSCALE);
+  ASSERT_FALSE(grey.empty());
+  // Frame 0's result callback blocks until the source has released all 13 frames. Frames 1 and
+  // 2 are released once a worker holds the one before, so both workers take one; while the
+  // callback blocks, neither may take another (both frames are detected and not yet handed
+  // out), so frames 3-12 meet a full queue: 3-10 are dropped, 11 and 12 kept.
+  using Gate = ScheduledSource::Gate;
+  using Wait = ScheduledSource::Wait;
+  ScheduledSource source(grey, 13, [](long k) -> Gate {
+    if (k == 1) return {Wait::kCallbackEntered, 0};
+    if (k == 2) return {Wait::kWorkerHolds, 1};
+    if (k == 3) return {Wait::kWorkerHolds, 2};
+    return {};
+  });
+  LiveDetectorOptions o;
+  o.workers = 2;
+  o.queue = 2;
+  o.before_detect = [&](long k) { source.WorkerHolds(k, false); };
+  std::vector<long> order, taken_at;
+  const std::atomic<bool> stop{false};
+  const LiveStats s = RunLiveDetector(
+      source, (RunDir() / "camera.yaml").string(), (RunDir() / "markers.yaml").string(), o,
+      [&](const LiveResult& r) {
+        taken_at.push_back(source.Entered(r.frame));
+        if (r.frame == 0) source.WaitEnded();
+        order.push_back(r.frame);
+      },
+      stop);
+  EXPECT_EQ(order, (std::vector<long>{0, 1, 2, 11, 12}));
+  EXPECT_EQ(s.dropped, 8);
+  EXPECT_EQ(s.detected + s.dropped, s.frames);
+  EXPECT_LE(MaxHeldAfter(order, taken_at), o.queue + o.workers + 1);
 }
 
 TEST(LiveDetector, AFileAtMaxRateWaitsForThePoolAndDropsNothing) {
