@@ -270,6 +270,7 @@ class Pipeline {
       queue_.pop_front();
       Slot& s = slots_[old];
       s.dropped = s.done = true;
+      finished_[old] = Finished{true, 0.0, {}};
       s.frame.grey.release();
       ++dropped_;
       solved_.notify_all();
@@ -326,9 +327,14 @@ class Pipeline {
           grey = slots_[seq].frame.grey;
           name = slots_[seq].frame.name;
           t = slots_[seq].frame.t_capture;
-          // The newest finished frame's tags predict this one's (the frame before it when one
-          // worker, else whichever finished last: the ROI fixes equal the full frame's within
-          // the detector's noise either way).
+          // Frame seq is predicted from the frames up to seq - workers, applied in order: the
+          // same plan whichever worker finishes first, so a replay repeats bit for bit; with
+          // one worker, the previous frame, as `detect --frames`. With at most `workers` frames
+          // in flight those frames are all finished when seq is taken, so this never waits
+          // (and the plans are made in the order the frames are taken); the wait is a guard.
+          const long base = seq - max_in_flight_;
+          solved_.wait(lock, [&] { return failed_ || ApplyFinishedThrough(base); });
+          if (failed_) return;
           plan = predictor_.Plan(t, grey.size());
           room_.notify_one();
         }
@@ -339,7 +345,7 @@ class Pipeline {
             frontend::DetectWithPlan(detector, grey, plan, &roi_stats);
         {
           std::lock_guard<std::mutex> lock(mutex_);
-          predictor_.Update(t, dets);
+          finished_[seq] = Finished{false, t, dets};
           full_searches_ += roi_stats.full;
           roi_fallbacks_ += roi_stats.fallback;
           Slot& s = slots_[seq];
@@ -396,7 +402,26 @@ class Pipeline {
   const int capacity_;
   const int max_in_flight_;
   const bool real_time_;
+  // Detected (or dropped) frames not yet applied to the predictor, by index.
+  struct Finished {
+    bool dropped = false;
+    double t = 0.0;
+    std::vector<frontend::TagDetection> dets;
+  };
+  // Applies the finished frames up to `last` in order; false while one of them is not finished.
+  bool ApplyFinishedThrough(long last) {
+    while (next_apply_ <= last) {
+      const auto it = finished_.find(next_apply_);
+      if (it == finished_.end()) return false;
+      if (!it->second.dropped) predictor_.Update(it->second.t, it->second.dets);
+      finished_.erase(it);
+      ++next_apply_;
+    }
+    return true;
+  }
   frontend::TagPredictor predictor_;  // under mutex_
+  std::map<long, Finished> finished_;
+  long next_apply_ = 0;
   std::function<void(long)> before_detect_;
   int in_flight_ = 0;
   long full_searches_ = 0, roi_fallbacks_ = 0;

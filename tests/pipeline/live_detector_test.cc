@@ -60,20 +60,52 @@ void ExpectSameFixes(const std::vector<CameraFix>& a, const std::vector<CameraFi
   }
 }
 
+std::vector<CameraFix> DetectLiveCsv(const fs::path& out, const std::string& workers,
+                                     const std::string& roi = "on") {
+  const auto r = RunOfsfuse({"detect", "--intrinsics", (RunDir() / "camera.yaml").string(),
+                             "--markers", (RunDir() / "markers.yaml").string(), "--live",
+                             (RunDir() / "frames.csv").string(), "--rate", "max", "--workers",
+                             workers, "--roi", roi, "--out", out.string()});
+  EXPECT_EQ(r.rc, 0) << r.err;
+  return io::ReadCameraCsv(out.string());
+}
+
 TEST(DetectLive, FramesCsvSourceGivesTheFixesOfDetectFrames) {
   const fs::path d = testutil::ScratchDir("live");
   const std::vector<CameraFix> batch = DetectFramesCli(d / "batch.csv");
   ASSERT_EQ(batch.size(), 15u);
-  // At max (no frame dropped) with two workers: frames detected out of order, solved in order.
-  const auto r = RunOfsfuse({"detect", "--intrinsics", (RunDir() / "camera.yaml").string(),
-                             "--markers", (RunDir() / "markers.yaml").string(), "--live",
-                             (RunDir() / "frames.csv").string(), "--rate", "max", "--workers", "2",
-                             "--out", (d / "live.csv").string()});
-  ASSERT_EQ(r.rc, 0) << r.err;
-  ExpectSameFixes(io::ReadCameraCsv((d / "live.csv").string()), batch, 1e-9);
-  EXPECT_EQ(Slurp(d / "live.csv"), Slurp(d / "batch.csv"));  // the same writer, byte for byte
-  const std::string side = Slurp(d / "live.csv.json");
+  // At max (no frame dropped) with one worker: each frame's ROIs are predicted from the frame
+  // before, as in detect --frames: the same fixes, the same bytes.
+  ExpectSameFixes(DetectLiveCsv(d / "live1.csv", "1"), batch, 1e-9);
+  EXPECT_EQ(Slurp(d / "live1.csv"), Slurp(d / "batch.csv"));  // the same writer, byte for byte
+  const std::string side = Slurp(d / "live1.csv.json");
   EXPECT_NE(side.find("\"dropped\": 0"), std::string::npos) << side;
+  // Two workers: frames detected out of order, solved in order; each frame predicted from the
+  // one two before. Its ROI fixes are the full frame's within the detector's noise: libapriltag
+  // moves a corner by <= 0.054 px (roi_tracker_test), 0.18 of the corner sigma (0.3 px) that
+  // the fix covariance propagates, so each axis within 0.2 of its sd.
+  const std::vector<CameraFix> two = DetectLiveCsv(d / "live2.csv", "2");
+  ASSERT_EQ(two.size(), batch.size());
+  for (size_t k = 0; k < two.size(); ++k) {
+    EXPECT_EQ(two[k].t, batch[k].t);
+    for (int a = 0; a < 3; ++a) {
+      const double e = a == 0 ? two[k].T_GB.x() - batch[k].T_GB.x()
+                     : a == 1 ? two[k].T_GB.y() - batch[k].T_GB.y()
+                              : two[k].T_GB.yaw() - batch[k].T_GB.yaw();
+      EXPECT_LE(std::abs(e), 0.2 * std::sqrt(batch[k].cov(a, a))) << k << " axis " << a;
+    }
+  }
+  // ... and repeats bit for bit (the plans do not depend on which worker finishes first).
+  DetectLiveCsv(d / "live2b.csv", "2");
+  EXPECT_EQ(Slurp(d / "live2b.csv"), Slurp(d / "live2.csv"));
+  // Without ROIs, two workers give detect --frames --roi off's bytes.
+  const auto off = RunOfsfuse({"detect", "--intrinsics", (RunDir() / "camera.yaml").string(),
+                               "--markers", (RunDir() / "markers.yaml").string(), "--frames",
+                               (RunDir() / "frames.csv").string(), "--roi", "off", "--out",
+                               (d / "batch_off.csv").string()});
+  ASSERT_EQ(off.rc, 0) << off.err;
+  DetectLiveCsv(d / "live_off.csv", "2", "off");
+  EXPECT_EQ(Slurp(d / "live_off.csv"), Slurp(d / "batch_off.csv"));
 }
 
 TEST(DetectLive, LosslessVideoGivesTheSameFixesAndTimes) {
@@ -82,8 +114,8 @@ TEST(DetectLive, LosslessVideoGivesTheSameFixesAndTimes) {
   // The times come from video_times.csv beside the video (written by simulate --video).
   const auto r = RunOfsfuse({"detect", "--intrinsics", (RunDir() / "camera.yaml").string(),
                              "--markers", (RunDir() / "markers.yaml").string(), "--live",
-                             (RunDir() / "video.mkv").string(), "--rate", "max", "--out",
-                             (d / "video.csv").string()});
+                             (RunDir() / "video.mkv").string(), "--rate", "max", "--workers",
+                             "1", "--out", (d / "video.csv").string()});
   ASSERT_EQ(r.rc, 0) << r.err;
   // FFV1 is lossless: the decoded frames are the PNGs' pixels.
   ExpectSameFixes(io::ReadCameraCsv((d / "video.csv").string()), batch, 1e-9);
