@@ -11,6 +11,7 @@
 // source at max rate, queue 2) in frames/s, ROI off and on. Prints the ratios ROI / full.
 //
 //   build/bench/bench_roi_detection [--duration 4] [--rate 30] [--seed 1] [--lab] [--passes 2]
+#include <sys/resource.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -139,9 +140,17 @@ class MemorySource : public pipeline::FrameSource {
   size_t k_ = 0;
 };
 
-double PoolFps(const Frames& f, bool roi, int workers, int passes, long* fixes) {
+double ProcessCpuS() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return u.ru_utime.tv_sec + u.ru_stime.tv_sec + 1e-6 * (u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+}
+
+// Frames/s of the pool (wall) and its CPU (all threads) per frame, ms.
+double PoolFps(const Frames& f, bool roi, int workers, int passes, long* fixes, double* cpu_ms) {
   double wall = 0.0;
   long frames = 0;
+  const double c0 = ProcessCpuS();
   for (int p = 0; p < passes; ++p) {
     MemorySource source(f);
     pipeline::LiveDetectorOptions o;
@@ -155,6 +164,7 @@ double PoolFps(const Frames& f, bool roi, int workers, int passes, long* fixes) 
     frames += s.detected;
     *fixes = s.fixes;
   }
+  *cpu_ms = 1e3 * (ProcessCpuS() - c0) / frames;
   return frames / wall;
 }
 
@@ -231,12 +241,16 @@ int Main(int argc, char** argv) {
     std::fflush(stdout);
   }
   long fixes_full = 0, fixes_roi = 0;
-  const double fps_full = PoolFps(f, false, 2, passes, &fixes_full);
-  const double fps_roi = PoolFps(f, true, 2, passes, &fixes_roi);
-  const double fps_roi1 = PoolFps(f, true, 1, passes, &fixes_roi);
-  std::printf("\nlive pool, in-memory source at max, queue 2: full frame 2 workers %.1f frames/s "
-              "(%ld fixes); ROI 2 workers %.1f frames/s, 1 worker %.1f frames/s (%ld fixes)\n",
-              fps_full, fixes_full, fps_roi, fps_roi1, fixes_roi);
+  double cpu_pool_full = 0, cpu_pool_roi = 0, cpu_pool_roi1 = 0;
+  const double fps_full = PoolFps(f, false, 2, passes, &fixes_full, &cpu_pool_full);
+  const double fps_roi = PoolFps(f, true, 2, passes, &fixes_roi, &cpu_pool_roi);
+  const double fps_roi1 = PoolFps(f, true, 1, passes, &fixes_roi, &cpu_pool_roi1);
+  std::printf("\nlive pool, in-memory source at max, queue 2 (frames/s wall; process CPU ms per "
+              "frame, all threads):\n  full frame, 2 workers: %.1f frames/s, %.2f ms CPU (%ld "
+              "fixes)\n  ROI, 2 workers: %.1f frames/s, %.2f ms CPU\n  ROI, 1 worker: %.1f "
+              "frames/s, %.2f ms CPU (%ld fixes)\n",
+              fps_full, cpu_pool_full, fixes_full, fps_roi, cpu_pool_roi, fps_roi1, cpu_pool_roi1,
+              fixes_roi);
   std::printf("RATIO ROI / full (decimate 2, with the pose): CPU per frame %.3f, wall per frame "
               "%.3f; pool frames/s %.2f\n",
               cpu_roi / cpu_full, wall_roi / wall_full, fps_roi / fps_full);

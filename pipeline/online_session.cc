@@ -317,7 +317,9 @@ class OnlineSession {
   }
 
   // One camera row; returns false when input must stop (a solver failure).
-  bool CameraLine(std::string_view line) {
+  // arrival: when the fix's frame was captured (live camera) or its datagram arrived (UDP);
+  // the time from there to the fix in the window goes into fix_latency_ms.
+  bool CameraLine(std::string_view line, Clock::time_point arrival = Clock::time_point()) {
     while (!line.empty() && (line.back() == '\n' || line.back() == '\r')) line.remove_suffix(1);
     if (line.empty()) return true;
     ++camera_lines_;
@@ -336,6 +338,9 @@ class OnlineSession {
       parser.ParseHeader(header, 1);
       const TrajectoryPoint p = parser.ParseRow(line, camera_lines_ + 1);
       AddFix(io::ToCameraFix(p, parser.has_cov()));
+      if (arrival != Clock::time_point()) {
+        fix_latency_s_.Add(std::chrono::duration<double>(Clock::now() - arrival).count());
+      }
     } catch (const InputError& e) {
       ++bad_camera_lines_;
       Warn(std::string("camera: ") + e.what() + " (fix skipped)");
@@ -402,6 +407,9 @@ class OnlineSession {
             {"publish_latency_ms",
              {{"p50", ms(latency_s_, 0.5)}, {"p99", ms(latency_s_, 0.99)},
               {"max", ms(latency_s_, 1.0)}}},
+            {"fix_latency_ms",
+             {{"p50", ms(fix_latency_s_, 0.5)}, {"p99", ms(fix_latency_s_, 0.99)},
+              {"max", ms(fix_latency_s_, 1.0)}}},
             {"arrival_latency_ms",
              {{"p50", ms(arrival_latency_s_, 0.5)}, {"p99", ms(arrival_latency_s_, 0.99)},
               {"max", ms(arrival_latency_s_, 1.0)}}},
@@ -480,7 +488,7 @@ class OnlineSession {
   double last_t_ = 0.0;
   std::string fatal_;
   std::string solver_error_;  // the first solver failure; input stops
-  LatencyHistogram latency_s_, arrival_latency_s_;
+  LatencyHistogram latency_s_, arrival_latency_s_, fix_latency_s_;
   std::unique_ptr<RunRecorder> recorder_;
 };
 
@@ -544,6 +552,9 @@ std::string OnlineSummaryText(const nlohmann::json& s, const std::string& out) {
   }
   if (s.contains("publish_latency_ms")) {
     w << ", publish latency p99 " << s["publish_latency_ms"].value("p99", 0.0) << " ms";
+  }
+  if (s.contains("fix_latency_ms") && s["fix_latency_ms"].value("max", 0.0) > 0.0) {
+    w << ", fix latency p99 " << s["fix_latency_ms"].value("p99", 0.0) << " ms";
   }
   const long bad = num("bad_lines") + num("bad_camera_lines");
   if (bad > 0) w << "; " << plural(bad, "malformed line", "malformed lines") << " skipped";
@@ -691,8 +702,12 @@ int RunOnline(const OnlineConfig& args) {
             *live_source, live.intrinsics, live.markers, live.detector,
             [&](const LiveResult& r) {
               if (r.has_fix) {
-                queue->Push({EventType::kCameraLine, io::FormatCameraRow(r.fix, true),
-                             Clock::now(), {}});
+                // Stamped with the frame's capture: fix_latency_ms is frame to fix in window.
+                const Clock::time_point captured =
+                    Clock::now() - std::chrono::duration_cast<Clock::duration>(
+                                       std::chrono::duration<double>(r.latency_s));
+                queue->Push({EventType::kCameraLine, io::FormatCameraRow(r.fix, true), captured,
+                             {}});
               }
             },
             camera_stop);
@@ -721,7 +736,8 @@ int RunOnline(const OnlineConfig& args) {
   auto handle = [&](Event& e) -> bool {  // false: stop reading
     switch (e.type) {
       case EventType::kOfsLine: return session.OfsLine(e.text, e.arrival);
-      case EventType::kCameraLine: return !e.error.empty() || session.CameraLine(e.text);
+      case EventType::kCameraLine:
+        return !e.error.empty() || session.CameraLine(e.text, e.arrival);
       case EventType::kOfsEnd:
         source_error = e.error;
         return false;
@@ -801,7 +817,7 @@ int RunOnline(const OnlineConfig& args) {
       if (e.type == EventType::kOfsLine) {
         if (!session.OfsLine(e.text, e.arrival)) break;
       } else if (e.type == EventType::kCameraLine && e.error.empty()) {
-        if (!session.CameraLine(e.text)) break;
+        if (!session.CameraLine(e.text, e.arrival)) break;
       }
     }
   }
