@@ -34,7 +34,7 @@ namespace {
 struct DetectArgs {
   std::string intrinsics, markers, frames, out;
   frontend::AprilTagOptions tag;
-  frontend::PnpOptions pnp;
+  frontend::PnpOptions pnp = pipeline::DefaultDetectPnp();
   frontend::RoiOptions roi;
   bool fixed_ground = false;
   double max_tilt_deg = 5.0;
@@ -149,7 +149,8 @@ void SetupDetect(CLI::App& app) {
                   "sharpening of the decoded payload")
       ->capture_default_str();
   cmd->add_option("--corner-sigma", args->pnp.corner_sigma_px,
-                  "corner noise, px per axis: sets the fix covariance")
+                  "corner sigma, px per axis: sets the fix covariance (default: a lab's errors, "
+                  "docs/lab_errors.md; 0.3 = corner noise only, for ideal rendered frames)")
       ->capture_default_str();
   cmd->add_option("--ransac-threshold", args->pnp.ransac_threshold_px,
                   "corner outlier threshold, px")

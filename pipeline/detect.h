@@ -32,9 +32,23 @@ std::vector<FrameRef> ReadFramesCsv(const std::string& path);
 // one row per frame of the video, t strictly increasing.
 std::vector<double> ReadVideoTimes(const std::string& path);
 
+// The default corner sigma of `detect` (and `run`, `online --camera live:`), px: not the corner
+// noise (libapriltag's corners are good to ~0.05-0.3 px, frontend::PnpOptions' 0.3) but the
+// sigma that makes the fixes' covariance cover a lab's errors (calibration, ground-tag survey,
+// body-tag placement: docs/lab_errors.md). On rendered lab frames, seeds 1-8 and 21-28 gave
+// 1.75 px; on held-out seeds 31-46 the fixes' mean NEES is then inside its 95 % band
+// (tests/pipeline/lab_run_test.cc), while 0.3 px is ~40x overconfident. Ideal rendered frames
+// (`simulate --images --ideal-camera`) are then ~30x conservative: give --corner-sigma 0.3.
+constexpr double kLabCornerSigmaPx = 1.75;
+inline frontend::PnpOptions DefaultDetectPnp() {
+  frontend::PnpOptions p;
+  p.corner_sigma_px = kLabCornerSigmaPx;
+  return p;
+}
+
 struct DetectOptions {
   frontend::AprilTagOptions tag;  // family is taken from markers.yaml
-  frontend::PnpOptions pnp;
+  frontend::PnpOptions pnp = DefaultDetectPnp();
   // Detection in regions of interest around the tags predicted from the previous frame, with
   // a full-frame search when a tag is lost and periodically (frontend/roi_tracker.h): the same
   // fixes within the detector's noise at ~1/5 of the CPU (bench/README.md). --roi on|off.

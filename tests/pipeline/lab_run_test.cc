@@ -298,10 +298,11 @@ TEST(LabRun, LightingChangesTheFramesNotTheFixes) {
 // errors are common to a run's frames, so seeds, not frames, are the independent draws): the fix
 // error is the seed camera's order (tab. 5.4: x 2.5 mm, y 1.0 mm, yaw 0.35 deg), and the
 // detector's covariance, checked by the mean NEES over the seeds (chi2(48)/16 if consistent):
-// with the default corner sigma (0.3 px: corner noise only) it is overconfident, far beyond the
-// band; with the lab's corner sigma (1.75 px, docs/lab_errors.md, from seeds 1-8 and 21-28) it
-// is inside the 95 % band.
-TEST(LabRun, DefaultLabErrorIsTheSeedCamerasAndItsCovarianceNeedsTheLabSigma) {
+// with a corner noise only sigma (0.3 px) it is overconfident, far beyond the band; with the
+// default (the lab's corner sigma, 1.75 px, docs/lab_errors.md, from seeds 1-8 and 21-28: these
+// seeds are held out) it is inside the 95 % band.
+TEST(LabRun, DefaultLabErrorIsTheSeedCamerasAndTheDefaultCovarianceIsConsistent) {
+  ASSERT_EQ(pipeline::DetectOptions().pnp.corner_sigma_px, 1.75);
   const fs::path dir = testutil::ScratchDir("lab");
   constexpr int kSeeds = 16;
   const double lo = eval::ChiSquareQuantile(0.025, 3 * kSeeds) / kSeeds;
@@ -317,13 +318,13 @@ TEST(LabRun, DefaultLabErrorIsTheSeedCamerasAndItsCovarianceNeedsTheLabSigma) {
     syaw += e0.z() * e0.z();
     ++n;
     nees_default += e0.dot(d.cov[0].inverse() * e0) / kSeeds;
-    Redetect(&d, 1.75);
+    Redetect(&d, pipeline::DetectOptions().pnp.corner_sigma_px);
     nees_lab += e0.dot(d.cov[0].inverse() * e0) / kSeeds;
     EXPECT_LT((Error(d.fix[0], d.truth[0]) - e0).norm(), 1e-9);  // the sigma moves no fix
   }
   const double rx = std::sqrt(sx / n), ry = std::sqrt(sy / n), ryaw = std::sqrt(syaw / n);
   std::printf("default lab: RMSE x %.3f mm, y %.3f mm, yaw %.4f deg over %d fixes; mean NEES "
-              "%.1f (corner sigma 0.3 px), %.2f (1.75 px); band [%.2f, %.2f]\n", 1e3 * rx,
+              "%.1f (corner sigma 0.3 px), %.2f (1.75 px, the default); band [%.2f, %.2f]\n", 1e3 * rx,
               1e3 * ry, ryaw * 180 / kPi, n, nees_default, nees_lab, lo, hi);
   EXPECT_GT(rx, 2.5e-3 / 2);
   EXPECT_LT(rx, 2.5e-3 * 2);

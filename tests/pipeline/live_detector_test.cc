@@ -82,8 +82,9 @@ TEST(DetectLive, FramesCsvSourceGivesTheFixesOfDetectFrames) {
   EXPECT_NE(side.find("\"dropped\": 0"), std::string::npos) << side;
   // Two workers: frames detected out of order, solved in order; each frame predicted from the
   // one two before. Its ROI fixes are the full frame's within the detector's noise: libapriltag
-  // moves a corner by <= 0.054 px (roi_tracker_test), 0.18 of the corner sigma (0.3 px) that
-  // the fix covariance propagates, so each axis within 0.2 of its sd.
+  // moves a corner by <= 0.054 px (roi_tracker_test), 0.18 of a corner noise of 0.3 px, so each
+  // axis within 0.2 of its sd at 0.3 px (the default covariance scaled from the lab's sigma).
+  const double scale = 0.3 / DetectOptions().pnp.corner_sigma_px;
   const std::vector<CameraFix> two = DetectLiveCsv(d / "live2.csv", "2");
   ASSERT_EQ(two.size(), batch.size());
   for (size_t k = 0; k < two.size(); ++k) {
@@ -92,7 +93,7 @@ TEST(DetectLive, FramesCsvSourceGivesTheFixesOfDetectFrames) {
       const double e = a == 0 ? two[k].T_GB.x() - batch[k].T_GB.x()
                      : a == 1 ? two[k].T_GB.y() - batch[k].T_GB.y()
                               : two[k].T_GB.yaw() - batch[k].T_GB.yaw();
-      EXPECT_LE(std::abs(e), 0.2 * std::sqrt(batch[k].cov(a, a))) << k << " axis " << a;
+      EXPECT_LE(std::abs(e), 0.2 * scale * std::sqrt(batch[k].cov(a, a))) << k << " axis " << a;
     }
   }
   // ... and repeats bit for bit (the plans do not depend on which worker finishes first).
@@ -144,14 +145,17 @@ TEST(DetectLive, MjpgVideoGivesTheSameFixesWithinTheCodecError) {
   const std::vector<CameraFix> mjpg = io::ReadCameraCsv((d / "mjpg.csv").string());
   ASSERT_EQ(mjpg.size(), batch.size());
   // JPEG at OpenCV's quality 95 adds about a grey level of error per pixel, less than the
-  // rendering's own noise (2 grey levels) that the fix covariance (corner sigma) covers: each
-  // difference must be within 3 sigma of the fix's own standard deviation per axis, and not be
-  // zero (the codec did change the pixels).
+  // rendering's own noise (2 grey levels) that a corner noise of 0.3 px covers: each
+  // difference must be within 3 sigma of the fix's standard deviation at 0.3 px per axis (the
+  // default covariance scaled from the lab's corner sigma), and not be zero (the codec did
+  // change the pixels).
+  const double scale = 0.3 / DetectOptions().pnp.corner_sigma_px;
   double sum_sq = 0.0;
   for (size_t k = 0; k < mjpg.size(); ++k) {
     EXPECT_EQ(mjpg[k].t, batch[k].t);
-    const double sx = std::sqrt(batch[k].cov(0, 0)), sy = std::sqrt(batch[k].cov(1, 1));
-    const double syaw = std::sqrt(batch[k].cov(2, 2));
+    const double sx = scale * std::sqrt(batch[k].cov(0, 0));
+    const double sy = scale * std::sqrt(batch[k].cov(1, 1));
+    const double syaw = scale * std::sqrt(batch[k].cov(2, 2));
     EXPECT_LT(std::abs(mjpg[k].T_GB.x() - batch[k].T_GB.x()), 3 * sx) << k;
     EXPECT_LT(std::abs(mjpg[k].T_GB.y() - batch[k].T_GB.y()), 3 * sy) << k;
     EXPECT_LT(std::abs(mjpg[k].T_GB.yaw() - batch[k].T_GB.yaw()), 3 * syaw) << k;
