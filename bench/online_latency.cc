@@ -3,6 +3,7 @@
 //   bench_online_latency [--duration S] [--seeds N] [--window S] [--solve-rate HZ]
 //                        [--iterations N] [--motion-xy Q --motion-yaw Q] [--scale-prior S]
 //                        [--no-covariance 1] [--solver sparse|ceres] [--threads N]
+//                        [--camera-rate HZ] [--no-latency 1]
 //
 // Latency mode (seed 1, phase2 100 Hz, --duration, default 600 s): every OFS row is formatted as
 // the microcontroller sends it, then per epoch the publish latency is timed from "line parsed
@@ -12,7 +13,9 @@
 // Ceres + covariance, split by trigger (camera fix or the periodic rate). Replay speed = data
 // time / wall time at --rate max; RSS is sampled along the run (memory must stay flat).
 // Accuracy mode (seeds 1..N, 120 s each): ATE RMSE of the final (lagged) and the published
-// (real-time) estimates against the batch smoother and the thesis KF on the same run.
+// (real-time) estimates against the batch smoother and the thesis KF on the same run, with fixes
+// at --camera-rate (default the scenario's 0.2 Hz); the thesis KF also at 0.2 Hz (the thesis'
+// camera rate: the baseline of the issue 15 targets). --no-latency 1: accuracy mode only.
 #include <sys/resource.h>
 #include <time.h>
 
@@ -147,9 +150,13 @@ OnlineRun Replay(const sim::SimRun& run, const graph::SlidingWindowOptions& opti
 int main(int argc, char** argv) {
   double duration = 600.0, window = 10.0, solve_rate = 1.0;
   int seeds = 5;
+  double camera_rate = 0.0;  // 0: the scenario's default (0.2 Hz)
+  bool latency_mode = true;
   for (int i = 1; i + 1 < argc; i += 2) {
     if (!std::strcmp(argv[i], "--duration")) duration = std::atof(argv[i + 1]);
     if (!std::strcmp(argv[i], "--seeds")) seeds = std::atoi(argv[i + 1]);
+    if (!std::strcmp(argv[i], "--camera-rate")) camera_rate = std::atof(argv[i + 1]);
+    if (!std::strcmp(argv[i], "--no-latency")) latency_mode = std::atoi(argv[i + 1]) == 0;
     if (!std::strcmp(argv[i], "--window")) window = std::atof(argv[i + 1]);
     if (!std::strcmp(argv[i], "--solve-rate")) solve_rate = std::atof(argv[i + 1]);
   }
@@ -169,7 +176,7 @@ int main(int argc, char** argv) {
   options.window_s = window;
   options.solve_rate_hz = solve_rate;
 
-  {
+  if (latency_mode) {
     sim::SimConfig config;
     config.scenario = sim::Scenario::kPhase2;
     config.duration_s = duration;
@@ -205,15 +212,19 @@ int main(int argc, char** argv) {
     std::printf("\n");
   }
 
-  std::printf("accuracy: phase2 120 s, ATE RMSE mm from the first fix (final = lagged, "
-              "published = real time)\n");
-  std::printf("  seed  final  published  batch  thesis_kf  final/batch\n");
+  std::printf("accuracy: phase2 120 s, fixes at %.2f Hz, ATE RMSE mm from the first fix (final = "
+              "lagged, published = real time; thesis_kf at the same rate, kf_0.2Hz at 0.2 Hz)\n",
+              camera_rate > 0.0 ? camera_rate : 0.2);
+  std::printf("  seed  final  published  batch  thesis_kf  kf_0.2Hz  final/batch  published/batch"
+              "  published/kf_0.2Hz\n");
   for (int seed = 1; seed <= seeds; ++seed) {
     sim::SimConfig config;
     config.scenario = sim::Scenario::kPhase2;
     config.duration_s = 120.0;
     config.seed = static_cast<std::uint64_t>(seed);
-    const sim::SimRun run = sim::Simulate(config);
+    const sim::SimRun run0 = sim::Simulate(config);  // the thesis' 0.2 Hz
+    config.camera_rate_hz = camera_rate;
+    const sim::SimRun run = camera_rate > 0.0 ? sim::Simulate(config) : run0;
     const OnlineRun r = Replay(run, options, true);
     const graph::BatchSmootherResult batch =
         graph::BatchSmoother(options.batch).Solve(run.rig, run.ofs, run.camera);
@@ -221,8 +232,11 @@ int main(int argc, char** argv) {
     const double t0 = run.camera.front().t;
     const double a = Rmse(r.final, run.truth, t0), b = Rmse(r.published, run.truth, t0);
     const double c = Rmse(batch.trajectory, run.truth, t0), d = Rmse(kf, run.truth, t0);
-    std::printf("  %4d  %5.2f  %9.2f  %5.2f  %9.2f  %11.2f\n", seed, 1e3 * a, 1e3 * b, 1e3 * c,
-                1e3 * d, a / c);
+    const Trajectory kf0 = baseline::RunThesisKf(run0.rig, run0.ofs, run0.camera);
+    const double e = Rmse(kf0, run0.truth, run0.camera.front().t);
+    std::printf("  %4d  %5.2f  %9.2f  %5.2f  %9.2f  %8.2f  %11.2f  %15.2f  %18.2f\n", seed, 1e3 * a,
+                1e3 * b, 1e3 * c, 1e3 * d, 1e3 * e, a / c, b / c, b / e);
+    std::fflush(stdout);
   }
   return 0;
 }
