@@ -204,6 +204,8 @@ int RunDetectLive(const DetectLiveConfig& config) {
       {"dropped", stats.dropped},
       {"queue_capacity", stats.queue_capacity},
       {"max_queued", stats.max_queued},
+      {"full_searches", stats.full_searches},
+      {"roi_fallbacks", stats.roi_fallbacks},
       {"latency_ms",
        {{"p50", 1e3 * stats.latency_p50_s}, {"p99", 1e3 * stats.latency_p99_s},
         {"max", 1e3 * stats.latency_max_s}}},

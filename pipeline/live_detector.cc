@@ -329,9 +329,11 @@ class Pipeline {
           t = slots_[seq].frame.t_capture;
           // Frame seq is predicted from the frames up to seq - workers, applied in order: the
           // same plan whichever worker finishes first, so a replay repeats bit for bit; with
-          // one worker, the previous frame, as `detect --frames`. With at most `workers` frames
-          // in flight those frames are all finished when seq is taken, so this never waits
-          // (and the plans are made in the order the frames are taken); the wait is a guard.
+          // one worker, the previous frame, as `detect --frames`. Frames are handed to the solve
+          // in order, so the ones in flight are the last taken: with none dropped (a file at
+          // max) and at most `workers` in flight, those up to seq - workers are all finished
+          // and this does not wait. After a drop it may wait for a frame another worker is
+          // detecting (a real-time run, whose drops depend on timing anyway).
           const long base = seq - max_in_flight_;
           solved_.wait(lock, [&] { return failed_ || ApplyFinishedThrough(base); });
           if (failed_) return;
