@@ -68,7 +68,10 @@ void TagPredictor::Reset() {
 RoiPlan TagPredictor::Plan(double t, cv::Size image) {
   RoiPlan plan;
   const bool periodic = since_full_ + 1 >= options_.full_every;
-  if (!options_.enabled || tracks_.empty() || periodic) {
+  // Frames farther apart than a trusted velocity (a 0.2 Hz camera): the body tags have moved
+  // anywhere, an ROI pass would only add its cost to the full search of the fallback.
+  const bool stale = has_last_ && t - t_last_ > kMaxVelocityGapS;
+  if (!options_.enabled || tracks_.empty() || periodic || stale) {
     since_full_ = 0;
     return plan;  // full
   }

@@ -11,7 +11,8 @@
 //      full frame, and the tags' corners come out the same (tested);
 //   3. detect in each box (the ROI's own origin, shifted back to the frame's);
 //   4. a full-frame search instead when nothing is tracked, every full_every frames (finds tags
-//      that came into view), when the boxes would cover more than max_area_fraction of the
+//      that came into view), more than 1 s after the last frame (a slow camera: the robot may
+//      be anywhere), when the boxes would cover more than max_area_fraction of the
 //      frame, and at once (same frame) when a predicted tag was not found in its box: a lost
 //      tag is re-acquired on the frame it is lost, never waits for the periodic search.
 // Detections come out sorted by id (then centre), whichever path found them, so that the pose

@@ -150,6 +150,8 @@ TEST(RoiTracker, BoxesAreAlignedToTheDecimatedThresholdTilesAndInsideTheFrame) {
   EXPECT_GE(box.x + box.width, 45.1 + 48);
   EXPECT_GE(box.y + box.height, 61.0 + 48);
   EXPECT_EQ(plan.expected, std::vector<int>{3});
+  // 5 s later (a 0.2 Hz camera) the robot may be anywhere: the whole frame.
+  EXPECT_TRUE(p.Plan(5.0, cv::Size(1280, 720)).full);
 }
 
 }  // namespace
