@@ -65,11 +65,7 @@ stage ctest ctest --test-dir "$BUILD" --output-on-failure -j"$JOBS" --timeout 60
 # renderer runs under ASan in ChessboardRenderer.CornersAreWhereTheModelProjectsThem, calibration
 # in the CalibrateCamera tests).
 SAN_SLOW='CrossValidation\.HeldOutNllPicks.*|FrameRenderer\.RenderedFramesGiveFixesConsistentWithPropagatedCovariance|ChessboardTruth\.DefaultDetectorIsUnbiasedOnRenderedViews'
-# Left out under ASan (runs in the gcc ctest): its backlog bound (queue + workers + 1 = 4) is a
-# timing property that the ASan build's slower detection breaks (22 measured, 2026-12-18); to be
-# made timing-independent by its owner (issue 15).
-SAN_TIMING='LiveDetector\.AFasterSourceDropsFramesCountsThemAndKeepsTheBacklogBounded'
-SAN_EXCLUDE=${SAN_EXCLUDE-"^($SAN_SLOW|$SAN_TIMING)\$"}
+SAN_EXCLUDE=${SAN_EXCLUDE-"^($SAN_SLOW)\$"}
 if [ -n "$SAN_EXCLUDE" ]; then
   stage sanitize scripts/sanitize.sh -E "$SAN_EXCLUDE"
 else
