@@ -12,6 +12,7 @@
 #include "frontend/apriltag_detector.h"
 #include "frontend/internal.h"
 #include "io/csv.h"
+#include "io/robots.h"
 
 namespace ofsfuse::frontend {
 namespace {
@@ -110,8 +111,8 @@ MarkerMap ParseMarkersYaml(const std::string& text, const std::string& name) {
   std::set<std::string> top_seen;
   for (const auto& kv : root) {
     const std::string key = Scalar(kv.first);
-    if (key != "family" && key != "tags")
-      Fail(name, kv.first.Mark(), "unknown key '" + key + "' (expected family, tags)");
+    if (key != "family" && key != "tags" && key != "robots")
+      Fail(name, kv.first.Mark(), "unknown key '" + key + "' (expected family, tags, robots)");
     if (!top_seen.insert(key).second) Fail(name, kv.first.Mark(), "duplicate key '" + key + "'");
   }
   MarkerMap map;
@@ -128,7 +129,8 @@ MarkerMap ParseMarkersYaml(const std::string& text, const std::string& name) {
   std::map<int, int> first_line;
   // An id the family does not have can never be detected: a typo, not a marker.
   const int num_codes = AprilTagFamily(map.family).num_codes();
-  for (const YAML::Node& t : tags) {
+  const YAML::Node robots = root["robots"];
+  auto add = [&](const YAML::Node& t, const std::string& robot) {
     Marker m = ParseTag(name, t);
     if (m.id >= num_codes) {
       Fail(name, t["id"].Mark(),
@@ -140,7 +142,43 @@ MarkerMap ParseMarkersYaml(const std::string& text, const std::string& name) {
       Fail(name, t["id"].Mark(),
            "duplicate tag id " + std::to_string(m.id) + " (first at line " +
                std::to_string(it->second) + ")");
+    if (robots && robot.empty() && m.frame == MarkerFrame::kBody) {
+      Fail(name, t["frame"].Mark(),
+           "a body tag at the top level of a map with 'robots': put it under its robot");
+    }
+    if (!robot.empty() && m.frame != MarkerFrame::kBody) {
+      Fail(name, t["frame"].Mark(), "robot " + robot + ": expected body tags only, got ground");
+    }
+    m.robot = robot;
     map.tags.push_back(m);
+  };
+  for (const YAML::Node& t : tags) add(t, "");
+  if (robots) {
+    if (!robots.IsMap() || robots.size() == 0)
+      Fail(name, robots.Mark(), "'robots': expected a map of robot names to {tags: [...]}");
+    for (const auto& kv : robots) {
+      const std::string robot = Scalar(kv.first);
+      if (!io::IsValidRobotName(robot)) {
+        Fail(name, kv.first.Mark(),
+             "robot name " + io::csv::Echo(robot) + ": expected 1-32 characters of A-Z a-z 0-9 _ -");
+      }
+      for (const std::string& r : map.robots) {
+        if (r == robot) Fail(name, kv.first.Mark(), "duplicate robot '" + robot + "'");
+      }
+      const YAML::Node body = kv.second;
+      if (!body.IsMap()) Fail(name, body.Mark(), "robot " + robot + ": expected {tags: [...]}");
+      for (const auto& k2 : body) {
+        if (Scalar(k2.first) != "tags") {
+          Fail(name, k2.first.Mark(),
+               "unknown key '" + Scalar(k2.first) + "' in robot " + robot + " (expected tags)");
+        }
+      }
+      const YAML::Node rt = body["tags"];
+      if (!rt || !rt.IsSequence() || rt.size() == 0)
+        Fail(name, body.Mark(), "robot " + robot + ": expected a non-empty list 'tags'");
+      map.robots.push_back(robot);
+      for (const YAML::Node& t : rt) add(t, robot);
+    }
   }
   return map;
 }
@@ -155,13 +193,26 @@ std::string FormatMarkersYaml(const MarkerMap& markers) {
     const auto r = std::to_chars(buf, buf + sizeof buf, v);
     return std::string(buf, r.ptr);
   };
+  auto tag = [&](const Marker& m, const std::string& indent) {
+    std::string t = indent + "- id: " + std::to_string(m.id) + "\n";
+    t += indent + "  size: " + num(m.size_m) + "\n";
+    t += indent + "  frame: " + (m.frame == MarkerFrame::kBody ? "body" : "ground") + "\n";
+    t += indent + "  pose: [" + num(m.position.x()) + ", " + num(m.position.y()) + ", " +
+         num(m.position.z()) + ", " + num(m.yaw_rad) + "]\n";
+    return t;
+  };
   std::string out = "family: " + markers.family + "\ntags:\n";
   for (const Marker& m : markers.tags) {
-    out += "  - id: " + std::to_string(m.id) + "\n";
-    out += "    size: " + num(m.size_m) + "\n";
-    out += std::string("    frame: ") + (m.frame == MarkerFrame::kBody ? "body" : "ground") + "\n";
-    out += "    pose: [" + num(m.position.x()) + ", " + num(m.position.y()) + ", " +
-           num(m.position.z()) + ", " + num(m.yaw_rad) + "]\n";
+    if (m.robot.empty()) out += tag(m, "  ");
+  }
+  if (!markers.robots.empty()) {
+    out += "robots:\n";
+    for (const std::string& r : markers.robots) {
+      out += "  " + r + ":\n    tags:\n";
+      for (const Marker& m : markers.tags) {
+        if (m.robot == r) out += tag(m, "      ");
+      }
+    }
   }
   return out;
 }

@@ -7,6 +7,17 @@
 //       frame: body           # body | ground
 //       pose: [x, y, z, yaw]  # tag centre in B (body) or G (ground); m, rad
 //
+// Several robots under one camera (docs/file_formats.md "Several robots"): each robot's body
+// tags under its name, ground tags in `tags`:
+//
+//   tags:                     # ground tags only when `robots` is present
+//     - {id: 0, size: 0.08, frame: ground, pose: [x, y, z, yaw]}
+//   robots:
+//     r0:
+//       tags:
+//         - {id: 10, size: 0.05, frame: body, pose: [x, y, z, yaw]}
+//
+// Robot names as io::IsValidRobotName; ids unique over the whole file.
 // Tags lie flat, facing up (+z). Tag frame: the canonical image (apriltag_to_image) seen from
 // above, its column direction along +x_tag and its rows along -y_tag; yaw rotates the tag frame
 // about +z of the parent frame.
@@ -28,11 +39,13 @@ struct Marker {
   MarkerFrame frame = MarkerFrame::kBody;
   Eigen::Vector3d position = Eigen::Vector3d::Zero();  // tag centre in the parent frame, m
   double yaw_rad = 0.0;
+  std::string robot;  // body tags of a multi-robot map: the robot's name; empty otherwise
 };
 
 struct MarkerMap {
   std::string family = "tag36h11";
   std::vector<Marker> tags;  // ids unique
+  std::vector<std::string> robots;  // multi-robot map: the robots in file order; empty: one robot
   // nullptr when the id is not in the map.
   const Marker* Find(int id) const;
 };
@@ -45,7 +58,8 @@ std::array<Eigen::Vector3d, 4> MarkerCorners(const Marker& marker);
 // yaml-cpp reader. Throws InputError("NAME:LINE:COLUMN: ...") for YAML syntax errors, unknown
 // keys (top level or per tag), missing keys (id, size, frame, pose; family defaults to tag36h11),
 // an unknown family, a negative or non-integer id, duplicate ids, a frame other than
-// body/ground, size <= 0, a pose that is not 4 finite numbers, or no tags.
+// body/ground, size <= 0, a pose that is not 4 finite numbers, or no tags; with `robots`: a bad
+// robot name, a robot without tags, a ground tag under a robot, a body tag at the top level.
 MarkerMap ParseMarkersYaml(const std::string& text, const std::string& name);
 MarkerMap ReadMarkersYaml(const std::string& path);
 // Writes the format above (atomically via PATH.tmp); ParseMarkersYaml reads it back exactly.

@@ -2,6 +2,7 @@
 
 #include <cmath>
 
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
 #include "core/error.h"
@@ -9,6 +10,7 @@
 
 namespace ofsfuse::frontend {
 namespace {
+using ::testing::HasSubstr;
 
 const char* const kGood =
     "family: tag36h11\n"
@@ -154,6 +156,57 @@ TEST(CameraYaml, MalformedYamlIsRejectedBeforeOpenCvParsesIt) {
   const std::string text =
       "%YAML:1.0\n---camera_matrecvv-a: [ 1, 2 ]\n 1, -a: [ 1, 2 ]\n 1, 2 ]\n";
   EXPECT_NE(CameraYamlError(text).find("expected valid YAML"), std::string::npos);
+}
+
+
+// Several robots: body tags per robot under `robots`, ground tags in `tags`; round trip exact;
+// malformed maps name line and column.
+constexpr const char* kRobotsYaml =
+    "family: tag36h11\n"
+    "tags:\n"
+    "  - {id: 0, size: 0.08, frame: ground, pose: [0.5, 0.3, 0, 0]}\n"
+    "robots:\n"
+    "  r0:\n"
+    "    tags:\n"
+    "      - {id: 10, size: 0.05, frame: body, pose: [0, 0, 0.05, 0]}\n"
+    "  r1:\n"
+    "    tags:\n"
+    "      - {id: 11, size: 0.05, frame: body, pose: [0.1, 0, 0.05, 0.5]}\n"
+    "      - {id: 12, size: 0.05, frame: body, pose: [-0.1, 0, 0.05, 0]}\n";
+
+std::string MarkersError(const std::string& text) {
+  try {
+    ParseMarkersYaml(text, "m.yaml");
+  } catch (const InputError& e) {
+    return e.what();
+  }
+  return "<no InputError>";
+}
+
+TEST(MarkersYaml, RobotsFormParsesAndRoundTrips) {
+  const MarkerMap m = ParseMarkersYaml(kRobotsYaml, "m.yaml");
+  ASSERT_EQ(m.robots, (std::vector<std::string>{"r0", "r1"}));
+  ASSERT_EQ(m.tags.size(), 4u);
+  EXPECT_EQ(m.Find(0)->robot, "");
+  EXPECT_EQ(m.Find(10)->robot, "r0");
+  EXPECT_EQ(m.Find(12)->robot, "r1");
+  EXPECT_DOUBLE_EQ(m.Find(11)->yaw_rad, 0.5);
+  const MarkerMap back = ParseMarkersYaml(FormatMarkersYaml(m), "m.yaml");
+  EXPECT_EQ(FormatMarkersYaml(back), FormatMarkersYaml(m));
+  EXPECT_EQ(back.Find(12)->robot, "r1");
+}
+
+TEST(MarkersYaml, RobotsFormErrorsNameLineAndColumn) {
+  const std::string y = kRobotsYaml;
+  EXPECT_THAT(MarkersError(Replace(y, "  r1:", "  r 1:")), HasSubstr("m.yaml:8:3: robot name"));
+  EXPECT_THAT(MarkersError(Replace(y, "id: 12", "id: 10")), HasSubstr("m.yaml:11:14: duplicate tag id 10"));
+  EXPECT_THAT(MarkersError(Replace(y, "id: 11, size: 0.05, frame: body", "id: 11, size: 0.05, frame: ground")),
+              HasSubstr("m.yaml:10:37: robot r1: expected body tags only"));
+  EXPECT_THAT(MarkersError(Replace(y, "frame: ground", "frame: body")),
+              HasSubstr("m.yaml:3:32: a body tag at the top level"));
+  EXPECT_THAT(MarkersError(Replace(y, "  r0:\n    tags:", "  r0:\n    tagz:")),
+              HasSubstr("m.yaml:6:5: unknown key 'tagz' in robot r0"));
+  EXPECT_THAT(MarkersError(y + "  r0:\n    tags: []\n"), HasSubstr("m.yaml:"));
 }
 
 }  // namespace
