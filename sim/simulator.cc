@@ -43,6 +43,9 @@ bool InDropout(const std::vector<Dropout>& dropouts, int sensor, double t) {
 }
 
 void Validate(const SimConfig& c, int num_sensors) {
+  if (c.motion && c.scenario != Scenario::kPhase2) {
+    throw InputError("simulate: a given body motion (several robots) needs --scenario phase2");
+  }
   if (c.ofs_rate_hz > 0.0 && c.ofs_rate_hz < 1.0) {
     throw InputError("simulate: --ofs-rate must be at least 1 Hz, got " +
                      std::to_string(c.ofs_rate_hz));
@@ -145,7 +148,7 @@ Rig TrueRig(int left_handed_sensor) {
 
 SimRun Simulate(const SimConfig& config) {
   SimRun run;
-  run.rig = TrueRig(config.left_handed_sensor);
+  run.rig = config.rig ? *config.rig : TrueRig(config.left_handed_sensor);
   const int n_sensors = static_cast<int>(run.rig.sensors.size());
   Validate(config, n_sensors);
 
@@ -158,7 +161,7 @@ SimRun Simulate(const SimConfig& config) {
 
   // --- Motion and timing.
   const bool phase1 = config.scenario == Scenario::kPhase1;
-  std::unique_ptr<BodyMotion> motion;
+  std::shared_ptr<const BodyMotion> motion;
   std::vector<double> step_fix_times;
   double duration_s;
   if (phase1) {
@@ -175,7 +178,12 @@ SimRun Simulate(const SimConfig& config) {
     motion = std::move(plan);
   } else {
     duration_s = config.duration_s > 0.0 ? config.duration_s : 120.0;
-    motion = std::make_unique<ManualMotion>(duration_s, motion_rng);
+    if (config.motion) {
+      if (config.duration_s <= 0.0) duration_s = config.motion->Duration();
+      motion = config.motion;
+    } else {
+      motion = std::make_unique<ManualMotion>(duration_s, motion_rng);
+    }
   }
   const double rate_hz = config.ofs_rate_hz > 0.0 ? config.ofs_rate_hz : (phase1 ? 10.0 : 100.0);
   const double dt = 1.0 / rate_hz;

@@ -4,6 +4,8 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -12,6 +14,8 @@
 #include "core/types.h"
 
 namespace ofsfuse::sim {
+
+class BodyMotion;  // sim/motion.h
 
 enum class Scenario {
   kPhase1,  // thesis slide tests (tabs. 5.2/5.3): steps, OFS 10 Hz, a camera fix at each step end
@@ -101,6 +105,11 @@ struct SimConfig {
   // and every bias model predicts a held-out fix equally well (tests/graph/
   // cross_validation_test.cc, docs/drift.md). >= 0; 0 is no drift of the chosen kind.
   double drift_strength = 1.0;
+  // Several robots (sim/formation.h): the body motion and the true rig to simulate instead of
+  // the scenario's (null / nullopt: the scenario's, the default). Phase2 only; duration_s <= 0
+  // takes the motion's Duration().
+  std::shared_ptr<const BodyMotion> motion;
+  std::optional<Rig> rig;
 };
 
 // One rigid step of phase1 (the rows of calibrate-ofs' motions.csv): delta = T_start^-1 T_end in
