@@ -8,6 +8,7 @@ namespace ofsfuse::graph {
 int StateSize(StateKind kind) {
   switch (kind) {
     case StateKind::kPose:
+    case StateKind::kCameraCorrection:
       return 3;
     case StateKind::kTimeOffset:
     case StateKind::kBiasTurnLoss:
@@ -33,6 +34,8 @@ const char* ToString(StateKind kind) {
       return "time_offset";
     case StateKind::kBiasTurnLoss:
       return "bias_turn_loss";
+    case StateKind::kCameraCorrection:
+      return "camera_correction";
   }
   return "?";
 }
@@ -57,6 +60,8 @@ const char* ToString(FactorKind kind) {
       return "time_offset_prior";
     case FactorKind::kGap:
       return "gap";
+    case FactorKind::kCameraCorrectionPrior:
+      return "camera_correction_prior";
   }
   return "?";
 }

@@ -30,6 +30,8 @@ enum class StateKind {
   kBiasScale,     // s of one sensor at one bias node, dimensionless (2)
   kTimeOffset,    // td, the camera clock's offset: a fix stamped t was taken at t + td, s (1)
   kBiasTurnLoss,  // k of one sensor at one bias node: motion lost per rad/s of yaw rate, s/rad (1)
+  kCameraCorrection,  // one camera frame's shared correction (dx, dy, dyaw), m, m, rad (3;
+                      // several robots: factors/shared_camera_fix_factor.h)
 };
 int StateSize(StateKind kind);
 solver::Chart StateChart(StateKind kind);
@@ -45,6 +47,7 @@ enum class FactorKind {
   kMarginalPrior,  // the window's marginalization prior
   kTimeOffsetPrior,  // zero-mean prior on the camera time offset
   kGap,            // weak relative pose across a time gap (factors/pose_gap_factor.h)
+  kCameraCorrectionPrior,  // zero-mean prior on a frame's shared camera correction
 };
 const char* ToString(FactorKind kind);
 
