@@ -5,6 +5,7 @@
 // Progress per stage on stderr, the comparison table on stdout.
 #include <algorithm>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <memory>
@@ -12,6 +13,8 @@
 
 #include "apps/commands.h"
 #include "core/error.h"
+#include "io/output_set.h"
+#include "pipeline/multi_robot.h"
 #include "pipeline/run.h"
 
 namespace ofsfuse {
@@ -54,7 +57,44 @@ std::string CommandLine() {
   return out;
 }
 
+// A multi-robot folder (rig_<robot>.yaml): the joint smoother, each robot alone, the metrics
+// (pipeline/multi_robot.h). No detection, KF, EKF or report for several robots yet.
+void RunMultiRobotFolder(RunArgs& a) {
+  const pipeline::MultiRobotFolder folder = pipeline::ScanMultiRobotFolder(a.dir);
+  const std::string out_dir = a.options.out_dir.empty() ? a.dir + "/out" : a.options.out_dir;
+  io::OutputSet outputs("run");
+  for (const std::string& p : folder.rig) outputs.AddInput("DIR", p);
+  for (const std::string& p : folder.ofs) outputs.AddInput("DIR", p);
+  for (const std::string& p : folder.truth) outputs.AddInput("DIR", p);
+  outputs.AddInput("DIR", folder.camera_csv);
+  outputs.AddInput("DIR", folder.camera_frames);
+  for (const std::string& p : pipeline::MultiRobotOutputPaths(out_dir, folder)) {
+    outputs.AddOutput("--out", p);
+  }
+  outputs.CheckPaths();
+  outputs.CheckKinds();
+  graph::BatchSmootherOptions o;
+  if (!a.options.smoother_config.empty()) {
+    throw InputError("run: --config is not supported for a multi-robot folder yet");
+  }
+  if (!a.options.bias_model.empty()) o.bias_model = ParseBiasModel(a.options.bias_model);
+  o.covariance = !a.no_covariance;
+  const pipeline::MultiRobotRun run =
+      pipeline::RunMultiRobot(folder, o, a.quiet ? nullptr : &std::cerr);
+  std::error_code ec;
+  std::filesystem::create_directories(out_dir, ec);
+  if (ec) throw std::runtime_error(out_dir + ": cannot create: " + ec.message());
+  pipeline::StageMultiRobotOutputs(out_dir, run, &outputs);
+  outputs.Commit();
+  std::fputs(pipeline::MultiRobotTable(run).c_str(), stdout);
+  for (const std::string& w : run.joint.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
+}
+
 void RunRun(RunArgs& a) {
+  if (pipeline::IsMultiRobotFolder(a.dir)) {
+    RunMultiRobotFolder(a);
+    return;
+  }
   a.options.command_line = CommandLine();
   a.options.report = !a.no_report;
   a.options.covariance = !a.no_covariance;

@@ -44,6 +44,8 @@
 #include "io/files.h"
 #include "io/output_set.h"
 #include "pipeline/lab_run.h"
+#include "pipeline/multi_robot.h"
+#include "sim/formation.h"
 #include "sim/simulator.h"
 
 namespace ofsfuse {
@@ -74,6 +76,11 @@ struct SimulateArgs {
   bool quiet = false;
   frontend::LabErrorOptions lab = Unset();
   std::uint64_t lab_seed = 0;  // 0: --seed
+  // --robots N (2-4): a formation run (sim/formation.h, docs/multi_robot.md).
+  int robots = 0;
+  double frame_sigma_xy = 0.0015, frame_sigma_yaw_deg = 0.1;
+  double survey_sigma_xy = 0.003, survey_sigma_yaw_deg = 0.2;
+  double own_sigma_scale = 1.0;
 };
 
 // The frame times of --video: video_times.csv beside the video (as a run folder has it).
@@ -197,7 +204,53 @@ std::string MotionsCsv(const std::vector<sim::SlideMotion>& motions) {
   return text;
 }
 
+// --robots N: the formation run's files (pipeline/multi_robot.h).
+void RunSimulateRobots(const SimulateArgs& args) {
+  if (args.images) throw InputError("--robots: --images is not supported for several robots yet");
+  if (!args.dropouts.empty() || args.left_handed >= 0 || args.outliers > 0.0) {
+    throw InputError("--robots: --dropout, --left-handed and --camera-outliers are one-robot "
+                     "options");
+  }
+  io::OutputSet outputs("simulate");
+  for (const std::string& p : pipeline::FormationRunPaths(args.out, std::max(args.robots, 0))) {
+    outputs.AddOutput("--out", p);
+  }
+  outputs.CheckPaths();
+  outputs.CheckKinds();
+  sim::FormationConfig fc;
+  fc.base.scenario = sim::ParseScenario(args.scenario);
+  fc.base.drift = sim::ParseDrift(args.drift);
+  fc.base.drift_strength = args.drift_strength;
+  fc.base.seed = args.seed;
+  fc.base.duration_s = args.duration;
+  fc.base.ofs_rate_hz = args.ofs_rate;
+  fc.base.camera_rate_hz = args.camera_rate;
+  fc.base.camera_time_offset_s = args.camera_time_offset;
+  fc.robots = args.robots;
+  fc.frame_sigma_xy_m = args.frame_sigma_xy;
+  fc.frame_sigma_yaw_rad = args.frame_sigma_yaw_deg * kPi / 180.0;
+  fc.survey_sigma_xy_m = args.survey_sigma_xy;
+  fc.own_sigma_scale = args.own_sigma_scale;
+  fc.survey_sigma_yaw_rad = args.survey_sigma_yaw_deg * kPi / 180.0;
+  const sim::FormationRun run = sim::SimulateFormation(fc);
+  std::error_code ec;
+  std::filesystem::create_directories(args.out, ec);
+  if (ec) throw std::runtime_error(fmt::format("{}: cannot create: {}", args.out, ec.message()));
+  pipeline::StageFormationRun(args.out, run, &outputs);
+  outputs.Commit();
+  if (args.quiet) return;
+  std::fprintf(stderr,
+               "simulate %s seed %llu: %d robots, %zu epochs each, %zu camera frames; closest "
+               "approach of two robots %.3f m\n",
+               args.scenario.c_str(), static_cast<unsigned long long>(args.seed), args.robots,
+               run.robots[0].ofs.epochs.size(), run.frames.size(), run.min_distance_m);
+}
+
 void RunSimulate(const SimulateArgs& args) {
+  if (args.robots != 0) {
+    RunSimulateRobots(args);
+    return;
+  }
   const std::filesystem::path out_dir(args.out);
   io::OutputSet outputs("simulate");
   outputs.AddInput("--intrinsics", args.intrinsics);
@@ -377,6 +430,25 @@ void SetupSimulate(CLI::App& app) {
   cmd->add_option("--lab-seed", args->lab_seed,
                   "with --images: realisation of the calibration/survey/placement errors "
                   "(default: --seed)");
+  cmd->add_option("--robots", args->robots,
+                  "2-4: several robots in formation under one camera (rig_<r>.yaml, ofs_<r>.csv, "
+                  "truth_<r>.csv, camera.csv with a robot column, camera_frames.csv; "
+                  "docs/multi_robot.md)");
+  cmd->add_option("--frame-sigma-xy", args->frame_sigma_xy,
+                  "--robots: sd of each frame's shared ground-fit error, m per axis")
+      ->capture_default_str();
+  cmd->add_option("--frame-sigma-yaw", args->frame_sigma_yaw_deg,
+                  "--robots: sd of each frame's shared ground-fit yaw error, deg")
+      ->capture_default_str();
+  cmd->add_option("--own-sigma-scale", args->own_sigma_scale,
+                  "--robots: each robot's own fix error, the rig camera sigmas (tab. 5.4) times this")
+      ->capture_default_str();
+  cmd->add_option("--survey-sigma-xy", args->survey_sigma_xy,
+                  "--robots: sd of the run's constant ground-survey error, m per axis")
+      ->capture_default_str();
+  cmd->add_option("--survey-sigma-yaw", args->survey_sigma_yaw_deg,
+                  "--robots: sd of the run's constant ground-survey yaw error, deg")
+      ->capture_default_str();
   cmd->callback([args]() { RunSimulate(*args); });
 }
 

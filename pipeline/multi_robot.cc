@@ -1,0 +1,328 @@
+#include "pipeline/multi_robot.h"
+
+#include <Eigen/Cholesky>
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fmt/core.h>
+#include <map>
+
+#include "core/error.h"
+#include "io/files.h"
+#include "io/robots.h"
+
+namespace ofsfuse::pipeline {
+namespace fs = std::filesystem;
+
+namespace {
+
+std::string Join(const std::string& dir, const std::string& name) {
+  return (fs::path(dir) / name).string();
+}
+
+// Robot names of the rig_<robot>.yaml files in dir, sorted.
+std::vector<std::string> RigNames(const std::string& dir) {
+  std::vector<std::string> names;
+  std::error_code ec;
+  for (const fs::directory_entry& e : fs::directory_iterator(dir, ec)) {
+    const std::string f = e.path().filename().string();
+    if (f.size() > 9 && f.rfind("rig_", 0) == 0 && f.substr(f.size() - 5) == ".yaml") {
+      names.push_back(f.substr(4, f.size() - 9));
+    }
+  }
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+bool Exists(const std::string& p) {
+  std::error_code ec;
+  return fs::is_regular_file(p, ec);
+}
+
+// Index of the point of traj at t (within 1e-9 s), -1 when none.
+int PointAt(const Trajectory& traj, double t) {
+  const auto it = std::lower_bound(traj.points.begin(), traj.points.end(), t - 1e-9,
+                                   [](const TrajectoryPoint& p, double v) { return p.t < v; });
+  if (it == traj.points.end() || std::abs(it->t - t) > 1e-9) return -1;
+  return static_cast<int>(it - traj.points.begin());
+}
+
+struct Errors {
+  double sum_xy2 = 0.0, sum_yaw2 = 0.0, sum_nees = 0.0;
+  int n = 0, n_nees = 0;
+  void Add(const SE2d& est, const SE2d& truth, const Cov3* cov) {
+    const Eigen::Vector3d e(est.x() - truth.x(), est.y() - truth.y(),
+                            WrapAngle(est.yaw() - truth.yaw()));
+    sum_xy2 += e.head<2>().squaredNorm();
+    sum_yaw2 += e(2) * e(2);
+    ++n;
+    if (cov != nullptr) {
+      Eigen::LDLT<Cov3> ldlt(*cov);
+      if (ldlt.info() == Eigen::Success) {
+        sum_nees += e.dot(ldlt.solve(e));
+        ++n_nees;
+      }
+    }
+  }
+  double rmse_xy_mm() const { return n ? 1e3 * std::sqrt(sum_xy2 / n) : 0.0; }
+  double rmse_yaw_deg() const { return n ? std::sqrt(sum_yaw2 / n) * 180.0 / kPi : 0.0; }
+  double nees() const { return n_nees ? sum_nees / n_nees : 0.0; }
+};
+
+nlohmann::json Metrics(const MultiRobotRun& run, const std::vector<Trajectory>& truth) {
+  const int n = static_cast<int>(truth.size());
+  const std::vector<std::string>& names = run.folder.names;
+  nlohmann::json pairs = nlohmann::json::array(), robots = nlohmann::json::array();
+  // Joint relative rows by (from, to): from < to.
+  std::map<std::pair<int, int>, Errors> joint_rel;
+  for (const graph::RelativePose& r : run.joint.relative) {
+    if (r.from >= r.to) continue;
+    const int ia = PointAt(truth[r.from], r.t), ib = PointAt(truth[r.to], r.t);
+    if (ia < 0 || ib < 0) continue;
+    const SE2d rel_true = truth[r.from].points[ia].T_GB.Between(truth[r.to].points[ib].T_GB);
+    joint_rel[{r.from, r.to}].Add(r.T, rel_true, run.joint.relative_has_cov ? &r.cov : nullptr);
+  }
+  for (int a = 0; a < n; ++a) {
+    for (int b = a + 1; b < n; ++b) {
+      Errors ind;
+      const Trajectory &ea = run.independent[a].trajectory, &eb = run.independent[b].trajectory;
+      for (const TrajectoryPoint& p : ea.points) {
+        const int kb = PointAt(eb, p.t), ta = PointAt(truth[a], p.t), tb = PointAt(truth[b], p.t);
+        if (kb < 0 || ta < 0 || tb < 0) continue;
+        ind.Add(p.T_GB.Between(eb.points[kb].T_GB),
+                truth[a].points[ta].T_GB.Between(truth[b].points[tb].T_GB), nullptr);
+      }
+      const Errors& j = joint_rel[{a, b}];
+      nlohmann::json pj = {{"from", names[a]},
+                           {"to", names[b]},
+                           {"epochs", j.n},
+                           {"relative_rmse_xy_mm", j.rmse_xy_mm()},
+                           {"independent_relative_rmse_xy_mm", ind.rmse_xy_mm()},
+                           {"relative_rmse_yaw_deg", j.rmse_yaw_deg()},
+                           {"independent_relative_rmse_yaw_deg", ind.rmse_yaw_deg()},
+                           {"ratio_xy", ind.rmse_xy_mm() > 0 ? j.rmse_xy_mm() / ind.rmse_xy_mm()
+                                                             : 0.0}};
+      if (run.joint.relative_has_cov) pj["relative_nees"] = j.nees();
+      pairs.push_back(pj);
+    }
+  }
+  for (int r = 0; r < n; ++r) {
+    Errors joint, ind;
+    const Trajectory& tj = run.joint.trajectories[r];
+    for (const TrajectoryPoint& p : tj.points) {
+      const int k = PointAt(truth[r], p.t);
+      if (k >= 0) joint.Add(p.T_GB, truth[r].points[k].T_GB, tj.has_cov ? &p.cov : nullptr);
+    }
+    for (const TrajectoryPoint& p : run.independent[r].trajectory.points) {
+      const int k = PointAt(truth[r], p.t);
+      if (k >= 0) ind.Add(p.T_GB, truth[r].points[k].T_GB, nullptr);
+    }
+    nlohmann::json rj = {{"robot", names[r]},
+                         {"absolute_rmse_xy_mm", joint.rmse_xy_mm()},
+                         {"independent_absolute_rmse_xy_mm", ind.rmse_xy_mm()},
+                         {"absolute_rmse_yaw_deg", joint.rmse_yaw_deg()},
+                         {"independent_absolute_rmse_yaw_deg", ind.rmse_yaw_deg()}};
+    if (tj.has_cov) rj["absolute_nees"] = joint.nees();
+    robots.push_back(rj);
+  }
+  return {{"pairs", pairs}, {"robots", robots}};
+}
+
+}  // namespace
+
+bool IsMultiRobotFolder(const std::string& dir) { return !RigNames(dir).empty(); }
+
+MultiRobotFolder ScanMultiRobotFolder(const std::string& dir) {
+  std::error_code ec;
+  if (!fs::is_directory(dir, ec)) throw InputError(dir + ": not a directory");
+  MultiRobotFolder f;
+  f.dir = dir;
+  f.names = RigNames(dir);
+  if (Exists(Join(dir, "rig.yaml"))) {
+    throw InputError(Join(dir, "rig.yaml") +
+                     ": a one-robot rig beside rig_<robot>.yaml files; a run folder is one or "
+                     "the other (docs/run_folder.md)");
+  }
+  if (f.names.size() < 2) {
+    throw InputError(dir + ": one rig_<robot>.yaml only; a multi-robot folder needs two or more "
+                           "(one robot: rig.yaml, ofs.csv)");
+  }
+  for (const std::string& n : f.names) {
+    if (!io::IsValidRobotName(n)) {
+      throw InputError(Join(dir, "rig_" + n + ".yaml") +
+                       ": robot name '" + n + "' not 1-32 characters of A-Z a-z 0-9 _ -");
+    }
+    f.rig.push_back(Join(dir, "rig_" + n + ".yaml"));
+    f.ofs.push_back(Join(dir, "ofs_" + n + ".csv"));
+    if (!Exists(f.ofs.back())) {
+      throw InputError(f.ofs.back() + ": missing (rig_" + n +
+                       ".yaml is there; see docs/run_folder.md)");
+    }
+    const std::string truth = Join(dir, "truth_" + n + ".csv");
+    f.truth.push_back(Exists(truth) ? truth : "");
+  }
+  f.camera_csv = Join(dir, "camera.csv");
+  if (!Exists(f.camera_csv)) {
+    throw InputError(f.camera_csv + ": missing (a multi-robot folder needs camera.csv with a "
+                                    "robot column)");
+  }
+  if (Exists(Join(dir, "camera_frames.csv"))) f.camera_frames = Join(dir, "camera_frames.csv");
+  return f;
+}
+
+std::vector<std::string> FormationRunPaths(const std::string& dir, int robots) {
+  std::vector<std::string> p = {Join(dir, "camera.csv"), Join(dir, "camera_frames.csv"),
+                                Join(dir, "formation.json")};
+  for (int r = 0; r < robots; ++r) {
+    const std::string n = "r" + std::to_string(r);
+    for (const std::string& f : {"rig_" + n + ".yaml", "ofs_" + n + ".csv", "truth_" + n + ".csv"})
+      p.push_back(Join(dir, f));
+  }
+  return p;
+}
+
+void StageFormationRun(const std::string& dir, const sim::FormationRun& run, io::OutputSet* out) {
+  std::vector<io::RobotFix> fixes;
+  const size_t n_frames = run.frames.size();
+  for (size_t j = 0; j < n_frames; ++j) {
+    for (size_t r = 0; r < run.robots.size(); ++r) {
+      fixes.push_back({run.names[r], run.robots[r].camera[j]});
+    }
+  }
+  out->Stage(Join(dir, "camera.csv"), io::RobotCameraCsvText(Join(dir, "camera.csv"), fixes));
+  std::vector<io::FrameError> frames;
+  for (const sim::SharedFrame& f : run.frames) frames.push_back({f.t, f.cov});
+  out->Stage(Join(dir, "camera_frames.csv"),
+             io::CameraFramesCsvText(Join(dir, "camera_frames.csv"), frames));
+  nlohmann::json deltas = nlohmann::json::array();
+  for (const sim::SharedFrame& f : run.frames) {
+    deltas.push_back({f.t, f.delta(0), f.delta(1), f.delta(2)});
+  }
+  const nlohmann::json truth = {
+      {"robots", run.names},
+      {"min_distance_m", run.min_distance_m},
+      {"survey_error", {run.survey_delta(0), run.survey_delta(1), run.survey_delta(2)}},
+      {"frame_errors_t_dx_dy_dyaw", deltas}};
+  out->Stage(Join(dir, "formation.json"), truth.dump(1) + "\n");
+  for (size_t r = 0; r < run.robots.size(); ++r) {
+    const std::string& n = run.names[r];
+    const std::string rig = Join(dir, "rig_" + n + ".yaml"), ofs = Join(dir, "ofs_" + n + ".csv"),
+                      tr = Join(dir, "truth_" + n + ".csv");
+    out->Stage(rig, io::RigYamlText(rig, run.robots[r].rig));
+    out->Stage(ofs, io::OfsCsvText(ofs, run.robots[r].ofs));
+    out->Stage(tr, io::TrajectoryCsvText(tr, run.robots[r].truth));
+  }
+}
+
+MultiRobotRun RunMultiRobot(const MultiRobotFolder& folder,
+                            const graph::BatchSmootherOptions& options, std::ostream* log) {
+  MultiRobotRun run;
+  run.folder = folder;
+  const int n = static_cast<int>(folder.names.size());
+  std::vector<graph::RobotInput> in(n);
+  for (int r = 0; r < n; ++r) {
+    in[r].name = folder.names[r];
+    in[r].rig = io::ReadRigYaml(folder.rig[r]);
+    in[r].log = io::ReadOfsCsv(folder.ofs[r], static_cast<int>(in[r].rig.sensors.size()));
+  }
+  std::map<std::string, int> index;
+  for (int r = 0; r < n; ++r) index[folder.names[r]] = r;
+  const std::string text = io::ReadFile(folder.camera_csv);
+  const std::vector<io::RobotFix> fixes = io::ParseRobotCameraCsv(text, folder.camera_csv);
+  for (size_t k = 0; k < fixes.size(); ++k) {
+    const auto it = index.find(fixes[k].robot);
+    if (it == index.end()) {
+      // Line k + 2: one header line, rows in file order.
+      throw InputError(fmt::format("{}:{}: robot '{}' has no rig_{}.yaml in {}", folder.camera_csv,
+                                   k + 2, fixes[k].robot, fixes[k].robot, folder.dir));
+    }
+    in[it->second].fixes.push_back(fixes[k].fix);
+  }
+  std::vector<graph::FrameCovariance> frames;
+  if (!folder.camera_frames.empty()) {
+    for (const io::FrameError& e : io::ReadCameraFramesCsv(folder.camera_frames)) {
+      frames.push_back({e.t, e.cov});
+    }
+  }
+  if (log) *log << "run: " << n << " robots, " << fixes.size() << " fixes in " << frames.size()
+                << " frames; joint smoother\n";
+  run.joint = graph::SolveMultiRobot(in, frames, options);
+  graph::BatchSmootherOptions alone = options;
+  alone.covariance = false;
+  for (int r = 0; r < n; ++r) {
+    if (log) *log << "run: robot " << folder.names[r] << " alone (independent smoother)\n";
+    run.independent.push_back(graph::BatchSmoother(alone).Solve(in[r].rig, in[r].log, in[r].fixes));
+  }
+  run.has_truth = std::all_of(folder.truth.begin(), folder.truth.end(),
+                              [](const std::string& t) { return !t.empty(); });
+  if (run.has_truth) {
+    std::vector<Trajectory> truth;
+    for (const std::string& t : folder.truth) truth.push_back(io::ReadTrajectoryCsv(t));
+    run.metrics = Metrics(run, truth);
+  }
+  return run;
+}
+
+std::vector<std::string> MultiRobotOutputPaths(const std::string& out_dir,
+                                               const MultiRobotFolder& folder) {
+  std::vector<std::string> p = {Join(out_dir, "relative.csv"),
+                                Join(out_dir, "camera_correction.csv"),
+                                Join(out_dir, "metrics.json")};
+  for (const std::string& n : folder.names) {
+    p.push_back(Join(out_dir, "traj_" + n + ".csv"));
+    p.push_back(Join(out_dir, "independent_" + n + ".csv"));
+  }
+  return p;
+}
+
+void StageMultiRobotOutputs(const std::string& out_dir, const MultiRobotRun& run,
+                            io::OutputSet* out) {
+  const std::vector<std::string>& names = run.folder.names;
+  std::vector<io::RelativeRow> rows;
+  rows.reserve(run.joint.relative.size());
+  for (const graph::RelativePose& r : run.joint.relative) {
+    rows.push_back({r.t, names[r.from], names[r.to], r.T, r.cov});
+  }
+  const std::string rel = Join(out_dir, "relative.csv");
+  out->Stage(rel, io::RelativeCsvText(rel, rows, run.joint.relative_has_cov));
+  const std::string corr = Join(out_dir, "camera_correction.csv");
+  if (!run.joint.corrections.points.empty()) {
+    out->Stage(corr, io::TrajectoryCsvText(corr, run.joint.corrections));
+  }
+  for (size_t r = 0; r < names.size(); ++r) {
+    const std::string tj = Join(out_dir, "traj_" + names[r] + ".csv");
+    out->Stage(tj, io::TrajectoryCsvText(tj, run.joint.trajectories[r]));
+    const std::string ti = Join(out_dir, "independent_" + names[r] + ".csv");
+    out->Stage(ti, io::TrajectoryCsvText(ti, run.independent[r].trajectory));
+  }
+  if (run.has_truth) out->Stage(Join(out_dir, "metrics.json"), run.metrics.dump(1) + "\n");
+}
+
+std::string MultiRobotTable(const MultiRobotRun& run) {
+  std::string s;
+  s += fmt::format("joint: {} fixes through {} frame corrections, {} independent; {} iterations, "
+                   "{:.3f} s solve\n",
+                   run.joint.fixes_shared, run.joint.corrections.points.size(),
+                   run.joint.fixes_independent, run.joint.solver.iterations,
+                   run.joint.solver.solve_time_s);
+  if (!run.has_truth) return s;
+  s += "pair        relative xy RMSE mm: joint  independent  ratio   NEES (3)\n";
+  for (const auto& p : run.metrics["pairs"]) {
+    s += fmt::format("{:>4} -> {:<4}                {:7.3f}  {:11.3f}  {:5.3f}   {}\n",
+                     p["from"].get<std::string>(), p["to"].get<std::string>(),
+                     p["relative_rmse_xy_mm"].get<double>(),
+                     p["independent_relative_rmse_xy_mm"].get<double>(),
+                     p["ratio_xy"].get<double>(),
+                     p.contains("relative_nees") ? fmt::format("{:.2f}", p["relative_nees"].get<double>())
+                                                 : "-");
+  }
+  s += "robot       absolute xy RMSE mm: joint  independent\n";
+  for (const auto& r : run.metrics["robots"]) {
+    s += fmt::format("{:<12}                {:7.3f}  {:11.3f}\n", r["robot"].get<std::string>(),
+                     r["absolute_rmse_xy_mm"].get<double>(),
+                     r["independent_absolute_rmse_xy_mm"].get<double>());
+  }
+  return s;
+}
+
+}  // namespace ofsfuse::pipeline

@@ -1,0 +1,73 @@
+// Several robots under one camera (issue 16; docs/run_folder.md "Several robots",
+// docs/multi_robot.md): the multi-robot run folder, the simulator's files for it, and the run
+// `ofsfuse run DIR` does on it (the joint smoother, each robot's own batch smoother, the metrics
+// against truth).
+//
+//   rig_<robot>.yaml      required, one per robot (their names define the robots)
+//   ofs_<robot>.csv       required, one per rig
+//   camera.csv            required, with a `robot` column (io/robots.h)
+//   camera_frames.csv     optional  each frame's shared error covariance; without it every fix
+//                                   is independent (the joint solve then equals the per-robot
+//                                   ones)
+//   truth_<robot>.csv     optional  ground truth per robot: OUT/metrics.json
+//   markers.yaml          optional  with a `robots:` map of body tags (frontend/markers.h)
+// A folder with rig.yaml is a one-robot folder (pipeline/run_folder.h); both is an error.
+#pragma once
+
+#include <nlohmann/json.hpp>
+#include <ostream>
+#include <string>
+#include <vector>
+
+#include "graph/batch_smoother.h"
+#include "graph/multi_robot_smoother.h"
+#include "io/output_set.h"
+#include "sim/formation.h"
+
+namespace ofsfuse::pipeline {
+
+struct MultiRobotFolder {
+  std::string dir;
+  std::vector<std::string> names;  // sorted
+  std::vector<std::string> rig, ofs, truth;  // per robot; truth empty when absent
+  std::string camera_csv, camera_frames;      // camera_frames empty when absent
+};
+
+// Whether DIR holds rig_<robot>.yaml files.
+bool IsMultiRobotFolder(const std::string& dir);
+// InputError naming the missing file: "DIR/ofs_r1.csv: missing (rig_r1.yaml is there; see
+// docs/run_folder.md)", a bad robot name in a file name, rig.yaml beside rig_*.yaml, one robot.
+MultiRobotFolder ScanMultiRobotFolder(const std::string& dir);
+
+// The simulator's formation run as files: every path it writes (for OutputSet::AddOutput) and
+// their staging.
+std::vector<std::string> FormationRunPaths(const std::string& dir, int robots);
+void StageFormationRun(const std::string& dir, const sim::FormationRun& run,
+                       io::OutputSet* out);
+
+struct MultiRobotRun {
+  MultiRobotFolder folder;
+  graph::MultiRobotResult joint;
+  std::vector<graph::BatchSmootherResult> independent;  // each robot alone (its fixes' marginal
+                                                        // covariance, camera.csv's)
+  bool has_truth = false;
+  nlohmann::json metrics;  // metrics.json (with truth)
+};
+
+// Reads the folder (errors name file:line:column), solves jointly and per robot, evaluates
+// against the truth when every robot has one. options.covariance: the relative covariance
+// (and the relative NEES in the metrics).
+MultiRobotRun RunMultiRobot(const MultiRobotFolder& folder,
+                            const graph::BatchSmootherOptions& options, std::ostream* log);
+
+// OUT/traj_<robot>.csv (joint), OUT/independent_<robot>.csv, OUT/relative.csv,
+// OUT/camera_correction.csv (t,x,y,yaw = dx,dy,dyaw [,covariance]), OUT/metrics.json (truth).
+std::vector<std::string> MultiRobotOutputPaths(const std::string& out_dir,
+                                               const MultiRobotFolder& folder);
+void StageMultiRobotOutputs(const std::string& out_dir, const MultiRobotRun& run,
+                            io::OutputSet* out);
+
+// The metrics table printed by `ofsfuse run` (per pair, then per robot).
+std::string MultiRobotTable(const MultiRobotRun& run);
+
+}  // namespace ofsfuse::pipeline
