@@ -23,6 +23,8 @@
 #include <string>
 #include <vector>
 
+#include <Eigen/Cholesky>
+
 #include "eval/metrics.h"
 #include "graph/batch_smoother.h"
 #include "graph/multi_robot_smoother.h"
@@ -73,7 +75,7 @@ int main(int argc, char** argv) {
   const int n = a.robots;
   std::vector<double> rel_joint, rel_ind, abs_joint, abs_ind;  // per seed, mean over pairs/robots
   std::vector<std::vector<double>> nees_rel;  // [seed][epoch] of pair (0, 1)
-  double t_joint = 0.0, t_one = 0.0;
+  double t_joint = 0.0, t_one = 0.0, t_decoupled = 0.0, t_joint_solve = 0.0;
   for (int s = 1; s <= a.seeds; ++s) {
     std::fprintf(stderr, "seed %d/%d\n", s, a.seeds);
     sim::FormationConfig c;
@@ -94,8 +96,12 @@ int main(int argc, char** argv) {
     graph::BatchSmootherOptions o;
     // Cost: no covariance on either side.
     auto t0 = std::chrono::steady_clock::now();
-    (void)graph::SolveMultiRobot(in, frames, o);
+    const graph::MultiRobotResult timed = graph::SolveMultiRobot(in, frames, o);
     t_joint += Seconds(t0);
+    t_joint_solve += timed.solver.solve_time_s;
+    t0 = std::chrono::steady_clock::now();
+    (void)graph::SolveMultiRobot(in, {}, o);  // the same store without the frame corrections
+    t_decoupled += Seconds(t0);
     t0 = std::chrono::steady_clock::now();
     (void)graph::BatchSmoother(o).Solve(in[0].rig, in[0].log, in[0].fixes);
     t_one += Seconds(t0);
@@ -168,5 +174,8 @@ int main(int argc, char** argv) {
   std::printf("cost: joint %d robots %.3f s, robot 0 alone %.3f s (build + solve, sum over seeds): "
               "RATIO %.2f\n",
               n, t_joint, t_one, t_joint / t_one);
+  std::printf("      of which the LM solve %.3f s; the same %d robots without frame corrections "
+              "(decoupled) %.3f s: RATIO %.2f\n",
+              t_joint_solve, n, t_decoupled, t_decoupled / t_one);
   return 0;
 }

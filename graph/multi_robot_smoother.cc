@@ -1,6 +1,8 @@
 #include "graph/multi_robot_smoother.h"
 
 #include <Eigen/Cholesky>
+#include <Eigen/OrderingMethods>
+#include <Eigen/SparseCore>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -113,7 +115,8 @@ int FrameAt(const std::vector<FrameCovariance>& frames, double t) {
 // prior) or, without a frame, the batch smoother's camera factor.
 void AddRobotFixes(const RobotInput& in, const RobotGraph& rg,
                    const std::vector<FrameCovariance>& frames, FactorGraph* g,
-                   std::vector<StateId>* correction, MultiRobotResult* result) {
+                   std::vector<StateId>* correction,
+                   MultiRobotResult* result) {
   const int n = static_cast<int>(rg.t.size());
   auto time_at = [&rg](int i) { return rg.t[i]; };
   for (size_t f = 0; f < in.fixes.size(); ++f) {
@@ -206,6 +209,34 @@ std::vector<StateId> EliminationOrder(const std::vector<RobotGraph>& rgs,
   return order;
 }
 
+// The solve's order: approximate minimum degree (Eigen's AMD) on the graph of the states (one
+// node per state, an edge between two states of one factor), started from the interleaved order
+// so that ties break the same way on every run. The interleaved order keeps every robot's
+// current poses in one clique from the first frame on (what the relative covariances need) and
+// costs 8x one robot's solve with 3 robots; AMD separates the robots' chains by the frames'
+// states (bench_multi_robot).
+std::vector<StateId> SolveOrder(const FactorGraph& g, const std::vector<StateId>& interleaved) {
+  const int n = static_cast<int>(interleaved.size());
+  std::vector<int> pos(g.next_state_id(), -1);
+  for (int i = 0; i < n; ++i) pos[interleaved[i]] = i;
+  std::vector<Eigen::Triplet<double, int>> edges;
+  for (FactorId f : g.LiveFactors()) {
+    const StateList& st = g.factor(f).states;
+    for (size_t a = 0; a < st.size(); ++a) {
+      for (size_t b = 0; b < st.size(); ++b) edges.emplace_back(pos[st[a]], pos[st[b]], 1.0);
+    }
+  }
+  Eigen::SparseMatrix<double, Eigen::ColMajor, int> pattern(n, n);
+  pattern.setFromTriplets(edges.begin(), edges.end());
+  Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int> perm;
+  Eigen::AMDOrdering<int> amd;
+  amd(pattern, perm);
+  // The ordering's output is what SimplicialLDLT keeps as P^-1: indices()[new] = old.
+  std::vector<StateId> order(n);
+  for (int i = 0; i < n; ++i) order[i] = interleaved[perm.indices()[i]];
+  return order;
+}
+
 }  // namespace
 
 RelativePose Relative(const SE2d& T_a, const SE2d& T_b, const Eigen::Matrix<double, 6, 6>& cov) {
@@ -256,10 +287,11 @@ MultiRobotResult SolveMultiRobot(const std::vector<RobotInput>& robots,
     AddRobotFixes(robots[r], rgs[r], frames, &g, &correction, &result);
   }
   const std::vector<StateId> order = EliminationOrder(rgs, frames, correction);
+  const std::vector<StateId> solve_order = SolveOrder(g, order);
   result.solver.build_time_s = Seconds(t_build);
 
   const auto t_solve = std::chrono::steady_clock::now();
-  const solver::Problem problem = g.ToProblem(order, g.LiveFactors());
+  const solver::Problem problem = g.ToProblem(solve_order, g.LiveFactors());
   solver::SparseLm lm(problem);
   solver::SparseLmOptions lo;
   lo.max_iterations = o.max_iterations;
@@ -276,11 +308,16 @@ MultiRobotResult SolveMultiRobot(const std::vector<RobotInput>& robots,
   result.solver.solve_time_s = Seconds(t_solve);
   if (s.rank_deficient) result.warnings.push_back("solver: " + s.message);
 
+  // Covariance in the interleaved order (EliminationOrder): its own problem view and factor.
+  std::unique_ptr<solver::Problem> cov_problem;
+  std::unique_ptr<solver::SparseLm> cov_lm;
   std::vector<Eigen::MatrixXd> cov;
   bool have_cov = false;
   if (o.covariance) {
     const auto t_cov = std::chrono::steady_clock::now();
-    have_cov = lm.Marginals(&cov, /*relinearize=*/false);
+    cov_problem = std::make_unique<solver::Problem>(g.ToProblem(order, g.LiveFactors()));
+    cov_lm = std::make_unique<solver::SparseLm>(*cov_problem);
+    have_cov = cov_lm->Marginals(&cov, /*relinearize=*/true);
     if (!have_cov) {
       result.warnings.push_back("covariance: the Hessian is singular; no covariance");
     }
@@ -342,7 +379,7 @@ MultiRobotResult SolveMultiRobot(const std::vector<RobotInput>& robots,
     const StateId ia = rgs[row.a].pose[row.ka], ib = rgs[row.b].pose[row.kb];
     Eigen::Matrix<double, 6, 6> joint = Eigen::Matrix<double, 6, 6>::Zero();
     if (result.relative_has_cov) {
-      const Eigen::MatrixXd jm = lm.Joint({block_of[ia], block_of[ib]});
+      const Eigen::MatrixXd jm = cov_lm->Joint({block_of[ia], block_of[ib]});
       if (jm.rows() == 6) {
         joint = jm;
       } else {
