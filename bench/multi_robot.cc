@@ -4,6 +4,7 @@
 //
 //   bench_multi_robot [--seeds M] [--robots N] [--duration S] [--camera-rate HZ]
 //                     [--frame-sigma-xy M] [--frame-sigma-yaw DEG] [--own-sigma-scale K]
+//                     [--survey-scale K] [--drift lostcount|additive|scale|none]
 //
 // Per seed: sim::SimulateFormation (phase2-like formation, OFS 100 Hz, lost counts, camera at
 // --camera-rate, shared per-frame error --frame-sigma-*, survey error 3 mm / 0.2 deg), then the
@@ -37,7 +38,8 @@ namespace {
 struct Args {
   int seeds = 10, robots = 3;
   double duration = 120.0, camera_rate = 1.0;
-  double frame_xy = 0.0015, frame_yaw_deg = 0.1, own_scale = 1.0;
+  double frame_xy = 0.0015, frame_yaw_deg = 0.1, own_scale = 1.0, survey_scale = 1.0;
+  std::string drift = "lostcount";
 };
 
 Args Parse(int argc, char** argv) {
@@ -45,6 +47,10 @@ Args Parse(int argc, char** argv) {
   for (int i = 1; i + 1 < argc; i += 2) {
     const std::string f = argv[i];
     const double v = std::atof(argv[i + 1]);
+    if (f == "--drift") {
+      a.drift = argv[i + 1];
+      continue;
+    }
     if (f == "--seeds") a.seeds = static_cast<int>(v);
     else if (f == "--robots") a.robots = static_cast<int>(v);
     else if (f == "--duration") a.duration = v;
@@ -52,6 +58,7 @@ Args Parse(int argc, char** argv) {
     else if (f == "--frame-sigma-xy") a.frame_xy = v;
     else if (f == "--frame-sigma-yaw") a.frame_yaw_deg = v;
     else if (f == "--own-sigma-scale") a.own_scale = v;
+    else if (f == "--survey-scale") a.survey_scale = v;
     else {
       std::fprintf(stderr, "unknown flag %s\n", f.c_str());
       std::exit(2);
@@ -86,6 +93,9 @@ int main(int argc, char** argv) {
     c.frame_sigma_xy_m = a.frame_xy;
     c.frame_sigma_yaw_rad = a.frame_yaw_deg * kPi / 180.0;
     c.own_sigma_scale = a.own_scale;
+    c.survey_sigma_xy_m *= a.survey_scale;
+    c.survey_sigma_yaw_rad *= a.survey_scale;
+    c.base.drift = sim::ParseDrift(a.drift);
     const sim::FormationRun run = sim::SimulateFormation(c);
     std::vector<graph::RobotInput> in;
     for (int r = 0; r < n; ++r) {
@@ -155,9 +165,9 @@ int main(int argc, char** argv) {
     return s / v.size();
   };
   std::printf("## %d robots, %.0f s, camera %.2g Hz, frame error %.2g mm / %.2g deg, own error "
-              "x%.2g of tab. 5.4, %d seeds\n\n",
+              "x%.2g of tab. 5.4, survey x%.2g, drift %s, %d seeds\n\n",
               n, a.duration, a.camera_rate, 1e3 * a.frame_xy, a.frame_yaw_deg, a.own_scale,
-              a.seeds);
+              a.survey_scale, a.drift.c_str(), a.seeds);
   std::printf("| seed | relative xy RMSE joint mm | independent mm | ratio | absolute xy RMSE joint "
               "mm | per-robot mm |\n|---|---|---|---|---|---|\n");
   for (int s = 0; s < a.seeds; ++s) {

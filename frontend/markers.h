@@ -39,7 +39,7 @@ struct Marker {
   MarkerFrame frame = MarkerFrame::kBody;
   Eigen::Vector3d position = Eigen::Vector3d::Zero();  // tag centre in the parent frame, m
   double yaw_rad = 0.0;
-  std::string robot;  // body tags of a multi-robot map: the robot's name; empty otherwise
+  std::string robot = std::string();  // body tags of a multi-robot map: the robot's name; empty otherwise
 };
 
 struct MarkerMap {

@@ -237,6 +237,81 @@ std::vector<StateId> SolveOrder(const FactorGraph& g, const std::vector<StateId>
   return order;
 }
 
+// A robot's trajectory from the store (covariance from cov by block_of when given).
+Trajectory ExtractTrajectory(const FactorGraph& g, const RobotGraph& rg,
+                             const std::vector<Eigen::MatrixXd>* cov,
+                             const std::vector<int>& block_of) {
+  Trajectory traj;
+  traj.has_vel = true;
+  traj.has_cov = cov != nullptr;
+  const int n = static_cast<int>(rg.t.size());
+  std::vector<Eigen::Vector3d> iv(n - 1);
+  for (int k = 0; k + 1 < n; ++k) {
+    iv[k] = IntervalVelocity(SE2d::FromArray(g.value(rg.pose[k])),
+                             SE2d::FromArray(g.value(rg.pose[k + 1])), rg.t[k + 1] - rg.t[k]);
+  }
+  for (int k = 0; k < n; ++k) {
+    TrajectoryPoint p;
+    p.t = rg.t[k];
+    p.T_GB = SE2d::FromArray(g.value(rg.pose[k]));
+    if (cov != nullptr) p.cov = (*cov)[block_of[rg.pose[k]]];
+    p.vel_B = EpochVelocity(k > 0 ? &iv[k - 1] : nullptr, k + 1 < n ? &iv[k] : nullptr);
+    traj.points.push_back(p);
+  }
+  return traj;
+}
+
+// Relative poses at the common epochs of each ordered pair, time-major; covariance from the
+// interleaved factor (cov_lm) while result->relative_has_cov.
+void ExtractRelative(const FactorGraph& g, const std::vector<RobotGraph>& rgs,
+                     const solver::SparseLm* cov_lm, const std::vector<int>& block_of,
+                     MultiRobotResult* result) {
+  struct Row {
+    double t;
+    int a, b, ka, kb;
+  };
+  std::vector<Row> rows;
+  for (int a = 0; a < static_cast<int>(rgs.size()); ++a) {
+    for (int b = 0; b < static_cast<int>(rgs.size()); ++b) {
+      if (a == b) continue;
+      const std::vector<double>&ta = rgs[a].t, &tb = rgs[b].t;
+      for (size_t i = 0, j = 0; i < ta.size() && j < tb.size();) {
+        if (std::abs(ta[i] - tb[j]) <= kSnapTolS) {
+          rows.push_back({ta[i], a, b, static_cast<int>(i), static_cast<int>(j)});
+          ++i;
+          ++j;
+        } else if (ta[i] < tb[j]) {
+          ++i;
+        } else {
+          ++j;
+        }
+      }
+    }
+  }
+  std::stable_sort(rows.begin(), rows.end(), [](const Row& x, const Row& y) {
+    return std::tie(x.t, x.a, x.b) < std::tie(y.t, y.a, y.b);
+  });
+  for (const Row& row : rows) {
+    const StateId ia = rgs[row.a].pose[row.ka], ib = rgs[row.b].pose[row.kb];
+    Eigen::Matrix<double, 6, 6> joint = Eigen::Matrix<double, 6, 6>::Zero();
+    if (result->relative_has_cov) {
+      const Eigen::MatrixXd jm = cov_lm->Joint({block_of[ia], block_of[ib]});
+      if (jm.rows() == 6) {
+        joint = jm;
+      } else {
+        result->relative_has_cov = false;
+        result->warnings.push_back("relative covariance: a pair of poses outside the factor's "
+                                  "pattern; relative.csv without covariance");
+      }
+    }
+    RelativePose rel = Relative(SE2d::FromArray(g.value(ia)), SE2d::FromArray(g.value(ib)), joint);
+    rel.t = row.t;
+    rel.from = row.a;
+    rel.to = row.b;
+    result->relative.push_back(rel);
+  }
+}
+
 }  // namespace
 
 RelativePose Relative(const SE2d& T_a, const SE2d& T_b, const Eigen::Matrix<double, 6, 6>& cov) {
@@ -326,74 +401,11 @@ MultiRobotResult SolveMultiRobot(const std::vector<RobotInput>& robots,
   std::vector<int> block_of(g.next_state_id(), -1);
   for (size_t b = 0; b < order.size(); ++b) block_of[order[b]] = static_cast<int>(b);
 
-  // Per robot trajectories.
   for (const RobotGraph& rg : rgs) {
-    Trajectory traj;
-    traj.has_vel = true;
-    traj.has_cov = have_cov;
-    const int n = static_cast<int>(rg.t.size());
-    std::vector<Eigen::Vector3d> iv(n - 1);
-    for (int k = 0; k + 1 < n; ++k) {
-      iv[k] = IntervalVelocity(SE2d::FromArray(g.value(rg.pose[k])),
-                               SE2d::FromArray(g.value(rg.pose[k + 1])), rg.t[k + 1] - rg.t[k]);
-    }
-    for (int k = 0; k < n; ++k) {
-      TrajectoryPoint p;
-      p.t = rg.t[k];
-      p.T_GB = SE2d::FromArray(g.value(rg.pose[k]));
-      if (have_cov) p.cov = cov[block_of[rg.pose[k]]];
-      p.vel_B = EpochVelocity(k > 0 ? &iv[k - 1] : nullptr, k + 1 < n ? &iv[k] : nullptr);
-      traj.points.push_back(p);
-    }
-    result.trajectories.push_back(std::move(traj));
+    result.trajectories.push_back(ExtractTrajectory(g, rg, have_cov ? &cov : nullptr, block_of));
   }
-
-  // Relative poses at the common epochs of each ordered pair.
-  struct Row {
-    double t;
-    int a, b, ka, kb;
-  };
-  std::vector<Row> rows;
-  for (int a = 0; a < static_cast<int>(rgs.size()); ++a) {
-    for (int b = 0; b < static_cast<int>(rgs.size()); ++b) {
-      if (a == b) continue;
-      const std::vector<double>&ta = rgs[a].t, &tb = rgs[b].t;
-      for (size_t i = 0, j = 0; i < ta.size() && j < tb.size();) {
-        if (std::abs(ta[i] - tb[j]) <= kSnapTolS) {
-          rows.push_back({ta[i], a, b, static_cast<int>(i), static_cast<int>(j)});
-          ++i;
-          ++j;
-        } else if (ta[i] < tb[j]) {
-          ++i;
-        } else {
-          ++j;
-        }
-      }
-    }
-  }
-  std::stable_sort(rows.begin(), rows.end(), [](const Row& x, const Row& y) {
-    return std::tie(x.t, x.a, x.b) < std::tie(y.t, y.a, y.b);
-  });
   result.relative_has_cov = have_cov;
-  for (const Row& row : rows) {
-    const StateId ia = rgs[row.a].pose[row.ka], ib = rgs[row.b].pose[row.kb];
-    Eigen::Matrix<double, 6, 6> joint = Eigen::Matrix<double, 6, 6>::Zero();
-    if (result.relative_has_cov) {
-      const Eigen::MatrixXd jm = cov_lm->Joint({block_of[ia], block_of[ib]});
-      if (jm.rows() == 6) {
-        joint = jm;
-      } else {
-        result.relative_has_cov = false;
-        result.warnings.push_back("relative covariance: a pair of poses outside the factor's "
-                                  "pattern; relative.csv without covariance");
-      }
-    }
-    RelativePose rel = Relative(SE2d::FromArray(g.value(ia)), SE2d::FromArray(g.value(ib)), joint);
-    rel.t = row.t;
-    rel.from = row.a;
-    rel.to = row.b;
-    result.relative.push_back(rel);
-  }
+  ExtractRelative(g, rgs, cov_lm.get(), block_of, &result);
   // The corrections.
   result.corrections.has_cov = have_cov;
   for (size_t j = 0; j < frames.size(); ++j) {
