@@ -5,6 +5,7 @@
 //   bench_multi_robot [--seeds M] [--robots N] [--duration S] [--camera-rate HZ]
 //                     [--frame-sigma-xy M] [--frame-sigma-yaw DEG] [--own-sigma-scale K]
 //                     [--survey-scale K] [--drift lostcount|additive|scale|none]
+//                     [--count-sigma COUNTS]   (both estimators' count noise; default the rig's)
 //
 // Per seed: sim::SimulateFormation (phase2-like formation, OFS 100 Hz, lost counts, camera at
 // --camera-rate, shared per-frame error --frame-sigma-*, survey error 3 mm / 0.2 deg), then the
@@ -39,6 +40,7 @@ struct Args {
   int seeds = 10, robots = 3;
   double duration = 120.0, camera_rate = 1.0;
   double frame_xy = 0.0015, frame_yaw_deg = 0.1, own_scale = 1.0, survey_scale = 1.0;
+  double count_sigma = 0.0;  // <= 0: the rig's (0.5 counts)
   std::string drift = "lostcount";
 };
 
@@ -59,6 +61,7 @@ Args Parse(int argc, char** argv) {
     else if (f == "--frame-sigma-yaw") a.frame_yaw_deg = v;
     else if (f == "--own-sigma-scale") a.own_scale = v;
     else if (f == "--survey-scale") a.survey_scale = v;
+    else if (f == "--count-sigma") a.count_sigma = v;
     else {
       std::fprintf(stderr, "unknown flag %s\n", f.c_str());
       std::exit(2);
@@ -104,6 +107,7 @@ int main(int argc, char** argv) {
     std::vector<graph::FrameCovariance> frames;
     for (const sim::SharedFrame& f : run.frames) frames.push_back({f.t, f.cov});
     graph::BatchSmootherOptions o;
+    o.count_sigma = a.count_sigma;
     // Cost: no covariance on either side.
     auto t0 = std::chrono::steady_clock::now();
     const graph::MultiRobotResult timed = graph::SolveMultiRobot(in, frames, o);
@@ -119,6 +123,7 @@ int main(int argc, char** argv) {
     o.covariance = true;
     const graph::MultiRobotResult joint = graph::SolveMultiRobot(in, frames, o);
     graph::BatchSmootherOptions oa;
+    oa.count_sigma = a.count_sigma;
     std::vector<graph::BatchSmootherResult> alone;
     for (int r = 0; r < n; ++r) {
       alone.push_back(graph::BatchSmoother(oa).Solve(in[r].rig, in[r].log, in[r].fixes));
