@@ -9,6 +9,7 @@ int StateSize(StateKind kind) {
   switch (kind) {
     case StateKind::kPose:
     case StateKind::kTwist:
+    case StateKind::kCameraCorrection:
       return 3;
     case StateKind::kTimeOffset:
     case StateKind::kBiasTurnLoss:
@@ -36,6 +37,8 @@ const char* ToString(StateKind kind) {
       return "bias_turn_loss";
     case StateKind::kTwist:
       return "twist";
+    case StateKind::kCameraCorrection:
+      return "camera_correction";
   }
   return "?";
 }
@@ -66,6 +69,8 @@ const char* ToString(FactorKind kind) {
       return "twist_rw";
     case FactorKind::kTwistPrior:
       return "twist_prior";
+    case FactorKind::kCameraCorrectionPrior:
+      return "camera_correction_prior";
   }
   return "?";
 }

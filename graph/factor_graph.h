@@ -32,6 +32,8 @@ enum class StateKind {
   kBiasTurnLoss,  // k of one sensor at one bias node: motion lost per rad/s of yaw rate, s/rad (1)
   kTwist,         // v = (vx, vy, wz) of T_GB, the constant body twist rate of one OFS interval,
                   // m/s and rad/s (3; graph/process_model_smoother.h, the EKF's model)
+  kCameraCorrection,  // one camera frame's shared correction (dx, dy, dyaw), m, m, rad (3;
+                      // several robots: factors/shared_camera_fix_factor.h)
 };
 int StateSize(StateKind kind);
 solver::Chart StateChart(StateKind kind);
@@ -51,6 +53,7 @@ enum class FactorKind {
   kTwistPose,         // pose propagated by an interval's twist rate (factors/twist_pose_factor.h)
   kTwistRandomWalk,   // twist rate random walk between intervals
   kTwistPrior,        // zero-mean prior on the first twist rate
+  kCameraCorrectionPrior,  // zero-mean prior on a frame's shared camera correction
 };
 const char* ToString(FactorKind kind);
 
