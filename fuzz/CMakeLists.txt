@@ -24,7 +24,9 @@ set(OFSFUSE_FUZZ_TARGETS
     bias_csv         # io::ParseBiasCsv
     rig_yaml         # io::ParseRigYaml
     markers_yaml     # frontend::ParseMarkersYaml
-    camera_yaml)     # frontend::ParseCameraYaml
+    camera_yaml      # frontend::ParseCameraYaml
+    robot_camera_csv # io::ParseRobotCameraCsv (multi-robot camera.csv)
+    camera_frames_csv) # io::ParseCameraFramesCsv
 set(ofsfuse_fuzz_lib_ofs_csv         ofsfuse_io)
 set(ofsfuse_fuzz_lib_ofs_csv_stream  ofsfuse_io)
 set(ofsfuse_fuzz_lib_camera_csv      ofsfuse_io)
@@ -34,6 +36,8 @@ set(ofsfuse_fuzz_lib_bias_csv        ofsfuse_io)
 set(ofsfuse_fuzz_lib_rig_yaml        ofsfuse_io)
 set(ofsfuse_fuzz_lib_markers_yaml    ofsfuse_frontend)
 set(ofsfuse_fuzz_lib_camera_yaml     ofsfuse_frontend)
+set(ofsfuse_fuzz_lib_robot_camera_csv ofsfuse_io)
+set(ofsfuse_fuzz_lib_camera_frames_csv ofsfuse_io)
 
 # The repository root: this file is also added from scratch projects outside the tree.
 get_filename_component(ofsfuse_fuzz_root ${CMAKE_CURRENT_LIST_DIR} DIRECTORY)

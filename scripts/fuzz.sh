@@ -26,7 +26,7 @@ JOBS=${JOBS:-2}
 TIMEOUT=${FUZZ_TIMEOUT:-10}
 MAX_LEN=${FUZZ_MAX_LEN:-8192}
 ALL_TARGETS=(ofs_csv ofs_csv_stream camera_csv trajectory_csv pose_csv_stream bias_csv rig_yaml
-             markers_yaml camera_yaml)
+             markers_yaml camera_yaml robot_camera_csv camera_frames_csv)
 if [ $# -gt 0 ]; then TARGETS=("$@"); else TARGETS=("${ALL_TARGETS[@]}"); fi
 
 command -v "$CXX" >/dev/null || { echo "fuzz: $CXX not found (scripts/setup.sh installs it)" >&2; exit 2; }

@@ -105,9 +105,12 @@ TEST(OnlineLive, LiveVideoCameraPublishesEveryEpochOnce) {
 TEST(OnlineLive, SigintMidRunLosesNoEpoch) {
   const fs::path d = testutil::ScratchDir("onlive");
   const testutil::ChildProcess c =
-      testutil::StartOfsfuse(OnlineLiveArgs(d, "realtime"), false, (d / "err.txt").string());
-  // Mid-run: 0.5 s of the 3 s log published (whatever the start-up took on a loaded machine).
-  ASSERT_TRUE(WaitForLines(d / "live.csv", 51));  // header + 50 epochs
+      testutil::StartOfsfuse(OnlineLiveArgs(d, "0.5"), false, (d / "err.txt").string());
+  // Mid-run: as soon as the first fix has aligned the run and a pose is published. At half
+  // speed the 3 s log takes 6 s, so on a loaded machine (or under ASan) the detector's first
+  // fix still arrives mid-run; waiting for a fixed number of published epochs instead failed
+  // when the first fix came late, because the poses before it are withheld, never published.
+  ASSERT_TRUE(WaitForLines(d / "live.csv", 2));  // header + the first published epoch
   ::kill(c.pid, SIGINT);
   ASSERT_EQ(testutil::WaitChild(c.pid, 60), 0) << Slurp(d / "err.txt");
   const std::vector<std::string> ofs_t = TimesOf(RunDir() / "ofs.csv");
@@ -116,7 +119,7 @@ TEST(OnlineLive, SigintMidRunLosesNoEpoch) {
   EXPECT_TRUE(s["interrupted"].get<bool>());
   const size_t k = s["epochs"].get<size_t>();
   const size_t w = s["withheld_unaligned"].get<size_t>();
-  ASSERT_GT(k, 50u);
+  ASSERT_GT(out_t.size(), 0u);
   ASSERT_LT(k, ofs_t.size());  // stopped mid-run
   // Every epoch read before the signal was published (after the start-up ones), in order, once.
   ASSERT_EQ(w + out_t.size(), k);
