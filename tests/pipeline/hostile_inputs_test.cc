@@ -13,6 +13,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -108,8 +109,23 @@ class HostileInputs : public ::testing::Test {
     io::WriteOfsCsv(P("ofs.csv"), run_.ofs);
     io::WriteCameraCsv(P("camera.csv"), run_.camera);
     io::WriteTrajectoryCsv(P("truth.csv"), run_.truth);
+    for (const char* f : {"rig.yaml", "ofs.csv", "camera.csv", "truth.csv"}) Keep(f);
   }
-  void TearDown() override { fs::remove_all(dir_); }
+  // Every class (issue 17): the inputs are byte-identical afterwards and no temp file is left
+  // anywhere in the scratch folder (OutputSet's temps end in .tmp).
+  void TearDown() override {
+    for (const auto& [name, text] : inputs_) {
+      EXPECT_TRUE(Slurp(P(name)) == text) << name << " was changed by the command";
+    }
+    for (const fs::directory_entry& e : fs::recursive_directory_iterator(dir_)) {
+      const std::string f = e.path().filename().string();
+      EXPECT_FALSE(f.size() > 4 && f.compare(f.size() - 4, 4, ".tmp") == 0)
+          << "temp file left: " << e.path();
+    }
+    fs::remove_all(dir_);
+  }
+  // Records an input file's bytes, checked in TearDown.
+  void Keep(const std::string& name) { inputs_[name] = Slurp(P(name)); }
   std::string P(const std::string& name) const { return (dir_ / name).string(); }
 
   // The issue's repro: every epoch from t = 10 s on (and every fix after 10 s) shifted by gap_s;
@@ -130,6 +146,7 @@ class HostileInputs : public ::testing::Test {
     io::WriteOfsCsv(P("gap.csv"), ofs);
     io::WriteCameraCsv(P("gapcam.csv"), cam);
     io::WriteTrajectoryCsv(P("gaptruth.csv"), truth);
+    for (const char* f : {"gap.csv", "gapcam.csv", "gaptruth.csv"}) Keep(f);
   }
 
   // Runs a command to its end; returns the exit code and the elapsed wall time.
@@ -147,6 +164,7 @@ class HostileInputs : public ::testing::Test {
 
   fs::path dir_;
   sim::SimRun run_;
+  std::map<std::string, std::string> inputs_;
 };
 
 // Item 1: a 1000 s forward gap sent `online` into minutes of marginalization at 1.2 GB. Now
@@ -202,6 +220,7 @@ TEST_F(HostileInputs, HugeGapAndTinyBiasIntervalStayBoundedByTheData) {
   }
   {
     std::ofstream(P("tiny.yaml")) << "bias_dt_s: 1.0e-6\n";
+    Keep("tiny.yaml");
     for (const std::string cmd : {"online", "smooth"}) {
       SCOPED_TRACE(cmd);
       double elapsed = 0.0;
@@ -245,6 +264,7 @@ TEST_F(HostileInputs, AbsurdCountIsLeftOutCountedAndHarmless) {
   OfsLog ofs = run_.ofs;
   ofs.epochs[498].readings[0].dx = 30000.0;
   io::WriteOfsCsv(P("absurd.csv"), ofs);
+  Keep("absurd.csv");
   for (const std::string cmd : {"kf", "ekf", "smooth", "online"}) {
     SCOPED_TRACE(cmd);
     const std::string out = cmd + ".csv";
@@ -276,6 +296,7 @@ TEST_F(HostileInputs, BadFirstFixInOnlineIsDroppedWhenTheNextFixContradictsIt) {
   io::WriteRigYaml(P("r.yaml"), r.rig);
   io::WriteOfsCsv(P("o.csv"), r.ofs);
   io::WriteCameraCsv(P("c.csv"), cam);
+  for (const char* f : {"r.yaml", "o.csv", "c.csv"}) Keep(f);
   ASSERT_EQ(Run({"online", "--rig", P("r.yaml"), "--ofs", P("o.csv"), "--camera", P("c.csv"),
                  "--out", P("out.csv"), "--final-out", P("final.csv"), "--publish-unaligned"}),
             0)
@@ -319,6 +340,7 @@ TEST_F(HostileInputs, FixOffTheTableIsExit2AtFileLineColumn) {
   std::string bad;
   for (const std::string& l : lines) bad += l + "\n";
   std::ofstream(P("bad.csv")) << bad;
+  Keep("bad.csv");
   for (const std::string cmd : {"smooth", "ekf", "kf"}) {
     SCOPED_TRACE(cmd);
     EXPECT_EQ(Run({cmd, "--rig", P("rig.yaml"), "--ofs", P("ofs.csv"), "--camera", P("bad.csv"),
@@ -341,6 +363,7 @@ TEST_F(HostileInputs, AbsurdSlideMotionIsExit2NotACrash) {
   io::WriteRigYaml(P("p1rig.yaml"), p1.rig);
   io::WriteOfsCsv(P("p1ofs.csv"), p1.ofs);
   std::ofstream(P("motions.csv")) << "t_start,t_end,dx,dy,dyaw\n3,11,0,0.2,0\n14,22,0,1e155,0\n";
+  for (const char* f : {"p1rig.yaml", "p1ofs.csv", "motions.csv"}) Keep(f);
   EXPECT_EQ(Run({"calibrate-ofs", "--method", "slides", "--rig-guess", P("p1rig.yaml"), "--ofs",
                  P("p1ofs.csv"), "--motions", P("motions.csv"), "--out", P("r.yaml")}),
             2);
@@ -399,6 +422,7 @@ TEST_F(HostileInputs, DuplicateRigSensorNameIsExit2) {
   ASSERT_NE(at, std::string::npos);
   rig.replace(at, 10, "name: ofs0");
   std::ofstream(P("dup.yaml")) << rig;
+  Keep("dup.yaml");
   EXPECT_EQ(Run({"smooth", "--rig", P("dup.yaml"), "--ofs", P("ofs.csv"), "--camera",
                  P("camera.csv"), "--out", P("o.csv")}),
             2);
@@ -412,6 +436,7 @@ TEST_F(HostileInputs, RunFolderWithHeaderOnlyCameraNamesTheCameraFile) {
   fs::create_directories(P("run"));
   for (const char* f : {"rig.yaml", "ofs.csv", "truth.csv"}) fs::copy_file(P(f), P("run/") + f);
   std::ofstream(P("run/camera.csv")) << "t,x,y,yaw\n";
+  for (const char* f : {"run/rig.yaml", "run/ofs.csv", "run/truth.csv", "run/camera.csv"}) Keep(f);
   EXPECT_EQ(Run({"run", P("run"), "--no-report"}), 2);
   EXPECT_NE(Err().find("camera.csv:2:1: expected at least one camera fix"), std::string::npos)
       << Err();
