@@ -138,27 +138,34 @@ void SetupDetect(CLI::App& app) {
   AddRoiFlags(cmd, &args->roi);
   cmd->add_option("--quad-decimate", args->tag.quad_decimate,
                   "detect quads on an image decimated by this factor (1 = full resolution, best corners)")
+      ->check(CLI::Range(1.0, 16.0))
       ->capture_default_str();
   cmd->add_option("--quad-sigma", args->tag.quad_sigma, "Gaussian blur of the quad image, px")
+      ->check(CLI::Range(-10.0, 10.0))
       ->capture_default_str();
-  cmd->add_option("--nthreads", args->tag.nthreads, "detector threads")->capture_default_str();
+  cmd->add_option("--nthreads", args->tag.nthreads, "detector threads")->check(CLI::Range(1, 256))
+      ->capture_default_str();
   cmd->add_option("--refine-edges", args->tag.refine_edges,
                   "snap quad edges to gradients (useful when decimating)")
       ->capture_default_str();
   cmd->add_option("--decode-sharpening", args->tag.decode_sharpening,
                   "sharpening of the decoded payload")
+      ->check(CLI::Range(0.0, 10.0))
       ->capture_default_str();
   cmd->add_option("--corner-sigma", args->pnp.corner_sigma_px,
                   "corner sigma, px per axis: sets the fix covariance (default: a lab's errors, "
                   "docs/lab_errors.md; 0.3 = corner noise only, for ideal rendered frames)")
+      ->check(CLI::Range(1e-3, 100.0))
       ->capture_default_str();
   cmd->add_option("--ransac-threshold", args->pnp.ransac_threshold_px,
                   "corner outlier threshold, px")
+      ->check(CLI::Range(1e-2, 1000.0))
       ->capture_default_str();
   cmd->add_flag("--fixed-ground", args->fixed_ground,
                 "estimate T_GC once, from the first frame with ground tags, and keep it");
   cmd->add_option("--max-tilt-deg", args->max_tilt_deg,
                   "drop a fix whose body z axis is tilted more than this from the table normal")
+      ->check(CLI::Range(0.0, 90.0))
       ->capture_default_str();
   cmd->add_option("--pose", args->pose,
                   "body pose: planar (3-DoF fit with T_CG fixed and known tag heights) | 6dof "

@@ -203,6 +203,7 @@ void SetupEkf(CLI::App& app) {
                   "count noise per axis per reading, counts (<= 0: the rig's)")
       ->capture_default_str();
   cmd->add_option("--min-squal", o.min_squal, "drop readings with squal below this")
+      ->check(CLI::Range(0, 256))
       ->capture_default_str();
   cmd->add_flag("--drop-saturated", o.drop_saturated,
                 "drop readings at -128 or +127 (one register read per row; the default, as the "

@@ -99,12 +99,15 @@ void SetupKf(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--q-pos", args->tuning.q_pos_m2_per_s3,
                   "position white-acceleration spectral density, m^2/s^3")
+      ->check(CLI::Range(1e-12, 1e6))
       ->capture_default_str();
   cmd->add_option("--q-yaw", args->tuning.q_yaw_rad2_per_s3,
                   "yaw white-acceleration spectral density, rad^2/s^3")
+      ->check(CLI::Range(1e-12, 1e6))
       ->capture_default_str();
   cmd->add_option("--r-scale", args->tuning.r_scale,
                   "multiplier on the rig-derived OFS pose measurement sigma")
+      ->check(CLI::Range(1e-6, 1e6))
       ->capture_default_str();
   cmd->callback([args]() { RunKf(*args); });
 }

@@ -44,12 +44,15 @@ void SetupOnline(CLI::App& app) {
                   "live:SOURCE: markers.yaml (default: markers.yaml beside SOURCE)");
   cmd->add_option("--quad-decimate", args->live.detector.detect.tag.quad_decimate,
                   "live:SOURCE: AprilTag quad decimation (as ofsfuse detect)")
+      ->check(CLI::Range(1.0, 16.0))
       ->capture_default_str();
   cmd->add_option("--nthreads", args->live.detector.detect.tag.nthreads,
                   "live:SOURCE: libapriltag threads per worker")
+      ->check(CLI::Range(1, 256))
       ->capture_default_str();
   cmd->add_option("--corner-sigma", args->live.detector.detect.pnp.corner_sigma_px,
                   "live:SOURCE: corner noise, px (sets the fix covariance)")
+      ->check(CLI::Range(1e-3, 100.0))
       ->capture_default_str();
   AddLiveSourceFlags(cmd, &args->live, /*with_rate=*/false);
   AddRoiFlags(cmd, &args->live.detector.detect.roi);

@@ -137,20 +137,25 @@ void SetupRun(CLI::App& app) {
   cmd->add_option("--folds", o.cv_folds,
                   "without truth.csv: K-fold cross-validation on the camera fixes (0: "
                   "leave-one-out up to --loo-max-fixes fixes, 10-fold above)")
+      ->check(CLI::Range(0, 0) | CLI::Range(2, 1000))
       ->capture_default_str();
   cmd->add_option("--loo-max-fixes", o.loo_max_fixes,
                   "largest number of fixes evaluated leave-one-out by default")
+      ->check(CLI::Range(1, 100000))
       ->capture_default_str();
   cmd->add_option("--dropout-min", o.dropout_min_s,
                   "shortest gap of a sensor's readings reported as a dropout, s")
+      ->check(CLI::Range(1e-3, 3600.0))
       ->capture_default_str();
   cmd->add_flag("--no-covariance", args->no_covariance,
                 "skip the smoother's marginal covariance (no 3-sigma bands for it)");
   cmd->add_option("--pose", args->pose, "detect: planar (default) | 6dof")->capture_default_str();
   cmd->add_option("--corner-sigma", o.detect.pnp.corner_sigma_px,
                   "detect: corner noise, px per axis (sets the fix covariance)")
+      ->check(CLI::Range(1e-3, 100.0))
       ->capture_default_str();
   cmd->add_option("--quad-decimate", o.detect.tag.quad_decimate, "detect: quad decimation")
+      ->check(CLI::Range(1.0, 16.0))
       ->capture_default_str();
   cmd->add_flag("--fixed-ground", o.detect.fixed_ground,
                 "detect: T_GC once, from the first frame with ground tags");

@@ -436,18 +436,23 @@ void SetupSimulate(CLI::App& app) {
                   "docs/multi_robot.md)");
   cmd->add_option("--frame-sigma-xy", args->frame_sigma_xy,
                   "--robots: sd of each frame's shared ground-fit error, m per axis")
+      ->check(CLI::Range(0.0, 1.0))
       ->capture_default_str();
   cmd->add_option("--frame-sigma-yaw", args->frame_sigma_yaw_deg,
                   "--robots: sd of each frame's shared ground-fit yaw error, deg")
+      ->check(CLI::Range(0.0, 45.0))
       ->capture_default_str();
   cmd->add_option("--own-sigma-scale", args->own_sigma_scale,
                   "--robots: each robot's own fix error, the rig camera sigmas (tab. 5.4) times this")
+      ->check(CLI::Range(0.0, 100.0))
       ->capture_default_str();
   cmd->add_option("--survey-sigma-xy", args->survey_sigma_xy,
                   "--robots: sd of the run's constant ground-survey error, m per axis")
+      ->check(CLI::Range(0.0, 1.0))
       ->capture_default_str();
   cmd->add_option("--survey-sigma-yaw", args->survey_sigma_yaw_deg,
                   "--robots: sd of the run's constant ground-survey yaw error, deg")
+      ->check(CLI::Range(0.0, 45.0))
       ->capture_default_str();
   cmd->callback([args]() { RunSimulate(*args); });
 }

@@ -398,6 +398,28 @@ TEST_F(HostileInputs, FlagsOutOfRangeAreExit2NamingTheFlag) {
        "--camera udp:"},
       {{"online", "--rig", rig, "--ofs", ofs, "--out", out, "--window", "-3"}, "--window"},
       {{"online", "--rig", rig, "--ofs", ofs, "--out", out, "--solve-rate", "-1"}, "--solve-rate"},
+      // NaN passes CLI11's Range (it compares with < and >): every FLOAT flag refuses nan and
+      // inf (apps/main.cc). `--duration nan` ran a default 120 s simulation with exit 0.
+      {{"simulate", "--scenario", "phase2", "--out", P("sim"), "--duration", "nan"},
+       "--duration: expected a finite number"},
+      {{"ekf", "--rig", rig, "--ofs", ofs, "--camera", cam, "--out", out, "--gate-chi2", "inf"},
+       "--gate-chi2: expected a finite number"},
+      // Flags that had no range (a negative corner sigma or tilt, q <= 0 gave an exit-1 failure
+      // at the writer, folds 1 was accepted).
+      {{"detect", "--intrinsics", P("none.yaml"), "--markers", P("none.yaml"), "--frames",
+        P("none.csv"), "--out", out, "--corner-sigma", "-1"},
+       "--corner-sigma"},
+      {{"detect", "--intrinsics", P("none.yaml"), "--markers", P("none.yaml"), "--frames",
+        P("none.csv"), "--out", out, "--max-tilt-deg", "-1"},
+       "--max-tilt-deg"},
+      {{"kf", "--rig", rig, "--ofs", ofs, "--camera", cam, "--out", out, "--q-pos", "-1"},
+       "--q-pos"},
+      {{"ekf", "--rig", rig, "--ofs", ofs, "--camera", cam, "--out", out, "--min-squal", "-5"},
+       "--min-squal"},
+      {{"run", dir_.string(), "--out", P("d"), "--folds", "1"}, "--folds"},
+      {{"simulate", "--scenario", "phase2", "--out", P("sim"), "--robots", "2",
+        "--survey-sigma-xy", "-0.003"},
+       "--survey-sigma-xy"},
       // The options registry's ranges (graph/smoother_options.cc), through --set and a config.
       {{"smooth", "--rig", rig, "--ofs", ofs, "--camera", cam, "--out", out, "--set",
         "squal_min=-5"},
