@@ -9,6 +9,7 @@
 
 #include "core/error.h"
 #include "io/files.h"
+#include "graph/graph_builder.h"
 #include "io/robots.h"
 
 namespace ofsfuse::pipeline {
@@ -213,6 +214,37 @@ void StageFormationRun(const std::string& dir, const sim::FormationRun& run, io:
     out->Stage(tr, io::TrajectoryCsvText(tr, run.robots[r].truth));
   }
 }
+namespace {
+// camera_frames.csv promises one row per camera frame (docs/file_formats.md): every fix's t has
+// a row (within graph::kSnapTolS, the rule SolveMultiRobot applies) and every row is the t of a
+// fix. A row without a fix or a fix without a row is a file that does not describe this run
+// (exit 2 at its line), not fixes to be silently treated as independent.
+void CheckFramesMatchFixes(const MultiRobotFolder& folder, const std::vector<io::RobotFix>& fixes,
+                           const std::vector<graph::FrameCovariance>& frames) {
+  std::vector<double> t_fix;
+  for (const io::RobotFix& f : fixes) t_fix.push_back(f.fix.t);
+  std::sort(t_fix.begin(), t_fix.end());
+  auto near = [](const std::vector<double>& sorted, double t) {
+    const auto it = std::lower_bound(sorted.begin(), sorted.end(), t - graph::kSnapTolS);
+    return it != sorted.end() && std::abs(*it - t) <= graph::kSnapTolS;
+  };
+  std::vector<double> t_frame;
+  for (const graph::FrameCovariance& f : frames) t_frame.push_back(f.t);
+  for (size_t k = 0; k < frames.size(); ++k) {
+    if (!near(t_fix, frames[k].t)) {
+      throw InputError(fmt::format("{}:{}:1: field 't': {} is the time of no fix in {}",
+                                   folder.camera_frames, k + 2, frames[k].t, folder.camera_csv));
+    }
+  }
+  for (size_t k = 0; k < fixes.size(); ++k) {
+    if (!near(t_frame, fixes[k].fix.t)) {
+      throw InputError(fmt::format("{}:{}:1: field 't': the fix at {} has no row in {}",
+                                   folder.camera_csv, k + 2, fixes[k].fix.t,
+                                   folder.camera_frames));
+    }
+  }
+}
+}  // namespace
 
 MultiRobotRun RunMultiRobot(const MultiRobotFolder& folder,
                             const graph::BatchSmootherOptions& options, std::ostream* log) {
@@ -243,6 +275,7 @@ MultiRobotRun RunMultiRobot(const MultiRobotFolder& folder,
     for (const io::FrameError& e : io::ReadCameraFramesCsv(folder.camera_frames)) {
       frames.push_back({e.t, e.cov});
     }
+    CheckFramesMatchFixes(folder, fixes, frames);
   }
   if (log) *log << "run: " << n << " robots, " << fixes.size() << " fixes in " << frames.size()
                 << " frames; joint smoother\n";

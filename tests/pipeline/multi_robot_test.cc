@@ -102,6 +102,30 @@ TEST(MultiRobotFolder, MissingAndMalformedFilesExit2NamingTheFile) {
   EXPECT_EQ(r.rc, 2);
   EXPECT_NE(r.err.find("camera.csv:2:1: field 't'"), std::string::npos) << r.err;
   testutil::Put(d / "run" / "camera.csv", good);
+  // camera_frames.csv that does not describe this run's frames: a row at a time with no fix
+  // (line 2 moved to t = 0.5), then a frame's fixes without a row (line 3 removed). Before, the
+  // first gave exit 0 with those fixes silently independent.
+  const std::string frames = Slurp(d / "run" / "camera_frames.csv");
+  std::string moved = frames;
+  const size_t row2 = moved.find('\n') + 1;
+  moved.replace(row2, moved.find(',', row2) - row2, "0.5");
+  testutil::Put(d / "run" / "camera_frames.csv", moved);
+  r = RunOfsfuse({"run", run, "--quiet"});
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_NE(r.err.find("camera_frames.csv:2:1: field 't': 0.5 is the time of no fix"),
+            std::string::npos)
+      << r.err;
+  std::string dropped = frames;
+  const size_t row3 = dropped.find('\n', row2) + 1;
+  dropped.erase(row3, dropped.find('\n', row3) + 1 - row3);
+  testutil::Put(d / "run" / "camera_frames.csv", dropped);
+  r = RunOfsfuse({"run", run, "--quiet"});
+  EXPECT_EQ(r.rc, 2);
+  // The second frame's first fix: camera.csv line 2 + 2 robots.
+  EXPECT_NE(r.err.find("camera.csv:4:1: field 't': the fix at"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("has no row in"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(d / "run" / "out" / "relative.csv"));
+  testutil::Put(d / "run" / "camera_frames.csv", frames);
   // A missing OFS log.
   fs::remove(d / "run" / "ofs_r1.csv");
   r = RunOfsfuse({"run", run, "--quiet"});
