@@ -64,6 +64,14 @@ void CheckOptions(const CalibrationOptions& o) {
                   o.square_m, kMaxSquareM, o.square_m, o.square_m / 1000.0);
     throw InputError(hint);
   }
+  if (o.square_m < kMinSquareM) {
+    char hint[256];
+    std::snprintf(hint, sizeof hint,
+                  "calibrate-camera: --square %g m is below %g m (1 mm): the unit is metres (a "
+                  "25 mm square is --square 0.025)",
+                  o.square_m, kMinSquareM);
+    throw InputError(hint);
+  }
 }
 
 std::string BoardText(cv::Size b) { return std::to_string(b.width) + "x" + std::to_string(b.height); }

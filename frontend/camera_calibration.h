@@ -76,10 +76,12 @@ CornerDetector ParseCornerDetector(const std::string& text);
 
 // Calibrates from image files. Progress (one line per image) and a warning per image without a
 // board go to *log (nullptr: silent). InputError for a bad board size or square (a square edge
-// above kMaxSquareM: millimetres given for metres), an image that cannot be read, images of
+// above kMaxSquareM: millimetres given for metres; below kMinSquareM: metres given as km, or
+// 25 mm as 0.000025), an image that cannot be read, images of
 // different sizes, or fewer than 3 images with a board (with the hint that --board counts inner
 // corners, and the board size that was found instead when one less per side finds it).
 constexpr double kMaxSquareM = 0.5;
+constexpr double kMinSquareM = 0.001;  // a printed chessboard's square is >= 1 mm
 CalibrationResult CalibrateCamera(const std::vector<std::string>& image_paths,
                                   const CalibrationOptions& options, std::ostream* log);
 

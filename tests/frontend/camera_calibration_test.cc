@@ -168,6 +168,13 @@ TEST(CalibrateCamera, UnitAndBoardSizeHints) {
     EXPECT_NE(std::string(e.what()).find("the unit is metres"), std::string::npos) << e.what();
     EXPECT_NE(std::string(e.what()).find("--square 0.025"), std::string::npos) << e.what();
   }
+  o.square_m = 2.5e-5;  // 25 mm given in km
+  try {
+    CalibrateCamera({"x.jpg"}, o, nullptr);
+    ADD_FAILURE() << "--square 2.5e-5 accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("below 0.001 m"), std::string::npos) << e.what();
+  }
   o.square_m = 0.5;  // a large board, still metres
   EXPECT_THROW(CalibrateCamera({"/nonexistent.jpg"}, o, nullptr), InputError);  // the image
   SKIP_WITHOUT_DATA();
