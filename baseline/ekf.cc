@@ -3,6 +3,7 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <string>
 #include <utility>
 
@@ -149,36 +150,49 @@ class Filter {
     }
   }
 
-  // Iterated EKF update with the counts of the sensors in `sensors` over an interval dt.
-  void CountUpdate(const std::vector<int>& sensors, const std::vector<Eigen::Vector2d>& z,
-                   double dt, VectorXd& x, MatrixXd& P) const {
+  // Predicted counts of sensor i over dt at state x, and their Jacobian into rows row, row + 1
+  // of H (the columns of the twist and of sensor i's biases; the others untouched).
+  void Predict(int i, const VectorXd& x, double dt, Eigen::Vector2d* h, MatrixXd* H,
+               int row) const {
+    const Eigen::Vector2d c = C_[i] * x.segment<3>(3) * dt;
+    Eigen::Vector2d gain = Eigen::Vector2d::Ones();
+    if (L_.scale) gain += x.segment<2>(L_.s(i));
+    *h = gain.cwiseProduct(c);
+    H->block<2, 3>(row, 3) = gain.asDiagonal() * C_[i] * dt;
+    if (L_.additive) {
+      *h += x.segment<2>(L_.b(i)) * dt;
+      H->block<2, 2>(row, L_.b(i)) = Eigen::Matrix2d::Identity() * dt;
+    }
+    if (L_.scale) H->block<2, 2>(row, L_.s(i)) = c.asDiagonal();
+  }
+
+  // Iterated EKF update with the counts of the sensors in `sensors` over an interval dt, from
+  // (x0, P0) into (x, P). H, e: the count Jacobian at the final iterate and the post-fit
+  // residual of the linearised model (z - h - H (x - xi)), both m x .. for the readings in order.
+  void Iekf(const std::vector<int>& sensors, const std::vector<Eigen::Vector2d>& z, double dt,
+            const VectorXd& x0, const MatrixXd& P0, VectorXd& x, MatrixXd& P, MatrixXd* H_out,
+            VectorXd* e_out) const {
     const int m = 2 * static_cast<int>(sensors.size());
-    if (m == 0) return;
+    if (m == 0) {
+      x = x0;
+      P = P0;
+      return;
+    }
     const int iterations = L_.scale ? std::max(1, o_.count_iterations) : 1;
-    const VectorXd x0 = x;
     VectorXd xi = x0;
     MatrixXd H(m, L_.n), K;
-    VectorXd h(m), zz(m);
+    VectorXd h(m), zz(m), r(m);
     for (int j = 0; j < m / 2; ++j) zz.segment<2>(2 * j) = z[j];
     for (int it = 0; it < iterations; ++it) {
       H.setZero();
-      const Eigen::Vector3d v = xi.segment<3>(3);
       for (int j = 0; j < m / 2; ++j) {
-        const int i = sensors[j];
-        const Eigen::Vector2d c = C_[i] * v * dt;
-        Eigen::Vector2d gain = Eigen::Vector2d::Ones();
-        if (L_.scale) gain += xi.segment<2>(L_.s(i));
-        h.segment<2>(2 * j) = gain.cwiseProduct(c);
-        H.block<2, 3>(2 * j, 3) = gain.asDiagonal() * C_[i] * dt;
-        if (L_.additive) {
-          h.segment<2>(2 * j) += xi.segment<2>(L_.b(i)) * dt;
-          H.block<2, 2>(2 * j, L_.b(i)) = Eigen::Matrix2d::Identity() * dt;
-        }
-        if (L_.scale) H.block<2, 2>(2 * j, L_.s(i)) = c.asDiagonal();
+        Eigen::Vector2d hj;
+        Predict(sensors[j], xi, dt, &hj, &H, 2 * j);
+        h.segment<2>(2 * j) = hj;
       }
       // Gauss-Newton step of the IEKF: r = z - h(xi) - H (x0 - xi); counts do not see the pose.
-      const VectorXd r = zz - h - H * (x0 - xi);
-      const MatrixXd PHt = P * H.transpose();
+      r = zz - h - H * (x0 - xi);
+      const MatrixXd PHt = P0 * H.transpose();
       MatrixXd S = H * PHt;
       S.diagonal().array() += count_var_;
       K = S.ldlt().solve(PHt.transpose()).transpose();
@@ -192,8 +206,91 @@ class Filter {
     // Joseph form: P = (I - K H) P (I - K H)^T + K R K^T.
     MatrixXd IKH = -K * H;
     IKH.diagonal().array() += 1.0;
-    P = (IKH * P * IKH.transpose() + count_var_ * K * K.transpose()).eval();
+    P = (IKH * P0 * IKH.transpose() + count_var_ * K * K.transpose()).eval();
     Symmetrise(P);
+    if (H_out) *H_out = H;
+    if (e_out) *e_out = r - H * (xi - x0);
+  }
+
+  // The count update of one interval, with the count gate (EkfOptions::count_gate_chi2): the
+  // reading least consistent with the others (the largest deleted-residual chi2, 2 dof: its
+  // innovation against the update from the other readings) is removed while above the gate and
+  // the rest re-solved; a removed reading that fits the re-solved state is re-admitted.
+  // gated[j]: reading j left out. force[j]: never gate reading j (its sensor was gated for
+  // count_gate_max_s: the state, not the reading, may be what is wrong).
+  void CountUpdate(const std::vector<int>& sensors, const std::vector<Eigen::Vector2d>& z,
+                   double dt, const std::vector<char>& force, VectorXd& x, MatrixXd& P,
+                   std::vector<char>* gated) const {
+    const int n_read = static_cast<int>(sensors.size());
+    gated->assign(n_read, 0);
+    if (n_read == 0) return;
+    const VectorXd x0 = x;
+    const MatrixXd P0 = P;
+    std::vector<int> keep_s;
+    std::vector<Eigen::Vector2d> keep_z;
+    auto solve = [&](MatrixXd* H, VectorXd* e) {
+      keep_s.clear();
+      keep_z.clear();
+      for (int j = 0; j < n_read; ++j) {
+        if ((*gated)[j]) continue;
+        keep_s.push_back(sensors[j]);
+        keep_z.push_back(z[j]);
+      }
+      Iekf(keep_s, keep_z, dt, x0, P0, x, P, H, e);
+    };
+    MatrixXd H;
+    VectorXd e;
+    solve(&H, &e);
+    if (!(o_.count_gate_chi2 > 0.0) || n_read < 2) return;
+    // Deleted-residual chi2 of kept reading j (row block q): e_q^T (R - H_q P H_q^T)^-1 e_q,
+    // equal to its innovation chi2 against the update from the other readings.
+    auto deleted_chi2 = [&](int q) {
+      const Eigen::Matrix<double, 2, Eigen::Dynamic> Hq = H.middleRows<2>(2 * q);
+      Eigen::Matrix2d C = -Hq * P * Hq.transpose();
+      C.diagonal().array() += count_var_;
+      const Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> es(C);
+      // The other readings do not predict this one (a direction only it sees): not testable.
+      if (es.eigenvalues().minCoeff() < 1e-6 * count_var_) return 0.0;
+      const Eigen::Vector2d eq = e.segment<2>(2 * q);
+      return eq.dot(C.ldlt().solve(eq));
+    };
+    bool removed_any = false;
+    for (;;) {
+      int worst = -1, worst_q = -1, q = 0, kept = 0;
+      double worst_chi2 = o_.count_gate_chi2;
+      for (int j = 0; j < n_read; ++j) {
+        if ((*gated)[j]) continue;
+        ++kept;
+        const double c2 = force[j] ? 0.0 : deleted_chi2(q);
+        if (c2 > worst_chi2) {
+          worst_chi2 = c2;
+          worst = j;
+          worst_q = q;
+        }
+        ++q;
+      }
+      if (worst < 0 || kept < 2 || worst_q < 0) break;
+      (*gated)[worst] = 1;
+      removed_any = true;
+      solve(&H, &e);
+    }
+    if (!removed_any) return;
+    // Re-admit a removed reading whose innovation against the re-solved state fits the gate.
+    bool readmitted = false;
+    for (int j = 0; j < n_read; ++j) {
+      if (!(*gated)[j]) continue;
+      MatrixXd Hj = MatrixXd::Zero(2, L_.n);
+      Eigen::Vector2d hj;
+      Predict(sensors[j], x, dt, &hj, &Hj, 0);
+      const Eigen::Vector2d nu = z[j] - hj;
+      Eigen::Matrix2d S = Hj * P * Hj.transpose();
+      S.diagonal().array() += count_var_;
+      if (nu.dot(S.ldlt().solve(nu)) <= o_.count_gate_chi2) {
+        (*gated)[j] = 0;
+        readmitted = true;
+      }
+    }
+    if (readmitted) solve(nullptr, nullptr);
   }
 
   // Camera update; returns false (state untouched) when gated. nis: squared Mahalanobis
@@ -289,6 +386,8 @@ void CheckOptions(const EkfOptions& o) {
   nonneg(o.bias_scale_rw, "bias_scale_rw");
   nonneg(o.pose_sigma_xy, "pose_sigma_xy");
   nonneg(o.pose_sigma_yaw, "pose_sigma_yaw");
+  nonneg(o.count_gate_max_s, "count_gate_max_s");
+  if (std::isnan(o.count_gate_chi2)) throw InputError("ekf option count_gate_chi2 must not be NaN");
   pos(o.bias_output_dt, "bias_output_dt");
   if (!std::isfinite(o.count_sigma)) throw InputError("ekf option count_sigma must be finite");
   if (o.bias_model == BiasModel::kLostCount) {
@@ -396,6 +495,9 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
   // Count update of epoch k (its interval (t_{k-1}, t_k]).
   std::vector<int> used;
   std::vector<Eigen::Vector2d> z;
+  std::vector<char> force, gated;
+  // Per sensor: the start of its current run of gated readings (infinity: its last was used).
+  std::vector<double> gated_since(num_sensors, std::numeric_limits<double>::infinity());
   ReadingRules rules;  // the EKF drops low-SQUAL readings (min_squal) instead of down-weighting
   rules.drop_saturated = options.drop_saturated;
   rules.squal_min = options.min_squal;
@@ -424,8 +526,22 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
       z.emplace_back(r.dx, r.dy);
     }
     if (used.empty()) ++sum.epochs_no_reading;
-    sum.readings_used += static_cast<int>(used.size());
-    filter.CountUpdate(used, z, epochs[k].t - epochs[k - 1].t, x, P);
+    force.assign(used.size(), 0);
+    for (size_t j = 0; j < used.size(); ++j) {
+      const double since = gated_since[used[j]];
+      force[j] = std::isfinite(since) && epochs[k].t - since > options.count_gate_max_s;
+    }
+    filter.CountUpdate(used, z, epochs[k].t - epochs[k - 1].t, force, x, P, &gated);
+    for (size_t j = 0; j < used.size(); ++j) {
+      double& since = gated_since[used[j]];
+      if (gated[j]) {
+        ++sum.readings_gated;
+        if (!std::isfinite(since)) since = epochs[k - 1].t;
+      } else {
+        ++sum.readings_used;
+        since = std::numeric_limits<double>::infinity();
+      }
+    }
   };
 
   size_t fi = 1;

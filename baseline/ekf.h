@@ -129,6 +129,22 @@ struct EkfOptions {
   // twist). The additive and none models are linear in the state: one pass is exact.
   int count_iterations = 3;
 
+  // Count gate: in each interval the reading least consistent with the other sensors' (the
+  // largest deleted-residual chi2, 2 dof: its innovation against the update from the other
+  // readings of the interval, with the state's prior) is left out while above this, the rest
+  // re-solved, and what then fits re-admitted. It is the filter's form of the smoother's robust
+  // count loss (ofs_loss huber): a filter cannot undo a reading, so it must not take one in.
+  // Why (docs/model_study.md "The EKF's gate"): a lost-count burst (low SQUAL, half the counts
+  // on one sensor for 0.6 s; phase 1 seed 7 at t = 18.2 s) was taken into that sensor's scale
+  // (-0.5, sd 0.02); when the counts came back the cheapest explanation left was the direction
+  // the counts cannot see (every scale -0.6, the twist x 2.3): 200 mm of drift before the next
+  // fix, which the camera gate then rejected. 16: P(chi2_2 > 16) = 3.4e-4 (a consistent filter
+  // leaves out one reading in 3000). <= 0: no count gate.
+  double count_gate_chi2 = 16.0;
+  // A sensor whose readings were gated for longer than this is used again without the gate (its
+  // scale may really have changed: the state, not the counts, is then what is wrong).
+  double count_gate_max_s = 1.0;  // s
+
   // Camera gate: a fix whose squared Mahalanobis innovation distance (chi2, 3 dof) exceeds this
   // is rejected. 30: P(chi2_3 > 30) = 1.3e-6 for a consistent filter. The 99.9% value (16.27)
   // assumes Gaussian drift; real lost counts come in bursts (heavy tails), and on the simulator's
@@ -169,6 +185,7 @@ struct EkfSummary {
   int epochs_skipped = 0;     // epochs before the first fix
   int epochs_no_reading = 0;  // output intervals without any usable reading
   int readings_used = 0;      // sensor readings in count updates
+  int readings_gated = 0;     // left out by the count gate (EkfOptions::count_gate_chi2)
   int readings_dropped = 0;   // left out by min_squal / drop_saturated
   int readings_out_of_range = 0;  // left out: beyond max_count / limits.max_speed_m_s
   int readings_across_gap = 0;    // left out: their interval is a time gap

@@ -90,7 +90,8 @@ baseline::EkfOptions EkfOptionsOf(const Config& c) {
       {"pose_sigma_xy", &o.pose_sigma_xy},
       {"pose_sigma_yaw", &o.pose_sigma_yaw},
       {"count_sigma", &o.count_sigma},
-      {"gate_chi2", &o.gate_chi2}};
+      {"gate_chi2", &o.gate_chi2},
+      {"count_gate_chi2", &o.count_gate_chi2}};
   for (const auto& [k, v] : c.sets) {
     if (k == "bias_model") {
       o.bias_model = ParseBiasModel(v);
