@@ -31,22 +31,40 @@ struct EkfArgs {
   baseline::EkfOptions options;
 };
 
+// What both forms of the command share: the bias model parsed, the output set checked before
+// any input is read, the inputs read, and the trajectory, TUM and bias outputs staged.
+struct EkfInputs {
+  io::OutputSet outputs;
+  Rig rig;
+  OfsLog ofs;
+  std::vector<CameraFix> fixes;
+
+  EkfInputs(EkfArgs& args, const std::string& command) : outputs(command) {
+    args.options.bias_model = ParseBiasModel(args.bias_model);
+    outputs.AddEstimatorPaths(args.rig, args.ofs, args.camera, args.out, args.tum);
+    outputs.AddOutput("--bias-out", args.bias_out);
+    outputs.CheckPaths();
+    rig = io::ReadRigYaml(args.rig);
+    ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
+    fixes = io::ReadCameraCsv(args.camera);
+  }
+
+  void StageTrajectory(const EkfArgs& args, const Trajectory& traj,
+                       const std::vector<BiasSample>& bias) {
+    outputs.Stage(args.out, io::TrajectoryCsvText(args.out, traj));
+    if (!args.tum.empty()) outputs.Stage(args.tum, io::TumText(traj));
+    if (!args.bias_out.empty()) outputs.Stage(args.bias_out, io::BiasCsvText(args.bias_out, bias));
+  }
+};
+
 // --map: the process-model smoother on the EKF's options (no gate, no twist ceiling: the
 // graph's differences from the filter, graph/process_model_smoother.h).
 void RunMapCommand(EkfArgs& args) {
   const auto t_start = std::chrono::steady_clock::now();
-  args.options.bias_model = ParseBiasModel(args.bias_model);
-  io::OutputSet outputs("ekf --map");
-  outputs.AddEstimatorPaths(args.rig, args.ofs, args.camera, args.out, args.tum);
-  outputs.AddOutput("--bias-out", args.bias_out);
-  outputs.CheckPaths();
-  const Rig rig = io::ReadRigYaml(args.rig);
-  const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
-  const std::vector<CameraFix> fixes = io::ReadCameraCsv(args.camera);
-  const graph::ProcessModelResult r = graph::RunProcessModelSmoother(rig, ofs, fixes, args.options);
-  outputs.Stage(args.out, io::TrajectoryCsvText(args.out, r.smoothed));
-  if (!args.tum.empty()) outputs.Stage(args.tum, io::TumText(r.smoothed));
-  if (!args.bias_out.empty()) outputs.Stage(args.bias_out, io::BiasCsvText(args.bias_out, r.bias));
+  EkfInputs in(args, "ekf --map");
+  const graph::ProcessModelResult r =
+      graph::RunProcessModelSmoother(in.rig, in.ofs, in.fixes, args.options);
+  in.StageTrajectory(args, r.smoothed, r.bias);
   const graph::ProcessModelSummary& s = r.summary;
   const double total_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - t_start).count();
@@ -66,8 +84,8 @@ void RunMapCommand(EkfArgs& args) {
                                   {"converged", s.converged},
                                   {"covariance_ok", s.covariance_ok},
                                   {"total_time_s", total_s}};
-  outputs.Stage(io::SidecarPath(args.out), io::SidecarJsonText(config, summary));
-  outputs.Commit();
+  in.outputs.Stage(io::SidecarPath(args.out), io::SidecarJsonText(config, summary));
+  in.outputs.Commit();
   if (!s.converged) fmt::print(stderr, "ekf --map: warning: the solve did not converge\n");
   if (args.quiet) return;
   fmt::print(stderr,
@@ -79,24 +97,13 @@ void RunMapCommand(EkfArgs& args) {
 
 void RunEkfCommand(EkfArgs& args) {
   const auto t_start = std::chrono::steady_clock::now();
-  args.options.bias_model = ParseBiasModel(args.bias_model);
-  io::OutputSet outputs("ekf");
-  outputs.AddEstimatorPaths(args.rig, args.ofs, args.camera, args.out, args.tum);
-  outputs.AddOutput("--bias-out", args.bias_out);
-  outputs.CheckPaths();
-  const Rig rig = io::ReadRigYaml(args.rig);
-  const OfsLog ofs = io::ReadOfsCsv(args.ofs, static_cast<int>(rig.sensors.size()));
-  const std::vector<CameraFix> fixes = io::ReadCameraCsv(args.camera);
+  EkfInputs in(args, "ekf");
   const auto t_read = std::chrono::steady_clock::now();
-  const baseline::EkfResult result = baseline::RunEkf(rig, ofs, fixes, args.options);
+  const baseline::EkfResult result = baseline::RunEkf(in.rig, in.ofs, in.fixes, args.options);
   const auto t_run = std::chrono::steady_clock::now();
 
   const Trajectory& traj = result.best();
-  outputs.Stage(args.out, io::TrajectoryCsvText(args.out, traj));
-  if (!args.tum.empty()) outputs.Stage(args.tum, io::TumText(traj));
-  const std::vector<BiasSample>& bias =
-      args.options.rts ? result.bias_smoothed : result.bias_filtered;
-  if (!args.bias_out.empty()) outputs.Stage(args.bias_out, io::BiasCsvText(args.bias_out, bias));
+  in.StageTrajectory(args, traj, args.options.rts ? result.bias_smoothed : result.bias_filtered);
 
   const baseline::EkfSummary& s = result.summary;
   const double run_s = std::chrono::duration<double>(t_run - t_read).count();
@@ -120,6 +127,7 @@ void RunEkfCommand(EkfArgs& args) {
                                   {"epochs_no_reading", s.epochs_no_reading},
                                   {"readings_used", s.readings_used},
                                   {"readings_dropped", s.readings_dropped},
+                                  {"readings_gated", s.readings_gated},
                                   {"readings_out_of_range", s.readings_out_of_range},
                                   {"readings_across_gap", s.readings_across_gap},
                                   {"time_gaps", s.time_gaps},
@@ -133,8 +141,8 @@ void RunEkfCommand(EkfArgs& args) {
                                   {"t_last", traj.points.back().t},
                                   {"filter_time_s", run_s},
                                   {"total_time_s", total_s}};
-  outputs.Stage(io::SidecarPath(args.out), io::SidecarJsonText(config, summary));
-  outputs.Commit();
+  in.outputs.Stage(io::SidecarPath(args.out), io::SidecarJsonText(config, summary));
+  in.outputs.Commit();
   if (s.readings_out_of_range > 0) {
     fmt::print(stderr,
                "ekf: warning: {} OFS readings beyond the sensor's range (rig max_count, "
@@ -160,11 +168,11 @@ void RunEkfCommand(EkfArgs& args) {
   if (args.quiet) return;
   fmt::print(stderr,
              "ekf{}: {} epochs in, {} out ({} before the first fix skipped, {} without a "
-             "reading); fixes: {} in, {} used, {} gated (innovation NIS > {:g}), {} outside the "
+             "reading, {} readings count-gated); fixes: {} in, {} used, {} gated (innovation NIS > {:g}), {} outside the "
              "log, {} re-initialisation{}; mean fix NIS {:.2f} (expected 3); filter {:.3f} s, "
              "total {:.3f} s; wrote {}{}\n",
              args.options.rts ? "+rts" : "", s.epochs_in, s.epochs_out, s.epochs_skipped,
-             s.epochs_no_reading, s.fixes_in, s.fixes_used, s.fixes_gated, args.options.gate_chi2,
+             s.epochs_no_reading, s.readings_gated, s.fixes_in, s.fixes_used, s.fixes_gated, args.options.gate_chi2,
              s.fixes_outside, s.reinitialisations, s.reinitialisations == 1 ? "" : "s",
              s.mean_fix_nis, run_s, total_s, args.out, args.tum.empty() ? "" : " and " + args.tum);
 }
@@ -195,6 +203,10 @@ void SetupEkf(CLI::App& app) {
       ->excludes(rts);
   cmd->add_option("--gate-chi2", o.gate_chi2,
                   "camera gate on the squared Mahalanobis innovation (<= 0: off)")
+      ->capture_default_str();
+  cmd->add_option("--count-gate-chi2", o.count_gate_chi2,
+                  "count gate: leave out a reading whose deleted-residual chi2 (2 dof) against "
+                  "the other sensors' exceeds this (<= 0: off)")
       ->capture_default_str();
   cmd->add_option("--reinit-after-gated", o.reinit_after_gated,
                   "re-initialise after this many consecutive gated fixes (0: never)")

@@ -92,6 +92,8 @@ json EkfOptionsJson(const baseline::EkfOptions& o) {
           {"drop_saturated", o.drop_saturated},
           {"count_iterations", o.count_iterations},
           {"gate_chi2", o.gate_chi2},
+          {"count_gate_chi2", o.count_gate_chi2},
+          {"count_gate_max_s", o.count_gate_max_s},
           {"reinit_after_gated", o.reinit_after_gated},
           {"gap_pose_sigma_xy", o.gap_pose_sigma_xy},
           {"rts", o.rts},

@@ -103,8 +103,21 @@ FaultEffect ApplyFault(const Fault& f, SimRun* run) {
       }
       break;
     }
+    case FaultKind::kOutlierBeforeOutage:
     case FaultKind::kCameraOutage: {
       CheckInterval(f);
+      if (f.kind == FaultKind::kOutlierBeforeOutage) {
+        int last = -1;
+        for (size_t j = 0; j < run->camera.size(); ++j) {
+          if (run->camera[j].t < f.t_start) last = static_cast<int>(j);
+        }
+        if (last >= 0) {
+          CameraFix& fix = run->camera[last];
+          fix.T_GB = SE2d(fix.T_GB.x() + f.offset_s, fix.T_GB.y(), fix.T_GB.yaw());
+          if (!run->camera_outlier[last]) ++eff.fixes_changed;
+          run->camera_outlier[last] = true;
+        }
+      }
       SimRun& r = *run;
       std::vector<CameraFix> cam;
       std::vector<SE2d> cam_truth;
@@ -248,6 +261,10 @@ std::vector<Fault> HostileFaults(double duration_s) {
   v.push_back(f);
   f = MakeFault("bad first fix 1 m", FaultKind::kBadFirstFix);
   f.offset_s = 1.0;
+  v.push_back(f);
+  f = MakeFault("outlier 83 mm before a 20 s outage", FaultKind::kOutlierBeforeOutage, {}, t0,
+                t0 + 20.0);
+  f.offset_s = 0.083;
   v.push_back(f);
   return v;
 }

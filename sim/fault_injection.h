@@ -25,6 +25,11 @@
 //   kAbsurdCount         the listed sensors' dx at the first epoch at or after t_start is
 //                        `count` (30000: no signed byte; an SPI glitch)
 //   kBadFirstFix         the first fix is moved offset_s metres along x (a wrong first PnP)
+//   kOutlierBeforeOutage no fixes in [t_start, t_end), and the last fix before t_start is
+//                        moved offset_s metres along x (marked an outlier): the outside stress
+//                        run of issue 14 (83 mm, then a 20 s outage), where a gate that judged
+//                        the fix after the outage against a track the outlier had pulled
+//                        rejected it too
 #pragma once
 
 #include <cstdint>
@@ -48,6 +53,7 @@ enum class FaultKind {
   kTimeGap,
   kAbsurdCount,
   kBadFirstFix,
+  kOutlierBeforeOutage,
 };
 
 struct Fault {
@@ -87,7 +93,8 @@ FaultEffect ApplyFault(const Fault& fault, SimRun* run);
 std::vector<Fault> StandardFaults(double duration_s);
 
 // The hostile-input faults of issue 17 (docs/reliability.md "Hostile inputs"), placed as above:
-//   time gap 1000 s, absurd count 30000 (sensor 0), bad first fix 1 m.
+//   time gap 1000 s, absurd count 30000 (sensor 0), bad first fix 1 m; and issue 14's outlier
+//   fix next to an outage (83 mm, then 20 s without fixes).
 std::vector<Fault> HostileFaults(double duration_s);
 
 }  // namespace ofsfuse::sim

@@ -138,7 +138,7 @@ TEST(FaultInjection, StandardFaultsAreTheIssuesElevenAndBadFaultsAreInputErrors)
 
 TEST(FaultInjection, HostileFaultsDoWhatTheySay) {
   const std::vector<Fault> v = HostileFaults(60.0);
-  ASSERT_EQ(v.size(), 3u);
+  ASSERT_EQ(v.size(), 4u);
   const SimRun clean = MakeRun();
   {  // time gap: epochs, fixes and truth from t0 on move 1000 s later together
     SimRun run = clean;
@@ -166,6 +166,28 @@ TEST(FaultInjection, HostileFaultsDoWhatTheySay) {
     EXPECT_DOUBLE_EQ(run.camera[0].T_GB.x(), clean.camera[0].T_GB.x() + 1.0);
     EXPECT_TRUE(run.camera_outlier[0]);
     EXPECT_EQ(run.camera[1].T_GB.x(), clean.camera[1].T_GB.x());
+  }
+  {  // outlier before an outage: the last fix before t0 83 mm along x, none in [t0, t0 + 20)
+    SimRun run = clean;
+    const FaultEffect eff = ApplyFault(v[3], &run);
+    const double t0 = v[3].t_start;
+    EXPECT_EQ(v[3].t_end, t0 + 20.0);
+    EXPECT_EQ(eff.fixes_changed, 1);
+    int removed = 0, last = -1;
+    for (size_t j = 0; j < clean.camera.size(); ++j) {
+      const double t = clean.camera[j].t;
+      if (t >= t0 && t < t0 + 20.0) ++removed;
+      if (t < t0) last = static_cast<int>(j);
+    }
+    ASSERT_GT(removed, 0);
+    ASSERT_GE(last, 1);
+    EXPECT_EQ(eff.fixes_removed, removed);
+    ASSERT_EQ(run.camera.size(), clean.camera.size() - removed);
+    for (const CameraFix& fix : run.camera) EXPECT_FALSE(fix.t >= t0 && fix.t < t0 + 20.0);
+    EXPECT_DOUBLE_EQ(run.camera[last].T_GB.x(), clean.camera[last].T_GB.x() + 0.083);
+    EXPECT_TRUE(run.camera_outlier[last]);
+    EXPECT_EQ(run.camera[last - 1].T_GB.x(), clean.camera[last - 1].T_GB.x());
+    EXPECT_EQ(run.camera[last + 1].T_GB.x(), clean.camera[last + removed + 1].T_GB.x());
   }
 }
 
