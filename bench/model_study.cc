@@ -1,6 +1,6 @@
 // The smoother's model defaults chosen by held-out fixes (issue 14, docs/model_study.md).
 //
-//   bench_model_study [--seeds N] [--phase phase1|phase2|both] [--folds K]
+//   bench_model_study [--seeds N] [--phase phase1|phase2|both] [--folds K] [--contiguous]
 //                     [--config NAME:KEY=VALUE,KEY=VALUE]...
 //                     [--ekf NAME:KEY=VALUE,...]... [--pm NAME:KEY=VALUE,...]...
 //
@@ -14,6 +14,8 @@
 // phase: mean over seeds, and the number of seeds on which the configuration's held-out NLL is
 // below the default's. Progress to stderr, the table to stdout.
 //
+// --contiguous: contiguous folds instead of interleaved (each held-out block is an outage of 1/K
+// of the run: the score of what a model does without fixes).
 // --ekf and --pm add rows for the EKF's model (baseline/ekf.h options, KEY one of EkfKeys()
 // below; "NAME:" alone takes the defaults): --ekf runs EKF+RTS, --pm the same model as a factor
 // graph solved by sparse LM (graph/process_model_smoother.h, the MAP smoother of that model:
@@ -146,6 +148,7 @@ struct Cell {
 int Main(int argc, char** argv) {
   int seeds = 5, folds = 5;
   std::string phase = "both";
+  eval::FoldScheme scheme = eval::FoldScheme::kInterleaved;
   std::vector<Config> configs = {Config{"default", {}}};
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -153,6 +156,9 @@ int Main(int argc, char** argv) {
       seeds = std::atoi(argv[++i]);
     } else if (a == "--folds" && i + 1 < argc) {
       folds = std::atoi(argv[++i]);
+    } else if (a == "--contiguous") {
+      // Contiguous folds: each held-out block is a camera outage of 1/K of the run.
+      scheme = eval::FoldScheme::kContiguous;
     } else if (a == "--phase" && i + 1 < argc) {
       phase = argv[++i];
     } else if (a == "--config" && i + 1 < argc) {
@@ -164,7 +170,7 @@ int Main(int argc, char** argv) {
     } else {
       std::fprintf(stderr,
                    "usage: bench_model_study [--seeds N] [--phase phase1|phase2|both] "
-                   "[--folds K] [--config NAME:KEY=VALUE,...]... [--ekf NAME:KEY=VALUE,...]... "
+                   "[--folds K] [--contiguous] [--config NAME:KEY=VALUE,...]... [--ekf NAME:KEY=VALUE,...]... "
                    "[--pm NAME:KEY=VALUE,...]...\n");
       return 2;
     }
@@ -204,15 +210,14 @@ int Main(int argc, char** argv) {
           eval::Evaluate(run.truth, baseline::RunEkf(run.rig, run.ofs, run.camera, eo).best())
               .rmse_pos_m;
       const std::vector<int> fold =
-          eval::AssignFolds(static_cast<int>(fixes.size()), folds, eval::FoldScheme::kInterleaved);
+          eval::AssignFolds(static_cast<int>(fixes.size()), folds, scheme);
       for (size_t c = 0; c < configs.size(); ++c) {
         Cell cell;
         std::vector<char> scored(fixes.size(), 1);
         std::vector<eval::HeldOutResidual> res;
         Trajectory full;
         if (configs[c].kind == Config::Kind::kSmoother) {
-          res = research::KFoldHeldOut(options[c], run.rig, run.ofs, fixes, folds,
-                                       eval::FoldScheme::kInterleaved, guard);
+          res = research::KFoldHeldOut(options[c], run.rig, run.ofs, fixes, folds, scheme, guard);
           full = graph::BatchSmoother(options[c]).Solve(run.rig, run.ofs, run.camera).trajectory;
         } else {
           res = KFoldFromFirstFix(configs[c], run.rig, run.ofs, fixes, fold, folds, guard, &scored);
