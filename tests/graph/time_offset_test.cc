@@ -85,14 +85,16 @@ TEST(TimeOffset, FiftyMillisecondsRecoveredAndTheErrorBackToTheRunWithout) {
   }
 }
 
-// No offset: the estimate is noise around 0. Over 10 seeds at most one beyond 2 sds (P(more) =
-// 8 % for a consistent sd; the sd itself 3.5-4.4 ms here; measured: one, seed 5 at 9.8 ms,
-// z 2.8), and the RMSE on no seed more than 20 % above the run without the state (measured
-// worst +9.3 %, seed 5, where td took up part of the lost-count drift: why the state is off by
-// default).
+// No offset: the estimate is noise around 0 (issue 14's target: 20 seeds). For a consistent sd
+// P(|z| > 2) = 0.0455, so over 20 seeds 3 or more beyond 2 sd has probability 5.9 % and 4 or
+// more 1.0 %: at most 3 (the 1 % test). Measured: 2 (seed 5 z 2.64, seed 19 z -2.59; sd
+// 3.5-4.3 ms; bench_time_offset_seeds prints the table, the window's too: 2 of 20). The RMSE
+// on no seed more than 20 % above the run without the state (measured worst +9.3 %, seed 5,
+// where td took up part of the lost-count drift: why the state is off by default,
+// docs/model_study.md "td by default?").
 TEST(TimeOffset, ZeroOffsetEstimatedAsNoise) {
   int beyond = 0;
-  for (std::uint64_t seed = 1; seed <= 10; ++seed) {
+  for (std::uint64_t seed = 1; seed <= 20; ++seed) {
     const sim::SimRun sim = sim::Simulate(OneHzPhase2(seed, 0.0));
     const Smoothed with = Smooth(sim, true), without = Smooth(sim, false);
     const double z = with.res.time_offset_s / with.res.time_offset_sd_s;
@@ -102,7 +104,7 @@ TEST(TimeOffset, ZeroOffsetEstimatedAsNoise) {
     if (std::abs(z) > 2.0) ++beyond;
     EXPECT_LT(with.rmse_mm, 1.20 * without.rmse_mm) << "seed " << seed;
   }
-  EXPECT_LE(beyond, 1);
+  EXPECT_LE(beyond, 3);
 }
 
 // A robot at rest at every fix cannot show td: the estimate stays at the prior with a warning.
