@@ -269,3 +269,62 @@ TEST(BatchSmootherFaults, EkfSurvivesTwoSensorsDropped) {
 
 }  // namespace
 }  // namespace ofsfuse::graph
+
+namespace ofsfuse::graph {
+namespace {
+
+// Issue 14's stress run as a fault (sim::HostileFaults "outlier 83 mm before a 20 s outage": the
+// last fix before a 20 s outage moved 83 mm). A gate must never reject a fix because a
+// neighbouring outlier pulled the solution: each estimator with a gate must leave out exactly
+// the outlier, and its result must then be the one it gives on the same run with that fix
+// simply absent (the same good fixes: the same MAP for the smoother, the same filter for the
+// EKF, whose gate leaves the state untouched). Tolerance for the smoother: its LM stops at a
+// relative cost change of 1e-6, so two starts end up to ~1 % apart in RMSE (measured on the
+// 120 s run of the fault table: 3.03 against 3.04 mm); the EKF repeats to the digit (1e-9).
+// The outlier-free run itself is the 20 s outage, inside the 30 s outage's bound (top of file).
+// Measured on this 60 s run: smoother 8.179 mm with the outlier, 8.181 without; EKF+RTS 10.990
+// both (1 fix gated, no restart).
+TEST(BatchSmootherFaults, OutlierNextToAnOutageKeepsEveryGoodFix) {
+  const std::vector<sim::Fault> hostile = sim::HostileFaults(kDuration);
+  const auto it = std::find_if(hostile.begin(), hostile.end(), [](const sim::Fault& f) {
+    return f.kind == sim::FaultKind::kOutlierBeforeOutage;
+  });
+  ASSERT_NE(it, hostile.end());
+  sim::SimRun run = Clean();
+  const sim::FaultEffect eff = sim::ApplyFault(*it, &run);
+  ASSERT_EQ(eff.fixes_changed, 1);
+  int outlier = -1;
+  for (size_t j = 0; j < run.camera.size(); ++j) {
+    if (run.camera_outlier[j]) outlier = static_cast<int>(j);
+  }
+  ASSERT_GE(outlier, 0);
+  // The same run without the outlier fix: the good fixes only.
+  std::vector<CameraFix> good = run.camera;
+  good.erase(good.begin() + outlier);
+
+  const BatchSmootherResult with = BatchSmoother(Options()).Solve(run.rig, run.ofs, run.camera);
+  const BatchSmootherResult without = BatchSmoother(Options()).Solve(run.rig, run.ofs, good);
+  const eval::Metrics mw = eval::Evaluate(Clean().truth, with.trajectory);
+  const eval::Metrics mo = eval::Evaluate(Clean().truth, without.trajectory);
+  const baseline::EkfResult ew = baseline::RunEkf(run.rig, run.ofs, run.camera, FaultEkfOptions());
+  const baseline::EkfResult eo = baseline::RunEkf(run.rig, run.ofs, good, FaultEkfOptions());
+  const eval::Metrics ekf_w = eval::Evaluate(Clean().truth, ew.best());
+  const eval::Metrics ekf_o = eval::Evaluate(Clean().truth, eo.best());
+  std::printf("outlier + outage: smoother %.3f mm (without the outlier %.3f), EKF+RTS %.3f (%.3f)\n",
+              1e3 * mw.rmse_pos_m, 1e3 * mo.rmse_pos_m, 1e3 * ekf_w.rmse_pos_m,
+              1e3 * ekf_o.rmse_pos_m);
+  ASSERT_TRUE(with.solver.usable);
+  EXPECT_EQ(with.camera_gated_fixes, std::vector<int>{outlier});
+  EXPECT_EQ(without.camera_gated, 0);
+  EXPECT_NEAR(mw.rmse_pos_m, mo.rmse_pos_m, 0.01 * mo.rmse_pos_m);
+  EXPECT_LE(mo.rmse_pos_m, 40e-3);
+  EXPECT_LE(mo.max_pos_m, 100e-3);
+  EXPECT_EQ(ew.summary.fixes_gated, 1);
+  EXPECT_EQ(ew.summary.reinitialisations, 0);
+  ASSERT_EQ(ew.fixes.size(), run.camera.size());
+  EXPECT_EQ(ew.fixes[outlier].use, baseline::EkfFixRecord::Use::kGated);
+  EXPECT_NEAR(ekf_w.rmse_pos_m, ekf_o.rmse_pos_m, 1e-9);
+}
+
+}  // namespace
+}  // namespace ofsfuse::graph
