@@ -89,7 +89,7 @@ TEST(TimeOffset, FiftyMillisecondsRecoveredAndTheErrorBackToTheRunWithout) {
 // P(|z| > 2) = 0.0455, so over 20 seeds 3 or more beyond 2 sd has probability 5.9 % and 4 or
 // more 1.0 %: at most 3 (the 1 % test). Measured: 2 (seed 5 z 2.64, seed 19 z -2.59; sd
 // 3.5-4.3 ms; bench_time_offset_seeds prints the table, the window's too: 2 of 20). The RMSE
-// on no seed more than 20 % above the run without the state (measured worst +9.3 %, seed 5,
+// on no seed more than 20 % above the run without the state (measured worst +12.9 %, seed 19;
 // where td took up part of the lost-count drift: why the state is off by default,
 // docs/model_study.md "td by default?").
 TEST(TimeOffset, ZeroOffsetEstimatedAsNoise) {
