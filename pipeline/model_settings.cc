@@ -112,6 +112,19 @@ std::vector<ModelSetting> CompareModels(const graph::BatchSmootherOptions& s,
     out.push_back(std::move(m));
   }
   {
+    // The robust count loss has no filter form; the EKF's count gate stands in for it.
+    ModelSetting m = FromRegistry("ofs_loss", sj);
+    m.ekf_name = "count_gate_chi2";
+    m.ekf = e.count_gate_chi2;
+    m.differs = true;
+    m.note = fmt::format(
+        "the EKF has no robust count loss: its count gate leaves out a reading whose "
+        "deleted-residual chi2 (2 dof) against the other sensors' exceeds {} (a filter cannot "
+        "undo a reading it took in)",
+        e.count_gate_chi2);
+    out.push_back(std::move(m));
+  }
+  {
     ModelSetting m = FromRegistry("bias_dt_s", sj);
     m.differs = false;  // the same walk density; only how it is discretised
     m.note = "the EKF's bias walks every OFS epoch (same density; the smoother holds a node for "

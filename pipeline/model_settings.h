@@ -10,6 +10,8 @@
 //     (bias_rw_sigma_scale, bias_rw_sigma_scale_per_m), the EKF's is time-only
 //     (bias_scale_rw, 0.02/sqrt(s) by default: the smoother's at a constant speed of ~0.16 m/s);
 //   - squal_action downweight: the EKF drops a low-SQUAL reading instead;
+//   - ofs_loss: the smoother's robust count loss has no filter form; the EKF's count gate
+//     (count_gate_chi2) leaves out a reading the other sensors contradict instead;
 //   - bias_dt_s: the smoother holds a bias node for bias_dt_s, the EKF's bias walks every epoch;
 //   - the thesis KF is the thesis (baseline/thesis_kf.h): no bias states (a reset at every fix,
 //     eqs. 5.20-5.21), every reading the core's plausibility rules pass (no saturation or SQUAL

@@ -57,6 +57,8 @@ TEST(ReportData, EkfOptionsJsonHasEveryField) {
       {"pose_sigma_yaw", &E::pose_sigma_yaw},
       {"count_sigma", &E::count_sigma},
       {"gate_chi2", &E::gate_chi2},
+      {"count_gate_chi2", &E::count_gate_chi2},
+      {"count_gate_max_s", &E::count_gate_max_s},
       {"gap_pose_sigma_xy", &E::gap_pose_sigma_xy},
       {"bias_output_dt", &E::bias_output_dt}};
   const std::map<std::string, int E::*> ints = {{"min_squal", &E::min_squal},
@@ -122,9 +124,10 @@ TEST(ModelSettings, DefaultsShareTheModelAndStateTheScaleWalk) {
   for (const ModelSetting& x : m) {
     if (x.differs) differs.insert(x.name);
   }
-  EXPECT_EQ(differs, (std::set<std::string>{"bias_rw_sigma_scale", "bias_rw_sigma_scale_per_m"}));
+  EXPECT_EQ(differs, (std::set<std::string>{"bias_rw_sigma_scale", "bias_rw_sigma_scale_per_m",
+                                            "ofs_loss"}));
   const std::vector<std::string> lines = ModelDifferences(m);
-  ASSERT_EQ(lines.size(), 2u);
+  ASSERT_EQ(lines.size(), 3u);
   // 0.02^2 = 0.003^2 + 0.05^2 v: v = 0.156 m/s.
   EXPECT_NE(lines[0].find("constant speed of 0.16 m/s"), std::string::npos) << lines[0];
 
