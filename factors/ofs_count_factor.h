@@ -144,8 +144,59 @@ class OfsCountFactor {
 enum class OfsLayout { kNoBias, kOneBias, kAdditiveScale, kScaleTurnLoss };
 
 
+
 template <OfsLayout L>
 class OfsCountCostFunction;
+
+// One reading's residual and Jacobians from the interval's twist xi (and its Jacobians J_a, J_b
+// when a pose Jacobian is wanted): the arithmetic of OfsCountCostFunction, shared with the epoch
+// factor (factors/ofs_epoch_factor.h) so that both give the same bits. b, s, k: the bias values
+// (null when absent); r: 2 residuals; each Jacobian output (row-major, 2 rows) may be null.
+template <bool kTurn>
+inline void EvaluateOfsReading(const OfsCountModel& model, const Eigen::Vector2d& counts,
+                               double dt_s, const Eigen::Vector3d& xi, const Eigen::Matrix3d& J_a,
+                               const Eigen::Matrix3d& J_b, const double* b, const double* s,
+                               const double* k, double* residuals, double* jac_a, double* jac_b,
+                               double* jac_bias_b, double* jac_bias_s, double* jac_bias_k) {
+  using RowMat23 = Eigen::Matrix<double, 2, 3, Eigen::RowMajor>;
+  using RowMat22 = Eigen::Matrix<double, 2, 2, Eigen::RowMajor>;
+  const Eigen::Matrix<double, 2, 3>& C_ = model.C;
+  const Eigen::Matrix2d& sqrt_info_ = model.sqrt_info;
+  const Eigen::Vector2d c = C_ * xi;
+  Eigen::Vector2d pred = c;
+  Eigen::Vector2d gain(1.0, 1.0);
+  double a = 0.0, da = 0.0;  // a(theta) / dt and d(k a / dt) / dtheta
+  if (s != nullptr) {
+    gain << 1.0 + s[0], 1.0 + s[1];
+    if constexpr (kTurn) {
+      const double root = std::sqrt(xi(2) * xi(2) + kTurnLossEps * kTurnLossEps);
+      a = (root - kTurnLossEps) / dt_s;
+      da = k[0] * xi(2) / (root * dt_s);
+      gain.array() -= k[0] * a;
+    }
+    pred = pred.cwiseProduct(gain);
+  }
+  if (b != nullptr) pred += dt_s * Eigen::Vector2d(b[0], b[1]);
+  Eigen::Map<Eigen::Vector2d> r(residuals);
+  r = sqrt_info_ * (counts - pred);
+  if (jac_a != nullptr || jac_b != nullptr) {
+    const RowMat23 SDC = -(sqrt_info_ * gain.asDiagonal() * C_);
+    if (jac_a != nullptr) Eigen::Map<RowMat23>{jac_a} = SDC * J_a;
+    if (jac_b != nullptr) Eigen::Map<RowMat23>{jac_b} = SDC * J_b;
+    if (kTurn && da != 0.0) {
+      const Eigen::Vector2d Sc = da * (sqrt_info_ * c);
+      if (jac_a != nullptr) Eigen::Map<RowMat23>{jac_a} += Sc * J_a.row(2);
+      if (jac_b != nullptr) Eigen::Map<RowMat23>{jac_b} += Sc * J_b.row(2);
+    }
+  }
+  if (b != nullptr && jac_bias_b != nullptr) Eigen::Map<RowMat22>{jac_bias_b} = -dt_s * sqrt_info_;
+  if (s != nullptr && jac_bias_s != nullptr) {
+    Eigen::Map<RowMat22>{jac_bias_s} = -(sqrt_info_ * c.asDiagonal());
+  }
+  if constexpr (kTurn) {
+    if (jac_bias_k != nullptr) Eigen::Map<Eigen::Vector2d>{jac_bias_k} = a * (sqrt_info_ * c);
+  }
+}
 
 namespace internal {
 template <OfsLayout L>
@@ -182,12 +233,8 @@ class OfsCountCostFunction final : public internal::OfsCountSizedBase<L>::type {
 
   bool Evaluate(double const* const* parameters, double* residuals,
                 double** jacobians) const override {
-    using RowMat23 = Eigen::Matrix<double, 2, 3, Eigen::RowMajor>;
-    using RowMat22 = Eigen::Matrix<double, 2, 2, Eigen::RowMajor>;
     constexpr bool kTurn = L == OfsLayout::kScaleTurnLoss;
     constexpr int kS = L == OfsLayout::kAdditiveScale ? 3 : 2;  // block of s (when present)
-    const Eigen::Matrix<double, 2, 3>& C_ = shared_->C;
-    const Eigen::Matrix2d& sqrt_info_ = shared_->sqrt_info;
     const bool want_j = jacobians != nullptr && (jacobians[0] != nullptr || jacobians[1] != nullptr);
     Eigen::Vector3d xi;
     Eigen::Matrix3d J_a, J_b;
@@ -195,44 +242,11 @@ class OfsCountCostFunction final : public internal::OfsCountSizedBase<L>::type {
                         want_j ? &J_b : nullptr);
     const double* b = L != OfsLayout::kNoBias && has_b_ ? parameters[2] : nullptr;
     const double* s = L != OfsLayout::kNoBias && has_s_ ? parameters[kS] : nullptr;
-    const Eigen::Vector2d c = C_ * xi;
-    Eigen::Vector2d pred = c;
-    Eigen::Vector2d gain(1.0, 1.0);
-    double a = 0.0, da = 0.0;  // a(theta) / dt and d(k a / dt) / dtheta
-    if (s != nullptr) {
-      gain << 1.0 + s[0], 1.0 + s[1];
-      if constexpr (kTurn) {
-        const double k = parameters[3][0];
-        const double root = std::sqrt(xi(2) * xi(2) + kTurnLossEps * kTurnLossEps);
-        a = (root - kTurnLossEps) / dt_s_;
-        da = k * xi(2) / (root * dt_s_);
-        gain.array() -= k * a;
-      }
-      pred = pred.cwiseProduct(gain);
-    }
-    if (b != nullptr) pred += dt_s_ * Eigen::Vector2d(b[0], b[1]);
-    Eigen::Map<Eigen::Vector2d> r(residuals);
-    r = sqrt_info_ * (counts_ - pred);
-    if (jacobians == nullptr) return true;
-    if (want_j) {
-      const RowMat23 SDC = -(sqrt_info_ * gain.asDiagonal() * C_);
-      if (jacobians[0] != nullptr) Eigen::Map<RowMat23>{jacobians[0]} = SDC * J_a;
-      if (jacobians[1] != nullptr) Eigen::Map<RowMat23>{jacobians[1]} = SDC * J_b;
-      if (kTurn && da != 0.0) {
-        const Eigen::Vector2d Sc = da * (sqrt_info_ * c);
-        if (jacobians[0] != nullptr) Eigen::Map<RowMat23>{jacobians[0]} += Sc * J_a.row(2);
-        if (jacobians[1] != nullptr) Eigen::Map<RowMat23>{jacobians[1]} += Sc * J_b.row(2);
-      }
-    }
-    if (b != nullptr && jacobians[2] != nullptr) {
-      Eigen::Map<RowMat22>{jacobians[2]} = -dt_s_ * sqrt_info_;
-    }
-    if (s != nullptr && jacobians[kS] != nullptr) {
-      Eigen::Map<RowMat22>{jacobians[kS]} = -(sqrt_info_ * c.asDiagonal());
-    }
-    if constexpr (kTurn) {
-      if (jacobians[3] != nullptr) Eigen::Map<Eigen::Vector2d>{jacobians[3]} = a * (sqrt_info_ * c);
-    }
+    const double* k = kTurn ? parameters[3] : nullptr;
+    auto jac = [jacobians](int i) { return jacobians != nullptr ? jacobians[i] : nullptr; };
+    EvaluateOfsReading<kTurn>(*shared_, counts_, dt_s_, xi, J_a, J_b, b, s, k, residuals, jac(0),
+                              jac(1), b != nullptr ? jac(2) : nullptr,
+                              s != nullptr ? jac(kS) : nullptr, kTurn ? jac(3) : nullptr);
     return true;
   }
 

@@ -2,8 +2,10 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <sstream>
 
+#include "factors/ofs_epoch_factor.h"
 #include "graph/batch_steps.h"
 
 namespace ofsfuse::graph::batch {
@@ -42,6 +44,19 @@ void FactorStatistics(const BatchGraph& bg, const Rig& rig, const BatchSmootherO
     const FactorGraph::Factor& f = g.factor(id);
     const bool gated = f.kind == FactorKind::kCamera && !f.alive && fix_factor[id];
     if (!f.alive && !gated) continue;
+    if (f.kind == FactorKind::kOfsEpoch) {  // per reading, in sensor order within the epoch
+      const auto& e = static_cast<const factors::OfsEpochCost&>(*f.cost);
+      std::array<const double*, 2 + 3 * factors::OfsEpochCost::kMaxReadings> params{};
+      for (size_t i = 0; i < f.states.size(); ++i) params[i] = g.value(f.states[i]);
+      std::array<double, 2 * factors::OfsEpochCost::kMaxReadings> r{};
+      const bool ok = e.Evaluate(params.data(), r.data(), nullptr);
+      for (int q = 0; q < e.num_readings(); ++q) {
+        const double chi2 = ok ? r[2 * q] * r[2 * q] + r[2 * q + 1] * r[2 * q + 1]
+                               : std::numeric_limits<double>::infinity();
+        add(&per_sensor[e.sensor(q)], chi2, o.ofs_loss_scale);
+      }
+      continue;
+    }
     const double chi2 = Chi2(g, id);
     if (f.kind == FactorKind::kOfs) {
       add(&per_sensor[f.tag], chi2, o.ofs_loss_scale);

@@ -74,8 +74,8 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
   for (int k = 1; k < n_epochs; ++k) {
     const BiasNodeIds* node = bg->nodes.empty() ? nullptr : &bg->nodes[bg->node_of(t[k])];
     const int before = tally.used;
-    builder.AddReadings(&g, log.epochs[k], t[k] - t[k - 1], bg->pose[k - 1], bg->pose[k], node,
-                        &tally);
+    builder.AddEpochReadings(&g, log.epochs[k], t[k] - t[k - 1], bg->pose[k - 1], bg->pose[k],
+                             node, &tally);
     used[k] = tally.used - before;
   }
   result->readings_used = tally.used;

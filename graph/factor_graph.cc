@@ -47,6 +47,8 @@ const char* ToString(FactorKind kind) {
   switch (kind) {
     case FactorKind::kOfs:
       return "ofs";
+    case FactorKind::kOfsEpoch:
+      return "ofs_epoch";
     case FactorKind::kCamera:
       return "camera";
     case FactorKind::kMotion:
@@ -201,7 +203,12 @@ solver::Problem FactorGraph::ToProblem(const std::vector<StateId>& order,
       if (b < 0) Throw("ToProblem: factor " + std::to_string(id) + " reads a state not listed");
       blocks.push_back(b);
     }
-    p.AddTerm(f.cost.get(), f.loss, blocks);
+    if (f.kind == FactorKind::kOfsEpoch) {  // the loss per reading (GroupedCostFunction)
+      p.AddGroupedTerm(static_cast<const solver::GroupedCostFunction*>(f.cost.get()), f.loss,
+                       blocks.data(), static_cast<int>(blocks.size()));
+    } else {
+      p.AddTerm(f.cost.get(), f.loss, blocks);
+    }
   }
   return p;
 }

@@ -54,6 +54,10 @@ enum class FactorKind {
   kTwistRandomWalk,   // twist rate random walk between intervals
   kTwistPrior,        // zero-mean prior on the first twist rate
   kCameraCorrectionPrior,  // zero-mean prior on a frame's shared camera correction
+  // The used readings of one epoch interval, up to three, in one factor
+  // (factors/ofs_epoch_factor.h, a solver::GroupedCostFunction: the loss per reading; the
+  // batch's). tag: the first reading's sensor; each reading's sensor from the cost function.
+  kOfsEpoch,
 };
 const char* ToString(FactorKind kind);
 

@@ -83,57 +83,100 @@ GraphBuilder::GraphBuilder(const Rig& rig, const BatchSmootherOptions& options,
                      std::to_string(count_sigma_));
   }
   ofs_loss_ = MakeLoss(o_.ofs_loss, o_.ofs_loss_scale);
+  auto table = std::make_shared<factors::OfsModelTable>();
   for (const OfsSensor& sensor : rig_.sensors) {
     const Eigen::Matrix<double, 2, 3> C = factors::OfsCountFactor::CountsPerTwist(sensor);
-    auto& m = ofs_models_.emplace_back();
-    int u = 0;
     for (ReadingUse use : {ReadingUse::kUsed, ReadingUse::kLowSqualDownweighted}) {
-      m[u++] = std::make_shared<const factors::OfsCountModel>(factors::OfsCountModel{
+      table->push_back(factors::OfsCountModel{
           C, Eigen::Matrix2d::Identity() / (count_sigma_ * SigmaFactor(use, rules_))});
     }
   }
+  ofs_table_ = table;
+  for (size_t i = 0; i < rig_.sensors.size(); ++i) {
+    auto& m = ofs_models_.emplace_back();
+    for (int u = 0; u < 2; ++u) m[u] = {ofs_table_, &(*ofs_table_)[2 * i + u]};  // aliasing
+  }
   camera_loss_ = MakeLoss(o_.camera_loss, o_.camera_loss_scale);
+}
+
+bool GraphBuilder::Admit(const OfsReading& r, int i, double dt, ReadingTally* tally,
+                         ReadingUse* use) const {
+  *use = ClassifyReading(r, rules_, rig_.sensors[i], rig_.limits, dt);
+  switch (*use) {
+    case ReadingUse::kEmpty:
+      ++tally->empty;
+      return false;
+    case ReadingUse::kAcrossGap:
+      ++tally->across_gap;
+      return false;
+    case ReadingUse::kOutOfRange:
+      ++tally->out_of_range;
+      return false;
+    case ReadingUse::kSaturated:
+      ++tally->saturated;
+      return false;
+    case ReadingUse::kLowSqualDropped:
+      ++tally->squal;
+      return false;
+    case ReadingUse::kLowSqualDownweighted:
+      ++tally->squal;
+      break;
+    case ReadingUse::kUsed:
+      break;
+  }
+  ++tally->used;
+  return true;
+}
+
+void GraphBuilder::AppendBias(const BiasNodeIds* node, int i, StateId* states, int* n) {
+  if (node == nullptr) return;
+  if (!node->b.empty()) states[(*n)++] = node->b[i];
+  if (!node->s.empty()) states[(*n)++] = node->s[i];
+  if (!node->k.empty()) states[(*n)++] = node->k[i];
 }
 
 void GraphBuilder::AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
                                const BiasNodeIds* node, ReadingTally* tally) const {
   for (int i = 0; i < static_cast<int>(e.readings.size()); ++i) {
     const OfsReading& r = e.readings[i];
-    const ReadingUse use = ClassifyReading(r, rules_, rig_.sensors[i], rig_.limits, dt);
-    switch (use) {
-      case ReadingUse::kEmpty:
-        ++tally->empty;
-        continue;
-      case ReadingUse::kAcrossGap:
-        ++tally->across_gap;
-        continue;
-      case ReadingUse::kOutOfRange:
-        ++tally->out_of_range;
-        continue;
-      case ReadingUse::kSaturated:
-        ++tally->saturated;
-        continue;
-      case ReadingUse::kLowSqualDropped:
-        ++tally->squal;
-        continue;
-      case ReadingUse::kLowSqualDownweighted:
-        ++tally->squal;
-        break;
-      case ReadingUse::kUsed:
-        break;
-    }
-    ++tally->used;
-    StateId states[4] = {a, b, -1, -1};
+    ReadingUse use;
+    if (!Admit(r, i, dt, tally, &use)) continue;
+    StateId states[5] = {a, b, -1, -1, -1};
     int n = 2;
-    if (node != nullptr && !node->b.empty()) states[n++] = node->b[i];
-    if (node != nullptr && !node->s.empty()) states[n++] = node->s[i];
-    if (node != nullptr && !node->k.empty()) states[n++] = node->k[i];
+    AppendBias(node, i, states, &n);
     g->AddFactor(FactorKind::kOfs,
                  std::unique_ptr<ceres::CostFunction>(factors::OfsCountFactor::Create(
                      o_.bias_model, ofs_models_[i][use == ReadingUse::kUsed ? 0 : 1],
                      Eigen::Vector2d(r.dx, r.dy), dt)),
                  ofs_loss_.get(), states, n, i);
   }
+}
+
+void GraphBuilder::AddEpochReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a,
+                                    StateId b, const BiasNodeIds* node,
+                                    ReadingTally* tally) const {
+  constexpr int kMax = factors::OfsEpochCost::kMaxReadings;
+  factors::OfsEpochCost::Reading used[kMax];
+  StateId states[2 + 3 * kMax] = {a, b};
+  int n_used = 0, n_states = 2;
+  auto flush = [&] {
+    if (n_used == 0) return;
+    g->AddFactor(FactorKind::kOfsEpoch,
+                 std::unique_ptr<ceres::CostFunction>(factors::CreateOfsEpochFactor(
+                     o_.bias_model, ofs_table_, used, n_used, dt)),
+                 ofs_loss_.get(), states, n_states, used[0].sensor);
+    n_used = 0;
+    n_states = 2;
+  };
+  for (int i = 0; i < static_cast<int>(e.readings.size()); ++i) {
+    const OfsReading& r = e.readings[i];
+    ReadingUse use;
+    if (!Admit(r, i, dt, tally, &use)) continue;
+    used[n_used++] = {i, 2 * i + (use == ReadingUse::kUsed ? 0 : 1), Eigen::Vector2d(r.dx, r.dy)};
+    AppendBias(node, i, states, &n_states);
+    if (n_used == kMax) flush();
+  }
+  flush();
 }
 
 FactorId GraphBuilder::AddMotion(FactorGraph* g, StateId a, StateId b, StateId c, double dt_ab,

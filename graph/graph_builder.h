@@ -16,6 +16,7 @@
 #include "core/se2.h"
 #include "core/types.h"
 #include "factors/ofs_count_factor.h"
+#include "factors/ofs_epoch_factor.h"
 #include "graph/factor_graph.h"
 #include "graph/smoother_options.h"
 
@@ -141,6 +142,12 @@ class GraphBuilder {
   // b, with the bias states of `node` (null for BiasModel::kNone).
   void AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
                    const BiasNodeIds* node, ReadingTally* tally) const;
+  // The same readings (same rules, same tally) as epoch factors (factors/ofs_epoch_factor.h):
+  // one FactorKind::kOfsEpoch factor for up to three used readings, the robust loss applied per
+  // reading by the solvers. The same problem, summed in the same order, as AddReadings' factors
+  // (the batch's: a third of the factors on the 1-hour log).
+  void AddEpochReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
+                        const BiasNodeIds* node, ReadingTally* tally) const;
   // The constant-twist factor over poses a, b, c (dt_ab, dt_bc); -1 when disabled or when
   // either interval is a time gap (longer than the rig's limits.max_gap_s: AddGap instead).
   // used_ab, used_bc: the sensor readings used on each interval (ReadingTally::used of its
@@ -189,6 +196,13 @@ class GraphBuilder {
   // Per sensor, C and S of its count factors: [0] kUsed, [1] kLowSqualDownweighted (one
   // shared object per sensor and sigma instead of a copy in every reading's cost function).
   std::vector<std::array<std::shared_ptr<const factors::OfsCountModel>, 2>> ofs_models_;
+  // The same models in one table (entry 2 i + u), what the epoch factors index; ofs_models_
+  // point into it.
+  std::shared_ptr<const factors::OfsModelTable> ofs_table_;
+  // ClassifyReading of sensor i's reading, counted in the tally; whether it is used.
+  bool Admit(const OfsReading& r, int i, double dt, ReadingTally* tally, ReadingUse* use) const;
+  // The states of sensor i's reading's bias (appended to *states).
+  static void AppendBias(const BiasNodeIds* node, int i, StateId* states, int* n);
 };
 
 }  // namespace ofsfuse::graph

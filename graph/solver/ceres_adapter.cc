@@ -2,7 +2,10 @@
 
 #include <ceres/ceres.h>
 
+#include <array>
 #include <memory>
+#include <stdexcept>
+#include <vector>
 
 #include "factors/se2_manifold.h"
 
@@ -25,10 +28,73 @@ class ProgressCallback final : public ceres::IterationCallback {
   std::string prefix_;
 };
 
-// A ceres::Problem over the blocks and terms of `problem`, owning nothing.
+// One group of a grouped term as a Ceres cost function of the group's blocks (Ceres applies a
+// loss per residual block; a grouped term's loss is per group). The term's other blocks are
+// read from the store (they only affect the other groups' rows, which are dropped).
+class GroupView final : public ceres::CostFunction {
+ public:
+  static constexpr int kMaxBlocks = 16, kMaxRows = 16, kMaxSize = 3;
+  GroupView(const GroupedCostFunction* f, int g, const Problem& p, const int* blocks, int m)
+      : f_(f), grp_(f->group(g)), m_(m) {
+    if (m > kMaxBlocks || f->num_residuals() > kMaxRows) {
+      throw std::logic_error("GroupView: term too large");
+    }
+    set_num_residuals(grp_.rows);
+    for (int i = 0; i < m; ++i) {
+      store_[i] = p.block(blocks[i]).x;
+      size_[i] = p.block(blocks[i]).size;
+      if (size_[i] > kMaxSize) throw std::logic_error("GroupView: block too large");
+      if ((grp_.block_mask >> i) & 1u) {
+        mutable_parameter_block_sizes()->push_back(size_[i]);
+        store_x_.push_back(store_[i]);
+      }
+    }
+  }
+  // The store's values of the group's blocks (what the residual block is added with).
+  const std::vector<double*>& parameters() const { return store_x_; }
+
+  bool Evaluate(double const* const* parameters, double* residuals,
+                double** jacobians) const override {
+    std::array<const double*, kMaxBlocks> x{};
+    std::array<double*, kMaxBlocks> jp{};
+    std::array<std::array<double, kMaxRows * kMaxSize>, kMaxBlocks> jbuf;
+    std::array<double, kMaxRows> r{};
+    int k = 0;
+    for (int i = 0; i < m_; ++i) {
+      const bool in = (grp_.block_mask >> i) & 1u;
+      x[i] = in ? parameters[k] : store_[i];
+      jp[i] = jacobians != nullptr && in && jacobians[k] != nullptr ? jbuf[i].data() : nullptr;
+      k += in;
+    }
+    const bool any = jacobians != nullptr;
+    if (!f_->Evaluate(x.data(), r.data(), any ? jp.data() : nullptr)) return false;
+    std::copy(r.begin() + grp_.first_row, r.begin() + grp_.first_row + grp_.rows, residuals);
+    k = 0;
+    for (int i = 0; i < m_ && any; ++i) {
+      if (!((grp_.block_mask >> i) & 1u)) continue;
+      if (jacobians[k] != nullptr) {
+        const double* src = jbuf[i].data() + grp_.first_row * size_[i];
+        std::copy(src, src + grp_.rows * size_[i], jacobians[k]);
+      }
+      ++k;
+    }
+    return true;
+  }
+
+ private:
+  const GroupedCostFunction* f_;
+  GroupedCostFunction::Group grp_;
+  int m_;
+  std::array<double*, kMaxBlocks> store_{};
+  std::array<int, kMaxBlocks> size_{};
+  std::vector<double*> store_x_;
+};
+
+// A ceres::Problem over the blocks and terms of `problem`, owning nothing but the group views.
 struct CeresView {
   factors::Se2Manifold se2;
   std::unique_ptr<ceres::Problem> problem;
+  std::vector<std::unique_ptr<GroupView>> groups;
 
   explicit CeresView(const Problem& p) {
     ceres::Problem::Options po;
@@ -42,6 +108,16 @@ struct CeresView {
     }
     std::vector<double*> params;
     for (int t = 0; t < p.num_terms(); ++t) {
+      if (const GroupedCostFunction* gc = p.grouped(t)) {  // one residual block per group
+        for (int g = 0; g < gc->num_groups(); ++g) {
+          groups.push_back(
+              std::make_unique<GroupView>(gc, g, p, p.term_blocks(t), p.term_size(t)));
+          problem->AddResidualBlock(groups.back().get(),
+                                    const_cast<ceres::LossFunction*>(p.loss(t)),
+                                    groups.back()->parameters());
+        }
+        continue;
+      }
       params.clear();
       for (int i = 0; i < p.term_size(t); ++i) params.push_back(p.block(p.term_blocks(t)[i]).x);
       problem->AddResidualBlock(const_cast<ceres::CostFunction*>(p.cost(t)),

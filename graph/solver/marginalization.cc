@@ -126,10 +126,20 @@ LinearPrior Marginalize(const Problem& problem, const std::vector<bool>& margina
     if (!fn->Evaluate(params.data(), r.data(), jac_ptr.data())) {
       throw std::runtime_error("Marginalize: a term failed to evaluate");
     }
-    double w = 1.0;
-    RobustCost(problem.loss(t), r.squaredNorm(), &w);
-    r *= w;
-    for (auto& j : jac) j *= w;
+    if (const GroupedCostFunction* gc = problem.grouped(t)) {  // the loss per group's rows
+      for (int u = 0; u < gc->num_groups(); ++u) {
+        const GroupedCostFunction::Group grp = gc->group(u);
+        double w = 1.0;
+        RobustCost(problem.loss(t), r.segment(grp.first_row, grp.rows).squaredNorm(), &w);
+        r.segment(grp.first_row, grp.rows) *= w;
+        for (auto& j : jac) j.middleRows(grp.first_row, grp.rows) *= w;
+      }
+    } else {
+      double w = 1.0;
+      RobustCost(problem.loss(t), r.squaredNorm(), &w);
+      r *= w;
+      for (auto& j : jac) j *= w;
+    }
     for (int a = 0; a < m; ++a) {
       const int oa = offset[tb[a]], sa = problem.block(tb[a]).size;
       g.segment(oa, sa) += jac[a].transpose() * r;

@@ -13,6 +13,8 @@
 #include <cmath>
 #include <vector>
 
+#include "factors/grouped_cost_function.h"
+
 namespace ofsfuse::solver {
 
 // The chart of a block: how a tangent step is applied and how two values differ.
@@ -20,6 +22,9 @@ namespace ofsfuse::solver {
 //   (factors/se2_manifold.h). In both the plus-Jacobian is the identity, so a cost function's
 // ambient Jacobian is its tangent Jacobian.
 enum class Chart { kEuclidean, kSe2 };
+
+// Grouped terms (one robust-loss unit per group): factors/grouped_cost_function.h.
+using factors::GroupedCostFunction;
 
 struct Block {
   double* x = nullptr;  // values, owned by the caller (the store)
@@ -37,6 +42,7 @@ class Problem {
   // parameter order.
   int AddTerm(const ceres::CostFunction* cost, const ceres::LossFunction* loss, const int* blocks,
               int n_blocks) {
+    grouped_.push_back(0);
     cost_.push_back(cost);
     loss_.push_back(loss);
     term_blocks_.insert(term_blocks_.end(), blocks, blocks + n_blocks);
@@ -47,9 +53,17 @@ class Problem {
               const std::vector<int>& blocks) {
     return AddTerm(cost, loss, blocks.data(), static_cast<int>(blocks.size()));
   }
+  // A grouped term (the loss applies per group; GroupedCostFunction).
+  int AddGroupedTerm(const GroupedCostFunction* cost, const ceres::LossFunction* loss,
+                     const int* blocks, int n_blocks) {
+    const int t = AddTerm(cost, loss, blocks, n_blocks);
+    grouped_.back() = 1;
+    return t;
+  }
   void Reserve(size_t blocks, size_t terms) {
     blocks_.reserve(blocks);
     cost_.reserve(terms);
+    grouped_.reserve(terms);
     loss_.reserve(terms);
     term_ptr_.reserve(terms + 1);
     term_blocks_.reserve(3 * terms);
@@ -61,6 +75,10 @@ class Problem {
   const std::vector<Block>& blocks() const { return blocks_; }
   const ceres::CostFunction* cost(int t) const { return cost_[t]; }
   const ceres::LossFunction* loss(int t) const { return loss_[t]; }
+  // Term t's groups; null for an ordinary term (one group: every row, every block).
+  const GroupedCostFunction* grouped(int t) const {
+    return grouped_[t] ? static_cast<const GroupedCostFunction*>(cost_[t]) : nullptr;
+  }
   int term_size(int t) const { return term_ptr_[t + 1] - term_ptr_[t]; }
   const int* term_blocks(int t) const { return term_blocks_.data() + term_ptr_[t]; }
 
@@ -68,6 +86,7 @@ class Problem {
   std::vector<Block> blocks_;
   std::vector<const ceres::CostFunction*> cost_;
   std::vector<const ceres::LossFunction*> loss_;
+  std::vector<unsigned char> grouped_;  // per term: 1 for a GroupedCostFunction
   std::vector<int> term_ptr_{0};
   std::vector<int> term_blocks_;
 };

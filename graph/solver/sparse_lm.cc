@@ -21,6 +21,21 @@ void ReserveHuge(std::vector<T>* v, size_t n) {
   AdviseHugePagesFor(v->data(), n);
 }
 
+// The units of term t: each group of a grouped term, or the whole term (rows 0..nr, every
+// block). fn(first_row, rows, in) with in(i): whether the unit reads the term's i-th block.
+template <class Fn>
+void ForEachUnit(const Problem& p, int t, int nr, const Fn& fn) {
+  const GroupedCostFunction* gc = p.grouped(t);
+  if (gc == nullptr) {
+    fn(0, nr, [](int) { return true; });
+    return;
+  }
+  for (int u = 0; u < gc->num_groups(); ++u) {
+    const GroupedCostFunction::Group grp = gc->group(u);
+    fn(grp.first_row, grp.rows, [m = grp.block_mask](int i) { return ((m >> i) & 1u) != 0; });
+  }
+}
+
 }  // namespace
 
 void SparseLm::InOrderLdlt::AdviseL() {
@@ -49,10 +64,16 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
       for (int i = 0; i < m; ++i) {
         if (tb[i] < 0 || tb[i] >= nb) throw std::logic_error("SparseLm: term block out of range");
         cols += problem_.block(tb[i]).size;
-        for (int j = 0; j < m; ++j) count[tb[j]] += tb[i] < tb[j];
       }
+      const int nr = problem_.cost(t)->num_residuals();
+      ForEachUnit(problem_, t, nr, [&](int, int, const auto& in) {
+        for (int i = 0; i < m; ++i) {
+          if (!in(i)) continue;
+          for (int j = 0; j < m; ++j) count[tb[j]] += in(j) && tb[i] < tb[j];
+        }
+      });
       max_cols = std::max(max_cols, cols);
-      max_rows_ = std::max(max_rows_, problem_.cost(t)->num_residuals());
+      max_rows_ = std::max(max_rows_, nr);
     }
     std::vector<size_t> start(nb + 1, 0);
     for (int b = 0; b < nb; ++b) start[b + 1] = start[b] + count[b];
@@ -64,11 +85,14 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
     for (int t = 0; t < problem_.num_terms(); ++t) {
       const int m = problem_.term_size(t);
       const int* tb = problem_.term_blocks(t);
-      for (int i = 0; i < m; ++i) {
-        for (int j = 0; j < m; ++j) {
-          if (tb[i] < tb[j]) raw[fill[tb[j]]++] = tb[i];
+      ForEachUnit(problem_, t, problem_.cost(t)->num_residuals(), [&](int, int, const auto& in) {
+        for (int i = 0; i < m; ++i) {
+          if (!in(i)) continue;
+          for (int j = 0; j < m; ++j) {
+            if (in(j) && tb[i] < tb[j]) raw[fill[tb[j]]++] = tb[i];
+          }
         }
-      }
+      });
     }
     ReserveHuge(&nbr, raw.size());
     for (int b = 0; b < nb; ++b) {
@@ -119,9 +143,11 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
     const int m = problem_.term_size(t);
     const int* tb = problem_.term_blocks(t);
     int upper = 0;
-    for (int i = 0; i < m; ++i) {
-      for (int j = 0; j < m; ++j) upper += tb[i] <= tb[j];
-    }
+    ForEachUnit(problem_, t, problem_.cost(t)->num_residuals(), [&](int, int, const auto& in) {
+      for (int i = 0; i < m; ++i) {
+        for (int j = 0; j < m; ++j) upper += in(i) && in(j) && tb[i] <= tb[j];
+      }
+    });
     scatter_ptr_[t + 1] = scatter_ptr_[t] + upper;
   }
   ReserveHuge(&scatter_, scatter_ptr_.back());
@@ -130,14 +156,17 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
     const int m = problem_.term_size(t);
     const int* tb = problem_.term_blocks(t);
     int* sc = scatter_.data() + scatter_ptr_[t];
-    for (int i = 0; i < m; ++i) {
-      for (int j = 0; j < m; ++j) {
-        if (tb[i] > tb[j]) continue;
-        const int* first = nbr.data() + nbr_ptr[tb[j]];
-        const int* last = nbr.data() + nbr_ptr[tb[j] + 1];
-        *sc++ = prefix[std::lower_bound(first, last, tb[i]) - nbr.data()];
+    ForEachUnit(problem_, t, problem_.cost(t)->num_residuals(), [&](int, int, const auto& in) {
+      for (int i = 0; i < m; ++i) {
+        if (!in(i)) continue;
+        for (int j = 0; j < m; ++j) {
+          if (!in(j) || tb[i] > tb[j]) continue;
+          const int* first = nbr.data() + nbr_ptr[tb[j]];
+          const int* last = nbr.data() + nbr_ptr[tb[j] + 1];
+          *sc++ = prefix[std::lower_bound(first, last, tb[i]) - nbr.data()];
+        }
       }
-    }
+    });
   }
   g_.resize(dim_);
   r_buf_.resize(max_rows_);
@@ -337,38 +366,43 @@ double SparseLm::Linearize() {
     if (!fn->Evaluate(params.data(), rv, jac_ptr.data())) {
       return std::numeric_limits<double>::quiet_NaN();
     }
-    double sq = 0.0;
-    for (int k = 0; k < nr; ++k) sq += rv[k] * rv[k];
-    double w = 1.0;
-    cost += RobustCost(problem_.loss(t), sq, &w);
-    // g += w^2 J^T r and H += w^2 J_i^T J_j in place (plain loops: blocks are 2-3 columns).
-    const double w2 = w * w;
     const int* sc = scatter_.data() + scatter_ptr_[t];
-    for (int i = 0; i < m; ++i) {
-      const int bi = tb[i], si = problem_.block(bi).size;
-      const double* Ji = jac_ptr[i];
-      double* gi = g_.data() + offset_[bi];
-      for (int q = 0; q < si; ++q) {
-        double acc = 0.0;
-        for (int k = 0; k < nr; ++k) acc += Ji[k * si + q] * rv[k];
-        gi[q] += w2 * acc;
-      }
-      for (int j = 0; j < m; ++j) {
-        if (bi > tb[j]) continue;  // the lower pairs (not in the scatter map)
-        const int base = *sc++;
-        const int bj = tb[j], sj = problem_.block(bj).size;
-        const double* Jj = jac_ptr[j];
-        for (int c = 0; c < sj; ++c) {
-          double* dst = hv + cp[offset_[bj] + c] + base;
-          const int n = bi == bj ? c + 1 : si;
-          for (int q = 0; q < n; ++q) {
-            double acc = 0.0;
-            for (int k = 0; k < nr; ++k) acc += Ji[k * si + q] * Jj[k * sj + c];
-            dst[q] += w2 * acc;
+    // Per unit (the term, or each group of a grouped term: its rows r0.., its blocks).
+    ForEachUnit(problem_, t, nr, [&](int r0, int nu, const auto& in) {
+      const double* ru = rv + r0;
+      double sq = 0.0;
+      for (int k = 0; k < nu; ++k) sq += ru[k] * ru[k];
+      double w = 1.0;
+      cost += RobustCost(problem_.loss(t), sq, &w);
+      // g += w^2 J^T r and H += w^2 J_i^T J_j in place (plain loops: blocks are 2-3 columns).
+      const double w2 = w * w;
+      for (int i = 0; i < m; ++i) {
+        if (!in(i)) continue;
+        const int bi = tb[i], si = problem_.block(bi).size;
+        const double* Ji = jac_ptr[i] + r0 * si;
+        double* gi = g_.data() + offset_[bi];
+        for (int q = 0; q < si; ++q) {
+          double acc = 0.0;
+          for (int k = 0; k < nu; ++k) acc += Ji[k * si + q] * ru[k];
+          gi[q] += w2 * acc;
+        }
+        for (int j = 0; j < m; ++j) {
+          if (!in(j) || bi > tb[j]) continue;  // the lower pairs (not in the scatter map)
+          const int base = *sc++;
+          const int bj = tb[j], sj = problem_.block(bj).size;
+          const double* Jj = jac_ptr[j] + r0 * sj;
+          for (int c = 0; c < sj; ++c) {
+            double* dst = hv + cp[offset_[bj] + c] + base;
+            const int n = bi == bj ? c + 1 : si;
+            for (int q = 0; q < n; ++q) {
+              double acc = 0.0;
+              for (int k = 0; k < nu; ++k) acc += Ji[k * si + q] * Jj[k * sj + c];
+              dst[q] += w2 * acc;
+            }
           }
         }
       }
-    }
+    });
   }
   return cost;
 }
