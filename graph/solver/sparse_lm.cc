@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 #include <stdexcept>
+#include <type_traits>
 
 #include "core/stop.h"
 #include "graph/solver/huge_pages.h"
@@ -369,38 +370,51 @@ double SparseLm::Linearize() {
     const int* sc = scatter_.data() + scatter_ptr_[t];
     // Per unit (the term, or each group of a grouped term: its rows r0.., its blocks).
     ForEachUnit(problem_, t, nr, [&](int r0, int nu, const auto& in) {
-      const double* ru = rv + r0;
-      double sq = 0.0;
-      for (int k = 0; k < nu; ++k) sq += ru[k] * ru[k];
-      double w = 1.0;
-      cost += RobustCost(problem_.loss(t), sq, &w);
-      // g += w^2 J^T r and H += w^2 J_i^T J_j in place (plain loops: blocks are 2-3 columns).
-      const double w2 = w * w;
-      for (int i = 0; i < m; ++i) {
-        if (!in(i)) continue;
-        const int bi = tb[i], si = problem_.block(bi).size;
-        const double* Ji = jac_ptr[i] + r0 * si;
-        double* gi = g_.data() + offset_[bi];
-        for (int q = 0; q < si; ++q) {
-          double acc = 0.0;
-          for (int k = 0; k < nu; ++k) acc += Ji[k * si + q] * ru[k];
-          gi[q] += w2 * acc;
-        }
-        for (int j = 0; j < m; ++j) {
-          if (!in(j) || bi > tb[j]) continue;  // the lower pairs (not in the scatter map)
-          const int base = *sc++;
-          const int bj = tb[j], sj = problem_.block(bj).size;
-          const double* Jj = jac_ptr[j] + r0 * sj;
-          for (int c = 0; c < sj; ++c) {
-            double* dst = hv + cp[offset_[bj] + c] + base;
-            const int n = bi == bj ? c + 1 : si;
-            for (int q = 0; q < n; ++q) {
-              double acc = 0.0;
-              for (int k = 0; k < nu; ++k) acc += Ji[k * si + q] * Jj[k * sj + c];
-              dst[q] += w2 * acc;
+      // The rows' count as a constant for the usual 2 (a reading) and 3 (poses): the loops
+      // over k unrolled, the same sums in the same order.
+      auto unit = [&](auto rows) {
+        constexpr int kRows = decltype(rows)::value;
+        const int nk = kRows > 0 ? kRows : nu;
+        const double* ru = rv + r0;
+        double sq = 0.0;
+        for (int k = 0; k < nk; ++k) sq += ru[k] * ru[k];
+        double w = 1.0;
+        cost += RobustCost(problem_.loss(t), sq, &w);
+        // g += w^2 J^T r and H += w^2 J_i^T J_j in place (plain loops: blocks are 2-3 columns).
+        const double w2 = w * w;
+        for (int i = 0; i < m; ++i) {
+          if (!in(i)) continue;
+          const int bi = tb[i], si = problem_.block(bi).size;
+          const double* Ji = jac_ptr[i] + r0 * si;
+          double* gi = g_.data() + offset_[bi];
+          for (int q = 0; q < si; ++q) {
+            double acc = 0.0;
+            for (int k = 0; k < nk; ++k) acc += Ji[k * si + q] * ru[k];
+            gi[q] += w2 * acc;
+          }
+          for (int j = 0; j < m; ++j) {
+            if (!in(j) || bi > tb[j]) continue;  // the lower pairs (not in the scatter map)
+            const int base = *sc++;
+            const int bj = tb[j], sj = problem_.block(bj).size;
+            const double* Jj = jac_ptr[j] + r0 * sj;
+            for (int c = 0; c < sj; ++c) {
+              double* dst = hv + cp[offset_[bj] + c] + base;
+              const int n = bi == bj ? c + 1 : si;
+              for (int q = 0; q < n; ++q) {
+                double acc = 0.0;
+                for (int k = 0; k < nk; ++k) acc += Ji[k * si + q] * Jj[k * sj + c];
+                dst[q] += w2 * acc;
+              }
             }
           }
         }
+      };
+      if (nu == 2) {
+        unit(std::integral_constant<int, 2>{});
+      } else if (nu == 3) {
+        unit(std::integral_constant<int, 3>{});
+      } else {
+        unit(std::integral_constant<int, 0>{});
       }
     });
   }
