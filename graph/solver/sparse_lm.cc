@@ -37,6 +37,43 @@ void ForEachUnit(const Problem& p, int t, int nr, const Fn& fn) {
   }
 }
 
+// SparseLm's scatter map (see the constructor): per term, per unit, the upper block pairs'
+// first rows within their columns of H.
+void BuildScatterMap(const Problem& p, const std::vector<int>& nbr, const std::vector<int>& nbr_ptr,
+                     const std::vector<int>& prefix, std::vector<int>* scatter_ptr,
+                     std::vector<int>* scatter) {
+  scatter_ptr->assign(p.num_terms() + 1, 0);
+  for (int t = 0; t < p.num_terms(); ++t) {
+    const int m = p.term_size(t);
+    const int* tb = p.term_blocks(t);
+    int upper = 0;
+    ForEachUnit(p, t, p.cost(t)->num_residuals(), [&](int, int, const auto& in) {
+      for (int i = 0; i < m; ++i) {
+        for (int j = 0; j < m; ++j) upper += in(i) && in(j) && tb[i] <= tb[j];
+      }
+    });
+    (*scatter_ptr)[t + 1] = (*scatter_ptr)[t] + upper;
+  }
+  ReserveHuge(scatter, scatter_ptr->back());
+  scatter->resize(scatter_ptr->back());
+  for (int t = 0; t < p.num_terms(); ++t) {
+    const int m = p.term_size(t);
+    const int* tb = p.term_blocks(t);
+    int* sc = scatter->data() + (*scatter_ptr)[t];
+    ForEachUnit(p, t, p.cost(t)->num_residuals(), [&](int, int, const auto& in) {
+      for (int i = 0; i < m; ++i) {
+        if (!in(i)) continue;
+        for (int j = 0; j < m; ++j) {
+          if (!in(j) || tb[i] > tb[j]) continue;
+          const int* first = nbr.data() + nbr_ptr[tb[j]];
+          const int* last = nbr.data() + nbr_ptr[tb[j] + 1];
+          *sc++ = prefix[std::lower_bound(first, last, tb[i]) - nbr.data()];
+        }
+      }
+    });
+  }
+}
+
 }  // namespace
 
 void SparseLm::InOrderLdlt::AdviseL() {
@@ -139,36 +176,7 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
   // Scatter map: for each of term t's block pairs (i, j) with block(i) <= block(j), in (i, j)
   // order, where block i's rows start within each column of block j (the lower pairs are not
   // stored: Linearize skips them by the same test).
-  scatter_ptr_.assign(problem_.num_terms() + 1, 0);
-  for (int t = 0; t < problem_.num_terms(); ++t) {
-    const int m = problem_.term_size(t);
-    const int* tb = problem_.term_blocks(t);
-    int upper = 0;
-    ForEachUnit(problem_, t, problem_.cost(t)->num_residuals(), [&](int, int, const auto& in) {
-      for (int i = 0; i < m; ++i) {
-        for (int j = 0; j < m; ++j) upper += in(i) && in(j) && tb[i] <= tb[j];
-      }
-    });
-    scatter_ptr_[t + 1] = scatter_ptr_[t] + upper;
-  }
-  ReserveHuge(&scatter_, scatter_ptr_.back());
-  scatter_.resize(scatter_ptr_.back());
-  for (int t = 0; t < problem_.num_terms(); ++t) {
-    const int m = problem_.term_size(t);
-    const int* tb = problem_.term_blocks(t);
-    int* sc = scatter_.data() + scatter_ptr_[t];
-    ForEachUnit(problem_, t, problem_.cost(t)->num_residuals(), [&](int, int, const auto& in) {
-      for (int i = 0; i < m; ++i) {
-        if (!in(i)) continue;
-        for (int j = 0; j < m; ++j) {
-          if (!in(j) || tb[i] > tb[j]) continue;
-          const int* first = nbr.data() + nbr_ptr[tb[j]];
-          const int* last = nbr.data() + nbr_ptr[tb[j] + 1];
-          *sc++ = prefix[std::lower_bound(first, last, tb[i]) - nbr.data()];
-        }
-      }
-    });
-  }
+  BuildScatterMap(problem_, nbr, nbr_ptr, prefix, &scatter_ptr_, &scatter_);
   g_.resize(dim_);
   r_buf_.resize(max_rows_);
   ldlt_.AnalyzeInOrder(H_);
