@@ -87,6 +87,7 @@ struct OnlineRun {
   double wall_s = 0.0;
   double marg_s = 0.0, ceres_s = 0.0, cov_s = 0.0;
   int n_solves = 0;
+  int symbolic_reuses = 0;  // solves that kept the previous symbolic analysis
   long iterations = 0;
 };
 
@@ -137,6 +138,7 @@ OnlineRun Replay(const sim::SimRun& run, const graph::SlidingWindowOptions& opti
       out.rss_t.push_back(e.t - run.ofs.epochs.front().t);
     }
   }
+  out.symbolic_reuses = s.stats().symbolic_reuses;
   s.Finish();
   for (const TrajectoryPoint& q : s.TakeFinal()) out.final.points.push_back(q);
   out.wall_s = std::chrono::duration<double>(Clock::now() - wall0).count();
@@ -205,6 +207,8 @@ int main(int argc, char** argv) {
                 " iterations per solve %.2f\n",
                 1e3 * r.marg_s / r.n_solves, 1e3 * r.ceres_s / r.n_solves,
                 1e3 * r.cov_s / r.n_solves, static_cast<double>(r.iterations) / r.n_solves);
+    std::printf("  symbolic analysis kept from the previous solve: %d of %d solves\n",
+                r.symbolic_reuses, r.n_solves);
     std::printf("  RSS kB along the run (data s: kB):");
     for (size_t j = 0; j < r.rss_kb.size(); ++j) {
       std::printf(" %.0f:%ld", j < r.rss_t.size() ? r.rss_t[j] : data_s, r.rss_kb[j]);

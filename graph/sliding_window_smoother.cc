@@ -415,8 +415,17 @@ SolveReport SlidingWindowSmoother::SolveWindow(int max_iterations, bool covarian
   const auto t_start = std::chrono::steady_clock::now();
   std::vector<int> pose_at, newest_bias;
   const std::vector<StateId> order = EliminationOrder(&pose_at, &newest_bias);
-  const solver::Problem problem = graph_.ToProblem(order, graph_.LiveFactors());
-  solver::SparseLm lm(problem);
+  // One problem and one solver for the smoother's life: the solver keeps its buffers and, when
+  // the window has the shape it had at the last solve (the same epochs per bias node at the same
+  // phase, the same prior), its symbolic analysis (SparseLm::Reset).
+  window_problem_ = graph_.ToProblem(order, graph_.LiveFactors());
+  const solver::Problem& problem = window_problem_;
+  if (window_lm_ == nullptr) {
+    window_lm_ = std::make_unique<solver::SparseLm>(problem);
+  } else if (window_lm_->Reset(problem)) {
+    ++stats_.symbolic_reuses;
+  }
+  solver::SparseLm& lm = *window_lm_;
   if (max_iterations > 0) {
     solver::SparseLmSummary s;
     if (options_.solver == SolverType::kSparseLm) {

@@ -28,6 +28,7 @@
 #include <deque>
 #include <limits>
 #include <map>
+#include <memory>
 #include <vector>
 
 #include "core/rig.h"
@@ -38,6 +39,10 @@
 #include "graph/graph_builder.h"
 #include "graph/smoother_options.h"
 #include "graph/solver/marginalization.h"
+
+namespace ofsfuse::solver {
+class SparseLm;
+}  // namespace ofsfuse::solver
 
 namespace ofsfuse::graph {
 
@@ -106,6 +111,8 @@ struct OnlineStats {
   int readings_across_gap = 0, readings_out_of_range = 0;  // left out (core/reading_use.h)
   int time_gaps = 0;  // OFS intervals longer than rig limits.max_gap_s
   int marginalized_epochs = 0;
+  // Window solves whose solver kept the previous solve's symbolic analysis (the same structure).
+  int symbolic_reuses = 0;
   int prior_rows = 0;                 // rank of the current marginalization prior
   int prior_dropped_eigenvalues = 0;  // of the current prior (directions without information)
   // The camera time offset td (batch.estimate_time_offset): the latest solve's estimate and its
@@ -222,6 +229,9 @@ class SlidingWindowSmoother {
     int tag;
   };
   std::vector<OffsetFix> offset_fixes_;
+  // The window's problem and its solver, kept across solves (graph/solver/sparse_lm.h Reset).
+  solver::Problem window_problem_;
+  std::unique_ptr<solver::SparseLm> window_lm_;
   bool finished_ = false;
   OnlineStats stats_;
 };

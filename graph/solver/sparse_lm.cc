@@ -28,70 +28,123 @@ void SparseLm::InOrderLdlt::AdviseL() {
   AdviseHugePagesFor(m_matrix.innerIndexPtr(), static_cast<size_t>(m_matrix.nonZeros()));
 }
 
-SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
-  const int nb = problem_.num_blocks();
-  offset_.assign(nb + 1, 0);
-  for (int b = 0; b < nb; ++b) offset_[b + 1] = offset_[b] + problem_.block(b).size;
-  dim_ = offset_[nb];
-  // Block pattern of the upper triangle, as CSR over block columns: for each block column b,
-  // the blocks a <= b some term couples to it (b itself included), sorted. Flat arrays: a
-  // vector per block would be a million allocations on the 1-hour log.
-  std::vector<int> nbr_ptr(nb + 1, 0), nbr;
-  {
-    // Pass 1: count the (duplicated) couplings per column; pass 2: fill; then sort and
-    // deduplicate each column's short list in place and compact.
-    size_t max_cols = 0;
-    std::vector<int> count(nb, 1);  // b itself
-    for (int t = 0; t < problem_.num_terms(); ++t) {
-      const int m = problem_.term_size(t);
-      const int* tb = problem_.term_blocks(t);
-      size_t cols = 0;
-      for (int i = 0; i < m; ++i) {
-        if (tb[i] < 0 || tb[i] >= nb) throw std::logic_error("SparseLm: term block out of range");
-        cols += problem_.block(tb[i]).size;
-        for (int j = 0; j < m; ++j) count[tb[j]] += tb[i] < tb[j];
-      }
-      max_cols = std::max(max_cols, cols);
-      max_rows_ = std::max(max_rows_, problem_.cost(t)->num_residuals());
+SparseLm::SparseLm(const Problem& problem) { Reset(problem); }
+
+bool SparseLm::Reset(const Problem& problem) {
+  problem_ = &problem;
+  solved_ = false;
+  have_marginals_ = false;
+  const int nb = problem.num_blocks();
+  new_offset_.assign(nb + 1, 0);
+  for (int b = 0; b < nb; ++b) new_offset_[b + 1] = new_offset_[b] + problem.block(b).size;
+  max_rows_ = 0;
+  max_cols_ = 0;
+  for (int t = 0; t < problem.num_terms(); ++t) {
+    const int m = problem.term_size(t);
+    const int* tb = problem.term_blocks(t);
+    size_t cols = 0;
+    for (int i = 0; i < m; ++i) {
+      if (tb[i] < 0 || tb[i] >= nb) throw std::logic_error("SparseLm: term block out of range");
+      cols += problem.block(tb[i]).size;
     }
-    std::vector<size_t> start(nb + 1, 0);
-    for (int b = 0; b < nb; ++b) start[b + 1] = start[b] + count[b];
-    std::vector<int> raw;
-    ReserveHuge(&raw, start[nb]);
-    raw.resize(start[nb]);
-    std::vector<size_t> fill(start.begin(), start.end() - 1);
-    for (int b = 0; b < nb; ++b) raw[fill[b]++] = b;
-    for (int t = 0; t < problem_.num_terms(); ++t) {
-      const int m = problem_.term_size(t);
-      const int* tb = problem_.term_blocks(t);
-      for (int i = 0; i < m; ++i) {
-        for (int j = 0; j < m; ++j) {
-          if (tb[i] < tb[j]) raw[fill[tb[j]]++] = tb[i];
-        }
-      }
-    }
-    ReserveHuge(&nbr, raw.size());
-    for (int b = 0; b < nb; ++b) {
-      int* first = raw.data() + start[b];
-      int* last = raw.data() + start[b + 1];
-      std::sort(first, last);
-      last = std::unique(first, last);
-      nbr.insert(nbr.end(), first, last);
-      nbr_ptr[b + 1] = static_cast<int>(nbr.size());
-    }
-    jac_buf_.resize(static_cast<size_t>(max_rows_) * max_cols);
+    max_cols_ = std::max(max_cols_, cols);
+    max_rows_ = std::max(max_rows_, problem.cost(t)->num_residuals());
   }
-  // Scalar CSC: column (b, c) holds every neighbour block a < b whole, then rows 0..c of b.
-  // prefix[k]: first row of neighbour k (in nbr order) within its column.
-  std::vector<int> prefix(nbr.size());
+  const bool same_sizes = analysed_ && new_offset_ == offset_;
+  bool reused = false;
+  if (same_sizes && SameTerms(problem)) {
+    reused = true;  // the same terms on the same blocks: pattern and scatter map as they are
+  } else {
+    BlockPattern(problem, &new_nbr_ptr_, &new_nbr_);
+    reused = same_sizes && new_nbr_ptr_ == nbr_ptr_ && new_nbr_ == nbr_;
+    if (!reused) {
+      offset_.swap(new_offset_);
+      nbr_ptr_.swap(new_nbr_ptr_);
+      nbr_.swap(new_nbr_);
+      dim_ = offset_[nb];
+      BuildLayout();
+      analysed_ = true;
+      ++symbolic_analyses_;
+    }
+    BuildScatter();
+  }
+  jac_buf_.resize(static_cast<size_t>(max_rows_) * max_cols_);
+  r_buf_.resize(max_rows_);
+  g_.resize(dim_);
+  return reused;
+}
+
+bool SparseLm::SameTerms(const Problem& p) const {
+  size_t k = 0;
+  for (int t = 0; t < p.num_terms(); ++t) {
+    const int m = p.term_size(t);
+    if (k + 1 + m > term_key_.size() || term_key_[k] != m) return false;
+    if (!std::equal(p.term_blocks(t), p.term_blocks(t) + m, term_key_.begin() + k + 1)) {
+      return false;
+    }
+    k += 1 + m;
+  }
+  return k == term_key_.size();
+}
+
+// Block pattern of the upper triangle, as CSR over block columns: for each block column b, the
+// blocks a <= b some term couples to it (b itself included), sorted. Flat arrays: a vector per
+// block would be a million allocations on the 1-hour log.
+void SparseLm::BlockPattern(const Problem& p, std::vector<int>* nbr_ptr, std::vector<int>* nbr) {
+  const int nb = p.num_blocks();
+  // Pass 1: count the (duplicated) couplings per column; pass 2: fill; then sort and
+  // deduplicate each column's short list in place and compact.
+  count_.assign(nb, 1);  // b itself
+  for (int t = 0; t < p.num_terms(); ++t) {
+    const int m = p.term_size(t);
+    const int* tb = p.term_blocks(t);
+    for (int i = 0; i < m; ++i) {
+      for (int j = 0; j < m; ++j) count_[tb[j]] += tb[i] < tb[j];
+    }
+  }
+  start_.assign(nb + 1, 0);
+  for (int b = 0; b < nb; ++b) start_[b + 1] = start_[b] + count_[b];
+  ReserveHuge(&raw_, start_[nb]);
+  raw_.resize(start_[nb]);
+  fill_.assign(start_.begin(), start_.end() - 1);
+  for (int b = 0; b < nb; ++b) raw_[fill_[b]++] = b;
+  for (int t = 0; t < p.num_terms(); ++t) {
+    const int m = p.term_size(t);
+    const int* tb = p.term_blocks(t);
+    for (int i = 0; i < m; ++i) {
+      for (int j = 0; j < m; ++j) {
+        if (tb[i] < tb[j]) raw_[fill_[tb[j]]++] = tb[i];
+      }
+    }
+  }
+  nbr_ptr->assign(nb + 1, 0);
+  nbr->clear();
+  ReserveHuge(nbr, raw_.size());
+  for (int b = 0; b < nb; ++b) {
+    int* first = raw_.data() + start_[b];
+    int* last = raw_.data() + start_[b + 1];
+    std::sort(first, last);
+    last = std::unique(first, last);
+    nbr->insert(nbr->end(), first, last);
+    (*nbr_ptr)[b + 1] = static_cast<int>(nbr->size());
+  }
+}
+
+// Scalar CSC of H's upper triangle from the block pattern: column (b, c) holds every neighbour
+// block a < b whole, then rows 0..c of b; prefix_[k]: first row of neighbour k (in nbr_ order)
+// within its column. Then the symbolic analysis in this order.
+void SparseLm::BuildLayout() {
+  const Problem& p = *problem_;
+  const int nb = p.num_blocks();
+  prefix_.resize(nbr_.size());
   std::vector<int> col_ptr(dim_ + 1, 0);
   for (int b = 0; b < nb; ++b) {
     int acc = 0;
-    for (int k = nbr_ptr[b]; k < nbr_ptr[b + 1]; ++k) {
-      prefix[k] = acc;
-      if (nbr[k] != b) acc += problem_.block(nbr[k]).size;
+    for (int k = nbr_ptr_[b]; k < nbr_ptr_[b + 1]; ++k) {
+      prefix_[k] = acc;
+      if (nbr_[k] != b) acc += p.block(nbr_[k]).size;
     }
-    for (int c = 0; c < problem_.block(b).size; ++c) col_ptr[offset_[b] + c + 1] = acc + c + 1;
+    for (int c = 0; c < p.block(b).size; ++c) col_ptr[offset_[b] + c + 1] = acc + c + 1;
   }
   for (int j = 0; j < dim_; ++j) col_ptr[j + 1] += col_ptr[j];
   H_.resize(dim_, dim_);
@@ -101,23 +154,32 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
   std::copy(col_ptr.begin(), col_ptr.end(), H_.outerIndexPtr());
   int* rows = H_.innerIndexPtr();
   for (int b = 0; b < nb; ++b) {
-    for (int c = 0; c < problem_.block(b).size; ++c) {
-      int p = col_ptr[offset_[b] + c];
-      for (int k = nbr_ptr[b]; k < nbr_ptr[b + 1]; ++k) {
-        const int a = nbr[k];
-        const int n = a == b ? c + 1 : problem_.block(a).size;
-        for (int r = 0; r < n; ++r) rows[p++] = offset_[a] + r;
+    for (int c = 0; c < p.block(b).size; ++c) {
+      int q = col_ptr[offset_[b] + c];
+      for (int k = nbr_ptr_[b]; k < nbr_ptr_[b + 1]; ++k) {
+        const int a = nbr_[k];
+        const int n = a == b ? c + 1 : p.block(a).size;
+        for (int r = 0; r < n; ++r) rows[q++] = offset_[a] + r;
       }
     }
   }
   std::fill(H_.valuePtr(), H_.valuePtr() + H_.nonZeros(), 0.0);
-  // Scatter map: for each of term t's block pairs (i, j) with block(i) <= block(j), in (i, j)
-  // order, where block i's rows start within each column of block j (the lower pairs are not
-  // stored: Linearize skips them by the same test).
-  scatter_ptr_.assign(problem_.num_terms() + 1, 0);
-  for (int t = 0; t < problem_.num_terms(); ++t) {
-    const int m = problem_.term_size(t);
-    const int* tb = problem_.term_blocks(t);
+  ldlt_.AnalyzeInOrder(H_);
+}
+
+// Scatter map: for each of term t's block pairs (i, j) with block(i) <= block(j), in (i, j)
+// order, where block i's rows start within each column of block j (the lower pairs are not
+// stored: Linearize skips them by the same test). term_key_ records the terms it is for.
+void SparseLm::BuildScatter() {
+  const Problem& p = *problem_;
+  ++scatter_builds_;
+  term_key_.clear();
+  scatter_ptr_.assign(p.num_terms() + 1, 0);
+  for (int t = 0; t < p.num_terms(); ++t) {
+    const int m = p.term_size(t);
+    const int* tb = p.term_blocks(t);
+    term_key_.push_back(m);
+    term_key_.insert(term_key_.end(), tb, tb + m);
     int upper = 0;
     for (int i = 0; i < m; ++i) {
       for (int j = 0; j < m; ++j) upper += tb[i] <= tb[j];
@@ -126,22 +188,19 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
   }
   ReserveHuge(&scatter_, scatter_ptr_.back());
   scatter_.resize(scatter_ptr_.back());
-  for (int t = 0; t < problem_.num_terms(); ++t) {
-    const int m = problem_.term_size(t);
-    const int* tb = problem_.term_blocks(t);
+  for (int t = 0; t < p.num_terms(); ++t) {
+    const int m = p.term_size(t);
+    const int* tb = p.term_blocks(t);
     int* sc = scatter_.data() + scatter_ptr_[t];
     for (int i = 0; i < m; ++i) {
       for (int j = 0; j < m; ++j) {
         if (tb[i] > tb[j]) continue;
-        const int* first = nbr.data() + nbr_ptr[tb[j]];
-        const int* last = nbr.data() + nbr_ptr[tb[j] + 1];
-        *sc++ = prefix[std::lower_bound(first, last, tb[i]) - nbr.data()];
+        const int* first = nbr_.data() + nbr_ptr_[tb[j]];
+        const int* last = nbr_.data() + nbr_ptr_[tb[j] + 1];
+        *sc++ = prefix_[std::lower_bound(first, last, tb[i]) - nbr_.data()];
       }
     }
   }
-  g_.resize(dim_);
-  r_buf_.resize(max_rows_);
-  ldlt_.AnalyzeInOrder(H_);
 }
 
 SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
@@ -153,9 +212,12 @@ SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
     return res;
   }
   double radius = o.initial_radius, decrease = 2.0;
-  std::vector<double> x0(dim_);
-  Eigen::VectorXd dx(dim_);
-  Eigen::VectorXd diag(dim_);
+  std::vector<double>& x0 = x0_;
+  Eigen::VectorXd& dx = dx_;
+  Eigen::VectorXd& diag = diag_;
+  x0.resize(dim_);
+  dx.resize(dim_);
+  diag.resize(dim_);
   const int* cp = H_.outerIndexPtr();
   double* hv = H_.valuePtr();
   res.message = "iteration cap reached";
@@ -270,13 +332,15 @@ double SparseLm::LastScalarVariance() {
 }
 
 bool SparseLm::Marginals(std::vector<Eigen::MatrixXd>* cov, bool relinearize) {
+  have_marginals_ = false;
   if ((relinearize || !solved_) && !std::isfinite(Linearize())) return false;
   ldlt_.factorize(H_);
   if (ldlt_.info() != Eigen::Success) return false;
   if (!inverse_.Compute(ldlt_.matrixL().nestedExpression(), ldlt_.vectorD())) return false;
-  cov->resize(problem_.num_blocks());
-  for (int b = 0; b < problem_.num_blocks(); ++b) {
-    const int m = problem_.block(b).size, o = offset_[b];
+  have_marginals_ = true;
+  cov->resize(problem_->num_blocks());
+  for (int b = 0; b < problem_->num_blocks(); ++b) {
+    const int m = problem_->block(b).size, o = offset_[b];
     Eigen::MatrixXd& C = (*cov)[b];
     C.resize(m, m);
     for (int r = 0; r < m; ++r) {
@@ -287,18 +351,18 @@ bool SparseLm::Marginals(std::vector<Eigen::MatrixXd>* cov, bool relinearize) {
 }
 
 Eigen::MatrixXd SparseLm::Joint(const std::vector<int>& ids) const {
-  if (!inverse_.ok()) return {};
+  if (!have_marginals_ || !inverse_.ok()) return {};
   int n = 0;
   std::vector<int> start;
   for (int b : ids) {
     start.push_back(n);
-    n += problem_.block(b).size;
+    n += problem_->block(b).size;
   }
   Eigen::MatrixXd J(n, n);
   for (size_t a = 0; a < ids.size(); ++a) {
     for (size_t b = 0; b < ids.size(); ++b) {
-      for (int r = 0; r < problem_.block(ids[a]).size; ++r) {
-        for (int c = 0; c < problem_.block(ids[b]).size; ++c) {
+      for (int r = 0; r < problem_->block(ids[a]).size; ++r) {
+        for (int c = 0; c < problem_->block(ids[b]).size; ++c) {
           bool in = true;
           const double v = inverse_.At(offset_[ids[a]] + r, offset_[ids[b]] + c, &in);
           if (!in) return {};
@@ -318,20 +382,20 @@ double SparseLm::Linearize() {
   double cost = 0.0;
   const int* cp = H_.outerIndexPtr();
   double* hv = H_.valuePtr();
-  std::vector<double*> jac_ptr;
-  std::vector<const double*> params;
-  for (int t = 0; t < problem_.num_terms(); ++t) {
-    const ceres::CostFunction* fn = problem_.cost(t);
+  std::vector<double*>& jac_ptr = jac_ptr_;
+  std::vector<const double*>& params = params_;
+  for (int t = 0; t < problem_->num_terms(); ++t) {
+    const ceres::CostFunction* fn = problem_->cost(t);
     const int nr = fn->num_residuals();
-    const int m = problem_.term_size(t);
-    const int* tb = problem_.term_blocks(t);
+    const int m = problem_->term_size(t);
+    const int* tb = problem_->term_blocks(t);
     jac_ptr.resize(m);
     params.resize(m);
     size_t col = 0;
     for (int i = 0; i < m; ++i) {
       jac_ptr[i] = jac_buf_.data() + col * nr;
-      col += problem_.block(tb[i]).size;
-      params[i] = problem_.block(tb[i]).x;
+      col += problem_->block(tb[i]).size;
+      params[i] = problem_->block(tb[i]).x;
     }
     double* rv = r_buf_.data();
     if (!fn->Evaluate(params.data(), rv, jac_ptr.data())) {
@@ -340,12 +404,12 @@ double SparseLm::Linearize() {
     double sq = 0.0;
     for (int k = 0; k < nr; ++k) sq += rv[k] * rv[k];
     double w = 1.0;
-    cost += RobustCost(problem_.loss(t), sq, &w);
+    cost += RobustCost(problem_->loss(t), sq, &w);
     // g += w^2 J^T r and H += w^2 J_i^T J_j in place (plain loops: blocks are 2-3 columns).
     const double w2 = w * w;
     const int* sc = scatter_.data() + scatter_ptr_[t];
     for (int i = 0; i < m; ++i) {
-      const int bi = tb[i], si = problem_.block(bi).size;
+      const int bi = tb[i], si = problem_->block(bi).size;
       const double* Ji = jac_ptr[i];
       double* gi = g_.data() + offset_[bi];
       for (int q = 0; q < si; ++q) {
@@ -356,7 +420,7 @@ double SparseLm::Linearize() {
       for (int j = 0; j < m; ++j) {
         if (bi > tb[j]) continue;  // the lower pairs (not in the scatter map)
         const int base = *sc++;
-        const int bj = tb[j], sj = problem_.block(bj).size;
+        const int bj = tb[j], sj = problem_->block(bj).size;
         const double* Jj = jac_ptr[j];
         for (int c = 0; c < sj; ++c) {
           double* dst = hv + cp[offset_[bj] + c] + base;
@@ -374,22 +438,22 @@ double SparseLm::Linearize() {
 }
 
 void SparseLm::Save(std::vector<double>* x) const {
-  for (int b = 0; b < problem_.num_blocks(); ++b) {
-    const Block& blk = problem_.block(b);
+  for (int b = 0; b < problem_->num_blocks(); ++b) {
+    const Block& blk = problem_->block(b);
     std::copy(blk.x, blk.x + blk.size, x->data() + offset_[b]);
   }
 }
 
 void SparseLm::Restore(const std::vector<double>& x) {
-  for (int b = 0; b < problem_.num_blocks(); ++b) {
-    const Block& blk = problem_.block(b);
+  for (int b = 0; b < problem_->num_blocks(); ++b) {
+    const Block& blk = problem_->block(b);
     std::copy(x.data() + offset_[b], x.data() + offset_[b] + blk.size, blk.x);
   }
 }
 
 void SparseLm::Plus(const Eigen::VectorXd& dx) {
-  for (int b = 0; b < problem_.num_blocks(); ++b) {
-    const Block& blk = problem_.block(b);
+  for (int b = 0; b < problem_->num_blocks(); ++b) {
+    const Block& blk = problem_->block(b);
     BlockPlus(blk.chart, blk.size, dx.data() + offset_[b], blk.x);
   }
 }
@@ -410,7 +474,7 @@ double SparseLm::QuadForm(const Eigen::VectorXd& dx) const {
 
 double SparseLm::XNorm() const {
   double s = 0.0;
-  for (const Block& b : problem_.blocks()) {
+  for (const Block& b : problem_->blocks()) {
     for (int k = 0; k < b.size; ++k) s += b.x[k] * b.x[k];
   }
   return std::sqrt(s);

@@ -64,8 +64,22 @@ struct SparseLmSummary {
 class SparseLm {
  public:
   // The problem's blocks in elimination order. The problem and the values it points to must
-  // outlive the solver.
+  // outlive the solver (or the next Reset()).
   explicit SparseLm(const Problem& problem);
+
+  // Re-targets the solver to another problem (the window after it slid), keeping what does not
+  // change: every buffer keeps its storage (no allocation once the sizes have been seen), and
+  // when the new problem has the same block sizes and the same block pattern of H as the one
+  // analysed last, H's layout and the symbolic analysis of its LDL^T (elimination tree, column
+  // counts, L's row storage) are kept, and with the same term list also the scatter map.
+  // Everything kept is a function of the structure only, so a solve after Reset() gives the
+  // bits a freshly constructed SparseLm gives. Returns true when the symbolic analysis was
+  // reused. Invalidates Marginals()/Joint() of the previous problem.
+  bool Reset(const Problem& problem);
+  // Symbolic analyses done since construction (1 after the constructor; +1 per Reset() whose
+  // structure differed from the last one analysed), and scatter maps built.
+  int symbolic_analyses() const { return symbolic_analyses_; }
+  int scatter_builds() const { return scatter_builds_; }
 
   // Minimises from the blocks' current values; leaves the solution in them.
   SparseLmSummary Solve(const SparseLmOptions& options);
@@ -112,17 +126,40 @@ class SparseLm {
   double XNorm() const;
   int FirstSingularColumn(double tolerance);  // factors the undamped H; -1 when regular
 
-  const Problem& problem_;
+  // Reset() steps: the block pattern of a problem into nbr_ptr/nbr (buffers reused); H's
+  // scalar layout and the symbolic analysis from offset_/nbr_ptr_/nbr_; the scatter map.
+  void BlockPattern(const Problem& p, std::vector<int>* nbr_ptr, std::vector<int>* nbr);
+  void BuildLayout();
+  void BuildScatter();
+  bool SameTerms(const Problem& p) const;  // the terms' block lists equal term_key_'s
+
+  const Problem* problem_ = nullptr;
   std::vector<int> offset_;
   int dim_ = 0;
   int max_rows_ = 0;
+  size_t max_cols_ = 0;
+  // The structure analysed last (the cache key): block offsets, the upper block pattern as CSR
+  // over block columns (nbr_ptr_, nbr_), per neighbour its first row within the column
+  // (prefix_), and the terms' block lists the scatter map was built for (per term its size,
+  // then its blocks).
+  std::vector<int> nbr_ptr_, nbr_, prefix_, term_key_;
+  // Scratch of Reset() (kept for their storage).
+  std::vector<int> new_offset_, new_nbr_ptr_, new_nbr_, count_, raw_;
+  std::vector<size_t> start_, fill_;
+  bool analysed_ = false;
+  int symbolic_analyses_ = 0, scatter_builds_ = 0;
   std::vector<int> scatter_ptr_, scatter_;  // per term, the offsets of its upper block pairs
   SpMat H_;                                 // upper triangle
   Eigen::VectorXd g_;
   InOrderLdlt ldlt_;
   std::vector<double> r_buf_, jac_buf_;
+  std::vector<double*> jac_ptr_;
+  std::vector<const double*> params_;
+  std::vector<double> x0_;         // Solve(): the values before a trial step
+  Eigen::VectorXd dx_, diag_;      // Solve(): the step, H's diagonal while damped
   SparseInverse inverse_;
-  bool solved_ = false;  // H is at the values the last Solve() returned
+  bool have_marginals_ = false;  // inverse_ is of the current problem
+  bool solved_ = false;          // H is at the values the last Solve() returned
 };
 
 }  // namespace ofsfuse::solver
