@@ -30,6 +30,7 @@ class SparseInverse {
   bool ok_ = false;
   std::vector<int> col_ptr_, row_;
   std::vector<double> val_, diag_;
+  std::vector<int> pos_;  // Compute(): per column, where its row pairs' entries are
 };
 
 }  // namespace ofsfuse::solver
