@@ -35,7 +35,8 @@ struct LinearProblem {
   std::vector<int> offset;
 };
 
-void MakeLinear(std::uint32_t seed, int n_blocks, LinearProblem* lp) {
+void MakeLinear(std::uint32_t seed, int n_blocks, LinearProblem* lp,
+                const std::vector<std::vector<int>>& extra_terms = {}) {
   std::mt19937 rng(seed);
   lp->x.clear();
   int dim = 0;
@@ -54,6 +55,7 @@ void MakeLinear(std::uint32_t seed, int n_blocks, LinearProblem* lp) {
   for (int b = 0; b < n_blocks; ++b) add({b});
   for (int b = 0; b + 1 < n_blocks; ++b) add({b, b + 1});
   add({0, n_blocks - 1});
+  for (const std::vector<int>& t : extra_terms) add(t);
   for (auto& v : lp->x)
     lp->problem.AddBlock(v.data(), static_cast<int>(v.size()), Chart::kEuclidean);
   lp->H = Eigen::MatrixXd::Zero(dim, dim);
@@ -169,6 +171,105 @@ TEST(SparseLm, MarginalsAreTheInverseHessianBlocks) {
       Hinv.block(lp.offset[3], lp.offset[4], lp.x[3].size(), lp.x[4].size());
   EXPECT_LT((J.topRightCorner(lp.x[3].size(), lp.x[4].size()) - ref34).norm(),
             1e-10 * ref34.norm());
+}
+
+// The scalar values of every block, in order.
+std::vector<double> Values(const LinearProblem& lp) {
+  std::vector<double> v;
+  for (const auto& x : lp.x) v.insert(v.end(), x.begin(), x.end());
+  return v;
+}
+
+void ExpectSolvesTheNormalEquations(const LinearProblem& lp, const char* what) {
+  const Eigen::VectorXd x_ref = lp.H.ldlt().solve(lp.rhs);
+  for (size_t b = 0; b < lp.x.size(); ++b) {
+    for (size_t k = 0; k < lp.x[b].size(); ++k) {
+      EXPECT_NEAR(lp.x[b][k], x_ref(lp.offset[b] + static_cast<int>(k)), 1e-12) << what;
+    }
+  }
+}
+
+SparseLmOptions Exact() {
+  SparseLmOptions o;
+  o.function_tolerance = 1e-16;
+  o.parameter_tolerance = 1e-16;
+  return o;
+}
+
+// Reset() onto a problem with the same structure (same blocks, same terms on them) but other
+// values keeps the symbolic analysis and the scatter map, and the solve is the one a freshly
+// constructed solver does: the same bits (everything kept depends on the structure only), and
+// the dense normal equations' solution to 1e-12. So are the marginals.
+TEST(SparseLm, ResetOnTheSameStructureReusesTheAnalysisAndSolvesAsAFreshSolver) {
+  LinearProblem first, second, reference;
+  MakeLinear(21, 14, &first);
+  MakeLinear(22, 14, &second);  // other matrices and right-hand sides, the same structure
+  MakeLinear(22, 14, &reference);
+  SparseLm lm(first.problem);
+  ASSERT_TRUE(lm.Solve(Exact()).usable);
+  ExpectSolvesTheNormalEquations(first, "first problem");
+  std::vector<Eigen::MatrixXd> cov_first;
+  ASSERT_TRUE(lm.Marginals(&cov_first));
+
+  EXPECT_TRUE(lm.Reset(second.problem));
+  EXPECT_EQ(lm.symbolic_analyses(), 1);
+  EXPECT_EQ(lm.scatter_builds(), 1);
+  EXPECT_TRUE(lm.Joint({3, 4}).size() == 0);  // the first problem's marginals are gone
+  const SparseLmSummary s = lm.Solve(Exact());
+  ASSERT_TRUE(s.usable) << s.message;
+  SparseLm fresh(reference.problem);
+  const SparseLmSummary f = fresh.Solve(Exact());
+  EXPECT_EQ(s.iterations, f.iterations);
+  EXPECT_EQ(s.final_cost, f.final_cost);
+  EXPECT_EQ(Values(second), Values(reference));  // bit for bit
+  ExpectSolvesTheNormalEquations(second, "after Reset");
+  std::vector<Eigen::MatrixXd> cov, cov_fresh;
+  ASSERT_TRUE(lm.Marginals(&cov));
+  ASSERT_TRUE(fresh.Marginals(&cov_fresh));
+  const Eigen::MatrixXd Hinv = second.H.inverse();
+  for (size_t b = 0; b < cov.size(); ++b) {
+    EXPECT_EQ(cov[b], cov_fresh[b]) << "block " << b;
+    const int n = static_cast<int>(second.x[b].size());
+    const Eigen::MatrixXd ref = Hinv.block(second.offset[b], second.offset[b], n, n);
+    EXPECT_LT((cov[b] - ref).norm(), 1e-10 * ref.norm()) << "block " << b;
+  }
+}
+
+// A changed structure is analysed again: more blocks; the same blocks with a term coupling a
+// new pair; and the same block pattern reached by another term list (an extra term on a pair
+// already coupled) keeps the analysis but builds a new scatter map. Each solve reaches its own
+// normal equations' solution.
+TEST(SparseLm, ResetOnAChangedStructureAnalysesAgain) {
+  LinearProblem base, longer, coupled, same_pattern;
+  MakeLinear(31, 10, &base);
+  MakeLinear(32, 11, &longer);
+  MakeLinear(33, 10, &coupled, {{2, 6}});
+  MakeLinear(34, 10, &same_pattern, {{4, 5}, {7}});
+  SparseLm lm(base.problem);
+  ASSERT_TRUE(lm.Solve(Exact()).usable);
+  ExpectSolvesTheNormalEquations(base, "base");
+
+  EXPECT_FALSE(lm.Reset(longer.problem));
+  EXPECT_EQ(lm.symbolic_analyses(), 2);
+  ASSERT_TRUE(lm.Solve(Exact()).usable);
+  ExpectSolvesTheNormalEquations(longer, "one block more");
+
+  EXPECT_FALSE(lm.Reset(coupled.problem));
+  EXPECT_EQ(lm.symbolic_analyses(), 3);
+  ASSERT_TRUE(lm.Solve(Exact()).usable);
+  ExpectSolvesTheNormalEquations(coupled, "a new pair coupled");
+
+  EXPECT_TRUE(lm.Reset(same_pattern.problem) == false);  // the pattern of `coupled` differs
+  EXPECT_EQ(lm.symbolic_analyses(), 4);
+  LinearProblem same_pattern_values;
+  MakeLinear(35, 10, &same_pattern_values, {{5, 4}, {7}});  // another term list, same pattern
+  EXPECT_TRUE(lm.Reset(same_pattern_values.problem));
+  EXPECT_EQ(lm.symbolic_analyses(), 4);
+  EXPECT_EQ(lm.scatter_builds(), 5);
+  ASSERT_TRUE(lm.Solve(Exact()).usable);
+  ExpectSolvesTheNormalEquations(same_pattern_values, "same pattern, other terms");
+  EXPECT_TRUE(lm.Reset(base.problem));  // base has that pattern too ({4,5} and {7} add no pair)
+  EXPECT_EQ(lm.symbolic_analyses(), 4);
 }
 
 // r1 = 10 (y - x^2), r2 = 1 - x: Rosenbrock's function, minimum 0 at (1, 1), from (-1.2, 1).
