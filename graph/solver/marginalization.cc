@@ -109,27 +109,32 @@ LinearPrior Marginalize(const Problem& problem, const std::vector<bool>& margina
   Eigen::MatrixXd H = Eigen::MatrixXd::Zero(dim, dim);
   Eigen::VectorXd g = Eigen::VectorXd::Zero(dim);
   using RowMajor = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+  // Per-term buffers kept across the terms (their storage reused when the sizes repeat).
+  std::vector<const double*> params;
+  std::vector<RowMajor> jac;
+  std::vector<double*> jac_ptr;
+  Eigen::VectorXd r;
   for (int t = 0; t < problem.num_terms(); ++t) {
     const ceres::CostFunction* fn = problem.cost(t);
     const int nr = fn->num_residuals();
     const int m = problem.term_size(t);
     const int* tb = problem.term_blocks(t);
-    std::vector<const double*> params(m);
-    std::vector<RowMajor> jac(m);
-    std::vector<double*> jac_ptr(m);
+    params.resize(m);
+    if (static_cast<int>(jac.size()) < m) jac.resize(m);
+    jac_ptr.resize(m);
     for (int i = 0; i < m; ++i) {
       params[i] = x_bar[tb[i]].data();
       jac[i].resize(nr, problem.block(tb[i]).size);
       jac_ptr[i] = jac[i].data();
     }
-    Eigen::VectorXd r(nr);
+    r.resize(nr);
     if (!fn->Evaluate(params.data(), r.data(), jac_ptr.data())) {
       throw std::runtime_error("Marginalize: a term failed to evaluate");
     }
     double w = 1.0;
     RobustCost(problem.loss(t), r.squaredNorm(), &w);
     r *= w;
-    for (auto& j : jac) j *= w;
+    for (int i = 0; i < m; ++i) jac[i] *= w;
     for (int a = 0; a < m; ++a) {
       const int oa = offset[tb[a]], sa = problem.block(tb[a]).size;
       g.segment(oa, sa) += jac[a].transpose() * r;
