@@ -120,7 +120,91 @@ void SparseLm::InOrderLdlt::AdviseL() {
   AdviseHugePagesFor(m_matrix.innerIndexPtr(), static_cast<size_t>(m_matrix.nonZeros()));
 }
 
-SparseLm::SparseLm(const Problem& problem) { Reset(problem); }
+SparseLm::SparseLm(const Problem& problem, bool cache_row_patterns)
+    : cache_row_patterns_(cache_row_patterns) {
+  Reset(problem);
+}
+
+void SparseLm::InOrderLdlt::RecordRowPatterns(const SpMat& ap) {
+  const int n = static_cast<int>(ap.cols());
+  const int* Lp = m_matrix.outerIndexPtr();
+  int* Li = m_matrix.innerIndexPtr();
+  std::vector<int> tags(n), pattern(n), cnt(n, 0);
+  row_ptr_.assign(n + 1, 0);
+  row_cols_.clear();
+  row_cols_.reserve(static_cast<size_t>(m_matrix.nonZeros()));
+  for (int k = 0; k < n; ++k) {
+    int top = n;
+    tags[k] = k;
+    for (SpMat::InnerIterator it(ap, k); it; ++it) {
+      int i = static_cast<int>(it.index());
+      if (i > k) continue;
+      int len = 0;
+      for (; tags[i] != k; i = m_parent[i]) {
+        pattern[len++] = i;
+        tags[i] = k;
+      }
+      while (len > 0) pattern[--top] = pattern[--len];
+    }
+    for (; top < n; ++top) {
+      const int i = pattern[top];
+      Li[Lp[i] + cnt[i]++] = k;
+      row_cols_.push_back(i);
+    }
+    row_ptr_[k + 1] = static_cast<int>(row_cols_.size());
+  }
+  count_.resize(n);
+  y_.assign(n, 0.0);
+}
+
+// Eigen's SimplicialCholeskyBase::factorize_preordered<true> (Eigen 3.4) with the pattern of
+// each row read from RecordRowPatterns instead of walked: the same scatter, the same updates in
+// the same order, so L and D are bit for bit those of factorize().
+void SparseLm::InOrderLdlt::Factor(const SpMat& ap) {
+  const int n = static_cast<int>(ap.cols());
+  const int* Lp = m_matrix.outerIndexPtr();
+  const int* Li = m_matrix.innerIndexPtr();
+  double* Lx = m_matrix.valuePtr();
+  double* y = y_.data();  // zero between rows: each entry is cleared when it is used
+  std::fill(count_.begin(), count_.end(), 0);
+  m_diag.resize(n);
+  bool ok = true;
+  for (int k = 0; k < n; ++k) {
+    y[k] = 0.0;
+    for (SpMat::InnerIterator it(ap, k); it; ++it) {
+      if (it.index() <= k) y[it.index()] += it.value();
+    }
+    double d = y[k] * m_shiftScale + m_shiftOffset;
+    y[k] = 0.0;
+    for (int e = row_ptr_[k]; e < row_ptr_[k + 1]; ++e) {
+      const int i = row_cols_[e];
+      const double yi = y[i];
+      y[i] = 0.0;
+      const double l_ki = yi / m_diag[i];
+      const int p2 = Lp[i] + count_[i]++;
+      for (int p = Lp[i]; p < p2; ++p) y[Li[p]] -= Lx[p] * yi;
+      d -= l_ki * yi;
+      Lx[p2] = l_ki;
+    }
+    m_diag[k] = d;
+    if (d == 0.0) {
+      ok = false;
+      // Eigen stops here too; the rows after k keep stale values, and y must be zero again
+      std::fill(y_.begin(), y_.end(), 0.0);
+      break;
+    }
+  }
+  m_info = ok ? Eigen::Success : Eigen::NumericalIssue;
+  m_factorizationIsOk = true;
+}
+
+void SparseLm::Factorize() {
+  if (ldlt_.has_row_patterns()) {
+    ldlt_.Factor(H_);
+  } else {
+    ldlt_.factorize(H_);
+  }
+}
 
 bool SparseLm::Reset(const Problem& problem) {
   problem_ = &problem;
@@ -257,6 +341,11 @@ void SparseLm::BuildLayout() {
   }
   std::fill(H_.valuePtr(), H_.valuePtr() + H_.nonZeros(), 0.0);
   ldlt_.AnalyzeInOrder(H_);
+  if (cache_row_patterns_) {
+    ldlt_.RecordRowPatterns(H_);
+  } else {
+    ldlt_.ForgetRowPatterns();
+  }
 }
 
 // Scatter map: for each of term t's block pairs (i, j) with block(i) <= block(j), in (i, j)
@@ -326,7 +415,7 @@ SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
       diag(j) = h;
       h += std::clamp(h, 1e-6, 1e32) / radius;
     }
-    ldlt_.factorize(H_);
+    Factorize();
     for (int j = 0; j < dim_; ++j) hv[cp[j + 1] - 1] = diag(j);
     bool ok = ldlt_.info() == Eigen::Success;
     if (ok) {
@@ -404,7 +493,7 @@ SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
 }
 
 int SparseLm::FirstSingularColumn(double tolerance) {
-  ldlt_.factorize(H_);
+  Factorize();
   const Eigen::VectorXd D = ldlt_.vectorD();
   const int* cp = H_.outerIndexPtr();
   for (int j = 0; j < dim_; ++j) {
@@ -417,7 +506,7 @@ int SparseLm::FirstSingularColumn(double tolerance) {
 double SparseLm::LastScalarVariance() {
   constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
   if (dim_ == 0 || (!solved_ && !std::isfinite(Linearize()))) return kNaN;
-  ldlt_.factorize(H_);
+  Factorize();
   if (ldlt_.info() != Eigen::Success) return kNaN;
   const double d = ldlt_.vectorD()(dim_ - 1);
   return d > 0.0 ? 1.0 / d : kNaN;
@@ -426,7 +515,7 @@ double SparseLm::LastScalarVariance() {
 bool SparseLm::Marginals(std::vector<Eigen::MatrixXd>* cov, bool relinearize) {
   have_marginals_ = false;
   if ((relinearize || !solved_) && !std::isfinite(Linearize())) return false;
-  ldlt_.factorize(H_);
+  Factorize();
   if (ldlt_.info() != Eigen::Success) return false;
   if (!inverse_.Compute(ldlt_.matrixL().nestedExpression(), ldlt_.vectorD())) return false;
   have_marginals_ = true;

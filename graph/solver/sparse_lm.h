@@ -65,7 +65,12 @@ class SparseLm {
  public:
   // The problem's blocks in elimination order. The problem and the values it points to must
   // outlive the solver (or the next Reset()).
-  explicit SparseLm(const Problem& problem);
+  // cache_row_patterns: also keep, with the symbolic analysis, each row's pattern of L in the
+  // order the numeric LDL^T visits it (one int per entry of L), so every factorisation skips
+  // the elimination-tree walks; same operations in the same order as Eigen's (same bits). For
+  // solvers that factor one structure many times (the window); off by default (on the 1-hour
+  // batch it would add a third to L's memory).
+  explicit SparseLm(const Problem& problem, bool cache_row_patterns = false);
 
   // Re-targets the solver to another problem (the window after it slid), keeping what does not
   // change: every buffer keeps its storage (no allocation once the sizes have been seen), and
@@ -117,7 +122,19 @@ class SparseLm {
       AdviseL();  // L's storage is allocated, not yet written (factorize fills it)
     }
     void AdviseL();  // graph/solver/huge_pages.h for L's values and row indices
+    // The rows' patterns of L from the analysis (Eigen's factorize_preordered's walks, once),
+    // and L's row indices written; then Factor() is factorize() without the walks.
+    void RecordRowPatterns(const SpMat& upper);
+    void Factor(const SpMat& upper);
+    bool has_row_patterns() const { return !row_ptr_.empty(); }
+    void ForgetRowPatterns() { row_ptr_.clear(); }
+
+   private:
+    std::vector<int> row_ptr_, row_cols_;  // per row k: the columns i of L(k, i), in order
+    std::vector<int> count_;               // Factor(): entries of each column filled so far
+    std::vector<double> y_;                // Factor(): the dense row being solved
   };
+  void Factorize();  // H_ into ldlt_ (by the recorded row patterns when kept)
   double Linearize();  // H, g at the current values; returns the cost
   void Save(std::vector<double>* x) const;
   void Restore(const std::vector<double>& x);
@@ -147,6 +164,7 @@ class SparseLm {
   std::vector<int> new_offset_, new_nbr_ptr_, new_nbr_, count_, raw_;
   std::vector<size_t> start_, fill_;
   bool analysed_ = false;
+  bool cache_row_patterns_ = false;
   int symbolic_analyses_ = 0, scatter_builds_ = 0;
   std::vector<int> scatter_ptr_, scatter_;  // per term, the offsets of its upper block pairs
   SpMat H_;                                 // upper triangle

@@ -198,14 +198,15 @@ SparseLmOptions Exact() {
 
 // Reset() onto a problem with the same structure (same blocks, same terms on them) but other
 // values keeps the symbolic analysis and the scatter map, and the solve is the one a freshly
-// constructed solver does: the same bits (everything kept depends on the structure only), and
+// constructed solver does: the same bits (everything kept depends on the structure only; the
+// reused solver also factors by its recorded row patterns, the fresh one by Eigen's walks), and
 // the dense normal equations' solution to 1e-12. So are the marginals.
 TEST(SparseLm, ResetOnTheSameStructureReusesTheAnalysisAndSolvesAsAFreshSolver) {
   LinearProblem first, second, reference;
   MakeLinear(21, 14, &first);
   MakeLinear(22, 14, &second);  // other matrices and right-hand sides, the same structure
   MakeLinear(22, 14, &reference);
-  SparseLm lm(first.problem);
+  SparseLm lm(first.problem, /*cache_row_patterns=*/true);  // as the window keeps it
   ASSERT_TRUE(lm.Solve(Exact()).usable);
   ExpectSolvesTheNormalEquations(first, "first problem");
   std::vector<Eigen::MatrixXd> cov_first;
@@ -245,7 +246,7 @@ TEST(SparseLm, ResetOnAChangedStructureAnalysesAgain) {
   MakeLinear(32, 11, &longer);
   MakeLinear(33, 10, &coupled, {{2, 6}});
   MakeLinear(34, 10, &same_pattern, {{4, 5}, {7}});
-  SparseLm lm(base.problem);
+  SparseLm lm(base.problem, /*cache_row_patterns=*/true);
   ASSERT_TRUE(lm.Solve(Exact()).usable);
   ExpectSolvesTheNormalEquations(base, "base");
 
