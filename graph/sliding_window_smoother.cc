@@ -421,7 +421,7 @@ SolveReport SlidingWindowSmoother::SolveWindow(int max_iterations, bool covarian
   window_problem_ = graph_.ToProblem(order, graph_.LiveFactors());
   const solver::Problem& problem = window_problem_;
   if (window_lm_ == nullptr) {
-    window_lm_ = std::make_unique<solver::SparseLm>(problem, /*cache_row_patterns=*/true);
+    window_lm_ = std::make_unique<solver::SparseLm>(problem, /*keep_for_reuse=*/true);
   } else if (window_lm_->Reset(problem)) {
     ++stats_.symbolic_reuses;
   }

@@ -120,8 +120,8 @@ void SparseLm::InOrderLdlt::AdviseL() {
   AdviseHugePagesFor(m_matrix.innerIndexPtr(), static_cast<size_t>(m_matrix.nonZeros()));
 }
 
-SparseLm::SparseLm(const Problem& problem, bool cache_row_patterns)
-    : cache_row_patterns_(cache_row_patterns) {
+SparseLm::SparseLm(const Problem& problem, bool keep_for_reuse)
+    : keep_for_reuse_(keep_for_reuse) {
   Reset(problem);
 }
 
@@ -247,6 +247,16 @@ bool SparseLm::Reset(const Problem& problem) {
   jac_buf_.resize(static_cast<size_t>(max_rows_) * max_cols_);
   r_buf_.resize(max_rows_);
   g_.resize(dim_);
+  if (!keep_for_reuse_) {
+    // One-shot: the key and the scratch go (the next Reset() analyses anew).
+    for (std::vector<int>* v : {&nbr_ptr_, &nbr_, &prefix_, &term_key_, &new_offset_,
+                                &new_nbr_ptr_, &new_nbr_, &count_, &raw_}) {
+      std::vector<int>().swap(*v);
+    }
+    std::vector<size_t>().swap(start_);
+    std::vector<size_t>().swap(fill_);
+    analysed_ = false;
+  }
   return reused;
 }
 
@@ -341,7 +351,7 @@ void SparseLm::BuildLayout() {
   }
   std::fill(H_.valuePtr(), H_.valuePtr() + H_.nonZeros(), 0.0);
   ldlt_.AnalyzeInOrder(H_);
-  if (cache_row_patterns_) {
+  if (keep_for_reuse_) {
     ldlt_.RecordRowPatterns(H_);
   } else {
     ldlt_.ForgetRowPatterns();
@@ -475,6 +485,11 @@ SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
         break;
       }
     }
+  }
+  if (!keep_for_reuse_) {  // a one-shot solver frees its step buffers (the batch's peak RSS)
+    std::vector<double>().swap(x0_);
+    dx_ = Eigen::VectorXd();
+    diag_ = Eigen::VectorXd();
   }
   res.final_cost = cost;
   res.usable = std::isfinite(cost);

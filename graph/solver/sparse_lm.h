@@ -65,12 +65,14 @@ class SparseLm {
  public:
   // The problem's blocks in elimination order. The problem and the values it points to must
   // outlive the solver (or the next Reset()).
-  // cache_row_patterns: also keep, with the symbolic analysis, each row's pattern of L in the
-  // order the numeric LDL^T visits it (one int per entry of L), so every factorisation skips
-  // the elimination-tree walks; same operations in the same order as Eigen's (same bits). For
-  // solvers that factor one structure many times (the window); off by default (on the 1-hour
-  // batch it would add a third to L's memory).
-  explicit SparseLm(const Problem& problem, bool cache_row_patterns = false);
+  // keep_for_reuse: a solver that will be Reset() onto problems of one structure many times
+  // (the window). It keeps the structure key and Reset()'s scratch buffers, and with the
+  // symbolic analysis each row's pattern of L in the order the numeric LDL^T visits it (one int
+  // per entry of L), so every factorisation skips the elimination-tree walks (the same
+  // operations in Eigen's order: the same bits). Off by default: a one-shot solver (the batch)
+  // frees all that after construction (on the 1-hour log it would be ~30 % more than L), and a
+  // Reset() of it analyses anew.
+  explicit SparseLm(const Problem& problem, bool keep_for_reuse = false);
 
   // Re-targets the solver to another problem (the window after it slid), keeping what does not
   // change: every buffer keeps its storage (no allocation once the sizes have been seen), and
@@ -164,7 +166,7 @@ class SparseLm {
   std::vector<int> new_offset_, new_nbr_ptr_, new_nbr_, count_, raw_;
   std::vector<size_t> start_, fill_;
   bool analysed_ = false;
-  bool cache_row_patterns_ = false;
+  bool keep_for_reuse_ = false;
   int symbolic_analyses_ = 0, scatter_builds_ = 0;
   std::vector<int> scatter_ptr_, scatter_;  // per term, the offsets of its upper block pairs
   SpMat H_;                                 // upper triangle

@@ -206,7 +206,7 @@ TEST(SparseLm, ResetOnTheSameStructureReusesTheAnalysisAndSolvesAsAFreshSolver) 
   MakeLinear(21, 14, &first);
   MakeLinear(22, 14, &second);  // other matrices and right-hand sides, the same structure
   MakeLinear(22, 14, &reference);
-  SparseLm lm(first.problem, /*cache_row_patterns=*/true);  // as the window keeps it
+  SparseLm lm(first.problem, /*keep_for_reuse=*/true);  // as the window keeps it
   ASSERT_TRUE(lm.Solve(Exact()).usable);
   ExpectSolvesTheNormalEquations(first, "first problem");
   std::vector<Eigen::MatrixXd> cov_first;
@@ -246,7 +246,7 @@ TEST(SparseLm, ResetOnAChangedStructureAnalysesAgain) {
   MakeLinear(32, 11, &longer);
   MakeLinear(33, 10, &coupled, {{2, 6}});
   MakeLinear(34, 10, &same_pattern, {{4, 5}, {7}});
-  SparseLm lm(base.problem, /*cache_row_patterns=*/true);
+  SparseLm lm(base.problem, /*keep_for_reuse=*/true);
   ASSERT_TRUE(lm.Solve(Exact()).usable);
   ExpectSolvesTheNormalEquations(base, "base");
 
@@ -271,6 +271,16 @@ TEST(SparseLm, ResetOnAChangedStructureAnalysesAgain) {
   ExpectSolvesTheNormalEquations(same_pattern_values, "same pattern, other terms");
   EXPECT_TRUE(lm.Reset(base.problem));  // base has that pattern too ({4,5} and {7} add no pair)
   EXPECT_EQ(lm.symbolic_analyses(), 4);
+
+  // A one-shot solver (the default) keeps no key: its Reset() analyses anew, even onto the
+  // same structure, and still solves.
+  LinearProblem again;
+  MakeLinear(36, 10, &again);
+  SparseLm once(base.problem);
+  EXPECT_FALSE(once.Reset(again.problem));
+  EXPECT_EQ(once.symbolic_analyses(), 2);
+  ASSERT_TRUE(once.Solve(Exact()).usable);
+  ExpectSolvesTheNormalEquations(again, "one-shot solver after Reset");
 }
 
 // r1 = 10 (y - x^2), r2 = 1 - x: Rosenbrock's function, minimum 0 at (1, 1), from (-1.2, 1).
