@@ -16,6 +16,7 @@
 // (real-time) estimates against the batch smoother and the thesis KF on the same run, with fixes
 // at --camera-rate (default the scenario's 0.2 Hz); the thesis KF also at 0.2 Hz (the thesis'
 // camera rate: the baseline of the issue 15 targets). --no-latency 1: accuracy mode only.
+// --camera-rate also sets the latency run's fix rate (30: a fix per frame of a 30 Hz camera).
 #include <sys/resource.h>
 #include <time.h>
 
@@ -183,12 +184,13 @@ int main(int argc, char** argv) {
     config.scenario = sim::Scenario::kPhase2;
     config.duration_s = duration;
     config.seed = 1;
+    if (camera_rate > 0.0) config.camera_rate_hz = camera_rate;  // e.g. 30: a fix per frame
     const sim::SimRun run = sim::Simulate(config);
     const OnlineRun r = Replay(run, options, false);
     const double data_s = run.ofs.epochs.back().t - run.ofs.epochs.front().t;
-    std::printf("latency: phase2 seed 1, %.0f s at 100 Hz (%zu epochs), window %.1f s, solve "
-                "rate %.2f Hz\n",
-                data_s, run.ofs.epochs.size(), window, solve_rate);
+    std::printf("latency: phase2 seed 1, %.0f s at 100 Hz (%zu epochs, %zu fixes), window %.1f "
+                "s, solve rate %.2f Hz\n",
+                data_s, run.ofs.epochs.size(), run.camera.size(), window, solve_rate);
     std::printf("  publish latency (parsed -> written) ms: p50 %.4f  p99 %.4f  max %.4f\n",
                 1e3 * Pct(r.latency_s, 0.5), 1e3 * Pct(r.latency_s, 0.99),
                 1e3 * Pct(r.latency_s, 1.0));
