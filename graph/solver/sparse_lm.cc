@@ -5,7 +5,6 @@
 #include <cmath>
 #include <limits>
 #include <stdexcept>
-#include <type_traits>
 
 #include "core/stop.h"
 #include "graph/solver/huge_pages.h"
@@ -37,41 +36,96 @@ void ForEachUnit(const Problem& p, int t, int nr, const Fn& fn) {
   }
 }
 
-// SparseLm's scatter map (see the constructor): per term, per unit, the upper block pairs'
-// first rows within their columns of H.
-void BuildScatterMap(const Problem& p, const std::vector<int>& nbr, const std::vector<int>& nbr_ptr,
-                     const std::vector<int>& prefix, std::vector<int>* scatter_ptr,
-                     std::vector<int>* scatter) {
-  scatter_ptr->assign(p.num_terms() + 1, 0);
-  for (int t = 0; t < p.num_terms(); ++t) {
-    const int m = p.term_size(t);
-    const int* tb = p.term_blocks(t);
-    int upper = 0;
-    ForEachUnit(p, t, p.cost(t)->num_residuals(), [&](int, int, const auto& in) {
-      for (int i = 0; i < m; ++i) {
-        for (int j = 0; j < m; ++j) upper += in(i) && in(j) && tb[i] <= tb[j];
-      }
-    });
-    (*scatter_ptr)[t + 1] = (*scatter_ptr)[t] + upper;
+// Linearize's inner kernels: g_i += w2 J_i^T r and the upper part of H_ij += w2 J_i^T J_j for
+// one term's block pair (J row major, nr x s), written once generically and instantiated for
+// the smoothers' sizes (residuals 1-3, blocks of 1-3) so the compiler unrolls them. The same
+// operations in the same order in every instantiation: the sums are bit for bit the generic
+// loop's. col: H's column starts of block j's columns; base: block i's first row within them.
+template <int NR, int SI>
+void AddGradient(const double* Ji, const double* r, double w2, double* gi) {
+  for (int q = 0; q < SI; ++q) {
+    double acc = 0.0;
+    for (int k = 0; k < NR; ++k) acc += Ji[k * SI + q] * r[k];
+    gi[q] += w2 * acc;
   }
-  ReserveHuge(scatter, scatter_ptr->back());
-  scatter->resize(scatter_ptr->back());
-  for (int t = 0; t < p.num_terms(); ++t) {
-    const int m = p.term_size(t);
-    const int* tb = p.term_blocks(t);
-    int* sc = scatter->data() + (*scatter_ptr)[t];
-    ForEachUnit(p, t, p.cost(t)->num_residuals(), [&](int, int, const auto& in) {
-      for (int i = 0; i < m; ++i) {
-        if (!in(i)) continue;
-        for (int j = 0; j < m; ++j) {
-          if (!in(j) || tb[i] > tb[j]) continue;
-          const int* first = nbr.data() + nbr_ptr[tb[j]];
-          const int* last = nbr.data() + nbr_ptr[tb[j] + 1];
-          *sc++ = prefix[std::lower_bound(first, last, tb[i]) - nbr.data()];
-        }
-      }
-    });
+}
+
+void AddGradientAny(int nr, int si, const double* Ji, const double* r, double w2, double* gi) {
+  for (int q = 0; q < si; ++q) {
+    double acc = 0.0;
+    for (int k = 0; k < nr; ++k) acc += Ji[k * si + q] * r[k];
+    gi[q] += w2 * acc;
   }
+}
+
+template <int NR, int SI, int SJ, bool kSame>
+void AddPair(const double* Ji, const double* Jj, double w2, const int* col, int base,
+             double* hv) {
+  for (int c = 0; c < SJ; ++c) {
+    double* dst = hv + col[c] + base;
+    const int n = kSame ? c + 1 : SI;
+    for (int q = 0; q < n; ++q) {
+      double acc = 0.0;
+      for (int k = 0; k < NR; ++k) acc += Ji[k * SI + q] * Jj[k * SJ + c];
+      dst[q] += w2 * acc;
+    }
+  }
+}
+
+void AddPairAny(int nr, int si, int sj, bool same, const double* Ji, const double* Jj,
+                double w2, const int* col, int base, double* hv) {
+  for (int c = 0; c < sj; ++c) {
+    double* dst = hv + col[c] + base;
+    const int n = same ? c + 1 : si;
+    for (int q = 0; q < n; ++q) {
+      double acc = 0.0;
+      for (int k = 0; k < nr; ++k) acc += Ji[k * si + q] * Jj[k * sj + c];
+      dst[q] += w2 * acc;
+    }
+  }
+}
+
+void AddGradientSized(int nr, int si, const double* Ji, const double* r, double w2, double* gi) {
+#define OFSFUSE_G(NR, SI)                  \
+  case NR * 4 + SI:                        \
+    AddGradient<NR, SI>(Ji, r, w2, gi);    \
+    return;
+  if (nr <= 3 && si <= 3) {
+    switch (nr * 4 + si) {
+      OFSFUSE_G(1, 1) OFSFUSE_G(1, 2) OFSFUSE_G(1, 3)
+      OFSFUSE_G(2, 1) OFSFUSE_G(2, 2) OFSFUSE_G(2, 3)
+      OFSFUSE_G(3, 1) OFSFUSE_G(3, 2) OFSFUSE_G(3, 3)
+      default: break;
+    }
+  }
+#undef OFSFUSE_G
+  AddGradientAny(nr, si, Ji, r, w2, gi);
+}
+
+void AddPairSized(int nr, int si, int sj, bool same, const double* Ji, const double* Jj,
+                  double w2, const int* col, int base, double* hv) {
+#define OFSFUSE_P(NR, SI, SJ)                                     \
+  case NR * 16 + SI * 4 + SJ:                                     \
+    if constexpr (SI == SJ) {                                     \
+      if (same) {                                                 \
+        AddPair<NR, SI, SJ, true>(Ji, Jj, w2, col, base, hv);     \
+        return;                                                   \
+      }                                                           \
+    }                                                             \
+    AddPair<NR, SI, SJ, false>(Ji, Jj, w2, col, base, hv);        \
+    return;
+#define OFSFUSE_P3(NR, SI) OFSFUSE_P(NR, SI, 1) OFSFUSE_P(NR, SI, 2) OFSFUSE_P(NR, SI, 3)
+  if (nr <= 3 && si <= 3 && sj <= 3) {
+    switch (nr * 16 + si * 4 + sj) {
+      OFSFUSE_P3(1, 1) OFSFUSE_P3(1, 2) OFSFUSE_P3(1, 3)
+      OFSFUSE_P3(2, 1) OFSFUSE_P3(2, 2) OFSFUSE_P3(2, 3)
+      OFSFUSE_P3(3, 1) OFSFUSE_P3(3, 2) OFSFUSE_P3(3, 3)
+      default: break;
+    }
+  }
+#undef OFSFUSE_P3
+#undef OFSFUSE_P
+  AddPairAny(nr, si, sj, same, Ji, Jj, w2, col, base, hv);
 }
 
 }  // namespace
@@ -81,79 +135,234 @@ void SparseLm::InOrderLdlt::AdviseL() {
   AdviseHugePagesFor(m_matrix.innerIndexPtr(), static_cast<size_t>(m_matrix.nonZeros()));
 }
 
-SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
-  const int nb = problem_.num_blocks();
-  offset_.assign(nb + 1, 0);
-  for (int b = 0; b < nb; ++b) offset_[b + 1] = offset_[b] + problem_.block(b).size;
-  dim_ = offset_[nb];
-  // Block pattern of the upper triangle, as CSR over block columns: for each block column b,
-  // the blocks a <= b some term couples to it (b itself included), sorted. Flat arrays: a
-  // vector per block would be a million allocations on the 1-hour log.
-  std::vector<int> nbr_ptr(nb + 1, 0), nbr;
-  {
-    // Pass 1: count the (duplicated) couplings per column; pass 2: fill; then sort and
-    // deduplicate each column's short list in place and compact.
-    size_t max_cols = 0;
-    std::vector<int> count(nb, 1);  // b itself
-    for (int t = 0; t < problem_.num_terms(); ++t) {
-      const int m = problem_.term_size(t);
-      const int* tb = problem_.term_blocks(t);
-      size_t cols = 0;
-      for (int i = 0; i < m; ++i) {
-        if (tb[i] < 0 || tb[i] >= nb) throw std::logic_error("SparseLm: term block out of range");
-        cols += problem_.block(tb[i]).size;
+SparseLm::SparseLm(const Problem& problem, bool keep_for_reuse)
+    : keep_for_reuse_(keep_for_reuse) {
+  Reset(problem);
+}
+
+void SparseLm::InOrderLdlt::RecordRowPatterns(const SpMat& ap) {
+  const int n = static_cast<int>(ap.cols());
+  const int* Lp = m_matrix.outerIndexPtr();
+  int* Li = m_matrix.innerIndexPtr();
+  std::vector<int> tags(n), pattern(n), cnt(n, 0);
+  row_ptr_.assign(n + 1, 0);
+  row_cols_.clear();
+  row_cols_.reserve(static_cast<size_t>(m_matrix.nonZeros()));
+  for (int k = 0; k < n; ++k) {
+    int top = n;
+    tags[k] = k;
+    for (SpMat::InnerIterator it(ap, k); it; ++it) {
+      int i = static_cast<int>(it.index());
+      if (i > k) continue;
+      int len = 0;
+      for (; tags[i] != k; i = m_parent[i]) {
+        pattern[len++] = i;
+        tags[i] = k;
       }
-      const int nr = problem_.cost(t)->num_residuals();
-      ForEachUnit(problem_, t, nr, [&](int, int, const auto& in) {
-        for (int i = 0; i < m; ++i) {
-          if (!in(i)) continue;
-          for (int j = 0; j < m; ++j) count[tb[j]] += in(j) && tb[i] < tb[j];
-        }
-      });
-      max_cols = std::max(max_cols, cols);
-      max_rows_ = std::max(max_rows_, nr);
+      while (len > 0) pattern[--top] = pattern[--len];
     }
-    std::vector<size_t> start(nb + 1, 0);
-    for (int b = 0; b < nb; ++b) start[b + 1] = start[b] + count[b];
-    std::vector<int> raw;
-    ReserveHuge(&raw, start[nb]);
-    raw.resize(start[nb]);
-    std::vector<size_t> fill(start.begin(), start.end() - 1);
-    for (int b = 0; b < nb; ++b) raw[fill[b]++] = b;
-    for (int t = 0; t < problem_.num_terms(); ++t) {
-      const int m = problem_.term_size(t);
-      const int* tb = problem_.term_blocks(t);
-      ForEachUnit(problem_, t, problem_.cost(t)->num_residuals(), [&](int, int, const auto& in) {
-        for (int i = 0; i < m; ++i) {
-          if (!in(i)) continue;
-          for (int j = 0; j < m; ++j) {
-            if (in(j) && tb[i] < tb[j]) raw[fill[tb[j]]++] = tb[i];
-          }
-        }
-      });
+    for (; top < n; ++top) {
+      const int i = pattern[top];
+      Li[Lp[i] + cnt[i]++] = k;
+      row_cols_.push_back(i);
     }
-    ReserveHuge(&nbr, raw.size());
-    for (int b = 0; b < nb; ++b) {
-      int* first = raw.data() + start[b];
-      int* last = raw.data() + start[b + 1];
-      std::sort(first, last);
-      last = std::unique(first, last);
-      nbr.insert(nbr.end(), first, last);
-      nbr_ptr[b + 1] = static_cast<int>(nbr.size());
-    }
-    jac_buf_.resize(static_cast<size_t>(max_rows_) * max_cols);
+    row_ptr_[k + 1] = static_cast<int>(row_cols_.size());
   }
-  // Scalar CSC: column (b, c) holds every neighbour block a < b whole, then rows 0..c of b.
-  // prefix[k]: first row of neighbour k (in nbr order) within its column.
-  std::vector<int> prefix(nbr.size());
+  count_.resize(n);
+  y_.assign(n, 0.0);
+}
+
+// Eigen's SimplicialCholeskyBase::factorize_preordered<true> (Eigen 3.4) with the pattern of
+// each row read from RecordRowPatterns instead of walked: the same scatter, the same updates in
+// the same order, so L and D are bit for bit those of factorize().
+void SparseLm::InOrderLdlt::Factor(const SpMat& ap) {
+  const int n = static_cast<int>(ap.cols());
+  const int* Lp = m_matrix.outerIndexPtr();
+  const int* Li = m_matrix.innerIndexPtr();
+  double* Lx = m_matrix.valuePtr();
+  double* y = y_.data();  // zero between rows: each entry is cleared when it is used
+  std::fill(count_.begin(), count_.end(), 0);
+  m_diag.resize(n);
+  bool ok = true;
+  for (int k = 0; k < n; ++k) {
+    y[k] = 0.0;
+    for (SpMat::InnerIterator it(ap, k); it; ++it) {
+      if (it.index() <= k) y[it.index()] += it.value();
+    }
+    double d = y[k] * m_shiftScale + m_shiftOffset;
+    y[k] = 0.0;
+    for (int e = row_ptr_[k]; e < row_ptr_[k + 1]; ++e) {
+      const int i = row_cols_[e];
+      const double yi = y[i];
+      y[i] = 0.0;
+      const double l_ki = yi / m_diag[i];
+      const int p2 = Lp[i] + count_[i]++;
+      for (int p = Lp[i]; p < p2; ++p) y[Li[p]] -= Lx[p] * yi;
+      d -= l_ki * yi;
+      Lx[p2] = l_ki;
+    }
+    m_diag[k] = d;
+    if (d == 0.0) {
+      ok = false;
+      // Eigen stops here too; the rows after k keep stale values, and y must be zero again
+      std::fill(y_.begin(), y_.end(), 0.0);
+      break;
+    }
+  }
+  m_info = ok ? Eigen::Success : Eigen::NumericalIssue;
+  m_factorizationIsOk = true;
+}
+
+void SparseLm::Factorize() {
+  if (ldlt_.has_row_patterns()) {
+    ldlt_.Factor(H_);
+  } else {
+    ldlt_.factorize(H_);
+  }
+}
+
+bool SparseLm::Reset(const Problem& problem) {
+  problem_ = &problem;
+  solved_ = false;
+  have_marginals_ = false;
+  const int nb = problem.num_blocks();
+  new_offset_.assign(nb + 1, 0);
+  for (int b = 0; b < nb; ++b) new_offset_[b + 1] = new_offset_[b] + problem.block(b).size;
+  max_rows_ = 0;
+  max_cols_ = 0;
+  for (int t = 0; t < problem.num_terms(); ++t) {
+    const int m = problem.term_size(t);
+    const int* tb = problem.term_blocks(t);
+    size_t cols = 0;
+    for (int i = 0; i < m; ++i) {
+      if (tb[i] < 0 || tb[i] >= nb) throw std::logic_error("SparseLm: term block out of range");
+      cols += problem.block(tb[i]).size;
+    }
+    max_cols_ = std::max(max_cols_, cols);
+    max_rows_ = std::max(max_rows_, problem.cost(t)->num_residuals());
+  }
+  const bool same_sizes = analysed_ && new_offset_ == offset_;
+  bool reused = false;
+  if (same_sizes && SameTerms(problem)) {
+    reused = true;  // the same terms on the same blocks: pattern and scatter map as they are
+  } else {
+    BlockPattern(problem, &new_nbr_ptr_, &new_nbr_);
+    reused = same_sizes && new_nbr_ptr_ == nbr_ptr_ && new_nbr_ == nbr_;
+    if (!reused) {
+      offset_.swap(new_offset_);
+      nbr_ptr_.swap(new_nbr_ptr_);
+      nbr_.swap(new_nbr_);
+      dim_ = offset_[nb];
+      BuildLayout();
+      analysed_ = true;
+      ++symbolic_analyses_;
+    }
+    BuildScatter();
+  }
+  jac_buf_.resize(static_cast<size_t>(max_rows_) * max_cols_);
+  r_buf_.resize(max_rows_);
+  g_.resize(dim_);
+  if (!keep_for_reuse_) {
+    // One-shot: the key and the scratch go (the next Reset() analyses anew).
+    for (std::vector<int>* v : {&nbr_ptr_, &nbr_, &prefix_, &term_key_, &new_offset_,
+                                &new_nbr_ptr_, &new_nbr_, &count_, &raw_}) {
+      std::vector<int>().swap(*v);
+    }
+    std::vector<size_t>().swap(start_);
+    std::vector<size_t>().swap(fill_);
+    analysed_ = false;
+  }
+  return reused;
+}
+
+// term_key_ per term: its size m, its m blocks, then its number of groups (-1: not grouped)
+// and each group's block mask (the scatter map has one entry per unit's upper block pair).
+bool SparseLm::SameTerms(const Problem& p) const {
+  size_t k = 0;
+  for (int t = 0; t < p.num_terms(); ++t) {
+    const int m = p.term_size(t);
+    if (k + 2 + m > term_key_.size() || term_key_[k] != m) return false;
+    if (!std::equal(p.term_blocks(t), p.term_blocks(t) + m, term_key_.begin() + k + 1)) {
+      return false;
+    }
+    k += 1 + m;
+    const GroupedCostFunction* gc = p.grouped(t);
+    const int ng = gc == nullptr ? -1 : gc->num_groups();
+    if (term_key_[k++] != ng) return false;
+    for (int u = 0; u < ng; ++u) {
+      if (k >= term_key_.size() ||
+          term_key_[k++] != static_cast<int>(gc->group(u).block_mask)) {
+        return false;
+      }
+    }
+  }
+  return k == term_key_.size();
+}
+
+// Block pattern of the upper triangle, as CSR over block columns: for each block column b, the
+// blocks a <= b some term couples to it (b itself included), sorted. Flat arrays: a vector per
+// block would be a million allocations on the 1-hour log.
+void SparseLm::BlockPattern(const Problem& p, std::vector<int>* nbr_ptr, std::vector<int>* nbr) {
+  const int nb = p.num_blocks();
+  // Pass 1: count the (duplicated) couplings per column; pass 2: fill; then sort and
+  // deduplicate each column's short list in place and compact.
+  count_.assign(nb, 1);  // b itself
+  for (int t = 0; t < p.num_terms(); ++t) {
+    const int m = p.term_size(t);
+    const int* tb = p.term_blocks(t);
+    ForEachUnit(p, t, p.cost(t)->num_residuals(), [&](int, int, const auto& in) {
+      for (int i = 0; i < m; ++i) {
+        if (!in(i)) continue;
+        for (int j = 0; j < m; ++j) count_[tb[j]] += in(j) && tb[i] < tb[j];
+      }
+    });
+  }
+  start_.assign(nb + 1, 0);
+  for (int b = 0; b < nb; ++b) start_[b + 1] = start_[b] + count_[b];
+  ReserveHuge(&raw_, start_[nb]);
+  raw_.resize(start_[nb]);
+  fill_.assign(start_.begin(), start_.end() - 1);
+  for (int b = 0; b < nb; ++b) raw_[fill_[b]++] = b;
+  for (int t = 0; t < p.num_terms(); ++t) {
+    const int m = p.term_size(t);
+    const int* tb = p.term_blocks(t);
+    ForEachUnit(p, t, p.cost(t)->num_residuals(), [&](int, int, const auto& in) {
+      for (int i = 0; i < m; ++i) {
+        if (!in(i)) continue;
+        for (int j = 0; j < m; ++j) {
+          if (in(j) && tb[i] < tb[j]) raw_[fill_[tb[j]]++] = tb[i];
+        }
+      }
+    });
+  }
+  nbr_ptr->assign(nb + 1, 0);
+  nbr->clear();
+  ReserveHuge(nbr, raw_.size());
+  for (int b = 0; b < nb; ++b) {
+    int* first = raw_.data() + start_[b];
+    int* last = raw_.data() + start_[b + 1];
+    std::sort(first, last);
+    last = std::unique(first, last);
+    nbr->insert(nbr->end(), first, last);
+    (*nbr_ptr)[b + 1] = static_cast<int>(nbr->size());
+  }
+}
+
+// Scalar CSC of H's upper triangle from the block pattern: column (b, c) holds every neighbour
+// block a < b whole, then rows 0..c of b; prefix_[k]: first row of neighbour k (in nbr_ order)
+// within its column. Then the symbolic analysis in this order.
+void SparseLm::BuildLayout() {
+  const Problem& p = *problem_;
+  const int nb = p.num_blocks();
+  prefix_.resize(nbr_.size());
   std::vector<int> col_ptr(dim_ + 1, 0);
   for (int b = 0; b < nb; ++b) {
     int acc = 0;
-    for (int k = nbr_ptr[b]; k < nbr_ptr[b + 1]; ++k) {
-      prefix[k] = acc;
-      if (nbr[k] != b) acc += problem_.block(nbr[k]).size;
+    for (int k = nbr_ptr_[b]; k < nbr_ptr_[b + 1]; ++k) {
+      prefix_[k] = acc;
+      if (nbr_[k] != b) acc += p.block(nbr_[k]).size;
     }
-    for (int c = 0; c < problem_.block(b).size; ++c) col_ptr[offset_[b] + c + 1] = acc + c + 1;
+    for (int c = 0; c < p.block(b).size; ++c) col_ptr[offset_[b] + c + 1] = acc + c + 1;
   }
   for (int j = 0; j < dim_; ++j) col_ptr[j + 1] += col_ptr[j];
   H_.resize(dim_, dim_);
@@ -163,23 +372,68 @@ SparseLm::SparseLm(const Problem& problem) : problem_(problem) {
   std::copy(col_ptr.begin(), col_ptr.end(), H_.outerIndexPtr());
   int* rows = H_.innerIndexPtr();
   for (int b = 0; b < nb; ++b) {
-    for (int c = 0; c < problem_.block(b).size; ++c) {
-      int p = col_ptr[offset_[b] + c];
-      for (int k = nbr_ptr[b]; k < nbr_ptr[b + 1]; ++k) {
-        const int a = nbr[k];
-        const int n = a == b ? c + 1 : problem_.block(a).size;
-        for (int r = 0; r < n; ++r) rows[p++] = offset_[a] + r;
+    for (int c = 0; c < p.block(b).size; ++c) {
+      int q = col_ptr[offset_[b] + c];
+      for (int k = nbr_ptr_[b]; k < nbr_ptr_[b + 1]; ++k) {
+        const int a = nbr_[k];
+        const int n = a == b ? c + 1 : p.block(a).size;
+        for (int r = 0; r < n; ++r) rows[q++] = offset_[a] + r;
       }
     }
   }
   std::fill(H_.valuePtr(), H_.valuePtr() + H_.nonZeros(), 0.0);
-  // Scatter map: for each of term t's block pairs (i, j) with block(i) <= block(j), in (i, j)
-  // order, where block i's rows start within each column of block j (the lower pairs are not
-  // stored: Linearize skips them by the same test).
-  BuildScatterMap(problem_, nbr, nbr_ptr, prefix, &scatter_ptr_, &scatter_);
-  g_.resize(dim_);
-  r_buf_.resize(max_rows_);
   ldlt_.AnalyzeInOrder(H_);
+  if (keep_for_reuse_) {
+    ldlt_.RecordRowPatterns(H_);
+  } else {
+    ldlt_.ForgetRowPatterns();
+  }
+}
+
+// Scatter map: for each of term t's block pairs (i, j) with block(i) <= block(j), in (i, j)
+// order, where block i's rows start within each column of block j (the lower pairs are not
+// stored: Linearize skips them by the same test). term_key_ records the terms it is for.
+void SparseLm::BuildScatter() {
+  const Problem& p = *problem_;
+  ++scatter_builds_;
+  term_key_.clear();
+  scatter_ptr_.assign(p.num_terms() + 1, 0);
+  for (int t = 0; t < p.num_terms(); ++t) {
+    const int m = p.term_size(t);
+    const int* tb = p.term_blocks(t);
+    term_key_.push_back(m);
+    term_key_.insert(term_key_.end(), tb, tb + m);
+    const GroupedCostFunction* gc = p.grouped(t);
+    term_key_.push_back(gc == nullptr ? -1 : gc->num_groups());
+    for (int u = 0; gc != nullptr && u < gc->num_groups(); ++u) {
+      term_key_.push_back(static_cast<int>(gc->group(u).block_mask));
+    }
+    int upper = 0;
+    ForEachUnit(p, t, p.cost(t)->num_residuals(), [&](int, int, const auto& in) {
+      for (int i = 0; i < m; ++i) {
+        for (int j = 0; j < m; ++j) upper += in(i) && in(j) && tb[i] <= tb[j];
+      }
+    });
+    scatter_ptr_[t + 1] = scatter_ptr_[t] + upper;
+  }
+  ReserveHuge(&scatter_, scatter_ptr_.back());
+  scatter_.resize(scatter_ptr_.back());
+  for (int t = 0; t < p.num_terms(); ++t) {
+    const int m = p.term_size(t);
+    const int* tb = p.term_blocks(t);
+    int* sc = scatter_.data() + scatter_ptr_[t];
+    ForEachUnit(p, t, p.cost(t)->num_residuals(), [&](int, int, const auto& in) {
+      for (int i = 0; i < m; ++i) {
+        if (!in(i)) continue;
+        for (int j = 0; j < m; ++j) {
+          if (!in(j) || tb[i] > tb[j]) continue;
+          const int* first = nbr_.data() + nbr_ptr_[tb[j]];
+          const int* last = nbr_.data() + nbr_ptr_[tb[j] + 1];
+          *sc++ = prefix_[std::lower_bound(first, last, tb[i]) - nbr_.data()];
+        }
+      }
+    });
+  }
 }
 
 SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
@@ -191,9 +445,12 @@ SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
     return res;
   }
   double radius = o.initial_radius, decrease = 2.0;
-  std::vector<double> x0(dim_);
-  Eigen::VectorXd dx(dim_);
-  Eigen::VectorXd diag(dim_);
+  std::vector<double>& x0 = x0_;
+  Eigen::VectorXd& dx = dx_;
+  Eigen::VectorXd& diag = diag_;
+  x0.resize(dim_);
+  dx.resize(dim_);
+  diag.resize(dim_);
   const int* cp = H_.outerIndexPtr();
   double* hv = H_.valuePtr();
   res.message = "iteration cap reached";
@@ -210,7 +467,7 @@ SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
       diag(j) = h;
       h += std::clamp(h, 1e-6, 1e32) / radius;
     }
-    ldlt_.factorize(H_);
+    Factorize();
     for (int j = 0; j < dim_; ++j) hv[cp[j + 1] - 1] = diag(j);
     bool ok = ldlt_.info() == Eigen::Success;
     if (ok) {
@@ -271,6 +528,11 @@ SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
       }
     }
   }
+  if (!keep_for_reuse_) {  // a one-shot solver frees its step buffers (the batch's peak RSS)
+    std::vector<double>().swap(x0_);
+    dx_ = Eigen::VectorXd();
+    diag_ = Eigen::VectorXd();
+  }
   res.final_cost = cost;
   res.usable = std::isfinite(cost);
   solved_ = res.usable;  // H is at the returned values (relinearised after each accepted step,
@@ -288,7 +550,7 @@ SparseLmSummary SparseLm::Solve(const SparseLmOptions& o) {
 }
 
 int SparseLm::FirstSingularColumn(double tolerance) {
-  ldlt_.factorize(H_);
+  Factorize();
   const Eigen::VectorXd D = ldlt_.vectorD();
   const int* cp = H_.outerIndexPtr();
   for (int j = 0; j < dim_; ++j) {
@@ -301,20 +563,22 @@ int SparseLm::FirstSingularColumn(double tolerance) {
 double SparseLm::LastScalarVariance() {
   constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
   if (dim_ == 0 || (!solved_ && !std::isfinite(Linearize()))) return kNaN;
-  ldlt_.factorize(H_);
+  Factorize();
   if (ldlt_.info() != Eigen::Success) return kNaN;
   const double d = ldlt_.vectorD()(dim_ - 1);
   return d > 0.0 ? 1.0 / d : kNaN;
 }
 
 bool SparseLm::Marginals(std::vector<Eigen::MatrixXd>* cov, bool relinearize) {
+  have_marginals_ = false;
   if ((relinearize || !solved_) && !std::isfinite(Linearize())) return false;
-  ldlt_.factorize(H_);
+  Factorize();
   if (ldlt_.info() != Eigen::Success) return false;
   if (!inverse_.Compute(ldlt_.matrixL().nestedExpression(), ldlt_.vectorD())) return false;
-  cov->resize(problem_.num_blocks());
-  for (int b = 0; b < problem_.num_blocks(); ++b) {
-    const int m = problem_.block(b).size, o = offset_[b];
+  have_marginals_ = true;
+  cov->resize(problem_->num_blocks());
+  for (int b = 0; b < problem_->num_blocks(); ++b) {
+    const int m = problem_->block(b).size, o = offset_[b];
     Eigen::MatrixXd& C = (*cov)[b];
     C.resize(m, m);
     for (int r = 0; r < m; ++r) {
@@ -325,18 +589,18 @@ bool SparseLm::Marginals(std::vector<Eigen::MatrixXd>* cov, bool relinearize) {
 }
 
 Eigen::MatrixXd SparseLm::Joint(const std::vector<int>& ids) const {
-  if (!inverse_.ok()) return {};
+  if (!have_marginals_ || !inverse_.ok()) return {};
   int n = 0;
   std::vector<int> start;
   for (int b : ids) {
     start.push_back(n);
-    n += problem_.block(b).size;
+    n += problem_->block(b).size;
   }
   Eigen::MatrixXd J(n, n);
   for (size_t a = 0; a < ids.size(); ++a) {
     for (size_t b = 0; b < ids.size(); ++b) {
-      for (int r = 0; r < problem_.block(ids[a]).size; ++r) {
-        for (int c = 0; c < problem_.block(ids[b]).size; ++c) {
+      for (int r = 0; r < problem_->block(ids[a]).size; ++r) {
+        for (int c = 0; c < problem_->block(ids[b]).size; ++c) {
           bool in = true;
           const double v = inverse_.At(offset_[ids[a]] + r, offset_[ids[b]] + c, &in);
           if (!in) return {};
@@ -356,73 +620,48 @@ double SparseLm::Linearize() {
   double cost = 0.0;
   const int* cp = H_.outerIndexPtr();
   double* hv = H_.valuePtr();
-  std::vector<double*> jac_ptr;
-  std::vector<const double*> params;
-  for (int t = 0; t < problem_.num_terms(); ++t) {
-    const ceres::CostFunction* fn = problem_.cost(t);
+  std::vector<double*>& jac_ptr = jac_ptr_;
+  std::vector<const double*>& params = params_;
+  for (int t = 0; t < problem_->num_terms(); ++t) {
+    const ceres::CostFunction* fn = problem_->cost(t);
     const int nr = fn->num_residuals();
-    const int m = problem_.term_size(t);
-    const int* tb = problem_.term_blocks(t);
+    const int m = problem_->term_size(t);
+    const int* tb = problem_->term_blocks(t);
     jac_ptr.resize(m);
     params.resize(m);
     size_t col = 0;
     for (int i = 0; i < m; ++i) {
       jac_ptr[i] = jac_buf_.data() + col * nr;
-      col += problem_.block(tb[i]).size;
-      params[i] = problem_.block(tb[i]).x;
+      col += problem_->block(tb[i]).size;
+      params[i] = problem_->block(tb[i]).x;
     }
     double* rv = r_buf_.data();
     if (!fn->Evaluate(params.data(), rv, jac_ptr.data())) {
       return std::numeric_limits<double>::quiet_NaN();
     }
     const int* sc = scatter_.data() + scatter_ptr_[t];
-    // Per unit (the term, or each group of a grouped term: its rows r0.., its blocks).
-    ForEachUnit(problem_, t, nr, [&](int r0, int nu, const auto& in) {
-      // The rows' count as a constant for the usual 2 (a reading) and 3 (poses): the loops
-      // over k unrolled, the same sums in the same order.
-      auto unit = [&](auto rows) {
-        constexpr int kRows = decltype(rows)::value;
-        const int nk = kRows > 0 ? kRows : nu;
-        const double* ru = rv + r0;
-        double sq = 0.0;
-        for (int k = 0; k < nk; ++k) sq += ru[k] * ru[k];
-        double w = 1.0;
-        cost += RobustCost(problem_.loss(t), sq, &w);
-        // g += w^2 J^T r and H += w^2 J_i^T J_j in place (plain loops: blocks are 2-3 columns).
-        const double w2 = w * w;
-        for (int i = 0; i < m; ++i) {
-          if (!in(i)) continue;
-          const int bi = tb[i], si = problem_.block(bi).size;
-          const double* Ji = jac_ptr[i] + r0 * si;
-          double* gi = g_.data() + offset_[bi];
-          for (int q = 0; q < si; ++q) {
-            double acc = 0.0;
-            for (int k = 0; k < nk; ++k) acc += Ji[k * si + q] * ru[k];
-            gi[q] += w2 * acc;
-          }
-          for (int j = 0; j < m; ++j) {
-            if (!in(j) || bi > tb[j]) continue;  // the lower pairs (not in the scatter map)
-            const int base = *sc++;
-            const int bj = tb[j], sj = problem_.block(bj).size;
-            const double* Jj = jac_ptr[j] + r0 * sj;
-            for (int c = 0; c < sj; ++c) {
-              double* dst = hv + cp[offset_[bj] + c] + base;
-              const int n = bi == bj ? c + 1 : si;
-              for (int q = 0; q < n; ++q) {
-                double acc = 0.0;
-                for (int k = 0; k < nk; ++k) acc += Ji[k * si + q] * Jj[k * sj + c];
-                dst[q] += w2 * acc;
-              }
-            }
-          }
+    // Per unit (the term, or each group of a grouped term: its rows r0.., its blocks). The
+    // kernels take the unit's row count (2 for a reading, 3 for poses: instantiated, unrolled).
+    ForEachUnit(*problem_, t, nr, [&](int r0, int nu, const auto& in) {
+      const double* ru = rv + r0;
+      double sq = 0.0;
+      for (int k = 0; k < nu; ++k) sq += ru[k] * ru[k];
+      double w = 1.0;
+      cost += RobustCost(problem_->loss(t), sq, &w);
+      // g += w^2 J^T r and H += w^2 J_i^T J_j in place (blocks are 2-3 columns).
+      const double w2 = w * w;
+      for (int i = 0; i < m; ++i) {
+        if (!in(i)) continue;
+        const int bi = tb[i], si = problem_->block(bi).size;
+        const double* Ji = jac_ptr[i] + r0 * si;
+        AddGradientSized(nu, si, Ji, ru, w2, g_.data() + offset_[bi]);
+        for (int j = 0; j < m; ++j) {
+          if (!in(j) || bi > tb[j]) continue;  // the lower pairs (not in the scatter map)
+          const int base = *sc++;
+          const int bj = tb[j], sj = problem_->block(bj).size;
+          AddPairSized(nu, si, sj, bi == bj, Ji, jac_ptr[j] + r0 * sj, w2, cp + offset_[bj], base,
+                       hv);
         }
-      };
-      if (nu == 2) {
-        unit(std::integral_constant<int, 2>{});
-      } else if (nu == 3) {
-        unit(std::integral_constant<int, 3>{});
-      } else {
-        unit(std::integral_constant<int, 0>{});
       }
     });
   }
@@ -430,22 +669,22 @@ double SparseLm::Linearize() {
 }
 
 void SparseLm::Save(std::vector<double>* x) const {
-  for (int b = 0; b < problem_.num_blocks(); ++b) {
-    const Block& blk = problem_.block(b);
+  for (int b = 0; b < problem_->num_blocks(); ++b) {
+    const Block& blk = problem_->block(b);
     std::copy(blk.x, blk.x + blk.size, x->data() + offset_[b]);
   }
 }
 
 void SparseLm::Restore(const std::vector<double>& x) {
-  for (int b = 0; b < problem_.num_blocks(); ++b) {
-    const Block& blk = problem_.block(b);
+  for (int b = 0; b < problem_->num_blocks(); ++b) {
+    const Block& blk = problem_->block(b);
     std::copy(x.data() + offset_[b], x.data() + offset_[b] + blk.size, blk.x);
   }
 }
 
 void SparseLm::Plus(const Eigen::VectorXd& dx) {
-  for (int b = 0; b < problem_.num_blocks(); ++b) {
-    const Block& blk = problem_.block(b);
+  for (int b = 0; b < problem_->num_blocks(); ++b) {
+    const Block& blk = problem_->block(b);
     BlockPlus(blk.chart, blk.size, dx.data() + offset_[b], blk.x);
   }
 }
@@ -466,7 +705,7 @@ double SparseLm::QuadForm(const Eigen::VectorXd& dx) const {
 
 double SparseLm::XNorm() const {
   double s = 0.0;
-  for (const Block& b : problem_.blocks()) {
+  for (const Block& b : problem_->blocks()) {
     for (int k = 0; k < b.size; ++k) s += b.x[k] * b.x[k];
   }
   return std::sqrt(s);

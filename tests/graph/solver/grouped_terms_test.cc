@@ -6,7 +6,9 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <array>
+#include <cmath>
 #include <memory>
 #include <random>
 #include <vector>
@@ -200,6 +202,102 @@ TEST(GroupedTerms, MarginalizationWeighsEachReading) {
   const Eigen::VectorXd g_sep = p_sep.L.transpose() * p_sep.r0;
   const Eigen::VectorXd g_grp = p_grp.L.transpose() * p_grp.r0;
   EXPECT_LE((g_sep - g_grp).norm(), 1e-9 * (1.0 + g_sep.norm()));
+}
+
+// 20 poses, every epoch's 3 readings in one epoch factor without biases (blocks: the two poses
+// only), added as a grouped term (the loss per reading) or as a plain term (one loss over all 6
+// rows): the same term list, the same pattern of H, another problem.
+struct EpochChain {
+  static constexpr int kPoses = 20;
+  std::vector<std::array<double, 3>> pose;
+  std::vector<std::unique_ptr<ceres::CostFunction>> costs;
+  std::vector<std::unique_ptr<LinearTerm>> linear;
+  ceres::HuberLoss huber{1.0};
+  Problem problem;
+
+  explicit EpochChain(bool grouped) {
+    std::mt19937 rng(11);
+    std::normal_distribution<double> n01;
+    const OfsSensor sensors[3] = {Sensor(0.17, -0.09, 0.7, -1), Sensor(-0.22, 0.13, -2.0, +1),
+                                  Sensor(0.02, 0.25, 2.9, +1)};
+    auto table = std::make_shared<factors::OfsModelTable>();
+    for (const OfsSensor& s : sensors) {
+      table->push_back(
+          {factors::OfsCountFactor::CountsPerTwist(s), Eigen::Matrix2d::Identity() / 0.5});
+    }
+    std::vector<SE2d> truth;
+    for (int k = 0; k < kPoses; ++k) {
+      truth.push_back(k == 0 ? SE2d(0.1, 0.2, 0.3)
+                             : truth.back() * SE2d::Exp(Eigen::Vector3d(0.004, 0.001, 0.02)));
+    }
+    pose.resize(kPoses);
+    std::vector<int> block(kPoses);
+    for (int k = 0; k < kPoses; ++k) {
+      pose[k] = {truth[k].x() + 0.003 * n01(rng), truth[k].y() + 0.003 * n01(rng),
+                 WrapAngle(truth[k].yaw() + 0.01 * n01(rng))};
+      block[k] = problem.AddBlock(pose[k].data(), 3, Chart::kSe2);
+    }
+    int reading = 0;
+    for (int k = 1; k < kPoses; ++k) {
+      const Eigen::Vector3d xi = truth[k - 1].Between(truth[k]).Log();
+      std::array<factors::OfsEpochCost::Reading, 3> used;
+      for (int i = 0; i < 3; ++i) {
+        Eigen::Vector2d z = (*table)[i].C * xi + 0.5 * Eigen::Vector2d(n01(rng), n01(rng));
+        if (++reading % 7 == 0) z.x() += 8.0;
+        used[i] = {i, i, z};
+      }
+      auto* f = factors::CreateOfsEpochFactor(BiasModel::kNone, table, used.data(), 3, 0.01);
+      costs.emplace_back(f);
+      const int b[2] = {block[k - 1], block[k]};
+      if (grouped) {
+        problem.AddGroupedTerm(f, &huber, b, 2);
+      } else {
+        problem.AddTerm(f, &huber, b, 2);
+      }
+    }
+    for (int k = 0; k < kPoses; k += 5) {
+      linear.push_back(std::make_unique<LinearTerm>(
+          std::vector<Eigen::MatrixXd>{Eigen::MatrixXd::Identity(3, 3) / (k == 0 ? 1e-4 : 2e-3)},
+          Eigen::Vector3d(truth[k].x(), truth[k].y(), truth[k].yaw()) / (k == 0 ? 1e-4 : 2e-3)));
+      problem.AddTerm(linear.back().get(), nullptr, {block[k]});
+    }
+  }
+};
+
+// SparseLm::Reset keys its scatter map on the grouping too: a grouped term has one entry per
+// group's block pair (here 3x those of the plain term on the same blocks). Reset between the
+// two keeps the symbolic analysis (same pattern of H), builds a new scatter map, and solves to
+// the bits of a fresh solver; the two problems have different minima (so a stale map or the
+// wrong loss would show).
+TEST(GroupedTerms, ResetRebuildsTheScatterMapWhenOnlyTheGroupingChanges) {
+  EpochChain plain(false), grp(true), grp_fresh(true), plain2(false), plain_fresh(false);
+  SparseLmOptions o;
+  o.function_tolerance = 1e-12;
+  SparseLm lm(plain.problem, /*keep_for_reuse=*/true);
+  ASSERT_TRUE(lm.Solve(o).usable);
+  EXPECT_EQ(lm.scatter_builds(), 1);
+  EXPECT_TRUE(lm.Reset(grp.problem));
+  EXPECT_EQ(lm.symbolic_analyses(), 1);
+  EXPECT_EQ(lm.scatter_builds(), 2);
+  const SparseLmSummary a = lm.Solve(o), b = SparseLm(grp_fresh.problem).Solve(o);
+  ASSERT_TRUE(a.usable && b.usable);
+  EXPECT_EQ(a.iterations, b.iterations);
+  EXPECT_EQ(a.final_cost, b.final_cost);
+  double max_gap = 0.0;
+  for (int k = 0; k < EpochChain::kPoses; ++k) {
+    for (int c = 0; c < 3; ++c) {
+      EXPECT_EQ(grp.pose[k][c], grp_fresh.pose[k][c]) << k << " " << c;
+      max_gap = std::max(max_gap, std::abs(grp.pose[k][c] - plain.pose[k][c]));
+    }
+  }
+  EXPECT_GT(max_gap, 1e-6);  // the loss per reading is another problem than one per epoch
+  EXPECT_TRUE(lm.Reset(plain2.problem));
+  EXPECT_EQ(lm.scatter_builds(), 3);
+  const SparseLmSummary c = lm.Solve(o), d = SparseLm(plain_fresh.problem).Solve(o);
+  EXPECT_EQ(c.final_cost, d.final_cost);
+  for (int k = 0; k < EpochChain::kPoses; ++k) {
+    for (int q = 0; q < 3; ++q) EXPECT_EQ(plain2.pose[k][q], plain_fresh.pose[k][q]) << k;
+  }
 }
 
 }  // namespace
