@@ -16,6 +16,7 @@
 // (real-time) estimates against the batch smoother and the thesis KF on the same run, with fixes
 // at --camera-rate (default the scenario's 0.2 Hz); the thesis KF also at 0.2 Hz (the thesis'
 // camera rate: the baseline of the issue 15 targets). --no-latency 1: accuracy mode only.
+// --camera-rate also sets the latency run's fix rate (30: a fix per frame of a 30 Hz camera).
 #include <sys/resource.h>
 #include <time.h>
 
@@ -87,6 +88,7 @@ struct OnlineRun {
   double wall_s = 0.0;
   double marg_s = 0.0, ceres_s = 0.0, cov_s = 0.0;
   int n_solves = 0;
+  int symbolic_reuses = 0;  // solves that kept the previous symbolic analysis
   long iterations = 0;
 };
 
@@ -137,6 +139,7 @@ OnlineRun Replay(const sim::SimRun& run, const graph::SlidingWindowOptions& opti
       out.rss_t.push_back(e.t - run.ofs.epochs.front().t);
     }
   }
+  out.symbolic_reuses = s.stats().symbolic_reuses;
   s.Finish();
   for (const TrajectoryPoint& q : s.TakeFinal()) out.final.points.push_back(q);
   out.wall_s = std::chrono::duration<double>(Clock::now() - wall0).count();
@@ -181,12 +184,13 @@ int main(int argc, char** argv) {
     config.scenario = sim::Scenario::kPhase2;
     config.duration_s = duration;
     config.seed = 1;
+    if (camera_rate > 0.0) config.camera_rate_hz = camera_rate;  // e.g. 30: a fix per frame
     const sim::SimRun run = sim::Simulate(config);
     const OnlineRun r = Replay(run, options, false);
     const double data_s = run.ofs.epochs.back().t - run.ofs.epochs.front().t;
-    std::printf("latency: phase2 seed 1, %.0f s at 100 Hz (%zu epochs), window %.1f s, solve "
-                "rate %.2f Hz\n",
-                data_s, run.ofs.epochs.size(), window, solve_rate);
+    std::printf("latency: phase2 seed 1, %.0f s at 100 Hz (%zu epochs, %zu fixes), window %.1f "
+                "s, solve rate %.2f Hz\n",
+                data_s, run.ofs.epochs.size(), run.camera.size(), window, solve_rate);
     std::printf("  publish latency (parsed -> written) ms: p50 %.4f  p99 %.4f  max %.4f\n",
                 1e3 * Pct(r.latency_s, 0.5), 1e3 * Pct(r.latency_s, 0.99),
                 1e3 * Pct(r.latency_s, 1.0));
@@ -205,6 +209,8 @@ int main(int argc, char** argv) {
                 " iterations per solve %.2f\n",
                 1e3 * r.marg_s / r.n_solves, 1e3 * r.ceres_s / r.n_solves,
                 1e3 * r.cov_s / r.n_solves, static_cast<double>(r.iterations) / r.n_solves);
+    std::printf("  symbolic analysis kept from the previous solve: %d of %d solves\n",
+                r.symbolic_reuses, r.n_solves);
     std::printf("  RSS kB along the run (data s: kB):");
     for (size_t j = 0; j < r.rss_kb.size(); ++j) {
       std::printf(" %.0f:%ld", j < r.rss_t.size() ? r.rss_t[j] : data_s, r.rss_kb[j]);
