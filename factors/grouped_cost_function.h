@@ -21,6 +21,12 @@ class GroupedCostFunction : public ceres::CostFunction {
   };
   virtual int num_groups() const = 0;
   virtual Group group(int g) const = 0;
+  // Group g alone (what a solver that takes one residual block per group evaluates; Ceres):
+  // its rows' residuals, and per term block i in the group a rows x size(i) Jacobian into
+  // jacobians[i] when that is non-null (jacobians may be null; entries of blocks outside the
+  // group are not read). parameters: all the term's blocks. The same values as Evaluate's rows.
+  virtual bool EvaluateGroup(int g, double const* const* parameters, double* residuals,
+                             double** jacobians) const = 0;
 };
 
 }  // namespace ofsfuse::factors

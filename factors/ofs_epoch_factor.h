@@ -86,6 +86,21 @@ class OfsEpochCostFunction final : public OfsEpochCost {
                        const Reading* readings, int n, double dt_s)
       : OfsEpochCost(model, std::move(table), readings, n, dt_s) {}
 
+  bool EvaluateGroup(int g, double const* const* parameters, double* residuals,
+                     double** jacobians) const override {
+    constexpr int kNb = L == OfsLayout::kNoBias ? 0 : L == OfsLayout::kOneBias ? 1 : 2;
+    auto jac = [jacobians](int i) { return jacobians != nullptr ? jacobians[i] : nullptr; };
+    const bool want_j = jac(0) != nullptr || jac(1) != nullptr;
+    Eigen::Vector3d xi;
+    Eigen::Matrix3d J_a, J_b;
+    CachedRelativeTwist(parameters[0], parameters[1], &xi, want_j ? &J_a : nullptr,
+                        want_j ? &J_b : nullptr);
+    const int p = 2 + g * kNb;
+    EvaluateReading(g, parameters, xi, J_a, J_b, residuals, jac(0), jac(1),
+                    kNb >= 1 ? jac(p) : nullptr, kNb == 2 ? jac(p + 1) : nullptr);
+    return true;
+  }
+
   bool Evaluate(double const* const* parameters, double* residuals,
                 double** jacobians) const override {
     constexpr bool kTurn = L == OfsLayout::kScaleTurnLoss;
@@ -99,12 +114,6 @@ class OfsEpochCostFunction final : public OfsEpochCost {
     const int rows = 2 * n_;
     for (int g = 0; g < n_; ++g) {
       const int p = 2 + g * kNb;  // this reading's first bias block
-      const double* b = nullptr;
-      const double* s = nullptr;
-      const double* k = nullptr;
-      double* jb = nullptr;
-      double* js = nullptr;
-      double* jk = nullptr;
       // A bias block's Jacobian: zero outside this reading's rows, its two rows at 2g.
       auto rows_of = [&](int block, int size) -> double* {
         double* J = jac(block);
@@ -112,31 +121,46 @@ class OfsEpochCostFunction final : public OfsEpochCost {
         std::fill(J, J + rows * size, 0.0);
         return J + 2 * g * size;
       };
-      if constexpr (L == OfsLayout::kOneBias) {
-        if (has_b_) {
-          b = parameters[p];
-          jb = rows_of(p, 2);
-        } else {
-          s = parameters[p];
-          js = rows_of(p, 2);
-        }
-      } else if constexpr (L == OfsLayout::kAdditiveScale) {
-        b = parameters[p];
-        jb = rows_of(p, 2);
-        s = parameters[p + 1];
-        js = rows_of(p + 1, 2);
-      } else if constexpr (L == OfsLayout::kScaleTurnLoss) {
-        s = parameters[p];
-        js = rows_of(p, 2);
-        k = parameters[p + 1];
-        jk = rows_of(p + 1, 1);
-      }
-      double* ja = jac(0) != nullptr ? jac(0) + 6 * g : nullptr;
-      double* jbp = jac(1) != nullptr ? jac(1) + 6 * g : nullptr;
-      EvaluateOfsReading<kTurn>((*table_)[model_[g]], counts_[g], dt_s_, xi, J_a, J_b, b, s, k,
-                                residuals + 2 * g, ja, jbp, jb, js, jk);
+      double* j1 = kNb >= 1 ? rows_of(p, 2) : nullptr;
+      double* j2 = kNb == 2 ? rows_of(p + 1, kTurn ? 1 : 2) : nullptr;
+      EvaluateReading(g, parameters, xi, J_a, J_b, residuals + 2 * g,
+                      jac(0) != nullptr ? jac(0) + 6 * g : nullptr,
+                      jac(1) != nullptr ? jac(1) + 6 * g : nullptr, j1, j2);
     }
     return true;
+  }
+
+ private:
+  // Reading g's two rows: residuals r, pose Jacobians ja, jb (2 x 3), the Jacobians of its first
+  // and second bias block (2 rows each); any output null when not wanted.
+  void EvaluateReading(int g, double const* const* parameters, const Eigen::Vector3d& xi,
+                       const Eigen::Matrix3d& J_a, const Eigen::Matrix3d& J_b, double* r,
+                       double* ja, double* jb, double* j1, double* j2) const {
+    constexpr bool kTurn = L == OfsLayout::kScaleTurnLoss;
+    constexpr int kNb = L == OfsLayout::kNoBias ? 0 : L == OfsLayout::kOneBias ? 1 : 2;
+    const int p = 2 + g * kNb;
+    const double* b = nullptr;
+    const double* s = nullptr;
+    const double* k = nullptr;
+    double* jbb = nullptr;
+    double* jbs = nullptr;
+    double* jbk = nullptr;
+    if constexpr (L == OfsLayout::kOneBias) {
+      (has_b_ ? b : s) = parameters[p];
+      (has_b_ ? jbb : jbs) = j1;
+    } else if constexpr (L == OfsLayout::kAdditiveScale) {
+      b = parameters[p];
+      jbb = j1;
+      s = parameters[p + 1];
+      jbs = j2;
+    } else if constexpr (L == OfsLayout::kScaleTurnLoss) {
+      s = parameters[p];
+      jbs = j1;
+      k = parameters[p + 1];
+      jbk = j2;
+    }
+    EvaluateOfsReading<kTurn>((*table_)[model_[g]], counts_[g], dt_s_, xi, J_a, J_b, b, s, k, r,
+                              ja, jb, jbb, jbs, jbk);
   }
 };
 

@@ -29,23 +29,21 @@ class ProgressCallback final : public ceres::IterationCallback {
 };
 
 // One group of a grouped term as a Ceres cost function of the group's blocks (Ceres applies a
-// loss per residual block; a grouped term's loss is per group). The term's other blocks are
-// read from the store (they only affect the other groups' rows, which are dropped).
+// loss per residual block; a grouped term's loss is per group), evaluated alone
+// (GroupedCostFunction::EvaluateGroup; the term's other blocks, not read, point to the store).
 class GroupView final : public ceres::CostFunction {
  public:
-  static constexpr int kMaxBlocks = 16, kMaxRows = 16, kMaxSize = 3;
+  static constexpr int kMaxBlocks = 16;
   GroupView(const GroupedCostFunction* f, int g, const Problem& p, const int* blocks, int m)
-      : f_(f), grp_(f->group(g)), m_(m) {
-    if (m > kMaxBlocks || f->num_residuals() > kMaxRows) {
+      : f_(f), g_(g), grp_(f->group(g)), m_(m) {
+    if (m > kMaxBlocks) {
       throw std::logic_error("GroupView: term too large");
     }
     set_num_residuals(grp_.rows);
     for (int i = 0; i < m; ++i) {
       store_[i] = p.block(blocks[i]).x;
-      size_[i] = p.block(blocks[i]).size;
-      if (size_[i] > kMaxSize) throw std::logic_error("GroupView: block too large");
       if ((grp_.block_mask >> i) & 1u) {
-        mutable_parameter_block_sizes()->push_back(size_[i]);
+        mutable_parameter_block_sizes()->push_back(p.block(blocks[i]).size);
         store_x_.push_back(store_[i]);
       }
     }
@@ -57,36 +55,22 @@ class GroupView final : public ceres::CostFunction {
                 double** jacobians) const override {
     std::array<const double*, kMaxBlocks> x{};
     std::array<double*, kMaxBlocks> jp{};
-    std::array<std::array<double, kMaxRows * kMaxSize>, kMaxBlocks> jbuf;
-    std::array<double, kMaxRows> r{};
     int k = 0;
     for (int i = 0; i < m_; ++i) {
       const bool in = (grp_.block_mask >> i) & 1u;
       x[i] = in ? parameters[k] : store_[i];
-      jp[i] = jacobians != nullptr && in && jacobians[k] != nullptr ? jbuf[i].data() : nullptr;
+      jp[i] = jacobians != nullptr && in ? jacobians[k] : nullptr;
       k += in;
     }
-    const bool any = jacobians != nullptr;
-    if (!f_->Evaluate(x.data(), r.data(), any ? jp.data() : nullptr)) return false;
-    std::copy(r.begin() + grp_.first_row, r.begin() + grp_.first_row + grp_.rows, residuals);
-    k = 0;
-    for (int i = 0; i < m_ && any; ++i) {
-      if (!((grp_.block_mask >> i) & 1u)) continue;
-      if (jacobians[k] != nullptr) {
-        const double* src = jbuf[i].data() + grp_.first_row * size_[i];
-        std::copy(src, src + grp_.rows * size_[i], jacobians[k]);
-      }
-      ++k;
-    }
-    return true;
+    return f_->EvaluateGroup(g_, x.data(), residuals, jacobians != nullptr ? jp.data() : nullptr);
   }
 
  private:
   const GroupedCostFunction* f_;
+  int g_;
   GroupedCostFunction::Group grp_;
   int m_;
   std::array<double*, kMaxBlocks> store_{};
-  std::array<int, kMaxBlocks> size_{};
   std::vector<double*> store_x_;
 };
 

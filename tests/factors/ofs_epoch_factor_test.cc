@@ -61,7 +61,7 @@ std::vector<const double*> Params(BiasModel m, const double* p0, const double* p
 const BiasModel kModels[] = {BiasModel::kNone, BiasModel::kAdditive, BiasModel::kScale,
                              BiasModel::kAdditiveScale, BiasModel::kLostCount};
 
-// Each reading's rows are exactly the per-reading factor's (OfsCountFactor::Create with the same
+// Each reading's rows (and EvaluateGroup of it) are exactly the per-reading factor's (OfsCountFactor::Create with the same
 // shared model): residuals and Jacobians bit for bit, zero in the other readings' rows of a bias
 // block; so the cost 0.5 |r|^2 and every J^T J block equal the sum over the separate factors (to
 // 1e-12 relative; the sum is the same arithmetic in another order). For every bias model and
@@ -140,6 +140,30 @@ TEST(OfsEpochFactor, EqualsTheSeparateReadingFactors) {
           }
         }
         H_sum += Jp.transpose() * Jp;
+        // The group alone (Ceres' view: one residual block per reading): the same bits.
+        std::vector<std::vector<double>> GJ(sizes.size());
+        std::vector<double*> gjp(sizes.size(), nullptr);
+        for (size_t b = 0; b < sizes.size(); ++b) {
+          if (!((grp.block_mask >> b) & 1u)) continue;
+          GJ[b].assign(2 * sizes[b], -99.0);
+          gjp[b] = GJ[b].data();
+        }
+        double gr[2];
+        ASSERT_TRUE(fused->EvaluateGroup(g, params.data(), gr, gjp.data()));
+        EXPECT_EQ(gr[0], sr[0]) << what;
+        EXPECT_EQ(gr[1], sr[1]) << what;
+        for (int b = 0; b < 2; ++b) {
+          for (int k = 0; k < 6; ++k) EXPECT_EQ(GJ[b][k], SJ[b][k]) << what << " group pose " << b;
+        }
+        for (int q = 0; q < nb; ++q) {
+          const int fb = 2 + g * nb + q;
+          for (int k = 0; k < 2 * sizes[fb]; ++k) {
+            EXPECT_EQ(GJ[fb][k], SJ[2 + q][k]) << what << " group bias block " << fb;
+          }
+        }
+        double gr_only[2];
+        ASSERT_TRUE(fused->EvaluateGroup(g, params.data(), gr_only, nullptr));
+        EXPECT_EQ(gr_only[0], sr[0]) << what;
       }
       Eigen::MatrixXd Jf(2 * n, 6);
       for (int row = 0; row < 2 * n; ++row) {
