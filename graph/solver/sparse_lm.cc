@@ -8,6 +8,7 @@
 
 #include "core/stop.h"
 #include "graph/solver/huge_pages.h"
+#include "graph/solver/jtj_kernels.h"
 
 namespace ofsfuse::solver {
 
@@ -21,98 +22,6 @@ void ReserveHuge(std::vector<T>* v, size_t n) {
   AdviseHugePagesFor(v->data(), n);
 }
 
-// Linearize's inner kernels: g_i += w2 J_i^T r and the upper part of H_ij += w2 J_i^T J_j for
-// one term's block pair (J row major, nr x s), written once generically and instantiated for
-// the smoothers' sizes (residuals 1-3, blocks of 1-3) so the compiler unrolls them. The same
-// operations in the same order in every instantiation: the sums are bit for bit the generic
-// loop's. col: H's column starts of block j's columns; base: block i's first row within them.
-template <int NR, int SI>
-void AddGradient(const double* Ji, const double* r, double w2, double* gi) {
-  for (int q = 0; q < SI; ++q) {
-    double acc = 0.0;
-    for (int k = 0; k < NR; ++k) acc += Ji[k * SI + q] * r[k];
-    gi[q] += w2 * acc;
-  }
-}
-
-void AddGradientAny(int nr, int si, const double* Ji, const double* r, double w2, double* gi) {
-  for (int q = 0; q < si; ++q) {
-    double acc = 0.0;
-    for (int k = 0; k < nr; ++k) acc += Ji[k * si + q] * r[k];
-    gi[q] += w2 * acc;
-  }
-}
-
-template <int NR, int SI, int SJ, bool kSame>
-void AddPair(const double* Ji, const double* Jj, double w2, const int* col, int base,
-             double* hv) {
-  for (int c = 0; c < SJ; ++c) {
-    double* dst = hv + col[c] + base;
-    const int n = kSame ? c + 1 : SI;
-    for (int q = 0; q < n; ++q) {
-      double acc = 0.0;
-      for (int k = 0; k < NR; ++k) acc += Ji[k * SI + q] * Jj[k * SJ + c];
-      dst[q] += w2 * acc;
-    }
-  }
-}
-
-void AddPairAny(int nr, int si, int sj, bool same, const double* Ji, const double* Jj,
-                double w2, const int* col, int base, double* hv) {
-  for (int c = 0; c < sj; ++c) {
-    double* dst = hv + col[c] + base;
-    const int n = same ? c + 1 : si;
-    for (int q = 0; q < n; ++q) {
-      double acc = 0.0;
-      for (int k = 0; k < nr; ++k) acc += Ji[k * si + q] * Jj[k * sj + c];
-      dst[q] += w2 * acc;
-    }
-  }
-}
-
-void AddGradientSized(int nr, int si, const double* Ji, const double* r, double w2, double* gi) {
-#define OFSFUSE_G(NR, SI)                  \
-  case NR * 4 + SI:                        \
-    AddGradient<NR, SI>(Ji, r, w2, gi);    \
-    return;
-  if (nr <= 3 && si <= 3) {
-    switch (nr * 4 + si) {
-      OFSFUSE_G(1, 1) OFSFUSE_G(1, 2) OFSFUSE_G(1, 3)
-      OFSFUSE_G(2, 1) OFSFUSE_G(2, 2) OFSFUSE_G(2, 3)
-      OFSFUSE_G(3, 1) OFSFUSE_G(3, 2) OFSFUSE_G(3, 3)
-      default: break;
-    }
-  }
-#undef OFSFUSE_G
-  AddGradientAny(nr, si, Ji, r, w2, gi);
-}
-
-void AddPairSized(int nr, int si, int sj, bool same, const double* Ji, const double* Jj,
-                  double w2, const int* col, int base, double* hv) {
-#define OFSFUSE_P(NR, SI, SJ)                                     \
-  case NR * 16 + SI * 4 + SJ:                                     \
-    if constexpr (SI == SJ) {                                     \
-      if (same) {                                                 \
-        AddPair<NR, SI, SJ, true>(Ji, Jj, w2, col, base, hv);     \
-        return;                                                   \
-      }                                                           \
-    }                                                             \
-    AddPair<NR, SI, SJ, false>(Ji, Jj, w2, col, base, hv);        \
-    return;
-#define OFSFUSE_P3(NR, SI) OFSFUSE_P(NR, SI, 1) OFSFUSE_P(NR, SI, 2) OFSFUSE_P(NR, SI, 3)
-  if (nr <= 3 && si <= 3 && sj <= 3) {
-    switch (nr * 16 + si * 4 + sj) {
-      OFSFUSE_P3(1, 1) OFSFUSE_P3(1, 2) OFSFUSE_P3(1, 3)
-      OFSFUSE_P3(2, 1) OFSFUSE_P3(2, 2) OFSFUSE_P3(2, 3)
-      OFSFUSE_P3(3, 1) OFSFUSE_P3(3, 2) OFSFUSE_P3(3, 3)
-      default: break;
-    }
-  }
-#undef OFSFUSE_P3
-#undef OFSFUSE_P
-  AddPairAny(nr, si, sj, same, Ji, Jj, w2, col, base, hv);
-}
-
 }  // namespace
 
 void SparseLm::InOrderLdlt::AdviseL() {
@@ -120,8 +29,7 @@ void SparseLm::InOrderLdlt::AdviseL() {
   AdviseHugePagesFor(m_matrix.innerIndexPtr(), static_cast<size_t>(m_matrix.nonZeros()));
 }
 
-SparseLm::SparseLm(const Problem& problem, bool keep_for_reuse)
-    : keep_for_reuse_(keep_for_reuse) {
+SparseLm::SparseLm(const Problem& problem, bool keep_for_reuse) : keep_for_reuse_(keep_for_reuse) {
   Reset(problem);
 }
 
@@ -249,8 +157,8 @@ bool SparseLm::Reset(const Problem& problem) {
   g_.resize(dim_);
   if (!keep_for_reuse_) {
     // One-shot: the key and the scratch go (the next Reset() analyses anew).
-    for (std::vector<int>* v : {&nbr_ptr_, &nbr_, &prefix_, &term_key_, &new_offset_,
-                                &new_nbr_ptr_, &new_nbr_, &count_, &raw_}) {
+    for (std::vector<int>* v : {&nbr_ptr_, &nbr_, &prefix_, &term_key_, &new_offset_, &new_nbr_ptr_,
+                                &new_nbr_, &count_, &raw_}) {
       std::vector<int>().swap(*v);
     }
     std::vector<size_t>().swap(start_);
@@ -607,12 +515,12 @@ double SparseLm::Linearize() {
     for (int i = 0; i < m; ++i) {
       const int bi = tb[i], si = problem_->block(bi).size;
       const double* Ji = jac_ptr[i];
-      AddGradientSized(nr, si, Ji, rv, w2, g_.data() + offset_[bi]);
+      jtj::AddGradientSized(nr, si, Ji, rv, w2, g_.data() + offset_[bi]);
       for (int j = 0; j < m; ++j) {
         if (bi > tb[j]) continue;  // the lower pairs (not in the scatter map)
         const int base = *sc++;
         const int bj = tb[j], sj = problem_->block(bj).size;
-        AddPairSized(nr, si, sj, bi == bj, Ji, jac_ptr[j], w2, cp + offset_[bj], base, hv);
+        jtj::AddPairSized(nr, si, sj, bi == bj, Ji, jac_ptr[j], w2, cp + offset_[bj], base, hv);
       }
     }
   }

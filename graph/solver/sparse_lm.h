@@ -136,7 +136,7 @@ class SparseLm {
     std::vector<int> count_;               // Factor(): entries of each column filled so far
     std::vector<double> y_;                // Factor(): the dense row being solved
   };
-  void Factorize();  // H_ into ldlt_ (by the recorded row patterns when kept)
+  void Factorize();    // H_ into ldlt_ (by the recorded row patterns when kept)
   double Linearize();  // H, g at the current values; returns the cost
   void Save(std::vector<double>* x) const;
   void Restore(const std::vector<double>& x);
@@ -175,8 +175,8 @@ class SparseLm {
   std::vector<double> r_buf_, jac_buf_;
   std::vector<double*> jac_ptr_;
   std::vector<const double*> params_;
-  std::vector<double> x0_;         // Solve(): the values before a trial step
-  Eigen::VectorXd dx_, diag_;      // Solve(): the step, H's diagonal while damped
+  std::vector<double> x0_;     // Solve(): the values before a trial step
+  Eigen::VectorXd dx_, diag_;  // Solve(): the step, H's diagonal while damped
   SparseInverse inverse_;
   bool have_marginals_ = false;  // inverse_ is of the current problem
   bool solved_ = false;          // H is at the values the last Solve() returned
