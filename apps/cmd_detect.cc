@@ -11,8 +11,12 @@
 // fixed and the tag heights known), the more accurate one (planar_pnp_test, frame_renderer_test;
 // bench/README.md). Progress every 10% on stderr; frames without a fix are reported on stderr
 // and skipped. Writes camera.csv with covariance and a sidecar camera.csv.json.
+// Several robots (markers.yaml with `robots`, docs/multi_robot.md "Detection"): a fix per
+// visible robot per frame, all from the frame's one T_CG; camera.csv gets a robot column and
+// camera_frames.csv (beside --out, or --camera-frames) each frame's shared T_CG error.
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <iostream>
 #include <memory>
 #include <string>
@@ -25,6 +29,8 @@
 #include "core/error.h"
 #include "io/files.h"
 #include "io/output_set.h"
+#include "io/robots.h"
+#include "frontend/markers.h"
 #include "pipeline/detect.h"
 #include "pipeline/detect_live.h"
 
@@ -42,7 +48,31 @@ struct DetectArgs {
   bool quiet = false;           // no per-frame lines or summary (warnings still)
   pipeline::LiveCameraConfig live;  // --live SOURCE
   std::string udp;
+  std::string camera_frames;  // several robots: camera_frames.csv (default: beside --out)
 };
+
+// Several robots: camera_frames.csv beside --out unless --camera-frames.
+std::string CameraFramesPath(const DetectArgs& args) {
+  if (!args.camera_frames.empty()) return args.camera_frames;
+  return (std::filesystem::path(args.out).parent_path() / "camera_frames.csv").string();
+}
+
+// Several robots: warnings for the robots not fixed, a line per fix; the fixes with their robot.
+std::vector<io::RobotFix> RobotFixes(const pipeline::DetectResult& r, bool quiet) {
+  for (const pipeline::RejectedFrame& f : r.rejected) {
+    std::fprintf(stderr, "warning: %s (t=%g): %s, no fix\n", f.file.c_str(), f.t, f.reason.c_str());
+  }
+  std::vector<io::RobotFix> fixes;
+  for (size_t k = 0; k < r.fixes.size(); ++k) {
+    const std::string& robot = r.robots[r.fix_robot[k]];
+    fixes.push_back({robot, r.fixes[k]});
+    if (quiet) continue;
+    const pipeline::FixStats& s = r.fix_stats[k];
+    std::fprintf(stderr, "t=%g robot %s: body %d/%d corners, rms %.3f px\n", r.fixes[k].t,
+                 robot.c_str(), s.body_corners_used, s.body_corners_seen, s.body_rms_px);
+  }
+  return fixes;
+}
 
 // The options of the library loop (pipeline/detect.h) from the flags.
 pipeline::DetectOptions ToDetectOptions(const DetectArgs& args) {
@@ -63,6 +93,11 @@ void RunDetect(const DetectArgs& args) {
   outputs.AddInput("--frames", args.frames);
   outputs.AddOutput("--out", args.out);
   outputs.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
+  const bool robots = !frontend::ReadMarkersYaml(args.markers).robots.empty();
+  if (robots) outputs.AddOutput("--camera-frames", CameraFramesPath(args));
+  if (!robots && !args.camera_frames.empty()) {
+    throw InputError("--camera-frames: only for a markers.yaml with `robots` (several robots)");
+  }
   outputs.CheckPaths();
   outputs.CheckKinds();
   const std::vector<pipeline::FrameRef> frames = pipeline::ReadFramesCsv(args.frames);
@@ -70,11 +105,22 @@ void RunDetect(const DetectArgs& args) {
   const pipeline::DetectResult r =
       pipeline::DetectFrames(frames, args.intrinsics, args.markers, options,
                              args.quiet ? nullptr : &std::cerr);
+  int no_ground = 0, no_body = 0, tilted = 0;
+  if (robots) {
+    for (const pipeline::RejectedFrame& f : r.rejected) {
+      no_ground += f.kind == pipeline::RejectedFrame::kNoGround;
+      no_body += f.kind == pipeline::RejectedFrame::kNoBody;
+    }
+    outputs.Stage(args.out, io::RobotCameraCsvText(args.out, RobotFixes(r, args.quiet)));
+    std::vector<io::FrameError> shared;
+    for (const pipeline::SharedFrameError& e : r.shared) shared.push_back({e.t, e.cov});
+    const std::string frames_path = CameraFramesPath(args);
+    outputs.Stage(frames_path, io::CameraFramesCsvText(frames_path, shared));
+  }
   // One line per frame, in frame order (the times are strictly increasing): the fix's quality
   // or why there is none.
-  int no_ground = 0, no_body = 0, tilted = 0;
   size_t i_fix = 0, i_rejected = 0;
-  for (int k = 1; k <= r.frames; ++k) {
+  for (int k = 1; !robots && k <= r.frames; ++k) {
     if (i_rejected < r.rejected.size() &&
         (i_fix == r.fixes.size() || r.rejected[i_rejected].t < r.fixes[i_fix].t)) {
       const pipeline::RejectedFrame& f = r.rejected[i_rejected++];
@@ -95,7 +141,7 @@ void RunDetect(const DetectArgs& args) {
                    s.body_corners_seen, s.body_rms_px, s.tilt_deg);
     }
   }
-  outputs.Stage(args.out, io::CameraCsvText(args.out, r.fixes));
+  if (!robots) outputs.Stage(args.out, io::CameraCsvText(args.out, r.fixes));
   nlohmann::json config = pipeline::DetectOptionsJson(options);  // what changes the fixes
   config["intrinsics"] = args.intrinsics;
   config["markers"] = args.markers;
@@ -108,9 +154,22 @@ void RunDetect(const DetectArgs& args) {
                             {"no_body", no_body},
                             {"tilted", tilted},
                             {"mean_body_rms_px", r.mean_body_rms_px}};
+  if (robots) {
+    summary["robots"] = r.robots;
+    summary["shared_frames"] = r.shared.size();
+    summary["no_body"] = no_body;  // robot-frames without a fix
+  }
   outputs.Stage(io::SidecarPath(args.out), io::SidecarJsonText(config, summary));
   outputs.Commit();
   if (args.quiet) return;
+  if (robots) {
+    std::fprintf(stderr,
+                 "detect: %zu fixes of %zu robots from %d frames (%d without ground, %d robot "
+                 "fixes missing), %zu frames with a shared T_CG error; wrote %s, %s\n",
+                 r.fixes.size(), r.robots.size(), r.frames, no_ground, no_body, r.shared.size(),
+                 args.out.c_str(), CameraFramesPath(args).c_str());
+    return;
+  }
   std::fprintf(stderr,
                "detect: %zu fixes from %d frames (%d without ground, %d without body, %d "
                "tilted); wrote %s\n",
@@ -133,6 +192,9 @@ void SetupDetect(CLI::App& app) {
   frames->excludes(live);
   cmd->add_option("--out", args->out,
                   "camera.csv to write (with --live: a stream, one row per fix as it is solved)");
+  cmd->add_option("--camera-frames", args->camera_frames,
+                  "several robots (markers.yaml `robots`): camera_frames.csv to write, each "
+                  "frame's shared T_CG error (default: beside --out; docs/multi_robot.md)");
   cmd->add_option("--udp", args->udp, "with --live: send each fix row as one datagram to HOST:PORT");
   AddLiveSourceFlags(cmd, &args->live, /*with_rate=*/true);
   AddRoiFlags(cmd, &args->roi);

@@ -57,36 +57,21 @@ std::string CommandLine() {
   return out;
 }
 
-// A multi-robot folder (rig_<robot>.yaml): the joint smoother, each robot alone, the metrics
-// (pipeline/multi_robot.h). No detection, KF, EKF or report for several robots yet.
+// A multi-robot folder (rig_<robot>.yaml): detection when it has frames and no camera.csv, the
+// joint smoother, each robot alone, the metrics (pipeline/multi_robot.h). No KF, EKF or report
+// for several robots yet.
 void RunMultiRobotFolder(RunArgs& a) {
   const pipeline::MultiRobotFolder folder = pipeline::ScanMultiRobotFolder(a.dir);
   const std::string out_dir = a.options.out_dir.empty() ? a.dir + "/out" : a.options.out_dir;
-  io::OutputSet outputs("run");
-  for (const std::string& p : folder.rig) outputs.AddInput("DIR", p);
-  for (const std::string& p : folder.ofs) outputs.AddInput("DIR", p);
-  for (const std::string& p : folder.truth) outputs.AddInput("DIR", p);
-  outputs.AddInput("DIR", folder.camera_csv);
-  outputs.AddInput("DIR", folder.camera_frames);
-  for (const std::string& p : pipeline::MultiRobotOutputPaths(out_dir, folder)) {
-    outputs.AddOutput("--out", p);
-  }
-  outputs.CheckPaths();
-  outputs.CheckKinds();
+  if (a.pose != "planar") throw InputError("run: several robots need --pose planar");
   graph::BatchSmootherOptions o;
   if (!a.options.smoother_config.empty()) {
     throw InputError("run: --config is not supported for a multi-robot folder yet");
   }
   if (!a.options.bias_model.empty()) o.bias_model = ParseBiasModel(a.options.bias_model);
   o.covariance = !a.no_covariance;
-  const pipeline::MultiRobotRun run =
-      pipeline::RunMultiRobot(folder, o, a.quiet ? nullptr : &std::cerr);
-  std::error_code ec;
-  std::filesystem::create_directories(out_dir, ec);
-  if (ec) throw std::runtime_error(out_dir + ": cannot create: " + ec.message());
-  pipeline::StageMultiRobotOutputs(out_dir, run, &outputs);
-  outputs.Commit();
-  std::fputs(pipeline::MultiRobotTable(run).c_str(), stdout);
+  const pipeline::MultiRobotRun run = pipeline::WriteMultiRobotRun(
+      folder, out_dir, o, a.options.detect, a.quiet ? nullptr : &std::cerr, &std::cout);
   for (const std::string& w : run.joint.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
 }
 

@@ -68,7 +68,7 @@ struct SimulateArgs {
   int left_handed = -1;
   bool images = false;
   std::string intrinsics, markers;
-  double camera_height = 1.16;  // above the body tags, m
+  double camera_height = -1.0;  // above the body tags, m; < 0: 1.16 (one robot) or 2.2 (--robots)
   int supersample = 4;
   double blur = 0.6, noise = 2.0;
   std::string video, video_codec = "ffv1";
@@ -88,6 +88,63 @@ std::string VideoTimesPath(const std::string& video) {
   return (std::filesystem::path(video).parent_path() / "video_times.csv").string();
 }
 
+// Resolved lab errors of the flags: a source given explicitly is on even with --ideal-camera
+// (one source at a time).
+frontend::LabErrorOptions ResolvedLab(const SimulateArgs& args) {
+  frontend::LabErrorOptions lab = args.lab;
+  const frontend::LabErrorOptions ideal = frontend::IdealLab(), real;
+  for (auto [v, off, on] : {std::tuple{&lab.calibration, ideal.calibration, real.calibration},
+                            std::tuple{&lab.survey, ideal.survey, real.survey},
+                            std::tuple{&lab.placement, ideal.placement, real.placement},
+                            std::tuple{&lab.lighting, ideal.lighting, real.lighting}})
+    if (*v < 0.0) *v = args.ideal_camera ? off : on;
+  if (lab.exposure_s < 0.0) lab.exposure_s = args.ideal_camera ? 0.0 : real.exposure_s;
+  lab.seed = args.lab_seed != 0 ? args.lab_seed : args.seed;
+  return lab;
+}
+
+frontend::RenderOptions RenderOptionsOf(const SimulateArgs& args) {
+  frontend::RenderOptions options;
+  options.supersample = args.supersample;
+  options.blur_sigma_px = args.blur;
+  options.noise_sigma = args.noise;
+  options.seed = args.seed;
+  return options;
+}
+
+// The camera --camera-height (default_m when not given) above the highest body tag.
+Eigen::Isometry3d CameraPose(const SimulateArgs& args, const frontend::MarkerMap& markers,
+                             double default_m) {
+  double body_z = 0.0;
+  for (const frontend::Marker& m : markers.tags)
+    if (m.frame == frontend::MarkerFrame::kBody) body_z = std::max(body_z, m.position.z());
+  const double h = args.camera_height < 0.0 ? default_m : args.camera_height;
+  return pipeline::SimulatedCameraPose(h + body_z);
+}
+
+void PrintLab(const SimulateArgs& args, const frontend::LabErrorOptions& lab) {
+  std::fprintf(stderr,
+               "lab errors: calibration x%g, survey x%g, placement x%g, exposure %.1f ms, "
+               "lighting x%g%s\n",
+               lab.calibration, lab.survey, lab.placement, frontend::ExposureTime(lab) * 1e3,
+               lab.lighting, args.ideal_camera ? " (--ideal-camera)" : "");
+}
+
+void FramesSummary(const SimulateArgs& args, const std::vector<frontend::RenderedFrame>& frames,
+                   nlohmann::json* summary) {
+  int no_body = 0, no_ground = 0;
+  for (const auto& f : frames) {
+    no_body += f.body_tags_visible == 0;
+    no_ground += f.ground_tags_visible == 0;
+  }
+  (*summary)["frames"] = frames.size();
+  (*summary)["frames_without_body_tags"] = no_body;
+  (*summary)["frames_without_ground_tags"] = no_ground;
+  if (!args.quiet)
+    std::fprintf(stderr, "rendered %zu frames (%d without a body tag, %d without a ground tag)\n",
+               frames.size(), no_body, no_ground);
+}
+
 // Renders the fixes' frames (the true poses, not the noisy fixes). The images DIR/frames/*.png
 // (and the --video, its own temp + rename) are written directly, one file per frame: too large
 // to hold as texts. frames.csv, frames_truth.csv, camera.yaml and markers.yaml are staged in
@@ -101,33 +158,13 @@ void RenderImages(const SimulateArgs& args, const sim::SimRun& run, io::OutputSe
   const frontend::MarkerMap markers = args.markers.empty()
                                           ? frontend::TestbedMarkers(0.05)
                                           : frontend::ReadMarkersYaml(args.markers);
-  double body_z = 0.0;
-  for (const frontend::Marker& m : markers.tags)
-    if (m.frame == frontend::MarkerFrame::kBody) body_z = std::max(body_z, m.position.z());
-  if (!(args.camera_height > 0.0))
-    throw InputError(fmt::format("--camera-height must be > 0, got {}", args.camera_height));
-  const Eigen::Isometry3d T_GC = pipeline::SimulatedCameraPose(args.camera_height + body_z);
-  // A source given explicitly is on even with --ideal-camera (one source at a time).
-  frontend::LabErrorOptions lab = args.lab;
-  const frontend::LabErrorOptions ideal = frontend::IdealLab(), real;
-  for (auto [v, off, on] : {std::tuple{&lab.calibration, ideal.calibration, real.calibration},
-                            std::tuple{&lab.survey, ideal.survey, real.survey},
-                            std::tuple{&lab.placement, ideal.placement, real.placement},
-                            std::tuple{&lab.lighting, ideal.lighting, real.lighting}})
-    if (*v < 0.0) *v = args.ideal_camera ? off : on;
-  if (lab.exposure_s < 0.0) lab.exposure_s = args.ideal_camera ? 0.0 : real.exposure_s;
-  lab.seed = args.lab_seed != 0 ? args.lab_seed : args.seed;
-  frontend::RenderOptions options;
-  options.supersample = args.supersample;
-  options.blur_sigma_px = args.blur;
-  options.noise_sigma = args.noise;
-  options.seed = args.seed;
-  if (!args.quiet)
-    std::fprintf(stderr,
-               "lab errors: calibration x%g, survey x%g, placement x%g, exposure %.1f ms, "
-               "lighting x%g%s\n",
-               lab.calibration, lab.survey, lab.placement, frontend::ExposureTime(lab) * 1e3,
-               lab.lighting, args.ideal_camera ? " (--ideal-camera)" : "");
+  if (!markers.robots.empty()) {
+    throw InputError(args.markers + ": `robots` (several robots) needs simulate --robots N");
+  }
+  const Eigen::Isometry3d T_GC = CameraPose(args, markers, 1.16);
+  const frontend::LabErrorOptions lab = ResolvedLab(args);
+  const frontend::RenderOptions options = RenderOptionsOf(args);
+  if (!args.quiet) PrintLab(args, lab);
   // The images are written as they are rendered; the run's other files are staged with the
   // run's outputs (io/output_set.h).
   const pipeline::LabRun lab_run = pipeline::RenderLabRun(args.out, run, camera, markers, T_GC,
@@ -148,17 +185,32 @@ void RenderImages(const SimulateArgs& args, const sim::SimRun& run, io::OutputSe
       std::fprintf(stderr, "wrote %s (%s, %zu frames; frame times in %s)\n", args.video.c_str(),
                  args.video_codec.c_str(), frames.size(), VideoTimesPath(args.video).c_str());
   }
-  int no_body = 0, no_ground = 0;
-  for (const auto& f : frames) {
-    no_body += f.body_tags_visible == 0;
-    no_ground += f.ground_tags_visible == 0;
-  }
-  (*summary)["frames"] = frames.size();
-  (*summary)["frames_without_body_tags"] = no_body;
-  (*summary)["frames_without_ground_tags"] = no_ground;
-  if (!args.quiet)
-    std::fprintf(stderr, "rendered %zu frames (%d without a body tag, %d without a ground tag)\n",
-               frames.size(), no_body, no_ground);
+  FramesSummary(args, frames, summary);
+}
+
+// --robots N --images: every robot in one frame (pipeline::RenderFormationLabRun); default
+// markers frontend::FormationMarkers, camera 2.2 m above the body tags.
+void RenderRobotImages(const SimulateArgs& args, const sim::FormationRun& run,
+                       io::OutputSet* outputs, nlohmann::json* summary) {
+  const frontend::CameraIntrinsics camera = args.intrinsics.empty()
+                                                ? frontend::SeedCamera()
+                                                : frontend::ReadCameraYaml(args.intrinsics);
+  const frontend::MarkerMap markers = args.markers.empty()
+                                          ? frontend::FormationMarkers(run.names, 0.05)
+                                          : frontend::ReadMarkersYaml(args.markers);
+  const Eigen::Isometry3d T_GC = CameraPose(args, markers, frontend::kFormationCameraHeightM);
+  const frontend::LabErrorOptions lab = ResolvedLab(args);
+  frontend::RenderOptions options = RenderOptionsOf(args);
+  options.plate_radius_m = frontend::kFormationPlateRadiusM;
+  if (!args.quiet) PrintLab(args, lab);
+  const pipeline::LabRun lab_run = pipeline::RenderFormationLabRun(
+      args.out, run, camera, markers, T_GC, options, lab, args.quiet ? nullptr : &std::cerr);
+  (*summary)["lab_errors"] = lab_run.lab;
+  const std::filesystem::path dir(args.out);
+  outputs->Stage((dir / "frames.csv").string(), lab_run.files.frames_csv);
+  outputs->Stage((dir / "camera.yaml").string(), lab_run.files.camera_yaml);
+  outputs->Stage((dir / "markers.yaml").string(), lab_run.files.markers_yaml);
+  FramesSummary(args, lab_run.files.frames, summary);
 }
 
 double ParseNumber(const std::string& field, const std::string& whole) {
@@ -204,28 +256,44 @@ std::string MotionsCsv(const std::vector<sim::SlideMotion>& motions) {
   return text;
 }
 
-// --robots N: the formation run's files (pipeline/multi_robot.h).
+// The simulator configuration of the flags every run has (one robot adds its own).
+sim::SimConfig SimConfigOf(const SimulateArgs& args) {
+  sim::SimConfig config;
+  config.scenario = sim::ParseScenario(args.scenario);
+  config.drift = sim::ParseDrift(args.drift);
+  config.drift_strength = args.drift_strength;
+  config.seed = args.seed;
+  config.duration_s = args.duration;
+  config.ofs_rate_hz = args.ofs_rate;
+  config.camera_rate_hz = args.camera_rate;
+  config.camera_time_offset_s = args.camera_time_offset;
+  return config;
+}
+
+// --robots N: the formation run's files (pipeline/multi_robot.h); --images: every robot in one
+// frame (frames/, frames.csv, camera.yaml, markers.yaml with `robots`).
 void RunSimulateRobots(const SimulateArgs& args) {
-  if (args.images) throw InputError("--robots: --images is not supported for several robots yet");
   if (!args.dropouts.empty() || args.left_handed >= 0 || args.outliers > 0.0) {
     throw InputError("--robots: --dropout, --left-handed and --camera-outliers are one-robot "
                      "options");
   }
+  if (!args.video.empty()) throw InputError("--robots: --video is a one-robot option (yet)");
   io::OutputSet outputs("simulate");
+  outputs.AddInput("--intrinsics", args.intrinsics);
+  outputs.AddInput("--markers", args.markers);
   for (const std::string& p : pipeline::FormationRunPaths(args.out, std::max(args.robots, 0))) {
     outputs.AddOutput("--out", p);
+  }
+  if (args.images) {
+    for (const char* name : {"frames.csv", "frames.csv.json", "camera.yaml", "markers.yaml"}) {
+      outputs.AddOutput("--out (" + std::string(name) + ")",
+                        (std::filesystem::path(args.out) / name).string());
+    }
   }
   outputs.CheckPaths();
   outputs.CheckKinds();
   sim::FormationConfig fc;
-  fc.base.scenario = sim::ParseScenario(args.scenario);
-  fc.base.drift = sim::ParseDrift(args.drift);
-  fc.base.drift_strength = args.drift_strength;
-  fc.base.seed = args.seed;
-  fc.base.duration_s = args.duration;
-  fc.base.ofs_rate_hz = args.ofs_rate;
-  fc.base.camera_rate_hz = args.camera_rate;
-  fc.base.camera_time_offset_s = args.camera_time_offset;
+  fc.base = SimConfigOf(args);
   fc.robots = args.robots;
   fc.frame_sigma_xy_m = args.frame_sigma_xy;
   fc.frame_sigma_yaw_rad = args.frame_sigma_yaw_deg * kPi / 180.0;
@@ -237,6 +305,14 @@ void RunSimulateRobots(const SimulateArgs& args) {
   std::filesystem::create_directories(args.out, ec);
   if (ec) throw std::runtime_error(fmt::format("{}: cannot create: {}", args.out, ec.message()));
   pipeline::StageFormationRun(args.out, run, &outputs);
+  nlohmann::json summary;
+  if (args.images) {
+    RenderRobotImages(args, run, &outputs, &summary);
+    const std::string frames = (std::filesystem::path(args.out) / "frames.csv").string();
+    const nlohmann::json cfg = {{"command", "simulate"}, {"robots", args.robots},
+                                {"seed", args.seed}, {"images", true}};
+    outputs.Stage(io::SidecarPath(frames), io::SidecarJsonText(cfg, summary));
+  }
   outputs.Commit();
   if (args.quiet) return;
   std::fprintf(stderr,
@@ -268,16 +344,8 @@ void RunSimulate(const SimulateArgs& args) {
   outputs.CheckPaths();
   outputs.CheckKinds();
   if (!args.video.empty()) frontend::CheckVideoWritable(args.video, args.video_codec);
-  sim::SimConfig config;
-  config.scenario = sim::ParseScenario(args.scenario);
-  config.drift = sim::ParseDrift(args.drift);
-  config.drift_strength = args.drift_strength;
-  config.seed = args.seed;
-  config.duration_s = args.duration;
-  config.ofs_rate_hz = args.ofs_rate;
-  config.camera_rate_hz = args.camera_rate;
+  sim::SimConfig config = SimConfigOf(args);
   config.camera_outlier_fraction = args.outliers;
-  config.camera_time_offset_s = args.camera_time_offset;
   config.left_handed_sensor = args.left_handed;
   for (const std::string& d : args.dropouts) config.dropouts.push_back(ParseDropout(d));
 
@@ -387,8 +455,8 @@ void SetupSimulate(CLI::App& app) {
   cmd->add_option("--intrinsics", args->intrinsics,
                   "camera.yaml for --images (default: the seed's 1280x720, 68 deg camera)");
   cmd->add_option("--markers", args->markers, "markers.yaml for --images (default: 3 body + 4 ground tags)");
-  cmd->add_option("--camera-height", args->camera_height, "m above the body tags, for --images")
-      ->capture_default_str()
+  cmd->add_option("--camera-height", args->camera_height,
+                  "m above the body tags, for --images (default 1.16; --robots 2.2)")
       ->check(CLI::Range(0.05, 100.0));
   cmd->add_option("--supersample", args->supersample, "sub-pixels per axis, for --images")
       ->capture_default_str()

@@ -1,6 +1,10 @@
 // ofsfuse smooth --rig R --ofs O --camera C --out T [--bias-out B] [--tum F] [--config Y]
 //                [--bias-model M] [--loss L] [--solver S] [--covariance] [--initial-pose x,y,yaw]
+// ofsfuse smooth --folder DIR --out OUT [--config Y] [--set K=V] [--bias-model M] [--loss L]
+//                [--solver S] [--covariance]
 // The batch smoother (graph/batch_smoother.h). Flags override --set, which overrides --config.
+// --folder: a multi-robot folder (rig_<robot>.yaml, pipeline/multi_robot.h): the joint smoother
+// and each robot alone, OUT/ as `ofsfuse run` writes it (traj_<robot>.csv, relative.csv, ...).
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -20,6 +24,7 @@
 #include "graph/smoother_config.h"
 #include "io/files.h"
 #include "io/output_set.h"
+#include "pipeline/multi_robot.h"
 #include "pipeline/options_json.h"
 
 namespace ofsfuse {
@@ -27,6 +32,7 @@ namespace {
 
 struct SmoothArgs {
   std::string rig, ofs, camera, out, bias_out, tum, config;
+  std::string folder;  // several robots: the multi-robot folder; --out is then a folder
   std::string bias_model, loss, initial_pose, solver;
   std::vector<std::string> set;  // KEY=VALUE of the options registry
   bool list_options = false;
@@ -62,8 +68,16 @@ void RunSmooth(const SmoothArgs& args) {
     std::fputs(graph::SmootherOptionsTable().c_str(), stdout);
     return;
   }
-  if (args.rig.empty() || args.ofs.empty() || args.camera.empty() || args.out.empty()) {
-    throw InputError("smooth: --rig, --ofs, --camera and --out are required");
+  if (!args.folder.empty()) {
+    if (!args.rig.empty() || !args.ofs.empty() || !args.camera.empty() || !args.bias_out.empty() ||
+        !args.tum.empty() || !args.initial_pose.empty() || args.estimate_time_offset) {
+      throw InputError("smooth --folder: --rig, --ofs, --camera, --bias-out, --tum, "
+                       "--initial-pose and --estimate-time-offset are one-robot options");
+    }
+    if (args.out.empty()) throw InputError("smooth --folder: --out OUT_DIR is required");
+  } else if (args.rig.empty() || args.ofs.empty() || args.camera.empty() || args.out.empty()) {
+    throw InputError("smooth: --rig, --ofs, --camera and --out are required (or --folder DIR "
+                     "--out OUT_DIR for several robots)");
   }
   graph::BatchSmootherOptions options;
   nlohmann::json config_source = nullptr;
@@ -80,6 +94,13 @@ void RunSmooth(const SmoothArgs& args) {
   if (!args.initial_pose.empty()) options.initial_pose_GB = ParseInitialPose(args.initial_pose);
   if (!args.quiet) options.progress = &std::cerr;
   const graph::BatchSmoother smoother(options);  // validates the options before any I/O
+  if (!args.folder.empty()) {
+    options.progress = nullptr;
+    pipeline::WriteMultiRobotRun(pipeline::ScanMultiRobotFolder(args.folder), args.out, options,
+                                 pipeline::DetectOptions(), args.quiet ? nullptr : &std::cerr,
+                                 &std::cout);
+    return;
+  }
 
   // No output may be an input or another output (io/output_set.h), checked before any I/O.
   io::OutputSet outputs("smooth");
@@ -145,6 +166,9 @@ void SetupSmooth(CLI::App& app) {
   auto args = std::make_shared<SmoothArgs>();
   CLI::App* cmd = app.add_subcommand(
       "smooth", "Batch smoother: OFS count factors + camera fixes in one factor-graph solve");
+  cmd->add_option("--folder", args->folder,
+                  "several robots: a multi-robot folder (rig_<robot>.yaml; docs/multi_robot.md); "
+                  "--out is then the output folder");
   cmd->add_option("--rig", args->rig, "rig.yaml");
   cmd->add_option("--ofs", args->ofs, "ofs.csv");
   cmd->add_option("--camera", args->camera, "camera.csv");

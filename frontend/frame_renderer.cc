@@ -1,6 +1,7 @@
 #include "frontend/frame_renderer.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -102,6 +103,28 @@ MarkerMap TestbedMarkers(double body_height_m) {
   return map;
 }
 
+MarkerMap FormationMarkers(const std::vector<std::string>& robots, double body_height_m) {
+  MarkerMap map;
+  map.family = "tag36h11";
+  map.robots = robots;
+  auto add = [&](int id, double size, MarkerFrame f, double x, double y, double z, double yaw,
+                 const std::string& robot) {
+    map.tags.push_back({id, size, f, Eigen::Vector3d(x, y, z), yaw, robot});
+  };
+  add(0, 0.12, MarkerFrame::kGround, -1.25, -0.68, 0.0, 0.0, "");
+  add(1, 0.12, MarkerFrame::kGround, 1.25, -0.68, 0.0, 0.3, "");
+  add(2, 0.12, MarkerFrame::kGround, 1.25, 0.68, 0.0, -1.0, "");
+  add(3, 0.12, MarkerFrame::kGround, -1.25, 0.68, 0.0, 2.0, "");
+  for (size_t r = 0; r < robots.size(); ++r) {
+    for (int k = 0; k < 3; ++k) {
+      const double a = kPi / 2.0 + k * 2.0 * kPi / 3.0;
+      add(10 + 3 * static_cast<int>(r) + k, 0.08, MarkerFrame::kBody, 0.10 * std::cos(a),
+          0.10 * std::sin(a), body_height_m, a - kPi / 2.0, robots[r]);
+    }
+  }
+  return map;
+}
+
 FrameRenderer::FrameRenderer(const CameraIntrinsics& camera, const Eigen::Isometry3d& T_GC,
                              const MarkerMap& markers, const RenderOptions& options)
     : camera_(camera), T_GC_(T_GC), markers_(markers), options_(options) {
@@ -112,9 +135,18 @@ FrameRenderer::FrameRenderer(const CameraIntrinsics& camera, const Eigen::Isomet
                      std::to_string(options_.supersample));
   const AprilTagFamily family(markers_.family);
   const int total = TagTotalWidthCells(family), border = TagBorderWidthCells(family);
+  if (markers_.robots.size() > static_cast<size_t>(kMaxRobots))
+    throw InputError("FrameRenderer: at most " + std::to_string(kMaxRobots) + " robots, got " +
+                     std::to_string(markers_.robots.size()));
+  plate_z_.assign(std::max<size_t>(1, markers_.robots.size()), 0.0);
   for (const Marker& m : markers_.tags) {
     TagTexture t;
     t.marker = &m;
+    if (!m.robot.empty()) {
+      t.robot = static_cast<int>(std::find(markers_.robots.begin(), markers_.robots.end(), m.robot) -
+                                 markers_.robots.begin());
+    }
+    if (m.frame == MarkerFrame::kBody) plate_z_[t.robot] = std::max(plate_z_[t.robot], m.position.z());
     t.bits = RenderTag(family, m.id);
     t.cell_m = m.size_m / border;
     t.half_total = 0.5 * total * t.cell_m;
@@ -163,7 +195,7 @@ FrameRenderer::FrameRenderer(const CameraIntrinsics& camera, const Eigen::Isomet
     }
 }
 
-double FrameRenderer::Radiance(double xn, double yn, const SE2d& T_GB) const {
+double FrameRenderer::Radiance(double xn, double yn, const SE2d* T_GB) const {
   const Eigen::Vector3d d_G = T_GC_.linear() * Eigen::Vector3d(xn, yn, 1.0);
   const Eigen::Vector3d& o_G = T_GC_.translation();
   // Point where the ray meets the horizontal plane z = h (the camera looks down: d_G.z < 0).
@@ -171,24 +203,29 @@ double FrameRenderer::Radiance(double xn, double yn, const SE2d& T_GB) const {
     const double s = (h - o_G.z()) / d_G.z();
     return (o_G + s * d_G).head<2>();
   };
-  const SE2d T_BG = T_GB.Inverse();
-  double plate_z = 0.0;
+  const int n = static_cast<int>(plate_z_.size());
+  std::array<SE2d, kMaxRobots> T_BG;
+  for (int i = 0; i < n; ++i) T_BG[i] = T_GB[i].Inverse();
+  // The robots' plates (discs about B's origin at the body tags' height; robots never overlap).
+  auto on_plate = [&]() {
+    for (int i = 0; i < n; ++i) {
+      const Eigen::Vector2d p_B = T_BG[i] * on_plane(plate_z_[i]);
+      if (p_B.norm() <= options_.plate_radius_m) return true;
+    }
+    return false;
+  };
   bool has_body = false;
   for (const TagTexture& t : textures_) {
     const Marker& m = *t.marker;
     const bool body = m.frame == MarkerFrame::kBody;
     if (!body && has_body && options_.plate_radius_m > 0.0) {
-      // All body tags are behind us: the plate lies between them and the ground.
-      const Eigen::Vector2d p_B = T_BG * on_plane(plate_z);
-      if (p_B.norm() <= options_.plate_radius_m) return options_.plate;
+      // All body tags are behind us: the plates lie between them and the ground.
+      if (on_plate()) return options_.plate;
       has_body = false;
     }
-    if (body) {
-      has_body = true;
-      plate_z = std::max(plate_z, m.position.z());
-    }
+    if (body) has_body = true;
     Eigen::Vector2d p = on_plane(m.position.z());
-    if (body) p = T_BG * p;
+    if (body) p = T_BG[t.robot] * p;
     // Tag frame: rotate by -yaw about the tag centre.
     const Eigen::Vector2d q = Rotation2(-m.yaw_rad) * (p - m.position.head<2>());
     if (std::abs(q.x()) >= t.half_total || std::abs(q.y()) >= t.half_total) continue;
@@ -197,10 +234,7 @@ double FrameRenderer::Radiance(double xn, double yn, const SE2d& T_GB) const {
     const int row = std::clamp(int(std::floor((t.half_total - q.y()) / t.cell_m)), 0, t.bits.rows - 1);
     return t.bits.at<uint8_t>(row, col) > 127 ? options_.paper_white : options_.ink_black;
   }
-  if (has_body && options_.plate_radius_m > 0.0) {
-    const Eigen::Vector2d p_B = T_BG * on_plane(plate_z);
-    if (p_B.norm() <= options_.plate_radius_m) return options_.plate;
-  }
+  if (has_body && options_.plate_radius_m > 0.0 && on_plate()) return options_.plate;
   return options_.table;
 }
 
@@ -220,6 +254,22 @@ std::vector<cv::Point2d> FrameRenderer::ProjectCorners(const Marker& marker,
 }
 
 cv::Mat FrameRenderer::RenderIdeal(const SE2d& T_GB) const {
+  CheckRobots(1);
+  return RenderIdealAt(&T_GB);
+}
+
+cv::Mat FrameRenderer::RenderIdealRobots(const std::vector<SE2d>& T_GB) const {
+  CheckRobots(T_GB.size());
+  return RenderIdealAt(T_GB.data());
+}
+
+void FrameRenderer::CheckRobots(size_t poses) const {
+  if (poses != plate_z_.size())
+    throw InputError("FrameRenderer: " + std::to_string(poses) + " body poses for a marker map of " +
+                     std::to_string(plate_z_.size()) + " robot(s)");
+}
+
+cv::Mat FrameRenderer::RenderIdealAt(const SE2d* T_GB) const {
   const int W = camera_.width, H = camera_.height, ss = options_.supersample;
   cv::Mat radiance(H, W, CV_32F, cv::Scalar(options_.table));
   // Pixels that can differ from the table: the projected bounding boxes of the tags (their whole
@@ -241,8 +291,7 @@ cv::Mat FrameRenderer::RenderIdeal(const SE2d& T_GB) const {
     const int b0 = std::max(0, int(std::floor(v0)) - 2), b1 = std::min(H - 1, int(std::ceil(v1)) + 2);
     if (a0 <= a1 && b0 <= b1) mask(cv::Range(b0, b1 + 1), cv::Range(a0, a1 + 1)).setTo(255);
   };
-  double plate_z = 0.0;
-  bool has_body = false;
+  std::vector<bool> has_body(plate_z_.size(), false);
   for (const TagTexture& t : textures_) {
     const Marker& m = *t.marker;
     std::vector<cv::Point3d> p_G;
@@ -256,21 +305,21 @@ cv::Mat FrameRenderer::RenderIdeal(const SE2d& T_GB) const {
       Eigen::Vector2d q = m.position.head<2>() +
                           Rotation2(m.yaw_rad) * Eigen::Vector2d(a, b) * t.half_total;
       if (m.frame == MarkerFrame::kBody) {
-        q = T_GB * q;
-        has_body = true;
-        plate_z = std::max(plate_z, m.position.z());
+        q = T_GB[t.robot] * q;
+        has_body[t.robot] = true;
       }
       p_G.emplace_back(q.x(), q.y(), m.position.z());
     }
     mark(p_G);
   }
-  if (has_body && options_.plate_radius_m > 0.0) {
+  for (size_t i = 0; i < plate_z_.size(); ++i) {
+    if (!has_body[i] || !(options_.plate_radius_m > 0.0)) continue;
     std::vector<cv::Point3d> p_G;
     for (int k = 0; k < 32; ++k) {
       // Circumscribed 32-gon: radius / cos(pi/32).
       const double a = 2.0 * kPi * k / 32.0, r = options_.plate_radius_m / std::cos(kPi / 32.0);
-      const Eigen::Vector2d q = T_GB * Eigen::Vector2d(r * std::cos(a), r * std::sin(a));
-      p_G.emplace_back(q.x(), q.y(), plate_z);
+      const Eigen::Vector2d q = T_GB[i] * Eigen::Vector2d(r * std::cos(a), r * std::sin(a));
+      p_G.emplace_back(q.x(), q.y(), plate_z_[i]);
     }
     mark(p_G);
   }
@@ -300,6 +349,15 @@ cv::Mat FrameRenderer::RenderIdeal(const SE2d& T_GB) const {
 
 cv::Mat FrameRenderer::Render(const SE2d& T_GB, std::uint64_t frame_index) const {
   return Finish(RenderIdeal(T_GB), frame_index);
+}
+
+cv::Mat FrameRenderer::RenderRobots(const std::vector<std::vector<SE2d>>& exposure,
+                                    std::uint64_t frame_index) const {
+  if (exposure.empty()) throw InputError("FrameRenderer::RenderRobots: no poses over the exposure");
+  cv::Mat sum = RenderIdealRobots(exposure.front());
+  for (size_t i = 1; i < exposure.size(); ++i) sum += RenderIdealRobots(exposure[i]);
+  if (exposure.size() > 1) sum *= 1.0 / static_cast<double>(exposure.size());
+  return Finish(sum, frame_index);
 }
 
 cv::Mat FrameRenderer::Render(const std::vector<SE2d>& exposure, std::uint64_t frame_index) const {
@@ -346,11 +404,21 @@ cv::Mat FrameRenderer::Finish(cv::Mat img, std::uint64_t frame_index) const {
 }
 
 std::vector<int> FrameRenderer::VisibleTags(const SE2d& T_GB) const {
+  CheckRobots(1);
+  return VisibleTagsAt(&T_GB);
+}
+
+std::vector<int> FrameRenderer::VisibleTagsRobots(const std::vector<SE2d>& T_GB) const {
+  CheckRobots(T_GB.size());
+  return VisibleTagsAt(T_GB.data());
+}
+
+std::vector<int> FrameRenderer::VisibleTagsAt(const SE2d* T_GB) const {
   std::vector<int> ids;
   const double margin = 2.0;
   for (const TagTexture& t : textures_) {
     const Marker& m = *t.marker;
-    const std::vector<cv::Point2d> px = ProjectCorners(m, T_GB);
+    const std::vector<cv::Point2d> px = ProjectCorners(m, T_GB[t.robot]);
     bool ok = true;
     for (const cv::Point2d& q : px)
       ok = ok && q.x >= margin - 0.5 && q.y >= margin - 0.5 && q.x <= camera_.width - 0.5 - margin &&
@@ -364,20 +432,21 @@ std::vector<int> FrameRenderer::VisibleTags(const SE2d& T_GB) const {
       for (const cv::Point2d& r : rays) {
         const Eigen::Vector3d d_G = T_GC_.linear() * Eigen::Vector3d(r.x, r.y, 1.0);
         const Eigen::Vector3d& o_G = T_GC_.translation();
-        const SE2d T_BG = T_GB.Inverse();
-        double plate_z = 0.0;
         for (const TagTexture& b : textures_) {
           if (b.marker->frame != MarkerFrame::kBody) continue;
-          plate_z = std::max(plate_z, b.marker->position.z());
+          const SE2d T_BG = T_GB[b.robot].Inverse();
           const double s = (b.marker->position.z() - o_G.z()) / d_G.z();
           const Eigen::Vector2d q = Rotation2(-b.marker->yaw_rad) *
                                     (T_BG * (o_G + s * d_G).head<2>() - b.marker->position.head<2>());
           if (std::abs(q.x()) < b.half_total && std::abs(q.y()) < b.half_total) ok = false;
         }
-        const double s = (plate_z - o_G.z()) / d_G.z();
-        if (options_.plate_radius_m > 0.0 &&
-            (T_BG * (o_G + s * d_G).head<2>()).norm() <= options_.plate_radius_m + 0.005)
-          ok = false;
+        for (size_t i = 0; i < plate_z_.size(); ++i) {
+          const double s = (plate_z_[i] - o_G.z()) / d_G.z();
+          if (options_.plate_radius_m > 0.0 &&
+              (T_GB[i].Inverse() * (o_G + s * d_G).head<2>()).norm() <=
+                  options_.plate_radius_m + 0.005)
+            ok = false;
+        }
       }
     }
     if (ok) ids.push_back(m.id);

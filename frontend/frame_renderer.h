@@ -76,6 +76,15 @@ Eigen::Isometry3d FromRvecTvec(const cv::Vec3d& rvec, const cv::Vec3d& tvec);
 // |x| <= 0.53, |y| <= 0.31).
 MarkerMap TestbedMarkers(double body_height_m = 0.05);
 
+// Several robots (ofsfuse simulate --robots N --images): per robot 3 body tags of 0.08 m at
+// 0.10 m from B's origin (ids 10 + 3 r + k), 4 ground tags of 0.12 m at (+-1.25, +-0.68) m, for
+// a camera FormationCameraHeight() above the body tags: at 2.2 m the seed camera sees
+// ~3.0 x 1.7 m of the table, the tags ~34 px (body) and ~52 px (ground) wide.
+MarkerMap FormationMarkers(const std::vector<std::string>& robots, double body_height_m = 0.05);
+constexpr double kFormationCameraHeightM = 2.2;
+// The plate radius for FormationMarkers (the body tags reach 0.17 m from B's origin).
+constexpr double kFormationPlateRadiusM = 0.18;
+
 class FrameRenderer {
  public:
   // InputError for a camera without a size, a marker family libapriltag lacks, a tag id outside
@@ -92,6 +101,15 @@ class FrameRenderer {
   // times the lighting gain.
   cv::Mat RenderIdeal(const SE2d& T_GB) const;
 
+  // Several robots (a marker map with `robots`): one body pose per robot, in markers().robots'
+  // order; each robot's body tags and plate move with its pose (InputError for a count that
+  // differs from the map's robots; the one-pose calls above need a one-robot map). exposure:
+  // [sample][robot], as Render's exposure list.
+  cv::Mat RenderIdealRobots(const std::vector<SE2d>& T_GB) const;
+  cv::Mat RenderRobots(const std::vector<std::vector<SE2d>>& exposure,
+                       std::uint64_t frame_index) const;
+  std::vector<int> VisibleTagsRobots(const std::vector<SE2d>& T_GB) const;
+
   // Ids of the tags whose four corners (plus a 2 px margin) project inside the image and that no
   // higher layer (body tag or plate) covers at any corner: the tags a detector can see.
   std::vector<int> VisibleTags(const SE2d& T_GB) const;
@@ -103,21 +121,28 @@ class FrameRenderer {
   const MarkerMap& markers() const { return markers_; }
 
  private:
+  static constexpr int kMaxRobots = 8;
   struct TagTexture {
     const Marker* marker;
+    int robot = 0;      // index into markers_.robots (0 in a one-robot map)
     cv::Mat bits;       // RenderTag image, CV_8U, total x total cells
     double cell_m;      // cell edge, m
     double half_total;  // half of the tag image's edge, m
   };
   cv::Mat Finish(cv::Mat radiance, std::uint64_t frame_index) const;
   // Scene radiance along the normalised camera ray (xn, yn, 1), body at T_GB.
-  double Radiance(double xn, double yn, const SE2d& T_GB) const;
+  double Radiance(double xn, double yn, const SE2d* T_GB) const;
+  // One pose per robot (plate_z_.size()).
+  cv::Mat RenderIdealAt(const SE2d* T_GB) const;
+  std::vector<int> VisibleTagsAt(const SE2d* T_GB) const;
+  void CheckRobots(size_t poses) const;
 
   CameraIntrinsics camera_;
   Eigen::Isometry3d T_GC_;
   MarkerMap markers_;
   RenderOptions options_;
   std::vector<TagTexture> textures_;
+  std::vector<double> plate_z_;  // per robot: the plate's height (its highest body tag; >= 0)
   cv::Mat corner_rays_;  // (height+1) x (width+1) CV_64FC2: normalised ray of each pixel corner
   cv::Mat gain_;         // height x width CV_32F lighting gain
 };

@@ -159,9 +159,11 @@ std::optional<PlanarPnpResult> SolvePlanarPnp(const std::vector<TagDetection>& d
     const Eigen::Matrix3d JtJ_inv = JtJ.ldlt().solve(Eigen::Matrix3d::Identity());
     const double s2 = options.corner_sigma_px * options.corner_sigma_px;
     res.cov = s2 * JtJ_inv;
+    res.own_cov = res.cov;
+    const Eigen::Matrix<double, 3, Eigen::Dynamic> A = JtJ_inv * lin.J.transpose();
+    res.ground_jacobian = A * lin.G;
     if (include_ground_cov) {
-      const Eigen::Matrix<double, 3, Eigen::Dynamic> A = JtJ_inv * lin.J.transpose();
-      const Eigen::Matrix<double, 3, 6> AG = A * lin.G;
+      const Eigen::Matrix<double, 3, 6>& AG = res.ground_jacobian;
       res.cov += AG * T_CG.cov * AG.transpose();
     }
     res.cov = 0.5 * (res.cov + res.cov.transpose());

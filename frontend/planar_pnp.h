@@ -41,6 +41,12 @@ struct PlanarPnpOptions {
 struct PlanarPnpResult {
   SE2d T_GB;
   Cov3 cov = Cov3::Zero();   // additive (x, y, yaw) errors in G
+  // Its parts: the corner noise alone (T_CG exact), and d(x, y, yaw) / d(rvec_CG, tvec_CG), the
+  // first-order effect of a T_CG error (A G above; cov = own_cov + G_fix Cov_g G_fix^T with
+  // include_ground_cov). Fixes of one frame that share a T_CG have the cross-covariance
+  // G_a Cov_g G_b^T (several robots, pipeline/detect.h).
+  Cov3 own_cov = Cov3::Zero();
+  Eigen::Matrix<double, 3, 6> ground_jacobian = Eigen::Matrix<double, 3, 6>::Zero();
   std::vector<int> tag_ids;  // body tags used (outliers removed)
   int num_corners = 0;       // corners used
   double rms_px = 0.0;       // reprojection RMS over them

@@ -1,5 +1,6 @@
 #include "pipeline/detect.h"
 
+#include <Eigen/Cholesky>
 #include <filesystem>
 #include <optional>
 
@@ -14,6 +15,7 @@
 #include "frontend/planar_pnp.h"
 #include "io/csv.h"
 #include "io/files.h"
+#include "io/robots.h"
 
 namespace ofsfuse::pipeline {
 
@@ -117,18 +119,23 @@ void FrameFixer::CheckSize(const cv::Mat& grey, const std::string& name) const {
   }
 }
 
+bool FrameFixer::UpdateGround(const std::vector<frontend::TagDetection>& dets) {
+  if (options_.fixed_ground && ground_) return false;
+  auto g = frontend::SolveTagPnp(dets, markers_, frontend::MarkerFrame::kGround, camera_,
+                                 options_.pnp);
+  if (!g) return false;
+  ground_ = g;
+  return true;
+}
+
 bool FrameFixer::Solve(const std::vector<frontend::TagDetection>& dets, double t,
                        const std::string& name, DetectResult* r) {
-  ++r->frames;
-  bool ground_from_this_frame = false;
-  if (!(options_.fixed_ground && ground_)) {
-    auto g = frontend::SolveTagPnp(dets, markers_, frontend::MarkerFrame::kGround, camera_,
-                                   options_.pnp);
-    if (g) {
-      ground_ = g;
-      ground_from_this_frame = true;
-    }
+  if (multi_robot()) {
+    throw InputError(name + ": markers.yaml has `robots` (several robots): solved per robot by "
+                            "FrameFixer::SolveRobots (ofsfuse detect --frames)");
   }
+  ++r->frames;
+  const bool ground_from_this_frame = UpdateGround(dets);
   if (!ground_) {
     r->rejected.push_back({t, name, "no ground tag seen yet", RejectedFrame::kNoGround});
     return false;
@@ -184,8 +191,81 @@ bool FrameFixer::Solve(const std::vector<frontend::TagDetection>& dets, double t
   return true;
 }
 
+bool FrameFixer::SolveRobots(const std::vector<frontend::TagDetection>& dets, double t,
+                             const std::string& name, DetectResult* r) {
+  if (!options_.planar) {
+    throw InputError("detect: several robots (markers.yaml `robots`) need --pose planar");
+  }
+  ++r->frames;
+  r->robots = markers_.robots;
+  const bool ground_from_this_frame = UpdateGround(dets);
+  if (!ground_) {
+    r->rejected.push_back({t, name, "no ground tag seen yet", RejectedFrame::kNoGround});
+    return false;
+  }
+  const size_t first = r->fixes.size();
+  Eigen::Matrix3d JtJ = Eigen::Matrix3d::Zero();
+  Eigen::Matrix<double, 3, 6> JtG = Eigen::Matrix<double, 3, 6>::Zero();
+  for (size_t i = 0; i < markers_.robots.size(); ++i) {
+    const std::string& robot = markers_.robots[i];
+    std::vector<frontend::TagDetection> own;
+    FixStats stats;
+    stats.tags = static_cast<int>(dets.size());
+    for (const frontend::TagDetection& d : dets) {
+      const frontend::Marker* m = markers_.Find(d.id);
+      if (m && m->frame == frontend::MarkerFrame::kBody && m->robot == robot) {
+        own.push_back(d);
+        stats.body_corners_seen += 4;
+      }
+    }
+    const auto body = own.empty() ? std::nullopt
+                                  : frontend::SolvePlanarPnp(own, markers_, camera_, *ground_,
+                                                             planar_options_, false);
+    if (!body) {
+      r->rejected.push_back({t, name, "robot " + robot + ": no body tag", RejectedFrame::kNoBody});
+      continue;
+    }
+    CameraFix c;
+    c.t = t;
+    c.has_cov = true;
+    c.T_GB = body->T_GB;
+    c.cov = body->own_cov;  // + J Sigma_f J^T below
+    stats.body_corners_used = body->num_corners;
+    stats.body_rms_px = body->rms_px;
+    if (ground_from_this_frame) {
+      stats.ground_jacobian = body->ground_jacobian;
+      const Cov3 J = io::SharedJacobian(c.T_GB);
+      JtJ += J.transpose() * J;
+      JtG += J.transpose() * body->ground_jacobian;
+    }
+    sum_rms_ += stats.body_rms_px;
+    r->fixes.push_back(c);
+    r->fix_stats.push_back(stats);
+    r->fix_robot.push_back(static_cast<int>(i));
+  }
+  if (r->fixes.size() == first) return false;
+  if (ground_from_this_frame) {
+    // The least-squares rigid motion of G for the frame's fixes (detect.h SharedFrameError).
+    const Eigen::Matrix<double, 3, 6> B = JtJ.ldlt().solve(JtG);
+    SharedFrameError e;
+    e.t = t;
+    e.ground_cov = ground_->cov;
+    e.cov = B * ground_->cov * B.transpose();
+    e.cov = 0.5 * (e.cov + e.cov.transpose());
+    e.fixes = static_cast<int>(r->fixes.size() - first);
+    for (size_t k = first; k < r->fixes.size(); ++k) {
+      const Cov3 J = io::SharedJacobian(r->fixes[k].T_GB);
+      r->fixes[k].cov += J * e.cov * J.transpose();
+      r->fixes[k].cov = 0.5 * (r->fixes[k].cov + r->fixes[k].cov.transpose());
+    }
+    r->shared.push_back(e);
+  }
+  return true;
+}
+
 void FrameFixer::Finish(DetectResult* r) const {
   r->family = markers_.family;
+  r->robots = markers_.robots;
   r->mean_body_rms_px = r->fixes.empty() ? 0.0 : sum_rms_ / r->fixes.size();
 }
 
@@ -199,7 +279,11 @@ class FrameDetector {
       : fixer_(camera_yaml, markers_yaml, options), detector_(fixer_.tag_options(), options.roi) {}
   void Process(const cv::Mat& grey, double t, const std::string& name, DetectResult* r) {
     fixer_.CheckSize(grey, name);
-    fixer_.Solve(detector_.Detect(grey, t), t, name, r);
+    if (fixer_.multi_robot()) {
+      fixer_.SolveRobots(detector_.Detect(grey, t), t, name, r);
+    } else {
+      fixer_.Solve(detector_.Detect(grey, t), t, name, r);
+    }
   }
   void Finish(DetectResult* r) const { fixer_.Finish(r); }
 

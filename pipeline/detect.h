@@ -77,6 +77,24 @@ struct FixStats {
   int body_corners_seen = 0;  // corners of the body tags detected
   double body_rms_px = 0.0;   // reprojection RMS of the body fit
   double tilt_deg = 0.0;      // 6-DoF: body z axis to the table normal; planar: 0
+  // Several robots: d fix / d (rvec_CG, tvec_CG) of the planar fit (frontend/planar_pnp.h);
+  // zero when the frame's T_CG was not fitted in this frame (reused: treated as exact).
+  Eigen::Matrix<double, 3, 6> ground_jacobian = Eigen::Matrix<double, 3, 6>::Zero();
+};
+
+// Several robots: a frame whose T_CG was fitted from its ground tags, with >= 1 robot fix.
+// Its error d_g (6-vector of rvec, tvec) moves robot r's fix by G_r d_g (FixStats::
+// ground_jacobian), so two fixes of the frame have the cross-covariance G_a ground_cov G_b^T.
+// camera_frames.csv holds its rigid 2-D part (docs/multi_robot.md "Detection"):
+//   Sigma_f = B ground_cov B^T,  B = (sum_r J_r^T J_r)^-1 sum_r J_r^T G_r
+// (the least-squares rigid motion of G that moves each fix of the frame by G_r d_g; J_r of
+// io::SharedJacobian at the fix), exact for one robot; each fix's camera.csv covariance is its
+// corner-noise part plus J_r Sigma_f J_r^T.
+struct SharedFrameError {
+  double t = 0.0;
+  Cov3 cov = Cov3::Zero();  // Sigma_f
+  Eigen::Matrix<double, 6, 6> ground_cov = Eigen::Matrix<double, 6, 6>::Zero();
+  int fixes = 0;
 };
 
 struct DetectResult {
@@ -86,6 +104,13 @@ struct DetectResult {
   int frames = 0;
   double mean_body_rms_px = 0.0;  // over the fixes
   std::string family;  // the tag family of markers.yaml
+  // Several robots (markers.yaml with `robots`; planar pose only): up to one fix per robot per
+  // frame, in the map's robot order within a frame; fix k is robots[fix_robot[k]]'s. A frame
+  // with some robots unseen adds a RejectedFrame kNoBody per missing robot (reason "robot R:
+  // no body tag") and still gives the others' fixes. One-robot maps: both empty.
+  std::vector<std::string> robots;
+  std::vector<int> fix_robot;
+  std::vector<SharedFrameError> shared;  // frames whose T_CG was fitted in the frame
 };
 
 // The per-frame steps after tag detection, in frame order (the ground pose T_CG carries over
@@ -102,9 +127,17 @@ class FrameFixer {
   const frontend::CameraIntrinsics& camera() const { return camera_; }
   // InputError when the image size differs from the intrinsics.
   void CheckSize(const cv::Mat& grey, const std::string& name) const;
-  // One frame's detections: appends a fix (true) or a RejectedFrame (false) to *r.
+  // Whether markers.yaml has `robots` (then SolveRobots, not Solve).
+  bool multi_robot() const { return !markers_.robots.empty(); }
+  const std::vector<std::string>& robots() const { return markers_.robots; }
+  // One frame's detections: appends a fix (true) or a RejectedFrame (false) to *r. InputError
+  // for a multi-robot map.
   bool Solve(const std::vector<frontend::TagDetection>& dets, double t, const std::string& name,
              DetectResult* r);
+  // Several robots: every visible robot's fix from the frame's one T_CG, and the frame's
+  // SharedFrameError; false when no robot was fixed.
+  bool SolveRobots(const std::vector<frontend::TagDetection>& dets, double t,
+                   const std::string& name, DetectResult* r);
   // Sets r->mean_body_rms_px over the fixes solved so far.
   void Finish(DetectResult* r) const;
 
@@ -117,6 +150,9 @@ class FrameFixer {
   frontend::PlanarPnpOptions planar_options_;
   std::optional<frontend::ObjectPose> ground_;
   double sum_rms_ = 0.0;
+  // The frame's T_CG (ground_ updated when the frame has ground tags and !fixed_ground); true
+  // when fitted in this frame.
+  bool UpdateGround(const std::vector<frontend::TagDetection>& dets);
 };
 
 // Runs detection on frames (images read with cv::imread) or on a video (cv::VideoCapture; times

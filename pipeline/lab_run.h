@@ -13,6 +13,7 @@
 #include "frontend/frame_renderer.h"
 #include "frontend/lab_errors.h"
 #include "frontend/markers.h"
+#include "sim/formation.h"
 #include "sim/simulator.h"
 
 namespace ofsfuse::pipeline {
@@ -39,5 +40,16 @@ LabRun RenderLabRun(const std::string& dir, const sim::SimRun& run,
                     const Eigen::Isometry3d& T_GC, frontend::RenderOptions options,
                     const frontend::LabErrorOptions& lab, std::ostream* log,
                     bool write_files = true);
+
+// Several robots (ofsfuse simulate --robots N --images): one frame per camera frame of `run`
+// with every robot at its true pose (run.robots[r].camera_truth[j]; markers: a map with
+// `robots` in run.names' order, frontend::FormationMarkers), the same lab errors as
+// RenderLabRun (motion blur: each robot's own motion over the exposure). files.frames_truth_csv
+// is empty (the truth is truth_<robot>.csv); the images are written, the other texts returned.
+LabRun RenderFormationLabRun(const std::string& dir, const sim::FormationRun& run,
+                             const frontend::CameraIntrinsics& camera,
+                             const frontend::MarkerMap& markers, const Eigen::Isometry3d& T_GC,
+                             frontend::RenderOptions options, const frontend::LabErrorOptions& lab,
+                             std::ostream* log);
 
 }  // namespace ofsfuse::pipeline

@@ -448,6 +448,10 @@ LiveStats RunLiveDetector(FrameSource& source, const std::string& camera_yaml,
   }
   if (options.queue < 0) throw InputError(fmt::format("--queue: expected >= 0, got {}", options.queue));
   FrameFixer fixer(camera_yaml, markers_yaml, options.detect);
+  if (fixer.multi_robot()) {
+    throw InputError(markers_yaml + ": `robots` (several robots) is not supported live yet; "
+                                    "detect the frames with ofsfuse detect --frames");
+  }
   frontend::AprilTagDetector check(fixer.tag_options());  // bad options fail here, not in a worker
   LiveStats stats;
   stats.queue_capacity = options.queue > 0 ? options.queue : options.workers;

@@ -6,6 +6,8 @@
 #include <filesystem>
 #include <fmt/core.h>
 #include <map>
+#include <stdexcept>
+#include <utility>
 
 #include "core/error.h"
 #include "io/files.h"
@@ -162,10 +164,23 @@ MultiRobotFolder ScanMultiRobotFolder(const std::string& dir) {
     f.truth.push_back(Exists(truth) ? truth : "");
   }
   f.camera_csv = Join(dir, "camera.csv");
+  const bool frames = Exists(Join(dir, "frames.csv"));
   if (!Exists(f.camera_csv)) {
-    throw InputError(f.camera_csv + ": missing (a multi-robot folder needs camera.csv with a "
-                                    "robot column)");
+    f.camera_csv.clear();
+    if (!frames) {
+      throw InputError(Join(dir, "camera.csv") +
+                       ": missing (a multi-robot folder needs camera.csv with a robot column, or "
+                       "frames.csv + camera.yaml + markers.yaml to detect)");
+    }
+    f.frames_csv = Join(dir, "frames.csv");
+    for (auto [path, name] : {std::pair{&f.camera_yaml, "camera.yaml"},
+                              std::pair{&f.markers_yaml, "markers.yaml"}}) {
+      *path = Join(dir, name);
+      if (!Exists(*path)) throw InputError(*path + ": missing (required with frames.csv)");
+    }
+    return f;
   }
+  if (frames) f.notes.push_back("camera.csv present: frames.csv ignored");
   if (Exists(Join(dir, "camera_frames.csv"))) f.camera_frames = Join(dir, "camera_frames.csv");
   return f;
 }
@@ -214,8 +229,46 @@ void StageFormationRun(const std::string& dir, const sim::FormationRun& run, io:
   }
 }
 
+namespace {
+
+// Detection of a multi-robot folder's frames: the fixes by robot index and the frames.
+void DetectRobots(const MultiRobotFolder& folder, const DetectOptions& detect,
+                  const std::map<std::string, int>& index, std::ostream* log,
+                  std::vector<graph::RobotInput>* in, std::vector<graph::FrameCovariance>* frames,
+                  MultiRobotRun* run) {
+  if (log) *log << "run: detecting " << folder.frames_csv << "\n";
+  const DetectResult d = DetectFrames(ReadFramesCsv(folder.frames_csv), folder.camera_yaml,
+                                      folder.markers_yaml, detect, log);
+  if (d.robots.empty()) {
+    throw InputError(folder.markers_yaml + ": no `robots` in a multi-robot folder (one body tag "
+                                           "set per robot, docs/file_formats.md)");
+  }
+  for (const std::string& name : d.robots) {
+    if (!index.count(name)) {
+      throw InputError(folder.markers_yaml + ": robot '" + name + "' has no rig_" + name +
+                       ".yaml in " + folder.dir);
+    }
+  }
+  for (size_t k = 0; k < d.fixes.size(); ++k) {
+    const std::string& name = d.robots[d.fix_robot[k]];
+    (*in)[index.at(name)].fixes.push_back(d.fixes[k]);
+    run->detected.push_back({name, d.fixes[k]});
+  }
+  for (const SharedFrameError& e : d.shared) {
+    frames->push_back({e.t, e.cov});
+    run->detected_frames.push_back({e.t, e.cov});
+  }
+  if (log) {
+    *log << "run: " << d.fixes.size() << " fixes from " << d.frames << " frames, "
+         << d.rejected.size() << " robot-frames without a fix\n";
+  }
+}
+
+}  // namespace
+
 MultiRobotRun RunMultiRobot(const MultiRobotFolder& folder,
-                            const graph::BatchSmootherOptions& options, std::ostream* log) {
+                            const graph::BatchSmootherOptions& options, std::ostream* log,
+                            const DetectOptions& detect) {
   MultiRobotRun run;
   run.folder = folder;
   const int n = static_cast<int>(folder.names.size());
@@ -227,8 +280,10 @@ MultiRobotRun RunMultiRobot(const MultiRobotFolder& folder,
   }
   std::map<std::string, int> index;
   for (int r = 0; r < n; ++r) index[folder.names[r]] = r;
-  const std::string text = io::ReadFile(folder.camera_csv);
-  const std::vector<io::RobotFix> fixes = io::ParseRobotCameraCsv(text, folder.camera_csv);
+  std::vector<io::RobotFix> fixes;
+  if (!folder.detects()) {
+    fixes = io::ParseRobotCameraCsv(io::ReadFile(folder.camera_csv), folder.camera_csv);
+  }
   for (size_t k = 0; k < fixes.size(); ++k) {
     const auto it = index.find(fixes[k].robot);
     if (it == index.end()) {
@@ -239,12 +294,13 @@ MultiRobotRun RunMultiRobot(const MultiRobotFolder& folder,
     in[it->second].fixes.push_back(fixes[k].fix);
   }
   std::vector<graph::FrameCovariance> frames;
+  if (folder.detects()) DetectRobots(folder, detect, index, log, &in, &frames, &run);
   if (!folder.camera_frames.empty()) {
     for (const io::FrameError& e : io::ReadCameraFramesCsv(folder.camera_frames)) {
       frames.push_back({e.t, e.cov});
     }
   }
-  if (log) *log << "run: " << n << " robots, " << fixes.size() << " fixes in " << frames.size()
+  if (log) *log << "run: " << n << " robots, " << (fixes.size() + run.detected.size()) << " fixes in " << frames.size()
                 << " frames; joint smoother\n";
   run.joint = graph::SolveMultiRobot(in, frames, options);
   graph::BatchSmootherOptions alone = options;
@@ -272,6 +328,10 @@ std::vector<std::string> MultiRobotOutputPaths(const std::string& out_dir,
     p.push_back(Join(out_dir, "traj_" + n + ".csv"));
     p.push_back(Join(out_dir, "independent_" + n + ".csv"));
   }
+  if (folder.detects()) {
+    p.push_back(Join(out_dir, "camera.csv"));
+    p.push_back(Join(out_dir, "camera_frames.csv"));
+  }
   return p;
 }
 
@@ -296,6 +356,39 @@ void StageMultiRobotOutputs(const std::string& out_dir, const MultiRobotRun& run
     out->Stage(ti, io::TrajectoryCsvText(ti, run.independent[r].trajectory));
   }
   if (run.has_truth) out->Stage(Join(out_dir, "metrics.json"), run.metrics.dump(1) + "\n");
+  if (run.folder.detects()) {
+    const std::string cam = Join(out_dir, "camera.csv"), fr = Join(out_dir, "camera_frames.csv");
+    out->Stage(cam, io::RobotCameraCsvText(cam, run.detected));
+    out->Stage(fr, io::CameraFramesCsvText(fr, run.detected_frames));
+  }
+}
+
+MultiRobotRun WriteMultiRobotRun(const MultiRobotFolder& folder, const std::string& out_dir,
+                                 const graph::BatchSmootherOptions& options,
+                                 const DetectOptions& detect, std::ostream* log,
+                                 std::ostream* table) {
+  io::OutputSet outputs("run");
+  for (const std::string& p : folder.rig) outputs.AddInput("DIR", p);
+  for (const std::string& p : folder.ofs) outputs.AddInput("DIR", p);
+  for (const std::string& p : folder.truth) outputs.AddInput("DIR", p);
+  for (const std::string* p : {&folder.camera_csv, &folder.camera_frames, &folder.frames_csv,
+                               &folder.camera_yaml, &folder.markers_yaml}) {
+    outputs.AddInput("DIR", *p);
+  }
+  for (const std::string& p : MultiRobotOutputPaths(out_dir, folder)) outputs.AddOutput("--out", p);
+  outputs.CheckPaths();
+  outputs.CheckKinds();
+  if (log) {
+    for (const std::string& note : folder.notes) *log << "run: " << note << "\n";
+  }
+  MultiRobotRun run = RunMultiRobot(folder, options, log, detect);
+  std::error_code ec;
+  fs::create_directories(out_dir, ec);
+  if (ec) throw std::runtime_error(out_dir + ": cannot create: " + ec.message());
+  StageMultiRobotOutputs(out_dir, run, &outputs);
+  outputs.Commit();
+  if (table) *table << MultiRobotTable(run);
+  return run;
 }
 
 std::string MultiRobotTable(const MultiRobotRun& run) {

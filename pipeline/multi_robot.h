@@ -5,7 +5,10 @@
 //
 //   rig_<robot>.yaml      required, one per robot (their names define the robots)
 //   ofs_<robot>.csv       required, one per rig
-//   camera.csv            required, with a `robot` column (io/robots.h)
+//   camera.csv            one of    with a `robot` column (io/robots.h)
+//   frames.csv            one of    (+ camera.yaml, markers.yaml with `robots`): detection, one
+//                                   fix per visible robot per frame from the frame's one T_CG
+//                                   (pipeline/detect.h); camera.csv wins when both are there
 //   camera_frames.csv     optional  each frame's shared error covariance; without it every fix
 //                                   is independent (the joint solve then equals the per-robot
 //                                   ones)
@@ -22,6 +25,8 @@
 #include "graph/batch_smoother.h"
 #include "graph/multi_robot_smoother.h"
 #include "io/output_set.h"
+#include "io/robots.h"
+#include "pipeline/detect.h"
 #include "sim/formation.h"
 
 namespace ofsfuse::pipeline {
@@ -31,6 +36,10 @@ struct MultiRobotFolder {
   std::vector<std::string> names;  // sorted
   std::vector<std::string> rig, ofs, truth;  // per robot; truth empty when absent
   std::string camera_csv, camera_frames;      // camera_frames empty when absent
+  // Without camera.csv: the frames to detect (camera_csv and camera_frames empty).
+  std::string frames_csv, camera_yaml, markers_yaml;
+  std::vector<std::string> notes;  // "camera.csv present: frames.csv ignored"
+  bool detects() const { return camera_csv.empty(); }
 };
 
 // Whether DIR holds rig_<robot>.yaml files.
@@ -52,16 +61,29 @@ struct MultiRobotRun {
                                                         // covariance, camera.csv's)
   bool has_truth = false;
   nlohmann::json metrics;  // metrics.json (with truth)
+  // folder.detects(): the detected fixes and frames (OUT/camera.csv, OUT/camera_frames.csv).
+  std::vector<io::RobotFix> detected;
+  std::vector<io::FrameError> detected_frames;
 };
 
-// Reads the folder (errors name file:line:column), solves jointly and per robot, evaluates
-// against the truth when every robot has one. options.covariance: the relative covariance
-// (and the relative NEES in the metrics).
+// Reads the folder (errors name file:line:column), detects when the folder has frames and no
+// camera.csv, solves jointly and per robot, evaluates against the truth when every robot has
+// one. options.covariance: the relative covariance (and the relative NEES in the metrics).
 MultiRobotRun RunMultiRobot(const MultiRobotFolder& folder,
-                            const graph::BatchSmootherOptions& options, std::ostream* log);
+                            const graph::BatchSmootherOptions& options, std::ostream* log,
+                            const DetectOptions& detect = DetectOptions());
+
+// The whole command (`ofsfuse run DIR` and `ofsfuse smooth --folder DIR` on a multi-robot
+// folder): reads, solves, stages every output of MultiRobotOutputPaths through one OutputSet
+// (outputs never overwrite inputs; nothing half-written), prints the table to *table.
+MultiRobotRun WriteMultiRobotRun(const MultiRobotFolder& folder, const std::string& out_dir,
+                                 const graph::BatchSmootherOptions& options,
+                                 const DetectOptions& detect, std::ostream* log,
+                                 std::ostream* table);
 
 // OUT/traj_<robot>.csv (joint), OUT/independent_<robot>.csv, OUT/relative.csv,
-// OUT/camera_correction.csv (t,x,y,yaw = dx,dy,dyaw [,covariance]), OUT/metrics.json (truth).
+// OUT/camera_correction.csv (t,x,y,yaw = dx,dy,dyaw [,covariance]), OUT/metrics.json (truth);
+// folder.detects(): OUT/camera.csv, OUT/camera_frames.csv (and OUT/camera.csv.json).
 std::vector<std::string> MultiRobotOutputPaths(const std::string& out_dir,
                                                const MultiRobotFolder& folder);
 void StageMultiRobotOutputs(const std::string& out_dir, const MultiRobotRun& run,
