@@ -96,7 +96,12 @@ void RunSmooth(const SmoothArgs& args) {
   const graph::BatchSmoother smoother(options);  // validates the options before any I/O
   if (!args.folder.empty()) {
     options.progress = nullptr;
-    pipeline::WriteMultiRobotRun(pipeline::ScanMultiRobotFolder(args.folder), args.out, options,
+    const pipeline::MultiRobotFolder folder = pipeline::ScanMultiRobotFolder(args.folder);
+    if (folder.detects()) {
+      throw InputError("smooth --folder: " + args.folder + "/camera.csv: missing (smooth does not "
+                       "detect: ofsfuse detect --frames, or ofsfuse run DIR)");
+    }
+    pipeline::WriteMultiRobotRun(folder, args.out, options,
                                  pipeline::DetectOptions(), args.quiet ? nullptr : &std::cerr,
                                  &std::cout);
     return;

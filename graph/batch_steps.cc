@@ -243,14 +243,18 @@ void SolveStore(BatchGraph* bg, const BatchSmootherOptions& o, bool first, Solve
     s = solver::SolveWithCeres(problem, co);
     if (bg->td >= 0) bg->td_variance = solver::SparseLm(problem).LastScalarVariance();
   }
-  stats->iterations += s.iterations;
+  AddSolverSummary(s, first, stats);
   stats->solve_time_s += Seconds(t_start);
+  if (bg->last_lm == nullptr) bg->last_problem.reset();
+}
+
+void AddSolverSummary(const solver::SparseLmSummary& s, bool first, SolverStats* stats) {
+  stats->iterations += s.iterations;
   if (first) stats->initial_cost = s.initial_cost;
   stats->final_cost = s.final_cost;
   stats->usable = s.usable;
   stats->termination = s.message;
   stats->rank_deficient = s.rank_deficient;
-  if (bg->last_lm == nullptr) bg->last_problem.reset();
 }
 
 // Whitened |r|^2 of one factor at the current values (robust loss not applied).

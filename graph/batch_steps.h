@@ -51,6 +51,10 @@ struct BatchGraph {
 void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<CameraFix>& fixes,
            const std::vector<SE2d>& guess, BatchGraph* bg, BatchSmootherResult* result);
 
+// A solver run's summary into the smoother's stats: iterations added, the initial cost when
+// first (the run's), the rest replaced. The batch, time-offset and multi-robot solves use it.
+void AddSolverSummary(const solver::SparseLmSummary& s, bool first, SolverStats* stats);
+
 // Step 2, solve: the live factors of the store by the chosen solver, from the current values.
 // first: this solve's initial cost is the run's.
 void SolveStore(BatchGraph* bg, const BatchSmootherOptions& o, bool first, SolverStats* stats);

@@ -14,6 +14,7 @@
 #include "factors/camera_correction_prior_factor.h"
 #include "factors/shared_camera_fix_factor.h"
 #include "factors/sqrt_information.h"
+#include "graph/batch_steps.h"
 #include "graph/factor_graph.h"
 #include "graph/graph_builder.h"
 #include "graph/solver/sparse_lm.h"
@@ -374,12 +375,7 @@ MultiRobotResult SolveMultiRobot(const std::vector<RobotInput>& robots,
   lo.progress = o.progress;
   lo.progress_prefix = "smooth (robots)";
   const solver::SparseLmSummary s = lm.Solve(lo);
-  result.solver.iterations = s.iterations;
-  result.solver.initial_cost = s.initial_cost;
-  result.solver.final_cost = s.final_cost;
-  result.solver.usable = s.usable;
-  result.solver.rank_deficient = s.rank_deficient;
-  result.solver.termination = s.message;
+  batch::AddSolverSummary(s, /*first=*/true, &result.solver);
   result.solver.solve_time_s = Seconds(t_solve);
   if (s.rank_deficient) result.warnings.push_back("solver: " + s.message);
 

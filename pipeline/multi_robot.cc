@@ -12,6 +12,7 @@
 #include "core/error.h"
 #include "io/files.h"
 #include "io/robots.h"
+#include "pipeline/run.h"
 
 namespace ofsfuse::pipeline {
 namespace fs = std::filesystem;
@@ -389,6 +390,24 @@ MultiRobotRun WriteMultiRobotRun(const MultiRobotFolder& folder, const std::stri
   outputs.Commit();
   if (table) *table << MultiRobotTable(run);
   return run;
+}
+
+std::string WriteMultiRobotFigures(const MultiRobotRun& run, const std::string& out_dir,
+                                   const std::string& python) {
+  const std::string script = FindScript("plot_formation.py", "OFSFUSE_FORMATION_SCRIPT");
+  if (script.empty()) {
+    throw std::runtime_error("scripts/plot_formation.py not found (set OFSFUSE_FORMATION_SCRIPT, "
+                             "or --no-report); the CSV outputs in " + out_dir + " are complete");
+  }
+  const std::string figures = Join(out_dir, "figures");
+  const int rc = RunPythonScript(python, script,
+                                 {"--run", run.folder.dir, "--results", out_dir, "--out", figures,
+                                  "--title", fs::path(run.folder.dir).filename().string()});
+  if (rc != 0) {
+    throw std::runtime_error(fmt::format("figures: '{} {}' failed (status {}); the CSV outputs in "
+                                         "{} are complete", python, script, rc, out_dir));
+  }
+  return figures;
 }
 
 std::string MultiRobotTable(const MultiRobotRun& run) {
