@@ -17,6 +17,7 @@
 #include "frontend/apriltag_detector.h"
 #include "frontend/frame_renderer.h"
 #include "frontend/lab_errors.h"
+#include "frontend/markers.h"
 #include "io/files.h"
 #include "io/robots.h"
 #include "pipeline/detect.h"
@@ -246,6 +247,50 @@ TEST(MultiRobotDetect, SimulateImagesDetectRunAndSmoothEndToEnd) {
   for (const char* f : {"traj_r0.csv", "traj_r1.csv", "independent_r1.csv", "relative.csv",
                         "camera_correction.csv", "metrics.json"})
     EXPECT_EQ(Slurp(d / "smooth" / f), Slurp(d / "out_csv" / f)) << f;
+}
+
+}  // namespace
+}  // namespace ofsfuse
+
+namespace ofsfuse {
+namespace {
+
+// Refusals, each exit 2 naming the file or flag, before anything is written.
+TEST(MultiRobotDetect, MissingCameraSourcesAndOneRobotPathsAreRefused) {
+  const fs::path d = ScratchDir("mr_refuse");
+  const std::string run = (d / "run").string();
+  ASSERT_EQ(RunOfsfuse({"simulate", "--scenario", "phase2", "--seed", "1", "--robots", "2",
+                        "--duration", "3", "--camera-rate", "1", "--out", run, "--quiet"})
+                .rc,
+            0);
+  frontend::WriteMarkersYaml((d / "markers.yaml").string(), frontend::FormationMarkers({"r0", "r1"}));
+  fs::remove(d / "run" / "camera.csv");
+  // Neither camera.csv nor frames.csv.
+  auto r = RunOfsfuse({"run", run, "--out", (d / "out").string(), "--quiet"});
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_NE(r.err.find("camera.csv: missing"), std::string::npos) << r.err;
+  // smooth --folder does not detect.
+  testutil::Put(d / "run" / "frames.csv", "t,file\n0,frames/000000.png\n");
+  testutil::Put(d / "run" / "camera.yaml", "%YAML:1.0\n");
+  testutil::Put(d / "run" / "markers.yaml", Slurp(d / "markers.yaml"));
+  r = RunOfsfuse({"smooth", "--folder", run, "--out", (d / "sm").string(), "--quiet"});
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_NE(r.err.find("camera.csv: missing (smooth does not detect"), std::string::npos) << r.err;
+  fs::remove(d / "run" / "markers.yaml");
+  // frames.csv without markers.yaml.
+  testutil::Put(d / "run" / "frames.csv", "t,file\n0,frames/000000.png\n");
+  testutil::Put(d / "run" / "camera.yaml", Slurp(d / "markers.yaml"));
+  r = RunOfsfuse({"run", run, "--out", (d / "out").string(), "--quiet"});
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_NE(r.err.find("markers.yaml: missing"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(d / "out" / "relative.csv"));
+  // A one-robot render with a multi-robot map.
+  r = RunOfsfuse({"simulate", "--scenario", "phase2", "--seed", "1", "--duration", "2",
+                  "--images", "--markers", (d / "markers.yaml").string(), "--out",
+                  (d / "one").string(), "--quiet"});
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_NE(r.err.find("needs simulate --robots"), std::string::npos) << r.err;
+  fs::remove_all(d);
 }
 
 }  // namespace
