@@ -86,20 +86,29 @@ pipeline::DetectOptions ToDetectOptions(const DetectArgs& args) {
   return o;
 }
 
+// The run's inputs and outputs (several robots: camera_frames.csv too).
+void AddPaths(const DetectArgs& args, bool robots, io::OutputSet* outputs) {
+  outputs->AddInput("--intrinsics", args.intrinsics);
+  outputs->AddInput("--markers", args.markers);
+  outputs->AddInput("--frames", args.frames);
+  outputs->AddOutput("--out", args.out);
+  outputs->AddOutput("--out (sidecar)", io::SidecarPath(args.out));
+  if (robots) outputs->AddOutput("--camera-frames", CameraFramesPath(args));
+  outputs->CheckPaths();
+  outputs->CheckKinds();
+}
+
 void RunDetect(const DetectArgs& args) {
-  io::OutputSet outputs("detect");
-  outputs.AddInput("--intrinsics", args.intrinsics);
-  outputs.AddInput("--markers", args.markers);
-  outputs.AddInput("--frames", args.frames);
-  outputs.AddOutput("--out", args.out);
-  outputs.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
+  {
+    io::OutputSet paths("detect");  // the paths first, before markers.yaml is read
+    AddPaths(args, false, &paths);
+  }
   const bool robots = !frontend::ReadMarkersYaml(args.markers).robots.empty();
-  if (robots) outputs.AddOutput("--camera-frames", CameraFramesPath(args));
   if (!robots && !args.camera_frames.empty()) {
     throw InputError("--camera-frames: only for a markers.yaml with `robots` (several robots)");
   }
-  outputs.CheckPaths();
-  outputs.CheckKinds();
+  io::OutputSet outputs("detect");
+  AddPaths(args, robots, &outputs);
   const std::vector<pipeline::FrameRef> frames = pipeline::ReadFramesCsv(args.frames);
   const pipeline::DetectOptions options = ToDetectOptions(args);
   const pipeline::DetectResult r =

@@ -198,7 +198,10 @@ bool FrameFixer::SolveRobots(const std::vector<frontend::TagDetection>& dets, do
   }
   ++r->frames;
   r->robots = markers_.robots;
-  const bool ground_from_this_frame = UpdateGround(dets);
+  // A T_CG reused from an earlier frame (no ground tag here, or --fixed-ground) still gives
+  // the frame its row: the error is that frame's fit's (the rows of frames sharing one fit are
+  // then correlated, which camera_frames.csv does not say; docs/multi_robot.md).
+  UpdateGround(dets);
   if (!ground_) {
     r->rejected.push_back({t, name, "no ground tag seen yet", RejectedFrame::kNoGround});
     return false;
@@ -232,34 +235,30 @@ bool FrameFixer::SolveRobots(const std::vector<frontend::TagDetection>& dets, do
     c.cov = body->own_cov;  // + J Sigma_f J^T below
     stats.body_corners_used = body->num_corners;
     stats.body_rms_px = body->rms_px;
-    if (ground_from_this_frame) {
-      stats.ground_jacobian = body->ground_jacobian;
-      const Cov3 J = io::SharedJacobian(c.T_GB);
-      JtJ += J.transpose() * J;
-      JtG += J.transpose() * body->ground_jacobian;
-    }
+    stats.ground_jacobian = body->ground_jacobian;
+    const Cov3 J = io::SharedJacobian(c.T_GB);
+    JtJ += J.transpose() * J;
+    JtG += J.transpose() * body->ground_jacobian;
     sum_rms_ += stats.body_rms_px;
     r->fixes.push_back(c);
     r->fix_stats.push_back(stats);
     r->fix_robot.push_back(static_cast<int>(i));
   }
   if (r->fixes.size() == first) return false;
-  if (ground_from_this_frame) {
-    // The least-squares rigid motion of G for the frame's fixes (detect.h SharedFrameError).
-    const Eigen::Matrix<double, 3, 6> B = JtJ.ldlt().solve(JtG);
-    SharedFrameError e;
-    e.t = t;
-    e.ground_cov = ground_->cov;
-    e.cov = B * ground_->cov * B.transpose();
-    e.cov = 0.5 * (e.cov + e.cov.transpose());
-    e.fixes = static_cast<int>(r->fixes.size() - first);
-    for (size_t k = first; k < r->fixes.size(); ++k) {
-      const Cov3 J = io::SharedJacobian(r->fixes[k].T_GB);
-      r->fixes[k].cov += J * e.cov * J.transpose();
-      r->fixes[k].cov = 0.5 * (r->fixes[k].cov + r->fixes[k].cov.transpose());
-    }
-    r->shared.push_back(e);
+  // The least-squares rigid motion of G for the frame's fixes (detect.h SharedFrameError).
+  const Eigen::Matrix<double, 3, 6> B = JtJ.ldlt().solve(JtG);
+  SharedFrameError e;
+  e.t = t;
+  e.ground_cov = ground_->cov;
+  e.cov = B * ground_->cov * B.transpose();
+  e.cov = 0.5 * (e.cov + e.cov.transpose());
+  e.fixes = static_cast<int>(r->fixes.size() - first);
+  for (size_t k = first; k < r->fixes.size(); ++k) {
+    const Cov3 J = io::SharedJacobian(r->fixes[k].T_GB);
+    r->fixes[k].cov += J * e.cov * J.transpose();
+    r->fixes[k].cov = 0.5 * (r->fixes[k].cov + r->fixes[k].cov.transpose());
   }
+  r->shared.push_back(e);
   return true;
 }
 

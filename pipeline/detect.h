@@ -77,12 +77,13 @@ struct FixStats {
   int body_corners_seen = 0;  // corners of the body tags detected
   double body_rms_px = 0.0;   // reprojection RMS of the body fit
   double tilt_deg = 0.0;      // 6-DoF: body z axis to the table normal; planar: 0
-  // Several robots: d fix / d (rvec_CG, tvec_CG) of the planar fit (frontend/planar_pnp.h);
-  // zero when the frame's T_CG was not fitted in this frame (reused: treated as exact).
+  // Several robots: d fix / d (rvec_CG, tvec_CG) of the planar fit (frontend/planar_pnp.h).
   Eigen::Matrix<double, 3, 6> ground_jacobian = Eigen::Matrix<double, 3, 6>::Zero();
 };
 
-// Several robots: a frame whose T_CG was fitted from its ground tags, with >= 1 robot fix.
+// Several robots: a frame with >= 1 robot fix (every such frame: camera.csv's fixes and
+// camera_frames.csv's rows describe the same frames; a T_CG reused from an earlier frame gives
+// that fit's covariance, the rows of frames sharing one fit then correlated, unmodelled).
 // Its error d_g (6-vector of rvec, tvec) moves robot r's fix by G_r d_g (FixStats::
 // ground_jacobian), so two fixes of the frame have the cross-covariance G_a ground_cov G_b^T.
 // camera_frames.csv holds its rigid 2-D part (docs/multi_robot.md "Detection"):
@@ -110,7 +111,7 @@ struct DetectResult {
   // no body tag") and still gives the others' fixes. One-robot maps: both empty.
   std::vector<std::string> robots;
   std::vector<int> fix_robot;
-  std::vector<SharedFrameError> shared;  // frames whose T_CG was fitted in the frame
+  std::vector<SharedFrameError> shared;  // one per frame with a fix
 };
 
 // The per-frame steps after tag detection, in frame order (the ground pose T_CG carries over
