@@ -29,17 +29,13 @@ import math
 import os
 import sys
 
-import matplotlib
-
-matplotlib.use("Agg")
-matplotlib.rcParams["svg.fonttype"] = "none"
-matplotlib.rcParams["pdf.fonttype"] = 42
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+# plot.py sets the backend and the vector-output settings; its palette and truth style are
+# shared so that one robot's figures and the formation's look alike.
+from plot import PALETTE, TRUTH  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-PALETTE = [("#0b3d91", "-"), ("#e69f00", "--"), ("#009e73", "-."), ("#cc79a7", ":"),
-           ("#56b4e9", (0, (5, 1, 1, 1))), ("#d55e00", (0, (1, 1)))]
-TRUTH = {"color": "#9a9a9a", "lw": 3.0, "zorder": 1}
 TEXT_COLUMNS = {"robot", "from", "to"}
 
 
