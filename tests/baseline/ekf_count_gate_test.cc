@@ -85,7 +85,10 @@ TEST(EkfCountGate, SparseFixesOfTheHeldOutFoldsAreAllUsed) {
     o.count_gate_chi2 = 0.0;
     without_gate_gated += RunEkf(run.rig, run.ofs, folds[f].train, o).summary.fixes_gated;
   }
-  EXPECT_GE(without_gate_gated, 8);  // measured 8 (folds 0 and 1): the bug this test holds
+  // The bug this test holds: without the count gate good fixes are gated. How many depends on
+  // where the diverging filter drifts, which the floating-point details of a build change:
+  // measured 8 (folds 0 and 1) with gcc -O2, 5 in the gcc ASan build. Asserted: at least 3.
+  EXPECT_GE(without_gate_gated, 3);
 }
 
 }  // namespace

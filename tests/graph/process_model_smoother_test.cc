@@ -110,14 +110,17 @@ SimRun MakeRun(const Case& c) {
   return run;
 }
 
-// The EKF with the nonlinear extras off that the graph does not model (gate, re-init, the twist
-// ceiling): the same model, the same priors.
+// The EKF with the nonlinear extras off that the graph does not model (gate, count gate,
+// re-init, the twist ceiling): the same model, the same priors. The count gate leaves out a
+// consistent reading with probability 3.4e-4 (one of the ~1800 here in the gcc ASan build),
+// which the graph would keep.
 baseline::EkfOptions LinearGaussianOptions() {
   baseline::EkfOptions o;
   o.bias_model = BiasModel::kAdditive;
   o.bias_additive_rw = 0.5;
   o.bias_additive_sigma0 = 50.0;
   o.gate_chi2 = 0.0;
+  o.count_gate_chi2 = 0.0;
   o.reinit_after_gated = 0;
   o.twist_sigma_max_xy = 0.0;
   o.twist_sigma_max_yaw = 0.0;
