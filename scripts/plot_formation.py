@@ -30,9 +30,9 @@ import os
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-# plot.py sets the backend and the vector-output settings; its palette and truth style are
-# shared so that one robot's figures and the formation's look alike.
-from plot import PALETTE, TRUTH  # noqa: E402
+# plot.py sets the backend and the vector-output settings; its palette, truth style, figure
+# writer and legend are shared so that one robot's figures and the formation's look alike.
+from plot import PALETTE, TRUTH, Writer, legend_outside  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -95,24 +95,6 @@ def at(traj, t):
 def style(i):
     c, ls = PALETTE[i % len(PALETTE)]
     return {"color": c, "ls": ls, "lw": 1.4}
-
-
-class Writer:
-    def __init__(self, out, fmt, dpi):
-        self.out, self.fmt, self.dpi, self.written = out, fmt, dpi, []
-
-    def save(self, fig, stem):
-        p = os.path.join(self.out, f"{stem}.{self.fmt}")
-        fig.savefig(p, dpi=self.dpi, bbox_inches="tight", format=self.fmt)
-        plt.close(fig)
-        self.written.append(p)
-
-
-def legend_outside(ax):
-    h, lab = ax.get_legend_handles_labels()
-    if h:
-        ax.legend(h, lab, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
-                  fontsize=8)
 
 
 def plot_xy(w, title, names, joint, truth, fixes, snapshot):
