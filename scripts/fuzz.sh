@@ -3,7 +3,7 @@
 #   scripts/fuzz.sh [SECONDS_PER_TARGET] [TARGET...]      (default 30 s, every target)
 # Configures a clang build in build-fuzz (FUZZ_BUILD_DIR), builds fuzz_all, replays the
 # regression inputs of tests/regression/<target>/, then runs each target for the given time,
-# one after the other, starting from tests/fuzz_corpus/<target>/ (new corpus units go to
+# JOBS targets at a time, starting from tests/fuzz_corpus/<target>/ (new corpus units go to
 # build-fuzz/corpus/<target>/, not into the repository). A crash, uncaught exception, leak, UB
 # report or timeout (-timeout=10 s per input) is a failure: its input is saved to
 # tests/regression/<target>/ and the script exits 1 after the other targets have run.
@@ -61,26 +61,20 @@ export ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:abort_on_error=1:symbolize=1}
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 LOGS=$BUILD/logs
 mkdir -p "$LOGS"
-failed=()
-summary=()
-tsv=()
-for t in "${TARGETS[@]}"; do
-  exe=$BIN/fuzz_$t
-  [ -x "$exe" ] || { echo "fuzz: no target '$t' (known: ${ALL_TARGETS[*]})" >&2; exit 2; }
-  seeds=$ROOT/tests/fuzz_corpus/$t
-  regress=$ROOT/tests/regression/$t
+# fuzz_one TARGET: replays its regression inputs, fuzzes it, and writes three lines to
+# $LOGS/TARGET.result: the summary line, the TSV line, and "ok" or the failure labels.
+fuzz_one() {
+  local t=$1 exe=$BIN/fuzz_$1 seeds=$ROOT/tests/fuzz_corpus/$1 regress=$ROOT/tests/regression/$1
+  local bad=() rc=0 t0=$SECONDS runs=() took execs cov found summary tsv
   if [ -d "$regress" ] && [ -n "$(ls -A "$regress")" ]; then
     if ! "$exe" -runs=0 "$regress" >"$LOGS/$t.regression.log" 2>&1; then
       echo "fuzz: $t: a regression input fails again (see $LOGS/$t.regression.log)" >&2
-      failed+=("$t(regression)")
+      bad+=("$t(regression)")
     fi
   fi
-  work=$BUILD/corpus/$t
+  local work=$BUILD/corpus/$t
   mkdir -p "$work" "$regress"
   echo "fuzz: $t for ${SECONDS_PER_TARGET}s" >&2
-  rc=0
-  t0=$SECONDS
-  runs=()
   [ -n "${FUZZ_RUNS:-}" ] && runs=(-runs="$FUZZ_RUNS")
   timeout -k 10 $((SECONDS_PER_TARGET + 60)) \
   "$exe" "$work" "$seeds" -max_total_time="$SECONDS_PER_TARGET" -timeout="$TIMEOUT" \
@@ -90,17 +84,40 @@ for t in "${TARGETS[@]}"; do
   execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$LOGS/$t.log" | tail -1)
   cov=$(grep -oE 'cov: [0-9]+' "$LOGS/$t.log" | tail -1 | cut -d' ' -f2)
   if [ "$rc" -ne 0 ]; then
-    failed+=("$t")
+    bad+=("$t")
     found=$(ls -t "$regress" 2>/dev/null | head -1)
-    summary+=("$(printf '%-16s FAILED (exit %d) after %s executions; input: tests/regression/%s/%s; log: %s' \
-      "$t" "$rc" "${execs:-?}" "$t" "$found" "$LOGS/$t.log")")
-    tsv+=("$(printf '%s\tFAILED(exit %d)\t%s\t%s\t%s' "$t" "$rc" "${execs:-?}" "$took" "${cov:-?}")")
+    summary=$(printf '%-16s FAILED (exit %d) after %s executions; input: tests/regression/%s/%s; log: %s' \
+      "$t" "$rc" "${execs:-?}" "$t" "$found" "$LOGS/$t.log")
+    tsv=$(printf '%s\tFAILED(exit %d)\t%s\t%s\t%s' "$t" "$rc" "${execs:-?}" "$took" "${cov:-?}")
   else
-    summary+=("$(printf '%-16s ok  %10s executions in %ss, coverage %s edges' "$t" "${execs:-?}" \
-      "$took" "${cov:-?}")")
-    tsv+=("$(printf '%s\tok\t%s\t%s\t%s' "$t" "${execs:-?}" "$took" "${cov:-?}")")
+    summary=$(printf '%-16s ok  %10s executions in %ss, coverage %s edges' "$t" "${execs:-?}" \
+      "$took" "${cov:-?}")
+    tsv=$(printf '%s\tok\t%s\t%s\t%s' "$t" "${execs:-?}" "$took" "${cov:-?}")
   fi
   rmdir "$regress" 2>/dev/null || true  # leave no empty folder behind
+  printf '%s\n%s\n%s\n' "$summary" "$tsv" "${bad[*]:-ok}" >"$LOGS/$t.result"
+}
+
+# JOBS targets at a time (each libFuzzer process is single-threaded); the summary keeps the
+# order of TARGETS.
+for t in "${TARGETS[@]}"; do
+  [ -x "$BIN/fuzz_$t" ] || { echo "fuzz: no target '$t' (known: ${ALL_TARGETS[*]})" >&2; exit 2; }
+done
+for t in "${TARGETS[@]}"; do
+  rm -f "$LOGS/$t.result"
+  while [ "$(jobs -rp | wc -l)" -ge "$JOBS" ]; do wait -n || true; done
+  fuzz_one "$t" &
+done
+wait
+failed=()
+summary=()
+tsv=()
+for t in "${TARGETS[@]}"; do
+  [ -f "$LOGS/$t.result" ] || { failed+=("$t(no result)"); continue; }
+  mapfile -t r <"$LOGS/$t.result"
+  summary+=("${r[0]}")
+  tsv+=("${r[1]}")
+  [ "${r[2]}" = ok ] || failed+=(${r[2]})
 done
 
 echo

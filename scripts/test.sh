@@ -63,15 +63,18 @@ stage ctest ctest --test-dir "$BUILD" --output-on-failure -j"$JOBS" --timeout 60
 # sanitizers, about 1000 smoother solves (model ranking), 200 rendered frames (renderer
 # Monte Carlo) and 45 rendered chessboard views with 3 calibrations (38 s of CPU with gcc; the
 # renderer runs under ASan in ChessboardRenderer.CornersAreWhereTheModelProjectsThem, calibration
-# in the CalibrateCamera tests). And four more, each the slower twin of a test that runs the
+# in the CalibrateCamera tests). And five more, each the slower twin of a test that runs the
 # same code under ASan (seconds under ASan, 2026-12-23): LabRun.MotionBlurIsCentredOnTheStamp
 # (150; the blur renders in LabRun.DefaultLabError*), TimeOffset.ZeroOffsetEstimatedAsNoise and
 # WindowTimeOffset.ZeroOffsetEstimatedAsNoise (57, 71; the td states in their FiftyMilliseconds
 # twins), RoiTracker.TheRoiPathFindsTheFullFrameTagsWithTheSameCorners (82; the ROI path in
-# RoiTracker.ATagLostByAJump* and DetectLive.*).
+# RoiTracker.ATagLostByAJump* and DetectLive.*), SimulateImagesCli.SigtermWhileRendering* (99; the
+# renderer's staged outputs in FrameRenderer.SimulateImagesThenDetectEndToEnd, the signal cleanup
+# of io/output_set in OutputSetCli.SigtermDuringSmooth* and CalibrateCameraCli.AFailedOrKilled*).
 SAN_SLOW='CrossValidation\.HeldOutNllPicks.*|FrameRenderer\.RenderedFramesGiveFixesConsistentWithPropagatedCovariance|ChessboardTruth\.DefaultDetectorIsUnbiasedOnRenderedViews'
 SAN_SLOW+='|LabRun\.MotionBlurIsCentredOnTheStamp|TimeOffset\.ZeroOffsetEstimatedAsNoise'
 SAN_SLOW+='|WindowTimeOffset\.ZeroOffsetEstimatedAsNoise|RoiTracker\.TheRoiPathFindsTheFullFrameTagsWithTheSameCorners'
+SAN_SLOW+='|SimulateImagesCli\.SigtermWhileRenderingLeavesEveryStagedFileAsItWas'
 SAN_EXCLUDE=${SAN_EXCLUDE-"^($SAN_SLOW)\$"}
 if [ -n "$SAN_EXCLUDE" ]; then
   stage sanitize scripts/sanitize.sh -E "$SAN_EXCLUDE"
