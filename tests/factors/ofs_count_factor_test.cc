@@ -8,18 +8,12 @@
 #include <gtest/gtest.h>
 
 #include "factors/se2_manifold.h"
+#include "tests/test_sensors.h"
 
 namespace ofsfuse::factors {
 namespace {
 
-OfsSensor Sensor(double px, double py, double beta, int h) {
-  OfsSensor s;
-  s.p_B = Eigen::Vector2d(px, py);
-  s.mount_angle_rad = beta;
-  s.scale_m_per_count = 5e-4;
-  s.handedness = h;
-  return s;
-}
+using testutil::Sensor;
 
 // Pure rotation theta = 0.01 about B's origin, sensor at (0, 0.259), beta = 0, right-handed:
 // counts = theta J p / k = 0.01 (-0.259, 0) / 5e-4 = (-5.18, 0).

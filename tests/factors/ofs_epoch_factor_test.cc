@@ -8,18 +8,12 @@
 #include <vector>
 
 #include "core/se2.h"
+#include "tests/test_sensors.h"
 
 namespace ofsfuse::factors {
 namespace {
 
-OfsSensor Sensor(double px, double py, double beta, int h) {
-  OfsSensor s;
-  s.p_B = Eigen::Vector2d(px, py);
-  s.mount_angle_rad = beta;
-  s.scale_m_per_count = 5e-4;
-  s.handedness = h;
-  return s;
-}
+using testutil::Sensor;
 
 // Three sensors, each with a used and a down-weighted model (entry 2 i + u, as the builder's),
 // non-diagonal S.

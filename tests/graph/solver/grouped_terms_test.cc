@@ -20,18 +20,12 @@
 #include "graph/solver/marginalization.h"
 #include "graph/solver/sparse_lm.h"
 #include "tests/graph/solver/linear_term.h"
+#include "tests/test_sensors.h"
 
 namespace ofsfuse::solver {
 namespace {
 
-OfsSensor Sensor(double px, double py, double beta, int h) {
-  OfsSensor s;
-  s.p_B = Eigen::Vector2d(px, py);
-  s.mount_angle_rad = beta;
-  s.scale_m_per_count = 5e-4;
-  s.handedness = h;
-  return s;
-}
+using testutil::Sensor;
 
 // 40 poses on a curve at 100 Hz, 3 sensors with scale biases (one node per 10 epochs), counts
 // from the truth with a 3 % scale error, noise of 0.5 counts and every 7th reading 8 counts off
