@@ -58,8 +58,8 @@ std::string CommandLine() {
 }
 
 // A multi-robot folder (rig_<robot>.yaml): detection when it has frames and no camera.csv, the
-// joint smoother, each robot alone, the metrics and the figures (pipeline/multi_robot.h). No KF,
-// EKF or report.html for several robots yet.
+// joint smoother, each robot alone, the metrics, the figures and report.html
+// (pipeline/multi_robot.h). No KF or EKF for several robots yet.
 void RunMultiRobotFolder(RunArgs& a) {
   const pipeline::MultiRobotFolder folder = pipeline::ScanMultiRobotFolder(a.dir);
   const std::string out_dir = a.options.out_dir.empty() ? a.dir + "/out" : a.options.out_dir;
@@ -73,8 +73,11 @@ void RunMultiRobotFolder(RunArgs& a) {
   const pipeline::MultiRobotRun run = pipeline::WriteMultiRobotRun(
       folder, out_dir, o, a.options.detect, a.quiet ? nullptr : &std::cerr, &std::cout);
   if (!a.no_report) {
-    const std::string figures = pipeline::WriteMultiRobotFigures(run, out_dir, a.options.python);
-    if (!a.quiet) std::fprintf(stderr, "run: figures in %s\n", figures.c_str());
+    const std::string report = pipeline::WriteMultiRobotReport(run, out_dir, a.options.python);
+    if (!a.quiet) {
+      std::fprintf(stderr, "run: report %s (figures in %s/figures)\n", report.c_str(),
+                   out_dir.c_str());
+    }
   }
   for (const std::string& w : run.joint.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
 }

@@ -425,22 +425,23 @@ MultiRobotRun WriteMultiRobotRun(const MultiRobotFolder& folder, const std::stri
   return run;
 }
 
-std::string WriteMultiRobotFigures(const MultiRobotRun& run, const std::string& out_dir,
+std::string WriteMultiRobotReport(const MultiRobotRun& run, const std::string& out_dir,
                                    const std::string& python) {
   const std::string script = FindScript("plot_formation.py", "OFSFUSE_FORMATION_SCRIPT");
   if (script.empty()) {
     throw std::runtime_error("scripts/plot_formation.py not found (set OFSFUSE_FORMATION_SCRIPT, "
                              "or --no-report); the CSV outputs in " + out_dir + " are complete");
   }
-  const std::string figures = Join(out_dir, "figures");
+  const std::string figures = Join(out_dir, "figures"), html = Join(out_dir, "report.html");
   const int rc = RunPythonScript(python, script,
                                  {"--run", run.folder.dir, "--results", out_dir, "--out", figures,
-                                  "--title", fs::path(run.folder.dir).filename().string()});
+                                  "--title", fs::path(run.folder.dir).filename().string(),
+                                  "--html", html});
   if (rc != 0) {
     throw std::runtime_error(fmt::format("figures: '{} {}' failed (status {}); the CSV outputs in "
                                          "{} are complete", python, script, rc, out_dir));
   }
-  return figures;
+  return html;
 }
 
 std::string MultiRobotTable(const MultiRobotRun& run) {

@@ -89,12 +89,13 @@ std::vector<std::string> MultiRobotOutputPaths(const std::string& out_dir,
 void StageMultiRobotOutputs(const std::string& out_dir, const MultiRobotRun& run,
                             io::OutputSet* out);
 
-// The figures of `ofsfuse run` on a multi-robot folder (the report's, for several robots):
-// scripts/plot_formation.py (pipeline::FindScript, $OFSFUSE_FORMATION_SCRIPT) run by `python`
-// into OUT/figures: every robot in one XY figure, the relative pose errors against truth over
-// time, the formation's shape over time (docs/multi_robot.md "Report"). Returns the folder;
-// std::runtime_error when the script is missing or fails (the CSV outputs are complete then).
-std::string WriteMultiRobotFigures(const MultiRobotRun& run, const std::string& out_dir,
+// The report of `ofsfuse run` on a multi-robot folder: scripts/plot_formation.py
+// (pipeline::FindScript, $OFSFUSE_FORMATION_SCRIPT) run by `python` writes the figures into
+// OUT/figures (every robot in one XY figure, the relative pose errors against truth over time,
+// the formation's shape over time) and OUT/report.html (metrics.json's tables and the figures,
+// docs/multi_robot.md "Report"). Returns the report's path; std::runtime_error when the script
+// is missing or fails (the CSV outputs are complete then).
+std::string WriteMultiRobotReport(const MultiRobotRun& run, const std::string& out_dir,
                                    const std::string& python);
 
 // The metrics table printed by `ofsfuse run` (per pair, then per robot).

@@ -3,7 +3,7 @@
 with rig_<robot>.yaml files.
 
     plot_formation.py --run DIR --results OUT --out PLOTS [--format png|pdf|svg] [--dpi N]
-                      [--title TEXT]
+                      [--title TEXT] [--html REPORT]
 
 Reads OUT/traj_<robot>.csv (joint), OUT/independent_<robot>.csv, OUT/relative.csv and, when
 the folder has them, DIR/truth_<robot>.csv and the fixes (DIR/camera.csv, else OUT/camera.csv,
@@ -18,12 +18,17 @@ with the robot column). Writes into PLOTS:
   formation_summary.json  per pair the relative xy RMSE recomputed here from relative.csv and the
                        independent trajectories at the truth's epochs (the same quantities as
                        metrics.json, a check that the figures plot what the metrics measure)
+and with --html REPORT (png or svg figures) one self-contained page: OUT/metrics.json's relative
+and absolute tables (joint against independent smoothers), the figures embedded, the number of
+camera-frame corrections and the output files (written to REPORT.tmp, then renamed).
 The written files are printed on stdout. Needs Debian's python3-numpy and python3-matplotlib.
 Exit 2 with a message naming the file for a missing or malformed input.
 """
 import argparse
+import base64
 import csv
 import glob
+import html
 import json
 import math
 import os
@@ -33,6 +38,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 # plot.py sets the backend and the vector-output settings; its palette, truth style, figure
 # writer and legend are shared so that one robot's figures and the formation's look alike.
 from plot import PALETTE, TRUTH, Writer, legend_outside  # noqa: E402
+from report import CSS  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -208,6 +214,86 @@ def plot_shape(w, title, names, joint, truth):
     w.save(fig, "formation_shape")
 
 
+def cells(row, keys, tag="td"):
+    return "<tr>" + "".join(f"<{tag}>{html.escape(str(row[k]) if k in row else '-')}</{tag}>"
+                            for k in keys) + "</tr>"
+
+
+def fmt_metrics(m, prec):
+    """The metrics' numbers at prec decimals (names kept as text)."""
+    return {k: (f"{v:.{prec}f}" if isinstance(v, float) else v) for k, v in m.items()}
+
+
+def write_html(path, title, names, results, figures, corrections):
+    """The formation report (--html): the tables of OUT/metrics.json and the figures."""
+    mp = os.path.join(results, "metrics.json")
+    metrics = None
+    if os.path.isfile(mp):
+        try:
+            with open(mp, encoding="utf-8") as f:
+                metrics = json.load(f)
+        except (OSError, ValueError) as e:
+            fail(f"{mp}: {e}")
+    p = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+         f"<title>ofsfuse formation report: {html.escape(title)}</title>",
+         f"<style>{CSS}</style></head><body>",
+         f"<h1>Formation report: {html.escape(title)}</h1>",
+         f"<p>{len(names)} robots ({html.escape(', '.join(names))}), one joint smoother with a "
+         f"camera-to-ground correction per frame ({corrections} frames), compared with each robot "
+         "smoothed alone (independent).</p>"]
+    if metrics is None:
+        p.append("<p>No truth in the run folder: no error tables (metrics.json).</p>")
+    else:
+        p.append("<h2>Relative poses (<code>to</code> in the <code>from</code> robot's frame)</h2>")
+        keys = ["from", "to", "epochs", "relative_rmse_xy_mm", "independent_relative_rmse_xy_mm",
+                "ratio_xy", "relative_rmse_yaw_deg", "independent_relative_rmse_yaw_deg",
+                "relative_nees"]
+        heads = {"from": "from", "to": "to", "epochs": "epochs",
+                 "relative_rmse_xy_mm": "joint xy RMSE mm",
+                 "independent_relative_rmse_xy_mm": "independent xy RMSE mm",
+                 "ratio_xy": "joint / independent", "relative_rmse_yaw_deg": "joint yaw RMSE deg",
+                 "independent_relative_rmse_yaw_deg": "independent yaw RMSE deg",
+                 "relative_nees": "NEES (3)"}
+        p.append('<table id="relative"><thead>' + cells(heads, keys, "th") + "</thead><tbody>")
+        p += [cells(fmt_metrics(r, 3), keys) for r in metrics.get("pairs", [])]
+        p.append("</tbody></table>")
+        p.append("<h2>Absolute poses</h2>")
+        keys = ["robot", "absolute_rmse_xy_mm", "independent_absolute_rmse_xy_mm",
+                "absolute_rmse_yaw_deg", "independent_absolute_rmse_yaw_deg", "absolute_nees"]
+        heads = {"robot": "robot", "absolute_rmse_xy_mm": "joint xy RMSE mm",
+                 "independent_absolute_rmse_xy_mm": "independent xy RMSE mm",
+                 "absolute_rmse_yaw_deg": "joint yaw RMSE deg",
+                 "independent_absolute_rmse_yaw_deg": "independent yaw RMSE deg",
+                 "absolute_nees": "NEES (3)"}
+        p.append('<table id="absolute"><thead>' + cells(heads, keys, "th") + "</thead><tbody>")
+        p += [cells(fmt_metrics(r, 3), keys) for r in metrics.get("robots", [])]
+        p.append("</tbody></table>")
+    p.append("<h2>Figures</h2>")
+    out_dir = os.path.dirname(os.path.abspath(path))
+    for f in figures:
+        ext = os.path.splitext(f)[1]
+        if ext not in (".png", ".svg"):
+            continue
+        with open(f, "rb") as fh:
+            data = base64.b64encode(fh.read()).decode("ascii")
+        mime = "image/png" if ext == ".png" else "image/svg+xml"
+        rel = os.path.relpath(f, out_dir)
+        stem = os.path.splitext(os.path.basename(f))[0]
+        p.append(f'<figure id="{html.escape(stem)}"><img alt="{html.escape(stem)}" '
+                 f'src="data:{mime};base64,{data}"><figcaption><a href="{html.escape(rel)}">'
+                 f"{html.escape(rel)}</a></figcaption></figure>")
+    files = sorted(f for f in os.listdir(results)
+                   if os.path.isfile(os.path.join(results, f)) and not f.endswith(".tmp"))
+    rel_results = os.path.relpath(results, out_dir)
+    p.append("<p>Output files: " + ", ".join(
+        f'<a href="{html.escape(os.path.normpath(os.path.join(rel_results, f)))}">{html.escape(f)}</a>'
+        for f in files) + "</p></body></html>")
+    tmp = path + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write("\n".join(p) + "\n")
+    os.replace(tmp, path)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--run", required=True, help="the multi-robot run folder (rig_<robot>.yaml)")
@@ -217,7 +303,10 @@ def main():
     p.add_argument("--dpi", type=int, default=150)
     p.add_argument("--title", default="formation")
     p.add_argument("--snapshot", type=float, default=10.0, help="s between formation polygons")
+    p.add_argument("--html", help="also write this self-contained report page (png or svg)")
     a = p.parse_args()
+    if a.html and a.format == "pdf":
+        fail("--html embeds the figures: use --format png or svg")
     names = sorted(os.path.basename(f)[4:-5] for f in glob.glob(os.path.join(a.run, "rig_*.yaml")))
     if len(names) < 2:
         fail(f"{a.run}: fewer than two rig_<robot>.yaml files (not a multi-robot folder)")
@@ -250,6 +339,11 @@ def main():
     with open(sp, "w") as f:
         json.dump(summary, f, indent=1)
     w.written.append(sp)
+    if a.html:
+        corr = os.path.join(a.results, "camera_correction.csv")
+        n_corr = read_csv(corr)["t"].size if os.path.isfile(corr) else 0
+        write_html(a.html, a.title, names, a.results, w.written, n_corr)
+        w.written.append(a.html)
     for f in w.written:
         print(f)
 

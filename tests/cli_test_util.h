@@ -35,6 +35,33 @@ inline std::string Slurp(const fs::path& path) {
   return ss.str();
 }
 
+// RFC 4648 base64 (the data: URIs of the reports) decoded; stops at the first '=' or non-alphabet
+// character.
+inline std::string Base64Decode(const std::string& in) {
+  auto value = [](char c) -> int {
+    if (c >= 'A' && c <= 'Z') return c - 'A';
+    if (c >= 'a' && c <= 'z') return c - 'a' + 26;
+    if (c >= '0' && c <= '9') return c - '0' + 52;
+    if (c == '+') return 62;
+    if (c == '/') return 63;
+    return -1;
+  };
+  std::string out;
+  unsigned bits = 0;
+  int n = 0;
+  for (const char c : in) {
+    const int v = value(c);
+    if (v < 0) break;
+    bits = (bits << 6) | static_cast<unsigned>(v);
+    n += 6;
+    if (n >= 8) {
+      n -= 8;
+      out.push_back(static_cast<char>((bits >> n) & 0xFFu));
+    }
+  }
+  return out;
+}
+
 inline void Put(const fs::path& path, const std::string& text) {
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   out << text;

@@ -9,6 +9,8 @@
 #include <nlohmann/json.hpp>
 #include <string>
 
+#include <fmt/format.h>
+
 #include "tests/cli_test_util.h"
 
 namespace ofsfuse {
@@ -44,6 +46,46 @@ TEST(PlotFormationScript, RunWritesTheFiguresAndTheirErrorsAreTheMetrics) {
       const double a = s["pairs"][k][key].get<double>(), b = m["pairs"][k][key].get<double>();
       EXPECT_NEAR(a, b, 1e-9 * b) << key;  // the same sums in another order
     }
+  }
+  // report.html (report.py --check, the project's HTML reader): well-formed, the relative and
+  // absolute tables hold metrics.json's numbers, and each figure is embedded byte for byte.
+  std::string check, cerr_text;
+  ASSERT_EQ(testutil::Sh("/usr/bin/python3 " + std::string(OFSFUSE_SOURCE_DIR) +
+                             "/scripts/report.py --check " + (d / "out" / "report.html").string(),
+                         &check, &cerr_text),
+            0)
+      << check << cerr_text;
+  const nlohmann::json h = nlohmann::json::parse(check);
+  EXPECT_TRUE(h["errors"].empty()) << h["errors"];
+  ASSERT_EQ(h["tables"].size(), 2u);
+  const nlohmann::json& rel = h["tables"][0];
+  ASSERT_EQ(rel.size(), 4u);  // header + 3 pairs
+  EXPECT_EQ(rel[0][3], "joint xy RMSE mm");
+  for (size_t k = 0; k < 3; ++k) {
+    EXPECT_EQ(rel[k + 1][0], m["pairs"][k]["from"]);
+    EXPECT_EQ(rel[k + 1][1], m["pairs"][k]["to"]);
+    EXPECT_EQ(std::stod(rel[k + 1][3].get<std::string>()),
+              std::stod(fmt::format("{:.3f}", m["pairs"][k]["relative_rmse_xy_mm"].get<double>())));
+    EXPECT_EQ(std::stod(rel[k + 1][4].get<std::string>()),
+              std::stod(fmt::format("{:.3f}",
+                                    m["pairs"][k]["independent_relative_rmse_xy_mm"].get<double>())));
+  }
+  const nlohmann::json& ab = h["tables"][1];
+  ASSERT_EQ(ab.size(), 4u);  // header + 3 robots
+  for (size_t k = 0; k < 3; ++k) {
+    EXPECT_EQ(ab[k + 1][0], m["robots"][k]["robot"]);
+    EXPECT_EQ(std::stod(ab[k + 1][1].get<std::string>()),
+              std::stod(fmt::format("{:.3f}", m["robots"][k]["absolute_rmse_xy_mm"].get<double>())));
+  }
+  ASSERT_EQ(h["images"].size(), 3u);
+  const std::string prefix = "data:image/png;base64,";
+  for (size_t k = 0; k < 3; ++k) {
+    const std::string src = h["images"][k];
+    ASSERT_EQ(src.rfind(prefix, 0), 0u) << src.substr(0, 40);
+    const char* f[3] = {"formation_xy.png", "relative_errors.png", "formation_shape.png"};
+    EXPECT_EQ(testutil::Base64Decode(src.substr(prefix.size())),
+              Slurp(d / "out" / "figures" / f[k]))
+        << f[k];
   }
   // SVG is text: the titles name what is drawn.
   std::string sout, serr;
