@@ -9,10 +9,13 @@
 #include <stdexcept>
 #include <utility>
 
+#include "baseline/ekf.h"
+#include "baseline/thesis_kf.h"
 #include "core/error.h"
-#include "io/files.h"
 #include "graph/graph_builder.h"
+#include "io/files.h"
 #include "io/robots.h"
+#include "pipeline/model_settings.h"
 #include "pipeline/run.h"
 
 namespace ofsfuse::pipeline {
@@ -86,16 +89,33 @@ nlohmann::json Metrics(const MultiRobotRun& run, const std::vector<Trajectory>& 
     const SE2d rel_true = truth[r.from].points[ia].T_GB.Between(truth[r.to].points[ib].T_GB);
     joint_rel[{r.from, r.to}].Add(r.T, rel_true, run.joint.relative_has_cov ? &r.cov : nullptr);
   }
+  // b in a's frame from two per-robot estimates, against the truth.
+  auto difference = [&truth](int a, int b, const Trajectory& ea, const Trajectory& eb) {
+    Errors e;
+    for (const TrajectoryPoint& p : ea.points) {
+      const int kb = PointAt(eb, p.t), ta = PointAt(truth[a], p.t), tb = PointAt(truth[b], p.t);
+      if (kb < 0 || ta < 0 || tb < 0) continue;
+      e.Add(p.T_GB.Between(eb.points[kb].T_GB),
+            truth[a].points[ta].T_GB.Between(truth[b].points[tb].T_GB), nullptr);
+    }
+    return e;
+  };
+  // Errors of each robot's own estimate (traj) against its truth.
+  auto absolute = [&truth](int r, const Trajectory& traj) {
+    Errors e;
+    for (const TrajectoryPoint& p : traj.points) {
+      const int k = PointAt(truth[r], p.t);
+      if (k >= 0) e.Add(p.T_GB, truth[r].points[k].T_GB, traj.has_cov ? &p.cov : nullptr);
+    }
+    return e;
+  };
+  const bool baselines = run.kf.size() == static_cast<size_t>(n) &&
+                         std::none_of(run.kf.begin(), run.kf.end(),
+                                      [](const Trajectory& t) { return t.points.empty(); });
   for (int a = 0; a < n; ++a) {
     for (int b = a + 1; b < n; ++b) {
-      Errors ind;
-      const Trajectory &ea = run.independent[a].trajectory, &eb = run.independent[b].trajectory;
-      for (const TrajectoryPoint& p : ea.points) {
-        const int kb = PointAt(eb, p.t), ta = PointAt(truth[a], p.t), tb = PointAt(truth[b], p.t);
-        if (kb < 0 || ta < 0 || tb < 0) continue;
-        ind.Add(p.T_GB.Between(eb.points[kb].T_GB),
-                truth[a].points[ta].T_GB.Between(truth[b].points[tb].T_GB), nullptr);
-      }
+      const Errors ind =
+          difference(a, b, run.independent[a].trajectory, run.independent[b].trajectory);
       const Errors& j = joint_rel[{a, b}];
       nlohmann::json pj = {{"from", names[a]},
                            {"to", names[b]},
@@ -107,26 +127,32 @@ nlohmann::json Metrics(const MultiRobotRun& run, const std::vector<Trajectory>& 
                            {"ratio_xy", ind.rmse_xy_mm() > 0 ? j.rmse_xy_mm() / ind.rmse_xy_mm()
                                                              : 0.0}};
       if (run.joint.relative_has_cov) pj["relative_nees"] = j.nees();
+      if (baselines) {
+        pj["kf_relative_rmse_xy_mm"] = difference(a, b, run.kf[a], run.kf[b]).rmse_xy_mm();
+        pj["ekf_rts_relative_rmse_xy_mm"] = difference(a, b, run.ekf[a], run.ekf[b]).rmse_xy_mm();
+      }
       pairs.push_back(pj);
     }
   }
   for (int r = 0; r < n; ++r) {
-    Errors joint, ind;
     const Trajectory& tj = run.joint.trajectories[r];
-    for (const TrajectoryPoint& p : tj.points) {
-      const int k = PointAt(truth[r], p.t);
-      if (k >= 0) joint.Add(p.T_GB, truth[r].points[k].T_GB, tj.has_cov ? &p.cov : nullptr);
-    }
-    for (const TrajectoryPoint& p : run.independent[r].trajectory.points) {
-      const int k = PointAt(truth[r], p.t);
-      if (k >= 0) ind.Add(p.T_GB, truth[r].points[k].T_GB, nullptr);
-    }
+    const Errors joint = absolute(r, tj);
+    Trajectory alone = run.independent[r].trajectory;
+    alone.has_cov = false;
+    const Errors ind = absolute(r, alone);
     nlohmann::json rj = {{"robot", names[r]},
                          {"absolute_rmse_xy_mm", joint.rmse_xy_mm()},
                          {"independent_absolute_rmse_xy_mm", ind.rmse_xy_mm()},
                          {"absolute_rmse_yaw_deg", joint.rmse_yaw_deg()},
                          {"independent_absolute_rmse_yaw_deg", ind.rmse_yaw_deg()}};
     if (tj.has_cov) rj["absolute_nees"] = joint.nees();
+    if (baselines) {
+      const Errors kf = absolute(r, run.kf[r]), ekf = absolute(r, run.ekf[r]);
+      rj["kf_absolute_rmse_xy_mm"] = kf.rmse_xy_mm();
+      rj["kf_absolute_rmse_yaw_deg"] = kf.rmse_yaw_deg();
+      rj["ekf_rts_absolute_rmse_xy_mm"] = ekf.rmse_xy_mm();
+      rj["ekf_rts_absolute_rmse_yaw_deg"] = ekf.rmse_yaw_deg();
+    }
     robots.push_back(rj);
   }
   return {{"pairs", pairs}, {"robots", robots}};
@@ -343,6 +369,23 @@ MultiRobotRun RunMultiRobot(const MultiRobotFolder& folder,
     if (log) *log << "run: robot " << folder.names[r] << " alone (independent smoother)\n";
     run.independent.push_back(graph::BatchSmoother(alone).Solve(in[r].rig, in[r].log, in[r].fixes));
   }
+  baseline::EkfOptions ekf = EkfWithSharedModel(options, baseline::EkfOptions());
+  ekf.rts = true;
+  for (int r = 0; r < n; ++r) {
+    const Trajectory& own = run.independent[r].trajectory;
+    const bool fixed = std::any_of(in[r].fixes.begin(), in[r].fixes.end(), [&](const CameraFix& f) {
+      return !own.points.empty() && f.t >= own.points.front().t && f.t <= own.points.back().t;
+    });
+    if (!fixed) {
+      if (log) *log << "run: robot " << folder.names[r] << ": no fix inside its log, no KF / EKF\n";
+      run.kf.emplace_back();
+      run.ekf.emplace_back();
+      continue;
+    }
+    if (log) *log << "run: robot " << folder.names[r] << ": thesis KF, EKF+RTS\n";
+    run.kf.push_back(baseline::RunThesisKf(in[r].rig, in[r].log, in[r].fixes));
+    run.ekf.push_back(baseline::RunEkf(in[r].rig, in[r].log, in[r].fixes, ekf).best());
+  }
   run.has_truth = std::all_of(folder.truth.begin(), folder.truth.end(),
                               [](const std::string& t) { return !t.empty(); });
   if (run.has_truth) {
@@ -359,8 +402,9 @@ std::vector<std::string> MultiRobotOutputPaths(const std::string& out_dir,
                                 Join(out_dir, "camera_correction.csv"),
                                 Join(out_dir, "metrics.json")};
   for (const std::string& n : folder.names) {
-    p.push_back(Join(out_dir, "traj_" + n + ".csv"));
-    p.push_back(Join(out_dir, "independent_" + n + ".csv"));
+    for (const char* kind : {"traj_", "independent_", "kf_", "ekf_"}) {
+      p.push_back(Join(out_dir, kind + n + ".csv"));
+    }
   }
   if (folder.detects()) {
     p.push_back(Join(out_dir, "camera.csv"));
@@ -388,6 +432,12 @@ void StageMultiRobotOutputs(const std::string& out_dir, const MultiRobotRun& run
     out->Stage(tj, io::TrajectoryCsvText(tj, run.joint.trajectories[r]));
     const std::string ti = Join(out_dir, "independent_" + names[r] + ".csv");
     out->Stage(ti, io::TrajectoryCsvText(ti, run.independent[r].trajectory));
+    const std::string tk = Join(out_dir, "kf_" + names[r] + ".csv"),
+                      te = Join(out_dir, "ekf_" + names[r] + ".csv");
+    if (r < run.kf.size() && !run.kf[r].points.empty()) {
+      out->Stage(tk, io::TrajectoryCsvText(tk, run.kf[r]));
+      out->Stage(te, io::TrajectoryCsvText(te, run.ekf[r]));
+    }
   }
   if (run.has_truth) out->Stage(Join(out_dir, "metrics.json"), run.metrics.dump(1) + "\n");
   if (run.folder.detects()) {
@@ -452,21 +502,27 @@ std::string MultiRobotTable(const MultiRobotRun& run) {
                    run.joint.fixes_independent, run.joint.solver.iterations,
                    run.joint.solver.solve_time_s);
   if (!run.has_truth) return s;
-  s += "pair        relative xy RMSE mm: joint  independent  ratio   NEES (3)\n";
+  // A metric's value at 3 decimals, "-" where the metrics do not hold it (no baseline run).
+  auto num = [](const nlohmann::json& j, const char* key) {
+    return j.contains(key) ? fmt::format("{:.3f}", j[key].get<double>()) : std::string("-");
+  };
+  s += "pair        relative xy RMSE mm: joint  independent  ratio   NEES (3)  EKF+RTS  thesis KF\n";
   for (const auto& p : run.metrics["pairs"]) {
-    s += fmt::format("{:>4} -> {:<4}                {:7.3f}  {:11.3f}  {:5.3f}   {}\n",
+    s += fmt::format("{:>4} -> {:<4}                {:7.3f}  {:11.3f}  {:5.3f}   {:>8}  {:>7}  {:>9}\n",
                      p["from"].get<std::string>(), p["to"].get<std::string>(),
                      p["relative_rmse_xy_mm"].get<double>(),
                      p["independent_relative_rmse_xy_mm"].get<double>(),
                      p["ratio_xy"].get<double>(),
                      p.contains("relative_nees") ? fmt::format("{:.2f}", p["relative_nees"].get<double>())
-                                                 : "-");
+                                                 : "-",
+                     num(p, "ekf_rts_relative_rmse_xy_mm"), num(p, "kf_relative_rmse_xy_mm"));
   }
-  s += "robot       absolute xy RMSE mm: joint  independent\n";
+  s += "robot       absolute xy RMSE mm: joint  independent  EKF+RTS  thesis KF\n";
   for (const auto& r : run.metrics["robots"]) {
-    s += fmt::format("{:<12}                {:7.3f}  {:11.3f}\n", r["robot"].get<std::string>(),
-                     r["absolute_rmse_xy_mm"].get<double>(),
-                     r["independent_absolute_rmse_xy_mm"].get<double>());
+    s += fmt::format("{:<12}                {:7.3f}  {:11.3f}  {:>7}  {:>9}\n",
+                     r["robot"].get<std::string>(), r["absolute_rmse_xy_mm"].get<double>(),
+                     r["independent_absolute_rmse_xy_mm"].get<double>(),
+                     num(r, "ekf_rts_absolute_rmse_xy_mm"), num(r, "kf_absolute_rmse_xy_mm"));
   }
   return s;
 }

@@ -59,6 +59,10 @@ struct MultiRobotRun {
   graph::MultiRobotResult joint;
   std::vector<graph::BatchSmootherResult> independent;  // each robot alone (its fixes' marginal
                                                         // covariance, camera.csv's)
+  // The baselines, each robot alone on the same fixes: the thesis KF and EKF+RTS (the EKF with
+  // the smoother's shared model, as `ofsfuse run` on one robot). Empty for a robot without a
+  // fix inside its log.
+  std::vector<Trajectory> kf, ekf;
   bool has_truth = false;
   nlohmann::json metrics;  // metrics.json (with truth)
   // folder.detects(): the detected fixes and frames (OUT/camera.csv, OUT/camera_frames.csv).

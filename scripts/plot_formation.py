@@ -247,24 +247,29 @@ def write_html(path, title, names, results, figures, corrections):
         p.append("<h2>Relative poses (<code>to</code> in the <code>from</code> robot's frame)</h2>")
         keys = ["from", "to", "epochs", "relative_rmse_xy_mm", "independent_relative_rmse_xy_mm",
                 "ratio_xy", "relative_rmse_yaw_deg", "independent_relative_rmse_yaw_deg",
-                "relative_nees"]
+                "relative_nees", "ekf_rts_relative_rmse_xy_mm", "kf_relative_rmse_xy_mm"]
         heads = {"from": "from", "to": "to", "epochs": "epochs",
                  "relative_rmse_xy_mm": "joint xy RMSE mm",
                  "independent_relative_rmse_xy_mm": "independent xy RMSE mm",
                  "ratio_xy": "joint / independent", "relative_rmse_yaw_deg": "joint yaw RMSE deg",
                  "independent_relative_rmse_yaw_deg": "independent yaw RMSE deg",
-                 "relative_nees": "NEES (3)"}
+                 "relative_nees": "NEES (3)",
+                 "ekf_rts_relative_rmse_xy_mm": "EKF+RTS xy RMSE mm",
+                 "kf_relative_rmse_xy_mm": "thesis KF xy RMSE mm"}
         p.append('<table id="relative"><thead>' + cells(heads, keys, "th") + "</thead><tbody>")
         p += [cells(fmt_metrics(r, 3), keys) for r in metrics.get("pairs", [])]
         p.append("</tbody></table>")
         p.append("<h2>Absolute poses</h2>")
         keys = ["robot", "absolute_rmse_xy_mm", "independent_absolute_rmse_xy_mm",
-                "absolute_rmse_yaw_deg", "independent_absolute_rmse_yaw_deg", "absolute_nees"]
+                "absolute_rmse_yaw_deg", "independent_absolute_rmse_yaw_deg", "absolute_nees",
+                "ekf_rts_absolute_rmse_xy_mm", "kf_absolute_rmse_xy_mm"]
         heads = {"robot": "robot", "absolute_rmse_xy_mm": "joint xy RMSE mm",
                  "independent_absolute_rmse_xy_mm": "independent xy RMSE mm",
                  "absolute_rmse_yaw_deg": "joint yaw RMSE deg",
                  "independent_absolute_rmse_yaw_deg": "independent yaw RMSE deg",
-                 "absolute_nees": "NEES (3)"}
+                 "absolute_nees": "NEES (3)",
+                 "ekf_rts_absolute_rmse_xy_mm": "EKF+RTS xy RMSE mm",
+                 "kf_absolute_rmse_xy_mm": "thesis KF xy RMSE mm"}
         p.append('<table id="absolute"><thead>' + cells(heads, keys, "th") + "</thead><tbody>")
         p += [cells(fmt_metrics(r, 3), keys) for r in metrics.get("robots", [])]
         p.append("</tbody></table>")

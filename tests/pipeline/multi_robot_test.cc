@@ -1,6 +1,6 @@
 // Multi-robot run folders (pipeline/multi_robot.h) through the CLI: `simulate --robots 3`
-// writes the documented layout, `run` writes relative.csv, the per-robot trajectories, the
-// corrections and metrics.json; the outside checker (shared/tools/check_run.py) reads every
+// writes the documented layout, `run` writes relative.csv, the per-robot trajectories (joint,
+// alone, thesis KF, EKF+RTS), the corrections and metrics.json; the outside checker (shared/tools/check_run.py) reads every
 // per-robot file as its one-robot kind; missing or malformed files exit 2 naming the file.
 #include "pipeline/multi_robot.h"
 
@@ -53,15 +53,27 @@ TEST(MultiRobotCli, SimulateThenRunWritesRelativeAndMetrics) {
     EXPECT_LT(p["relative_rmse_xy_mm"].get<double>(), 11.0);
     EXPECT_GT(p["independent_relative_rmse_xy_mm"].get<double>(), 0.0);
     EXPECT_TRUE(p.contains("relative_nees"));
+    // The baselines' difference (each robot's thesis KF, EKF+RTS): the smoother beats the KF,
+    // the project's yardstick (measured joint 2.4-5.5 mm against KF 4.7-7.5 mm).
+    EXPECT_LT(p["relative_rmse_xy_mm"].get<double>(), p["kf_relative_rmse_xy_mm"].get<double>());
+    EXPECT_GT(p["ekf_rts_relative_rmse_xy_mm"].get<double>(), 0.0);
   }
   ASSERT_EQ(m["robots"].size(), 3u);
+  for (const auto& r : m["robots"]) {
+    // Measured joint 2.8-4.1 mm against the thesis KF 4.1-5.5 mm and EKF+RTS 2.7-4.2 mm.
+    EXPECT_LT(r["absolute_rmse_xy_mm"].get<double>(), r["kf_absolute_rmse_xy_mm"].get<double>());
+    EXPECT_GT(r["ekf_rts_absolute_rmse_xy_mm"].get<double>(), 0.0);
+  }
+  EXPECT_NE(r.out.find("thesis KF"), std::string::npos) << r.out;
   // The outside checker reads every per-robot file as its one-robot kind.
   if (testutil::CheckRunAvailable()) {
     std::string report;
     EXPECT_EQ(testutil::CheckRun("rig", d / "run" / "rig_r1.yaml", &report), 0) << report;
     EXPECT_EQ(testutil::CheckRun("ofs", d / "run" / "ofs_r1.csv", &report), 0) << report;
     EXPECT_EQ(testutil::CheckRun("traj", d / "run" / "truth_r1.csv", &report), 0) << report;
-    EXPECT_EQ(testutil::CheckRun("traj", d / "out" / "traj_r2.csv", &report), 0) << report;
+    for (const char* f : {"traj_r2.csv", "kf_r0.csv", "ekf_r1.csv"}) {
+      EXPECT_EQ(testutil::CheckRun("traj", d / "out" / f, &report), 0) << f << report;
+    }
     EXPECT_EQ(testutil::CheckRun("traj", d / "out" / "camera_correction.csv", &report), 0)
         << report;
     // camera.csv with its robot column: each robot's rows, the column dropped, are a
