@@ -219,9 +219,14 @@ def cells(row, keys, tag="td"):
                             for k in keys) + "</tr>"
 
 
-def fmt_metrics(m, prec):
-    """The metrics' numbers at prec decimals (names kept as text)."""
-    return {k: (f"{v:.{prec}f}" if isinstance(v, float) else v) for k, v in m.items()}
+def table(table_id, columns, rows):
+    """HTML lines of a table: columns (metrics key, heading), one row per metrics entry, floats
+    at 3 decimals, '-' for a key the entry lacks."""
+    keys = [k for k, _ in columns]
+    out = [f'<table id="{table_id}"><thead>' + cells(dict(columns), keys, "th") + "</thead><tbody>"]
+    out += [cells({k: (f"{v:.3f}" if isinstance(v, float) else v) for k, v in r.items()}, keys)
+            for r in rows]
+    return out + ["</tbody></table>"]
 
 
 def write_html(path, title, names, results, figures, corrections):
@@ -245,34 +250,22 @@ def write_html(path, title, names, results, figures, corrections):
         p.append("<p>No truth in the run folder: no error tables (metrics.json).</p>")
     else:
         p.append("<h2>Relative poses (<code>to</code> in the <code>from</code> robot's frame)</h2>")
-        keys = ["from", "to", "epochs", "relative_rmse_xy_mm", "independent_relative_rmse_xy_mm",
-                "ratio_xy", "relative_rmse_yaw_deg", "independent_relative_rmse_yaw_deg",
-                "relative_nees", "ekf_rts_relative_rmse_xy_mm", "kf_relative_rmse_xy_mm"]
-        heads = {"from": "from", "to": "to", "epochs": "epochs",
-                 "relative_rmse_xy_mm": "joint xy RMSE mm",
-                 "independent_relative_rmse_xy_mm": "independent xy RMSE mm",
-                 "ratio_xy": "joint / independent", "relative_rmse_yaw_deg": "joint yaw RMSE deg",
-                 "independent_relative_rmse_yaw_deg": "independent yaw RMSE deg",
-                 "relative_nees": "NEES (3)",
-                 "ekf_rts_relative_rmse_xy_mm": "EKF+RTS xy RMSE mm",
-                 "kf_relative_rmse_xy_mm": "thesis KF xy RMSE mm"}
-        p.append('<table id="relative"><thead>' + cells(heads, keys, "th") + "</thead><tbody>")
-        p += [cells(fmt_metrics(r, 3), keys) for r in metrics.get("pairs", [])]
-        p.append("</tbody></table>")
+        p += table("relative", [
+            ("from", "from"), ("to", "to"), ("epochs", "epochs"),
+            ("relative_rmse_xy_mm", "joint xy RMSE mm"),
+            ("independent_relative_rmse_xy_mm", "independent xy RMSE mm"),
+            ("ratio_xy", "joint / independent"), ("relative_rmse_yaw_deg", "joint yaw RMSE deg"),
+            ("independent_relative_rmse_yaw_deg", "independent yaw RMSE deg"),
+            ("relative_nees", "NEES (3)"), ("ekf_rts_relative_rmse_xy_mm", "EKF+RTS xy RMSE mm"),
+            ("kf_relative_rmse_xy_mm", "thesis KF xy RMSE mm")], metrics.get("pairs", []))
         p.append("<h2>Absolute poses</h2>")
-        keys = ["robot", "absolute_rmse_xy_mm", "independent_absolute_rmse_xy_mm",
-                "absolute_rmse_yaw_deg", "independent_absolute_rmse_yaw_deg", "absolute_nees",
-                "ekf_rts_absolute_rmse_xy_mm", "kf_absolute_rmse_xy_mm"]
-        heads = {"robot": "robot", "absolute_rmse_xy_mm": "joint xy RMSE mm",
-                 "independent_absolute_rmse_xy_mm": "independent xy RMSE mm",
-                 "absolute_rmse_yaw_deg": "joint yaw RMSE deg",
-                 "independent_absolute_rmse_yaw_deg": "independent yaw RMSE deg",
-                 "absolute_nees": "NEES (3)",
-                 "ekf_rts_absolute_rmse_xy_mm": "EKF+RTS xy RMSE mm",
-                 "kf_absolute_rmse_xy_mm": "thesis KF xy RMSE mm"}
-        p.append('<table id="absolute"><thead>' + cells(heads, keys, "th") + "</thead><tbody>")
-        p += [cells(fmt_metrics(r, 3), keys) for r in metrics.get("robots", [])]
-        p.append("</tbody></table>")
+        p += table("absolute", [
+            ("robot", "robot"), ("absolute_rmse_xy_mm", "joint xy RMSE mm"),
+            ("independent_absolute_rmse_xy_mm", "independent xy RMSE mm"),
+            ("absolute_rmse_yaw_deg", "joint yaw RMSE deg"),
+            ("independent_absolute_rmse_yaw_deg", "independent yaw RMSE deg"),
+            ("absolute_nees", "NEES (3)"), ("ekf_rts_absolute_rmse_xy_mm", "EKF+RTS xy RMSE mm"),
+            ("kf_absolute_rmse_xy_mm", "thesis KF xy RMSE mm")], metrics.get("robots", []))
     p.append("<h2>Figures</h2>")
     out_dir = os.path.dirname(os.path.abspath(path))
     for f in figures:
