@@ -1,5 +1,5 @@
 // ofsfuse calibrate-ofs --method slides|self --rig-guess R --ofs O [--motions M | --camera C]
-//                       --out rig.yaml
+//                       [--bias-model M] --out rig.yaml
 // OFS rig calibration (calib/): slides = seed sec. 5.4.2 closed form + refinement from known
 // slide motions; self = smoothing of a run with camera fixes with the rig estimated. Prints the
 // table of the seed's tab. 5.1 layout (plus mount angle and position, with sd) on stdout,
@@ -18,6 +18,7 @@
 #include "calib/motions_csv.h"
 #include "calib/self_calibration.h"
 #include "calib/slide_calibration.h"
+#include "core/bias_model.h"
 #include "core/error.h"
 #include "io/files.h"
 #include "io/output_set.h"
@@ -29,6 +30,7 @@ nlohmann::json Num(double v) { return std::isfinite(v) ? nlohmann::json(v) : nlo
 
 struct CalibrateOfsArgs {
   std::string method, rig_guess, ofs, motions, camera, out;
+  std::string bias_model;  // self: the smoother's bias model; empty: its default (scale)
   bool quiet = false;
 };
 
@@ -38,6 +40,17 @@ void RunCalibrateOfs(const CalibrateOfsArgs& a) {
   }
   if (a.method == "self" && (a.camera.empty() || !a.motions.empty())) {
     throw InputError("calibrate-ofs --method self needs --camera (and no --motions)");
+  }
+  if (a.method == "slides" && !a.bias_model.empty()) {
+    throw InputError("calibrate-ofs --bias-model is for --method self");
+  }
+  calib::SelfCalibrationOptions self_options;
+  if (!a.bias_model.empty()) {
+    try {
+      self_options.smoother.bias_model = ParseBiasModel(a.bias_model);
+    } catch (const InputError& e) {
+      throw InputError(std::string("calibrate-ofs --bias-model: ") + e.what());
+    }
   }
   // rig.yaml and its sidecar rig.yaml.json, staged and renamed together (io/output_set.h).
   io::OutputSet outputs("calibrate-ofs");
@@ -73,7 +86,7 @@ void RunCalibrateOfs(const CalibrateOfsArgs& a) {
             calib::FormatRigTable(r.refined, r.fits, "refined (seed eqs. 5.9-5.11), +- 1 sd");
   } else {
     const std::vector<CameraFix> fixes = io::ReadCameraCsv(a.camera);
-    const calib::SelfCalibrationResult r = calib::SelfCalibrate(guess, ofs, fixes);
+    const calib::SelfCalibrationResult r = calib::SelfCalibrate(guess, ofs, fixes, self_options);
     if (!r.usable) {
       for (const std::string& w : r.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
       throw std::runtime_error("calibrate-ofs: self-calibration failed (no usable solution); " +
@@ -99,6 +112,9 @@ void RunCalibrateOfs(const CalibrateOfsArgs& a) {
     summary["final_cost"] = Num(r.final_cost);
     summary["condition"] = Num(r.identifiability.condition);
     summary["fixes"] = fixes.size();
+    summary["fixes_used"] = r.fixes_used;
+    summary["bias_model"] = ToString(self_options.smoother.bias_model);
+    summary["scale_held_by_gauge"] = r.scale_held_by_gauge;
   }
   for (const std::string& w : warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
   nlohmann::json sensors = nlohmann::json::array();
@@ -117,10 +133,13 @@ void RunCalibrateOfs(const CalibrateOfsArgs& a) {
   }
   summary["sensors"] = sensors;
   summary["warnings"] = warnings;
-  const nlohmann::json config = {{"command", "calibrate-ofs"}, {"method", a.method},
+  nlohmann::json config = {{"command", "calibrate-ofs"}, {"method", a.method},
                                  {"rig_guess", a.rig_guess},   {"ofs", a.ofs},
                                  {"motions", a.motions},       {"camera", a.camera},
                                  {"out", a.out}};
+  if (a.method == "self") {
+    config["bias_model"] = ToString(self_options.smoother.bias_model);
+  }
   outputs.Stage(a.out, io::RigYamlText(a.out, rig));
   outputs.Stage(io::SidecarPath(a.out), io::SidecarJsonText(config, summary));
   outputs.Commit();
@@ -144,6 +163,10 @@ void SetupCalibrateOfs(CLI::App& app) {
   cmd->add_option("--ofs", args->ofs, "ofs.csv")->required();
   cmd->add_option("--motions", args->motions, "motions.csv (slides)");
   cmd->add_option("--camera", args->camera, "camera.csv (self)");
+  cmd->add_option("--bias-model", args->bias_model,
+                  "self: OFS bias model estimated with the rig, none|additive|scale|"
+                  "additive+scale|lostcount (default scale; with a scale term the rig scale is "
+                  "held at the guess, the bias states carry it)");
   cmd->add_option("--out", args->out, "calibrated rig.yaml")->required();
   cmd->add_flag("--quiet", args->quiet, "no \"wrote\" line on stderr (warnings are still printed)");
   cmd->callback([args]() { RunCalibrateOfs(*args); });

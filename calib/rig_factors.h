@@ -1,7 +1,8 @@
-// Cost functors of the OFS calibration: the count model of DESIGN.md ("Frames and the OFS
+// The slide calibration's cost functor: the count model of DESIGN.md ("Frames and the OFS
 // model", core PredictCounts) with the rig parameters of one sensor as an estimated block
 //   rig = [px, py, beta, k]   (position in B, m; mount angle, rad; scale, m per count)
 // The handedness h is discrete: fixed per functor, and both values are fitted by the callers.
+// Self-calibration's functors: factors/rig_ofs_count_factor.h, factors/rig_prior_factor.h.
 #pragma once
 
 #include <ceres/autodiff_cost_function.h>
@@ -43,63 +44,6 @@ class SlideCountFactor {
   Eigen::Vector2d counts_;
   int h_;
   double w_;
-};
-
-// One OFS reading between poses T_k, T_k+1 (blocks [x, y, yaw] of T_GB) with the rig estimated:
-//   xi = Log(T_k^-1 T_k+1),  r = S (z - c(xi; p, beta, k, h))
-// the pattern of factors/ofs_count_factor.h (bias model none) with the rig as a block.
-class RigOfsCountFactor {
- public:
-  RigOfsCountFactor(const Eigen::Vector2d& counts, int handedness,
-                    const Eigen::Matrix2d& sqrt_info)
-      : counts_(counts), h_(handedness), sqrt_info_(sqrt_info) {}
-
-  template <typename T>
-  bool operator()(const T* pose_k, const T* pose_k1, const T* rig, T* residual) const {
-    const Vec3<T> xi = SE2<T>::FromArray(pose_k).Between(SE2<T>::FromArray(pose_k1)).Log();
-    const Vec2<T> p(rig[0], rig[1]);
-    const Vec2<T> c = PredictCounts<T>(xi, p, rig[2], rig[3], T(double(h_)));
-    Eigen::Map<Vec2<T>> r(residual);
-    r = sqrt_info_.cast<T>() * (counts_.cast<T>() - c);
-    return true;
-  }
-
-  static ceres::CostFunction* Create(const Eigen::Vector2d& counts, int handedness,
-                                     const Eigen::Matrix2d& sqrt_info) {
-    return new ceres::AutoDiffCostFunction<RigOfsCountFactor, 2, 3, 3, kRigBlockSize>(
-        new RigOfsCountFactor(counts, handedness, sqrt_info));
-  }
-
- private:
-  Eigen::Vector2d counts_;
-  int h_;
-  Eigen::Matrix2d sqrt_info_;
-};
-
-// Independent Gaussian prior on a rig block (the rough rig.yaml):
-//   r = (rig - mean) ./ sigma,  the mount angle difference wrapped.
-class RigPriorFactor {
- public:
-  RigPriorFactor(const Eigen::Vector4d& mean, const Eigen::Vector4d& sigma)
-      : mean_(mean), inv_sigma_(sigma.cwiseInverse()) {}
-
-  template <typename T>
-  bool operator()(const T* rig, T* residual) const {
-    for (int j = 0; j < kRigBlockSize; ++j) {
-      T e = rig[j] - T(mean_(j));
-      if (j == 2) e = WrapAngle(e);
-      residual[j] = T(inv_sigma_(j)) * e;
-    }
-    return true;
-  }
-
-  static ceres::CostFunction* Create(const Eigen::Vector4d& mean, const Eigen::Vector4d& sigma) {
-    return new ceres::AutoDiffCostFunction<RigPriorFactor, kRigBlockSize, kRigBlockSize>(
-        new RigPriorFactor(mean, sigma));
-  }
-
- private:
-  Eigen::Vector4d mean_, inv_sigma_;
 };
 
 inline Eigen::Vector4d ToRigBlock(const OfsSensor& s) {

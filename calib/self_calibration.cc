@@ -5,31 +5,36 @@
 #include <limits>
 #include <memory>
 #include <optional>
+#include <stdexcept>
 
-#include <ceres/ceres.h>
+#include <Eigen/Dense>
 #include <Eigen/Sparse>
 #include <Eigen/SparseCholesky>
 
 #include <fmt/printf.h>
 #include "calib/rig_factors.h"
 #include "core/error.h"
-#include "factors/interpolated_camera_pose_factor.h"
-#include "factors/motion_smoothness_factor.h"
-#include "factors/pose_prior_factor.h"
-#include "factors/se2_manifold.h"
-#include "factors/sqrt_information.h"
+#include "factors/rig_prior_factor.h"
 #include "graph/batch_smoother.h"
+#include "graph/batch_steps.h"
+#include "graph/graph_builder.h"
 
 namespace ofsfuse::calib {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+// A held parameter's prior sigma, natural units: far below any effect on the others.
+constexpr double kHeldSigma = 1e-6;
 
-// The state and the factors' bookkeeping of one self-calibration problem.
-struct State {
-  std::vector<Eigen::Vector3d> poses;  // [x, y, yaw] per epoch
-  std::vector<Eigen::Vector4d> rig;    // [px, py, beta, k] per sensor
+using graph::FactorGraph;
+using graph::FactorId;
+using graph::FactorKind;
+using graph::StateId;
+
+// The rig part of one solve: handedness and [px, py, beta, k] per sensor.
+struct RigState {
   std::vector<int> handedness;
+  std::vector<Eigen::Vector4d> block;
 };
 
 struct SolveOutput {
@@ -38,229 +43,237 @@ struct SolveOutput {
   int fixes_used = 0;
   double chi2 = 0.0;
   int dof = 0;
-  Eigen::MatrixXd info_data;  // rig block of the data information, poses marginalised
-  Eigen::MatrixXd info_post;  // the same with the rig priors
+  Eigen::MatrixXd info_data;  // rig block of the data information, other states marginalised
+  std::vector<SE2d> poses;
+  std::vector<BiasSample> bias;
+  std::string message;
 };
+
+// The rig block of the information J^T J of the live factors but the rig priors (each term
+// weighted by sqrt(rho'), the solvers' RobustCost), every other state of `order` marginalised:
+// H_rr - H_ro H_oo^-1 H_or. The rig states must be in `order`.
+Eigen::MatrixXd RigInformation(const FactorGraph& g, const std::vector<StateId>& order,
+                               const std::vector<StateId>& rig) {
+  std::vector<int> col(g.next_state_id(), -1);
+  std::vector<bool> is_rig(g.next_state_id(), false);
+  for (StateId id : rig) is_rig[id] = true;
+  int n_other = 0;
+  for (StateId id : order) {
+    if (is_rig[id]) continue;
+    col[id] = n_other;
+    n_other += graph::StateSize(g.state(id).kind);
+  }
+  int n = n_other;
+  for (StateId id : rig) {
+    col[id] = n;
+    n += graph::StateSize(g.state(id).kind);
+  }
+  std::vector<Eigen::Triplet<double>> trip;
+  int rows = 0;
+  std::vector<const double*> params;
+  std::vector<std::vector<double>> jac;
+  std::vector<double*> jac_ptr;
+  std::vector<double> r;
+  for (FactorId id : g.LiveFactors()) {
+    const FactorGraph::Factor& f = g.factor(id);
+    if (f.kind == FactorKind::kRigPrior) continue;
+    if (f.kind == FactorKind::kOfsEpoch) {
+      throw std::logic_error("RigInformation: grouped OFS factors (the loss per reading)");
+    }
+    const int m = f.cost->num_residuals();
+    const auto& sizes = f.cost->parameter_block_sizes();
+    params.resize(f.states.size());
+    jac.resize(f.states.size());
+    jac_ptr.resize(f.states.size());
+    for (size_t b = 0; b < f.states.size(); ++b) {
+      params[b] = g.value(f.states[b]);
+      jac[b].assign(static_cast<size_t>(m) * sizes[b], 0.0);
+      jac_ptr[b] = jac[b].data();
+    }
+    r.assign(m, 0.0);
+    if (!f.cost->Evaluate(params.data(), r.data(), jac_ptr.data())) continue;
+    double sq = 0.0;
+    for (double v : r) sq += v * v;
+    double w = 1.0;
+    solver::RobustCost(f.loss, sq, &w);
+    for (size_t b = 0; b < f.states.size(); ++b) {
+      const int c0 = col[f.states[b]];
+      for (int i = 0; i < m; ++i) {
+        for (int j = 0; j < sizes[b]; ++j) {
+          const double v = w * jac[b][static_cast<size_t>(i) * sizes[b] + j];
+          if (v != 0.0) trip.emplace_back(rows + i, c0 + j, v);
+        }
+      }
+    }
+    rows += m;
+  }
+  Eigen::SparseMatrix<double> J(rows, n);
+  J.setFromTriplets(trip.begin(), trip.end());
+  const Eigen::SparseMatrix<double> Jo = J.leftCols(n_other);
+  const Eigen::MatrixXd Jr = Eigen::MatrixXd(J.rightCols(n - n_other));
+  const Eigen::SparseMatrix<double> Hoo = Eigen::SparseMatrix<double>(Jo.transpose() * Jo);
+  const Eigen::MatrixXd Hor = Jo.transpose() * Jr;
+  const Eigen::MatrixXd Hrr = Jr.transpose() * Jr;
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(Hoo);
+  if (ldlt.info() != Eigen::Success) return Hrr;  // the others are not determined either
+  return Hrr - Hor.transpose() * ldlt.solve(Hor);
+}
 
 class Problem {
  public:
   Problem(const Rig& guess, const OfsLog& log, const std::vector<CameraFix>& fixes,
           const SelfCalibrationOptions& o)
-      : guess_(guess), log_(log), fixes_(fixes), o_(o) {}
+      : guess_(guess), log_(log), fixes_(fixes), o_(o) {
+    start_ = graph::DeadReckoningGuess(guess, log, fixes, o.smoother.initial_pose_GB);
+  }
 
-  // Solves from *state (updated). held[i][j]: parameter j of sensor i kept constant.
-  SolveOutput Solve(State* state, const std::vector<std::vector<int>>& held, bool information,
-                    std::vector<std::string>* warnings, int max_iterations = -1) const {
-    const int n_epochs = static_cast<int>(log_.epochs.size());
+  // One smoothing with the rig estimated, from the dead-reckoning start and *rig (updated).
+  // held[i]: parameters of sensor i kept at the guess. gate: the smoother's camera gate (off
+  // for the handedness trials, whose costs are compared).
+  SolveOutput Solve(RigState* rig, const std::vector<std::vector<int>>& held, bool gate,
+                    bool information, int max_iterations = -1) const {
     const int n_sensors = static_cast<int>(guess_.sensors.size());
-    ceres::Problem::Options problem_options;
-    problem_options.manifold_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-    problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
-    ceres::Problem problem(problem_options);
-    factors::Se2Manifold se2;
-    ceres::HuberLoss ofs_loss(o_.ofs_loss_scale), camera_loss(o_.camera_loss_scale);
-    for (Eigen::Vector3d& p : state->poses) {
-      problem.AddParameterBlock(p.data(), 3, &se2);
-    }
-    std::vector<std::unique_ptr<ceres::SubsetManifold>> subsets;
+    graph::BatchSmootherOptions so = o_.smoother;
+    so.covariance = false;
+    so.progress = nullptr;
+    if (max_iterations > 0) so.max_iterations = max_iterations;
+    if (!gate) so.camera_gate_sigma = 0.0;
+    Rig model = guess_;
+    for (int i = 0; i < n_sensors; ++i) model.sensors[i].handedness = rig->handedness[i];
+    const graph::GraphBuilder builder(model, so, "calibrate-ofs");
+    graph::batch::BatchGraph bg;
     for (int i = 0; i < n_sensors; ++i) {
-      problem.AddParameterBlock(state->rig[i].data(), kRigBlockSize);
-      if (static_cast<int>(held[i].size()) == kRigBlockSize) {
-        problem.SetParameterBlockConstant(state->rig[i].data());
-      } else if (!held[i].empty()) {
-        subsets.push_back(std::make_unique<ceres::SubsetManifold>(kRigBlockSize, held[i]));
-        problem.SetManifold(state->rig[i].data(), subsets.back().get());
-      }
+      bg.rig.push_back(bg.g.AddState(graph::StateKind::kRig, rig->block[i].data(), 0.0, i));
     }
-    std::vector<ceres::ResidualBlockId> data_blocks;
-    const double sigma = o_.count_sigma > 0.0 ? o_.count_sigma : guess_.count_sigma;
-    const Eigen::Matrix2d S_counts = Eigen::Matrix2d::Identity() / sigma;
-    for (int k = 1; k < n_epochs; ++k) {
-      for (int i = 0; i < n_sensors; ++i) {
-        const OfsReading& r = log_.epochs[k].readings[i];
-        if (!r.valid || IsSaturated(r)) continue;
-        data_blocks.push_back(problem.AddResidualBlock(
-            RigOfsCountFactor::Create(Eigen::Vector2d(r.dx, r.dy), state->handedness[i],
-                                      S_counts),
-            &ofs_loss, state->poses[k - 1].data(), state->poses[k].data(),
-            state->rig[i].data()));
-      }
-    }
-    const double t_first = log_.epochs.front().t, t_last = log_.epochs.back().t;
-    SolveOutput out;
-    for (const CameraFix& f : fixes_) {
-      if (!(f.t >= t_first && f.t <= t_last)) continue;
-      auto it = std::upper_bound(log_.epochs.begin(), log_.epochs.end(), f.t,
-                                 [](double t, const OfsEpoch& e) { return t < e.t; });
-      int k = static_cast<int>(it - log_.epochs.begin()) - 1;
-      k = std::clamp(k, 0, n_epochs - 2);
-      const double s = std::clamp(
-          (f.t - log_.epochs[k].t) / (log_.epochs[k + 1].t - log_.epochs[k].t), 0.0, 1.0);
-      const Eigen::Vector3d z(f.T_GB.x(), f.T_GB.y(), f.T_GB.yaw());
-      data_blocks.push_back(problem.AddResidualBlock(
-          factors::InterpolatedCameraPoseFactor::Create(
-              z, s, factors::SqrtInformation<3>(CameraFixCovariance(guess_, f))),
-          &camera_loss, state->poses[k].data(), state->poses[k + 1].data()));
-      ++out.fixes_used;
-    }
-    if (o_.motion_sigma_xy > 0.0 && o_.motion_sigma_yaw > 0.0) {
-      for (int k = 0; k + 2 < n_epochs; ++k) {
-        const double dta = log_.epochs[k + 1].t - log_.epochs[k].t;
-        const double dtb = log_.epochs[k + 2].t - log_.epochs[k + 1].t;
-        data_blocks.push_back(problem.AddResidualBlock(
-            factors::MotionSmoothnessFactor::Create(dta, dtb, o_.motion_sigma_xy,
-                                                    o_.motion_sigma_yaw),
-            nullptr, state->poses[k].data(), state->poses[k + 1].data(),
-            state->poses[k + 2].data()));
-      }
-    }
-    data_blocks.push_back(problem.AddResidualBlock(
-        factors::PosePriorFactor::Create(
-            state->poses[0],
-            factors::SqrtInformationFromSigmas<3>(Eigen::Vector3d(1.0, 1.0, kPi))),
-        nullptr, state->poses[0].data()));
-    std::vector<ceres::ResidualBlockId> prior_blocks;
+    graph::BatchSmootherResult res;
+    graph::batch::Build(builder, log_, fixes_, start_, &bg, &res);
+    if (res.fixes_used == 0) throw InputError("calibrate-ofs: no camera fix lies within the log");
     for (int i = 0; i < n_sensors; ++i) {
       const OfsSensor& g = guess_.sensors[i];
-      const Eigen::Vector4d sd(o_.prior_sigma_position_m, o_.prior_sigma_position_m,
-                               o_.prior_sigma_mount_rad,
-                               o_.prior_sigma_scale_rel * g.scale_m_per_count);
-      prior_blocks.push_back(problem.AddResidualBlock(
-          RigPriorFactor::Create(ToRigBlock(g), sd), nullptr, state->rig[i].data()));
-    }
-    if (out.fixes_used == 0) throw InputError("calibrate-ofs: no camera fix lies within the log");
-
-    ceres::Solver::Options options;
-    options.linear_solver_type = ceres::SPARSE_NORMAL_CHOLESKY;
-    options.max_num_iterations = max_iterations > 0 ? max_iterations : o_.max_iterations;
-    options.num_threads = o_.num_threads;
-    options.function_tolerance = 1e-10;
-    ceres::Solver::Summary summary;
-    ceres::Solve(options, &problem, &summary);
-    out.cost = summary.final_cost;
-    out.usable = summary.IsSolutionUsable();
-    if (!out.usable && warnings) {
-      warnings->push_back("self-calibration: Ceres returned no usable solution: " +
-                          summary.message);
-    }
-    for (Eigen::Vector3d& p : state->poses) p(2) = WrapAngle(p(2));
-
-    // Whitened residuals of the data (no loss) for chi2 / dof.
-    {
-      ceres::Problem::EvaluateOptions eo;
-      eo.residual_blocks = data_blocks;
-      eo.apply_loss_function = false;
-      std::vector<double> res;
-      problem.Evaluate(eo, nullptr, &res, nullptr, nullptr);
-      for (double r : res) out.chi2 += r * r;
-      int n_free = 3 * n_epochs;
-      for (int i = 0; i < n_sensors; ++i) {
-        n_free += kRigBlockSize - static_cast<int>(held[i].size());
+      Eigen::Vector4d sd(o_.prior_sigma_position_m, o_.prior_sigma_position_m,
+                         o_.prior_sigma_mount_rad, o_.prior_sigma_scale_rel * g.scale_m_per_count);
+      for (int j : held[i]) {
+        sd(j) = kHeldSigma * NaturalUnits(g)(j);
+        bg.g.value(bg.rig[i])[j] = ToRigBlock(g)(j);
       }
-      out.dof = static_cast<int>(res.size()) - n_free;
+      bg.g.AddFactor(FactorKind::kRigPrior,
+                     std::unique_ptr<ceres::CostFunction>(
+                         factors::RigPriorFactor::Create(ToRigBlock(g), sd)),
+                     nullptr, {bg.rig[i]}, i);
     }
-    if (information) ComputeInformation(&problem, state, data_blocks, prior_blocks, &out);
+    // The smoother's solve steps (graph/batch_smoother.cc SolveOrdered): solve, the turn loss
+    // held through the gate, the gate, released.
+    namespace batch = graph::batch;
+    batch::SolveWithTimeOffset(&bg, builder, fixes_, true, &res.solver);
+    const std::vector<FactorId> holds = batch::HoldTurnLossForTheGate(&bg, so);
+    if (!holds.empty()) batch::SolveWithTimeOffset(&bg, builder, fixes_, false, &res.solver);
+    batch::GateCameraFixes(&bg, so, &res);
+    if (!holds.empty()) {
+      batch::ReleaseTurnLoss(&bg, holds);
+      batch::SolveWithTimeOffset(&bg, builder, fixes_, false, &res.solver);
+    }
+
+    SolveOutput out;
+    out.cost = res.solver.final_cost;
+    out.usable = res.solver.usable;
+    out.message = res.solver.termination;
+    out.fixes_used = res.fixes_used;
+    for (int i = 0; i < n_sensors; ++i) {
+      rig->block[i] = Eigen::Map<const Eigen::Vector4d>(bg.g.value(bg.rig[i]));
+      rig->block[i](2) = WrapAngle(rig->block[i](2));
+    }
+    for (StateId id : bg.pose) out.poses.push_back(SE2d::FromArray(bg.g.value(id)));
+    for (size_t j = 0; j < bg.nodes.size(); ++j) {
+      for (int i = 0; i < n_sensors; ++i) {
+        out.bias.push_back(graph::BiasSampleOf(
+            bg.g, bg.nodes[j], i,
+            graph::BiasNodeTime(bg.node_index[j], bg.t.front(), so.bias_dt_s)));
+      }
+    }
+    // Whitened residuals (no loss) of every factor but the rig priors, for chi2 / dof.
+    int n_res = 0, n_free = 0;
+    for (FactorId id : bg.g.LiveFactors()) {
+      if (bg.g.factor(id).kind == FactorKind::kRigPrior) continue;
+      out.chi2 += graph::batch::Chi2(bg.g, id);
+      n_res += bg.g.factor(id).cost->num_residuals();
+    }
+    for (StateId id : bg.order) n_free += graph::StateSize(bg.g.state(id).kind);
+    for (const auto& h : held) n_free -= static_cast<int>(h.size());
+    out.dof = n_res - n_free;
+    if (information) out.info_data = RigInformation(bg.g, bg.order, bg.rig);
     return out;
   }
 
- private:
-  // Rig block of the information: H = J^T J over (poses, rig), then H_rr - H_rp H_pp^-1 H_pr.
-  void ComputeInformation(ceres::Problem* problem, State* state,
-                          const std::vector<ceres::ResidualBlockId>& data_blocks,
-                          const std::vector<ceres::ResidualBlockId>& prior_blocks,
-                          SolveOutput* out) const {
-    const int n_epochs = static_cast<int>(state->poses.size());
-    const int n_sensors = static_cast<int>(state->rig.size());
-    // Held parameters would be missing from the Jacobian: free them for the evaluation.
-    for (int i = 0; i < n_sensors; ++i) {
-      if (problem->IsParameterBlockConstant(state->rig[i].data())) {
-        problem->SetParameterBlockVariable(state->rig[i].data());
-      }
-      if (problem->HasManifold(state->rig[i].data())) {
-        problem->SetManifold(state->rig[i].data(), nullptr);
-      }
-    }
-    ceres::Problem::EvaluateOptions eo;
-    for (Eigen::Vector3d& p : state->poses) eo.parameter_blocks.push_back(p.data());
-    for (Eigen::Vector4d& r : state->rig) eo.parameter_blocks.push_back(r.data());
-    eo.residual_blocks = data_blocks;
-    ceres::CRSMatrix crs;
-    problem->Evaluate(eo, nullptr, nullptr, nullptr, &crs);
-    std::vector<Eigen::Triplet<double>> trip;
-    trip.reserve(crs.values.size());
-    for (int r = 0; r < crs.num_rows; ++r) {
-      for (int j = crs.rows[r]; j < crs.rows[r + 1]; ++j) {
-        trip.emplace_back(r, crs.cols[j], crs.values[j]);
-      }
-    }
-    Eigen::SparseMatrix<double> J(crs.num_rows, crs.num_cols);
-    J.setFromTriplets(trip.begin(), trip.end());
-    const int np = 3 * n_epochs, nr = kRigBlockSize * n_sensors;
-    const Eigen::SparseMatrix<double> Jp = J.leftCols(np);
-    const Eigen::MatrixXd Jr = Eigen::MatrixXd(J.rightCols(nr));
-    const Eigen::SparseMatrix<double> Hpp = Eigen::SparseMatrix<double>(Jp.transpose() * Jp);
-    const Eigen::MatrixXd Hpr = Jp.transpose() * Jr;
-    const Eigen::MatrixXd Hrr = Jr.transpose() * Jr;
-    Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(Hpp);
-    if (ldlt.info() != Eigen::Success) {
-      out->info_data = Hrr;  // the poses are not determined either: no marginal
-    } else {
-      out->info_data = Hrr - Hpr.transpose() * ldlt.solve(Hpr);
-    }
-    Eigen::MatrixXd prior = Eigen::MatrixXd::Zero(nr, nr);
-    for (int i = 0; i < n_sensors; ++i) {
-      const OfsSensor& g = guess_.sensors[i];
-      const Eigen::Vector4d sd(o_.prior_sigma_position_m, o_.prior_sigma_position_m,
-                               o_.prior_sigma_mount_rad,
-                               o_.prior_sigma_scale_rel * g.scale_m_per_count);
-      prior.block<4, 4>(4 * i, 4 * i) = sd.cwiseInverse().cwiseAbs2().asDiagonal();
-    }
-    (void)prior_blocks;
-    out->info_post = out->info_data + prior;
-  }
+  const std::vector<SE2d>& start() const { return start_; }
 
+ private:
   const Rig& guess_;
   const OfsLog& log_;
   const std::vector<CameraFix>& fixes_;
   const SelfCalibrationOptions& o_;
+  std::vector<SE2d> start_;  // the dead-reckoning start of every solve
 };
+
+// The rows and columns of `m` listed in idx.
+Eigen::MatrixXd Sub(const Eigen::MatrixXd& m, const std::vector<int>& idx) {
+  const int n = static_cast<int>(idx.size());
+  Eigen::MatrixXd s(n, n);
+  for (int a = 0; a < n; ++a) {
+    for (int b = 0; b < n; ++b) s(a, b) = m(idx[a], idx[b]);
+  }
+  return s;
+}
+
+void ValidateInputs(const Rig& guess, const OfsLog& log) {
+  const size_t n_sensors = guess.sensors.size();
+  if (static_cast<size_t>(log.num_sensors) != n_sensors) {
+    throw InputError("calibrate-ofs: the OFS log has " + std::to_string(log.num_sensors) +
+                     " sensors, the rig guess " + std::to_string(n_sensors));
+  }
+  if (log.epochs.size() < 2) throw InputError("calibrate-ofs: the OFS log has fewer than 2 epochs");
+  for (size_t k = 0; k < log.epochs.size(); ++k) {
+    if (log.epochs[k].readings.size() != n_sensors || !std::isfinite(log.epochs[k].t) ||
+        (k > 0 && !(log.epochs[k].t > log.epochs[k - 1].t))) {
+      throw InputError("calibrate-ofs: OFS epoch " + std::to_string(k) +
+                       ": wrong sensor count, a non-finite t or a t not after the previous one");
+    }
+  }
+}
 
 }  // namespace
 
 SelfCalibrationResult SelfCalibrate(const Rig& guess, const OfsLog& log,
                                     const std::vector<CameraFix>& fixes,
                                     const SelfCalibrationOptions& options) {
+  ValidateInputs(guess, log);
+  graph::ValidateOptions(options.smoother);
   const int n_sensors = static_cast<int>(guess.sensors.size());
-  if (log.num_sensors != n_sensors) {
-    throw InputError("calibrate-ofs: the OFS log has " + std::to_string(log.num_sensors) +
-                     " sensors, the rig guess " + std::to_string(n_sensors));
-  }
-  if (log.epochs.size() < 2) throw InputError("calibrate-ofs: the OFS log has fewer than 2 epochs");
   SelfCalibrationResult result;
   result.rig = guess;
+  result.scale_held_by_gauge = HasScale(options.smoother.bias_model);
   const Problem problem(guess, log, fixes, options);
 
-  State start;
-  for (const SE2d& T : graph::DeadReckoningGuess(guess, log, fixes, std::nullopt)) {
-    start.poses.emplace_back(T.x(), T.y(), T.yaw());
-  }
+  RigState start;
   for (const OfsSensor& s : guess.sensors) {
-    start.rig.push_back(ToRigBlock(s));
+    start.block.push_back(ToRigBlock(s));
     start.handedness.push_back(s.handedness);
   }
-  const std::vector<std::vector<int>> none(n_sensors);
-  State best = start;
-  SolveOutput best_out = problem.Solve(&best, none, false, &result.warnings);
+  // The gauge: the rig scale held when the bias states carry it.
+  std::vector<std::vector<int>> held(n_sensors);
+  if (result.scale_held_by_gauge) {
+    for (auto& h : held) h.push_back(3);
+  }
+  RigState best = start;
+  SolveOutput best_out = problem.Solve(&best, held, false, false);
   result.cost_mirrored.assign(n_sensors, 0.0);
   if (options.test_handedness) {
     for (int i = 0; i < n_sensors; ++i) {
       // Mirrored sensor i from the guess's geometry, the other sensors as fitted so far.
-      State trial = best;
+      RigState trial = best;
       trial.handedness[i] = -best.handedness[i];
-      trial.rig[i] = ToRigBlock(guess.sensors[i]);
-      trial.poses = start.poses;
+      trial.block[i] = ToRigBlock(guess.sensors[i]);
       // A few iterations tell a mirrored sensor apart (its cost stays orders of magnitude up).
-      const SolveOutput out = problem.Solve(&trial, none, false, nullptr, 10);
+      const SolveOutput out = problem.Solve(&trial, held, false, false, 10);
       result.cost_mirrored[i] = out.cost;
       if (out.usable && out.cost * options.handedness_cost_ratio < best_out.cost) {
         result.warnings.push_back(fmt::sprintf(
@@ -273,41 +286,71 @@ SelfCalibrationResult SelfCalibrate(const Rig& guess, const OfsLog& log,
       }
     }
   }
-  // Identifiability at the solution; weak parameters go back to the guess and are held.
-  best_out = problem.Solve(&best, none, true, nullptr);
+  // The final solve (with the camera gate) and identifiability at its solution, over the
+  // parameters the gauge leaves free; weak parameters go back to the guess and are held.
+  best_out = problem.Solve(&best, held, true, true);
   std::vector<std::string> names;
-  Eigen::VectorXd units(kRigBlockSize * n_sensors);
+  std::vector<int> free;
+  Eigen::VectorXd units_all(kRigBlockSize * n_sensors);
   for (int i = 0; i < n_sensors; ++i) {
     const OfsSensor& g = guess.sensors[i];
-    for (const char* p : {".px", ".py", ".mount_angle", ".scale"}) names.push_back(g.name + p);
-    units.segment<4>(4 * i) = NaturalUnits(g);
+    units_all.segment<4>(4 * i) = NaturalUnits(g);
+    const char* suffix[] = {".px", ".py", ".mount_angle", ".scale"};
+    for (int j = 0; j < kRigBlockSize; ++j) {
+      if (std::find(held[i].begin(), held[i].end(), j) != held[i].end()) continue;
+      free.push_back(4 * i + j);
+      names.push_back(g.name + suffix[j]);
+    }
   }
+  Eigen::VectorXd units(free.size());
+  for (size_t a = 0; a < free.size(); ++a) units(a) = units_all(free[a]);
   result.identifiability =
-      CheckIdentifiability(best_out.info_data, names, units, options.max_sd);
-  std::vector<std::vector<int>> held(n_sensors);
-  for (int j : result.identifiability.weak_params) {
+      CheckIdentifiability(Sub(best_out.info_data, free), names, units, options.max_sd);
+  for (int a : result.identifiability.weak_params) {
+    const int j = free[a];
     held[j / kRigBlockSize].push_back(j % kRigBlockSize);
-    best.rig[j / kRigBlockSize](j % kRigBlockSize) = ToRigBlock(guess.sensors[j / 4])(j % 4);
   }
   for (const std::string& w : result.identifiability.warnings) result.warnings.push_back(w);
   if (!result.identifiability.weak_params.empty()) {
-    best_out = problem.Solve(&best, held, true, &result.warnings);
+    best_out = problem.Solve(&best, held, true, true);
+  }
+  if (!best_out.usable) {
+    result.warnings.push_back("self-calibration: the solver returned no usable solution: " +
+                              best_out.message);
+  }
+
+  // Posterior of the free parameters given the held ones: (data + prior information)^-1 over
+  // the free rows and columns.
+  std::vector<int> post;
+  Eigen::VectorXd prior_info(kRigBlockSize * n_sensors);
+  for (int i = 0; i < n_sensors; ++i) {
+    const OfsSensor& g = guess.sensors[i];
+    const Eigen::Vector4d sd(options.prior_sigma_position_m, options.prior_sigma_position_m,
+                             options.prior_sigma_mount_rad,
+                             options.prior_sigma_scale_rel * g.scale_m_per_count);
+    prior_info.segment<4>(4 * i) = sd.cwiseInverse().cwiseAbs2();
+    for (int j = 0; j < kRigBlockSize; ++j) {
+      if (std::find(held[i].begin(), held[i].end(), j) == held[i].end()) post.push_back(4 * i + j);
+    }
+  }
+  const Eigen::MatrixXd info_post =
+      Sub(Eigen::MatrixXd(best_out.info_data + Eigen::MatrixXd(prior_info.asDiagonal())), post);
+  const Eigen::MatrixXd cov_free = info_post.inverse();
+  Eigen::MatrixXd cov_all = Eigen::MatrixXd::Zero(4 * n_sensors, 4 * n_sensors);
+  for (size_t a = 0; a < post.size(); ++a) {
+    for (size_t b = 0; b < post.size(); ++b) cov_all(post[a], post[b]) = cov_free(a, b);
   }
 
   result.final_cost = best_out.cost;
   result.chi2_per_dof = best_out.dof > 0 ? best_out.chi2 / best_out.dof : kNaN;
-  Eigen::MatrixXd cov_post = best_out.info_post.inverse();
+  result.fixes_used = best_out.fixes_used;
   for (int i = 0; i < n_sensors; ++i) {
     OfsSensor& s = result.rig.sensors[i];
-    FromRigBlock(best.rig[i].data(), &s);
+    FromRigBlock(best.block[i].data(), &s);
     s.handedness = best.handedness[i];
-    Eigen::Matrix4d c = cov_post.block<4, 4>(4 * i, 4 * i);
+    const Eigen::Matrix4d c = cov_all.block<4, 4>(4 * i, 4 * i);
     Eigen::Vector4d sd = c.diagonal().cwiseMax(0.0).cwiseSqrt();
-    for (int j : held[i]) {
-      sd(j) = kNaN;
-      c.row(j).setZero();
-      c.col(j).setZero();
-    }
+    for (int j : held[i]) sd(j) = kNaN;
     result.cov.push_back(c);
     result.sd.push_back(sd);
   }
@@ -320,9 +363,10 @@ SelfCalibrationResult SelfCalibrate(const Rig& guess, const OfsLog& log,
   for (size_t k = 0; k < log.epochs.size(); ++k) {
     TrajectoryPoint p;
     p.t = log.epochs[k].t;
-    p.T_GB = SE2d(best.poses[k](0), best.poses[k](1), best.poses[k](2));
+    p.T_GB = best_out.poses[k];
     result.trajectory.points.push_back(p);
   }
+  result.bias = std::move(best_out.bias);
   return result;
 }
 

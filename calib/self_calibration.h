@@ -1,17 +1,20 @@
-// Self-calibration of the OFS rig (DESIGN.md "calib/"): a batch smoothing of a run with camera
-// fixes in which every sensor's [px, py, beta, k] is an extra estimated block with a Gaussian
-// prior from a rough rig.yaml. One pose node per OFS epoch; factors:
-//   - per sensor per reading: RigOfsCountFactor (count model with the rig block), Huber;
-//   - per fix: factors::InterpolatedCameraPoseFactor (constant twist between epochs), Huber;
-//   - factors::MotionSmoothnessFactor between consecutive intervals (weak);
-//   - a weak prior on the first pose, RigPriorFactor per sensor.
-// No bias states: the fitted scale is the effective one (mean lost counts included), which is
-// what a smoother with that rig sees. graph::BatchSmoother takes the rig as constants, hence
-// this separate problem (same functors' pattern, same dead-reckoning start).
+// Self-calibration of the OFS rig (DESIGN.md "calib/"): the batch smoother's graph of a run with
+// camera fixes (graph/batch_steps.h Build, graph/graph_builder.h, the store of
+// graph/factor_graph.h, solved by the smoother's solver) in which every sensor's rig
+// [px, py, beta, k] is one more state (StateKind::kRig) with a Gaussian prior from a rough
+// rig.yaml (factors/rig_prior_factor.h), and every count factor reads it
+// (factors/rig_ofs_count_factor.h). The bias states of the smoother's bias model (default scale)
+// are estimated with it: lost counts go into the bias, not into the geometry.
+// Gauge: with a scale term in the bias model (scale, additivescale, lostcount) the rig scale k
+// and the common mode of the sensor's scale-error states are one direction (pred = (1 + s) c/k):
+// only their product is in the data, the split is the priors'. The rig scale is then held at the
+// guess and the bias states carry the sensor's scale (the smoother does the same with this rig);
+// with bias model none or additive the scale is estimated (and includes the mean lost counts).
 // Handedness: each sensor is refitted mirrored; the mirrored fit is kept when its cost is lower
 // by handedness_cost_ratio. Identifiability: the rig block of the data's information matrix
-// (poses marginalised by a Schur complement) is eigen-decomposed in natural units; directions
-// the motion does not determine are reported and their parameters held at the guess.
+// (every other state marginalised by a Schur complement, rig priors excluded) is
+// eigen-decomposed in natural units; directions the motion does not determine are reported and
+// their parameters held at the guess.
 #pragma once
 
 #include <string>
@@ -22,6 +25,7 @@
 #include "calib/identifiability.h"
 #include "core/rig.h"
 #include "core/types.h"
+#include "graph/smoother_options.h"
 
 namespace ofsfuse::calib {
 
@@ -32,14 +36,10 @@ struct SelfCalibrationOptions {
   double prior_sigma_position_m = 0.03;
   double prior_sigma_mount_rad = 0.2;
   double prior_sigma_scale_rel = 0.10;
-  // Count noise per axis per reading; <= 0 takes the rig's count_sigma.
-  double count_sigma = 0.0;
-  // Huber scale (sigmas) of OFS and camera factors. Defaults 3: as graph's smoother.
-  double ofs_loss_scale = 3.0;
-  double camera_loss_scale = 3.0;
-  // Constant-twist random-walk densities (graph's defaults), m/s/sqrt(s) and rad/s/sqrt(s).
-  double motion_sigma_xy = 1.0;
-  double motion_sigma_yaw = 2.0;
+  // The smoother's model and solver: bias model (default scale), count noise (count_sigma <= 0:
+  // the rig's), losses, motion factor, camera gate, solver, iterations. covariance is ignored
+  // (the rig's posterior comes from the information below).
+  graph::BatchSmootherOptions smoother;
   // Refit every sensor mirrored (costs one more solve per sensor). Default true.
   bool test_handedness = true;
   // A mirrored fit replaces the current one when its cost is lower by this factor. Default 1.2:
@@ -48,8 +48,6 @@ struct SelfCalibrationOptions {
   // Identifiability limit on the data-only sd of a direction, in natural units (r, rad, k).
   // Default 0.05.
   double max_sd = 0.05;
-  int max_iterations = 50;
-  int num_threads = 2;
 };
 
 struct SelfCalibrationResult {
@@ -57,9 +55,12 @@ struct SelfCalibrationResult {
   std::vector<Eigen::Matrix4d> cov;      // posterior covariance of [px, py, beta, k] per sensor
   std::vector<Eigen::Vector4d> sd;       // sqrt(diag(cov)); NaN for held parameters
   Identifiability identifiability;       // of the data-only information (priors excluded)
+  bool scale_held_by_gauge = false;      // the bias model has a scale term (see above)
   Trajectory trajectory;                 // smoothed poses at every epoch
+  std::vector<BiasSample> bias;          // per bias node per sensor (empty for bias model none)
   double final_cost = 0.0;
-  double chi2_per_dof = 0.0;             // whitened OFS + camera residuals
+  double chi2_per_dof = 0.0;             // whitened residuals of every factor but the rig priors
+  int fixes_used = 0;                    // camera fixes in the final solve (gated ones out)
   std::vector<double> cost_mirrored;     // per sensor, final cost with it mirrored (0: not run)
   std::vector<std::string> warnings;
   // False when the final solve gave no usable solution or a non-finite rig / cost: the rig is
@@ -68,7 +69,7 @@ struct SelfCalibrationResult {
 };
 
 // Throws InputError for a log whose sensor count differs from the guess, fewer than two epochs,
-// or no camera fix within the log.
+// epoch times that do not increase, or no camera fix within the log.
 SelfCalibrationResult SelfCalibrate(const Rig& guess, const OfsLog& log,
                                     const std::vector<CameraFix>& fixes,
                                     const SelfCalibrationOptions& options = {});

@@ -74,8 +74,13 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
   for (int k = 1; k < n_epochs; ++k) {
     const BiasNodeIds* node = bg->nodes.empty() ? nullptr : &bg->nodes[bg->node_of(t[k])];
     const int before = tally.used;
-    builder.AddEpochReadings(&g, log.epochs[k], t[k] - t[k - 1], bg->pose[k - 1], bg->pose[k],
-                             node, &tally);
+    if (bg->rig.empty()) {
+      builder.AddEpochReadings(&g, log.epochs[k], t[k] - t[k - 1], bg->pose[k - 1], bg->pose[k],
+                               node, &tally);
+    } else {
+      builder.AddRigReadings(&g, log.epochs[k], t[k] - t[k - 1], bg->pose[k - 1], bg->pose[k],
+                             node, bg->rig, &tally);
+    }
     used[k] = tally.used - before;
   }
   result->readings_used = tally.used;
@@ -177,6 +182,8 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
       }
     }
   }
+  // A rig state touches every reading of its sensor: after the band, as the offset.
+  bg->order.insert(bg->order.end(), bg->rig.begin(), bg->rig.end());
   // The offset touches every fix: last, so it adds one row to L and no fill in the band.
   if (bg->td >= 0) bg->order.push_back(bg->td);
 }

@@ -27,6 +27,10 @@ struct BatchGraph {
   std::vector<int64_t> node_index; // BiasNodeIndex of each node, increasing (slots read by epochs)
   // Camera factors (tag: the fix's index), in time order (sorted by Build).
   std::vector<FactorId> camera;
+  // Self-calibration (calib/self_calibration.h): per sensor its rig state (StateKind::kRig),
+  // added by the caller before Build; Build's count factors then read it, and the order ends
+  // with them (before td). Empty for the smoother.
+  std::vector<StateId> rig;
   // Elimination order: poses in time, each bias node right after the last epoch that reads it.
   std::vector<StateId> order;
   double bias_dt_s = 0.0;

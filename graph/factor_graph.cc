@@ -14,9 +14,13 @@ int StateSize(StateKind kind) {
     case StateKind::kTimeOffset:
     case StateKind::kBiasTurnLoss:
       return 1;
-    default:
+    case StateKind::kRig:
+      return 4;
+    case StateKind::kBiasAdditive:
+    case StateKind::kBiasScale:
       return 2;
   }
+  return 2;
 }
 
 solver::Chart StateChart(StateKind kind) {
@@ -39,6 +43,8 @@ const char* ToString(StateKind kind) {
       return "twist";
     case StateKind::kCameraCorrection:
       return "camera_correction";
+    case StateKind::kRig:
+      return "rig";
   }
   return "?";
 }
@@ -73,6 +79,8 @@ const char* ToString(FactorKind kind) {
       return "twist_prior";
     case FactorKind::kCameraCorrectionPrior:
       return "camera_correction_prior";
+    case FactorKind::kRigPrior:
+      return "rig_prior";
   }
   return "?";
 }

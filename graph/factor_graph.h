@@ -1,5 +1,5 @@
 // The graph store the smoothers build on (batch and window, and through the batch the drift
-// studies; calib/self_calibration still has its own Ceres problem): typed states with stable integer ids and explicit kinds, factors that name the ids
+// studies and the self-calibration): typed states with stable integer ids and explicit kinds, factors that name the ids
 // they touch, adjacency for marginalization. Ids are handed out in increasing order and never
 // reused; every loop the solvers run (blocks, terms, sums) goes by id, so a run repeats bit for
 // bit on any allocator and any build. Values live in the store (a state's storage never moves).
@@ -34,7 +34,11 @@ enum class StateKind {
                   // m/s and rad/s (3; graph/process_model_smoother.h, the EKF's model)
   kCameraCorrection,  // one camera frame's shared correction (dx, dy, dyaw), m, m, rad (3;
                       // several robots: factors/shared_camera_fix_factor.h)
+  kRig,  // one sensor's rig parameters [px, py, beta, k]: position in B (m), mount angle (rad),
+         // scale (m per count) (4; self-calibration: factors/rig_ofs_count_factor.h)
 };
+// The widest state (kRig): the store's inline value storage.
+constexpr int kMaxStateSize = 4;
 int StateSize(StateKind kind);
 solver::Chart StateChart(StateKind kind);
 const char* ToString(StateKind kind);
@@ -58,6 +62,7 @@ enum class FactorKind {
   // (factors/ofs_epoch_factor.h, a solver::GroupedCostFunction: the loss per reading; the
   // batch's). tag: the first reading's sensor; each reading's sensor from the cost function.
   kOfsEpoch,
+  kRigPrior,  // a sensor's rig state against the rough rig (factors/rig_prior_factor.h)
 };
 const char* ToString(FactorKind kind);
 
@@ -101,9 +106,9 @@ class FactorGraph {
 
   struct State {
     StateKind kind = StateKind::kPose;
-    std::array<double, 3> x{};
+    std::array<double, kMaxStateSize> x{};  // the first StateSize(kind) used
     double t = 0.0;   // epoch time (poses) or node time (biases), s
-    int sensor = -1;  // biases: the sensor's index in the rig
+    int sensor = -1;  // biases and rig states: the sensor's index in the rig
     bool alive = true;
     std::vector<FactorId> factors;  // live factors touching it, increasing (with adjacency)
   };

@@ -15,6 +15,7 @@
 #include "factors/ofs_count_factor.h"
 #include "factors/pose_gap_factor.h"
 #include "factors/pose_prior_factor.h"
+#include "factors/rig_ofs_count_factor.h"
 #include "factors/sqrt_information.h"
 #include "factors/time_offset_camera_pose_factor.h"
 #include "factors/time_offset_prior_factor.h"
@@ -177,6 +178,25 @@ void GraphBuilder::AddEpochReadings(FactorGraph* g, const OfsEpoch& e, double dt
     if (n_used == kMax) flush();
   }
   flush();
+}
+
+void GraphBuilder::AddRigReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a,
+                                  StateId b, const BiasNodeIds* node,
+                                  const std::vector<StateId>& rig, ReadingTally* tally) const {
+  for (int i = 0; i < static_cast<int>(e.readings.size()); ++i) {
+    const OfsReading& r = e.readings[i];
+    ReadingUse use;
+    if (!Admit(r, i, dt, tally, &use)) continue;
+    StateId states[6] = {a, b, -1, -1, -1, -1};
+    int n = 2;
+    AppendBias(node, i, states, &n);
+    states[n++] = rig[i];
+    g->AddFactor(FactorKind::kOfs,
+                 std::unique_ptr<ceres::CostFunction>(factors::RigOfsCountFactor::Create(
+                     o_.bias_model, Eigen::Vector2d(r.dx, r.dy), rig_.sensors[i].handedness, dt,
+                     ofs_models_[i][use == ReadingUse::kUsed ? 0 : 1]->sqrt_info)),
+                 ofs_loss_.get(), states, n, i);
+  }
 }
 
 FactorId GraphBuilder::AddMotion(FactorGraph* g, StateId a, StateId b, StateId c, double dt_ab,

@@ -148,6 +148,12 @@ class GraphBuilder {
   // (the batch's: a third of the factors on the 1-hour log).
   void AddEpochReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
                         const BiasNodeIds* node, ReadingTally* tally) const;
+  // Self-calibration (calib/self_calibration.h): the same readings (same rules, tally, sigma
+  // and loss as AddReadings) as count factors that also read their sensor's rig state rig[i]
+  // (StateKind::kRig; factors/rig_ofs_count_factor.h, the handedness of rig()'s sensor i).
+  void AddRigReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
+                      const BiasNodeIds* node, const std::vector<StateId>& rig,
+                      ReadingTally* tally) const;
   // The constant-twist factor over poses a, b, c (dt_ab, dt_bc); -1 when disabled or when
   // either interval is a time gap (longer than the rig's limits.max_gap_s: AddGap instead).
   // used_ab, used_bc: the sensor readings used on each interval (ReadingTally::used of its
