@@ -127,20 +127,24 @@ class Problem {
     start_ = graph::DeadReckoningGuess(guess, log, fixes, o.smoother.initial_pose_GB);
   }
 
-  // One smoothing with the rig estimated, from the dead-reckoning start and *rig (updated).
-  // held[i]: parameters of sensor i kept at the guess. gate: the smoother's camera gate (off
-  // for the handedness trials, whose costs are compared).
-  SolveOutput Solve(RigState* rig, const std::vector<std::vector<int>>& held, bool gate,
-                    bool information, int max_iterations = -1) const {
+  // One smoothing with the rig estimated, from the dead-reckoning start and *rig (updated),
+  // with the bias states of `model`. held[i]: parameters of sensor i kept at their values in
+  // *rig. gate: the smoother's camera gate (off for the handedness trials, whose costs are
+  // compared).
+  SolveOutput Solve(RigState* rig, const std::vector<std::vector<int>>& held, BiasModel model,
+                    bool gate, bool information, int max_iterations = -1) const {
     const int n_sensors = static_cast<int>(guess_.sensors.size());
     graph::BatchSmootherOptions so = o_.smoother;
+    so.bias_model = model;
     so.covariance = false;
     so.progress = nullptr;
     if (max_iterations > 0) so.max_iterations = max_iterations;
     if (!gate) so.camera_gate_sigma = 0.0;
-    Rig model = guess_;
-    for (int i = 0; i < n_sensors; ++i) model.sensors[i].handedness = rig->handedness[i];
-    const graph::GraphBuilder builder(model, so, "calibrate-ofs");
+    Rig with_handedness = guess_;
+    for (int i = 0; i < n_sensors; ++i) {
+      with_handedness.sensors[i].handedness = rig->handedness[i];
+    }
+    const graph::GraphBuilder builder(with_handedness, so, "calibrate-ofs");
     graph::batch::BatchGraph bg;
     for (int i = 0; i < n_sensors; ++i) {
       bg.rig.push_back(bg.g.AddState(graph::StateKind::kRig, rig->block[i].data(), 0.0, i));
@@ -152,13 +156,14 @@ class Problem {
       const OfsSensor& g = guess_.sensors[i];
       Eigen::Vector4d sd(o_.prior_sigma_position_m, o_.prior_sigma_position_m,
                          o_.prior_sigma_mount_rad, o_.prior_sigma_scale_rel * g.scale_m_per_count);
+      Eigen::Vector4d mean = ToRigBlock(g);
       for (int j : held[i]) {
         sd(j) = kHeldSigma * NaturalUnits(g)(j);
-        bg.g.value(bg.rig[i])[j] = ToRigBlock(g)(j);
+        mean(j) = rig->block[i](j);
       }
       bg.g.AddFactor(FactorKind::kRigPrior,
                      std::unique_ptr<ceres::CostFunction>(
-                         factors::RigPriorFactor::Create(ToRigBlock(g), sd)),
+                         factors::RigPriorFactor::Create(mean, sd)),
                      nullptr, {bg.rig[i]}, i);
     }
     // The smoother's solve steps (graph/batch_smoother.cc SolveOrdered): solve, the turn loss
@@ -179,7 +184,10 @@ class Problem {
     out.message = res.solver.termination;
     out.fixes_used = res.fixes_used;
     for (int i = 0; i < n_sensors; ++i) {
+      // A held parameter moved by its tight prior's sigma at most: back to its exact value.
+      const Eigen::Vector4d held_values = rig->block[i];
       rig->block[i] = Eigen::Map<const Eigen::Vector4d>(bg.g.value(bg.rig[i]));
+      for (int j : held[i]) rig->block[i](j) = held_values(j);
       rig->block[i](2) = WrapAngle(rig->block[i](2));
     }
     for (StateId id : bg.pose) out.poses.push_back(SE2d::FromArray(bg.g.value(id)));
@@ -240,106 +248,144 @@ void ValidateInputs(const Rig& guess, const OfsLog& log) {
   }
 }
 
+
+bool Has(const std::vector<int>& v, int j) { return std::find(v.begin(), v.end(), j) != v.end(); }
+
+// Identifiability of the parameters not held (info: the rig block of the data information,
+// 4 per sensor). The weak ones (indices 4 i + j) are appended to *weak.
+Identifiability Identify(const Eigen::MatrixXd& info, const std::vector<std::vector<int>>& held,
+                         const Rig& guess, double max_sd, std::vector<int>* weak) {
+  std::vector<std::string> names;
+  std::vector<int> free;
+  std::vector<double> units;
+  const char* suffix[] = {".px", ".py", ".mount_angle", ".scale"};
+  for (size_t i = 0; i < guess.sensors.size(); ++i) {
+    const Eigen::Vector4d u = NaturalUnits(guess.sensors[i]);
+    for (int j = 0; j < kRigBlockSize; ++j) {
+      if (Has(held[i], j)) continue;
+      free.push_back(kRigBlockSize * static_cast<int>(i) + j);
+      names.push_back(guess.sensors[i].name + suffix[j]);
+      units.push_back(u(j));
+    }
+  }
+  Identifiability id = CheckIdentifiability(
+      Sub(info, free), names, Eigen::Map<const Eigen::VectorXd>(units.data(), units.size()),
+      max_sd);
+  for (int& a : id.weak_params) {
+    a = free[a];
+    weak->push_back(a);
+  }
+  return id;
+}
+
+// Posterior covariance of the rig given the held parameters: (data + prior information)^-1
+// over the free rows and columns, zero for the held ones.
+Eigen::MatrixXd Posterior(const Eigen::MatrixXd& info_data, const std::vector<std::vector<int>>& held,
+                          const Rig& guess, const SelfCalibrationOptions& o) {
+  const int n = kRigBlockSize * static_cast<int>(guess.sensors.size());
+  Eigen::MatrixXd info = info_data;
+  std::vector<int> post;
+  for (size_t i = 0; i < guess.sensors.size(); ++i) {
+    const Eigen::Vector4d sd(o.prior_sigma_position_m, o.prior_sigma_position_m,
+                             o.prior_sigma_mount_rad,
+                             o.prior_sigma_scale_rel * guess.sensors[i].scale_m_per_count);
+    for (int j = 0; j < kRigBlockSize; ++j) {
+      const int a = kRigBlockSize * static_cast<int>(i) + j;
+      info(a, a) += 1.0 / (sd(j) * sd(j));
+      if (!Has(held[i], j)) post.push_back(a);
+    }
+  }
+  const Eigen::MatrixXd cov_free = Sub(info, post).inverse();
+  Eigen::MatrixXd cov = Eigen::MatrixXd::Zero(n, n);
+  for (size_t a = 0; a < post.size(); ++a) {
+    for (size_t b = 0; b < post.size(); ++b) cov(post[a], post[b]) = cov_free(a, b);
+  }
+  return cov;
+}
+
+// The weak parameters back to the guess and held.
+void HoldWeak(const std::vector<int>& weak, const Rig& guess, RigState* rig,
+              std::vector<std::vector<int>>* held) {
+  for (int a : weak) {
+    const int i = a / kRigBlockSize, j = a % kRigBlockSize;
+    rig->block[i](j) = ToRigBlock(guess.sensors[i])(j);
+    if (!Has((*held)[i], j)) (*held)[i].push_back(j);
+  }
+}
+
 }  // namespace
 
 SelfCalibrationResult SelfCalibrate(const Rig& guess, const OfsLog& log,
                                     const std::vector<CameraFix>& fixes,
                                     const SelfCalibrationOptions& options) {
   ValidateInputs(guess, log);
-  graph::ValidateOptions(options.smoother);
+  graph::ValidateOptions(options.smoother, "calibrate-ofs");
   const int n_sensors = static_cast<int>(guess.sensors.size());
+  const BiasModel model = options.smoother.bias_model;
   SelfCalibrationResult result;
   result.rig = guess;
-  result.scale_held_by_gauge = HasScale(options.smoother.bias_model);
+  result.scale_held_by_gauge = HasScale(model);
   const Problem problem(guess, log, fixes, options);
 
-  RigState start;
+  RigState best;
   for (const OfsSensor& s : guess.sensors) {
-    start.block.push_back(ToRigBlock(s));
-    start.handedness.push_back(s.handedness);
+    best.block.push_back(ToRigBlock(s));
+    best.handedness.push_back(s.handedness);
   }
-  // The gauge: the rig scale held when the bias states carry it.
+  // Stage 1, no bias states: the handedness (bias states would take up part of a mirrored
+  // axis: a wrong handedness cost only 3 % more with scale states on the 40 s phase-2 runs of
+  // tests/calib, orders of magnitude without), the effective scale, identifiability.
   std::vector<std::vector<int>> held(n_sensors);
-  if (result.scale_held_by_gauge) {
-    for (auto& h : held) h.push_back(3);
-  }
-  RigState best = start;
-  SolveOutput best_out = problem.Solve(&best, held, false, false);
+  SolveOutput best_out = problem.Solve(&best, held, BiasModel::kNone, false, false);
   result.cost_mirrored.assign(n_sensors, 0.0);
-  if (options.test_handedness) {
-    for (int i = 0; i < n_sensors; ++i) {
-      // Mirrored sensor i from the guess's geometry, the other sensors as fitted so far.
-      RigState trial = best;
-      trial.handedness[i] = -best.handedness[i];
-      trial.block[i] = ToRigBlock(guess.sensors[i]);
-      // A few iterations tell a mirrored sensor apart (its cost stays orders of magnitude up).
-      const SolveOutput out = problem.Solve(&trial, held, false, false, 10);
-      result.cost_mirrored[i] = out.cost;
-      if (out.usable && out.cost * options.handedness_cost_ratio < best_out.cost) {
-        result.warnings.push_back(fmt::sprintf(
-            "%s: handedness corrected to %s (cost %.6g against %.6g)",
-            guess.sensors[i].name.c_str(), trial.handedness[i] > 0 ? "right" : "left", out.cost,
-            best_out.cost));
-        result.cost_mirrored[i] = best_out.cost;
-        best = trial;
-        best_out = out;
-      }
+  for (int i = 0; i < n_sensors && options.test_handedness; ++i) {
+    // Mirrored sensor i from the guess's geometry, the other sensors as fitted so far.
+    RigState trial = best;
+    trial.handedness[i] = -best.handedness[i];
+    trial.block[i] = ToRigBlock(guess.sensors[i]);
+    // A few iterations tell a mirrored sensor apart (its cost stays orders of magnitude up).
+    const SolveOutput out = problem.Solve(&trial, held, BiasModel::kNone, false, false, 10);
+    result.cost_mirrored[i] = out.cost;
+    if (out.usable && out.cost * options.handedness_cost_ratio < best_out.cost) {
+      result.warnings.push_back(fmt::sprintf(
+          "%s: handedness corrected to %s (cost %.6g against %.6g)",
+          guess.sensors[i].name.c_str(), trial.handedness[i] > 0 ? "right" : "left", out.cost,
+          best_out.cost));
+      result.cost_mirrored[i] = best_out.cost;
+      best = trial;
+      best_out = out;
     }
   }
-  // The final solve (with the camera gate) and identifiability at its solution, over the
-  // parameters the gauge leaves free; weak parameters go back to the guess and are held.
-  best_out = problem.Solve(&best, held, true, true);
-  std::vector<std::string> names;
-  std::vector<int> free;
-  Eigen::VectorXd units_all(kRigBlockSize * n_sensors);
-  for (int i = 0; i < n_sensors; ++i) {
-    const OfsSensor& g = guess.sensors[i];
-    units_all.segment<4>(4 * i) = NaturalUnits(g);
-    const char* suffix[] = {".px", ".py", ".mount_angle", ".scale"};
-    for (int j = 0; j < kRigBlockSize; ++j) {
-      if (std::find(held[i].begin(), held[i].end(), j) != held[i].end()) continue;
-      free.push_back(4 * i + j);
-      names.push_back(g.name + suffix[j]);
+  best_out = problem.Solve(&best, held, BiasModel::kNone, true, true);
+  std::vector<int> weak;
+  const Identifiability id1 = Identify(best_out.info_data, held, guess, options.max_sd, &weak);
+  HoldWeak(weak, guess, &best, &held);
+  const Eigen::MatrixXd cov1 = Posterior(best_out.info_data, held, guess, options);
+  // The gauge: the rig scale held at stage 1's effective scale when the bias states carry it.
+  if (result.scale_held_by_gauge) {
+    for (auto& h : held) {
+      if (!Has(h, 3)) h.push_back(3);
     }
   }
-  Eigen::VectorXd units(free.size());
-  for (size_t a = 0; a < free.size(); ++a) units(a) = units_all(free[a]);
-  result.identifiability =
-      CheckIdentifiability(Sub(best_out.info_data, free), names, units, options.max_sd);
-  for (int a : result.identifiability.weak_params) {
-    const int j = free[a];
-    held[j / kRigBlockSize].push_back(j % kRigBlockSize);
+  // Stage 2, the bias model's states with the rig; weak parameters held and solved again.
+  if (model != BiasModel::kNone || !weak.empty()) {
+    best_out = problem.Solve(&best, held, model, true, true);
   }
+  const size_t n_weak1 = weak.size();
+  result.identifiability = Identify(best_out.info_data, held, guess, options.max_sd, &weak);
+  if (weak.size() > n_weak1) {
+    HoldWeak(weak, guess, &best, &held);
+    best_out = problem.Solve(&best, held, model, true, true);
+  }
+  result.identifiability.weak_params = weak;
+  result.identifiability.warnings.insert(result.identifiability.warnings.begin(),
+                                         id1.warnings.begin(), id1.warnings.end());
   for (const std::string& w : result.identifiability.warnings) result.warnings.push_back(w);
-  if (!result.identifiability.weak_params.empty()) {
-    best_out = problem.Solve(&best, held, true, true);
-  }
   if (!best_out.usable) {
     result.warnings.push_back("self-calibration: the solver returned no usable solution: " +
                               best_out.message);
   }
-
-  // Posterior of the free parameters given the held ones: (data + prior information)^-1 over
-  // the free rows and columns.
-  std::vector<int> post;
-  Eigen::VectorXd prior_info(kRigBlockSize * n_sensors);
-  for (int i = 0; i < n_sensors; ++i) {
-    const OfsSensor& g = guess.sensors[i];
-    const Eigen::Vector4d sd(options.prior_sigma_position_m, options.prior_sigma_position_m,
-                             options.prior_sigma_mount_rad,
-                             options.prior_sigma_scale_rel * g.scale_m_per_count);
-    prior_info.segment<4>(4 * i) = sd.cwiseInverse().cwiseAbs2();
-    for (int j = 0; j < kRigBlockSize; ++j) {
-      if (std::find(held[i].begin(), held[i].end(), j) == held[i].end()) post.push_back(4 * i + j);
-    }
-  }
-  const Eigen::MatrixXd info_post =
-      Sub(Eigen::MatrixXd(best_out.info_data + Eigen::MatrixXd(prior_info.asDiagonal())), post);
-  const Eigen::MatrixXd cov_free = info_post.inverse();
-  Eigen::MatrixXd cov_all = Eigen::MatrixXd::Zero(4 * n_sensors, 4 * n_sensors);
-  for (size_t a = 0; a < post.size(); ++a) {
-    for (size_t b = 0; b < post.size(); ++b) cov_all(post[a], post[b]) = cov_free(a, b);
-  }
+  Eigen::MatrixXd cov = Posterior(best_out.info_data, held, guess, options);
 
   result.final_cost = best_out.cost;
   result.chi2_per_dof = best_out.dof > 0 ? best_out.chi2 / best_out.dof : kNaN;
@@ -348,9 +394,13 @@ SelfCalibrationResult SelfCalibrate(const Rig& guess, const OfsLog& log,
     OfsSensor& s = result.rig.sensors[i];
     FromRigBlock(best.block[i].data(), &s);
     s.handedness = best.handedness[i];
-    const Eigen::Matrix4d c = cov_all.block<4, 4>(4 * i, 4 * i);
+    Eigen::Matrix4d c = cov.block<4, 4>(4 * i, 4 * i);
+    const bool scale_weak = Has(weak, 4 * i + 3);
+    if (result.scale_held_by_gauge && !scale_weak) c(3, 3) = cov1(4 * i + 3, 4 * i + 3);
     Eigen::Vector4d sd = c.diagonal().cwiseMax(0.0).cwiseSqrt();
-    for (int j : held[i]) sd(j) = kNaN;
+    for (int j = 0; j < kRigBlockSize; ++j) {
+      if (Has(weak, 4 * i + j)) sd(j) = kNaN;
+    }
     result.cov.push_back(c);
     result.sd.push_back(sd);
   }

@@ -5,13 +5,17 @@
 // rig.yaml (factors/rig_prior_factor.h), and every count factor reads it
 // (factors/rig_ofs_count_factor.h). The bias states of the smoother's bias model (default scale)
 // are estimated with it: lost counts go into the bias, not into the geometry.
-// Gauge: with a scale term in the bias model (scale, additivescale, lostcount) the rig scale k
-// and the common mode of the sensor's scale-error states are one direction (pred = (1 + s) c/k):
-// only their product is in the data, the split is the priors'. The rig scale is then held at the
-// guess and the bias states carry the sensor's scale (the smoother does the same with this rig);
-// with bias model none or additive the scale is estimated (and includes the mean lost counts).
-// Handedness: each sensor is refitted mirrored; the mirrored fit is kept when its cost is lower
-// by handedness_cost_ratio. Identifiability: the rig block of the data's information matrix
+// Two stages. 1: no bias states (the rig alone): the handedness, the effective scale (the mean
+// lost counts included), identifiability. 2: the bias states of the smoother's bias model
+// (default scale) estimated with the rig, from stage 1's rig: the geometry no longer takes up the
+// lost counts. Gauge: with a scale term in the bias model (scale, additivescale, lostcount) the
+// rig scale k and the common mode of a sensor's scale-error states are one direction
+// (pred = (1 + s) c / k): only their product is in the data, the split is the priors'. The rig
+// scale is then held at stage 1's effective scale (its sd stage 1's), so that the bias states
+// are deviations from it (mean near zero, as their zero-mean prior says); with bias model none
+// or additive stage 2 estimates the scale too.
+// Handedness (stage 1): each sensor is refitted mirrored; the mirrored fit is kept when its cost
+// is lower by handedness_cost_ratio. Identifiability (both stages): the rig block of the data's information matrix
 // (every other state marginalised by a Schur complement, rig priors excluded) is
 // eigen-decomposed in natural units; directions the motion does not determine are reported and
 // their parameters held at the guess.
@@ -54,8 +58,10 @@ struct SelfCalibrationResult {
   Rig rig;                               // guess with the fitted sensors
   std::vector<Eigen::Matrix4d> cov;      // posterior covariance of [px, py, beta, k] per sensor
   std::vector<Eigen::Vector4d> sd;       // sqrt(diag(cov)); NaN for held parameters
-  Identifiability identifiability;       // of the data-only information (priors excluded)
-  bool scale_held_by_gauge = false;      // the bias model has a scale term (see above)
+  // Of stage 2's data-only information (rig priors excluded) over the parameters not held;
+  // weak_params: 4 i + j of every parameter held as weak (both stages); warnings of both.
+  Identifiability identifiability;
+  bool scale_held_by_gauge = false;      // the bias model has a scale term: k is stage 1's
   Trajectory trajectory;                 // smoothed poses at every epoch
   std::vector<BiasSample> bias;          // per bias node per sensor (empty for bias model none)
   double final_cost = 0.0;
