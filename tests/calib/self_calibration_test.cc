@@ -1,5 +1,6 @@
 #include "calib/self_calibration.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 
@@ -110,6 +111,52 @@ TEST(SelfCalibration, LostCountsThenSmoothsAsWellAsTrueRig) {
   std::printf("held-apart run: position RMSE true rig %.3f mm, self-calibrated %.3f mm\n",
               rmse_true * 1e3, rmse_cal * 1e3);
   EXPECT_LT(rmse_cal, 1.10 * rmse_true);
+}
+
+// The issue-13 test: lost counts (the simulator's default lost-count model), a guess 2.8 cm,
+// 5 deg and 5 % off with sensor 1 mirrored, 5 seeds. With the default bias model (scale) the
+// bias states are estimated with the rig: every parameter the fit recovers (px, py, mount
+// angle; the scale is held at stage 1's effective scale by the gauge, larger than the true k by
+// the mean lost fraction, so it is checked against [0.99, 1.15] as above) lies within 3
+// posterior sd of the truth, and the smoother with the self-calibrated rig is within 1.1x of the
+// smoother with the true rig on a held-apart run of the same rig.
+TEST(SelfCalibration, WithBiasStatesOnLostCountsWithin3SdOverFiveSeeds) {
+  double worst_z = 0.0, worst_ratio = 0.0;
+  for (int seed = 11; seed <= 15; ++seed) {
+    const sim::SimRun run = Phase2(seed, sim::Drift::kLostCount, /*left_handed=*/1);
+    const SelfCalibrationResult r = SelfCalibrate(PerturbedGuess(run.rig), run.ofs, run.camera);
+    std::printf("seed %d\n", seed);
+    Print(r, run.rig);
+    EXPECT_TRUE(r.usable);
+    EXPECT_TRUE(r.scale_held_by_gauge);
+    EXPECT_FALSE(r.bias.empty());
+    EXPECT_TRUE(r.identifiability.warnings.empty());
+    for (size_t i = 0; i < 3; ++i) {
+      const OfsSensor& e = r.rig.sensors[i];
+      const OfsSensor& t = run.rig.sensors[i];
+      EXPECT_EQ(e.handedness, t.handedness) << seed << " " << i;
+      const double z[3] = {(e.p_B.x() - t.p_B.x()) / r.sd[i](0),
+                           (e.p_B.y() - t.p_B.y()) / r.sd[i](1),
+                           WrapAngle(e.mount_angle_rad - t.mount_angle_rad) / r.sd[i](2)};
+      for (int j = 0; j < 3; ++j) {
+        EXPECT_LT(std::abs(z[j]), 3.0) << "seed " << seed << " sensor " << i << " param " << j;
+        worst_z = std::max(worst_z, std::abs(z[j]));
+      }
+      EXPECT_GT(e.scale_m_per_count / t.scale_m_per_count, 0.99) << seed << " " << i;
+      EXPECT_LT(e.scale_m_per_count / t.scale_m_per_count, 1.15) << seed << " " << i;
+    }
+    const sim::SimRun test = Phase2(seed + 100, sim::Drift::kLostCount, 1);
+    const graph::BatchSmoother smoother{graph::BatchSmootherOptions{}};
+    const double rmse_true =
+        PositionRmse(test.truth, smoother.Solve(test.rig, test.ofs, test.camera).trajectory);
+    const double rmse_cal =
+        PositionRmse(test.truth, smoother.Solve(r.rig, test.ofs, test.camera).trajectory);
+    std::printf("seed %d held-apart run: position RMSE true rig %.3f mm, self-calibrated %.3f mm\n",
+                seed, rmse_true * 1e3, rmse_cal * 1e3);
+    EXPECT_LT(rmse_cal, 1.10 * rmse_true) << seed;
+    worst_ratio = std::max(worst_ratio, rmse_cal / rmse_true);
+  }
+  std::printf("worst |error| / sd %.2f, worst RMSE ratio %.3f\n", worst_z, worst_ratio);
 }
 
 // Translation only (phase 1's first 9 slides, fixes at each step end): yaw never changes, so the
