@@ -382,6 +382,19 @@ TEST_F(OfsfuseCli, CalibrateOfs) {
     const json side = json::parse(testutil::Slurp(P("p2_cal.yaml.json")));
     EXPECT_EQ(side["config"]["method"], "self");
     EXPECT_GT(side["summary"]["chi2_per_dof"].get<double>(), 0.0);
+    // The default bias model is estimated with the rig; its scale term holds the rig scale.
+    EXPECT_EQ(side["config"]["bias_model"], "scale");
+    EXPECT_EQ(side["summary"]["bias_model"], "scale");
+    EXPECT_TRUE(side["summary"]["scale_held_by_gauge"].get<bool>());
+  }
+  {
+    const CliResult bad = RunOfsfuse({"calibrate-ofs", "--method", "self", "--rig-guess",
+                                      P("p2_guess.yaml"), "--ofs", P("ofs.csv"), "--camera",
+                                      P("camera.csv"), "--bias-model", "bogus", "--out",
+                                      P("bogus_cal.yaml")});
+    EXPECT_EQ(bad.rc, 2) << bad.err;
+    EXPECT_NE(bad.err.find("--bias-model"), std::string::npos) << bad.err;
+    EXPECT_FALSE(std::filesystem::exists(P("bogus_cal.yaml")));
   }
   ASSERT_EQ(self.sensors.size(), run_->rig.sensors.size());
   for (size_t i = 0; i < self.sensors.size(); ++i) {
