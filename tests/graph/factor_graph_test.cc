@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <memory>
+#include <stdexcept>
 #include <utility>
 #include <vector>
 
@@ -67,6 +68,32 @@ TEST(FactorGraph, FactorsKeepTheirStatesInOrder) {
   EXPECT_EQ(Ids(g.factor(f6).states), ids);
   EXPECT_EQ(g.state(ids[5]).factors, std::vector<FactorId>({f6}));
   EXPECT_EQ(g.state(ids[0]).factors, std::vector<FactorId>({f4, f6}));
+}
+
+
+// A rig state (self-calibration) is 4 wide: the store keeps all four values, knows its width by
+// its kind, hands the solver a 4-wide Euclidean block and refuses a factor whose block for it
+// has another size.
+TEST(FactorGraph, RigStatesAreFourWideByKind) {
+  EXPECT_EQ(StateSize(StateKind::kRig), 4);
+  EXPECT_EQ(StateSize(StateKind::kRig), kMaxStateSize);
+  EXPECT_STREQ(ToString(StateKind::kRig), "rig");
+  EXPECT_STREQ(ToString(FactorKind::kRigPrior), "rig_prior");
+  FactorGraph g(false);
+  const double pose[3] = {1.0, 2.0, 0.5};
+  const double rig[4] = {0.1, -0.2, 1.5, 5e-4};
+  const StateId p = g.AddState(StateKind::kPose, pose);
+  const StateId r = g.AddState(StateKind::kRig, rig, 0.0, 2);
+  EXPECT_EQ(g.state(r).sensor, 2);
+  for (int j = 0; j < 4; ++j) EXPECT_EQ(g.value(r)[j], rig[j]);
+  EXPECT_THROW(g.AddFactor(FactorKind::kRigPrior, std::make_unique<SumOfX>(1), nullptr, {r}),
+               std::logic_error);  // a 3-wide block on a 4-wide state
+  g.AddFactor(FactorKind::kMotion, std::make_unique<SumOfX>(1), nullptr, {p});
+  const solver::Problem problem = g.ToProblem({p, r}, g.LiveFactors());
+  ASSERT_EQ(problem.num_blocks(), 2);
+  EXPECT_EQ(problem.block(1).size, 4);
+  EXPECT_EQ(problem.block(1).chart, solver::Chart::kEuclidean);
+  EXPECT_EQ(problem.block(1).x, g.value(r));
 }
 
 }  // namespace
