@@ -126,6 +126,45 @@ TEST(RigOfsCountFactor, JacobiansMatchNumericDifferentiation) {
   }
 }
 
+// The analytic cost function against the autodiff functor: residuals and every Jacobian, every
+// model, both handedness values, to 1e-10 relative (the same formulas, other rounding).
+TEST(RigOfsCountFactor, AnalyticJacobiansMatchAutoDiff) {
+  for (int h : {+1, -1}) {
+    for (BiasModel m : kModels) {
+      const Eigen::Vector2d z(-31.0, 12.0);
+      const Eigen::Matrix2d S = (Eigen::Matrix2d() << 2.0, 0.3, 0.0, 1.7).finished();
+      std::unique_ptr<ceres::CostFunction> an(RigOfsCountFactor::Create(m, z, h, 0.01, S));
+      std::unique_ptr<ceres::CostFunction> ad(
+          RigOfsCountFactor::CreateAutoDiff(m, z, h, 0.01, S));
+      ASSERT_EQ(an->parameter_block_sizes(), ad->parameter_block_sizes());
+      std::vector<std::vector<double>> x = {{-0.4, 0.7, 3.0}, {-0.41, 0.69, -3.1}};
+      for (const auto& b : BiasBlocks(m)) x.push_back(b);
+      x.push_back({0.23, -0.11, -2.5, 5.2e-4});
+      const auto& sizes = an->parameter_block_sizes();
+      std::vector<const double*> p;
+      std::vector<std::vector<double>> ja(x.size()), jd(x.size());
+      std::vector<double*> pa, pd;
+      for (size_t i = 0; i < x.size(); ++i) {
+        p.push_back(x[i].data());
+        ja[i].resize(2 * sizes[i]);
+        jd[i].resize(2 * sizes[i]);
+        pa.push_back(ja[i].data());
+        pd.push_back(jd[i].data());
+      }
+      double ra[2], rd[2];
+      ASSERT_TRUE(an->Evaluate(p.data(), ra, pa.data()));
+      ASSERT_TRUE(ad->Evaluate(p.data(), rd, pd.data()));
+      for (int d = 0; d < 2; ++d) EXPECT_NEAR(ra[d], rd[d], 1e-10 * (1.0 + std::abs(rd[d])));
+      for (size_t i = 0; i < x.size(); ++i) {
+        for (size_t e = 0; e < ja[i].size(); ++e) {
+          EXPECT_NEAR(ja[i][e], jd[i][e], 1e-10 * (1.0 + std::abs(jd[i][e])))
+              << ToString(m) << " h " << h << " block " << i << " entry " << e;
+        }
+      }
+    }
+  }
+}
+
 // The prior: r = (rig - mean) / sigma with the angle wrapped across +-pi.
 TEST(RigPriorFactor, ResidualWrapsTheMountAngle) {
   std::unique_ptr<ceres::CostFunction> cost(RigPriorFactor::Create(
