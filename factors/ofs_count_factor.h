@@ -31,6 +31,30 @@ constexpr double kTurnLossEps = 1e-4;
 // PredictCounts once in the constructor and reused (same model, no trig per evaluation).
 // Parameter blocks: pose_k (3), pose_k1 (3), then b (2, counts/s) and/or s (2, dimensionless),
 // then k (1, s/rad) for kLostCount.
+// pred = (1 + s - k a(theta) / dt) . c + b dt (above) from the bias-free counts c and the
+// interval's theta; b, s, k null when the bias model has no such term. The one form of the bias
+// terms for the autodiff factors (this file's reference, factors/rig_ofs_count_factor.h's).
+template <typename T>
+Vec2<T> BiasedCounts(const Vec2<T>& c, const T& theta, const T* b, const T* s, const T* k,
+                     double dt_s) {
+  Vec2<T> pred = c;
+  if (s != nullptr) {
+    T loss(0.0);
+    if (k != nullptr) {
+      using std::sqrt;
+      loss = k[0] / T(dt_s) * (sqrt(theta * theta + T(kTurnLossEps * kTurnLossEps)) -
+                                T(kTurnLossEps));
+    }
+    pred.x() *= T(1.0) + s[0] - loss;
+    pred.y() *= T(1.0) + s[1] - loss;
+  }
+  if (b != nullptr) {
+    pred.x() += b[0] * T(dt_s);
+    pred.y() += b[1] * T(dt_s);
+  }
+  return pred;
+}
+
 // What the readings of one sensor with one count sigma share: C (counts per unit twist) and S
 // (sqrt information of the count noise). Held once by the builder and pointed to by each
 // reading's cost function: 80 B less per reading (the 1-hour log: 1.08 M readings, 86 MB).
@@ -107,21 +131,7 @@ class OfsCountFactor {
     const SE2<T> T_k = SE2<T>::FromArray(pose_k);
     const SE2<T> T_k1 = SE2<T>::FromArray(pose_k1);
     const Vec3<T> xi = T_k.Between(T_k1).Log();
-    Vec2<T> pred = C_.cast<T>() * xi;
-    if (s != nullptr) {
-      T loss(0.0);
-      if (k != nullptr) {
-        using std::sqrt;
-        loss = k[0] / T(dt_s_) *
-               (sqrt(xi(2) * xi(2) + T(kTurnLossEps * kTurnLossEps)) - T(kTurnLossEps));
-      }
-      pred.x() *= T(1.0) + s[0] - loss;
-      pred.y() *= T(1.0) + s[1] - loss;
-    }
-    if (b != nullptr) {
-      pred.x() += b[0] * T(dt_s_);
-      pred.y() += b[1] * T(dt_s_);
-    }
+    const Vec2<T> pred = BiasedCounts<T>(C_.cast<T>() * xi, xi(2), b, s, k, dt_s_);
     Eigen::Map<Vec2<T>> r(residual);
     r = sqrt_info_.cast<T>() * (counts_.cast<T>() - pred);
     return true;

@@ -86,21 +86,7 @@ class RigOfsCountFactor {
     const Vec3<T> xi = SE2<T>::FromArray(pose_k).Between(SE2<T>::FromArray(pose_k1)).Log();
     const Vec2<T> c =
         PredictCounts<T>(xi, Vec2<T>(rig[0], rig[1]), rig[2], rig[3], T(double(h_)));
-    Vec2<T> pred = c;
-    if (s != nullptr) {
-      T loss(0.0);
-      if (q != nullptr) {
-        using std::sqrt;
-        loss = q[0] / T(dt_s_) *
-               (sqrt(xi(2) * xi(2) + T(kTurnLossEps * kTurnLossEps)) - T(kTurnLossEps));
-      }
-      pred.x() *= T(1.0) + s[0] - loss;
-      pred.y() *= T(1.0) + s[1] - loss;
-    }
-    if (b != nullptr) {
-      pred.x() += b[0] * T(dt_s_);
-      pred.y() += b[1] * T(dt_s_);
-    }
+    const Vec2<T> pred = BiasedCounts<T>(c, xi(2), b, s, q, dt_s_);
     Eigen::Map<Vec2<T>> r(residual);
     r = sqrt_info_.cast<T>() * (counts_.cast<T>() - pred);
     return true;

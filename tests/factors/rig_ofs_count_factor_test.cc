@@ -9,18 +9,12 @@
 
 #include "factors/ofs_count_factor.h"
 #include "factors/rig_prior_factor.h"
+#include "tests/test_sensors.h"
 
 namespace ofsfuse::factors {
 namespace {
 
-OfsSensor Sensor(double px, double py, double beta, int h) {
-  OfsSensor s;
-  s.p_B = Eigen::Vector2d(px, py);
-  s.mount_angle_rad = beta;
-  s.scale_m_per_count = 5e-4;
-  s.handedness = h;
-  return s;
-}
+using testutil::Sensor;
 
 constexpr BiasModel kModels[] = {BiasModel::kNone, BiasModel::kAdditive, BiasModel::kScale,
                                  BiasModel::kAdditiveScale, BiasModel::kLostCount};
