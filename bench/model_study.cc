@@ -22,6 +22,10 @@
 // no gate, no twist ceiling). They are scored by the same folds; the EKF and the graph start at
 // their first training fix, so when any such row is asked for, every row scores only the held-out
 // fixes after the first training fix of their fold (the column "scored" gives their number).
+// --window NAME:KEY=VALUE,... adds a row for the sliding-window smoother (`ofsfuse online
+// --rate max --deterministic`, graph/sliding_window_smoother.h ReplaySlidingWindow; KEY a
+// smoother option, or window_s): the training fixes replayed through the window, the held-out
+// ones scored against its final (lagged) estimates; it starts at its first fix like the EKF.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -37,6 +41,7 @@
 #include "eval/metrics.h"
 #include "graph/batch_smoother.h"
 #include "graph/process_model_smoother.h"
+#include "graph/sliding_window_smoother.h"
 #include "graph/smoother_options.h"
 #include "research/cross_validation.h"
 #include "sim/simulator.h"
@@ -45,7 +50,7 @@ namespace ofsfuse {
 namespace {
 
 struct Config {
-  enum class Kind { kSmoother, kEkfRts, kProcessModel };
+  enum class Kind { kSmoother, kEkfRts, kProcessModel, kWindow };
   std::string name;
   std::vector<std::pair<std::string, std::string>> sets;
   Kind kind = Kind::kSmoother;
@@ -74,6 +79,21 @@ graph::BatchSmootherOptions OptionsOf(const Config& c) {
   graph::BatchSmootherOptions o;
   for (const auto& [k, v] : c.sets) graph::SetOptionFromText(k, v, "--config " + c.name, &o);
   graph::ValidateOptions(o);
+  return o;
+}
+
+// The window options of a --window row: the smoother's, and window_s.
+graph::SlidingWindowOptions WindowOptionsOf(const Config& c) {
+  graph::SlidingWindowOptions o;
+  Config rest{c.name, {}};
+  for (const auto& [k, v] : c.sets) {
+    if (k == "window_s") {
+      o.window_s = std::stod(v);
+    } else {
+      rest.sets.emplace_back(k, v);
+    }
+  }
+  o.batch = OptionsOf(rest);
   return o;
 }
 
@@ -113,13 +133,15 @@ baseline::EkfOptions EkfOptionsOf(const Config& c) {
 std::vector<eval::HeldOutResidual> KFoldFromFirstFix(
     const Config& c, const Rig& rig, const OfsLog& log, const std::vector<CameraFix>& fixes,
     const std::vector<int>& fold, int folds, double guard, std::vector<char>* scored) {
-  const baseline::EkfOptions o = EkfOptionsOf(c);
+  const bool window = c.kind == Config::Kind::kWindow;
+  const baseline::EkfOptions o = window ? baseline::EkfOptions() : EkfOptionsOf(c);
   std::vector<eval::HeldOutResidual> res(fixes.size());
   for (int f = 0; f < folds; ++f) {
     std::vector<CameraFix> train;
     for (int j : research::TrainingFixes(fixes, fold, f, guard)) train.push_back(fixes[j]);
     const Trajectory est =
-        c.kind == Config::Kind::kEkfRts
+        window ? graph::ReplaySlidingWindow(rig, log, train, WindowOptionsOf(c)).final_estimates
+        : c.kind == Config::Kind::kEkfRts
             ? baseline::RunEkf(rig, log, train, o).best()
             : graph::RunProcessModelSmoother(rig, log, train, o).smoothed;
     for (size_t j = 0; j < fixes.size(); ++j) {
@@ -167,11 +189,15 @@ int Main(int argc, char** argv) {
       configs.push_back(ParseConfig(argv[++i]));
       configs.back().kind = a == "--ekf" ? Config::Kind::kEkfRts : Config::Kind::kProcessModel;
       EkfOptionsOf(configs.back());  // validates the keys
+    } else if (a == "--window" && i + 1 < argc) {
+      configs.push_back(ParseConfig(argv[++i]));
+      configs.back().kind = Config::Kind::kWindow;
+      WindowOptionsOf(configs.back());  // validates the keys
     } else {
       std::fprintf(stderr,
                    "usage: bench_model_study [--seeds N] [--phase phase1|phase2|both] "
                    "[--folds K] [--contiguous] [--config NAME:KEY=VALUE,...]... [--ekf NAME:KEY=VALUE,...]... "
-                   "[--pm NAME:KEY=VALUE,...]...\n");
+                   "[--pm NAME:KEY=VALUE,...]... [--window NAME:KEY=VALUE,...]...\n");
       return 2;
     }
   }
@@ -219,6 +245,11 @@ int Main(int argc, char** argv) {
         if (configs[c].kind == Config::Kind::kSmoother) {
           res = research::KFoldHeldOut(options[c], run.rig, run.ofs, fixes, folds, scheme, guard);
           full = graph::BatchSmoother(options[c]).Solve(run.rig, run.ofs, run.camera).trajectory;
+        } else if (configs[c].kind == Config::Kind::kWindow) {
+          res = KFoldFromFirstFix(configs[c], run.rig, run.ofs, fixes, fold, folds, guard, &scored);
+          full = graph::ReplaySlidingWindow(run.rig, run.ofs, run.camera,
+                                            WindowOptionsOf(configs[c]))
+                     .final_estimates;
         } else {
           res = KFoldFromFirstFix(configs[c], run.rig, run.ofs, fixes, fold, folds, guard, &scored);
           const baseline::EkfOptions eo2 = EkfOptionsOf(configs[c]);

@@ -2,6 +2,7 @@
 
 #include <Eigen/Dense>
 #include <array>
+#include <cmath>
 
 #include "factors/ofs_count_factor.h"
 #include "graph/graph_builder.h"
@@ -16,8 +17,9 @@ EpochPropagator::EpochPropagator(const Rig& rig, const BatchSmootherOptions& opt
       count_sigma_(CountSigma(options, rig)),
       n_sensors_(static_cast<int>(rig.sensors.size())),
       use_b_(HasAdditive(options.bias_model)),
-      use_s_(HasScale(options.bias_model)) {
-  per_sensor_ = 2 * (use_b_ ? 1 : 0) + 2 * (use_s_ ? 1 : 0);
+      use_s_(HasScale(options.bias_model)),
+      use_k_(HasTurnLoss(options.bias_model)) {
+  per_sensor_ = 2 * (use_b_ ? 1 : 0) + 2 * (use_s_ ? 1 : 0) + (use_k_ ? 1 : 0);
   for (const OfsSensor& s : rig.sensors) C_.push_back(factors::OfsCountFactor::CountsPerTwist(s));
 }
 
@@ -40,6 +42,10 @@ PropagationState EpochPropagator::Initial(double t, const Eigen::Vector3d& mean,
     if (use_s_) {
       st.cov_bias.diagonal().segment(k, 2).setConstant(o_.bias_prior_sigma_scale *
                                                        o_.bias_prior_sigma_scale);
+      k += 2;
+    }
+    if (use_k_) {
+      st.cov_bias(k, k) = o_.bias_prior_sigma_turn_loss * o_.bias_prior_sigma_turn_loss;
     }
   }
   st.cov_pose_bias = Eigen::MatrixXd::Zero(3, nb);
@@ -68,47 +74,100 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
     }
     ++used;
   };
-  for (int i = 0; i < static_cast<int>(e.readings.size()) && i < n_sensors_; ++i) {
-    const OfsReading& r = e.readings[i];
-    const ReadingUse use = ClassifyReading(r, rules_, sensors_[i], limits_, dt);
-    if (!IsUsed(use)) continue;
-    const double sigma = count_sigma_ * SigmaFactor(use, rules_);
-    const double w = 1.0 / (sigma * sigma);
-    Eigen::Matrix<double, 2, 3> A = C_[i];
-    Eigen::Vector2d z(r.dx, r.dy);
-    const int k = i * per_sensor_;
-    if (use_b_) z -= st->bias.segment<2>(k) * dt;
-    if (use_s_) {
-      const int ks = k + (use_b_ ? 2 : 0);
-      A.row(0) *= 1.0 + st->bias(ks);
-      A.row(1) *= 1.0 + st->bias(ks + 1);
+  // The turn loss's factor of the counts at the interval's rotation theta: k a(theta) / dt.
+  auto turn_loss = [&](double theta) {
+    return (std::sqrt(theta * theta + factors::kTurnLossEps * factors::kTurnLossEps) -
+            factors::kTurnLossEps) /
+           dt;
+  };
+  // The normal equations of the readings with the bias at rotation theta.
+  auto accumulate = [&](double theta) {
+    N.setZero();
+    v.setZero();
+    used = 0;
+    used_heap.clear();
+    const double a = use_k_ ? turn_loss(theta) : 0.0;
+    for (int i = 0; i < static_cast<int>(e.readings.size()) && i < n_sensors_; ++i) {
+      const OfsReading& r = e.readings[i];
+      const ReadingUse use = ClassifyReading(r, rules_, sensors_[i], limits_, dt);
+      if (!IsUsed(use)) continue;
+      const double sigma = count_sigma_ * SigmaFactor(use, rules_);
+      const double w = 1.0 / (sigma * sigma);
+      Eigen::Matrix<double, 2, 3> A = C_[i];
+      Eigen::Vector2d z(r.dx, r.dy);
+      int k = i * per_sensor_;
+      if (use_b_) {
+        z -= st->bias.segment<2>(k) * dt;
+        k += 2;
+      }
+      if (use_s_) {
+        const double loss = use_k_ ? st->bias(k + 2) * a : 0.0;
+        A.row(0) *= 1.0 + st->bias(k) - loss;
+        A.row(1) *= 1.0 + st->bias(k + 1) - loss;
+      }
+      N += w * A.transpose() * A;
+      v += w * A.transpose() * z;
+      push({i, w, A});
     }
-    N += w * A.transpose() * A;
-    v += w * A.transpose() * z;
-    push({i, w, A});
-  }
+  };
+  accumulate(st->vel_B(2) * dt);
   auto used_at = [&](int j) -> const Used& { return j < 16 ? used_buf[j] : used_heap[j - 16]; };
   Eigen::Matrix3d Q;
   Eigen::Vector3d xi;
   Eigen::MatrixXd B;  // d xi / d bias, 3 x nb
   bool ls = false;
   if (used >= 2) {
-    const Eigen::LDLT<Eigen::Matrix3d> ldlt(N);
-    if (ldlt.info() == Eigen::Success && ldlt.isPositive() && ldlt.vectorD().minCoeff() > 1e-12) {
+    Eigen::LDLT<Eigen::Matrix3d> ldlt(N);
+    auto solvable = [&] {
+      return ldlt.info() == Eigen::Success && ldlt.isPositive() &&
+             ldlt.vectorD().minCoeff() > 1e-12;
+    };
+    ls = solvable();
+    if (ls) xi = ldlt.solve(v);
+    // The loss at the solution's rotation: fixed-point passes, each contracting the rotation's
+    // error by ~k |w| (< 0.1 here), until it no longer moves.
+    for (int pass = 0; ls && use_k_ && pass < 8; ++pass) {
+      const double theta = xi(2);
+      accumulate(theta);
+      ldlt.compute(N);
+      ls = used >= 2 && solvable();
+      if (ls) xi = ldlt.solve(v);
+      if (ls && std::abs(xi(2) - theta) <= 1e-14 + 1e-12 * std::abs(theta)) break;
+    }
+    if (ls && use_k_) {
+      // The twist's sensitivity includes the loss's own dependence on theta:
+      //   d pred_i / d xi = A_i - k_i a'(theta) / dt (C_i xi) e3^T.
+      const double da = xi(2) / std::sqrt(xi(2) * xi(2) + factors::kTurnLossEps *
+                                                               factors::kTurnLossEps) / dt;
+      N.setZero();
+      for (int j = 0; j < used; ++j) {
+        Used& u = j < 16 ? used_buf[j] : used_heap[j - 16];
+        const int kk = u.i * per_sensor_ + (use_b_ ? 2 : 0) + 2;
+        u.A.col(2) -= st->bias(kk) * da * (C_[u.i] * xi);
+        N += u.w * u.A.transpose() * u.A;
+      }
+      ldlt.compute(N);
+      ls = solvable();
+    }
+    if (ls) {
       Q = ldlt.solve(Eigen::Matrix3d::Identity());
-      xi = ldlt.solve(v);
-      ls = true;
       if (track_bias) {
+        const double a = use_k_ ? turn_loss(xi(2)) : 0.0;
         B = Eigen::MatrixXd::Zero(3, nb);
         for (int j = 0; j < used; ++j) {
           const Used& u = used_at(j);
           const Eigen::Matrix<double, 3, 2> K = Q * u.A.transpose() * u.w;
+          const Eigen::Vector2d c = C_[u.i] * xi;
           int k = u.i * per_sensor_;
           if (use_b_) {
             B.middleCols<2>(k) = -dt * K;
             k += 2;
           }
-          if (use_s_) B.middleCols<2>(k) = -K * (C_[u.i] * xi).asDiagonal();
+          if (use_s_) {
+            B.middleCols<2>(k) = -K * c.asDiagonal();
+            k += 2;
+          }
+          if (use_k_) B.col(k) = K * c * a;
         }
       }
     }
@@ -162,7 +221,9 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
       if (use_s_) {
         st->cov_bias.diagonal().segment(k, 2).array() += ScaleRandomWalkVariance(
             o_, dt, ReadingDistance(e.readings[i], sensors_[i], rules_, limits_, dt));
+        k += 2;
       }
+      if (use_k_) st->cov_bias(k, k) += o_.bias_rw_sigma_turn_loss * o_.bias_rw_sigma_turn_loss * dt;
     }
   }
   st->t = e.t;

@@ -14,8 +14,9 @@
 namespace ofsfuse::graph {
 
 // The newest estimate and what propagating it needs. The bias vector stacks, per sensor, b_i
-// (2, when the model has it) then s_i (2, when the model has it); its covariance and its
-// cross-covariance with the pose come from the last solve's marginals.
+// (2, when the model has it), s_i (2, when the model has it), then the turn loss k_i (1,
+// kLostCount); its covariance and its cross-covariance with the pose come from the last solve's
+// marginals.
 struct PropagationState {
   double t = 0.0;
   SE2d T_GB;
@@ -27,19 +28,23 @@ struct PropagationState {
 };
 
 // Dead reckoning of one OFS epoch with the current bias estimate: what is published between
-// solves. The twist is the least-squares one of the epoch's usable readings with the bias
-// removed,
-//   z_i - b_i dt = diag(1 + s_i) C_i xi + n_i  =>  xi = N^-1 sum A_i^T W_i (z_i - b_i dt),
-//   N = sum A_i^T W_i A_i,  Q = N^-1;
+// solves, and where the window's new poses start. The count model is the factors' own
+// (factors/ofs_count_factor.h): the twist is the least-squares one of the epoch's usable
+// readings with the bias removed,
+//   z_i - b_i dt = diag(1 + s_i - k_i a(theta) / dt) C_i xi + n_i
+//     =>  xi = N^-1 sum A_i^T W_i (z_i - b_i dt),   N = sum A_i^T W_i A_i,  Q = N^-1,
+// a(theta) the factor's smooth |theta| of the interval's rotation theta = xi(2): bilinear, so
+// solved twice, first with theta of the previous body yaw rate, then with the first solution's;
 // fewer than two readings: the previous body velocity with the motion factor's random walk.
 // T_k = T_k-1 Exp(xi); the pose covariance goes through F = d x_k / d x_k-1, G = d x_k / d xi
 // and carries the bias uncertainty: the bias error db moves the twist by B db,
-// B = d xi / d bias = -N^-1 A_i^T W_i [dt I | diag(C_i xi)], so with x = (pose, bias)
+// B = d xi / d bias = -N^-1 A_i^T W_i [dt I | diag(C_i xi) | -a(theta)/dt C_i xi], so with
+// x = (pose, bias)
 //   P_pp' = F P_pp F^T + G Q G^T + F P_pb (GB)^T + GB P_bp F^T + GB P_bb (GB)^T
 //   P_pb' = F P_pb + GB P_bb,   P_bb' = P_bb + sigma_rw^2 dt I   (the bias random walk).
-// kLostCount: the turn loss k is not carried (the twist uses the scale only; the window's
-// factors hold k). Without the bias term the published covariance is overconfident between
-// fixes by the bias share of the drift.
+// Without the bias term the published covariance is overconfident between fixes by the bias
+// share of the drift. (Until 2026-12-24 k was not carried: under rotation every propagated
+// step was short by k |w|, ~10 % at 0.4 rad/s.)
 class EpochPropagator {
  public:
   EpochPropagator(const Rig& rig, const BatchSmootherOptions& options);
@@ -58,7 +63,7 @@ class EpochPropagator {
   PlausibilityLimits limits_;
   double count_sigma_ = 0.5;
   int n_sensors_ = 0, per_sensor_ = 0;
-  bool use_b_ = false, use_s_ = false;
+  bool use_b_ = false, use_s_ = false, use_k_ = false;
   std::vector<Eigen::Matrix<double, 2, 3>> C_;  // counts per unit twist, per sensor
 };
 

@@ -375,8 +375,8 @@ void SlidingWindowSmoother::MarginalizeOldest() {
 
 // Poses in time, each bias node right after the last pose whose reading uses it (a banded
 // factor, no ordering to compute). pose_at: each epoch's position in the order; newest_bias:
-// the positions of the newest node's states the propagator carries, per sensor b_i then s_i
-// (the turn loss k is held by the factors only: graph/epoch_propagator.h).
+// the positions of the newest node's states the propagator carries, per sensor b_i, s_i, k_i
+// (graph/epoch_propagator.h PropagationState).
 std::vector<StateId> SlidingWindowSmoother::EliminationOrder(std::vector<int>* pose_at,
                                                              std::vector<int>* newest_bias) const {
   std::vector<StateId> order;
@@ -387,9 +387,11 @@ std::vector<StateId> SlidingWindowSmoother::EliminationOrder(std::vector<int>* p
     if (&node == &nodes_.rbegin()->second) {
       newest_bias->clear();
       const int nb = static_cast<int>(node.b.size()), ns = static_cast<int>(node.s.size());
+      const int nk = static_cast<int>(node.k.size());
       for (size_t i = 0; i < rig_.sensors.size(); ++i) {
         if (nb > 0) newest_bias->push_back(first + static_cast<int>(i));
         if (ns > 0) newest_bias->push_back(first + nb + static_cast<int>(i));
+        if (nk > 0) newest_bias->push_back(first + nb + ns + static_cast<int>(i));
       }
     }
     order.insert(order.end(), node.b.begin(), node.b.end());
@@ -442,6 +444,7 @@ SolveReport SlidingWindowSmoother::SolveWindow(int max_iterations, bool covarian
       s = solver::SolveWithCeres(problem, co);
     }
     report.iterations = s.iterations;
+    report.final_cost = s.final_cost;
     report.usable = s.usable;
   }
   report.window_epochs = static_cast<int>(epochs_.size());
@@ -490,6 +493,7 @@ Eigen::VectorXd SlidingWindowSmoother::NewestBias() const {
       v.segment<2>(k) = Eigen::Map<const Eigen::Vector2d>(graph_.value(node.s[i]));
       k += 2;
     }
+    if (!node.k.empty()) v(k++) = graph_.value(node.k[i])[0];
   }
   return v;
 }
@@ -591,6 +595,13 @@ std::vector<BiasSample> SlidingWindowSmoother::WindowBias() const {
     }
   }
   return out;
+}
+
+std::vector<double> SlidingWindowSmoother::NewestTurnLoss() const {
+  std::vector<double> k;
+  if (nodes_.empty()) return k;
+  for (StateId id : nodes_.rbegin()->second.k) k.push_back(graph_.value(id)[0]);
+  return k;
 }
 
 }  // namespace ofsfuse::graph

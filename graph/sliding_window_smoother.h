@@ -92,6 +92,7 @@ struct SolveReport {
   double solve_time_s = 0.0;  // the problem view and the solver (sparse LM or Ceres)
   double covariance_time_s = 0.0;
   int iterations = 0;
+  double final_cost = 0.0;      // 0.5 sum rho(|r|^2) at the solution (0 without iterations)
   int window_epochs = 0;        // poses in the solve
   int marginalized_epochs = 0;  // poses that left the window before this solve
   bool usable = true;
@@ -162,6 +163,9 @@ class SlidingWindowSmoother {
   Trajectory Window() const;
   // Bias estimates of the nodes in the window (empty for BiasModel::kNone).
   std::vector<BiasSample> WindowBias() const;
+  // The turn loss k (s/rad) per sensor of the newest bias node (BiasModel::kLostCount; empty
+  // for the other models).
+  std::vector<double> NewestTurnLoss() const;
   const OnlineStats& stats() const { return stats_; }
   const SlidingWindowOptions& options() const { return options_; }
 
@@ -235,5 +239,18 @@ class SlidingWindowSmoother {
   bool finished_ = false;
   OnlineStats stats_;
 };
+
+// A whole log through the window as `ofsfuse online --rate max --deterministic` replays a file
+// (pipeline/online_session.cc): each fix given once the OFS stream reaches its time, a due
+// solve after every epoch, then Finish(). final: every epoch's final (lagged) estimate;
+// published: AddEpoch's pose of every epoch from the first one the window had a fix for (what
+// `online` writes). For tests and the held-out study (bench/model_study.cc --window).
+struct WindowReplay {
+  Trajectory final_estimates, published;
+  OnlineStats stats;
+};
+WindowReplay ReplaySlidingWindow(const Rig& rig, const OfsLog& log,
+                                 const std::vector<CameraFix>& fixes,
+                                 const SlidingWindowOptions& options);
 
 }  // namespace ofsfuse::graph

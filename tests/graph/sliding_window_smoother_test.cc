@@ -10,6 +10,7 @@
 
 #include "core/error.h"
 #include "eval/metrics.h"
+#include "factors/ofs_count_factor.h"
 #include "graph/batch_smoother.h"
 #include "sim/simulator.h"
 
@@ -400,11 +401,66 @@ TEST(SlidingWindowSmoother, SparseLmAndCeresWindowSolversAgree) {
   EXPECT_LT(max_cov_rel, 1e-3);
 }
 
-// The published covariance carries the bias uncertainty (EpochPropagator): propagating 2 s of
-// noise-free counts with bias errors drawn from the bias covariance scatters the end pose by
-// what the propagated covariance adds over the count-noise-only one. Monte Carlo, 4000 draws:
-// a variance estimate is within ~2.2 % (1 sigma) of the truth, so 12 % is > 5 sigma; the bias
-// random walk is switched off so that only the initial bias error acts.
+// Noise-free counts of the run's first 100 intervals under the lost-count model of the
+// factors (factors/ofs_count_factor.h): each sensor loses the fraction k a(theta) / dt of its
+// motion, a(theta) the smooth |theta| of the interval's rotation (k = 0: the exact counts).
+std::vector<OfsEpoch> NoiseFreeCounts(const SynthRun& run, double k_true) {
+  std::vector<OfsEpoch> epochs(run.log.epochs.begin(), run.log.epochs.begin() + 101);
+  for (size_t k = 1; k < epochs.size(); ++k) {
+    const Eigen::Vector3d xi = run.truth[k - 1].Between(run.truth[k]).Log();
+    const double dt = epochs[k].t - epochs[k - 1].t;
+    const double a = std::sqrt(xi(2) * xi(2) + factors::kTurnLossEps * factors::kTurnLossEps) -
+                     factors::kTurnLossEps;
+    for (int i = 0; i < 3; ++i) {
+      const Eigen::Vector2d z = (1.0 - k_true * a / dt) * PredictCounts<double>(run.rig.sensors[i], xi);
+      epochs[k].readings[i].dx = z.x();
+      epochs[k].readings[i].dy = z.y();
+    }
+  }
+  return epochs;
+}
+
+// Monte Carlo of the propagated covariance's bias share: propagating 2 s of noise-free counts
+// with bias errors drawn from start.cov_bias around start.bias scatters the end pose by what
+// the propagated covariance adds over the count-noise-only one. 4000 draws: a variance
+// estimate is within ~2.2 % (1 sigma) of the truth, so 12 % is > 5 sigma; the bias random walk
+// is switched off so that only the initial bias error acts.
+void ExpectBiasShareMatchesScatter(const EpochPropagator& prop, const PropagationState& start,
+                                   const std::vector<OfsEpoch>& epochs) {
+  auto propagate = [&](PropagationState st) {
+    for (size_t k = 1; k < epochs.size(); ++k) prop.Propagate(epochs[k], &st);
+    return st;
+  };
+  PropagationState no_bias_cov = start;
+  no_bias_cov.cov_bias.setZero();
+  const Eigen::Matrix3d added = propagate(start).cov - propagate(no_bias_cov).cov;
+  const SE2d mean = propagate(start).T_GB;
+  const int nb = prop.bias_size();
+  const Eigen::LLT<Eigen::MatrixXd> llt(start.cov_bias);
+  std::mt19937 rng(7);
+  std::normal_distribution<double> n01;
+  Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
+  const int draws = 4000;
+  for (int d = 0; d < draws; ++d) {
+    PropagationState st = start;
+    Eigen::VectorXd u(nb);
+    for (int j = 0; j < nb; ++j) u(j) = n01(rng);
+    st.bias = start.bias + llt.matrixL() * u;
+    const PropagationState end = propagate(st);
+    // Additive (x, y, yaw) errors in G, the convention of every covariance here.
+    const Eigen::Vector3d e(end.T_GB.x() - mean.x(), end.T_GB.y() - mean.y(),
+                            WrapAngle(end.T_GB.yaw() - mean.yaw()));
+    scatter += e * e.transpose();
+  }
+  scatter /= draws;
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_GT(added(i, i), 0.0);
+    EXPECT_NEAR(scatter(i, i) / added(i, i), 1.0, 0.12)
+        << "axis " << i << ": " << scatter(i, i) << " vs " << added(i, i);
+  }
+}
+
+// The published covariance carries the bias uncertainty (EpochPropagator).
 TEST(EpochPropagator, CovarianceIncludesTheBiasUncertainty) {
   const SynthRun run = MakeRun({});
   BatchSmootherOptions o;
@@ -419,46 +475,47 @@ TEST(EpochPropagator, CovarianceIncludesTheBiasUncertainty) {
     start.cov_bias.diagonal().segment<2>(4 * i).setConstant(3.0 * 3.0);        // b, counts/s
     start.cov_bias.diagonal().segment<2>(4 * i + 2).setConstant(0.01 * 0.01);  // s
   }
-  // Noise-free counts of the true motion.
-  std::vector<OfsEpoch> epochs(run.log.epochs.begin(), run.log.epochs.begin() + 101);
-  for (size_t k = 1; k < epochs.size(); ++k) {
-    const Eigen::Vector3d xi = run.truth[k - 1].Between(run.truth[k]).Log();
-    for (int i = 0; i < 3; ++i) {
-      const Eigen::Vector2d z = PredictCounts<double>(run.rig.sensors[i], xi);
-      epochs[k].readings[i].dx = z.x();
-      epochs[k].readings[i].dy = z.y();
-    }
-  }
-  auto propagate = [&](PropagationState st) {
-    for (size_t k = 1; k < epochs.size(); ++k) prop.Propagate(epochs[k], &st);
-    return st;
-  };
-  PropagationState no_bias_cov = start;
-  no_bias_cov.cov_bias.setZero();
-  const Eigen::Matrix3d added = propagate(start).cov - propagate(no_bias_cov).cov;
-  const SE2d mean = propagate(start).T_GB;
-  const Eigen::LLT<Eigen::MatrixXd> llt(start.cov_bias);
-  std::mt19937 rng(7);
-  std::normal_distribution<double> n01;
-  Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
-  const int draws = 4000;
-  for (int d = 0; d < draws; ++d) {
+  ExpectBiasShareMatchesScatter(prop, start, NoiseFreeCounts(run, 0.0));
+}
+
+// kLostCount: the propagator carries the turn loss k (per sensor after s_i). Counts that lost
+// k = 0.3 s/rad of their motion (the simulator's loss line is ~0.28) are dead-reckoned back to
+// the true pose when the propagator knows k: measured 7e-14 m, 2e-13 rad after 2 s (bound
+// 1e-7: far above the fixed-point solve's tolerance, far below a count); the same counts with
+// k = 0 end 10.8 mm off (what the propagator did before it carried k). And the bias share of the
+// published covariance includes k's sd (0.1 s/rad here) by the Monte Carlo above.
+TEST(EpochPropagator, LostCountPropagationCarriesTheTurnLoss) {
+  const SynthRun run = MakeRun({});
+  BatchSmootherOptions o;
+  o.bias_model = BiasModel::kLostCount;
+  o.bias_rw_sigma_scale = 1e-12;
+  o.bias_rw_sigma_scale_per_m = 0.0;
+  o.bias_rw_sigma_turn_loss = 1e-12;
+  const EpochPropagator prop(run.rig, o);
+  ASSERT_EQ(prop.bias_size(), 9);
+  const std::vector<OfsEpoch> epochs = NoiseFreeCounts(run, 0.3);
+  const Eigen::Vector3d x0(run.truth[0].x(), run.truth[0].y(), run.truth[0].yaw());
+  PropagationState start = prop.Initial(run.log.epochs[0].t, x0, Eigen::Vector3d::Zero());
+  auto end_error = [&](double k) {
     PropagationState st = start;
-    Eigen::VectorXd u(12);
-    for (int j = 0; j < 12; ++j) u(j) = n01(rng);
-    st.bias = llt.matrixL() * u;
-    const PropagationState end = propagate(st);
-    // Additive (x, y, yaw) errors in G, the convention of every covariance here.
-    const Eigen::Vector3d e(end.T_GB.x() - mean.x(), end.T_GB.y() - mean.y(),
-                            WrapAngle(end.T_GB.yaw() - mean.yaw()));
-    scatter += e * e.transpose();
-  }
-  scatter /= draws;
+    for (int i = 0; i < 3; ++i) st.bias(3 * i + 2) = k;
+    for (size_t e = 1; e < epochs.size(); ++e) prop.Propagate(epochs[e], &st);
+    const SE2d& truth = run.truth[epochs.size() - 1];
+    return Eigen::Vector2d((st.T_GB.translation() - truth.translation()).norm(),
+                           std::abs(WrapAngle(st.T_GB.yaw() - truth.yaw())));
+  };
+  const Eigen::Vector2d with_k = end_error(0.3), without = end_error(0.0);
+  std::printf("turn loss carried: %.3g m %.3g rad; ignored: %.3g m\n", with_k(0), with_k(1),
+              without(0));
+  EXPECT_LT(with_k(0), 1e-7);
+  EXPECT_LT(with_k(1), 1e-7);
+  EXPECT_GT(without(0), 3e-3);
   for (int i = 0; i < 3; ++i) {
-    EXPECT_GT(added(i, i), 0.0);
-    EXPECT_NEAR(scatter(i, i) / added(i, i), 1.0, 0.12)
-        << "axis " << i << ": " << scatter(i, i) << " vs " << added(i, i);
+    start.bias(3 * i + 2) = 0.3;
+    start.cov_bias.diagonal().segment<2>(3 * i).setConstant(0.01 * 0.01);  // s
+    start.cov_bias(3 * i + 2, 3 * i + 2) = 0.1 * 0.1;                       // k, s/rad
   }
+  ExpectBiasShareMatchesScatter(prop, start, epochs);
 }
 
 TEST(SlidingWindowSmoother, RejectsTimeGoingBackwards) {
