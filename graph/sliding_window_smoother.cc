@@ -300,6 +300,7 @@ void SlidingWindowSmoother::MarginalizeFront() {
 // oldest pose, and every bias node older than the node of the new oldest epoch's reading.
 // Every set below is ordered by id, so the sums repeat bit for bit.
 void SlidingWindowSmoother::MarginalizeOldest() {
+  ReleaseTurnLoss();  // a hold must not enter the prior
   const Epoch e0 = epochs_.front();
   const int64_t keep_node = NodeIndex(epochs_[1].t);
   std::vector<StateId> marg{e0.pose};
@@ -412,6 +413,7 @@ std::vector<StateId> SlidingWindowSmoother::EliminationOrder(std::vector<int>* p
 }
 
 SolveReport SlidingWindowSmoother::SolveWindow(int max_iterations, bool covariance) {
+  UpdateTurnLossHold();
   const BatchSmootherOptions& o = options_.batch;
   SolveReport report;
   const auto t_start = std::chrono::steady_clock::now();

@@ -197,6 +197,13 @@ class SlidingWindowSmoother {
   FixPlacement OffsetPlacement(double t_fix) const;
   void ReplaceOffsetFixes();
   void RehomeTimeOffset();
+  // kLostCount: the turn losses held at zero (a tight prior on each) while the start is not
+  // confirmed (no fix yet, or the aligning fix still provisional) and nothing has been
+  // marginalized -- the batch's rule for fixes it has not vetted yet (graph/batch_steps.h
+  // HoldTurnLossForTheGate); released before the first marginalization
+  // (graph/sliding_window_smoother_turn_loss.cc).
+  void UpdateTurnLossHold();
+  void ReleaseTurnLoss();
 
   Rig rig_;
   SlidingWindowOptions options_;
@@ -233,6 +240,8 @@ class SlidingWindowSmoother {
     int tag;
   };
   std::vector<OffsetFix> offset_fixes_;
+  std::vector<FactorId> k_holds_;  // the hold factors (UpdateTurnLossHold)
+  std::vector<StateId> k_held_;    // their states
   // The window's problem and its solver, kept across solves (graph/solver/sparse_lm.h Reset).
   solver::Problem window_problem_;
   std::unique_ptr<solver::SparseLm> window_lm_;

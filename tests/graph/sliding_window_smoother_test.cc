@@ -646,5 +646,48 @@ TEST(SlidingWindowSmoother, FinalAndPublishedNeesConsistentOverSeeds) {
   EXPECT_GT(final_fraction, batch_fraction - 0.05);
 }
 
+// kLostCount in the window with a first fix 1 m off (tests/pipeline/hostile_inputs_test.cc's
+// case, phase 2 seed 3, 40 s, 0.2 Hz fixes): the aligning fix is provisional until the next fix
+// confirms it, and while it is the turn losses are held at zero (UpdateTurnLossHold, the batch's
+// HoldTurnLossForTheGate). From 0.5 s after the second fix: measured max 20.6 mm published,
+// 4.7 mm final, as with the scale model (20.6 / 5.4 mm); before the hold 94.8 / 4.9 mm, and
+// 132 / 14.2 mm before the propagator carried k. Bounds 50 mm (hostile_inputs_test's) and
+// 15 mm (~3x the final).
+TEST(SlidingWindowSmoother, LostCountBadFirstFixIsDroppedWithoutBendingTheTrack) {
+  sim::SimConfig config;
+  config.scenario = sim::Scenario::kPhase2;
+  config.duration_s = 40.0;
+  config.seed = 3;
+  const sim::SimRun run = sim::Simulate(config);
+  std::vector<CameraFix> cam = run.camera;
+  ASSERT_GE(cam.size(), 6u);
+  cam[0].T_GB = SE2d(cam[0].T_GB.x() + 1.0, cam[0].T_GB.y(), cam[0].T_GB.yaw());
+  SlidingWindowOptions o;
+  o.batch.bias_model = BiasModel::kLostCount;
+  const WindowReplay w = ReplaySlidingWindow(run.rig, run.ofs, cam, o);
+  EXPECT_EQ(w.stats.fixes_rejected_first, 1);
+  const double t2 = cam[1].t + 0.5;
+  auto max_error = [&](const Trajectory& est) {
+    double worst = 0.0;
+    int n = 0;
+    size_t k = 0;
+    for (const TrajectoryPoint& p : est.points) {
+      if (p.t < t2) continue;
+      while (k < run.truth.points.size() && run.truth.points[k].t < p.t - 1e-9) ++k;
+      if (k == run.truth.points.size()) break;
+      worst = std::max(worst,
+                       (p.T_GB.translation() - run.truth.points[k].T_GB.translation()).norm());
+      ++n;
+    }
+    EXPECT_GT(n, 3000);
+    return worst;
+  };
+  const double pub = max_error(w.published), fin = max_error(w.final_estimates);
+  std::printf("lostcount, bad first fix: max published %.1f mm, final %.1f mm\n", 1e3 * pub,
+              1e3 * fin);
+  EXPECT_LT(pub, 0.050);
+  EXPECT_LT(fin, 0.015);
+}
+
 }  // namespace
 }  // namespace ofsfuse::graph
