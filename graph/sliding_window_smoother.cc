@@ -169,10 +169,13 @@ bool SlidingWindowSmoother::InsertFix(const CameraFix& fix) {
 
 // Before the first fix the poses are dead reckoning from the first-pose prior's mean; the first
 // fix moves the whole window rigidly onto it (C T_est(t_fix) = T_fix) and re-centres the weak
-// first-pose prior on the moved first pose, as the batch smoother's initial guess does.
+// first-pose prior on the moved first pose, as the batch smoother's initial guess does. When
+// the window has already left the start (the first fix later than window_s), the
+// marginalization prior moves with it (MovePrior): left alone, it held the window at the
+// unaligned start and the solves could not rotate it onto the fix (phase 1 seed 8 without its
+// first fix: 329 mm, 153 deg RMSE).
 void SlidingWindowSmoother::AlignToFirstFix(const CameraFix& fix) {
   aligned_ = true;
-  if (prior_factor_ >= 0) return;  // the window already left the start: solves decide
   const int n = static_cast<int>(epochs_.size());
   const FixPlacement where = PlaceFix(
       n, [this](int i) { return epochs_[i].t; }, fix.t);
@@ -181,6 +184,7 @@ void SlidingWindowSmoother::AlignToFirstFix(const CameraFix& fix) {
                                         : PoseOf(epochs_[where.k]);
   const SE2d C = fix.T_GB * T_est.Inverse();
   for (Epoch& e : epochs_) (C * PoseOf(e)).ToArray(graph_.value(e.pose));
+  if (prior_factor_ >= 0) MovePrior(C);
   prop_.T_GB = PoseOf(epochs_.back());
   if (pose_prior_factor_ >= 0) {
     const StateId first = graph_.factor(pose_prior_factor_).states[0];

@@ -183,6 +183,9 @@ class SlidingWindowSmoother {
   int64_t NodeIndex(double t) const;
   bool InsertFix(const CameraFix& fix);  // false: before the window
   void AlignToFirstFix(const CameraFix& fix);
+  // The marginalization prior with every pose it holds moved by C (poses x' = C x): exact, the
+  // prior is affine in the additive pose chart (graph/sliding_window_smoother_turn_loss.cc).
+  void MovePrior(const SE2d& C);
   void CheckProvisionalFix(const CameraFix& fix);
   void MarginalizeFront();
   void MarginalizeOldest();

@@ -1,5 +1,6 @@
-// The turn-loss hold of the sliding-window smoother (graph/sliding_window_smoother.h
-// UpdateTurnLossHold).
+// The sliding-window smoother's start (graph/sliding_window_smoother.h): the turn-loss hold
+// while the start is unconfirmed (UpdateTurnLossHold), and the marginalization prior moved with
+// a late first fix's alignment (MovePrior).
 #include <algorithm>
 #include <memory>
 
@@ -34,6 +35,30 @@ void SlidingWindowSmoother::ReleaseTurnLoss() {
   for (FactorId f : k_holds_) graph_.RemoveFactor(f);
   k_holds_.clear();
   k_held_.clear();
+}
+
+void SlidingWindowSmoother::MovePrior(const SE2d& C) {
+  const FactorGraph::Factor& f = graph_.factor(prior_factor_);
+  solver::LinearPrior p =
+      static_cast<const solver::LinearPriorCostFunction*>(f.cost.get())->prior();
+  const std::vector<StateId> states(f.states.begin(), f.states.end());
+  // r = r0 + L (x - x_bar), x = C^-1 x': the position part of x - x_bar is R^T (x' - C x_bar).
+  const Eigen::Matrix2d Rt = C.rotation().transpose();
+  int col = 0;
+  for (size_t b = 0; b < p.x_bar.size(); ++b) {
+    const int size = static_cast<int>(p.x_bar[b].size());
+    if (p.charts[b] == solver::Chart::kSe2) {
+      Eigen::VectorXd& x = p.x_bar[b];
+      const SE2d moved = C * SE2d(x(0), x(1), x(2));
+      x << moved.x(), moved.y(), moved.yaw();
+      p.L.middleCols(col, 2) = p.L.middleCols(col, 2) * Rt;
+    }
+    col += size;
+  }
+  graph_.RemoveFactor(prior_factor_);
+  prior_factor_ = graph_.AddFactor(FactorKind::kMarginalPrior,
+                                   std::make_unique<solver::LinearPriorCostFunction>(std::move(p)),
+                                   nullptr, states);
 }
 
 }  // namespace ofsfuse::graph
