@@ -689,5 +689,41 @@ TEST(SlidingWindowSmoother, LostCountBadFirstFixIsDroppedWithoutBendingTheTrack)
   EXPECT_LT(fin, 0.015);
 }
 
+// The first fix later than the window (phase 1 seed 8 without its first fix: the next one at
+// 12.6 s, window 10 s): the window has marginalized its start by then, and the alignment moves
+// the marginalization prior with the poses (MovePrior). Final estimates from 0.5 s after that
+// fix: measured 1.97 mm RMSE, 3.85 mm max, 0.51 deg max yaw error; before, the prior held the
+// window at the unaligned start (329 mm, 153 deg RMSE). Bounds ~2.3x the measured.
+TEST(SlidingWindowSmoother, FirstFixAfterTheWindowAlignsTheMarginalizedStart) {
+  sim::SimConfig config;
+  config.scenario = sim::Scenario::kPhase1;
+  config.seed = 8;
+  const sim::SimRun run = sim::Simulate(config);
+  std::vector<CameraFix> cam(run.camera.begin() + 1, run.camera.end());
+  ASSERT_GT(cam.front().t, SlidingWindowOptions{}.window_s);
+  const WindowReplay w = ReplaySlidingWindow(run.rig, run.ofs, cam, SlidingWindowOptions{});
+  EXPECT_GT(w.stats.marginalized_epochs, 0);
+  double sum = 0.0, worst = 0.0, yaw = 0.0;
+  int n = 0;
+  size_t k = 0;
+  for (const TrajectoryPoint& p : w.final_estimates.points) {
+    if (p.t < cam.front().t + 0.5) continue;
+    while (k < run.truth.points.size() && run.truth.points[k].t < p.t - 1e-9) ++k;
+    ASSERT_LT(k, run.truth.points.size());
+    const double e = (p.T_GB.translation() - run.truth.points[k].T_GB.translation()).norm();
+    sum += e * e;
+    worst = std::max(worst, e);
+    yaw = std::max(yaw, std::abs(WrapAngle(p.T_GB.yaw() - run.truth.points[k].T_GB.yaw())));
+    ++n;
+  }
+  ASSERT_GT(n, 900);
+  const double rmse = std::sqrt(sum / n);
+  std::printf("first fix at %.1f s: final RMSE %.2f mm, max %.2f mm, max yaw %.3f deg\n",
+              cam.front().t, 1e3 * rmse, 1e3 * worst, yaw * 180 / kPi);
+  EXPECT_LT(rmse, 0.0045);
+  EXPECT_LT(worst, 0.009);
+  EXPECT_LT(yaw, 0.02);  // rad
+}
+
 }  // namespace
 }  // namespace ofsfuse::graph
