@@ -67,8 +67,10 @@ struct BatchSmootherOptions {
   // Zero-mean prior sigma on the first scale node, dimensionless. Default 0.2.
   double bias_prior_sigma_scale = 0.2;
   // kLostCount's turn loss k (motion lost per rad/s of yaw rate, s/rad): zero-mean prior sigma
-  // on the first node and random walk per sqrt(s) (docs/model_study.md).
-  double bias_prior_sigma_turn_loss = 0.5;
+  // on the first node and random walk per sqrt(s) (docs/model_study.md). Prior 0.2 (was 0.5):
+  // the window's held-out NLL prefers it on both suites, the batch's is flat (docs/model_study.md
+  // "The lost-count model in the window").
+  double bias_prior_sigma_turn_loss = 0.2;
   double bias_rw_sigma_turn_loss = 0.02;
 
   // --- OFS factors ---

@@ -725,5 +725,35 @@ TEST(SlidingWindowSmoother, FirstFixAfterTheWindowAlignsTheMarginalizedStart) {
   EXPECT_LT(yaw, 0.02);  // rad
 }
 
+// kLostCount in the window against scale, phase 2 seed 1 (120 s, fixes at 0.2 Hz, the replay
+// of `online --rate max --deterministic`): with the turn-loss prior 0.5 s/rad the window found
+// a minimum 2x off the truth (final 4.72 mm against scale's 2.61, published 9.95 against 7.83:
+// per-sensor k and the heading trade freely with the 1-4 fixes a window holds). Prior 0.2
+// (chosen by the window's held-out NLL on both suites, docs/model_study.md): measured final
+// 2.40 mm / 0.281 deg, published 6.93 mm; scale 2.61 / 0.247, 7.83. Asserted: lostcount's
+// final and published position RMSE below scale's on the same run (margins 8 % and 11 %), and
+// below 3.2 mm final (1.33x the measured; the 0.5 prior gave 4.72).
+TEST(SlidingWindowSmoother, LostCountWindowBeatsScaleOnThePhase2Run) {
+  sim::SimConfig config;
+  config.scenario = sim::Scenario::kPhase2;
+  config.seed = 1;
+  const sim::SimRun run = sim::Simulate(config);
+  eval::Metrics fin[2], pub[2];
+  for (int m = 0; m < 2; ++m) {
+    SlidingWindowOptions o;
+    o.batch.bias_model = m == 0 ? BiasModel::kScale : BiasModel::kLostCount;
+    const WindowReplay w = ReplaySlidingWindow(run.rig, run.ofs, run.camera, o);
+    fin[m] = eval::Evaluate(run.truth, w.final_estimates);
+    pub[m] = eval::Evaluate(run.truth, w.published);
+  }
+  std::printf("window, phase 2 seed 1: scale final %.2f mm published %.2f mm; lostcount final "
+              "%.2f mm published %.2f mm\n",
+              1e3 * fin[0].rmse_pos_m, 1e3 * pub[0].rmse_pos_m, 1e3 * fin[1].rmse_pos_m,
+              1e3 * pub[1].rmse_pos_m);
+  EXPECT_LT(fin[1].rmse_pos_m, fin[0].rmse_pos_m);
+  EXPECT_LT(pub[1].rmse_pos_m, pub[0].rmse_pos_m);
+  EXPECT_LT(fin[1].rmse_pos_m, 0.0032);
+}
+
 }  // namespace
 }  // namespace ofsfuse::graph
