@@ -650,9 +650,9 @@ TEST(SlidingWindowSmoother, FinalAndPublishedNeesConsistentOverSeeds) {
 // case, phase 2 seed 3, 40 s, 0.2 Hz fixes): the aligning fix is provisional until the next fix
 // confirms it, and while it is the turn losses are held at zero (UpdateTurnLossHold, the batch's
 // HoldTurnLossForTheGate). From 0.5 s after the second fix: measured max 20.6 mm published,
-// 4.7 mm final, as with the scale model (20.6 / 5.4 mm); before the hold 94.8 / 4.9 mm, and
-// 132 / 14.2 mm before the propagator carried k. Bounds 50 mm (hostile_inputs_test's) and
-// 15 mm (~3x the final).
+// 5.5 mm final, as with the scale model (20.6 / 5.4 mm); with the earlier turn-loss prior 0.5:
+// 94.8 / 4.9 mm before the hold, and 132 / 14.2 mm before the propagator carried k. Bounds
+// 50 mm (hostile_inputs_test's) and 15 mm (~2.7x the final).
 TEST(SlidingWindowSmoother, LostCountBadFirstFixIsDroppedWithoutBendingTheTrack) {
   sim::SimConfig config;
   config.scenario = sim::Scenario::kPhase2;
