@@ -169,10 +169,13 @@ bool SlidingWindowSmoother::InsertFix(const CameraFix& fix) {
 
 // Before the first fix the poses are dead reckoning from the first-pose prior's mean; the first
 // fix moves the whole window rigidly onto it (C T_est(t_fix) = T_fix) and re-centres the weak
-// first-pose prior on the moved first pose, as the batch smoother's initial guess does.
+// first-pose prior on the moved first pose, as the batch smoother's initial guess does. When
+// the window has already left the start (the first fix later than window_s), the
+// marginalization prior moves with it (MovePrior): left alone, it held the window at the
+// unaligned start and the solves could not rotate it onto the fix (phase 1 seed 8 without its
+// first fix: 329 mm, 153 deg RMSE).
 void SlidingWindowSmoother::AlignToFirstFix(const CameraFix& fix) {
   aligned_ = true;
-  if (prior_factor_ >= 0) return;  // the window already left the start: solves decide
   const int n = static_cast<int>(epochs_.size());
   const FixPlacement where = PlaceFix(
       n, [this](int i) { return epochs_[i].t; }, fix.t);
@@ -181,6 +184,7 @@ void SlidingWindowSmoother::AlignToFirstFix(const CameraFix& fix) {
                                         : PoseOf(epochs_[where.k]);
   const SE2d C = fix.T_GB * T_est.Inverse();
   for (Epoch& e : epochs_) (C * PoseOf(e)).ToArray(graph_.value(e.pose));
+  if (prior_factor_ >= 0) MovePrior(C);
   prop_.T_GB = PoseOf(epochs_.back());
   if (pose_prior_factor_ >= 0) {
     const StateId first = graph_.factor(pose_prior_factor_).states[0];
@@ -300,6 +304,7 @@ void SlidingWindowSmoother::MarginalizeFront() {
 // oldest pose, and every bias node older than the node of the new oldest epoch's reading.
 // Every set below is ordered by id, so the sums repeat bit for bit.
 void SlidingWindowSmoother::MarginalizeOldest() {
+  ReleaseTurnLoss();  // a hold must not enter the prior
   const Epoch e0 = epochs_.front();
   const int64_t keep_node = NodeIndex(epochs_[1].t);
   std::vector<StateId> marg{e0.pose};
@@ -375,8 +380,8 @@ void SlidingWindowSmoother::MarginalizeOldest() {
 
 // Poses in time, each bias node right after the last pose whose reading uses it (a banded
 // factor, no ordering to compute). pose_at: each epoch's position in the order; newest_bias:
-// the positions of the newest node's states the propagator carries, per sensor b_i then s_i
-// (the turn loss k is held by the factors only: graph/epoch_propagator.h).
+// the positions of the newest node's states the propagator carries, per sensor b_i, s_i, k_i
+// (graph/epoch_propagator.h PropagationState).
 std::vector<StateId> SlidingWindowSmoother::EliminationOrder(std::vector<int>* pose_at,
                                                              std::vector<int>* newest_bias) const {
   std::vector<StateId> order;
@@ -387,9 +392,11 @@ std::vector<StateId> SlidingWindowSmoother::EliminationOrder(std::vector<int>* p
     if (&node == &nodes_.rbegin()->second) {
       newest_bias->clear();
       const int nb = static_cast<int>(node.b.size()), ns = static_cast<int>(node.s.size());
+      const int nk = static_cast<int>(node.k.size());
       for (size_t i = 0; i < rig_.sensors.size(); ++i) {
         if (nb > 0) newest_bias->push_back(first + static_cast<int>(i));
         if (ns > 0) newest_bias->push_back(first + nb + static_cast<int>(i));
+        if (nk > 0) newest_bias->push_back(first + nb + ns + static_cast<int>(i));
       }
     }
     order.insert(order.end(), node.b.begin(), node.b.end());
@@ -410,6 +417,7 @@ std::vector<StateId> SlidingWindowSmoother::EliminationOrder(std::vector<int>* p
 }
 
 SolveReport SlidingWindowSmoother::SolveWindow(int max_iterations, bool covariance) {
+  UpdateTurnLossHold();
   const BatchSmootherOptions& o = options_.batch;
   SolveReport report;
   const auto t_start = std::chrono::steady_clock::now();
@@ -442,6 +450,7 @@ SolveReport SlidingWindowSmoother::SolveWindow(int max_iterations, bool covarian
       s = solver::SolveWithCeres(problem, co);
     }
     report.iterations = s.iterations;
+    report.final_cost = s.final_cost;
     report.usable = s.usable;
   }
   report.window_epochs = static_cast<int>(epochs_.size());
@@ -490,6 +499,7 @@ Eigen::VectorXd SlidingWindowSmoother::NewestBias() const {
       v.segment<2>(k) = Eigen::Map<const Eigen::Vector2d>(graph_.value(node.s[i]));
       k += 2;
     }
+    if (!node.k.empty()) v(k++) = graph_.value(node.k[i])[0];
   }
   return v;
 }
@@ -591,6 +601,13 @@ std::vector<BiasSample> SlidingWindowSmoother::WindowBias() const {
     }
   }
   return out;
+}
+
+std::vector<double> SlidingWindowSmoother::NewestTurnLoss() const {
+  std::vector<double> k;
+  if (nodes_.empty()) return k;
+  for (StateId id : nodes_.rbegin()->second.k) k.push_back(graph_.value(id)[0]);
+  return k;
 }
 
 }  // namespace ofsfuse::graph

@@ -92,6 +92,7 @@ struct SolveReport {
   double solve_time_s = 0.0;  // the problem view and the solver (sparse LM or Ceres)
   double covariance_time_s = 0.0;
   int iterations = 0;
+  double final_cost = 0.0;      // 0.5 sum rho(|r|^2) at the solution (0 without iterations)
   int window_epochs = 0;        // poses in the solve
   int marginalized_epochs = 0;  // poses that left the window before this solve
   bool usable = true;
@@ -162,6 +163,9 @@ class SlidingWindowSmoother {
   Trajectory Window() const;
   // Bias estimates of the nodes in the window (empty for BiasModel::kNone).
   std::vector<BiasSample> WindowBias() const;
+  // The turn loss k (s/rad) per sensor of the newest bias node (BiasModel::kLostCount; empty
+  // for the other models).
+  std::vector<double> NewestTurnLoss() const;
   const OnlineStats& stats() const { return stats_; }
   const SlidingWindowOptions& options() const { return options_; }
 
@@ -179,6 +183,9 @@ class SlidingWindowSmoother {
   int64_t NodeIndex(double t) const;
   bool InsertFix(const CameraFix& fix);  // false: before the window
   void AlignToFirstFix(const CameraFix& fix);
+  // The marginalization prior with every pose it holds moved by C (poses x' = C x): exact, the
+  // prior is affine in the additive pose chart (graph/sliding_window_smoother_turn_loss.cc).
+  void MovePrior(const SE2d& C);
   void CheckProvisionalFix(const CameraFix& fix);
   void MarginalizeFront();
   void MarginalizeOldest();
@@ -193,6 +200,13 @@ class SlidingWindowSmoother {
   FixPlacement OffsetPlacement(double t_fix) const;
   void ReplaceOffsetFixes();
   void RehomeTimeOffset();
+  // kLostCount: the turn losses held at zero (a tight prior on each) while the start is not
+  // confirmed (no fix yet, or the aligning fix still provisional) and nothing has been
+  // marginalized -- the batch's rule for fixes it has not vetted yet (graph/batch_steps.h
+  // HoldTurnLossForTheGate); released before the first marginalization
+  // (graph/sliding_window_smoother_turn_loss.cc).
+  void UpdateTurnLossHold();
+  void ReleaseTurnLoss();
 
   Rig rig_;
   SlidingWindowOptions options_;
@@ -229,11 +243,26 @@ class SlidingWindowSmoother {
     int tag;
   };
   std::vector<OffsetFix> offset_fixes_;
+  std::vector<FactorId> k_holds_;  // the hold factors (UpdateTurnLossHold)
+  std::vector<StateId> k_held_;    // their states
   // The window's problem and its solver, kept across solves (graph/solver/sparse_lm.h Reset).
   solver::Problem window_problem_;
   std::unique_ptr<solver::SparseLm> window_lm_;
   bool finished_ = false;
   OnlineStats stats_;
 };
+
+// A whole log through the window as `ofsfuse online --rate max --deterministic` replays a file
+// (pipeline/online_session.cc): each fix given once the OFS stream reaches its time, a due
+// solve after every epoch, then Finish(). final: every epoch's final (lagged) estimate;
+// published: AddEpoch's pose of every epoch from the first one the window had a fix for (what
+// `online` writes). For tests and the held-out study (bench/model_study.cc --window).
+struct WindowReplay {
+  Trajectory final_estimates, published;
+  OnlineStats stats;
+};
+WindowReplay ReplaySlidingWindow(const Rig& rig, const OfsLog& log,
+                                 const std::vector<CameraFix>& fixes,
+                                 const SlidingWindowOptions& options);
 
 }  // namespace ofsfuse::graph

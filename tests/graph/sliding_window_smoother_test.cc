@@ -10,6 +10,7 @@
 
 #include "core/error.h"
 #include "eval/metrics.h"
+#include "factors/ofs_count_factor.h"
 #include "graph/batch_smoother.h"
 #include "sim/simulator.h"
 
@@ -400,11 +401,66 @@ TEST(SlidingWindowSmoother, SparseLmAndCeresWindowSolversAgree) {
   EXPECT_LT(max_cov_rel, 1e-3);
 }
 
-// The published covariance carries the bias uncertainty (EpochPropagator): propagating 2 s of
-// noise-free counts with bias errors drawn from the bias covariance scatters the end pose by
-// what the propagated covariance adds over the count-noise-only one. Monte Carlo, 4000 draws:
-// a variance estimate is within ~2.2 % (1 sigma) of the truth, so 12 % is > 5 sigma; the bias
-// random walk is switched off so that only the initial bias error acts.
+// Noise-free counts of the run's first 100 intervals under the lost-count model of the
+// factors (factors/ofs_count_factor.h): each sensor loses the fraction k a(theta) / dt of its
+// motion, a(theta) the smooth |theta| of the interval's rotation (k = 0: the exact counts).
+std::vector<OfsEpoch> NoiseFreeCounts(const SynthRun& run, double k_true) {
+  std::vector<OfsEpoch> epochs(run.log.epochs.begin(), run.log.epochs.begin() + 101);
+  for (size_t k = 1; k < epochs.size(); ++k) {
+    const Eigen::Vector3d xi = run.truth[k - 1].Between(run.truth[k]).Log();
+    const double dt = epochs[k].t - epochs[k - 1].t;
+    const double a = std::sqrt(xi(2) * xi(2) + factors::kTurnLossEps * factors::kTurnLossEps) -
+                     factors::kTurnLossEps;
+    for (int i = 0; i < 3; ++i) {
+      const Eigen::Vector2d z = (1.0 - k_true * a / dt) * PredictCounts<double>(run.rig.sensors[i], xi);
+      epochs[k].readings[i].dx = z.x();
+      epochs[k].readings[i].dy = z.y();
+    }
+  }
+  return epochs;
+}
+
+// Monte Carlo of the propagated covariance's bias share: propagating 2 s of noise-free counts
+// with bias errors drawn from start.cov_bias around start.bias scatters the end pose by what
+// the propagated covariance adds over the count-noise-only one. 4000 draws: a variance
+// estimate is within ~2.2 % (1 sigma) of the truth, so 12 % is > 5 sigma; the bias random walk
+// is switched off so that only the initial bias error acts.
+void ExpectBiasShareMatchesScatter(const EpochPropagator& prop, const PropagationState& start,
+                                   const std::vector<OfsEpoch>& epochs) {
+  auto propagate = [&](PropagationState st) {
+    for (size_t k = 1; k < epochs.size(); ++k) prop.Propagate(epochs[k], &st);
+    return st;
+  };
+  PropagationState no_bias_cov = start;
+  no_bias_cov.cov_bias.setZero();
+  const Eigen::Matrix3d added = propagate(start).cov - propagate(no_bias_cov).cov;
+  const SE2d mean = propagate(start).T_GB;
+  const int nb = prop.bias_size();
+  const Eigen::LLT<Eigen::MatrixXd> llt(start.cov_bias);
+  std::mt19937 rng(7);
+  std::normal_distribution<double> n01;
+  Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
+  const int draws = 4000;
+  for (int d = 0; d < draws; ++d) {
+    PropagationState st = start;
+    Eigen::VectorXd u(nb);
+    for (int j = 0; j < nb; ++j) u(j) = n01(rng);
+    st.bias = start.bias + llt.matrixL() * u;
+    const PropagationState end = propagate(st);
+    // Additive (x, y, yaw) errors in G, the convention of every covariance here.
+    const Eigen::Vector3d e(end.T_GB.x() - mean.x(), end.T_GB.y() - mean.y(),
+                            WrapAngle(end.T_GB.yaw() - mean.yaw()));
+    scatter += e * e.transpose();
+  }
+  scatter /= draws;
+  for (int i = 0; i < 3; ++i) {
+    EXPECT_GT(added(i, i), 0.0);
+    EXPECT_NEAR(scatter(i, i) / added(i, i), 1.0, 0.12)
+        << "axis " << i << ": " << scatter(i, i) << " vs " << added(i, i);
+  }
+}
+
+// The published covariance carries the bias uncertainty (EpochPropagator).
 TEST(EpochPropagator, CovarianceIncludesTheBiasUncertainty) {
   const SynthRun run = MakeRun({});
   BatchSmootherOptions o;
@@ -419,46 +475,47 @@ TEST(EpochPropagator, CovarianceIncludesTheBiasUncertainty) {
     start.cov_bias.diagonal().segment<2>(4 * i).setConstant(3.0 * 3.0);        // b, counts/s
     start.cov_bias.diagonal().segment<2>(4 * i + 2).setConstant(0.01 * 0.01);  // s
   }
-  // Noise-free counts of the true motion.
-  std::vector<OfsEpoch> epochs(run.log.epochs.begin(), run.log.epochs.begin() + 101);
-  for (size_t k = 1; k < epochs.size(); ++k) {
-    const Eigen::Vector3d xi = run.truth[k - 1].Between(run.truth[k]).Log();
-    for (int i = 0; i < 3; ++i) {
-      const Eigen::Vector2d z = PredictCounts<double>(run.rig.sensors[i], xi);
-      epochs[k].readings[i].dx = z.x();
-      epochs[k].readings[i].dy = z.y();
-    }
-  }
-  auto propagate = [&](PropagationState st) {
-    for (size_t k = 1; k < epochs.size(); ++k) prop.Propagate(epochs[k], &st);
-    return st;
-  };
-  PropagationState no_bias_cov = start;
-  no_bias_cov.cov_bias.setZero();
-  const Eigen::Matrix3d added = propagate(start).cov - propagate(no_bias_cov).cov;
-  const SE2d mean = propagate(start).T_GB;
-  const Eigen::LLT<Eigen::MatrixXd> llt(start.cov_bias);
-  std::mt19937 rng(7);
-  std::normal_distribution<double> n01;
-  Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
-  const int draws = 4000;
-  for (int d = 0; d < draws; ++d) {
+  ExpectBiasShareMatchesScatter(prop, start, NoiseFreeCounts(run, 0.0));
+}
+
+// kLostCount: the propagator carries the turn loss k (per sensor after s_i). Counts that lost
+// k = 0.3 s/rad of their motion (the simulator's loss line is ~0.28) are dead-reckoned back to
+// the true pose when the propagator knows k: measured 7e-14 m, 2e-13 rad after 2 s (bound
+// 1e-7: far above the fixed-point solve's tolerance, far below a count); the same counts with
+// k = 0 end 10.8 mm off (what the propagator did before it carried k). And the bias share of the
+// published covariance includes k's sd (0.1 s/rad here) by the Monte Carlo above.
+TEST(EpochPropagator, LostCountPropagationCarriesTheTurnLoss) {
+  const SynthRun run = MakeRun({});
+  BatchSmootherOptions o;
+  o.bias_model = BiasModel::kLostCount;
+  o.bias_rw_sigma_scale = 1e-12;
+  o.bias_rw_sigma_scale_per_m = 0.0;
+  o.bias_rw_sigma_turn_loss = 1e-12;
+  const EpochPropagator prop(run.rig, o);
+  ASSERT_EQ(prop.bias_size(), 9);
+  const std::vector<OfsEpoch> epochs = NoiseFreeCounts(run, 0.3);
+  const Eigen::Vector3d x0(run.truth[0].x(), run.truth[0].y(), run.truth[0].yaw());
+  PropagationState start = prop.Initial(run.log.epochs[0].t, x0, Eigen::Vector3d::Zero());
+  auto end_error = [&](double k) {
     PropagationState st = start;
-    Eigen::VectorXd u(12);
-    for (int j = 0; j < 12; ++j) u(j) = n01(rng);
-    st.bias = llt.matrixL() * u;
-    const PropagationState end = propagate(st);
-    // Additive (x, y, yaw) errors in G, the convention of every covariance here.
-    const Eigen::Vector3d e(end.T_GB.x() - mean.x(), end.T_GB.y() - mean.y(),
-                            WrapAngle(end.T_GB.yaw() - mean.yaw()));
-    scatter += e * e.transpose();
-  }
-  scatter /= draws;
+    for (int i = 0; i < 3; ++i) st.bias(3 * i + 2) = k;
+    for (size_t e = 1; e < epochs.size(); ++e) prop.Propagate(epochs[e], &st);
+    const SE2d& truth = run.truth[epochs.size() - 1];
+    return Eigen::Vector2d((st.T_GB.translation() - truth.translation()).norm(),
+                           std::abs(WrapAngle(st.T_GB.yaw() - truth.yaw())));
+  };
+  const Eigen::Vector2d with_k = end_error(0.3), without = end_error(0.0);
+  std::printf("turn loss carried: %.3g m %.3g rad; ignored: %.3g m\n", with_k(0), with_k(1),
+              without(0));
+  EXPECT_LT(with_k(0), 1e-7);
+  EXPECT_LT(with_k(1), 1e-7);
+  EXPECT_GT(without(0), 3e-3);
   for (int i = 0; i < 3; ++i) {
-    EXPECT_GT(added(i, i), 0.0);
-    EXPECT_NEAR(scatter(i, i) / added(i, i), 1.0, 0.12)
-        << "axis " << i << ": " << scatter(i, i) << " vs " << added(i, i);
+    start.bias(3 * i + 2) = 0.3;
+    start.cov_bias.diagonal().segment<2>(3 * i).setConstant(0.01 * 0.01);  // s
+    start.cov_bias(3 * i + 2, 3 * i + 2) = 0.1 * 0.1;                       // k, s/rad
   }
+  ExpectBiasShareMatchesScatter(prop, start, epochs);
 }
 
 TEST(SlidingWindowSmoother, RejectsTimeGoingBackwards) {
@@ -587,6 +644,115 @@ TEST(SlidingWindowSmoother, FinalAndPublishedNeesConsistentOverSeeds) {
   score("published", nees_pub, n_pub, 0.62);
   EXPECT_LT(std::abs(final_mean / batch_mean - 1.0), 0.10);
   EXPECT_GT(final_fraction, batch_fraction - 0.05);
+}
+
+// kLostCount in the window with a first fix 1 m off (tests/pipeline/hostile_inputs_test.cc's
+// case, phase 2 seed 3, 40 s, 0.2 Hz fixes): the aligning fix is provisional until the next fix
+// confirms it, and while it is the turn losses are held at zero (UpdateTurnLossHold, the batch's
+// HoldTurnLossForTheGate). From 0.5 s after the second fix: measured max 20.6 mm published,
+// 5.5 mm final, as with the scale model (20.6 / 5.4 mm); with the earlier turn-loss prior 0.5:
+// 94.8 / 4.9 mm before the hold, and 132 / 14.2 mm before the propagator carried k. Bounds
+// 50 mm (hostile_inputs_test's) and 15 mm (~2.7x the final).
+TEST(SlidingWindowSmoother, LostCountBadFirstFixIsDroppedWithoutBendingTheTrack) {
+  sim::SimConfig config;
+  config.scenario = sim::Scenario::kPhase2;
+  config.duration_s = 40.0;
+  config.seed = 3;
+  const sim::SimRun run = sim::Simulate(config);
+  std::vector<CameraFix> cam = run.camera;
+  ASSERT_GE(cam.size(), 6u);
+  cam[0].T_GB = SE2d(cam[0].T_GB.x() + 1.0, cam[0].T_GB.y(), cam[0].T_GB.yaw());
+  SlidingWindowOptions o;
+  o.batch.bias_model = BiasModel::kLostCount;
+  const WindowReplay w = ReplaySlidingWindow(run.rig, run.ofs, cam, o);
+  EXPECT_EQ(w.stats.fixes_rejected_first, 1);
+  const double t2 = cam[1].t + 0.5;
+  auto max_error = [&](const Trajectory& est) {
+    double worst = 0.0;
+    int n = 0;
+    size_t k = 0;
+    for (const TrajectoryPoint& p : est.points) {
+      if (p.t < t2) continue;
+      while (k < run.truth.points.size() && run.truth.points[k].t < p.t - 1e-9) ++k;
+      if (k == run.truth.points.size()) break;
+      worst = std::max(worst,
+                       (p.T_GB.translation() - run.truth.points[k].T_GB.translation()).norm());
+      ++n;
+    }
+    EXPECT_GT(n, 3000);
+    return worst;
+  };
+  const double pub = max_error(w.published), fin = max_error(w.final_estimates);
+  std::printf("lostcount, bad first fix: max published %.1f mm, final %.1f mm\n", 1e3 * pub,
+              1e3 * fin);
+  EXPECT_LT(pub, 0.050);
+  EXPECT_LT(fin, 0.015);
+}
+
+// The first fix later than the window (phase 1 seed 8 without its first fix: the next one at
+// 12.6 s, window 10 s): the window has marginalized its start by then, and the alignment moves
+// the marginalization prior with the poses (MovePrior). Final estimates from 0.5 s after that
+// fix: measured 1.97 mm RMSE, 3.85 mm max, 0.51 deg max yaw error; before, the prior held the
+// window at the unaligned start (329 mm, 153 deg RMSE). Bounds ~2.3x the measured.
+TEST(SlidingWindowSmoother, FirstFixAfterTheWindowAlignsTheMarginalizedStart) {
+  sim::SimConfig config;
+  config.scenario = sim::Scenario::kPhase1;
+  config.seed = 8;
+  const sim::SimRun run = sim::Simulate(config);
+  std::vector<CameraFix> cam(run.camera.begin() + 1, run.camera.end());
+  ASSERT_GT(cam.front().t, SlidingWindowOptions{}.window_s);
+  const WindowReplay w = ReplaySlidingWindow(run.rig, run.ofs, cam, SlidingWindowOptions{});
+  EXPECT_GT(w.stats.marginalized_epochs, 0);
+  double sum = 0.0, worst = 0.0, yaw = 0.0;
+  int n = 0;
+  size_t k = 0;
+  for (const TrajectoryPoint& p : w.final_estimates.points) {
+    if (p.t < cam.front().t + 0.5) continue;
+    while (k < run.truth.points.size() && run.truth.points[k].t < p.t - 1e-9) ++k;
+    ASSERT_LT(k, run.truth.points.size());
+    const double e = (p.T_GB.translation() - run.truth.points[k].T_GB.translation()).norm();
+    sum += e * e;
+    worst = std::max(worst, e);
+    yaw = std::max(yaw, std::abs(WrapAngle(p.T_GB.yaw() - run.truth.points[k].T_GB.yaw())));
+    ++n;
+  }
+  ASSERT_GT(n, 900);
+  const double rmse = std::sqrt(sum / n);
+  std::printf("first fix at %.1f s: final RMSE %.2f mm, max %.2f mm, max yaw %.3f deg\n",
+              cam.front().t, 1e3 * rmse, 1e3 * worst, yaw * 180 / kPi);
+  EXPECT_LT(rmse, 0.0045);
+  EXPECT_LT(worst, 0.009);
+  EXPECT_LT(yaw, 0.02);  // rad
+}
+
+// kLostCount in the window against scale, phase 2 seed 1 (120 s, fixes at 0.2 Hz, the replay
+// of `online --rate max --deterministic`): with the turn-loss prior 0.5 s/rad the window found
+// a minimum 2x off the truth (final 4.72 mm against scale's 2.61, published 9.95 against 7.83:
+// per-sensor k and the heading trade freely with the 1-4 fixes a window holds). Prior 0.2
+// (chosen by the window's held-out NLL on both suites, docs/model_study.md): measured final
+// 2.40 mm / 0.281 deg, published 6.93 mm; scale 2.61 / 0.247, 7.83. Asserted: lostcount's
+// final and published position RMSE below scale's on the same run (margins 8 % and 11 %), and
+// below 3.2 mm final (1.33x the measured; the 0.5 prior gave 4.72).
+TEST(SlidingWindowSmoother, LostCountWindowBeatsScaleOnThePhase2Run) {
+  sim::SimConfig config;
+  config.scenario = sim::Scenario::kPhase2;
+  config.seed = 1;
+  const sim::SimRun run = sim::Simulate(config);
+  eval::Metrics fin[2], pub[2];
+  for (int m = 0; m < 2; ++m) {
+    SlidingWindowOptions o;
+    o.batch.bias_model = m == 0 ? BiasModel::kScale : BiasModel::kLostCount;
+    const WindowReplay w = ReplaySlidingWindow(run.rig, run.ofs, run.camera, o);
+    fin[m] = eval::Evaluate(run.truth, w.final_estimates);
+    pub[m] = eval::Evaluate(run.truth, w.published);
+  }
+  std::printf("window, phase 2 seed 1: scale final %.2f mm published %.2f mm; lostcount final "
+              "%.2f mm published %.2f mm\n",
+              1e3 * fin[0].rmse_pos_m, 1e3 * pub[0].rmse_pos_m, 1e3 * fin[1].rmse_pos_m,
+              1e3 * pub[1].rmse_pos_m);
+  EXPECT_LT(fin[1].rmse_pos_m, fin[0].rmse_pos_m);
+  EXPECT_LT(pub[1].rmse_pos_m, pub[0].rmse_pos_m);
+  EXPECT_LT(fin[1].rmse_pos_m, 0.0032);
 }
 
 }  // namespace
