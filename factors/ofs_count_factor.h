@@ -4,6 +4,7 @@
 #include <ceres/autodiff_cost_function.h>
 #include <ceres/sized_cost_function.h>
 #include <Eigen/Core>
+#include <cmath>
 #include <memory>
 
 #include "core/rig.h"
@@ -15,6 +16,15 @@ namespace ofsfuse::factors {
 
 // Smoothing of |theta| in the turn-loss term, rad over one interval (0.01 rad/s at 100 Hz).
 constexpr double kTurnLossEps = 1e-4;
+
+// a(theta) / dt (below) and its derivative in theta: the turn loss's smoothed |theta| per second
+// of an interval of dt_s, the one formula of the analytic factors and graph/epoch_propagator.cc.
+inline double TurnLossRate(double theta, double dt_s) {
+  return (std::sqrt(theta * theta + kTurnLossEps * kTurnLossEps) - kTurnLossEps) / dt_s;
+}
+inline double TurnLossRateDerivative(double theta, double dt_s) {
+  return theta / std::sqrt(theta * theta + kTurnLossEps * kTurnLossEps) / dt_s;
+}
 
 // Residual of sensor i's counts z (in S_i, counts) over the interval between poses T_k, T_k+1
 // (blocks [x, y, yaw] of T_GB), DESIGN.md "Frames and the OFS model" and "Bias models":
@@ -180,7 +190,7 @@ inline void EvaluateOfsReading(const OfsCountModel& model, const Eigen::Vector2d
     gain << 1.0 + s[0], 1.0 + s[1];
     if constexpr (kTurn) {
       const double root = std::sqrt(xi(2) * xi(2) + kTurnLossEps * kTurnLossEps);
-      a = (root - kTurnLossEps) / dt_s;
+      a = TurnLossRate(xi(2), dt_s);
       da = k[0] * xi(2) / (root * dt_s);
       gain.array() -= k[0] * a;
     }

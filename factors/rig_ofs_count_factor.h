@@ -162,9 +162,7 @@ class RigOfsCountCostFunction final : public ceres::CostFunction {
       if (s != nullptr) {
         g << 1.0 + s[0], 1.0 + s[1];
         if (q != nullptr) {
-          g.array() -= q[0] *
-                       (std::sqrt(xi(2) * xi(2) + kTurnLossEps * kTurnLossEps) - kTurnLossEps) /
-                       dt_s_;
+          g.array() -= q[0] * TurnLossRate(xi(2), dt_s_);
         }
       }
       const Eigen::Vector2d u = xi.head<2>() + xi(2) * Jp;

@@ -75,11 +75,7 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
     ++used;
   };
   // The turn loss's factor of the counts at the interval's rotation theta: k a(theta) / dt.
-  auto turn_loss = [&](double theta) {
-    return (std::sqrt(theta * theta + factors::kTurnLossEps * factors::kTurnLossEps) -
-            factors::kTurnLossEps) /
-           dt;
-  };
+  auto turn_loss = [&](double theta) { return factors::TurnLossRate(theta, dt); };
   // The normal equations of the readings with the bias at rotation theta.
   auto accumulate = [&](double theta) {
     N.setZero();
@@ -137,8 +133,7 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
     if (ls && use_k_) {
       // The twist's sensitivity includes the loss's own dependence on theta:
       //   d pred_i / d xi = A_i - k_i a'(theta) / dt (C_i xi) e3^T.
-      const double da = xi(2) / std::sqrt(xi(2) * xi(2) + factors::kTurnLossEps *
-                                                               factors::kTurnLossEps) / dt;
+      const double da = factors::TurnLossRateDerivative(xi(2), dt);
       N.setZero();
       for (int j = 0; j < used; ++j) {
         Used& u = j < 16 ? used_buf[j] : used_heap[j - 16];
