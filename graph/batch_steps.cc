@@ -71,11 +71,18 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
   // OFS count factors: epoch k's reading covers (t_k-1, t_k]; epoch 0's is ignored.
   ReadingTally tally;
   std::vector<int> used(n_epochs, 0);  // readings used on the interval ending at epoch k
+  // count_noise quantised: the remainder states of each epoch (in the order after its pose).
+  RemainderChain chain;
+  std::vector<std::vector<StateId>> remainders(builder.quantised() ? n_epochs : 0);
   for (int k = 1; k < n_epochs; ++k) {
     const BiasNodeIds* node = bg->nodes.empty() ? nullptr : &bg->nodes[bg->node_of(t[k])];
     const int before = tally.used;
     builder.AddEpochReadings(&g, log.epochs[k], t[k] - t[k - 1], bg->pose[k - 1], bg->pose[k],
-                             node, &tally);
+                             node, &tally, &chain);
+    for (const RemainderChain::Created& c : chain.created) {
+      remainders[c.at_start ? k - 1 : k].push_back(c.id);
+    }
+    chain.created.clear();
     used[k] = tally.used - before;
   }
   result->readings_used = tally.used;
@@ -169,6 +176,9 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
   const int n_nodes = static_cast<int>(bg->nodes.size());
   for (int k = 0; k < n_epochs; ++k) {
     bg->order.push_back(bg->pose[k]);
+    if (!remainders.empty()) {
+      bg->order.insert(bg->order.end(), remainders[k].begin(), remainders[k].end());
+    }
     const int last_node_used = k + 1 < n_epochs ? bg->node_of(t[k + 1]) - 1 : n_nodes - 1;
     for (; next_node <= last_node_used && next_node < n_nodes; ++next_node) {
       for (const auto* v :

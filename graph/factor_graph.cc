@@ -39,6 +39,8 @@ const char* ToString(StateKind kind) {
       return "twist";
     case StateKind::kCameraCorrection:
       return "camera_correction";
+    case StateKind::kCountRemainder:
+      return "count_remainder";
   }
   return "?";
 }
@@ -73,6 +75,8 @@ const char* ToString(FactorKind kind) {
       return "twist_prior";
     case FactorKind::kCameraCorrectionPrior:
       return "camera_correction_prior";
+    case FactorKind::kRemainderPrior:
+      return "remainder_prior";
   }
   return "?";
 }

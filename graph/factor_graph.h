@@ -34,6 +34,8 @@ enum class StateKind {
                   // m/s and rad/s (3; graph/process_model_smoother.h, the EKF's model)
   kCameraCorrection,  // one camera frame's shared correction (dx, dy, dyaw), m, m, rad (3;
                       // several robots: factors/shared_camera_fix_factor.h)
+  kCountRemainder,    // one sensor's carried sub-count remainder after a reading, counts (2;
+                      // count_noise quantised: factors/ofs_quantised_count_factor.h)
 };
 int StateSize(StateKind kind);
 solver::Chart StateChart(StateKind kind);
@@ -58,6 +60,9 @@ enum class FactorKind {
   // (factors/ofs_epoch_factor.h, a solver::GroupedCostFunction: the loss per reading; the
   // batch's). tag: the first reading's sensor; each reading's sensor from the cost function.
   kOfsEpoch,
+  // The prior N(0, 1/12) of a carried remainder (count_noise quantised; the remainders'
+  // readings are kOfs factors, factors/ofs_quantised_count_factor.h).
+  kRemainderPrior,
 };
 const char* ToString(FactorKind kind);
 

@@ -13,6 +13,7 @@
 #include "factors/interpolated_camera_pose_factor.h"
 #include "factors/motion_smoothness_factor.h"
 #include "factors/ofs_count_factor.h"
+#include "factors/ofs_quantised_count_factor.h"
 #include "factors/pose_gap_factor.h"
 #include "factors/pose_prior_factor.h"
 #include "factors/sqrt_information.h"
@@ -83,12 +84,18 @@ GraphBuilder::GraphBuilder(const Rig& rig, const BatchSmootherOptions& options,
                      std::to_string(count_sigma_));
   }
   ofs_loss_ = MakeLoss(o_.ofs_loss, o_.ofs_loss_scale);
+  // The white part of a reading's noise: all of it (white), or what the quantiser leaves.
+  const double sigma = quantised() ? o_.count_sigma_white : count_sigma_;
+  if (quantised() && (!(sigma > 0.0) || !std::isfinite(sigma))) {
+    throw InputError(who + " option count_sigma_white must be positive, got " +
+                     std::to_string(sigma));
+  }
   auto table = std::make_shared<factors::OfsModelTable>();
   for (const OfsSensor& sensor : rig_.sensors) {
     const Eigen::Matrix<double, 2, 3> C = factors::OfsCountFactor::CountsPerTwist(sensor);
     for (ReadingUse use : {ReadingUse::kUsed, ReadingUse::kLowSqualDownweighted}) {
       table->push_back(factors::OfsCountModel{
-          C, Eigen::Matrix2d::Identity() / (count_sigma_ * SigmaFactor(use, rules_))});
+          C, Eigen::Matrix2d::Identity() / (sigma * SigmaFactor(use, rules_))});
     }
   }
   ofs_table_ = table;
@@ -135,26 +142,66 @@ void GraphBuilder::AppendBias(const BiasNodeIds* node, int i, StateId* states, i
   if (!node->k.empty()) states[(*n)++] = node->k[i];
 }
 
+StateId GraphBuilder::AddRemainder(FactorGraph* g, int i, double t) const {
+  const double zero[2] = {0.0, 0.0};
+  const StateId u = g->AddState(StateKind::kCountRemainder, zero, t, i);
+  g->AddFactor(FactorKind::kRemainderPrior,
+               std::unique_ptr<ceres::CostFunction>(
+                   factors::BiasPriorFactor::Create(factors::kRemainderSigma, 2)),
+               nullptr, {u}, i);
+  return u;
+}
+
 void GraphBuilder::AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
-                               const BiasNodeIds* node, ReadingTally* tally) const {
-  for (int i = 0; i < static_cast<int>(e.readings.size()); ++i) {
+                               const BiasNodeIds* node, ReadingTally* tally,
+                               RemainderChain* chain) const {
+  const int n_sensors = static_cast<int>(e.readings.size());
+  if (quantised()) {
+    if (chain == nullptr) throw std::logic_error("GraphBuilder: count_noise quantised, no chain");
+    chain->last.resize(n_sensors, -1);
+  }
+  const double t_a = g->state(a).t, t_b = g->state(b).t;
+  for (int i = 0; i < n_sensors; ++i) {
     const OfsReading& r = e.readings[i];
     ReadingUse use;
-    if (!Admit(r, i, dt, tally, &use)) continue;
-    StateId states[5] = {a, b, -1, -1, -1};
+    if (!Admit(r, i, dt, tally, &use)) {
+      if (quantised()) chain->last[i] = -1;  // the chain ends: the next remainder is unknown
+      continue;
+    }
+    StateId states[7] = {a, b, -1, -1, -1, -1, -1};
     int n = 2;
     AppendBias(node, i, states, &n);
+    const auto& model = ofs_models_[i][use == ReadingUse::kUsed ? 0 : 1];
+    if (quantised()) {
+      if (chain->last[i] < 0) {
+        chain->last[i] = AddRemainder(g, i, t_a);
+        chain->created.push_back({chain->last[i], true});
+      }
+      const StateId u_b = AddRemainder(g, i, t_b);
+      chain->created.push_back({u_b, false});
+      states[n++] = chain->last[i];
+      states[n++] = u_b;
+      chain->last[i] = u_b;
+      g->AddFactor(FactorKind::kOfs,
+                   std::make_unique<factors::OfsQuantisedCountCostFunction>(
+                       o_.bias_model, model, Eigen::Vector2d(r.dx, r.dy), dt),
+                   ofs_loss_.get(), states, n, i);
+      continue;
+    }
     g->AddFactor(FactorKind::kOfs,
                  std::unique_ptr<ceres::CostFunction>(factors::OfsCountFactor::Create(
-                     o_.bias_model, ofs_models_[i][use == ReadingUse::kUsed ? 0 : 1],
-                     Eigen::Vector2d(r.dx, r.dy), dt)),
+                     o_.bias_model, model, Eigen::Vector2d(r.dx, r.dy), dt)),
                  ofs_loss_.get(), states, n, i);
   }
 }
 
 void GraphBuilder::AddEpochReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a,
-                                    StateId b, const BiasNodeIds* node,
-                                    ReadingTally* tally) const {
+                                    StateId b, const BiasNodeIds* node, ReadingTally* tally,
+                                    RemainderChain* chain) const {
+  if (quantised()) {
+    AddReadings(g, e, dt, a, b, node, tally, chain);
+    return;
+  }
   constexpr int kMax = factors::OfsEpochCost::kMaxReadings;
   factors::OfsEpochCost::Reading used[kMax];
   StateId states[2 + 3 * kMax] = {a, b};

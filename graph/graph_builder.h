@@ -125,6 +125,19 @@ struct ReadingTally {
   int out_of_range = 0;  // beyond the sensor's max_count or rig.limits.max_speed_m_s
 };
 
+// count_noise quantised: per sensor, the state of the chip's remainder after its last used
+// reading (-1: no chain, the next reading's remainder before is a new state; a dropped reading
+// ends the chain), and the remainder states AddReadings created, with the epoch each belongs to
+// (the caller's elimination order and, in the window, its marginalization).
+struct RemainderChain {
+  std::vector<StateId> last;  // per sensor; sized by AddReadings
+  struct Created {
+    StateId id;
+    bool at_start;  // at the interval's first pose (a chain's first remainder), else its last
+  };
+  std::vector<Created> created;  // appended; the caller clears it
+};
+
 class GraphBuilder {
  public:
   // Throws InputError for a count sigma (options or rig) that is not positive; `who` starts
@@ -139,15 +152,22 @@ class GraphBuilder {
   const ceres::LossFunction* camera_loss() const { return camera_loss_.get(); }
 
   // Count factors of epoch e's readings over the interval (t_a, t_a + dt] between poses a and
-  // b, with the bias states of `node` (null for BiasModel::kNone).
+  // b, with the bias states of `node` (null for BiasModel::kNone). count_noise quantised: the
+  // factors of factors/ofs_quantised_count_factor.h on `chain`'s remainders (a new remainder
+  // state per used reading, with its prior; chain required: std::logic_error without); white:
+  // factors/ofs_count_factor.h, chain unused.
   void AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
-                   const BiasNodeIds* node, ReadingTally* tally) const;
+                   const BiasNodeIds* node, ReadingTally* tally,
+                   RemainderChain* chain = nullptr) const;
+  bool quantised() const { return o_.count_noise == CountNoise::kQuantised; }
   // The same readings (same rules, same tally) as epoch factors (factors/ofs_epoch_factor.h):
   // one FactorKind::kOfsEpoch factor for up to three used readings, the robust loss applied per
   // reading by the solvers. The same problem, summed in the same order, as AddReadings' factors
-  // (the batch's: a third of the factors on the 1-hour log).
+  // (the batch's: a third of the factors on the 1-hour log). count_noise quantised: AddReadings
+  // with `chain` (one factor per reading: each has remainder states of its own).
   void AddEpochReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
-                        const BiasNodeIds* node, ReadingTally* tally) const;
+                        const BiasNodeIds* node, ReadingTally* tally,
+                        RemainderChain* chain = nullptr) const;
   // The constant-twist factor over poses a, b, c (dt_ab, dt_bc); -1 when disabled or when
   // either interval is a time gap (longer than the rig's limits.max_gap_s: AddGap instead).
   // used_ab, used_bc: the sensor readings used on each interval (ReadingTally::used of its
@@ -195,10 +215,13 @@ class GraphBuilder {
   std::unique_ptr<ceres::LossFunction> ofs_loss_, camera_loss_;
   // Per sensor, C and S of its count factors: [0] kUsed, [1] kLowSqualDownweighted (one
   // shared object per sensor and sigma instead of a copy in every reading's cost function).
+  // count_noise quantised: S is that of the white part, count_sigma_white.
   std::vector<std::array<std::shared_ptr<const factors::OfsCountModel>, 2>> ofs_models_;
   // The same models in one table (entry 2 i + u), what the epoch factors index; ofs_models_
   // point into it.
   std::shared_ptr<const factors::OfsModelTable> ofs_table_;
+  // count_noise quantised: a remainder state of sensor i at time t with its prior N(0, 1/12).
+  StateId AddRemainder(FactorGraph* g, int i, double t) const;
   // ClassifyReading of sensor i's reading, counted in the tally; whether it is used.
   bool Admit(const OfsReading& r, int i, double dt, ReadingTally* tally, ReadingUse* use) const;
   // The states of sensor i's reading's bias (appended to *states).

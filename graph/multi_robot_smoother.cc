@@ -49,6 +49,11 @@ void BuildRobot(const RobotInput& in, const BatchSmootherOptions& o, FactorGraph
   const int n = static_cast<int>(log.epochs.size());
   rg->builder = std::make_unique<GraphBuilder>(in.rig, o, "smoother (robot " + in.name + ")");
   const GraphBuilder& builder = *rg->builder;
+  if (builder.quantised()) {
+    throw InputError("smoother (robot " + in.name +
+                     ") option count_noise quantised: not supported by the multi-robot smoother "
+                     "(use white)");
+  }
   rg->bias_dt_s = o.bias_dt_s;
   for (const OfsEpoch& e : log.epochs) rg->t.push_back(e.t);
   const std::vector<SE2d> guess = DeadReckoningGuess(in.rig, log, in.fixes, o.initial_pose_GB);

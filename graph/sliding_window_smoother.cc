@@ -116,7 +116,11 @@ TrajectoryPoint SlidingWindowSmoother::AddEpoch(const OfsEpoch& e) {
     cur.has_cov = true;
     cur.vel_B = published.vel_B;
     ReadingTally tally;
-    builder_.AddReadings(&graph_, e, dt, epochs_.back().pose, cur.pose, node, &tally);
+    builder_.AddReadings(&graph_, e, dt, epochs_.back().pose, cur.pose, node, &tally, &chain_);
+    for (const RemainderChain::Created& c : chain_.created) {
+      (c.at_start ? epochs_.back().remainders : cur.remainders).push_back(c.id);
+    }
+    chain_.created.clear();
     for (int i = 0; i < n_sensors; ++i) {
       travelled_[i] += builder_.ReadingDistance(e.readings[i], i, dt);
     }
@@ -303,6 +307,7 @@ void SlidingWindowSmoother::MarginalizeOldest() {
   const Epoch e0 = epochs_.front();
   const int64_t keep_node = NodeIndex(epochs_[1].t);
   std::vector<StateId> marg{e0.pose};
+  marg.insert(marg.end(), e0.remainders.begin(), e0.remainders.end());
   std::vector<int64_t> marg_nodes;
   for (const auto& [j, node] : nodes_) {
     if (j >= keep_node) break;
@@ -399,6 +404,7 @@ std::vector<StateId> SlidingWindowSmoother::EliminationOrder(std::vector<int>* p
   for (size_t k = 0; k < epochs_.size(); ++k) {
     pose_at->push_back(static_cast<int>(order.size()));
     order.push_back(epochs_[k].pose);
+    order.insert(order.end(), epochs_[k].remainders.begin(), epochs_[k].remainders.end());
     const int64_t next =
         k + 1 < epochs_.size() ? NodeIndex(epochs_[k + 1].t) : std::numeric_limits<int64_t>::max();
     while (node_it != nodes_.end() && node_it->first < next) push_node((node_it++)->second);

@@ -173,6 +173,7 @@ class SlidingWindowSmoother {
     bool has_cov = false;
     Eigen::Vector3d vel_B = Eigen::Vector3d::Zero();  // published: the interval ending here
     int used = 0;  // sensor readings used on the interval ending here
+    std::vector<StateId> remainders;  // count_noise quantised: its remainder states
   };
   SE2d PoseOf(const Epoch& e) const { return SE2d::FromArray(graph_.value(e.pose)); }
   const BiasNodeIds& NodeFor(double t);
@@ -204,6 +205,7 @@ class SlidingWindowSmoother {
   std::deque<Epoch> epochs_;
   std::map<int64_t, BiasNodeIds> nodes_;  // by node index; only slots that epochs read
   std::vector<double> travelled_;  // per sensor, distance over the newest node's interval, m
+  RemainderChain chain_;           // count_noise quantised (graph_builder.h)
   FactorId prior_factor_ = -1;        // the marginalization prior, or -1
   FactorId pose_prior_factor_ = -1;   // the first-pose prior while the first pose is in
   std::vector<CameraFix> pending_fixes_;

@@ -45,6 +45,14 @@ SqualAction ParseSqualAction(const std::string& s) {
 
 std::string ToString(SqualAction a) { return a == SqualAction::kDrop ? "drop" : "downweight"; }
 
+CountNoise ParseCountNoise(const std::string& s) {
+  if (s == "white") return CountNoise::kWhite;
+  if (s == "quantised") return CountNoise::kQuantised;
+  throw InputError("unknown count noise '" + s + "' (expected white|quantised)");
+}
+
+std::string ToString(CountNoise c) { return c == CountNoise::kWhite ? "white" : "quantised"; }
+
 namespace {
 
 using Field = OptionField;
@@ -138,6 +146,10 @@ std::vector<Field> MakeFields() {
           "lostcount: random walk of the turn loss"),
       Dbl("count_sigma", &O::count_sigma, "counts", C::kFinite,
           "count noise per axis per reading; <= 0: the rig's"),
+      Choice("count_noise", &O::count_noise, {"white", "quantised"}, &ParseCountNoise,
+             "count noise model: white per reading, or the quantiser's carried remainder"),
+      Dbl("count_sigma_white", &O::count_sigma_white, "counts", C::kPositive,
+          "count_noise quantised: white part per axis per reading"),
       In(Int("squal_min", &O::squal_min, C::kNone,
              "readings with squal below are low quality; 0: off"),
          0, 256),

@@ -36,6 +36,11 @@ enum class SqualAction { kDrop, kDownweight };
 SqualAction ParseSqualAction(const std::string& s);  // "drop" | "downweight"
 std::string ToString(SqualAction a);
 
+// The count-noise model of the OFS factors (BatchSmootherOptions::count_noise).
+enum class CountNoise { kWhite, kQuantised };
+CountNoise ParseCountNoise(const std::string& s);  // "white" | "quantised"; InputError else
+std::string ToString(CountNoise c);
+
 struct BatchSmootherOptions {
   // --- bias model (DESIGN.md "Bias models") ---
   // Which bias states each sensor gets. Cost: 2 (additive or scale) or 4 parameters per sensor
@@ -74,6 +79,17 @@ struct BatchSmootherOptions {
   // --- OFS factors ---
   // Count noise sigma per axis per reading, counts; <= 0 takes the rig's noise.count_sigma.
   double count_sigma = 0.0;
+  // The count-noise model. kWhite: each reading's error independent, count_sigma (DESIGN.md
+  // "Noise:"). kQuantised: the chip's quantiser with its carried remainder
+  // (factors/ofs_quantised_count_factor.h): a reading's error is u_before - u_after, u the
+  // chip's sub-count remainder (a state per sensor per epoch, prior N(0, 1/12)), plus a white
+  // part of count_sigma_white; the error summed over a stretch is then bounded by one count
+  // instead of growing with its length. A dropped reading ends the chain (the next reading's
+  // remainder before is a new state). Cost: 2 states per used reading (the batch's problem ~3x
+  // the size). Default white (docs/model_study.md "Count noise: the quantiser").
+  CountNoise count_noise = CountNoise::kWhite;
+  // kQuantised: the white part's sigma per axis per reading, counts.
+  double count_sigma_white = 0.05;
   // Readings with 0 <= squal < squal_min are handled by squal_action. 0 disables the check.
   // Default 0: the simulator and the seed's logs carry no trustworthy SQUAL scale yet.
   int squal_min = 0;
