@@ -1,0 +1,245 @@
+// count_noise quantised (factors/ofs_quantised_count_factor.h, graph/graph_builder.h): the
+// quantiser with its carried remainder, on the simulator's independent data (sim/simulator.cc
+// rounds an accumulator and keeps the rest; the estimators never see its remainders).
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <vector>
+
+#include <Eigen/Dense>
+#include <gtest/gtest.h>
+
+#include "eval/metrics.h"
+#include "graph/batch_smoother.h"
+#include "graph/graph_builder.h"
+#include "graph/sliding_window_smoother.h"
+#include "sim/simulator.h"
+
+namespace ofsfuse::graph {
+namespace {
+
+sim::SimRun Phase2(std::uint64_t seed, double duration_s) {
+  sim::SimConfig c;
+  c.scenario = sim::Scenario::kPhase2;
+  c.duration_s = duration_s;
+  c.seed = seed;
+  return sim::Simulate(c);
+}
+
+BatchSmootherOptions Quantised() {
+  BatchSmootherOptions o;
+  o.count_noise = CountNoise::kQuantised;
+  return o;
+}
+
+// The model's premise, checked on the simulator (which the model does not read): a reading's
+// error against the motion that entered the chip (drifted_counts) summed over any stretch of
+// consecutive valid readings is the remainder's change, within one count; and the per-reading
+// error's variance in motion is that of a difference of two uniform remainders, 2/12 (measured
+// on 18 k axis readings: 0.1685; the sample mean of e^2 has sd sqrt(1/15 - 1/36) / sqrt(18 k) =
+// 0.9 % relative for independent readings; asserted 2/12 +- 5 %). The simulator's accumulator
+// starts at zero (and is zeroed after an empty reading), so it measures 0.5 where the model
+// allows 1.
+TEST(CountNoiseQuantised, SimulatorReadingErrorsTelescopeToTheRemainder) {
+  const sim::SimRun run = Phase2(7, 60.0);
+  double worst = 0.0, sum2 = 0.0;
+  int n = 0;
+  for (size_t i = 0; i < run.rig.sensors.size(); ++i) {
+    Eigen::Vector2d cum = Eigen::Vector2d::Zero();
+    for (size_t k = 1; k < run.ofs.epochs.size(); ++k) {
+      const OfsReading& r = run.ofs.epochs[k].readings[i];
+      if (!r.valid) {
+        cum.setZero();
+        continue;
+      }
+      const Eigen::Vector2d e = Eigen::Vector2d(r.dx, r.dy) - run.drifted_counts[k][i];
+      cum += e;
+      worst = std::max(worst, cum.cwiseAbs().maxCoeff());
+      if (run.drifted_counts[k][i].cwiseAbs().minCoeff() > 0.5) {  // the remainder moves
+        sum2 += e.squaredNorm();
+        n += 2;
+      }
+    }
+  }
+  const double var = sum2 / n;
+  std::printf("quantisation: worst |summed error| %.3f counts, per-reading variance %.4f (%d)\n",
+              worst, var, n);
+  EXPECT_LE(worst, 1.0);
+  EXPECT_GT(n, 10000);
+  EXPECT_NEAR(var, 2.0 / 12.0, 0.05 * 2.0 / 12.0);
+}
+
+// The builder's rules: one remainder state per used reading plus one where a chain starts, each
+// with its N(0, 1/12) prior; a reading's remainder before is the previous reading's after; a
+// dropped reading (saturated, empty) ends the chain. The tally is the white model's.
+TEST(CountNoiseQuantised, BuilderChainsRemaindersAndADroppedReadingEndsTheChain) {
+  const sim::SimRun run = Phase2(3, 1.0);
+  const Rig& rig = run.rig;
+  BatchSmootherOptions o = Quantised();
+  o.bias_model = BiasModel::kNone;
+  const GraphBuilder builder(rig, o, "test");
+  ASSERT_TRUE(builder.quantised());
+  FactorGraph g;
+  std::vector<StateId> pose;
+  const double zero[3] = {0.0, 0.0, 0.0};
+  for (int k = 0; k < 5; ++k) pose.push_back(g.AddState(StateKind::kPose, zero, 0.01 * k));
+  OfsEpoch e;
+  e.readings.assign(rig.sensors.size(), OfsReading{true, 1.0, -2.0, -1});
+  OfsEpoch dropped = e;
+  dropped.readings[0].dx = 127.0;  // saturated
+  dropped.readings[1].valid = false;  // empty
+  RemainderChain chain;
+  ReadingTally tally, white_tally;
+  BatchSmootherOptions ow;
+  ow.bias_model = BiasModel::kNone;
+  const GraphBuilder white(rig, ow, "test");
+  FactorGraph gw;
+  for (int k = 0; k < 5; ++k) gw.AddState(StateKind::kPose, zero, 0.01 * k);
+  const OfsEpoch* seq[4] = {&e, &e, &dropped, &e};
+  std::vector<std::vector<FactorId>> ofs(4);
+  for (int k = 0; k < 4; ++k) {
+    const FactorId before = g.next_factor_id();
+    builder.AddReadings(&g, *seq[k], 0.01, pose[k], pose[k + 1], nullptr, &tally, &chain);
+    white.AddReadings(&gw, *seq[k], 0.01, pose[k], pose[k + 1], nullptr, &white_tally);
+    for (FactorId f = before; f < g.next_factor_id(); ++f) {
+      if (g.factor(f).kind == FactorKind::kOfs) ofs[k].push_back(f);
+    }
+  }
+  EXPECT_EQ(tally.used, white_tally.used);
+  EXPECT_EQ(tally.saturated, 1);
+  EXPECT_EQ(tally.empty, 1);
+  const int n_s = static_cast<int>(rig.sensors.size());
+  ASSERT_EQ(static_cast<int>(ofs[0].size()), n_s);
+  ASSERT_EQ(static_cast<int>(ofs[2].size()), n_s - 2);
+  int remainders = 0, priors = 0;
+  for (StateId s : g.LiveStates()) remainders += g.state(s).kind == StateKind::kCountRemainder;
+  for (FactorId f : g.LiveFactors()) priors += g.factor(f).kind == FactorKind::kRemainderPrior;
+  // Chains: 2 per sensor at the first reading, +1 per further reading, +2 after a drop.
+  EXPECT_EQ(remainders, 2 * n_s + n_s + (n_s - 2) + (2 * 2 + (n_s - 2)));
+  EXPECT_EQ(priors, remainders);
+  auto u_of = [&](FactorId f, int which) {  // 0: before, 1: after
+    const StateList& st = g.factor(f).states;
+    return st[st.size() - 2 + which];
+  };
+  for (int i = 0; i < n_s; ++i) {
+    EXPECT_EQ(u_of(ofs[1][i], 0), u_of(ofs[0][i], 1)) << "sensor " << i;
+    const StateId u_b = u_of(ofs[1][i], 1);
+    const bool broken = i < 2;
+    const StateId u_a3 = u_of(ofs[3][i], 0);
+    if (broken) {
+      EXPECT_GT(u_a3, u_b) << "sensor " << i << ": a new chain";
+    } else {
+      const FactorId f2 = ofs[2][i - 2];
+      EXPECT_EQ(u_of(f2, 0), u_b);
+      EXPECT_EQ(u_a3, u_of(f2, 1));
+    }
+  }
+  for (const RemainderChain::Created& c : chain.created) {
+    EXPECT_EQ(g.state(c.id).kind, StateKind::kCountRemainder);
+  }
+  EXPECT_EQ(static_cast<int>(chain.created.size()), remainders);
+}
+
+// NEES by DESIGN's method (8 seeds of phase 2, 30 s: per epoch the mean over the seeds, band
+// chi2(3M)/M two-sided), for the batch and for the window's final and published estimates, with
+// count_noise quantised. The procedure of BatchSmoother.NeesIsConsistentOverSeeds and
+// SlidingWindowSmoother.FinalAndPublishedNeesConsistentOverSeeds (same seeds), so the figures
+// compare with the white model's there (docs/testing.md).
+struct NeesScore {
+  double fraction = 0.0, mean = 0.0;
+  int epochs = 0;
+};
+
+NeesScore Score(const std::vector<double>& sum, const std::vector<int>& cnt, int seeds, double lo,
+                double hi) {
+  NeesScore s;
+  int inside = 0;
+  for (size_t k = 0; k < sum.size(); ++k) {
+    if (cnt[k] != seeds) continue;  // every seed past its first fix
+    const double v = sum[k] / seeds;
+    inside += v >= lo && v <= hi;
+    s.mean += v;
+    ++s.epochs;
+  }
+  s.mean /= std::max(s.epochs, 1);
+  s.fraction = static_cast<double>(inside) / std::max(s.epochs, 1);
+  return s;
+}
+
+void NeesOverSeeds(const BatchSmootherOptions& model, NeesScore* batch, NeesScore* fin,
+                   NeesScore* pub) {
+  constexpr int kSeeds = 8;
+  const double lo = eval::ChiSquareQuantile(0.025, 3 * kSeeds) / kSeeds;
+  const double hi = eval::ChiSquareQuantile(0.975, 3 * kSeeds) / kSeeds;
+  std::vector<double> nees_final, nees_pub, nees_batch;
+  std::vector<int> n_final, n_pub, n_batch;
+  for (int seed = 1; seed <= kSeeds; ++seed) {
+    const sim::SimRun run = Phase2(100 + seed, 30.0);
+    const size_t n = run.truth.points.size();
+    if (nees_final.empty()) {
+      for (auto* v : {&nees_final, &nees_pub, &nees_batch}) v->assign(n, 0.0);
+      for (auto* v : {&n_final, &n_pub, &n_batch}) v->assign(n, 0);
+    }
+    ASSERT_EQ(nees_final.size(), n);
+    auto nees_at = [&](const TrajectoryPoint& p, size_t k) {
+      const SE2d& T = run.truth.points[k].T_GB;
+      const Eigen::Vector3d e(p.T_GB.x() - T.x(), p.T_GB.y() - T.y(),
+                              WrapAngle(p.T_GB.yaw() - T.yaw()));
+      return e.dot(p.cov.ldlt().solve(e));
+    };
+    auto index_of = [&](double t) {
+      const auto it = std::lower_bound(
+          run.truth.points.begin(), run.truth.points.end(), t - 1e-9,
+          [](const TrajectoryPoint& p, double v) { return p.t < v; });
+      return static_cast<size_t>(it - run.truth.points.begin());
+    };
+    auto add = [&](const TrajectoryPoint& p, std::vector<double>* sum, std::vector<int>* cnt) {
+      const size_t k = index_of(p.t);
+      if (k >= n || std::abs(run.truth.points[k].t - p.t) > 1e-9) return;
+      if (p.t < run.camera.front().t) return;
+      (*sum)[k] += nees_at(p, k);
+      ++(*cnt)[k];
+    };
+    BatchSmootherOptions bo = model;
+    bo.covariance = true;
+    const BatchSmootherResult b = BatchSmoother(bo).Solve(run.rig, run.ofs, run.camera);
+    ASSERT_TRUE(b.covariance_ok);
+    for (const TrajectoryPoint& p : b.trajectory.points) add(p, &nees_batch, &n_batch);
+    SlidingWindowOptions wo;
+    wo.batch = model;
+    SlidingWindowSmoother w(run.rig, wo);
+    size_t f = 0;
+    for (size_t k = 0; k < n; ++k) {
+      const TrajectoryPoint published = w.AddEpoch(run.ofs.epochs[k]);
+      for (; f < run.camera.size() && run.camera[f].t <= run.ofs.epochs[k].t; ++f) {
+        w.AddFix(run.camera[f]);
+      }
+      if (w.SolveDue()) w.Solve();
+      if (f > 0) {
+        nees_pub[k] += nees_at(published, k);
+        ++n_pub[k];
+      }
+      for (const TrajectoryPoint& p : w.TakeFinal()) add(p, &nees_final, &n_final);
+    }
+    w.Finish();
+    for (const TrajectoryPoint& p : w.TakeFinal()) add(p, &nees_final, &n_final);
+  }
+  *batch = Score(nees_batch, n_batch, kSeeds, lo, hi);
+  *fin = Score(nees_final, n_final, kSeeds, lo, hi);
+  *pub = Score(nees_pub, n_pub, kSeeds, lo, hi);
+  std::printf("band [%.3f, %.3f]\n", lo, hi);
+  for (auto [what, s] : {std::pair{"batch", *batch}, {"final", *fin}, {"published", *pub}}) {
+    std::printf("%s NEES over %d seeds: %.1f %% of %d epochs in band, mean %.3f\n", what, kSeeds,
+                100 * s.fraction, s.epochs, s.mean);
+  }
+}
+
+TEST(CountNoiseQuantised, NeesOverSeedsBatchFinalPublished) {
+  NeesScore batch, fin, pub;
+  NeesOverSeeds(Quantised(), &batch, &fin, &pub);
+  EXPECT_GT(batch.epochs, 2000);
+  EXPECT_GT(fin.epochs, 2000);
+}
+
+}  // namespace
+}  // namespace ofsfuse::graph
