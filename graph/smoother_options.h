@@ -89,7 +89,7 @@ struct BatchSmootherOptions {
   // the size). Default white (docs/model_study.md "Count noise: the quantiser").
   CountNoise count_noise = CountNoise::kWhite;
   // kQuantised: the white part's sigma per axis per reading, counts.
-  double count_sigma_white = 0.05;
+  double count_sigma_white = 0.15;
   // Readings with 0 <= squal < squal_min are handled by squal_action. 0 disables the check.
   // Default 0: the simulator and the seed's logs carry no trustworthy SQUAL scale yet.
   int squal_min = 0;

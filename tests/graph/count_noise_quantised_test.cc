@@ -148,6 +148,7 @@ TEST(CountNoiseQuantised, BuilderChainsRemaindersAndADroppedReadingEndsTheChain)
 struct NeesScore {
   double fraction = 0.0, mean = 0.0;
   int epochs = 0;
+  double rmse_mm = 0.0;  // position RMSE against the truth, mean over the seeds
 };
 
 NeesScore Score(const std::vector<double>& sum, const std::vector<int>& cnt, int seeds, double lo,
@@ -173,6 +174,7 @@ void NeesOverSeeds(const BatchSmootherOptions& model, NeesScore* batch, NeesScor
   const double hi = eval::ChiSquareQuantile(0.975, 3 * kSeeds) / kSeeds;
   std::vector<double> nees_final, nees_pub, nees_batch;
   std::vector<int> n_final, n_pub, n_batch;
+  double rmse_batch = 0.0;
   for (int seed = 1; seed <= kSeeds; ++seed) {
     const sim::SimRun run = Phase2(100 + seed, 30.0);
     const size_t n = run.truth.points.size();
@@ -205,6 +207,7 @@ void NeesOverSeeds(const BatchSmootherOptions& model, NeesScore* batch, NeesScor
     const BatchSmootherResult b = BatchSmoother(bo).Solve(run.rig, run.ofs, run.camera);
     ASSERT_TRUE(b.covariance_ok);
     for (const TrajectoryPoint& p : b.trajectory.points) add(p, &nees_batch, &n_batch);
+    rmse_batch += 1e3 * eval::Evaluate(run.truth, b.trajectory).rmse_pos_m / kSeeds;
     SlidingWindowOptions wo;
     wo.batch = model;
     SlidingWindowSmoother w(run.rig, wo);
@@ -225,6 +228,7 @@ void NeesOverSeeds(const BatchSmootherOptions& model, NeesScore* batch, NeesScor
     for (const TrajectoryPoint& p : w.TakeFinal()) add(p, &nees_final, &n_final);
   }
   *batch = Score(nees_batch, n_batch, kSeeds, lo, hi);
+  batch->rmse_mm = rmse_batch;
   *fin = Score(nees_final, n_final, kSeeds, lo, hi);
   *pub = Score(nees_pub, n_pub, kSeeds, lo, hi);
   std::printf("band [%.3f, %.3f]\n", lo, hi);
@@ -232,13 +236,41 @@ void NeesOverSeeds(const BatchSmootherOptions& model, NeesScore* batch, NeesScor
     std::printf("%s NEES over %d seeds: %.1f %% of %d epochs in band, mean %.3f\n", what, kSeeds,
                 100 * s.fraction, s.epochs, s.mean);
   }
+  std::printf("batch position RMSE, mean over the seeds: %.3f mm\n", batch->rmse_mm);
 }
 
-TEST(CountNoiseQuantised, NeesOverSeedsBatchFinalPublished) {
-  NeesScore batch, fin, pub;
-  NeesOverSeeds(Quantised(), &batch, &fin, &pub);
-  EXPECT_GT(batch.epochs, 2000);
-  EXPECT_GT(fin.epochs, 2000);
+// The quantiser with SQUAL drops (squal_min 30: the simulator's bursts of lost tracking, which
+// no bias model follows, lower the SQUAL to ~5 against ~50; docs/model_study.md "Count noise:
+// the quantiser"), against the white model with the same drops, on the same 8 seeds.
+// Measured (2026-12-24): quantised batch 95.1 % of epochs in band, mean 2.454; final 96.0 %,
+// 2.445; published 28.6 %, 1.345 (below the band: the published pose comes from the window's
+// propagator, graph/epoch_propagator.h, which keeps the white count noise). White with the same
+// drops: batch 24.3 % / 1.271, final 25.5 % / 1.303 (conservative: the white model's variance
+// grows with the number of readings). Without the drops the quantised model is overconfident
+// (batch 37.4 %, mean 6.01): the bursts are outside it.
+// Asserted: batch and final >= 90 % (the issue-19 target; a consistent estimator gives ~95 %)
+// and their means inside the band; published not overconfident (mean below the band's top);
+// the quantised batch's position RMSE below the white one's (measured 2.403 against 2.456 mm,
+// mean of the 8 seeds; deterministic seeds, so not a chance pass).
+TEST(CountNoiseQuantised, NeesOverSeedsMeetsTheBandWithSqualDrops) {
+  BatchSmootherOptions q = Quantised();
+  q.squal_min = 30;
+  BatchSmootherOptions w;
+  w.squal_min = 30;
+  NeesScore batch, fin, pub, wb, wf, wp;
+  NeesOverSeeds(q, &batch, &fin, &pub);
+  NeesOverSeeds(w, &wb, &wf, &wp);
+  constexpr int kSeeds = 8;
+  const double lo = eval::ChiSquareQuantile(0.025, 3 * kSeeds) / kSeeds;
+  const double hi = eval::ChiSquareQuantile(0.975, 3 * kSeeds) / kSeeds;
+  for (const NeesScore* s : {&batch, &fin}) {
+    EXPECT_GT(s->epochs, 2000);
+    EXPECT_GE(s->fraction, 0.90);
+    EXPECT_GT(s->mean, lo);
+    EXPECT_LT(s->mean, hi);
+  }
+  EXPECT_LT(pub.mean, hi);
+  EXPECT_LT(batch.rmse_mm, wb.rmse_mm);
 }
 
 }  // namespace
