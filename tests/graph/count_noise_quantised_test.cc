@@ -273,5 +273,38 @@ TEST(CountNoiseQuantised, NeesOverSeedsMeetsTheBandWithSqualDrops) {
   EXPECT_LT(batch.rmse_mm, wb.rmse_mm);
 }
 
+// The window marginalizes each epoch's remainders with its pose: its marginalization prior
+// stays the white model's plus the remainders of the epoch the prior now holds (one per sensor,
+// 2 rows each), however long the run; a leaked remainder would stay tied to the prior and grow
+// it with every epoch. Measured: 12 rows white, 18 quantised (3 sensors x 2).
+TEST(CountNoiseQuantised, WindowMarginalizesTheRemainders) {
+  const sim::SimRun run = Phase2(5, 20.0);
+  auto prior_rows = [&](const BatchSmootherOptions& model, int* max_rows) {
+    SlidingWindowOptions wo;
+    wo.batch = model;
+    SlidingWindowSmoother w(run.rig, wo);
+    size_t f = 0;
+    *max_rows = 0;
+    for (size_t k = 0; k < run.ofs.epochs.size(); ++k) {
+      w.AddEpoch(run.ofs.epochs[k]);
+      for (; f < run.camera.size() && run.camera[f].t <= run.ofs.epochs[k].t; ++f) {
+        w.AddFix(run.camera[f]);
+      }
+      if (w.SolveDue()) w.Solve();
+      *max_rows = std::max(*max_rows, w.stats().prior_rows);
+    }
+    w.Finish();
+    return w.stats().marginalized_epochs;
+  };
+  int white_rows = 0, quantised_rows = 0;
+  const int white_marg = prior_rows(BatchSmootherOptions{}, &white_rows);
+  const int quantised_marg = prior_rows(Quantised(), &quantised_rows);
+  std::printf("window prior rows: white %d, quantised %d (%d epochs marginalized)\n", white_rows,
+              quantised_rows, quantised_marg);
+  EXPECT_EQ(quantised_marg, white_marg);
+  EXPECT_GT(quantised_marg, 500);  // measured 902 of 2001 (the window holds the rest)
+  EXPECT_LE(quantised_rows, white_rows + 2 * static_cast<int>(run.rig.sensors.size()));
+}
+
 }  // namespace
 }  // namespace ofsfuse::graph
