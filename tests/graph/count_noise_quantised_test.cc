@@ -11,7 +11,9 @@
 
 #include "eval/metrics.h"
 #include "graph/batch_smoother.h"
+#include "core/error.h"
 #include "graph/graph_builder.h"
+#include "graph/multi_robot_smoother.h"
 #include "graph/sliding_window_smoother.h"
 #include "sim/simulator.h"
 
@@ -304,6 +306,19 @@ TEST(CountNoiseQuantised, WindowMarginalizesTheRemainders) {
   EXPECT_EQ(quantised_marg, white_marg);
   EXPECT_GT(quantised_marg, 500);  // measured 902 of 2001 (the window holds the rest)
   EXPECT_LE(quantised_rows, white_rows + 2 * static_cast<int>(run.rig.sensors.size()));
+}
+
+// The multi-robot smoother does not chain remainders: it refuses the option by name.
+TEST(CountNoiseQuantised, MultiRobotSmootherRefusesIt) {
+  const sim::SimRun run = Phase2(2, 2.0);
+  const std::vector<RobotInput> robots{{"a", run.rig, run.ofs, run.camera},
+                                       {"b", run.rig, run.ofs, run.camera}};
+  try {
+    SolveMultiRobot(robots, {}, Quantised());
+    FAIL() << "no error";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("count_noise quantised"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace
