@@ -18,6 +18,7 @@ int StateSize(StateKind kind) {
       return 4;
     case StateKind::kBiasAdditive:
     case StateKind::kBiasScale:
+    case StateKind::kCountRemainder:
       return 2;
   }
   return 2;
@@ -45,6 +46,8 @@ const char* ToString(StateKind kind) {
       return "camera_correction";
     case StateKind::kRig:
       return "rig";
+    case StateKind::kCountRemainder:
+      return "count_remainder";
   }
   return "?";
 }
@@ -81,6 +84,8 @@ const char* ToString(FactorKind kind) {
       return "camera_correction_prior";
     case FactorKind::kRigPrior:
       return "rig_prior";
+    case FactorKind::kRemainderPrior:
+      return "remainder_prior";
   }
   return "?";
 }

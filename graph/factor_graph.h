@@ -36,6 +36,8 @@ enum class StateKind {
                       // several robots: factors/shared_camera_fix_factor.h)
   kRig,  // one sensor's rig parameters [px, py, beta, k]: position in B (m), mount angle (rad),
          // scale (m per count) (4; self-calibration: factors/rig_ofs_count_factor.h)
+  kCountRemainder,    // one sensor's carried sub-count remainder after a reading, counts (2;
+                      // count_noise quantised: factors/ofs_quantised_count_factor.h)
 };
 // The widest state (kRig): the store's inline value storage.
 constexpr int kMaxStateSize = 4;
@@ -63,6 +65,9 @@ enum class FactorKind {
   // batch's). tag: the first reading's sensor; each reading's sensor from the cost function.
   kOfsEpoch,
   kRigPrior,  // a sensor's rig state against the rough rig (factors/rig_prior_factor.h)
+  // The prior N(0, 1/12) of a carried remainder (count_noise quantised; the remainders'
+  // readings are kOfs factors, factors/ofs_quantised_count_factor.h).
+  kRemainderPrior,
 };
 const char* ToString(FactorKind kind);
 
