@@ -166,7 +166,7 @@ void SetupCalibrateOfs(CLI::App& app) {
   cmd->add_option("--bias-model", args->bias_model,
                   "self: OFS bias model estimated with the rig, none|additive|scale|"
                   "additive+scale|lostcount (default scale; with a scale term the rig scale is "
-                  "held at the guess, the bias states carry it)");
+                  "held at the effective scale fitted without bias states, the gauge)");
   cmd->add_option("--out", args->out, "calibrated rig.yaml")->required();
   cmd->add_flag("--quiet", args->quiet, "no \"wrote\" line on stderr (warnings are still printed)");
   cmd->callback([args]() { RunCalibrateOfs(*args); });

@@ -58,8 +58,8 @@ std::string CommandLine() {
 }
 
 // A multi-robot folder (rig_<robot>.yaml): detection when it has frames and no camera.csv, the
-// joint smoother, each robot alone, the metrics, the figures and report.html
-// (pipeline/multi_robot.h). No KF or EKF for several robots yet.
+// joint smoother, each robot alone (smoother, thesis KF, EKF+RTS), the metrics, the figures and
+// report.html (pipeline/multi_robot.h).
 void RunMultiRobotFolder(RunArgs& a) {
   const pipeline::MultiRobotFolder folder = pipeline::ScanMultiRobotFolder(a.dir);
   const std::string out_dir = a.options.out_dir.empty() ? a.dir + "/out" : a.options.out_dir;

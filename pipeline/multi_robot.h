@@ -85,7 +85,8 @@ MultiRobotRun WriteMultiRobotRun(const MultiRobotFolder& folder, const std::stri
                                  const DetectOptions& detect, std::ostream* log,
                                  std::ostream* table);
 
-// OUT/traj_<robot>.csv (joint), OUT/independent_<robot>.csv, OUT/relative.csv,
+// OUT/traj_<robot>.csv (joint), OUT/independent_<robot>.csv, OUT/kf_<robot>.csv and
+// OUT/ekf_<robot>.csv (the baselines; not staged for a robot without a fix), OUT/relative.csv,
 // OUT/camera_correction.csv (t,x,y,yaw = dx,dy,dyaw [,covariance]), OUT/metrics.json (truth);
 // folder.detects(): OUT/camera.csv, OUT/camera_frames.csv (and OUT/camera.csv.json).
 std::vector<std::string> MultiRobotOutputPaths(const std::string& out_dir,

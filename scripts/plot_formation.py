@@ -280,8 +280,11 @@ def write_html(path, title, names, results, figures, corrections):
         p.append(f'<figure id="{html.escape(stem)}"><img alt="{html.escape(stem)}" '
                  f'src="data:{mime};base64,{data}"><figcaption><a href="{html.escape(rel)}">'
                  f"{html.escape(rel)}</a></figcaption></figure>")
-    files = sorted(f for f in os.listdir(results)
-                   if os.path.isfile(os.path.join(results, f)) and not f.endswith(".tmp"))
+    me = os.path.basename(path)
+    files = sorted({f for f in os.listdir(results)
+                    if os.path.isfile(os.path.join(results, f)) and not f.endswith(".tmp")}
+                   | ({me} if os.path.abspath(os.path.dirname(path)) == os.path.abspath(results)
+                      else set()))
     rel_results = os.path.relpath(results, out_dir)
     p.append("<p>Output files: " + ", ".join(
         f'<a href="{html.escape(os.path.normpath(os.path.join(rel_results, f)))}">{html.escape(f)}</a>'

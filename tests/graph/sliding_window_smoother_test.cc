@@ -507,8 +507,9 @@ TEST(EpochPropagator, LostCountPropagationCarriesTheTurnLoss) {
   const Eigen::Vector2d with_k = end_error(0.3), without = end_error(0.0);
   std::printf("turn loss carried: %.3g m %.3g rad; ignored: %.3g m\n", with_k(0), with_k(1),
               without(0));
-  EXPECT_LT(with_k(0), 1e-7);
-  EXPECT_LT(with_k(1), 1e-7);
+  // Measured 7e-14 m / 2e-13 rad; 1e-11 leaves room for the fixed point's 1e-12 relative stop.
+  EXPECT_LT(with_k(0), 1e-11);
+  EXPECT_LT(with_k(1), 1e-11);
   EXPECT_GT(without(0), 3e-3);
   for (int i = 0; i < 3; ++i) {
     start.bias(3 * i + 2) = 0.3;
@@ -686,7 +687,7 @@ TEST(SlidingWindowSmoother, LostCountBadFirstFixIsDroppedWithoutBendingTheTrack)
   std::printf("lostcount, bad first fix: max published %.1f mm, final %.1f mm\n", 1e3 * pub,
               1e3 * fin);
   EXPECT_LT(pub, 0.050);
-  EXPECT_LT(fin, 0.015);
+  EXPECT_LT(fin, 0.011);  // measured 5.5 mm (2x); 14.2 mm before the hold
 }
 
 // The first fix later than the window (phase 1 seed 8 without its first fix: the next one at

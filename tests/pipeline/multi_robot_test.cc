@@ -56,13 +56,16 @@ TEST(MultiRobotCli, SimulateThenRunWritesRelativeAndMetrics) {
     // The baselines' difference (each robot's thesis KF, EKF+RTS): the smoother beats the KF,
     // the project's yardstick (measured joint 2.4-5.5 mm against KF 4.7-7.5 mm).
     EXPECT_LT(p["relative_rmse_xy_mm"].get<double>(), p["kf_relative_rmse_xy_mm"].get<double>());
-    EXPECT_GT(p["ekf_rts_relative_rmse_xy_mm"].get<double>(), 0.0);
+    // and is within 1.25x of EKF+RTS's difference (measured 0.98-1.03x).
+    EXPECT_LT(p["relative_rmse_xy_mm"].get<double>(),
+              1.25 * p["ekf_rts_relative_rmse_xy_mm"].get<double>());
   }
   ASSERT_EQ(m["robots"].size(), 3u);
   for (const auto& r : m["robots"]) {
     // Measured joint 2.8-4.1 mm against the thesis KF 4.1-5.5 mm and EKF+RTS 2.7-4.2 mm.
     EXPECT_LT(r["absolute_rmse_xy_mm"].get<double>(), r["kf_absolute_rmse_xy_mm"].get<double>());
-    EXPECT_GT(r["ekf_rts_absolute_rmse_xy_mm"].get<double>(), 0.0);
+    EXPECT_LT(r["absolute_rmse_xy_mm"].get<double>(),
+              1.25 * r["ekf_rts_absolute_rmse_xy_mm"].get<double>());  // measured 0.99-1.01x
   }
   EXPECT_NE(r.out.find("thesis KF"), std::string::npos) << r.out;
   // The outside checker reads every per-robot file as its one-robot kind.
