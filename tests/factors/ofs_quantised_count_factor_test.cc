@@ -11,18 +11,12 @@
 
 #include "core/se2.h"
 #include "factors/bias_prior_factor.h"
+#include "tests/test_sensors.h"
 
 namespace ofsfuse::factors {
 namespace {
 
-OfsSensor Sensor(double px, double py, double beta, int h) {
-  OfsSensor s;
-  s.p_B = Eigen::Vector2d(px, py);
-  s.mount_angle_rad = beta;
-  s.scale_m_per_count = 5e-4;
-  s.handedness = h;
-  return s;
-}
+using testutil::Sensor;
 
 std::shared_ptr<const OfsCountModel> Model(const OfsSensor& s, double sigma_w) {
   return std::make_shared<const OfsCountModel>(

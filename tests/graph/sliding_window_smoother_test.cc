@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <cmath>
 #include <random>
+#include <tuple>
 
 #include <Eigen/Dense>
 #include <gtest/gtest.h>
@@ -13,6 +14,7 @@
 #include "factors/ofs_count_factor.h"
 #include "graph/batch_smoother.h"
 #include "sim/simulator.h"
+#include "tests/graph/nees_over_seeds.h"
 
 namespace ofsfuse::graph {
 namespace {
@@ -549,102 +551,18 @@ TEST(SlidingWindowSmoother, RejectsTimeGoingBackwards) {
 // published estimates are overconfident where the EKF's filtered ones are too (59 %, mean 4.15
 // on these seeds): the prediction side of the same model.
 TEST(SlidingWindowSmoother, FinalAndPublishedNeesConsistentOverSeeds) {
-  constexpr int kSeeds = 8;
-  const double lo = eval::ChiSquareQuantile(0.025, 3 * kSeeds) / kSeeds;
-  const double hi = eval::ChiSquareQuantile(0.975, 3 * kSeeds) / kSeeds;
-  std::vector<double> nees_final, nees_pub, nees_batch;
-  std::vector<int> n_final, n_pub, n_batch;
-  for (int seed = 1; seed <= kSeeds; ++seed) {
-    sim::SimConfig c;
-    c.scenario = sim::Scenario::kPhase2;
-    c.duration_s = 30.0;
-    c.seed = 100 + seed;
-    const sim::SimRun run = sim::Simulate(c);
-    const size_t n = run.truth.points.size();
-    if (nees_final.empty()) {
-      nees_final.assign(n, 0.0);
-      nees_pub.assign(n, 0.0);
-      nees_batch.assign(n, 0.0);
-      n_final.assign(n, 0);
-      n_pub.assign(n, 0);
-      n_batch.assign(n, 0);
-    }
-    ASSERT_EQ(nees_final.size(), n);
-    auto nees_at = [&](const TrajectoryPoint& p, size_t k) {
-      const SE2d& T = run.truth.points[k].T_GB;
-      const Eigen::Vector3d e(p.T_GB.x() - T.x(), p.T_GB.y() - T.y(),
-                              WrapAngle(p.T_GB.yaw() - T.yaw()));
-      return e.dot(p.cov.ldlt().solve(e));
-    };
-    auto index_of = [&](double t) {
-      const auto it = std::lower_bound(
-          run.truth.points.begin(), run.truth.points.end(), t - 1e-9,
-          [](const TrajectoryPoint& p, double v) { return p.t < v; });
-      return static_cast<size_t>(it - run.truth.points.begin());
-    };
-    auto take_final = [&](SlidingWindowSmoother& w) {
-      for (const TrajectoryPoint& p : w.TakeFinal()) {
-        const size_t k = index_of(p.t);
-        if (k >= n || std::abs(run.truth.points[k].t - p.t) > 1e-9) continue;
-        if (p.t < run.camera.front().t) continue;
-        nees_final[k] += nees_at(p, k);
-        ++n_final[k];
-      }
-    };
-    BatchSmootherOptions batch_options = SlidingWindowOptions{}.batch;
-    batch_options.covariance = true;
-    const BatchSmootherResult batch =
-        BatchSmoother(batch_options).Solve(run.rig, run.ofs, run.camera);
-    ASSERT_TRUE(batch.covariance_ok);
-    for (const TrajectoryPoint& p : batch.trajectory.points) {
-      const size_t k = index_of(p.t);
-      if (k >= n || std::abs(run.truth.points[k].t - p.t) > 1e-9) continue;
-      if (p.t < run.camera.front().t) continue;
-      nees_batch[k] += nees_at(p, k);
-      ++n_batch[k];
-    }
-    SlidingWindowSmoother w(run.rig, SlidingWindowOptions{});
-    size_t f = 0;
-    for (size_t k = 0; k < n; ++k) {
-      const TrajectoryPoint pub = w.AddEpoch(run.ofs.epochs[k]);
-      for (; f < run.camera.size() && run.camera[f].t <= run.ofs.epochs[k].t; ++f)
-        w.AddFix(run.camera[f]);
-      if (w.SolveDue()) w.Solve();
-      if (f > 0) {
-        nees_pub[k] += nees_at(pub, k);
-        ++n_pub[k];
-      }
-      take_final(w);
-    }
-    w.Finish();
-    take_final(w);
+  NeesScore batch, fin, pub;
+  NeesOverSeeds(SlidingWindowOptions{}.batch, &batch, &fin, &pub);
+  const double lo = NeesBandLow(), hi = NeesBandHigh();
+  for (auto [what, s, min_fraction] : {std::tuple{"batch", batch, 0.75}, {"final", fin, 0.75},
+                                       {"published", pub, 0.62}}) {
+    EXPECT_GT(s.epochs, 2000) << what;
+    EXPECT_GE(s.fraction, min_fraction) << what;
+    EXPECT_GT(s.mean, lo) << what;
+    EXPECT_LT(s.mean, hi) << what;
   }
-  auto score = [&](const char* what, const std::vector<double>& sum, const std::vector<int>& cnt,
-                   double min_fraction) {
-    int inside = 0, epochs = 0;
-    double overall = 0.0;
-    for (size_t k = 0; k < sum.size(); ++k) {
-      if (cnt[k] != kSeeds) continue;  // every seed past its first fix
-      const double v = sum[k] / kSeeds;
-      inside += v >= lo && v <= hi;
-      overall += v;
-      ++epochs;
-    }
-    overall /= std::max(epochs, 1);
-    const double fraction = static_cast<double>(inside) / std::max(epochs, 1);
-    std::printf("%s NEES over %d seeds: %.1f %% of %d epochs in [%.3f, %.3f], mean %.3f\n",
-                what, kSeeds, 100 * fraction, epochs, lo, hi, overall);
-    EXPECT_GT(epochs, 2000) << what;
-    EXPECT_GE(fraction, min_fraction) << what;
-    EXPECT_GT(overall, lo) << what;
-    EXPECT_LT(overall, hi) << what;
-    return std::make_pair(fraction, overall);
-  };
-  const auto [batch_fraction, batch_mean] = score("batch", nees_batch, n_batch, 0.75);
-  const auto [final_fraction, final_mean] = score("final", nees_final, n_final, 0.75);
-  score("published", nees_pub, n_pub, 0.62);
-  EXPECT_LT(std::abs(final_mean / batch_mean - 1.0), 0.10);
-  EXPECT_GT(final_fraction, batch_fraction - 0.05);
+  EXPECT_LT(std::abs(fin.mean / batch.mean - 1.0), 0.10);
+  EXPECT_GT(fin.fraction, batch.fraction - 0.05);
 }
 
 // kLostCount in the window with a first fix 1 m off (tests/pipeline/hostile_inputs_test.cc's
