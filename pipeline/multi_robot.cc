@@ -100,12 +100,12 @@ nlohmann::json Metrics(const MultiRobotRun& run, const std::vector<Trajectory>& 
     }
     return e;
   };
-  // Errors of each robot's own estimate (traj) against its truth.
-  auto absolute = [&truth](int r, const Trajectory& traj) {
+  // Errors of each robot's own estimate (traj) against its truth; nees: also its NEES.
+  auto absolute = [&truth](int r, const Trajectory& traj, bool nees) {
     Errors e;
     for (const TrajectoryPoint& p : traj.points) {
       const int k = PointAt(truth[r], p.t);
-      if (k >= 0) e.Add(p.T_GB, truth[r].points[k].T_GB, traj.has_cov ? &p.cov : nullptr);
+      if (k >= 0) e.Add(p.T_GB, truth[r].points[k].T_GB, nees ? &p.cov : nullptr);
     }
     return e;
   };
@@ -136,10 +136,8 @@ nlohmann::json Metrics(const MultiRobotRun& run, const std::vector<Trajectory>& 
   }
   for (int r = 0; r < n; ++r) {
     const Trajectory& tj = run.joint.trajectories[r];
-    const Errors joint = absolute(r, tj);
-    Trajectory alone = run.independent[r].trajectory;
-    alone.has_cov = false;
-    const Errors ind = absolute(r, alone);
+    const Errors joint = absolute(r, tj, tj.has_cov);
+    const Errors ind = absolute(r, run.independent[r].trajectory, false);
     nlohmann::json rj = {{"robot", names[r]},
                          {"absolute_rmse_xy_mm", joint.rmse_xy_mm()},
                          {"independent_absolute_rmse_xy_mm", ind.rmse_xy_mm()},
@@ -147,7 +145,7 @@ nlohmann::json Metrics(const MultiRobotRun& run, const std::vector<Trajectory>& 
                          {"independent_absolute_rmse_yaw_deg", ind.rmse_yaw_deg()}};
     if (tj.has_cov) rj["absolute_nees"] = joint.nees();
     if (baselines) {
-      const Errors kf = absolute(r, run.kf[r]), ekf = absolute(r, run.ekf[r]);
+      const Errors kf = absolute(r, run.kf[r], false), ekf = absolute(r, run.ekf[r], false);
       rj["kf_absolute_rmse_xy_mm"] = kf.rmse_xy_mm();
       rj["kf_absolute_rmse_yaw_deg"] = kf.rmse_yaw_deg();
       rj["ekf_rts_absolute_rmse_xy_mm"] = ekf.rmse_xy_mm();
