@@ -223,11 +223,9 @@ void RunTest::HtmlParsesAndEmbedsExistingImages() {
     EXPECT_EQ(src.substr(prefix.size(), 11), "iVBORw0KGgo");
     EXPECT_GT(src.size(), 5000u);  // a real figure, not an empty image
   }
-  // The embedded image is the linked file: compare the decoded size with the file's.
+  // The embedded image is the linked file, byte for byte.
   const std::string first = page["images"][0].get<std::string>().substr(prefix.size());
-  size_t pad = 0;
-  while (pad < first.size() && first[first.size() - 1 - pad] == '=') ++pad;
-  EXPECT_EQ(first.size() / 4 * 3 - pad, fs::file_size(Out("figures/xy.png")));
+  EXPECT_EQ(testutil::Base64Decode(first), io::ReadFile(Out("figures/xy.png")));
   // The warnings section lists the rejected frames, if any, and the html names the run.
   const std::string html = io::ReadFile(Out("report.html"));
   EXPECT_NE(html.find("Warnings ("), std::string::npos);
