@@ -110,15 +110,15 @@ int main(int argc, char** argv) {
     o.count_sigma = a.count_sigma;
     // Cost: no covariance on either side.
     auto t0 = std::chrono::steady_clock::now();
+    (void)graph::BatchSmoother(o).Solve(in[0].rig, in[0].log, in[0].fixes);
+    t_one += Seconds(t0);
+    t0 = std::chrono::steady_clock::now();
     const graph::MultiRobotResult timed = graph::SolveMultiRobot(in, frames, o);
     t_joint += Seconds(t0);
     t_joint_solve += timed.solver.solve_time_s;
     t0 = std::chrono::steady_clock::now();
     (void)graph::SolveMultiRobot(in, {}, o);  // the same store without the frame corrections
     t_decoupled += Seconds(t0);
-    t0 = std::chrono::steady_clock::now();
-    (void)graph::BatchSmoother(o).Solve(in[0].rig, in[0].log, in[0].fixes);
-    t_one += Seconds(t0);
     // Accuracy.
     o.covariance = true;
     const graph::MultiRobotResult joint = graph::SolveMultiRobot(in, frames, o);

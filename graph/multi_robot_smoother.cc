@@ -1,8 +1,6 @@
 #include "graph/multi_robot_smoother.h"
 
 #include <Eigen/Cholesky>
-#include <Eigen/OrderingMethods>
-#include <Eigen/SparseCore>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -215,31 +213,79 @@ std::vector<StateId> EliminationOrder(const std::vector<RobotGraph>& rgs,
   return order;
 }
 
-// The solve's order: approximate minimum degree (Eigen's AMD) on the graph of the states (one
-// node per state, an edge between two states of one factor), started from the interleaved order
-// so that ties break the same way on every run. The interleaved order keeps every robot's
-// current poses in one clique from the first frame on (what the relative covariances need) and
-// costs 8x one robot's solve with 3 robots; AMD separates the robots' chains by the frames'
-// states (bench_multi_robot).
-std::vector<StateId> SolveOrder(const FactorGraph& g, const std::vector<StateId>& interleaved) {
-  const int n = static_cast<int>(interleaved.size());
-  std::vector<int> pos(g.next_state_id(), -1);
-  for (int i = 0; i < n; ++i) pos[interleaved[i]] = i;
-  std::vector<Eigen::Triplet<double, int>> edges;
-  for (FactorId f : g.LiveFactors()) {
+// The solve's order, sliced by the frames. Every robot's poses between two frames (its chain,
+// in time order), robot after robot; then the poses the frame's shared fixes read, every
+// robot's; each other state (bias nodes, the frame's correction) right after the last pose it
+// shares a factor with. Eliminating one robot's chain between frames joins only its boundary
+// poses and bias nodes; eliminating a frame's boundary poses and correction joins the robots'
+// next boundary poses once per frame. So the fill is each robot's own chain plus one clique of
+// the robots per frame, and the cost grows linearly with robots. (The interleaved order keeps
+// every robot's current pose in one clique at every epoch, which the relative covariances need
+// and the solve does not: 8x one robot's solve with 3 robots. Eigen's AMD on the state graph
+// found an order of about this fill, at the cost of the graph's construction.)
+std::vector<StateId> SolveOrder(const FactorGraph& g, const std::vector<RobotGraph>& rgs,
+                                const std::vector<FrameCovariance>& frames,
+                                const std::vector<StateId>& correction) {
+  // The first frame whose fixes read each pose (their camera factors name the correction).
+  std::vector<int> frame_of(g.next_state_id(), -1);
+  std::vector<int> frame_index(g.next_state_id(), -1);
+  for (size_t j = 0; j < frames.size(); ++j) {
+    if (correction[j] >= 0) frame_index[correction[j]] = static_cast<int>(j);
+  }
+  const std::vector<FactorId> live = g.LiveFactors();
+  for (FactorId f : live) {
     const StateList& st = g.factor(f).states;
-    for (size_t a = 0; a < st.size(); ++a) {
-      for (size_t b = 0; b < st.size(); ++b) edges.emplace_back(pos[st[a]], pos[st[b]], 1.0);
+    int j = -1;
+    for (StateId s : st) j = std::max(j, frame_index[s]);
+    if (j < 0) continue;
+    for (StateId s : st) {
+      if (g.state(s).kind == StateKind::kPose && (frame_of[s] < 0 || j < frame_of[s])) frame_of[s] = j;
     }
   }
-  Eigen::SparseMatrix<double, Eigen::ColMajor, int> pattern(n, n);
-  pattern.setFromTriplets(edges.begin(), edges.end());
-  Eigen::PermutationMatrix<Eigen::Dynamic, Eigen::Dynamic, int> perm;
-  Eigen::AMDOrdering<int> amd;
-  amd(pattern, perm);
-  // The ordering's output is what SimplicialLDLT keeps as P^-1: indices()[new] = old.
-  std::vector<StateId> order(n);
-  for (int i = 0; i < n; ++i) order[i] = interleaved[perm.indices()[i]];
+  // Pose keys: (slice, boundary, robot, epoch). A pose before frame j's time is in slice j; a
+  // boundary pose of frame j goes after the chains of slice j + 1 (they reach it from both sides).
+  std::vector<std::tuple<int, int, int, int>> keys;
+  for (size_t r = 0; r < rgs.size(); ++r) {
+    for (size_t k = 0; k < rgs[r].t.size(); ++k) {
+      const StateId p = rgs[r].pose[k];
+      const int slice = static_cast<int>(
+          std::upper_bound(frames.begin(), frames.end(), rgs[r].t[k],
+                           [](double v, const FrameCovariance& f) { return v < f.t; }) -
+          frames.begin());
+      keys.emplace_back(frame_of[p] >= 0 ? frame_of[p] + 1 : slice, frame_of[p] >= 0 ? 1 : 0,
+                        static_cast<int>(r), static_cast<int>(k));
+    }
+  }
+  std::sort(keys.begin(), keys.end());
+  std::vector<int> pos(g.next_state_id(), -1);
+  std::vector<StateId> poses;
+  poses.reserve(keys.size());
+  for (const auto& [slice, boundary, r, k] : keys) {
+    pos[rgs[r].pose[k]] = static_cast<int>(poses.size());
+    poses.push_back(rgs[r].pose[k]);
+  }
+  // Every other state after the last pose it shares a factor with (ties by id).
+  std::vector<int> after(g.next_state_id(), -1);
+  for (FactorId f : live) {
+    const StateList& st = g.factor(f).states;
+    int last = -1;
+    for (StateId s : st) last = std::max(last, pos[s]);
+    for (StateId s : st) {
+      if (pos[s] < 0) after[s] = std::max(after[s], last);
+    }
+  }
+  std::vector<std::pair<int, StateId>> others;
+  for (StateId s : g.LiveStates()) {
+    if (pos[s] < 0) others.emplace_back(after[s] < 0 ? static_cast<int>(poses.size()) : after[s], s);
+  }
+  std::sort(others.begin(), others.end());
+  std::vector<StateId> order;
+  order.reserve(poses.size() + others.size());
+  size_t o = 0;
+  for (int i = 0; i <= static_cast<int>(poses.size()); ++i) {
+    if (i < static_cast<int>(poses.size())) order.push_back(poses[i]);
+    for (; o < others.size() && others[o].first <= i; ++o) order.push_back(others[o].second);
+  }
   return order;
 }
 
@@ -297,6 +343,7 @@ void ExtractRelative(const FactorGraph& g, const std::vector<RobotGraph>& rgs,
   std::stable_sort(rows.begin(), rows.end(), [](const Row& x, const Row& y) {
     return std::tie(x.t, x.a, x.b) < std::tie(y.t, y.a, y.b);
   });
+  result->relative.reserve(rows.size());
   for (const Row& row : rows) {
     const StateId ia = rgs[row.a].pose[row.ka], ib = rgs[row.b].pose[row.kb];
     Eigen::Matrix<double, 6, 6> joint = Eigen::Matrix<double, 6, 6>::Zero();
@@ -368,7 +415,7 @@ MultiRobotResult SolveMultiRobot(const std::vector<RobotInput>& robots,
     AddRobotFixes(robots[r], rgs[r], frames, &g, &correction, &result);
   }
   const std::vector<StateId> order = EliminationOrder(rgs, frames, correction);
-  const std::vector<StateId> solve_order = SolveOrder(g, order);
+  const std::vector<StateId> solve_order = SolveOrder(g, rgs, frames, correction);
   result.solver.build_time_s = Seconds(t_build);
 
   const auto t_solve = std::chrono::steady_clock::now();
