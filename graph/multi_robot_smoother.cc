@@ -31,6 +31,7 @@ struct RobotGraph {
   std::vector<StateId> pose;
   std::vector<BiasNodeIds> nodes;
   std::vector<int64_t> node_index;
+  std::vector<std::vector<StateId>> remainders;  // count_noise quantised: per epoch
   double bias_dt_s = 0.0;
   int node_of(double tk) const {
     const int64_t j = BiasNodeIndex(tk, t.front(), bias_dt_s);
@@ -47,11 +48,6 @@ void BuildRobot(const RobotInput& in, const BatchSmootherOptions& o, FactorGraph
   const int n = static_cast<int>(log.epochs.size());
   rg->builder = std::make_unique<GraphBuilder>(in.rig, o, "smoother (robot " + in.name + ")");
   const GraphBuilder& builder = *rg->builder;
-  if (builder.quantised()) {
-    throw InputError("smoother (robot " + in.name +
-                     ") option count_noise quantised: not supported by the multi-robot smoother "
-                     "(use white)");
-  }
   rg->bias_dt_s = o.bias_dt_s;
   for (const OfsEpoch& e : log.epochs) rg->t.push_back(e.t);
   const std::vector<SE2d> guess = DeadReckoningGuess(in.rig, log, in.fixes, o.initial_pose_GB);
@@ -88,11 +84,17 @@ void BuildRobot(const RobotInput& in, const BatchSmootherOptions& o, FactorGraph
   }
   ReadingTally tally;
   std::vector<int> used(n, 0);
+  RemainderChain chain;  // count_noise quantised, as batch::Build
+  if (builder.quantised()) rg->remainders.resize(n);
   for (int k = 1; k < n; ++k) {
     const BiasNodeIds* node = rg->nodes.empty() ? nullptr : &rg->nodes[rg->node_of(rg->t[k])];
     const int before = tally.used;
     builder.AddReadings(g, log.epochs[k], rg->t[k] - rg->t[k - 1], rg->pose[k - 1], rg->pose[k],
-                        node, &tally);
+                        node, &tally, builder.quantised() ? &chain : nullptr);
+    for (const RemainderChain::Created& c : chain.created) {
+      rg->remainders[c.at_start ? k - 1 : k].push_back(c.id);
+    }
+    chain.created.clear();
     used[k] = tally.used - before;
   }
   for (int k = 1; k < n; ++k) {
@@ -172,9 +174,10 @@ void AddRobotFixes(const RobotInput& in, const RobotGraph& rg,
   }
 }
 
-// Poses of every robot by time (ties by robot), each robot's bias node after the last pose that
-// reads it, each correction before the first pose later than its frame, the first correction
-// first of all: eliminating it joins the robots' first poses, and from there every elimination
+// Poses of every robot by time (ties by robot), each pose's remainder states after it (count_noise
+// quantised), each robot's bias node after the last pose that reads it, each correction before
+// the first pose later than its frame, the first correction first of all: eliminating it joins
+// the robots' first poses, and from there every elimination
 // keeps the robots' current poses joined, so the pose pairs of one epoch are in the pattern of
 // L from the first epoch on (relative covariances by the sparse inverse).
 std::vector<StateId> EliminationOrder(const std::vector<RobotGraph>& rgs,
@@ -199,6 +202,9 @@ std::vector<StateId> EliminationOrder(const std::vector<RobotGraph>& rgs,
     }
     const RobotGraph& rg = rgs[r];
     order.push_back(rg.pose[k]);
+    if (!rg.remainders.empty()) {
+      order.insert(order.end(), rg.remainders[k].begin(), rg.remainders[k].end());
+    }
     const int n = static_cast<int>(rg.t.size());
     const int n_nodes = static_cast<int>(rg.nodes.size());
     const int last_used = k + 1 < n ? rg.node_of(rg.t[k + 1]) - 1 : n_nodes - 1;

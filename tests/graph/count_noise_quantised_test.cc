@@ -11,7 +11,6 @@
 
 #include "eval/metrics.h"
 #include "graph/batch_smoother.h"
-#include "core/error.h"
 #include "graph/graph_builder.h"
 #include "graph/multi_robot_smoother.h"
 #include "graph/sliding_window_smoother.h"
@@ -213,16 +212,35 @@ TEST(CountNoiseQuantised, WindowMarginalizesTheRemainders) {
   EXPECT_LE(quantised_rows, white_rows + 2 * static_cast<int>(run.rig.sensors.size()));
 }
 
-// The multi-robot smoother does not chain remainders: it refuses the option by name.
-TEST(CountNoiseQuantised, MultiRobotSmootherRefusesIt) {
-  const sim::SimRun run = Phase2(2, 2.0);
-  const std::vector<RobotInput> robots{{"a", run.rig, run.ofs, run.camera},
-                                       {"b", run.rig, run.ofs, run.camera}};
-  try {
-    SolveMultiRobot(robots, {}, Quantised());
-    FAIL() << "no error";
-  } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find("count_noise quantised"), std::string::npos) << e.what();
+// The multi-robot smoother chains each robot's remainders as the batch does: without shared
+// frames its joint solve is each robot's batch smoother with the same option, and the
+// covariance (second factorisation, interleaved order) has every remainder in its order.
+TEST(CountNoiseQuantised, MultiRobotSmootherWithoutFramesIsEachRobotsBatchSmoother) {
+  const sim::SimRun a = Phase2(2, 10.0), b = Phase2(3, 10.0);
+  const std::vector<RobotInput> robots{{"a", a.rig, a.ofs, a.camera}, {"b", b.rig, b.ofs, b.camera}};
+  BatchSmootherOptions o = Quantised();
+  o.function_tolerance = 1e-14;  // both to their minimum, not to LM's stopping point
+  o.max_iterations = 100;
+  o.covariance = true;
+  const MultiRobotResult joint = SolveMultiRobot(robots, {}, o);
+  ASSERT_TRUE(joint.solver.usable);
+  ASSERT_TRUE(joint.trajectories[0].has_cov);
+  for (int r = 0; r < 2; ++r) {
+    const BatchSmootherResult alone =
+        BatchSmoother(o).Solve(robots[r].rig, robots[r].log, robots[r].fixes);
+    ASSERT_EQ(alone.trajectory.points.size(), joint.trajectories[r].points.size());
+    double worst = 0.0, worst_sd = 0.0;
+    for (size_t e = 0; e < alone.trajectory.points.size(); ++e) {
+      const TrajectoryPoint &pj = joint.trajectories[r].points[e], &pa = alone.trajectory.points[e];
+      worst = std::max(worst, (pj.T_GB.translation() - pa.T_GB.translation()).norm());
+      worst_sd = std::max(worst_sd, std::abs(std::sqrt(pj.cov(0, 0)) / std::sqrt(pa.cov(0, 0)) - 1));
+    }
+    std::printf("robot %d: worst position difference %.3g m, worst x sd ratio - 1 %.3g\n", r, worst,
+                worst_sd);
+    // Same graphs, same minimum (the white-noise twin in multi_robot_smoother_test agrees to
+    // 5e-9 m); the marginals come from two factorisations of one Hessian in different orders.
+    EXPECT_LT(worst, 1e-8) << "robot " << r;
+    EXPECT_LT(worst_sd, 1e-6) << "robot " << r;
   }
 }
 
