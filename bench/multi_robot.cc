@@ -42,6 +42,7 @@ struct Args {
   double frame_xy = 0.0015, frame_yaw_deg = 0.1, own_scale = 1.0, survey_scale = 1.0;
   double count_sigma = 0.0;  // <= 0: the rig's (0.5 counts)
   std::string drift = "lostcount";
+  std::vector<std::pair<std::string, std::string>> sets;  // --set KEY=VALUE: smoother options
 };
 
 Args Parse(int argc, char** argv) {
@@ -51,6 +52,16 @@ Args Parse(int argc, char** argv) {
     const double v = std::atof(argv[i + 1]);
     if (f == "--drift") {
       a.drift = argv[i + 1];
+      continue;
+    }
+    if (f == "--set") {  // the options registry, as `ofsfuse smooth --set`
+      const std::string kv = argv[i + 1];
+      const size_t eq = kv.find('=');
+      if (eq == std::string::npos) {
+        std::fprintf(stderr, "--set wants KEY=VALUE, got '%s'\n", kv.c_str());
+        std::exit(2);
+      }
+      a.sets.emplace_back(kv.substr(0, eq), kv.substr(eq + 1));
       continue;
     }
     if (f == "--seeds") a.seeds = static_cast<int>(v);
@@ -108,6 +119,7 @@ int main(int argc, char** argv) {
     for (const sim::SharedFrame& f : run.frames) frames.push_back({f.t, f.cov});
     graph::BatchSmootherOptions o;
     o.count_sigma = a.count_sigma;
+    for (const auto& [k, v] : a.sets) graph::SetOptionFromText(k, v, "--set", &o);
     // Cost: no covariance on either side.
     auto t0 = std::chrono::steady_clock::now();
     (void)graph::BatchSmoother(o).Solve(in[0].rig, in[0].log, in[0].fixes);
@@ -122,8 +134,8 @@ int main(int argc, char** argv) {
     // Accuracy.
     o.covariance = true;
     const graph::MultiRobotResult joint = graph::SolveMultiRobot(in, frames, o);
-    graph::BatchSmootherOptions oa;
-    oa.count_sigma = a.count_sigma;
+    graph::BatchSmootherOptions oa = o;
+    oa.covariance = false;
     std::vector<graph::BatchSmootherResult> alone;
     for (int r = 0; r < n; ++r) {
       alone.push_back(graph::BatchSmoother(oa).Solve(in[r].rig, in[r].log, in[r].fixes));

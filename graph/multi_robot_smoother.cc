@@ -225,7 +225,8 @@ std::vector<StateId> EliminationOrder(const std::vector<RobotGraph>& rgs,
 // shares a factor with. Eliminating one robot's chain between frames joins only its boundary
 // poses and bias nodes; eliminating a frame's boundary poses and correction joins the robots'
 // next boundary poses once per frame. So the fill is each robot's own chain plus one clique of
-// the robots per frame, and the cost grows linearly with robots. (The interleaved order keeps
+// the robots per frame, and the cost grows linearly with robots. Remainder states (count_noise
+// quantised) follow their epoch's pose, as in batch::Build. (The interleaved order keeps
 // every robot's current pose in one clique at every epoch, which the relative covariances need
 // and the solve does not: 8x one robot's solve with 3 robots. Eigen's AMD on the state graph
 // found an order of about this fill, at the cost of the graph's construction.)
@@ -263,14 +264,21 @@ std::vector<StateId> SolveOrder(const FactorGraph& g, const std::vector<RobotGra
     }
   }
   std::sort(keys.begin(), keys.end());
+  // The poses in that order, each with its remainders after it (as batch::Build orders them).
   std::vector<int> pos(g.next_state_id(), -1);
   std::vector<StateId> poses;
-  poses.reserve(keys.size());
+  poses.reserve(g.num_live_states());
+  auto place = [&](StateId id) {
+    pos[id] = static_cast<int>(poses.size());
+    poses.push_back(id);
+  };
   for (const auto& [slice, boundary, r, k] : keys) {
-    pos[rgs[r].pose[k]] = static_cast<int>(poses.size());
-    poses.push_back(rgs[r].pose[k]);
+    place(rgs[r].pose[k]);
+    if (!rgs[r].remainders.empty()) {
+      for (StateId u : rgs[r].remainders[k]) place(u);
+    }
   }
-  // Every other state after the last pose it shares a factor with (ties by id).
+  // Every other state after the last pose (or remainder) it shares a factor with (ties by id).
   std::vector<int> after(g.next_state_id(), -1);
   for (FactorId f : live) {
     const StateList& st = g.factor(f).states;
