@@ -39,7 +39,6 @@ void RunCalibrate(CalibrateArgs& args) {
   outputs.AddOutput("--out", args.out);
   outputs.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
   outputs.CheckPaths();
-  outputs.CheckKinds();
   const frontend::CalibrationResult r = frontend::CalibrateCamera(images, args.options, args.quiet ? nullptr : &std::cerr);
   outputs.Stage(args.out, frontend::CameraYamlText(r, args.options));
   nlohmann::json config = frontend::CalibrationOptionsJson(args.options);

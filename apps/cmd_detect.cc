@@ -95,7 +95,6 @@ void AddPaths(const DetectArgs& args, bool robots, io::OutputSet* outputs) {
   outputs->AddOutput("--out (sidecar)", io::SidecarPath(args.out));
   if (robots) outputs->AddOutput("--camera-frames", CameraFramesPath(args));
   outputs->CheckPaths();
-  outputs->CheckKinds();
 }
 
 void RunDetect(const DetectArgs& args) {

@@ -81,6 +81,7 @@ void RunDrift(const DriftArgs& args) {
   for (const std::string& name : research::DriftOutputNames()) {
     outputs.AddOutput("--out (" + name + ")", dir + name);
   }
+  io::CheckOutputDirectory("drift", "--out", args.out);
   outputs.CheckPaths();
 
   const Rig rig = io::ReadRigYaml(args.rig);

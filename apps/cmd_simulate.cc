@@ -290,8 +290,8 @@ void RunSimulateRobots(const SimulateArgs& args) {
                         (std::filesystem::path(args.out) / name).string());
     }
   }
+  io::CheckOutputDirectory("simulate", "--out", args.out);
   outputs.CheckPaths();
-  outputs.CheckKinds();
   sim::FormationConfig fc;
   fc.base = SimConfigOf(args);
   fc.robots = args.robots;
@@ -341,8 +341,8 @@ void RunSimulate(const SimulateArgs& args) {
     outputs.AddOutput("--video", args.video);
     outputs.AddOutput("--video (times)", VideoTimesPath(args.video));
   }
+  io::CheckOutputDirectory("simulate", "--out", args.out);
   outputs.CheckPaths();
-  outputs.CheckKinds();
   if (!args.video.empty()) frontend::CheckVideoWritable(args.video, args.video_codec);
   sim::SimConfig config = SimConfigOf(args);
   config.camera_outlier_fraction = args.outliers;

@@ -2,8 +2,10 @@
 // file must hold what the plausibility layer promises (valid robot names, per-robot times
 // strictly increasing, positions on a table: |x|, |y| <= kMaxFixCoordinateM, covariances
 // positive definite) and survive the writer: RobotCameraCsvText -> ParseRobotCameraCsv gives
-// the same rows bit for bit.
+// the same rows bit for bit. With a run's robots (r0, r1; run folders pass their rig_<robot>.yaml
+// names) the same text is accepted exactly when every row is one of them, with the same rows.
 #include <Eigen/Cholesky>
+#include <algorithm>
 #include <map>
 
 #include "core/error.h"
@@ -34,6 +36,20 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
       FUZZ_CHECK(Eigen::LLT<Cov3>(r.fix.cov).info() == Eigen::Success);
     }
     all_cov = all_cov && r.fix.has_cov;
+  }
+  const std::vector<std::string> run_robots = {"r0", "r1"};
+  const bool all_listed = std::all_of(rows.begin(), rows.end(), [&](const io::RobotFix& r) {
+    return r.robot == "r0" || r.robot == "r1";
+  });
+  try {
+    const std::vector<io::RobotFix> listed = io::ParseRobotCameraCsv(text, "camera.csv", run_robots);
+    FUZZ_CHECK(all_listed && listed.size() == rows.size());
+    for (size_t k = 0; k < rows.size(); ++k) {
+      FUZZ_CHECK(listed[k].robot == rows[k].robot);
+      FUZZ_CHECK(fuzz::Same(listed[k].fix.t, rows[k].fix.t));
+    }
+  } catch (const InputError&) {
+    FUZZ_CHECK(!all_listed);
   }
   const std::string out = io::RobotCameraCsvText("again.csv", rows);
   const std::vector<io::RobotFix> again = io::ParseRobotCameraCsv(out, "again.csv");

@@ -258,6 +258,27 @@ void CheckOutputKinds(const std::string& command, const std::vector<NamedPath>& 
   }
 }
 
+void CheckOutputDirectory(const std::string& command, const std::string& flag,
+                          const std::string& dir) {
+  if (dir.empty()) return;
+  // The nearest part of the path that exists must be a directory (or a link to one): the rest
+  // is created. A file there is a slip (--out s.csv for a folder), refused before any work.
+  fs::path p = fs::path(dir).lexically_normal();
+  while (!p.empty()) {
+    struct stat st {};
+    if (::stat(p.c_str(), &st) == 0) {
+      if (S_ISDIR(st.st_mode)) return;
+      const std::string what = p == fs::path(dir).lexically_normal()
+                                   ? std::string("is not a directory")
+                                   : "cannot be made: '" + p.string() + "' is not a directory";
+      throw InputError(Prefix(command) + flag + " '" + dir + "' " + what +
+                       ", expected a directory for the outputs");
+    }
+    if (!p.has_parent_path() || p.parent_path() == p) break;
+    p = p.parent_path();
+  }
+}
+
 OutputSet::OutputSet(std::string command) : command_(std::move(command)) {}
 
 OutputSet::~OutputSet() {
@@ -283,7 +304,10 @@ void OutputSet::AddEstimatorPaths(const std::string& rig, const std::string& ofs
   AddOutput("--tum", tum);
 }
 
-void OutputSet::CheckPaths() const { CheckOutputPaths(command_, inputs_, outputs_); }
+void OutputSet::CheckPaths() const {
+  CheckOutputPaths(command_, inputs_, outputs_);
+  CheckOutputKinds(command_, outputs_);
+}
 
 void OutputSet::CheckKinds() const { CheckOutputKinds(command_, outputs_); }
 

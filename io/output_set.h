@@ -5,7 +5,7 @@
 //   out.AddInput("--ofs", args.ofs);                  // every file the command reads
 //   out.AddOutput("--out", args.out);                 // every file it writes, derived ones too:
 //   out.AddOutput("--out (sidecar)", io::SidecarPath(args.out));
-//   out.CheckPaths();                                 // before any input is read
+//   out.CheckPaths();                                 // before any input is read (and kinds)
 //   ... compute ...
 //   out.Stage(args.out, io::TrajectoryCsvText(args.out, traj));   // to a temp file
 //   out.Stage(io::SidecarPath(args.out), io::SidecarJsonText(config, summary));
@@ -70,6 +70,12 @@ void CheckOutputPaths(const std::string& command, const std::vector<NamedPath>& 
 // device or socket: what OutputSet::Stage refuses, found before the command computes anything.
 void CheckOutputKinds(const std::string& command, const std::vector<NamedPath>& outputs);
 
+// Throws InputError("COMMAND: --out 'DIR' is not a directory, expected a directory for the
+// outputs") when DIR, or the nearest part of it that exists, is not a directory (or a link to
+// one): for the commands whose --out is a folder (simulate, drift, run), before any work.
+void CheckOutputDirectory(const std::string& command, const std::string& flag,
+                          const std::string& dir);
+
 // Unlinks every staged temp of every OutputSet in the process; async-signal-safe. For a signal
 // handler that ends the process itself (_exit on a second SIGINT): call this first.
 void RemoveStagedTempsNow() noexcept;
@@ -84,8 +90,10 @@ class OutputSet {
   // Declares a path for CheckPaths(); empty paths are ignored.
   void AddInput(const std::string& flag, const std::string& path);
   void AddOutput(const std::string& flag, const std::string& path);
-  void CheckPaths() const;  // CheckOutputPaths(command, inputs, outputs)
-  void CheckKinds() const;  // CheckOutputKinds(command, outputs)
+  // CheckOutputPaths(command, inputs, outputs), then CheckOutputKinds(command, outputs): every
+  // command calls it before it reads an input, so a directory --out is refused before any work.
+  void CheckPaths() const;
+  void CheckKinds() const;  // CheckOutputKinds(command, outputs) alone
   // The paths every estimator command has: inputs --rig, --ofs, --camera; outputs --out with
   // its sidecar (OUT.json) and --tum.
   void AddEstimatorPaths(const std::string& rig, const std::string& ofs,

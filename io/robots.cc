@@ -2,6 +2,7 @@
 #include "io/robots.h"
 
 #include <Eigen/Cholesky>
+#include <algorithm>
 #include <map>
 #include <memory>
 #include <stdexcept>
@@ -35,7 +36,8 @@ bool CameraCsvHasRobotColumn(std::string_view text) {
   return false;
 }
 
-std::vector<RobotFix> ParseRobotCameraCsv(std::string_view text, const std::string& name) {
+std::vector<RobotFix> ParseRobotCameraCsv(std::string_view text, const std::string& name,
+                                          const std::vector<std::string>& robots) {
   csv::LineReader lines(text);
   std::string_view line;
   int line_no = 0;
@@ -73,6 +75,13 @@ std::vector<RobotFix> ParseRobotCameraCsv(std::string_view text, const std::stri
                 rf.text);
     }
     const std::string robot(rf.text);
+    if (!robots.empty() && std::find(robots.begin(), robots.end(), robot) == robots.end()) {
+      std::string known;
+      for (const std::string& r : robots) known += (known.empty() ? "" : ", ") + r;
+      csv::Fail(name, line_no, rf.column,
+                "field 'robot': expected a robot of the run (" + known + ": rig_<robot>.yaml)",
+                rf.text);
+    }
     auto it = parsers.find(robot);
     if (it == parsers.end()) {
       auto p = std::make_unique<PoseCsvParser>(name, /*allow_velocity=*/false);
@@ -88,8 +97,9 @@ std::vector<RobotFix> ParseRobotCameraCsv(std::string_view text, const std::stri
   return out;
 }
 
-std::vector<RobotFix> ReadRobotCameraCsv(const std::string& path) {
-  return ParseRobotCameraCsv(ReadFile(path), path);
+std::vector<RobotFix> ReadRobotCameraCsv(const std::string& path,
+                                         const std::vector<std::string>& robots) {
+  return ParseRobotCameraCsv(ReadFile(path), path, robots);
 }
 
 std::string RobotCameraCsvText(const std::string& path, const std::vector<RobotFix>& fixes) {

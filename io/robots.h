@@ -25,9 +25,12 @@ struct RobotFix {
 // `robot` as the last column. Rows of one frame share t; per robot, t is strictly increasing
 // (each robot's rows are checked as a camera.csv of their own). InputError "NAME:LINE:COLUMN:"
 // for a missing robot column, a robot column that is not last, a bad robot name, and every
-// error of camera.csv. Rows in file order.
-std::vector<RobotFix> ParseRobotCameraCsv(std::string_view text, const std::string& name);
-std::vector<RobotFix> ReadRobotCameraCsv(const std::string& path);
+// error of camera.csv. Rows in file order. With `robots` non-empty (the run folder's robots,
+// rig_<robot>.yaml), a row of another robot is an InputError at its robot field too.
+std::vector<RobotFix> ParseRobotCameraCsv(std::string_view text, const std::string& name,
+                                          const std::vector<std::string>& robots = {});
+std::vector<RobotFix> ReadRobotCameraCsv(const std::string& path,
+                                         const std::vector<std::string>& robots = {});
 // Rows in the order given; covariance columns when every fix has one. Throws
 // std::invalid_argument for a bad robot name or per-robot t not increasing.
 std::string RobotCameraCsvText(const std::string& path, const std::vector<RobotFix>& fixes);

@@ -116,6 +116,8 @@ int RunDetectLive(const DetectLiveConfig& config) {
     if (!config.out.empty()) paths.AddOutput("--out (sidecar)", io::SidecarPath(config.out));
     paths.CheckPaths();
   }
+  // Every input checked before --out is truncated (a bad markers.yaml leaves it as it was).
+  CheckLiveDetectorInputs(cam.intrinsics, cam.markers, cam.detector);
   std::unique_ptr<FrameSource> source = OpenFrameSource(cam.source, cam.source_options);
 
   asio::io_context io;

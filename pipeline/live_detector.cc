@@ -439,20 +439,38 @@ class Pipeline {
 
 }  // namespace
 
-LiveStats RunLiveDetector(FrameSource& source, const std::string& camera_yaml,
-                          const std::string& markers_yaml, const LiveDetectorOptions& options,
-                          const std::function<void(const LiveResult&)>& on_result,
-                          const std::atomic<bool>& stop) {
+namespace {
+
+// What RunLiveDetector and CheckLiveDetectorInputs refuse before the first frame.
+void CheckLiveOptions(const LiveDetectorOptions& options) {
   if (options.workers < 1 || options.workers > 64) {
     throw InputError(fmt::format("--workers: expected 1..64, got {}", options.workers));
   }
   if (options.queue < 0) throw InputError(fmt::format("--queue: expected >= 0, got {}", options.queue));
-  FrameFixer fixer(camera_yaml, markers_yaml, options.detect);
+}
+void CheckLiveFixer(const FrameFixer& fixer, const std::string& markers_yaml) {
   if (fixer.multi_robot()) {
     throw InputError(markers_yaml + ": `robots` (several robots) is not supported live yet; "
                                     "detect the frames with ofsfuse detect --frames");
   }
   frontend::AprilTagDetector check(fixer.tag_options());  // bad options fail here, not in a worker
+}
+
+}  // namespace
+
+void CheckLiveDetectorInputs(const std::string& camera_yaml, const std::string& markers_yaml,
+                             const LiveDetectorOptions& options) {
+  CheckLiveOptions(options);
+  CheckLiveFixer(FrameFixer(camera_yaml, markers_yaml, options.detect), markers_yaml);
+}
+
+LiveStats RunLiveDetector(FrameSource& source, const std::string& camera_yaml,
+                          const std::string& markers_yaml, const LiveDetectorOptions& options,
+                          const std::function<void(const LiveResult&)>& on_result,
+                          const std::atomic<bool>& stop) {
+  CheckLiveOptions(options);
+  FrameFixer fixer(camera_yaml, markers_yaml, options.detect);
+  CheckLiveFixer(fixer, markers_yaml);
   LiveStats stats;
   stats.queue_capacity = options.queue > 0 ? options.queue : options.workers;
   Pipeline pipe(stats.queue_capacity, options.workers, source.real_time(), options.detect.roi,

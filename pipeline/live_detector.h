@@ -141,6 +141,12 @@ struct LiveStats {
   double wall_s = 0.0;
 };
 
+// The checks RunLiveDetector makes before its first frame (--workers, --queue, camera.yaml,
+// markers.yaml, no `robots`, the detector options), for a caller to make before it opens its
+// outputs: a bad input is an InputError with nothing written. Throws what RunLiveDetector would.
+void CheckLiveDetectorInputs(const std::string& camera_yaml, const std::string& markers_yaml,
+                             const LiveDetectorOptions& options);
+
 // Runs `source` to its end or until *stop (then the frames already taken are finished and
 // reported). on_result is called from one thread, in frame order, for every detected frame
 // (not the dropped ones). Throws InputError for a bad frame (wrong size, unreadable file),

@@ -339,24 +339,46 @@ MultiRobotRun RunMultiRobot(const MultiRobotFolder& folder,
   for (int r = 0; r < n; ++r) index[folder.names[r]] = r;
   std::vector<io::RobotFix> fixes;
   if (!folder.detects()) {
-    fixes = io::ParseRobotCameraCsv(io::ReadFile(folder.camera_csv), folder.camera_csv);
-  }
-  for (size_t k = 0; k < fixes.size(); ++k) {
-    const auto it = index.find(fixes[k].robot);
-    if (it == index.end()) {
-      // Line k + 2: one header line, rows in file order.
-      throw InputError(fmt::format("{}:{}: robot '{}' has no rig_{}.yaml in {}", folder.camera_csv,
-                                   k + 2, fixes[k].robot, fixes[k].robot, folder.dir));
+    // A robot without rig_<robot>.yaml fails at its row's robot field.
+    fixes = io::ReadRobotCameraCsv(folder.camera_csv, folder.names);
+    if (fixes.empty()) {
+      // As on one robot (run.cc): every estimator anchors the robots in G at their fixes.
+      throw InputError(folder.camera_csv + ":2:1: expected at least one camera fix after the "
+                                           "header (the run's estimators anchor each robot in G "
+                                           "at its fixes), got none");
     }
-    in[it->second].fixes.push_back(fixes[k].fix);
   }
+  for (const io::RobotFix& f : fixes) in[index.at(f.robot)].fixes.push_back(f.fix);
   std::vector<graph::FrameCovariance> frames;
-  if (folder.detects()) DetectRobots(folder, detect, index, log, &in, &frames, &run);
+  if (folder.detects()) {
+    DetectRobots(folder, detect, index, log, &in, &frames, &run);
+    if (run.detected.empty()) {
+      throw InputError(folder.frames_csv + ": no robot was fixed in any frame (" +
+                       folder.markers_yaml + "'s body tags not seen): nothing anchors the "
+                                             "robots in G");
+    }
+  }
   if (!folder.camera_frames.empty()) {
     for (const io::FrameError& e : io::ReadCameraFramesCsv(folder.camera_frames)) {
       frames.push_back({e.t, e.cov});
     }
     CheckFramesMatchFixes(folder, fixes, frames);
+  }
+  // A robot without a fix inside its log has nothing that places it in G (the shared frame
+  // errors correlate fixes, they do not anchor): its poses and relative poses would be its
+  // prior's, written with exit 0. Refused, naming the robot and its log's span.
+  for (int r = 0; r < n; ++r) {
+    const std::vector<OfsEpoch>& e = in[r].log.epochs;
+    const bool fixed =
+        !e.empty() && std::any_of(in[r].fixes.begin(), in[r].fixes.end(), [&](const CameraFix& f) {
+          return f.t >= e.front().t && f.t <= e.back().t;
+        });
+    if (!fixed) {
+      throw InputError(fmt::format(
+          "{}: robot '{}' has no fix inside {} (t = {} .. {} s): nothing anchors it in G",
+          folder.detects() ? folder.frames_csv : folder.camera_csv, folder.names[r],
+          folder.ofs[r], e.empty() ? 0.0 : e.front().t, e.empty() ? 0.0 : e.back().t));
+    }
   }
   if (log) *log << "run: " << n << " robots, " << (fixes.size() + run.detected.size()) << " fixes in " << frames.size()
                 << " frames; joint smoother\n";
@@ -458,8 +480,8 @@ MultiRobotRun WriteMultiRobotRun(const MultiRobotFolder& folder, const std::stri
     outputs.AddInput("DIR", *p);
   }
   for (const std::string& p : MultiRobotOutputPaths(out_dir, folder)) outputs.AddOutput("--out", p);
+  io::CheckOutputDirectory("run", "--out", out_dir);
   outputs.CheckPaths();
-  outputs.CheckKinds();
   if (log) {
     for (const std::string& note : folder.notes) *log << "run: " << note << "\n";
   }

@@ -675,6 +675,8 @@ int RunOnline(const OnlineConfig& args) {
   std::unique_ptr<FrameSource> live_source;
   auto anchor = std::make_shared<PaceAnchor>();
   if (camera_live) {
+    // camera.yaml and markers.yaml checked before --out is truncated (OpenOutputs below).
+    CheckLiveDetectorInputs(live.intrinsics, live.markers, live.detector);
     if (!ofs_live) live.source_options.anchor = anchor;  // frames on the OFS replay's clock
     live_source = OpenFrameSource(live.source, live.source_options);
   }

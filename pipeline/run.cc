@@ -267,7 +267,9 @@ class Pipeline {
           "smooth_fixes.csv", "stages.json"}) {
       outputs.push_back({"--out (" + std::string(name) + ")", Out(name)});
     }
+    io::CheckOutputDirectory("run", "--out", out_.string());
     io::CheckOutputPaths("run", inputs, outputs);
+    io::CheckOutputKinds("run", outputs);
   }
   void Log(const std::string& s) const {
     if (log_) *log_ << s << std::flush;

@@ -196,6 +196,52 @@ TEST(OutputSet, CheckKindsRefusesADirectoryAndOnlyWhatStageRefuses) {
   fs::remove_all(dir);
 }
 
+// CheckPaths checks the kinds too (every command calls it before reading an input), so a
+// directory --out is refused before any work, not at the commit.
+TEST(OutputSet, CheckPathsAlsoRefusesADirectoryOutput) {
+  const fs::path dir = TempDir();
+  fs::create_directories(dir / "out");
+  OutputSet bad("cmd");
+  bad.AddInput("--in", (dir / "in.csv").string());
+  bad.AddOutput("--out", (dir / "out").string());
+  try {
+    bad.CheckPaths();
+    ADD_FAILURE() << "no throw";
+  } catch (const InputError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("cmd: --out '" + (dir / "out").string() + "' is a directory"));
+  }
+  fs::remove_all(dir);
+}
+
+// Output folders (simulate, drift, run --out DIR): a missing folder (made later), a folder or a
+// link to one are fine; a file there, or a file on the way to it, is refused.
+TEST(CheckOutputDirectory, RefusesAFileWhereAFolderIsToBeMade) {
+  const fs::path dir = TempDir();
+  fs::create_directories(dir / "d");
+  Put(dir / "f", "x");
+  fs::create_directory_symlink(dir / "d", dir / "link");
+  for (const fs::path& ok : {dir / "d", dir / "link", dir / "new", dir / "d" / "new" / "deeper"}) {
+    EXPECT_NO_THROW(CheckOutputDirectory("cmd", "--out", ok.string())) << ok;
+  }
+  EXPECT_NO_THROW(CheckOutputDirectory("cmd", "--out", ""));
+  const std::string f = (dir / "f").string();
+  try {
+    CheckOutputDirectory("cmd", "--out", f);
+    ADD_FAILURE() << "no throw";
+  } catch (const InputError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("cmd: --out '" + f + "' is not a directory"));
+  }
+  try {
+    CheckOutputDirectory("cmd", "--out", f + "/sub/x");
+    ADD_FAILURE() << "no throw";
+  } catch (const InputError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("cmd: --out '" + f + "/sub/x' cannot be made: '" + f +
+                                    "' is not a directory"));
+  }
+  EXPECT_EQ(Slurp(dir / "f"), "x");
+  fs::remove_all(dir);
+}
+
 TEST(OutputSet, AnExceptionBeforeTheCommitLeavesTheOldSetAndNoTemp) {
   const fs::path dir = TempDir();
   Put(dir / "a.csv", "old a\n");

@@ -87,6 +87,16 @@ TEST(RobotCameraCsv, MalformedFilesNameLineAndColumn) {
   EXPECT_THAT(CameraError("t,x,y,yaw,var_x,robot\n"), HasSubstr("six covariance"));
 }
 
+// With the run's robots (rig_<robot>.yaml): another robot's row fails at its robot field.
+TEST(RobotCameraCsv, ARobotNotOfTheRunIsAnErrorAtItsField) {
+  const std::string text = "t,x,y,yaw,robot\n0.5,1,-2,0.1,a\n0.5,0.2,0.3,-0.2,zz\n";
+  EXPECT_EQ(ParseRobotCameraCsv(text, "c.csv").size(), 2u);
+  EXPECT_EQ(ParseRobotCameraCsv(text, "c.csv", {"a", "zz"}).size(), 2u);
+  const std::string e = ErrorOf([&] { ParseRobotCameraCsv(text, "c.csv", {"a", "b"}); });
+  EXPECT_THAT(e, HasSubstr("c.csv:3:18: field 'robot': expected a robot of the run (a, b: "
+                           "rig_<robot>.yaml), got 'zz'"));
+}
+
 TEST(RobotCameraCsv, DetectsTheRobotColumn) {
   EXPECT_TRUE(CameraCsvHasRobotColumn("t,x,y,yaw,robot\n"));
   EXPECT_FALSE(CameraCsvHasRobotColumn("t,x,y,yaw\n1,2,3,4\n"));

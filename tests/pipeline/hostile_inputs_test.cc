@@ -19,9 +19,11 @@
 #include <thread>
 #include <vector>
 
+#include <fmt/core.h>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "frontend/camera_calibration.h"
 #include "io/files.h"
 #include "sim/simulator.h"
 #include "tests/cli_test_util.h"
@@ -462,6 +464,176 @@ TEST_F(HostileInputs, RunFolderWithHeaderOnlyCameraNamesTheCameraFile) {
   EXPECT_EQ(Run({"run", P("run"), "--no-report"}), 2);
   EXPECT_NE(Err().find("camera.csv:2:1: expected at least one camera fix"), std::string::npos)
       << Err();
+}
+
+
+// Item 7, several robots (session 9): a multi-robot run folder (rig_<robot>.yaml, ofs_<robot>.csv,
+// camera.csv with a robot column) whose camera.csv anchors no robot, or not every robot, gave
+// exit 0 with every robot's poses (and relative.csv) its prior's: the header-only camera.csv
+// without camera_frames.csv ran "2 robots, 0 fixes"; one robot's rows removed wrote a
+// relative pose 0.14 m long for robots 0.78 m apart. A robot not in the folder named no column.
+// A 10 MB robot name with a NUL byte is cut and escaped.
+TEST_F(HostileInputs, MultiRobotFolderThatAnchorsNoRobotOrNotEveryRobotIsExit2) {
+  const std::string mr = P("mr");
+  ASSERT_EQ(Run({"simulate", "--scenario", "phase2", "--seed", "1", "--robots", "2", "--duration",
+                 "5", "--camera-rate", "1", "--out", mr, "--quiet"}),
+            0)
+      << Err();
+  const std::string cam = Slurp(P("mr/camera.csv"));
+  const std::string header = cam.substr(0, cam.find('\n') + 1);
+  fs::remove(P("mr/camera_frames.csv"));  // the frames' rows must match the fixes otherwise
+  auto run_folder = [&](const std::string& camera_text) {
+    testutil::Put(P("mr/camera.csv"), camera_text);
+    for (const fs::directory_entry& e : fs::directory_iterator(P("mr"))) {
+      if (e.is_regular_file()) Keep("mr/" + e.path().filename().string());
+    }
+    const int rc = Run({"run", mr, "--no-report", "--quiet"});
+    EXPECT_EQ(fs::exists(P("mr/out/relative.csv")), rc == 0);  // nothing written on exit 2
+    return rc;
+  };
+  // Header only.
+  EXPECT_EQ(run_folder(header), 2);
+  EXPECT_NE(Err().find("mr/camera.csv:2:1: expected at least one camera fix"), std::string::npos)
+      << Err();
+  // Robot r1's rows removed: r0 is fixed, r1 is anchored by nothing.
+  std::string r0_only = header;
+  std::istringstream rows(cam.substr(header.size()));
+  for (std::string row; std::getline(rows, row);) {
+    if (row.size() > 3 && row.compare(row.size() - 3, 3, ",r0") == 0) r0_only += row + "\n";
+  }
+  EXPECT_EQ(run_folder(r0_only), 2);
+  EXPECT_NE(Err().find("mr/camera.csv: robot 'r1' has no fix inside"), std::string::npos) << Err();
+  EXPECT_NE(Err().find("ofs_r1.csv"), std::string::npos) << Err();
+  // A robot that is not the folder's, at its row's robot field (line 3: the second row).
+  std::string r9 = cam;
+  const size_t row3 = r9.find('\n', header.size()) + 1;
+  const size_t comma = r9.rfind(',', r9.find('\n', row3));
+  r9.replace(comma + 1, 2, "r9");
+  EXPECT_EQ(run_folder(r9), 2);
+  EXPECT_NE(Err().find(fmt::format("mr/camera.csv:3:{}: field 'robot': expected a robot of the run "
+                                   "(r0, r1",
+                                   comma - row3 + 2)),
+            std::string::npos)
+      << Err();
+  // A 10 MB robot name with a NUL byte: the echo is cut, its length stated, the NUL escaped.
+  std::string huge = cam;
+  huge.replace(comma + 1, 2, "r1" + std::string(1, '\0') + std::string(10'000'000, 'x'));
+  EXPECT_EQ(run_folder(huge), 2);
+  EXPECT_LT(Err().size(), 1000u);
+  EXPECT_NE(Err().find(fmt::format("mr/camera.csv:3:{}: field 'robot'", comma - row3 + 2)),
+            std::string::npos)
+      << Err().substr(0, 400);
+  EXPECT_NE(Err().find("r1\\0xxx"), std::string::npos) << Err().substr(0, 400);
+  EXPECT_NE(Err().find("(10000003 characters)"), std::string::npos) << Err().substr(0, 400);
+  // The unchanged folder still runs (the checks refuse only what anchors no robot).
+  EXPECT_EQ(run_folder(cam), 0) << Err();
+  fs::remove_all(P("mr/out"));
+}
+
+// Several robots in markers.yaml: `detect --frames` handles them (camera.csv with a robot
+// column, tests/pipeline/multi_robot_detect_test.cc); a robot named twice is exit 2 at its line
+// before any frame is read; `detect --live` and `online --camera live:` refuse `robots` naming
+// the file, now before --out is truncated (before: --out was cut to its header line, exit 2).
+TEST_F(HostileInputs, MultiRobotMarkersAreRefusedByLiveDetectionBeforeAnyOutputIsTouched) {
+  frontend::CameraIntrinsics k;
+  k.K = cv::Matx33d(900, 0, 640, 0, 900, 360, 0, 0, 1);
+  k.width = 1280;
+  k.height = 720;
+  testutil::Put(P("camera.yaml"), frontend::CameraYamlText(k));
+  const std::string markers =
+      "family: tag36h11\n"
+      "tags:\n"
+      "  - {id: 0, size: 0.08, frame: ground, pose: [-0.7, -0.4, 0, 0]}\n"
+      "robots:\n"
+      "  r0:\n"
+      "    tags:\n"
+      "      - {id: 10, size: 0.05, frame: body, pose: [0, 0, 0.1, 0]}\n"
+      "  r1:\n"
+      "    tags:\n"
+      "      - {id: 11, size: 0.05, frame: body, pose: [0, 0, 0.1, 0]}\n";
+  testutil::Put(P("markers.yaml"), markers);
+  std::string dup = markers;
+  dup.replace(dup.rfind("  r1:"), 5, "  r0:");
+  testutil::Put(P("dup.yaml"), dup);
+  testutil::Put(P("frames.csv"), "t,file\n0.0,none.png\n");
+  testutil::Put(P("old.csv"), "t,x,y,yaw\n1,2,3,0\n");  // a previous output: must survive
+  for (const char* f : {"camera.yaml", "markers.yaml", "dup.yaml", "frames.csv", "old.csv"}) Keep(f);
+  EXPECT_EQ(Run({"detect", "--intrinsics", P("camera.yaml"), "--markers", P("dup.yaml"),
+                 "--frames", P("frames.csv"), "--out", P("old.csv")}),
+            2);
+  EXPECT_NE(Err().find("dup.yaml:8:3: duplicate robot 'r0'"), std::string::npos) << Err();
+  EXPECT_EQ(Run({"detect", "--intrinsics", P("camera.yaml"), "--markers", P("markers.yaml"),
+                 "--live", P("frames.csv"), "--rate", "max", "--out", P("old.csv")}),
+            2);
+  EXPECT_NE(Err().find("markers.yaml: `robots` (several robots) is not supported live"),
+            std::string::npos)
+      << Err();
+  EXPECT_EQ(Run({"online", "--rig", P("rig.yaml"), "--ofs", P("ofs.csv"), "--camera",
+                 "live:" + P("frames.csv"), "--intrinsics", P("camera.yaml"), "--markers",
+                 P("markers.yaml"), "--rate", "10", "--out", P("old.csv")}),
+            2);
+  EXPECT_NE(Err().find("markers.yaml: `robots` (several robots) is not supported live"),
+            std::string::npos)
+      << Err();
+  EXPECT_FALSE(fs::exists(P("old.csv.json")));
+}
+
+// Item 2-3 (session 9): a directory at an output path was refused only at the commit, after
+// the whole computation, by smooth, kf, ekf and calibrate-ofs (`error: D: is a directory`, no
+// flag), and online failed with exit 1 "cannot open for writing" after truncating its other
+// outputs; a file given for drift's, simulate's or run's output folder was exit 1 (simulate,
+// run: "cannot create") or a late error. Every command now refuses both before any input is
+// read: exit 2 naming the command and the flag.
+TEST_F(HostileInputs, AnOutputOfTheWrongKindIsRefusedBeforeAnyWork) {
+  fs::create_directories(P("dir"));
+  testutil::Put(P("file"), "keep\n");
+  Keep("file");
+  const std::vector<std::string> est = {"--rig", P("rig.yaml"), "--ofs", P("ofs.csv"),
+                                        "--camera", P("camera.csv")};
+  auto with = [&](std::vector<std::string> head, std::vector<std::string> tail) {
+    head.insert(head.end(), tail.begin(), tail.end());
+    return head;
+  };
+  struct Case {
+    std::vector<std::string> args;
+    std::string message;
+  };
+  const std::string d = P("dir"), f = P("file");
+  const std::vector<Case> cases = {
+      {with(with({"smooth"}, est), {"--out", d}), "smooth: --out '" + d + "' is a directory"},
+      {with(with({"smooth"}, est), {"--out", P("o.csv"), "--tum", d}),
+       "smooth: --tum '" + d + "' is a directory"},
+      {with(with({"kf"}, est), {"--out", d}), "kf: --out '" + d + "' is a directory"},
+      {with(with({"ekf"}, est), {"--out", d}), "ekf: --out '" + d + "' is a directory"},
+      {with(with({"ekf", "--map"}, est), {"--out", d}), "ekf --map: --out '" + d + "' is a directory"},
+      {with(with({"online"}, est), {"--out", d}), "online: --out '" + d + "' is a directory"},
+      {with(with({"online"}, est), {"--out", P("o.csv"), "--final-out", d}),
+       "online: --final-out '" + d + "' is a directory"},
+      {{"calibrate-ofs", "--method", "self", "--rig-guess", P("rig.yaml"), "--ofs", P("ofs.csv"),
+        "--camera", P("camera.csv"), "--out", d},
+       "calibrate-ofs: --out '" + d + "' is a directory"},
+      {with(with({"drift"}, est), {"--out", f}), "drift: --out '" + f + "' is not a directory"},
+      {{"simulate", "--scenario", "phase1", "--out", f},
+       "simulate: --out '" + f + "' is not a directory"},
+      {{"simulate", "--scenario", "phase1", "--out", f + "/sub"},
+       "simulate: --out '" + f + "/sub' cannot be made: '" + f + "' is not a directory"},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.args[0] + " " + c.message);
+    double elapsed = 0.0;
+    EXPECT_EQ(Run(c.args, &elapsed), 2);
+    EXPECT_NE(Err().find(c.message), std::string::npos) << Err();
+    EXPECT_FALSE(fs::exists(P("o.csv")));
+    EXPECT_TRUE(fs::is_empty(P("dir")));
+  }
+  // run: a file for --out (one robot).
+  fs::create_directories(P("run"));
+  for (const char* name : {"rig.yaml", "ofs.csv", "camera.csv"}) {
+    fs::copy_file(P(name), P("run/") + name);
+    Keep(std::string("run/") + name);
+  }
+  EXPECT_EQ(Run({"run", P("run"), "--out", f, "--no-report"}), 2);
+  EXPECT_NE(Err().find("run: --out '" + f + "' is not a directory"), std::string::npos) << Err();
 }
 
 }  // namespace
