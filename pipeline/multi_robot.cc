@@ -321,6 +321,52 @@ void DetectRobots(const MultiRobotFolder& folder, const DetectOptions& detect,
   }
 }
 
+// The readings the robot's smoother left out (the builder's rule, graph/graph_builder.h, the
+// same for the joint solve): absurd counts and speeds, time gaps, rows out of order. Issue 17:
+// left out and counted (the sidecar traj_<robot>.csv.json), never silently.
+std::vector<std::string> ReadingWarnings(const std::string& robot, const std::string& ofs,
+                                         const graph::BatchSmootherResult& own) {
+  std::vector<std::string> w;
+  if (own.readings_out_of_range > 0) {
+    w.push_back(fmt::format("robot {} ({}): {} readings beyond the sensor's range or speed left "
+                            "out (readings_out_of_range)",
+                            robot, ofs, own.readings_out_of_range));
+  }
+  if (own.time_gaps > 0) {
+    w.push_back(fmt::format("robot {} ({}): {} time gaps longer than limits.max_gap_s, {} "
+                            "readings across them left out (time_gaps, readings_across_gap)",
+                            robot, ofs, own.time_gaps, own.readings_across_gap));
+  }
+  if (own.epochs_out_of_order > 0) {
+    w.push_back(fmt::format("robot {} ({}): {} rows not after the previous one left out "
+                            "(epochs_out_of_order)",
+                            robot, ofs, own.epochs_out_of_order));
+  }
+  return w;
+}
+
+// The sidecar of traj_<robot>.csv: what the robot's log gave (counted as ReadingWarnings).
+std::string RobotSidecarText(const MultiRobotRun& run, size_t r) {
+  const MultiRobotFolder& f = run.folder;
+  const graph::BatchSmootherResult& own = run.independent[r];
+  const nlohmann::json config = {{"command", "run"},       {"estimator", "multi_robot_joint"},
+                                 {"folder", f.dir},        {"robot", f.names[r]},
+                                 {"rig", f.rig[r]},        {"ofs", f.ofs[r]},
+                                 {"camera", f.detects() ? f.frames_csv : f.camera_csv}};
+  const nlohmann::json summary = {{"epochs", run.joint.trajectories[r].points.size()},
+                                  {"readings_used", own.readings_used},
+                                  {"readings_empty", own.readings_empty},
+                                  {"readings_squal", own.readings_squal},
+                                  {"readings_saturated", own.readings_saturated},
+                                  {"readings_out_of_range", own.readings_out_of_range},
+                                  {"readings_across_gap", own.readings_across_gap},
+                                  {"time_gaps", own.time_gaps},
+                                  {"epochs_out_of_order", own.epochs_out_of_order},
+                                  {"fixes_rejected", own.fixes_rejected},
+                                  {"warnings", ReadingWarnings(f.names[r], f.ofs[r], own)}};
+  return io::SidecarJsonText(config, summary);
+}
+
 }  // namespace
 
 MultiRobotRun RunMultiRobot(const MultiRobotFolder& folder,
@@ -389,6 +435,11 @@ MultiRobotRun RunMultiRobot(const MultiRobotFolder& folder,
     if (log) *log << "run: robot " << folder.names[r] << " alone (independent smoother)\n";
     run.independent.push_back(graph::BatchSmoother(alone).Solve(in[r].rig, in[r].log, in[r].fixes));
   }
+  for (int r = 0; r < n; ++r) {
+    for (const std::string& w : ReadingWarnings(folder.names[r], folder.ofs[r], run.independent[r])) {
+      run.joint.warnings.push_back(w);
+    }
+  }
   baseline::EkfOptions ekf = EkfWithSharedModel(options, baseline::EkfOptions());
   ekf.rts = true;
   for (int r = 0; r < n; ++r) {
@@ -425,6 +476,7 @@ std::vector<std::string> MultiRobotOutputPaths(const std::string& out_dir,
     for (const char* kind : {"traj_", "independent_", "kf_", "ekf_"}) {
       p.push_back(Join(out_dir, kind + n + ".csv"));
     }
+    p.push_back(io::SidecarPath(Join(out_dir, "traj_" + n + ".csv")));
   }
   if (folder.detects()) {
     p.push_back(Join(out_dir, "camera.csv"));
@@ -450,6 +502,7 @@ void StageMultiRobotOutputs(const std::string& out_dir, const MultiRobotRun& run
   for (size_t r = 0; r < names.size(); ++r) {
     const std::string tj = Join(out_dir, "traj_" + names[r] + ".csv");
     out->Stage(tj, io::TrajectoryCsvText(tj, run.joint.trajectories[r]));
+    out->Stage(io::SidecarPath(tj), RobotSidecarText(run, r));
     const std::string ti = Join(out_dir, "independent_" + names[r] + ".csv");
     out->Stage(ti, io::TrajectoryCsvText(ti, run.independent[r].trajectory));
     const std::string tk = Join(out_dir, "kf_" + names[r] + ".csv"),

@@ -60,8 +60,8 @@ struct MultiRobotRun {
   std::vector<graph::BatchSmootherResult> independent;  // each robot alone (its fixes' marginal
                                                         // covariance, camera.csv's)
   // The baselines, each robot alone on the same fixes: the thesis KF and EKF+RTS (the EKF with
-  // the smoother's shared model, as `ofsfuse run` on one robot). Empty for a robot without a
-  // fix inside its log.
+  // the smoother's shared model, as `ofsfuse run` on one robot). RunMultiRobot refuses a robot
+  // without a fix inside its log (InputError: nothing anchors it in G).
   std::vector<Trajectory> kf, ekf;
   bool has_truth = false;
   nlohmann::json metrics;  // metrics.json (with truth)
@@ -85,7 +85,8 @@ MultiRobotRun WriteMultiRobotRun(const MultiRobotFolder& folder, const std::stri
                                  const DetectOptions& detect, std::ostream* log,
                                  std::ostream* table);
 
-// OUT/traj_<robot>.csv (joint), OUT/independent_<robot>.csv, OUT/kf_<robot>.csv and
+// OUT/traj_<robot>.csv (joint) with its sidecar traj_<robot>.csv.json (the readings left out
+// and counted: readings_out_of_range, time_gaps, ...), OUT/independent_<robot>.csv, OUT/kf_<robot>.csv and
 // OUT/ekf_<robot>.csv (the baselines; not staged for a robot without a fix), OUT/relative.csv,
 // OUT/camera_correction.csv (t,x,y,yaw = dx,dy,dyaw [,covariance]), OUT/metrics.json (truth);
 // folder.detects(): OUT/camera.csv, OUT/camera_frames.csv (and OUT/camera.csv.json).

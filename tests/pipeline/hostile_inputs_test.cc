@@ -636,5 +636,68 @@ TEST_F(HostileInputs, AnOutputOfTheWrongKindIsRefusedBeforeAnyWork) {
   EXPECT_NE(Err().find("run: --out '" + f + "' is not a directory"), std::string::npos) << Err();
 }
 
+
+// Items 1 and 5 on a multi-robot folder (session 9): a 1000 s gap in every robot's log (the
+// issue's repro: rows from t = 10 s on shifted, camera.csv, camera_frames.csv and the truth the
+// same way) and one count of 30000 in robot r1's log. The joint smoother uses the same builder
+// rules as one robot, but nothing said what it left out: now a warning per robot and the counts
+// in traj_<robot>.csv.json; bounded in time and near the truth.
+TEST_F(HostileInputs, MultiRobotGapAndAbsurdCountAreLeftOutCountedAndBounded) {
+  const std::string mr = P("mr");
+  ASSERT_EQ(Run({"simulate", "--scenario", "phase2", "--seed", "1", "--robots", "2", "--duration",
+                 "20", "--out", mr, "--quiet"}),
+            0)
+      << Err();
+  auto shift = [&](const std::string& name) {
+    std::istringstream in(Slurp(P("mr/" + name)));
+    std::string out, line;
+    std::getline(in, line);
+    out += line + "\n";
+    while (std::getline(in, line)) {
+      const size_t comma = line.find(',');
+      const double t = std::stod(line.substr(0, comma));
+      out += (t >= 10.0 ? fmt::format("{:.17g}", t + 1000.0) + line.substr(comma) : line) + "\n";
+    }
+    testutil::Put(P("mr/" + name), out);
+  };
+  for (const char* f : {"ofs_r0.csv", "ofs_r1.csv", "truth_r0.csv", "truth_r1.csv", "camera.csv",
+                        "camera_frames.csv"}) {
+    shift(f);
+  }
+  std::string ofs = Slurp(P("mr/ofs_r1.csv"));
+  size_t row = 0;
+  for (int k = 0; k < 500; ++k) row = ofs.find('\n', row) + 1;  // line 501, t = 5 s
+  const size_t dx0 = ofs.find(',', row) + 1;
+  ofs.replace(dx0, ofs.find(',', dx0) - dx0, "30000");
+  testutil::Put(P("mr/ofs_r1.csv"), ofs);
+  for (const fs::directory_entry& e : fs::directory_iterator(P("mr"))) {
+    if (e.is_regular_file()) Keep("mr/" + e.path().filename().string());
+  }
+  double elapsed = 0.0;
+  ASSERT_EQ(Run({"run", mr, "--no-report", "--quiet"}, &elapsed, 60.0), 0) << Err();
+  EXPECT_LT(elapsed, 15.0);  // measured 1.3 s (100 MB), as without the gap
+  EXPECT_NE(Err().find("warning: robot r1 (" + mr + "/ofs_r1.csv): 1 readings beyond the "
+                       "sensor's range"),
+            std::string::npos)
+      << Err();
+  EXPECT_NE(Err().find("warning: robot r0 (" + mr + "/ofs_r0.csv): 1 time gaps"), std::string::npos)
+      << Err();
+  const nlohmann::json r0 = nlohmann::json::parse(Slurp(P("mr/out/traj_r0.csv.json")))["summary"];
+  const nlohmann::json r1 = nlohmann::json::parse(Slurp(P("mr/out/traj_r1.csv.json")))["summary"];
+  EXPECT_EQ(r0["time_gaps"], 1);
+  EXPECT_EQ(r1["time_gaps"], 1);
+  EXPECT_EQ(r0["readings_out_of_range"], 0);
+  EXPECT_EQ(r1["readings_out_of_range"], 1);
+  EXPECT_EQ(r1["readings_across_gap"], 3);  // the 3 sensors' readings of the gap's interval
+  // Every epoch written; the joint error against the shifted truth: measured 5.1 / 3.5 mm RMSE
+  // (4.7 / 2.8 mm on the same folder without the faults); bound 10 mm, 2x the measured.
+  EXPECT_EQ(r0["epochs"], 2001);
+  const nlohmann::json m = nlohmann::json::parse(Slurp(P("mr/out/metrics.json")));
+  ASSERT_EQ(m["robots"].size(), 2u);
+  for (const nlohmann::json& r : m["robots"]) {
+    EXPECT_LT(r["absolute_rmse_xy_mm"].get<double>(), 10.0) << r.dump();
+  }
+}
+
 }  // namespace
 }  // namespace ofsfuse
