@@ -107,8 +107,12 @@ TEST(MultiRobotFolder, MissingAndMalformedFilesExit2NamingTheFile) {
   testutil::Put(d / "run" / "camera.csv", cam);
   auto r = RunOfsfuse({"run", run, "--quiet"});
   EXPECT_EQ(r.rc, 2);
-  EXPECT_NE(r.err.find("camera.csv:" + std::to_string(1 + 2 * 5)), std::string::npos) << r.err;
-  EXPECT_NE(r.err.find("robot 'r9'"), std::string::npos) << r.err;
+  // At the row's robot field (column: after the 10 numbers of the row).
+  EXPECT_NE(r.err.find("camera.csv:" + std::to_string(1 + 2 * 5) + ":"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("field 'robot': expected a robot of the run (r0, r1: rig_<robot>.yaml), "
+                       "got 'r9'"),
+            std::string::npos)
+      << r.err;
   // A malformed row names line and column.
   cam = good;
   cam.replace(cam.find("\n") + 1, 1, "x");
