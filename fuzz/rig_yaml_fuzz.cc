@@ -21,12 +21,17 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   FUZZ_CHECK(!rig.sensors.empty());
   for (const OfsSensor& s : rig.sensors) {
     FUZZ_CHECK(s.p_B.allFinite() && std::isfinite(s.mount_angle_rad));
-    FUZZ_CHECK(s.scale_m_per_count > 0.0 && std::isfinite(s.scale_m_per_count));
+    // The physical ranges (io/files.h ParseRigYaml): 1e-9 .. 0.1 m per count, within 10 m.
+    FUZZ_CHECK(s.scale_m_per_count >= 1e-9 && s.scale_m_per_count <= 0.1);
+    FUZZ_CHECK(std::abs(s.p_B.x()) <= 10.0 && std::abs(s.p_B.y()) <= 10.0);
     FUZZ_CHECK(s.handedness == 1 || s.handedness == -1);
     FUZZ_CHECK(s.max_count > 0.0 && std::isfinite(s.max_count));  // the plausibility limits
   }
   FUZZ_CHECK(rig.limits.max_speed_m_s > 0.0 && std::isfinite(rig.limits.max_speed_m_s));
   FUZZ_CHECK(rig.limits.max_gap_s > 0.0 && std::isfinite(rig.limits.max_gap_s));
+  FUZZ_CHECK(rig.count_sigma >= 1e-6 && rig.count_sigma <= 1e6);
+  FUZZ_CHECK(rig.camera_sigma_x <= 1000.0 && rig.camera_sigma_y <= 1000.0 &&
+             rig.camera_sigma_yaw <= 100.0);
   FUZZ_CHECK(rig.count_sigma > 0.0 && rig.camera_sigma_x > 0.0 && rig.camera_sigma_y > 0.0 &&
              rig.camera_sigma_yaw > 0.0);
   static const struct Cleanup {

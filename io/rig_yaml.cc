@@ -14,6 +14,21 @@
 namespace ofsfuse::io {
 namespace {
 
+// The physical ranges of rig.yaml's numbers (issue 17: well formed but absurd is refused at its
+// line, exit 2). Wide: 100x beyond any optical-flow rig or lab camera, so no real rig is refused.
+struct RigRange {
+  double lo, hi;
+  const char* unit;
+  const char* why;
+};
+// ADNS-3080 with a lens: 5e-4 m per count (thesis tab. 5.1); bare chip at 1600 cpi: 1.6e-5.
+constexpr RigRange kScaleRange = {1e-9, 0.1, "m per count", "an optical-flow sensor's scale"};
+// Sensor position in B: the robot is ~0.5 m across (r_i ~ 0.26 m).
+constexpr double kMaxSensorOffsetM = 10.0;
+constexpr RigRange kCountSigmaRange = {1e-6, 1e6, "counts", "noise per axis per reading"};
+constexpr RigRange kCameraSigmaRange = {1e-9, 1000.0, "m", "a camera fix's sd on the table"};
+constexpr RigRange kCameraYawSigmaRange = {1e-9, 100.0, "rad", "a camera fix's yaw sd"};
+
 class RigParser {
  public:
   RigParser(const std::string& text, const std::string& name) : text_(text), name_(name) {}
@@ -49,7 +64,7 @@ class RigParser {
                    if (value.IsNull()) return;
                    ForEachKey(value, "noise", {"count_sigma"},
                               [&](const std::string&, const YAML::Node& v) {
-                                rig.count_sigma = Positive(v, "noise.count_sigma", "counts");
+                                rig.count_sigma = InRange(v, "noise.count_sigma", kCountSigmaRange);
                               });
                  } else {
                    if (value.IsNull()) return;
@@ -137,6 +152,19 @@ class RigParser {
     return v;
   }
 
+  // A positive number within a physical range (kRigRanges): beyond it the value is a slip of
+  // units or garbage, never a rig (a scale of 1e200 m per count crashed calibrate-ofs).
+  double InRange(const YAML::Node& n, const std::string& what, const RigRange& r) const {
+    const double v = Positive(n, what, r.unit);
+    if (v < r.lo || v > r.hi) {
+      Fail(n,
+           what + ": expected " + csv::FormatDouble(r.lo) + " .. " + csv::FormatDouble(r.hi) +
+               " " + r.unit + " (" + r.why + ")",
+           Text(n));
+    }
+    return v;
+  }
+
   void ParseSensors(const YAML::Node& seq, Rig* rig) const {
     if (!seq.IsSequence() || seq.size() == 0) {
       Fail(seq, "sensors: expected a sequence of one entry per OFS", Text(seq));
@@ -167,11 +195,20 @@ class RigParser {
                      }
                      sensor.p_B =
                          Eigen::Vector2d(Number(v[0], what + "[0]"), Number(v[1], what + "[1]"));
+                     for (int c = 0; c < 2; ++c) {
+                       if (std::abs(sensor.p_B(c)) > kMaxSensorOffsetM) {
+                         Fail(v[c],
+                              what + "[" + std::to_string(c) +
+                                  "]: expected a position on the robot, |x|, |y| <= " +
+                                  csv::FormatDouble(kMaxSensorOffsetM) + " m",
+                              Text(v[c]));
+                       }
+                     }
                      have_position = true;
                    } else if (key == "mount_angle") {
                      sensor.mount_angle_rad = Number(v, what + " (rad)");
                    } else if (key == "scale") {
-                     sensor.scale_m_per_count = Positive(v, what, "m per count");
+                     sensor.scale_m_per_count = InRange(v, what, kScaleRange);
                      have_scale = true;
                    } else {
                      const std::string h = v.IsScalar() ? v.Scalar() : "";
@@ -196,9 +233,9 @@ class RigParser {
     ForEachKey(cam, "camera", {"sigma_xy", "sigma_x", "sigma_y", "sigma_yaw"},
                [&](const std::string& key, const YAML::Node& v) {
                  if (key == "sigma_yaw") {
-                   rig->camera_sigma_yaw = Positive(v, "camera.sigma_yaw", "rad");
+                   rig->camera_sigma_yaw = InRange(v, "camera.sigma_yaw", kCameraYawSigmaRange);
                  } else {
-                   const double s = Positive(v, "camera." + key, "m");
+                   const double s = InRange(v, "camera." + key, kCameraSigmaRange);
                    (key == "sigma_xy" ? sxy : key == "sigma_x" ? sx : sy) = s;
                  }
                });
@@ -266,7 +303,9 @@ std::string RigYamlText(const std::string& path, const Rig& rig) {
   out += "sensors:\n";
   for (const OfsSensor& s : rig.sensors) {
     check(s.p_B.allFinite() && std::isfinite(s.mount_angle_rad), "non-finite sensor pose");
-    check(s.scale_m_per_count > 0 && std::isfinite(s.scale_m_per_count), "scale must be > 0");
+    check(s.p_B.cwiseAbs().maxCoeff() <= kMaxSensorOffsetM, "sensor position beyond 10 m");
+    check(s.scale_m_per_count >= kScaleRange.lo && s.scale_m_per_count <= kScaleRange.hi,
+          "scale must be in 1e-9 .. 0.1 m per count");
     check(s.handedness == 1 || s.handedness == -1, "handedness must be +1 or -1");
     out += "  - name: " + YamlName(s.name) + "\n";
     out +=

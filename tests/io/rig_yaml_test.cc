@@ -76,7 +76,7 @@ TEST(RigYaml, MissingOptionalKeysTakeDefaults) {
   EXPECT_EQ(rig.camera_sigma_x, defaults.camera_sigma_x);
   EXPECT_EQ(rig.camera_sigma_yaw, defaults.camera_sigma_yaw);
   // Empty sections are allowed too.
-  EXPECT_EQ(ParseRigYaml("sensors:\n  - {position: [1, 2], scale: 1}\nnoise:\ncamera:\n", "r")
+  EXPECT_EQ(ParseRigYaml("sensors:\n  - {position: [1, 2], scale: 0.001}\nnoise:\ncamera:\n", "r")
                 .count_sigma,
             defaults.count_sigma);
 }
@@ -164,6 +164,37 @@ TEST(RigYaml, RejectsBadValues) {
   EXPECT_THAT(ErrorOf(s), HasSubstr("rig.yaml:13:16: noise.count_sigma: expected a positive"));
 }
 
+// Well formed but absurd (issue 17): a scale of 1e200 m per count crashed calibrate-ofs
+// (SIGSEGV) and gave smooth and ekf exit 0; a sensor 1e200 m off, sigmas of 1e300 or 1e-300.
+TEST(RigYaml, RejectsPhysicallyAbsurdValuesAtTheirLine) {
+  auto with = [](const std::string& from, const std::string& to) {
+    std::string s = kDesignRig;
+    s.replace(s.find(from), from.size(), to);
+    return s;
+  };
+  EXPECT_THAT(ErrorOf(with("scale: 5.1e-4", "scale: 1e200")),
+              HasSubstr("rig.yaml:10:12: sensors[1].scale: expected 1e-09 .. 0.1 m per count "
+                        "(an optical-flow sensor's scale), got '1e200'"));
+  EXPECT_THAT(ErrorOf(with("scale: 5.1e-4", "scale: 1e-12")),
+              HasSubstr("rig.yaml:10:12: sensors[1].scale: expected 1e-09 .. 0.1"));
+  EXPECT_THAT(ErrorOf(with("[-0.224, -0.13]", "[-0.224, -1e200]")),
+              HasSubstr("rig.yaml:8:24: sensors[1].position[1]: expected a position on the "
+                        "robot, |x|, |y| <= 10 m, got '-1e200'"));
+  EXPECT_THAT(ErrorOf(with("count_sigma: 0.5", "count_sigma: 1e300")),
+              HasSubstr("rig.yaml:13:16: noise.count_sigma: expected 1e-06 .. 1e+06 counts"));
+  EXPECT_THAT(ErrorOf(with("sigma_xy: 0.0025", "sigma_xy: 1e-300")),
+              HasSubstr("rig.yaml:15:13: camera.sigma_xy: expected 1e-09 .. 1000 m"));
+  EXPECT_THAT(ErrorOf(with("sigma_yaw: 0.0062", "sigma_yaw: 1e300")),
+              HasSubstr("rig.yaml:16:14: camera.sigma_yaw: expected 1e-09 .. 100 rad"));
+  // The edges are rigs (a bare chip at 1e-9 m per count would be absurd too, but is allowed).
+  EXPECT_NO_THROW(ParseRigYaml(with("scale: 5.1e-4", "scale: 0.1"), "r"));
+  EXPECT_NO_THROW(ParseRigYaml(with("[-0.224, -0.13]", "[-10, 10]"), "r"));
+  // The writer refuses what the reader would.
+  Rig rig = ParseRigYaml(kDesignRig, "r");
+  rig.sensors[0].scale_m_per_count = 1e200;
+  EXPECT_THROW(RigYamlText("r", rig), std::invalid_argument);
+}
+
 TEST(RigYaml, RejectsMissingAndMalformedStructure) {
   EXPECT_THAT(ErrorOf(""), HasSubstr("rig.yaml:1:1: expected a map"));
   EXPECT_THAT(ErrorOf("noise:\n  count_sigma: 1\n"),
@@ -171,7 +202,7 @@ TEST(RigYaml, RejectsMissingAndMalformedStructure) {
   EXPECT_THAT(ErrorOf("sensors: []\n"), HasSubstr("rig.yaml:1:10: sensors: expected a sequence"));
   EXPECT_THAT(ErrorOf("sensors:\n  - position: [0, 0]\n"),
               HasSubstr("rig.yaml:2:5: sensors[0]: missing key 'scale'"));
-  EXPECT_THAT(ErrorOf("sensors:\n  - scale: 1\n    scale: 2\n    position: [0, 0]\n"),
+  EXPECT_THAT(ErrorOf("sensors:\n  - scale: 0.001\n    scale: 0.002\n    position: [0, 0]\n"),
               HasSubstr("rig.yaml:3:5: sensors[0]: expected each key once, repeated key, got "
                         "'scale'"));
   EXPECT_THAT(ErrorOf("sensors:\n  - 3\n"), HasSubstr("rig.yaml:2:5: sensors[0]: expected a map"));

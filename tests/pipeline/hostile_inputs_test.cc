@@ -455,6 +455,37 @@ TEST_F(HostileInputs, DuplicateRigSensorNameIsExit2) {
   EXPECT_FALSE(fs::exists(P("o.csv")));
 }
 
+// Item 6-7 (session 9): a rig scale of 1e200 m per count (a unit slip gone wild) crashed
+// `calibrate-ofs --method self` (SIGSEGV), gave smooth and ekf exit 0 with every reading out of
+// range and kf exit 1 at its writer. Now the rig reader refuses it at its line: exit 2 for
+// every command, nothing written.
+TEST_F(HostileInputs, AbsurdRigScaleIsExit2AtItsLineForEveryCommand) {
+  std::string rig = Slurp(P("rig.yaml"));
+  const size_t at = rig.find("scale: ");
+  ASSERT_NE(at, std::string::npos);
+  const size_t end = rig.find_first_of(" \n", at + 7);
+  rig.replace(at + 7, end - at - 7, "1e200");
+  std::ofstream(P("big.yaml")) << rig;
+  Keep("big.yaml");
+  const int line = 1 + static_cast<int>(std::count(rig.begin(), rig.begin() + at, '\n'));
+  const int column = static_cast<int>(at - rig.rfind('\n', at)) + 7;
+  const std::string where = fmt::format("big.yaml:{}:{}: sensors[0].scale: expected 1e-09 .. 0.1 "
+                                        "m per count",
+                                        line, column);
+  const std::vector<std::string> in = {"--ofs", P("ofs.csv"), "--camera", P("camera.csv")};
+  for (const std::string cmd : {"smooth", "ekf", "kf", "online", "calibrate-ofs"}) {
+    SCOPED_TRACE(cmd);
+    std::vector<std::string> args = {cmd, cmd == "calibrate-ofs" ? "--rig-guess" : "--rig",
+                                     P("big.yaml")};
+    if (cmd == "calibrate-ofs") args.insert(args.begin() + 1, {"--method", "self"});
+    args.insert(args.end(), in.begin(), in.end());
+    args.insert(args.end(), {"--out", P("o.out")});
+    EXPECT_EQ(Run(args), 2);
+    EXPECT_NE(Err().find(where), std::string::npos) << Err();
+    EXPECT_FALSE(fs::exists(P("o.out")));
+  }
+}
+
 // Item 7: a run folder whose camera.csv is a header only said "the truth trajectory is empty".
 TEST_F(HostileInputs, RunFolderWithHeaderOnlyCameraNamesTheCameraFile) {
   fs::create_directories(P("run"));

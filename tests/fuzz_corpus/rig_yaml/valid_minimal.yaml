@@ -1,3 +1,3 @@
 sensors:
   - position: [0, 0]
-    scale: 1
+    scale: 0.001
