@@ -17,10 +17,11 @@ Identifiability CheckIdentifiability(const Eigen::MatrixXd& info,
                                      const std::vector<std::string>& names,
                                      const Eigen::VectorXd& units, double max_sd) {
   const int n = static_cast<int>(info.rows());
+  Identifiability out;
+  if (n == 0) return out;  // nothing free (every parameter held): nothing to identify
   const Eigen::MatrixXd D = units.asDiagonal();
   const Eigen::MatrixXd info_n = D * (0.5 * (info + info.transpose())) * D;
   Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(info_n);
-  Identifiability out;
   out.eigenvalues = es.eigenvalues();
   out.direction_sd.resize(n);
   const double inf = std::numeric_limits<double>::infinity();

@@ -5,6 +5,7 @@
 #include <limits>
 #include <memory>
 #include <optional>
+#include <set>
 #include <stdexcept>
 
 #include <Eigen/Dense>
@@ -232,6 +233,15 @@ Eigen::MatrixXd Sub(const Eigen::MatrixXd& m, const std::vector<int>& idx) {
   return s;
 }
 
+// Whether a solve that was asked for the rig's information has it: a solve that failed (a guess
+// so far off that the problem is not positive definite, e.g. a scale of 0.1 m per count) returns
+// before computing it, and reading the empty matrix crashed (SIGSEGV, issue 17).
+bool HasRigInformation(const SolveOutput& out, size_t n_sensors) {
+  const Eigen::Index n = kRigBlockSize * static_cast<Eigen::Index>(n_sensors);
+  return out.usable && out.info_data.rows() == n && out.info_data.cols() == n &&
+         out.info_data.allFinite();
+}
+
 void ValidateInputs(const Rig& guess, const OfsLog& log) {
   const size_t n_sensors = guess.sensors.size();
   if (static_cast<size_t>(log.num_sensors) != n_sensors) {
@@ -357,6 +367,14 @@ SelfCalibrationResult SelfCalibrate(const Rig& guess, const OfsLog& log,
     }
   }
   best_out = problem.Solve(&best, held, BiasModel::kNone, true, true);
+  // No usable solve: the guess is returned unusable (the CLI exits 1, nothing written).
+  const auto unusable = [&](const SolveOutput& out) {
+    result.warnings.push_back("self-calibration: the solver returned no usable solution" +
+                              (out.message.empty() ? std::string() : ": " + out.message));
+    result.usable = false;
+    return result;
+  };
+  if (!HasRigInformation(best_out, guess.sensors.size())) return unusable(best_out);
   std::vector<int> weak;
   const Identifiability id1 = Identify(best_out.info_data, held, guess, options.max_sd, &weak);
   HoldWeak(weak, guess, &best, &held);
@@ -370,12 +388,22 @@ SelfCalibrationResult SelfCalibrate(const Rig& guess, const OfsLog& log,
   // Stage 2, the bias model's states with the rig; weak parameters held and solved again.
   if (model != BiasModel::kNone || !weak.empty()) {
     best_out = problem.Solve(&best, held, model, true, true);
+    if (!HasRigInformation(best_out, guess.sensors.size())) return unusable(best_out);
   }
   const size_t n_weak1 = weak.size();
   result.identifiability = Identify(best_out.info_data, held, guess, options.max_sd, &weak);
   if (weak.size() > n_weak1) {
     HoldWeak(weak, guess, &best, &held);
     best_out = problem.Solve(&best, held, model, true, true);
+    if (!HasRigInformation(best_out, guess.sensors.size())) return unusable(best_out);
+  }
+  if (std::set<int>(weak.begin(), weak.end()).size() == kRigBlockSize * guess.sensors.size()) {
+    // Every parameter kept at the guess: nothing was calibrated; writing the guess as a result
+    // with exit 0 is what issue 17 item 7 calls a failed self-calibration.
+    for (const std::string& w : result.identifiability.warnings) result.warnings.push_back(w);
+    result.warnings.push_back("self-calibration: no rig parameter is identifiable from this log");
+    result.usable = false;
+    return result;
   }
   result.identifiability.weak_params = weak;
   result.identifiability.warnings.insert(result.identifiability.warnings.begin(),

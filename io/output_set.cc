@@ -261,21 +261,13 @@ void CheckOutputKinds(const std::string& command, const std::vector<NamedPath>& 
 void CheckOutputDirectory(const std::string& command, const std::string& flag,
                           const std::string& dir) {
   if (dir.empty()) return;
-  // The nearest part of the path that exists must be a directory (or a link to one): the rest
-  // is created. A file there is a slip (--out s.csv for a folder), refused before any work.
-  fs::path p = fs::path(dir).lexically_normal();
-  while (!p.empty()) {
-    struct stat st {};
-    if (::stat(p.c_str(), &st) == 0) {
-      if (S_ISDIR(st.st_mode)) return;
-      const std::string what = p == fs::path(dir).lexically_normal()
-                                   ? std::string("is not a directory")
-                                   : "cannot be made: '" + p.string() + "' is not a directory";
-      throw InputError(Prefix(command) + flag + " '" + dir + "' " + what +
-                       ", expected a directory for the outputs");
-    }
-    if (!p.has_parent_path() || p.parent_path() == p) break;
-    p = p.parent_path();
+  // An existing file (or link to one) where the folder goes is the wrong kind, as a directory
+  // where a file goes (CheckOutputKinds): refused before any work. A folder that cannot be made
+  // (a file on the way to it, no permission) fails when it is made: exit 1, unwritable.
+  struct stat st {};
+  if (::stat(dir.c_str(), &st) == 0 && !S_ISDIR(st.st_mode)) {
+    throw InputError(Prefix(command) + flag + " '" + dir +
+                     "' is not a directory, expected a directory for the outputs");
   }
 }
 

@@ -71,8 +71,9 @@ void CheckOutputPaths(const std::string& command, const std::vector<NamedPath>& 
 void CheckOutputKinds(const std::string& command, const std::vector<NamedPath>& outputs);
 
 // Throws InputError("COMMAND: --out 'DIR' is not a directory, expected a directory for the
-// outputs") when DIR, or the nearest part of it that exists, is not a directory (or a link to
-// one): for the commands whose --out is a folder (simulate, drift, run), before any work.
+// outputs") when DIR exists and is not a directory (or a link to one): for the commands whose
+// --out is a folder (simulate, drift, run), before any work. A DIR that cannot be made (a file
+// on the way to it) is not checked: making it fails later, exit 1 (unwritable), as for files.
 void CheckOutputDirectory(const std::string& command, const std::string& flag,
                           const std::string& dir);
 

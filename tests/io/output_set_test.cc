@@ -214,7 +214,7 @@ TEST(OutputSet, CheckPathsAlsoRefusesADirectoryOutput) {
 }
 
 // Output folders (simulate, drift, run --out DIR): a missing folder (made later), a folder or a
-// link to one are fine; a file there, or a file on the way to it, is refused.
+// link to one are fine; a file there is refused.
 TEST(CheckOutputDirectory, RefusesAFileWhereAFolderIsToBeMade) {
   const fs::path dir = TempDir();
   fs::create_directories(dir / "d");
@@ -231,13 +231,8 @@ TEST(CheckOutputDirectory, RefusesAFileWhereAFolderIsToBeMade) {
   } catch (const InputError& e) {
     EXPECT_THAT(e.what(), HasSubstr("cmd: --out '" + f + "' is not a directory"));
   }
-  try {
-    CheckOutputDirectory("cmd", "--out", f + "/sub/x");
-    ADD_FAILURE() << "no throw";
-  } catch (const InputError& e) {
-    EXPECT_THAT(e.what(), HasSubstr("cmd: --out '" + f + "/sub/x' cannot be made: '" + f +
-                                    "' is not a directory"));
-  }
+  // A folder that cannot be made is unwritable (exit 1 when it is made), not the wrong kind.
+  EXPECT_NO_THROW(CheckOutputDirectory("cmd", "--out", f + "/sub/x"));
   EXPECT_EQ(Slurp(dir / "f"), "x");
   fs::remove_all(dir);
 }

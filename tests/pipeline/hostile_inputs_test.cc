@@ -613,7 +613,8 @@ TEST_F(HostileInputs, MultiRobotMarkersAreRefusedByLiveDetectionBeforeAnyOutputI
 // the whole computation, by smooth, kf, ekf and calibrate-ofs (`error: D: is a directory`, no
 // flag), and online failed with exit 1 "cannot open for writing" after truncating its other
 // outputs; a file given for drift's, simulate's or run's output folder was exit 1 (simulate,
-// run: "cannot create") or a late error. Every command now refuses both before any input is
+// run: "cannot create") or a late error (a folder under a file stays exit 1, unwritable, as
+// OfsfuseCli's contract tests have it). Every command now refuses both before any input is
 // read: exit 2 naming the command and the flag.
 TEST_F(HostileInputs, AnOutputOfTheWrongKindIsRefusedBeforeAnyWork) {
   fs::create_directories(P("dir"));
@@ -646,8 +647,6 @@ TEST_F(HostileInputs, AnOutputOfTheWrongKindIsRefusedBeforeAnyWork) {
       {with(with({"drift"}, est), {"--out", f}), "drift: --out '" + f + "' is not a directory"},
       {{"simulate", "--scenario", "phase1", "--out", f},
        "simulate: --out '" + f + "' is not a directory"},
-      {{"simulate", "--scenario", "phase1", "--out", f + "/sub"},
-       "simulate: --out '" + f + "/sub' cannot be made: '" + f + "' is not a directory"},
   };
   for (const Case& c : cases) {
     SCOPED_TRACE(c.args[0] + " " + c.message);
