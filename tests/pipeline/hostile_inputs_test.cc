@@ -486,6 +486,25 @@ TEST_F(HostileInputs, AbsurdRigScaleIsExit2AtItsLineForEveryCommand) {
   }
 }
 
+// Items 6-7 (session 9): a guess at the edge of the scale range (0.1 m per count, 200x the
+// rig's) left nothing identifiable; the second identifiability check then read an empty matrix
+// (SIGSEGV). Now a failed self-calibration: exit 1, the reason on stderr, nothing written.
+TEST_F(HostileInputs, SelfCalibrationWithNothingIdentifiableExits1NotACrash) {
+  std::string rig = Slurp(P("rig.yaml"));
+  for (size_t at = rig.find("scale: "); at != std::string::npos; at = rig.find("scale: ", at + 1)) {
+    rig.replace(at + 7, rig.find_first_of(" \n", at + 7) - at - 7, "0.1");
+  }
+  std::ofstream(P("far.yaml")) << rig;
+  Keep("far.yaml");
+  EXPECT_EQ(Run({"calibrate-ofs", "--method", "self", "--rig-guess", P("far.yaml"), "--ofs",
+                 P("ofs.csv"), "--camera", P("camera.csv"), "--out", P("cal.yaml")}),
+            1)
+      << Err();
+  EXPECT_NE(Err().find("self-calibration failed (no usable solution)"), std::string::npos)
+      << Err();
+  EXPECT_FALSE(fs::exists(P("cal.yaml")));
+}
+
 // Item 7: a run folder whose camera.csv is a header only said "the truth trajectory is empty".
 TEST_F(HostileInputs, RunFolderWithHeaderOnlyCameraNamesTheCameraFile) {
   fs::create_directories(P("run"));
