@@ -258,6 +258,19 @@ void CheckOutputKinds(const std::string& command, const std::vector<NamedPath>& 
   }
 }
 
+void CheckOutputDirectory(const std::string& command, const std::string& flag,
+                          const std::string& dir) {
+  if (dir.empty()) return;
+  // An existing file (or link to one) where the folder goes is the wrong kind, as a directory
+  // where a file goes (CheckOutputKinds): refused before any work. A folder that cannot be made
+  // (a file on the way to it, no permission) fails when it is made: exit 1, unwritable.
+  struct stat st {};
+  if (::stat(dir.c_str(), &st) == 0 && !S_ISDIR(st.st_mode)) {
+    throw InputError(Prefix(command) + flag + " '" + dir +
+                     "' is not a directory, expected a directory for the outputs");
+  }
+}
+
 OutputSet::OutputSet(std::string command) : command_(std::move(command)) {}
 
 OutputSet::~OutputSet() {
@@ -283,7 +296,10 @@ void OutputSet::AddEstimatorPaths(const std::string& rig, const std::string& ofs
   AddOutput("--tum", tum);
 }
 
-void OutputSet::CheckPaths() const { CheckOutputPaths(command_, inputs_, outputs_); }
+void OutputSet::CheckPaths() const {
+  CheckOutputPaths(command_, inputs_, outputs_);
+  CheckOutputKinds(command_, outputs_);
+}
 
 void OutputSet::CheckKinds() const { CheckOutputKinds(command_, outputs_); }
 

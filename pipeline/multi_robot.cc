@@ -321,6 +321,52 @@ void DetectRobots(const MultiRobotFolder& folder, const DetectOptions& detect,
   }
 }
 
+// The readings the robot's smoother left out (the builder's rule, graph/graph_builder.h, the
+// same for the joint solve): absurd counts and speeds, time gaps, rows out of order. Issue 17:
+// left out and counted (the sidecar traj_<robot>.csv.json), never silently.
+std::vector<std::string> ReadingWarnings(const std::string& robot, const std::string& ofs,
+                                         const graph::BatchSmootherResult& own) {
+  std::vector<std::string> w;
+  if (own.readings_out_of_range > 0) {
+    w.push_back(fmt::format("robot {} ({}): {} readings beyond the sensor's range or speed left "
+                            "out (readings_out_of_range)",
+                            robot, ofs, own.readings_out_of_range));
+  }
+  if (own.time_gaps > 0) {
+    w.push_back(fmt::format("robot {} ({}): {} time gaps longer than limits.max_gap_s, {} "
+                            "readings across them left out (time_gaps, readings_across_gap)",
+                            robot, ofs, own.time_gaps, own.readings_across_gap));
+  }
+  if (own.epochs_out_of_order > 0) {
+    w.push_back(fmt::format("robot {} ({}): {} rows not after the previous one left out "
+                            "(epochs_out_of_order)",
+                            robot, ofs, own.epochs_out_of_order));
+  }
+  return w;
+}
+
+// The sidecar of traj_<robot>.csv: what the robot's log gave (counted as ReadingWarnings).
+std::string RobotSidecarText(const MultiRobotRun& run, size_t r) {
+  const MultiRobotFolder& f = run.folder;
+  const graph::BatchSmootherResult& own = run.independent[r];
+  const nlohmann::json config = {{"command", "run"},       {"estimator", "multi_robot_joint"},
+                                 {"folder", f.dir},        {"robot", f.names[r]},
+                                 {"rig", f.rig[r]},        {"ofs", f.ofs[r]},
+                                 {"camera", f.detects() ? f.frames_csv : f.camera_csv}};
+  const nlohmann::json summary = {{"epochs", run.joint.trajectories[r].points.size()},
+                                  {"readings_used", own.readings_used},
+                                  {"readings_empty", own.readings_empty},
+                                  {"readings_squal", own.readings_squal},
+                                  {"readings_saturated", own.readings_saturated},
+                                  {"readings_out_of_range", own.readings_out_of_range},
+                                  {"readings_across_gap", own.readings_across_gap},
+                                  {"time_gaps", own.time_gaps},
+                                  {"epochs_out_of_order", own.epochs_out_of_order},
+                                  {"fixes_rejected", own.fixes_rejected},
+                                  {"warnings", ReadingWarnings(f.names[r], f.ofs[r], own)}};
+  return io::SidecarJsonText(config, summary);
+}
+
 }  // namespace
 
 MultiRobotRun RunMultiRobot(const MultiRobotFolder& folder,
@@ -339,24 +385,46 @@ MultiRobotRun RunMultiRobot(const MultiRobotFolder& folder,
   for (int r = 0; r < n; ++r) index[folder.names[r]] = r;
   std::vector<io::RobotFix> fixes;
   if (!folder.detects()) {
-    fixes = io::ParseRobotCameraCsv(io::ReadFile(folder.camera_csv), folder.camera_csv);
-  }
-  for (size_t k = 0; k < fixes.size(); ++k) {
-    const auto it = index.find(fixes[k].robot);
-    if (it == index.end()) {
-      // Line k + 2: one header line, rows in file order.
-      throw InputError(fmt::format("{}:{}: robot '{}' has no rig_{}.yaml in {}", folder.camera_csv,
-                                   k + 2, fixes[k].robot, fixes[k].robot, folder.dir));
+    // A robot without rig_<robot>.yaml fails at its row's robot field.
+    fixes = io::ReadRobotCameraCsv(folder.camera_csv, folder.names);
+    if (fixes.empty()) {
+      // As on one robot (run.cc): every estimator anchors the robots in G at their fixes.
+      throw InputError(folder.camera_csv + ":2:1: expected at least one camera fix after the "
+                                           "header (the run's estimators anchor each robot in G "
+                                           "at its fixes), got none");
     }
-    in[it->second].fixes.push_back(fixes[k].fix);
   }
+  for (const io::RobotFix& f : fixes) in[index.at(f.robot)].fixes.push_back(f.fix);
   std::vector<graph::FrameCovariance> frames;
-  if (folder.detects()) DetectRobots(folder, detect, index, log, &in, &frames, &run);
+  if (folder.detects()) {
+    DetectRobots(folder, detect, index, log, &in, &frames, &run);
+    if (run.detected.empty()) {
+      throw InputError(folder.frames_csv + ": no robot was fixed in any frame (" +
+                       folder.markers_yaml + "'s body tags not seen): nothing anchors the "
+                                             "robots in G");
+    }
+  }
   if (!folder.camera_frames.empty()) {
     for (const io::FrameError& e : io::ReadCameraFramesCsv(folder.camera_frames)) {
       frames.push_back({e.t, e.cov});
     }
     CheckFramesMatchFixes(folder, fixes, frames);
+  }
+  // A robot without a fix inside its log has nothing that places it in G (the shared frame
+  // errors correlate fixes, they do not anchor): its poses and relative poses would be its
+  // prior's, written with exit 0. Refused, naming the robot and its log's span.
+  for (int r = 0; r < n; ++r) {
+    const std::vector<OfsEpoch>& e = in[r].log.epochs;
+    const bool fixed =
+        !e.empty() && std::any_of(in[r].fixes.begin(), in[r].fixes.end(), [&](const CameraFix& f) {
+          return f.t >= e.front().t && f.t <= e.back().t;
+        });
+    if (!fixed) {
+      throw InputError(fmt::format(
+          "{}: robot '{}' has no fix inside {} (t = {} .. {} s): nothing anchors it in G",
+          folder.detects() ? folder.frames_csv : folder.camera_csv, folder.names[r],
+          folder.ofs[r], e.empty() ? 0.0 : e.front().t, e.empty() ? 0.0 : e.back().t));
+    }
   }
   if (log) *log << "run: " << n << " robots, " << (fixes.size() + run.detected.size()) << " fixes in " << frames.size()
                 << " frames; joint smoother\n";
@@ -366,6 +434,11 @@ MultiRobotRun RunMultiRobot(const MultiRobotFolder& folder,
   for (int r = 0; r < n; ++r) {
     if (log) *log << "run: robot " << folder.names[r] << " alone (independent smoother)\n";
     run.independent.push_back(graph::BatchSmoother(alone).Solve(in[r].rig, in[r].log, in[r].fixes));
+  }
+  for (int r = 0; r < n; ++r) {
+    for (const std::string& w : ReadingWarnings(folder.names[r], folder.ofs[r], run.independent[r])) {
+      run.joint.warnings.push_back(w);
+    }
   }
   baseline::EkfOptions ekf = EkfWithSharedModel(options, baseline::EkfOptions());
   ekf.rts = true;
@@ -403,6 +476,7 @@ std::vector<std::string> MultiRobotOutputPaths(const std::string& out_dir,
     for (const char* kind : {"traj_", "independent_", "kf_", "ekf_"}) {
       p.push_back(Join(out_dir, kind + n + ".csv"));
     }
+    p.push_back(io::SidecarPath(Join(out_dir, "traj_" + n + ".csv")));
   }
   if (folder.detects()) {
     p.push_back(Join(out_dir, "camera.csv"));
@@ -428,6 +502,7 @@ void StageMultiRobotOutputs(const std::string& out_dir, const MultiRobotRun& run
   for (size_t r = 0; r < names.size(); ++r) {
     const std::string tj = Join(out_dir, "traj_" + names[r] + ".csv");
     out->Stage(tj, io::TrajectoryCsvText(tj, run.joint.trajectories[r]));
+    out->Stage(io::SidecarPath(tj), RobotSidecarText(run, r));
     const std::string ti = Join(out_dir, "independent_" + names[r] + ".csv");
     out->Stage(ti, io::TrajectoryCsvText(ti, run.independent[r].trajectory));
     const std::string tk = Join(out_dir, "kf_" + names[r] + ".csv"),
@@ -458,8 +533,8 @@ MultiRobotRun WriteMultiRobotRun(const MultiRobotFolder& folder, const std::stri
     outputs.AddInput("DIR", *p);
   }
   for (const std::string& p : MultiRobotOutputPaths(out_dir, folder)) outputs.AddOutput("--out", p);
+  io::CheckOutputDirectory("run", "--out", out_dir);
   outputs.CheckPaths();
-  outputs.CheckKinds();
   if (log) {
     for (const std::string& note : folder.notes) *log << "run: " << note << "\n";
   }

@@ -19,9 +19,11 @@
 #include <thread>
 #include <vector>
 
+#include <fmt/core.h>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include "frontend/camera_calibration.h"
 #include "io/files.h"
 #include "sim/simulator.h"
 #include "tests/cli_test_util.h"
@@ -453,6 +455,56 @@ TEST_F(HostileInputs, DuplicateRigSensorNameIsExit2) {
   EXPECT_FALSE(fs::exists(P("o.csv")));
 }
 
+// Item 6-7 (session 9): a rig scale of 1e200 m per count (a unit slip gone wild) crashed
+// `calibrate-ofs --method self` (SIGSEGV), gave smooth and ekf exit 0 with every reading out of
+// range and kf exit 1 at its writer. Now the rig reader refuses it at its line: exit 2 for
+// every command, nothing written.
+TEST_F(HostileInputs, AbsurdRigScaleIsExit2AtItsLineForEveryCommand) {
+  std::string rig = Slurp(P("rig.yaml"));
+  const size_t at = rig.find("scale: ");
+  ASSERT_NE(at, std::string::npos);
+  const size_t end = rig.find_first_of(" \n", at + 7);
+  rig.replace(at + 7, end - at - 7, "1e200");
+  std::ofstream(P("big.yaml")) << rig;
+  Keep("big.yaml");
+  const int line = 1 + static_cast<int>(std::count(rig.begin(), rig.begin() + at, '\n'));
+  const int column = static_cast<int>(at - rig.rfind('\n', at)) + 7;
+  const std::string where = fmt::format("big.yaml:{}:{}: sensors[0].scale: expected 1e-09 .. 0.1 "
+                                        "m per count",
+                                        line, column);
+  const std::vector<std::string> in = {"--ofs", P("ofs.csv"), "--camera", P("camera.csv")};
+  for (const std::string cmd : {"smooth", "ekf", "kf", "online", "calibrate-ofs"}) {
+    SCOPED_TRACE(cmd);
+    std::vector<std::string> args = {cmd, cmd == "calibrate-ofs" ? "--rig-guess" : "--rig",
+                                     P("big.yaml")};
+    if (cmd == "calibrate-ofs") args.insert(args.begin() + 1, {"--method", "self"});
+    args.insert(args.end(), in.begin(), in.end());
+    args.insert(args.end(), {"--out", P("o.out")});
+    EXPECT_EQ(Run(args), 2);
+    EXPECT_NE(Err().find(where), std::string::npos) << Err();
+    EXPECT_FALSE(fs::exists(P("o.out")));
+  }
+}
+
+// Items 6-7 (session 9): a guess at the edge of the scale range (0.1 m per count, 200x the
+// rig's) left nothing identifiable; the second identifiability check then read an empty matrix
+// (SIGSEGV). Now a failed self-calibration: exit 1, the reason on stderr, nothing written.
+TEST_F(HostileInputs, SelfCalibrationWithNothingIdentifiableExits1NotACrash) {
+  std::string rig = Slurp(P("rig.yaml"));
+  for (size_t at = rig.find("scale: "); at != std::string::npos; at = rig.find("scale: ", at + 1)) {
+    rig.replace(at + 7, rig.find_first_of(" \n", at + 7) - at - 7, "0.1");
+  }
+  std::ofstream(P("far.yaml")) << rig;
+  Keep("far.yaml");
+  EXPECT_EQ(Run({"calibrate-ofs", "--method", "self", "--rig-guess", P("far.yaml"), "--ofs",
+                 P("ofs.csv"), "--camera", P("camera.csv"), "--out", P("cal.yaml")}),
+            1)
+      << Err();
+  EXPECT_NE(Err().find("self-calibration failed (no usable solution)"), std::string::npos)
+      << Err();
+  EXPECT_FALSE(fs::exists(P("cal.yaml")));
+}
+
 // Item 7: a run folder whose camera.csv is a header only said "the truth trajectory is empty".
 TEST_F(HostileInputs, RunFolderWithHeaderOnlyCameraNamesTheCameraFile) {
   fs::create_directories(P("run"));
@@ -462,6 +514,238 @@ TEST_F(HostileInputs, RunFolderWithHeaderOnlyCameraNamesTheCameraFile) {
   EXPECT_EQ(Run({"run", P("run"), "--no-report"}), 2);
   EXPECT_NE(Err().find("camera.csv:2:1: expected at least one camera fix"), std::string::npos)
       << Err();
+}
+
+
+// Item 7, several robots (session 9): a multi-robot run folder (rig_<robot>.yaml, ofs_<robot>.csv,
+// camera.csv with a robot column) whose camera.csv anchors no robot, or not every robot, gave
+// exit 0 with every robot's poses (and relative.csv) its prior's: the header-only camera.csv
+// without camera_frames.csv ran "2 robots, 0 fixes"; one robot's rows removed wrote a
+// relative pose 0.14 m long for robots 0.78 m apart. A robot not in the folder named no column.
+// A 10 MB robot name with a NUL byte is cut and escaped.
+TEST_F(HostileInputs, MultiRobotFolderThatAnchorsNoRobotOrNotEveryRobotIsExit2) {
+  const std::string mr = P("mr");
+  ASSERT_EQ(Run({"simulate", "--scenario", "phase2", "--seed", "1", "--robots", "2", "--duration",
+                 "5", "--camera-rate", "1", "--out", mr, "--quiet"}),
+            0)
+      << Err();
+  const std::string cam = Slurp(P("mr/camera.csv"));
+  const std::string header = cam.substr(0, cam.find('\n') + 1);
+  fs::remove(P("mr/camera_frames.csv"));  // the frames' rows must match the fixes otherwise
+  auto run_folder = [&](const std::string& camera_text) {
+    testutil::Put(P("mr/camera.csv"), camera_text);
+    for (const fs::directory_entry& e : fs::directory_iterator(P("mr"))) {
+      if (e.is_regular_file()) Keep("mr/" + e.path().filename().string());
+    }
+    const int rc = Run({"run", mr, "--no-report", "--quiet"});
+    EXPECT_EQ(fs::exists(P("mr/out/relative.csv")), rc == 0);  // nothing written on exit 2
+    return rc;
+  };
+  // Header only.
+  EXPECT_EQ(run_folder(header), 2);
+  EXPECT_NE(Err().find("mr/camera.csv:2:1: expected at least one camera fix"), std::string::npos)
+      << Err();
+  // Robot r1's rows removed: r0 is fixed, r1 is anchored by nothing.
+  std::string r0_only = header;
+  std::istringstream rows(cam.substr(header.size()));
+  for (std::string row; std::getline(rows, row);) {
+    if (row.size() > 3 && row.compare(row.size() - 3, 3, ",r0") == 0) r0_only += row + "\n";
+  }
+  EXPECT_EQ(run_folder(r0_only), 2);
+  EXPECT_NE(Err().find("mr/camera.csv: robot 'r1' has no fix inside"), std::string::npos) << Err();
+  EXPECT_NE(Err().find("ofs_r1.csv"), std::string::npos) << Err();
+  // A robot that is not the folder's, at its row's robot field (line 3: the second row).
+  std::string r9 = cam;
+  const size_t row3 = r9.find('\n', header.size()) + 1;
+  const size_t comma = r9.rfind(',', r9.find('\n', row3));
+  r9.replace(comma + 1, 2, "r9");
+  EXPECT_EQ(run_folder(r9), 2);
+  EXPECT_NE(Err().find(fmt::format("mr/camera.csv:3:{}: field 'robot': expected a robot of the run "
+                                   "(r0, r1",
+                                   comma - row3 + 2)),
+            std::string::npos)
+      << Err();
+  // A 10 MB robot name with a NUL byte: the echo is cut, its length stated, the NUL escaped.
+  std::string huge = cam;
+  huge.replace(comma + 1, 2, "r1" + std::string(1, '\0') + std::string(10'000'000, 'x'));
+  EXPECT_EQ(run_folder(huge), 2);
+  EXPECT_LT(Err().size(), 1000u);
+  EXPECT_NE(Err().find(fmt::format("mr/camera.csv:3:{}: field 'robot'", comma - row3 + 2)),
+            std::string::npos)
+      << Err().substr(0, 400);
+  EXPECT_NE(Err().find("r1\\0xxx"), std::string::npos) << Err().substr(0, 400);
+  EXPECT_NE(Err().find("(10000003 characters)"), std::string::npos) << Err().substr(0, 400);
+  // The unchanged folder still runs (the checks refuse only what anchors no robot).
+  EXPECT_EQ(run_folder(cam), 0) << Err();
+  fs::remove_all(P("mr/out"));
+}
+
+// Several robots in markers.yaml: `detect --frames` handles them (camera.csv with a robot
+// column, tests/pipeline/multi_robot_detect_test.cc); a robot named twice is exit 2 at its line
+// before any frame is read; `detect --live` and `online --camera live:` refuse `robots` naming
+// the file, now before --out is truncated (before: --out was cut to its header line, exit 2).
+TEST_F(HostileInputs, MultiRobotMarkersAreRefusedByLiveDetectionBeforeAnyOutputIsTouched) {
+  frontend::CameraIntrinsics k;
+  k.K = cv::Matx33d(900, 0, 640, 0, 900, 360, 0, 0, 1);
+  k.width = 1280;
+  k.height = 720;
+  testutil::Put(P("camera.yaml"), frontend::CameraYamlText(k));
+  const std::string markers =
+      "family: tag36h11\n"
+      "tags:\n"
+      "  - {id: 0, size: 0.08, frame: ground, pose: [-0.7, -0.4, 0, 0]}\n"
+      "robots:\n"
+      "  r0:\n"
+      "    tags:\n"
+      "      - {id: 10, size: 0.05, frame: body, pose: [0, 0, 0.1, 0]}\n"
+      "  r1:\n"
+      "    tags:\n"
+      "      - {id: 11, size: 0.05, frame: body, pose: [0, 0, 0.1, 0]}\n";
+  testutil::Put(P("markers.yaml"), markers);
+  std::string dup = markers;
+  dup.replace(dup.rfind("  r1:"), 5, "  r0:");
+  testutil::Put(P("dup.yaml"), dup);
+  testutil::Put(P("frames.csv"), "t,file\n0.0,none.png\n");
+  testutil::Put(P("old.csv"), "t,x,y,yaw\n1,2,3,0\n");  // a previous output: must survive
+  for (const char* f : {"camera.yaml", "markers.yaml", "dup.yaml", "frames.csv", "old.csv"}) Keep(f);
+  EXPECT_EQ(Run({"detect", "--intrinsics", P("camera.yaml"), "--markers", P("dup.yaml"),
+                 "--frames", P("frames.csv"), "--out", P("old.csv")}),
+            2);
+  EXPECT_NE(Err().find("dup.yaml:8:3: duplicate robot 'r0'"), std::string::npos) << Err();
+  EXPECT_EQ(Run({"detect", "--intrinsics", P("camera.yaml"), "--markers", P("markers.yaml"),
+                 "--live", P("frames.csv"), "--rate", "max", "--out", P("old.csv")}),
+            2);
+  EXPECT_NE(Err().find("markers.yaml: `robots` (several robots) is not supported live"),
+            std::string::npos)
+      << Err();
+  EXPECT_EQ(Run({"online", "--rig", P("rig.yaml"), "--ofs", P("ofs.csv"), "--camera",
+                 "live:" + P("frames.csv"), "--intrinsics", P("camera.yaml"), "--markers",
+                 P("markers.yaml"), "--rate", "10", "--out", P("old.csv")}),
+            2);
+  EXPECT_NE(Err().find("markers.yaml: `robots` (several robots) is not supported live"),
+            std::string::npos)
+      << Err();
+  EXPECT_FALSE(fs::exists(P("old.csv.json")));
+}
+
+// Item 2-3 (session 9): a directory at an output path was refused only at the commit, after
+// the whole computation, by smooth, kf, ekf and calibrate-ofs (`error: D: is a directory`, no
+// flag), and online failed with exit 1 "cannot open for writing" after truncating its other
+// outputs; a file given for drift's, simulate's or run's output folder was exit 1 (simulate,
+// run: "cannot create") or a late error (a folder under a file stays exit 1, unwritable, as
+// OfsfuseCli's contract tests have it). Every command now refuses both before any input is
+// read: exit 2 naming the command and the flag.
+TEST_F(HostileInputs, AnOutputOfTheWrongKindIsRefusedBeforeAnyWork) {
+  fs::create_directories(P("dir"));
+  testutil::Put(P("file"), "keep\n");
+  Keep("file");
+  const std::vector<std::string> est = {"--rig", P("rig.yaml"), "--ofs", P("ofs.csv"),
+                                        "--camera", P("camera.csv")};
+  auto with = [&](std::vector<std::string> head, std::vector<std::string> tail) {
+    head.insert(head.end(), tail.begin(), tail.end());
+    return head;
+  };
+  struct Case {
+    std::vector<std::string> args;
+    std::string message;
+  };
+  const std::string d = P("dir"), f = P("file");
+  const std::vector<Case> cases = {
+      {with(with({"smooth"}, est), {"--out", d}), "smooth: --out '" + d + "' is a directory"},
+      {with(with({"smooth"}, est), {"--out", P("o.csv"), "--tum", d}),
+       "smooth: --tum '" + d + "' is a directory"},
+      {with(with({"kf"}, est), {"--out", d}), "kf: --out '" + d + "' is a directory"},
+      {with(with({"ekf"}, est), {"--out", d}), "ekf: --out '" + d + "' is a directory"},
+      {with(with({"ekf", "--map"}, est), {"--out", d}), "ekf --map: --out '" + d + "' is a directory"},
+      {with(with({"online"}, est), {"--out", d}), "online: --out '" + d + "' is a directory"},
+      {with(with({"online"}, est), {"--out", P("o.csv"), "--final-out", d}),
+       "online: --final-out '" + d + "' is a directory"},
+      {{"calibrate-ofs", "--method", "self", "--rig-guess", P("rig.yaml"), "--ofs", P("ofs.csv"),
+        "--camera", P("camera.csv"), "--out", d},
+       "calibrate-ofs: --out '" + d + "' is a directory"},
+      {with(with({"drift"}, est), {"--out", f}), "drift: --out '" + f + "' is not a directory"},
+      {{"simulate", "--scenario", "phase1", "--out", f},
+       "simulate: --out '" + f + "' is not a directory"},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.args[0] + " " + c.message);
+    double elapsed = 0.0;
+    EXPECT_EQ(Run(c.args, &elapsed), 2);
+    EXPECT_NE(Err().find(c.message), std::string::npos) << Err();
+    EXPECT_FALSE(fs::exists(P("o.csv")));
+    EXPECT_TRUE(fs::is_empty(P("dir")));
+  }
+  // run: a file for --out (one robot).
+  fs::create_directories(P("run"));
+  for (const char* name : {"rig.yaml", "ofs.csv", "camera.csv"}) {
+    fs::copy_file(P(name), P("run/") + name);
+    Keep(std::string("run/") + name);
+  }
+  EXPECT_EQ(Run({"run", P("run"), "--out", f, "--no-report"}), 2);
+  EXPECT_NE(Err().find("run: --out '" + f + "' is not a directory"), std::string::npos) << Err();
+}
+
+
+// Items 1 and 5 on a multi-robot folder (session 9): a 1000 s gap in every robot's log (the
+// issue's repro: rows from t = 10 s on shifted, camera.csv, camera_frames.csv and the truth the
+// same way) and one count of 30000 in robot r1's log. The joint smoother uses the same builder
+// rules as one robot, but nothing said what it left out: now a warning per robot and the counts
+// in traj_<robot>.csv.json; bounded in time and near the truth.
+TEST_F(HostileInputs, MultiRobotGapAndAbsurdCountAreLeftOutCountedAndBounded) {
+  const std::string mr = P("mr");
+  ASSERT_EQ(Run({"simulate", "--scenario", "phase2", "--seed", "1", "--robots", "2", "--duration",
+                 "20", "--out", mr, "--quiet"}),
+            0)
+      << Err();
+  auto shift = [&](const std::string& name) {
+    std::istringstream in(Slurp(P("mr/" + name)));
+    std::string out, line;
+    std::getline(in, line);
+    out += line + "\n";
+    while (std::getline(in, line)) {
+      const size_t comma = line.find(',');
+      const double t = std::stod(line.substr(0, comma));
+      out += (t >= 10.0 ? fmt::format("{:.17g}", t + 1000.0) + line.substr(comma) : line) + "\n";
+    }
+    testutil::Put(P("mr/" + name), out);
+  };
+  for (const char* f : {"ofs_r0.csv", "ofs_r1.csv", "truth_r0.csv", "truth_r1.csv", "camera.csv",
+                        "camera_frames.csv"}) {
+    shift(f);
+  }
+  std::string ofs = Slurp(P("mr/ofs_r1.csv"));
+  size_t row = 0;
+  for (int k = 0; k < 500; ++k) row = ofs.find('\n', row) + 1;  // line 501, t = 5 s
+  const size_t dx0 = ofs.find(',', row) + 1;
+  ofs.replace(dx0, ofs.find(',', dx0) - dx0, "30000");
+  testutil::Put(P("mr/ofs_r1.csv"), ofs);
+  for (const fs::directory_entry& e : fs::directory_iterator(P("mr"))) {
+    if (e.is_regular_file()) Keep("mr/" + e.path().filename().string());
+  }
+  double elapsed = 0.0;
+  ASSERT_EQ(Run({"run", mr, "--no-report", "--quiet"}, &elapsed, 60.0), 0) << Err();
+  EXPECT_LT(elapsed, 15.0);  // measured 1.3 s (100 MB), as without the gap
+  EXPECT_NE(Err().find("warning: robot r1 (" + mr + "/ofs_r1.csv): 1 readings beyond the "
+                       "sensor's range"),
+            std::string::npos)
+      << Err();
+  EXPECT_NE(Err().find("warning: robot r0 (" + mr + "/ofs_r0.csv): 1 time gaps"), std::string::npos)
+      << Err();
+  const nlohmann::json r0 = nlohmann::json::parse(Slurp(P("mr/out/traj_r0.csv.json")))["summary"];
+  const nlohmann::json r1 = nlohmann::json::parse(Slurp(P("mr/out/traj_r1.csv.json")))["summary"];
+  EXPECT_EQ(r0["time_gaps"], 1);
+  EXPECT_EQ(r1["time_gaps"], 1);
+  EXPECT_EQ(r0["readings_out_of_range"], 0);
+  EXPECT_EQ(r1["readings_out_of_range"], 1);
+  EXPECT_EQ(r1["readings_across_gap"], 3);  // the 3 sensors' readings of the gap's interval
+  // Every epoch written; the joint error against the shifted truth: measured 5.1 / 3.5 mm RMSE
+  // (4.7 / 2.8 mm on the same folder without the faults); bound 10 mm, 2x the measured.
+  EXPECT_EQ(r0["epochs"], 2001);
+  const nlohmann::json m = nlohmann::json::parse(Slurp(P("mr/out/metrics.json")));
+  ASSERT_EQ(m["robots"].size(), 2u);
+  for (const nlohmann::json& r : m["robots"]) {
+    EXPECT_LT(r["absolute_rmse_xy_mm"].get<double>(), 10.0) << r.dump();
+  }
 }
 
 }  // namespace
