@@ -3,7 +3,7 @@
 //   bench_online_latency [--duration S] [--seeds N] [--window S] [--solve-rate HZ]
 //                        [--iterations N] [--motion-xy Q --motion-yaw Q] [--scale-prior S]
 //                        [--no-covariance 1] [--solver sparse|ceres] [--threads N]
-//                        [--camera-rate HZ] [--no-latency 1]
+//                        [--camera-rate HZ] [--no-latency 1] [--set KEY=VALUE ...]
 //
 // Latency mode (seed 1, phase2 100 Hz, --duration, default 600 s): every OFS row is formatted as
 // the microcontroller sends it, then per epoch the publish latency is timed from "line parsed
@@ -33,6 +33,7 @@
 #include "baseline/thesis_kf.h"
 #include "graph/batch_smoother.h"
 #include "graph/sliding_window_smoother.h"
+#include "graph/smoother_options.h"
 #include "io/files.h"
 #include "sim/simulator.h"
 
@@ -175,6 +176,15 @@ int main(int argc, char** argv) {
                                                                : graph::WindowSolver::kSparseLm;
     }
     if (!std::strcmp(argv[i], "--no-covariance")) options.covariance = std::atoi(argv[i + 1]) == 0;
+    if (!std::strcmp(argv[i], "--set")) {  // any smoother option, as `ofsfuse online --set`
+      const std::string kv = argv[i + 1];
+      const size_t eq = kv.find('=');
+      if (eq == std::string::npos) {
+        std::fprintf(stderr, "--set wants KEY=VALUE, got '%s'\n", kv.c_str());
+        return 2;
+      }
+      graph::SetOptionFromText(kv.substr(0, eq), kv.substr(eq + 1), "--set", &options.batch);
+    }
   }
   options.window_s = window;
   options.solve_rate_hz = solve_rate;

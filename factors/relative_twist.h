@@ -53,12 +53,15 @@ inline void RelativeTwist(const double* pose_a, const double* pose_b, Eigen::Vec
   }
 }
 
-// RelativeTwist with a one-entry cache per thread: the smoothers evaluate the three sensors'
-// count factors of one epoch one after the other, all on the same two poses, and the motion
-// factor of epoch k reads the interval the one of k - 1 read last. A call whose two blocks are
-// bit for bit the last call's returns the stored result (the same bits RelativeTwist would
-// compute again); anything else computes and stores. About a sixth of the batch solve's
-// factor evaluation on the 1-hour log.
+// RelativeTwist with a small cache per thread (kTwistCacheEntries intervals, the oldest
+// replaced): the smoothers evaluate the three sensors' count factors of one epoch one after the
+// other, all on the same two poses, and the motion factor of epoch k then reads the intervals
+// (k-2, k-1) and (k-1, k), both evaluated just before (one entry kept only the last: three
+// evaluations per epoch instead of one). A call whose two blocks are bit for bit those of a
+// stored entry returns the stored result (the same bits RelativeTwist would compute again);
+// anything else computes and replaces the oldest entry. Never stale: the key is the values.
+constexpr int kTwistCacheEntries = 4;
+
 inline void CachedRelativeTwist(const double* pose_a, const double* pose_b, Eigen::Vector3d* xi,
                                 Eigen::Matrix3d* J_a, Eigen::Matrix3d* J_b) {
   struct Entry {
@@ -67,15 +70,25 @@ inline void CachedRelativeTwist(const double* pose_a, const double* pose_b, Eige
     Eigen::Matrix3d J_a, J_b;
     bool valid = false, with_j = false;
   };
-  thread_local Entry e;
+  struct Cache {
+    Entry e[kTwistCacheEntries];
+    int next = 0;  // the entry replaced next (the oldest)
+  };
+  thread_local Cache cache;
   const bool want_j = J_a != nullptr || J_b != nullptr;
-  if (e.valid && (e.with_j || !want_j) && std::memcmp(e.in, pose_a, 3 * sizeof(double)) == 0 &&
-      std::memcmp(e.in + 3, pose_b, 3 * sizeof(double)) == 0) {
-    *xi = e.xi;
-    if (J_a != nullptr) *J_a = e.J_a;
-    if (J_b != nullptr) *J_b = e.J_b;
-    return;
+  for (int k = 0; k < kTwistCacheEntries; ++k) {
+    // Newest first: the three readings of an epoch hit the entry stored just before.
+    const Entry& e = cache.e[(cache.next + kTwistCacheEntries - 1 - k) % kTwistCacheEntries];
+    if (e.valid && (e.with_j || !want_j) && std::memcmp(e.in, pose_a, 3 * sizeof(double)) == 0 &&
+        std::memcmp(e.in + 3, pose_b, 3 * sizeof(double)) == 0) {
+      *xi = e.xi;
+      if (J_a != nullptr) *J_a = e.J_a;
+      if (J_b != nullptr) *J_b = e.J_b;
+      return;
+    }
   }
+  Entry& e = cache.e[cache.next];
+  cache.next = (cache.next + 1) % kTwistCacheEntries;
   RelativeTwist(pose_a, pose_b, &e.xi, want_j ? &e.J_a : nullptr, want_j ? &e.J_b : nullptr);
   std::memcpy(e.in, pose_a, 3 * sizeof(double));
   std::memcpy(e.in + 3, pose_b, 3 * sizeof(double));

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdint>
 #include <cstring>
 
 namespace ofsfuse::factors {
@@ -42,6 +43,50 @@ TEST(CachedRelativeTwist, AgreesBitForBitWithRelativeTwistThroughHitsAndMisses) 
   double z[3] = {0.0, 0.0, 0.0}, nz[3] = {-0.0, 0.0, 0.0};
   check(z, b, true, "+0");
   check(nz, b, true, "-0");
+}
+
+// The smoothers' pattern (three readings on (k-1, k), then the motion factor on (k-2, k-1) and
+// (k-1, k)) and a random sequence over more intervals than the cache holds, with values changed
+// in place between passes (LM steps): every call returns RelativeTwist's bits, hit or miss.
+TEST(CachedRelativeTwist, SeveralEntriesAgreeBitForBitOnRandomSequences) {
+  constexpr int kPoses = 9;
+  double pose[kPoses][3];
+  uint64_t state = 12345;
+  auto next_unit = [&state] {  // a fixed LCG: the same sequence on every build
+    state = state * 6364136223846793005ULL + 1442695040888963407ULL;
+    return static_cast<double>(state >> 11) / 9007199254740992.0;
+  };
+  for (int k = 0; k < kPoses; ++k) {
+    pose[k][0] = 0.01 * k + 0.001 * next_unit();
+    pose[k][1] = -0.02 * k + 0.001 * next_unit();
+    pose[k][2] = 0.3 * next_unit() - 0.15;
+  }
+  int calls = 0;
+  auto check = [&](int a, int b, bool with_j) {
+    Eigen::Vector3d xi_ref, xi;
+    Eigen::Matrix3d Ja_ref, Jb_ref, Ja, Jb;
+    RelativeTwist(pose[a], pose[b], &xi_ref, &Ja_ref, &Jb_ref);
+    CachedRelativeTwist(pose[a], pose[b], &xi, with_j ? &Ja : nullptr, with_j ? &Jb : nullptr);
+    ++calls;
+    ASSERT_TRUE(SameBits(xi.data(), xi_ref.data(), 3)) << a << " " << b;
+    if (with_j) {
+      ASSERT_TRUE(SameBits(Ja.data(), Ja_ref.data(), 9)) << a << " " << b;
+      ASSERT_TRUE(SameBits(Jb.data(), Jb_ref.data(), 9)) << a << " " << b;
+    }
+  };
+  for (int pass = 0; pass < 3; ++pass) {
+    for (int k = 2; k < kPoses; ++k) {
+      for (int s = 0; s < 3; ++s) check(k - 1, k, true);
+      check(k - 2, k - 1, true);
+      check(k - 1, k, true);
+    }
+    for (int n = 0; n < 200; ++n) {
+      const int a = static_cast<int>(next_unit() * (kPoses - 1));
+      check(a, a + 1 + static_cast<int>(next_unit() * (kPoses - 1 - a)), next_unit() < 0.7);
+    }
+    for (int k = 0; k < kPoses; ++k) pose[k][2] += 1e-7 * (next_unit() - 0.5);  // a step
+  }
+  EXPECT_EQ(calls, 3 * (7 * 5 + 200));
 }
 
 }  // namespace
