@@ -116,7 +116,9 @@ TrajectoryPoint SlidingWindowSmoother::AddEpoch(const OfsEpoch& e) {
     cur.has_cov = true;
     cur.vel_B = published.vel_B;
     ReadingTally tally;
-    builder_.AddReadings(&graph_, e, dt, epochs_.back().pose, cur.pose, node, &tally, &chain_);
+    // One epoch factor for the used readings (count_noise quantised: one per reading), as the
+    // batch builds: the same sums in the same order, a third of the terms.
+    builder_.AddEpochReadings(&graph_, e, dt, epochs_.back().pose, cur.pose, node, &tally, &chain_);
     for (const RemainderChain::Created& c : chain_.created) {
       (c.at_start ? epochs_.back().remainders : cur.remainders).push_back(c.id);
     }

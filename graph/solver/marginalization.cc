@@ -111,9 +111,30 @@ LinearPrior Marginalize(const Problem& problem, const std::vector<bool>& margina
   using RowMajor = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
   // Per-term buffers kept across the terms (their storage reused when the sizes repeat).
   std::vector<const double*> params;
-  std::vector<RowMajor> jac;
+  std::vector<RowMajor> jac, unit_jac;
   std::vector<double*> jac_ptr;
-  Eigen::VectorXd r;
+  std::vector<int> unit_blocks;
+  Eigen::VectorXd r, unit_r;
+  // One unit (a term, or one group of a grouped term as if it were a term of its own: its rows,
+  // its blocks in the term's order): the loss, then g += J^T r and H += J_a^T J_b. A group is
+  // copied into unit_jac / unit_r of exactly a separate term's shapes, so a grouped term adds
+  // the same bits in the same order as one term per group (as the sparse LM does).
+  auto add_unit = [&](const ceres::LossFunction* loss, const std::vector<int>& blocks,
+                      std::vector<RowMajor>& J, Eigen::VectorXd& res) {
+    const int m = static_cast<int>(blocks.size());
+    double w = 1.0;
+    RobustCost(loss, res.squaredNorm(), &w);
+    res *= w;
+    for (int i = 0; i < m; ++i) J[i] *= w;
+    for (int a = 0; a < m; ++a) {
+      const int oa = offset[blocks[a]], sa = problem.block(blocks[a]).size;
+      g.segment(oa, sa) += J[a].transpose() * res;
+      for (int b = 0; b < m; ++b) {
+        const int ob = offset[blocks[b]], sb = problem.block(blocks[b]).size;
+        H.block(oa, ob, sa, sb) += J[a].transpose() * J[b];
+      }
+    }
+  };
   for (int t = 0; t < problem.num_terms(); ++t) {
     const ceres::CostFunction* fn = problem.cost(t);
     const int nr = fn->num_residuals();
@@ -131,27 +152,23 @@ LinearPrior Marginalize(const Problem& problem, const std::vector<bool>& margina
     if (!fn->Evaluate(params.data(), r.data(), jac_ptr.data())) {
       throw std::runtime_error("Marginalize: a term failed to evaluate");
     }
-    if (const GroupedCostFunction* gc = problem.grouped(t)) {  // the loss per group's rows
+    if (const GroupedCostFunction* gc = problem.grouped(t)) {
       for (int u = 0; u < gc->num_groups(); ++u) {
         const GroupedCostFunction::Group grp = gc->group(u);
-        double w = 1.0;
-        RobustCost(problem.loss(t), r.segment(grp.first_row, grp.rows).squaredNorm(), &w);
-        r.segment(grp.first_row, grp.rows) *= w;
-        for (int i = 0; i < m; ++i) jac[i].middleRows(grp.first_row, grp.rows) *= w;
+        unit_blocks.clear();
+        for (int i = 0; i < m; ++i) {
+          if (((grp.block_mask >> i) & 1u) == 0) continue;
+          const size_t k = unit_blocks.size();
+          if (unit_jac.size() <= k) unit_jac.resize(k + 1);
+          unit_jac[k] = jac[i].middleRows(grp.first_row, grp.rows);
+          unit_blocks.push_back(tb[i]);
+        }
+        unit_r = r.segment(grp.first_row, grp.rows);
+        add_unit(problem.loss(t), unit_blocks, unit_jac, unit_r);
       }
     } else {
-      double w = 1.0;
-      RobustCost(problem.loss(t), r.squaredNorm(), &w);
-      r *= w;
-      for (int i = 0; i < m; ++i) jac[i] *= w;
-    }
-    for (int a = 0; a < m; ++a) {
-      const int oa = offset[tb[a]], sa = problem.block(tb[a]).size;
-      g.segment(oa, sa) += jac[a].transpose() * r;
-      for (int b = 0; b < m; ++b) {
-        const int ob = offset[tb[b]], sb = problem.block(tb[b]).size;
-        H.block(oa, ob, sa, sb) += jac[a].transpose() * jac[b];
-      }
+      unit_blocks.assign(tb, tb + m);
+      add_unit(problem.loss(t), unit_blocks, jac, r);
     }
   }
 
