@@ -89,6 +89,7 @@ bool SparseLm::Reset(const Problem& problem) {
     }
     BuildScatter();
   }
+  BuildUnits();
   jac_buf_.resize(static_cast<size_t>(max_rows_) * max_cols_);
   r_buf_.resize(max_rows_);
   g_.resize(dim_);
@@ -103,6 +104,23 @@ bool SparseLm::Reset(const Problem& problem) {
     analysed_ = false;
   }
   return reused;
+}
+
+void SparseLm::BuildUnits() {
+  const Problem& p = *problem_;
+  unit_ptr_.assign(p.num_terms() + 1, 0);
+  units_.clear();
+  for (int t = 0; t < p.num_terms(); ++t) {
+    if (const GroupedCostFunction* gc = p.grouped(t)) {
+      for (int u = 0; u < gc->num_groups(); ++u) {
+        const GroupedCostFunction::Group grp = gc->group(u);
+        units_.push_back({grp.first_row, grp.rows, grp.block_mask, false});
+      }
+    } else {
+      units_.push_back({0, p.cost(t)->num_residuals(), 0u, true});
+    }
+    unit_ptr_[t + 1] = static_cast<int>(units_.size());
+  }
 }
 
 // term_key_ per term: its size m, its m blocks, then its number of groups (-1: not grouped)
@@ -472,7 +490,10 @@ double SparseLm::Linearize() {
     const int* sc = scatter_.data() + scatter_ptr_[t];
     // Per unit (the term, or each group of a grouped term: its rows r0.., its blocks). The
     // kernels take the unit's row count (2 for a reading, 3 for poses: instantiated, unrolled).
-    ForEachUnit(*problem_, t, nr, [&](int r0, int nu, const auto& in) {
+    for (int u = unit_ptr_[t]; u < unit_ptr_[t + 1]; ++u) {
+      const Unit& unit = units_[u];
+      const int r0 = unit.first_row, nu = unit.rows;
+      auto in = [&unit](int i) { return unit.all || ((unit.mask >> i) & 1u) != 0; };
       const double* ru = rv + r0;
       double sq = 0.0;
       for (int k = 0; k < nu; ++k) sq += ru[k] * ru[k];
@@ -493,7 +514,7 @@ double SparseLm::Linearize() {
                             cp + offset_[bj], base, hv);
         }
       }
-    });
+    }
   }
   return cost;
 }

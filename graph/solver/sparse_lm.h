@@ -169,6 +169,16 @@ class SparseLm {
   bool keep_for_reuse_ = false;
   int symbolic_analyses_ = 0, scatter_builds_ = 0;
   std::vector<int> scatter_ptr_, scatter_;  // per term, the offsets of its upper block pairs
+  // Per term its units (Linearize's loop: the term, or each group of a grouped term), read once
+  // per Reset() instead of through GroupedCostFunction::group() per linearisation.
+  struct Unit {
+    int first_row = 0, rows = 0;
+    unsigned mask = 0;  // the blocks the unit reads (bit i: the term's i-th block)
+    bool all = true;    // not grouped: every block (mask unused)
+  };
+  std::vector<int> unit_ptr_;
+  std::vector<Unit> units_;
+  void BuildUnits();
   SpMat H_;                                 // upper triangle
   Eigen::VectorXd g_;
   InOrderLdlt ldlt_;
