@@ -106,18 +106,26 @@ bool SparseLm::Reset(const Problem& problem) {
   return reused;
 }
 
+// Only for a solver kept for reuse (the window: ~5 linearisations per Reset()); a one-shot
+// solver (the batch: 1 M units on the 1-hour log, ~10 MB) reads the groups as it goes.
 void SparseLm::BuildUnits() {
   const Problem& p = *problem_;
-  unit_ptr_.assign(p.num_terms() + 1, 0);
+  unit_ptr_.clear();
   units_.clear();
+  if (!keep_for_reuse_) return;
+  unit_ptr_.assign(p.num_terms() + 1, 0);
   for (int t = 0; t < p.num_terms(); ++t) {
     if (const GroupedCostFunction* gc = p.grouped(t)) {
       for (int u = 0; u < gc->num_groups(); ++u) {
         const GroupedCostFunction::Group grp = gc->group(u);
-        units_.push_back({grp.first_row, grp.rows, grp.block_mask, false});
+        if (grp.rows <= 0 || grp.rows > 0xffff || grp.first_row < 0 || grp.first_row > 0xffff) {
+          throw std::logic_error("SparseLm: a group's rows out of range");
+        }
+        units_.push_back({static_cast<uint16_t>(grp.first_row), static_cast<uint16_t>(grp.rows),
+                          grp.block_mask});
       }
     } else {
-      units_.push_back({0, p.cost(t)->num_residuals(), 0u, true});
+      units_.push_back({0, 0, 0u});  // rows 0: the whole term, every block
     }
     unit_ptr_[t + 1] = static_cast<int>(units_.size());
   }
@@ -490,10 +498,7 @@ double SparseLm::Linearize() {
     const int* sc = scatter_.data() + scatter_ptr_[t];
     // Per unit (the term, or each group of a grouped term: its rows r0.., its blocks). The
     // kernels take the unit's row count (2 for a reading, 3 for poses: instantiated, unrolled).
-    for (int u = unit_ptr_[t]; u < unit_ptr_[t + 1]; ++u) {
-      const Unit& unit = units_[u];
-      const int r0 = unit.first_row, nu = unit.rows;
-      auto in = [&unit](int i) { return unit.all || ((unit.mask >> i) & 1u) != 0; };
+    auto add_unit = [&](int r0, int nu, const auto& in) {
       const double* ru = rv + r0;
       double sq = 0.0;
       for (int k = 0; k < nu; ++k) sq += ru[k] * ru[k];
@@ -513,6 +518,18 @@ double SparseLm::Linearize() {
           jtj::AddPairSized(nu, si, sj, bi == bj, Ji, jac_ptr[j] + r0 * sj, w2,
                             cp + offset_[bj], base, hv);
         }
+      }
+    };
+    if (unit_ptr_.empty()) {
+      ForEachUnit(*problem_, t, nr, add_unit);
+      continue;
+    }
+    for (int u = unit_ptr_[t]; u < unit_ptr_[t + 1]; ++u) {
+      const Unit unit = units_[u];
+      if (unit.rows == 0) {
+        add_unit(0, nr, [](int) { return true; });
+      } else {
+        add_unit(unit.first_row, unit.rows, [m = unit.mask](int i) { return ((m >> i) & 1u) != 0; });
       }
     }
   }

@@ -18,6 +18,7 @@
 #include <Eigen/Core>
 #include <Eigen/SparseCholesky>
 #include <Eigen/SparseCore>
+#include <cstdint>
 #include <ostream>
 #include <string>
 #include <vector>
@@ -170,11 +171,11 @@ class SparseLm {
   int symbolic_analyses_ = 0, scatter_builds_ = 0;
   std::vector<int> scatter_ptr_, scatter_;  // per term, the offsets of its upper block pairs
   // Per term its units (Linearize's loop: the term, or each group of a grouped term), read once
-  // per Reset() instead of through GroupedCostFunction::group() per linearisation.
+  // per Reset() instead of through GroupedCostFunction::group() per linearisation; only with
+  // keep_for_reuse (empty: Linearize asks the groups).
   struct Unit {
-    int first_row = 0, rows = 0;
-    unsigned mask = 0;  // the blocks the unit reads (bit i: the term's i-th block)
-    bool all = true;    // not grouped: every block (mask unused)
+    uint16_t first_row = 0, rows = 0;  // rows 0: not grouped, the whole term and every block
+    unsigned mask = 0;                 // the blocks the group reads (bit i: the term's block i)
   };
   std::vector<int> unit_ptr_;
   std::vector<Unit> units_;

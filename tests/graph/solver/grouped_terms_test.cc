@@ -180,22 +180,27 @@ TEST(GroupedTerms, CeresAdapterSolvesTheSameProblem) {
   }
 }
 
-// The marginalization applies the loss per group: marginalizing the first 15 poses and the
-// first node gives the same prior information (L^T L, L^T r0) either way, to rounding.
-TEST(GroupedTerms, MarginalizationWeighsEachReading) {
+// The marginalization applies the loss per group and adds each group as a term of its own: a
+// grouped term gives the prior of one term per reading bit for bit (the window's epoch factors
+// keep its outputs byte-identical), marginalizing the first 15 poses and the first node, and
+// also marginalizing only the first pose (the window's step: the kept poses' readings at x_bar).
+TEST(GroupedTerms, MarginalizationGivesTheSameBitsAsOneTermPerReading) {
   Chain sep(false), grp(true);
-  std::vector<bool> marg(sep.problem.num_blocks(), false);
-  for (int b = 0; b < 18; ++b) marg[b] = true;  // poses 0-9, node 0 (3 blocks), poses 10-14
-  const LinearPrior p_sep = Marginalize(sep.problem, marg, {});
-  const LinearPrior p_grp = Marginalize(grp.problem, marg, {});
-  ASSERT_EQ(p_sep.blocks, p_grp.blocks);
-  ASSERT_FALSE(p_sep.empty());
-  const Eigen::MatrixXd I_sep = p_sep.L.transpose() * p_sep.L;
-  const Eigen::MatrixXd I_grp = p_grp.L.transpose() * p_grp.L;
-  EXPECT_LE((I_sep - I_grp).norm(), 1e-9 * I_sep.norm());
-  const Eigen::VectorXd g_sep = p_sep.L.transpose() * p_sep.r0;
-  const Eigen::VectorXd g_grp = p_grp.L.transpose() * p_grp.r0;
-  EXPECT_LE((g_sep - g_grp).norm(), 1e-9 * (1.0 + g_sep.norm()));
+  for (int n_marg : {18, 1}) {
+    std::vector<bool> marg(sep.problem.num_blocks(), false);
+    for (int b = 0; b < n_marg; ++b) marg[b] = true;  // 18: poses 0-9, node 0, poses 10-14
+    const LinearPrior p_sep = Marginalize(sep.problem, marg, {});
+    const LinearPrior p_grp = Marginalize(grp.problem, marg, {});
+    ASSERT_EQ(p_sep.blocks, p_grp.blocks);
+    ASSERT_FALSE(p_sep.empty());
+    ASSERT_EQ(p_sep.L.rows(), p_grp.L.rows());
+    ASSERT_EQ(p_sep.L.cols(), p_grp.L.cols());
+    EXPECT_EQ((p_sep.L - p_grp.L).cwiseAbs().maxCoeff(), 0.0) << n_marg;
+    EXPECT_EQ((p_sep.r0 - p_grp.r0).cwiseAbs().maxCoeff(), 0.0) << n_marg;
+    EXPECT_EQ(p_sep.dropped_eigenvalues, p_grp.dropped_eigenvalues);
+    // And the information is the problem's (not all zeros): the first pose's prior of 1e-4.
+    EXPECT_GT((p_grp.L.transpose() * p_grp.L).norm(), 1.0);
+  }
 }
 
 // 20 poses, every epoch's 3 readings in one epoch factor without biases (blocks: the two poses
