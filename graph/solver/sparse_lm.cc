@@ -87,7 +87,7 @@ bool SparseLm::Reset(const Problem& problem) {
       analysed_ = true;
       ++symbolic_analyses_;
     }
-    BuildScatter();
+    BuildScatter(/*pattern_kept=*/reused);
   }
   BuildUnits();
   jac_buf_.resize(static_cast<size_t>(max_rows_) * max_cols_);
@@ -101,6 +101,9 @@ bool SparseLm::Reset(const Problem& problem) {
     }
     std::vector<size_t>().swap(start_);
     std::vector<size_t>().swap(fill_);
+    std::vector<int>().swap(old_key_);
+    std::vector<int>().swap(old_scatter_ptr_);
+    std::vector<int>().swap(old_scatter_);
     analysed_ = false;
   }
   return reused;
@@ -249,14 +252,26 @@ void SparseLm::BuildLayout() {
 // Scatter map: for each of term t's block pairs (i, j) with block(i) <= block(j), in (i, j)
 // order, where block i's rows start within each column of block j (the lower pairs are not
 // stored: Linearize skips them by the same test). term_key_ records the terms it is for.
-void SparseLm::BuildScatter() {
+// pattern_kept: H's layout is the previous map's, whose entries are a function of a term's key
+// (blocks, groups) only; a term whose key equals the previous map's term at the same index
+// (the window slid by whole epochs: all but the terms where a reading was dropped, a fix
+// entered or left) copies its entries instead of searching them.
+void SparseLm::BuildScatter(bool pattern_kept) {
   const Problem& p = *problem_;
   ++scatter_builds_;
+  old_key_.swap(term_key_);
+  old_scatter_ptr_.swap(scatter_ptr_);
+  old_scatter_.swap(scatter_);
+  if (!pattern_kept) old_scatter_ptr_.clear();
+  const int old_terms = old_scatter_ptr_.empty() ? 0 : static_cast<int>(old_scatter_ptr_.size()) - 1;
   term_key_.clear();
   scatter_ptr_.assign(p.num_terms() + 1, 0);
+  copy_from_.assign(p.num_terms(), 0);
+  size_t old_k = 0;  // term t's key in old_key_ (while t < old_terms)
   for (int t = 0; t < p.num_terms(); ++t) {
     const int m = p.term_size(t);
     const int* tb = p.term_blocks(t);
+    const size_t k0 = term_key_.size();
     term_key_.push_back(m);
     term_key_.insert(term_key_.end(), tb, tb + m);
     const GroupedCostFunction* gc = p.grouped(t);
@@ -264,20 +279,39 @@ void SparseLm::BuildScatter() {
     for (int u = 0; gc != nullptr && u < gc->num_groups(); ++u) {
       term_key_.push_back(static_cast<int>(gc->group(u).block_mask));
     }
+    if (t < old_terms) {
+      const size_t len = term_key_.size() - k0;
+      const int om = old_key_[old_k];
+      const size_t old_len = 2 + om + std::max(0, old_key_[old_k + 1 + om]);
+      copy_from_[t] = len == old_len && std::equal(term_key_.begin() + k0, term_key_.end(),
+                                                   old_key_.begin() + old_k);
+      old_k += old_len;
+    }
     int upper = 0;
-    ForEachUnit(p, t, p.cost(t)->num_residuals(), [&](int, int, const auto& in) {
-      for (int i = 0; i < m; ++i) {
-        for (int j = 0; j < m; ++j) upper += in(i) && in(j) && tb[i] <= tb[j];
-      }
-    });
+    if (copy_from_[t]) {
+      upper = old_scatter_ptr_[t + 1] - old_scatter_ptr_[t];
+    } else {
+      ForEachUnit(p, t, p.cost(t)->num_residuals(), [&](int, int, const auto& in) {
+        for (int i = 0; i < m; ++i) {
+          for (int j = 0; j < m; ++j) upper += in(i) && in(j) && tb[i] <= tb[j];
+        }
+      });
+    }
     scatter_ptr_[t + 1] = scatter_ptr_[t] + upper;
   }
   ReserveHuge(&scatter_, scatter_ptr_.back());
   scatter_.resize(scatter_ptr_.back());
+  scatter_terms_searched_ = 0;
   for (int t = 0; t < p.num_terms(); ++t) {
+    int* sc = scatter_.data() + scatter_ptr_[t];
+    if (copy_from_[t]) {
+      std::copy(old_scatter_.begin() + old_scatter_ptr_[t],
+                old_scatter_.begin() + old_scatter_ptr_[t + 1], sc);
+      continue;
+    }
+    ++scatter_terms_searched_;
     const int m = p.term_size(t);
     const int* tb = p.term_blocks(t);
-    int* sc = scatter_.data() + scatter_ptr_[t];
     ForEachUnit(p, t, p.cost(t)->num_residuals(), [&](int, int, const auto& in) {
       for (int i = 0; i < m; ++i) {
         if (!in(i)) continue;
@@ -289,6 +323,10 @@ void SparseLm::BuildScatter() {
         }
       }
     });
+  }
+  if (!keep_for_reuse_) {  // a one-shot solver: no previous map to copy from next time
+    std::vector<int>().swap(old_scatter_);
+    std::vector<unsigned char>().swap(copy_from_);
   }
 }
 

@@ -88,6 +88,9 @@ class SparseLm {
   // structure differed from the last one analysed), and scatter maps built.
   int symbolic_analyses() const { return symbolic_analyses_; }
   int scatter_builds() const { return scatter_builds_; }
+  // Of the last scatter map built, the terms whose entries were searched (the others were
+  // copied from the previous map: same key at the same index, the pattern kept).
+  int scatter_terms_searched() const { return scatter_terms_searched_; }
 
   // Minimises from the blocks' current values; leaves the solution in them.
   SparseLmSummary Solve(const SparseLmOptions& options);
@@ -150,7 +153,7 @@ class SparseLm {
   // scalar layout and the symbolic analysis from offset_/nbr_ptr_/nbr_; the scatter map.
   void BlockPattern(const Problem& p, std::vector<int>* nbr_ptr, std::vector<int>* nbr);
   void BuildLayout();
-  void BuildScatter();
+  void BuildScatter(bool pattern_kept);
   bool SameTerms(const Problem& p) const;  // the terms' block lists equal term_key_'s
 
   const Problem* problem_ = nullptr;
@@ -168,8 +171,12 @@ class SparseLm {
   std::vector<size_t> start_, fill_;
   bool analysed_ = false;
   bool keep_for_reuse_ = false;
-  int symbolic_analyses_ = 0, scatter_builds_ = 0;
+  int symbolic_analyses_ = 0, scatter_builds_ = 0, scatter_terms_searched_ = 0;
   std::vector<int> scatter_ptr_, scatter_;  // per term, the offsets of its upper block pairs
+  // BuildScatter(): the previous key and map (terms unchanged at their index copy their
+  // entries) and per term whether it did.
+  std::vector<int> old_key_, old_scatter_ptr_, old_scatter_;
+  std::vector<unsigned char> copy_from_;
   // Per term its units (Linearize's loop: the term, or each group of a grouped term), read once
   // per Reset() instead of through GroupedCostFunction::group() per linearisation; only with
   // keep_for_reuse (empty: Linearize asks the groups).

@@ -283,6 +283,62 @@ TEST(SparseLm, ResetOnAChangedStructureAnalysesAgain) {
   ExpectSolvesTheNormalEquations(again, "one-shot solver after Reset");
 }
 
+// The window's case: Reset() onto a problem with the same block pattern whose term list differs
+// from the last one only at some indices (a reading dropped: a term on fewer blocks; another
+// term on a pair already coupled). The terms whose key is unchanged at their index copy their
+// scatter entries, the others search theirs, and the solve is a fresh solver's bit for bit.
+// Random structures: 8 seeds, each a chain with 1-3 extra terms on coupled pairs, Reset onto
+// a variant with some of them moved, removed or split.
+TEST(SparseLm, ResetWithAFewTermsChangedCopiesTheRestOfTheScatterMap) {
+  for (std::uint32_t seed = 1; seed <= 8; ++seed) {
+    std::mt19937 rng(100 + seed);
+    const int n = 12 + static_cast<int>(rng() % 8);
+    auto pair_term = [&] {
+      const int b = static_cast<int>(rng() % (n - 1));
+      return rng() % 2 ? std::vector<int>{b, b + 1} : std::vector<int>{b + 1, b};
+    };
+    std::vector<std::vector<int>> extra_a, extra_b;
+    for (int k = 0; k < 3; ++k) extra_a.push_back(pair_term());
+    extra_b = extra_a;
+    extra_b[rng() % 3] = pair_term();                              // another pair (coupled)
+    extra_b[rng() % 3] = {static_cast<int>(rng() % n)};            // a term on one block only
+    LinearProblem a, b, reference;
+    MakeLinear(seed, n, &a, extra_a);
+    MakeLinear(seed + 50, n, &b, extra_b);
+    MakeLinear(seed + 50, n, &reference, extra_b);
+    SparseLm lm(a.problem, /*keep_for_reuse=*/true);
+    ASSERT_TRUE(lm.Solve(Exact()).usable);
+    const bool same_terms = extra_a == extra_b;
+    EXPECT_TRUE(lm.Reset(b.problem)) << seed;  // the chain's pairs cover every extra term
+    EXPECT_EQ(lm.symbolic_analyses(), 1) << seed;
+    EXPECT_EQ(lm.scatter_builds(), same_terms ? 1 : 2) << seed;
+    int changed = 0;
+    for (int k = 0; k < 3; ++k) changed += extra_a[k] != extra_b[k];
+    if (!same_terms) EXPECT_EQ(lm.scatter_terms_searched(), changed) << seed;
+    const SparseLmSummary s = lm.Solve(Exact());
+    ASSERT_TRUE(s.usable) << s.message;
+    SparseLm fresh(reference.problem);
+    const SparseLmSummary f = fresh.Solve(Exact());
+    EXPECT_EQ(s.iterations, f.iterations) << seed;
+    EXPECT_EQ(s.final_cost, f.final_cost) << seed;
+    EXPECT_EQ(Values(b), Values(reference)) << seed;  // bit for bit
+    ExpectSolvesTheNormalEquations(b, "a few terms changed");
+    std::vector<Eigen::MatrixXd> cov, cov_fresh;
+    ASSERT_TRUE(lm.Marginals(&cov));
+    ASSERT_TRUE(fresh.Marginals(&cov_fresh));
+    for (size_t k = 0; k < cov.size(); ++k) EXPECT_EQ(cov[k], cov_fresh[k]) << seed << " " << k;
+    // And back onto a's structure: the changed terms search again, the solve is a's.
+    LinearProblem a2, a_ref;
+    MakeLinear(seed + 90, n, &a2, extra_a);
+    MakeLinear(seed + 90, n, &a_ref, extra_a);
+    EXPECT_TRUE(lm.Reset(a2.problem));
+    ASSERT_TRUE(lm.Solve(Exact()).usable);
+    SparseLm fresh_a(a_ref.problem);
+    ASSERT_TRUE(fresh_a.Solve(Exact()).usable);
+    EXPECT_EQ(Values(a2), Values(a_ref)) << seed;
+  }
+}
+
 // r1 = 10 (y - x^2), r2 = 1 - x: Rosenbrock's function, minimum 0 at (1, 1), from (-1.2, 1).
 class RosenbrockTerm final : public ceres::SizedCostFunction<2, 1, 1> {
  public:
