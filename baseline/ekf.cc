@@ -502,13 +502,20 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
   rules.drop_saturated = options.drop_saturated;
   rules.squal_min = options.min_squal;
   rules.squal_drop = true;
+  rules.squal_relative = options.squal_relative;
+  rules.squal_level_readings = options.squal_level_readings;
+  // The levels every estimator sees before epoch k: the tracker has observed epochs 0..k-1.
+  SqualLevelTracker squal_levels(rules.squal_level_readings);
+  int squal_observed = 0;
   auto count_update = [&](int k) {
+    while (UsesSqualLevel(rules) && squal_observed < k) squal_levels.Observe(epochs[squal_observed++]);
     used.clear();
     z.clear();
     for (int i = 0; i < num_sensors; ++i) {
       const OfsReading& r = epochs[k].readings[i];
       const ReadingUse use =
-          ClassifyReading(r, rules, rig.sensors[i], rig.limits, epochs[k].t - epochs[k - 1].t);
+          ClassifyReading(r, rules, rig.sensors[i], rig.limits, epochs[k].t - epochs[k - 1].t,
+                          squal_levels.Level(i));
       if (use == ReadingUse::kEmpty) continue;
       if (use == ReadingUse::kOutOfRange) {
         ++sum.readings_out_of_range;

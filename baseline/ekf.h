@@ -121,6 +121,11 @@ struct EkfOptions {
   double count_sigma = 0.0;  // counts
   // Readings with squal < min_squal are left out (0: keep all; logs without squal keep all).
   int min_squal = 0;
+  // The relative SQUAL rule (core/reading_use.h ReadingRules::squal_relative, the smoother's
+  // option of that name): left out below this fraction of the sensor's recent median SQUAL over
+  // squal_level_readings readings. 0: off.
+  double squal_relative = 0.0;
+  int squal_level_readings = 100;
   // Leave out a reading with a count at -128 or +127 (8-bit register saturated). Only right when
   // each row is one register read (DESIGN.md "Files"). Default on, as the smoother's
   // drop_saturated (until issue 18 off: the two estimators then saw different readings).

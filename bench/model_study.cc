@@ -1,6 +1,7 @@
 // The smoother's model defaults chosen by held-out fixes (issue 14, docs/model_study.md).
 //
 //   bench_model_study [--seeds N] [--phase phase1|phase2|both] [--folds K] [--contiguous]
+//                     [--squal-uninformative]
 //                     [--config NAME:KEY=VALUE,KEY=VALUE]...
 //                     [--ekf NAME:KEY=VALUE,...]... [--pm NAME:KEY=VALUE,...]...
 //
@@ -16,6 +17,8 @@
 //
 // --contiguous: contiguous folds instead of interleaved (each held-out block is an outage of 1/K
 // of the run: the score of what a model does without fixes).
+// --squal-uninformative: the simulator's SQUAL does not see the bursts of lost counts
+// (sim::SimConfig::squal_uninformative): the robustness check of the SQUAL rules.
 // --ekf and --pm add rows for the EKF's model (baseline/ekf.h options, KEY one of EkfKeys()
 // below; "NAME:" alone takes the defaults): --ekf runs EKF+RTS, --pm the same model as a factor
 // graph solved by sparse LM (graph/process_model_smoother.h, the MAP smoother of that model:
@@ -171,6 +174,7 @@ int Main(int argc, char** argv) {
   int seeds = 5, folds = 5;
   std::string phase = "both";
   eval::FoldScheme scheme = eval::FoldScheme::kInterleaved;
+  bool squal_uninformative = false;
   std::vector<Config> configs = {Config{"default", {}}};
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -181,6 +185,8 @@ int Main(int argc, char** argv) {
     } else if (a == "--contiguous") {
       // Contiguous folds: each held-out block is a camera outage of 1/K of the run.
       scheme = eval::FoldScheme::kContiguous;
+    } else if (a == "--squal-uninformative") {
+      squal_uninformative = true;
     } else if (a == "--phase" && i + 1 < argc) {
       phase = argv[++i];
     } else if (a == "--config" && i + 1 < argc) {
@@ -196,7 +202,7 @@ int Main(int argc, char** argv) {
     } else {
       std::fprintf(stderr,
                    "usage: bench_model_study [--seeds N] [--phase phase1|phase2|both] "
-                   "[--folds K] [--contiguous] [--config NAME:KEY=VALUE,...]... [--ekf NAME:KEY=VALUE,...]... "
+                   "[--folds K] [--contiguous] [--squal-uninformative] [--config NAME:KEY=VALUE,...]... [--ekf NAME:KEY=VALUE,...]... "
                    "[--pm NAME:KEY=VALUE,...]... [--window NAME:KEY=VALUE,...]...\n");
       return 2;
     }
@@ -226,6 +232,7 @@ int Main(int argc, char** argv) {
       sim::SimConfig sc;
       sc.scenario = sim::ParseScenario(ph);
       sc.seed = static_cast<std::uint64_t>(seed);
+      sc.squal_uninformative = squal_uninformative;
       const sim::SimRun run = sim::Simulate(sc);
       const std::vector<CameraFix> fixes = research::FixesInSpan(run.ofs, run.camera);
       const double guard = 1.5 * MedianSpacing(fixes);

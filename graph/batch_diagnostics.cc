@@ -200,12 +200,15 @@ void Diagnostics(const BatchGraph& bg, const Rig& rig, const OfsLog& log,
   // OFS gaps: epochs where no sensor reading entered the graph (the motion model and the fixes
   // carry the pose there).
   double gap_s = 0.0;
+  const size_t n_sq = log.epochs.empty() ? 0 : log.epochs.front().readings.size();
+  const std::vector<int> squal_levels = SqualLevels(log.epochs, n_sq, builder.rules());
   for (int k = 1; k < n_epochs; ++k) {
     bool has = false;
     const std::vector<OfsReading>& rs = log.epochs[k].readings;
     for (size_t i = 0; i < rs.size(); ++i) {
       has = has || IsUsed(ClassifyReading(rs[i], builder.rules(), builder.rig().sensors[i],
-                                          builder.rig().limits, t[k] - t[k - 1]));
+                                          builder.rig().limits, t[k] - t[k - 1],
+                                          SqualLevelAt(squal_levels, k, i, n_sq)));
     }
     if (has) continue;
     ++result->epochs_no_reading;

@@ -278,10 +278,12 @@ BatchSmootherResult BatchSmoother::SolveOrdered(const Rig& rig, const OfsLog& lo
   // of one sensor integrated into the guess turned it by 180 deg, and the solve from there
   // ended in a wrong minimum (docs/reliability.md, fault "saturation 2 s").
   // Readings across a time gap and out of range are left out of it the same way.
+  const size_t n_sq = log.epochs.empty() ? 0 : log.epochs.front().readings.size();
+  const std::vector<int> squal_levels = SqualLevels(log.epochs, n_sq, builder.rules());
   auto use_of = [&](size_t k, size_t i) {
     const double dt = k > 0 ? log.epochs[k].t - log.epochs[k - 1].t : 0.0;
     return ClassifyReading(log.epochs[k].readings[i], builder.rules(), rig.sensors[i],
-                           rig.limits, dt);
+                           rig.limits, dt, SqualLevelAt(squal_levels, k, i, n_sq));
   };
   bool any_excluded = false;
   for (size_t k = 0; k < log.epochs.size(); ++k) {

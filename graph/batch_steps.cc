@@ -38,6 +38,12 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
     guess[k].ToArray(x);
     bg->pose.push_back(g.AddState(StateKind::kPose, x, t[k]));
   }
+  // The relative SQUAL rule's level of each sensor at each epoch (core/reading_use.h).
+  const size_t n_sq = log.epochs.empty() ? 0 : log.epochs.front().readings.size();
+  const std::vector<int> squal_levels = SqualLevels(log.epochs, n_sq, builder.rules());
+  auto level_at = [&](int k) -> const int* {
+    return squal_levels.empty() ? nullptr : squal_levels.data() + k * n_sq;
+  };
   if (o.bias_model != BiasModel::kNone) {
     // One node per slot that an epoch reads (slot 0 always): none across a time gap, where
     // the random walk between the nodes either side spans the gap.
@@ -53,7 +59,8 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
       for (int k = 1; k < n_epochs; ++k) {
         std::vector<double>& d = travelled[bg->node_of(t[k])];
         for (int i = 0; i < n_sensors; ++i) {
-          d[i] += builder.ReadingDistance(log.epochs[k].readings[i], i, t[k] - t[k - 1]);
+          d[i] += builder.ReadingDistance(log.epochs[k].readings[i], i, t[k] - t[k - 1],
+                                          SqualLevelAt(squal_levels, k, i, n_sq));
         }
       }
     }
@@ -79,10 +86,10 @@ void Build(const GraphBuilder& builder, const OfsLog& log, const std::vector<Cam
     const int before = tally.used;
     if (bg->rig.empty()) {
       builder.AddEpochReadings(&g, log.epochs[k], t[k] - t[k - 1], bg->pose[k - 1], bg->pose[k],
-                               node, &tally, &chain);
+                               node, &tally, &chain, level_at(k));
     } else {
       builder.AddRigReadings(&g, log.epochs[k], t[k] - t[k - 1], bg->pose[k - 1], bg->pose[k],
-                             node, bg->rig, &tally);
+                             node, bg->rig, &tally, level_at(k));
     }
     for (const RemainderChain::Created& c : chain.created) {
       remainders[c.at_start ? k - 1 : k].push_back(c.id);

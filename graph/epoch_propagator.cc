@@ -24,9 +24,12 @@ EpochPropagator::EpochPropagator(const Rig& rig, const BatchSmootherOptions& opt
 }
 
 PropagationState EpochPropagator::Initial(double t, const Eigen::Vector3d& mean,
-                                          const Eigen::Vector3d& sigma) const {
+                                          const Eigen::Vector3d& sigma,
+                                          const OfsEpoch* first) const {
   PropagationState st;
   st.t = t;
+  st.squal = SqualLevelTracker(rules_.squal_level_readings);
+  if (first != nullptr && UsesSqualLevel(rules_)) st.squal.Observe(*first);
   st.T_GB = SE2d(mean(0), mean(1), mean(2));
   st.cov = sigma.cwiseAbs2().asDiagonal();
   const int nb = bias_size();
@@ -85,7 +88,7 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
     const double a = use_k_ ? turn_loss(theta) : 0.0;
     for (int i = 0; i < static_cast<int>(e.readings.size()) && i < n_sensors_; ++i) {
       const OfsReading& r = e.readings[i];
-      const ReadingUse use = ClassifyReading(r, rules_, sensors_[i], limits_, dt);
+      const ReadingUse use = ClassifyReading(r, rules_, sensors_[i], limits_, dt, st->squal.Level(i));
       if (!IsUsed(use)) continue;
       const double sigma = count_sigma_ * SigmaFactor(use, rules_);
       const double w = 1.0 / (sigma * sigma);
@@ -215,13 +218,15 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
       }
       if (use_s_) {
         st->cov_bias.diagonal().segment(k, 2).array() += ScaleRandomWalkVariance(
-            o_, dt, ReadingDistance(e.readings[i], sensors_[i], rules_, limits_, dt));
+            o_, dt,
+            ReadingDistance(e.readings[i], sensors_[i], rules_, limits_, dt, st->squal.Level(i)));
         k += 2;
       }
       if (use_k_) st->cov_bias(k, k) += o_.bias_rw_sigma_turn_loss * o_.bias_rw_sigma_turn_loss * dt;
     }
   }
   st->t = e.t;
+  if (UsesSqualLevel(rules_)) st->squal.Observe(e);
   st->T_GB = T_prev * step;
   st->cov = 0.5 * (P + P.transpose());
   st->vel_B = xi / dt;

@@ -25,6 +25,10 @@ struct PropagationState {
   Eigen::VectorXd bias;
   Eigen::MatrixXd cov_bias;       // bias x bias
   Eigen::MatrixXd cov_pose_bias;  // 3 x bias
+  // The sensors' SQUAL levels (the relative SQUAL rule, core/reading_use.h) after the epochs
+  // propagated so far: the level the next epoch's readings are classified with. Untouched when
+  // the rule is off.
+  SqualLevelTracker squal;
 };
 
 // Dead reckoning of one OFS epoch with the current bias estimate: what is published between
@@ -52,9 +56,11 @@ class EpochPropagator {
   TrajectoryPoint Propagate(const OfsEpoch& e, PropagationState* state) const;
   // Length of PropagationState::bias for this rig and bias model.
   int bias_size() const { return n_sensors_ * per_sensor_; }
-  // The first epoch's state: the first-pose prior and the zero-mean bias priors.
-  PropagationState Initial(double t, const Eigen::Vector3d& mean,
-                           const Eigen::Vector3d& sigma) const;
+  // The first epoch's state: the first-pose prior and the zero-mean bias priors. first: that
+  // epoch (its SQUAL enters the levels, as the batch's; null: none).
+  PropagationState Initial(double t, const Eigen::Vector3d& mean, const Eigen::Vector3d& sigma,
+                           const OfsEpoch* first = nullptr) const;
+  const ReadingRules& rules() const { return rules_; }
 
  private:
   BatchSmootherOptions o_;

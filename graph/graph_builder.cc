@@ -107,9 +107,10 @@ GraphBuilder::GraphBuilder(const Rig& rig, const BatchSmootherOptions& options,
   camera_loss_ = MakeLoss(o_.camera_loss, o_.camera_loss_scale);
 }
 
-bool GraphBuilder::Admit(const OfsReading& r, int i, double dt, ReadingTally* tally,
-                         ReadingUse* use) const {
-  *use = ClassifyReading(r, rules_, rig_.sensors[i], rig_.limits, dt);
+bool GraphBuilder::Admit(const OfsReading& r, int i, double dt, const int* squal_level,
+                         ReadingTally* tally, ReadingUse* use) const {
+  *use = ClassifyReading(r, rules_, rig_.sensors[i], rig_.limits, dt,
+                         squal_level != nullptr ? squal_level[i] : -1);
   switch (*use) {
     case ReadingUse::kEmpty:
       ++tally->empty;
@@ -155,7 +156,7 @@ StateId GraphBuilder::AddRemainder(FactorGraph* g, int i, double t) const {
 
 void GraphBuilder::AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
                                const BiasNodeIds* node, ReadingTally* tally,
-                               RemainderChain* chain) const {
+                               RemainderChain* chain, const int* squal_level) const {
   const int n_sensors = static_cast<int>(e.readings.size());
   if (quantised()) {
     if (chain == nullptr) throw std::logic_error("GraphBuilder: count_noise quantised, no chain");
@@ -165,7 +166,7 @@ void GraphBuilder::AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, Sta
   for (int i = 0; i < n_sensors; ++i) {
     const OfsReading& r = e.readings[i];
     ReadingUse use;
-    if (!Admit(r, i, dt, tally, &use)) {
+    if (!Admit(r, i, dt, squal_level, tally, &use)) {
       if (quantised()) chain->last[i] = -1;  // the chain ends: the next remainder is unknown
       continue;
     }
@@ -198,9 +199,9 @@ void GraphBuilder::AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, Sta
 
 void GraphBuilder::AddEpochReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a,
                                     StateId b, const BiasNodeIds* node, ReadingTally* tally,
-                                    RemainderChain* chain) const {
+                                    RemainderChain* chain, const int* squal_level) const {
   if (quantised()) {
-    AddReadings(g, e, dt, a, b, node, tally, chain);
+    AddReadings(g, e, dt, a, b, node, tally, chain, squal_level);
     return;
   }
   constexpr int kMax = factors::OfsEpochCost::kMaxReadings;
@@ -219,7 +220,7 @@ void GraphBuilder::AddEpochReadings(FactorGraph* g, const OfsEpoch& e, double dt
   for (int i = 0; i < static_cast<int>(e.readings.size()); ++i) {
     const OfsReading& r = e.readings[i];
     ReadingUse use;
-    if (!Admit(r, i, dt, tally, &use)) continue;
+    if (!Admit(r, i, dt, squal_level, tally, &use)) continue;
     used[n_used++] = {i, 2 * i + (use == ReadingUse::kUsed ? 0 : 1), Eigen::Vector2d(r.dx, r.dy)};
     AppendBias(node, i, states, &n_states);
     if (n_used == kMax) flush();
@@ -229,7 +230,8 @@ void GraphBuilder::AddEpochReadings(FactorGraph* g, const OfsEpoch& e, double dt
 
 void GraphBuilder::AddRigReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a,
                                   StateId b, const BiasNodeIds* node,
-                                  const std::vector<StateId>& rig, ReadingTally* tally) const {
+                                  const std::vector<StateId>& rig, ReadingTally* tally,
+                                  const int* squal_level) const {
   if (quantised()) {
     throw InputError("self-calibration: option count_noise quantised is not supported (the rig "
                      "count factors have no remainder states; use white)");
@@ -237,7 +239,7 @@ void GraphBuilder::AddRigReadings(FactorGraph* g, const OfsEpoch& e, double dt, 
   for (int i = 0; i < static_cast<int>(e.readings.size()); ++i) {
     const OfsReading& r = e.readings[i];
     ReadingUse use;
-    if (!Admit(r, i, dt, tally, &use)) continue;
+    if (!Admit(r, i, dt, squal_level, tally, &use)) continue;
     StateId states[6] = {a, b, -1, -1, -1, -1};
     int n = 2;
     AppendBias(node, i, states, &n);
@@ -276,8 +278,8 @@ FactorId GraphBuilder::AddPosePrior(FactorGraph* g, StateId pose, const PosePrio
 }
 
 double ReadingDistance(const OfsReading& r, const OfsSensor& sensor, const ReadingRules& rules,
-                       const PlausibilityLimits& limits, double dt) {
-  if (!IsUsed(ClassifyReading(r, rules, sensor, limits, dt))) return 0.0;
+                       const PlausibilityLimits& limits, double dt, int squal_level) {
+  if (!IsUsed(ClassifyReading(r, rules, sensor, limits, dt, squal_level))) return 0.0;
   return std::hypot(r.dx, r.dy) * sensor.scale_m_per_count;
 }
 

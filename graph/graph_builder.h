@@ -97,7 +97,7 @@ PosePrior FirstPosePrior(const BatchSmootherOptions& o, const Eigen::Vector3d& g
 // The distance a reading of `sensor` over dt says it moved, m, when ClassifyReading uses it;
 // else 0.
 double ReadingDistance(const OfsReading& r, const OfsSensor& sensor, const ReadingRules& rules,
-                       const PlausibilityLimits& limits, double dt);
+                       const PlausibilityLimits& limits, double dt, int squal_level = -1);
 // Variance of the scale error's random walk over dt seconds in which the sensor travelled
 // travelled_m metres: bias_rw_sigma_scale^2 dt + bias_rw_sigma_scale_per_m^2 travelled_m (lost
 // counts happen in motion). The bias nodes' random walk and the propagator's growth.
@@ -155,10 +155,11 @@ class GraphBuilder {
   // b, with the bias states of `node` (null for BiasModel::kNone). count_noise quantised: the
   // factors of factors/ofs_quantised_count_factor.h on `chain`'s remainders (a new remainder
   // state per used reading, with its prior; chain required: std::logic_error without); white:
-  // factors/ofs_count_factor.h, chain unused.
+  // factors/ofs_count_factor.h, chain unused. squal_level: per sensor, its SQUAL level at e
+  // (core/reading_use.h SqualLevelTracker, the relative SQUAL rule); null: unknown.
   void AddReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
                    const BiasNodeIds* node, ReadingTally* tally,
-                   RemainderChain* chain = nullptr) const;
+                   RemainderChain* chain = nullptr, const int* squal_level = nullptr) const;
   bool quantised() const { return o_.count_noise == CountNoise::kQuantised; }
   // The same readings (same rules, same tally) as epoch factors (factors/ofs_epoch_factor.h):
   // one FactorKind::kOfsEpoch factor for up to three used readings, the robust loss applied per
@@ -167,13 +168,13 @@ class GraphBuilder {
   // with `chain` (one factor per reading: each has remainder states of its own).
   void AddEpochReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
                         const BiasNodeIds* node, ReadingTally* tally,
-                        RemainderChain* chain = nullptr) const;
+                        RemainderChain* chain = nullptr, const int* squal_level = nullptr) const;
   // Self-calibration (calib/self_calibration.h): the same readings (same rules, tally, sigma
   // and loss as AddReadings) as count factors that also read their sensor's rig state rig[i]
   // (StateKind::kRig; factors/rig_ofs_count_factor.h, the handedness of rig()'s sensor i).
   void AddRigReadings(FactorGraph* g, const OfsEpoch& e, double dt, StateId a, StateId b,
                       const BiasNodeIds* node, const std::vector<StateId>& rig,
-                      ReadingTally* tally) const;
+                      ReadingTally* tally, const int* squal_level = nullptr) const;
   // The constant-twist factor over poses a, b, c (dt_ab, dt_bc); -1 when disabled or when
   // either interval is a time gap (longer than the rig's limits.max_gap_s: AddGap instead).
   // used_ab, used_bc: the sensor readings used on each interval (ReadingTally::used of its
@@ -197,8 +198,8 @@ class GraphBuilder {
                           const std::vector<double>* travelled_m = nullptr) const;
   // The distance reading r of sensor i over dt moved, m, when the graph uses it; else 0 (what
   // travelled_m sums).
-  double ReadingDistance(const OfsReading& r, int i, double dt) const {
-    return graph::ReadingDistance(r, rig_.sensors[i], rules_, rig_.limits, dt);
+  double ReadingDistance(const OfsReading& r, int i, double dt, int squal_level = -1) const {
+    return graph::ReadingDistance(r, rig_.sensors[i], rules_, rig_.limits, dt, squal_level);
   }
   // Camera factor of `fix` on pose a (placement on an epoch) or between a and b (interpolated).
   // tag: the caller's reference. Throws InputError naming `fix_name` when its covariance is not
@@ -229,7 +230,8 @@ class GraphBuilder {
   // count_noise quantised: a remainder state of sensor i at time t with its prior N(0, 1/12).
   StateId AddRemainder(FactorGraph* g, int i, double t) const;
   // ClassifyReading of sensor i's reading, counted in the tally; whether it is used.
-  bool Admit(const OfsReading& r, int i, double dt, ReadingTally* tally, ReadingUse* use) const;
+  bool Admit(const OfsReading& r, int i, double dt, const int* squal_level, ReadingTally* tally,
+             ReadingUse* use) const;
   // The states of sensor i's reading's bias (appended to *states).
   static void AppendBias(const BiasNodeIds* node, int i, StateId* states, int* n);
 };

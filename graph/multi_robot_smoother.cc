@@ -63,6 +63,8 @@ void BuildRobot(const RobotInput& in, const BatchSmootherOptions& o, FactorGraph
     rg->pose.push_back(g->AddState(StateKind::kPose, x, rg->t[k]));
   }
   const double t_first = rg->t.front();
+  const size_t n_sq = in.rig.sensors.size();
+  const std::vector<int> squal_levels = SqualLevels(log.epochs, n_sq, builder.rules());
   if (o.bias_model != BiasModel::kNone) {
     for (int k = 0; k < n; ++k) {
       const int64_t j = BiasNodeIndex(rg->t[k], t_first, o.bias_dt_s);
@@ -75,7 +77,8 @@ void BuildRobot(const RobotInput& in, const BatchSmootherOptions& o, FactorGraph
       for (int k = 1; k < n; ++k) {
         std::vector<double>& d = travelled[rg->node_of(rg->t[k])];
         for (int i = 0; i < n_sensors; ++i) {
-          d[i] += builder.ReadingDistance(log.epochs[k].readings[i], i, rg->t[k] - rg->t[k - 1]);
+          d[i] += builder.ReadingDistance(log.epochs[k].readings[i], i, rg->t[k] - rg->t[k - 1],
+                                          SqualLevelAt(squal_levels, k, i, n_sq));
         }
       }
     }
@@ -94,7 +97,8 @@ void BuildRobot(const RobotInput& in, const BatchSmootherOptions& o, FactorGraph
     const BiasNodeIds* node = rg->nodes.empty() ? nullptr : &rg->nodes[rg->node_of(rg->t[k])];
     const int before = tally.used;
     builder.AddReadings(g, log.epochs[k], rg->t[k] - rg->t[k - 1], rg->pose[k - 1], rg->pose[k],
-                        node, &tally);
+                        node, &tally, nullptr,
+                        squal_levels.empty() ? nullptr : squal_levels.data() + k * n_sq);
     used[k] = tally.used - before;
   }
   for (int k = 1; k < n; ++k) {

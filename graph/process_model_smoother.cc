@@ -49,6 +49,9 @@ class Builder {
     rules_.drop_saturated = o.drop_saturated;
     rules_.squal_min = o.min_squal;
     rules_.squal_drop = true;
+    rules_.squal_relative = o.squal_relative;
+    rules_.squal_level_readings = o.squal_level_readings;
+    squal_levels_ = SqualLevels(ofs_.epochs, rig.sensors.size(), rules_);
   }
 
   void Build(int e0, ProcessModelSummary* sum);
@@ -89,6 +92,7 @@ class Builder {
   Eigen::MatrixXd pinv_all_;
   double count_sigma_ = 0.5;
   ReadingRules rules_;
+  std::vector<int> squal_levels_;  // the relative SQUAL rule's levels (core/reading_use.h)
   std::vector<EpochStates> ep_;
   std::vector<StateId> order_;
   size_t next_fix_ = 1;
@@ -103,7 +107,8 @@ void Builder::AddTwistAndCounts(int k, bool first, EpochStates* es, ProcessModel
   Eigen::VectorXd z(2 * n);
   for (int i = 0; i < n && k > 0; ++i) {
     const OfsReading& r = ofs_.epochs[k].readings[i];
-    const ReadingUse use = ClassifyReading(r, rules_, rig_.sensors[i], rig_.limits, dt);
+    const ReadingUse use = ClassifyReading(r, rules_, rig_.sensors[i], rig_.limits, dt,
+                                           SqualLevelAt(squal_levels_, k, i, n));
     if (!IsUsed(use)) continue;
     used.push_back(i);
     z.segment<2>(2 * i) << r.dx, r.dy;

@@ -99,13 +99,19 @@ TrajectoryPoint SlidingWindowSmoother::AddEpoch(const OfsEpoch& e) {
     first.pose = graph_.AddState(StateKind::kPose, x, e.t);
     first.cov = prior.sigma.cwiseAbs2().asDiagonal();
     first.has_cov = true;
-    prop_ = propagator_.Initial(e.t, prior.mean, prior.sigma);
+    prop_ = propagator_.Initial(e.t, prior.mean, prior.sigma, &e);
     pose_prior_factor_ = builder_.AddPosePrior(&graph_, first.pose, prior);
     if (o.bias_model != BiasModel::kNone) NodeFor(e.t);
     // The first row's counts cover an unknown interval: ignored, as in the batch smoother.
   } else {
     const double dt = e.t - epochs_.back().t;
     const BiasNodeIds* node = o.bias_model != BiasModel::kNone ? &NodeFor(e.t) : nullptr;
+    // The relative SQUAL rule's levels before e (the propagator's, which Propagate advances).
+    std::vector<int> squal_level;
+    if (UsesSqualLevel(builder_.rules())) {
+      for (int i = 0; i < n_sensors; ++i) squal_level.push_back(prop_.squal.Level(i));
+    }
+    const int* level = squal_level.empty() ? nullptr : squal_level.data();
     const TrajectoryPoint published = propagator_.Propagate(e, &prop_);
     Epoch cur;
     cur.t = e.t;
@@ -116,13 +122,14 @@ TrajectoryPoint SlidingWindowSmoother::AddEpoch(const OfsEpoch& e) {
     cur.has_cov = true;
     cur.vel_B = published.vel_B;
     ReadingTally tally;
-    builder_.AddReadings(&graph_, e, dt, epochs_.back().pose, cur.pose, node, &tally, &chain_);
+    builder_.AddReadings(&graph_, e, dt, epochs_.back().pose, cur.pose, node, &tally, &chain_,
+                         level);
     for (const RemainderChain::Created& c : chain_.created) {
       (c.at_start ? epochs_.back().remainders : cur.remainders).push_back(c.id);
     }
     chain_.created.clear();
     for (int i = 0; i < n_sensors; ++i) {
-      travelled_[i] += builder_.ReadingDistance(e.readings[i], i, dt);
+      travelled_[i] += builder_.ReadingDistance(e.readings[i], i, dt, level ? level[i] : -1);
     }
     cur.used = tally.used;
     stats_.readings_used += tally.used;

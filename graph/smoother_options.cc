@@ -153,6 +153,13 @@ std::vector<Field> MakeFields() {
       In(Int("squal_min", &O::squal_min, C::kNone,
              "readings with squal below are low quality; 0: off"),
          0, 256),
+      In(Dbl("squal_relative", &O::squal_relative, "", C::kNonNegative,
+             "readings with squal below this fraction of the sensor's recent median are low "
+             "quality; 0: off"),
+         0.0, 1.0),
+      In(Int("squal_level_readings", &O::squal_level_readings, C::kPositive,
+             "readings in the trailing median of squal_relative"),
+         2, 100000),
       Choice("squal_action", &O::squal_action, {"drop", "downweight"}, &ParseSqualAction,
              "what a low-quality reading gets"),
       Dbl("squal_sigma_factor", &O::squal_sigma_factor, "", C::kPositive,
@@ -334,6 +341,8 @@ ReadingRules ReadingRulesOf(const BatchSmootherOptions& o) {
   r.squal_min = o.squal_min;
   r.squal_drop = o.squal_action == SqualAction::kDrop;
   r.squal_sigma_factor = o.squal_sigma_factor;
+  r.squal_relative = o.squal_relative;
+  r.squal_level_readings = o.squal_level_readings;
   return r;
 }
 

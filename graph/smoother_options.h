@@ -99,6 +99,14 @@ struct BatchSmootherOptions {
   // kDownweight: its count sigma is multiplied by squal_sigma_factor. Default downweight.
   SqualAction squal_action = SqualAction::kDownweight;
   double squal_sigma_factor = 10.0;
+  // The relative SQUAL rule (core/reading_use.h): a reading whose squal is below squal_relative
+  // times its sensor's recent level (the median of its previous squal_level_readings SQUAL
+  // values, causal, so the batch, the window and the EKF decide alike) is low quality too,
+  // handled by squal_action. 0 disables it. It needs no SQUAL scale: a flat or absent SQUAL
+  // drops nothing, and a lasting change of level is followed within half the span. Cost: none
+  // measurable (O(1) per reading). Default 0 (docs/model_study.md "Relative SQUAL").
+  double squal_relative = 0.0;
+  int squal_level_readings = 100;
   // Readings equal to the 8-bit register limits (-128 or +127 on either axis) are saturated
   // (DESIGN.md "Files"): true drops them. Default true; at 100 Hz a real reading that large is
   // 6 cm in 10 ms, beyond the testbed's speed, so nothing valid is lost.

@@ -26,6 +26,8 @@ baseline::EkfOptions EkfWithSharedModel(const graph::BatchSmootherOptions& s,
   base.bias_scale_sigma0 = s.bias_prior_sigma_scale;
   base.bias_additive_rw = s.bias_rw_sigma_additive;
   base.min_squal = s.squal_min;
+  base.squal_relative = s.squal_relative;
+  base.squal_level_readings = s.squal_level_readings;
   return base;
 }
 
@@ -80,6 +82,9 @@ std::vector<ModelSetting> CompareModels(const graph::BatchSmootherOptions& s,
   shared("bias_rw_sigma_additive", "bias_additive_rw", e.bias_additive_rw, json(),
          "no bias state");
   shared("squal_min", "min_squal", e.min_squal, json(), "no SQUAL rule");
+  shared("squal_relative", "squal_relative", e.squal_relative, json(), "no SQUAL rule");
+  shared("squal_level_readings", "squal_level_readings", e.squal_level_readings, json(),
+         "no SQUAL rule");
   {
     // The EKF's scale walk has no distance term: state the speed at which the two agree.
     ModelSetting m = FromRegistry("bias_rw_sigma_scale", sj);

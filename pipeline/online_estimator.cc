@@ -134,7 +134,7 @@ TrajectoryPoint OnlineEstimator::AddEpoch(const OfsEpoch& e) {
       mean = *o.initial_pose_GB;
       sigma << o.initial_pose_sigma_xy, o.initial_pose_sigma_xy, o.initial_pose_sigma_yaw;
     }
-    state_ = propagator_.Initial(e.t, mean, sigma);
+    state_ = propagator_.Initial(e.t, mean, sigma, &e);
     p.t = e.t;
     p.T_GB = state_.T_GB;
     p.cov = state_.cov;

@@ -314,7 +314,8 @@ SimRun Simulate(const SimConfig& config) {
       }
       run.drifted_counts[k][i] = inc;
       // SQUAL: the chip's count of surface features; lower when it tracks badly.
-      const double squal = st.squal_base - 200.0 * loss_mean + 2.0 * normal(squal_rng);
+      const double squal = st.squal_base - (config.squal_uninformative ? 0.0 : 200.0 * loss_mean) +
+                           2.0 * normal(squal_rng);
       OfsReading& r = run.ofs.epochs[k].readings[i];
       if (!r.valid) {
         st.acc.setZero();  // no reading: the motion of this interval is lost, remainder too

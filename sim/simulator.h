@@ -92,6 +92,11 @@ struct SimConfig {
   LostCountParams lost;
   ScaleDriftParams scale;
   AdditiveDriftParams additive;
+  // SQUAL uninformative: it stays at the sensor's base level (plus its noise) whatever the
+  // tracking, so the bursts of lost counts show in no SQUAL (a chip or an outside log whose SQUAL
+  // does not track bad readings: the robustness check of the SQUAL rules, docs/model_study.md).
+  // Default false: SQUAL falls with the loss fraction (-200 per unit, ~5 in a burst).
+  bool squal_uninformative = false;
   // OFS integration sub-steps per epoch (Simpson's rule on the exact sensor velocity).
   int substeps = 20;
   // Drift strength: multiplies the chosen drift mechanism. kAdditive: the initial bias sd and
