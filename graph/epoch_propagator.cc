@@ -20,6 +20,8 @@ EpochPropagator::EpochPropagator(const Rig& rig, const BatchSmootherOptions& opt
       use_s_(HasScale(options.bias_model)),
       use_k_(HasTurnLoss(options.bias_model)) {
   per_sensor_ = 2 * (use_b_ ? 1 : 0) + 2 * (use_s_ ? 1 : 0) + (use_k_ ? 1 : 0);
+  quantised_ = options.count_noise == CountNoise::kQuantised;
+  sw2_ = options.count_sigma_white * options.count_sigma_white;
   for (const OfsSensor& s : rig.sensors) C_.push_back(factors::OfsCountFactor::CountsPerTwist(s));
 }
 
@@ -90,8 +92,9 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
       const OfsReading& r = e.readings[i];
       const ReadingUse use = ClassifyReading(r, rules_, sensors_[i], limits_, dt, st->squal.Level(i));
       if (!IsUsed(use)) continue;
-      const double sigma = count_sigma_ * SigmaFactor(use, rules_);
-      const double w = 1.0 / (sigma * sigma);
+      const double f = SigmaFactor(use, rules_);
+      const double w = quantised_ ? 1.0 / (sw2_ * f * f + 2.0 / 12.0)
+                                  : 1.0 / (count_sigma_ * f * count_sigma_ * f);
       Eigen::Matrix<double, 2, 3> A = C_[i];
       Eigen::Vector2d z(r.dx, r.dy);
       int k = i * per_sensor_;
@@ -114,6 +117,7 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
   Eigen::Matrix3d Q;
   Eigen::Vector3d xi;
   Eigen::MatrixXd B;  // d xi / d bias, 3 x nb
+  Eigen::MatrixXd Kq;  // quantised: d xi / d remainder per sensor (0 for a sensor not used)
   bool ls = false;
   if (used >= 2) {
     Eigen::LDLT<Eigen::Matrix3d> ldlt(N);
@@ -149,6 +153,13 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
     }
     if (ls) {
       Q = ldlt.solve(Eigen::Matrix3d::Identity());
+      if (quantised_) {
+        Kq.setZero(3, 2 * n_sensors_);
+        for (int j = 0; j < used; ++j) {
+          const Used& u = used_at(j);
+          Kq.middleCols<2>(2 * u.i) = Q * u.A.transpose() * u.w;
+        }
+      }
       if (track_bias) {
         const double a = use_k_ ? turn_loss(xi(2)) : 0.0;
         B = Eigen::MatrixXd::Zero(3, nb);
@@ -186,6 +197,7 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
                         o_.gap_sigma_yaw * o_.gap_sigma_yaw)
             .asDiagonal();
     B.resize(0, 0);
+    Kq.resize(0, 0);
   }
   const SE2d T_prev = st->T_GB;
   const SE2d step = SE2d::Exp(xi);
@@ -198,6 +210,20 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
   Eigen::Matrix3d G = Eigen::Matrix3d::Identity();
   G.topLeftCorner<2, 2>() = T_prev.rotation() * LeftJacobianSE2(xi(2));
   Eigen::Matrix3d P = F * st->cov * F.transpose() + G * Q * G.transpose();
+  if (quantised_) {
+    // The carried remainders' share (see the header); the new ones' cross-covariance.
+    const bool have = st->cov_pose_remainder.rows() == 3 &&
+                      st->cov_pose_remainder.cols() == 2 * n_sensors_;
+    if (!have) st->cov_pose_remainder = Eigen::MatrixXd::Zero(3, 2 * n_sensors_);
+    if (Kq.size() > 0) {
+      const Eigen::MatrixXd GK = G * Kq;
+      const Eigen::Matrix3d cross = F * st->cov_pose_remainder * GK.transpose();
+      P += cross + cross.transpose();
+      st->cov_pose_remainder = -GK / 12.0;
+    } else {
+      st->cov_pose_remainder.setZero();  // no reading used: every chain ends
+    }
+  }
   if (track_bias) {
     if (B.size() > 0) {
       const Eigen::MatrixXd GB = G * B;

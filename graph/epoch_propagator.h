@@ -25,6 +25,10 @@ struct PropagationState {
   Eigen::VectorXd bias;
   Eigen::MatrixXd cov_bias;       // bias x bias
   Eigen::MatrixXd cov_pose_bias;  // 3 x bias
+  // count_noise quantised: the cross-covariance of the pose with each sensor's carried remainder
+  // u_i (3 x 2 per sensor; the remainders' own covariance is I/12, each a fresh state of its
+  // reading). Empty or zero: uncorrelated (the first epoch, after a solve).
+  Eigen::MatrixXd cov_pose_remainder;
   // The sensors' SQUAL levels (the relative SQUAL rule, core/reading_use.h) after the epochs
   // propagated so far: the level the next epoch's readings are classified with. Untouched when
   // the rule is off.
@@ -45,6 +49,13 @@ struct PropagationState {
 // B = d xi / d bias = -N^-1 A_i^T W_i [dt I | diag(C_i xi) | -a(theta)/dt C_i xi], so with
 // x = (pose, bias)
 //   P_pp' = F P_pp F^T + G Q G^T + F P_pb (GB)^T + GB P_bp F^T + GB P_bb (GB)^T
+// count_noise quantised (issue 19): a reading's error is u_before - u_after + w
+// (factors/ofs_quantised_count_factor.h), so the twist error is sum_i K_i (u_i - u_i' + w_i),
+// K_i = N^-1 A_i^T W_i with W_i = ((sigma_w f)^2 + 2/12)^-1 I (the marginal, so Q = N^-1 still
+// holds the three terms' variances), u_i the carried remainder, u_i' the new one; then
+//   P_pp' += F P_pu (G K)^T + G K P_up F^T,   P_pu_i' = -G K_i / 12,
+// the cross term that makes the summed quantisation errors telescope instead of growing like
+// the white model's random walk (published NEES 1.35, too conservative, before it).
 //   P_pb' = F P_pb + GB P_bb,   P_bb' = P_bb + sigma_rw^2 dt I   (the bias random walk).
 // Without the bias term the published covariance is overconfident between fixes by the bias
 // share of the drift. (Until 2026-12-24 k was not carried: under rotation every propagated
@@ -70,6 +81,8 @@ class EpochPropagator {
   double count_sigma_ = 0.5;
   int n_sensors_ = 0, per_sensor_ = 0;
   bool use_b_ = false, use_s_ = false, use_k_ = false;
+  bool quantised_ = false;  // count_noise quantised
+  double sw2_ = 0.0;        // count_sigma_white^2
   std::vector<Eigen::Matrix<double, 2, 3>> C_;  // counts per unit twist, per sensor
 };
 

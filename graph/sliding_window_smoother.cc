@@ -514,6 +514,7 @@ void SlidingWindowSmoother::FinishSolve(const Eigen::MatrixXd* joint) {
     prop_.vel_B = e.vel_B;
     prop_.cov = e.cov;
     prop_.bias = NewestBias();
+    prop_.cov_pose_remainder.resize(0, 0);  // the solved pose: its remainders' share not carried
     const int nb = propagator_.bias_size();
     if (joint != nullptr && joint->rows() == 3 + nb) {
       prop_.cov = joint->topLeftCorner<3, 3>();

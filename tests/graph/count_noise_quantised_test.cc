@@ -152,13 +152,14 @@ TEST(CountNoiseQuantised, BuilderChainsRemaindersAndADroppedReadingEndsTheChain)
 // no bias model follows, lower the SQUAL to ~5 against ~50; docs/model_study.md "Count noise:
 // the quantiser"), against the white model with the same drops, on the same 8 seeds.
 // Measured (2026-12-24): quantised batch 95.1 % of epochs in band, mean 2.454; final 96.0 %,
-// 2.445; published 28.6 %, 1.345 (below the band: the published pose comes from the window's
-// propagator, graph/epoch_propagator.h, which keeps the white count noise). White with the same
+// 2.445; published 92.9 %, 2.503 (the window's propagator, graph/epoch_propagator.h, carries the
+// remainders' cross-covariance; with the white count noise it gave 28.6 %, 1.345, below the
+// band). White with the same
 // drops: batch 24.3 % / 1.271, final 25.5 % / 1.303 (conservative: the white model's variance
 // grows with the number of readings). Without the drops the quantised model is overconfident
 // (batch 37.4 %, mean 6.01): the bursts are outside it.
-// Asserted: batch and final >= 90 % (the issue-19 target; a consistent estimator gives ~95 %)
-// and their means inside the band; published not overconfident (mean below the band's top);
+// Asserted: batch, final and published >= 90 % (the issue-19 target; a consistent estimator
+// gives ~95 %) and their means inside the band;
 // the quantised batch's position RMSE below the white one's (measured 2.403 against 2.456 mm,
 // mean of the 8 seeds; deterministic seeds, so not a chance pass).
 TEST(CountNoiseQuantised, NeesOverSeedsMeetsTheBandWithSqualDrops) {
@@ -170,13 +171,12 @@ TEST(CountNoiseQuantised, NeesOverSeedsMeetsTheBandWithSqualDrops) {
   NeesOverSeeds(q, &batch, &fin, &pub);
   NeesOverSeeds(w, &wb, &wf, &wp);
   const double lo = NeesBandLow(), hi = NeesBandHigh();
-  for (const NeesScore* s : {&batch, &fin}) {
+  for (const NeesScore* s : {&batch, &fin, &pub}) {
     EXPECT_GT(s->epochs, 2000);
     EXPECT_GE(s->fraction, 0.90);
     EXPECT_GT(s->mean, lo);
     EXPECT_LT(s->mean, hi);
   }
-  EXPECT_LT(pub.mean, hi);
   EXPECT_LT(batch.rmse_mm, wb.rmse_mm);
 }
 
