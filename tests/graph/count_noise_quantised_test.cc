@@ -180,6 +180,40 @@ TEST(CountNoiseQuantised, NeesOverSeedsMeetsTheBandWithSqualDrops) {
   EXPECT_LT(batch.rmse_mm, wb.rmse_mm);
 }
 
+// The same with the relative SQUAL rule (squal_relative 0.7, drop: no SQUAL scale), with the
+// scale model and with lostcount (the held-out study's candidate default, docs/model_study.md
+// "Relative SQUAL"), on phase 2 and on phase 1 (30 s, 301 epochs a seed). Measured (2026-12-24),
+// in band / mean:
+//   phase 2 scale:     batch 99.5 % / 2.83, final 100 % / 2.77, published 60.6 % / 1.78;
+//   phase 2 lostcount: batch 88.8 % / 1.99, final 90.2 % / 2.01, published 32.3 % / 1.49;
+//   phase 1 (both):    batch 100 % / 2.48,  final 86.0 % / 4.10, published 58.8 % / 2.63.
+// The published estimates with these drops are conservative on phase 2 (mean below the band:
+// dropped readings end the remainder chains; not the issue-19 target, docs/model_study.md).
+// Asserted: every mean inside the band except the phase-2 published ones, which must not be
+// overconfident (below the band's top); the scale model's phase-2 batch and final >= 90 %.
+TEST(CountNoiseQuantised, NeesOverSeedsWithTheRelativeSqualRule) {
+  BatchSmootherOptions q = Quantised();
+  q.squal_relative = 0.7;
+  q.squal_action = SqualAction::kDrop;
+  BatchSmootherOptions lc = q;
+  lc.bias_model = BiasModel::kLostCount;
+  NeesScore batch, fin, pub, lb, lf, lp, b1, f1, p1, lb1, lf1, lp1;
+  NeesOverSeeds(q, &batch, &fin, &pub);
+  NeesOverSeeds(lc, &lb, &lf, &lp);
+  NeesOverSeeds(q, &b1, &f1, &p1, sim::Scenario::kPhase1);
+  NeesOverSeeds(lc, &lb1, &lf1, &lp1, sim::Scenario::kPhase1);
+  const double lo = NeesBandLow(), hi = NeesBandHigh();
+  for (const NeesScore* s : {&batch, &fin, &lb, &lf, &b1, &f1, &p1, &lb1, &lf1, &lp1}) {
+    EXPECT_GT(s->epochs, 300);
+    EXPECT_GT(s->mean, lo);
+    EXPECT_LT(s->mean, hi);
+  }
+  EXPECT_GE(batch.fraction, 0.90);
+  EXPECT_GE(fin.fraction, 0.90);
+  EXPECT_LT(pub.mean, hi);
+  EXPECT_LT(lp.mean, hi);
+}
+
 // The window marginalizes each epoch's remainders with its pose: its marginalization prior
 // stays the white model's plus the remainders of the epoch the prior now holds (one per sensor,
 // 2 rows each), however long the run; a leaked remainder would stay tied to the prior and grow

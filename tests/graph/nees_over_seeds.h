@@ -46,8 +46,9 @@ inline NeesScore Score(const std::vector<double>& sum, const std::vector<int>& c
   return s;
 }
 
+// scenario: phase 2 (the default) or phase 1 (30 s of its steps at 10 Hz, 301 epochs a seed).
 inline void NeesOverSeeds(const BatchSmootherOptions& model, NeesScore* batch, NeesScore* fin,
-                          NeesScore* pub) {
+                          NeesScore* pub, sim::Scenario scenario = sim::Scenario::kPhase2) {
   constexpr int kSeeds = kNeesSeeds;
   const double lo = NeesBandLow(), hi = NeesBandHigh();
   std::vector<double> nees_final, nees_pub, nees_batch;
@@ -55,7 +56,7 @@ inline void NeesOverSeeds(const BatchSmootherOptions& model, NeesScore* batch, N
   double rmse_batch = 0.0;
   for (int seed = 1; seed <= kSeeds; ++seed) {
     sim::SimConfig c;
-    c.scenario = sim::Scenario::kPhase2;
+    c.scenario = scenario;
     c.duration_s = 30.0;
     c.seed = 100 + seed;
     const sim::SimRun run = sim::Simulate(c);
