@@ -508,7 +508,9 @@ EkfResult RunEkf(const Rig& rig, const OfsLog& ofs, const std::vector<CameraFix>
   SqualLevelTracker squal_levels(rules.squal_level_readings);
   int squal_observed = 0;
   auto count_update = [&](int k) {
-    while (UsesSqualLevel(rules) && squal_observed < k) squal_levels.Observe(epochs[squal_observed++]);
+    while (UsesSqualLevel(rules) && squal_observed < k) {
+      squal_levels.Observe(epochs[squal_observed++]);
+    }
     used.clear();
     z.clear();
     for (int i = 0; i < num_sensors; ++i) {

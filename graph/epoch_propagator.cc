@@ -90,7 +90,8 @@ TrajectoryPoint EpochPropagator::Propagate(const OfsEpoch& e, PropagationState* 
     const double a = use_k_ ? turn_loss(theta) : 0.0;
     for (int i = 0; i < static_cast<int>(e.readings.size()) && i < n_sensors_; ++i) {
       const OfsReading& r = e.readings[i];
-      const ReadingUse use = ClassifyReading(r, rules_, sensors_[i], limits_, dt, st->squal.Level(i));
+      const ReadingUse use =
+          ClassifyReading(r, rules_, sensors_[i], limits_, dt, st->squal.Level(i));
       if (!IsUsed(use)) continue;
       const double f = SigmaFactor(use, rules_);
       const double w = quantised_ ? 1.0 / (sw2_ * f * f + 2.0 / 12.0)

@@ -4,8 +4,8 @@
 //
 // Shared (the EKF takes the smoother's value): bias_model, drop_saturated, count_sigma,
 // bias_prior_sigma_additive (EKF bias_additive_sigma0), bias_prior_sigma_scale
-// (bias_scale_sigma0), bias_rw_sigma_additive (bias_additive_rw), squal_min (min_squal), squal_relative and
-// squal_level_readings.
+// (bias_scale_sigma0), bias_rw_sigma_additive (bias_additive_rw), squal_min (min_squal),
+// squal_relative and squal_level_readings.
 // Stated differences:
 //   - the scale random walk: the smoother's has a time and a distance term
 //     (bias_rw_sigma_scale, bias_rw_sigma_scale_per_m), the EKF's is time-only
