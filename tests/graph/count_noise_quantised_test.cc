@@ -151,13 +151,14 @@ TEST(CountNoiseQuantised, BuilderChainsRemaindersAndADroppedReadingEndsTheChain)
 // no bias model follows, lower the SQUAL to ~5 against ~50; docs/model_study.md "Count noise:
 // the quantiser"), against the white model with the same drops, on the same 8 seeds.
 // Measured (2026-12-24): quantised batch 95.1 % of epochs in band, mean 2.454; final 96.0 %,
-// 2.445; published 28.6 %, 1.345 (below the band: the published pose comes from the window's
-// propagator, graph/epoch_propagator.h, which keeps the white count noise). White with the same
+// 2.445; published 92.9 %, 2.503 (the window's propagator, graph/epoch_propagator.h, carries the
+// remainders' cross-covariance; with the white count noise it gave 28.6 %, 1.345, below the
+// band). White with the same
 // drops: batch 24.3 % / 1.271, final 25.5 % / 1.303 (conservative: the white model's variance
 // grows with the number of readings). Without the drops the quantised model is overconfident
 // (batch 37.4 %, mean 6.01): the bursts are outside it.
-// Asserted: batch and final >= 90 % (the issue-19 target; a consistent estimator gives ~95 %)
-// and their means inside the band; published not overconfident (mean below the band's top);
+// Asserted: batch, final and published >= 90 % (the issue-19 target; a consistent estimator
+// gives ~95 %) and their means inside the band;
 // the quantised batch's position RMSE below the white one's (measured 2.403 against 2.456 mm,
 // mean of the 8 seeds; deterministic seeds, so not a chance pass).
 TEST(CountNoiseQuantised, NeesOverSeedsMeetsTheBandWithSqualDrops) {
@@ -169,14 +170,47 @@ TEST(CountNoiseQuantised, NeesOverSeedsMeetsTheBandWithSqualDrops) {
   NeesOverSeeds(q, &batch, &fin, &pub);
   NeesOverSeeds(w, &wb, &wf, &wp);
   const double lo = NeesBandLow(), hi = NeesBandHigh();
-  for (const NeesScore* s : {&batch, &fin}) {
+  for (const NeesScore* s : {&batch, &fin, &pub}) {
     EXPECT_GT(s->epochs, 2000);
     EXPECT_GE(s->fraction, 0.90);
     EXPECT_GT(s->mean, lo);
     EXPECT_LT(s->mean, hi);
   }
-  EXPECT_LT(pub.mean, hi);
   EXPECT_LT(batch.rmse_mm, wb.rmse_mm);
+}
+
+// The same with the relative SQUAL rule (squal_relative 0.7, drop: no SQUAL scale), with the
+// scale model and with lostcount (the held-out study's candidate default, docs/model_study.md
+// "Relative SQUAL"), on phase 2 and on phase 1 (30 s, 301 epochs a seed). Measured (2026-12-24),
+// in band / mean:
+//   phase 2 scale:     batch 99.5 % / 2.83, final 100 % / 2.77, published 60.6 % / 1.78;
+//   phase 2 lostcount: batch 88.8 % / 1.99, final 90.2 % / 2.01, published 32.3 % / 1.49;
+//   phase 1 (both):    batch 100 % / 2.48,  final 86.0 % / 4.10, published 58.8 % / 2.63.
+// The published estimates with these drops are conservative on phase 2 (mean below the band:
+// dropped readings end the remainder chains; not the issue-19 target, docs/model_study.md).
+// Asserted: every mean inside the band except the phase-2 published ones, which must not be
+// overconfident (below the band's top); the scale model's phase-2 batch and final >= 90 %.
+TEST(CountNoiseQuantised, NeesOverSeedsWithTheRelativeSqualRule) {
+  BatchSmootherOptions q = Quantised();
+  q.squal_relative = 0.7;
+  q.squal_action = SqualAction::kDrop;
+  BatchSmootherOptions lc = q;
+  lc.bias_model = BiasModel::kLostCount;
+  NeesScore batch, fin, pub, lb, lf, lp, b1, f1, p1, lb1, lf1, lp1;
+  NeesOverSeeds(q, &batch, &fin, &pub);
+  NeesOverSeeds(lc, &lb, &lf, &lp);
+  NeesOverSeeds(q, &b1, &f1, &p1, sim::Scenario::kPhase1);
+  NeesOverSeeds(lc, &lb1, &lf1, &lp1, sim::Scenario::kPhase1);
+  const double lo = NeesBandLow(), hi = NeesBandHigh();
+  for (const NeesScore* s : {&batch, &fin, &lb, &lf, &b1, &f1, &p1, &lb1, &lf1, &lp1}) {
+    EXPECT_GT(s->epochs, 300);
+    EXPECT_GT(s->mean, lo);
+    EXPECT_LT(s->mean, hi);
+  }
+  EXPECT_GE(batch.fraction, 0.90);
+  EXPECT_GE(fin.fraction, 0.90);
+  EXPECT_LT(pub.mean, hi);
+  EXPECT_LT(lp.mean, hi);
 }
 
 // The window marginalizes each epoch's remainders with its pose: its marginalization prior
