@@ -166,6 +166,10 @@ MultiRobotFolder ScanMultiRobotFolder(const std::string& dir) {
   MultiRobotFolder f;
   f.dir = dir;
   f.names = RigNames(dir);
+  if (f.names.empty()) {
+    throw InputError(dir + ": no rig_<robot>.yaml: not a multi-robot folder (one robot: `ofsfuse "
+                           "run DIR`, or smooth --rig --ofs --camera; docs/run_folder.md)");
+  }
   if (Exists(Join(dir, "rig.yaml"))) {
     throw InputError(Join(dir, "rig.yaml") +
                      ": a one-robot rig beside rig_<robot>.yaml files; a run folder is one or "

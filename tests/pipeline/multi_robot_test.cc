@@ -157,5 +157,20 @@ TEST(MultiRobotFolder, MissingAndMalformedFilesExit2NamingTheFile) {
   fs::remove_all(d);
 }
 
+// `smooth --folder` on a one-robot folder (what `simulate` writes) says it is not a multi-robot
+// folder (it said "a one-robot rig beside rig_<robot>.yaml files" where there were none).
+TEST(MultiRobotFolder, SmoothFolderOnAOneRobotFolderSaysItIsNotMultiRobot) {
+  const fs::path d = testutil::ScratchDir("mr_one");
+  const std::string run = (d / "run").string();
+  ASSERT_EQ(RunOfsfuse({"simulate", "--scenario", "phase2", "--duration", "2", "--out", run,
+                        "--quiet"}).rc, 0);
+  const auto r = RunOfsfuse({"smooth", "--folder", run, "--out", (d / "out").string()});
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_NE(r.err.find(run + ": no rig_<robot>.yaml: not a multi-robot folder"),
+            std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(d / "out"));
+  fs::remove_all(d);
+}
+
 }  // namespace
 }  // namespace ofsfuse
