@@ -71,15 +71,14 @@ stage ctest ctest --test-dir "$BUILD" --output-on-failure -j"$JOBS" --timeout 60
 # RoiTracker.ATagLostByAJump* and DetectLive.*), SimulateImagesCli.SigtermWhileRendering* (99; the
 # renderer's staged outputs in FrameRenderer.SimulateImagesThenDetectEndToEnd, the signal cleanup
 # of io/output_set in OutputSetCli.SigtermDuringSmooth* and CalibrateCameraCli.AFailedOrKilled*).
-# Five more twins (seconds under ASan, CI of 2026-12-24): DetectLive.LosslessVideo* (76; the video
-# source in DetectLive.MjpgVideo*), LabRun.Lighting*, LabRun.SurveyError*, LabRun.CalibrationError*
-# (53, 31, 30; every lab error source is on in LabRun.DefaultLabError*) and
-# MultiRobotDetect.OneFixPerRobot* (39; the per-robot detection in MultiRobotDetect.CrossCovariance*).
+# Four more twins (seconds under ASan, CI of 2026-12-24): LabRun.Lighting*, LabRun.SurveyError*,
+# LabRun.CalibrationError* (53, 31, 30; every lab error source is on in LabRun.DefaultLabError*)
+# and MultiRobotDetect.OneFixPerRobot* (39; the per-robot detection in MultiRobotDetect.CrossCovariance*).
 SAN_SLOW='CrossValidation\.HeldOutNllPicks.*|FrameRenderer\.RenderedFramesGiveFixesConsistentWithPropagatedCovariance|ChessboardTruth\.DefaultDetectorIsUnbiasedOnRenderedViews'
 SAN_SLOW+='|LabRun\.MotionBlurIsCentredOnTheStamp|TimeOffset\.ZeroOffsetEstimatedAsNoise'
 SAN_SLOW+='|WindowTimeOffset\.ZeroOffsetEstimatedAsNoise|RoiTracker\.TheRoiPathFindsTheFullFrameTagsWithTheSameCorners'
 SAN_SLOW+='|SimulateImagesCli\.SigtermWhileRenderingLeavesEveryStagedFileAsItWas'
-SAN_SLOW+='|DetectLive\.LosslessVideoGivesTheSameFixesAndTimes|LabRun\.LightingChangesTheFramesNotTheFixes'
+SAN_SLOW+='|LabRun\.LightingChangesTheFramesNotTheFixes'
 SAN_SLOW+='|LabRun\.SurveyErrorShiftsTheFixesAsTheGeometryPredicts|LabRun\.CalibrationErrorMovesTheFixes'
 SAN_SLOW+='|MultiRobotDetect\.OneFixPerRobotPerFrameWithinTheCornerNoise'
 SAN_EXCLUDE=${SAN_EXCLUDE-"^($SAN_SLOW)\$"}
