@@ -74,6 +74,9 @@ stage ctest ctest --test-dir "$BUILD" --output-on-failure -j"$JOBS" --timeout 60
 # Four more twins (seconds under ASan, CI of 2026-12-24): LabRun.Lighting*, LabRun.SurveyError*,
 # LabRun.CalibrationError* (53, 31, 30; every lab error source is on in LabRun.DefaultLabError*)
 # and MultiRobotDetect.OneFixPerRobot* (39; the per-robot detection in MultiRobotDetect.CrossCovariance*).
+# And CountNoiseQuantised.NeesOverSeedsWithTheRelativeSqualRule (102; the NEES harness with the
+# quantised model in CountNoiseQuantised.NeesOverSeedsMeetsTheBandWithSqualDrops, the relative SQUAL
+# rule in every estimator in ModelSettings.RelativeSqualRule*).
 SAN_SLOW='CrossValidation\.HeldOutNllPicks.*|FrameRenderer\.RenderedFramesGiveFixesConsistentWithPropagatedCovariance|ChessboardTruth\.DefaultDetectorIsUnbiasedOnRenderedViews'
 SAN_SLOW+='|LabRun\.MotionBlurIsCentredOnTheStamp|TimeOffset\.ZeroOffsetEstimatedAsNoise'
 SAN_SLOW+='|WindowTimeOffset\.ZeroOffsetEstimatedAsNoise|RoiTracker\.TheRoiPathFindsTheFullFrameTagsWithTheSameCorners'
@@ -81,6 +84,7 @@ SAN_SLOW+='|SimulateImagesCli\.SigtermWhileRenderingLeavesEveryStagedFileAsItWas
 SAN_SLOW+='|LabRun\.LightingChangesTheFramesNotTheFixes'
 SAN_SLOW+='|LabRun\.SurveyErrorShiftsTheFixesAsTheGeometryPredicts|LabRun\.CalibrationErrorMovesTheFixes'
 SAN_SLOW+='|MultiRobotDetect\.OneFixPerRobotPerFrameWithinTheCornerNoise'
+SAN_SLOW+='|CountNoiseQuantised\.NeesOverSeedsWithTheRelativeSqualRule'
 SAN_EXCLUDE=${SAN_EXCLUDE-"^($SAN_SLOW)\$"}
 if [ -n "$SAN_EXCLUDE" ]; then
   stage sanitize scripts/sanitize.sh -E "$SAN_EXCLUDE"
