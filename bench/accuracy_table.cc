@@ -28,9 +28,11 @@
 
 #include "baseline/ekf.h"
 #include "baseline/thesis_kf.h"
+#include "core/error.h"
 #include "core/se2.h"
 #include "eval/metrics.h"
 #include "graph/batch_smoother.h"
+#include "graph/smoother_config.h"
 #include "graph/smoother_options.h"
 #include "sim/simulator.h"
 
@@ -84,12 +86,12 @@ Row CameraRow(const sim::SimRun& run) {
 
 // Smoother options: the defaults with covariance, then every --set KEY=VALUE of the command line
 // (the options registry, as `ofsfuse smooth --set`), so a study runs from this one program.
-std::vector<std::pair<std::string, std::string>> g_smoother_sets;
+std::vector<std::string> g_smoother_sets;
 
 graph::BatchSmootherOptions SmootherOptions() {
   graph::BatchSmootherOptions o;
   o.covariance = true;
-  for (const auto& [k, v] : g_smoother_sets) graph::SetOptionFromText(k, v, "--set", &o);
+  graph::ApplySmootherSettings(g_smoother_sets, "--set", &o);
   graph::ValidateOptions(o);
   return o;
 }
@@ -198,13 +200,14 @@ int Main(int argc, char** argv) {
     } else if (a == "--no-robustness") {
       robustness = false;
     } else if (a == "--set" && i + 1 < argc) {
-      const std::string kv = argv[++i];
-      const size_t eq = kv.find('=');
-      if (eq == std::string::npos) {
-        std::fprintf(stderr, "--set wants KEY=VALUE, got '%s'\n", kv.c_str());
+      g_smoother_sets.push_back(argv[++i]);
+      try {
+        graph::BatchSmootherOptions probe;
+        graph::ApplySmootherSettings(g_smoother_sets, "--set", &probe);
+      } catch (const InputError& e) {
+        std::fprintf(stderr, "%s\n", e.what());
         return 2;
       }
-      g_smoother_sets.emplace_back(kv.substr(0, eq), kv.substr(eq + 1));
     } else {
       std::fprintf(stderr,
                    "usage: bench_accuracy_table [--seeds N] [--phase phase1|phase2|both] "

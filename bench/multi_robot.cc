@@ -27,9 +27,11 @@
 
 #include <Eigen/Cholesky>
 
+#include "core/error.h"
 #include "eval/metrics.h"
 #include "graph/batch_smoother.h"
 #include "graph/multi_robot_smoother.h"
+#include "graph/smoother_config.h"
 #include "sim/formation.h"
 
 using namespace ofsfuse;
@@ -42,7 +44,7 @@ struct Args {
   double frame_xy = 0.0015, frame_yaw_deg = 0.1, own_scale = 1.0, survey_scale = 1.0;
   double count_sigma = 0.0;  // <= 0: the rig's (0.5 counts)
   std::string drift = "lostcount";
-  std::vector<std::pair<std::string, std::string>> sets;  // --set KEY=VALUE: smoother options
+  std::vector<std::string> sets;  // --set KEY=VALUE: smoother options
 };
 
 Args Parse(int argc, char** argv) {
@@ -55,13 +57,14 @@ Args Parse(int argc, char** argv) {
       continue;
     }
     if (f == "--set") {  // the options registry, as `ofsfuse smooth --set`
-      const std::string kv = argv[i + 1];
-      const size_t eq = kv.find('=');
-      if (eq == std::string::npos) {
-        std::fprintf(stderr, "--set wants KEY=VALUE, got '%s'\n", kv.c_str());
+      a.sets.push_back(argv[i + 1]);
+      try {
+        graph::BatchSmootherOptions probe;
+        graph::ApplySmootherSettings(a.sets, "--set", &probe);
+      } catch (const InputError& e) {
+        std::fprintf(stderr, "%s\n", e.what());
         std::exit(2);
       }
-      a.sets.emplace_back(kv.substr(0, eq), kv.substr(eq + 1));
       continue;
     }
     if (f == "--seeds") a.seeds = static_cast<int>(v);
@@ -119,7 +122,7 @@ int main(int argc, char** argv) {
     for (const sim::SharedFrame& f : run.frames) frames.push_back({f.t, f.cov});
     graph::BatchSmootherOptions o;
     o.count_sigma = a.count_sigma;
-    for (const auto& [k, v] : a.sets) graph::SetOptionFromText(k, v, "--set", &o);
+    graph::ApplySmootherSettings(a.sets, "--set", &o);
     // Cost: no covariance on either side.
     auto t0 = std::chrono::steady_clock::now();
     (void)graph::BatchSmoother(o).Solve(in[0].rig, in[0].log, in[0].fixes);

@@ -31,8 +31,10 @@
 #include <vector>
 
 #include "baseline/thesis_kf.h"
+#include "core/error.h"
 #include "graph/batch_smoother.h"
 #include "graph/sliding_window_smoother.h"
+#include "graph/smoother_config.h"
 #include "graph/smoother_options.h"
 #include "io/files.h"
 #include "sim/simulator.h"
@@ -177,13 +179,12 @@ int main(int argc, char** argv) {
     }
     if (!std::strcmp(argv[i], "--no-covariance")) options.covariance = std::atoi(argv[i + 1]) == 0;
     if (!std::strcmp(argv[i], "--set")) {  // any smoother option, as `ofsfuse online --set`
-      const std::string kv = argv[i + 1];
-      const size_t eq = kv.find('=');
-      if (eq == std::string::npos) {
-        std::fprintf(stderr, "--set wants KEY=VALUE, got '%s'\n", kv.c_str());
+      try {
+        graph::ApplySmootherSettings({argv[i + 1]}, "--set", &options.batch);
+      } catch (const InputError& e) {
+        std::fprintf(stderr, "%s\n", e.what());
         return 2;
       }
-      graph::SetOptionFromText(kv.substr(0, eq), kv.substr(eq + 1), "--set", &options.batch);
     }
   }
   options.window_s = window;
