@@ -268,13 +268,13 @@ std::vector<StateId> SolveOrder(const FactorGraph& g, const std::vector<RobotGra
     }
   }
   std::sort(keys.begin(), keys.end());
-  // The poses in that order, each with its remainders after it (as batch::Build orders them).
+  // The chain: the poses in that order, each with its remainders after it (as batch::Build).
   std::vector<int> pos(g.next_state_id(), -1);
-  std::vector<StateId> poses;
-  poses.reserve(g.num_live_states());
+  std::vector<StateId> chain;
+  chain.reserve(g.num_live_states());
   auto place = [&](StateId id) {
-    pos[id] = static_cast<int>(poses.size());
-    poses.push_back(id);
+    pos[id] = static_cast<int>(chain.size());
+    chain.push_back(id);
   };
   for (const auto& [slice, boundary, r, k] : keys) {
     place(rgs[r].pose[k]);
@@ -294,14 +294,14 @@ std::vector<StateId> SolveOrder(const FactorGraph& g, const std::vector<RobotGra
   }
   std::vector<std::pair<int, StateId>> others;
   for (StateId s : g.LiveStates()) {
-    if (pos[s] < 0) others.emplace_back(after[s] < 0 ? static_cast<int>(poses.size()) : after[s], s);
+    if (pos[s] < 0) others.emplace_back(after[s] < 0 ? static_cast<int>(chain.size()) : after[s], s);
   }
   std::sort(others.begin(), others.end());
   std::vector<StateId> order;
-  order.reserve(poses.size() + others.size());
+  order.reserve(chain.size() + others.size());
   size_t o = 0;
-  for (int i = 0; i <= static_cast<int>(poses.size()); ++i) {
-    if (i < static_cast<int>(poses.size())) order.push_back(poses[i]);
+  for (int i = 0; i <= static_cast<int>(chain.size()); ++i) {
+    if (i < static_cast<int>(chain.size())) order.push_back(chain[i]);
     for (; o < others.size() && others[o].first <= i; ++o) order.push_back(others[o].second);
   }
   return order;
